@@ -1,0 +1,1 @@
+"""Controllers, estimators and evaluation tools for the eha-gym environments."""

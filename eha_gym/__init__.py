@@ -1,0 +1,49 @@
+"""eha-gym: Gymnasium environments of an electro-hydraulic actuator position loop.
+
+Importing the package registers the environment ids:
+
+- ``EHA-v0``: the paper's scenario (ARX H, then H' from t = 25 s).
+- ``EHA-Random-v0``: a randomised change of A and of B's gain at a random time.
+"""
+
+from gymnasium.envs.registration import register
+
+from eha_gym.env import EHAEnv, ObservationLayout, RewardWeights
+from eha_gym.models import (
+    ARXModel,
+    ModelSchedule,
+    RandomChangeSampler,
+    paper_models,
+    paper_schedule,
+)
+from eha_gym.references import make_reference
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "EHAEnv",
+    "ObservationLayout",
+    "RewardWeights",
+    "ARXModel",
+    "ModelSchedule",
+    "RandomChangeSampler",
+    "paper_models",
+    "paper_schedule",
+    "make_reference",
+    "ENV_IDS",
+]
+
+#: Every id this package registers.
+ENV_IDS = ("EHA-v0", "EHA-Random-v0")
+
+register(
+    id="EHA-v0",
+    entry_point="eha_gym.env:EHAEnv",
+    max_episode_steps=1000,
+)
+register(
+    id="EHA-Random-v0",
+    entry_point="eha_gym.env:EHAEnv",
+    max_episode_steps=1000,
+    kwargs={"schedule": "random"},
+)

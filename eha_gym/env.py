@@ -1,0 +1,551 @@
+"""EHAEnv: the position loop of an electro-hydraulic actuator as a Gymnasium env."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from typing import Any, SupportsFloat
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from eha_gym.dynamics import ARXPlant
+from eha_gym.models import (
+    MODEL_SETS,
+    ModelSchedule,
+    RandomChangeSampler,
+    as_schedule,
+    paper_schedule,
+)
+from eha_gym.references import Reference, make_reference
+
+__all__ = ["EHAEnv", "RewardWeights", "ObservationLayout", "POSITION_SCALE"]
+
+#: Scale of positions in the observation [m]: an observation entry of 1.0 is 0.1 m.
+POSITION_SCALE = 0.1
+#: Bound of the scaled observation entries (the space is Box(-OBS_BOUND, OBS_BOUND)).
+OBS_BOUND = 10.0
+_OPTION_KEYS = frozenset({"schedule", "change_time", "reference", "reference_kwargs"})
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weights of the per-step cost; the reward is its negative.
+
+    ``c_k = error_weight ((r(k+1) - y(k+1)) / error_scale)^2 + action_weight a_k^2
+    + action_rate_weight (a_k - a_{k-1})^2``, with ``a`` the applied action in [-1, 1]
+    (``u = a u_max``) and ``y`` the true, noise-free position.
+
+    Parameters
+    ----------
+    error_scale : float
+        Tracking error that costs ``error_weight`` per step [m] (default 10 mm).
+    error_weight : float
+        Weight of the scaled squared tracking error (>= 0).
+    action_weight : float
+        Weight of the squared action (>= 0).
+    action_rate_weight : float
+        Weight of the squared action increment (>= 0).
+    """
+
+    error_scale: float = 0.01
+    error_weight: float = 1.0
+    action_weight: float = 0.01
+    action_rate_weight: float = 0.01
+
+    def __post_init__(self) -> None:
+        for name, value in asdict(self).items():
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"reward weight {name} must be a finite number >= 0, got {value!r}")
+        if self.error_scale <= 0:
+            raise ValueError(f"error_scale must be positive, got {self.error_scale!r}")
+
+
+@dataclass(frozen=True)
+class ObservationLayout:
+    """Where each quantity sits in the flat observation vector.
+
+    Positions are divided by ``position_scale`` [m]; actions are in [-1, 1] units.
+    """
+
+    history_length: int
+    preview_length: int
+    position_scale: float = POSITION_SCALE
+
+    @property
+    def reference(self) -> int:
+        """Index of ``r(k) / position_scale``."""
+        return 0
+
+    @property
+    def position(self) -> slice:
+        """Measured ``y(k), y(k-1), ..., y(k-h+1)``, scaled."""
+        return slice(1, 1 + self.history_length)
+
+    @property
+    def action(self) -> slice:
+        """Applied actions ``a(k-1), ..., a(k-h)``."""
+        h = self.history_length
+        return slice(1 + h, 1 + 2 * h)
+
+    @property
+    def preview(self) -> slice:
+        """Reference preview ``r(k+1), ..., r(k+p)``, scaled."""
+        h = self.history_length
+        return slice(1 + 2 * h, 1 + 2 * h + self.preview_length)
+
+    @property
+    def size(self) -> int:
+        """Length of the observation vector."""
+        return 1 + 2 * self.history_length + self.preview_length
+
+
+def _check_number(name: str, value: Any, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
+        raise TypeError(f"{name} must be a number, got {type(value).__name__} {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if positive and v <= 0:
+        raise ValueError(f"{name} must be positive, got {value!r}")
+    if nonneg and v < 0:
+        raise ValueError(f"{name} must be >= 0, got {value!r}")
+    return v
+
+
+def _check_int(name: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an integer, got {type(value).__name__} {value!r}")
+    if value < minimum:
+        raise ValueError(f"{name} must be >= {minimum}, got {value!r}")
+    return int(value)
+
+
+class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
+    r"""Position control of an electro-hydraulic actuator whose dynamics change.
+
+    ## Description
+
+    The plant is the rod position of a valve-controlled hydraulic cylinder, sampled
+    every ``Ts = 0.05`` s. In ``EHA-v0`` (Ghazali et al., 2011) it is the third-order
+    ARX model identified from the rig,
+
+    .. math:: y(k) = -a_1 y(k-1) - a_2 y(k-2) - a_3 y(k-3) + b_1 u(k-1) + b_2 u(k-2) + b_3 u(k-3),
+
+    with parameters H until t = 25 s and H' from then on (only A changes). The agent
+    sets the valve voltage and must make the rod follow a reference, here a 10-50 mm
+    square wave with a 5 s period. The default reading of the paper's models is
+    ``"sign-consistent"`` (a3 < 0 in both; see the README for why); ``model_set=
+    "printed"`` takes Eqs. 15 and 16 literally.
+
+    ## Action Space
+
+    ``Box(-1, 1, (1,), float32)``: the valve command as a fraction of ``u_max``
+    (``u = a u_max`` volts, ``u_max = 10`` V). Out-of-range actions are clipped (the
+    valve saturates) and ``info["saturated"]`` is True; a NaN, an infinity, a non-real
+    dtype or a shape other than ``(1,)`` raises ``ValueError``.
+
+    ## Observation Space
+
+    ``Box(-10, 10, (1 + 2h + p,), float32)`` with history length ``h`` (default 4) and
+    preview length ``p`` (default 0). Positions are scaled by 0.1 m:
+
+    | Index           | Observation                               | Unit  | Scale     |
+    |-----------------|-------------------------------------------|-------|-----------|
+    | 0               | reference r(k)                            | m     | 1 / 0.1 m |
+    | 1 .. h          | measured position y(k), ..., y(k-h+1)     | m     | 1 / 0.1 m |
+    | h+1 .. 2h       | applied action a(k-1), ..., a(k-h)        | -     | 1         |
+    | 2h+1 .. 2h+p    | reference preview r(k+1), ..., r(k+p)     | m     | 1 / 0.1 m |
+
+    Histories before the episode are zeros (the plant starts at rest). With h >= 4,
+    the paper's fixed pole-placement law ``F u = K_f r - G y`` is a linear function of
+    the observation, and the regressor ``phi(k)`` of the recursive estimator can be
+    read from it. Entries are clipped into [-10, 10] (1 m), beyond the safety bound.
+
+    ## Rewards
+
+    ``reward = -c_k`` with the quadratic cost of :class:`RewardWeights`:
+    ``c_k = ((r(k+1) - y(k+1)) / 0.01 m)^2 + 0.01 a_k^2 + 0.01 (a_k - a_{k-1})^2``
+    on the true (noise-free) position. A 10 mm error costs 1 per step. On termination
+    the step also pays ``(steps left) * error_weight * (position_limit /
+    error_scale)^2``, the cost of sitting at the safety bound for the rest of the
+    episode, so ending an episode early never pays.
+
+    ## Starting State
+
+    At rest: position 0, all past positions and commands 0. The reference, the model
+    schedule (for random scenarios) and the measurement noise are drawn from
+    generators seeded by ``reset(seed=...)``.
+
+    ## Episode End
+
+    Truncation after ``duration / Ts`` steps (1000: 50 s). Termination when the true
+    position leaves ``[-position_limit, position_limit]`` (default 0.3 m, twice the
+    rig's stroke; ``info["termination_reason"] = "position_limit"``) or becomes
+    non-finite (``"non_finite"``).
+
+    ## Arguments
+
+    - ``model_set``: ``"sign-consistent"`` (default) or ``"printed"``.
+    - ``schedule``: a :class:`~eha_gym.models.ModelSchedule`, a list of ``(time,
+      ARXModel)`` pairs, an ``ARXModel`` (no change), or a callable ``rng ->
+      ModelSchedule`` drawn every episode (e.g. :class:`RandomChangeSampler`).
+    - ``change_time``: time of the H -> H' change [s] (default 25; None: no change).
+    - ``reference`` and ``reference_kwargs``: a name from
+      :data:`eha_gym.references.REFERENCES`, a Reference, or an array [m].
+    - ``measurement_noise_std``: std of white Gaussian sensor noise [m] (default 0).
+    - ``u_max``: valve voltage limit [V] (default 10).
+    - ``history_length``, ``preview_length``: observation layout (defaults 4, 0).
+    - ``reward_weights``: :class:`RewardWeights` or a dict of its fields.
+    - ``position_limit``: safety bound [m]; ``duration``: episode length [s].
+
+    ``reset(options=...)`` accepts ``schedule``, ``change_time``, ``reference`` and
+    ``reference_kwargs`` for one episode.
+
+    ## Version History
+
+    - v0: initial release.
+
+    Examples
+    --------
+    >>> import gymnasium as gym
+    >>> import eha_gym
+    >>> env = gym.make("EHA-v0")
+    >>> obs, info = env.reset(seed=0)
+    >>> obs.shape, info["time"], info["theta"][2]
+    ((9,), 0.0, -0.08952)
+    >>> obs, reward, terminated, truncated, info = env.step(np.array([0.1], np.float32))
+    >>> round(info["valve_voltage"], 6), terminated, truncated
+    (1.0, False, False)
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 4}
+
+    def __init__(
+        self,
+        render_mode: str | None = None,
+        *,
+        model_set: str = "sign-consistent",
+        schedule: Any = None,
+        change_time: float | None = 25.0,
+        reference: str | Reference | Any = "square",
+        reference_kwargs: dict[str, Any] | None = None,
+        measurement_noise_std: float = 0.0,
+        u_max: float = 10.0,
+        history_length: int = 4,
+        preview_length: int = 0,
+        reward_weights: RewardWeights | dict[str, float] | None = None,
+        position_limit: float = 0.3,
+        duration: float = 50.0,
+        plant: str = "arx",
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None, "
+                f"got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        if model_set not in MODEL_SETS:
+            raise ValueError(f"unknown model_set {model_set!r}; expected one of {MODEL_SETS}")
+        if plant != "arx":
+            raise ValueError(f"unknown plant {plant!r}; expected 'arx'")
+        self.model_set = model_set
+        self.measurement_noise_std = _check_number(
+            "measurement_noise_std", measurement_noise_std, nonneg=True
+        )
+        self.u_max = _check_number("u_max", u_max, positive=True)
+        self.position_limit = _check_number("position_limit", position_limit, positive=True)
+        self._history = _check_int("history_length", history_length, 1)
+        self._preview = _check_int("preview_length", preview_length, 0)
+        if isinstance(reward_weights, dict):
+            unknown = set(reward_weights) - set(RewardWeights.__dataclass_fields__)
+            if unknown:
+                raise ValueError(
+                    f"unknown reward weight(s) {sorted(unknown)}; expected "
+                    f"{sorted(RewardWeights.__dataclass_fields__)}"
+                )
+            reward_weights = RewardWeights(**reward_weights)
+        elif reward_weights is None:
+            reward_weights = RewardWeights()
+        elif not isinstance(reward_weights, RewardWeights):
+            raise TypeError(f"reward_weights must be RewardWeights or dict, got {reward_weights!r}")
+        self.reward_weights = reward_weights
+
+        self._default_schedule = self._resolve_schedule(schedule, change_time)
+        self.dt = self._probe_dt(self._default_schedule)
+        duration = _check_number("duration", duration, positive=True)
+        self.max_steps = int(round(duration / self.dt))
+        if self.max_steps < 1:
+            raise ValueError(f"duration {duration} s is shorter than one sample of {self.dt} s")
+        self._check_change_times(self._default_schedule)
+        self._reference_spec = self._resolve_reference(reference, reference_kwargs)
+
+        self.observation_layout = ObservationLayout(self._history, self._preview)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self.observation_space = spaces.Box(
+            -OBS_BOUND, OBS_BOUND, shape=(self.observation_layout.size,), dtype=np.float32
+        )
+        w = self.reward_weights
+        self._w = (1.0 / w.error_scale, w.error_weight, w.action_weight, w.action_rate_weight)
+        self._termination_cost_per_step = w.error_weight * (self.position_limit / w.error_scale) ** 2
+        self._fig: Any = None
+        self._k = -1
+
+    # ------------------------------------------------------------------ set-up
+    def _resolve_schedule(self, schedule: Any, change_time: Any) -> ModelSchedule | Callable[..., Any]:
+        if schedule is None:
+            if change_time is not None:
+                change_time = _check_number("change_time", change_time)
+            return paper_schedule(self.model_set, change_time)
+        if change_time not in (None, 25.0):
+            raise ValueError("give either schedule or change_time, not both")
+        if isinstance(schedule, str):
+            if schedule == "random":
+                return RandomChangeSampler(self.model_set)
+            raise ValueError(f"unknown schedule {schedule!r}; expected 'random', a ModelSchedule, "
+                             "(time, ARXModel) pairs or a callable rng -> ModelSchedule")
+        if callable(schedule) and not isinstance(schedule, ModelSchedule):
+            return schedule
+        return as_schedule(schedule)
+
+    @staticmethod
+    def _probe_dt(schedule: Any) -> float:
+        if isinstance(schedule, ModelSchedule):
+            return schedule.dt
+        drawn = schedule(np.random.default_rng(0))
+        if not isinstance(drawn, ModelSchedule):
+            raise TypeError(f"a schedule callable must return a ModelSchedule, got {drawn!r}")
+        return drawn.dt
+
+    def _check_change_times(self, schedule: Any) -> None:
+        if not isinstance(schedule, ModelSchedule):
+            return
+        if schedule.dt != self.dt:
+            raise ValueError(f"schedule dt {schedule.dt} differs from the env's dt {self.dt}")
+        end = self.max_steps * self.dt
+        for t in schedule.change_times:
+            if not 0.0 < t < end:
+                raise ValueError(f"change time {t} s lies outside the episode (0, {end}) s")
+
+    def _resolve_reference(self, reference: Any, kwargs: dict[str, Any] | None) -> Reference:
+        if kwargs is not None and not isinstance(kwargs, dict):
+            raise TypeError(f"reference_kwargs must be a dict, got {kwargs!r}")
+        return make_reference(reference, **(kwargs or {}))
+
+    # ------------------------------------------------------------------ API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode; ``options`` may override the schedule or the reference."""
+        super().reset(seed=seed)
+        schedule: Any = self._default_schedule
+        reference = self._reference_spec
+        if options:
+            if not isinstance(options, dict):
+                raise TypeError(f"options must be a dict, got {options!r}")
+            unknown = set(options) - _OPTION_KEYS
+            if unknown:
+                raise ValueError(
+                    f"unknown reset option(s) {sorted(unknown)}; expected {sorted(_OPTION_KEYS)}"
+                )
+            if "schedule" in options or "change_time" in options:
+                schedule = self._resolve_schedule(
+                    options.get("schedule"), options.get("change_time", 25.0)
+                    if "schedule" in options else options["change_time"]
+                )
+            if "reference" in options or "reference_kwargs" in options:
+                reference = self._resolve_reference(
+                    options.get("reference", "square"), options.get("reference_kwargs")
+                )
+        seeds = self.np_random.integers(0, 2**63 - 1, size=3)
+        rng_schedule, rng_reference, rng_noise = (np.random.default_rng(int(s)) for s in seeds)
+        if not isinstance(schedule, ModelSchedule):
+            schedule = schedule(rng_schedule)
+            if not isinstance(schedule, ModelSchedule):
+                raise TypeError(f"a schedule callable must return a ModelSchedule, got {schedule!r}")
+        self._check_change_times(schedule)
+        self.schedule = schedule
+        n = self.max_steps + 1
+        self.reference_array = reference.sample(n + self._preview, self.dt, rng_reference)
+        self._ref = self.reference_array.tolist()
+        if self.measurement_noise_std > 0:
+            self._noise = (self.measurement_noise_std * rng_noise.standard_normal(n)).tolist()
+        else:
+            self._noise = [0.0] * n
+        self._plant = ARXPlant(schedule)
+        self._thetas = [
+            np.r_[np.pad(m.A[1:], (0, schedule.na - m.na)), np.pad(m.B[1:], (0, schedule.nb - m.nb))]
+            for m in schedule.models
+        ]
+        self._theta_entry = schedule.index_at_samples(n).tolist()
+        y = self._plant.reset(rng_noise)
+        self._k = 0
+        self._a_prev = 0.0
+        ym = y + self._noise[0]
+        s = 1.0 / POSITION_SCALE
+        self._y_obs = [self._clip_obs(ym * s)] + [0.0] * (self._history - 1)
+        self._a_obs = [0.0] * self._history
+        self._log_t = np.full(n, np.nan)
+        self._log = np.full((n, 5), np.nan)  # reference, position, measured, voltage, reward
+        self._log[0, :3] = (self._ref[0], y, ym)
+        self._log_t[0] = 0.0
+        info = self._info(y, ym, 0.0, False)
+        if self.render_mode == "human":
+            self.render()
+        return self._obs(), info
+
+    @staticmethod
+    def _clip_obs(v: float) -> float:
+        if v > OBS_BOUND:
+            return OBS_BOUND
+        if v < -OBS_BOUND:
+            return -OBS_BOUND
+        return v
+
+    def _obs(self) -> np.ndarray:
+        k = self._k
+        s = 1.0 / POSITION_SCALE
+        values = [self._clip_obs(self._ref[k] * s), *self._y_obs, *self._a_obs]
+        if self._preview:
+            values.extend(self._clip_obs(r * s) for r in self._ref[k + 1 : k + 1 + self._preview])
+        return np.array(values, dtype=np.float32)
+
+    def _info(self, y: float, ym: float, u: float, saturated: bool) -> dict[str, Any]:
+        k = self._k
+        info: dict[str, Any] = {
+            "time": k * self.dt,
+            "reference": self._ref[k],
+            "position": y,
+            "measured_position": ym,
+            "valve_voltage": u,
+            "saturated": saturated,
+            "theta": self._thetas[self._theta_entry[k]].copy(),
+        }
+        extra = self._plant.state_info()
+        if extra:
+            info.update(extra)
+        return info
+
+    def _action_value(self, action: Any) -> float:
+        if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind == "f":
+            a = float(action[0])
+        else:
+            arr = np.asarray(action)
+            if arr.dtype.kind not in "fiu":
+                raise ValueError(
+                    f"action must be real numbers (dtype float or int), got dtype {arr.dtype}: "
+                    f"{action!r}"
+                )
+            if arr.shape != (1,):
+                raise ValueError(f"action must have shape (1,), got shape {arr.shape}: {action!r}")
+            a = float(arr[0])
+        if not math.isfinite(a):
+            raise ValueError(f"action must be finite, got {a!r}")
+        return a
+
+    def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+        """Apply the valve command for one sample (0.05 s)."""
+        if self._k < 0:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        a = self._action_value(action)
+        saturated = False
+        if a > 1.0:
+            a, saturated = 1.0, True
+        elif a < -1.0:
+            a, saturated = -1.0, True
+        u = a * self.u_max
+        y = self._plant.step(u)
+        k = self._k = self._k + 1
+        inv_scale, we, wa, wd = self._w
+        r = self._ref[k]
+        terminated = False
+        reason = None
+        if not math.isfinite(y):
+            terminated, reason = True, "non_finite"
+            y = math.copysign(self.position_limit * 10.0, y) if not math.isnan(y) else self.position_limit * 10.0
+        elif abs(y) > self.position_limit:
+            terminated, reason = True, "position_limit"
+        e = (r - y) * inv_scale
+        da = a - self._a_prev
+        cost = we * e * e + wa * a * a + wd * da * da
+        if terminated:
+            cost += (self.max_steps - k) * self._termination_cost_per_step
+        self._a_prev = a
+        ym = y + self._noise[k]
+        yo = self._y_obs
+        yo.insert(0, self._clip_obs(ym / POSITION_SCALE))
+        yo.pop()
+        ao = self._a_obs
+        ao.insert(0, a)
+        ao.pop()
+        truncated = k >= self.max_steps and not terminated
+        log = self._log[k]
+        log[0] = r
+        log[1] = y
+        log[2] = ym
+        self._log[k - 1, 3] = u
+        self._log[k - 1, 4] = -cost
+        self._log_t[k] = k * self.dt
+        info = self._info(y, ym, u, saturated)
+        if reason is not None:
+            info["termination_reason"] = reason
+        if self.render_mode == "human":
+            self.render()
+        return self._obs(), -cost, terminated, truncated, info
+
+    # ------------------------------------------------------------------ helpers
+    def plant_polynomials(self) -> tuple[np.ndarray, np.ndarray]:
+        """This episode's per-sample ``(A, B)``: row k is the model producing ``y(k)``."""
+        if self._k < 0:
+            raise gym.error.ResetNeeded("call reset() before plant_polynomials()")
+        return self._plant.polynomials(self.max_steps + 1)
+
+    def initial_history(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(y_past, u_past)`` at k = 0: ``[y(0), y(-1), ...]`` and ``[u(-1), ...]``."""
+        na, nb = (self.schedule.na, self.schedule.nb) if self._k >= 0 else (3, 3)
+        return np.zeros(na), np.zeros(max(nb - 1, 0))
+
+    @property
+    def change_times(self) -> tuple[float, ...]:
+        """Times of this episode's plant changes [s]."""
+        return self.schedule.change_times if self._k >= 0 else ()
+
+    def episode_log(self) -> dict[str, np.ndarray]:
+        """Time, reference, position, measured position, voltage and reward so far."""
+        n = max(self._k, 0) + 1
+        cols = ("reference", "position", "measured_position", "valve_voltage", "reward")
+        out = {"time": self._log_t[:n].copy()}
+        out.update({c: self._log[:n, i].copy() for i, c in enumerate(cols)})
+        return out
+
+    def render(self) -> np.ndarray | None:
+        """Plot reference, position and valve command over the episode so far."""
+        if self.render_mode is None:
+            gym.logger.warn(
+                "You are calling render method without specifying any render mode. "
+                'You can specify the render_mode at initialization, e.g. gym.make("EHA-v0", '
+                'render_mode="rgb_array")'
+            )
+            return None
+        from eha_gym.rendering import render_episode
+
+        frame, self._fig = render_episode(
+            self.episode_log(), self.change_times, self.dt * self.max_steps, self.u_max,
+            fig=self._fig, human=self.render_mode == "human",
+        )
+        return frame if self.render_mode == "rgb_array" else None
+
+    def close(self) -> None:
+        """Close the figure, if any."""
+        if self._fig is not None:
+            from eha_gym.rendering import close_figure
+
+            close_figure(self._fig)
+            self._fig = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_fig"] = None
+        return state
