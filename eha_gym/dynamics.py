@@ -20,7 +20,9 @@ from eha_gym.models import ModelSchedule
 __all__ = ["arx_output", "ARXPlant"]
 
 
-def arx_output(a: Sequence[Any], b: Sequence[Any], y_past: Sequence[Any], u_past: Sequence[Any]) -> Any:
+def arx_output(
+    a: Sequence[Any], b: Sequence[Any], y_past: Sequence[Any], u_past: Sequence[Any]
+) -> Any:
     """Next output of an ARX plant.
 
     Works on plain floats (the single env's hot path) and, unchanged, on arrays with a

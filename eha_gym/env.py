@@ -57,8 +57,14 @@ class RewardWeights:
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-                raise ValueError(f"reward weight {name} must be a finite number >= 0, got {value!r}")
+            if (
+                not isinstance(value, (int, float))
+                or not math.isfinite(value)
+                or value < 0
+            ):
+                raise ValueError(
+                    f"reward weight {name} must be a finite number >= 0, got {value!r}"
+                )
         if self.error_scale <= 0:
             raise ValueError(f"error_scale must be positive, got {self.error_scale!r}")
 
@@ -102,9 +108,15 @@ class ObservationLayout:
         return 1 + 2 * self.history_length + self.preview_length
 
 
-def _check_number(name: str, value: Any, *, positive: bool = False, nonneg: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise TypeError(f"{name} must be a number, got {type(value).__name__} {value!r}")
+def _check_number(
+    name: str, value: Any, *, positive: bool = False, nonneg: bool = False
+) -> float:
+    if isinstance(value, bool) or not isinstance(
+        value, (int, float, np.floating, np.integer)
+    ):
+        raise TypeError(
+            f"{name} must be a number, got {type(value).__name__} {value!r}"
+        )
     v = float(value)
     if not math.isfinite(v):
         raise ValueError(f"{name} must be finite, got {value!r}")
@@ -117,7 +129,9 @@ def _check_number(name: str, value: Any, *, positive: bool = False, nonneg: bool
 
 def _check_int(name: str, value: Any, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise TypeError(f"{name} must be an integer, got {type(value).__name__} {value!r}")
+        raise TypeError(
+            f"{name} must be an integer, got {type(value).__name__} {value!r}"
+        )
     if value < minimum:
         raise ValueError(f"{name} must be >= {minimum}, got {value!r}")
     return int(value)
@@ -214,7 +228,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
     >>> import eha_gym
     >>> env = gym.make("EHA-v0")
     >>> obs, info = env.reset(seed=0)
-    >>> obs.shape, info["time"], info["theta"][2]
+    >>> obs.shape, info["time"], float(info["theta"][2])
     ((9,), 0.0, -0.08952)
     >>> obs, reward, terminated, truncated, info = env.step(np.array([0.1], np.float32))
     >>> round(info["valve_voltage"], 6), terminated, truncated
@@ -248,7 +262,9 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             )
         self.render_mode = render_mode
         if model_set not in MODEL_SETS:
-            raise ValueError(f"unknown model_set {model_set!r}; expected one of {MODEL_SETS}")
+            raise ValueError(
+                f"unknown model_set {model_set!r}; expected one of {MODEL_SETS}"
+            )
         if plant != "arx":
             raise ValueError(f"unknown plant {plant!r}; expected 'arx'")
         self.model_set = model_set
@@ -256,7 +272,14 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             "measurement_noise_std", measurement_noise_std, nonneg=True
         )
         self.u_max = _check_number("u_max", u_max, positive=True)
-        self.position_limit = _check_number("position_limit", position_limit, positive=True)
+        self.position_limit = _check_number(
+            "position_limit", position_limit, positive=True
+        )
+        if self.position_limit > 1e100:
+            raise ValueError(
+                f"position_limit must be at most 1e100 m, got {position_limit!r}"
+            )
+        self._duration = _check_number("duration", duration, positive=True)
         self._history = _check_int("history_length", history_length, 1)
         self._preview = _check_int("preview_length", preview_length, 0)
         if isinstance(reward_weights, dict):
@@ -270,42 +293,64 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         elif reward_weights is None:
             reward_weights = RewardWeights()
         elif not isinstance(reward_weights, RewardWeights):
-            raise TypeError(f"reward_weights must be RewardWeights or dict, got {reward_weights!r}")
+            raise TypeError(
+                f"reward_weights must be RewardWeights or dict, got {reward_weights!r}"
+            )
         self.reward_weights = reward_weights
 
         self._default_schedule = self._resolve_schedule(schedule, change_time)
         self.dt = self._probe_dt(self._default_schedule)
-        duration = _check_number("duration", duration, positive=True)
+        duration = self._duration
         self.max_steps = int(round(duration / self.dt))
         if self.max_steps < 1:
-            raise ValueError(f"duration {duration} s is shorter than one sample of {self.dt} s")
+            raise ValueError(
+                f"duration {duration} s is shorter than one sample of {self.dt} s"
+            )
         self._check_change_times(self._default_schedule)
         self._reference_spec = self._resolve_reference(reference, reference_kwargs)
 
         self.observation_layout = ObservationLayout(self._history, self._preview)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.observation_space = spaces.Box(
-            -OBS_BOUND, OBS_BOUND, shape=(self.observation_layout.size,), dtype=np.float32
+            -OBS_BOUND,
+            OBS_BOUND,
+            shape=(self.observation_layout.size,),
+            dtype=np.float32,
         )
         w = self.reward_weights
-        self._w = (1.0 / w.error_scale, w.error_weight, w.action_weight, w.action_rate_weight)
-        self._termination_cost_per_step = w.error_weight * (self.position_limit / w.error_scale) ** 2
+        self._w = (
+            1.0 / w.error_scale,
+            w.error_weight,
+            w.action_weight,
+            w.action_rate_weight,
+        )
+        bound = self.position_limit / w.error_scale
+        self._termination_cost_per_step = w.error_weight * bound * bound
         self._fig: Any = None
         self._k = -1
 
     # ------------------------------------------------------------------ set-up
-    def _resolve_schedule(self, schedule: Any, change_time: Any) -> ModelSchedule | Callable[..., Any]:
+    def _resolve_schedule(
+        self, schedule: Any, change_time: Any
+    ) -> ModelSchedule | Callable[..., Any]:
         if schedule is None:
             if change_time is not None:
                 change_time = _check_number("change_time", change_time)
+                if not 0.0 < change_time < self._duration:
+                    raise ValueError(
+                        f"change time {change_time} s lies outside the episode "
+                        f"(0, {self._duration}) s"
+                    )
             return paper_schedule(self.model_set, change_time)
         if change_time not in (None, 25.0):
             raise ValueError("give either schedule or change_time, not both")
         if isinstance(schedule, str):
             if schedule == "random":
                 return RandomChangeSampler(self.model_set)
-            raise ValueError(f"unknown schedule {schedule!r}; expected 'random', a ModelSchedule, "
-                             "(time, ARXModel) pairs or a callable rng -> ModelSchedule")
+            raise ValueError(
+                f"unknown schedule {schedule!r}; expected 'random', a ModelSchedule, "
+                "(time, ARXModel) pairs or a callable rng -> ModelSchedule"
+            )
         if callable(schedule) and not isinstance(schedule, ModelSchedule):
             return schedule
         return as_schedule(schedule)
@@ -316,20 +361,28 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             return schedule.dt
         drawn = schedule(np.random.default_rng(0))
         if not isinstance(drawn, ModelSchedule):
-            raise TypeError(f"a schedule callable must return a ModelSchedule, got {drawn!r}")
+            raise TypeError(
+                f"a schedule callable must return a ModelSchedule, got {drawn!r}"
+            )
         return drawn.dt
 
     def _check_change_times(self, schedule: Any) -> None:
         if not isinstance(schedule, ModelSchedule):
             return
         if schedule.dt != self.dt:
-            raise ValueError(f"schedule dt {schedule.dt} differs from the env's dt {self.dt}")
+            raise ValueError(
+                f"schedule dt {schedule.dt} differs from the env's dt {self.dt}"
+            )
         end = self.max_steps * self.dt
         for t in schedule.change_times:
             if not 0.0 < t < end:
-                raise ValueError(f"change time {t} s lies outside the episode (0, {end}) s")
+                raise ValueError(
+                    f"change time {t} s lies outside the episode (0, {end}) s"
+                )
 
-    def _resolve_reference(self, reference: Any, kwargs: dict[str, Any] | None) -> Reference:
+    def _resolve_reference(
+        self, reference: Any, kwargs: dict[str, Any] | None
+    ) -> Reference:
         if kwargs is not None and not isinstance(kwargs, dict):
             raise TypeError(f"reference_kwargs must be a dict, got {kwargs!r}")
         return make_reference(reference, **(kwargs or {}))
@@ -352,31 +405,44 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
                 )
             if "schedule" in options or "change_time" in options:
                 schedule = self._resolve_schedule(
-                    options.get("schedule"), options.get("change_time", 25.0)
-                    if "schedule" in options else options["change_time"]
+                    options.get("schedule"),
+                    options.get("change_time", 25.0)
+                    if "schedule" in options
+                    else options["change_time"],
                 )
             if "reference" in options or "reference_kwargs" in options:
                 reference = self._resolve_reference(
                     options.get("reference", "square"), options.get("reference_kwargs")
                 )
         seeds = self.np_random.integers(0, 2**63 - 1, size=3)
-        rng_schedule, rng_reference, rng_noise = (np.random.default_rng(int(s)) for s in seeds)
+        rng_schedule, rng_reference, rng_noise = (
+            np.random.default_rng(int(s)) for s in seeds
+        )
         if not isinstance(schedule, ModelSchedule):
             schedule = schedule(rng_schedule)
             if not isinstance(schedule, ModelSchedule):
-                raise TypeError(f"a schedule callable must return a ModelSchedule, got {schedule!r}")
+                raise TypeError(
+                    f"a schedule callable must return a ModelSchedule, got {schedule!r}"
+                )
         self._check_change_times(schedule)
         self.schedule = schedule
         n = self.max_steps + 1
-        self.reference_array = reference.sample(n + self._preview, self.dt, rng_reference)
+        self.reference_array = reference.sample(
+            n + self._preview, self.dt, rng_reference
+        )
         self._ref = self.reference_array.tolist()
         if self.measurement_noise_std > 0:
-            self._noise = (self.measurement_noise_std * rng_noise.standard_normal(n)).tolist()
+            self._noise = (
+                self.measurement_noise_std * rng_noise.standard_normal(n)
+            ).tolist()
         else:
             self._noise = [0.0] * n
         self._plant = ARXPlant(schedule)
         self._thetas = [
-            np.r_[np.pad(m.A[1:], (0, schedule.na - m.na)), np.pad(m.B[1:], (0, schedule.nb - m.nb))]
+            np.r_[
+                np.pad(m.A[1:], (0, schedule.na - m.na)),
+                np.pad(m.B[1:], (0, schedule.nb - m.nb)),
+            ]
             for m in schedule.models
         ]
         self._theta_entry = schedule.index_at_samples(n).tolist()
@@ -388,7 +454,9 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self._y_obs = [self._clip_obs(ym * s)] + [0.0] * (self._history - 1)
         self._a_obs = [0.0] * self._history
         self._log_t = np.full(n, np.nan)
-        self._log = np.full((n, 5), np.nan)  # reference, position, measured, voltage, reward
+        self._log = np.full(
+            (n, 5), np.nan
+        )  # reference, position, measured, voltage, reward
         self._log[0, :3] = (self._ref[0], y, ym)
         self._log_t[0] = 0.0
         info = self._info(y, ym, 0.0, False)
@@ -409,7 +477,9 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         s = 1.0 / POSITION_SCALE
         values = [self._clip_obs(self._ref[k] * s), *self._y_obs, *self._a_obs]
         if self._preview:
-            values.extend(self._clip_obs(r * s) for r in self._ref[k + 1 : k + 1 + self._preview])
+            values.extend(
+                self._clip_obs(r * s) for r in self._ref[k + 1 : k + 1 + self._preview]
+            )
         return np.array(values, dtype=np.float32)
 
     def _info(self, y: float, ym: float, u: float, saturated: bool) -> dict[str, Any]:
@@ -429,7 +499,11 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         return info
 
     def _action_value(self, action: Any) -> float:
-        if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind == "f":
+        if (
+            type(action) is np.ndarray
+            and action.shape == (1,)
+            and action.dtype.kind == "f"
+        ):
             a = float(action[0])
         else:
             arr = np.asarray(action)
@@ -439,13 +513,17 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
                     f"{action!r}"
                 )
             if arr.shape != (1,):
-                raise ValueError(f"action must have shape (1,), got shape {arr.shape}: {action!r}")
+                raise ValueError(
+                    f"action must have shape (1,), got shape {arr.shape}: {action!r}"
+                )
             a = float(arr[0])
         if not math.isfinite(a):
             raise ValueError(f"action must be finite, got {a!r}")
         return a
 
-    def step(self, action: Any) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
+    def step(
+        self, action: Any
+    ) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         """Apply the valve command for one sample (0.05 s)."""
         if self._k < 0:
             raise gym.error.ResetNeeded("call reset() before step()")
@@ -464,7 +542,11 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         reason = None
         if not math.isfinite(y):
             terminated, reason = True, "non_finite"
-            y = math.copysign(self.position_limit * 10.0, y) if not math.isnan(y) else self.position_limit * 10.0
+            y = (
+                math.copysign(self.position_limit * 10.0, y)
+                if not math.isnan(y)
+                else self.position_limit * 10.0
+            )
         elif abs(y) > self.position_limit:
             terminated, reason = True, "position_limit"
         e = (r - y) * inv_scale
@@ -532,8 +614,12 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         from eha_gym.rendering import render_episode
 
         frame, self._fig = render_episode(
-            self.episode_log(), self.change_times, self.dt * self.max_steps, self.u_max,
-            fig=self._fig, human=self.render_mode == "human",
+            self.episode_log(),
+            self.change_times,
+            self.dt * self.max_steps,
+            self.u_max,
+            fig=self._fig,
+            human=self.render_mode == "human",
         )
         return frame if self.render_mode == "rgb_array" else None
 

@@ -40,15 +40,23 @@ MODEL_SETS = ("sign-consistent", "printed")
 _B_PAPER = (0.0, 0.01176, -0.01463, 0.00589)
 # Table 2 gives a3 = -0.08952 for H; Eq. 15 prints +0.08952. Eq. 16 prints
 # a3 = +0.10952 for H'. See SEED_NOTES.md: the negative sign is the physical one.
-_A_H = {"sign-consistent": (1.0, -1.841, 0.9311, -0.08952), "printed": (1.0, -1.841, 0.9311, 0.08952)}
-_A_H2 = {"sign-consistent": (1.0, -1.952, 0.9821, -0.10952), "printed": (1.0, -1.952, 0.9821, 0.10952)}
+_A_H = {
+    "sign-consistent": (1.0, -1.841, 0.9311, -0.08952),
+    "printed": (1.0, -1.841, 0.9311, 0.08952),
+}
+_A_H2 = {
+    "sign-consistent": (1.0, -1.952, 0.9821, -0.10952),
+    "printed": (1.0, -1.952, 0.9821, 0.10952),
+}
 
 
 def _as_coefficients(values: Any, name: str) -> np.ndarray:
     try:
         arr = np.array(values, dtype=np.float64)
     except (TypeError, ValueError) as e:
-        raise ValueError(f"{name} must be a 1-D array of real numbers, got {values!r}") from e
+        raise ValueError(
+            f"{name} must be a 1-D array of real numbers, got {values!r}"
+        ) from e
     if arr.ndim != 1 or arr.size == 0:
         raise ValueError(f"{name} must be a non-empty 1-D array, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -61,7 +69,9 @@ def _validate_dt(dt: Any) -> float:
     try:
         dt_f = float(dt)
     except (TypeError, ValueError) as e:
-        raise ValueError(f"sampling time dt must be a positive number, got {dt!r}") from e
+        raise ValueError(
+            f"sampling time dt must be a positive number, got {dt!r}"
+        ) from e
     if not math.isfinite(dt_f) or dt_f <= 0.0:
         raise ValueError(f"sampling time dt must be positive and finite, got {dt!r}")
     return dt_f
@@ -106,26 +116,35 @@ class ARXModel:
         A = _as_coefficients(self.A, "A")
         B = _as_coefficients(self.B, "B")
         if abs(A[0] - 1.0) > 1e-12:
-            raise ValueError(f"A must be monic (A[0] == 1), got A[0]={A[0]!r}")
+            raise ValueError(f"A must be monic (A[0] == 1), got A[0]={float(A[0])!r}")
         if B[0] != 0.0:
             raise ValueError(
-                f"B must carry its delay (B[0] == 0, B = [0, b1, ...]), got B[0]={B[0]!r}"
+                f"B must carry its delay (B[0] == 0, B = [0, b1, ...]), got B[0]={float(B[0])!r}"
             )
         if B.size < 2:
-            raise ValueError(f"B must have at least one non-delay coefficient, got {B.tolist()}")
+            raise ValueError(
+                f"B must have at least one non-delay coefficient, got {B.tolist()}"
+            )
         object.__setattr__(self, "A", A)
         object.__setattr__(self, "B", B)
         object.__setattr__(self, "dt", _validate_dt(self.dt))
 
     @classmethod
     def from_theta(
-        cls, theta: Sequence[float], na: int = 3, nb: int | None = None, dt: float = DEFAULT_DT, name: str = ""
+        cls,
+        theta: Sequence[float],
+        na: int = 3,
+        nb: int | None = None,
+        dt: float = DEFAULT_DT,
+        name: str = "",
     ) -> ARXModel:
         """Build a model from ``theta = [a1..a_na, b1..b_nb]`` (one sample of delay)."""
         th = _as_coefficients(theta, "theta")
         nb = th.size - na if nb is None else nb
         if na < 0 or nb < 1 or na + nb != th.size:
-            raise ValueError(f"theta of length {th.size} does not split into na={na}, nb={nb}")
+            raise ValueError(
+                f"theta of length {th.size} does not split into na={na}, nb={nb}"
+            )
         return cls(np.r_[1.0, th[:na]], np.r_[0.0, th[na:]], dt=dt, name=name)
 
     @property
@@ -211,7 +230,9 @@ class ARXModel:
 
     def __repr__(self) -> str:
         label = f"{self.name!r}, " if self.name else ""
-        return f"ARXModel({label}A={self.A.tolist()}, B={self.B.tolist()}, dt={self.dt})"
+        return (
+            f"ARXModel({label}A={self.A.tolist()}, B={self.B.tolist()}, dt={self.dt})"
+        )
 
 
 def paper_models(model_set: str = "sign-consistent") -> tuple[ARXModel, ARXModel]:
@@ -230,7 +251,9 @@ def paper_models(model_set: str = "sign-consistent") -> tuple[ARXModel, ARXModel
         For an unknown ``model_set``.
     """
     if model_set not in MODEL_SETS:
-        raise ValueError(f"unknown model_set {model_set!r}; expected one of {MODEL_SETS}")
+        raise ValueError(
+            f"unknown model_set {model_set!r}; expected one of {MODEL_SETS}"
+        )
     H = ARXModel(_A_H[model_set], _B_PAPER, DEFAULT_DT, name=f"H ({model_set})")
     H2 = ARXModel(_A_H2[model_set], _B_PAPER, DEFAULT_DT, name=f"H' ({model_set})")
     return H, H2
@@ -271,14 +294,18 @@ class ModelSchedule:
             if not math.isfinite(t):
                 raise ValueError(f"schedule times must be finite, got {t!r}")
         if entries[0][0] != 0.0:
-            raise ValueError(f"schedule must start at time 0.0, got first time {entries[0][0]!r}")
+            raise ValueError(
+                f"schedule must start at time 0.0, got first time {entries[0][0]!r}"
+            )
         times = [t for t, _ in entries]
         for t0, t1 in zip(times[:-1], times[1:], strict=True):
             if not t1 > t0:
                 raise ValueError(f"schedule times must increase strictly, got {times}")
         dts = {m.dt for _, m in entries}
         if len(dts) > 1:
-            raise ValueError(f"all models of a schedule must share one dt, got {sorted(dts)}")
+            raise ValueError(
+                f"all models of a schedule must share one dt, got {sorted(dts)}"
+            )
         object.__setattr__(self, "entries", entries)
 
     @property
@@ -356,7 +383,9 @@ def paper_schedule(
     return ModelSchedule(((0.0, H), (float(change_time), H2)))
 
 
-def as_schedule(value: ModelSchedule | Iterable[tuple[float, ARXModel]] | ARXModel) -> ModelSchedule:
+def as_schedule(
+    value: ModelSchedule | Iterable[tuple[float, ARXModel]] | ARXModel,
+) -> ModelSchedule:
     """Coerce a schedule, a list of ``(time, model)`` pairs or a single model."""
     if isinstance(value, ModelSchedule):
         return value
@@ -407,7 +436,9 @@ class RandomChangeSampler:
         for name in ("change_time_range", "alpha_range", "gain_range"):
             lo, hi = getattr(self, name)
             if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-                raise ValueError(f"{name} must be (low, high) with low <= high, got {(lo, hi)!r}")
+                raise ValueError(
+                    f"{name} must be (low, high) with low <= high, got {(lo, hi)!r}"
+                )
         if self.gain_range[0] <= 0:
             raise ValueError(f"gain_range must be positive, got {self.gain_range!r}")
         if self.change_time_range[0] <= 0:
@@ -423,7 +454,9 @@ class RandomChangeSampler:
         alpha = float(rng.uniform(*self.alpha_range))
         kappa = float(rng.uniform(*self.gain_range))
         A = H.A + alpha * (H2.A - H.A)
-        changed = ARXModel(A, H.B * kappa, H.dt, name=f"H(alpha={alpha:.3f}, gain={kappa:.3f})")
+        changed = ARXModel(
+            A, H.B * kappa, H.dt, name=f"H(alpha={alpha:.3f}, gain={kappa:.3f})"
+        )
         return ModelSchedule(((0.0, H), (t, changed)))
 
 

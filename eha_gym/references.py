@@ -76,17 +76,25 @@ class Reference(ABC):
             reference never falls back on global state.
         """
         if int(n) != n or n <= 0:
-            raise ValueError(f"number of samples n must be a positive integer, got {n!r}")
+            raise ValueError(
+                f"number of samples n must be a positive integer, got {n!r}"
+            )
         dt = _check_positive("dt", dt)
         if self.random and rng is None:
-            raise ValueError(f"{type(self).__name__} is random: pass rng=np.random.Generator")
-        r = self._sample(int(n), dt, rng if rng is not None else np.random.default_rng(0))
+            raise ValueError(
+                f"{type(self).__name__} is random: pass rng=np.random.Generator"
+            )
+        r = self._sample(
+            int(n), dt, rng if rng is not None else np.random.default_rng(0)
+        )
         r = np.asarray(r, dtype=np.float64)
         if not np.all(np.isfinite(r)):
             raise ValueError(f"{type(self).__name__} produced non-finite values")
         return r
 
-    def value(self, k: int, dt: float = 0.05, rng: np.random.Generator | None = None) -> float:
+    def value(
+        self, k: int, dt: float = 0.05, rng: np.random.Generator | None = None
+    ) -> float:
         """``r(k)`` [m]."""
         return float(self.sample(int(k) + 1, dt, rng)[-1])
 
@@ -118,7 +126,9 @@ class SquareWave(Reference):
         # Integer arithmetic on samples avoids floating-point jitter at the edges.
         half = max(int(round(self.period / (2 * dt))), 1)
         phase = (np.arange(n) // half) % 2
-        first, second = (self.high, self.low) if self.start_high else (self.low, self.high)
+        first, second = (
+            (self.high, self.low) if self.start_high else (self.low, self.high)
+        )
         return np.where(phase == 0, first, second).astype(np.float64)
 
 
@@ -139,7 +149,9 @@ class Sine(Reference):
 
     def _sample(self, n: int, dt: float, rng: np.random.Generator) -> np.ndarray:
         t = np.arange(n) * dt
-        return self.offset + self.amplitude * np.sin(2 * np.pi * t / self.period + self.phase)
+        return self.offset + self.amplitude * np.sin(
+            2 * np.pi * t / self.period + self.phase
+        )
 
 
 @dataclass(frozen=True)
@@ -200,8 +212,12 @@ class RandomSteps(Reference):
 
     def __post_init__(self) -> None:
         if _check_finite("low", self.low) > _check_finite("high", self.high):
-            raise ValueError(f"low must not exceed high, got low={self.low}, high={self.high}")
-        if _check_positive("min_hold", self.min_hold) > _check_positive("max_hold", self.max_hold):
+            raise ValueError(
+                f"low must not exceed high, got low={self.low}, high={self.high}"
+            )
+        if _check_positive("min_hold", self.min_hold) > _check_positive(
+            "max_hold", self.max_hold
+        ):
             raise ValueError(
                 f"min_hold must not exceed max_hold, got {self.min_hold} > {self.max_hold}"
             )
@@ -250,7 +266,9 @@ class ArrayReference(Reference):
         try:
             v = np.array(self.values, dtype=np.float64).reshape(-1)
         except (TypeError, ValueError) as e:
-            raise ValueError(f"values must be an array of numbers, got {self.values!r}") from e
+            raise ValueError(
+                f"values must be an array of numbers, got {self.values!r}"
+            ) from e
         if v.size == 0 or not np.all(np.isfinite(v)):
             raise ValueError("values must be a non-empty array of finite numbers")
         v.setflags(write=False)
@@ -273,7 +291,9 @@ REFERENCES: dict[str, type[Reference]] = {
 }
 
 
-def make_reference(reference: str | Reference | Any = "square", **kwargs: Any) -> Reference:
+def make_reference(
+    reference: str | Reference | Any = "square", **kwargs: Any
+) -> Reference:
     """Build a reference from a name and keyword parameters, or pass one through.
 
     Parameters
@@ -296,7 +316,9 @@ def make_reference(reference: str | Reference | Any = "square", **kwargs: Any) -
     """
     if isinstance(reference, Reference):
         if kwargs:
-            raise ValueError(f"reference parameters {sorted(kwargs)} given with a Reference object")
+            raise ValueError(
+                f"reference parameters {sorted(kwargs)} given with a Reference object"
+            )
         return reference
     if isinstance(reference, str):
         if reference not in REFERENCES:
@@ -308,7 +330,11 @@ def make_reference(reference: str | Reference | Any = "square", **kwargs: Any) -
         try:
             return cls(**kwargs)
         except TypeError as e:
-            raise ValueError(f"bad parameters {kwargs} for reference {reference!r}: {e}") from e
+            raise ValueError(
+                f"bad parameters {kwargs} for reference {reference!r}: {e}"
+            ) from e
     if kwargs:
-        raise ValueError(f"reference parameters {sorted(kwargs)} given with an array reference")
+        raise ValueError(
+            f"reference parameters {sorted(kwargs)} given with an array reference"
+        )
     return ArrayReference(reference)

@@ -67,7 +67,9 @@ def render_episode(
     for tc in change_times:
         for ax in (ax_y, ax_u):
             ax.axvline(tc, color="C3", lw=1, ls="-.")
-    ax_y.set_title("EHA position loop" + ("  (plant change marked)" if change_times else ""))
+    ax_y.set_title(
+        "EHA position loop" + ("  (plant change marked)" if change_times else "")
+    )
     fig.tight_layout()
     fig.canvas.draw()
     frame = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
