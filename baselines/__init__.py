@@ -1,1 +1,41 @@
-"""Controllers, estimators and evaluation tools for the eha-gym environments."""
+"""Controllers, estimators and evaluation tools for the eha-gym environments.
+
+Nothing here imports torch: :mod:`baselines.rl` (stable-baselines3 agents) is imported
+on its own.
+"""
+
+from baselines.change_detection import CusumDetector, InnovationDetector, NoReset, ScheduledReset
+from baselines.controllers import (
+    FixedPolePlacementController,
+    OracleController,
+    SelfTuningController,
+)
+from baselines.evaluation import Trajectory, metrics, rollout
+from baselines.pole_placement import (
+    NotCoprimeError,
+    PolePlacementDesign,
+    design_pole_placement,
+    feedforward_gain,
+    solve_diophantine,
+)
+from baselines.rls import BatchedRecursiveLeastSquares, RecursiveLeastSquares
+
+__all__ = [
+    "CusumDetector",
+    "InnovationDetector",
+    "NoReset",
+    "ScheduledReset",
+    "FixedPolePlacementController",
+    "OracleController",
+    "SelfTuningController",
+    "Trajectory",
+    "metrics",
+    "rollout",
+    "NotCoprimeError",
+    "PolePlacementDesign",
+    "design_pole_placement",
+    "feedforward_gain",
+    "solve_diophantine",
+    "BatchedRecursiveLeastSquares",
+    "RecursiveLeastSquares",
+]

@@ -163,8 +163,11 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Observation Space
 
-    ``Box(-10, 10, (1 + 2h + p,), float32)`` with history length ``h`` (default 4) and
-    preview length ``p`` (default 0). Positions are scaled by 0.1 m:
+    ``Box(-10, 10, (1 + 2h + p,), float64)`` with history length ``h`` (default 4) and
+    preview length ``p`` (default 0). Positions are scaled by 0.1 m. The dtype is
+    float64 (``observation_dtype="float32"`` is available): float32 would quantise a
+    50 mm position to ~3e-9 m, more than the model-following floor of a controller
+    that knows the plant, and would act as sensor noise on a noise-free plant.
 
     | Index           | Observation                               | Unit  | Scale     |
     |-----------------|-------------------------------------------|-------|-----------|
@@ -214,6 +217,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
     - ``history_length``, ``preview_length``: observation layout (defaults 4, 0).
     - ``reward_weights``: :class:`RewardWeights` or a dict of its fields.
     - ``position_limit``: safety bound [m]; ``duration``: episode length [s].
+    - ``observation_dtype``: ``np.float64`` (default) or ``np.float32``.
 
     ``reset(options=...)`` accepts ``schedule``, ``change_time``, ``reference`` and
     ``reference_kwargs`` for one episode.
@@ -254,6 +258,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         position_limit: float = 0.3,
         duration: float = 50.0,
         plant: str = "arx",
+        observation_dtype: Any = np.float64,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
@@ -310,12 +315,16 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self._reference_spec = self._resolve_reference(reference, reference_kwargs)
 
         self.observation_layout = ObservationLayout(self._history, self._preview)
+        dtype = np.dtype(observation_dtype)
+        if dtype not in (np.dtype(np.float32), np.dtype(np.float64)):
+            raise ValueError(f"observation_dtype must be float32 or float64, got {observation_dtype!r}")
+        self._obs_dtype = dtype
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.observation_space = spaces.Box(
             -OBS_BOUND,
             OBS_BOUND,
             shape=(self.observation_layout.size,),
-            dtype=np.float32,
+            dtype=dtype,
         )
         w = self.reward_weights
         self._w = (
@@ -480,7 +489,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             values.extend(
                 self._clip_obs(r * s) for r in self._ref[k + 1 : k + 1 + self._preview]
             )
-        return np.array(values, dtype=np.float32)
+        return np.array(values, dtype=self._obs_dtype)
 
     def _info(self, y: float, ym: float, u: float, saturated: bool) -> dict[str, Any]:
         k = self._k

@@ -1,0 +1,361 @@
+"""Polynomial helpers for polynomials in the backward shift operator z^-1.
+
+Convention (project-wide): a polynomial is a 1-D float64 array ``p`` whose entry
+``p[i]`` is the coefficient of ``z^-i``, so ``p(z^-1) = p[0] + p[1] z^-1 + ...``.
+``A = [1, a1, a2, a3]`` is monic; ``B = [0, b1, b2, b3]`` carries the plant's
+one-sample delay. Products are convolutions, so ``A F + B G`` is literally
+``poly_add(np.convolve(A, F), np.convolve(B, G))``.
+
+Nothing here depends on anything but numpy.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+__all__ = [
+    "as_poly",
+    "eval_at_one",
+    "poly_add",
+    "poly_from_roots",
+    "poly_mul",
+    "poly_roots",
+    "poly_sub",
+    "sylvester_matrix",
+    "trim_trailing",
+]
+
+PolyLike = npt.ArrayLike
+FloatArray = npt.NDArray[np.float64]
+
+
+def as_poly(p: PolyLike, name: str = "p") -> FloatArray:
+    """Validate and convert a polynomial in z^-1 to a 1-D float64 array.
+
+    Parameters
+    ----------
+    p : array_like, shape (n + 1,)
+        Coefficients in ascending powers of z^-1 (``p[i]`` multiplies z^-i).
+    name : str, default "p"
+        Name used in error messages.
+
+    Returns
+    -------
+    numpy.ndarray of float64, shape (n + 1,)
+        A new array (never a view of the input).
+
+    Raises
+    ------
+    ValueError
+        If ``p`` is not 1-D, is empty, is complex, cannot be converted to float,
+        or holds a NaN or an infinity.
+
+    Examples
+    --------
+    >>> as_poly([1, -0.8])
+    array([ 1. , -0.8])
+    """
+    try:
+        arr = np.asarray(p)
+    except (TypeError, ValueError) as e:  # ragged input
+        raise ValueError(f"{name} must be a 1-D array of floats, got {p!r}") from e
+    if np.iscomplexobj(arr):
+        raise ValueError(f"{name} must have real coefficients, got {arr!r}")
+    try:
+        arr = np.array(arr, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{name} must be a 1-D array of floats, got {p!r}") from e
+    if arr.ndim != 1:
+        raise ValueError(f"{name} must be 1-D, got shape {arr.shape}")
+    if arr.size == 0:
+        raise ValueError(f"{name} must have at least one coefficient, got []")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must have finite coefficients, got {arr.tolist()}")
+    return arr
+
+
+def poly_mul(a: PolyLike, b: PolyLike) -> FloatArray:
+    """Product of two polynomials in z^-1.
+
+    Parameters
+    ----------
+    a, b : array_like, shapes (n + 1,) and (m + 1,)
+        Coefficients in ascending powers of z^-1.
+
+    Returns
+    -------
+    numpy.ndarray of float64, shape (n + m + 1,)
+        ``np.convolve(a, b)``.
+
+    Examples
+    --------
+    >>> poly_mul([1, -1], [1, 1])
+    array([ 1.,  0., -1.])
+    """
+    return np.convolve(as_poly(a, "a"), as_poly(b, "b"))
+
+
+def poly_add(a: PolyLike, b: PolyLike) -> FloatArray:
+    """Sum of two polynomials in z^-1, the shorter zero-padded at the end.
+
+    Parameters
+    ----------
+    a, b : array_like, shapes (n + 1,) and (m + 1,)
+        Coefficients in ascending powers of z^-1.
+
+    Returns
+    -------
+    numpy.ndarray of float64, shape (max(n, m) + 1,)
+
+    Examples
+    --------
+    >>> poly_add([1, -0.5], [0, 0, 0.25])
+    array([ 1.  , -0.5 ,  0.25])
+    """
+    a_ = as_poly(a, "a")
+    b_ = as_poly(b, "b")
+    out = np.zeros(max(a_.size, b_.size))
+    out[: a_.size] += a_
+    out[: b_.size] += b_
+    return out
+
+
+def poly_sub(a: PolyLike, b: PolyLike) -> FloatArray:
+    """Difference ``a - b`` of two polynomials in z^-1 (zero-padded).
+
+    Parameters
+    ----------
+    a, b : array_like, shapes (n + 1,) and (m + 1,)
+        Coefficients in ascending powers of z^-1.
+
+    Returns
+    -------
+    numpy.ndarray of float64, shape (max(n, m) + 1,)
+
+    Examples
+    --------
+    >>> poly_sub([1, -0.5], [1])
+    array([ 0. , -0.5])
+    """
+    return poly_add(a, -as_poly(b, "b"))
+
+
+def trim_trailing(p: PolyLike, tol: float = 0.0) -> FloatArray:
+    """Drop trailing coefficients (highest powers of z^-1) with ``|p_i| <= tol``.
+
+    Parameters
+    ----------
+    p : array_like, shape (n + 1,)
+        Coefficients in ascending powers of z^-1.
+    tol : float, default 0.0
+        Absolute threshold; a coefficient is dropped when ``|p_i| <= tol``.
+
+    Returns
+    -------
+    numpy.ndarray of float64, shape (k + 1,)
+        At least one coefficient is always kept (``[0.0]`` for the zero
+        polynomial).
+
+    Raises
+    ------
+    ValueError
+        If ``tol`` is negative or not finite.
+
+    Examples
+    --------
+    >>> trim_trailing([1, -0.8, 0, 0])
+    array([ 1. , -0.8])
+    """
+    arr = as_poly(p, "p")
+    if not (np.isfinite(tol) and tol >= 0.0):
+        raise ValueError(f"tol must be finite and >= 0, got {float(tol)!r}")
+    nz = np.flatnonzero(np.abs(arr) > tol)
+    if nz.size == 0:
+        return arr[:1] * 0.0
+    return arr[: nz[-1] + 1].copy()
+
+
+def eval_at_one(p: PolyLike) -> float:
+    """Value of ``p(z^-1)`` at z = 1, the DC (static) value: the coefficient sum.
+
+    Parameters
+    ----------
+    p : array_like, shape (n + 1,)
+        Coefficients in ascending powers of z^-1.
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> round(eval_at_one([0, 0.01176, -0.01463, 0.00589]), 10)
+    0.00302
+    """
+    return float(np.sum(as_poly(p, "p")))
+
+
+def poly_roots(p: PolyLike) -> npt.NDArray[np.complex128]:
+    """Roots in the z-plane of a polynomial in z^-1.
+
+    For ``p = [p0, ..., pn]`` these are the roots of
+    ``z^n p(z^-1) = p0 z^n + p1 z^(n-1) + ... + pn``: the poles when ``p`` is a
+    denominator such as A, the finite zeros when it is a numerator such as B.
+
+    Parameters
+    ----------
+    p : array_like, shape (n + 1,)
+        Coefficients in ascending powers of z^-1.
+
+    Returns
+    -------
+    numpy.ndarray of complex128, shape (k,)
+        Leading zero coefficients (a delay, as in ``B = [0, b1, b2, b3]``) are
+        stripped first, so only finite roots are returned (k = 2 for that B).
+        Trailing zero coefficients give roots at z = 0.
+
+    Raises
+    ------
+    ValueError
+        If ``p`` is invalid or identically zero.
+
+    Notes
+    -----
+    The coefficient array in ascending powers of z^-1 is the same array as the
+    one of ``z^n p(z^-1)`` in descending powers of z, which is what
+    :func:`numpy.roots` expects.
+
+    Examples
+    --------
+    >>> poly_roots([1, -0.8, 0.0])
+    array([0.8+0.j, 0. +0.j])
+    """
+    arr = as_poly(p, "p")
+    nz = np.flatnonzero(arr)
+    if nz.size == 0:
+        raise ValueError(f"p must not be identically zero, got {arr.tolist()}")
+    return np.asarray(np.roots(arr[nz[0] :]), dtype=np.complex128)
+
+
+def poly_from_roots(roots: Sequence[complex] | npt.ArrayLike) -> FloatArray:
+    """Monic polynomial in z^-1 whose z-plane roots are ``roots``.
+
+    Parameters
+    ----------
+    roots : array_like of complex, shape (n,)
+        z-plane roots. Complex roots must come in conjugate pairs.
+
+    Returns
+    -------
+    numpy.ndarray of float64, shape (n + 1,)
+        ``[1, c1, ..., cn]`` with ``prod_i (1 - r_i z^-1) = 1 + c1 z^-1 + ...``.
+        An empty ``roots`` gives ``[1.0]``.
+
+    Raises
+    ------
+    ValueError
+        If a root is not finite, or the roots are not closed under conjugation
+        (the coefficients would be complex).
+
+    Examples
+    --------
+    >>> poly_from_roots([0.8])
+    array([ 1. , -0.8])
+    """
+    r = np.atleast_1d(np.asarray(roots, dtype=np.complex128))
+    if r.ndim != 1:
+        raise ValueError(f"roots must be 1-D, got shape {r.shape}")
+    if not np.all(np.isfinite(r)):
+        raise ValueError(f"roots must be finite, got {r.tolist()}")
+    if r.size == 0:
+        return np.ones(1)
+    c = np.poly(r)
+    scale = max(1.0, float(np.max(np.abs(c))))
+    if np.iscomplexobj(c):
+        if np.max(np.abs(c.imag)) > 1e-9 * scale:
+            raise ValueError(
+                "roots must come in complex-conjugate pairs for real coefficients, "
+                f"got {r.tolist()}"
+            )
+        c = c.real
+    return np.asarray(c, dtype=np.float64)
+
+
+def sylvester_matrix(A: PolyLike, B: PolyLike, deg_F: int, deg_G: int) -> FloatArray:
+    """Matrix of the Diophantine equation ``A F + B G = T`` with F monic.
+
+    Parameters
+    ----------
+    A : array_like, shape (n + 1,)
+        Plant denominator in z^-1 (monic in use; ``A[0]`` is not read).
+    B : array_like, shape (m + 1,)
+        Plant numerator in z^-1, with its delay (``B[0] = 0`` in use).
+    deg_F : int
+        Degree of the monic F = 1 + f1 z^-1 + ... + f_degF z^-degF (>= 0).
+    deg_G : int
+        Degree of G = g0 + g1 z^-1 + ... + g_degG z^-degG (>= 0).
+
+    Returns
+    -------
+    M : numpy.ndarray of float64, shape (N, deg_F + deg_G + 1)
+        ``N = max(n + deg_F, m + deg_G)``. For ``x = [f1..f_degF, g0..g_degG]``,
+        ``M @ x`` holds the coefficients of z^-1 .. z^-N of ``A F + B G - A``, so
+        the unknowns solve ``M x = T[1:N+1] - A[1:N+1]`` (zero-padded).
+
+    Raises
+    ------
+    ValueError
+        If a degree is negative or not an integer, or A or B is invalid.
+
+    Notes
+    -----
+    Entry ``M[k-1, i-1] = A[k-i]`` (column of f_i) and
+    ``M[k-1, deg_F + j] = B[k-j]`` (column of g_j), zero outside the index
+    ranges. For the paper's third-order plant (n = m = 3, deg F = deg G = 2)
+    the matrix is 5x5::
+
+        [[1,  0,  b1, 0,  0 ],
+         [a1, 1,  b2, b1, 0 ],
+         [a2, a1, b3, b2, b1],
+         [a3, a2, 0,  b3, b2],
+         [0,  a3, 0,  0,  b3]]
+
+    The third row is ``[a2, a1, b3, b2, b1]``; the paper's Eq. 14 prints 0 in
+    place of b1, which is a misprint (its solution does not satisfy
+    ``A F + B G = T``).
+
+    References
+    ----------
+    .. [1] K. J. Astrom and B. Wittenmark, *Computer-Controlled Systems*,
+       3rd ed., Prentice Hall, 1997, Sec. 5.2 (the Diophantine equation).
+    .. [2] R. Ghazali et al., "Self-tuning control of an electro-hydraulic
+       actuator system", IJSSIS 4(2), 2011, Eq. 14.
+
+    Examples
+    --------
+    >>> sylvester_matrix([1, 0.5], [0, 2.0], 0, 0)
+    array([[2.]])
+    """
+    A_ = as_poly(A, "A")
+    B_ = as_poly(B, "B")
+    for label, d in (("deg_F", deg_F), ("deg_G", deg_G)):
+        if isinstance(d, bool) or not isinstance(d, (int, np.integer)) or d < 0:
+            raise ValueError(f"{label} must be a non-negative integer, got {d!r}")
+    dF, dG = int(deg_F), int(deg_G)
+    n, m = A_.size - 1, B_.size - 1
+    N = max(n + dF, m + dG)
+    M = np.zeros((N, dF + dG + 1))
+    for i in range(1, dF + 1):
+        # f_i multiplies A shifted by i: coefficient of z^-k is A[k - i]
+        M[i - 1 : i - 1 + n + 1, i - 1] = A_
+    for j in range(dG + 1):
+        # g_j multiplies B shifted by j; row k-1 <-> z^-k, so row j + l - 1 <-> B[l]
+        col = dF + j
+        for lag in range(B_.size):
+            k = j + lag
+            if k >= 1:
+                M[k - 1, col] = B_[lag]
+    return M
