@@ -1,0 +1,609 @@
+"""Change detectors that decide when to reset the estimator's covariance.
+
+Each detector watches the a-priori prediction error ``eps`` of a recursive estimator and
+answers, sample by sample, "reset now?". All share one interface (`ChangeDetector`)::
+
+    fire = detector.update(k, eps, phi, P)   # True: reset the covariance now
+    detector.events                          # list of ResetEvent, one per True
+    detector.reset()                         # forget state and log, keep config
+
+Units: ``eps`` is in the estimator's output units (for the project's ARX estimator, the
+units of ``y`` it is fed); ``sigma`` and ``sigma_floor`` are in the same units; ``P``
+is the estimator's covariance (unscaled by the noise variance, as
+`baselines.rls.RecursiveLeastSquares` keeps it), so ``phi' P phi`` is dimensionless.
+Sample index ``k`` is an integer, time is ``k * dt`` seconds.
+
+Which ``P``: the prediction error of sample k was made with the covariance *before*
+the update of sample k, so pass ``rls.covariance`` read before ``rls.update`` (or
+``None`` to normalise by ``sigma`` alone).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Iterable
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+__all__ = [
+    "ChangeDetector",
+    "CusumDetector",
+    "InnovationDetector",
+    "NoReset",
+    "ResetEvent",
+    "ScheduledReset",
+]
+
+#: Default sampling time of the project's plant, seconds.
+DEFAULT_DT = 0.05
+
+
+@dataclass(frozen=True)
+class ResetEvent:
+    """One covariance reset requested by a detector.
+
+    Attributes
+    ----------
+    k : int
+        Sample index at which the detector fired.
+    time : float
+        ``k * dt``, seconds.
+    statistic : float or None
+        Value of the test statistic that fired (``|z|`` for a threshold alarm, the
+        count for an n-of-m alarm, the CUSUM sum for CUSUM); None for a scheduled
+        reset.
+    reason : str
+        Human-readable cause, e.g. ``"|z| > 4"`` or ``"cusum+ > 10"``.
+    """
+
+    k: int
+    time: float
+    statistic: float | None
+    reason: str
+
+
+@runtime_checkable
+class ChangeDetector(Protocol):
+    """Interface shared by all detectors."""
+
+    events: list[ResetEvent]
+
+    def update(self, k: int, eps: float, phi: ArrayLike, P: ArrayLike | None) -> bool:
+        """Process sample k; return True when the covariance should be reset now."""
+        ...
+
+    def reset(self) -> None:
+        """Forget the detector's state and its event log (the configuration stays)."""
+        ...
+
+
+def _check_dt(dt: float) -> float:
+    v = float(dt)
+    if not (math.isfinite(v) and v > 0.0):
+        raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
+    return v
+
+
+def _check_count(value: int, name: str, minimum: int = 0) -> int:
+    if isinstance(value, bool) or int(value) != value or int(value) < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _check_pos(value: float, name: str) -> float:
+    v = float(value)
+    if not (math.isfinite(v) and v > 0.0):
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
+    return v
+
+
+class NoReset:
+    """A detector that never fires (the fixed-forgetting estimator, no resetting).
+
+    Parameters
+    ----------
+    dt : float, default 0.05
+        Sampling time in seconds (unused; accepted for a uniform interface).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> NoReset().update(0, 1e9, np.zeros(6), None)
+    False
+    """
+
+    def __init__(self, dt: float = DEFAULT_DT) -> None:
+        self.dt = _check_dt(dt)
+        self.events: list[ResetEvent] = []
+
+    def update(self, k: int, eps: float, phi: ArrayLike, P: ArrayLike | None) -> bool:
+        """Return False.
+
+        Parameters
+        ----------
+        k : int
+            Sample index.
+        eps : float
+            Prediction error (ignored).
+        phi : array_like, shape (p,)
+            Regressor (ignored).
+        P : array_like, shape (p, p), or None
+            Covariance (ignored).
+
+        Returns
+        -------
+        bool
+            Always False.
+        """
+        return False
+
+    def reset(self) -> None:
+        """Clear the (always empty) event log."""
+        self.events = []
+
+
+class ScheduledReset:
+    """Reset at given samples: the paper's simulation, which resets at the known change.
+
+    Parameters
+    ----------
+    samples : iterable of int, optional
+        Sample indices at which to fire (each fires once per `reset` cycle).
+    times : iterable of float, optional
+        Alternatively, times in seconds; each must lie on the grid ``k * dt``
+        (within 1e-6 of a sample). Give exactly one of `samples` and `times`.
+    dt : float, default 0.05
+        Sampling time, seconds.
+
+    Raises
+    ------
+    ValueError
+        If both or neither of `samples` and `times` are given, a sample is negative or
+        not an integer, or a time is off the sampling grid.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> det = ScheduledReset(times=[25.0])
+    >>> det.samples
+    (500,)
+    >>> [k for k in range(1000) if det.update(k, 0.0, np.zeros(6), None)]
+    [500]
+    >>> det.events[0].time
+    25.0
+    """
+
+    def __init__(
+        self,
+        samples: Iterable[int] | None = None,
+        times: Iterable[float] | None = None,
+        dt: float = DEFAULT_DT,
+    ) -> None:
+        self.dt = _check_dt(dt)
+        if (samples is None) == (times is None):
+            raise ValueError("give exactly one of samples and times")
+        if samples is not None:
+            ks = [_check_count(s, "samples") for s in samples]
+        else:
+            assert times is not None
+            ks = []
+            for t in times:
+                x = float(t) / self.dt
+                if not (math.isfinite(x) and x >= 0.0 and abs(x - round(x)) < 1e-6):
+                    raise ValueError(
+                        f"times must be >= 0 and on the sampling grid k * dt "
+                        f"(dt={self.dt}), got {t!r}"
+                    )
+                ks.append(round(x))
+        self.samples: tuple[int, ...] = tuple(sorted(set(ks)))
+        self._pending = set(self.samples)
+        self.events: list[ResetEvent] = []
+
+    def update(self, k: int, eps: float, phi: ArrayLike, P: ArrayLike | None) -> bool:
+        """Return True if k is a scheduled sample not yet fired.
+
+        Parameters
+        ----------
+        k : int
+            Sample index.
+        eps : float
+            Prediction error (ignored).
+        phi : array_like, shape (p,)
+            Regressor (ignored).
+        P : array_like, shape (p, p), or None
+            Covariance (ignored).
+
+        Returns
+        -------
+        bool
+            True exactly at the scheduled samples.
+        """
+        k = int(k)
+        if k in self._pending:
+            self._pending.discard(k)
+            self.events.append(ResetEvent(k, k * self.dt, None, "scheduled"))
+            return True
+        return False
+
+    def reset(self) -> None:
+        """Re-arm every scheduled sample and clear the event log."""
+        self._pending = set(self.samples)
+        self.events = []
+
+
+class _NormalisedInnovation:
+    """Shared machinery: normalisation, noise-level tracking, warm-up and hold-off."""
+
+    def __init__(
+        self,
+        sigma: float | None,
+        sigma_floor: float,
+        sigma_smoothing: float,
+        sigma_clip: float,
+        holdoff: int,
+        warmup: int,
+        dt: float,
+    ) -> None:
+        self.dt = _check_dt(dt)
+        self.sigma_fixed = None if sigma is None else _check_pos(sigma, "sigma")
+        self.sigma_floor = _check_pos(sigma_floor, "sigma_floor")
+        a = float(sigma_smoothing)
+        if not (math.isfinite(a) and 0.0 < a <= 1.0):
+            raise ValueError(
+                f"sigma_smoothing must be in (0, 1], got {sigma_smoothing!r}"
+            )
+        self.sigma_smoothing = a
+        self.sigma_clip = _check_pos(sigma_clip, "sigma_clip")
+        self.holdoff = _check_count(holdoff, "holdoff")
+        self.warmup = _check_count(warmup, "warmup", 1 if sigma is None else 0)
+        self._reset_state()
+
+    def _reset_state(self) -> None:
+        self.events: list[ResetEvent] = []
+        self._n = 0
+        self._last_alarm: int | None = None
+        self._warm: list[float] = []
+        self._last_z: float | None = None
+        self._pending_e = 0.0
+        self._sigma2: float | None = (
+            None if self.sigma_fixed is None else self.sigma_fixed**2
+        )
+        self._reset_statistics()
+
+    def _reset_statistics(self) -> None:  # pragma: no cover - overridden
+        pass
+
+    @property
+    def sigma(self) -> float | None:
+        """Noise standard deviation in use (units of eps); None during warm-up."""
+        return None if self._sigma2 is None else math.sqrt(self._sigma2)
+
+    @property
+    def last_z(self) -> float | None:
+        """Normalised innovation of the latest sample (None before the first one)."""
+        return self._last_z
+
+    def _prepare(
+        self, k: int, eps: float, phi: ArrayLike, P: ArrayLike | None
+    ) -> float | None:
+        """Return z for sample k, or None when no alarm may be raised at k."""
+        e = float(eps)
+        if not math.isfinite(e):
+            raise ValueError(f"eps must be finite, got {eps!r}")
+        if P is not None:
+            phi_arr = np.asarray(phi, dtype=np.float64)
+            xi = float(phi_arr @ np.asarray(P, dtype=np.float64) @ phi_arr)
+            if not (math.isfinite(xi) and xi > -1.0):
+                raise ValueError(f"phi' P phi must be finite and > -1, got {xi!r}")
+            e /= math.sqrt(1.0 + xi)
+        self._n += 1
+        self._last_z = None
+        if self._sigma2 is None:
+            self._warm.append(e)
+            if len(self._warm) >= self.warmup:
+                # Robust start: the median absolute value (1.4826 MAD about 0) is
+                # insensitive to the large errors of an estimator still converging.
+                s = 1.482602218505602 * float(np.median(np.abs(self._warm)))
+                self._sigma2 = max(s, self.sigma_floor) ** 2
+                self._warm = []
+            return None
+        s = max(math.sqrt(self._sigma2), self.sigma_floor)
+        z = e / s
+        self._last_z = z
+        if self._n <= self.warmup:
+            return None
+        if self._last_alarm is not None and k - self._last_alarm <= self.holdoff:
+            # Hold-off: the estimator is re-converging; neither alarm nor learn sigma.
+            return None
+        self._pending_e = e
+        return z
+
+    def _learn_sigma(self) -> None:
+        """EWMA of the clipped squared normalised error (no alarm at this sample)."""
+        if self.sigma_fixed is not None or self._sigma2 is None:
+            return
+        c2 = self.sigma_clip**2 * self._sigma2
+        a = self.sigma_smoothing
+        self._sigma2 = (1.0 - a) * self._sigma2 + a * min(self._pending_e**2, c2)
+        self._sigma2 = max(self._sigma2, self.sigma_floor**2)
+
+    def _alarm(self, k: int, statistic: float, reason: str) -> bool:
+        self._last_alarm = int(k)
+        self.events.append(ResetEvent(int(k), int(k) * self.dt, statistic, reason))
+        self._reset_statistics()
+        return True
+
+    def reset(self) -> None:
+        """Forget all state (noise estimate, statistics, hold-off, events)."""
+        self._reset_state()
+
+
+class InnovationDetector(_NormalisedInnovation):
+    r"""Threshold test on the normalised innovation, with an n-of-m rule.
+
+    Parameters
+    ----------
+    threshold : float, default 4.0
+        Alarm when ``|z| > threshold``. For Gaussian innovations
+        ``P(|z| > 4) = 6.3e-5`` per sample (one false alarm per ~16,000 samples,
+        ~13 minutes at 20 Hz).
+    sigma : float, optional
+        Known noise standard deviation (units of eps). Default: estimated online.
+    sigma_floor : float, default 1e-6
+        Lower bound on the sigma used (units of eps). Needed on a noise-free plant,
+        where eps tends to 0 and any rounding would otherwise look like a change; set
+        it near the sensor resolution (in the units the estimator sees).
+    holdoff : int, default 50
+        After an alarm at sample k0, no alarm (and no statistics, no sigma learning)
+        for samples ``k0 + 1 .. k0 + holdoff`` (2.5 s at 20 Hz): the estimator is
+        re-converging after the reset.
+    warmup : int, default 20
+        No alarm during the first `warmup` calls after construction or `reset`; when
+        sigma is estimated, these samples give its initial value
+        (``1.4826 median |e|``). Must be >= 1 when sigma is estimated.
+    window : int, default 10
+        Length m of the n-of-m rule; 0 disables the rule.
+    window_count : int, default 3
+        n: alarm when at least n of the last m samples have ``|z| > window_level``
+        (about ``C(10, 3) 0.0027^3 = 2.4e-6`` per sample for Gaussian innovations).
+    window_level : float, default 3.0
+        Level of the n-of-m rule.
+    sigma_smoothing : float, default 0.01
+        EWMA weight of the sigma estimate (time constant ~100 samples).
+    sigma_clip : float, default 3.0
+        Squared normalised errors enter the EWMA clipped at ``(sigma_clip sigma)^2``,
+        so an outlier or the start of a change barely moves sigma; alarm samples and
+        hold-off samples are excluded.
+    dt : float, default 0.05
+        Sampling time, seconds (for the event times).
+
+    Raises
+    ------
+    ValueError
+        If a parameter is out of range.
+
+    Notes
+    -----
+    With ``xi = phi' P phi`` (P before the update of sample k),
+
+    .. math:: z(k) = \frac{\varepsilon(k)}{\sqrt{\sigma^2 (1 + \varphi^T P \varphi)}},
+
+    which is N(0, 1) when the model is right and the noise is white with standard
+    deviation sigma. Without a known sigma, sigma^2 is the EWMA of the clipped
+    ``e^2 = eps^2 / (1 + xi)`` over non-alarm samples, never below ``sigma_floor^2``.
+    After an alarm the window is cleared.
+
+    References
+    ----------
+    .. [1] M. Basseville and I. V. Nikiforov, *Detection of Abrupt Changes: Theory and
+       Application*, Prentice Hall, 1993.
+    .. [2] K. J. Astrom and B. Wittenmark, *Adaptive Control*, 2nd ed., 1995, sec. 11.2.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> det = InnovationDetector(sigma=1.0)
+    >>> eps = np.concatenate([rng.standard_normal(300), 6.0 + rng.standard_normal(50)])
+    >>> fired = [k for k, e in enumerate(eps) if det.update(k, e, np.zeros(1), None)]
+    >>> fired[0]
+    300
+    """
+
+    def __init__(
+        self,
+        threshold: float = 4.0,
+        sigma: float | None = None,
+        sigma_floor: float = 1e-6,
+        holdoff: int = 50,
+        warmup: int = 20,
+        window: int = 10,
+        window_count: int = 3,
+        window_level: float = 3.0,
+        *,
+        sigma_smoothing: float = 0.01,
+        sigma_clip: float = 3.0,
+        dt: float = DEFAULT_DT,
+    ) -> None:
+        self.threshold = _check_pos(threshold, "threshold")
+        self.window = _check_count(window, "window")
+        self.window_count = _check_count(window_count, "window_count", 1)
+        if self.window and self.window_count > self.window:
+            raise ValueError(
+                f"window_count must be <= window={self.window}, got {window_count!r}"
+            )
+        self.window_level = _check_pos(window_level, "window_level")
+        super().__init__(
+            sigma, sigma_floor, sigma_smoothing, sigma_clip, holdoff, warmup, dt
+        )
+
+    def _reset_statistics(self) -> None:
+        self._recent: deque[bool] = deque(maxlen=max(self.window, 1))
+        self._n_high = 0
+
+    def update(self, k: int, eps: float, phi: ArrayLike, P: ArrayLike | None) -> bool:
+        """Process sample k; True when a change is detected (reset now).
+
+        Parameters
+        ----------
+        k : int
+            Sample index.
+        eps : float
+            A-priori prediction error, units of y.
+        phi : array_like, shape (p,)
+            Regressor of sample k.
+        P : array_like, shape (p, p), or None
+            Estimator covariance used for the prediction (before its update); None
+            normalises by sigma only.
+
+        Returns
+        -------
+        bool
+            True if the detector fires at k (a `ResetEvent` is appended to `events`).
+
+        Raises
+        ------
+        ValueError
+            If `eps` or ``phi' P phi`` is not finite.
+        """
+        z = self._prepare(k, eps, phi, P)
+        if z is None:
+            return False
+        az = abs(z)
+        if az > self.threshold:
+            return self._alarm(k, az, f"|z| > {self.threshold:g}")
+        if self.window:
+            high = az > self.window_level
+            if len(self._recent) == self._recent.maxlen and self._recent[0]:
+                self._n_high -= 1
+            self._recent.append(high)
+            self._n_high += high
+            if self._n_high >= self.window_count:
+                return self._alarm(
+                    k,
+                    float(self._n_high),
+                    f"{self._n_high} of last {self.window} |z| > {self.window_level:g}",
+                )
+        self._learn_sigma()
+        return False
+
+
+class CusumDetector(_NormalisedInnovation):
+    r"""Two-sided CUSUM test (Page) on the normalised innovation.
+
+    Parameters
+    ----------
+    nu : float, default 0.5
+        Drift (allowance) per sample, in units of z: about half the smallest mean shift
+        (in noise standard deviations) to detect quickly.
+    h : float, default 10.0
+        Alarm threshold on either sum. For Gaussian z and ``nu = 0.5`` the two-sided
+        average run length between false alarms is about 470 samples (23 s at 20 Hz)
+        with ``h = 5`` but about 7e4 samples (~1 h) with ``h = 10``; the delay for a
+        shift of delta noise standard deviations is about
+        ``(h + 1.166) / (delta - nu)`` samples (7.4 for delta = 2 with h = 10).
+    sigma, sigma_floor, holdoff, warmup, sigma_smoothing, sigma_clip, dt
+        As for `InnovationDetector` (same defaults: estimated sigma, floor 1e-6,
+        hold-off 50, warm-up 20, 0.01, 3.0, 0.05 s).
+
+    Raises
+    ------
+    ValueError
+        If a parameter is out of range.
+
+    Notes
+    -----
+    .. math::
+
+        g^+(k) &= \max(0,\ g^+(k-1) + z(k) - \nu) \\
+        g^-(k) &= \max(0,\ g^-(k-1) - z(k) - \nu)
+
+    with z as in `InnovationDetector`; alarm when ``max(g+, g-) > h``, then both are
+    set to zero and the hold-off starts. Sums stay at zero during warm-up and hold-off.
+
+    References
+    ----------
+    .. [1] E. S. Page, "Continuous inspection schemes", Biometrika 41, 1954.
+    .. [2] M. Basseville and I. V. Nikiforov, *Detection of Abrupt Changes*, 1993,
+       sec. 2.2.
+    .. [3] D. Siegmund, *Sequential Analysis*, Springer, 1985 (run-length
+       approximation ``ARL0 ~ (exp(2 nu b) - 1 - 2 nu b) / (2 nu^2)``,
+       ``b = h + 1.166``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rng = np.random.default_rng(0)
+    >>> det = CusumDetector(sigma=1.0)
+    >>> eps = np.concatenate([rng.standard_normal(300), 2.0 + rng.standard_normal(50)])
+    >>> fired = [k for k, e in enumerate(eps) if det.update(k, e, np.zeros(1), None)]
+    >>> 300 <= fired[0] <= 315
+    True
+    """
+
+    def __init__(
+        self,
+        nu: float = 0.5,
+        h: float = 10.0,
+        sigma: float | None = None,
+        sigma_floor: float = 1e-6,
+        holdoff: int = 50,
+        warmup: int = 20,
+        *,
+        sigma_smoothing: float = 0.01,
+        sigma_clip: float = 3.0,
+        dt: float = DEFAULT_DT,
+    ) -> None:
+        v = float(nu)
+        if not (math.isfinite(v) and v >= 0.0):
+            raise ValueError(f"nu must be finite and >= 0, got {nu!r}")
+        self.nu = v
+        self.h = _check_pos(h, "h")
+        super().__init__(
+            sigma, sigma_floor, sigma_smoothing, sigma_clip, holdoff, warmup, dt
+        )
+
+    def _reset_statistics(self) -> None:
+        self.g_plus = 0.0
+        self.g_minus = 0.0
+
+    def update(self, k: int, eps: float, phi: ArrayLike, P: ArrayLike | None) -> bool:
+        """Process sample k; True when a change is detected (reset now).
+
+        Parameters
+        ----------
+        k : int
+            Sample index.
+        eps : float
+            A-priori prediction error, units of y.
+        phi : array_like, shape (p,)
+            Regressor of sample k.
+        P : array_like, shape (p, p), or None
+            Estimator covariance used for the prediction (before its update); None
+            normalises by sigma only.
+
+        Returns
+        -------
+        bool
+            True if the detector fires at k (a `ResetEvent` is appended to `events`).
+
+        Raises
+        ------
+        ValueError
+            If `eps` or ``phi' P phi`` is not finite.
+        """
+        z = self._prepare(k, eps, phi, P)
+        if z is None:
+            return False
+        self.g_plus = max(0.0, self.g_plus + z - self.nu)
+        self.g_minus = max(0.0, self.g_minus - z - self.nu)
+        if self.g_plus > self.h:
+            return self._alarm(k, self.g_plus, f"cusum+ > {self.h:g}")
+        if self.g_minus > self.h:
+            return self._alarm(k, self.g_minus, f"cusum- > {self.h:g}")
+        self._learn_sigma()
+        return False

@@ -1,0 +1,931 @@
+"""Recursive least squares with forgetting, windup guards and covariance resetting.
+
+`RecursiveLeastSquares` estimates the parameters of a linear-in-the-parameters model
+``y(k) = phi(k)' theta + e(k)`` one sample at a time (Eqs. 8-10 of the paper).
+`BatchedRecursiveLeastSquares` runs N independent estimators in lock-step, vectorised
+over a leading batch axis, with the same numbers as N separate estimators.
+
+Both are plain numpy: no framework imports, so they run inside a 50 ms control loop at
+tens of thousands of updates per second.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "DEFAULT_MIN_EXCITATION",
+    "DEFAULT_TRACE_MULTIPLE",
+    "WINDUP_GUARDS",
+    "BatchedRecursiveLeastSquares",
+    "RecursiveLeastSquares",
+]
+
+
+#: The accepted names of windup guards.
+WINDUP_GUARDS: tuple[str, ...] = ("none", "trace", "freeze", "directional")
+
+#: Default ``max_trace`` as a multiple of ``trace(P0)``: P is never allowed to be more
+#: uncertain, in trace, than right after a reset to P0.
+DEFAULT_TRACE_MULTIPLE: float = 1.0
+
+#: Default threshold on ``phi' P phi`` (dimensionless) below which a sample carries no
+#: new information ("freeze") or no directional forgetting is applied ("directional").
+DEFAULT_MIN_EXCITATION: float = 1e-6
+
+_SYMMETRY_RTOL = 1e-10
+
+
+# --------------------------------------------------------------------------------------
+# Validation helpers (shared by the single and batched estimators)
+# --------------------------------------------------------------------------------------
+
+
+def _parse_guard(windup_guard: str | Sequence[str]) -> tuple[bool, bool, bool]:
+    """Return the flags ``(trace, freeze, directional)`` for a guard specification."""
+    names = (windup_guard,) if isinstance(windup_guard, str) else tuple(windup_guard)
+    if not names:
+        raise ValueError("windup_guard must name at least one guard, got an empty list")
+    for name in names:
+        if name not in WINDUP_GUARDS:
+            raise ValueError(
+                f"windup_guard must be one of {WINDUP_GUARDS} (or a combination of "
+                f"'trace' with 'freeze' or 'directional'), got {name!r}"
+            )
+    if "none" in names and len(names) > 1:
+        raise ValueError(f"windup_guard 'none' cannot be combined, got {names!r}")
+    if "freeze" in names and "directional" in names:
+        raise ValueError(
+            f"windup_guard 'freeze' and 'directional' are exclusive, got {names!r}"
+        )
+    return "trace" in names, "freeze" in names, "directional" in names
+
+
+def _check_forgetting(value: float, name: str = "forgetting") -> float:
+    lam = float(value)
+    if not (math.isfinite(lam) and 0.0 < lam <= 1.0):
+        raise ValueError(f"{name} must be in (0, 1], got {value!r}")
+    return lam
+
+
+def _check_theta(theta: ArrayLike, name: str = "theta0") -> NDArray[np.float64]:
+    arr = np.array(theta, dtype=np.float64)
+    if arr.ndim != 1 or arr.size == 0:
+        raise ValueError(f"{name} must be a non-empty 1-D array, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr}")
+    return arr
+
+
+def _check_covariance(
+    covariance: float | ArrayLike, p: int, name: str = "covariance"
+) -> NDArray[np.float64]:
+    """Validate a covariance: scalar c > 0 (P = c I) or a (p, p) SPD matrix."""
+    arr = np.array(covariance, dtype=np.float64)
+    if arr.ndim == 0:
+        c = float(arr)
+        if not (math.isfinite(c) and c > 0.0):
+            raise ValueError(f"{name} must be a positive finite scalar, got {c!r}")
+        return c * np.eye(p)
+    if arr.shape != (p, p):
+        raise ValueError(
+            f"{name} must be a scalar or a ({p}, {p}) matrix, got shape {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr}")
+    scale = float(np.max(np.abs(arr)))
+    if np.max(np.abs(arr - arr.T)) > _SYMMETRY_RTOL * scale:
+        raise ValueError(f"{name} must be symmetric, got {arr}")
+    arr = 0.5 * (arr + arr.T)
+    try:
+        np.linalg.cholesky(arr)
+    except np.linalg.LinAlgError as e:
+        eig = np.linalg.eigvalsh(arr)
+        raise ValueError(
+            f"{name} must be positive definite, got smallest eigenvalue {eig[0]:.6g}"
+        ) from e
+    return arr
+
+
+def _check_positive(value: float, name: str, allow_zero: bool = False) -> float:
+    v = float(value)
+    ok = v >= 0.0 if allow_zero else v > 0.0
+    if not (math.isfinite(v) and ok):
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} must be finite and {bound}, got {value!r}")
+    return v
+
+
+def _check_variable_forgetting(
+    forgetting_final: float | None, forgetting_rate: float | None
+) -> tuple[float | None, float]:
+    if forgetting_final is None:
+        if forgetting_rate is not None:
+            raise ValueError(
+                f"forgetting_rate={forgetting_rate!r} needs forgetting_final as well"
+            )
+        return None, 0.0
+    lam_f = _check_forgetting(forgetting_final, "forgetting_final")
+    rho = 0.99 if forgetting_rate is None else float(forgetting_rate)
+    if not (math.isfinite(rho) and 0.0 <= rho < 1.0):
+        raise ValueError(f"forgetting_rate must be in [0, 1), got {forgetting_rate!r}")
+    return lam_f, rho
+
+
+class RecursiveLeastSquares:
+    r"""Recursive least squares with exponential forgetting and windup guards.
+
+    Estimates ``theta`` in ``y(k) = phi(k)' theta + e(k)`` one sample at a time. For
+    the project's ARX models ``theta = [a1, a2, a3, b1, b2, b3]`` and
+    ``phi(k) = [-y(k-1), -y(k-2), -y(k-3), u(k-1), u(k-2), u(k-3)]``.
+
+    Parameters
+    ----------
+    theta0 : array_like, shape (p,)
+        Initial estimate (for the paper: the offline model H), in the units of the
+        model's parameters.
+    covariance : float or array_like, shape (p, p)
+        Initial covariance P0: a scalar ``c > 0`` means ``P0 = c I``; a matrix must be
+        symmetric positive definite. Units: parameter units squared per unit of ``y``
+        squared (P is the inverse information matrix, unscaled by the noise variance).
+        Also the value `reset` restores.
+    forgetting : float, default 1.0
+        Forgetting factor lambda in (0, 1]. 1 means no forgetting (ordinary recursive
+        least squares); the memory is about ``1 / (1 - lambda)`` samples. With
+        `forgetting_final` it is the initial value of a time-varying lambda.
+    windup_guard : {"trace", "none", "freeze", "directional"} or sequence of str, \
+default "trace"
+        Protection against covariance windup (see Notes). "trace" may be combined with
+        "freeze" or "directional", e.g. ``("directional", "trace")``.
+    max_trace : float, optional
+        Upper bound on ``trace(P)`` for the "trace" guard. Default
+        ``DEFAULT_TRACE_MULTIPLE * trace(P0) = trace(P0)``: P never becomes more
+        uncertain than right after a reset. Fixed at construction (``reset`` with
+        another covariance does not change it).
+    min_excitation : float, default 1e-6
+        Threshold on the dimensionless ``xi = phi' P phi``: below it the "freeze" guard
+        skips the covariance and forgetting step, and "directional" skips its
+        covariance step.
+    dead_zone : float, default 0.0 (off)
+        Skip the whole update when the normalised error
+        ``|eps| / sqrt(1 + phi' P phi) <= dead_zone`` (units of ``y``; choose about 2-3
+        noise standard deviations). 0 disables it.
+    error_clip : float, optional (off)
+        Robust update: clip the normalised error at ``+-error_clip`` (units of ``y``)
+        before it enters the parameter update, so that one outlier moves theta by a
+        bounded amount. The returned prediction error is never clipped.
+    forgetting_final : float, optional
+        If given, lambda varies as ``lambda(k) = rho lambda(k-1) + (1 - rho)
+        forgetting_final`` (Ljung), starting from ``lambda(0) = forgetting``; e.g.
+        ``forgetting=0.95, forgetting_final=0.99``: forget fast right after a reset,
+        then settle. `reset` restores ``lambda(0)``.
+    forgetting_rate : float, optional
+        ``rho`` in [0, 1) of the recursion above; default 0.99 when `forgetting_final`
+        is given. Giving it without `forgetting_final` is an error.
+
+    Raises
+    ------
+    ValueError
+        If an argument is out of range: non-finite or empty `theta0`, a covariance that
+        is not a positive scalar or a symmetric positive definite (p, p) matrix, a
+        forgetting factor outside (0, 1], an unknown guard, a negative `dead_zone`...
+
+    Notes
+    -----
+    One call of `update` with regressor ``phi``, measurement ``y``, current ``lambda``
+    and ``xi = phi' P phi`` does
+
+    .. math::
+
+        \varepsilon &= y - \varphi^T \hat\theta                          &(8)\\
+        P &\leftarrow \frac{1}{\lambda}\left(P - \frac{P\varphi\,(P\varphi)^T}
+             {\lambda + \varphi^T P \varphi}\right)                      &(9)\\
+        \hat\theta &\leftarrow \hat\theta + \frac{P_{old}\varphi}
+             {\lambda + \varphi^T P_{old} \varphi}\,\varepsilon           &(10)
+
+    (Eq. 10 written with the gain ``K = P(k) phi = P(k-1) phi / (lambda + xi)``). The
+    covariance step is the symmetric form: the rank-one term is built as ``g g'`` with
+    ``g = P phi / sqrt(lambda + xi)``, and since ``g_i g_j == g_j g_i`` exactly in
+    IEEE arithmetic, every step (rank-one update, division by lambda, trace scaling,
+    the directional step) maps an exactly symmetric P to an exactly symmetric P: P0 is
+    symmetrised once at construction and P stays bitwise symmetric, so no
+    symmetrisation pass is spent per sample. Everything is float64.
+
+    With ``lambda < 1`` and a regressor that stops exciting some direction, P grows as
+    ``lambda^-t`` there (windup). Guards:
+
+    * "none": the plain algorithm above.
+    * "trace" (default): after the covariance step, if ``trace(P) > max_trace``, scale P
+      by ``max_trace / trace(P)``. Scaling keeps P positive definite (clipping elements
+      would not); it bounds windup for any regressor, vanishing or constant, at the cost
+      of a trace and a comparison per sample. It is on by default because it never
+      changes the estimator while P is below its reset level (the usual, excited
+      regime), and it bounds the damage of a quiet loop: the gain after a long quiet
+      stretch is at most that right after a covariance reset.
+    * "freeze": if ``xi < min_excitation`` the sample carries no information: skip the
+      covariance and forgetting step (P and lambda unchanged) and update theta with the
+      unforgetting gain ``P phi / (1 + xi)``. Protects against a vanishing regressor
+      only (a constant non-zero regressor still winds up the other directions).
+    * "directional" (Kulhavy & Karny 1984): forget only along the excited direction,
+      ``theta += P phi eps / (1 + xi)`` and, if ``xi >= min_excitation``,
+      ``P -= P phi phi' P / (1/r + xi)`` with ``r = lambda - (1 - lambda) / xi``
+      (implemented as ``P -= c (P phi)(P phi)'``,
+      ``c = (lambda (1 + xi) - 1) / (lambda xi (1 + xi))``, which has no singularity at
+      ``r = 0``). Equivalently the information matrix gains ``r phi phi'``; it stays
+      positive definite because ``1 + r xi = lambda (1 + xi) > 0``. With
+      ``lambda = 1`` it is ordinary RLS.
+
+    `dead_zone` skips the update entirely (P, lambda and theta unchanged), so it also
+    stops windup while the error stays inside the zone. The time-varying lambda
+    advances only on samples where a forgetting step is applied (not on samples
+    skipped by the dead zone or frozen).
+
+    Covariance resetting (the paper's response to a plant change) is `reset`: P back
+    to P0 and lambda to its initial value, theta kept. A detector from
+    :mod:`baselines.change_detection` decides when.
+
+    References
+    ----------
+    .. [1] K. J. Astrom and B. Wittenmark, *Adaptive Control*, 2nd ed., Addison-Wesley,
+       1995, ch. 2 and sec. 11.2 (estimator windup, covariance resetting).
+    .. [2] L. Ljung, *System Identification: Theory for the User*, 2nd ed., Prentice
+       Hall, 1999, ch. 11 (recursive least squares, variable forgetting).
+    .. [3] R. Kulhavy and M. Karny, "Tracking of slowly varying parameters by
+       directional forgetting", Proc. 9th IFAC World Congress, 1984.
+    .. [4] R. Ghazali et al., "Self-tuning control of an electro-hydraulic actuator
+       system", 2011, Eqs. 8-10.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rls = RecursiveLeastSquares(np.zeros(2), 1000.0, forgetting=0.98)
+    >>> rng = np.random.default_rng(0)
+    >>> for _ in range(200):
+    ...     phi = rng.standard_normal(2)
+    ...     eps = rls.update(phi, phi @ [0.5, -2.0])
+    >>> np.round(rls.theta, 4)
+    array([ 0.5, -2. ])
+    >>> rls.reset()  # covariance resetting: P back to P0, theta kept
+    >>> float(np.trace(rls.covariance))
+    2000.0
+    """
+
+    def __init__(
+        self,
+        theta0: ArrayLike,
+        covariance: float | ArrayLike,
+        forgetting: float = 1.0,
+        *,
+        windup_guard: str | Sequence[str] = "trace",
+        max_trace: float | None = None,
+        min_excitation: float = DEFAULT_MIN_EXCITATION,
+        dead_zone: float = 0.0,
+        error_clip: float | None = None,
+        forgetting_final: float | None = None,
+        forgetting_rate: float | None = None,
+    ) -> None:
+        self._theta = _check_theta(theta0)
+        p = self._theta.size
+        self._P0 = _check_covariance(covariance, p)
+        self._lambda0 = _check_forgetting(forgetting)
+        self._guard_trace, self._guard_freeze, self._guard_directional = _parse_guard(
+            windup_guard
+        )
+        self._max_trace = (
+            DEFAULT_TRACE_MULTIPLE * float(np.trace(self._P0))
+            if max_trace is None
+            else _check_positive(max_trace, "max_trace")
+        )
+        self._min_excitation = _check_positive(
+            min_excitation, "min_excitation", allow_zero=True
+        )
+        self._dead_zone = _check_positive(dead_zone, "dead_zone", allow_zero=True)
+        self._error_clip = (
+            None if error_clip is None else _check_positive(error_clip, "error_clip")
+        )
+        self._lambda_final, self._rho = _check_variable_forgetting(
+            forgetting_final, forgetting_rate
+        )
+        self._theta0 = self._theta.copy()
+        self._P = self._P0.copy()
+        self._lambda = self._lambda0
+        self._shape = (p,)
+        self._robust = self._dead_zone > 0.0 or self._error_clip is not None
+        self._n_updates = 0
+        self._n_since_reset = 0
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def theta(self) -> NDArray[np.float64]:
+        """Current estimate, shape (p,) (a copy)."""
+        return self._theta.copy()
+
+    @property
+    def covariance(self) -> NDArray[np.float64]:
+        """Current covariance P, shape (p, p) (a copy)."""
+        return self._P.copy()
+
+    @property
+    def initial_covariance(self) -> NDArray[np.float64]:
+        """P0, the covariance `reset` restores, shape (p, p) (a copy)."""
+        return self._P0.copy()
+
+    @property
+    def forgetting(self) -> float:
+        """Current forgetting factor (the one used by the latest forgetting step)."""
+        return self._lambda
+
+    @property
+    def max_trace(self) -> float:
+        """Bound on ``trace(P)`` used by the "trace" guard."""
+        return self._max_trace
+
+    @property
+    def n_params(self) -> int:
+        """Number of parameters p."""
+        return self._theta.size
+
+    @property
+    def n_updates(self) -> int:
+        """Number of `update` calls since construction (including skipped samples)."""
+        return self._n_updates
+
+    @property
+    def n_since_reset(self) -> int:
+        """Number of `update` calls since construction or the latest `reset`."""
+        return self._n_since_reset
+
+    # --------------------------------------------------------------------- methods
+    def predict(self, phi: ArrayLike) -> float:
+        """One-step prediction ``phi' theta``.
+
+        Parameters
+        ----------
+        phi : array_like, shape (p,)
+            Regressor.
+
+        Returns
+        -------
+        float
+            The predicted output, in the units of ``y``.
+
+        Raises
+        ------
+        ValueError
+            If `phi` has the wrong shape or is not finite.
+        """
+        phi_arr = self._check_phi(phi)
+        out = float(phi_arr @ self._theta)
+        if not math.isfinite(out):
+            raise ValueError(f"phi must be finite, got {phi_arr}")
+        return out
+
+    def update(self, phi: ArrayLike, y: float) -> float:
+        """Process one sample and return the a-priori prediction error.
+
+        Parameters
+        ----------
+        phi : array_like, shape (p,)
+            Regressor ``phi(k)``.
+        y : float
+            Measurement ``y(k)``.
+
+        Returns
+        -------
+        float
+            ``eps = y - phi' theta`` with theta before the update (Eq. 8), units of y.
+
+        Raises
+        ------
+        ValueError
+            If `phi` has the wrong shape, or `phi` or `y` is not finite, or
+            ``phi' P phi < 0`` (P has lost positive definiteness in floating point,
+            which only a wound-up covariance does: possible with
+            ``windup_guard="none"``). The estimator's state is unchanged then.
+        """
+        phi = np.asarray(phi, dtype=np.float64)
+        if phi.shape != self._shape:
+            raise ValueError(
+                f"phi must have shape {self._shape}, got shape {phi.shape}"
+            )
+        y = float(y)
+        theta = self._theta
+        P = self._P
+        # One scalar test covers phi and y: any inf/nan in phi makes phi' theta
+        # non-finite (theta is finite), so the common path costs a single isfinite.
+        eps = y - float(phi @ theta)
+        if not math.isfinite(eps):
+            self._raise_non_finite(phi, y)
+        Pphi = P @ phi
+        xi = float(phi @ Pphi)
+        if not xi >= 0.0:
+            self._raise_not_pd(xi)
+        self._n_updates += 1
+        self._n_since_reset += 1
+
+        e_used = eps
+        if self._robust:
+            s = math.sqrt(1.0 + xi)
+            e_norm = eps / s
+            if self._dead_zone > 0.0 and abs(e_norm) <= self._dead_zone:
+                return eps  # dead zone: no update at all
+            if self._error_clip is not None:
+                c = self._error_clip
+                e_used = min(max(e_norm, -c), c) * s
+
+        if self._guard_directional:
+            theta += Pphi * (e_used / (1.0 + xi))
+            if xi > 0.0 and xi >= self._min_excitation:
+                lam = self._advance_forgetting()
+                c_dir = (lam * (1.0 + xi) - 1.0) / (lam * xi * (1.0 + xi))
+                P -= c_dir * np.multiply.outer(Pphi, Pphi)
+                if self._guard_trace:
+                    self._bound_trace()
+            return eps
+
+        if self._guard_freeze and xi < self._min_excitation:
+            theta += Pphi * (e_used / (1.0 + xi))
+            return eps
+
+        lam = self._advance_forgetting()
+        den = lam + xi
+        theta += Pphi * (e_used / den)  # Eq. 10 with K = P(k) phi
+        g = Pphi / math.sqrt(den)
+        # Eq. 9. g g' is exactly symmetric (g_i g_j == g_j g_i in IEEE arithmetic),
+        # so P stays exactly symmetric without a symmetrisation pass.
+        P -= np.multiply.outer(g, g)
+        if lam != 1.0:
+            P *= 1.0 / lam
+        if self._guard_trace:
+            self._bound_trace()
+        return eps
+
+    def reset(
+        self,
+        theta: ArrayLike | None = None,
+        covariance: float | ArrayLike | None = None,
+        forgetting: float | None = None,
+    ) -> None:
+        """Covariance resetting: restore P and lambda, optionally set theta.
+
+        Parameters
+        ----------
+        theta : array_like, shape (p,), optional
+            New estimate; by default the current estimate is kept (the paper resets
+            only P and lambda).
+        covariance : float or array_like, shape (p, p), optional
+            Covariance to restart from (validated like the constructor's); default P0.
+            It does not replace P0 for later resets.
+        forgetting : float, optional
+            Forgetting factor to restart from; default the initial ``forgetting``.
+
+        Raises
+        ------
+        ValueError
+            If an argument is invalid (nothing is changed then).
+        """
+        p = self._theta.size
+        new_theta = None if theta is None else _check_theta(theta, "theta")
+        if new_theta is not None and new_theta.shape != (p,):
+            raise ValueError(f"theta must have shape ({p},), got {new_theta.shape}")
+        new_P = self._P0 if covariance is None else _check_covariance(covariance, p)
+        new_lam = self._lambda0 if forgetting is None else _check_forgetting(forgetting)
+        if new_theta is not None:
+            self._theta[:] = new_theta
+        self._P[:] = new_P
+        self._lambda = new_lam
+        self._n_since_reset = 0
+
+    # ------------------------------------------------------------------- internals
+    def _check_phi(self, phi: ArrayLike) -> NDArray[np.float64]:
+        phi_arr = np.asarray(phi, dtype=np.float64)
+        if phi_arr.shape != self._shape:
+            raise ValueError(
+                f"phi must have shape {self._shape}, got shape {phi_arr.shape}"
+            )
+        return phi_arr
+
+    @staticmethod
+    def _raise_non_finite(phi: NDArray[np.float64], y: float) -> None:
+        if not np.all(np.isfinite(phi)):
+            raise ValueError(f"phi must be finite, got {phi}")
+        if not math.isfinite(y):
+            raise ValueError(f"y must be finite, got {y!r}")
+        raise ValueError(
+            f"prediction error is not finite for phi={phi}, y={y!r} (overflow: scale "
+            "the signals to O(1))"
+        )
+
+    def _raise_not_pd(self, xi: float) -> None:
+        raise ValueError(
+            f"phi' P phi = {xi:.6g} < 0: the covariance is no longer positive "
+            f"definite in floating point (trace(P) = {float(self._P.trace()):.3g}); "
+            "this is covariance windup: use a windup guard or reset the covariance"
+        )
+
+    def _advance_forgetting(self) -> float:
+        if self._lambda_final is not None:
+            self._lambda = self._rho * self._lambda + (1.0 - self._rho) * (
+                self._lambda_final
+            )
+        return self._lambda
+
+    def _bound_trace(self) -> None:
+        # Scale, never clip elements: a positive multiple of an SPD matrix is SPD.
+        tr = float(self._P.trace())
+        if tr > self._max_trace:
+            self._P *= self._max_trace / tr
+
+
+class BatchedRecursiveLeastSquares:
+    r"""N independent recursive least-squares estimators, vectorised.
+
+    Row n of every array is one estimator; the numbers equal those of N separate
+    `RecursiveLeastSquares` with the same settings (to rounding, ~1e-15 relative).
+
+    Parameters
+    ----------
+    theta0 : array_like, shape (N, p) or (p,)
+        Initial estimates. A 1-D `theta0` is broadcast to `n_envs` rows.
+    covariance : float or array_like, shape (p, p) or (N, p, p)
+        Initial covariance(s) P0 (scalar c: ``c I``), each symmetric positive definite.
+    forgetting : float or array_like, shape (N,), default 1.0
+        Initial forgetting factor(s) in (0, 1].
+    n_envs : int, optional
+        Number of estimators; required when `theta0` is 1-D, checked otherwise.
+    windup_guard, max_trace, min_excitation, dead_zone, error_clip, forgetting_final, \
+forgetting_rate
+        As for `RecursiveLeastSquares`, shared by all rows. With ``max_trace=None``
+        each row's bound is ``DEFAULT_TRACE_MULTIPLE * trace(P0[n])``.
+
+    Raises
+    ------
+    ValueError
+        On inconsistent shapes or any invalid value (see `RecursiveLeastSquares`).
+
+    Notes
+    -----
+    Same equations as `RecursiveLeastSquares` (Eqs. 8-10 and the guards), applied row by
+    row with ``einsum``/broadcasting and boolean masks for the rows a guard or the dead
+    zone skips. A step costs a few (N, p, p) array operations.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rls = BatchedRecursiveLeastSquares(np.zeros(2), 100.0, 0.99, n_envs=3)
+    >>> eps = rls.update(np.ones((3, 2)), np.array([1.0, 2.0, 3.0]))
+    >>> eps
+    array([1., 2., 3.])
+    >>> rls.reset(mask=np.array([True, False, False]))
+    >>> float(rls.covariance[0, 0, 0])
+    100.0
+    """
+
+    def __init__(
+        self,
+        theta0: ArrayLike,
+        covariance: float | ArrayLike,
+        forgetting: float | ArrayLike = 1.0,
+        *,
+        n_envs: int | None = None,
+        windup_guard: str | Sequence[str] = "trace",
+        max_trace: float | None = None,
+        min_excitation: float = DEFAULT_MIN_EXCITATION,
+        dead_zone: float = 0.0,
+        error_clip: float | None = None,
+        forgetting_final: float | None = None,
+        forgetting_rate: float | None = None,
+    ) -> None:
+        theta = np.array(theta0, dtype=np.float64)
+        if theta.ndim == 1:
+            if n_envs is None:
+                raise ValueError("n_envs must be given when theta0 is 1-D")
+            theta = np.broadcast_to(_check_theta(theta), (int(n_envs), theta.size))
+        elif theta.ndim != 2 or theta.size == 0:
+            raise ValueError(
+                f"theta0 must have shape (N, p) or (p,), got shape {theta.shape}"
+            )
+        N, p = theta.shape
+        if n_envs is not None and int(n_envs) != N:
+            raise ValueError(f"n_envs={n_envs!r} does not match theta0 rows {N}")
+        if N < 1:
+            raise ValueError(f"n_envs must be >= 1, got {N}")
+        if not np.all(np.isfinite(theta)):
+            raise ValueError(f"theta0 must be finite, got {theta}")
+        self._N, self._p = N, p
+        self._theta = np.array(theta, dtype=np.float64)
+        self._theta0 = self._theta.copy()
+        self._P0 = self._check_batch_covariance(covariance, "covariance")
+        self._lambda0 = self._check_batch_forgetting(forgetting, "forgetting")
+        self._guard_trace, self._guard_freeze, self._guard_directional = _parse_guard(
+            windup_guard
+        )
+        if max_trace is None:
+            self._max_trace = DEFAULT_TRACE_MULTIPLE * np.trace(
+                self._P0, axis1=1, axis2=2
+            )
+        else:
+            self._max_trace = np.full(N, _check_positive(max_trace, "max_trace"))
+        self._min_excitation = _check_positive(
+            min_excitation, "min_excitation", allow_zero=True
+        )
+        self._dead_zone = _check_positive(dead_zone, "dead_zone", allow_zero=True)
+        self._error_clip = (
+            None if error_clip is None else _check_positive(error_clip, "error_clip")
+        )
+        self._lambda_final, self._rho = _check_variable_forgetting(
+            forgetting_final, forgetting_rate
+        )
+        self._P = self._P0.copy()
+        self._lambda = self._lambda0.copy()
+        self._n_updates = 0
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def theta(self) -> NDArray[np.float64]:
+        """Current estimates, shape (N, p) (a copy)."""
+        return self._theta.copy()
+
+    @property
+    def covariance(self) -> NDArray[np.float64]:
+        """Current covariances, shape (N, p, p) (a copy)."""
+        return self._P.copy()
+
+    @property
+    def initial_covariance(self) -> NDArray[np.float64]:
+        """P0 per row, shape (N, p, p) (a copy)."""
+        return self._P0.copy()
+
+    @property
+    def forgetting(self) -> NDArray[np.float64]:
+        """Current forgetting factors, shape (N,) (a copy)."""
+        return self._lambda.copy()
+
+    @property
+    def max_trace(self) -> NDArray[np.float64]:
+        """Per-row bound on ``trace(P)`` of the "trace" guard, shape (N,)."""
+        return self._max_trace.copy()
+
+    @property
+    def n_envs(self) -> int:
+        """Number of estimators N."""
+        return self._N
+
+    @property
+    def n_params(self) -> int:
+        """Number of parameters p."""
+        return self._p
+
+    @property
+    def n_updates(self) -> int:
+        """Number of `update` calls since construction."""
+        return self._n_updates
+
+    # --------------------------------------------------------------------- methods
+    def predict(self, phi: ArrayLike) -> NDArray[np.float64]:
+        """One-step predictions ``phi[n]' theta[n]``, shape (N,).
+
+        Parameters
+        ----------
+        phi : array_like, shape (N, p)
+            Regressors.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            Predicted outputs.
+
+        Raises
+        ------
+        ValueError
+            If `phi` has the wrong shape or is not finite.
+        """
+        phi_arr = self._check_phi(phi)
+        out = np.einsum("ni,ni->n", phi_arr, self._theta)
+        if not np.all(np.isfinite(out)):
+            bad = np.flatnonzero(~np.isfinite(out))
+            raise ValueError(f"phi must be finite; rows {bad.tolist()} are not")
+        return out
+
+    def update(self, phi: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:
+        """Process one sample per row and return the a-priori prediction errors.
+
+        Parameters
+        ----------
+        phi : array_like, shape (N, p)
+            Regressors.
+        y : array_like, shape (N,)
+            Measurements.
+
+        Returns
+        -------
+        ndarray, shape (N,)
+            ``eps[n] = y[n] - phi[n]' theta[n]`` before the update (Eq. 8).
+
+        Raises
+        ------
+        ValueError
+            If a shape is wrong, any entry of `phi` or `y` is not finite, or
+            ``phi' P phi < 0`` in a row (a wound-up covariance). The state is
+            unchanged then.
+        """
+        phi = self._check_phi(phi)
+        y = np.asarray(y, dtype=np.float64)
+        if y.shape != (self._N,):
+            raise ValueError(f"y must have shape ({self._N},), got shape {y.shape}")
+        theta, P = self._theta, self._P
+        eps = y - np.einsum("ni,ni->n", phi, theta)
+        if not np.all(np.isfinite(eps)):
+            self._raise_non_finite(phi, y)
+        Pphi = np.matmul(P, phi[:, :, None])[:, :, 0]
+        xi = np.einsum("ni,ni->n", phi, Pphi)
+        if not np.all(xi >= 0.0):
+            bad = np.flatnonzero(~(xi >= 0.0))
+            raise ValueError(
+                f"phi' P phi < 0 in rows {bad.tolist()}: the covariance is no longer "
+                "positive definite in floating point (covariance windup): use a "
+                "windup guard or reset the covariance"
+            )
+        self._n_updates += 1
+
+        N = self._N
+        active = np.ones(N, dtype=bool)
+        e_used = eps
+        if self._dead_zone > 0.0 or self._error_clip is not None:
+            s = np.sqrt(1.0 + xi)
+            e_norm = eps / s
+            if self._dead_zone > 0.0:
+                active = np.abs(e_norm) > self._dead_zone
+            if self._error_clip is not None:
+                e_used = np.clip(e_norm, -self._error_clip, self._error_clip) * s
+
+        if self._guard_directional:
+            coef = np.where(active, e_used / (1.0 + xi), 0.0)
+            theta += Pphi * coef[:, None]
+            upd = active & (xi > 0.0) & (xi >= self._min_excitation)
+            if upd.any():
+                lam = self._advance_forgetting(upd)
+                xs = np.where(upd, xi, 1.0)
+                c_dir = (lam * (1.0 + xs) - 1.0) / (lam * xs * (1.0 + xs))
+                c_dir = np.where(upd, c_dir, 0.0)
+                P -= c_dir[:, None, None] * (Pphi[:, :, None] * Pphi[:, None, :])
+                self._finish_covariance(upd)
+            return eps
+
+        if self._guard_freeze:
+            frozen = active & (xi < self._min_excitation)
+            forget = active & ~frozen
+        else:
+            frozen = np.zeros(N, dtype=bool)
+            forget = active
+        lam = self._advance_forgetting(forget)
+        den = lam + xi
+        coef = np.where(
+            forget, e_used / den, np.where(frozen, e_used / (1.0 + xi), 0.0)
+        )
+        theta += Pphi * coef[:, None]  # Eq. 10
+        if forget.any():
+            g = Pphi / np.sqrt(den)[:, None]
+            P_new = P - g[:, :, None] * g[:, None, :]  # Eq. 9
+            P_new *= (1.0 / lam)[:, None, None]
+            if forget.all():
+                self._P = P_new
+            else:
+                P[forget] = P_new[forget]
+            self._finish_covariance(forget)
+        return eps
+
+    def reset(
+        self,
+        mask: ArrayLike | None = None,
+        theta: ArrayLike | None = None,
+        covariance: float | ArrayLike | None = None,
+        forgetting: float | ArrayLike | None = None,
+    ) -> None:
+        """Covariance resetting of selected rows.
+
+        Parameters
+        ----------
+        mask : array_like of bool, shape (N,), optional
+            Rows to reset; default all.
+        theta : array_like, shape (p,) or (N, p), optional
+            New estimates (rows outside `mask` are ignored); default keep.
+        covariance : float or array_like, shape (p, p) or (N, p, p), optional
+            Covariance to restart from; default each row's P0.
+        forgetting : float or array_like, shape (N,), optional
+            Forgetting factor to restart from; default each row's initial value.
+
+        Raises
+        ------
+        ValueError
+            If `mask` is not a boolean (N,) array or another argument is invalid
+            (nothing is changed then).
+        """
+        N, p = self._N, self._p
+        if mask is None:
+            sel = np.ones(N, dtype=bool)
+        else:
+            sel = np.asarray(mask)
+            if sel.dtype != np.bool_ or sel.shape != (N,):
+                raise ValueError(
+                    f"mask must be a boolean array of shape ({N},), got dtype "
+                    f"{sel.dtype} and shape {sel.shape}"
+                )
+        new_theta = None
+        if theta is not None:
+            t = np.array(theta, dtype=np.float64)
+            if t.shape not in ((p,), (N, p)):
+                raise ValueError(
+                    f"theta must have shape ({p},) or ({N}, {p}), got shape {t.shape}"
+                )
+            if not np.all(np.isfinite(t)):
+                raise ValueError(f"theta must be finite, got {t}")
+            new_theta = np.broadcast_to(t, (N, p))
+        new_P = (
+            self._P0
+            if covariance is None
+            else self._check_batch_covariance(covariance, "covariance")
+        )
+        new_lam = (
+            self._lambda0
+            if forgetting is None
+            else self._check_batch_forgetting(forgetting, "forgetting")
+        )
+        if new_theta is not None:
+            self._theta[sel] = new_theta[sel]
+        self._P[sel] = new_P[sel]
+        self._lambda[sel] = new_lam[sel]
+
+    # ------------------------------------------------------------------- internals
+    def _check_phi(self, phi: ArrayLike) -> NDArray[np.float64]:
+        phi_arr = np.asarray(phi, dtype=np.float64)
+        if phi_arr.shape != (self._N, self._p):
+            raise ValueError(
+                f"phi must have shape ({self._N}, {self._p}), got shape {phi_arr.shape}"
+            )
+        return phi_arr
+
+    @staticmethod
+    def _raise_non_finite(phi: NDArray[np.float64], y: NDArray[np.float64]) -> None:
+        bad_phi = np.flatnonzero(~np.all(np.isfinite(phi), axis=1))
+        if bad_phi.size:
+            raise ValueError(
+                f"phi must be finite; rows {bad_phi.tolist()} are not: {phi[bad_phi]}"
+            )
+        bad_y = np.flatnonzero(~np.isfinite(y))
+        if bad_y.size:
+            raise ValueError(
+                f"y must be finite; rows {bad_y.tolist()} are not: {y[bad_y]}"
+            )
+        raise ValueError(
+            "prediction error is not finite (overflow: scale the signals to O(1))"
+        )
+
+    def _check_batch_covariance(
+        self, covariance: float | ArrayLike, name: str
+    ) -> NDArray[np.float64]:
+        N, p = self._N, self._p
+        arr = np.array(covariance, dtype=np.float64)
+        if arr.ndim == 3:
+            if arr.shape != (N, p, p):
+                raise ValueError(
+                    f"{name} must be a scalar, ({p}, {p}) or ({N}, {p}, {p}), got "
+                    f"shape {arr.shape}"
+                )
+            return np.stack(
+                [_check_covariance(arr[n], p, f"{name}[{n}]") for n in range(N)]
+            )
+        return np.broadcast_to(_check_covariance(arr, p, name), (N, p, p)).copy()
+
+    def _check_batch_forgetting(
+        self, forgetting: float | ArrayLike, name: str
+    ) -> NDArray[np.float64]:
+        arr = np.array(forgetting, dtype=np.float64)
+        if arr.ndim == 0:
+            return np.full(self._N, _check_forgetting(float(arr), name))
+        if arr.shape != (self._N,):
+            raise ValueError(
+                f"{name} must be a scalar or shape ({self._N},), got shape {arr.shape}"
+            )
+        for n, v in enumerate(arr):
+            _check_forgetting(float(v), f"{name}[{n}]")
+        return arr
+
+    def _advance_forgetting(self, rows: NDArray[np.bool_]) -> NDArray[np.float64]:
+        if self._lambda_final is not None:
+            nxt = self._rho * self._lambda + (1.0 - self._rho) * self._lambda_final
+            self._lambda = np.where(rows, nxt, self._lambda)
+        return self._lambda
+
+    def _finish_covariance(self, rows: NDArray[np.bool_]) -> None:
+        P = self._P
+        if self._guard_trace:
+            tr = np.trace(P, axis1=1, axis2=2)
+            over = rows & (tr > self._max_trace)
+            if over.any():
+                scale = np.where(over, self._max_trace / np.where(over, tr, 1.0), 1.0)
+                P *= scale[:, None, None]
