@@ -130,8 +130,8 @@ def rollout(
     deterministic : bool
         Passed to ``predict``.
     T : array_like, optional
-        Desired polynomial for ``y_m`` (default the policy's ``T`` or the paper's
-        ``1 - 0.8 z^-1``).
+        Desired polynomial for ``y_m`` (default the policy's ``T``; without either,
+        ``y_m`` is None and the model-following metrics are NaN).
     """
     obs, info = env.reset(seed=seed, options=options)
     if hasattr(policy, "reset"):
@@ -183,9 +183,12 @@ def rollout(
     if th_hat is not None and k < n:
         th_hat[k] = policy.theta
     sl = slice(0, k + 1)
-    Tpoly = np.asarray(T if T is not None else getattr(policy, "T", [1.0, -0.8]), dtype=np.float64)
+    # y_m is the designed response of a pole-placement policy (its own T); other
+    # policies (MPC, RL) follow no reference model unless T is given.
+    T_design = T if T is not None else getattr(policy, "T", None)
     y_m = None
-    if th_true is not None:
+    if th_true is not None and T_design is not None:
+        Tpoly = np.asarray(T_design, dtype=np.float64)
         y_m = model_following_reference(ref[sl], th_true[sl], Tpoly, na=3)
     resets = tuple(float(e.time) for e in getattr(policy, "reset_events", ()))
     return Trajectory(
@@ -247,7 +250,7 @@ def window_metrics(traj: Trajectory, t0: float = 0.0, t1: float = math.inf) -> d
     """Metrics over samples with ``t0 <= time < t1`` (errors) and the steps leading there."""
     t = traj.time
     mask = (t >= t0 - 1e-9) & (t < t1 - 1e-9)
-    mask[0] = mask[0] and t0 <= 0.0  # y(0) is the initial condition, not a result
+    mask[0] = False  # y(0) is the initial condition, not a result of any action
     e = (traj.reference - traj.position)[mask]
     steps = mask[1:]  # step k produced sample k+1
     u = traj.voltage[steps[: traj.voltage.size]]

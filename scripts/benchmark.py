@@ -1,0 +1,365 @@
+"""Benchmark: every controller on the same episodes, against the clairvoyant bound.
+
+    python scripts/benchmark.py                      # defaults: all controllers, 4 scenarios, 5 seeds
+    python scripts/benchmark.py --quick              # smoke run: 1 seed, paper scenario
+    python scripts/benchmark.py --agent runs/x/best_model.zip --resume
+
+Controllers: the paper's fixed, self-tuning and oracle pole-placement controllers, the
+same with a desired polynomial tuned to the env's cost (``*_tuned``), the oracle MPC
+(knows the plant, sees a 10-step reference preview), and every committed RL checkpoint
+in ``models/`` (plus any ``--agent``). For each (controller, scenario, seed) the metrics
+of DESIGN.md; then a table of mean +- std on stdout and, in the output folder,
+``results.jsonl`` (rows appended as they finish: an interrupted run keeps them and
+``--resume`` finishes it), ``results.json`` (with versions, commit and command),
+``results.csv``, ``summary.md`` and figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from scripts._common import atomic_write_text, provenance, require_writable_dir  # noqa: E402
+
+DEFAULT_SCENARIOS = ("paper", "printed", "random", "noise")
+
+
+@dataclass
+class Args:
+    """Command-line arguments of the benchmark."""
+
+    out: str = "benchmark_results"
+    """Output folder."""
+    seeds: int = 5
+    """Number of seeds (episodes 0..seeds-1 of each scenario)."""
+    scenarios: list[str] = field(default_factory=lambda: list(DEFAULT_SCENARIOS))
+    """Scenarios to run (see baselines.benchmarking.SCENARIOS)."""
+    controllers: list[str] | None = None
+    """Controllers to run (default: every scripted controller and every committed agent)."""
+    agent: list[str] = field(default_factory=list)
+    """Extra checkpoints (paths to best_model.zip) to evaluate."""
+    models_dir: str = "models"
+    """Folder of committed checkpoints."""
+    backend: str = "process"
+    """serial or process (a local process pool over all cores)."""
+    workers: int | None = None
+    """Worker processes for the process backend (default: all cores)."""
+    resume: bool = False
+    """Keep the rows already in OUT/results.jsonl and run only the missing ones."""
+    quick: bool = False
+    """Smoke run: 1 seed, the paper scenario only."""
+    no_figures: bool = False
+    """Skip the figures."""
+    no_progress: bool = False
+    """No progress bar."""
+
+
+def parse_args(argv: list[str] | None = None) -> Args:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", default=Args.out, help="output folder (default %(default)s)")
+    p.add_argument("--seeds", type=int, default=Args.seeds, help="number of seeds (default %(default)s)")
+    p.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS), help="scenarios (default: %(default)s)")
+    p.add_argument("--controllers", nargs="+", default=None, help="controllers (default: all)")
+    p.add_argument("--agent", action="append", default=[], help="extra checkpoint to evaluate (repeatable)")
+    p.add_argument("--models-dir", default=Args.models_dir, help="folder of committed checkpoints")
+    p.add_argument("--backend", choices=("serial", "process"), default=Args.backend)
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
+    p.add_argument("--quick", action="store_true", help="smoke run: 1 seed, paper scenario")
+    p.add_argument("--no-figures", action="store_true")
+    p.add_argument("--no-progress", action="store_true")
+    ns = p.parse_args(argv)
+    args = Args(**{k: v for k, v in vars(ns).items()})
+    if args.seeds < 1:
+        p.error(f"--seeds must be >= 1, got {args.seeds}")
+    return args
+
+
+def _agent_name(path: str) -> str:
+    p = Path(path)
+    return p.parent.name if p.name == "best_model.zip" else p.stem
+
+
+def build_jobs(args: Args) -> tuple[list[Any], dict[str, str]]:
+    from baselines.benchmarking import SCENARIOS, SCRIPTED_CONTROLLERS, Job, discover_agents
+
+    scenarios = ["paper"] if args.quick else list(args.scenarios)
+    for s in scenarios:
+        if s not in SCENARIOS:
+            raise SystemExit(f"error: unknown scenario {s!r}; expected one of {sorted(SCENARIOS)}")
+    agents = discover_agents(args.models_dir)
+    for path in args.agent:
+        if not Path(path).is_file():
+            raise SystemExit(f"error: checkpoint {path!r} does not exist")
+        agents[_agent_name(path)] = path
+    controllers = args.controllers or (list(SCRIPTED_CONTROLLERS) + list(agents))
+    for c in controllers:
+        if c not in SCRIPTED_CONTROLLERS and c not in agents:
+            raise SystemExit(
+                f"error: unknown controller {c!r}; expected one of "
+                f"{sorted(SCRIPTED_CONTROLLERS) + sorted(agents)}"
+            )
+    # Fail early, in the parent, on a checkpoint that cannot be loaded.
+    for c in controllers:
+        if c in agents:
+            _check_agent(c, agents[c], scenarios[0])
+    seeds = range(1 if args.quick else args.seeds)
+    jobs = [Job("optimum", "clairvoyant", s, seed) for s in scenarios for seed in seeds]
+    for s in scenarios:
+        for c in controllers:
+            for seed in seeds:
+                jobs.append(Job("episode", c, s, seed, agents.get(c), keep_trajectory=(s == "paper" and seed == 0)))
+    return jobs, agents
+
+
+def _check_agent(name: str, path: str, scenario: str) -> None:
+    from baselines.benchmarking import make_controller, make_env
+
+    try:
+        make_controller(name, make_env(scenario), {name: path})
+    except ImportError as e:
+        raise SystemExit(f"error: agent {name!r} needs the RL extra: pip install 'eha-gym[rl]' ({e})") from e
+    except Exception as e:
+        raise SystemExit(f"error: cannot load checkpoint {path!r} for agent {name!r}: {e}") from e
+
+
+def load_done(path: Path) -> dict[tuple, dict[str, Any]]:
+    done: dict[tuple, dict[str, Any]] = {}
+    if not path.exists():
+        return done
+    for line in path.read_text().splitlines():
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+        except json.JSONDecodeError:
+            continue  # a line cut by a crash: that job runs again
+        if row.get("error"):
+            continue
+        done[(row["kind"], row["controller"], row["scenario"], row["seed"])] = row
+    return done
+
+
+def attach_ratios(rows: list[dict[str, Any]]) -> None:
+    opt = {(r["scenario"], r["seed"]): r["cost"] for r in rows if r["kind"] == "optimum" and r.get("cost")}
+    for r in rows:
+        if r["kind"] != "episode":
+            continue
+        o = opt.get((r["scenario"], r["seed"]))
+        r["optimum_cost"] = o
+        r["cost_ratio"] = (r["cost"] / o) if (o and r.get("cost") is not None) else None
+
+
+TABLE_COLS = (
+    ("rmse_before", "RMSE before [mm]", 1e3),
+    ("rmse_after", "RMSE after [mm]", 1e3),
+    ("mf_rmse_after", "MF RMSE after [mm]", 1e3),
+    ("reconvergence_time", "reconv. [s]", 1.0),
+    ("u_rms", "u rms [V]", 1.0),
+    ("saturation_fraction", "sat. [%]", 100.0),
+    ("cost_ratio", "cost / optimum", 1.0),
+)
+
+
+def summarize_table(rows: list[dict[str, Any]], scenarios: list[str], controllers: list[str]) -> tuple[str, list[dict[str, Any]]]:
+    import numpy as np
+
+    header = "| scenario | controller | " + " | ".join(c[1] for c in TABLE_COLS) + " | n |"
+    lines = [header, "|" + "---|" * (len(TABLE_COLS) + 3)]
+    records = []
+    for s in scenarios:
+        for c in controllers:
+            sel = [r for r in rows if r["kind"] == "episode" and r["scenario"] == s and r["controller"] == c and not r.get("error")]
+            if not sel:
+                continue
+            cells, rec = [], {"scenario": s, "controller": c, "n": len(sel)}
+            for key, _, scale in TABLE_COLS:
+                vals = np.array([r[key] for r in sel if r.get(key) is not None], dtype=float)
+                if vals.size == 0:
+                    cells.append("-")
+                    rec[key] = None
+                    continue
+                m, sd = float(vals.mean()) * scale, float(vals.std()) * scale
+                rec[key] = (m / scale, sd / scale)
+                fmt = "{:.3g} ± {:.2g}" if abs(m) < 1000 else "{:.3e} ± {:.1e}"
+                cells.append(fmt.format(m, sd) + ("" if vals.size == len(sel) else f" ({vals.size})"))
+            n_term = sum(1 for r in sel if r.get("terminated"))
+            lines.append(f"| {s} | {c} | " + " | ".join(cells) + f" | {len(sel)}" + (f", {n_term} unstable" if n_term else "") + " |")
+            records.append(rec)
+    return "\n".join(lines), records
+
+
+def write_outputs(out: Path, rows: list[dict[str, Any]], args: Args, scenarios: list[str], controllers: list[str], wall: float) -> str:
+    attach_ratios(rows)
+    prov = provenance()
+    prov["wall_time_s"] = wall
+    table, records = summarize_table(rows, scenarios, controllers)
+    atomic_write_text(out / "results.json", json.dumps({"provenance": prov, "args": vars(args), "rows": rows}, indent=1, default=str))
+    fields: list[str] = []
+    for r in rows:
+        for k in r:
+            if k not in fields:
+                fields.append(k)
+    tmp = out / ".results.csv.tmp"
+    with tmp.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in fields})
+    tmp.replace(out / "results.csv")
+    errors = [r for r in rows if r.get("error")]
+    md = [
+        "# Benchmark results",
+        "",
+        f"Command: `{prov['command']}` (commit {prov['commit']}, {prov['machine']}, {wall:.0f} s wall).",
+        "",
+        "Mean ± std over seeds of evaluation episodes (not training returns). "
+        "'before'/'after': windows before and after the plant change; MF: model-following "
+        "error y_m - y (y_m = K_f B / T r on the true B, with the paper's T); reconv.: time "
+        "after the change until the parameter error stays below 5 % (estimating "
+        "controllers); cost / optimum: the episode cost over the clairvoyant optimum of the "
+        "same episode (1.0 is the physical limit).",
+        "",
+        table,
+        "",
+    ]
+    if errors:
+        md += ["## Failed jobs", ""] + [f"- {r['controller']} / {r['scenario']} / seed {r['seed']}: {r['error'].splitlines()[0]}" for r in errors] + [""]
+    md += ["## Provenance", "", "```", json.dumps(prov, indent=1), "```", ""]
+    atomic_write_text(out / "summary.md", "\n".join(md))
+    return table
+
+
+def make_figures(out: Path, trajectories: dict[str, dict[str, Any]], rows: list[dict[str, Any]], scenarios: list[str], controllers: list[str]) -> list[str]:
+    import numpy as np
+
+    from eha_gym.rendering import require_matplotlib
+
+    plt = require_matplotlib()
+    written = []
+    if trajectories:
+        fig, axes = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
+        first = next(iter(trajectories.values()))
+        axes[0].plot(first["time"], 1e3 * first["reference"], "k--", lw=1, label="reference")
+        for i, (name, tr) in enumerate(trajectories.items()):
+            axes[0].plot(tr["time"], 1e3 * tr["position"], lw=0.9, color=f"C{i % 10}", label=name)
+            axes[1].step(tr["time"][:-1], tr["voltage"], lw=0.7, color=f"C{i % 10}", where="post")
+        for ax in axes:
+            for tc in first["change_times"]:
+                ax.axvline(tc, color="C3", ls="-.", lw=1)
+        axes[0].set_ylabel("position [mm]")
+        axes[1].set_ylabel("valve [V]")
+        axes[1].set_xlabel("time [s]")
+        axes[0].legend(fontsize=7, ncol=3, loc="upper right")
+        axes[0].set_title("Every controller on the paper scenario (seed 0); plant change dash-dot")
+        fig.tight_layout()
+        fig.savefig(out / "tracking.png", dpi=100)
+        plt.close(fig)
+        written.append("tracking.png")
+        est = {k: v for k, v in trajectories.items() if v.get("theta_hat") is not None}
+        if est:
+            fig, axes = plt.subplots(3, 2, figsize=(10, 7), sharex=True)
+            names = ["a1", "a2", "a3", "b1", "b2", "b3"]
+            for j, ax in enumerate(axes.T.reshape(-1)):
+                tr0 = next(iter(est.values()))
+                ax.plot(tr0["time"], tr0["theta_true"][:, j], "k--", lw=1, label="true")
+                for i, (name, tr) in enumerate(est.items()):
+                    ax.plot(tr["time"], tr["theta_hat"][:, j], lw=1, label=name, color=f"C{i}")
+                for tc in tr0["change_times"]:
+                    ax.axvline(tc, color="C3", ls="-.", lw=1)
+                ax.set_ylabel(names[j])
+            axes[0, 0].legend(fontsize=7)
+            fig.suptitle("Parameter estimates on the paper scenario (seed 0)")
+            fig.tight_layout()
+            fig.savefig(out / "estimates.png", dpi=100)
+            plt.close(fig)
+            written.append("estimates.png")
+    fig, ax = plt.subplots(figsize=(10, 4.5))
+    width = 0.8 / max(len(scenarios), 1)
+    x = np.arange(len(controllers))
+    for i, s in enumerate(scenarios):
+        means = []
+        for c in controllers:
+            vals = [r["cost_ratio"] for r in rows if r["kind"] == "episode" and r["scenario"] == s and r["controller"] == c and r.get("cost_ratio")]
+            means.append(np.mean(vals) if vals else np.nan)
+        ax.bar(x + i * width, means, width, label=s)
+    ax.set_yscale("log")
+    ax.axhline(1.0, color="k", lw=0.8)
+    ax.set_xticks(x + width * (len(scenarios) - 1) / 2, controllers, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("cost / clairvoyant optimum")
+    ax.legend(fontsize=8)
+    ax.set_title("Cost ratio per controller and scenario (mean over seeds; 1 = physical limit)")
+    fig.tight_layout()
+    fig.savefig(out / "cost_ratio.png", dpi=100)
+    plt.close(fig)
+    written.append("cost_ratio.png")
+    return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    from baselines.benchmarking import run_jobs, row_as_dict
+
+    out = require_writable_dir(args.out)
+    jobs, _ = build_jobs(args)
+    scenarios = list(dict.fromkeys(j.scenario for j in jobs))
+    controllers = list(dict.fromkeys(j.controller for j in jobs if j.kind == "episode"))
+    log = out / "results.jsonl"
+    done = load_done(log) if args.resume else {}
+    if not args.resume and log.exists():
+        log.unlink()
+    todo = [j for j in jobs if j.key not in done or j.keep_trajectory]
+    todo = [j for j in todo if j.key not in done or not (j.key in done and not j.keep_trajectory)]
+    print(f"{len(jobs)} jobs ({len(done)} already done), backend {args.backend}", file=sys.stderr)
+    t0 = time.perf_counter()
+    bar = None
+    if not args.no_progress:
+        try:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(todo), unit="job", file=sys.stderr)
+        except ImportError:
+            bar = None
+    results: dict[tuple, dict[str, Any]] = dict(done)
+    trajectories: dict[str, dict[str, Any]] = {}
+    try:
+        with log.open("a") as f:
+            for job, res in run_jobs(todo, backend=args.backend, workers=args.workers):
+                row = row_as_dict(job, res)
+                if job.key not in done:
+                    f.write(json.dumps(row, default=str) + "\n")
+                    f.flush()
+                results[job.key] = row
+                if res.trajectory is not None:
+                    trajectories[job.controller] = res.trajectory
+                if bar is not None:
+                    bar.update(1)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: {len(results)} rows kept in {log}; finish with --resume", file=sys.stderr)
+        return 130
+    finally:
+        if bar is not None:
+            bar.close()
+    order = {j.key: i for i, j in enumerate(jobs)}
+    rows = sorted((r for k, r in results.items() if k in order), key=lambda r: order[(r["kind"], r["controller"], r["scenario"], r["seed"])])
+    wall = time.perf_counter() - t0
+    table = write_outputs(out, rows, args, scenarios, controllers, wall)
+    figs = [] if args.no_figures else make_figures(out, {c: trajectories[c] for c in controllers if c in trajectories}, rows, scenarios, controllers)
+    print(table)
+    n_err = sum(1 for r in rows if r.get("error"))
+    print(f"\n{len(rows)} rows in {wall:.1f} s -> {out}/ (results.jsonl, results.json, results.csv, summary.md"
+          + (", " + ", ".join(figs) if figs else "") + ")" + (f"; {n_err} failed jobs (see summary.md)" if n_err else ""))
+    return 1 if n_err else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
