@@ -45,8 +45,11 @@ SCENARIOS: dict[str, tuple[str, dict[str, Any]]] = {
     "noise": ("EHA-v0", {"measurement_noise_std": NOISE_STD}),
 }
 
-#: Preview given to the oracle MPC (its env sees r(k+1..k+10); the plant, reference
-#: and cost are the same episode as everyone else's).
+#: Preview given to ``oracle_mpc_preview`` (its env sees r(k+1..k+10); the plant,
+#: reference and cost are the same episode as everyone else's). ``oracle_mpc`` sees
+#: what every other controller sees (no preview): step k is scored on r(k+1), which a
+#: causal controller without preview cannot know at a reference step, so its cost is
+#: the practical floor for the other controllers.
 MPC_PREVIEW = 10
 
 
@@ -80,6 +83,9 @@ def _mpc(env: Any) -> Any:
     return OracleMPCController(env=env, horizon=MPC_PREVIEW)
 
 
+PREVIEW_CONTROLLERS = frozenset({"oracle_mpc_preview"})
+
+
 #: name -> factory(env). "_tuned" variants use baselines.tuning's T with anti-windup.
 SCRIPTED_CONTROLLERS: dict[str, Callable[[Any], Any]] = {
     "fixed": _fixed,
@@ -89,6 +95,7 @@ SCRIPTED_CONTROLLERS: dict[str, Callable[[Any], Any]] = {
     "self_tuning_tuned": lambda env: _stc(env, **_tuned_kwargs()),
     "oracle_tuned": lambda env: _oracle(env, **_tuned_kwargs()),
     "oracle_mpc": _mpc,
+    "oracle_mpc_preview": _mpc,
 }
 
 ROW_FIELDS = (
@@ -202,7 +209,7 @@ def run_job(job: Job) -> JobResult:
         elif job.kind == "episode":
             from baselines.evaluation import metrics, rollout
 
-            env = make_env(job.scenario, mpc=job.controller == "oracle_mpc")
+            env = make_env(job.scenario, mpc=job.controller in PREVIEW_CONTROLLERS)
             agents = {job.controller: job.agent_path} if job.agent_path else None
             policy = make_controller(job.controller, env, agents)
             traj = rollout(env, policy, seed=job.seed)

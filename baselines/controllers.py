@@ -39,6 +39,7 @@ from baselines.pole_placement import (
     desired_polynomial,
     rst_step,
 )
+from baselines.optimal import OracleMPCController
 from baselines.rls import RecursiveLeastSquares
 from eha_gym.env import POSITION_SCALE, ObservationLayout
 from eha_gym.models import ARXModel, ModelSchedule, paper_models
@@ -49,6 +50,7 @@ __all__ = [
     "OracleController",
     "DesignEvent",
     "make_detector",
+    "OracleMPCController",
 ]
 
 

@@ -1,0 +1,1285 @@
+r"""Clairvoyant optimum and oracle MPC for the EHA tracking cost.
+
+The env's per-step cost is a quadratic in the actions once the plant (an ARX model,
+possibly switching) and the reference are known, so the best any controller can do
+over one episode is the solution of a box-constrained quadratic program (QP). This
+module poses that QP sparsely (positions and actions both as variables, the ARX
+recursion as equality constraints), solves it, and turns the solution into a
+trustworthy, reproducible action sequence and cost. It also provides a
+receding-horizon controller that knows the plant and sees the reference only as far
+as the observation's preview shows (:class:`OracleMPCController`).
+
+The cost of step ``k`` (action ``a_k`` producing ``y(k+1)``) is
+
+.. math::
+
+    c_k = w_e \left(\frac{r(k+1) - y(k+1)}{s_e}\right)^2 + w_a a_k^2
+          + w_r (a_k - a_{k-1})^2,
+
+with ``a_{-1}`` given (0 at the start of an episode).
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg
+from numpy.typing import ArrayLike, NDArray
+
+from eha_gym.dynamics import arx_output
+
+__all__ = [
+    "TrackingQPSolution",
+    "solve_tracking_qp",
+    "clairvoyant_optimum",
+    "OracleMPCController",
+]
+
+Solver = Literal["auto", "clarabel", "osqp", "dense"]
+
+#: Longest horizon for which ``solver="auto"`` uses the condensed (dense) solver.
+#: The condensed command-to-position matrix grows like the plant's largest pole to
+#: the power of the horizon (1.22**40 ~ 3e3 for the paper's H'), so it stays well
+#: conditioned here and is much faster than a sparse solver for MPC-sized problems.
+DENSE_MAX_HORIZON = 40
+
+
+@dataclass(frozen=True)
+class TrackingQPSolution:
+    """Solution of the finite-horizon tracking problem.
+
+    Attributes
+    ----------
+    actions : ndarray, shape (H,)
+        Optimal normalised actions ``a_0 .. a_{H-1}`` in [-1, 1] (float64 values that
+        are exactly representable in float32 when ``float32_actions=True``).
+    voltages : ndarray, shape (H,)
+        Valve commands ``u_max * actions`` (V).
+    positions : ndarray, shape (H,)
+        Positions ``y(k0+1) .. y(k0+H)`` (m) produced by ``actions`` through the ARX
+        recursion (computed by this module's simulator; see Notes of
+        :func:`solve_tracking_qp`).
+    cost : float
+        The cost recomputed from ``actions`` and ``positions`` (dimensionless). This is
+        the authoritative value.
+    objective : float
+        The cost evaluated at the solver's own (unrounded) actions and positions, for
+        comparison with ``cost``.
+    status : str
+        Solver status (``"Solved"`` for Clarabel, ``"solved"`` for OSQP,
+        ``"solved"`` for the dense active-set solver).
+    solver : str
+        Which solver produced the solution: ``"clarabel"``, ``"osqp"`` or ``"dense"``.
+    solve_time : float
+        Wall-clock time of the whole call (s).
+    primal_residual : float
+        The solver's primal residual (infinity norm, scaled units; 0 for the dense
+        solver, whose iterates satisfy the box exactly).
+    equation_residual : float
+        Largest ``|y(k+1) - (-sum a_i y(k+1-i) + sum b_j u(k+1-j))|`` over the horizon
+        for the returned actions and positions (m): how exactly they obey the plant.
+    replay : str
+        How ``positions`` were obtained from the solver's solution: ``"open-loop"``
+        (forward simulation of the rounded actions) or ``"deadbeat"`` (actions
+        re-derived step by step so that the positions follow the optimal ones; used
+        when the plant is open-loop unstable, see Notes of
+        :func:`solve_tracking_qp`).
+    """
+
+    actions: NDArray[np.float64]
+    voltages: NDArray[np.float64]
+    positions: NDArray[np.float64]
+    cost: float
+    objective: float
+    status: str
+    solver: str
+    solve_time: float
+    primal_residual: float
+    equation_residual: float
+    replay: str
+
+
+# --------------------------------------------------------------------------------------
+# Input handling
+# --------------------------------------------------------------------------------------
+
+
+def _as_model_rows(P: ArrayLike, H: int, name: str) -> NDArray[np.float64]:
+    arr = np.asarray(P, dtype=np.float64)
+    if arr.ndim == 1:
+        arr = np.broadcast_to(arr, (H, arr.shape[0]))
+    if arr.ndim != 2 or arr.shape[0] != H or arr.shape[1] < 1:
+        raise ValueError(
+            f"{name} must have shape (H, n+1) = ({H}, n+1) or (n+1,), "
+            f"got shape {np.shape(P)}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got non-finite entries")
+    return np.ascontiguousarray(arr)
+
+
+def _check_inputs(
+    A_seq: ArrayLike,
+    B_seq: ArrayLike,
+    reference: ArrayLike,
+    y_past: ArrayLike | None,
+    u_past: ArrayLike | None,
+) -> tuple[
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+    NDArray[np.float64],
+]:
+    r = np.asarray(reference, dtype=np.float64)
+    if r.ndim != 1 or r.shape[0] < 1:
+        raise ValueError(
+            f"reference must be a 1-D array of at least one sample, got shape "
+            f"{np.shape(reference)}"
+        )
+    if not np.all(np.isfinite(r)):
+        raise ValueError("reference must be finite, got non-finite entries")
+    H = r.shape[0]
+    A = _as_model_rows(A_seq, H, "A_seq")
+    B = _as_model_rows(B_seq, H, "B_seq")
+    if not np.allclose(A[:, 0], 1.0, rtol=0.0, atol=1e-12):
+        raise ValueError(
+            f"A_seq rows must be monic (A[:, 0] == 1), got A[:, 0] in "
+            f"[{A[:, 0].min()}, {A[:, 0].max()}]"
+        )
+    if np.any(B[:, 0] != 0.0):
+        raise ValueError(
+            "B_seq rows must carry the one-sample delay (B[:, 0] == 0), got "
+            f"max |B[:, 0]| = {np.abs(B[:, 0]).max()}"
+        )
+    na = A.shape[1] - 1
+    nb = B.shape[1] - 1
+    if nb < 1:
+        raise ValueError(
+            f"B_seq must have at least two columns [0, b1, ...], got {B.shape[1]}"
+        )
+    yp = np.zeros(na) if y_past is None else np.asarray(y_past, dtype=np.float64)
+    up = (
+        np.zeros(max(nb - 1, 0))
+        if u_past is None
+        else np.asarray(u_past, dtype=np.float64)
+    )
+    if yp.ndim != 1 or yp.shape[0] < na:
+        raise ValueError(
+            f"y_past must be 1-D with at least na = {na} values "
+            f"[y(k0), y(k0-1), ...], got shape {yp.shape}"
+        )
+    if up.ndim != 1 or up.shape[0] < nb - 1:
+        raise ValueError(
+            f"u_past must be 1-D with at least nb - 1 = {nb - 1} values "
+            f"[u(k0-1), u(k0-2), ...] (V), got shape {up.shape}"
+        )
+    if not (np.all(np.isfinite(yp)) and np.all(np.isfinite(up))):
+        raise ValueError("y_past and u_past must be finite")
+    return A, B, r, yp[:na].copy(), up[: max(nb - 1, 0)].copy()
+
+
+# --------------------------------------------------------------------------------------
+# Simulation and cost (the module's single simulator)
+# --------------------------------------------------------------------------------------
+
+
+def _simulate(
+    A: NDArray[np.float64],
+    B: NDArray[np.float64],
+    actions: NDArray[np.float64],
+    u_max: float,
+    y_past: NDArray[np.float64],
+    u_past: NDArray[np.float64],
+    targets: NDArray[np.float64] | None = None,
+    float32: bool = False,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Run the ARX recursion; optionally re-derive each action to hit ``targets``.
+
+    Each output is computed by :func:`eha_gym.dynamics.arx_output`, the env's own
+    plant function, with the same arguments the env passes, so a replay of the
+    returned voltages through the env reproduces the returned positions bit for bit
+    (even through an open-loop unstable segment, where any other summation order
+    would diverge).
+
+    With ``targets`` given, step ``j``'s action is re-derived from the position the
+    solver planned, ``a_j = (targets[j] - free_j) / (b_1(j) u_max)`` (then rounded to
+    float32 if asked, and clipped to [-1, 1]): a deadbeat correction that keeps the
+    replay on the optimal trajectory.
+
+    Returns positions (m), actions and voltages (V), each of shape (H,).
+    """
+    H = actions.shape[0]
+    nb = B.shape[1] - 1
+    a_rows = A[:, 1:].tolist()
+    b_rows = B[:, 1:].tolist()
+    yh = [float(v) for v in y_past]  # [y(k), y(k-1), ...]
+    uh = [float(v) for v in u_past[: nb - 1]]  # [u(k-1), u(k-2), ...]
+    acts = actions.astype(np.float64).tolist()
+    volts = [0.0] * H
+    y_out = [0.0] * H
+    for j in range(H):
+        if targets is not None:
+            free = arx_output(a_rows[j], b_rows[j], yh, [0.0, *uh])
+            a = (float(targets[j]) - free) / (b_rows[j][0] * u_max)
+            if float32:
+                a = float(np.float32(a))
+            acts[j] = min(1.0, max(-1.0, a))
+        volts[j] = acts[j] * u_max  # as the env: u = a * u_max
+        up = [volts[j], *uh]
+        y = arx_output(a_rows[j], b_rows[j], yh, up)
+        y_out[j] = y
+        if yh:
+            yh.insert(0, y)
+            yh.pop()
+        uh = up[: nb - 1]
+    return (
+        np.array(y_out, dtype=np.float64),
+        np.array(acts, dtype=np.float64),
+        np.array(volts, dtype=np.float64),
+    )
+
+
+def _is_stable(A: NDArray[np.float64]) -> bool:
+    """Tell whether every distinct A row has all its roots inside the unit circle.
+
+    That is, whether each model of the schedule is stable on its own.
+    """
+    for row in np.unique(A, axis=0):
+        coeffs = np.trim_zeros(row, "b")
+        if coeffs.size > 1 and np.max(np.abs(np.roots(coeffs))) >= 1.0:
+            return False
+    return True
+
+
+def _equation_residual(
+    A: NDArray[np.float64],
+    B: NDArray[np.float64],
+    voltages: NDArray[np.float64],
+    positions: NDArray[np.float64],
+    y_past: NDArray[np.float64],
+    u_past: NDArray[np.float64],
+) -> float:
+    """Largest one-step ARX equation error of a (voltages, positions) pair (m)."""
+    H = positions.shape[0]
+    na = A.shape[1] - 1
+    nb = B.shape[1] - 1
+    yext = np.concatenate([y_past[::-1], positions])
+    uext = np.concatenate([u_past[::-1], voltages])
+    j = np.arange(H)
+    lhs = positions.copy()
+    for i in range(1, na + 1):
+        lhs += A[:, i] * yext[na + j - i]
+    for l in range(1, nb + 1):
+        lhs -= B[:, l] * uext[nb - 1 + j + 1 - l]
+    return float(np.max(np.abs(lhs)))
+
+
+def _tracking_cost(
+    actions: NDArray[np.float64],
+    positions: NDArray[np.float64],
+    reference: NDArray[np.float64],
+    a_prev: float,
+    error_scale: float,
+    error_weight: float,
+    action_weight: float,
+    action_rate_weight: float,
+) -> float:
+    e = (reference - positions) / error_scale
+    da = np.diff(actions, prepend=a_prev)
+    return float(
+        error_weight * np.sum(e * e)
+        + action_weight * np.sum(actions * actions)
+        + action_rate_weight * np.sum(da * da)
+    )
+
+
+# --------------------------------------------------------------------------------------
+# QP data
+# --------------------------------------------------------------------------------------
+
+
+def _past_terms(
+    A: NDArray[np.float64],
+    B: NDArray[np.float64],
+    y_past: NDArray[np.float64],
+    u_past: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """Contribution of the known past to each y_j (m), shape (H,)."""
+    H = A.shape[0]
+    na = A.shape[1] - 1
+    nb = B.shape[1] - 1
+    c = np.zeros(H)
+    for i in range(1, na + 1):
+        # y(k0+j+1-i) is past when j - i < 0, i.e. y_past[i - j - 1]
+        for j in range(min(i, H)):
+            c[j] -= A[j, i] * y_past[i - j - 1]
+    for l in range(2, nb + 1):
+        # u(k0+j+1-l) is past when j + 1 - l < 0, i.e. u_past[l - j - 2]
+        for j in range(min(l - 1, H)):
+            c[j] += B[j, l] * u_past[l - j - 2]
+    return c
+
+
+def _band_indices(
+    coeffs: NDArray[np.float64], shift: int
+) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]:
+    """Entries of the (H, H) matrix M with M[j, j - i + shift] = coeffs[j, i]."""
+    H, n1 = coeffs.shape
+    j = np.repeat(np.arange(H), n1)
+    i = np.tile(np.arange(n1), H)
+    col = j - i + shift
+    keep = (col >= 0) & (col < H)
+    return j[keep], col[keep], coeffs.ravel()[keep]
+
+
+def _banded_lower(coeffs: NDArray[np.float64], shift: int) -> sp.csc_matrix:
+    """Sparse banded lower-triangular matrix (see :func:`_band_indices`)."""
+    H = coeffs.shape[0]
+    rows, cols, vals = _band_indices(coeffs, shift)
+    return sp.csc_matrix((vals, (rows, cols)), shape=(H, H))
+
+
+def _banded_lower_dense(coeffs: NDArray[np.float64], shift: int) -> NDArray[np.float64]:
+    """Dense version of :func:`_banded_lower`."""
+    H = coeffs.shape[0]
+    rows, cols, vals = _band_indices(coeffs, shift)
+    M = np.zeros((H, H))
+    M[rows, cols] = vals
+    return M
+
+
+@dataclass(frozen=True)
+class _QPData:
+    """Scaled QP: variables a (H,) and z = y / error_scale (H,)."""
+
+    T_A: sp.csc_matrix  # z coefficients of the recursion, (H, H), unit diagonal
+    T_B: sp.csc_matrix  # a coefficients (already times u_max / error_scale)
+    c: NDArray[np.float64]  # right-hand side, scaled: T_A z - T_B a = c
+    rho: NDArray[np.float64]  # reference / error_scale
+    we: float
+    wa: float
+    wr: float
+    a_prev: float
+
+
+def _qp_data(
+    A: NDArray[np.float64],
+    B: NDArray[np.float64],
+    r: NDArray[np.float64],
+    y_past: NDArray[np.float64],
+    u_past: NDArray[np.float64],
+    u_max: float,
+    error_scale: float,
+    weights: tuple[float, float, float],
+    a_prev: float,
+) -> _QPData:
+    # Row j: y_j + sum_i A[j,i] y_{j-i} - sum_l B[j,l] u_max a_{j+1-l} = past_j
+    T_A = _banded_lower(A, 0)
+    T_B = _banded_lower(B, 1) * (u_max / error_scale)
+    c = _past_terms(A, B, y_past, u_past) / error_scale
+    we, wa, wr = weights
+    return _QPData(T_A, T_B.tocsc(), c, r / error_scale, we, wa, wr, a_prev)
+
+
+def _effort_diagonals(
+    H: int, wa: float, wr: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Return the main and off diagonals of the Hessian / 2 of wa |a|^2 + wr |Da|^2."""
+    main = np.full(H, wa + 2.0 * wr)
+    main[-1] = wa + wr
+    return main, np.full(max(H - 1, 0), -wr)
+
+
+def _effort_hessian(H: int, wa: float, wr: float) -> sp.csc_matrix:
+    """Hessian (x 1/2) of wa |a|^2 + wr |D a|^2: tridiagonal."""
+    main, off = _effort_diagonals(H, wa, wr)
+    return sp.diags([off, main, off], [-1, 0, 1], shape=(H, H), format="csc")
+
+
+def _polish(
+    P: sp.csc_matrix,
+    q: NDArray[np.float64],
+    Aeq: sp.csc_matrix,
+    c: NDArray[np.float64],
+    x: NDArray[np.float64],
+    H: int,
+    max_rounds: int = 20,
+) -> NDArray[np.float64]:
+    """Refine a solver's solution by an active-set step on its active bounds.
+
+    Guesses the active bounds from ``x`` (actions within 1e-3 of +-1), fixes them,
+    solves the remaining equality-constrained QP exactly (one sparse KKT solve),
+    then frees bounds whose multiplier has the wrong sign and fixes actions that
+    leave the box, until the KKT conditions hold. Interior-point solutions sit
+    ~sqrt(tol) inside a bound whose multiplier is ~0; this puts them on it. Returns
+    ``x`` unchanged when the refinement does not settle or does not improve on it.
+    """
+    n = x.shape[0]
+    a = x[:H]
+    hi = a > 1.0 - 1e-3
+    lo = a < -1.0 + 1e-3
+    Pcsr = P.tocsr()
+    AeqT = Aeq.T.tocsr()
+    gtol = 1e-9 * max(1.0, float(np.max(np.abs(q))))
+
+    def objective(v: NDArray[np.float64]) -> float:
+        return float(0.5 * v @ (Pcsr @ v) + q @ v)
+
+    for _ in range(max_rounds):
+        fixed = np.zeros(n, dtype=bool)
+        fixed[:H] = hi | lo
+        xs = np.zeros(n)
+        xs[:H][hi] = 1.0
+        xs[:H][lo] = -1.0
+        free = np.flatnonzero(~fixed)
+        PF = P[free][:, free]
+        AF = Aeq[:, free]
+        K = sp.bmat([[PF, AF.T], [AF, None]], format="csc")
+        rhs = np.concatenate([-(q[free] + P[free] @ xs), c - Aeq @ xs])
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            try:
+                sol = scipy.sparse.linalg.spsolve(K, rhs)
+            except RuntimeError:  # singular factor
+                return x
+        if not np.all(np.isfinite(sol)):
+            return x
+        xn = xs.copy()
+        xn[free] = sol[: free.size]
+        mu = sol[free.size :]
+        an = xn[:H]
+        out_hi, out_lo = (an > 1.0) & ~hi, (an < -1.0) & ~lo
+        # multiplier of a fixed bound: w = -(grad f + Aeq' mu); >= 0 at +1, <= 0 at -1
+        w = -(Pcsr @ xn + q + AeqT @ mu)[:H]
+        bad_hi, bad_lo = hi & (w < -gtol), lo & (w > gtol)
+        if not (out_hi.any() or out_lo.any() or bad_hi.any() or bad_lo.any()):
+            return xn if objective(xn) <= objective(x) + gtol else x
+        hi = (hi & ~bad_hi) | out_hi
+        lo = (lo & ~bad_lo) | out_lo
+    return x
+
+
+def _solve_sparse(
+    d: _QPData, solver: str, tol: float, x0: NDArray[np.float64] | None
+) -> tuple[NDArray[np.float64], NDArray[np.float64], str, float]:
+    """Solve the sparse QP in (a, z). Returns a, z, status, primal residual."""
+    H = d.rho.shape[0]
+    R = _effort_hessian(H, d.wa, d.wr)
+    P = sp.block_diag([2.0 * R, sp.identity(H) * (2.0 * d.we)], format="csc")
+    q = np.concatenate([np.zeros(H), -2.0 * d.we * d.rho])
+    q[0] -= 2.0 * d.wr * d.a_prev
+    Aeq = sp.hstack([-d.T_B, d.T_A], format="csc")
+    Ibox = sp.hstack([sp.identity(H), sp.csc_matrix((H, H))], format="csc")
+    if solver == "clarabel":
+        import clarabel
+
+        Acl = sp.vstack([Aeq, Ibox, -Ibox], format="csc")
+        bcl = np.concatenate([d.c, np.ones(H), np.ones(H)])
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        settings.tol_gap_abs = tol
+        settings.tol_gap_rel = tol
+        settings.tol_feas = tol
+        settings.max_iter = 500
+        cones = [clarabel.ZeroConeT(H), clarabel.NonnegativeConeT(2 * H)]
+        sol = clarabel.DefaultSolver(
+            sp.triu(P, format="csc"), q, Acl, bcl, cones, settings
+        ).solve()
+        status = str(sol.status)
+        if sol.status != clarabel.SolverStatus.Solved:
+            raise RuntimeError(
+                f"Clarabel failed on the tracking QP: status {status} "
+                f"(primal residual {sol.r_prim:.3g}, dual residual {sol.r_dual:.3g})"
+            )
+        x = np.asarray(sol.x, dtype=np.float64)
+        x = _polish(P, q, Aeq, d.c, x, H)
+        return x[:H], x[H:], status, float(sol.r_prim)
+    if solver == "osqp":
+        import osqp
+
+        Aos = sp.vstack([Aeq, Ibox], format="csc")
+        lo = np.concatenate([d.c, -np.ones(H)])
+        hi = np.concatenate([d.c, np.ones(H)])
+        model = osqp.OSQP()
+        model.setup(
+            sp.triu(P, format="csc"), q, Aos, lo, hi,
+            eps_abs=tol, eps_rel=tol, polishing=True, verbose=False,
+            max_iter=200_000, polish_refine_iter=10,
+        )  # fmt: skip
+        if x0 is not None:
+            a0 = np.clip(x0, -1.0, 1.0)
+            z0 = scipy.sparse.linalg.spsolve_triangular(
+                d.T_A.tocsr(), d.T_B @ a0 + d.c, lower=True
+            )
+            model.warm_start(x=np.concatenate([a0, z0]))
+        res = model.solve(raise_error=False)  # the status is checked below
+        status = str(res.info.status)
+        if status != "solved":
+            raise RuntimeError(
+                f"OSQP failed on the tracking QP: status {status!r} "
+                f"(primal residual {res.info.prim_res:.3g})"
+            )
+        x = np.asarray(res.x, dtype=np.float64)
+        x = _polish(P, q, Aeq, d.c, x, H)
+        return x[:H], x[H:], status, float(res.info.prim_res)
+    raise ValueError(f"unknown sparse solver {solver!r}")  # pragma: no cover
+
+
+def _box_qp_active_set(
+    Q: NDArray[np.float64],
+    f: NDArray[np.float64],
+    x0: NDArray[np.float64] | None,
+    max_iter: int,
+) -> tuple[NDArray[np.float64], int]:
+    """Minimise 1/2 x'Qx + f'x over [-1, 1]^n (Q positive definite), primal active set.
+
+    Each iteration either moves to the minimiser on the current face (possibly stopped
+    by a blocking bound, which joins the working set) or, at a face minimiser, drops
+    the bound with the most negative multiplier. With Q positive definite this ends
+    in finitely many steps at the unique KKT point.
+    """
+    n = f.shape[0]
+    x = np.zeros(n) if x0 is None else np.clip(np.asarray(x0, float), -1.0, 1.0)
+    lo = x <= -1.0
+    hi = x >= 1.0
+    x[lo] = -1.0
+    x[hi] = 1.0
+    stationary = False
+    gscale = max(1.0, float(np.max(np.abs(f))), float(np.max(np.abs(Q))))
+    for it in range(max_iter):
+        g = Q @ x + f
+        if stationary:
+            # multipliers: at -1 need g >= 0, at +1 need g <= 0
+            viol = np.where(lo, -g, np.where(hi, g, 0.0))
+            worst = int(np.argmax(viol))
+            if viol[worst] <= 1e-11 * gscale:
+                return x, it
+            lo[worst] = hi[worst] = False
+            stationary = False
+            continue
+        free = ~(lo | hi)
+        if not free.any():
+            stationary = True
+            continue
+        idx = np.flatnonzero(free)
+        p = np.zeros(n)
+        # np.linalg.solve: scipy.linalg's small-matrix paths cost ~1 ms per call here
+        p[idx] = np.linalg.solve(Q[np.ix_(idx, idx)], -g[idx])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(
+                p > 0, (1.0 - x) / p, np.where(p < 0, (-1.0 - x) / p, np.inf)
+            )
+        ratio[~free] = np.inf
+        block = int(np.argmin(ratio))
+        alpha = float(ratio[block])
+        if alpha >= 1.0:
+            x = x + p
+            stationary = True
+        else:
+            x = x + max(alpha, 0.0) * p
+            if p[block] > 0:
+                hi[block] = True
+                x[block] = 1.0
+            else:
+                lo[block] = True
+                x[block] = -1.0
+        np.clip(x, -1.0, 1.0, out=x)
+    raise RuntimeError(
+        f"dense active-set solver did not converge in {max_iter} iterations "
+        "(status 'max_iter')"
+    )
+
+
+def _solve_dense(
+    A: NDArray[np.float64],
+    B: NDArray[np.float64],
+    r: NDArray[np.float64],
+    y_past: NDArray[np.float64],
+    u_past: NDArray[np.float64],
+    u_max: float,
+    error_scale: float,
+    weights: tuple[float, float, float],
+    a_prev: float,
+    x0: NDArray[np.float64] | None,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], str, float]:
+    """Condensed QP: z = Phi a + z_free, then a box QP in a alone."""
+    H = r.shape[0]
+    we, wa, wr = weights
+    TA = _banded_lower_dense(A, 0)
+    rhs = np.empty((H, H + 1))
+    rhs[:, :H] = _banded_lower_dense(B, 1) * (u_max / error_scale)
+    rhs[:, H] = _past_terms(A, B, y_past, u_past) / error_scale
+    sol = np.linalg.solve(TA, rhs)
+    Phi, zfree = sol[:, :H], sol[:, H]
+    main, off = _effort_diagonals(H, wa, wr)
+    Q = (2.0 * we) * (Phi.T @ Phi)
+    Q[np.diag_indices(H)] += 2.0 * main
+    if H > 1:
+        k = np.arange(H - 1)
+        Q[k, k + 1] += 2.0 * off
+        Q[k + 1, k] += 2.0 * off
+    f = (2.0 * we) * (Phi.T @ (zfree - r / error_scale))
+    f[0] -= 2.0 * wr * a_prev
+    np.linalg.cholesky(Q)  # raises LinAlgError if not positive definite
+    a, _ = _box_qp_active_set(Q, f, x0, max_iter=20 * H + 50)
+    return a, Phi @ a + zfree, "solved", 0.0
+
+
+# --------------------------------------------------------------------------------------
+# Public API
+# --------------------------------------------------------------------------------------
+
+
+def solve_tracking_qp(
+    A_seq: ArrayLike,
+    B_seq: ArrayLike,
+    reference: ArrayLike,
+    *,
+    u_max: float = 10.0,
+    error_scale: float = 0.01,
+    error_weight: float = 1.0,
+    action_weight: float = 0.01,
+    action_rate_weight: float = 0.01,
+    y_past: ArrayLike | None = None,
+    u_past: ArrayLike | None = None,
+    a_prev: float = 0.0,
+    tol: float = 1e-9,
+    solver: Solver = "auto",
+    float32_actions: bool = True,
+    initial_guess: ArrayLike | None = None,
+    consistency_rtol: float = 1e-6,
+) -> TrackingQPSolution:
+    r"""Minimise the env's tracking cost over a horizon, knowing plant and reference.
+
+    Parameters
+    ----------
+    A_seq : array_like, shape (H, na+1) or (na+1,)
+        Monic A polynomials in z^-1; row ``j`` is the model producing
+        ``y(k0+j+1)``. A 1-D array is used for every step.
+    B_seq : array_like, shape (H, nb+1) or (nb+1,)
+        B polynomials with their delay (``B[:, 0] == 0``), same row convention
+        (m / V).
+    reference : array_like, shape (H,)
+        ``r(k0+1) .. r(k0+H)`` (m).
+    u_max : float, default 10.0
+        Command at ``|a| = 1`` (V).
+    error_scale : float, default 0.01
+        Position error scale ``s_e`` (m).
+    error_weight, action_weight, action_rate_weight : float
+        Weights ``w_e``, ``w_a``, ``w_r`` (>= 0) of the cost terms.
+    y_past : array_like, shape (>= na,), optional
+        ``[y(k0), y(k0-1), ...]`` (m); zeros if omitted.
+    u_past : array_like, shape (>= nb-1,), optional
+        ``[u(k0-1), u(k0-2), ...]`` (V); zeros if omitted.
+    a_prev : float, default 0.0
+        ``a_{k0-1}`` for the first action-rate term.
+    tol : float, default 1e-9
+        Solver tolerance (scaled units).
+    solver : {"auto", "clarabel", "osqp", "dense"}, default "auto"
+        ``"clarabel"`` (interior point, sparse), ``"osqp"`` (ADMM with polishing,
+        sparse), ``"dense"`` (condensed problem, exact primal active-set method; only
+        for short horizons). ``"auto"`` picks ``"dense"`` for
+        ``H <= DENSE_MAX_HORIZON`` (falling back to Clarabel if the condensed Hessian
+        is singular) and ``"clarabel"`` otherwise.
+    float32_actions : bool, default True
+        Round the returned actions to float32-representable values (the env casts
+        actions to float32) and recompute positions and cost from them.
+    initial_guess : array_like, shape (H,), optional
+        Warm start for the dense and OSQP solvers (ignored by Clarabel).
+    consistency_rtol : float, default 1e-6
+        Largest accepted relative gap between the recomputed cost and the solver's
+        objective.
+
+    Returns
+    -------
+    TrackingQPSolution
+        Actions, voltages, positions and the recomputed cost.
+
+    Raises
+    ------
+    ValueError
+        If shapes, polynomials, weights or scales are invalid.
+    RuntimeError
+        If the solver fails (the message names its status), or the recomputed cost
+        disagrees with the solver's objective beyond ``consistency_rtol``.
+
+    Notes
+    -----
+    Variables are the actions ``a_j`` and the scaled positions ``z_j = y_j / s_e``;
+    the ARX recursion
+
+    .. math::
+
+        y_j + \sum_{i=1}^{n_a} a_i(j) y_{j-i}
+            - u_{max} \sum_{l=1}^{n_b} b_l(j) a_{j+1-l} = \text{(known past)}_j
+
+    is a sparse banded equality constraint, so the problem stays well conditioned
+    even for open-loop unstable plants (the paper's H' has a pole at 1.22, and the
+    condensed command-to-position matrix would have entries ~1.22**500).
+
+    Clarabel's and OSQP's solutions are then refined by an active-set step: the
+    bounds they find active are fixed and the remaining equality-constrained QP is
+    solved exactly (one sparse KKT solve), repeated until the multipliers have the
+    right signs; this puts interior-point iterates, which stop ~sqrt(tol) inside a
+    weakly active bound, onto it.
+
+    The returned actions are not replayed open loop blindly: an unstable plant
+    amplifies any perturbation (float32 rounding, solver tolerance, even float64
+    rounding) by its pole to the power of the remaining steps, so a forward
+    simulation of the solver's actions diverges. The positions and cost are
+    therefore obtained as follows. For a plant whose models are all stable, the
+    (rounded) actions are simulated open loop (``replay="open-loop"``). Otherwise,
+    or if that disagrees with the solver, each action is re-derived in turn so that
+    the simulated position hits the solver's optimal position,
+    ``a_j = (y*_j - free_j) / (b_1(j) u_max)``, then rounded and clipped
+    (``replay="deadbeat"``); this is a stable correction when B is minimum phase
+    (the paper's B is) and changes the actions by ~1e-7. Either way the returned
+    (actions, positions) satisfy the ARX recursion to rounding
+    (``equation_residual``) and ``cost`` is computed directly from them: it is the
+    exact cost of a feasible action sequence, an upper bound on the true optimum,
+    and it must agree with the solver's objective within ``consistency_rtol``.
+
+    The simulation calls :func:`eha_gym.dynamics.arx_output`, the env's own plant
+    function, with the arguments the env gives it, so replaying the float32 actions
+    through an eha_gym env reproduces ``positions`` and ``cost`` to the last bit even
+    through H'. A simulator with another floating-point summation order would
+    diverge there: that is a property of the plant, not of the solution.
+
+    References
+    ----------
+    .. [1] R. Ghazali, Y. M. Sam, M. F. Rahmat, Zulfatman, A. W. I. M. Hashim,
+       "Self-tuning control of an electro-hydraulic actuator system", Int. J. Smart
+       Sensing and Intelligent Systems 4(2), 2011.
+    .. [2] P. Goulart, Y. Chen, "Clarabel: An interior-point solver for conic
+       programs with quadratic objectives", arXiv:2405.12762, 2024.
+    .. [3] B. Stellato et al., "OSQP: an operator splitting solver for quadratic
+       programs", Math. Prog. Comp. 12, 2020.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> sol = solve_tracking_qp([1.0], [0.0, 0.01], np.full(5, 0.05),
+    ...                         action_weight=0.0, action_rate_weight=0.0)
+    >>> np.allclose(sol.actions, 0.5), round(sol.cost, 12)
+    (True, 0.0)
+    """
+    t0 = time.perf_counter()
+    A, B, r, yp, up = _check_inputs(A_seq, B_seq, reference, y_past, u_past)
+    H = r.shape[0]
+    for name, val in (("u_max", u_max), ("error_scale", error_scale)):
+        if not (np.isfinite(val) and val > 0):
+            raise ValueError(f"{name} must be finite and > 0, got {val!r}")
+    weights = (float(error_weight), float(action_weight), float(action_rate_weight))
+    for name, val in zip(
+        ("error_weight", "action_weight", "action_rate_weight"), weights, strict=True
+    ):
+        if not (np.isfinite(val) and val >= 0):
+            raise ValueError(f"{name} must be finite and >= 0, got {val!r}")
+    if not np.isfinite(a_prev):
+        raise ValueError(f"a_prev must be finite, got {a_prev!r}")
+    if not (np.isfinite(tol) and tol > 0):
+        raise ValueError(f"tol must be finite and > 0, got {tol!r}")
+    if solver not in ("auto", "clarabel", "osqp", "dense"):
+        raise ValueError(
+            f"solver must be 'auto', 'clarabel', 'osqp' or 'dense', got {solver!r}"
+        )
+    x0 = None
+    if initial_guess is not None:
+        x0 = np.asarray(initial_guess, dtype=np.float64)
+        if x0.shape != (H,) or not np.all(np.isfinite(x0)):
+            raise ValueError(
+                f"initial_guess must be finite with shape ({H},), got shape {x0.shape}"
+            )
+
+    chosen = solver
+    if solver == "auto":
+        chosen = "dense" if H <= DENSE_MAX_HORIZON else "clarabel"
+    if chosen == "dense":
+        try:
+            a, z, status, pres = _solve_dense(
+                A, B, r, yp, up, float(u_max), float(error_scale), weights,
+                float(a_prev), x0,
+            )  # fmt: skip
+        except np.linalg.LinAlgError:
+            if solver == "dense":
+                raise ValueError(
+                    "solver='dense' needs a positive definite condensed Hessian "
+                    "(b1 != 0 and error_weight > 0, or action_weight > 0); "
+                    "use 'clarabel'"
+                ) from None
+            chosen = "clarabel"
+    if chosen != "dense":
+        d = _qp_data(A, B, r, yp, up, float(u_max), float(error_scale), weights,
+                     float(a_prev))  # fmt: skip
+        a, z, status, pres = _solve_sparse(d, chosen, tol, x0)
+
+    costargs = (r, float(a_prev), float(error_scale), *weights)
+    # The solver's objective evaluated directly at its (a, z): 1/2 x'Px + q'x + const
+    # loses ~|const| * eps to cancellation, which is large next to a small optimum.
+    obj = _tracking_cost(a, z * float(error_scale), *costargs)
+    a = np.clip(a, -1.0, 1.0)
+    if float32_actions:
+        a = a.astype(np.float32).astype(np.float64)
+    modes = ["open-loop", "deadbeat"]
+    if not _is_stable(A):
+        modes.reverse()
+    if np.any(B[:, 1] == 0.0):
+        modes.remove("deadbeat")
+    gap_tol = consistency_rtol * abs(obj) + 1e-12
+    found = []
+    for replay in modes:
+        with np.errstate(all="ignore"):  # a diverging replay is detected just below
+            if replay == "open-loop":
+                y, acts, volts = _simulate(A, B, a, float(u_max), yp, up)
+            else:
+                y, acts, volts = _simulate(
+                    A, B, a, float(u_max), yp, up,
+                    targets=z * float(error_scale), float32=float32_actions,
+                )  # fmt: skip
+            cost = _tracking_cost(acts, y, *costargs)
+        if np.isfinite(cost) and abs(cost - obj) <= gap_tol:
+            break
+        found.append(f"{replay}: {cost:.10g}")
+    else:
+        raise RuntimeError(
+            f"no replay of the solver's optimum (objective {obj:.10g}) reproduces its "
+            f"cost within consistency_rtol = {consistency_rtol:g} ({'; '.join(found)})"
+            "; an open-loop unstable plant needs b1 != 0 and a minimum-phase B"
+        )
+    a = acts
+    resid = _equation_residual(A, B, volts, y, yp, up)
+    for arr in (a, volts, y):
+        arr.setflags(write=False)
+    return TrackingQPSolution(
+        actions=a,
+        voltages=volts,
+        positions=y,
+        cost=cost,
+        objective=obj,
+        status=status,
+        solver=chosen,
+        solve_time=time.perf_counter() - t0,
+        primal_residual=pres,
+        equation_residual=resid,
+        replay=replay,
+    )
+
+
+# --------------------------------------------------------------------------------------
+# Env glue
+# --------------------------------------------------------------------------------------
+
+#: Keywords of :func:`solve_tracking_qp` that :func:`clairvoyant_optimum` passes on;
+#: the plant, reference, weights and initial state always come from the env.
+_SOLVER_KEYWORDS = frozenset(
+    {"tol", "solver", "float32_actions", "initial_guess", "consistency_rtol"}
+)
+
+
+def _env_polynomials(env: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    try:
+        A, B = env.plant_polynomials()
+    except NotImplementedError as e:
+        raise ValueError(
+            f"the clairvoyant optimum needs an ARX plant, but {type(env).__name__}'s "
+            f"plant_polynomials() raised NotImplementedError: {e}"
+        ) from e
+    except AttributeError as e:
+        raise ValueError(
+            f"{type(env).__name__} has no plant_polynomials(): the clairvoyant "
+            "optimum needs an eha_gym env with an ARX plant"
+        ) from e
+    return np.asarray(A, dtype=np.float64), np.asarray(B, dtype=np.float64)
+
+
+def _weights_of(w: Any) -> dict[str, float]:
+    names = ("error_scale", "error_weight", "action_weight", "action_rate_weight")
+    if isinstance(w, Mapping):
+        unknown = set(w) - set(names)
+        if unknown:
+            raise ValueError(
+                f"unknown reward weight(s) {sorted(unknown)}; expected {list(names)}"
+            )
+        out = dict(_DEFAULT_WEIGHTS)
+        out.update({k: float(v) for k, v in w.items()})
+        return out
+    try:
+        return {k: float(getattr(w, k)) for k in names}
+    except AttributeError as e:
+        raise ValueError(
+            f"reward weights must have the fields {list(names)}, got {w!r}"
+        ) from e
+
+
+_DEFAULT_WEIGHTS = {
+    "error_scale": 0.01,
+    "error_weight": 1.0,
+    "action_weight": 0.01,
+    "action_rate_weight": 0.01,
+}
+
+
+def clairvoyant_optimum(
+    env: Any,
+    *,
+    seed: int | None = None,
+    options: dict[str, Any] | None = None,
+    **qp_kwargs: Any,
+) -> TrackingQPSolution:
+    """Lowest possible cost of one episode of an eha_gym env (the clairvoyant bound).
+
+    The env is not touched: a deep copy of ``env.unwrapped`` is reset with ``seed``
+    and ``options``, and its plant schedule, reference, weights and initial state
+    define the QP of :func:`solve_tracking_qp` over the whole episode.
+
+    Parameters
+    ----------
+    env : gymnasium.Env
+        An eha_gym env (wrapped or not) with an ARX plant.
+    seed : int, optional
+        Seed of the episode (as in ``env.reset(seed=seed)``).
+    options : dict, optional
+        Reset options of the episode.
+    **qp_kwargs
+        Solver options of :func:`solve_tracking_qp`: ``tol``, ``solver``,
+        ``float32_actions``, ``initial_guess``, ``consistency_rtol``.
+
+    Returns
+    -------
+    TrackingQPSolution
+        Over the ``N = env.max_steps`` steps of the episode. ``cost`` is the episode
+        cost (minus the return) of replaying ``actions`` through the env.
+
+    Raises
+    ------
+    ValueError
+        If the env's plant is not ARX (``plant_polynomials()`` raises
+        NotImplementedError) or its attributes are malformed.
+    TypeError
+        If ``qp_kwargs`` holds anything other than the solver options.
+    RuntimeError
+        If the solver fails, or the optimal trajectory leaves the env's
+        ``position_limit`` (the episode would terminate, and the bound would not
+        apply).
+
+    Notes
+    -----
+    With ``A``, ``B`` from ``plant_polynomials()`` (row ``k`` produces ``y(k)``) and
+    ``r = reference_array``, step ``k`` of the episode is row ``k`` of the QP with
+    ``A_seq = A[1:N+1]``, ``B_seq = B[1:N+1]``, ``reference = r[1:N+1]`` and the
+    initial history of ``initial_history()``. Measurement noise does not enter the
+    cost, so the bound holds for any noise level. With ``float32_actions`` (the
+    default) the returned actions are float32 values whose replay through the env
+    (``env.step(np.array([a], np.float32))``) reproduces ``cost`` to rounding, even
+    through the open-loop unstable H' (see :func:`solve_tracking_qp`).
+
+    Examples
+    --------
+    >>> import gymnasium as gym
+    >>> import eha_gym  # noqa: F401
+    >>> opt = clairvoyant_optimum(gym.make("EHA-v0"), seed=0)
+    >>> opt.actions.shape, opt.cost > 0
+    ((1000,), True)
+    """
+    bad = set(qp_kwargs) - _SOLVER_KEYWORDS
+    if bad:
+        raise TypeError(
+            f"clairvoyant_optimum() got keyword(s) {sorted(bad)} it does not pass on; "
+            f"the plant, reference and weights come from the env, only "
+            f"{sorted(_SOLVER_KEYWORDS)} are accepted"
+        )
+    e = copy.deepcopy(getattr(env, "unwrapped", env))
+    e.reset(seed=seed, options=options)
+    A, B = _env_polynomials(e)
+    N = int(e.max_steps)
+    ref = np.asarray(e.reference_array, dtype=np.float64)
+    if A.shape[0] < N + 1 or B.shape[0] < N + 1 or ref.shape[0] < N + 1:
+        raise ValueError(
+            f"env must provide N + 1 = {N + 1} model rows and reference samples, got "
+            f"A {A.shape}, B {B.shape}, reference_array {ref.shape}"
+        )
+    y_past, u_past = e.initial_history()
+    w = _weights_of(e.reward_weights)
+    sol = solve_tracking_qp(
+        A[1 : N + 1],
+        B[1 : N + 1],
+        ref[1 : N + 1],
+        u_max=float(e.u_max),
+        error_scale=w["error_scale"],
+        error_weight=w["error_weight"],
+        action_weight=w["action_weight"],
+        action_rate_weight=w["action_rate_weight"],
+        y_past=y_past,
+        u_past=u_past,
+        a_prev=0.0,
+        **qp_kwargs,
+    )
+    limit = getattr(e, "position_limit", None)
+    if limit is not None and np.max(np.abs(sol.positions)) > float(limit):
+        raise RuntimeError(
+            f"the optimal trajectory reaches |y| = {np.max(np.abs(sol.positions)):.4g} "
+            f"m beyond the env's position_limit {limit} m: the episode would "
+            "terminate and the bound does not apply"
+        )
+    return sol
+
+
+# --------------------------------------------------------------------------------------
+# Oracle MPC
+# --------------------------------------------------------------------------------------
+
+
+class OracleMPCController:
+    """Receding-horizon controller that knows the plant, but not the future reference.
+
+    At each step it solves :func:`solve_tracking_qp` over the next ``horizon`` steps
+    with the true plant schedule (including where the plant changes), the state read
+    from the observation, and the reference known only as far as the observation's
+    preview shows; it applies the first action. It follows SB3's policy protocol, so
+    it can be evaluated with ``stable_baselines3.common.evaluation.evaluate_policy``.
+
+    Parameters
+    ----------
+    schedule_polynomials : tuple of ndarray, optional
+        ``(A, B)`` of shapes ``(N+1, na+1)``, ``(N+1, nb+1)``: row ``k`` is the model
+        producing ``y(k)`` (as ``env.plant_polynomials()``). If omitted, ``env`` is
+        required and the polynomials are read from it at the first ``predict`` of
+        each episode (after the env's reset), so per-episode random schedules are
+        followed.
+    env : gymnasium.Env, optional
+        The eha_gym env being controlled (wrapped or not); supplies, unless given
+        explicitly, the polynomials, ``u_max``, the reward weights, the observation
+        layout and the episode length.
+    horizon : int, optional
+        Prediction horizon (steps); default ``max(preview_length, 10)``. Near the end
+        of an episode of known length the horizon is cut at the last step.
+    u_max : float, optional
+        Command at ``|a| = 1`` (V); default ``env.u_max``, else 10.
+    reward_weights : RewardWeights or mapping, optional
+        Cost weights (``error_scale``, ``error_weight``, ``action_weight``,
+        ``action_rate_weight``); default ``env.reward_weights``, else the env's
+        defaults.
+    observation_layout : ObservationLayout, optional
+        Where reference, positions, actions and preview sit in the observation;
+        default ``env.observation_layout``. Required without ``env``.
+    max_steps : int, optional
+        Episode length; default ``env.max_steps``, else unknown (horizon never cut).
+    solver : {"auto", "clarabel", "osqp", "dense"}, default "auto"
+        Passed to :func:`solve_tracking_qp` (``"auto"`` is the condensed active-set
+        solver for horizons up to ``DENSE_MAX_HORIZON``).
+
+    Raises
+    ------
+    ValueError
+        If neither ``schedule_polynomials`` nor ``env`` is given, or without an
+        observation layout, or for a non-positive horizon.
+
+    Notes
+    -----
+    At step ``k`` (its own counter, reset by :meth:`reset` or ``episode_start``) the
+    QP covers ``y(k+1) .. y(k+H)`` with models ``A[k+1 .. k+H]`` (the last row is
+    held past the end of the schedule), past positions ``y(k), y(k-1), ...`` and past
+    actions ``a(k-1), ...`` from the observation (the measured positions: with
+    measurement noise the controller acts on noisy states; it keeps its own record
+    where the observation's history is shorter than the model order), and reference
+    ``r(k+1) .. r(k+p)`` from the preview, held at its last value (``r(k)`` when
+    ``p = 0``) beyond it. The previous plan, shifted, warm-starts the solver.
+
+    Examples
+    --------
+    >>> import gymnasium as gym
+    >>> import eha_gym  # noqa: F401
+    >>> env = gym.make("EHA-v0", preview_length=10)
+    >>> mpc = OracleMPCController(env=env)
+    >>> obs, _ = env.reset(seed=0)
+    >>> action, _ = mpc.predict(obs, episode_start=True)
+    >>> action.shape, action.dtype
+    ((1,), dtype('float32'))
+    """
+
+    def __init__(
+        self,
+        schedule_polynomials: tuple[ArrayLike, ArrayLike] | None = None,
+        *,
+        env: Any = None,
+        horizon: int | None = None,
+        u_max: float | None = None,
+        reward_weights: Any = None,
+        observation_layout: Any = None,
+        max_steps: int | None = None,
+        solver: Solver = "auto",
+    ) -> None:
+        self.env = None if env is None else getattr(env, "unwrapped", env)
+        if schedule_polynomials is None and self.env is None:
+            raise ValueError("give schedule_polynomials=(A, B) or env")
+        self._fixed: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        if schedule_polynomials is not None:
+            A, B = (np.asarray(P, dtype=np.float64) for P in schedule_polynomials)
+            if A.ndim != 2 or B.ndim != 2 or A.shape[0] != B.shape[0]:
+                raise ValueError(
+                    "schedule_polynomials must be (A, B) of shapes (N+1, na+1) and "
+                    f"(N+1, nb+1), got {A.shape} and {B.shape}"
+                )
+            self._fixed = (A, B)
+        layout = observation_layout
+        if layout is None and self.env is not None:
+            layout = self.env.observation_layout
+        if layout is None:
+            raise ValueError("give observation_layout (or env)")
+        self.layout = layout
+        self._position_scale = float(layout.position_scale)
+        self.preview_length = layout.preview.stop - layout.preview.start
+        self.history_length = layout.position.stop - layout.position.start
+        if horizon is None:
+            horizon = max(self.preview_length, 10)
+        if int(horizon) != horizon or horizon < 1:
+            raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
+        self.horizon = int(horizon)
+        if u_max is None:
+            u_max = self.env.u_max if self.env is not None else 10.0
+        self.u_max = float(u_max)
+        if reward_weights is None and self.env is not None:
+            reward_weights = self.env.reward_weights
+        self.weights = (
+            dict(_DEFAULT_WEIGHTS) if reward_weights is None
+            else _weights_of(reward_weights)
+        )  # fmt: skip
+        if max_steps is None and self.env is not None:
+            max_steps = self.env.max_steps
+        self.max_steps = None if max_steps is None else int(max_steps)
+        self.solver: Solver = solver
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the episode: the next ``predict`` is step 0 of a new one."""
+        self._k = 0
+        self._models: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        self._plan: NDArray[np.float64] | None = None
+        self._y_rec: list[float] = []
+        self._a_rec: list[float] = []
+        self.last_solution: TrackingQPSolution | None = None
+
+    def _start_episode(self) -> None:
+        self.reset()
+        if self._fixed is not None:
+            self._models = self._fixed
+        else:
+            self._models = _env_polynomials(self.env)
+        A, B = self._models
+        y0, u0 = (
+            self.env.initial_history()
+            if self.env is not None
+            else (np.zeros(A.shape[1] - 1), np.zeros(max(B.shape[1] - 2, 0)))
+        )
+        # records, most recent first: y(-1), y(-2), ... and a(-1), a(-2), ...
+        self._y_rec = [float(v) for v in np.asarray(y0)[1:]]
+        self._a_rec = [float(v) / self.u_max for v in np.asarray(u0)]
+
+    def predict(
+        self,
+        observation: ArrayLike,
+        state: Any = None,
+        episode_start: ArrayLike | bool | None = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], Any]:
+        """Return the action for an observation (SB3's ``predict`` protocol).
+
+        Parameters
+        ----------
+        observation : array_like, shape (obs_dim,) or (1, obs_dim)
+            The env's observation.
+        state : any
+            Passed through (the controller keeps its own state).
+        episode_start : bool or array_like of bool, optional
+            True at the first step of an episode: restarts the step counter and
+            re-reads the plant schedule.
+        deterministic : bool
+            Ignored (the controller is deterministic).
+
+        Returns
+        -------
+        action : ndarray of float32, shape (1,) or (1, 1)
+            The first action of the plan, in [-1, 1] (batched like the observation).
+        state : any
+            ``state``, unchanged.
+        """
+        obs = np.asarray(observation, dtype=np.float64)
+        batched = obs.ndim == 2
+        if batched:
+            if obs.shape[0] != 1:
+                raise ValueError(
+                    f"OracleMPCController controls one env; got a batch of "
+                    f"{obs.shape[0]} observations"
+                )
+            obs = obs[0]
+        if obs.ndim != 1 or obs.shape[0] < self.layout.preview.stop:
+            raise ValueError(
+                f"observation must have {self.layout.preview.stop} entries, got shape "
+                f"{np.shape(observation)}"
+            )
+        if episode_start is not None and bool(np.any(episode_start)):
+            self._start_episode()
+        elif self._models is None:
+            self._start_episode()
+        assert self._models is not None
+        A_full, B_full = self._models
+        na, nb = A_full.shape[1] - 1, B_full.shape[1] - 1
+        ps = self._position_scale
+        k = self._k
+
+        # state: y(k), y(k-1), ... and a(k-1), a(k-2), ...
+        y_obs = (obs[self.layout.position] * ps).tolist()
+        a_obs = obs[self.layout.action].tolist()
+        self._y_rec.insert(0, y_obs[0])
+        y_past = y_obs + self._y_rec[len(y_obs) :]
+        a_past = a_obs + self._a_rec[len(a_obs) :]
+        y_past = (y_past + [0.0] * na)[:na]
+        a_past = (a_past + [0.0] * nb)[: max(nb - 1, 1)]
+        u_past = [self.u_max * v for v in a_past[: max(nb - 1, 0)]]
+
+        H = self.horizon
+        if self.max_steps is not None and k < self.max_steps:
+            H = min(H, self.max_steps - k)
+        rows = np.minimum(np.arange(k + 1, k + 1 + H), A_full.shape[0] - 1)
+        preview = obs[self.layout.preview] * ps
+        last = preview[-1] if preview.size else obs[self.layout.reference] * ps
+        ref = np.full(H, last)
+        m = min(H, preview.size)
+        ref[:m] = preview[:m]
+
+        guess = None
+        if self._plan is not None and self._plan.size > 1:
+            prev = self._plan[1:]
+            guess = np.r_[prev, np.full(max(H - prev.size, 0), prev[-1])][:H]
+        sol = solve_tracking_qp(
+            A_full[rows],
+            B_full[rows],
+            ref,
+            u_max=self.u_max,
+            error_scale=self.weights["error_scale"],
+            error_weight=self.weights["error_weight"],
+            action_weight=self.weights["action_weight"],
+            action_rate_weight=self.weights["action_rate_weight"],
+            y_past=np.array(y_past),
+            u_past=np.array(u_past),
+            a_prev=float(a_past[0]) if a_past else 0.0,
+            solver=self.solver,
+            initial_guess=guess,
+        )
+        self.last_solution = sol
+        self._plan = np.asarray(sol.actions)
+        a = float(sol.actions[0])
+        self._a_rec.insert(0, a)
+        del self._y_rec[max(na, self.history_length) + 1 :]
+        del self._a_rec[max(nb, self.history_length) + 1 :]
+        self._k = k + 1
+        action = np.array([a], dtype=np.float32)
+        return (action[None, :] if batched else action), state
