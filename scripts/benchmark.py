@@ -317,9 +317,11 @@ def main(argv: list[str] | None = None) -> int:
     done = load_done(log) if args.resume else {}
     if not args.resume and log.exists():
         log.unlink()
-    todo = [j for j in jobs if j.key not in done or j.keep_trajectory]
-    todo = [j for j in todo if j.key not in done or not (j.key in done and not j.keep_trajectory)]
-    print(f"{len(jobs)} jobs ({len(done)} already done), backend {args.backend}", file=sys.stderr)
+    # Finished rows are kept; a finished job that feeds a figure runs again for its
+    # trajectory only (its row stays the one already written).
+    todo = [j for j in jobs if j.key not in done or (j.keep_trajectory and not args.no_figures)]
+    n_done = sum(1 for j in jobs if j.key in done)
+    print(f"{len(jobs)} jobs ({n_done} already done), backend {args.backend}", file=sys.stderr)
     t0 = time.perf_counter()
     bar = None
     if not args.no_progress:
@@ -338,7 +340,7 @@ def main(argv: list[str] | None = None) -> int:
                 if job.key not in done:
                     f.write(json.dumps(row, default=str) + "\n")
                     f.flush()
-                results[job.key] = row
+                    results[job.key] = row
                 if res.trajectory is not None:
                     trajectories[job.controller] = res.trajectory
                 if bar is not None:
