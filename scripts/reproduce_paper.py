@@ -153,7 +153,7 @@ def main(argv: list[str] | None = None) -> int:
     lines += extra
     lines += ["", "## Provenance", "", "```", json.dumps(provenance(), indent=1), "```"]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
-    (out / "table2.md").write_text("\n".join(lines[4:4 + 3 + len(rows)]) + "\n")
+    (out / "table2.md").write_text("\n".join(lines[4:4 + 4 + len(rows)]) + "\n")
     (out / "summary.json").write_text(json.dumps({"table2": rows, **summary, "provenance": provenance()}, indent=1))
     print("\n".join(lines[:-5]))
     print(f"\nwrote {out}/ (figure7.png, figure8.png, figure9.png, table2.md, summary.md) "
