@@ -9,6 +9,7 @@ what they return, so every backend writes the same rows.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 import traceback
@@ -43,7 +44,30 @@ SCENARIOS: dict[str, tuple[str, dict[str, Any]]] = {
     "printed": ("EHA-v0", {"model_set": "printed"}),
     "random": ("EHA-Random-v0", {}),
     "noise": ("EHA-v0", {"measurement_noise_std": NOISE_STD}),
+    "physical": ("EHA-Physical-v0", {}),
 }
+
+#: Scenarios whose plant is nonlinear: no clairvoyant QP bound, no oracle MPC; the
+#: fixed and self-tuning controllers start from a model identified offline.
+NONLINEAR_SCENARIOS = frozenset({"physical"})
+
+
+@functools.lru_cache(maxsize=None)
+def offline_model(scenario: str) -> Any:
+    """The design model of a scenario: H for the ARX scenarios, else identified offline."""
+    if scenario in NONLINEAR_SCENARIOS:
+        from baselines.identification import identify_offline_model
+
+        env_id, kwargs = SCENARIOS[scenario]
+        return identify_offline_model(env_id, seed=0, **kwargs)
+    return None
+
+
+def applicable(controller: str, scenario: str) -> bool:
+    """Whether a controller (or the bound) can run on a scenario."""
+    if scenario in NONLINEAR_SCENARIOS:
+        return controller not in ("oracle_mpc", "oracle_mpc_preview", "clairvoyant")
+    return True
 
 #: Preview given to ``oracle_mpc_preview`` (its env sees r(k+1..k+10); the plant,
 #: reference and cost are the same episode as everyone else's). ``oracle_mpc`` sees
@@ -59,16 +83,21 @@ def _tuned_kwargs() -> dict[str, Any]:
     return {"T": np.array(TUNED_T), "anti_windup": np.array(TUNED_ANTI_WINDUP)}
 
 
+def _design_model(env: Any) -> Any:
+    scenario = getattr(env.unwrapped, "_benchmark_scenario", None)
+    return offline_model(scenario) if scenario else None
+
+
 def _fixed(env: Any, **kw: Any) -> Any:
     from baselines.controllers import FixedPolePlacementController
 
-    return FixedPolePlacementController(env=env, **kw)
+    return FixedPolePlacementController(_design_model(env), env=env, **kw)
 
 
 def _stc(env: Any, **kw: Any) -> Any:
     from baselines.controllers import SelfTuningController
 
-    return SelfTuningController(env=env, **kw)
+    return SelfTuningController(_design_model(env), env=env, **kw)
 
 
 def _oracle(env: Any, **kw: Any) -> Any:
@@ -145,7 +174,9 @@ def make_env(scenario: str, *, mpc: bool = False) -> Any:
     kwargs = dict(kwargs)
     if mpc:
         kwargs["preview_length"] = MPC_PREVIEW
-    return gym.make(env_id, **kwargs)
+    env = gym.make(env_id, **kwargs)
+    env.unwrapped._benchmark_scenario = scenario
+    return env
 
 
 def make_controller(name: str, env: Any, agents: dict[str, str] | None = None) -> Any:

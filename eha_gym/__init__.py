@@ -4,6 +4,8 @@ Importing the package registers the environment ids:
 
 - ``EHA-v0``: the paper's scenario (ARX H, then H' from t = 25 s).
 - ``EHA-Random-v0``: a randomised change of A and of B's gain at a random time.
+- ``EHA-Physical-v0``: the nonlinear cylinder-and-valve model of the paper's rig
+  (:mod:`eha_gym.physical`), half its load removed at t = 25 s, sensor noise on.
 """
 
 from gymnasium.envs.registration import register
@@ -34,16 +36,30 @@ __all__ = [
 ]
 
 #: Every id this package registers.
-ENV_IDS = ("EHA-v0", "EHA-Random-v0")
+ENV_IDS = ("EHA-v0", "EHA-Random-v0", "EHA-Physical-v0")
 
 register(
     id="EHA-v0",
     entry_point="eha_gym.env:EHAEnv",
+    vector_entry_point="eha_gym.vector_env:EHAVectorEnv",
     max_episode_steps=1000,
 )
 register(
     id="EHA-Random-v0",
     entry_point="eha_gym.env:EHAEnv",
+    vector_entry_point="eha_gym.vector_env:EHAVectorEnv",
     max_episode_steps=1000,
     kwargs={"schedule": "random"},
+)
+register(
+    id="EHA-Physical-v0",
+    entry_point="eha_gym.env:EHAEnv",
+    max_episode_steps=1000,
+    kwargs={
+        "plant": "physical",
+        # Square wave about mid-stroke (the rod rests at 75 mm), and the displacement
+        # sensor's noise (eha_gym.physical.DEFAULT_SENSOR_NOISE_STD, 50 um).
+        "reference_kwargs": {"low": 0.055, "high": 0.095},
+        "measurement_noise_std": 5e-5,
+    },
 )

@@ -46,10 +46,10 @@ def arx_output(
         ``y(k+1) = -sum_i a_i y(k+1-i) + sum_j b_j u(k+1-j)`` [m].
     """
     y: Any = 0.0
-    for i in range(len(a)):
-        y = y - a[i] * y_past[i]
-    for j in range(len(b)):
-        y = y + b[j] * u_past[j]
+    for ai, yi in zip(a, y_past):
+        y = y - ai * yi
+    for bj, uj in zip(b, u_past):
+        y = y + bj * uj
     return y
 
 
@@ -88,8 +88,8 @@ class ARXPlant:
         self._entry = 0
         self._a, self._b = self._coeffs[0]
         self._next_change = self._changes[0] if self._changes else -1
-        self._y = [0.0] * self._na
-        self._u = [0.0] * self._nb
+        self._y: tuple[float, ...] = (0.0,) * self._na
+        self._u: tuple[float, ...] = (0.0,) * self._nb
         return 0.0
 
     def step(self, u: float) -> float:
@@ -101,13 +101,9 @@ class ARXPlant:
             self._next_change = (
                 self._changes[self._entry] if self._entry < len(self._changes) else -1
             )
-        up = self._u
-        up.insert(0, u)
-        up.pop()
+        up = self._u = (u, *self._u[:-1])
         y = arx_output(self._a, self._b, self._y, up)
-        yp = self._y
-        yp.insert(0, y)
-        yp.pop()
+        self._y = (y, *self._y[:-1])
         return y
 
     @property

@@ -25,9 +25,19 @@ __all__ = ["EHAEnv", "RewardWeights", "ObservationLayout", "POSITION_SCALE"]
 
 #: Scale of positions in the observation [m]: an observation entry of 1.0 is 0.1 m.
 POSITION_SCALE = 0.1
+_INV_SCALE = 1.0 / POSITION_SCALE
 #: Bound of the scaled observation entries (the space is Box(-OBS_BOUND, OBS_BOUND)).
 OBS_BOUND = 10.0
 _OPTION_KEYS = frozenset({"schedule", "change_time", "reference", "reference_kwargs"})
+PLANTS = ("arx", "physical")
+
+
+@dataclass(frozen=True, eq=False)
+class _PhysicalSchedule:
+    """Parameters of the physical plant over time, and their reference ARX models."""
+
+    entries: tuple[tuple[float, Any], ...]
+    models: ModelSchedule
 
 
 @dataclass(frozen=True)
@@ -270,8 +280,9 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             raise ValueError(
                 f"unknown model_set {model_set!r}; expected one of {MODEL_SETS}"
             )
-        if plant != "arx":
-            raise ValueError(f"unknown plant {plant!r}; expected 'arx'")
+        if plant not in PLANTS:
+            raise ValueError(f"unknown plant {plant!r}; expected one of {PLANTS}")
+        self.plant = plant
         self.model_set = model_set
         self.measurement_noise_std = _check_number(
             "measurement_noise_std", measurement_noise_std, nonneg=True
@@ -337,11 +348,51 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self._termination_cost_per_step = w.error_weight * bound * bound
         self._fig: Any = None
         self._k = -1
+        self._done = None
 
     # ------------------------------------------------------------------ set-up
+    def _resolve_physical(self, schedule: Any, change_time: Any) -> _PhysicalSchedule:
+        from eha_gym.models import DEFAULT_DT, ARXModel
+        from eha_gym.physical import PhysicalParams, default_physical_schedule, reference_arx
+
+        if schedule is None:
+            entries = default_physical_schedule()
+            if change_time is None:
+                entries = entries[:1]
+            else:
+                t = _check_number("change_time", change_time)
+                if not 0.0 < t < self._duration:
+                    raise ValueError(
+                        f"change time {t} s lies outside the episode (0, {self._duration}) s"
+                    )
+                entries = [entries[0], (t, entries[1][1])]
+        elif isinstance(schedule, PhysicalParams):
+            entries = [(0.0, schedule)]
+        else:
+            try:
+                entries = [(float(t), p) for t, p in schedule]
+            except (TypeError, ValueError) as e:
+                raise ValueError(
+                    "a physical plant's schedule must be PhysicalParams or (time, "
+                    f"PhysicalParams) pairs, got {schedule!r}"
+                ) from e
+            for t, p in entries:
+                if not isinstance(p, PhysicalParams):
+                    raise ValueError(f"schedule entry at t={t} is not a PhysicalParams: {p!r}")
+        models = ModelSchedule(
+            tuple(
+                (t, ARXModel.from_theta(reference_arx(p, DEFAULT_DT), dt=DEFAULT_DT,
+                                        name=f"reference ARX of the rig at t={t:g} s"))
+                for t, p in entries
+            )
+        )
+        return _PhysicalSchedule(tuple(entries), models)
+
     def _resolve_schedule(
         self, schedule: Any, change_time: Any
-    ) -> ModelSchedule | Callable[..., Any]:
+    ) -> ModelSchedule | _PhysicalSchedule | Callable[..., Any]:
+        if self.plant == "physical":
+            return self._resolve_physical(schedule, change_time)
         if schedule is None:
             if change_time is not None:
                 change_time = _check_number("change_time", change_time)
@@ -366,6 +417,8 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
 
     @staticmethod
     def _probe_dt(schedule: Any) -> float:
+        if isinstance(schedule, _PhysicalSchedule):
+            return schedule.models.dt
         if isinstance(schedule, ModelSchedule):
             return schedule.dt
         drawn = schedule(np.random.default_rng(0))
@@ -376,6 +429,8 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         return drawn.dt
 
     def _check_change_times(self, schedule: Any) -> None:
+        if isinstance(schedule, _PhysicalSchedule):
+            schedule = schedule.models
         if not isinstance(schedule, ModelSchedule):
             return
         if schedule.dt != self.dt:
@@ -427,47 +482,62 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         rng_schedule, rng_reference, rng_noise = (
             np.random.default_rng(int(s)) for s in seeds
         )
-        if not isinstance(schedule, ModelSchedule):
+        physical = None
+        if isinstance(schedule, _PhysicalSchedule):
+            physical, schedule = schedule, schedule.models
+        elif not isinstance(schedule, ModelSchedule):
             schedule = schedule(rng_schedule)
             if not isinstance(schedule, ModelSchedule):
                 raise TypeError(
                     f"a schedule callable must return a ModelSchedule, got {schedule!r}"
                 )
         self._check_change_times(schedule)
+        #: This episode's models (for the physical plant: the reference ARX models).
         self.schedule = schedule
         n = self.max_steps + 1
         self.reference_array = reference.sample(
             n + self._preview, self.dt, rng_reference
         )
         self._ref = self.reference_array.tolist()
+        inv = 1.0 / POSITION_SCALE
+        self._ref_obs = [self._clip_obs(r * inv) for r in self._ref]
         if self.measurement_noise_std > 0:
             self._noise = (
                 self.measurement_noise_std * rng_noise.standard_normal(n)
             ).tolist()
         else:
             self._noise = [0.0] * n
-        self._plant = ARXPlant(schedule)
-        self._thetas = [
-            np.r_[
+        if physical is None:
+            self._plant: Any = ARXPlant(schedule)
+        else:
+            from eha_gym.physical import PhysicalPlant
+
+            self._plant = PhysicalPlant(physical.entries, dt=self.dt)
+        self._thetas = []
+        for m in schedule.models:
+            th = np.r_[
                 np.pad(m.A[1:], (0, schedule.na - m.na)),
                 np.pad(m.B[1:], (0, schedule.nb - m.nb)),
             ]
-            for m in schedule.models
-        ]
+            self._thetas.append(th)
+        self._plant_info = self._plant.state_info
+        self._has_plant_info = bool(self._plant.state_info())
         self._theta_entry = schedule.index_at_samples(n).tolist()
         y = self._plant.reset(rng_noise)
         self._k = 0
+        self._done: str | None = None
         self._a_prev = 0.0
         ym = y + self._noise[0]
-        s = 1.0 / POSITION_SCALE
-        self._y_obs = [self._clip_obs(ym * s)] + [0.0] * (self._history - 1)
+        # The plant was at rest at y(0) before the episode: past positions are y(0).
+        self._y_obs = [self._clip_obs(ym * _INV_SCALE)] + [
+            self._clip_obs(y * _INV_SCALE)
+        ] * (self._history - 1)
         self._a_obs = [0.0] * self._history
-        self._log_t = np.full(n, np.nan)
-        self._log = np.full(
-            (n, 5), np.nan
-        )  # reference, position, measured, voltage, reward
-        self._log[0, :3] = (self._ref[0], y, ym)
-        self._log_t[0] = 0.0
+        # Per-step records (plain lists: cheaper than numpy item assignment).
+        self._log_y = [y]
+        self._log_ym = [ym]
+        self._log_u: list[float] = []
+        self._log_rew: list[float] = []
         info = self._info(y, ym, 0.0, False)
         if self.render_mode == "human":
             self.render()
@@ -483,13 +553,13 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _obs(self) -> np.ndarray:
         k = self._k
-        s = 1.0 / POSITION_SCALE
-        values = [self._clip_obs(self._ref[k] * s), *self._y_obs, *self._a_obs]
         if self._preview:
-            values.extend(
-                self._clip_obs(r * s) for r in self._ref[k + 1 : k + 1 + self._preview]
+            return np.array(
+                [self._ref_obs[k], *self._y_obs, *self._a_obs,
+                 *self._ref_obs[k + 1 : k + 1 + self._preview]],
+                dtype=self._obs_dtype,
             )
-        return np.array(values, dtype=self._obs_dtype)
+        return np.array([self._ref_obs[k], *self._y_obs, *self._a_obs], dtype=self._obs_dtype)
 
     def _info(self, y: float, ym: float, u: float, saturated: bool) -> dict[str, Any]:
         k = self._k
@@ -502,9 +572,8 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             "saturated": saturated,
             "theta": self._thetas[self._theta_entry[k]].copy(),
         }
-        extra = self._plant.state_info()
-        if extra:
-            info.update(extra)
+        if self._has_plant_info:
+            info.update(self._plant_info())
         return info
 
     def _action_value(self, action: Any) -> float:
@@ -536,6 +605,10 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         """Apply the valve command for one sample (0.05 s)."""
         if self._k < 0:
             raise gym.error.ResetNeeded("call reset() before step()")
+        if self._done:
+            raise gym.error.ResetNeeded(
+                f"the episode ended at step {self._k} ({self._done}); call reset() before step()"
+            )
         a = self._action_value(action)
         saturated = False
         if a > 1.0:
@@ -543,7 +616,10 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         elif a < -1.0:
             a, saturated = -1.0, True
         u = a * self.u_max
-        y = self._plant.step(u)
+        try:
+            y = self._plant.step(u)
+        except FloatingPointError:
+            y = math.nan
         k = self._k = self._k + 1
         inv_scale, we, wa, wd = self._w
         r = self._ref[k]
@@ -566,19 +642,19 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self._a_prev = a
         ym = y + self._noise[k]
         yo = self._y_obs
-        yo.insert(0, self._clip_obs(ym / POSITION_SCALE))
+        ys = ym * _INV_SCALE
+        yo.insert(0, ys if -OBS_BOUND <= ys <= OBS_BOUND else self._clip_obs(ys))
         yo.pop()
         ao = self._a_obs
         ao.insert(0, a)
         ao.pop()
         truncated = k >= self.max_steps and not terminated
-        log = self._log[k]
-        log[0] = r
-        log[1] = y
-        log[2] = ym
-        self._log[k - 1, 3] = u
-        self._log[k - 1, 4] = -cost
-        self._log_t[k] = k * self.dt
+        if terminated or truncated:
+            self._done = "terminated" if terminated else "truncated"
+        self._log_y.append(y)
+        self._log_ym.append(ym)
+        self._log_u.append(u)
+        self._log_rew.append(-cost)
         info = self._info(y, ym, u, saturated)
         if reason is not None:
             info["termination_reason"] = reason
@@ -591,12 +667,17 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         """This episode's per-sample ``(A, B)``: row k is the model producing ``y(k)``."""
         if self._k < 0:
             raise gym.error.ResetNeeded("call reset() before plant_polynomials()")
+        if self.plant != "arx":
+            raise NotImplementedError(
+                f"the {self.plant!r} plant is nonlinear: it has no exact ARX polynomials"
+            )
         return self._plant.polynomials(self.max_steps + 1)
 
     def initial_history(self) -> tuple[np.ndarray, np.ndarray]:
         """``(y_past, u_past)`` at k = 0: ``[y(0), y(-1), ...]`` and ``[u(-1), ...]``."""
         na, nb = (self.schedule.na, self.schedule.nb) if self._k >= 0 else (3, 3)
-        return np.zeros(na), np.zeros(max(nb - 1, 0))
+        y0 = self._log_y[0] if self._k >= 0 else 0.0
+        return np.full(na, y0), np.zeros(max(nb - 1, 0))
 
     @property
     def change_times(self) -> tuple[float, ...]:
@@ -605,11 +686,18 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def episode_log(self) -> dict[str, np.ndarray]:
         """Time, reference, position, measured position, voltage and reward so far."""
-        n = max(self._k, 0) + 1
-        cols = ("reference", "position", "measured_position", "valve_voltage", "reward")
-        out = {"time": self._log_t[:n].copy()}
-        out.update({c: self._log[:n, i].copy() for i, c in enumerate(cols)})
-        return out
+        if self._k < 0:
+            raise gym.error.ResetNeeded("call reset() before episode_log()")
+        n = self._k + 1
+        return {
+            "time": np.arange(n) * self.dt,
+            "reference": np.array(self._ref[:n]),
+            "position": np.array(self._log_y),
+            "measured_position": np.array(self._log_ym),
+            # Step k's command and reward, aligned with sample k (NaN at the last one).
+            "valve_voltage": np.r_[self._log_u, np.nan],
+            "reward": np.r_[self._log_rew, np.nan],
+        }
 
     def render(self) -> np.ndarray | None:
         """Plot reference, position and valve command over the episode so far."""

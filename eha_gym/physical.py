@@ -1,4 +1,4 @@
-"""Physics-based nonlinear plant of the paper's rig (valve-controlled single-rod cylinder).
+"""Physics-based nonlinear plant of the rig: a valve-controlled single-rod cylinder.
 
 The rig of Ghazali et al. (2011), Section V: a single-ended, double-acting cylinder
 (40 mm bore, 25 mm rod, 150 mm stroke) driven by a proportional valve, with a wire
@@ -25,11 +25,11 @@ square root of Modelica's ``regRoot``)::
     tau_a c' = sat(u / u_rated) - c                     amplifier + solenoid lag
     tau_s s' = c - s                                    spool lag
     Q_a = K_v (s+ r(P_s - p_a) - s- r(p_a - P_t))       metering edges P->A, A->T
-    Q_b = K_v (s- r(P_s - p_b) - s+ r(p_b - P_t))       metering edges P->B, B->T
+    Q_b = K_vB (s- r(P_s - p_b) - s+ r(p_b - P_t))      metering edges P->B, B->T
     V_a = V_0a + A_a y,   V_b = V_0b + A_b (L - y)
     p_a' = beta_e / V_a (Q_a - A_a v - C_i (p_a - p_b) - C_e (p_a - P_t))
     p_b' = beta_e / V_b (Q_b + A_b v + C_i (p_a - p_b) - C_e (p_b - P_t))
-    M v' = p_a A_a - p_b A_b - F_load - k (y - y_k) - B v - F_c tanh(v / v_c)
+    M v' = p_a A_a - p_b A_b - M g - F_load - k (y - y_k) - B v - F_c tanh(v / v_c)
     y'   = v
 
 with the end stops ``0 <= y <= L`` enforced by projection after every sub-step
@@ -40,15 +40,39 @@ tank pressure and pressures above the relief setting are not modelled).
 Which physical element gives which pole of H (``a3`` negative, poles 0.9976, 0.7185,
 0.1249, i.e. s = -0.047, -6.61, -41.6 rad/s):
 
-* s = -41.6 rad/s: the spool's first-order lag, ``tau_spool``.
+* s = -41.6 rad/s: the spool's first-order lag, ``tau_spool`` (1/38 s: the fit
+  places the pole slightly faster than the lag itself).
 * s = -6.61 rad/s: the amplifier card and solenoid (the card's command filter /
   ramp and the solenoid's force build-up), ``tau_amplifier``.
 * s = -0.047 rad/s: the near-integrator (flow -> position) is made slightly leaky by a
-  weak load spring ``k`` acting against the flow-pressure coefficient of the valve
-  and the cross-piston leakage: pole ~ ``-k (K_c + C_tp) / A_p^2``.
-* The hydraulic mode (``omega_n`` ~ 800 rad/s for the defaults) is far above the
+  weak load spring ``k`` acting against the flow-pressure coefficient ``K_c`` of the
+  open valve (the leakage ``C_tp`` is two orders smaller): pole ~
+  ``-k (K_c + C_tp) / A_p^2``, so it depends on the excitation's amplitude.
+* The hydraulic mode (``omega_n`` ~ 365 rad/s for the defaults) is far above the
   Nyquist frequency of the 50 ms loop (62.8 rad/s); it only shapes the response
   within a sample.
+* The load's weight (vertical rig, 100 kg at 40 bar) balances the extend and retract
+  velocity gains of the single-rod cylinder with its symmetric valve; without it they
+  differ by sqrt(A_a/A_b) = 1.28 and an ARX fit's third pole moves to ~0.27.
+
+Calibration result (``reference_arx(PhysicalParams())``, the standard experiment of
+:func:`identification_experiment`): poles 0.9978, 0.7209, 0.1284 (s = -0.045,
+-6.54, -41.1 rad/s; H: 0.9976, 0.7185, 0.1249), near-integrator gain 0.242 m/s per
+volt (H: 0.243), ``theta = [-1.8471, 0.93997, -0.092347, 7.13e-4, 1.953e-3,
+2.82e-4]``. B differs from H's ``[0.01176, -0.01463, 0.00589]`` (whose complex zeros
+nearly cancel the 0.7185 pole): a chain of lags before an integrator cannot give H's
+large b1; only the poles and the DC structure were calibrated. Excitation seeds 1 and
+2 give poles within 0.003, 0.01, 0.03 of H's.
+
+Default mid-episode change (:func:`default_physical_schedule`): at 25 s half of the
+load is removed (100 kg -> 50 kg). The identified poles move to 0.9995, 0.7057,
+0.2095 and ``||theta' - theta|| / ||theta||`` = 7.3 % (5.2-7.3 % over excitation
+seeds), as H -> H' moves the paper's model by 6.0 %. (H' itself, with a pole at
+1.22 or a complex unstable pair, has no physical counterpart here.)
+
+Flow gain: H's 0.243 m/s per volt means 18 L/min per volt into the 40 mm bore,
+2.4 m/s at 10 V; the calibrated valve (216 L/min per edge at 35 bar) is far larger
+than a 40 mm cylinder would normally get. The paper's units may differ (SEED_NOTES).
 
 Integration: the valve states are linear with ``u`` held over the control period and
 are advanced exactly (the matrix exponential of the two cascaded lags). The
@@ -60,7 +84,12 @@ Jacobian of the ``(v, p_a, p_b)`` block (a 3x3 solve in closed form per sub-step
 ROS2 is a W-method: it stays second order when the matrix is only an approximation of
 the Jacobian (here the weak ``y`` couplings are left out). ``DEFAULT_SUBSTEPS = 10``
 sub-steps of 5 ms per 50 ms period: halving the sub-step changes a 50 s trajectory
-under random +-3 V commands by less than ``CONVERGENCE_TOLERANCE`` (see the tests).
+under random commands by less than ``CONVERGENCE_TOLERANCE`` = 0.05 mm (see the
+tests). Because the spool moves within a sub-step, the ``df/dt = df/ds s'`` term of
+the non-autonomous Rosenbrock form is included: without it ROS2 lags a stiff
+quasi-static state by ~0.7 h its rate and the method drops to first order.
+Measured speed on the project's 2-core machine: ~10,000-15,000 control steps per
+second single-env (Python floats), ~60,000 env-steps per second batched (n = 256).
 
 The physics is written once (:func:`_rates`, :func:`_period`) in plain arithmetic
 over a small backend of elementwise functions, so that the same code runs on Python
@@ -143,9 +172,11 @@ STATE_NAMES = (
 DEFAULT_SUBSTEPS = 10
 """ROS2 sub-steps per control period (5 ms at Ts = 50 ms)."""
 
-CONVERGENCE_TOLERANCE = 2e-5
-"""Max |y| difference (m) over a 50 s trajectory between ``substeps`` and ``2 substeps``
-(random +-3 V commands held for 1-4 samples, under a weak position feedback)."""
+CONVERGENCE_TOLERANCE = 5e-5
+"""Max |y| difference (m) over a 50 s trajectory between ``DEFAULT_SUBSTEPS`` and twice
+as many (random +-1 V commands held for 1-4 samples plus a 30 V/m position feedback;
+measured 2.9e-5 to 3.5e-5 m over three seeds, 7e-6 to 1e-5 m for 20 vs 40: second
+order). Below the sensor noise :data:`DEFAULT_SENSOR_NOISE_STD`."""
 
 DEFAULT_SENSOR_NOISE_STD = 5e-5
 """Recommended measurement noise std (m) of the wire displacement sensor.
@@ -213,35 +244,48 @@ class PhysicalParams:
     bulk_modulus: float = 6.9e8
     """Effective bulk modulus beta_e of oil, hoses and entrained air, Pa. Merritt
     (1967, sec. 2.6) recommends 100,000 psi = 6.9e8 Pa for design."""
-    mass: float = 20.0
+    mass: float = 100.0
     """Moving mass M_t (piston, rod, attached load), kg. Assumed (the paper gives
-    none); it only sets the hydraulic mode, far above the loop's bandwidth."""
+    none). Its weight ``M_t g`` near ``(A_a - A_b) P_s / 2`` (981 N here) balances
+    the extend and retract velocity gains of the single-rod cylinder (with no load
+    they differ by sqrt(A_a/A_b) = 1.28, which biases an ARX fit's third pole to
+    ~0.27 and makes it excitation dependent). It sets the hydraulic mode (~350
+    rad/s), far above the loop's bandwidth."""
     viscous_friction: float = 1000.0
     """Viscous friction coefficient B_p, N s/m. Assumed; typical of a 40 mm cylinder
     with elastomer seals."""
     coulomb_friction: float = 40.0
-    """Coulomb (seal) friction force F_c, N. Assumed; ~0.3 % of the force at
-    100 bar, in line with seal manufacturers' figures for a 40 mm piston."""
+    """Coulomb (seal) friction force F_c, N. Assumed; ~0.8 % of the stall force
+    at 40 bar, in line with seal manufacturers' figures for a 40 mm piston."""
     coulomb_velocity: float = 1.0e-3
     """Velocity scale v_c of the tanh smoothing of Coulomb friction, m/s."""
-    spring_stiffness: float = 2.0e3
+    spring_stiffness: float = 4.5e3
     """Stiffness k of the weak load spring acting on the rod, N/m. Calibration:
     with the valve's flow-pressure coefficient and the leakage it makes the near
     integrator leak like H's pole at 0.9976 (s = -0.047 rad/s)."""
     spring_neutral_position: float = 0.075
     """Rod position y_k at which the load spring is relaxed, m (mid-stroke)."""
+    gravity: float = 9.81
+    """Component of the gravitational acceleration along the rod, m/s^2, positive
+    pushing the rod in. The paper's rig is vertical with the load on top of the rod
+    (Fig. 1: "M_t is the mass attached at the top of cylinder rod"): 9.81. Use 0 for
+    a horizontal cylinder."""
     load_force: float = 0.0
-    """Constant external force F_load on the rod, N, positive pushing the rod in
-    (e.g. M g for a vertical rig with the load on top). Default: horizontal rig."""
-    supply_pressure: float = 1.0e7
-    """Supply pressure P_s (relief valve setting), Pa. Assumed 100 bar (the paper's
-    pressure gauge reading is not given)."""
+    """Additional constant external force on the rod, N, positive pushing it in."""
+    supply_pressure: float = 4.0e6
+    """Supply pressure P_s (relief valve setting), Pa. Assumed 40 bar, a bench rig's
+    setting (the paper's pressure gauge reading is not given)."""
     tank_pressure: float = 0.0
     """Tank (return) pressure P_t, Pa (gauge); pressures are clamped at it."""
-    rated_flow: float = 2.2e-3
+    rated_flow: float = 3.6e-3
     """Flow through one fully open metering edge at ``rated_pressure_drop``, m^3/s
-    (2.2e-3 m^3/s = 132 L/min). Calibration: sets the flow gain so that the rod
-    velocity per volt matches H's near-integrator gain (~0.24 m/s per V)."""
+    (3.6e-3 m^3/s = 216 L/min). Calibration: sets the flow gain so that the rod
+    velocity per volt matches H's near-integrator gain (0.243 m/s per V)."""
+    valve_flow_ratio: float = 1.0
+    """Flow coefficient of the B-port edges (P->B, B->T) relative to the A-port edges
+    (P->A, A->T), -. 1.0: the symmetric 4/3 valve of the rig. Values < 1 model the
+    spools that data sheets offer for differential cylinders (e.g. Q_A : Q_B = 2 : 1);
+    they equalise the chamber pressures of both directions, not the velocities."""
     rated_pressure_drop: float = 3.5e6
     """Pressure drop per metering edge at which ``rated_flow`` is specified, Pa
     (35 bar per land, the usual data-sheet rating, e.g. Moog D633/D634)."""
@@ -249,18 +293,18 @@ class PhysicalParams:
     """Pressure scale delta of the regularised square root r(x), Pa (1 bar): below
     it the orifice flow turns laminar-like (linear in x) so the integrator is
     well-behaved at zero pressure drop."""
-    internal_leakage: float = 2.0e-12
+    internal_leakage: float = 2.0e-13
     """Cross-piston (internal) leakage coefficient C_i, m^3/(s Pa). Merritt's
     C_ip; 2e-12 is 0.12 L/min at 10 bar, a new piston seal."""
-    external_leakage: float = 1.0e-13
+    external_leakage: float = 1.0e-15
     """External leakage coefficient C_e of each chamber to tank, m^3/(s Pa)."""
     rated_voltage: float = 10.0
     """Valve command for full spool stroke, V (the +-10 V input of a proportional
     valve's amplifier card). Beyond it the amplifier (and so the spool) saturates."""
-    tau_amplifier: float = 1.0 / 6.0
+    tau_amplifier: float = 1.0 / 6.61
     """Time constant of the amplifier card's command filter and the solenoid, s.
     Calibration: gives H's pole at 0.7185 (s = -6.6 rad/s)."""
-    tau_spool: float = 1.0 / 42.0
+    tau_spool: float = 1.0 / 38.0
     """Time constant of the spool's position loop, s. Calibration: gives H's pole at
     0.1249 (s = -41.6 rad/s); 24 ms is a typical proportional-valve step response
     (e.g. Bosch Rexroth 4WRE, 0-100 % in 25-60 ms)."""
@@ -282,6 +326,7 @@ class PhysicalParams:
             "coulomb_velocity",
             "supply_pressure",
             "rated_flow",
+            "valve_flow_ratio",
             "rated_pressure_drop",
             "pressure_smoothing",
             "rated_voltage",
@@ -298,8 +343,9 @@ class PhysicalParams:
             "external_leakage",
         ):
             _nonnegative(name, getattr(self, name))
-        if not math.isfinite(self.load_force):
-            raise ValueError(f"load_force must be finite, got {self.load_force!r}")
+        for name in ("load_force", "gravity"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
         if self.rod_diameter >= self.bore_diameter:
             raise ValueError(
                 "rod_diameter must be smaller than bore_diameter "
@@ -328,8 +374,10 @@ class PhysicalParams:
 
     @property
     def flow_coefficient(self) -> float:
-        """Orifice coefficient K_v = Q_N / sqrt(dp_N) of one metering edge at full
-        spool, m^3/(s sqrt(Pa)) (Merritt's C_d w sqrt(2/rho) x_v,max)."""
+        """Orifice coefficient K_v = Q_N / sqrt(dp_N), m^3/(s sqrt(Pa)).
+
+        One metering edge at full spool (Merritt's C_d w sqrt(2/rho) x_v,max).
+        """
         return self.rated_flow / math.sqrt(self.rated_pressure_drop)
 
 
@@ -379,6 +427,7 @@ class _Coeffs(NamedTuple):
     yk: Any
     F: Any
     Kv: Any
+    KvB: Any
     Ps: Any
     Pt: Any
     d2: Any
@@ -406,8 +455,9 @@ def _coeffs(p: PhysicalParams) -> _Coeffs:
         vc_inv=1.0 / p.coulomb_velocity,
         k=p.spring_stiffness,
         yk=p.spring_neutral_position,
-        F=p.load_force,
+        F=p.load_force + p.mass * p.gravity,
         Kv=p.flow_coefficient,
+        KvB=p.flow_coefficient * p.valve_flow_ratio,
         Ps=p.supply_pressure,
         Pt=p.tank_pressure,
         d2=p.pressure_smoothing**2,
@@ -429,7 +479,7 @@ def _coeffs_any(params: PhysicalParams | Sequence[PhysicalParams]) -> _Coeffs:
             f"got {params!r}"
         )
     cs = [_coeffs(p) for p in plist]
-    return _Coeffs(*(np.array(col, dtype=np.float64) for col in zip(*cs)))
+    return _Coeffs(*(np.array(col, dtype=np.float64) for col in zip(*cs, strict=True)))
 
 
 class _ValveCoeffs(NamedTuple):
@@ -485,9 +535,11 @@ def _rates(
     wbs = (xbs * xbs + d2) ** -0.25
     wbt = (xbt * xbt + d2) ** -0.25
     Kv = c.Kv
-    # orifice flows with the regularised sqrt r(x) = x w(x) (Merritt Eq. 5-?; regRoot)
+    KvB = c.KvB
+    # turbulent orifice flow Q = K sqrt(dp) (Merritt sec. 3.3), with the regularised
+    # signed root r(x) = x w(x) so that dQ/dp stays finite at zero drop
     Qa = Kv * (sp * (xas * was) - sn * (xat * wat))
-    Qb = Kv * (sn * (xbs * wbs) - sp * (xbt * wbt))
+    Qb = KvB * (sn * (xbs * wbs) - sp * (xbt * wbt))
     leak_i = c.Ci * (pa - pb)  # Merritt's C_ip: cross-piston
     Va = ops.maximum(c.V0a + c.Aa * y, c.Vmin_a)
     Vb = ops.maximum(c.V0b + c.Ab * (c.L - y), c.Vmin_b)
@@ -507,13 +559,13 @@ def _rates(
     rbs = (0.5 * xbs * xbs + d2) * wbs**5
     rbt = (0.5 * xbt * xbt + d2) * wbt**5
     Ka = Kv * (sp * ras + sn * rat)
-    Kb = Kv * (sn * rbs + sp * rbt)
+    Kb = KvB * (sn * rbs + sp * rbt)
     jvv = -c.Minv * (c.Bv + c.Fc * c.vc_inv * (1.0 - th * th))
     # d s+/ds = (1 + sign s)/2 (1/2 at s = 0: the mean of both one-sided slopes)
     hp = 0.5 + 0.5 * ops.where(s > 0, 1.0, ops.where(s < 0, -1.0, 0.0))
     hn = 1.0 - hp
     dQa_ds = Kv * (hp * (xas * was) + hn * (xat * wat))
-    dQb_ds = -Kv * (hn * (xbs * wbs) + hp * (xbt * wbt))
+    dQb_ds = -KvB * (hn * (xbs * wbs) + hp * (xbt * wbt))
     return v, acc, dpa, dpb, jvv, ca, cb, Ka, Kb, dQa_ds, dQb_ds, Va, Vb
 
 
@@ -526,6 +578,7 @@ def _ros2_substep(
     pb: Any,
     s0: Any,
     s1: Any,
+    sdot: Any,
     h: float,
 ) -> tuple[Any, Any, Any, Any]:
     """One ROS2 step of ``(y, v, p_a, p_b)``; the spool moves from ``s0`` to ``s1``.
@@ -535,10 +588,13 @@ def _ros2_substep(
 
         W k1 = f(x0),  W k2 = f(x0 + h k1) - 2 k1,  x1 = x0 + 1.5 h k1 + 0.5 h k2.
     """
-    (fy, fv, fa, fb, jvv, ca, cb, Ka, Kb, _, _, _, _) = _rates(
+    (fy, fv, fa, fb, jvv, ca, cb, Ka, Kb, dQa_ds, dQb_ds, _, _) = _rates(
         c, ops, y, v, pa, pb, s0, True
     )
     gh = _GAMMA * h
+    # the moving spool makes f depend on t: df/dt = df/ds s'
+    fta = gh * ca * dQa_ds * sdot
+    ftb = gh * cb * dQb_ds * sdot
     Ci, Ce = c.Ci, c.Ce
     # W = I - gamma h J, J = [[jvv, Aa/M, -Ab/M],
     #                         [-ca Aa, -ca (Ka+Ci+Ce), ca Ci],
@@ -564,6 +620,8 @@ def _ros2_substep(
     m33 = w11 * w22 - w12 * w21
     idet = 1.0 / (w11 * m11 + w12 * m21 + w13 * m31)
     k1y = fy
+    fa = fa + fta
+    fb = fb + ftb
     k1v = (m11 * fv + m12 * fa + m13 * fb) * idet
     k1a = (m21 * fv + m22 * fa + m23 * fb) * idet
     k1b = (m31 * fv + m32 * fa + m33 * fb) * idet
@@ -572,8 +630,8 @@ def _ros2_substep(
     )
     gy = gy - 2.0 * k1y
     gv = gv - 2.0 * k1v
-    ga = ga - 2.0 * k1a
-    gb = gb - 2.0 * k1b
+    ga = ga - fta - 2.0 * k1a
+    gb = gb - ftb - 2.0 * k1b
     k2v = (m11 * gv + m12 * ga + m13 * gb) * idet
     k2a = (m21 * gv + m22 * ga + m23 * gb) * idet
     k2b = (m31 * gv + m32 * ga + m33 * gb) * idet
@@ -604,8 +662,9 @@ def _period(
         # exact update of the two cascaded lags (target constant over the period)
         da = a - target
         s_new = target + (s - target) * es + da * g
+        sdot = (a - s) / c.tau_s
         a = target + da * ea
-        y, v, pa, pb = _ros2_substep(c, ops, y, v, pa, pb, s, s_new, h)
+        y, v, pa, pb = _ros2_substep(c, ops, y, v, pa, pb, s, s_new, sdot, h)
         s = s_new
         # end stops: perfectly inelastic, the rod cannot pass them
         v = ops.where(y <= lo, ops.maximum(v, 0.0), v)
@@ -663,7 +722,7 @@ def derivatives(
 
     Examples
     --------
-    >>> p = PhysicalParams()
+    >>> p = PhysicalParams(gravity=0.0)  # no static load: rest is an equilibrium
     >>> dx = derivatives(p, initial_state(p, 0.075), 0.0)
     >>> bool(np.all(dx == 0.0))
     True
@@ -680,7 +739,9 @@ def derivatives(
     return np.asarray(out, dtype=np.float64)
 
 
-def jacobian(params: PhysicalParams, x: ArrayLike, u: float) -> tuple[FloatArray, FloatArray]:
+def jacobian(
+    params: PhysicalParams, x: ArrayLike, u: float
+) -> tuple[FloatArray, FloatArray]:
     """Analytic Jacobians ``df/dx`` (6x6) and ``df/du`` (6x1) at one state.
 
     Parameters
@@ -767,7 +828,8 @@ def linearize(
 
     Examples
     --------
-    >>> A, B, C, D = linearize(PhysicalParams(), [0.075, 0.1, 3e6, 5e6, 0.05, 0.05], 0.5)
+    >>> x_op = [0.075, 0.1, 3e6, 5e6, 0.05, 0.05]
+    >>> A, B, C, D = linearize(PhysicalParams(), x_op, 0.5)
     >>> A.shape, B.shape, C.shape, D.shape
     ((6, 6), (6, 1), (1, 6), (1, 1))
     """
@@ -811,8 +873,10 @@ class MerrittModel:
     """K = K_q / A_p, (m/s)/V: the integrator gain of Eq. 5."""
 
 
-def merritt_model(params: PhysicalParams, x_op: ArrayLike, u_op: float = 0.0) -> MerrittModel:
-    """Merritt's coefficients ``K_q``, ``K_c``, ``omega_n``, ``xi`` at an operating point.
+def merritt_model(
+    params: PhysicalParams, x_op: ArrayLike, u_op: float = 0.0
+) -> MerrittModel:
+    r"""Merritt's coefficients ``K_q``, ``K_c``, ``omega_n``, ``xi`` at a state.
 
     Parameters
     ----------
@@ -831,13 +895,18 @@ def merritt_model(params: PhysicalParams, x_op: ArrayLike, u_op: float = 0.0) ->
     -----
     .. math::
 
-        \\omega_n = \\sqrt{4 \\beta_e A_p^2 / (V_t M_t)}, \\quad
-        \\xi = \\frac{K_c + C_{tp}}{A_p} \\sqrt{\\beta_e M_t / V_t}
-             + \\frac{B_p}{4 A_p} \\sqrt{V_t / (\\beta_e M_t)}
+        \omega_n = \sqrt{4 \beta_e A_p^2 / (V_t M_t)}, \quad
+        \xi = \frac{K_c + C_{tp}}{A_p} \sqrt{\beta_e M_t / V_t}
+             + \frac{B_p}{4 A_p} \sqrt{V_t / (\beta_e M_t)}
 
     (Merritt 1967, sec. 6.3; the paper's Eq. 5 prints a non-dimensionless xi, see
     SEED_NOTES.md.) ``K_q`` is per volt of command: the spool's gain
-    ``1/u_rated`` is folded in.
+    ``1/u_rated`` is folded in. At small spool openings (``|u|`` <~ 0.5 V, moving
+    rod) ``omega_n`` matches the modulus of the linearised model's hydraulic pair
+    to ~2 % and ``xi`` its damping to ~12 % (tests). At large openings the valve's
+    ``K_c`` is large, the pressure-sum mode couples into the pair and the modulus
+    deviates by up to ~10 %; at rest the smoothed Coulomb friction's slope
+    ``F_c / v_c`` makes the mode overdamped.
     """
     c = _coeffs(params)
     xa = _as_state(x_op, "x_op")
@@ -893,17 +962,27 @@ def initial_state(params: PhysicalParams, position: float = 0.075) -> FloatArray
     ------
     ValueError
         If ``position`` is outside the stroke or the static load needs a pressure
-        above the supply pressure.
+        outside ``[P_t, P_s]``.
 
     Notes
     -----
-    The actuator must supply ``F = F_load + k (y - y_k)``; the lowest pressures
-    doing so are ``p_b = P_t``, ``p_a = (F + P_t A_b)/A_a`` (or ``p_a = P_t``,
-    ``p_b = (P_t A_a - F)/A_b`` when that would put ``p_a`` below ``P_t``). With the
-    defaults (no load, spring relaxed at mid-stroke, ``P_t = 0``) both pressures are
-    ``P_t`` and the state is an exact equilibrium: leakage drains the chambers to
-    tank, so a closed valve at rest holds no trapped pressure. With a net static
-    force the state is not an equilibrium and the rod creeps through the leakage.
+    The actuator must hold ``F = M_t g + F_load + k (y - y_k)``. With the valve
+    closed, the chambers exchange oil only through the leakage; the pressures a
+    closed cylinder settles to are those of the quasi-steady creep
+    (``p_a' = p_b' = 0``)::
+
+        p_a A_a - p_b A_b = F
+        A_a v_c + C_i (p_a - p_b) + C_e (p_a - P_t) = 0
+        A_b v_c + C_i (p_a - p_b) - C_e (p_b - P_t) = 0
+
+    whose creep velocity is ``v_c = -C_e (p_a + p_b - 2 P_t) / (A_a - A_b)`` (the
+    external leakage lets the load sink; the internal leakage only equalises the
+    pressures). The state returned has these pressures and ``v = 0``: with the
+    defaults ``p_a ~ p_b ~ 19 bar`` and ``v_c = -7.8e-6 m/s`` (0.39 mm in 50 s;
+    the tests bound the drift at rest by 1 mm).
+    With no leakage at all, or when that solution leaves ``[P_t, P_s]``, the lowest
+    pressures holding ``F`` are used (``p_b = P_t`` or ``p_a = P_t``). Without a net
+    static force the state is an exact equilibrium.
     """
     pos = float(position)
     if not (math.isfinite(pos) and 0.0 <= pos <= params.stroke):
@@ -911,11 +990,24 @@ def initial_state(params: PhysicalParams, position: float = 0.075) -> FloatArray
             f"position must lie in [0, stroke={params.stroke:g}] m, got {position!r}"
         )
     Aa, Ab, Pt = params.piston_area, params.annulus_area, params.tank_pressure
-    F = params.load_force + params.spring_stiffness * (pos - params.spring_neutral_position)
-    if F >= Pt * (Aa - Ab):
-        pa, pb = (F + Pt * Ab) / Aa, Pt
-    else:
-        pa, pb = Pt, (Pt * Aa - F) / Ab
+    Ci, Ce = params.internal_leakage, params.external_leakage
+    F = (
+        params.load_force
+        + params.mass * params.gravity
+        + params.spring_stiffness * (pos - params.spring_neutral_position)
+    )
+    # gauge pressures relative to tank: pa' Aa - pb' Ab = F - Pt (Aa - Ab)
+    Fr = F - Pt * (Aa - Ab)
+    pa = pb = -1.0
+    if Ci + Ce > 0.0:
+        M = np.array([[Aa, -Ab, 0.0], [Ci + Ce, -Ci, Aa], [Ci, -(Ci + Ce), Ab]])
+        pa_r, pb_r, _ = np.linalg.solve(M, np.array([Fr, 0.0, 0.0]))
+        pa, pb = float(pa_r) + Pt, float(pb_r) + Pt
+    if min(pa, pb) < Pt or max(pa, pb) > params.supply_pressure:
+        if Fr >= 0.0:
+            pa, pb = (F + Pt * Ab) / Aa, Pt
+        else:
+            pa, pb = Pt, (Pt * Aa - F) / Ab
     if max(pa, pb) > params.supply_pressure:
         raise ValueError(
             f"static force {F:g} N at position {pos:g} m needs {max(pa, pb):g} Pa, "
@@ -991,14 +1083,14 @@ def identification_experiment(
     *,
     dt: float = 0.05,
     n_samples: int = 1000,
-    amplitude: float = 1.0,
+    amplitude: float = 0.7,
     hold: int = 2,
-    feedback_gain: float = 20.0,
+    feedback_gain: float = 30.0,
     position: float = 0.075,
     substeps: int = DEFAULT_SUBSTEPS,
     seed: int = 0,
 ) -> tuple[FloatArray, FloatArray]:
-    """The standard identification experiment (Table 1 style, 50 s at 50 ms).
+    """Run the standard identification experiment (Table 1 style, 50 s at 50 ms).
 
     ``u(k) = amplitude * e(k) - feedback_gain * (y(k) - position)`` where ``e(k)``
     is a random binary (+-1) sequence switching with probability 1/2 every ``hold``
@@ -1047,7 +1139,9 @@ def identification_experiment(
     y[0] = plant.reset(rng)
     umax = params.rated_voltage
     for k in range(n_samples):
-        u[k] = min(max(amplitude * e[k] - feedback_gain * (y[k] - position), -umax), umax)
+        u[k] = min(
+            max(amplitude * e[k] - feedback_gain * (y[k] - position), -umax), umax
+        )
         yk1 = plant.step(u[k])
         if k + 1 < n_samples:
             y[k + 1] = yk1
@@ -1074,7 +1168,9 @@ def fit_arx3(u: ArrayLike, y: ArrayLike) -> FloatArray:
     ua = np.asarray(u, dtype=np.float64)
     ya = np.asarray(y, dtype=np.float64)
     if ua.shape != ya.shape or ua.ndim != 1 or ua.size < 10:
-        raise ValueError(f"u and y must be 1-D of equal length >= 10, got {ua.shape}, {ya.shape}")
+        raise ValueError(
+            f"u and y must be 1-D of equal length >= 10, got {ua.shape}, {ya.shape}"
+        )
     N = ya.size
     Phi = np.column_stack(
         [-ya[2 : N - 1], -ya[1 : N - 2], -ya[0 : N - 3]]
@@ -1086,7 +1182,9 @@ def fit_arx3(u: ArrayLike, y: ArrayLike) -> FloatArray:
 
 
 @lru_cache(maxsize=64)
-def _reference_arx_cached(params: PhysicalParams, dt: float, substeps: int) -> tuple[float, ...]:
+def _reference_arx_cached(
+    params: PhysicalParams, dt: float, substeps: int
+) -> tuple[float, ...]:
     u, y = identification_experiment(params, dt=dt, substeps=substeps)
     return tuple(float(t) for t in fit_arx3(u, y))
 
@@ -1094,7 +1192,7 @@ def _reference_arx_cached(params: PhysicalParams, dt: float, substeps: int) -> t
 def reference_arx(
     params: PhysicalParams, dt: float = 0.05, substeps: int = DEFAULT_SUBSTEPS
 ) -> FloatArray:
-    """The 3rd-order ARX ``theta = [a1, a2, a3, b1, b2, b3]`` the parameters give.
+    """Return the 3rd-order ARX ``theta = [a1, a2, a3, b1, b2, b3]`` of ``params``.
 
     Obtained by identification: :func:`fit_arx3` on the data of
     :func:`identification_experiment` with its defaults (what an offline Table-1
@@ -1117,7 +1215,11 @@ def reference_arx(
     Notes
     -----
     For the default parameters the poles of ``[1, a1, a2, a3]`` are
-    0.9975, 0.7186, 0.1249 (H: 0.9976, 0.7185, 0.1249); see the tests.
+    0.9978, 0.7209, 0.1284 (H: 0.9976, 0.7185, 0.1249); the tests hold them within
+    0.002, 0.01 and 0.02 of H's. A ZOH of the linearisation is not used: the
+    linearisation at rest has a closed valve (``K_c = 0``) and misses the leak that
+    the open valve gives the near-integrator, and the fit sees the plant's
+    nonlinearity (direction-dependent gains) the way an RLS estimator on it would.
     """
     _check_substeps(dt, substeps)
     return np.array(_reference_arx_cached(params, float(dt), int(substeps)))
@@ -1126,10 +1228,12 @@ def reference_arx(
 def default_physical_schedule() -> list[tuple[float, PhysicalParams]]:
     """Default plant schedule of ``EHA-Physical-v0``: nominal, then a change at 25 s.
 
-    The change is a drop of the effective bulk modulus from entrained air
-    (aeration of the oil when the tank level drops / the pump sucks air):
-    see the module docstring and the tests for how much it moves the identified
-    model compared with H -> H'.
+    The change is a payload change: half of the load mass (and so of its weight)
+    is removed at 25 s, 100 kg -> 50 kg. The identified ARX moves from poles
+    0.9978, 0.7209, 0.1284 to 0.9995, 0.7057, 0.2095, a relative change of theta of
+    7.3 % (H -> H': 6.0 %): the lighter load no longer balances the single-rod
+    cylinder's extend and retract gains. The hydraulic mode rises from ~365 to
+    ~515 rad/s, which the 50 ms loop does not see.
 
     Returns
     -------
@@ -1137,7 +1241,7 @@ def default_physical_schedule() -> list[tuple[float, PhysicalParams]]:
         ``[(0.0, nominal), (25.0, changed)]``.
     """
     nominal = PhysicalParams()
-    changed = replace(nominal, tau_spool=nominal.tau_spool)
+    changed = replace(nominal, mass=0.5 * nominal.mass)
     return [(0.0, nominal), (25.0, changed)]
 
 
@@ -1197,14 +1301,18 @@ class PhysicalPlant:
                 raise ValueError("schedule must not be empty")
             for t, p in sched:
                 if not isinstance(p, PhysicalParams):
-                    raise ValueError(f"schedule entry at t={t:g} is not a PhysicalParams: {p!r}")
+                    raise ValueError(
+                        f"schedule entry at t={t:g} is not a PhysicalParams: {p!r}"
+                    )
             times = [t for t, _ in sched]
             if times[0] != 0.0:
                 raise ValueError(f"schedule must start at time 0.0, got {times[0]!r}")
             if any(not math.isfinite(t) for t in times) or any(
-                b <= a for a, b in zip(times, times[1:])
+                b <= a for a, b in zip(times[:-1], times[1:], strict=True)
             ):
-                raise ValueError(f"schedule times must be finite and increasing, got {times}")
+                raise ValueError(
+                    f"schedule times must be finite and increasing, got {times}"
+                )
         self._schedule = sched
         self._times = [t for t, _ in sched]
         self.dt = float(dt)
@@ -1214,7 +1322,9 @@ class PhysicalPlant:
         self.position_limits: tuple[float, float] = (0.0, p0.stroke)
         self._x0 = initial_state(p0, initial_position)
         self.initial_position = float(initial_position)
-        self._compiled = [(_coeffs(p), _valve_coeffs(_coeffs(p), self._h)) for _, p in sched]
+        self._compiled = [
+            (_coeffs(p), _valve_coeffs(_coeffs(p), self._h)) for _, p in sched
+        ]
         self._k = 0
         self._index = 0
         self._state: tuple[float, ...] = tuple(float(e) for e in self._x0)

@@ -30,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from scripts._common import atomic_write_text, provenance, require_writable_dir  # noqa: E402
 
-DEFAULT_SCENARIOS = ("paper", "printed", "random", "noise")
+DEFAULT_SCENARIOS = ("paper", "printed", "random", "noise", "physical")
 
 
 @dataclass
@@ -90,7 +90,7 @@ def _agent_name(path: str) -> str:
 
 
 def build_jobs(args: Args) -> tuple[list[Any], dict[str, str]]:
-    from baselines.benchmarking import SCENARIOS, SCRIPTED_CONTROLLERS, Job, discover_agents
+    from baselines.benchmarking import SCENARIOS, SCRIPTED_CONTROLLERS, Job, applicable, discover_agents
 
     scenarios = ["paper"] if args.quick else list(args.scenarios)
     for s in scenarios:
@@ -113,9 +113,11 @@ def build_jobs(args: Args) -> tuple[list[Any], dict[str, str]]:
         if c in agents:
             _check_agent(c, agents[c], scenarios[0])
     seeds = range(1 if args.quick else args.seeds)
-    jobs = [Job("optimum", "clairvoyant", s, seed) for s in scenarios for seed in seeds]
+    jobs = [Job("optimum", "clairvoyant", s, seed) for s in scenarios for seed in seeds if applicable("clairvoyant", s)]
     for s in scenarios:
         for c in controllers:
+            if not applicable(c, s):
+                continue
             for seed in seeds:
                 jobs.append(Job("episode", c, s, seed, agents.get(c), keep_trajectory=(s == "paper" and seed == 0)))
     return jobs, agents

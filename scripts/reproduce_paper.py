@@ -156,8 +156,8 @@ def main(argv: list[str] | None = None) -> int:
     (out / "table2.md").write_text("\n".join(lines[4:4 + 4 + len(rows)]) + "\n")
     (out / "summary.json").write_text(json.dumps({"table2": rows, **summary, "provenance": provenance()}, indent=1))
     print("\n".join(lines[:-5]))
-    print(f"\nwrote {out}/ (figure7.png, figure8.png, figure9.png, table2.md, summary.md) "
-          f"in {time.perf_counter() - t0:.1f} s")
+    files = ", ".join(sorted(p.name for p in out.iterdir() if p.suffix in (".png", ".md")))
+    print(f"\nwrote {out}/ ({files}) in {time.perf_counter() - t0:.1f} s")
     return 0
 
 

@@ -133,6 +133,8 @@ def _run(env, seed, actions):
     for a in actions:
         obs, r, term, trunc, info = env.step(a)
         out.append(np.r_[obs, r, info["measured_position"]])
+        if term or trunc:
+            break
     return np.array(out[1:])
 
 
@@ -324,6 +326,48 @@ def test_bad_models_and_schedules():
         env.reset(options={"change_time": 51.0})
 
 
-def test_step_before_reset_raises():
+def test_step_before_reset_and_after_the_end_raises():
     with pytest.raises(gym.error.ResetNeeded):
         EHAEnv().step(np.zeros(1, np.float32))
+    env = EHAEnv(duration=0.1)
+    env.reset(seed=0)
+    env.step(np.zeros(1, np.float32))
+    assert env.step(np.zeros(1, np.float32))[3]  # truncated after 2 steps
+    with pytest.raises(gym.error.ResetNeeded, match="ended at step 2 .truncated."):
+        env.step(np.zeros(1, np.float32))
+
+
+# ---------------------------------------------------------------- physical plant
+def test_physical_env_determinism_pickling_and_info():
+    acts = [np.array([v], np.float32) for v in np.random.default_rng(3).uniform(-0.05, 0.05, 60)]
+    env = gym.make("EHA-Physical-v0")
+    a = _run(env, 4, acts)
+    b = _run(env, 4, acts)
+    np.testing.assert_array_equal(a, b)
+    env.reset(seed=4)
+    for act in acts[:30]:
+        env.step(act)
+    clone = pickle.loads(pickle.dumps(env))
+    for act in acts[30:]:
+        o1, r1, *_ , i1 = env.step(act)
+        o2, r2, *_ , i2 = clone.step(act)
+        np.testing.assert_array_equal(o1, o2)
+        assert r1 == r2 and i1["pressure_a"] == i2["pressure_a"]
+    assert 0.0 <= i1["position"] <= 0.15
+    assert {"pressure_a", "pressure_b", "velocity", "spool_position"} <= set(i1)
+    assert env.unwrapped.change_times == (25.0,)
+    with pytest.raises(NotImplementedError, match="no exact ARX polynomials"):
+        env.unwrapped.plant_polynomials()
+
+
+def test_physical_env_rest_history_and_change_time_option():
+    env = gym.make("EHA-Physical-v0", measurement_noise_std=0.0, change_time=None)
+    obs, info = env.reset(seed=0)
+    lay = env.unwrapped.observation_layout
+    # The rod rests at mid-stroke before the episode: the history says so.
+    np.testing.assert_allclose(obs[lay.position], info["position"] / 0.1)
+    assert env.unwrapped.change_times == ()
+    env.reset(options={"change_time": 10.0})
+    assert env.unwrapped.change_times == (10.0,)
+    with pytest.raises(ValueError, match="not a PhysicalParams"):
+        EHAEnv(plant="physical", schedule=[(0.0, "steel")])
