@@ -329,7 +329,7 @@ def test_bad_models_and_schedules():
 def test_step_before_reset_and_after_the_end_raises():
     with pytest.raises(gym.error.ResetNeeded):
         EHAEnv().step(np.zeros(1, np.float32))
-    env = EHAEnv(duration=0.1)
+    env = EHAEnv(duration=0.1, change_time=None)
     env.reset(seed=0)
     env.step(np.zeros(1, np.float32))
     assert env.step(np.zeros(1, np.float32))[3]  # truncated after 2 steps
