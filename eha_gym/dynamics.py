@@ -95,7 +95,8 @@ class ARXPlant:
     def step(self, u: float) -> float:
         """Apply ``u(k)`` [V] and return ``y(k+1)`` [m]."""
         self.k += 1
-        if self.k == self._next_change:
+        # A loop, not an if: several changes may fall on one sample.
+        while self.k == self._next_change:
             self._entry += 1
             self._a, self._b = self._coeffs[self._entry]
             self._next_change = (

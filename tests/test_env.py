@@ -371,3 +371,14 @@ def test_physical_env_rest_history_and_change_time_option():
     assert env.unwrapped.change_times == (10.0,)
     with pytest.raises(ValueError, match="not a PhysicalParams"):
         EHAEnv(plant="physical", schedule=[(0.0, "steel")])
+
+
+def test_two_changes_within_one_sample_both_apply():
+    H, H2 = paper_models()
+    env = gym.make("EHA-v0", schedule=[(0.0, H), (10.01, H2), (10.02, H)])
+    env.reset(seed=0)
+    for _ in range(205):
+        *_, info = env.step(np.zeros(1))
+    # Both changes fall on sample 201: H' is skipped, H is in force (info and plant).
+    np.testing.assert_array_equal(info["theta"], H.theta)
+    np.testing.assert_array_equal(env.unwrapped._plant.theta, H.theta)

@@ -1,0 +1,797 @@
+"""EHAVectorEnv: N electro-hydraulic actuator plants stepped as one batch.
+
+The native vector version of :class:`eha_gym.env.EHAEnv`, in the shape of Gymnasium's
+``CartPoleVectorEnv``: next-step autoreset, ``batch_space``'d spaces, per-env step
+counters. There is no copy of the physics here: every plant is advanced by
+:func:`eha_gym.dynamics.arx_output` on arrays with a batch axis, the function the single
+env calls on floats.
+
+``gym.make_vec("EHA-v0", num_envs=N, vectorization_mode="vector_entry_point")`` builds
+it. Env ``i`` behaves exactly (bit for bit) like ``gym.make("EHA-v0", ...)`` reset with
+seed ``seed + i`` and then auto-reset the Gymnasium way.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from eha_gym.dynamics import arx_output
+from eha_gym.env import _OPTION_KEYS, OBS_BOUND, POSITION_SCALE, EHAEnv
+from eha_gym.models import ModelSchedule, RandomChangeSampler, paper_models
+
+__all__ = ["EHAVectorEnv"]
+
+#: Sample index standing for "no further change".
+_NEVER = np.iinfo(np.int64).max
+#: Info keys present for every env on every reset and step.
+_INFO_KEYS = (
+    "time",
+    "reference",
+    "position",
+    "measured_position",
+    "valve_voltage",
+    "saturated",
+    "theta",
+)
+
+
+class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
+    r"""``num_envs`` independent copies of :class:`~eha_gym.env.EHAEnv`, batched.
+
+    Everything the single env's docstring specifies (action, observation, reward,
+    termination, truncation, ``info``) holds per env; this class only batches it.
+
+    ## Spaces
+
+    ``single_action_space = Box(-1, 1, (1,), float32)`` and ``single_observation_space``
+    as the single env's; ``action_space`` and ``observation_space`` are their
+    :func:`~gymnasium.vector.utils.batch_space`, of shapes ``(N, 1)`` and ``(N, D)``.
+
+    ## Autoreset
+
+    ``autoreset_mode="next_step"`` (default, Gymnasium's ``AutoresetMode.NEXT_STEP``):
+    the step after an env's episode ends ignores that env's action and returns its
+    reset observation and reset ``info``, with reward 0 and ``terminated = truncated =
+    False``. ``"same_step"`` (``AutoresetMode.SAME_STEP``): a finished env is reset in
+    the step that ends it; the returned observation is the reset one and the last one
+    is in ``info["final_obs"]`` (an object array, ``None`` for the others) with that
+    step's info in ``info["final_info"]``, each with its ``"_key"`` mask.
+
+    ## Seeding
+
+    ``reset(seed=s)`` seeds env ``i`` with ``s + i`` (a list seeds each env); every env
+    owns a generator seeded as ``gym.Env.reset`` seeds its ``np_random``, and draws the
+    same three child seeds (schedule, reference, noise) per episode, so env ``i``
+    reproduces a single ``EHAEnv`` reset with seed ``s + i`` exactly.
+
+    ## Info
+
+    Batched the Gymnasium vector way: ``info[key]`` is an array over envs and
+    ``info["_key"]`` a boolean mask of the envs that report it. ``"time"``,
+    ``"reference"``, ``"position"``, ``"measured_position"``, ``"valve_voltage"``
+    (float64, shape ``(N,)``), ``"saturated"`` (bool) and ``"theta"`` (``(N, na+nb)``)
+    are reported by every env; ``"termination_reason"`` (object array of str) only by
+    the envs that terminated in this step.
+
+    Parameters
+    ----------
+    num_envs : int
+        Number of plants ``N`` (>= 1).
+    max_episode_steps : int, optional
+        A time limit on top of the episode's own ``duration``, with the semantics of
+        ``gymnasium.wrappers.TimeLimit`` (``gym.make_vec`` passes the registration's
+        1000). ``None``: only ``duration``.
+    autoreset_mode : {"next_step", "same_step"} or AutoresetMode
+        See Autoreset above.
+    render_mode : None
+        Rendering is not supported by the vector env (use the single env).
+    **env_kwargs
+        The keyword arguments of :class:`~eha_gym.env.EHAEnv` (``model_set``,
+        ``schedule``, ``change_time``, ``reference``, ``reference_kwargs``,
+        ``measurement_noise_std``, ``u_max``, ``history_length``, ``preview_length``,
+        ``reward_weights``, ``position_limit``, ``duration``, ``observation_dtype``),
+        validated by the single env's constructor.
+
+    Raises
+    ------
+    ValueError
+        For a bad ``num_envs``, ``max_episode_steps``, ``autoreset_mode`` or
+        ``render_mode``, or any argument the single env rejects; on reset, for a drawn
+        schedule whose orders differ from the first one's.
+
+    Notes
+    -----
+    State is kept as arrays over envs: the past outputs ``(na, N)``, the past commands
+    ``(nb, N)``, the coefficients in force ``(na + nb, N)``, and per-episode arrays laid
+    out sample-major, the reference ``(steps + 1 + p, N)`` and the measurement noise
+    ``(steps + 1, N)``. A step is then a fixed number of numpy operations whatever
+    ``N``; only the envs being reset loop in Python (to draw from their own
+    generators).
+
+    Examples
+    --------
+    >>> import gymnasium as gym
+    >>> import numpy as np
+    >>> import eha_gym
+    >>> envs = gym.make_vec(
+    ...     "EHA-v0", num_envs=3, vectorization_mode="vector_entry_point"
+    ... )
+    >>> obs, info = envs.reset(seed=0)
+    >>> obs.shape, info["theta"].shape
+    ((3, 9), (3, 6))
+    >>> action = np.full((3, 1), 0.1, np.float32)
+    >>> obs, reward, terminated, truncated, info = envs.step(action)
+    >>> info["valve_voltage"].round(6).tolist(), terminated.tolist()
+    ([1.0, 1.0, 1.0], [False, False, False])
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        max_episode_steps: int | None = None,
+        autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+        render_mode: str | None = None,
+        **env_kwargs: Any,
+    ) -> None:
+        if (
+            isinstance(num_envs, bool)
+            or not isinstance(num_envs, (int, np.integer))
+            or num_envs < 1
+        ):
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if max_episode_steps is not None and (
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, (int, np.integer))
+            or max_episode_steps < 1
+        ):
+            raise ValueError(
+                f"max_episode_steps must be an integer >= 1 or None, "
+                f"got {max_episode_steps!r}"
+            )
+        try:
+            mode = (
+                autoreset_mode
+                if isinstance(autoreset_mode, AutoresetMode)
+                else AutoresetMode(
+                    {"next_step": "NextStep", "same_step": "SameStep"}.get(
+                        str(autoreset_mode), autoreset_mode
+                    )
+                )
+            )
+        except ValueError as e:
+            raise ValueError(
+                f"autoreset_mode must be 'next_step' or 'same_step', "
+                f"got {autoreset_mode!r}"
+            ) from e
+        if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+            raise ValueError(
+                f"autoreset_mode must be 'next_step' or 'same_step', got {mode!r}"
+            )
+        if render_mode is not None:
+            raise ValueError(
+                f"EHAVectorEnv does not render; got render_mode={render_mode!r} "
+                "(render a single EHAEnv instead)"
+            )
+        plant = env_kwargs.get("plant", "arx")
+        if plant != "arx":
+            raise ValueError(
+                f"EHAVectorEnv steps ARX plants only, got plant={plant!r} (use "
+                "gym.make_vec(..., vectorization_mode='sync') for other plants)"
+            )
+        # The single env validates every argument and resolves schedule, reference and
+        # reward weights: one set of rules for both envs.
+        self._template = template = EHAEnv(**env_kwargs)
+        self.num_envs = int(num_envs)
+        self.max_episode_steps = (
+            None if max_episode_steps is None else int(max_episode_steps)
+        )
+        self.autoreset_mode = mode
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
+        self.render_mode = None
+
+        self.dt = template.dt
+        self.max_steps = template.max_steps
+        self.u_max = template.u_max
+        self.position_limit = template.position_limit
+        self.measurement_noise_std = template.measurement_noise_std
+        self.reward_weights = template.reward_weights
+        self.model_set = template.model_set
+        self.observation_layout = template.observation_layout
+        self._history = template.observation_layout.history_length
+        self._preview = template.observation_layout.preview_length
+        self._obs_dtype = template.observation_space.dtype
+        self._inv_scale, self._we, self._wa, self._wd = template._w
+        self._termination_cost_per_step = template._termination_cost_per_step
+
+        first: Any = template._default_schedule
+        if not isinstance(first, ModelSchedule):
+            first = first(np.random.default_rng(0))
+        self.na, self.nb = first.na, first.nb
+
+        self.single_action_space = template.action_space
+        self.single_observation_space = template.observation_space
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(
+            self.single_observation_space, self.num_envs
+        )
+
+        N = self.num_envs
+        n = self.max_steps + 1
+        self._arange = np.arange(N)
+        self._rngs: list[np.random.Generator | None] = [None] * N
+        self._steps = np.zeros(N, dtype=np.int64)
+        self._prev_done = np.zeros(N, dtype=np.bool_)
+        self._y_past = np.zeros((self.na, N))
+        self._u_past = np.zeros((self.nb, N))
+        self._coef = np.zeros((self.na + self.nb, N))
+        self._a_prev = np.zeros(N)
+        # Per-episode schedule tables: coefficients of each entry and change samples.
+        self._table = np.zeros((N, 1, self.na + self.nb))
+        self._changes = np.full((N, 1), _NEVER, dtype=np.int64)
+        self._entry = np.zeros(N, dtype=np.int64)
+        self._next_change = np.full(N, _NEVER, dtype=np.int64)
+        # Per-episode signals, one row per episode: env i reads sample k of its
+        # reference at flat index _ref_base[i] + k. A deterministic reference is one
+        # shared row; a random one gets a row per env (allocated on first use).
+        self._length = n + self._preview
+        # One spare sample per row: a finished env steps once more (into values that
+        # its autoreset discards) before it is reset.
+        self._row = self._length + 1
+        self._ref_table = np.zeros((0, self._row))
+        self._ref_flat = self._ref_table.reshape(-1)
+        self._ref_obs_table = np.zeros((0, self._row))
+        self._ref_obs_flat = self._ref_obs_table.reshape(-1)
+        self._ref_rows: dict[int, tuple[Any, int]] = {}
+        self._ref_env_row0 = -1
+        self._ref_base = np.zeros(N, dtype=np.int64)
+        self._noise = np.zeros((N, n + 1)) if self.measurement_noise_std > 0 else None
+        self._noise_flat = None if self._noise is None else self._noise.reshape(-1)
+        self._noise_base = self._arange * (n + 1)
+        # Child-seed draws owed by each env's generator (see _child_seeds).
+        self._pending = np.zeros(N, dtype=np.int64)
+        self._schedule_cache: dict[int, tuple[Any, np.ndarray, list[int]]] = {}
+        # Feature-major observation buffer (D, N): shifting a history is a row copy.
+        # Observations are returned as its transpose (shape (N, D), Fortran order, as
+        # CartPoleVectorEnv's ``state.T.astype``).
+        self._obs_t = np.zeros((self.observation_layout.size, N), dtype=self._obs_dtype)
+        # Info values of the latest reset or step, per env.
+        self._position = np.zeros(N)
+        self._measured = np.zeros(N)
+        self._voltage = np.zeros(N)
+        self._saturated = np.zeros(N, dtype=np.bool_)
+        self._needs_reset = True
+
+    # ------------------------------------------------------------------ reset
+    def reset(
+        self,
+        *,
+        seed: int | Sequence[int | None] | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every env; ``options`` (as the single env's) apply to this episode.
+
+        Parameters
+        ----------
+        seed : int or sequence of (int or None), optional
+            An int ``s`` seeds env ``i`` with ``s + i``; a sequence of length
+            ``num_envs`` seeds each env (``None`` keeps that env's generator).
+        options : dict, optional
+            ``schedule``, ``change_time``, ``reference``, ``reference_kwargs`` for the
+            first episode of every env (autoresets use the constructor's).
+
+        Returns
+        -------
+        observation : ndarray, shape (N, D)
+        info : dict
+            Batched info of the reset.
+        """
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            super().reset(seed=int(seed))
+            seeds: list[int | None] = [int(seed) + i for i in range(self.num_envs)]
+        elif seed is None:
+            super().reset(seed=None)
+            seeds = [None] * self.num_envs
+        else:
+            seeds = list(seed)  # type: ignore[arg-type]
+            if len(seeds) != self.num_envs:
+                raise ValueError(
+                    f"seed must be an int or a sequence of {self.num_envs} seeds, "
+                    f"got {len(seeds)}: {seed!r}"
+                )
+        for i, s in enumerate(seeds):
+            if s is not None or self._rngs[i] is None:
+                self._rngs[i] = seeding.np_random(s)[0]
+                self._pending[i] = 0
+        schedule, reference = self._episode_spec(options)
+        # Fresh info arrays: those of the last step belong to the caller now.
+        N = self.num_envs
+        self._position, self._measured = np.zeros(N), np.zeros(N)
+        self._voltage, self._saturated = np.zeros(N), np.zeros(N, dtype=np.bool_)
+        self._reset_envs(self._arange, schedule, reference)
+        self._prev_done[:] = False
+        self._needs_reset = False
+        return self._obs_t.copy().T, self._info(None)
+
+    def _episode_spec(self, options: dict[str, Any] | None) -> tuple[Any, Any]:
+        # The single env's option rules (EHAEnv.reset), on its private resolvers.
+        t = self._template
+        schedule: Any = t._default_schedule
+        reference = t._reference_spec
+        if options:
+            if not isinstance(options, dict):
+                raise TypeError(f"options must be a dict, got {options!r}")
+            unknown = set(options) - _OPTION_KEYS
+            if unknown:
+                raise ValueError(
+                    f"unknown reset option(s) {sorted(unknown)}; "
+                    f"expected {sorted(_OPTION_KEYS)}"
+                )
+            if "schedule" in options or "change_time" in options:
+                schedule = t._resolve_schedule(
+                    options.get("schedule"),
+                    options.get("change_time", 25.0)
+                    if "schedule" in options
+                    else options["change_time"],
+                )
+            if "reference" in options or "reference_kwargs" in options:
+                reference = t._resolve_reference(
+                    options.get("reference", "square"), options.get("reference_kwargs")
+                )
+        return schedule, reference
+
+    def _schedule_rows(self, schedule: ModelSchedule) -> tuple[np.ndarray, list[int]]:
+        self._template._check_change_times(schedule)
+        if (schedule.na, schedule.nb) != (self.na, self.nb):
+            raise ValueError(
+                f"every episode's schedule must have na={self.na}, nb={self.nb} in "
+                f"EHAVectorEnv, got na={schedule.na}, nb={schedule.nb}"
+            )
+        na, nb = self.na, self.nb
+        rows = np.array(
+            [
+                np.r_[np.pad(m.A[1:], (0, na - m.na)), np.pad(m.B[1:], (0, nb - m.nb))]
+                for m in schedule.models
+            ]
+        )
+        return rows, list(schedule.change_samples())
+
+    def _child_seeds(self, idx: np.ndarray) -> list[list[int]]:
+        """Draw this episode's (schedule, reference, noise) seeds of envs ``idx``.
+
+        ``EHAEnv.reset`` draws ``integers(0, 2**63 - 1, size=3)`` from its
+        ``np_random`` every episode. Episodes that use none of the three children
+        (fixed schedule, deterministic reference, no noise) only count the draw; it is
+        made when a later episode needs its seeds, as one call of size ``3 m``, which
+        yields the same stream as ``m`` calls of size 3 (64-bit bounded integers are
+        not buffered by numpy).
+        """
+        out = []
+        for i in idx.tolist():
+            rng = self._rngs[i]
+            assert rng is not None
+            m = int(self._pending[i]) + 1
+            self._pending[i] = 0
+            out.append(rng.integers(0, 2**63 - 1, size=3 * m)[-3:].tolist())
+        return out
+
+    def _flush_seed_draws(self) -> None:
+        """Make every owed child-seed draw, leaving the generators as EHAEnv's."""
+        for i in np.flatnonzero(self._pending).tolist():
+            rng = self._rngs[i]
+            assert rng is not None
+            rng.integers(0, 2**63 - 1, size=3 * int(self._pending[i]))
+            self._pending[i] = 0
+
+    @property
+    def env_rngs(self) -> list[np.random.Generator]:
+        """Each env's generator, in the state a single EHAEnv's ``np_random`` has."""
+        self._flush_seed_draws()
+        return [r for r in self._rngs if r is not None]
+
+    def _fixed_schedule(self, schedule: ModelSchedule) -> tuple[np.ndarray, list[int]]:
+        cached = self._schedule_cache.get(id(schedule))
+        if cached is None or cached[0] is not schedule:
+            rows, ch = self._schedule_rows(schedule)
+            cached = (schedule, rows, ch)
+            self._schedule_cache[id(schedule)] = cached
+        return cached[1], cached[2]
+
+    def _shared_ref_row(self, reference: Any) -> int:
+        cached = self._ref_rows.get(id(reference))
+        if cached is not None and cached[0] is reference:
+            return cached[1]
+        row = self._grow_ref_table(1)
+        self._fill_ref_row(row, reference.sample(self._length, self.dt, None))
+        self._ref_rows[id(reference)] = (reference, row)
+        return row
+
+    def _grow_ref_table(self, rows: int) -> int:
+        first = self._ref_table.shape[0]
+        table = np.zeros((first + rows, self._row))
+        table[:first] = self._ref_table
+        self._ref_table = table
+        self._ref_flat = table.reshape(-1)
+        obs_table = np.zeros(table.shape)
+        obs_table[:first] = self._ref_obs_table
+        self._ref_obs_table = obs_table
+        self._ref_obs_flat = obs_table.reshape(-1)
+        return first
+
+    def _fill_ref_row(self, row: int, values: np.ndarray) -> None:
+        self._ref_table[row, : self._length] = values
+        # Scaled and clipped once per episode, as EHAEnv's observation entries.
+        self._ref_obs_table[row, : self._length] = np.clip(
+            values * (1.0 / POSITION_SCALE), -OBS_BOUND, OBS_BOUND
+        )
+
+    def _reset_envs(self, idx: np.ndarray, schedule: Any, reference: Any) -> None:
+        """Start a new episode in envs ``idx`` (a sorted int array)."""
+        n = self.max_steps + 1
+        fixed_schedule = isinstance(schedule, ModelSchedule)
+        need_noise = self._noise is not None
+        if fixed_schedule and not reference.random and not need_noise:
+            self._pending[idx] += 1
+            seeds: list[list[int]] = []
+        else:
+            seeds = self._child_seeds(idx)
+
+        if fixed_schedule:
+            rows, ch = self._fixed_schedule(schedule)
+            self._set_fixed_schedule(idx, rows, ch)
+        elif type(schedule) is RandomChangeSampler:
+            self._draw_random_changes(idx, schedule, [s[0] for s in seeds])
+        else:
+            tables, changes = [], []
+            for s in seeds:
+                drawn = schedule(np.random.default_rng(s[0]))
+                if not isinstance(drawn, ModelSchedule):
+                    raise TypeError(
+                        "a schedule callable must return a ModelSchedule, "
+                        f"got {drawn!r}"
+                    )
+                rows, ch = self._schedule_rows(drawn)
+                tables.append(rows)
+                changes.append(ch)
+            self._set_schedules(idx, tables, changes)
+
+        L = self._length
+        if reference.random:
+            if self._ref_env_row0 < 0:
+                self._ref_env_row0 = self._grow_ref_table(self.num_envs)
+            rows_i = self._ref_env_row0 + idx
+            for row, s in zip(rows_i.tolist(), seeds, strict=True):
+                self._fill_ref_row(
+                    row, reference.sample(L, self.dt, np.random.default_rng(s[1]))
+                )
+            self._ref_base[idx] = rows_i * self._row
+        else:
+            self._ref_base[idx] = self._shared_ref_row(reference) * self._row
+        if need_noise:
+            assert self._noise is not None
+            std = self.measurement_noise_std
+            for i, s in zip(idx.tolist(), seeds, strict=True):
+                self._noise[i, :n] = std * np.random.default_rng(s[2]).standard_normal(
+                    n
+                )
+
+        self._steps[idx] = 0
+        self._y_past[:, idx] = 0.0
+        self._u_past[:, idx] = 0.0
+        self._a_prev[idx] = 0.0
+        ym = self._noise[idx, 0] if need_noise else np.zeros(len(idx))  # type: ignore[index]
+        self._position[idx] = 0.0
+        self._measured[idx] = ym
+        self._voltage[idx] = 0.0
+        self._saturated[idx] = False
+        obs = self._obs_t
+        obs[:, idx] = 0.0
+        s_ = 1.0 / POSITION_SCALE
+        base = self._ref_base[idx]
+        obs[1, idx] = np.clip(ym * s_, -OBS_BOUND, OBS_BOUND)
+        obs[0, idx] = self._ref_obs_flat.take(base)
+        if self._preview:
+            ks = np.arange(1, 1 + self._preview)[:, None] + base
+            obs[self.observation_layout.preview, idx] = self._ref_obs_flat.take(ks)
+
+    def _draw_random_changes(
+        self, idx: np.ndarray, sampler: RandomChangeSampler, seeds: list[int]
+    ) -> None:
+        # RandomChangeSampler.__call__, with its draws per env and its arithmetic
+        # batched; the equivalence test holds it to the sampler's own schedules.
+        H, H2 = paper_models(sampler.model_set)
+        dt = H.dt
+        times, alphas, kappas = [], [], []
+        for s in seeds:
+            rng = np.random.default_rng(s)
+            t = float(rng.uniform(*sampler.change_time_range))
+            times.append(round(t / dt) * dt)
+            alphas.append(float(rng.uniform(*sampler.alpha_range)))
+            kappas.append(float(rng.uniform(*sampler.gain_range)))
+        end = self.max_steps * self.dt
+        for t in times:
+            if not 0.0 < t < end:
+                raise ValueError(
+                    f"change time {t} s lies outside the episode (0, {end}) s"
+                )
+        alpha = np.array(alphas)[:, None]
+        kappa = np.array(kappas)[:, None]
+        m = len(idx)
+        table = np.zeros((m, 2, self.na + self.nb))
+        table[:, 0, : self.na] = H.A[1:]
+        table[:, 0, self.na :] = H.B[1:]
+        table[:, 1, : self.na] = (H.A + alpha * (H2.A - H.A))[:, 1:]
+        table[:, 1, self.na :] = (H.B * kappa)[:, 1:]
+        changes = [[math.ceil(t / dt - 1e-9)] for t in times]
+        self._set_schedules(idx, list(table), changes)
+
+    def _set_fixed_schedule(
+        self, idx: np.ndarray, rows: np.ndarray, changes: list[int]
+    ) -> None:
+        if len(rows) > self._table.shape[1]:
+            self._widen_tables(len(rows))
+        self._table[idx, : len(rows)] = rows
+        self._table[idx, len(rows) :] = 0.0
+        self._changes[idx] = _NEVER
+        self._changes[idx, : len(changes)] = changes
+        self._entry[idx] = 0
+        self._coef[:, idx] = rows[0][:, None]
+        self._next_change[idx] = self._changes[idx, 0]
+
+    def _widen_tables(self, width: int) -> None:
+        N = self.num_envs
+        table = np.zeros((N, width, self.na + self.nb))
+        table[:, : self._table.shape[1]] = self._table
+        ch = np.full((N, width), _NEVER, dtype=np.int64)
+        ch[:, : self._changes.shape[1]] = self._changes
+        self._table, self._changes = table, ch
+
+    def _set_schedules(
+        self, idx: np.ndarray, tables: list[np.ndarray], changes: list[list[int]]
+    ) -> None:
+        width = max(len(t) for t in tables)
+        if width > self._table.shape[1]:
+            self._widen_tables(width)
+        width = self._table.shape[1]
+        t_arr = np.zeros((len(idx), width, self.na + self.nb))
+        c_arr = np.full((len(idx), width), _NEVER, dtype=np.int64)
+        for j, (t, c) in enumerate(zip(tables, changes, strict=True)):
+            t_arr[j, : len(t)] = t
+            c_arr[j, : len(c)] = c
+        self._table[idx] = t_arr
+        self._changes[idx] = c_arr
+        self._entry[idx] = 0
+        self._coef[:, idx] = self._table[idx, 0].T
+        self._next_change[idx] = self._changes[idx, 0]
+
+    # ------------------------------------------------------------------ step
+    def _actions(self, actions: Any) -> np.ndarray:
+        arr = np.asarray(actions)
+        if arr.dtype.kind not in "fiu":
+            raise ValueError(
+                f"actions must be real numbers (dtype float or int), got dtype "
+                f"{arr.dtype}: {actions!r}"
+            )
+        if arr.shape != (self.num_envs, 1):
+            raise ValueError(
+                f"actions must have shape ({self.num_envs}, 1), got shape {arr.shape}"
+            )
+        a = arr[:, 0].astype(np.float64)
+        if not np.isfinite(a).all():
+            bad = np.flatnonzero(~np.isfinite(a))
+            raise ValueError(
+                f"actions must be finite, got {a[bad].tolist()} for env(s) "
+                f"{bad.tolist()}"
+            )
+        return a
+
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Apply one valve command per env for one sample (0.05 s).
+
+        Parameters
+        ----------
+        actions : ndarray, shape (N, 1)
+            Actions in [-1, 1] (clipped beyond; NaN or infinity raise).
+
+        Returns
+        -------
+        observation : ndarray, shape (N, D)
+        reward : ndarray of float64, shape (N,)
+        terminated, truncated : ndarray of bool, shape (N,)
+        info : dict
+            Batched info; see the class docstring.
+        """
+        if self._needs_reset:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        a = self._actions(actions)
+        saturated = a > 1.0
+        saturated |= a < -1.0
+        np.clip(a, -1.0, 1.0, out=a)
+        u = a * self.u_max
+        N = self.num_envs
+        k = self._steps
+        k += 1
+        # The model producing y(k) comes into force at its change sample (ARXPlant).
+        changing = self._next_change <= k
+        if changing.any():
+            self._advance_schedules(changing, k)
+        na, nb = self.na, self.nb
+        up = self._u_past
+        for j in range(nb - 1, 0, -1):  # row copies: no overlapping-copy temporary
+            up[j] = up[j - 1]
+        up[0] = u
+        yp = self._y_past
+        with np.errstate(over="ignore", invalid="ignore"):
+            y = arx_output(self._coef[:na], self._coef[na : na + nb], yp, up)  # type: ignore[arg-type]
+        for j in range(na - 1, 0, -1):
+            yp[j] = yp[j - 1]
+        yp[0] = y
+        r = self._ref_flat.take(self._ref_base + k)
+
+        all_finite = bool(np.isfinite(y.sum()))
+        finite = np.isfinite(y) if not all_finite else None
+        if finite is not None:
+            # As EHAEnv.step: a diverged output reads as 10x the safety bound.
+            big = self.position_limit * 10.0
+            y = np.where(finite, y, np.where(np.isnan(y), big, np.copysign(big, y)))
+        terminated = np.abs(y) > self.position_limit
+        # The single env's cost, operation for operation (bit-identical):
+        # we e e + wa a a + wd da da, each product evaluated left to right.
+        e = r - y
+        e *= self._inv_scale
+        cost = e * self._we
+        cost *= e
+        t = a * self._wa
+        t *= a
+        cost += t
+        np.subtract(a, self._a_prev, out=t)
+        da = t * self._wd
+        da *= t
+        cost += da
+        any_term = bool(terminated.any())
+        if any_term:
+            # + 0.0 where not terminated: exact.
+            cost += terminated * (
+                (self.max_steps - k) * self._termination_cost_per_step
+            )
+        self._a_prev = a
+        if self._noise_flat is not None:
+            ym = y + self._noise_flat.take(self._noise_base + k)
+        else:
+            ym = y.copy()
+        truncated = k >= self.max_steps
+        if any_term:
+            truncated &= ~terminated
+        if self.max_episode_steps is not None:
+            truncated |= k >= self.max_episode_steps
+
+        h = self._history
+        obs = self._obs_t
+        s = 1.0 / POSITION_SCALE
+        rk = self._ref_base + k
+        obs[0] = self._ref_obs_flat.take(rk)
+        for j in range(h - 1, 0, -1):
+            obs[1 + j] = obs[j]
+            obs[1 + h + j] = obs[h + j]
+        np.clip(ym * s, -OBS_BOUND, OBS_BOUND, out=obs[1])
+        obs[1 + h] = a
+        if self._preview:
+            ks = np.arange(1, 1 + self._preview)[:, None] + rk
+            obs[1 + 2 * h :] = self._ref_obs_flat.take(ks)
+        self._position = y
+        self._measured = ym
+        self._voltage = u
+        self._saturated = saturated
+        np.negative(cost, out=cost)
+        reward = cost
+
+        reason: np.ndarray | None = None
+        if any_term:
+            reason = np.empty(N, dtype=object)  # None-filled
+            reason[terminated] = "position_limit"
+            if finite is not None:
+                reason[terminated & ~finite] = "non_finite"
+
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            done_before = self._prev_done
+            if done_before.any():
+                idx = np.flatnonzero(done_before)
+                tpl = self._template
+                self._reset_envs(idx, tpl._default_schedule, tpl._reference_spec)
+                reward[idx] = 0.0
+                terminated[idx] = False
+                truncated[idx] = False
+                if reason is not None:
+                    reason[idx] = None
+            self._prev_done = terminated | truncated
+            if reason is not None and not terminated.any():
+                reason = None
+            info = self._info(reason, terminated)
+        else:  # SAME_STEP
+            done = terminated | truncated
+            info = self._info(reason, terminated)
+            if done.any():
+                idx = np.flatnonzero(done)
+                final_obs = np.full(N, None, dtype=object)
+                for i in idx.tolist():
+                    final_obs[i] = obs[:, i].copy()
+                final_info = {}
+                for key, value in info.items():
+                    if key.startswith("_"):
+                        continue
+                    if value.dtype == object:
+                        arr = value
+                    else:
+                        arr = np.zeros_like(value)
+                        arr[idx] = value[idx]
+                    final_info[key] = arr
+                    mask = np.zeros(N, dtype=np.bool_)
+                    mask[idx] = info[f"_{key}"][idx]
+                    final_info[f"_{key}"] = mask
+                # Reset into fresh arrays: this step's belong to final_info.
+                self._position, self._measured = y.copy(), ym.copy()
+                self._voltage, self._saturated = u.copy(), saturated.copy()
+                tpl = self._template
+                self._reset_envs(idx, tpl._default_schedule, tpl._reference_spec)
+                info = self._info(None)
+                info["final_obs"] = final_obs
+                info["_final_obs"] = done.copy()
+                info["final_info"] = final_info
+                info["_final_info"] = done
+        return obs.copy().T, reward, terminated, truncated, info
+
+    def _advance_schedules(self, changing: np.ndarray, k: np.ndarray) -> None:
+        # Loop in case several changes fall on one sample (index_at_samples semantics).
+        while changing.any():
+            idx = np.flatnonzero(changing)
+            entry = self._entry[idx] + 1
+            self._entry[idx] = entry
+            self._coef[:, idx] = self._table[idx, entry].T
+            # changes[:, e] is the sample at which entry e + 1 starts (or _NEVER).
+            self._next_change[idx] = self._changes[idx, entry]
+            changing = self._next_change <= k
+
+    def _info(
+        self, reason: np.ndarray | None, mask: np.ndarray | None = None
+    ) -> dict[str, Any]:
+        N = self.num_envs
+        info: dict[str, Any] = {
+            "time": self._steps * self.dt,
+            "reference": self._ref_flat.take(self._ref_base + self._steps),
+            # Fresh arrays every step (never written after being returned).
+            "position": self._position,
+            "measured_position": self._measured,
+            "valve_voltage": self._voltage,
+            "saturated": self._saturated,
+            "theta": self._coef.copy().T,
+        }
+        for key in _INFO_KEYS:
+            info[f"_{key}"] = np.ones(N, dtype=np.bool_)
+        if reason is not None:
+            info["termination_reason"] = reason
+            info["_termination_reason"] = mask.copy()  # type: ignore[union-attr]
+        return info
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def steps(self) -> np.ndarray:
+        """Per-env sample index ``k`` of the current observation, shape (N,)."""
+        return self._steps.copy()
+
+    def plant_theta(self) -> np.ndarray:
+        """Return the true ``[a1..a_na, b1..b_nb]`` in force per env, (N, na+nb)."""
+        return self._coef.T.copy()
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Nothing to release."""

@@ -1,0 +1,316 @@
+"""Tests of EHAVectorEnv and the SB3 adapter (issue: Throughput, vector env)."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+import eha_gym  # noqa: F401  (registers the ids)
+from eha_gym import RandomChangeSampler, paper_schedule
+from eha_gym.vector_env import EHAVectorEnv
+
+N = 5
+
+
+def _switch_schedule(rng: np.random.Generator):
+    """Plain callable schedule (not a RandomChangeSampler): H -> H' at a random time."""
+    return paper_schedule(change_time=round(float(rng.uniform(0.3, 1.6)), 2))
+
+
+CONFIGS = {
+    # Terminations through the small safety bound, truncations at 40 steps.
+    "paper-short": ("EHA-v0", dict(duration=2.0, change_time=1.0, position_limit=0.06)),
+    # Per-env random schedules (RandomChangeSampler fast path), noise, preview.
+    "random-sampler": (
+        "EHA-Random-v0",
+        dict(
+            duration=2.0,
+            schedule=RandomChangeSampler(
+                change_time_range=(0.3, 1.7), gain_range=(0.5, 3)
+            ),
+            measurement_noise_std=1e-3,
+            position_limit=0.06,
+            preview_length=3,
+        ),
+    ),
+    # The generic callable path, a random reference, float32 observations.
+    "callable-randref": (
+        "EHA-v0",
+        dict(
+            duration=2.5,
+            schedule=_switch_schedule,
+            reference="random_steps",
+            reference_kwargs={"min_hold": 0.2, "max_hold": 0.6},
+            measurement_noise_std=5e-4,
+            position_limit=0.08,
+            history_length=5,
+            observation_dtype=np.float32,
+        ),
+    ),
+}
+
+
+def _assert_info_equal(got: dict, want: dict, where: str) -> None:
+    assert set(got) == set(want), (where, set(got) ^ set(want))
+    for key, w in want.items():
+        g = got[key]
+        if isinstance(w, dict):
+            _assert_info_equal(g, w, f"{where}/{key}")
+            continue
+        g, w = np.asarray(g), np.asarray(w)
+        if w.dtype == object:
+            assert g.shape == w.shape, (where, key)
+            for gi, wi in zip(g, w, strict=True):
+                if isinstance(wi, np.ndarray):
+                    np.testing.assert_array_equal(gi, wi, err_msg=f"{where}/{key}")
+                else:
+                    assert gi == wi, (where, key, gi, wi)
+        else:
+            assert g.dtype == w.dtype and g.shape == w.shape, (
+                where,
+                key,
+                g.dtype,
+                w.dtype,
+            )
+            np.testing.assert_array_equal(g, w, err_msg=f"{where}/{key}")
+
+
+def _compare_with_sync(env_id, kwargs, mode, steps, seed=11):
+    vec = gym.make_vec(
+        env_id,
+        num_envs=N,
+        vectorization_mode="vector_entry_point",
+        autoreset_mode=mode,
+        **kwargs,
+    )
+    sync = SyncVectorEnv(
+        [
+            lambda: gym.make(env_id, disable_env_checker=True, **kwargs)
+            for _ in range(N)
+        ],
+        autoreset_mode=mode,
+    )
+    o_v, i_v = vec.reset(seed=seed)
+    o_s, i_s = sync.reset(seed=seed)
+    np.testing.assert_array_equal(o_v, o_s)
+    assert o_v.dtype == o_s.dtype
+    _assert_info_equal(i_v, i_s, "reset")
+    rng = np.random.default_rng(seed)
+    ends = 0
+    for t in range(steps):
+        # Saturating actions included: |a| up to 1.6.
+        act = rng.uniform(-1.6, 1.6, (N, 1)).astype(np.float32)
+        out_v, out_s = vec.step(act), sync.step(act)
+        for j, name in enumerate(("obs", "reward", "terminated", "truncated")):
+            np.testing.assert_array_equal(
+                out_v[j], out_s[j], err_msg=f"{name} step {t}"
+            )
+            assert out_v[j].dtype == out_s[j].dtype, (name, out_v[j].dtype)
+        _assert_info_equal(out_v[4], out_s[4], f"step {t}")
+        ends += int(np.sum(out_v[2] | out_v[3]))
+    return ends, vec, sync
+
+
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_next_step_matches_sync_vector_env_of_single_envs(name):
+    env_id, kwargs = CONFIGS[name]
+    ends, vec, _ = _compare_with_sync(env_id, kwargs, AutoresetMode.NEXT_STEP, 220)
+    assert isinstance(vec, EHAVectorEnv)
+    assert ends >= 2 * N  # several autoresets per env were exercised
+
+
+@pytest.mark.parametrize("name", ["paper-short", "random-sampler"])
+def test_same_step_matches_sync_vector_env_final_obs_and_info(name):
+    env_id, kwargs = CONFIGS[name]
+    ends, _, _ = _compare_with_sync(env_id, kwargs, AutoresetMode.SAME_STEP, 150)
+    assert ends >= N
+
+
+def test_manual_single_envs_terminations_truncations_and_rewards():
+    """N plain single envs, auto-reset by hand, give the vector env's numbers."""
+    kwargs = dict(duration=2.0, change_time=None, position_limit=0.05)
+    vec = EHAVectorEnv(num_envs=N, **kwargs)
+    singles = [gym.make("EHA-v0", disable_env_checker=True, **kwargs) for _ in range(N)]
+    obs_v, _ = vec.reset(seed=3)
+    obs_s = [e.reset(seed=3 + i)[0] for i, e in enumerate(singles)]
+    np.testing.assert_array_equal(obs_v, np.array(obs_s))
+    done = [False] * N
+    rng = np.random.default_rng(0)
+    seen_term = seen_trunc = 0
+    for _ in range(130):
+        act = rng.choice([-1.3, -0.4, 0.0, 0.5, 1.2], size=(N, 1)).astype(np.float32)
+        act[0] = 0.0  # env 0 runs to its time limit
+        obs_v, rew_v, term_v, trunc_v, info_v = vec.step(act)
+        for i, env in enumerate(singles):
+            if done[i]:
+                o, info = env.reset()
+                r, te, tr = 0.0, False, False
+            else:
+                o, r, te, tr, info = env.step(act[i])
+            done[i] = te or tr
+            seen_term += te
+            seen_trunc += tr
+            np.testing.assert_array_equal(obs_v[i], o)
+            assert rew_v[i] == r and term_v[i] == te and trunc_v[i] == tr
+            assert info_v["position"][i] == info["position"]
+            assert info_v["saturated"][i] == info["saturated"]
+            np.testing.assert_array_equal(info_v["theta"][i], info["theta"])
+            if te:
+                assert info_v["termination_reason"][i] == info["termination_reason"]
+                assert info_v["_termination_reason"][i]
+    assert seen_term > 0 and seen_trunc > 0
+
+
+def test_first_step_by_hand_and_termination_penalty():
+    """y(1) = b1 u(0) (plant at rest); a termination pays the remaining steps."""
+    vec = EHAVectorEnv(num_envs=3, position_limit=0.05)
+    vec.reset(seed=0)
+    act = np.array([[0.1], [-2.0], [1.0]], np.float32)
+    _, reward, terminated, _, info = vec.step(act)
+    a = np.array([np.float32(0.1), -1.0, 1.0])
+    np.testing.assert_allclose(info["position"], 0.01176 * 10.0 * a, rtol=1e-12)
+    np.testing.assert_array_equal(info["saturated"], [False, True, False])
+    np.testing.assert_array_equal(info["valve_voltage"], 10.0 * a)
+    # |y| = 0.1176 m > 0.05 m -> terminated with 999 steps left at the bound.
+    assert terminated.tolist() == [False, True, True]
+    e = (0.05 - 0.1176) / 0.01
+    want = -(e * e + 0.01 * 1.0 + 0.01 * 1.0 + 999 * (0.05 / 0.01) ** 2)
+    assert reward[2] == pytest.approx(want, rel=1e-12)
+    assert info["termination_reason"][1:].tolist() == ["position_limit"] * 2
+    assert info["_termination_reason"].tolist() == [False, True, True]
+    # Next step: env 2 is back at rest, reward 0.
+    _, reward, terminated, _, info = vec.step(np.zeros((3, 1), np.float32))
+    assert reward[2] == 0.0 and not terminated[2] and info["time"][2] == 0.0
+
+
+def test_deferred_seed_draws_match_single_env_generators():
+    """Autoresets that need no randomness defer their seed draws, exactly."""
+    kwargs = dict(duration=0.5, change_time=None)
+    vec = EHAVectorEnv(num_envs=3, **kwargs)
+    singles = [gym.make("EHA-v0", disable_env_checker=True, **kwargs) for _ in range(3)]
+    vec.reset(seed=5)
+    for i, e in enumerate(singles):
+        e.reset(seed=5 + i)
+    zero = np.zeros((3, 1), np.float32)
+    for _ in range(35):  # three episodes of 10 steps and autoresets
+        vec.step(zero)
+    for e in singles:
+        for _ in range(3):
+            e.reset()
+    opts = {"reference": "random_steps"}
+    obs_v, info_v = vec.reset(options=opts)
+    for i, e in enumerate(singles):
+        o, info = e.reset(options=opts)
+        np.testing.assert_array_equal(obs_v[i], o)
+        assert info_v["reference"][i] == info["reference"]
+    state = [r.bit_generator.state for r in vec.env_rngs]
+    assert state == [e.unwrapped.np_random.bit_generator.state for e in singles]
+
+
+def test_make_vec_spaces_and_data():
+    envs = gym.make_vec(
+        "EHA-Random-v0", num_envs=4, vectorization_mode="vector_entry_point"
+    )
+    assert isinstance(envs, EHAVectorEnv)
+    assert envs.max_episode_steps == 1000 and envs.max_steps == 1000
+    single = gym.make("EHA-Random-v0")
+    assert envs.single_observation_space == single.observation_space
+    assert envs.single_action_space == single.action_space
+    assert envs.observation_space.shape == (4, 9)
+    assert envs.action_space.shape == (4, 1)
+    assert envs.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    obs, info = envs.reset(seed=0)
+    assert obs.shape == (4, 9) and obs.dtype == np.float64
+    assert envs.observation_space.contains(obs)
+    assert info["theta"].shape == (4, 6) and info["_theta"].all()
+    envs.action_space.seed(0)
+    for _ in range(30):
+        obs2, reward, terminated, truncated, info2 = envs.step(
+            envs.action_space.sample()
+        )
+        assert envs.observation_space.contains(obs2)
+        assert reward.shape == (4,) and reward.dtype == np.float64
+        assert terminated.dtype == np.bool_ and truncated.dtype == np.bool_
+        assert not np.shares_memory(obs, obs2)
+        assert not np.shares_memory(info["position"], info2["position"])
+        obs, info = obs2, info2
+    envs.close()
+
+
+def test_bad_actions_and_arguments_raise():
+    envs = EHAVectorEnv(num_envs=2)
+    with pytest.raises(gym.error.ResetNeeded, match="reset"):
+        envs.step(np.zeros((2, 1), np.float32))
+    envs.reset(seed=0)
+    with pytest.raises(ValueError, match=r"shape \(2, 1\), got shape \(2,\)"):
+        envs.step(np.zeros(2, np.float32))
+    with pytest.raises(ValueError, match=r"finite, got \[nan\] for env\(s\) \[1\]"):
+        envs.step(np.array([[0.0], [np.nan]], np.float32))
+    with pytest.raises(ValueError, match="num_envs must be an integer >= 1, got 0"):
+        EHAVectorEnv(num_envs=0)
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        EHAVectorEnv(num_envs=2, autoreset_mode="sometimes")
+    with pytest.raises(ValueError, match="u_max must be positive"):
+        EHAVectorEnv(num_envs=2, u_max=-1.0)
+    with pytest.raises(ValueError, match="ARX plants only, got plant='physical'"):
+        EHAVectorEnv(num_envs=2, plant="physical")
+    with pytest.raises(ValueError, match="unknown reset option"):
+        envs.reset(options={"colour": 1})
+
+
+# ---------------------------------------------------------------------- SB3 adapter
+def test_sb3_adapter_terminal_observation_matches_single_env():
+    pytest.importorskip("stable_baselines3")
+    from baselines.sb3_vec_env import make_sb3_vec_env
+
+    kwargs = dict(duration=1.0, change_time=None, position_limit=0.06)
+    venv = make_sb3_vec_env("EHA-v0", n_envs=3, seed=2, monitor=False, **kwargs)
+    singles = [gym.make("EHA-v0", disable_env_checker=True, **kwargs) for _ in range(3)]
+    obs = venv.reset()
+    np.testing.assert_array_equal(
+        obs, np.array([e.reset(seed=2 + i)[0] for i, e in enumerate(singles)])
+    )
+    rng = np.random.default_rng(1)
+    n_done = 0
+    for _ in range(60):
+        act = rng.uniform(-1, 1, (3, 1)).astype(np.float32)
+        obs, rewards, dones, infos = venv.step(act)
+        for i, e in enumerate(singles):
+            o, r, te, tr, info = e.step(act[i])
+            assert dones[i] == (te or tr)
+            assert rewards[i] == np.float32(r)
+            if te or tr:
+                n_done += 1
+                np.testing.assert_array_equal(infos[i]["terminal_observation"], o)
+                assert infos[i]["TimeLimit.truncated"] == (tr and not te)
+                assert infos[i]["position"] == info["position"]
+                o, _ = e.reset()
+            np.testing.assert_array_equal(obs[i], o)
+    assert n_done >= 3
+
+
+def test_sb3_ppo_learn_smoke():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3 import PPO
+
+    from baselines.sb3_vec_env import make_sb3_vec_env
+
+    venv = make_sb3_vec_env("EHA-v0", n_envs=4, seed=0, duration=2.0, change_time=None)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, n_epochs=1, seed=0)
+        model.learn(total_timesteps=256)
+    assert model.num_timesteps >= 256
+    assert len(model.ep_info_buffer) > 0  # VecMonitor saw whole episodes
+    action, _ = model.predict(venv.reset(), deterministic=True)
+    assert action.shape == (4, 1)
+    venv.close()
+
+
+def test_package_registers_vector_entry_point():
+    for env_id in ("EHA-v0", "EHA-Random-v0"):
+        assert gym.spec(env_id).vector_entry_point == "eha_gym.vector_env:EHAVectorEnv"
