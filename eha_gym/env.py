@@ -228,6 +228,12 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
     - ``reward_weights``: :class:`RewardWeights` or a dict of its fields.
     - ``position_limit``: safety bound [m]; ``duration``: episode length [s].
     - ``observation_dtype``: ``np.float64`` (default) or ``np.float32``.
+    - ``plant``: ``"arx"`` (default) or ``"physical"``, the nonlinear rig of
+      :mod:`eha_gym.physical` (``EHA-Physical-v0``). With ``"physical"``,
+      ``schedule`` takes ``PhysicalParams`` or ``(time, PhysicalParams)`` pairs
+      (default: half the load removed at ``change_time``), ``info`` adds the chamber
+      pressures, velocity and spool position, ``info["theta"]`` is the reference ARX
+      model of the parameters in force, and the rod starts at rest at mid-stroke.
 
     ``reset(options=...)`` accepts ``schedule``, ``change_time``, ``reference`` and
     ``reference_kwargs`` for one episode.
