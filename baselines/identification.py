@@ -1751,4 +1751,5 @@ def identify_offline_model(
     env = gym.make(env_id, change_time=None, **env_kwargs)
     u, y = run_identification_experiment(env, seed=seed)
     fit = fit_arx(y, u, order, order, 1)
-    return ARXModel(fit.A, fit.B, float(env.unwrapped.dt), name=f"offline ARX({order}) of {env_id}")
+    dt = float(env.unwrapped.dt)  # type: ignore[attr-defined]
+    return ARXModel(fit.A, fit.B, dt, name=f"offline ARX({order}) of {env_id}")

@@ -354,7 +354,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self._termination_cost_per_step = w.error_weight * bound * bound
         self._fig: Any = None
         self._k = -1
-        self._done = None
+        self._done: str | None = None
 
     # ------------------------------------------------------------------ set-up
     def _resolve_physical(self, schedule: Any, change_time: Any) -> _PhysicalSchedule:
@@ -531,7 +531,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self._theta_entry = schedule.index_at_samples(n).tolist()
         y = self._plant.reset(rng_noise)
         self._k = 0
-        self._done: str | None = None
+        self._done = None
         self._a_prev = 0.0
         ym = y + self._noise[0]
         # The plant was at rest at y(0) before the episode: past positions are y(0).

@@ -107,8 +107,8 @@ class ARXModel:
     [0.9976, 0.7185, 0.1249]
     """
 
-    A: np.ndarray
-    B: np.ndarray
+    A: Any
+    B: Any
     dt: float = DEFAULT_DT
     name: str = field(default="")
 
@@ -132,7 +132,7 @@ class ARXModel:
     @classmethod
     def from_theta(
         cls,
-        theta: Sequence[float],
+        theta: Any,
         na: int = 3,
         nb: int | None = None,
         dt: float = DEFAULT_DT,
