@@ -4,7 +4,12 @@ Nothing here imports torch: :mod:`baselines.rl` (stable-baselines3 agents) is im
 on its own.
 """
 
-from baselines.change_detection import CusumDetector, InnovationDetector, NoReset, ScheduledReset
+from baselines.change_detection import (
+    CusumDetector,
+    InnovationDetector,
+    NoReset,
+    ScheduledReset,
+)
 from baselines.controllers import (
     FixedPolePlacementController,
     OracleController,

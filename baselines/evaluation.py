@@ -246,7 +246,9 @@ def reconvergence_time(traj: Trajectory, threshold: float = 0.05) -> list[float 
     return out
 
 
-def window_metrics(traj: Trajectory, t0: float = 0.0, t1: float = math.inf) -> dict[str, float]:
+def window_metrics(
+    traj: Trajectory, t0: float = 0.0, t1: float = math.inf
+) -> dict[str, float]:
     """Metrics over samples with ``t0 <= time < t1`` (errors) and the steps leading there."""
     t = traj.time
     mask = (t >= t0 - 1e-9) & (t < t1 - 1e-9)
@@ -302,12 +304,21 @@ def metrics(traj: Trajectory, optimum_cost: float | None = None) -> dict[str, An
     return out
 
 
-def summarize(rows: list[dict[str, Any]], keys: tuple[str, ...]) -> dict[str, tuple[float, float, int]]:
+def summarize(
+    rows: list[dict[str, Any]], keys: tuple[str, ...]
+) -> dict[str, tuple[float, float, int]]:
     """Mean, std and count over rows for each key, ignoring None and NaN."""
     out: dict[str, tuple[float, float, int]] = {}
     for key in keys:
         vals = [r.get(key) for r in rows]
-        arr = np.array([v for v in vals if v is not None and not (isinstance(v, float) and math.isnan(v))], dtype=float)
+        arr = np.array(
+            [
+                v
+                for v in vals
+                if v is not None and not (isinstance(v, float) and math.isnan(v))
+            ],
+            dtype=float,
+        )
         if arr.size == 0:
             out[key] = (math.nan, math.nan, 0)
         else:

@@ -1723,13 +1723,19 @@ def run_identification_experiment(
     us, ys = [], []
     y = y0
     for k in range(n):
-        u = float(np.clip(amplitude * e[k] - feedback_gain * (y - y0), -base.u_max, base.u_max))
+        u = float(
+            np.clip(
+                amplitude * e[k] - feedback_gain * (y - y0), -base.u_max, base.u_max
+            )
+        )
         ys.append(y)
         obs, _, terminated, truncated, info = env.step(np.array([u / base.u_max]))
         us.append(info["valve_voltage"])
         y = info["measured_position"]
         if terminated:
-            raise RuntimeError(f"the identification experiment left the safe range at k={k}")
+            raise RuntimeError(
+                f"the identification experiment left the safe range at k={k}"
+            )
     return np.asarray(us), np.asarray(ys)
 
 

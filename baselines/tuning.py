@@ -43,14 +43,18 @@ def tune_desired_polynomial(
     from baselines.controllers import FixedPolePlacementController
     from baselines.evaluation import rollout
 
-    grid = np.round(np.arange(0.0, 0.951, 0.05), 3) if grid is None else np.asarray(grid)
+    grid = (
+        np.round(np.arange(0.0, 0.951, 0.05), 3) if grid is None else np.asarray(grid)
+    )
     kwargs = {"change_time": None, **(env_kwargs or {})}
     env = gym.make(env_id, **kwargs)
 
     def score(T: np.ndarray) -> float:
         total = 0.0
         for s in seeds:
-            ctrl = FixedPolePlacementController(env=env, T=T, anti_windup=TUNED_ANTI_WINDUP)
+            ctrl = FixedPolePlacementController(
+                env=env, T=T, anti_windup=TUNED_ANTI_WINDUP
+            )
             traj = rollout(env, ctrl, seed=s)
             total += traj.cost if not traj.terminated else np.inf
         return total / len(seeds)

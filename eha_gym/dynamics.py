@@ -46,9 +46,9 @@ def arx_output(
         ``y(k+1) = -sum_i a_i y(k+1-i) + sum_j b_j u(k+1-j)`` [m].
     """
     y: Any = 0.0
-    for ai, yi in zip(a, y_past):
+    for ai, yi in zip(a, y_past, strict=False):  # y_past may be longer than a
         y = y - ai * yi
-    for bj, uj in zip(b, u_past):
+    for bj, uj in zip(b, u_past, strict=False):
         y = y + bj * uj
     return y
 

@@ -334,7 +334,9 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self.observation_layout = ObservationLayout(self._history, self._preview)
         dtype = np.dtype(observation_dtype)
         if dtype not in (np.dtype(np.float32), np.dtype(np.float64)):
-            raise ValueError(f"observation_dtype must be float32 or float64, got {observation_dtype!r}")
+            raise ValueError(
+                f"observation_dtype must be float32 or float64, got {observation_dtype!r}"
+            )
         self._obs_dtype = dtype
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.observation_space = spaces.Box(
@@ -359,7 +361,11 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
     # ------------------------------------------------------------------ set-up
     def _resolve_physical(self, schedule: Any, change_time: Any) -> _PhysicalSchedule:
         from eha_gym.models import DEFAULT_DT, ARXModel
-        from eha_gym.physical import PhysicalParams, default_physical_schedule, reference_arx
+        from eha_gym.physical import (
+            PhysicalParams,
+            default_physical_schedule,
+            reference_arx,
+        )
 
         if schedule is None:
             entries = default_physical_schedule()
@@ -384,11 +390,19 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
                 ) from e
             for t, p in entries:
                 if not isinstance(p, PhysicalParams):
-                    raise ValueError(f"schedule entry at t={t} is not a PhysicalParams: {p!r}")
+                    raise ValueError(
+                        f"schedule entry at t={t} is not a PhysicalParams: {p!r}"
+                    )
         models = ModelSchedule(
             tuple(
-                (t, ARXModel.from_theta(reference_arx(p, DEFAULT_DT), dt=DEFAULT_DT,
-                                        name=f"reference ARX of the rig at t={t:g} s"))
+                (
+                    t,
+                    ARXModel.from_theta(
+                        reference_arx(p, DEFAULT_DT),
+                        dt=DEFAULT_DT,
+                        name=f"reference ARX of the rig at t={t:g} s",
+                    ),
+                )
                 for t, p in entries
             )
         )
@@ -561,11 +575,17 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         k = self._k
         if self._preview:
             return np.array(
-                [self._ref_obs[k], *self._y_obs, *self._a_obs,
-                 *self._ref_obs[k + 1 : k + 1 + self._preview]],
+                [
+                    self._ref_obs[k],
+                    *self._y_obs,
+                    *self._a_obs,
+                    *self._ref_obs[k + 1 : k + 1 + self._preview],
+                ],
                 dtype=self._obs_dtype,
             )
-        return np.array([self._ref_obs[k], *self._y_obs, *self._a_obs], dtype=self._obs_dtype)
+        return np.array(
+            [self._ref_obs[k], *self._y_obs, *self._a_obs], dtype=self._obs_dtype
+        )
 
     def _info(self, y: float, ym: float, u: float, saturated: bool) -> dict[str, Any]:
         k = self._k
@@ -670,7 +690,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # ------------------------------------------------------------------ helpers
     def plant_polynomials(self) -> tuple[np.ndarray, np.ndarray]:
-        """This episode's per-sample ``(A, B)``: row k is the model producing ``y(k)``."""
+        """Per-sample ``(A, B)`` of this episode: row k is the model producing ``y(k)``."""
         if self._k < 0:
             raise gym.error.ResetNeeded("call reset() before plant_polynomials()")
         if self.plant != "arx":

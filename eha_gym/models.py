@@ -14,7 +14,7 @@ IJSSIS 4(2), 2011. Eqs. 6, 15, 16 and Table 2.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any
 

@@ -11,15 +11,37 @@ from importlib import metadata
 from pathlib import Path
 from typing import Any
 
-_PACKAGES = ("eha-gym", "gymnasium", "numpy", "scipy", "stable-baselines3", "sb3-contrib", "torch", "osqp", "matplotlib")
+_PACKAGES = (
+    "eha-gym",
+    "gymnasium",
+    "numpy",
+    "scipy",
+    "stable-baselines3",
+    "sb3-contrib",
+    "torch",
+    "osqp",
+    "matplotlib",
+)
 
 
 def git_commit() -> str | None:
     """The repository's HEAD commit (with '-dirty' if the tree has changes), or None."""
     root = Path(__file__).resolve().parents[1]
     try:
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root, capture_output=True, text=True, check=True).stdout.strip()
+        sha = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return None
     return sha + ("-dirty" if dirty else "")
@@ -57,7 +79,9 @@ def require_writable_dir(path: str | os.PathLike[str]) -> Path:
         with tempfile.NamedTemporaryFile(dir=p, prefix=".write-test-"):
             pass
     except OSError as e:
-        raise SystemExit(f"error: output folder {str(p)!r} is not writable: {e.strerror or e}") from e
+        raise SystemExit(
+            f"error: output folder {str(p)!r} is not writable: {e.strerror or e}"
+        ) from e
     return p
 
 

@@ -31,7 +31,9 @@ def physical_identification(out: Path, seed: int, plt: Any) -> list[str]:
     axes[1].plot(t, 1e3 * y_est, "C0", lw=1)
     axes[1].set_ylabel("position [mm]")
     axes[1].set_xlabel("time [s]")
-    axes[0].set_title("Figure 5: identification experiment on EHA-Physical-v0 (PRBS + weak P feedback)")
+    axes[0].set_title(
+        "Figure 5: identification experiment on EHA-Physical-v0 (PRBS + weak P feedback)"
+    )
     fig.tight_layout()
     fig.savefig(out / "figure5.png", dpi=110)
     plt.close(fig)
@@ -118,9 +120,11 @@ def parameter_table() -> str:
     tree = ast.parse(inspect.getsource(PhysicalParams))
     body = tree.body[0].body  # type: ignore[attr-defined]
     docs: dict[str, str] = {}
-    for node, nxt in zip(body, body[1:] + [None]):
+    for node, nxt in zip(body, [*body[1:], None], strict=True):
         if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name):
-            if isinstance(nxt, ast.Expr) and isinstance(getattr(nxt, "value", None), ast.Constant):
+            if isinstance(nxt, ast.Expr) and isinstance(
+                getattr(nxt, "value", None), ast.Constant
+            ):
                 docs[node.target.id] = " ".join(str(nxt.value.value).split())
     p = PhysicalParams()
     rows = ["| parameter | default | meaning, unit and source |", "|---|---|---|"]
@@ -135,14 +139,26 @@ def calibration_lines(seed: int = 0) -> list[str]:
     from eha_gym.physical import default_physical_schedule, reference_arx
 
     H, H2 = paper_models()
-    out = ["| model | poles (z) | poles (s, rad/s) | change of theta (relative norm) |", "|---|---|---|---|"]
+    out = [
+        "| model | poles (z) | poles (s, rad/s) | change of theta (relative norm) |",
+        "|---|---|---|---|",
+    ]
     sched = default_physical_schedule()
     th0 = reference_arx(sched[0][1])
-    for label, th in (("rig, nominal (100 kg)", th0), ("rig, after the change (50 kg)", reference_arx(sched[1][1]))):
+    for label, th in (
+        ("rig, nominal (100 kg)", th0),
+        ("rig, after the change (50 kg)", reference_arx(sched[1][1])),
+    ):
         m = ARXModel.from_theta(th)
         out.append(_pole_row(label, m, np.linalg.norm(th - th0) / np.linalg.norm(th0)))
     out.append(_pole_row("paper H", H, 0.0))
-    out.append(_pole_row("paper H' (sign-consistent)", H2, np.linalg.norm(H2.theta - H.theta) / np.linalg.norm(H.theta)))
+    out.append(
+        _pole_row(
+            "paper H' (sign-consistent)",
+            H2,
+            np.linalg.norm(H2.theta - H.theta) / np.linalg.norm(H.theta),
+        )
+    )
     return out
 
 

@@ -18,7 +18,11 @@ SCRIPT = ROOT / "scripts" / "benchmark.py"
 
 def _run(*args, check=True):
     proc = subprocess.run(
-        [sys.executable, str(SCRIPT), *args], capture_output=True, text=True, cwd=ROOT, timeout=600
+        [sys.executable, str(SCRIPT), *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
     )
     if check and proc.returncode != 0:
         raise AssertionError(proc.stdout + proc.stderr)
@@ -29,7 +33,11 @@ def _run(*args, check=True):
 def test_every_controller_costs_at_least_the_clairvoyant_optimum(scenario, seed):
     opt = run_job(Job("optimum", "clairvoyant", scenario, seed)).row
     assert opt["error"] is None and opt["cost"] > 0
-    names = [c for c in SCRIPTED_CONTROLLERS if c != "oracle_mpc_preview" or scenario == "paper"]
+    names = [
+        c
+        for c in SCRIPTED_CONTROLLERS
+        if c != "oracle_mpc_preview" or scenario == "paper"
+    ]
     agents = discover_agents(ROOT / "models")
     for name in names + list(agents)[:2]:
         row = run_job(Job("episode", name, scenario, seed, agents.get(name))).row
@@ -39,19 +47,41 @@ def test_every_controller_costs_at_least_the_clairvoyant_optimum(scenario, seed)
 
 def test_results_files_schema_and_resume(tmp_path):
     out = tmp_path / "bench"
-    _run("--quick", "--controllers", "fixed", "self_tuning", "--out", str(out), "--no-progress", "--no-figures", "--backend", "serial")
+    _run(
+        "--quick",
+        "--controllers",
+        "fixed",
+        "self_tuning",
+        "--out",
+        str(out),
+        "--no-progress",
+        "--no-figures",
+        "--backend",
+        "serial",
+    )
     for name in ("results.jsonl", "results.json", "results.csv", "summary.md"):
         assert (out / name).is_file(), name
     data = json.loads((out / "results.json").read_text())
     assert {"command", "commit", "versions"} <= set(data["provenance"])
     rows = data["rows"]
     kinds = sorted((r["kind"], r["controller"]) for r in rows)
-    assert kinds == [("episode", "fixed"), ("episode", "self_tuning"), ("optimum", "clairvoyant")]
+    assert kinds == [
+        ("episode", "fixed"),
+        ("episode", "self_tuning"),
+        ("optimum", "clairvoyant"),
+    ]
     ep = [r for r in rows if r["kind"] == "episode"]
     for r in ep:
         assert r["cost_ratio"] == pytest.approx(r["cost"] / r["optimum_cost"])
         assert r["cost_ratio"] >= 1.0
-        for key in ("rmse", "rmse_before", "rmse_after", "mf_rmse_after", "u_rms", "saturation_fraction"):
+        for key in (
+            "rmse",
+            "rmse_before",
+            "rmse_after",
+            "mf_rmse_after",
+            "u_rms",
+            "saturation_fraction",
+        ):
             assert isinstance(r[key], float)
     with (out / "results.csv").open() as f:
         assert len(list(csv.DictReader(f))) == 3
@@ -60,8 +90,22 @@ def test_results_files_schema_and_resume(tmp_path):
     lines = (out / "results.jsonl").read_text().splitlines()
     kept = lines[:-1]
     (out / "results.jsonl").write_text("\n".join(kept) + "\n" + lines[-1][:20])
-    before = {json.loads(line)["controller"]: json.loads(line)["wall_time"] for line in kept}
-    proc = _run("--quick", "--controllers", "fixed", "self_tuning", "--out", str(out), "--no-progress", "--no-figures", "--backend", "serial", "--resume")
+    before = {
+        json.loads(line)["controller"]: json.loads(line)["wall_time"] for line in kept
+    }
+    proc = _run(
+        "--quick",
+        "--controllers",
+        "fixed",
+        "self_tuning",
+        "--out",
+        str(out),
+        "--no-progress",
+        "--no-figures",
+        "--backend",
+        "serial",
+        "--resume",
+    )
     assert "2 already done" in proc.stderr
     rows = json.loads((out / "results.json").read_text())["rows"]
     assert len(rows) == 3
@@ -75,7 +119,10 @@ def test_results_files_schema_and_resume(tmp_path):
     [
         (["--controllers", "pid9000"], "unknown controller 'pid9000'"),
         (["--scenarios", "mars"], "unknown scenario 'mars'"),
-        (["--agent", "does/not/exist.zip"], "checkpoint 'does/not/exist.zip' does not exist"),
+        (
+            ["--agent", "does/not/exist.zip"],
+            "checkpoint 'does/not/exist.zip' does not exist",
+        ),
     ],
 )
 def test_bad_names_give_clear_errors(tmp_path, args, message):
@@ -88,7 +135,16 @@ def test_corrupt_checkpoint_is_named(tmp_path):
     bad = tmp_path / "broken" / "best_model.zip"
     bad.parent.mkdir()
     bad.write_bytes(b"not a zip at all")
-    proc = _run("--quick", "--agent", str(bad), "--controllers", "broken", "--out", str(tmp_path / "o"), check=False)
+    proc = _run(
+        "--quick",
+        "--agent",
+        str(bad),
+        "--controllers",
+        "broken",
+        "--out",
+        str(tmp_path / "o"),
+        check=False,
+    )
     assert proc.returncode != 0
     assert str(bad) in proc.stderr
 

@@ -88,7 +88,11 @@ def test_fixed_static_gain_on_H_prime_matches_polynomials():
     predicted = d.Kf * B1 / (A1 * F1 + B1 * G1)
     r = 0.04
     env = gym.make(
-        "EHA-v0", schedule=H2, reference=np.full(4001, r), duration=200.0, max_episode_steps=4000
+        "EHA-v0",
+        schedule=H2,
+        reference=np.full(4001, r),
+        duration=200.0,
+        max_episode_steps=4000,
     )
     ctrl = FixedPolePlacementController(env=env)
     traj = rollout(env, ctrl, seed=0)
@@ -103,7 +107,9 @@ def test_sb3_evaluate_policy_scores_controllers_like_rollout():
 
     venv = make_vec_env("EHA-v0", n_envs=1, seed=0)
     ctrl = SelfTuningController(env=venv.envs[0])
-    rewards, lengths = evaluate_policy(ctrl, venv, n_eval_episodes=1, return_episode_rewards=True)
+    rewards, lengths = evaluate_policy(
+        ctrl, venv, n_eval_episodes=1, return_episode_rewards=True
+    )
     env = gym.make("EHA-v0")
     traj = rollout(env, SelfTuningController(env=env), seed=0)
     assert lengths == [1000]

@@ -339,7 +339,10 @@ def test_step_before_reset_and_after_the_end_raises():
 
 # ---------------------------------------------------------------- physical plant
 def test_physical_env_determinism_pickling_and_info():
-    acts = [np.array([v], np.float32) for v in np.random.default_rng(3).uniform(-0.05, 0.05, 60)]
+    acts = [
+        np.array([v], np.float32)
+        for v in np.random.default_rng(3).uniform(-0.05, 0.05, 60)
+    ]
     env = gym.make("EHA-Physical-v0")
     a = _run(env, 4, acts)
     b = _run(env, 4, acts)
@@ -349,8 +352,8 @@ def test_physical_env_determinism_pickling_and_info():
         env.step(act)
     clone = pickle.loads(pickle.dumps(env))
     for act in acts[30:]:
-        o1, r1, *_ , i1 = env.step(act)
-        o2, r2, *_ , i2 = clone.step(act)
+        o1, r1, *_, i1 = env.step(act)
+        o2, r2, *_, i2 = clone.step(act)
         np.testing.assert_array_equal(o1, o2)
         assert r1 == r2 and i1["pressure_a"] == i2["pressure_a"]
     assert 0.0 <= i1["position"] <= 0.15
