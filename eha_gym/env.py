@@ -294,6 +294,8 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             "measurement_noise_std", measurement_noise_std, nonneg=True
         )
         self.u_max = _check_number("u_max", u_max, positive=True)
+        if self.u_max > 1e6:
+            raise ValueError(f"u_max must be at most 1e6 V, got {u_max!r}")
         self.position_limit = _check_number(
             "position_limit", position_limit, positive=True
         )
@@ -332,7 +334,12 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self._reference_spec = self._resolve_reference(reference, reference_kwargs)
 
         self.observation_layout = ObservationLayout(self._history, self._preview)
-        dtype = np.dtype(observation_dtype)
+        try:
+            dtype = np.dtype(observation_dtype)
+        except TypeError as e:
+            raise ValueError(
+                f"observation_dtype must be float32 or float64, got {observation_dtype!r}"
+            ) from e
         if dtype not in (np.dtype(np.float32), np.dtype(np.float64)):
             raise ValueError(
                 f"observation_dtype must be float32 or float64, got {observation_dtype!r}"
@@ -469,7 +476,12 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
     ) -> Reference:
         if kwargs is not None and not isinstance(kwargs, dict):
             raise TypeError(f"reference_kwargs must be a dict, got {kwargs!r}")
-        return make_reference(reference, **(kwargs or {}))
+        try:
+            return make_reference(reference, **(kwargs or {}))
+        except ValueError as e:
+            if isinstance(reference, str):
+                raise
+            raise ValueError(f"reference {reference!r}: {e}") from e
 
     # ------------------------------------------------------------------ API
     def reset(
@@ -518,6 +530,12 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self.reference_array = reference.sample(
             n + self._preview, self.dt, rng_reference
         )
+        peak = float(np.max(np.abs(self.reference_array)))
+        if peak > self.position_limit:
+            raise ValueError(
+                f"reference reaches {peak!r} m, beyond position_limit="
+                f"{self.position_limit} m"
+            )
         self._ref = self.reference_array.tolist()
         inv = 1.0 / POSITION_SCALE
         self._ref_obs = [self._clip_obs(r * inv) for r in self._ref]
@@ -660,7 +678,12 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             )
         elif abs(y) > self.position_limit:
             terminated, reason = True, "position_limit"
-        e = (r - y) * inv_scale
+        if terminated:
+            # The error at the bound (10x it at most): finite whatever y did.
+            y_cost = math.copysign(min(abs(y), 10.0 * self.position_limit), y)
+            e = (r - y_cost) * inv_scale
+        else:
+            e = (r - y) * inv_scale
         da = a - self._a_prev
         cost = we * e * e + wa * a * a + wd * da * da
         if terminated:
