@@ -3,8 +3,8 @@
 A job is a pure, picklable description ``(kind, controller, scenario, seed)``; running
 it gives one row of the results schema (:data:`ROW_FIELDS`). ``kind`` is ``"episode"``
 (a controller on an episode) or ``"optimum"`` (the clairvoyant bound of that
-episode). Backends (serial, a local process pool) only decide where jobs run, never
-what they return, so every backend writes the same rows.
+episode). Backends (serial, a local process pool, Ray; :mod:`baselines.backends`) only
+decide where jobs run, never what they return, so every backend writes the same rows.
 """
 
 from __future__ import annotations
@@ -14,7 +14,6 @@ import math
 import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -46,6 +45,16 @@ SCENARIOS: dict[str, tuple[str, dict[str, Any]]] = {
     "noise": ("EHA-v0", {"measurement_noise_std": NOISE_STD}),
     "physical": ("EHA-Physical-v0", {}),
 }
+
+#: Fault scenarios: the paper scenario under one default fault of
+#: :data:`eha_gym.faults.FAULTS`. Their cost ratio is against the clean episode's
+#: optimum (the bound of the fault-free plant and reference).
+FAULT_SCENARIOS = {
+    f"fault_{name}": name
+    for name in ("dropout", "stuck", "spikes", "offset", "dead_zone", "valve_limit")
+}
+for _name in FAULT_SCENARIOS:
+    SCENARIOS[_name] = ("EHA-v0", {})
 
 #: Scenarios whose plant is nonlinear: no clairvoyant QP bound, no oracle MPC; the
 #: fixed and self-tuning controllers start from a model identified offline.
@@ -175,7 +184,11 @@ def make_env(scenario: str, *, mpc: bool = False) -> Any:
     if mpc:
         kwargs["preview_length"] = MPC_PREVIEW
     env = gym.make(env_id, **kwargs)
-    env.unwrapped._benchmark_scenario = scenario
+    setattr(env.unwrapped, "_benchmark_scenario", scenario)  # noqa: B010
+    if scenario in FAULT_SCENARIOS:
+        from eha_gym.faults import FAULTS
+
+        env = FAULTS[FAULT_SCENARIOS[scenario]](env)
     return env
 
 
@@ -235,7 +248,8 @@ def run_job(job: Job) -> JobResult:
         if job.kind == "optimum":
             from baselines.optimal import clairvoyant_optimum
 
-            sol = clairvoyant_optimum(make_env(job.scenario), seed=job.seed)
+            clean = "paper" if job.scenario in FAULT_SCENARIOS else job.scenario
+            sol = clairvoyant_optimum(make_env(clean), seed=job.seed)
             row["cost"] = float(sol.cost)
         elif job.kind == "episode":
             from baselines.evaluation import metrics, rollout
@@ -243,6 +257,7 @@ def run_job(job: Job) -> JobResult:
             env = make_env(job.scenario, mpc=job.controller in PREVIEW_CONTROLLERS)
             agents = {job.controller: job.agent_path} if job.agent_path else None
             policy = make_controller(job.controller, env, agents)
+            _limit_threads()
             traj = rollout(env, policy, seed=job.seed)
             m = metrics(traj)
             for k in ROW_FIELDS:
@@ -268,44 +283,46 @@ def run_job(job: Job) -> JobResult:
 
 
 def _limit_threads() -> None:
-    # Two processes on two cores: one BLAS/torch thread each.
-    try:
-        import torch
+    # Two processes on two cores: one torch thread each (only where torch is loaded:
+    # importing it costs a worker ~1 s).
+    import sys
 
+    torch = sys.modules.get("torch")
+    if torch is not None:
         torch.set_num_threads(1)
-    except ImportError:
-        pass
 
 
-def run_jobs(jobs: Iterable[Job], backend: str = "process", workers: int | None = None) -> Iterator[tuple[Job, JobResult]]:
+def run_jobs(
+    jobs: Iterable[Job],
+    backend: str = "process",
+    workers: int | None = None,
+    address: str | None = None,
+) -> Iterator[tuple[Job, JobResult]]:
     """Run jobs on a backend, yielding ``(job, result)`` as each finishes.
 
-    A job whose row carries an error is retried once. ``backend`` is ``"serial"`` or
-    ``"process"`` (a local process pool, default ``os.cpu_count()`` workers).
+    A job whose row carries an error is retried once. ``backend`` is ``"serial"``,
+    ``"process"`` (a local process pool, default ``os.cpu_count()`` workers) or
+    ``"ray"`` (Ray tasks on the cluster at ``address``, default a local one); see
+    :mod:`baselines.backends`. A job whose worker died on both attempts gets a row
+    with the error.
     """
-    jobs = list(jobs)
-    if backend == "serial":
-        for job in jobs:
-            res = run_job(job)
-            if res.row.get("error"):
-                res = run_job(job)
-            yield job, res
-        return
-    if backend != "process":
-        raise ValueError(f"unknown backend {backend!r}; expected 'serial' or 'process'")
-    import multiprocessing as mp
-    import os
+    from baselines.backends import JobFailure, run
 
-    n = workers or os.cpu_count() or 1
-    ctx = mp.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=n, mp_context=ctx) as pool:
-        futures = {pool.submit(run_job, job): job for job in jobs}
-        for fut in as_completed(futures):
-            job = futures[fut]
-            res = fut.result()
-            if res.row.get("error"):
-                res = pool.submit(run_job, job).result()
-            yield job, res
+    stream = run(
+        jobs, run_job, backend=backend, workers=workers, address=address, retries=1
+    )
+    for job, res in stream:
+        if isinstance(res, JobFailure):  # the worker raised or died: no row came back
+            row: dict[str, Any] = dict.fromkeys(ROW_FIELDS)
+            row.update(
+                kind=job.kind,
+                controller=job.controller,
+                scenario=job.scenario,
+                seed=job.seed,
+                error=str(res),
+            )
+            res = JobResult(row)
+        yield job, res
 
 
 def row_as_dict(job: Job, res: JobResult) -> dict[str, Any]:

@@ -50,13 +50,17 @@ class Args:
     models_dir: str = "models"
     """Folder of committed checkpoints."""
     backend: str = "process"
-    """serial or process (a local process pool over all cores)."""
+    """serial, process (a local process pool over all cores) or ray (docs/CLUSTER.md)."""
+    address: str | None = None
+    """Ray cluster address for --backend ray (default: a local Ray cluster)."""
     workers: int | None = None
     """Worker processes for the process backend (default: all cores)."""
     resume: bool = False
     """Keep the rows already in OUT/results.jsonl and run only the missing ones."""
     quick: bool = False
     """Smoke run: 1 seed, the paper scenario only."""
+    faults: bool = False
+    """Add the fault scenarios of baselines.benchmarking.FAULT_SCENARIOS."""
     no_figures: bool = False
     """Skip the figures."""
     no_progress: bool = False
@@ -71,16 +75,27 @@ def parse_args(argv: list[str] | None = None) -> Args:
     p.add_argument("--controllers", nargs="+", default=None, help="controllers (default: all)")
     p.add_argument("--agent", action="append", default=[], help="extra checkpoint to evaluate (repeatable)")
     p.add_argument("--models-dir", default=Args.models_dir, help="folder of committed checkpoints")
-    p.add_argument("--backend", choices=("serial", "process"), default=Args.backend)
+    p.add_argument("--backend", choices=("serial", "process", "ray"), default=Args.backend)
+    p.add_argument("--address", default=None, help="Ray cluster address for --backend ray, e.g. auto or HOST:6379 (default: a local cluster)")
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
     p.add_argument("--quick", action="store_true", help="smoke run: 1 seed, paper scenario")
+    p.add_argument("--faults", action="store_true", help="add the fault scenarios (fault_dropout, fault_stuck, ...)")
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--no-progress", action="store_true")
     ns = p.parse_args(argv)
     args = Args(**{k: v for k, v in vars(ns).items()})
     if args.seeds < 1:
         p.error(f"--seeds must be >= 1, got {args.seeds}")
+    if args.address is not None and args.backend != "ray":
+        p.error(f"--address needs --backend ray, got --backend {args.backend}")
+    if args.backend == "ray":
+        from baselines.backends import MissingExtraError, require_ray
+
+        try:
+            require_ray()
+        except MissingExtraError as e:
+            p.error(str(e))
     return args
 
 
@@ -92,7 +107,11 @@ def _agent_name(path: str) -> str:
 def build_jobs(args: Args) -> tuple[list[Any], dict[str, str]]:
     from baselines.benchmarking import SCENARIOS, SCRIPTED_CONTROLLERS, Job, applicable, discover_agents
 
+    from baselines.benchmarking import FAULT_SCENARIOS
+
     scenarios = ["paper"] if args.quick else list(args.scenarios)
+    if args.faults:
+        scenarios += [s for s in FAULT_SCENARIOS if s not in scenarios]
     for s in scenarios:
         if s not in SCENARIOS:
             raise SystemExit(f"error: unknown scenario {s!r}; expected one of {sorted(SCENARIOS)}")
@@ -317,7 +336,13 @@ def main(argv: list[str] | None = None) -> int:
     controllers = list(dict.fromkeys(j.controller for j in jobs if j.kind == "episode"))
     log = out / "results.jsonl"
     done = load_done(log) if args.resume else {}
-    if not args.resume and log.exists():
+    if args.resume:
+        # Rewrite the log with the finished rows only: a line cut by a crash must not
+        # swallow the next row appended after it.
+        tmp = log.with_name(log.name + ".tmp")
+        tmp.write_text("".join(json.dumps(r, default=str) + "\n" for r in done.values()))
+        tmp.replace(log)
+    elif log.exists():
         log.unlink()
     # Finished rows are kept; a finished job that feeds a figure runs again for its
     # trajectory only (its row stays the one already written).
@@ -337,7 +362,7 @@ def main(argv: list[str] | None = None) -> int:
     trajectories: dict[str, dict[str, Any]] = {}
     try:
         with log.open("a") as f:
-            for job, res in run_jobs(todo, backend=args.backend, workers=args.workers):
+            for job, res in run_jobs(todo, backend=args.backend, workers=args.workers, address=args.address):
                 row = row_as_dict(job, res)
                 if job.key not in done:
                     f.write(json.dumps(row, default=str) + "\n")

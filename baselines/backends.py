@@ -1,0 +1,424 @@
+"""Where jobs run: in this process, in a local process pool, or on a Ray cluster.
+
+A backend takes picklable jobs and a picklable function ``fn(job) -> result`` and
+yields ``(job, result)`` as each job finishes. It decides *where* a job runs, never
+*what* it returns: the benchmark (:func:`baselines.benchmarking.run_jobs`) and the
+training sweeps (``scripts/sweep.py``) write the same rows whatever the backend.
+
+Backends
+--------
+``serial``
+    One job after the other in this process (for debugging and tests).
+``process``
+    A local :class:`~concurrent.futures.ProcessPoolExecutor` with the ``spawn``
+    start method (no forked torch or BLAS state), ``os.cpu_count()`` workers by
+    default.
+``ray``
+    Ray core tasks of ``num_cpus=1`` each, gathered with ``ray.wait`` as they
+    finish. With ``address`` the jobs go to an existing cluster (``ray start
+    --head`` / ``ray start --address=...``, see ``docs/CLUSTER.md``); without it a
+    local cluster of ``os.cpu_count()`` CPUs is started for the call and shut down
+    after. Ray is optional (``pip install 'eha-gym[ray]'``); importing this module
+    never imports it.
+
+Failures
+--------
+A job *fails* when ``fn`` raises (or its worker dies) or when it returns a row with
+a non-empty ``"error"`` (a dict, or an object whose ``row`` attribute is one, such as
+:class:`baselines.benchmarking.JobResult`). A failed job is run again up to
+``retries`` times (default once); if it still fails, the last failing result is
+yielded, or a :class:`JobFailure` (the job, its traceback and the number of attempts)
+if it raised. The other jobs go on either way.
+
+Examples
+--------
+>>> from baselines.backends import run
+>>> sorted(r for _, r in run([1, 2, 3], abs, backend="serial"))
+[1, 2, 3]
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import math
+import os
+import sys
+import traceback
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import dataclass
+from types import ModuleType
+from typing import Any
+
+__all__ = [
+    "BACKENDS",
+    "RAY_EXTRA_MESSAGE",
+    "JobFailure",
+    "MissingExtraError",
+    "error_of",
+    "init_ray",
+    "ray_available",
+    "require_ray",
+    "run",
+]
+
+#: The backends :func:`run` accepts.
+BACKENDS = ("serial", "process", "ray")
+
+#: Message of the error raised when the ray backend is asked for without Ray.
+RAY_EXTRA_MESSAGE = "the ray backend needs the 'ray' extra: pip install 'eha-gym[ray]'"
+
+_log = logging.getLogger(__name__)
+
+
+class MissingExtraError(ImportError):
+    """An optional dependency (a package extra) is not installed."""
+
+
+@dataclass(frozen=True)
+class JobFailure:
+    """A job whose function raised on every attempt.
+
+    Attributes
+    ----------
+    job : object
+        The job, with all its parameters.
+    error : str
+        ``"ExceptionType: message"`` and the traceback of the last attempt (the
+        remote traceback for Ray tasks).
+    attempts : int
+        How many times the job was run.
+    """
+
+    job: Any
+    error: str
+    attempts: int
+
+    def __str__(self) -> str:
+        """One line naming the job, then the traceback."""
+        return f"job {self.job!r} failed after {self.attempts} attempt(s): {self.error}"
+
+
+def error_of(result: Any) -> str | None:
+    """Return the error text of a result, or None if the job succeeded.
+
+    Parameters
+    ----------
+    result : object
+        A :class:`JobFailure`, a row (dict) or an object with a ``row`` dict.
+
+    Returns
+    -------
+    str or None
+        The failure's text, the row's non-empty ``"error"``, or None.
+    """
+    if isinstance(result, JobFailure):
+        return str(result)
+    row = result if isinstance(result, dict) else getattr(result, "row", None)
+    if isinstance(row, dict) and row.get("error"):
+        return str(row["error"])
+    return None
+
+
+def ray_available() -> bool:
+    """Whether Ray can be imported (without importing it)."""
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec("ray") is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def require_ray() -> ModuleType:
+    """Import and return :mod:`ray`.
+
+    Raises
+    ------
+    MissingExtraError
+        If Ray is not installed; the message names the ``ray`` extra
+        (:data:`RAY_EXTRA_MESSAGE`).
+    """
+    try:
+        return importlib.import_module("ray")
+    except ImportError as e:
+        raise MissingExtraError(f"{RAY_EXTRA_MESSAGE} ({e})") from e
+
+
+def _driver_pythonpath() -> str:
+    """The driver's import path, so Ray workers import what this process imports.
+
+    Ray workers do not inherit the driver's ``sys.path`` (the process pool's spawned
+    children do); modules found through a path added at run time (``scripts/``, a
+    test folder) would not import there otherwise.
+    """
+    extra = os.environ.get("PYTHONPATH", "").split(os.pathsep)
+    paths = [os.path.abspath(p) for p in [*sys.path, *extra] if p and os.path.isdir(p)]
+    return os.pathsep.join(dict.fromkeys(paths))
+
+
+def init_ray(address: str | None = None, num_cpus: int | None = None) -> bool:
+    """Connect to a Ray cluster, or start a local one, unless Ray is already up.
+
+    Parameters
+    ----------
+    address : str, optional
+        Address of a running cluster (``"auto"``, ``"10.0.0.1:6379"`` or
+        ``"ray://host:10001"``). None: start a local cluster.
+    num_cpus : int, optional
+        CPUs of the local cluster (default ``os.cpu_count()``); ignored with
+        ``address``.
+
+    Returns
+    -------
+    bool
+        True if this call initialised Ray (the caller shuts it down), False if Ray
+        was already initialised in this process.
+
+    Raises
+    ------
+    MissingExtraError
+        If Ray is not installed.
+
+    Notes
+    -----
+    The dashboard is off and worker output is not forwarded to the driver. Workers
+    get the driver's import path through ``PYTHONPATH`` (its folders must exist on
+    every node: install the project at the same path on each, see
+    ``docs/CLUSTER.md``).
+    """
+    ray = require_ray()
+    if ray.is_initialized():
+        return False
+    kwargs: dict[str, Any] = {
+        "include_dashboard": False,
+        "log_to_driver": False,
+        "runtime_env": {"env_vars": {"PYTHONPATH": _driver_pythonpath()}},
+    }
+    if address:
+        kwargs["address"] = address
+    else:
+        kwargs["num_cpus"] = num_cpus or os.cpu_count() or 1
+    ray.init(**kwargs)
+    return True
+
+
+def _format_exception(e: BaseException) -> str:
+    tb = "".join(traceback.format_exception(type(e), e, e.__traceback__))
+    return f"{type(e).__name__}: {e}\n{tb}"
+
+
+def _retry_or_final(
+    job: Any, result: Any, attempt: int, retries: int
+) -> tuple[bool, Any]:
+    """``(retry, result)``: whether to run ``job`` again after this attempt."""
+    err = error_of(result)
+    if err is None:
+        return False, result
+    if attempt <= retries:
+        first = err.strip().splitlines()[0] if err.strip() else err
+        _log.warning(
+            "job %r failed (attempt %d of %d), retrying: %s",
+            job,
+            attempt,
+            retries + 1,
+            first[:300],
+        )
+        return True, result
+    return False, result
+
+
+def run(
+    jobs: Iterable[Any],
+    fn: Callable[[Any], Any],
+    backend: str = "process",
+    workers: int | None = None,
+    address: str | None = None,
+    retries: int = 1,
+    progress: Callable[[Any, Any], None] | None = None,
+) -> Iterator[tuple[Any, Any]]:
+    """Run ``fn(job)`` for every job on a backend, yielding as each one finishes.
+
+    Parameters
+    ----------
+    jobs : iterable
+        Picklable jobs (for ``process`` and ``ray``).
+    fn : callable
+        ``fn(job) -> result``; a module-level function (or a ``functools.partial``
+        of one) for ``process`` and ``ray``.
+    backend : {"serial", "process", "ray"}
+        Where the jobs run (see the module notes).
+    workers : int, optional
+        Most jobs running at once: the pool size for ``process`` (default
+        ``os.cpu_count()``), a cap on tasks in flight for ``ray`` (default: as many
+        as the cluster's CPUs take). Ignored by ``serial``.
+    address : str, optional
+        Ray cluster address (``ray`` only; default a local cluster).
+    retries : int
+        Extra attempts of a failed job (>= 0).
+    progress : callable, optional
+        Called as ``progress(job, result)`` when a job is final (before it is
+        yielded).
+
+    Yields
+    ------
+    job : object
+        A job of ``jobs`` (each exactly once, in finishing order).
+    result : object
+        ``fn(job)``'s last result, or a :class:`JobFailure` if it raised every time.
+
+    Raises
+    ------
+    ValueError
+        If ``backend`` is unknown, ``workers < 1``, ``retries < 0``, or ``address``
+        is given to another backend than ``ray``.
+    MissingExtraError
+        If ``backend="ray"`` and Ray is not installed.
+
+    Notes
+    -----
+    Closing the generator early (an interrupted benchmark) cancels the jobs not yet
+    started and, if this call started a local Ray cluster, shuts it down.
+    """
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; expected one of {BACKENDS}")
+    if workers is not None and workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    if retries < 0:
+        raise ValueError(f"retries must be >= 0, got {retries}")
+    if address is not None and backend != "ray":
+        raise ValueError(
+            f"address {address!r} is only used by the ray backend, got {backend!r}"
+        )
+    if backend == "ray":
+        require_ray()  # fail before the first job, with the extra's name
+    impl = {"serial": _run_serial, "process": _run_process, "ray": _run_ray}[backend]
+    for job, result in impl(list(jobs), fn, workers, address, retries):
+        if progress is not None:
+            progress(job, result)
+        yield job, result
+
+
+def _run_serial(
+    jobs: list[Any],
+    fn: Callable[[Any], Any],
+    workers: int | None,
+    address: str | None,
+    retries: int,
+) -> Iterator[tuple[Any, Any]]:
+    for job in jobs:
+        attempt = 1
+        while True:
+            try:
+                result = fn(job)
+            except Exception as e:  # reported, the other jobs go on
+                result = JobFailure(job, _format_exception(e), attempt)
+            again, result = _retry_or_final(job, result, attempt, retries)
+            if not again:
+                break
+            attempt += 1
+        yield job, result
+
+
+def _run_process(
+    jobs: list[Any],
+    fn: Callable[[Any], Any],
+    workers: int | None,
+    address: str | None,
+    retries: int,
+) -> Iterator[tuple[Any, Any]]:
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    if not jobs:
+        return
+    n = min(workers or os.cpu_count() or 1, len(jobs))
+    ctx = mp.get_context("spawn")
+
+    def new_pool() -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=n, mp_context=ctx)
+
+    pool = new_pool()
+    inflight: dict[Future[Any], tuple[Any, int]] = {}
+
+    def submit(job: Any, attempt: int) -> None:
+        nonlocal pool
+        try:
+            fut = pool.submit(fn, job)
+        except BrokenProcessPool:  # a worker died: every job in flight is retried
+            pool.shutdown(wait=False, cancel_futures=True)
+            pool = new_pool()
+            fut = pool.submit(fn, job)
+        inflight[fut] = (job, attempt)
+
+    try:
+        for job in jobs:
+            submit(job, 1)
+        while inflight:
+            done, _ = wait(inflight, return_when=FIRST_COMPLETED)
+            for fut in done:
+                job, attempt = inflight.pop(fut)
+                try:
+                    result = fut.result()
+                except Exception as e:  # raised in fn, or the worker died
+                    result = JobFailure(job, _format_exception(e), attempt)
+                again, result = _retry_or_final(job, result, attempt, retries)
+                if again:
+                    submit(job, attempt + 1)
+                else:
+                    yield job, result
+    finally:
+        pool.shutdown(wait=not inflight, cancel_futures=True)
+
+
+def _call(fn: Callable[[Any], Any], job: Any) -> Any:
+    """Ray task body: ``fn(job)`` (a function of its own: ``fn`` may be a partial)."""
+    return fn(job)
+
+
+def _run_ray(
+    jobs: list[Any],
+    fn: Callable[[Any], Any],
+    workers: int | None,
+    address: str | None,
+    retries: int,
+) -> Iterator[tuple[Any, Any]]:
+    ray = require_ray()
+    started = init_ray(address)
+    inflight: dict[Any, tuple[Any, int]] = {}
+    try:
+        task = ray.remote(num_cpus=1, max_retries=0)(_call)
+        fn_ref = ray.put(fn)
+        limit = workers or math.inf
+        queue: deque[tuple[Any, int]] = deque((job, 1) for job in jobs)
+
+        def fill() -> None:
+            while queue and len(inflight) < limit:
+                job, attempt = queue.popleft()
+                inflight[task.remote(fn_ref, job)] = (job, attempt)
+
+        fill()
+        while inflight:
+            ready, _ = ray.wait(list(inflight), num_returns=1)
+            ref = ready[0]
+            job, attempt = inflight.pop(ref)
+            try:
+                result = ray.get(ref)
+            except Exception as e:  # RayTaskError (with the remote traceback), crash
+                result = JobFailure(job, _format_exception(e), attempt)
+            again, result = _retry_or_final(job, result, attempt, retries)
+            if again:
+                queue.appendleft((job, attempt + 1))
+            fill()
+            if not again:
+                yield job, result
+    finally:
+        for ref in inflight:
+            try:
+                ray.cancel(ref, force=True)
+            except Exception:  # noqa: BLE001, S110 - best effort on the way out
+                pass
+        if started:
+            ray.shutdown()

@@ -1,0 +1,276 @@
+"""Backends (serial, process, ray) give the same rows; failures, retries, sweeps."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from baselines import backends  # noqa: E402
+from baselines.backends import JobFailure, run  # noqa: E402
+from baselines.benchmarking import Job, run_job, run_jobs  # noqa: E402
+
+TINY_PPO = {"n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 1}
+MATRIX = [
+    Job("episode", c, s, seed)
+    for c in ("fixed", "oracle")
+    for s in ("paper", "random")
+    for seed in (0, 1)
+]
+
+
+@pytest.fixture(scope="module")
+def ray_cluster():
+    """One local Ray cluster of 2 CPUs for the module (the tests' jobs reuse it)."""
+    ray = pytest.importorskip("ray")
+    started = backends.init_ray(num_cpus=2)
+    yield ray
+    if started:
+        ray.shutdown()
+
+
+def _rows(pairs):
+    out = {}
+    for job, res in pairs:
+        row = dict(res.row)
+        row.pop("wall_time")
+        out[job.key] = row
+    return out
+
+
+# ------------------------------------------------------------------ same rows
+@pytest.fixture(scope="module")
+def serial_rows():
+    rows = _rows(run_jobs(MATRIX, backend="serial"))
+    assert len(rows) == len(MATRIX)
+    assert all(r["error"] is None and r["cost"] > 0 for r in rows.values())
+    return rows
+
+
+def test_process_backend_gives_the_serial_rows(serial_rows):
+    pairs = list(run_jobs(MATRIX, backend="process", workers=2))
+    assert sorted(j.key for j, _ in pairs) == sorted(j.key for j in MATRIX)
+    assert _rows(pairs) == serial_rows
+
+
+def test_ray_backend_gives_the_serial_rows(ray_cluster, serial_rows):
+    pairs = list(run_jobs(MATRIX, backend="ray"))
+    assert sorted(j.key for j, _ in pairs) == sorted(j.key for j in MATRIX)
+    assert _rows(pairs) == serial_rows
+
+
+def test_rows_match_a_direct_run(serial_rows):
+    # Independent of the backends: run_job called here, in this process.
+    direct = run_job(MATRIX[-1]).row
+    direct.pop("wall_time")
+    assert serial_rows[MATRIX[-1].key] == direct
+
+
+# ------------------------------------------------------------------- failures
+def flaky(job: tuple[str, str, str]) -> dict:
+    """Test job: counts its calls in a file; 'raise' raises, 'row' returns an error."""
+    name, counter, mode = job
+    path = Path(counter)
+    with path.open("a") as f:
+        f.write("x")
+    if mode == "raise":
+        raise RuntimeError(f"boom in {name}")
+    if mode == "row":
+        return {"name": name, "error": "bad row"}
+    return {"name": name, "error": None}
+
+
+def _flaky_jobs(tmp_path: Path, tag: str) -> list[tuple[str, str, str]]:
+    modes = {"a": "ok", "b": "raise", "c": "ok", "d": "row", "e": "ok"}
+    return [(n, str(tmp_path / f"{tag}_{n}.count"), m) for n, m in modes.items()]
+
+
+@pytest.mark.parametrize("backend", ["serial", "process", "ray"])
+def test_failed_job_is_retried_once_and_reported(tmp_path, backend, request):
+    if backend == "ray":
+        request.getfixturevalue("ray_cluster")
+    jobs = _flaky_jobs(tmp_path, backend)
+    seen = []
+    out = dict(
+        run(
+            jobs,
+            flaky,
+            backend=backend,
+            workers=2,
+            progress=lambda j, r: seen.append(j),
+        )
+    )
+    assert set(out) == set(jobs) and sorted(seen) == sorted(jobs)
+    calls = {j[0]: len(Path(j[1]).read_text()) for j in jobs}
+    assert calls == {"a": 1, "b": 2, "c": 1, "d": 2, "e": 1}
+    failure = out[jobs[1]]
+    assert isinstance(failure, JobFailure) and failure.attempts == 2
+    text = str(failure)
+    assert repr(jobs[1]) in text  # the job's parameters
+    assert "RuntimeError: boom in b" in text and "Traceback" in text
+    assert out[jobs[3]] == {"name": "d", "error": "bad row"}
+    assert all(
+        out[j] == {"name": j[0], "error": None} for j in (jobs[0], jobs[2], jobs[4])
+    )
+
+
+def test_retries_zero_runs_once(tmp_path):
+    jobs = _flaky_jobs(tmp_path, "r0")
+    out = dict(run(jobs, flaky, backend="serial", retries=0))
+    assert len(Path(jobs[1][1]).read_text()) == 1 and out[jobs[1]].attempts == 1
+
+
+def test_benchmark_error_row_names_the_job():
+    job = Job("episode", "fixed", "mars", 3)
+    ((j, res),) = list(run_jobs([job], backend="serial"))
+    assert j == job and res.row["scenario"] == "mars" and res.row["seed"] == 3
+    assert "unknown scenario 'mars'" in res.row["error"]
+
+
+def test_benchmark_job_that_raises_gets_an_error_row(monkeypatch):
+    import baselines.benchmarking as bm
+
+    calls = []
+
+    def crash(job):
+        calls.append(job)
+        raise MemoryError("worker lost")
+
+    monkeypatch.setattr(bm, "run_job", crash)
+    job = Job("episode", "oracle", "paper", 7)
+    ((j, res),) = list(bm.run_jobs([job], backend="serial"))
+    assert calls == [job, job]  # retried once
+    assert set(res.row) == set(bm.ROW_FIELDS) and res.row["seed"] == 7
+    assert res.row["cost"] is None
+    assert (
+        repr(job) in res.row["error"] and "MemoryError: worker lost" in res.row["error"]
+    )
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"backend": "dask"}, "unknown backend 'dask'"),
+        ({"backend": "process", "workers": 0}, "workers must be >= 1, got 0"),
+        ({"backend": "serial", "retries": -1}, "retries must be >= 0, got -1"),
+        ({"backend": "serial", "address": "auto"}, "only used by the ray backend"),
+    ],
+)
+def test_bad_arguments(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        list(run([1], abs, **kwargs))
+
+
+def test_ray_missing_names_the_extra(monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray -> ImportError
+    with pytest.raises(
+        backends.MissingExtraError, match=r"pip install 'eha-gym\[ray\]'"
+    ):
+        list(run([1], abs, backend="ray"))
+    from scripts.benchmark import parse_args
+
+    with pytest.raises(SystemExit):
+        parse_args(["--backend", "ray"])
+    assert "the ray backend needs the 'ray' extra" in capsys.readouterr().err
+
+
+def test_importing_the_backends_does_not_import_ray():
+    code = "import sys, baselines.backends, baselines.benchmarking; print('ray' in sys.modules)"
+    proc = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT
+    )
+    assert proc.stdout.strip() == "False", proc.stderr
+
+
+# --------------------------------------------------------------------- sweeps
+def _sweep(out: Path, backend: str, *extra: str) -> tuple[int, str]:
+    from scripts import sweep
+
+    argv = [
+        "--out", str(out),
+        "--backend", backend,
+        "--algos", "ppo",
+        "--scenarios", "paper",
+        "--seeds", "2",
+        "--timesteps", "256",
+        "--eval-seeds", "1",
+        "--val-episodes", "1",
+        "--hparams", json.dumps(TINY_PPO),
+        *extra,
+    ]  # fmt: skip
+    return sweep.main(argv), (out / "sweep.jsonl").read_text()
+
+
+def _interrupt_and_resume(out: Path, backend: str, capsys) -> list[dict]:
+    rc, text = _sweep(out, backend)
+    assert rc == 0
+    rows = [json.loads(line) for line in text.splitlines()]
+    assert len(rows) == 2 and all(r["error"] is None for r in rows)
+    # Interrupted midway: one row lost (and a line cut by the crash).
+    kept, lost = rows[0], rows[1]
+    (out / "sweep.jsonl").write_text(json.dumps(kept) + "\n" + '{"algo": "pp')
+    kept_zip = Path(kept["checkpoint"]) / "best_model.zip"
+    mtime = kept_zip.stat().st_mtime_ns
+    capsys.readouterr()
+    rc, text = _sweep(out, backend, "--resume")
+    assert rc == 0
+    assert "2 jobs (1 already done)" in capsys.readouterr().err
+    resumed = [json.loads(line) for line in text.splitlines()[1:] if line.strip()]
+    done = [r for r in resumed if r.get("algo") == "ppo"]
+    assert [r["seed"] for r in done] == [lost["seed"]]  # only the lost job ran
+    assert kept_zip.stat().st_mtime_ns == mtime  # the finished run was not retrained
+    table = (out / "sweep.md").read_text()
+    assert "| ppo | paper |" in table and "| 2 |" in table
+    return [kept, done[0]]
+
+
+def test_sweep_resumes_without_recomputing_serial(tmp_path, capsys):
+    rows = _interrupt_and_resume(tmp_path / "sw", "serial", capsys)
+    assert sorted(r["seed"] for r in rows) == [0, 1]
+
+
+def test_ray_sweep_checkpoints_load_in_the_benchmark(tmp_path, ray_cluster, capsys):
+    out = tmp_path / "sw"
+    rows = _interrupt_and_resume(out, "ray", capsys)
+    for r in rows:
+        assert (Path(r["checkpoint"]) / "best_model.zip").is_file()
+        assert r["trained_timesteps"] >= 256
+    # The best copy is the lower-cost seed's run.
+    best = min(rows, key=lambda r: r["eval_cost_mean"])
+    meta = json.loads((out / "best" / "ppo_paper" / "metadata.json").read_text())
+    assert meta["seed"] == best["seed"]
+    agent = out / "best" / "ppo_paper" / "best_model.zip"
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "benchmark.py"), "--agent", str(agent),
+         "--quick", "--controllers", "ppo_paper", "--backend", "serial", "--no-figures",
+         "--no-progress", "--out", str(tmp_path / "bench")],
+        capture_output=True, text=True, cwd=ROOT, timeout=300,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    data = json.loads((tmp_path / "bench" / "results.json").read_text())
+    (row,) = [r for r in data["rows"] if r["controller"] == "ppo_paper"]
+    assert row["error"] is None
+    # The benchmark's episode 0 is the sweep's held-out evaluation episode.
+    assert row["cost"] == pytest.approx(best["eval_costs"][0], rel=1e-9)
+
+
+def test_sweep_bad_arguments(capsys):
+    from scripts import sweep
+
+    for argv, message in [
+        (["--algos", "dqn"], "unknown algorithm 'dqn'"),
+        (["--scenarios", "mars"], "unknown scenario 'mars'"),
+        (["--tune"], "--tune needs --backend ray"),
+        (["--address", "auto"], "--address needs --backend ray"),
+        (["--hparams", "[1]"], "--hparams must be a JSON object"),
+    ]:
+        with pytest.raises(SystemExit):
+            sweep.parse_args(argv)
+        assert message in capsys.readouterr().err
