@@ -336,11 +336,6 @@ def test_self_tuning_with_error_clip_survives_a_huge_outlier():
     assert jump < 0.25
 
 
-@_xfail(
-    "SelfTuningController's default RLS has no error_clip: one 1 m sensor outlier "
-    "moves the estimate by ~1.8 (a1 ~ -1.84): fix: default rls_kwargs "
-    "{'error_clip': 0.05}"
-)
 def test_self_tuning_default_bounds_the_change_of_a_huge_outlier():
     traj, jump = _stc_after_spike(None)
     assert np.all(np.isfinite(traj.theta_hat))
