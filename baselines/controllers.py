@@ -812,10 +812,12 @@ class SelfTuningController(_RSTPolicy):
         "cusum": {"sigma_floor": 2e-3},
     }
     #: Estimator defaults: the robust update clips the normalised prediction error at
-    #: 0.05 (scaled units: 0.5 mm), so that one sensor outlier moves the estimate by a
-    #: bounded amount (a 1 m spike: 0.17 instead of 1.8 on a1); the paper's change
-    #: (errors up to ~0.8 mm) re-converges as fast as without it (docs/RELIABILITY.md).
-    DEFAULT_RLS_KWARGS: dict[str, Any] = {"error_clip": 0.05}
+    #: 0.2 (scaled units: 2 mm), so that one sensor outlier moves the estimate by a
+    #: bounded amount. The level is a trade-off, measured: after a 1 m spike the
+    #: largest parameter jump is 3.6 unclipped, 0.70 at 0.2, 0.17 at 0.05; but a clip
+    #: of 0.05 or 0.1 slows re-convergence after the large changes of EHA-Random-v0
+    #: enough to lose the loop (2 of 20 seeds terminated at 0.1, 0 at 0.2).
+    DEFAULT_RLS_KWARGS: dict[str, Any] = {"error_clip": 0.2}
 
     def __init__(
         self,

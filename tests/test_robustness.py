@@ -337,9 +337,19 @@ def test_self_tuning_with_error_clip_survives_a_huge_outlier():
 
 
 def test_self_tuning_default_bounds_the_change_of_a_huge_outlier():
+    # The default clip (0.2, scaled) trades outlier rejection for re-convergence
+    # speed: the jump is bounded well below the unclipped one (measured 0.70 vs 3.6).
     traj, jump = _stc_after_spike(None)
+    _, unclipped = _stc_after_spike({"error_clip": None})
     assert np.all(np.isfinite(traj.theta_hat))
-    assert jump < 0.25
+    assert jump < 1.0 and unclipped > 3 * jump
+
+
+def test_self_tuning_default_keeps_random_changes_stable():
+    env = gym.make("EHA-Random-v0")
+    for seed in (4, 7):  # the seeds a tighter clip (0.05) lost
+        traj = rollout(env, SelfTuningController(env=env), seed=seed)
+        assert not traj.terminated and traj.cost < 2000
 
 
 def test_nearly_common_factor_keeps_the_last_design_and_records_an_event():
