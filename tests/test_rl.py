@@ -1,0 +1,456 @@
+"""Tests of baselines.rl and scripts/train.py (tiny budgets; slow ones are marked)."""
+
+from __future__ import annotations
+
+import json
+import pickle
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("sb3_contrib")
+torch = pytest.importorskip("torch")
+# One thread: the networks are tiny, and the tests run beside other processes.
+torch.set_num_threads(1)
+
+import eha_gym  # noqa: E402,F401
+from baselines import FixedPolePlacementController  # noqa: E402
+from baselines.evaluation import rollout  # noqa: E402
+from baselines.rl import (  # noqa: E402
+    ALGOS,
+    Agent,
+    TrainingRewardWrapper,
+    default_hyperparameters,
+    load_agent,
+    make_env,
+    make_model,
+    merge_hyperparameters,
+)
+
+ROOT = Path(__file__).resolve().parent.parent
+TRAIN = ROOT / "scripts" / "train.py"
+MODELS = ROOT / "models"
+
+#: Tiny budgets: two updates (on-policy) or ~200 gradient steps (off-policy).
+TINY_HPARAMS = {
+    "ppo": {"n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 1},
+    "recurrent_ppo": {"n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 1},
+    "sac": {"learning_starts": 64, "batch_size": 32},
+    "td3": {"learning_starts": 64, "batch_size": 32},
+}
+
+#: Short episodes (200 steps) keep the evaluations fast.
+TINY_ENV = {"duration": 10.0, "change_time": 5.0}
+
+#: metadata.json schema: key -> type(s), written by hand from the documented schema.
+METADATA_SCHEMA: dict[str, type | tuple[type, ...]] = {
+    "format_version": int,
+    "status": str,
+    "algo": str,
+    "env_id": str,
+    "env_kwargs": dict,
+    "seed": int,
+    "train_env_seed": int,
+    "n_envs": int,
+    "timesteps": int,
+    "trained_timesteps": int,
+    "best_timesteps": int,
+    "best_eval_cost_mean": float,
+    "best_eval_cost_std": float,
+    "eval_seeds": list,
+    "eval_freq": int,
+    "evaluations": list,
+    "hyperparameters": dict,
+    "reward_scale": float,
+    "wall_time_s": (int, float),
+    "command": str,
+    "git": dict,
+    "created": str,
+    "observation_shape": list,
+    "action_shape": list,
+    "normalize": bool,
+    "versions": dict,
+}
+
+
+def _train_cmd(algo: str, out: Path, *extra: str) -> list[str]:
+    return [
+        sys.executable,
+        str(TRAIN),
+        "--algo",
+        algo,
+        "--env",
+        "EHA-v0",
+        "--timesteps",
+        "256",
+        "--seed",
+        "3",
+        "--out",
+        str(out),
+        "--eval-freq",
+        "128",
+        "--eval-episodes",
+        "1",
+        "--hparams",
+        json.dumps(TINY_HPARAMS[algo]),
+        "--env-kwargs",
+        json.dumps(TINY_ENV),
+        *extra,
+    ]
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """One tiny training run per algorithm, in parallel subprocesses."""
+    root = tmp_path_factory.mktemp("rl")
+    procs = {}
+    for algo in ALGOS:
+        extra = ("--progress",) if algo == "ppo" else ("--no-progress",)
+        procs[algo] = subprocess.Popen(
+            _train_cmd(algo, root / algo, *extra),
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+    for algo, proc in procs.items():
+        out, err = proc.communicate(timeout=180)
+        assert proc.returncode == 0, f"{algo} failed:\n{out}\n{err}"
+    return {algo: root / algo for algo in ALGOS}
+
+
+# ------------------------------------------------------------------ train.py
+@pytest.mark.parametrize("algo", ALGOS)
+def test_train_writes_a_loadable_checkpoint(
+    trained: dict[str, Path], algo: str
+) -> None:
+    directory = trained[algo]
+    for name in ("best_model.zip", "vecnormalize.pkl", "metadata.json"):
+        assert (directory / name).is_file(), name
+    env = gym.make("EHA-v0", **TINY_ENV)
+    agent = load_agent(directory, env=env)
+    assert agent.algo == algo
+    assert agent.recurrent == (algo == "recurrent_ppo")
+    assert isinstance(agent.name, str) and agent.name
+    meta = json.loads((directory / "metadata.json").read_text())
+    traj = rollout(env, agent, seed=meta["eval_seeds"][0])
+    # The episode ran to its end: truncated after 200 steps or terminated.
+    assert traj.n_steps == 200 or traj.terminated
+    assert np.all(np.abs(traj.action) <= 1.0)
+    # The stored model *and* statistics are those of the best evaluation.
+    assert traj.cost == pytest.approx(meta["best_eval_cost_mean"], rel=1e-9)
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_metadata_follows_schema(trained: dict[str, Path], algo: str) -> None:
+    meta = json.loads((trained[algo] / "metadata.json").read_text())
+    missing = sorted(set(METADATA_SCHEMA) - set(meta))
+    assert not missing, missing
+    for key, kind in METADATA_SCHEMA.items():
+        assert isinstance(meta[key], kind), (key, meta[key])
+    assert meta["status"] == "done"
+    assert meta["algo"] == algo and meta["env_id"] == "EHA-v0"
+    assert meta["env_kwargs"] == TINY_ENV
+    assert meta["seed"] == 3 and meta["timesteps"] == 256
+    assert meta["trained_timesteps"] >= 256
+    assert meta["observation_shape"] == [9] and meta["action_shape"] == [1]
+    assert meta["normalize"] is True
+    assert meta["eval_seeds"] == [50_000]
+    # The overrides were applied on top of the defaults, and recorded.
+    hp = meta["hyperparameters"]
+    for key, value in TINY_HPARAMS[algo].items():
+        assert hp[key] == value
+    assert hp["gamma"] == pytest.approx(0.97)
+    assert meta["command"].startswith("python scripts/train.py ")
+    assert f"--algo {algo}" in meta["command"]
+    # The best evaluation is the minimum of the history.
+    costs = [e["mean_cost"] for e in meta["evaluations"]]
+    assert len(costs) >= 2
+    assert meta["best_eval_cost_mean"] == pytest.approx(min(costs))
+    for key in ("python", "stable_baselines3", "sb3_contrib", "torch", "gymnasium"):
+        assert key in meta["versions"]
+
+
+def test_unknown_algo_exits_nonzero_naming_it() -> None:
+    proc = subprocess.run(
+        [sys.executable, str(TRAIN), "--algo", "dqnx", "--timesteps", "10"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode != 0
+    assert "dqnx" in proc.stderr and "invalid choice" in proc.stderr
+
+
+def test_unknown_env_exits_nonzero_naming_it(tmp_path: Path) -> None:
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(TRAIN),
+            "--env",
+            "EHA-v9",
+            "--timesteps",
+            "10",
+            "--out",
+            str(tmp_path / "x"),
+        ],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode != 0
+    assert "EHA-v9" in proc.stderr
+    assert not (tmp_path / "x").exists()
+
+
+# ------------------------------------------------------------------ load_agent
+def test_load_missing_path_names_it(tmp_path: Path) -> None:
+    missing = tmp_path / "nowhere" / "best_model.zip"
+    with pytest.raises(FileNotFoundError, match="nowhere"):
+        load_agent(missing)
+    empty = tmp_path / "empty_dir"
+    empty.mkdir()
+    with pytest.raises(FileNotFoundError, match=r"empty_dir.*best_model\.zip"):
+        load_agent(empty)
+
+
+def test_load_corrupt_zip_names_path(tmp_path: Path) -> None:
+    bad = tmp_path / "garbage.zip"
+    bad.write_bytes(b"\x00\x01not a zip at all\xff" * 50)
+    with pytest.raises(ValueError, match=r"garbage\.zip.*not a zip"):
+        load_agent(bad)
+
+
+def test_load_zip_without_model_names_path(
+    tmp_path: Path, trained: dict[str, Path]
+) -> None:
+    # A real zip archive that is not an SB3 checkpoint (its "data" entry is garbage).
+    bad = tmp_path / "fake.zip"
+    with zipfile.ZipFile(bad, "w") as zf:
+        zf.writestr("data", "{ this is not json")
+    (tmp_path / "metadata.json").write_text(json.dumps({"algo": "ppo"}))
+    with pytest.raises(ValueError, match=r"fake\.zip"):
+        load_agent(bad)
+
+
+def test_load_truncated_checkpoint(tmp_path: Path, trained: dict[str, Path]) -> None:
+    data = (trained["ppo"] / "best_model.zip").read_bytes()
+    cut = tmp_path / "cut"
+    cut.mkdir()
+    (cut / "best_model.zip").write_bytes(data[: len(data) // 2])
+    with pytest.raises(ValueError, match=r"cut.*best_model\.zip"):
+        load_agent(cut)
+
+
+def test_load_checks_observation_shape(trained: dict[str, Path]) -> None:
+    env6 = gym.make("EHA-v0", history_length=6)
+    assert env6.observation_space.shape == (13,)
+    with pytest.raises(ValueError, match=r"\(9,\).*\(13,\)"):
+        load_agent(trained["ppo"], env=env6)
+
+
+def test_load_checks_observation_shape_trained_on_other_history(tmp_path: Path) -> None:
+    """Train on history_length=4 via make_env/make_model, load against history 6."""
+    from baselines.rl import save_agent
+
+    venv = make_env("EHA-v0", seed=0, n_envs=1, history_length=4)
+    hp = merge_hyperparameters(
+        default_hyperparameters("ppo"), {"n_steps": 32, "batch_size": 32, "n_epochs": 1}
+    )
+    model = make_model("ppo", venv, seed=0, hyperparameters=hp)
+    save_agent(model, venv, tmp_path / "h4")
+    load_agent(tmp_path / "h4", env=gym.make("EHA-v0", history_length=4))
+    with pytest.raises(ValueError, match=r"h4.*shape"):
+        load_agent(tmp_path / "h4", env=gym.make("EHA-v0", history_length=6))
+
+
+# ----------------------------------------------------------- normalisation path
+def _manual_normalise(directory: Path, obs: np.ndarray) -> np.ndarray:
+    with open(directory / "vecnormalize.pkl", "rb") as f:
+        vn = pickle.load(f)
+    mean, var = np.asarray(vn.obs_rms.mean), np.asarray(vn.obs_rms.var)
+    # The statistics moved away from the identity, so the check can fail.
+    assert np.max(np.abs(mean)) > 1e-3 and np.max(np.abs(var - 1.0)) > 1e-3
+    return np.clip((obs - mean) / np.sqrt(var + 1e-8), -10.0, 10.0).astype(np.float32)
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac", "td3"])
+def test_predict_equals_model_on_manually_normalised_obs(
+    trained: dict[str, Path], algo: str
+) -> None:
+    env = gym.make("EHA-v0")
+    agent = load_agent(trained[algo], env=env)
+    obs, _ = env.reset(seed=0)
+    ctrl = FixedPolePlacementController(env=env)  # drive the env somewhere non-trivial
+    for _ in range(60):
+        a_agent, _ = agent.predict(obs)
+        a_model, _ = agent.model.predict(
+            _manual_normalise(trained[algo], obs), deterministic=True
+        )
+        np.testing.assert_array_equal(a_agent, a_model)
+        action, _ = ctrl.predict(obs)
+        obs, *_ = env.step(action.astype(np.float32))
+
+
+def test_recurrent_predict_carries_state_and_honours_episode_start(
+    trained: dict[str, Path],
+) -> None:
+    directory = trained["recurrent_ppo"]
+    env = gym.make("EHA-v0")
+    agent = load_agent(directory, env=env)
+    ctrl = FixedPolePlacementController(env=env)
+    obs, _ = env.reset(seed=0)
+    s_agent = s_model = None
+    start = np.array([True])
+    first = None
+    for k in range(40):
+        a1, s_agent = agent.predict(obs, state=s_agent, episode_start=start)
+        a2, s_model = agent.model.predict(
+            _manual_normalise(directory, obs),
+            state=s_model,
+            episode_start=start,
+            deterministic=True,
+        )
+        np.testing.assert_array_equal(a1, a2)
+        assert s_agent is not None and len(s_agent) == 2
+        if k == 0:
+            first = (obs.copy(), a1.copy())
+        start = np.array([False])
+        action, _ = ctrl.predict(obs)
+        obs, *_ = env.step(action.astype(np.float32))
+    assert first is not None
+    # The carried state matters: the same first observation with the late state...
+    a_late, _ = agent.predict(first[0], state=s_agent, episode_start=np.array([False]))
+    # ...while episode_start=True resets it to the zero state of state=None.
+    a_reset, _ = agent.predict(first[0], state=s_agent, episode_start=np.array([True]))
+    np.testing.assert_array_equal(a_reset, first[1])
+    assert not np.array_equal(a_late, first[1])
+
+
+def test_agent_normalisation_with_known_statistics() -> None:
+    venv = make_env("EHA-v0", seed=0, n_envs=1)
+    model = make_model(
+        "td3", venv, seed=0, hyperparameters=default_hyperparameters("td3")
+    )
+    mean = np.linspace(-0.5, 0.5, 9)
+    var = np.linspace(0.01, 4.0, 9)
+    venv.obs_rms.mean = mean.copy()
+    venv.obs_rms.var = var.copy()
+    agent = Agent(model, venv)
+    obs = np.array([5.0, 0.2, -0.3, 9.0, -9.0, 0.1, 0.0, 1.0, -1.0])
+    expected = np.clip((obs - mean) / np.sqrt(var + 1e-8), -10, 10).astype(np.float32)
+    np.testing.assert_allclose(agent.normalize_observation(obs), expected, rtol=1e-6)
+    # (5 + 0.5) / 0.1 = 55: clipped to VecNormalize's clip_obs.
+    assert agent.normalize_observation(obs)[0] == pytest.approx(10.0)
+    with pytest.raises(ValueError, match=r"shape \(9,\).*got \(8,\)"):
+        agent.predict(obs[:8])
+    with pytest.raises(ValueError, match="finite"):
+        agent.predict(np.full(9, np.nan))
+    batch, _ = agent.predict(np.stack([obs, obs]))
+    assert batch.shape == (2, 1)
+
+
+# ------------------------------------------------------------------ factories
+def test_unknown_algo_in_factories() -> None:
+    venv = make_env("EHA-v0", seed=0, n_envs=1)
+    with pytest.raises(ValueError, match=r"'a3c'.*ppo.*sac.*td3.*recurrent_ppo"):
+        make_model("a3c", venv)
+    with pytest.raises(ValueError, match="'a3c'"):
+        default_hyperparameters("a3c", "EHA-v0")
+    with pytest.raises(ValueError, match=r"unknown hyperparameter.*'n_step'"):
+        make_model("ppo", venv, hyperparameters={"n_step": 64})
+    with pytest.raises(ValueError, match="'swish'"):
+        make_model(
+            "ppo", venv, hyperparameters={"policy_kwargs": {"activation_fn": "swish"}}
+        )
+
+
+def test_make_env_unknown_id_and_normalisation() -> None:
+    with pytest.raises(ValueError, match="'EHA-v9'"):
+        make_env("EHA-v9")
+    venv = make_env("EHA-Random-v0", seed=5, n_envs=3, history_length=6)
+    assert venv.num_envs == 3 and venv.observation_space.shape == (13,)
+    assert venv.norm_obs and not venv.norm_reward
+    raw = make_env("EHA-v0", seed=0, n_envs=2, normalize=False, reward_scale=None)
+    assert not hasattr(raw, "obs_rms")
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_default_hyperparameters_are_json_and_build(algo: str) -> None:
+    for env_id in ("EHA-v0", "EHA-Random-v0"):
+        hp = default_hyperparameters(algo, env_id)
+        assert json.loads(json.dumps(hp)) == hp
+        assert 0.95 <= hp["gamma"] <= 0.98
+    hp = default_hyperparameters(algo)
+    hp["gamma"] = 0.5  # a fresh dict every call
+    assert default_hyperparameters(algo)["gamma"] != 0.5
+
+
+def test_merge_hyperparameters() -> None:
+    base = {"a": 1, "policy_kwargs": {"net_arch": [64, 64], "log_std_init": -1.0}}
+    out = merge_hyperparameters(
+        base, {"a": None, "b": 2, "policy_kwargs": {"net_arch": [8]}}
+    )
+    assert out == {"b": 2, "policy_kwargs": {"net_arch": [8], "log_std_init": -1.0}}
+    assert base["policy_kwargs"]["net_arch"] == [64, 64]
+
+
+def test_training_reward_wrapper_scale_and_termination_cap() -> None:
+    env = TrainingRewardWrapper(gym.make("EHA-v0"), scale=10.0, gamma=0.97)
+    raw = gym.make("EHA-v0")
+    env.reset(seed=0)
+    raw.reset(seed=0)
+    # Cap by hand: (0.3 m / 0.01 m)^2 = 900 per step at the bound, over 1 - 0.97.
+    assert env.cost_cap == pytest.approx(900.0 / 0.03)
+    a = np.array([1.0], dtype=np.float32)
+    for _ in range(100):
+        _, r, term, _, _ = env.step(a)
+        _, r_raw, term_raw, _, _ = raw.step(a)
+        assert term == term_raw
+        if term:
+            assert r_raw < -30_000.0  # the env's own termination cost is far larger
+            assert r == pytest.approx(-3000.0)
+            break
+        assert r == pytest.approx(r_raw / 10.0)
+    else:
+        pytest.fail("full positive valve command should hit the position limit")
+
+
+# ------------------------------------------------------------ shipped models
+SHIPPED = sorted(p for p in MODELS.glob("*_eha_*") if p.is_dir())
+
+
+@pytest.mark.skipif(not SHIPPED, reason="no checkpoints under models/")
+@pytest.mark.parametrize("directory", SHIPPED, ids=lambda p: p.name)
+def test_shipped_checkpoint_loads_and_acts(directory: Path) -> None:
+    meta = json.loads((directory / "metadata.json").read_text())
+    assert (
+        directory.name == f"{meta['algo']}_{meta['env_id'].lower().replace('-', '_')}"
+    )
+    size = sum(f.stat().st_size for f in directory.iterdir())
+    assert size < 1_000_000
+    env = gym.make(meta["env_id"], **meta["env_kwargs"])
+    agent = load_agent(directory, env=env)
+    obs, _ = env.reset(seed=0)
+    action, state = agent.predict(obs, episode_start=np.array([True]))
+    assert action.shape == (1,) and -1.0 <= float(action[0]) <= 1.0
+    assert (state is not None) == agent.recurrent
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not SHIPPED, reason="no checkpoints under models/")
+@pytest.mark.parametrize("directory", SHIPPED, ids=lambda p: p.name)
+def test_shipped_checkpoint_reproduces_validation_cost(directory: Path) -> None:
+    meta = json.loads((directory / "metadata.json").read_text())
+    env = gym.make(meta["env_id"], **meta["env_kwargs"])
+    agent = load_agent(directory, env=env)
+    costs = [rollout(env, agent, seed=s).cost for s in meta["eval_seeds"]]
+    assert float(np.mean(costs)) == pytest.approx(meta["best_eval_cost_mean"], rel=1e-6)
