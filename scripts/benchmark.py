@@ -219,11 +219,35 @@ def summarize_table(rows: list[dict[str, Any]], scenarios: list[str], controller
     return "\n".join(lines), records
 
 
+def cost_pivot(rows: list[dict[str, Any]], scenarios: list[str], controllers: list[str]) -> str:
+    """Controllers x scenarios: episode cost mean ± std (and episodes lost)."""
+    import numpy as np
+
+    lines = ["| controller | " + " | ".join(scenarios) + " |", "|---|" + "---|" * len(scenarios)]
+    for c in controllers:
+        cells = []
+        for s in scenarios:
+            sel = [r for r in rows if r["kind"] == "episode" and r["scenario"] == s and r["controller"] == c and r.get("cost") is not None]
+            if not sel:
+                cells.append("-")
+                continue
+            v = np.array([r["cost"] for r in sel])
+            lost = sum(1 for r in sel if r.get("terminated"))
+            cell = f"{v.mean():.4g} ± {v.std():.2g}"
+            cells.append(cell + (f" ({lost} lost)" if lost else ""))
+        lines.append(f"| {c} | " + " | ".join(cells) + " |")
+    opt = {s: [r["cost"] for r in rows if r["kind"] == "optimum" and r["scenario"] == s and r.get("cost")] for s in scenarios}
+    lines.append("| *clairvoyant optimum* | " + " | ".join(
+        (f"{np.mean(v):.3g}" if v else "-") for v in opt.values()) + " |")
+    return "\n".join(lines)
+
+
 def write_outputs(out: Path, rows: list[dict[str, Any]], args: Args, scenarios: list[str], controllers: list[str], wall: float) -> str:
     attach_ratios(rows)
     prov = provenance()
     prov["wall_time_s"] = wall
     table, records = summarize_table(rows, scenarios, controllers)
+    pivot = cost_pivot(rows, scenarios, controllers)
     atomic_write_text(out / "results.json", json.dumps({"provenance": prov, "args": vars(args), "rows": rows}, indent=1, default=str))
     fields: list[str] = []
     for r in rows:
@@ -250,6 +274,17 @@ def write_outputs(out: Path, rows: list[dict[str, Any]], args: Args, scenarios: 
         "controllers); cost / optimum: the episode cost over the clairvoyant optimum of the "
         "same episode (1.0 is the physical limit).",
         "",
+        "## Episode cost per controller and scenario",
+        "",
+        "Mean ± std over seeds of the env's cost (minus the return); '(k lost)': k "
+        "episodes ended early at the safety bound. The clairvoyant optimum knows the "
+        "whole reference in advance; `oracle_mpc` (knows the plant, no preview) is the "
+        "practical floor for a causal controller that sees what the others see.",
+        "",
+        pivot,
+        "",
+        "## All metrics",
+        "",
         table,
         "",
     ]
@@ -257,7 +292,7 @@ def write_outputs(out: Path, rows: list[dict[str, Any]], args: Args, scenarios: 
         md += ["## Failed jobs", ""] + [f"- {r['controller']} / {r['scenario']} / seed {r['seed']}: {r['error'].splitlines()[0]}" for r in errors] + [""]
     md += ["## Provenance", "", "```", json.dumps(prov, indent=1), "```", ""]
     atomic_write_text(out / "summary.md", "\n".join(md))
-    return table
+    return pivot + "\n\n" + table
 
 
 def make_figures(out: Path, trajectories: dict[str, dict[str, Any]], rows: list[dict[str, Any]], scenarios: list[str], controllers: list[str]) -> list[str]:
