@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import subprocess
@@ -90,3 +91,21 @@ def atomic_write_text(path: Path, text: str) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def json_object_arg(text: str | None, what: str) -> dict[str, Any]:
+    """Parse a command-line JSON object (inline, or the path of a JSON file)."""
+    if text is None:
+        return {}
+    source = text
+    if not text.lstrip().startswith("{") and Path(text).is_file():
+        source = Path(text).read_text()
+    try:
+        value = json.loads(source)
+    except ValueError as e:
+        raise ValueError(
+            f"--{what} must be a JSON object or a JSON file, got {text!r}: {e}"
+        ) from e
+    if not isinstance(value, dict):
+        raise ValueError(f"--{what} must be a JSON object, got {text!r}")
+    return value

@@ -47,6 +47,7 @@ if str(ROOT) not in sys.path:
 
 from scripts._common import (  # noqa: E402
     atomic_write_text,
+    json_object_arg,
     provenance,
     require_writable_dir,
 )
@@ -150,21 +151,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-def _json_object(text: str | None, what: str) -> dict[str, Any]:
-    if text is None:
-        return {}
-    source = text
-    if not text.lstrip().startswith("{") and Path(text).is_file():
-        source = Path(text).read_text()
-    try:
-        value = json.loads(source)
-    except ValueError as e:
-        raise ValueError(
-            f"--{what} must be a JSON object or file, got {text!r}: {e}"
-        ) from e
-    if not isinstance(value, dict):
-        raise ValueError(f"--{what} must be a JSON object, got {text!r}")
-    return value
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
@@ -190,7 +176,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
                 f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}"
             )
     try:
-        overrides = _json_object(args.hparams, "hparams")
+        overrides = json_object_arg(args.hparams, "hparams")
     except ValueError as e:
         p.error(str(e))
     if args.quick:

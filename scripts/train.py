@@ -28,6 +28,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+_ROOT = Path(__file__).resolve().parents[1]
+if str(_ROOT) not in sys.path:
+    sys.path.insert(0, str(_ROOT))
+
+from scripts._common import json_object_arg  # noqa: E402
+
 
 @dataclass
 class Args:
@@ -107,21 +113,6 @@ def build_parser(algos: tuple[str, ...]) -> argparse.ArgumentParser:
     return parser
 
 
-def _json_arg(text: str | None, what: str) -> dict[str, Any]:
-    if text is None:
-        return {}
-    source = text
-    if not text.lstrip().startswith("{") and Path(text).is_file():
-        source = Path(text).read_text()
-    try:
-        value = json.loads(source)
-    except ValueError as e:
-        raise ValueError(
-            f"--{what} must be a JSON object or a JSON file, got {text!r}: {e}"
-        ) from e
-    if not isinstance(value, dict):
-        raise ValueError(f"--{what} must be a JSON object, got {text!r}")
-    return value
 
 
 def _git_commit() -> dict[str, Any]:
@@ -166,8 +157,8 @@ def main(argv: list[str] | None = None) -> int:
     )
 
     try:
-        env_kwargs = _json_arg(args.env_kwargs, "env-kwargs")
-        overrides = _json_arg(args.hparams, "hparams")
+        env_kwargs = json_object_arg(args.env_kwargs, "env-kwargs")
+        overrides = json_object_arg(args.hparams, "hparams")
         rl._check_env_id(args.env)
         try:
             eval_env = gym.make(args.env, **env_kwargs)
