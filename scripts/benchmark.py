@@ -303,25 +303,37 @@ def make_figures(out: Path, trajectories: dict[str, dict[str, Any]], rows: list[
     plt = require_matplotlib()
     written = []
     if trajectories:
+        # A readable subset: the paper's controllers, the tuned adaptive one, the
+        # causal floor and the best agents; the window around the change.
+        preferred = ["fixed", "self_tuning", "self_tuning_tuned", "oracle_mpc", "ppo_eha_v0", "recurrent_ppo_eha_v0"]
+        shown = [c for c in preferred if c in trajectories] or list(trajectories)[:6]
+        first = trajectories[shown[0]]
+        tc = first["change_times"][0] if first["change_times"] else 25.0
+        t0, t1 = tc - 5.0, tc + 10.0
         fig, axes = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
-        first = next(iter(trajectories.values()))
-        axes[0].plot(first["time"], 1e3 * first["reference"], "k--", lw=1, label="reference")
-        for i, (name, tr) in enumerate(trajectories.items()):
-            axes[0].plot(tr["time"], 1e3 * tr["position"], lw=0.9, color=f"C{i % 10}", label=name)
-            axes[1].step(tr["time"][:-1], tr["voltage"], lw=0.7, color=f"C{i % 10}", where="post")
+        t = first["time"]
+        win = (t >= t0) & (t <= t1)
+        axes[0].plot(t[win], 1e3 * first["reference"][win], "k--", lw=1, label="reference")
+        for i, name in enumerate(shown):
+            tr = trajectories[name]
+            tt = tr["time"]
+            w = (tt >= t0) & (tt <= t1)
+            axes[0].plot(tt[w], 1e3 * tr["position"][w], lw=1.1, color=f"C{i}", label=name)
+            wu = w[:-1]
+            axes[1].step(tt[:-1][wu], tr["voltage"][wu], lw=0.9, color=f"C{i}", where="post")
         for ax in axes:
-            for tc in first["change_times"]:
-                ax.axvline(tc, color="C3", ls="-.", lw=1)
+            ax.axvline(tc, color="C3", ls="-.", lw=1)
         axes[0].set_ylabel("position [mm]")
         axes[1].set_ylabel("valve [V]")
         axes[1].set_xlabel("time [s]")
-        axes[0].legend(fontsize=7, ncol=3, loc="upper right")
-        axes[0].set_title("Every controller on the paper scenario (seed 0); plant change dash-dot")
+        handles, labels = axes[0].get_legend_handles_labels()
+        axes[1].legend(handles, labels, fontsize=8, ncol=4, loc="lower right")
+        axes[0].set_title(f"Paper scenario, seed 0, {t0:g}-{t1:g} s; plant change at {tc:g} s (dash-dot)")
         fig.tight_layout()
         fig.savefig(out / "tracking.png", dpi=100)
         plt.close(fig)
         written.append("tracking.png")
-        est = {k: v for k, v in trajectories.items() if v.get("theta_hat") is not None}
+        est = {k: v for k, v in trajectories.items() if v.get("theta_hat") is not None and np.isfinite(v["theta_hat"]).any()}
         if est:
             fig, axes = plt.subplots(3, 2, figsize=(10, 7), sharex=True)
             names = ["a1", "a2", "a3", "b1", "b2", "b3"]
@@ -339,6 +351,8 @@ def make_figures(out: Path, trajectories: dict[str, dict[str, Any]], rows: list[
             fig.savefig(out / "estimates.png", dpi=100)
             plt.close(fig)
             written.append("estimates.png")
+    # Only scenarios with a bound (the nonlinear plant has none).
+    scenarios = [s for s in scenarios if any(r.get("cost_ratio") for r in rows if r["scenario"] == s)]
     fig, ax = plt.subplots(figsize=(10, 4.5))
     width = 0.8 / max(len(scenarios), 1)
     x = np.arange(len(controllers))
