@@ -1,0 +1,20 @@
+"""The README's quick start runs as written."""
+
+import re
+from pathlib import Path
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def test_quick_start_runs_and_prints_the_paper_numbers(capsys):
+    code = re.search(r"## Quick start\n\n```python\n(.*?)```", README.read_text(), re.S)
+    assert code, "README has no Quick start block"
+    exec(compile(code.group(1), "README.md", "exec"), {})
+    out = capsys.readouterr().out.split("\n")
+    # The first step from rest: y(1) = b1 u(0) = 0.01176 m/V * 1 V (action 0.1).
+    first = out[0].split()
+    assert abs(float(first[0]) - 0.01176) < 1e-8
+    # The self-tuning controller re-converges within 10 s and costs less than the
+    # fixed controller's 711.8 (tests/test_controllers.py checks the details).
+    rmse_after, mf_after, reconvergence, cost = map(float, out[1].split())
+    assert reconvergence <= 10.0 and cost < 700.0
