@@ -61,9 +61,9 @@ for _name in FAULT_SCENARIOS:
 NONLINEAR_SCENARIOS = frozenset({"physical"})
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def offline_model(scenario: str) -> Any:
-    """The design model of a scenario: H for the ARX scenarios, else identified offline."""
+    """The design model of a scenario (None: H; the nonlinear plant: identified)."""
     if scenario in NONLINEAR_SCENARIOS:
         from baselines.identification import identify_offline_model
 
@@ -77,6 +77,7 @@ def applicable(controller: str, scenario: str) -> bool:
     if scenario in NONLINEAR_SCENARIOS:
         return controller not in ("oracle_mpc", "oracle_mpc_preview", "clairvoyant")
     return True
+
 
 #: Preview given to ``oracle_mpc_preview`` (its env sees r(k+1..k+10); the plant,
 #: reference and cost are the same episode as everyone else's). ``oracle_mpc`` sees
@@ -178,7 +179,9 @@ def make_env(scenario: str, *, mpc: bool = False) -> Any:
     import eha_gym  # noqa: F401
 
     if scenario not in SCENARIOS:
-        raise ValueError(f"unknown scenario {scenario!r}; expected one of {sorted(SCENARIOS)}")
+        raise ValueError(
+            f"unknown scenario {scenario!r}; expected one of {sorted(SCENARIOS)}"
+        )
     env_id, kwargs = SCENARIOS[scenario]
     kwargs = dict(kwargs)
     if mpc:
@@ -238,10 +241,12 @@ def _clean(v: Any) -> Any:
 
 
 def run_job(job: Job) -> JobResult:
-    """Run one job and return its row (never raises: failures become an ``error`` row)."""
+    """Run one job and return its row (never raises: a failure is an ``error`` row)."""
     t0 = time.perf_counter()
     row: dict[str, Any] = {k: None for k in ROW_FIELDS}
-    row.update(kind=job.kind, controller=job.controller, scenario=job.scenario, seed=job.seed)
+    row.update(
+        kind=job.kind, controller=job.controller, scenario=job.scenario, seed=job.seed
+    )
     traj_out = None
     try:
         _limit_threads()

@@ -597,7 +597,12 @@ class _ControllerRLS(RecursiveLeastSquares):
         if floats is None:
             floats = (self._P[_IU6].tolist(), self._theta.tolist())
         eps, xi, tr, th, Pu = _rls_step6(
-            floats[0], floats[1], phi, y, self._lambda, self._max_trace_step,
+            floats[0],
+            floats[1],
+            phi,
+            y,
+            self._lambda,
+            self._max_trace_step,
             self._clip_step,
         )
         if not (math.isfinite(eps) and xi >= 0.0):

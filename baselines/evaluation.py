@@ -1,4 +1,4 @@
-"""Rollouts and metrics: one evaluation path for scripted controllers and trained agents.
+"""Rollouts and metrics: one evaluation path for scripted and trained policies.
 
 :func:`rollout` runs any object with SB3's ``predict(observation, state,
 episode_start, deterministic)`` for one episode and returns a :class:`Trajectory`;
@@ -82,7 +82,7 @@ class Trajectory:
 def model_following_reference(
     reference: np.ndarray, thetas: np.ndarray, T: np.ndarray, na: int = 3
 ) -> np.ndarray:
-    """Designed closed-loop response ``y_m = (K_f B / T) r`` on the true, time-varying B.
+    """Designed closed-loop response ``y_m = (K_f B / T) r`` on the true (varying) B.
 
     ``K_f = T(1) / B(1)`` uses the B in force at each sample, so ``y_m`` has unit static
     gain. Implemented as the recursion ``T(q^-1) y_m(k) = K_f(k) B_k(q^-1) r(k)``.
@@ -249,7 +249,7 @@ def reconvergence_time(traj: Trajectory, threshold: float = 0.05) -> list[float 
 def window_metrics(
     traj: Trajectory, t0: float = 0.0, t1: float = math.inf
 ) -> dict[str, float]:
-    """Metrics over samples with ``t0 <= time < t1`` (errors) and the steps leading there."""
+    """Metrics over samples with ``t0 <= time < t1`` and the steps that led to them."""
     t = traj.time
     mask = (t >= t0 - 1e-9) & (t < t1 - 1e-9)
     mask[0] = False  # y(0) is the initial condition, not a result of any action

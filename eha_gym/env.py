@@ -156,7 +156,10 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
     every ``Ts = 0.05`` s. In ``EHA-v0`` (Ghazali et al., 2011) it is the third-order
     ARX model identified from the rig,
 
-    .. math:: y(k) = -a_1 y(k-1) - a_2 y(k-2) - a_3 y(k-3) + b_1 u(k-1) + b_2 u(k-2) + b_3 u(k-3),
+    .. math::
+
+        y(k) = -a_1 y(k-1) - a_2 y(k-2) - a_3 y(k-3)
+               + b_1 u(k-1) + b_2 u(k-2) + b_3 u(k-3),
 
     with parameters H until t = 25 s and H' from then on (only A changes). The agent
     sets the valve voltage and must make the rod follow a reference, here a 10-50 mm
@@ -338,11 +341,13 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             dtype = np.dtype(observation_dtype)
         except TypeError as e:
             raise ValueError(
-                f"observation_dtype must be float32 or float64, got {observation_dtype!r}"
+                "observation_dtype must be float32 or float64, "
+                f"got {observation_dtype!r}"
             ) from e
         if dtype not in (np.dtype(np.float32), np.dtype(np.float64)):
             raise ValueError(
-                f"observation_dtype must be float32 or float64, got {observation_dtype!r}"
+                "observation_dtype must be float32 or float64, "
+                f"got {observation_dtype!r}"
             )
         self._obs_dtype = dtype
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
@@ -382,7 +387,8 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
                 t = _check_number("change_time", change_time)
                 if not 0.0 < t < self._duration:
                     raise ValueError(
-                        f"change time {t} s lies outside the episode (0, {self._duration}) s"
+                        f"change time {t} s lies outside the episode "
+                        f"(0, {self._duration}) s"
                     )
                 entries = [entries[0], (t, entries[1][1])]
         elif isinstance(schedule, PhysicalParams):
@@ -497,7 +503,8 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             unknown = set(options) - _OPTION_KEYS
             if unknown:
                 raise ValueError(
-                    f"unknown reset option(s) {sorted(unknown)}; expected {sorted(_OPTION_KEYS)}"
+                    f"unknown reset option(s) {sorted(unknown)}; "
+                    f"expected {sorted(_OPTION_KEYS)}"
                 )
             if "schedule" in options or "change_time" in options:
                 schedule = self._resolve_schedule(
@@ -631,7 +638,8 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             arr = np.asarray(action)
             if arr.dtype.kind not in "fiu":
                 raise ValueError(
-                    f"action must be real numbers (dtype float or int), got dtype {arr.dtype}: "
+                    "action must be real numbers (dtype float or int), "
+                    f"got dtype {arr.dtype}: "
                     f"{action!r}"
                 )
             if arr.shape != (1,):
@@ -651,7 +659,8 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             raise gym.error.ResetNeeded("call reset() before step()")
         if self._done:
             raise gym.error.ResetNeeded(
-                f"the episode ended at step {self._k} ({self._done}); call reset() before step()"
+                f"the episode ended at step {self._k} ({self._done}); "
+                "call reset() before step()"
             )
         a = self._action_value(action)
         saturated = False
@@ -713,17 +722,18 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
 
     # ------------------------------------------------------------------ helpers
     def plant_polynomials(self) -> tuple[np.ndarray, np.ndarray]:
-        """Per-sample ``(A, B)`` of this episode: row k is the model producing ``y(k)``."""
+        """Per-sample ``(A, B)`` of this episode: row k produces ``y(k)``."""
         if self._k < 0:
             raise gym.error.ResetNeeded("call reset() before plant_polynomials()")
         if self.plant != "arx":
             raise NotImplementedError(
-                f"the {self.plant!r} plant is nonlinear: it has no exact ARX polynomials"
+                f"the {self.plant!r} plant is nonlinear: "
+                "it has no exact ARX polynomials"
             )
         return self._plant.polynomials(self.max_steps + 1)
 
     def initial_history(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(y_past, u_past)`` at k = 0: ``[y(0), y(-1), ...]`` and ``[u(-1), ...]``."""
+        """``(y_past, u_past)`` at k = 0: ``[y(0), y(-1), ..]``, ``[u(-1), ..]``."""
         na, nb = (self.schedule.na, self.schedule.nb) if self._k >= 0 else (3, 3)
         y0 = self._log_y[0] if self._k >= 0 else 0.0
         return np.full(na, y0), np.zeros(max(nb - 1, 0))
@@ -753,8 +763,8 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         if self.render_mode is None:
             gym.logger.warn(
                 "You are calling render method without specifying any render mode. "
-                'You can specify the render_mode at initialization, e.g. gym.make("EHA-v0", '
-                'render_mode="rgb_array")'
+                "You can specify the render_mode at initialization, e.g. "
+                'gym.make("EHA-v0", render_mode="rgb_array")'
             )
             return None
         from eha_gym.rendering import render_episode

@@ -119,7 +119,8 @@ class ARXModel:
             raise ValueError(f"A must be monic (A[0] == 1), got A[0]={float(A[0])!r}")
         if B[0] != 0.0:
             raise ValueError(
-                f"B must carry its delay (B[0] == 0, B = [0, b1, ...]), got B[0]={float(B[0])!r}"
+                "B must carry its delay (B[0] == 0, B = [0, b1, ...]), "
+                f"got B[0]={float(B[0])!r}"
             )
         if B.size < 2:
             raise ValueError(
@@ -207,7 +208,7 @@ class ARXModel:
         return signal.lfilter(self.B, self.A, u)
 
     def step_response(self, n: int, amplitude: float = 1.0) -> np.ndarray:
-        """First ``n`` samples of the response to a step of ``amplitude`` V at k = 0 [m]."""
+        """First ``n`` samples of the response to a step of ``amplitude`` V [m]."""
         from scipy import signal
 
         return signal.lfilter(self.B, self.A, np.full(int(n), float(amplitude)))
@@ -284,7 +285,8 @@ class ModelSchedule:
             entries = tuple((float(t), m) for t, m in self.entries)
         except (TypeError, ValueError) as e:
             raise ValueError(
-                f"schedule must be a sequence of (time, ARXModel) pairs, got {self.entries!r}"
+                "schedule must be a sequence of (time, ARXModel) pairs, "
+                f"got {self.entries!r}"
             ) from e
         if not entries:
             raise ValueError("schedule must contain at least one (time, model) pair")
@@ -355,7 +357,7 @@ class ModelSchedule:
         return idx
 
     def polynomials(self, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """Arrays ``(A, B)`` of shape ``(n, na+1)`` and ``(n, nb+1)``: row k produces y(k)."""
+        """``(A, B)`` of shapes ``(n, na+1)``, ``(n, nb+1)``: row k produces y(k)."""
         na, nb = self.na, self.nb
         As = np.array([np.pad(m.A, (0, na + 1 - m.A.size)) for m in self.models])
         Bs = np.array([np.pad(m.B, (0, nb + 1 - m.B.size)) for m in self.models])
@@ -395,14 +397,15 @@ def as_schedule(
         entries = tuple(value)
     except TypeError as e:
         raise ValueError(
-            f"schedule must be a ModelSchedule, an ARXModel or (time, model) pairs, got {value!r}"
+            "schedule must be a ModelSchedule, an ARXModel or (time, model) pairs, "
+            f"got {value!r}"
         ) from e
     return ModelSchedule(entries)
 
 
 @dataclass(frozen=True)
 class RandomChangeSampler:
-    """Draws one randomised-change schedule per episode (the ``EHA-Random-v0`` scenario).
+    """One randomised-change schedule per episode (the ``EHA-Random-v0`` scenario).
 
     The plant starts as the nominal H and changes once, at a time drawn uniformly from
     ``change_time_range``, to
@@ -443,7 +446,8 @@ class RandomChangeSampler:
             raise ValueError(f"gain_range must be positive, got {self.gain_range!r}")
         if self.change_time_range[0] <= 0:
             raise ValueError(
-                f"change_time_range must lie after t = 0, got {self.change_time_range!r}"
+                "change_time_range must lie after t = 0, "
+                f"got {self.change_time_range!r}"
             )
 
     def __call__(self, rng: np.random.Generator) -> ModelSchedule:

@@ -156,7 +156,7 @@ class Sine(Reference):
 
 @dataclass(frozen=True)
 class Triangle(Reference):
-    """Triangle wave between ``low`` and ``high`` [m], period ``period`` [s], rising first."""
+    """Triangle wave between ``low`` and ``high`` [m], ``period`` [s], rising first."""
 
     low: float = 0.01
     high: float = 0.05
@@ -175,7 +175,7 @@ class Triangle(Reference):
 
 @dataclass(frozen=True)
 class Chirp(Reference):
-    """Linear chirp from ``f0`` to ``f1`` [Hz] over ``duration`` [s] around ``offset`` [m]."""
+    """Linear chirp ``f0`` -> ``f1`` [Hz] over ``duration`` [s] about ``offset`` [m]."""
 
     offset: float = 0.03
     amplitude: float = 0.02
@@ -219,7 +219,8 @@ class RandomSteps(Reference):
             "max_hold", self.max_hold
         ):
             raise ValueError(
-                f"min_hold must not exceed max_hold, got {self.min_hold} > {self.max_hold}"
+                "min_hold must not exceed max_hold, "
+                f"got {self.min_hold} > {self.max_hold}"
             )
 
     def _sample(self, n: int, dt: float, rng: np.random.Generator) -> np.ndarray:
@@ -323,7 +324,8 @@ def make_reference(
     if isinstance(reference, str):
         if reference not in REFERENCES:
             raise ValueError(
-                f"unknown reference {reference!r}; expected one of {sorted(REFERENCES)}, "
+                f"unknown reference {reference!r}; "
+                f"expected one of {sorted(REFERENCES)}, "
                 "a Reference object or an array"
             )
         cls = REFERENCES[reference]

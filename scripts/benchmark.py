@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import csv
 import json
-import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -68,19 +67,56 @@ class Args:
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", default=Args.out, help="output folder (default %(default)s)")
-    p.add_argument("--seeds", type=int, default=Args.seeds, help="number of seeds (default %(default)s)")
-    p.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS), help="scenarios (default: %(default)s)")
-    p.add_argument("--controllers", nargs="+", default=None, help="controllers (default: all)")
-    p.add_argument("--agent", action="append", default=[], help="extra checkpoint to evaluate (repeatable)")
-    p.add_argument("--models-dir", default=Args.models_dir, help="folder of committed checkpoints")
-    p.add_argument("--backend", choices=("serial", "process", "ray"), default=Args.backend)
-    p.add_argument("--address", default=None, help="Ray cluster address for --backend ray, e.g. auto or HOST:6379 (default: a local cluster)")
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument(
+        "--out", default=Args.out, help="output folder (default %(default)s)"
+    )
+    p.add_argument(
+        "--seeds",
+        type=int,
+        default=Args.seeds,
+        help="number of seeds (default %(default)s)",
+    )
+    p.add_argument(
+        "--scenarios",
+        nargs="+",
+        default=list(DEFAULT_SCENARIOS),
+        help="scenarios (default: %(default)s)",
+    )
+    p.add_argument(
+        "--controllers", nargs="+", default=None, help="controllers (default: all)"
+    )
+    p.add_argument(
+        "--agent",
+        action="append",
+        default=[],
+        help="extra checkpoint to evaluate (repeatable)",
+    )
+    p.add_argument(
+        "--models-dir", default=Args.models_dir, help="folder of committed checkpoints"
+    )
+    p.add_argument(
+        "--backend", choices=("serial", "process", "ray"), default=Args.backend
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="Ray cluster address for --backend ray, e.g. auto or HOST:6379 (default: a local cluster)",
+    )
     p.add_argument("--workers", type=int, default=None)
-    p.add_argument("--resume", action="store_true", help="finish an interrupted run in --out")
-    p.add_argument("--quick", action="store_true", help="smoke run: 1 seed, paper scenario")
-    p.add_argument("--faults", action="store_true", help="add the fault scenarios (fault_dropout, fault_stuck, ...)")
+    p.add_argument(
+        "--resume", action="store_true", help="finish an interrupted run in --out"
+    )
+    p.add_argument(
+        "--quick", action="store_true", help="smoke run: 1 seed, paper scenario"
+    )
+    p.add_argument(
+        "--faults",
+        action="store_true",
+        help="add the fault scenarios (fault_dropout, fault_stuck, ...)",
+    )
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--no-progress", action="store_true")
     ns = p.parse_args(argv)
@@ -105,16 +141,23 @@ def _agent_name(path: str) -> str:
 
 
 def build_jobs(args: Args) -> tuple[list[Any], dict[str, str]]:
-    from baselines.benchmarking import SCENARIOS, SCRIPTED_CONTROLLERS, Job, applicable, discover_agents
-
-    from baselines.benchmarking import FAULT_SCENARIOS
+    from baselines.benchmarking import (
+        FAULT_SCENARIOS,
+        SCENARIOS,
+        SCRIPTED_CONTROLLERS,
+        Job,
+        applicable,
+        discover_agents,
+    )
 
     scenarios = ["paper"] if args.quick else list(args.scenarios)
     if args.faults:
         scenarios += [s for s in FAULT_SCENARIOS if s not in scenarios]
     for s in scenarios:
         if s not in SCENARIOS:
-            raise SystemExit(f"error: unknown scenario {s!r}; expected one of {sorted(SCENARIOS)}")
+            raise SystemExit(
+                f"error: unknown scenario {s!r}; expected one of {sorted(SCENARIOS)}"
+            )
     agents = discover_agents(args.models_dir)
     for path in args.agent:
         if not Path(path).is_file():
@@ -132,13 +175,27 @@ def build_jobs(args: Args) -> tuple[list[Any], dict[str, str]]:
         if c in agents:
             _check_agent(c, agents[c], scenarios[0])
     seeds = range(1 if args.quick else args.seeds)
-    jobs = [Job("optimum", "clairvoyant", s, seed) for s in scenarios for seed in seeds if applicable("clairvoyant", s)]
+    jobs = [
+        Job("optimum", "clairvoyant", s, seed)
+        for s in scenarios
+        for seed in seeds
+        if applicable("clairvoyant", s)
+    ]
     for s in scenarios:
         for c in controllers:
             if not applicable(c, s):
                 continue
             for seed in seeds:
-                jobs.append(Job("episode", c, s, seed, agents.get(c), keep_trajectory=(s == "paper" and seed == 0)))
+                jobs.append(
+                    Job(
+                        "episode",
+                        c,
+                        s,
+                        seed,
+                        agents.get(c),
+                        keep_trajectory=(s == "paper" and seed == 0),
+                    )
+                )
     return jobs, agents
 
 
@@ -148,9 +205,13 @@ def _check_agent(name: str, path: str, scenario: str) -> None:
     try:
         make_controller(name, make_env(scenario), {name: path})
     except ImportError as e:
-        raise SystemExit(f"error: agent {name!r} needs the RL extra: pip install 'eha-gym[rl]' ({e})") from e
+        raise SystemExit(
+            f"error: agent {name!r} needs the RL extra: pip install 'eha-gym[rl]' ({e})"
+        ) from e
     except Exception as e:
-        raise SystemExit(f"error: cannot load checkpoint {path!r} for agent {name!r}: {e}") from e
+        raise SystemExit(
+            f"error: cannot load checkpoint {path!r} for agent {name!r}: {e}"
+        ) from e
 
 
 def load_done(path: Path) -> dict[tuple, dict[str, Any]]:
@@ -171,7 +232,11 @@ def load_done(path: Path) -> dict[tuple, dict[str, Any]]:
 
 
 def attach_ratios(rows: list[dict[str, Any]]) -> None:
-    opt = {(r["scenario"], r["seed"]): r["cost"] for r in rows if r["kind"] == "optimum" and r.get("cost")}
+    opt = {
+        (r["scenario"], r["seed"]): r["cost"]
+        for r in rows
+        if r["kind"] == "optimum" and r.get("cost")
+    }
     for r in rows:
         if r["kind"] != "episode":
             continue
@@ -191,20 +256,33 @@ TABLE_COLS = (
 )
 
 
-def summarize_table(rows: list[dict[str, Any]], scenarios: list[str], controllers: list[str]) -> tuple[str, list[dict[str, Any]]]:
+def summarize_table(
+    rows: list[dict[str, Any]], scenarios: list[str], controllers: list[str]
+) -> tuple[str, list[dict[str, Any]]]:
     import numpy as np
 
-    header = "| scenario | controller | " + " | ".join(c[1] for c in TABLE_COLS) + " | n |"
+    header = (
+        "| scenario | controller | " + " | ".join(c[1] for c in TABLE_COLS) + " | n |"
+    )
     lines = [header, "|" + "---|" * (len(TABLE_COLS) + 3)]
     records = []
     for s in scenarios:
         for c in controllers:
-            sel = [r for r in rows if r["kind"] == "episode" and r["scenario"] == s and r["controller"] == c and not r.get("error")]
+            sel = [
+                r
+                for r in rows
+                if r["kind"] == "episode"
+                and r["scenario"] == s
+                and r["controller"] == c
+                and not r.get("error")
+            ]
             if not sel:
                 continue
             cells, rec = [], {"scenario": s, "controller": c, "n": len(sel)}
             for key, _, scale in TABLE_COLS:
-                vals = np.array([r[key] for r in sel if r.get(key) is not None], dtype=float)
+                vals = np.array(
+                    [r[key] for r in sel if r.get(key) is not None], dtype=float
+                )
                 if vals.size == 0:
                     cells.append("-")
                     rec[key] = None
@@ -212,22 +290,43 @@ def summarize_table(rows: list[dict[str, Any]], scenarios: list[str], controller
                 m, sd = float(vals.mean()) * scale, float(vals.std()) * scale
                 rec[key] = (m / scale, sd / scale)
                 fmt = "{:.3g} ± {:.2g}" if abs(m) < 1000 else "{:.3e} ± {:.1e}"
-                cells.append(fmt.format(m, sd) + ("" if vals.size == len(sel) else f" ({vals.size})"))
+                cells.append(
+                    fmt.format(m, sd)
+                    + ("" if vals.size == len(sel) else f" ({vals.size})")
+                )
             n_term = sum(1 for r in sel if r.get("terminated"))
-            lines.append(f"| {s} | {c} | " + " | ".join(cells) + f" | {len(sel)}" + (f", {n_term} unstable" if n_term else "") + " |")
+            lines.append(
+                f"| {s} | {c} | "
+                + " | ".join(cells)
+                + f" | {len(sel)}"
+                + (f", {n_term} unstable" if n_term else "")
+                + " |"
+            )
             records.append(rec)
     return "\n".join(lines), records
 
 
-def cost_pivot(rows: list[dict[str, Any]], scenarios: list[str], controllers: list[str]) -> str:
+def cost_pivot(
+    rows: list[dict[str, Any]], scenarios: list[str], controllers: list[str]
+) -> str:
     """Controllers x scenarios: episode cost mean ± std (and episodes lost)."""
     import numpy as np
 
-    lines = ["| controller | " + " | ".join(scenarios) + " |", "|---|" + "---|" * len(scenarios)]
+    lines = [
+        "| controller | " + " | ".join(scenarios) + " |",
+        "|---|" + "---|" * len(scenarios),
+    ]
     for c in controllers:
         cells = []
         for s in scenarios:
-            sel = [r for r in rows if r["kind"] == "episode" and r["scenario"] == s and r["controller"] == c and r.get("cost") is not None]
+            sel = [
+                r
+                for r in rows
+                if r["kind"] == "episode"
+                and r["scenario"] == s
+                and r["controller"] == c
+                and r.get("cost") is not None
+            ]
             if not sel:
                 cells.append("-")
                 continue
@@ -236,19 +335,43 @@ def cost_pivot(rows: list[dict[str, Any]], scenarios: list[str], controllers: li
             cell = f"{v.mean():.4g} ± {v.std():.2g}"
             cells.append(cell + (f" ({lost} lost)" if lost else ""))
         lines.append(f"| {c} | " + " | ".join(cells) + " |")
-    opt = {s: [r["cost"] for r in rows if r["kind"] == "optimum" and r["scenario"] == s and r.get("cost")] for s in scenarios}
-    lines.append("| *clairvoyant optimum* | " + " | ".join(
-        (f"{np.mean(v):.3g}" if v else "-") for v in opt.values()) + " |")
+    opt = {
+        s: [
+            r["cost"]
+            for r in rows
+            if r["kind"] == "optimum" and r["scenario"] == s and r.get("cost")
+        ]
+        for s in scenarios
+    }
+    lines.append(
+        "| *clairvoyant optimum* | "
+        + " | ".join((f"{np.mean(v):.3g}" if v else "-") for v in opt.values())
+        + " |"
+    )
     return "\n".join(lines)
 
 
-def write_outputs(out: Path, rows: list[dict[str, Any]], args: Args, scenarios: list[str], controllers: list[str], wall: float) -> str:
+def write_outputs(
+    out: Path,
+    rows: list[dict[str, Any]],
+    args: Args,
+    scenarios: list[str],
+    controllers: list[str],
+    wall: float,
+) -> str:
     attach_ratios(rows)
     prov = provenance()
     prov["wall_time_s"] = wall
     table, records = summarize_table(rows, scenarios, controllers)
     pivot = cost_pivot(rows, scenarios, controllers)
-    atomic_write_text(out / "results.json", json.dumps({"provenance": prov, "args": vars(args), "rows": rows}, indent=1, default=str))
+    atomic_write_text(
+        out / "results.json",
+        json.dumps(
+            {"provenance": prov, "args": vars(args), "rows": rows},
+            indent=1,
+            default=str,
+        ),
+    )
     fields: list[str] = []
     for r in rows:
         for k in r:
@@ -289,13 +412,26 @@ def write_outputs(out: Path, rows: list[dict[str, Any]], args: Args, scenarios: 
         "",
     ]
     if errors:
-        md += ["## Failed jobs", ""] + [f"- {r['controller']} / {r['scenario']} / seed {r['seed']}: {r['error'].splitlines()[0]}" for r in errors] + [""]
+        md += (
+            ["## Failed jobs", ""]
+            + [
+                f"- {r['controller']} / {r['scenario']} / seed {r['seed']}: {r['error'].splitlines()[0]}"
+                for r in errors
+            ]
+            + [""]
+        )
     md += ["## Provenance", "", "```", json.dumps(prov, indent=1), "```", ""]
     atomic_write_text(out / "summary.md", "\n".join(md))
     return pivot + "\n\n" + table
 
 
-def make_figures(out: Path, trajectories: dict[str, dict[str, Any]], rows: list[dict[str, Any]], scenarios: list[str], controllers: list[str]) -> list[str]:
+def make_figures(
+    out: Path,
+    trajectories: dict[str, dict[str, Any]],
+    rows: list[dict[str, Any]],
+    scenarios: list[str],
+    controllers: list[str],
+) -> list[str]:
     import numpy as np
 
     from eha_gym.rendering import require_matplotlib
@@ -305,7 +441,14 @@ def make_figures(out: Path, trajectories: dict[str, dict[str, Any]], rows: list[
     if trajectories:
         # A readable subset: the paper's controllers, the tuned adaptive one, the
         # causal floor and the best agents; the window around the change.
-        preferred = ["fixed", "self_tuning", "self_tuning_tuned", "oracle_mpc", "ppo_eha_v0", "recurrent_ppo_eha_v0"]
+        preferred = [
+            "fixed",
+            "self_tuning",
+            "self_tuning_tuned",
+            "oracle_mpc",
+            "ppo_eha_v0",
+            "recurrent_ppo_eha_v0",
+        ]
         shown = [c for c in preferred if c in trajectories] or list(trajectories)[:6]
         first = trajectories[shown[0]]
         tc = first["change_times"][0] if first["change_times"] else 25.0
@@ -313,14 +456,20 @@ def make_figures(out: Path, trajectories: dict[str, dict[str, Any]], rows: list[
         fig, axes = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
         t = first["time"]
         win = (t >= t0) & (t <= t1)
-        axes[0].plot(t[win], 1e3 * first["reference"][win], "k--", lw=1, label="reference")
+        axes[0].plot(
+            t[win], 1e3 * first["reference"][win], "k--", lw=1, label="reference"
+        )
         for i, name in enumerate(shown):
             tr = trajectories[name]
             tt = tr["time"]
             w = (tt >= t0) & (tt <= t1)
-            axes[0].plot(tt[w], 1e3 * tr["position"][w], lw=1.1, color=f"C{i}", label=name)
+            axes[0].plot(
+                tt[w], 1e3 * tr["position"][w], lw=1.1, color=f"C{i}", label=name
+            )
             wu = w[:-1]
-            axes[1].step(tt[:-1][wu], tr["voltage"][wu], lw=0.9, color=f"C{i}", where="post")
+            axes[1].step(
+                tt[:-1][wu], tr["voltage"][wu], lw=0.9, color=f"C{i}", where="post"
+            )
         for ax in axes:
             ax.axvline(tc, color="C3", ls="-.", lw=1)
         axes[0].set_ylabel("position [mm]")
@@ -328,12 +477,18 @@ def make_figures(out: Path, trajectories: dict[str, dict[str, Any]], rows: list[
         axes[1].set_xlabel("time [s]")
         handles, labels = axes[0].get_legend_handles_labels()
         axes[1].legend(handles, labels, fontsize=8, ncol=4, loc="lower right")
-        axes[0].set_title(f"Paper scenario, seed 0, {t0:g}-{t1:g} s; plant change at {tc:g} s (dash-dot)")
+        axes[0].set_title(
+            f"Paper scenario, seed 0, {t0:g}-{t1:g} s; plant change at {tc:g} s (dash-dot)"
+        )
         fig.tight_layout()
         fig.savefig(out / "tracking.png", dpi=100)
         plt.close(fig)
         written.append("tracking.png")
-        est = {k: v for k, v in trajectories.items() if v.get("theta_hat") is not None and np.isfinite(v["theta_hat"]).any()}
+        est = {
+            k: v
+            for k, v in trajectories.items()
+            if v.get("theta_hat") is not None and np.isfinite(v["theta_hat"]).any()
+        }
         if est:
             fig, axes = plt.subplots(3, 2, figsize=(10, 7), sharex=True)
             names = ["a1", "a2", "a3", "b1", "b2", "b3"]
@@ -341,7 +496,13 @@ def make_figures(out: Path, trajectories: dict[str, dict[str, Any]], rows: list[
                 tr0 = next(iter(est.values()))
                 ax.plot(tr0["time"], tr0["theta_true"][:, j], "k--", lw=1, label="true")
                 for i, (name, tr) in enumerate(est.items()):
-                    ax.plot(tr["time"], tr["theta_hat"][:, j], lw=1, label=name, color=f"C{i}")
+                    ax.plot(
+                        tr["time"],
+                        tr["theta_hat"][:, j],
+                        lw=1,
+                        label=name,
+                        color=f"C{i}",
+                    )
                 for tc in tr0["change_times"]:
                     ax.axvline(tc, color="C3", ls="-.", lw=1)
                 ax.set_ylabel(names[j])
@@ -352,22 +513,41 @@ def make_figures(out: Path, trajectories: dict[str, dict[str, Any]], rows: list[
             plt.close(fig)
             written.append("estimates.png")
     # Only scenarios with a bound (the nonlinear plant has none).
-    scenarios = [s for s in scenarios if any(r.get("cost_ratio") for r in rows if r["scenario"] == s)]
+    scenarios = [
+        s
+        for s in scenarios
+        if any(r.get("cost_ratio") for r in rows if r["scenario"] == s)
+    ]
     fig, ax = plt.subplots(figsize=(10, 4.5))
     width = 0.8 / max(len(scenarios), 1)
     x = np.arange(len(controllers))
     for i, s in enumerate(scenarios):
         means = []
         for c in controllers:
-            vals = [r["cost_ratio"] for r in rows if r["kind"] == "episode" and r["scenario"] == s and r["controller"] == c and r.get("cost_ratio")]
+            vals = [
+                r["cost_ratio"]
+                for r in rows
+                if r["kind"] == "episode"
+                and r["scenario"] == s
+                and r["controller"] == c
+                and r.get("cost_ratio")
+            ]
             means.append(np.mean(vals) if vals else np.nan)
         ax.bar(x + i * width, means, width, label=s)
     ax.set_yscale("log")
     ax.axhline(1.0, color="k", lw=0.8)
-    ax.set_xticks(x + width * (len(scenarios) - 1) / 2, controllers, rotation=30, ha="right", fontsize=8)
+    ax.set_xticks(
+        x + width * (len(scenarios) - 1) / 2,
+        controllers,
+        rotation=30,
+        ha="right",
+        fontsize=8,
+    )
     ax.set_ylabel("cost / clairvoyant optimum")
     ax.legend(fontsize=8)
-    ax.set_title("Cost ratio per controller and scenario (mean over seeds; 1 = physical limit)")
+    ax.set_title(
+        "Cost ratio per controller and scenario (mean over seeds; 1 = physical limit)"
+    )
     fig.tight_layout()
     fig.savefig(out / "cost_ratio.png", dpi=100)
     plt.close(fig)
@@ -377,7 +557,7 @@ def make_figures(out: Path, trajectories: dict[str, dict[str, Any]], rows: list[
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
-    from baselines.benchmarking import run_jobs, row_as_dict
+    from baselines.benchmarking import row_as_dict, run_jobs
 
     out = require_writable_dir(args.out)
     jobs, _ = build_jobs(args)
@@ -389,15 +569,24 @@ def main(argv: list[str] | None = None) -> int:
         # Rewrite the log with the finished rows only: a line cut by a crash must not
         # swallow the next row appended after it.
         tmp = log.with_name(log.name + ".tmp")
-        tmp.write_text("".join(json.dumps(r, default=str) + "\n" for r in done.values()))
+        tmp.write_text(
+            "".join(json.dumps(r, default=str) + "\n" for r in done.values())
+        )
         tmp.replace(log)
     elif log.exists():
         log.unlink()
     # Finished rows are kept; a finished job that feeds a figure runs again for its
     # trajectory only (its row stays the one already written).
-    todo = [j for j in jobs if j.key not in done or (j.keep_trajectory and not args.no_figures)]
+    todo = [
+        j
+        for j in jobs
+        if j.key not in done or (j.keep_trajectory and not args.no_figures)
+    ]
     n_done = sum(1 for j in jobs if j.key in done)
-    print(f"{len(jobs)} jobs ({n_done} already done), backend {args.backend}", file=sys.stderr)
+    print(
+        f"{len(jobs)} jobs ({n_done} already done), backend {args.backend}",
+        file=sys.stderr,
+    )
     t0 = time.perf_counter()
     bar = None
     if not args.no_progress:
@@ -411,7 +600,9 @@ def main(argv: list[str] | None = None) -> int:
     trajectories: dict[str, dict[str, Any]] = {}
     try:
         with log.open("a") as f:
-            for job, res in run_jobs(todo, backend=args.backend, workers=args.workers, address=args.address):
+            for job, res in run_jobs(
+                todo, backend=args.backend, workers=args.workers, address=args.address
+            ):
                 row = row_as_dict(job, res)
                 if job.key not in done:
                     f.write(json.dumps(row, default=str) + "\n")
@@ -422,20 +613,40 @@ def main(argv: list[str] | None = None) -> int:
                 if bar is not None:
                     bar.update(1)
     except KeyboardInterrupt:
-        print(f"\ninterrupted: {len(results)} rows kept in {log}; finish with --resume", file=sys.stderr)
+        print(
+            f"\ninterrupted: {len(results)} rows kept in {log}; finish with --resume",
+            file=sys.stderr,
+        )
         return 130
     finally:
         if bar is not None:
             bar.close()
     order = {j.key: i for i, j in enumerate(jobs)}
-    rows = sorted((r for k, r in results.items() if k in order), key=lambda r: order[(r["kind"], r["controller"], r["scenario"], r["seed"])])
+    rows = sorted(
+        (r for k, r in results.items() if k in order),
+        key=lambda r: order[(r["kind"], r["controller"], r["scenario"], r["seed"])],
+    )
     wall = time.perf_counter() - t0
     table = write_outputs(out, rows, args, scenarios, controllers, wall)
-    figs = [] if args.no_figures else make_figures(out, {c: trajectories[c] for c in controllers if c in trajectories}, rows, scenarios, controllers)
+    figs = (
+        []
+        if args.no_figures
+        else make_figures(
+            out,
+            {c: trajectories[c] for c in controllers if c in trajectories},
+            rows,
+            scenarios,
+            controllers,
+        )
+    )
     print(table)
     n_err = sum(1 for r in rows if r.get("error"))
-    print(f"\n{len(rows)} rows in {wall:.1f} s -> {out}/ (results.jsonl, results.json, results.csv, summary.md"
-          + (", " + ", ".join(figs) if figs else "") + ")" + (f"; {n_err} failed jobs (see summary.md)" if n_err else ""))
+    print(
+        f"\n{len(rows)} rows in {wall:.1f} s -> {out}/ (results.jsonl, results.json, results.csv, summary.md"
+        + (", " + ", ".join(figs) if figs else "")
+        + ")"
+        + (f"; {n_err} failed jobs (see summary.md)" if n_err else "")
+    )
     return 1 if n_err else 0
 
 

@@ -151,8 +151,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-
-
 def parse_args(argv: list[str] | None = None) -> Args:
     """Parse and check the command line (errors exit with a message, before any work)."""
     p = build_parser()

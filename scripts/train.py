@@ -113,8 +113,6 @@ def build_parser(algos: tuple[str, ...]) -> argparse.ArgumentParser:
     return parser
 
 
-
-
 def _git_commit() -> dict[str, Any]:
     root = Path(__file__).resolve().parent.parent
     try:

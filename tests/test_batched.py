@@ -107,7 +107,9 @@ def _reference_stc_actions(env: gym.Env, seed: int) -> tuple[list[float], list[i
     """The self-tuning loop of the paper from the library's primitives, by hand."""
     ys, bf = 0.01, 100.0
     theta0 = np.r_[H.A[1:], H.B[1:] * bf]
-    rls = RecursiveLeastSquares(theta0, 10.0, 0.99, windup_guard="trace", error_clip=0.2)
+    rls = RecursiveLeastSquares(
+        theta0, 10.0, 0.99, windup_guard="trace", error_clip=0.2
+    )
     det = InnovationDetector(sigma_floor=2e-3, dt=0.05)
     d = design_pole_placement(H.A, H.B, T_PAPER)
     F, G, Kf = d.F, d.G, d.Kf
