@@ -85,6 +85,7 @@ from stable_baselines3.common.vec_env import (
     DummyVecEnv,
     SubprocVecEnv,
     VecEnv,
+    VecEnvWrapper,
     VecNormalize,
 )
 
@@ -387,6 +388,35 @@ class TrainingRewardWrapper(gym.RewardWrapper):
         return max(float(reward), -self.cost_cap) / self.scale
 
 
+class _TrainingRewardVecWrapper(VecEnvWrapper):
+    """:class:`TrainingRewardWrapper`'s transform on a batch of rewards."""
+
+    def __init__(self, venv: VecEnv, scale: float, gamma: float) -> None:
+        super().__init__(venv)
+        if not (math.isfinite(scale) and scale > 0):
+            raise ValueError(f"reward scale must be positive and finite, got {scale!r}")
+        if not 0.0 <= gamma < 1.0:
+            raise ValueError(f"gamma must lie in [0, 1), got {gamma!r}")
+        w = venv.get_attr("reward_weights")[0]
+        limit = venv.get_attr("position_limit")[0]
+        self.scale = scale
+        self.cost_cap = float(
+            w.error_weight * (limit / w.error_scale) ** 2 / (1 - gamma)
+        )
+
+    def reset(self) -> Any:
+        """Reset every env."""
+        return self.venv.reset()
+
+    def step_wait(self) -> Any:
+        """Step, then scale and cap the rewards."""
+        obs, rewards, dones, infos = self.venv.step_wait()
+        # Transform in float64, then round once, as DummyVecEnv stores the output of
+        # the per-env TrainingRewardWrapper.
+        scaled = np.maximum(rewards, -self.cost_cap) / self.scale
+        return obs, scaled.astype(np.float32), dones, infos
+
+
 def _check_env_id(env_id: str) -> None:
     try:
         gym.spec(env_id)
@@ -406,6 +436,7 @@ def make_env(
     reward_scale: float | None = REWARD_SCALE,
     gamma: float = DEFAULT_GAMMA,
     vec_env_cls: type[DummyVecEnv] | type[SubprocVecEnv] | None = None,
+    vec_env: str = "dummy",
     **env_kwargs: Any,
 ) -> VecEnv:
     """Build a training VecEnv: ``make_vec_env``, reward scale, ``VecNormalize``.
@@ -431,6 +462,13 @@ def make_env(
         ``VecNormalize``'s reward statistics).
     vec_env_cls : type, optional
         ``DummyVecEnv`` (default) or ``SubprocVecEnv``.
+    vec_env : {"dummy", "native"}
+        ``"dummy"`` (default; what the committed checkpoints were trained with): SB3's
+        ``make_vec_env`` over single envs. ``"native"``: the native
+        :class:`~eha_gym.vector_env.EHAVectorEnv` through
+        :class:`~baselines.sb3_vec_env.SB3VecEnvAdapter` (the same episodes, bit for
+        bit; PPO trains ~1.3x faster, docs/SPEED.md), with the reward transform of
+        :class:`TrainingRewardWrapper` applied to the batch.
     **env_kwargs
         Passed to ``gym.make`` (e.g. ``history_length=6``).
 
@@ -447,6 +485,21 @@ def make_env(
     _check_env_id(env_id)
     if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
         raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
+    if vec_env not in ("dummy", "native"):
+        raise ValueError(f"vec_env must be 'dummy' or 'native', got {vec_env!r}")
+    if vec_env == "native":
+        from baselines.sb3_vec_env import make_sb3_vec_env
+
+        venv: VecEnv = make_sb3_vec_env(
+            env_id,
+            n_envs=n_envs,
+            seed=seed,
+            reward_dtype=np.float32 if reward_scale is None else np.float64,
+            **env_kwargs,
+        )
+        if reward_scale is not None:
+            venv = _TrainingRewardVecWrapper(venv, float(reward_scale), float(gamma))
+        return _normalized(venv, normalize, gamma)
     wrapper_class = None
     wrapper_kwargs = None
     if reward_scale is not None:
@@ -461,6 +514,12 @@ def make_env(
         wrapper_kwargs=wrapper_kwargs,
         vec_env_cls=vec_env_cls,
     )
+    return _normalized(venv, normalize, gamma)
+
+
+def _normalized(
+    venv: VecEnv, normalize: bool | Mapping[str, Any], gamma: float
+) -> VecEnv:
     if normalize is False:
         return venv
     kwargs: dict[str, Any] = {

@@ -61,7 +61,12 @@ class SB3VecEnvAdapter(VecEnv):
     the next :meth:`reset` (env ``i`` gets ``seed + i``), then forgotten.
     """
 
-    def __init__(self, vector_env: EHAVectorEnv, info_keys: bool = True) -> None:
+    def __init__(
+        self,
+        vector_env: EHAVectorEnv,
+        info_keys: bool = True,
+        reward_dtype: Any = np.float32,
+    ) -> None:
         env = getattr(vector_env, "unwrapped", vector_env)
         if not isinstance(env, EHAVectorEnv):
             raise ValueError(
@@ -74,6 +79,9 @@ class SB3VecEnvAdapter(VecEnv):
             )
         self.venv = env
         self.info_keys = bool(info_keys)
+        # float32 as SB3's DummyVecEnv stores rewards; float64 lets a reward wrapper
+        # above transform them first and round once, as a per-env wrapper would.
+        self.reward_dtype = np.dtype(reward_dtype)
         self.render_mode = None
         self._actions: np.ndarray | None = None
         super().__init__(
@@ -122,7 +130,7 @@ class SB3VecEnvAdapter(VecEnv):
                     infos[i].update(self._one_info(fi, i))
                 if "termination_reason" in fi and fi["_termination_reason"][i]:
                     infos[i]["termination_reason"] = fi["termination_reason"][i]
-        return obs, reward.astype(np.float32), dones, infos
+        return obs, reward.astype(self.reward_dtype), dones, infos
 
     def _one_info(self, info: dict[str, Any], i: int) -> dict[str, Any]:
         out: dict[str, Any] = {key: float(info[key][i]) for key in _SCALAR_INFO}
@@ -197,6 +205,7 @@ def make_sb3_vec_env(
     seed: int | None = None,
     monitor: bool = True,
     info_keys: bool = True,
+    reward_dtype: Any = np.float32,
     **env_kwargs: Any,
 ) -> VecEnv:
     """Build an SB3 ``VecEnv`` of ``n_envs`` plants on the native vector env.
@@ -232,7 +241,11 @@ def make_sb3_vec_env(
         autoreset_mode="same_step",
         **env_kwargs,
     )
-    venv: VecEnv = SB3VecEnvAdapter(env, info_keys=info_keys)  # type: ignore[arg-type]
+    venv: VecEnv = SB3VecEnvAdapter(
+        env,  # type: ignore[arg-type]
+        info_keys=info_keys,
+        reward_dtype=reward_dtype,
+    )
     if seed is not None:
         venv.seed(seed)
     if monitor:

@@ -63,6 +63,9 @@ class Args:
     """hyperparameter overrides: a JSON object or the path of a JSON file"""
     env_kwargs: str | None = None
     """keyword arguments of gym.make: a JSON object, e.g. '{"history_length": 6}'"""
+    vec_env: str = "dummy"
+    """training envs: dummy (SB3's make_vec_env, the committed checkpoints) or native
+    (eha_gym's vector env through the SB3 adapter: same episodes, PPO ~1.3x faster)"""
     torch_threads: int = 1
     """torch CPU threads (1 is fastest for these tiny networks)"""
     verbose: int = 0
@@ -108,7 +111,11 @@ def build_parser(algos: tuple[str, ...]) -> argparse.ArgumentParser:
             )
             continue
         base = next((t for t in typing.get_args(kind) if t is not type(None)), kind)
-        extra: dict[str, Any] = {"choices": algos} if f.name == "algo" else {}
+        extra: dict[str, Any] = {}
+        if f.name == "algo":
+            extra["choices"] = algos
+        elif f.name == "vec_env":
+            extra["choices"] = ("dummy", "native")
         parser.add_argument(flag, type=base, default=f.default, help=help_, **extra)
     return parser
 
@@ -196,7 +203,12 @@ def main(argv: list[str] | None = None) -> int:
     n_envs = int(hp.get("n_envs", 1))
     train_seed = rl.TRAIN_SEED_OFFSET + 1000 * args.seed
     env = rl.make_env(
-        args.env, seed=train_seed, n_envs=n_envs, gamma=gamma, **env_kwargs
+        args.env,
+        seed=train_seed,
+        n_envs=n_envs,
+        gamma=gamma,
+        vec_env=args.vec_env,
+        **env_kwargs,
     )
     model = rl.make_model(
         args.algo,
