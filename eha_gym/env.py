@@ -489,12 +489,16 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
                 raise
             raise ValueError(f"reference {reference!r}: {e}") from e
 
-    # ------------------------------------------------------------------ API
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Start an episode; ``options`` may override the schedule or the reference."""
-        super().reset(seed=seed)
+    def episode_spec(
+        self, options: dict[str, Any] | None = None
+    ) -> tuple[Any, Reference]:
+        """The schedule (or schedule sampler) and reference of the next episode.
+
+        Applies the ``reset(options=...)`` rules: ``schedule`` and ``change_time``
+        replace the constructor's for one episode, as do ``reference`` and
+        ``reference_kwargs``; an unknown key or a bad value raises. The vector env
+        uses the same rules through this method.
+        """
         schedule: Any = self._default_schedule
         reference = self._reference_spec
         if options:
@@ -517,6 +521,15 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
                 reference = self._resolve_reference(
                     options.get("reference", "square"), options.get("reference_kwargs")
                 )
+        return schedule, reference
+
+    # ------------------------------------------------------------------ API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Start an episode; ``options`` may override the schedule or the reference."""
+        super().reset(seed=seed)
+        schedule, reference = self.episode_spec(options)
         seeds = self.np_random.integers(0, 2**63 - 1, size=3)
         rng_schedule, rng_reference, rng_noise = (
             np.random.default_rng(int(s)) for s in seeds

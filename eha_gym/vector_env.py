@@ -24,7 +24,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from eha_gym.dynamics import arx_output
-from eha_gym.env import _OPTION_KEYS, OBS_BOUND, POSITION_SCALE, EHAEnv
+from eha_gym.env import OBS_BOUND, POSITION_SCALE, EHAEnv
 from eha_gym.models import ModelSchedule, RandomChangeSampler, paper_models
 
 __all__ = ["EHAVectorEnv"]
@@ -323,31 +323,8 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         return self._obs_t.copy().T, self._info(None)
 
     def _episode_spec(self, options: dict[str, Any] | None) -> tuple[Any, Any]:
-        # The single env's option rules (EHAEnv.reset), on its private resolvers.
-        t = self._template
-        schedule: Any = t._default_schedule
-        reference = t._reference_spec
-        if options:
-            if not isinstance(options, dict):
-                raise TypeError(f"options must be a dict, got {options!r}")
-            unknown = set(options) - _OPTION_KEYS
-            if unknown:
-                raise ValueError(
-                    f"unknown reset option(s) {sorted(unknown)}; "
-                    f"expected {sorted(_OPTION_KEYS)}"
-                )
-            if "schedule" in options or "change_time" in options:
-                schedule = t._resolve_schedule(
-                    options.get("schedule"),
-                    options.get("change_time", 25.0)
-                    if "schedule" in options
-                    else options["change_time"],
-                )
-            if "reference" in options or "reference_kwargs" in options:
-                reference = t._resolve_reference(
-                    options.get("reference", "square"), options.get("reference_kwargs")
-                )
-        return schedule, reference
+        # The single env's option rules, from the single env itself.
+        return self._template.episode_spec(options)
 
     def _schedule_rows(self, schedule: ModelSchedule) -> tuple[np.ndarray, list[int]]:
         self._template._check_change_times(schedule)
