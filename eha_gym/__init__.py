@@ -35,6 +35,10 @@ __all__ = [
     "ENV_IDS",
 ]
 
+# No ``max_episode_steps``: the env truncates itself after ``duration`` (1000 steps by
+# default), so ``gym.make("EHA-v0", duration=100.0)`` runs 2000 steps; a registered
+# TimeLimit would cut every episode at 1000 whatever the duration.
+
 #: Every id this package registers.
 ENV_IDS = ("EHA-v0", "EHA-Random-v0", "EHA-Physical-v0")
 
@@ -42,19 +46,16 @@ register(
     id="EHA-v0",
     entry_point="eha_gym.env:EHAEnv",
     vector_entry_point="eha_gym.vector_env:EHAVectorEnv",
-    max_episode_steps=1000,
 )
 register(
     id="EHA-Random-v0",
     entry_point="eha_gym.env:EHAEnv",
     vector_entry_point="eha_gym.vector_env:EHAVectorEnv",
-    max_episode_steps=1000,
     kwargs={"schedule": "random"},
 )
 register(
     id="EHA-Physical-v0",
     entry_point="eha_gym.env:EHAEnv",
-    max_episode_steps=1000,
     kwargs={
         "plant": "physical",
         # Square wave about mid-stroke (the rod rests at 75 mm), and the displacement

@@ -45,6 +45,19 @@ def arx_output(
     float or ndarray
         ``y(k+1) = -sum_i a_i y(k+1-i) + sum_j b_j u(k+1-j)`` [m].
     """
+    if len(a) == 3 and len(b) == 3:
+        # The paper's order, unrolled: the same operations in the same order as the
+        # loops below (``0 - x`` is ``-x``), 5x faster on floats.
+        a1, a2, a3 = a
+        b1, b2, b3 = b
+        return (
+            -a1 * y_past[0]
+            - a2 * y_past[1]
+            - a3 * y_past[2]
+            + b1 * u_past[0]
+            + b2 * u_past[1]
+            + b3 * u_past[2]
+        )
     y: Any = 0.0
     for ai, yi in zip(a, y_past, strict=False):  # y_past may be longer than a
         y = y - ai * yi
@@ -88,24 +101,33 @@ class ARXPlant:
         self._entry = 0
         self._a, self._b = self._coeffs[0]
         self._next_change = self._changes[0] if self._changes else -1
-        self._y: tuple[float, ...] = (0.0,) * self._na
-        self._u: tuple[float, ...] = (0.0,) * self._nb
+        # [y(k), y(k-1), ..] and [u(k-1), u(k-2), ..], shifted in place.
+        self._y: list[float] = [0.0] * self._na
+        self._u: list[float] = [0.0] * self._nb
         return 0.0
 
     def step(self, u: float) -> float:
         """Apply ``u(k)`` [V] and return ``y(k+1)`` [m]."""
-        self.k += 1
+        k = self.k = self.k + 1
+        if k == self._next_change:
+            self._advance(k)
+        up = self._u
+        up.insert(0, u)
+        up.pop()
+        yp = self._y
+        y = arx_output(self._a, self._b, yp, up)
+        yp.insert(0, y)
+        yp.pop()
+        return y
+
+    def _advance(self, k: int) -> None:
         # A loop, not an if: several changes may fall on one sample.
-        while self.k == self._next_change:
+        while k == self._next_change:
             self._entry += 1
             self._a, self._b = self._coeffs[self._entry]
             self._next_change = (
                 self._changes[self._entry] if self._entry < len(self._changes) else -1
             )
-        up = self._u = (u, *self._u[:-1])
-        y = arx_output(self._a, self._b, self._y, up)
-        self._y = (y, *self._y[:-1])
-        return y
 
     @property
     def theta(self) -> np.ndarray:

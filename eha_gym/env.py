@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -28,6 +29,7 @@ POSITION_SCALE = 0.1
 _INV_SCALE = 1.0 / POSITION_SCALE
 #: Bound of the scaled observation entries (the space is Box(-OBS_BOUND, OBS_BOUND)).
 OBS_BOUND = 10.0
+_INF = math.inf
 _OPTION_KEYS = frozenset({"schedule", "change_time", "reference", "reference_kwargs"})
 PLANTS = ("arx", "physical")
 
@@ -145,6 +147,44 @@ def _check_int(name: str, value: Any, minimum: int) -> int:
     if value < minimum:
         raise ValueError(f"{name} must be >= {minimum}, got {value!r}")
     return int(value)
+
+
+class _ShiftedIndex:
+    """``index[k]`` is ``base + k``: the observation index of step k, computed."""
+
+    def __init__(self, base: np.ndarray) -> None:
+        self.base = base
+
+    def __getitem__(self, k: int) -> np.ndarray:
+        return self.base + k
+
+
+@functools.lru_cache(maxsize=32)
+def _observation_index(n: int, history: int, preview: int) -> Any:
+    """Where step k's observation entries sit in the env's stream buffer.
+
+    The buffer holds, for an episode of ``n`` samples, the scaled references
+    ``r(0..n+p-1)``, then the measured positions ``y(-(h-1)..n-1)``, then the actions
+    ``a(-h..n-2)``; see :meth:`EHAEnv.reset`. Every entry of step k's observation is
+    at ``base + k``, so the rows are precomputed (one fancy-indexed read per step,
+    ~0.1 us) and shared by every env of the same layout; past 50,000 samples they are
+    computed per step instead, to bound the memory.
+    """
+    h, p = history, preview
+    y_at = n + p
+    a_at = y_at + n + h - 1
+    base = np.array(
+        [0]
+        + [y_at + h - 1 - j for j in range(h)]
+        + [a_at + h - 1 - j for j in range(h)]
+        + [1 + i for i in range(p)],
+        dtype=np.intp,
+    )
+    if n > 50_000:
+        return _ShiftedIndex(base)
+    rows = base + np.arange(n, dtype=np.intp)[:, None]
+    rows.flags.writeable = False
+    return tuple(rows)
 
 
 class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -369,6 +409,16 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self._fig: Any = None
         self._k = -1
         self._done: str | None = None
+        self._plant: Any = None
+        self._thetas_of: Any = None
+        # The streams the observations are read from (see _observation_index).
+        n, h, p = self.max_steps + 1, self._history, self._preview
+        self._y_at = n + p
+        self._a_at = self._y_at + n + h - 1
+        self._obs_buf = np.zeros(self._a_at + n + h - 1, dtype=dtype)
+        self._obs_index = _observation_index(n, h, p)
+        self._y_write = self._y_at + h - 1  # y(k) goes to _y_write + k
+        self._a_write = self._a_at + h - 1  # a(k) goes to _a_write + k + 1
 
     # ------------------------------------------------------------------ set-up
     def _resolve_physical(self, schedule: Any, change_time: Any) -> _PhysicalSchedule:
@@ -557,40 +607,51 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
                 f"{self.position_limit} m"
             )
         self._ref = self.reference_array.tolist()
-        inv = 1.0 / POSITION_SCALE
-        self._ref_obs = [self._clip_obs(r * inv) for r in self._ref]
         if self.measurement_noise_std > 0:
             self._noise = (
                 self.measurement_noise_std * rng_noise.standard_normal(n)
             ).tolist()
         else:
             self._noise = [0.0] * n
-        if physical is None:
-            self._plant: Any = ARXPlant(schedule)
-        else:
+        if physical is not None:
             from eha_gym.physical import PhysicalPlant
 
             self._plant = PhysicalPlant(physical.entries, dt=self.dt)
-        self._thetas = []
-        for m in schedule.models:
-            th = np.r_[
-                np.pad(m.A[1:], (0, schedule.na - m.na)),
-                np.pad(m.B[1:], (0, schedule.nb - m.nb)),
-            ]
-            self._thetas.append(th)
-        self._plant_info = self._plant.state_info
+        elif isinstance(self._plant, ARXPlant) and self._plant.schedule is schedule:
+            pass  # the same schedule as the last episode: reset below
+        else:
+            self._plant = ARXPlant(schedule)
+        self._plant_step = self._plant.step
+        if self._thetas_of is not schedule:
+            thetas = []
+            for m in schedule.models:
+                th = np.zeros(schedule.na + schedule.nb)
+                th[: m.na] = m.A[1:]
+                th[schedule.na : schedule.na + m.nb] = m.B[1:]
+                # The templates of info['theta'] (copied into every info dict).
+                th.flags.writeable = False
+                thetas.append(th)
+            self._thetas = thetas
+            self._theta_at = [thetas[i] for i in schedule.index_at_samples(n)]
+            self._thetas_of = schedule
         self._has_plant_info = bool(self._plant.state_info())
-        self._theta_entry = schedule.index_at_samples(n).tolist()
         y = self._plant.reset(rng_noise)
         self._k = 0
         self._done = None
         self._a_prev = 0.0
         ym = y + self._noise[0]
+        # The observation of step k is one fancy-indexed read of this episode's
+        # streams of scaled references, measured positions and actions.
+        obs_buf = self._obs_buf
+        n_ref = n + self._preview
+        obs_buf[:n_ref] = np.clip(
+            self.reference_array * _INV_SCALE, -OBS_BOUND, OBS_BOUND
+        )
+        h = self._history
         # The plant was at rest at y(0) before the episode: past positions are y(0).
-        self._y_obs = [self._clip_obs(ym * _INV_SCALE)] + [
-            self._clip_obs(y * _INV_SCALE)
-        ] * (self._history - 1)
-        self._a_obs = [0.0] * self._history
+        obs_buf[self._y_at : self._y_at + h - 1] = self._clip_obs(y * _INV_SCALE)
+        obs_buf[self._y_at + h - 1] = self._clip_obs(ym * _INV_SCALE)
+        obs_buf[self._a_at : self._a_at + h] = 0.0
         # Per-step records (plain lists: cheaper than numpy item assignment).
         self._log_y = [y]
         self._log_ym = [ym]
@@ -610,20 +671,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         return v
 
     def _obs(self) -> np.ndarray:
-        k = self._k
-        if self._preview:
-            return np.array(
-                [
-                    self._ref_obs[k],
-                    *self._y_obs,
-                    *self._a_obs,
-                    *self._ref_obs[k + 1 : k + 1 + self._preview],
-                ],
-                dtype=self._obs_dtype,
-            )
-        return np.array(
-            [self._ref_obs[k], *self._y_obs, *self._a_obs], dtype=self._obs_dtype
-        )
+        return self._obs_buf[self._obs_index[self._k]]
 
     def _info(self, y: float, ym: float, u: float, saturated: bool) -> dict[str, Any]:
         k = self._k
@@ -634,10 +682,10 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             "measured_position": ym,
             "valve_voltage": u,
             "saturated": saturated,
-            "theta": self._thetas[self._theta_entry[k]].copy(),
+            "theta": self._theta_at[k].copy(),
         }
         if self._has_plant_info:
-            info.update(self._plant_info())
+            info.update(self._plant.state_info())
         return info
 
     def _action_value(self, action: Any) -> float:
@@ -668,70 +716,91 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self, action: Any
     ) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         """Apply the valve command for one sample (0.05 s)."""
-        if self._k < 0:
-            raise gym.error.ResetNeeded("call reset() before step()")
-        if self._done:
-            raise gym.error.ResetNeeded(
-                f"the episode ended at step {self._k} ({self._done}); "
-                "call reset() before step()"
-            )
-        a = self._action_value(action)
-        saturated = False
+        # The hot path: ~1.5 us. Profiled line by line; see docs/SPEED.md.
+        if self._done is not None or self._k < 0:
+            self._raise_reset_needed()
+        if type(action) is np.ndarray and action.shape == (1,):
+            a = action.item()
+            if type(a) is not float or not -_INF < a < _INF:
+                a = self._action_value(action)
+        else:
+            a = self._action_value(action)
         if a > 1.0:
             a, saturated = 1.0, True
         elif a < -1.0:
             a, saturated = -1.0, True
+        else:
+            saturated = False
         u = a * self.u_max
         try:
-            y = self._plant.step(u)
+            y = self._plant_step(u)
         except FloatingPointError:
             y = math.nan
         k = self._k = self._k + 1
         inv_scale, we, wa, wd = self._w
         r = self._ref[k]
-        terminated = False
-        reason = None
-        if not math.isfinite(y):
-            terminated, reason = True, "non_finite"
-            y = (
-                math.copysign(self.position_limit * 10.0, y)
-                if not math.isnan(y)
-                else self.position_limit * 10.0
-            )
-        elif abs(y) > self.position_limit:
-            terminated, reason = True, "position_limit"
-        if terminated:
-            # The error at the bound (10x it at most): finite whatever y did.
-            y_cost = math.copysign(min(abs(y), 10.0 * self.position_limit), y)
-            e = (r - y_cost) * inv_scale
-        else:
+        limit = self.position_limit
+        if -limit <= y <= limit:
+            terminated = False
             e = (r - y) * inv_scale
+        else:  # beyond the safety bound, or not finite (NaN fails both tests)
+            terminated = True
+            if math.isnan(y):
+                reason, y = "non_finite", limit * 10.0
+            elif math.isinf(y):
+                reason, y = "non_finite", math.copysign(limit * 10.0, y)
+            else:
+                reason = "position_limit"
+            # The error at the bound (10x it at most): finite whatever y did.
+            e = (r - math.copysign(min(abs(y), 10.0 * limit), y)) * inv_scale
         da = a - self._a_prev
         cost = we * e * e + wa * a * a + wd * da * da
-        if terminated:
-            cost += (self.max_steps - k) * self._termination_cost_per_step
         self._a_prev = a
         ym = y + self._noise[k]
-        yo = self._y_obs
         ys = ym * _INV_SCALE
-        yo.insert(0, ys if -OBS_BOUND <= ys <= OBS_BOUND else self._clip_obs(ys))
-        yo.pop()
-        ao = self._a_obs
-        ao.insert(0, a)
-        ao.pop()
-        truncated = k >= self.max_steps and not terminated
-        if terminated or truncated:
-            self._done = "terminated" if terminated else "truncated"
+        buf = self._obs_buf
+        buf[self._y_write + k] = (
+            ys
+            if -OBS_BOUND <= ys <= OBS_BOUND
+            else (OBS_BOUND if ys > 0 else -OBS_BOUND)
+        )
+        buf[self._a_write + k] = a
         self._log_y.append(y)
         self._log_ym.append(ym)
         self._log_u.append(u)
-        self._log_rew.append(-cost)
-        info = self._info(y, ym, u, saturated)
-        if reason is not None:
+        info = {
+            "time": k * self.dt,
+            "reference": r,
+            "position": y,
+            "measured_position": ym,
+            "valve_voltage": u,
+            "saturated": saturated,
+            "theta": self._theta_at[k].copy(),
+        }
+        if self._has_plant_info:
+            info.update(self._plant.state_info())
+        if terminated:
+            cost += (self.max_steps - k) * self._termination_cost_per_step
             info["termination_reason"] = reason
+            self._done = "terminated"
+            truncated = False
+        elif k >= self.max_steps:
+            self._done = "truncated"
+            truncated = True
+        else:
+            truncated = False
+        self._log_rew.append(-cost)
         if self.render_mode == "human":
             self.render()
-        return self._obs(), -cost, terminated, truncated, info
+        return buf[self._obs_index[k]], -cost, terminated, truncated, info
+
+    def _raise_reset_needed(self) -> None:
+        if self._k < 0:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        raise gym.error.ResetNeeded(
+            f"the episode ended at step {self._k} ({self._done}); "
+            "call reset() before step()"
+        )
 
     # ------------------------------------------------------------------ helpers
     def plant_polynomials(self) -> tuple[np.ndarray, np.ndarray]:
@@ -803,4 +872,12 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_fig"] = None
+        # Shared and cached: rebuilt on unpickling rather than copied.
+        del state["_obs_index"]
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._obs_index = _observation_index(
+            self.max_steps + 1, self._history, self._preview
+        )

@@ -87,8 +87,8 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         Number of plants ``N`` (>= 1).
     max_episode_steps : int, optional
         A time limit on top of the episode's own ``duration``, with the semantics of
-        ``gymnasium.wrappers.TimeLimit`` (``gym.make_vec`` passes the registration's
-        1000). ``None``: only ``duration``.
+        ``gymnasium.wrappers.TimeLimit``. ``None`` (the default, and what
+        ``gym.make_vec`` passes for the registered ids): only ``duration``.
     autoreset_mode : {"next_step", "same_step"} or AutoresetMode
         See Autoreset above.
     render_mode : None

@@ -39,17 +39,41 @@ def test_sb3_checker_no_warnings(env_id):
     env.close()
 
 
-def test_module_prefix_make_and_time_limit():
-    env = gym.make("eha_gym:EHA-v0")
-    assert env.spec.max_episode_steps == 1000
+def _episode_length(env) -> tuple[int, dict]:
     env.reset(seed=0)
     n = 0
     truncated = terminated = False
     while not (truncated or terminated):
         _, _, terminated, truncated, info = env.step(np.zeros(1, np.float32))
         n += 1
-    assert n == 1000 and truncated and not terminated
-    assert info["time"] == pytest.approx(50.0)
+        assert n <= 10_000
+    assert truncated and not terminated
+    return n, info
+
+
+def test_module_prefix_make_and_time_limit():
+    env = gym.make("eha_gym:EHA-v0")
+    # The env truncates itself; gym.make adds no TimeLimit that could disagree.
+    assert env.spec.max_episode_steps is None
+    assert not any(isinstance(w, gym.wrappers.TimeLimit) for w in _wrappers(env))
+    n, info = _episode_length(env)
+    assert n == 1000 and info["time"] == pytest.approx(50.0)
+
+
+def _wrappers(env):
+    while isinstance(env, gym.Wrapper):
+        yield env
+        env = env.env
+
+
+@pytest.mark.parametrize("duration, steps", [(100.0, 2000), (30.0, 600)])
+def test_duration_sets_the_episode_length_through_make(duration, steps):
+    # With a registered TimeLimit of 1000, a 100 s episode was cut at 50 s.
+    n, info = _episode_length(gym.make("EHA-v0", duration=duration))
+    assert n == steps and info["time"] == pytest.approx(duration)
+    # An explicit time limit still applies on top.
+    n, _ = _episode_length(gym.make("EHA-v0", duration=duration, max_episode_steps=7))
+    assert n == 7
 
 
 def test_trajectory_matches_scipy_lfilter_piecewise():
@@ -385,3 +409,56 @@ def test_two_changes_within_one_sample_both_apply():
     # Both changes fall on sample 201: H' is skipped, H is in force (info and plant).
     np.testing.assert_array_equal(info["theta"], H.theta)
     np.testing.assert_array_equal(env.unwrapped._plant.theta, H.theta)
+
+
+@pytest.mark.parametrize(
+    "history, preview, duration",
+    [(4, 0, 50.0), (5, 3, 50.0), (1, 0, 50.0), (2, 1, 50.0), (4, 2, 2600.0)],
+)
+def test_observation_rebuilt_from_info_every_step(history, preview, duration):
+    """Every observation equals the documented layout, built from ``info`` alone.
+
+    Noise on, random actions beyond the bounds (saturation) and a safety bound of 2 m
+    so that positions beyond 1 m exercise the clipping of the entries to [-10, 10].
+    The 2600 s episode (52,000 samples) takes the per-step index path.
+    """
+    env = gym.make(
+        "EHA-v0",
+        history_length=history,
+        preview_length=preview,
+        duration=duration,
+        measurement_noise_std=1e-3,
+        position_limit=2.0,
+    )
+    obs, info = env.reset(seed=5)
+    ref = env.unwrapped.reference_array
+    rng = np.random.default_rng(2)
+    ym, acts = [info["measured_position"]], []
+    clipped = 0
+    for k in range(1, 401):
+        obs, _, terminated, truncated, info = env.step(
+            rng.uniform(-1.5, 1.5, 1).astype(np.float32)
+        )
+        ym.append(info["measured_position"])
+        acts.append(info["valve_voltage"] / 10.0)
+        y_hist = [ym[k - j] if k - j >= 0 else 0.0 for j in range(history)]
+        a_hist = [acts[k - 1 - j] if k - 1 - j >= 0 else 0.0 for j in range(history)]
+        expected = np.clip(
+            np.r_[
+                ref[k] / 0.1,
+                np.divide(y_hist, 0.1),
+                a_hist,
+                ref[k + 1 :][:preview] / 0.1,
+            ],
+            -10.0,
+            10.0,
+        )
+        np.testing.assert_allclose(obs, expected, rtol=1e-14, atol=0)
+        clipped += int(np.any(np.abs(obs) == 10.0))
+        if terminated or truncated:
+            break
+    assert clipped > 0, "the clipping was not exercised"
+    # A pickled copy continues identically.
+    clone = pickle.loads(pickle.dumps(env))
+    a = np.array([0.2], np.float32)
+    np.testing.assert_array_equal(env.step(a)[0], clone.step(a)[0])

@@ -216,7 +216,7 @@ def test_make_vec_spaces_and_data():
         "EHA-Random-v0", num_envs=4, vectorization_mode="vector_entry_point"
     )
     assert isinstance(envs, EHAVectorEnv)
-    assert envs.max_episode_steps == 1000 and envs.max_steps == 1000
+    assert envs.max_episode_steps is None and envs.max_steps == 1000
     single = gym.make("EHA-Random-v0")
     assert envs.single_observation_space == single.observation_space
     assert envs.single_action_space == single.action_space
