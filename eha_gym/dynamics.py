@@ -10,7 +10,6 @@ The difference equation (Eq. 6 of the paper, one sample of delay)::
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -20,9 +19,7 @@ from eha_gym.models import ModelSchedule
 __all__ = ["arx_output", "ARXPlant"]
 
 
-def arx_output(
-    a: Sequence[Any], b: Sequence[Any], y_past: Sequence[Any], u_past: Sequence[Any]
-) -> Any:
+def arx_output(a: Any, b: Any, y_past: Any, u_past: Any) -> Any:
     """Next output of an ARX plant.
 
     Works on plain floats (the single env's hot path) and, unchanged, on arrays with a
@@ -50,6 +47,21 @@ def arx_output(
         # loops below (``0 - x`` is ``-x``), 5x faster on floats.
         a1, a2, a3 = a
         b1, b2, b3 = b
+        if isinstance(y_past, np.ndarray) and y_past.ndim == 2:
+            # A batch: the same operations, accumulated in place in one buffer.
+            out = np.multiply(a1, y_past[0])
+            np.negative(out, out=out)
+            t = np.multiply(a2, y_past[1])
+            out -= t
+            np.multiply(a3, y_past[2], out=t)
+            out -= t
+            np.multiply(b1, u_past[0], out=t)
+            out += t
+            np.multiply(b2, u_past[1], out=t)
+            out += t
+            np.multiply(b3, u_past[2], out=t)
+            out += t
+            return out
         return (
             -a1 * y_past[0]
             - a2 * y_past[1]

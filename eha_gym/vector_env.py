@@ -31,6 +31,8 @@ __all__ = ["EHAVectorEnv"]
 
 #: Sample index standing for "no further change".
 _NEVER = np.iinfo(np.int64).max
+#: Rows of the history streams beyond the history itself (see EHAVectorEnv.__init__).
+_SPARE_ROWS = 16
 #: Info keys present for every env on every reset and step.
 _INFO_KEYS = (
     "time",
@@ -41,6 +43,7 @@ _INFO_KEYS = (
     "saturated",
     "theta",
 )
+_MASK_KEYS = tuple(f"_{key}" for key in _INFO_KEYS)
 
 
 class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
@@ -79,7 +82,17 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     ``"reference"``, ``"position"``, ``"measured_position"``, ``"valve_voltage"``
     (float64, shape ``(N,)``), ``"saturated"`` (bool) and ``"theta"`` (``(N, na+nb)``)
     are reported by every env; ``"termination_reason"`` (object array of str) only by
-    the envs that terminated in this step.
+    the envs that terminated in this step. Every array is new at every step and never
+    written afterwards, except ``"theta"``: it is read-only and the same array from
+    step to step until some env's parameters change (a change or a reset), so that
+    copying 48 bytes per env-step is not the price of every step.
+
+    ## Speed
+
+    A step is a fixed number of numpy calls whatever N (see docs/SPEED.md): the
+    histories are time-major streams read in place, temporaries live in scratch
+    buffers, and while the envs run in lock step (same sample, same deterministic
+    reference) the reference and time are broadcast rather than gathered.
 
     Parameters
     ----------
@@ -231,9 +244,9 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._rngs: list[np.random.Generator | None] = [None] * N
         self._steps = np.zeros(N, dtype=np.int64)
         self._prev_done = np.zeros(N, dtype=np.bool_)
-        self._y_past = np.zeros((self.na, N))
-        self._u_past = np.zeros((self.nb, N))
         self._coef = np.zeros((self.na + self.nb, N))
+        # info["theta"]: read-only, rebuilt when some env's parameters change.
+        self._theta_info: np.ndarray | None = None
         self._a_prev = np.zeros(N)
         # Per-episode schedule tables: coefficients of each entry and change samples.
         self._table = np.zeros((N, 1, self.na + self.nb))
@@ -260,10 +273,28 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         # Child-seed draws owed by each env's generator (see _child_seeds).
         self._pending = np.zeros(N, dtype=np.int64)
         self._schedule_cache: dict[int, tuple[Any, np.ndarray, list[int]]] = {}
-        # Feature-major observation buffer (D, N): shifting a history is a row copy.
-        # Observations are returned as its transpose (shape (N, D), Fortran order, as
-        # CartPoleVectorEnv's ``state.T.astype``).
-        self._obs_t = np.zeros((self.observation_layout.size, N), dtype=self._obs_dtype)
+        # Histories as streams, time-major: row _hist_row holds the newest entries of
+        # every env, and each step writes the row above it, so rows _hist_row ..
+        # _hist_row + depth - 1 are always the latest samples, newest first: the ARX
+        # update reads them in place and an observation copies them as one block.
+        # Every _SPARE_ROWS steps the last depth - 1 rows are carried back to the end.
+        #   _plant_hist[r, 0] = y(j), _plant_hist[r, 1] = u(j - 1) (float64);
+        #   _obs_hist[r, 0] = scaled measured y(j), _obs_hist[r, 1] = a(j - 1).
+        h = self._history
+        self._depth = max(h, self.na + 1, self.nb)
+        rows = _SPARE_ROWS + self._depth
+        self._plant_hist = np.zeros((rows, 2, N))
+        self._obs_hist = np.zeros((rows, 2, N), dtype=self._obs_dtype)
+        self._hist_row = _SPARE_ROWS
+        # Steps until a change or a truncation may fall due in some env (a scalar, so
+        # that the steps in between test neither per env).
+        self._due = 0
+        self._prev_any_done = False
+        self._scratch = np.zeros((2, N))
+        self._rk = np.zeros(N, dtype=np.int64)
+        self._ik = np.zeros(N, dtype=np.int64)
+        self._inside = np.zeros(N, dtype=np.bool_)
+        self._lockstep = False
         # Info values of the latest reset or step, per env.
         self._position = np.zeros(N)
         self._measured = np.zeros(N)
@@ -319,8 +350,9 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._voltage, self._saturated = np.zeros(N), np.zeros(N, dtype=np.bool_)
         self._reset_envs(self._arange, schedule, reference)
         self._prev_done[:] = False
+        self._prev_any_done = False
         self._needs_reset = False
-        return self._obs_t.copy().T, self._info(None)
+        return self._observe(), self._info(self._reference_now(), None)
 
     def _episode_spec(self, options: dict[str, Any] | None) -> tuple[Any, Any]:
         # The single env's option rules, from the single env itself.
@@ -462,23 +494,29 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 )
 
         self._steps[idx] = 0
-        self._y_past[:, idx] = 0.0
-        self._u_past[:, idx] = 0.0
         self._a_prev[idx] = 0.0
         ym = self._noise[idx, 0] if need_noise else np.zeros(len(idx))  # type: ignore[index]
         self._position[idx] = 0.0
         self._measured[idx] = ym
         self._voltage[idx] = 0.0
         self._saturated[idx] = False
-        obs = self._obs_t
-        obs[:, idx] = 0.0
-        s_ = 1.0 / POSITION_SCALE
-        base = self._ref_base[idx]
-        obs[1, idx] = np.clip(ym * s_, -OBS_BOUND, OBS_BOUND)
-        obs[0, idx] = self._ref_obs_flat.take(base)
-        if self._preview:
-            ks = np.arange(1, 1 + self._preview)[:, None] + base
-            obs[self.observation_layout.preview, idx] = self._ref_obs_flat.take(ks)
+        # At rest before the episode: past positions y(0) = 0, past commands 0.
+        w = self._hist_row
+        self._plant_hist[w : w + self._depth, :, idx] = 0.0
+        self._obs_hist[w : w + self._depth, :, idx] = 0.0
+        self._obs_hist[w, 0, idx] = np.clip(
+            ym * (1.0 / POSITION_SCALE), -OBS_BOUND, OBS_BOUND
+        )
+        self._theta_info = None
+        self._update_due()
+        base, steps = self._ref_base, self._steps
+        self._lockstep = bool((base == base[0]).all() and (steps == steps[0]).all())
+
+    def _update_due(self) -> None:
+        limit = self.max_steps
+        if self.max_episode_steps is not None:
+            limit = min(limit, self.max_episode_steps)
+        self._due = int((np.minimum(self._next_change, limit) - self._steps).min())
 
     def _draw_random_changes(
         self, idx: np.ndarray, sampler: RandomChangeSampler, seeds: list[int]
@@ -551,17 +589,26 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._next_change[idx] = self._changes[idx, 0]
 
     # ------------------------------------------------------------------ step
-    def _actions(self, actions: Any) -> np.ndarray:
+    def _actions(self, actions: Any) -> tuple[np.ndarray, np.ndarray]:
+        """The applied actions (float64, clipped) and the saturation flags, fresh."""
+        N = self.num_envs
+        if (
+            type(actions) is np.ndarray
+            and actions.shape == (N, 1)
+            and actions.dtype.kind == "f"
+        ):
+            col = actions[:, 0]
+            # Within the bounds (so finite: NaN fails both tests): nothing to clip.
+            if -1.0 <= col.min() and col.max() <= 1.0:
+                return col.astype(np.float64), np.zeros(N, dtype=np.bool_)
         arr = np.asarray(actions)
         if arr.dtype.kind not in "fiu":
             raise ValueError(
                 f"actions must be real numbers (dtype float or int), got dtype "
                 f"{arr.dtype}: {actions!r}"
             )
-        if arr.shape != (self.num_envs, 1):
-            raise ValueError(
-                f"actions must have shape ({self.num_envs}, 1), got shape {arr.shape}"
-            )
+        if arr.shape != (N, 1):
+            raise ValueError(f"actions must have shape ({N}, 1), got shape {arr.shape}")
         a = arr[:, 0].astype(np.float64)
         if not np.isfinite(a).all():
             bad = np.flatnonzero(~np.isfinite(a))
@@ -569,7 +616,10 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 f"actions must be finite, got {a[bad].tolist()} for env(s) "
                 f"{bad.tolist()}"
             )
-        return a
+        saturated = a > 1.0
+        saturated |= a < -1.0
+        np.clip(a, -1.0, 1.0, out=a)
+        return a, saturated
 
     def step(
         self, actions: Any
@@ -589,54 +639,73 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         info : dict
             Batched info; see the class docstring.
         """
+        # Profiled line by line (docs/SPEED.md): every array below is written once.
         if self._needs_reset:
             raise gym.error.ResetNeeded("call reset() before step()")
-        a = self._actions(actions)
-        saturated = a > 1.0
-        saturated |= a < -1.0
-        np.clip(a, -1.0, 1.0, out=a)
+        a, saturated = self._actions(actions)
         u = a * self.u_max
         N = self.num_envs
         k = self._steps
         k += 1
-        # The model producing y(k) comes into force at its change sample (ARXPlant).
-        changing = self._next_change <= k
-        if changing.any():
-            self._advance_schedules(changing, k)
+        self._due -= 1
+        due = self._due <= 0
+        if due:
+            # The model producing y(k) comes into force at its change sample.
+            changing = self._next_change <= k
+            if changing.any():
+                self._advance_schedules(changing, k)
+        # The streams' next row (see __init__).
+        w = self._hist_row - 1
+        if w < 0:
+            carried = slice(_SPARE_ROWS + 1, None)
+            self._plant_hist[carried] = self._plant_hist[: self._depth - 1]
+            self._obs_hist[carried] = self._obs_hist[: self._depth - 1]
+            w = _SPARE_ROWS
+        self._hist_row = w
         na, nb = self.na, self.nb
-        up = self._u_past
-        for j in range(nb - 1, 0, -1):  # row copies: no overlapping-copy temporary
-            up[j] = up[j - 1]
-        up[0] = u
-        yp = self._y_past
+        plant = self._plant_hist
+        plant[w, 1] = u
         with np.errstate(over="ignore", invalid="ignore"):
-            y = arx_output(self._coef[:na], self._coef[na : na + nb], yp, up)  # type: ignore[arg-type]
-        for j in range(na - 1, 0, -1):
-            yp[j] = yp[j - 1]
-        yp[0] = y
-        r = self._ref_flat.take(self._ref_base + k)
+            y = arx_output(
+                self._coef[:na],
+                self._coef[na : na + nb],
+                plant[w + 1 : w + 1 + na, 0],  # y(k-1), y(k-2), ...
+                plant[w : w + nb, 1],  # u(k-1), u(k-2), ...
+            )
+        plant[w, 0] = y
+        # Temporaries that are not returned live in persistent scratch buffers (warm
+        # in cache); every array returned is fresh.
+        sc1, sc2 = self._scratch
+        r = self._reference_now()
 
-        all_finite = bool(np.isfinite(y.sum()))
-        finite = np.isfinite(y) if not all_finite else None
-        if finite is not None:
-            # As EHAEnv.step: a diverged output reads as 10x the safety bound.
-            big = self.position_limit * 10.0
-            y = np.where(finite, y, np.where(np.isnan(y), big, np.copysign(big, y)))
-        terminated = np.abs(y) > self.position_limit
-        # The single env's cost, operation for operation (bit-identical):
-        # we e e + wa a a + wd da da, each product evaluated left to right.
-        e = r - y
+        # Within the safety bound, and so finite (NaN fails the test).
+        inside = np.less_equal(
+            np.abs(y, out=sc1), self.position_limit, out=self._inside
+        )
+        any_term = not inside.all()
+        finite = None
+        if any_term:
+            finite = np.isfinite(y)
+            if not finite.all():
+                # As EHAEnv.step: a diverged output reads as 10x the safety bound.
+                big = self.position_limit * 10.0
+                y = np.where(finite, y, np.where(np.isnan(y), big, np.copysign(big, y)))
+            terminated = ~inside
+        else:
+            terminated = np.zeros(N, dtype=np.bool_)
+        # The single env's reward, operation for operation (bit-identical):
+        # -(we e e + wa a a + wd da da), each product evaluated left to right.
+        e = np.subtract(r, y, out=sc1)
         e *= self._inv_scale
         cost = e * self._we
         cost *= e
-        t = a * self._wa
+        t = np.multiply(a, self._wa, out=sc1)
         t *= a
         cost += t
-        np.subtract(a, self._a_prev, out=t)
-        da = t * self._wd
-        da *= t
-        cost += da
-        any_term = bool(terminated.any())
+        da = np.subtract(a, self._a_prev, out=sc1)
+        t = np.multiply(da, self._wd, out=sc2)
+        t *= da
+        cost += t
         if any_term:
             # + 0.0 where not terminated: exact.
             cost += terminated * (
@@ -644,34 +713,32 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             )
         self._a_prev = a
         if self._noise_flat is not None:
-            ym = y + self._noise_flat.take(self._noise_base + k)
+            ym = y + self._noise_flat.take(np.add(self._noise_base, k, out=self._ik))
         else:
             ym = y.copy()
-        truncated = k >= self.max_steps
-        if any_term:
-            truncated &= ~terminated
-        if self.max_episode_steps is not None:
-            truncated |= k >= self.max_episode_steps
+        if due:
+            truncated = k >= self.max_steps
+            if self.max_episode_steps is not None:
+                truncated |= k >= self.max_episode_steps
+            if any_term:
+                truncated &= ~terminated
+            any_trunc = bool(truncated.any())
+            self._update_due()
+        else:
+            truncated = np.zeros(N, dtype=np.bool_)
+            any_trunc = False
 
-        h = self._history
-        obs = self._obs_t
-        s = 1.0 / POSITION_SCALE
-        rk = self._ref_base + k
-        obs[0] = self._ref_obs_flat.take(rk)
-        for j in range(h - 1, 0, -1):
-            obs[1 + j] = obs[j]
-            obs[1 + h + j] = obs[h + j]
-        np.clip(ym * s, -OBS_BOUND, OBS_BOUND, out=obs[1])
-        obs[1 + h] = a
-        if self._preview:
-            ks = np.arange(1, 1 + self._preview)[:, None] + rk
-            obs[1 + 2 * h :] = self._ref_obs_flat.take(ks)
+        observed = self._obs_hist[w]
+        # np.clip's result, in three plain ufunc calls (np.clip costs 4x).
+        np.multiply(ym, 1.0 / POSITION_SCALE, out=observed[0])
+        np.minimum(observed[0], OBS_BOUND, out=observed[0])
+        np.maximum(observed[0], -OBS_BOUND, out=observed[0])
+        observed[1] = a
         self._position = y
         self._measured = ym
         self._voltage = u
         self._saturated = saturated
-        np.negative(cost, out=cost)
-        reward = cost
+        reward = np.negative(cost, out=cost)
 
         reason: np.ndarray | None = None
         if any_term:
@@ -681,9 +748,8 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 reason[terminated & ~finite] = "non_finite"
 
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
-            done_before = self._prev_done
-            if done_before.any():
-                idx = np.flatnonzero(done_before)
+            if self._prev_any_done:
+                idx = np.flatnonzero(self._prev_done)
                 tpl = self._template
                 self._reset_envs(idx, tpl._default_schedule, tpl._reference_spec)
                 reward[idx] = 0.0
@@ -691,42 +757,84 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 truncated[idx] = False
                 if reason is not None:
                     reason[idx] = None
-            self._prev_done = terminated | truncated
+                r = self._reference_now()
+            if any_term or any_trunc:
+                self._prev_done = terminated | truncated
+                self._prev_any_done = bool(self._prev_done.any())
+            else:
+                self._prev_any_done = False
             if reason is not None and not terminated.any():
                 reason = None
-            info = self._info(reason, terminated)
-        else:  # SAME_STEP
+            info = self._info(r, reason, terminated)
+            return self._observe(), reward, terminated, truncated, info
+        # SAME_STEP
+        info = self._info(r, reason, terminated)
+        obs = self._observe()
+        if any_term or any_trunc:
             done = terminated | truncated
-            info = self._info(reason, terminated)
-            if done.any():
-                idx = np.flatnonzero(done)
-                final_obs = np.full(N, None, dtype=object)
-                for i in idx.tolist():
-                    final_obs[i] = obs[:, i].copy()
-                final_info = {}
-                for key, value in info.items():
-                    if key.startswith("_"):
-                        continue
-                    if value.dtype == object:
-                        arr = value
-                    else:
-                        arr = np.zeros_like(value)
-                        arr[idx] = value[idx]
-                    final_info[key] = arr
-                    mask = np.zeros(N, dtype=np.bool_)
-                    mask[idx] = info[f"_{key}"][idx]
-                    final_info[f"_{key}"] = mask
-                # Reset into fresh arrays: this step's belong to final_info.
-                self._position, self._measured = y.copy(), ym.copy()
-                self._voltage, self._saturated = u.copy(), saturated.copy()
-                tpl = self._template
-                self._reset_envs(idx, tpl._default_schedule, tpl._reference_spec)
-                info = self._info(None)
-                info["final_obs"] = final_obs
-                info["_final_obs"] = done.copy()
-                info["final_info"] = final_info
-                info["_final_info"] = done
-        return obs.copy().T, reward, terminated, truncated, info
+            idx = np.flatnonzero(done)
+            final_obs = np.full(N, None, dtype=object)
+            for i in idx.tolist():
+                final_obs[i] = obs[i].copy()
+            final_info = {}
+            for key, value in info.items():
+                if key.startswith("_"):
+                    continue
+                if value.dtype == object:
+                    arr = value
+                else:
+                    arr = np.zeros_like(value)
+                    arr[idx] = value[idx]
+                final_info[key] = arr
+                mask = np.zeros(N, dtype=np.bool_)
+                mask[idx] = info[f"_{key}"][idx]
+                final_info[f"_{key}"] = mask
+            # Reset into fresh arrays: this step's belong to final_info.
+            self._position, self._measured = y.copy(), ym.copy()
+            self._voltage, self._saturated = u.copy(), saturated.copy()
+            tpl = self._template
+            self._reset_envs(idx, tpl._default_schedule, tpl._reference_spec)
+            info = self._info(self._reference_now(), None)
+            info["final_obs"] = final_obs
+            info["_final_obs"] = done.copy()
+            info["final_info"] = final_info
+            info["_final_info"] = done
+            obs = self._observe()
+        return obs, reward, terminated, truncated, info
+
+    def _reference_now(self) -> np.ndarray:
+        """Every env's reference at its current sample (fresh).
+
+        In lock step (one reference row and one sample index for all envs, as after
+        a common reset with a deterministic reference) it is one value, broadcast;
+        otherwise a gather.
+        """
+        if self._lockstep:
+            at = int(self._ref_base[0] + self._steps[0])
+            return np.full(self.num_envs, self._ref_flat[at])
+        rk = np.add(self._ref_base, self._steps, out=self._rk)
+        return self._ref_flat.take(rk, mode="clip")
+
+    def _observe(self) -> np.ndarray:
+        """A fresh observation batch, written once: shape (N, D), Fortran order."""
+        h, p = self._history, self._preview
+        out = np.empty((self.observation_layout.size, self.num_envs), self._obs_dtype)
+        ref_obs = self._ref_obs_flat
+        if self._lockstep:
+            at = int(self._ref_base[0] + self._steps[0])
+            out[0] = ref_obs[at]
+            for i in range(p):
+                out[1 + 2 * h + i] = ref_obs[at + 1 + i]
+        else:
+            rk = np.add(self._ref_base, self._steps, out=self._rk)
+            ref_obs.take(rk, out=out[0], mode="clip")
+            for i in range(p):
+                ref_obs.take(rk + (1 + i), out=out[1 + 2 * h + i], mode="clip")
+        w = self._hist_row
+        out[1 : 1 + h] = self._obs_hist[w : w + h, 0]
+        out[1 + h : 1 + 2 * h] = self._obs_hist[w : w + h, 1]
+        # The transpose, as CartPoleVectorEnv's ``state.T.astype``.
+        return out.T
 
     def _advance_schedules(self, changing: np.ndarray, k: np.ndarray) -> None:
         # Loop in case several changes fall on one sample (index_at_samples semantics).
@@ -735,26 +843,40 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             entry = self._entry[idx] + 1
             self._entry[idx] = entry
             self._coef[:, idx] = self._table[idx, entry].T
+            self._theta_info = None
             # changes[:, e] is the sample at which entry e + 1 starts (or _NEVER).
             self._next_change[idx] = self._changes[idx, entry]
             changing = self._next_change <= k
 
     def _info(
-        self, reason: np.ndarray | None, mask: np.ndarray | None = None
+        self,
+        reference: np.ndarray,
+        reason: np.ndarray | None,
+        mask: np.ndarray | None = None,
     ) -> dict[str, Any]:
-        N = self.num_envs
+        # Fresh arrays every step (never written after being returned); the masks
+        # are rows of one fresh block. theta is read-only and new whenever some env's
+        # parameters change, so an info kept from an earlier step stays right.
+        masks = np.ones((len(_INFO_KEYS), self.num_envs), dtype=np.bool_)
+        theta = self._theta_info
+        if theta is None:
+            theta = self._theta_info = self._coef.T.copy()
+            theta.flags.writeable = False
+        if self._lockstep:
+            time = np.full(self.num_envs, int(self._steps[0]) * self.dt)
+        else:
+            time = self._steps * self.dt
         info: dict[str, Any] = {
-            "time": self._steps * self.dt,
-            "reference": self._ref_flat.take(self._ref_base + self._steps),
-            # Fresh arrays every step (never written after being returned).
+            "time": time,
+            "reference": reference,
             "position": self._position,
             "measured_position": self._measured,
             "valve_voltage": self._voltage,
             "saturated": self._saturated,
-            "theta": self._coef.copy().T,
+            "theta": theta,
         }
-        for key in _INFO_KEYS:
-            info[f"_{key}"] = np.ones(N, dtype=np.bool_)
+        for key, m in zip(_MASK_KEYS, masks, strict=True):
+            info[key] = m
         if reason is not None:
             info["termination_reason"] = reason
             info["_termination_reason"] = mask.copy()  # type: ignore[union-attr]

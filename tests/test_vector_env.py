@@ -10,7 +10,7 @@ import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 import eha_gym  # noqa: F401  (registers the ids)
-from eha_gym import RandomChangeSampler, paper_schedule
+from eha_gym import RandomChangeSampler, paper_models, paper_schedule
 from eha_gym.vector_env import EHAVectorEnv
 
 N = 5
@@ -79,7 +79,7 @@ def _assert_info_equal(got: dict, want: dict, where: str) -> None:
             np.testing.assert_array_equal(g, w, err_msg=f"{where}/{key}")
 
 
-def _compare_with_sync(env_id, kwargs, mode, steps, seed=11):
+def _compare_with_sync(env_id, kwargs, mode, steps, seed=11, action_bound=1.6):
     vec = gym.make_vec(
         env_id,
         num_envs=N,
@@ -102,8 +102,8 @@ def _compare_with_sync(env_id, kwargs, mode, steps, seed=11):
     rng = np.random.default_rng(seed)
     ends = 0
     for t in range(steps):
-        # Saturating actions included: |a| up to 1.6.
-        act = rng.uniform(-1.6, 1.6, (N, 1)).astype(np.float32)
+        # Saturating actions included by default: |a| up to 1.6.
+        act = rng.uniform(-action_bound, action_bound, (N, 1)).astype(np.float32)
         out_v, out_s = vec.step(act), sync.step(act)
         for j, name in enumerate(("obs", "reward", "terminated", "truncated")):
             np.testing.assert_array_equal(
@@ -121,6 +121,21 @@ def test_next_step_matches_sync_vector_env_of_single_envs(name):
     ends, vec, _ = _compare_with_sync(env_id, kwargs, AutoresetMode.NEXT_STEP, 220)
     assert isinstance(vec, EHAVectorEnv)
     assert ends >= 2 * N  # several autoresets per env were exercised
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_long_episodes_and_in_bound_actions_match_sync_vector_env(mode):
+    """Episodes of 150 steps (the history streams wrap every 64) and actions within
+    the bounds (the vector env's no-clip path), with noise and a preview."""
+    kwargs = dict(
+        duration=7.5,
+        change_time=4.0,
+        measurement_noise_std=1e-3,
+        position_limit=0.12,
+        preview_length=2,
+    )
+    ends, _, _ = _compare_with_sync("EHA-v0", kwargs, mode, steps=400, action_bound=1.0)
+    assert ends >= N  # every env ended at least once (truncated at 150 steps)
 
 
 @pytest.mark.parametrize("name", ["paper-short", "random-sampler"])
@@ -314,3 +329,55 @@ def test_sb3_ppo_learn_smoke():
 def test_package_registers_vector_entry_point():
     for env_id in ("EHA-v0", "EHA-Random-v0"):
         assert gym.spec(env_id).vector_entry_point == "eha_gym.vector_env:EHAVectorEnv"
+
+
+def test_theta_is_read_only_and_kept_infos_stay_right_across_the_change():
+    """info["theta"] is shared between steps until a change, so it is read-only;
+    the array returned before the change still holds H after it."""
+    H, H2 = paper_models()
+    envs = gym.make_vec(
+        "EHA-v0", num_envs=3, vectorization_mode="vector_entry_point", change_time=1.0
+    )
+    _, info = envs.reset(seed=0)
+    before = info["theta"]
+    with pytest.raises(ValueError, match="read-only"):
+        before[0, 0] = 1.0
+    for _ in range(20):  # through the change at sample 20
+        *_, info = envs.step(np.zeros((3, 1), np.float32))
+    want_h = np.r_[H.A[1:], H.B[1:]]
+    want_h2 = np.r_[H2.A[1:], H2.B[1:]]
+    np.testing.assert_array_equal(before, np.tile(want_h, (3, 1)))
+    np.testing.assert_array_equal(info["theta"], np.tile(want_h2, (3, 1)))
+
+
+def test_batched_arx_output_equals_the_float_path_bit_for_bit():
+    from eha_gym.dynamics import arx_output
+
+    rng = np.random.default_rng(0)
+    a, b = rng.normal(size=(3, 50)), rng.normal(size=(3, 50))
+    y, u = rng.normal(size=(3, 50)), rng.normal(size=(3, 50))
+    got = arx_output(a, b, y, u)
+    want = [
+        arx_output(
+            tuple(a[:, i].tolist()),
+            tuple(b[:, i].tolist()),
+            y[:, i].tolist(),
+            u[:, i].tolist(),
+        )
+        for i in range(50)
+    ]
+    # The generic loops, as a third reading of the same equation.
+    loops = [
+        (
+            0.0
+            - a[0, i] * y[0, i]
+            - a[1, i] * y[1, i]
+            - a[2, i] * y[2, i]
+            + b[0, i] * u[0, i]
+            + b[1, i] * u[1, i]
+            + b[2, i] * u[2, i]
+        )
+        for i in range(50)
+    ]
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got, loops)
