@@ -37,7 +37,9 @@ __all__ = [
 
 # No ``max_episode_steps``: the env truncates itself after ``duration`` (1000 steps by
 # default), so ``gym.make("EHA-v0", duration=100.0)`` runs 2000 steps; a registered
-# TimeLimit would cut every episode at 1000 whatever the duration.
+# TimeLimit would cut every episode at 1000 whatever the duration. No OrderEnforcing
+# wrapper either: EHAEnv raises gym.error.ResetNeeded itself for a step or a render
+# before reset (and for a step after the end), so the wrapper only cost time.
 
 #: Every id this package registers.
 ENV_IDS = ("EHA-v0", "EHA-Random-v0", "EHA-Physical-v0")
@@ -46,16 +48,19 @@ register(
     id="EHA-v0",
     entry_point="eha_gym.env:EHAEnv",
     vector_entry_point="eha_gym.vector_env:EHAVectorEnv",
+    order_enforce=False,
 )
 register(
     id="EHA-Random-v0",
     entry_point="eha_gym.env:EHAEnv",
     vector_entry_point="eha_gym.vector_env:EHAVectorEnv",
+    order_enforce=False,
     kwargs={"schedule": "random"},
 )
 register(
     id="EHA-Physical-v0",
     entry_point="eha_gym.env:EHAEnv",
+    order_enforce=False,
     kwargs={
         "plant": "physical",
         # Square wave about mid-stroke (the rod rests at 75 mm), and the displacement

@@ -409,6 +409,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self._fig: Any = None
         self._k = -1
         self._done: str | None = None
+        self._live = False  # between a reset and the end of its episode
         self._plant: Any = None
         self._thetas_of: Any = None
         # The streams the observations are read from (see _observation_index).
@@ -638,6 +639,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         y = self._plant.reset(rng_noise)
         self._k = 0
         self._done = None
+        self._live = True
         self._a_prev = 0.0
         ym = y + self._noise[0]
         # The observation of step k is one fancy-indexed read of this episode's
@@ -654,7 +656,6 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         obs_buf[self._a_at : self._a_at + h] = 0.0
         # Per-step records (plain lists: cheaper than numpy item assignment).
         self._log_y = [y]
-        self._log_ym = [ym]
         self._log_u: list[float] = []
         self._log_rew: list[float] = []
         info = self._info(y, ym, 0.0, False)
@@ -717,7 +718,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
     ) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         """Apply the valve command for one sample (0.05 s)."""
         # The hot path: ~1.5 us. Profiled line by line; see docs/SPEED.md.
-        if self._done is not None or self._k < 0:
+        if not self._live:
             self._raise_reset_needed()
         if type(action) is np.ndarray and action.shape == (1,):
             a = action.item()
@@ -766,7 +767,6 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         )
         buf[self._a_write + k] = a
         self._log_y.append(y)
-        self._log_ym.append(ym)
         self._log_u.append(u)
         info = {
             "time": k * self.dt,
@@ -783,9 +783,11 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             cost += (self.max_steps - k) * self._termination_cost_per_step
             info["termination_reason"] = reason
             self._done = "terminated"
+            self._live = False
             truncated = False
         elif k >= self.max_steps:
             self._done = "truncated"
+            self._live = False
             truncated = True
         else:
             truncated = False
@@ -834,7 +836,8 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             "time": np.arange(n) * self.dt,
             "reference": np.array(self._ref[:n]),
             "position": np.array(self._log_y),
-            "measured_position": np.array(self._log_ym),
+            # y + noise, the sum step() made (exactly: the same float64 addition).
+            "measured_position": np.array(self._log_y) + np.array(self._noise[:n]),
             # Step k's command and reward, aligned with sample k (NaN at the last one).
             "valve_voltage": np.r_[self._log_u, np.nan],
             "reward": np.r_[self._log_rew, np.nan],

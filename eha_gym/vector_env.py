@@ -44,6 +44,8 @@ _INFO_KEYS = (
     "theta",
 )
 _MASK_KEYS = tuple(f"_{key}" for key in _INFO_KEYS)
+#: Number of True entries of a bool array: 3x faster than .any()/.all() for small N.
+_count = np.count_nonzero
 
 
 class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
@@ -290,7 +292,9 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         # that the steps in between test neither per env).
         self._due = 0
         self._prev_any_done = False
-        self._scratch = np.zeros((2, N))
+        self._scratch1, self._scratch2 = np.zeros(N), np.zeros(N)
+        self._all_true = np.ones(N, dtype=np.bool_)
+        self._all_true.flags.writeable = False
         self._rk = np.zeros(N, dtype=np.int64)
         self._ik = np.zeros(N, dtype=np.int64)
         self._inside = np.zeros(N, dtype=np.bool_)
@@ -598,8 +602,8 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             and actions.dtype.kind == "f"
         ):
             col = actions[:, 0]
-            # Within the bounds (so finite: NaN fails both tests): nothing to clip.
-            if -1.0 <= col.min() and col.max() <= 1.0:
+            # Within the bounds (so finite: NaN fails the test): nothing to clip.
+            if _count(np.abs(col) <= 1.0) == N:
                 return col.astype(np.float64), np.zeros(N, dtype=np.bool_)
         arr = np.asarray(actions)
         if arr.dtype.kind not in "fiu":
@@ -675,18 +679,18 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         plant[w, 0] = y
         # Temporaries that are not returned live in persistent scratch buffers (warm
         # in cache); every array returned is fresh.
-        sc1, sc2 = self._scratch
+        sc1, sc2 = self._scratch1, self._scratch2
         r = self._reference_now()
 
         # Within the safety bound, and so finite (NaN fails the test).
         inside = np.less_equal(
             np.abs(y, out=sc1), self.position_limit, out=self._inside
         )
-        any_term = not inside.all()
+        any_term = _count(inside) < N
         finite = None
         if any_term:
             finite = np.isfinite(y)
-            if not finite.all():
+            if _count(finite) < N:
                 # As EHAEnv.step: a diverged output reads as 10x the safety bound.
                 big = self.position_limit * 10.0
                 y = np.where(finite, y, np.where(np.isnan(y), big, np.copysign(big, y)))
@@ -722,7 +726,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 truncated |= k >= self.max_episode_steps
             if any_term:
                 truncated &= ~terminated
-            any_trunc = bool(truncated.any())
+            any_trunc = _count(truncated) > 0
             self._update_due()
         else:
             truncated = np.zeros(N, dtype=np.bool_)
@@ -760,10 +764,10 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 r = self._reference_now()
             if any_term or any_trunc:
                 self._prev_done = terminated | truncated
-                self._prev_any_done = bool(self._prev_done.any())
+                self._prev_any_done = _count(self._prev_done) > 0
             else:
                 self._prev_any_done = False
-            if reason is not None and not terminated.any():
+            if reason is not None and _count(terminated) == 0:
                 reason = None
             info = self._info(r, reason, terminated)
             return self._observe(), reward, terminated, truncated, info
@@ -811,7 +815,9 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """
         if self._lockstep:
             at = int(self._ref_base[0] + self._steps[0])
-            return np.full(self.num_envs, self._ref_flat[at])
+            out = np.empty(self.num_envs)
+            out.fill(self._ref_flat[at])
+            return out
         rk = np.add(self._ref_base, self._steps, out=self._rk)
         return self._ref_flat.take(rk, mode="clip")
 
@@ -854,16 +860,17 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         reason: np.ndarray | None,
         mask: np.ndarray | None = None,
     ) -> dict[str, Any]:
-        # Fresh arrays every step (never written after being returned); the masks
-        # are rows of one fresh block. theta is read-only and new whenever some env's
-        # parameters change, so an info kept from an earlier step stays right.
-        masks = np.ones((len(_INFO_KEYS), self.num_envs), dtype=np.bool_)
+        # Fresh arrays every step (never written after being returned). theta is
+        # read-only and new whenever some env's parameters change, so an info kept
+        # from an earlier step stays right.
+        true = self._all_true
         theta = self._theta_info
         if theta is None:
             theta = self._theta_info = self._coef.T.copy()
             theta.flags.writeable = False
         if self._lockstep:
-            time = np.full(self.num_envs, int(self._steps[0]) * self.dt)
+            time = np.empty(self.num_envs)
+            time.fill(int(self._steps[0]) * self.dt)
         else:
             time = self._steps * self.dt
         info: dict[str, Any] = {
@@ -875,8 +882,8 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             "saturated": self._saturated,
             "theta": theta,
         }
-        for key, m in zip(_MASK_KEYS, masks, strict=True):
-            info[key] = m
+        for key in _MASK_KEYS:
+            info[key] = true.copy()
         if reason is not None:
             info["termination_reason"] = reason
             info["_termination_reason"] = mask.copy()  # type: ignore[union-attr]

@@ -217,21 +217,112 @@ def _single_env_rate(env: Any, action: Any, steps: int) -> Callable[[], float]:
     return run
 
 
+def _interleaved(
+    res: Results,
+    group: str,
+    unit: str,
+    cases: list[tuple[str, Callable[[], float], dict[str, Any]]],
+    repeats: int,
+) -> None:
+    """Run every case once per repeat, in turn, so that drifts of a shared machine
+    hit every figure of a ratio alike; one warm-up run each first."""
+    for _, fn, _ in cases:
+        fn()
+    samples: list[list[float]] = [[] for _ in cases]
+    for _ in range(repeats):
+        for i, (_, fn, _) in enumerate(cases):
+            samples[i].append(fn())
+    for (name, _, extra), got in zip(cases, samples, strict=True):
+        res.add(group, name, unit, got, **extra)
+
+
+class _BareARXEnv(gym.Env):
+    """The floor of a Python env step: EHA-v0's plant (through the project's
+    ``arx_output``) with no reference, history, reward terms, checks or info."""
+
+    def __init__(self) -> None:
+        from eha_gym.models import paper_models
+
+        H, _ = paper_models()
+        self._a, self._b = tuple(H.A[1:].tolist()), tuple(H.B[1:].tolist())
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (1,), np.float64)
+
+    def reset(self, *, seed: int | None = None, options: Any = None) -> Any:
+        super().reset(seed=seed)
+        self._y, self._u, self._k = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0
+        return np.array([0.0]), {}
+
+    def step(self, action: Any) -> Any:
+        from eha_gym.dynamics import arx_output
+
+        u = self._u
+        u.insert(0, float(action[0]) * 10.0)
+        u.pop()
+        y = arx_output(self._a, self._b, self._y, u)
+        self._y.insert(0, y)
+        self._y.pop()
+        self._k += 1
+        return np.array([y]), -y * y, False, self._k >= 1000, {}
+
+
+class _BareARXVector:
+    """The floor of a numpy vector step: N plants through ``arx_output`` on arrays,
+    a fresh observation of the position and a reward; nothing else (no reference,
+    autoreset, checks or info)."""
+
+    def __init__(self, num_envs: int) -> None:
+        from eha_gym.models import paper_models
+
+        H, _ = paper_models()
+        self.num_envs = n = num_envs
+        self._a = np.repeat(H.A[1:, None], n, axis=1)
+        self._b = np.repeat(H.B[1:, None], n, axis=1)
+
+    def reset(self, seed: int | None = None) -> Any:
+        n = self.num_envs
+        self._y, self._u = np.zeros((3, n)), np.zeros((3, n))
+        return self._y[:1].T.copy(), {}
+
+    def step(self, actions: Any) -> Any:
+        from eha_gym.dynamics import arx_output
+
+        u, yp = self._u, self._y
+        u[2], u[1] = u[1], u[0]
+        np.multiply(actions[:, 0], 10.0, out=u[0])
+        y = arx_output(self._a, self._b, yp, u)
+        yp[2], yp[1], yp[0] = yp[1], yp[0], y
+        return y[:, None], -(y * y), None, None, {}
+
+
 def single_envs(args: Args, res: Results) -> None:
     cases = [
         ("EHA-v0", np.zeros(1, dtype=np.float32)),
         ("Pendulum-v1", np.zeros(1, dtype=np.float32)),
         ("CartPole-v1", 0),
     ]
+    runs: list[tuple[str, Callable[[], float], dict[str, Any]]] = []
     for env_id, action in cases:
         for how in ("gym.make", "unwrapped"):
             env = gym.make(env_id)
             target = env if how == "gym.make" else env.unwrapped
-            rate = _single_env_rate(target, action, args.single_steps)
-            res.add(
-                "single env", f"{env_id} {how}", "steps/s", _repeat(rate, args.repeats)
+            runs.append(
+                (
+                    f"{env_id} {how}",
+                    _single_env_rate(target, action, args.single_steps),
+                    {},
+                )
             )
-            env.close()
+    runs.append(
+        (
+            "bare ARX env (floor) unwrapped",
+            _single_env_rate(
+                _BareARXEnv(), np.zeros(1, dtype=np.float32), args.single_steps
+            ),
+            {},
+        )
+    )
+    _interleaved(res, "single env", "steps/s", runs, args.repeats)
 
 
 def _vector_steps(args: Args, N: int) -> int:
@@ -263,41 +354,50 @@ def vector_envs(args: Args, res: Results) -> None:
         native = True
     for N in args.n_envs:
         steps = _vector_steps(args, N)
+        runs: list[tuple[str, Callable[[], float], dict[str, Any]]] = []
+        a = np.zeros((N, 1), dtype=np.float32)
         if native:
             envs = gym.make_vec(
                 "EHA-v0", num_envs=N, vectorization_mode="vector_entry_point"
             )
-            a = np.zeros((N, 1), dtype=np.float32)
-            res.add(
-                "vector env",
-                f"EHAVectorEnv N={N}",
-                "env-steps/s",
-                _repeat(_vector_rate(envs, a, steps), args.repeats),
-                n_envs=N,
-            )
-            envs.close()
+            runs.append((f"EHAVectorEnv N={N}", _vector_rate(envs, a, steps), {}))
+            if N == max(args.n_envs):
+                # Out of lock step: one random reference per env (gathered).
+                rand = gym.make_vec(
+                    "EHA-v0",
+                    num_envs=N,
+                    vectorization_mode="vector_entry_point",
+                    reference="random_steps",
+                )
+                runs.append(
+                    (
+                        f"EHAVectorEnv N={N} random references",
+                        _vector_rate(rand, a, steps),
+                        {},
+                    )
+                )
         cp = CartPoleVectorEnv(num_envs=N)
         a_cp = np.zeros(N, dtype=np.int64)
-        res.add(
-            "vector env",
-            f"CartPoleVectorEnv N={N}",
-            "env-steps/s",
-            _repeat(_vector_rate(cp, a_cp, steps), args.repeats),
-            n_envs=N,
-        )
-        cp.close()
-    N = 64
-    envs = gym.make_vec("EHA-v0", num_envs=N, vectorization_mode="sync")
-    a = np.zeros((N, 1), dtype=np.float32)
-    steps = max(20, _vector_steps(args, N) // 10)
-    res.add(
-        "vector env",
-        f"SyncVectorEnv(EHA-v0) N={N}",
-        "env-steps/s",
-        _repeat(_vector_rate(envs, a, steps), args.repeats),
-        n_envs=N,
-    )
-    envs.close()
+        runs.append((f"CartPoleVectorEnv N={N}", _vector_rate(cp, a_cp, steps), {}))
+        if N == 64:
+            runs.append(
+                (
+                    f"bare numpy ARX vector step (floor) N={N}",
+                    _vector_rate(_BareARXVector(N), a, steps),
+                    {},
+                )
+            )
+            sync = gym.make_vec("EHA-v0", num_envs=N, vectorization_mode="sync")
+            runs.append(
+                (
+                    f"SyncVectorEnv(EHA-v0) N={N}",
+                    _vector_rate(sync, a, max(20, steps // 10)),
+                    {},
+                )
+            )
+        _interleaved(res, "vector env", "env-steps/s", runs, args.repeats)
+        for _, _, extra in runs:
+            extra["n_envs"] = N
 
 
 def closed_loop_single(args: Args, res: Results) -> None:
@@ -505,15 +605,31 @@ def ratios(res: Results, args: Args) -> list[tuple[str, float]]:
             f"EHA-v0 {how}",
             f"Pendulum-v1 {how}",
         )
+    ratio(
+        "bare ARX env (floor) / CartPole-v1, unwrapped",
+        "bare ARX env (floor) unwrapped",
+        "CartPole-v1 unwrapped",
+    )
     for N in args.n_envs:
         ratio(
             f"EHAVectorEnv / CartPoleVectorEnv, N={N}",
             f"EHAVectorEnv N={N}",
             f"CartPoleVectorEnv N={N}",
         )
+    N = max(args.n_envs)
+    ratio(
+        f"EHAVectorEnv random references / CartPoleVectorEnv, N={N}",
+        f"EHAVectorEnv N={N} random references",
+        f"CartPoleVectorEnv N={N}",
+    )
     ratio(
         "EHAVectorEnv / SyncVectorEnv(EHA-v0), N=64",
         "EHAVectorEnv N=64",
+        "SyncVectorEnv(EHA-v0) N=64",
+    )
+    ratio(
+        "bare numpy ARX vector step (floor) / SyncVectorEnv(EHA-v0), N=64",
+        "bare numpy ARX vector step (floor) N=64",
         "SyncVectorEnv(EHA-v0) N=64",
     )
     ratio(

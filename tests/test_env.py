@@ -350,6 +350,21 @@ def test_bad_models_and_schedules():
         env.reset(options={"change_time": 51.0})
 
 
+@pytest.mark.parametrize("env_id", REGISTERED)
+def test_order_is_enforced_by_the_env_itself_through_make(env_id):
+    # Registered without OrderEnforcing: EHAEnv raises the same error itself.
+    env = gym.make(env_id, render_mode="rgb_array")
+    assert not any(isinstance(w, gym.wrappers.OrderEnforcing) for w in _wrappers(env))
+    with pytest.raises(gym.error.ResetNeeded, match="reset"):
+        env.step(np.zeros(1, np.float32))
+    with pytest.raises(gym.error.ResetNeeded, match="reset"):
+        env.render()
+    env.reset(seed=0)
+    env.step(np.zeros(1, np.float32))
+    assert env.render().ndim == 3
+    env.close()
+
+
 def test_step_before_reset_and_after_the_end_raises():
     with pytest.raises(gym.error.ResetNeeded):
         EHAEnv().step(np.zeros(1, np.float32))
