@@ -255,23 +255,28 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._changes = np.full((N, 1), _NEVER, dtype=np.int64)
         self._entry = np.zeros(N, dtype=np.int64)
         self._next_change = np.full(N, _NEVER, dtype=np.int64)
-        # Per-episode signals, one row per episode: env i reads sample k of its
-        # reference at flat index _ref_base[i] + k. A deterministic reference is one
-        # shared row; a random one gets a row per env (allocated on first use).
+        # Per-episode references: env i reads sample k of its reference (and of its
+        # scaled, clipped observation entry) at flat index
+        # _ref_base[i] + k * _ref_stride[i] of _ref_flat (_ref_obs_flat). A
+        # deterministic reference is one shared row (stride 1) for every env using
+        # it; random references live in a time-major block after the shared rows
+        # (allocated on first use; stride N), so that the envs' samples at one k are
+        # adjacent in memory and a gather reads one contiguous stretch.
         self._length = n + self._preview
         # One spare sample per row: a finished env steps once more (into values that
         # its autoreset discards) before it is reset.
         self._row = self._length + 1
-        self._ref_table = np.zeros((0, self._row))
-        self._ref_flat = self._ref_table.reshape(-1)
-        self._ref_obs_table = np.zeros((0, self._row))
-        self._ref_obs_flat = self._ref_obs_table.reshape(-1)
+        self._ref_flat = np.zeros(0)
+        self._ref_obs_flat = np.zeros(0)
+        self._ref_shared_rows = 0
+        self._ref_env_block = False
         self._ref_rows: dict[int, tuple[Any, int]] = {}
-        self._ref_env_row0 = -1
         self._ref_base = np.zeros(N, dtype=np.int64)
-        self._noise = np.zeros((N, n + 1)) if self.measurement_noise_std > 0 else None
+        self._ref_stride = np.ones(N, dtype=np.int64)
+        self._own_ref = np.zeros(N, dtype=np.bool_)
+        # Measurement noise, time-major (sample, env): one row per sample.
+        self._noise = np.zeros((n + 1, N)) if self.measurement_noise_std > 0 else None
         self._noise_flat = None if self._noise is None else self._noise.reshape(-1)
-        self._noise_base = self._arange * (n + 1)
         # Child-seed draws owed by each env's generator (see _child_seeds).
         self._pending = np.zeros(N, dtype=np.int64)
         self._schedule_cache: dict[int, tuple[Any, np.ndarray, list[int]]] = {}
@@ -298,7 +303,8 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._rk = np.zeros(N, dtype=np.int64)
         self._ik = np.zeros(N, dtype=np.int64)
         self._inside = np.zeros(N, dtype=np.bool_)
-        self._lockstep = False
+        self._lockstep = self._same_k = False
+        self._unit_stride = True
         # Info values of the latest reset or step, per env.
         self._position = np.zeros(N)
         self._measured = np.zeros(N)
@@ -423,27 +429,38 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         cached = self._ref_rows.get(id(reference))
         if cached is not None and cached[0] is reference:
             return cached[1]
-        row = self._grow_ref_table(1)
-        self._fill_ref_row(row, reference.sample(self._length, self.dt, None))
+        row = self._ref_shared_rows
+        self._relayout_refs(row + 1, self._ref_env_block)
+        at = row * self._row
+        self._fill_refs(
+            slice(at, at + self._length),
+            reference.sample(self._length, self.dt, None),
+        )
         self._ref_rows[id(reference)] = (reference, row)
         return row
 
-    def _grow_ref_table(self, rows: int) -> int:
-        first = self._ref_table.shape[0]
-        table = np.zeros((first + rows, self._row))
-        table[:first] = self._ref_table
-        self._ref_table = table
-        self._ref_flat = table.reshape(-1)
-        obs_table = np.zeros(table.shape)
-        obs_table[:first] = self._ref_obs_table
-        self._ref_obs_table = obs_table
-        self._ref_obs_flat = obs_table.reshape(-1)
-        return first
+    def _relayout_refs(self, shared_rows: int, env_block: bool) -> None:
+        """Grow the reference tables to ``shared_rows`` rows (and the env block)."""
+        R, N = self._row, self.num_envs
+        old = self._ref_shared_rows * R
+        new = shared_rows * R
+        size = new + (R * N if env_block else 0)
+        for name in ("_ref_flat", "_ref_obs_flat"):
+            src = getattr(self, name)
+            dst = np.zeros(size)
+            dst[:old] = src[:old]
+            if self._ref_env_block:
+                dst[new:] = src[old:]
+            setattr(self, name, dst)
+        # The env block moved: so did the references of the envs that read it.
+        self._ref_base[self._own_ref] += new - old
+        self._ref_shared_rows = shared_rows
+        self._ref_env_block = env_block
 
-    def _fill_ref_row(self, row: int, values: np.ndarray) -> None:
-        self._ref_table[row, : self._length] = values
+    def _fill_refs(self, where: Any, values: np.ndarray) -> None:
+        self._ref_flat[where] = values
         # Scaled and clipped once per episode, as EHAEnv's observation entries.
-        self._ref_obs_table[row, : self._length] = np.clip(
+        self._ref_obs_flat[where] = np.clip(
             values * (1.0 / POSITION_SCALE), -OBS_BOUND, OBS_BOUND
         )
 
@@ -477,29 +494,37 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 changes.append(ch)
             self._set_schedules(idx, tables, changes)
 
-        L = self._length
+        L, N = self._length, self.num_envs
         if reference.random:
-            if self._ref_env_row0 < 0:
-                self._ref_env_row0 = self._grow_ref_table(self.num_envs)
-            rows_i = self._ref_env_row0 + idx
-            for row, s in zip(rows_i.tolist(), seeds, strict=True):
-                self._fill_ref_row(
-                    row, reference.sample(L, self.dt, np.random.default_rng(s[1]))
-                )
-            self._ref_base[idx] = rows_i * self._row
+            if not self._ref_env_block:
+                self._relayout_refs(self._ref_shared_rows, True)
+            values = np.array(
+                [
+                    reference.sample(L, self.dt, np.random.default_rng(s[1]))
+                    for s in seeds
+                ]
+            )
+            start = self._ref_shared_rows * self._row
+            # Rows of the time-major block are samples, columns are envs.
+            cells = start + np.arange(L)[:, None] * N + idx
+            self._fill_refs(cells, values.T)
+            self._ref_base[idx] = start + idx
+            self._ref_stride[idx] = N
+            self._own_ref[idx] = True
         else:
             self._ref_base[idx] = self._shared_ref_row(reference) * self._row
+            self._ref_stride[idx] = 1
+            self._own_ref[idx] = False
         if need_noise:
             assert self._noise is not None
             std = self.measurement_noise_std
-            for i, s in zip(idx.tolist(), seeds, strict=True):
-                self._noise[i, :n] = std * np.random.default_rng(s[2]).standard_normal(
-                    n
-                )
+            self._noise[:n, idx] = np.array(
+                [std * np.random.default_rng(s[2]).standard_normal(n) for s in seeds]
+            ).T
 
         self._steps[idx] = 0
         self._a_prev[idx] = 0.0
-        ym = self._noise[idx, 0] if need_noise else np.zeros(len(idx))  # type: ignore[index]
+        ym = self._noise[0, idx] if need_noise else np.zeros(len(idx))  # type: ignore[index]
         self._position[idx] = 0.0
         self._measured[idx] = ym
         self._voltage[idx] = 0.0
@@ -514,7 +539,11 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._theta_info = None
         self._update_due()
         base, steps = self._ref_base, self._steps
-        self._lockstep = bool((base == base[0]).all() and (steps == steps[0]).all())
+        self._same_k = bool((steps == steps[0]).all())
+        self._lockstep = self._same_k and bool(
+            (base == base[0]).all() and not self._own_ref.any()
+        )
+        self._unit_stride = not self._own_ref.any()
 
     def _update_due(self) -> None:
         limit = self.max_steps
@@ -716,8 +745,13 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 (self.max_steps - k) * self._termination_cost_per_step
             )
         self._a_prev = a
-        if self._noise_flat is not None:
-            ym = y + self._noise_flat.take(np.add(self._noise_base, k, out=self._ik))
+        if self._noise is not None:
+            if self._same_k:
+                ym = y + self._noise[int(k[0])]
+            else:
+                ik = np.multiply(k, N, out=self._ik)
+                ik += self._arange
+                ym = y + self._noise_flat.take(ik, mode="clip")  # type: ignore[union-attr]
         else:
             ym = y.copy()
         if due:
@@ -818,8 +852,16 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             out = np.empty(self.num_envs)
             out.fill(self._ref_flat[at])
             return out
-        rk = np.add(self._ref_base, self._steps, out=self._rk)
-        return self._ref_flat.take(rk, mode="clip")
+        return self._ref_flat.take(self._ref_index(), mode="clip")
+
+    def _ref_index(self, ahead: int = 0) -> np.ndarray:
+        """Flat index of every env's reference sample ``k + ahead`` (a scratch)."""
+        k = self._steps if ahead == 0 else self._steps + ahead
+        if self._unit_stride:
+            return np.add(self._ref_base, k, out=self._rk)
+        rk = np.multiply(k, self._ref_stride, out=self._rk)
+        rk += self._ref_base
+        return rk
 
     def _observe(self) -> np.ndarray:
         """A fresh observation batch, written once: shape (N, D), Fortran order."""
@@ -832,10 +874,11 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             for i in range(p):
                 out[1 + 2 * h + i] = ref_obs[at + 1 + i]
         else:
-            rk = np.add(self._ref_base, self._steps, out=self._rk)
-            ref_obs.take(rk, out=out[0], mode="clip")
+            ref_obs.take(self._ref_index(), out=out[0], mode="clip")
             for i in range(p):
-                ref_obs.take(rk + (1 + i), out=out[1 + 2 * h + i], mode="clip")
+                ref_obs.take(
+                    self._ref_index(1 + i), out=out[1 + 2 * h + i], mode="clip"
+                )
         w = self._hist_row
         out[1 : 1 + h] = self._obs_hist[w : w + h, 0]
         out[1 + h : 1 + 2 * h] = self._obs_hist[w : w + h, 1]

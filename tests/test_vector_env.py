@@ -79,7 +79,9 @@ def _assert_info_equal(got: dict, want: dict, where: str) -> None:
             np.testing.assert_array_equal(g, w, err_msg=f"{where}/{key}")
 
 
-def _compare_with_sync(env_id, kwargs, mode, steps, seed=11, action_bound=1.6):
+def _compare_with_sync(
+    env_id, kwargs, mode, steps, seed=11, action_bound=1.6, reset_options=None
+):
     vec = gym.make_vec(
         env_id,
         num_envs=N,
@@ -94,8 +96,8 @@ def _compare_with_sync(env_id, kwargs, mode, steps, seed=11, action_bound=1.6):
         ],
         autoreset_mode=mode,
     )
-    o_v, i_v = vec.reset(seed=seed)
-    o_s, i_s = sync.reset(seed=seed)
+    o_v, i_v = vec.reset(seed=seed, options=reset_options)
+    o_s, i_s = sync.reset(seed=seed, options=reset_options)
     np.testing.assert_array_equal(o_v, o_s)
     assert o_v.dtype == o_s.dtype
     _assert_info_equal(i_v, i_s, "reset")
@@ -136,6 +138,29 @@ def test_long_episodes_and_in_bound_actions_match_sync_vector_env(mode):
     )
     ends, _, _ = _compare_with_sync("EHA-v0", kwargs, mode, steps=400, action_bound=1.0)
     assert ends >= N  # every env ended at least once (truncated at 150 steps)
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_random_then_shared_references_with_preview_match_sync_vector_env(mode):
+    """First episodes on per-env random references (the time-major block), the
+    autoresets on the constructor's square wave (a shared row created then, which
+    moves the block while some envs still read it), a preview, noise, and
+    terminations that take the envs out of lock step."""
+    kwargs = dict(
+        duration=2.0,
+        change_time=1.0,
+        measurement_noise_std=1e-3,
+        position_limit=0.07,
+        preview_length=2,
+    )
+    options = {
+        "reference": "random_steps",
+        "reference_kwargs": {"min_hold": 0.1, "max_hold": 0.4, "high": 0.06},
+    }
+    ends, _, _ = _compare_with_sync(
+        "EHA-v0", kwargs, mode, steps=200, reset_options=options
+    )
+    assert ends >= 2 * N
 
 
 @pytest.mark.parametrize("name", ["paper-short", "random-sampler"])
