@@ -249,6 +249,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._coef = np.zeros((self.na + self.nb, N))
         # info["theta"]: read-only, rebuilt when some env's parameters change.
         self._theta_info: np.ndarray | None = None
+        self._theta_rows = np.zeros((N, self.na + self.nb))  # _coef.T, C order
         self._a_prev = np.zeros(N)
         # Per-episode schedule tables: coefficients of each entry and change samples.
         self._table = np.zeros((N, 1, self.na + self.nb))
@@ -293,9 +294,12 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._plant_hist = np.zeros((rows, 2, N))
         self._obs_hist = np.zeros((rows, 2, N), dtype=self._obs_dtype)
         self._hist_row = _SPARE_ROWS
-        # Steps until a change or a truncation may fall due in some env (a scalar, so
-        # that the steps in between test neither per env).
+        # Steps until a truncation may fall due in some env (a scalar, so that the
+        # steps in between test no env), and the envs whose next change falls due at
+        # each value of the step clock (so that a step tests only those).
         self._due = 0
+        self._clock = 0
+        self._change_events: dict[int, list[np.ndarray]] = {}
         self._prev_any_done = False
         self._scratch1, self._scratch2 = np.zeros(N), np.zeros(N)
         self._all_true = np.ones(N, dtype=np.bool_)
@@ -537,6 +541,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             ym * (1.0 / POSITION_SCALE), -OBS_BOUND, OBS_BOUND
         )
         self._theta_info = None
+        self._schedule_events(idx)
         self._update_due()
         base, steps = self._ref_base, self._steps
         self._same_k = bool((steps == steps[0]).all())
@@ -549,7 +554,23 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         limit = self.max_steps
         if self.max_episode_steps is not None:
             limit = min(limit, self.max_episode_steps)
-        self._due = int((np.minimum(self._next_change, limit) - self._steps).min())
+        self._due = limit - int(self._steps.max())
+
+    def _schedule_events(self, idx: np.ndarray) -> None:
+        """File the next change of envs ``idx`` under the clock value it falls due."""
+        nc = self._next_change[idx]
+        pending = nc != _NEVER
+        if not pending.any():
+            return
+        idx = idx[pending]
+        due = (self._clock - self._steps[idx]) + nc[pending]
+        order = np.argsort(due, kind="stable")
+        due, idx = due[order], idx[order]
+        cuts = np.flatnonzero(np.diff(due)) + 1
+        events = self._change_events
+        starts = due[np.r_[0, cuts]].tolist()
+        for at, group in zip(starts, np.split(idx, cuts), strict=True):
+            events.setdefault(at, []).append(group)
 
     def _draw_random_changes(
         self, idx: np.ndarray, sampler: RandomChangeSampler, seeds: list[int]
@@ -593,6 +614,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._changes[idx, : len(changes)] = changes
         self._entry[idx] = 0
         self._coef[:, idx] = rows[0][:, None]
+        self._theta_rows[idx] = rows[0]
         self._next_change[idx] = self._changes[idx, 0]
 
     def _widen_tables(self, width: int) -> None:
@@ -619,6 +641,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._changes[idx] = c_arr
         self._entry[idx] = 0
         self._coef[:, idx] = self._table[idx, 0].T
+        self._theta_rows[idx] = self._table[idx, 0]
         self._next_change[idx] = self._changes[idx, 0]
 
     # ------------------------------------------------------------------ step
@@ -682,11 +705,15 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         k += 1
         self._due -= 1
         due = self._due <= 0
-        if due:
-            # The model producing y(k) comes into force at its change sample.
-            changing = self._next_change <= k
-            if changing.any():
-                self._advance_schedules(changing, k)
+        self._clock += 1
+        events = self._change_events.pop(self._clock, None)
+        if events is not None:
+            # The model producing y(k) comes into force at its change sample. Envs
+            # reset since they were filed have another next change: not theirs.
+            idx = np.unique(np.concatenate(events))
+            idx = idx[self._next_change[idx] <= k[idx]]
+            if idx.size:
+                self._advance_schedules(idx, k)
         # The streams' next row (see __init__).
         w = self._hist_row - 1
         if w < 0:
@@ -885,17 +912,20 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         # The transpose, as CartPoleVectorEnv's ``state.T.astype``.
         return out.T
 
-    def _advance_schedules(self, changing: np.ndarray, k: np.ndarray) -> None:
+    def _advance_schedules(self, idx: np.ndarray, k: np.ndarray) -> None:
         # Loop in case several changes fall on one sample (index_at_samples semantics).
-        while changing.any():
-            idx = np.flatnonzero(changing)
+        while idx.size:
             entry = self._entry[idx] + 1
             self._entry[idx] = entry
-            self._coef[:, idx] = self._table[idx, entry].T
+            rows = self._table[idx, entry]
+            self._coef[:, idx] = rows.T
+            self._theta_rows[idx] = rows
             self._theta_info = None
             # changes[:, e] is the sample at which entry e + 1 starts (or _NEVER).
             self._next_change[idx] = self._changes[idx, entry]
-            changing = self._next_change <= k
+            again = self._next_change[idx] <= k[idx]
+            self._schedule_events(idx[~again])
+            idx = idx[again]
 
     def _info(
         self,
@@ -909,7 +939,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         true = self._all_true
         theta = self._theta_info
         if theta is None:
-            theta = self._theta_info = self._coef.T.copy()
+            theta = self._theta_info = self._theta_rows.copy()
             theta.flags.writeable = False
         if self._lockstep:
             time = np.empty(self.num_envs)

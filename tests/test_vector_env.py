@@ -21,6 +21,13 @@ def _switch_schedule(rng: np.random.Generator):
     return paper_schedule(change_time=round(float(rng.uniform(0.3, 1.6)), 2))
 
 
+def _multi_change_schedule():
+    H, H2 = paper_models()
+    H3 = eha_gym.ARXModel(H.A, H.B * 1.5, dt=H.dt, name="H with 1.5 B")
+    # Two changes on sample 10 (0.46 s and 0.5 s), a third at 1.2 s.
+    return [(0.0, H), (0.46, H2), (0.5, H3), (1.2, H)]
+
+
 CONFIGS = {
     # Terminations through the small safety bound, truncations at 40 steps.
     "paper-short": ("EHA-v0", dict(duration=2.0, change_time=1.0, position_limit=0.06)),
@@ -138,6 +145,19 @@ def test_long_episodes_and_in_bound_actions_match_sync_vector_env(mode):
     )
     ends, _, _ = _compare_with_sync("EHA-v0", kwargs, mode, steps=400, action_bound=1.0)
     assert ends >= N  # every env ended at least once (truncated at 150 steps)
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_several_changes_per_episode_match_sync_vector_env(mode):
+    """Three changes per episode, two on one sample. Actions within +-0.2 and a
+    0.1 m bound give both truncations (episodes that reach the third change) and
+    terminations (which desynchronise the envs, so that changes fall due at
+    different steps and filed changes of reset envs go stale)."""
+    kwargs = dict(duration=2.0, schedule=_multi_change_schedule(), position_limit=0.1)
+    ends, vec, _ = _compare_with_sync(
+        "EHA-v0", kwargs, mode, steps=400, action_bound=0.2
+    )
+    assert ends >= 2 * N
 
 
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
