@@ -295,6 +295,43 @@ class _BareARXVector:
         return y[:, None], -(y * y), None, None, {}
 
 
+class _OutputsOnly:
+    """The floor of any vector step under Gymnasium's API and EHA's contract: no
+    computation, only the fresh arrays one step returns (the (N, 9) observation,
+    reward, the two flags, the six info arrays and their seven masks) and the
+    info dict."""
+
+    _KEYS = (
+        "time",
+        "reference",
+        "position",
+        "measured_position",
+        "valve_voltage",
+        "saturated",
+        "theta",
+    )
+
+    def __init__(self, num_envs: int) -> None:
+        self.num_envs = num_envs
+        self._true = np.ones(num_envs, dtype=bool)
+
+    def reset(self, seed: int | None = None) -> Any:
+        return None, {}
+
+    def step(self, actions: Any) -> Any:
+        n = self.num_envs
+        info: dict[str, Any] = {}
+        for key in self._KEYS[:5]:
+            info[key] = np.empty(n)
+        info["saturated"] = np.zeros(n, dtype=bool)
+        info["theta"] = np.empty((n, 6))
+        for key in self._KEYS:
+            info["_" + key] = self._true.copy()
+        obs = np.empty((9, n)).T
+        flags = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
+        return obs, np.empty(n), flags[0], flags[1], info
+
+
 def single_envs(args: Args, res: Results) -> None:
     cases = [
         ("EHA-v0", np.zeros(1, dtype=np.float32)),
@@ -384,6 +421,13 @@ def vector_envs(args: Args, res: Results) -> None:
                 (
                     f"bare numpy ARX vector step (floor) N={N}",
                     _vector_rate(_BareARXVector(N), a, steps),
+                    {},
+                )
+            )
+            runs.append(
+                (
+                    f"output arrays alone (floor) N={N}",
+                    _vector_rate(_OutputsOnly(N), a, steps),
                     {},
                 )
             )
@@ -630,6 +674,11 @@ def ratios(res: Results, args: Args) -> list[tuple[str, float]]:
     ratio(
         "bare numpy ARX vector step (floor) / SyncVectorEnv(EHA-v0), N=64",
         "bare numpy ARX vector step (floor) N=64",
+        "SyncVectorEnv(EHA-v0) N=64",
+    )
+    ratio(
+        "output arrays alone (floor) / SyncVectorEnv(EHA-v0), N=64",
+        "output arrays alone (floor) N=64",
         "SyncVectorEnv(EHA-v0) N=64",
     )
     ratio(
