@@ -787,7 +787,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 truncated |= k >= self.max_episode_steps
             if any_term:
                 truncated &= ~terminated
-            any_trunc = _count(truncated) > 0
+            any_trunc = bool(_count(truncated) > 0)
             self._update_due()
         else:
             truncated = np.zeros(N, dtype=np.bool_)
@@ -825,7 +825,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 r = self._reference_now()
             if any_term or any_trunc:
                 self._prev_done = terminated | truncated
-                self._prev_any_done = _count(self._prev_done) > 0
+                self._prev_any_done = bool(_count(self._prev_done) > 0)
             else:
                 self._prev_any_done = False
             if reason is not None and _count(terminated) == 0:
@@ -941,6 +941,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if theta is None:
             theta = self._theta_info = self._theta_rows.copy()
             theta.flags.writeable = False
+        time: np.ndarray
         if self._lockstep:
             time = np.empty(self.num_envs)
             time.fill(int(self._steps[0]) * self.dt)
