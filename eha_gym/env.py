@@ -768,17 +768,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         buf[self._a_write + k] = a
         self._log_y.append(y)
         self._log_u.append(u)
-        info = {
-            "time": k * self.dt,
-            "reference": r,
-            "position": y,
-            "measured_position": ym,
-            "valve_voltage": u,
-            "saturated": saturated,
-            "theta": self._theta_at[k].copy(),
-        }
-        if self._has_plant_info:
-            info.update(self._plant.state_info())
+        info = self._info(y, ym, u, saturated)
         if terminated:
             cost += (self.max_steps - k) * self._termination_cost_per_step
             info["termination_reason"] = reason

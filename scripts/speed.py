@@ -301,17 +301,10 @@ class _OutputsOnly:
     reward, the two flags, the six info arrays and their seven masks) and the
     info dict."""
 
-    _KEYS = (
-        "time",
-        "reference",
-        "position",
-        "measured_position",
-        "valve_voltage",
-        "saturated",
-        "theta",
-    )
-
     def __init__(self, num_envs: int) -> None:
+        from eha_gym.vector_env import _INFO_KEYS
+
+        self._keys = _INFO_KEYS
         self.num_envs = num_envs
         self._true = np.ones(num_envs, dtype=bool)
 
@@ -321,11 +314,14 @@ class _OutputsOnly:
     def step(self, actions: Any) -> Any:
         n = self.num_envs
         info: dict[str, Any] = {}
-        for key in self._KEYS[:5]:
-            info[key] = np.empty(n)
-        info["saturated"] = np.zeros(n, dtype=bool)
-        info["theta"] = np.empty((n, 6))
-        for key in self._KEYS:
+        for key in self._keys:
+            if key == "saturated":
+                info[key] = np.zeros(n, dtype=bool)
+            elif key == "theta":
+                info[key] = np.empty((n, 6))
+            else:
+                info[key] = np.empty(n)
+        for key in self._keys:
             info["_" + key] = self._true.copy()
         obs = np.empty((9, n)).T
         flags = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
