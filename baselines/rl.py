@@ -467,7 +467,7 @@ def make_env(
         ``make_vec_env`` over single envs. ``"native"``: the native
         :class:`~eha_gym.vector_env.EHAVectorEnv` through
         :class:`~baselines.sb3_vec_env.SB3VecEnvAdapter` (the same episodes, bit for
-        bit; PPO trains ~1.3x faster, docs/SPEED.md), with the reward transform of
+        bit; PPO trains 1.05-1.3x faster, docs/SPEED.md), with the reward transform of
         :class:`TrainingRewardWrapper` applied to the batch.
     **env_kwargs
         Passed to ``gym.make`` (e.g. ``history_length=6``).

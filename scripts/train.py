@@ -65,7 +65,7 @@ class Args:
     """keyword arguments of gym.make: a JSON object, e.g. '{"history_length": 6}'"""
     vec_env: str = "dummy"
     """training envs: dummy (SB3's make_vec_env, the committed checkpoints) or native
-    (eha_gym's vector env through the SB3 adapter: same episodes, PPO ~1.3x faster)"""
+    (eha_gym's vector env through the SB3 adapter: same episodes, PPO 1.05-1.3x faster)"""
     torch_threads: int = 1
     """torch CPU threads (1 is fastest for these tiny networks)"""
     verbose: int = 0
