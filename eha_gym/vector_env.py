@@ -751,11 +751,16 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 big = self.position_limit * 10.0
                 y = np.where(finite, y, np.where(np.isnan(y), big, np.copysign(big, y)))
             terminated = ~inside
+            # As EHAEnv.step: the error at the bound, 10x it at most (finite, and no
+            # overflow in e * e); a no-op within the bound.
+            big = self.position_limit * 10.0
+            y_cost = np.clip(y, -big, big)
         else:
             terminated = np.zeros(N, dtype=np.bool_)
+            y_cost = y
         # The single env's reward, operation for operation (bit-identical):
         # -(we e e + wa a a + wd da da), each product evaluated left to right.
-        e = np.subtract(r, y, out=sc1)
+        e = np.subtract(r, y_cost, out=sc1)
         e *= self._inv_scale
         cost = e * self._we
         cost *= e
@@ -794,8 +799,14 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             any_trunc = False
 
         observed = self._obs_hist[w]
-        # np.clip's result, in three plain ufunc calls (np.clip costs 4x).
-        np.multiply(ym, 1.0 / POSITION_SCALE, out=observed[0])
+        # np.clip's result, in three plain ufunc calls (np.clip costs 4x). Beyond
+        # the safety bound a finite y may overflow when scaled: inf, then clipped,
+        # as the single env's float arithmetic does without a warning.
+        if any_term:
+            with np.errstate(over="ignore"):
+                np.multiply(ym, 1.0 / POSITION_SCALE, out=observed[0])
+        else:
+            np.multiply(ym, 1.0 / POSITION_SCALE, out=observed[0])
         np.minimum(observed[0], OBS_BOUND, out=observed[0])
         np.maximum(observed[0], -OBS_BOUND, out=observed[0])
         observed[1] = a

@@ -426,3 +426,25 @@ def test_batched_arx_output_equals_the_float_path_bit_for_bit():
     ]
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(got, loops)
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_non_finite_outputs_terminate_like_the_single_env(mode):
+    """A plant that overflows to infinity in one sample (a1 = -1e308) ends the
+    episode with reason "non_finite", a finite reward and finite observations, the
+    same in both envs."""
+    model = eha_gym.ARXModel([1.0, -1e308, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0])
+    kwargs = dict(schedule=model, position_limit=1e100, duration=1.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no overflow warning may escape
+        ends, vec, _ = _compare_with_sync("EHA-v0", kwargs, mode, steps=30)
+    assert ends >= 2 * N
+    # From a fresh reset, full command: y(1) = 10 m (beyond the bound? no: 1e100),
+    # y(2) = 1e308 * 10 = inf -> "non_finite", with a finite reward.
+    vec.reset(seed=0)
+    vec.step(np.ones((N, 1), np.float32))
+    obs, reward, terminated, _, info = vec.step(np.ones((N, 1), np.float32))
+    if mode == AutoresetMode.SAME_STEP:  # reset already: the last info is final
+        info = info["final_info"]
+    assert terminated.all() and list(info["termination_reason"]) == ["non_finite"] * N
+    assert np.isfinite(reward).all() and np.isfinite(obs).all()
