@@ -201,3 +201,48 @@ def test_rls_stays_symmetric_positive_definite_on_random_data(
     np.linalg.cholesky(P)  # raises if not positive definite
     if guard == "trace":
         assert np.trace(P) <= rls.max_trace * (1 + 1e-12)
+
+
+@settings(SETTINGS, max_examples=30)
+@given(
+    schedule=schedules(),
+    reference=st.sampled_from(sorted(REFERENCES)),
+    seed=st.integers(0, 2**31 - 1),
+    noise=st.sampled_from([0.0, 5e-5]),
+    preview=st.integers(0, 2),
+    bound=st.sampled_from([0.5, 1.0, 1.5]),
+)
+def test_vector_env_equals_single_envs_on_random_scenarios(
+    schedule, reference, seed, noise, preview, bound
+):
+    """The native vector env (3 envs) against SyncVectorEnv of single envs, bit for
+    bit, through autoresets: random models and 1-3 changes, every reference (random
+    ones take the time-major gather path), noise, previews and actions in and
+    beyond the bounds."""
+    from gymnasium.vector import SyncVectorEnv
+
+    kwargs = dict(
+        schedule=schedule,
+        reference=reference,
+        duration=N_STEPS * DT,
+        measurement_noise_std=noise,
+        preview_length=preview,
+    )
+    n = 3
+    vec = gym.make_vec(
+        "EHA-v0", num_envs=n, vectorization_mode="vector_entry_point", **kwargs
+    )
+    sync = SyncVectorEnv(
+        [lambda: gym.make("EHA-v0", disable_env_checker=True, **kwargs)] * n
+    )
+    o_v, _ = vec.reset(seed=seed)
+    o_s, _ = sync.reset(seed=seed)
+    np.testing.assert_array_equal(o_v, o_s)
+    rng = np.random.default_rng(seed)
+    for t in range(N_STEPS + 15):  # past the first autoreset
+        act = rng.uniform(-bound, bound, (n, 1)).astype(np.float32)
+        got, want = vec.step(act), sync.step(act)
+        for j in range(4):
+            np.testing.assert_array_equal(got[j], want[j], err_msg=f"{j} at {t}")
+        for key in ("time", "reference", "position", "measured_position", "theta"):
+            np.testing.assert_array_equal(got[4][key], want[4][key], err_msg=key)
