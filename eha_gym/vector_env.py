@@ -366,7 +366,8 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._prev_done[:] = False
         self._prev_any_done = False
         self._needs_reset = False
-        return self._observe(), self._info(self._reference_now(), None)
+        rk = self._ref_index()
+        return self._observe(rk), self._info(self._reference_now(rk), None)
 
     def _episode_spec(self, options: dict[str, Any] | None) -> tuple[Any, Any]:
         # The single env's option rules, from the single env itself.
@@ -736,7 +737,8 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         # Temporaries that are not returned live in persistent scratch buffers (warm
         # in cache); every array returned is fresh.
         sc1, sc2 = self._scratch1, self._scratch2
-        r = self._reference_now()
+        rk = self._ref_index()
+        r = self._reference_now(rk)
 
         # Within the safety bound, and so finite (NaN fails the test).
         inside = np.less_equal(
@@ -833,7 +835,8 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                 truncated[idx] = False
                 if reason is not None:
                     reason[idx] = None
-                r = self._reference_now()
+                rk = self._ref_index()
+                r = self._reference_now(rk)
             if any_term or any_trunc:
                 self._prev_done = terminated | truncated
                 self._prev_any_done = bool(_count(self._prev_done) > 0)
@@ -842,10 +845,10 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             if reason is not None and _count(terminated) == 0:
                 reason = None
             info = self._info(r, reason, terminated)
-            return self._observe(), reward, terminated, truncated, info
+            return self._observe(rk), reward, terminated, truncated, info
         # SAME_STEP
         info = self._info(r, reason, terminated)
-        obs = self._observe()
+        obs = self._observe(rk)
         if any_term or any_trunc:
             done = terminated | truncated
             idx = np.flatnonzero(done)
@@ -870,53 +873,62 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             self._voltage, self._saturated = u.copy(), saturated.copy()
             tpl = self._template
             self._reset_envs(idx, tpl._default_schedule, tpl._reference_spec)
-            info = self._info(self._reference_now(), None)
+            rk = self._ref_index()
+            info = self._info(self._reference_now(rk), None)
             info["final_obs"] = final_obs
             info["_final_obs"] = done.copy()
             info["final_info"] = final_info
             info["_final_info"] = done
-            obs = self._observe()
+            obs = self._observe(rk)
         return obs, reward, terminated, truncated, info
 
-    def _reference_now(self) -> np.ndarray:
-        """Every env's reference at its current sample (fresh).
+    def _ref_index(self) -> np.ndarray | None:
+        """Flat index of every env's current reference sample (a scratch buffer).
 
-        In lock step (one reference row and one sample index for all envs, as after
-        a common reset with a deterministic reference) it is one value, broadcast;
-        otherwise a gather.
+        None in lock step: one reference row and one sample index for all envs, as
+        after a common reset with a deterministic reference.
         """
         if self._lockstep:
-            at = int(self._ref_base[0] + self._steps[0])
-            out = np.empty(self.num_envs)
-            out.fill(self._ref_flat[at])
-            return out
-        return self._ref_flat.take(self._ref_index(), mode="clip")
-
-    def _ref_index(self, ahead: int = 0) -> np.ndarray:
-        """Flat index of every env's reference sample ``k + ahead`` (a scratch)."""
-        k = self._steps if ahead == 0 else self._steps + ahead
+            return None
         if self._unit_stride:
-            return np.add(self._ref_base, k, out=self._rk)
-        rk = np.multiply(k, self._ref_stride, out=self._rk)
+            return np.add(self._ref_base, self._steps, out=self._rk)
+        rk = np.multiply(self._steps, self._ref_stride, out=self._rk)
         rk += self._ref_base
         return rk
 
-    def _observe(self) -> np.ndarray:
-        """A fresh observation batch, written once: shape (N, D), Fortran order."""
+    def _reference_now(self, rk: np.ndarray | None) -> np.ndarray:
+        """Every env's reference at its current sample (fresh).
+
+        ``rk`` from :meth:`_ref_index` (None: in lock step, one value broadcast).
+        """
+        if rk is None:
+            out = np.empty(self.num_envs)
+            out.fill(self._ref_flat[int(self._ref_base[0] + self._steps[0])])
+            return out
+        return self._ref_flat.take(rk, mode="clip")
+
+    def _observe(self, rk: np.ndarray | None) -> np.ndarray:
+        """A fresh observation batch, written once: shape (N, D), Fortran order.
+
+        ``rk`` as for :meth:`_reference_now`.
+        """
         h, p = self._history, self._preview
         out = np.empty((self.observation_layout.size, self.num_envs), self._obs_dtype)
         ref_obs = self._ref_obs_flat
-        if self._lockstep:
+        if rk is None:
             at = int(self._ref_base[0] + self._steps[0])
             out[0] = ref_obs[at]
             for i in range(p):
                 out[1 + 2 * h + i] = ref_obs[at + 1 + i]
         else:
-            ref_obs.take(self._ref_index(), out=out[0], mode="clip")
+            ref_obs.take(rk, out=out[0], mode="clip")
             for i in range(p):
-                ref_obs.take(
-                    self._ref_index(1 + i), out=out[1 + 2 * h + i], mode="clip"
+                ahead = (
+                    rk + (1 + i)
+                    if self._unit_stride
+                    else rk + (1 + i) * self._ref_stride
                 )
+                ref_obs.take(ahead, out=out[1 + 2 * h + i], mode="clip")
         w = self._hist_row
         out[1 : 1 + h] = self._obs_hist[w : w + h, 0]
         out[1 + h : 1 + 2 * h] = self._obs_hist[w : w + h, 1]

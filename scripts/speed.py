@@ -42,6 +42,7 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
 import eha_gym  # noqa: E402, F401
+from eha_gym.dynamics import arx_output  # noqa: E402
 from scripts._common import atomic_write_text, provenance  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -254,8 +255,6 @@ class _BareARXEnv(gym.Env):
         return np.array([0.0]), {}
 
     def step(self, action: Any) -> Any:
-        from eha_gym.dynamics import arx_output
-
         u = self._u
         u.insert(0, float(action[0]) * 10.0)
         u.pop()
@@ -285,8 +284,6 @@ class _BareARXVector:
         return self._y[:1].T.copy(), {}
 
     def step(self, actions: Any) -> Any:
-        from eha_gym.dynamics import arx_output
-
         u, yp = self._u, self._y
         u[2], u[1] = u[1], u[0]
         np.multiply(actions[:, 0], 10.0, out=u[0])
@@ -298,34 +295,32 @@ class _BareARXVector:
 class _OutputsOnly:
     """The floor of any vector step under Gymnasium's API and EHA's contract: no
     computation, only the fresh arrays one step returns (the (N, 9) observation,
-    reward, the two flags, the six info arrays and their seven masks) and the
-    info dict."""
+    reward, the two flags, five float info arrays, ``saturated`` and the seven
+    masks; ``theta`` is shared, as in EHAVectorEnv) and the info dict."""
 
     def __init__(self, num_envs: int) -> None:
-        from eha_gym.vector_env import _INFO_KEYS
+        from eha_gym.vector_env import _INFO_KEYS, _MASK_KEYS
 
-        self._keys = _INFO_KEYS
+        self._float_keys = tuple(
+            k for k in _INFO_KEYS if k not in ("saturated", "theta")
+        )
+        self._mask_keys = _MASK_KEYS
         self.num_envs = num_envs
         self._true = np.ones(num_envs, dtype=bool)
+        self._theta = np.zeros((num_envs, 6))
 
     def reset(self, seed: int | None = None) -> Any:
         return None, {}
 
     def step(self, actions: Any) -> Any:
         n = self.num_envs
-        info: dict[str, Any] = {}
-        for key in self._keys:
-            if key == "saturated":
-                info[key] = np.zeros(n, dtype=bool)
-            elif key == "theta":
-                info[key] = np.empty((n, 6))
-            else:
-                info[key] = np.empty(n)
-        for key in self._keys:
-            info["_" + key] = self._true.copy()
+        info: dict[str, Any] = {key: np.empty(n) for key in self._float_keys}
+        info["saturated"] = np.zeros(n, dtype=bool)
+        info["theta"] = self._theta
+        for key in self._mask_keys:
+            info[key] = self._true.copy()
         obs = np.empty((9, n)).T
-        flags = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)
-        return obs, np.empty(n), flags[0], flags[1], info
+        return obs, np.empty(n), np.zeros(n, dtype=bool), np.zeros(n, dtype=bool), info
 
 
 def single_envs(args: Args, res: Results) -> None:
@@ -435,9 +430,9 @@ def vector_envs(args: Args, res: Results) -> None:
                     {},
                 )
             )
-        _interleaved(res, "vector env", "env-steps/s", runs, args.repeats)
         for _, _, extra in runs:
             extra["n_envs"] = N
+        _interleaved(res, "vector env", "env-steps/s", runs, args.repeats)
 
 
 def closed_loop_single(args: Args, res: Results) -> None:
