@@ -42,33 +42,27 @@ def arx_output(a: Any, b: Any, y_past: Any, u_past: Any) -> Any:
     float or ndarray
         ``y(k+1) = -sum_i a_i y(k+1-i) + sum_j b_j u(k+1-j)`` [m].
     """
+    if isinstance(y_past, np.ndarray) and y_past.ndim == 2 and len(a) > 0:
+        # A batch (rows of shape (n,)): the loops below, accumulated in place in one
+        # buffer (``0 - x`` is ``-x``), any order.
+        out = np.multiply(a[0], y_past[0])
+        np.negative(out, out=out)
+        t = np.empty_like(out)
+        for i in range(1, len(a)):
+            out -= np.multiply(a[i], y_past[i], out=t)
+        for j in range(len(b)):
+            out += np.multiply(b[j], u_past[j], out=t)
+        return out
     if len(a) == 3 and len(b) == 3:
-        # The paper's order, unrolled: the same operations in the same order as the
-        # loops below (``0 - x`` is ``-x``), 5x faster on floats.
-        a1, a2, a3 = a[0], a[1], a[2]  # indexing: 2x faster than unpacking arrays
-        b1, b2, b3 = b[0], b[1], b[2]
-        if isinstance(y_past, np.ndarray) and y_past.ndim == 2:
-            # A batch: the same operations, accumulated in place in one buffer.
-            out = np.multiply(a1, y_past[0])
-            np.negative(out, out=out)
-            t = np.multiply(a2, y_past[1])
-            out -= t
-            np.multiply(a3, y_past[2], out=t)
-            out -= t
-            np.multiply(b1, u_past[0], out=t)
-            out += t
-            np.multiply(b2, u_past[1], out=t)
-            out += t
-            np.multiply(b3, u_past[2], out=t)
-            out += t
-            return out
+        # Floats at the paper's order, unrolled: the loops' operations in the same
+        # order, 5x faster.
         return (
-            -a1 * y_past[0]
-            - a2 * y_past[1]
-            - a3 * y_past[2]
-            + b1 * u_past[0]
-            + b2 * u_past[1]
-            + b3 * u_past[2]
+            -a[0] * y_past[0]
+            - a[1] * y_past[1]
+            - a[2] * y_past[2]
+            + b[0] * u_past[0]
+            + b[1] * u_past[1]
+            + b[2] * u_past[2]
         )
     y: Any = 0.0
     for ai, yi in zip(a, y_past, strict=False):  # y_past may be longer than a

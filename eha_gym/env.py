@@ -159,6 +159,16 @@ class _ShiftedIndex:
         return self.base + k
 
 
+def _stream_layout(n: int, history: int, preview: int) -> tuple[int, int, int]:
+    """Offsets of the positions and the actions in the env's stream buffer, and size.
+
+    See :func:`_observation_index` for the layout.
+    """
+    y_at = n + preview
+    a_at = y_at + n + history - 1
+    return y_at, a_at, a_at + n + history - 1
+
+
 @functools.lru_cache(maxsize=32)
 def _observation_index(n: int, history: int, preview: int) -> Any:
     """Where step k's observation entries sit in the env's stream buffer.
@@ -171,8 +181,7 @@ def _observation_index(n: int, history: int, preview: int) -> Any:
     computed per step instead, to bound the memory.
     """
     h, p = history, preview
-    y_at = n + p
-    a_at = y_at + n + h - 1
+    y_at, a_at, _ = _stream_layout(n, h, p)
     base = np.array(
         [0]
         + [y_at + h - 1 - j for j in range(h)]
@@ -414,9 +423,8 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self._thetas_of: Any = None
         # The streams the observations are read from (see _observation_index).
         n, h, p = self.max_steps + 1, self._history, self._preview
-        self._y_at = n + p
-        self._a_at = self._y_at + n + h - 1
-        self._obs_buf = np.zeros(self._a_at + n + h - 1, dtype=dtype)
+        self._y_at, self._a_at, size = _stream_layout(n, h, p)
+        self._obs_buf = np.zeros(size, dtype=dtype)
         self._obs_index = _observation_index(n, h, p)
         self._y_write = self._y_at + h - 1  # y(k) goes to _y_write + k
         self._a_write = self._a_at + h - 1  # a(k) goes to _a_write + k + 1
@@ -632,7 +640,6 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
                 # The templates of info['theta'] (copied into every info dict).
                 th.flags.writeable = False
                 thetas.append(th)
-            self._thetas = thetas
             self._theta_at = [thetas[i] for i in schedule.index_at_samples(n)]
             self._thetas_of = schedule
         self._has_plant_info = bool(self._plant.state_info())

@@ -428,6 +428,23 @@ def test_batched_arx_output_equals_the_float_path_bit_for_bit():
     np.testing.assert_array_equal(got, loops)
 
 
+@pytest.mark.parametrize("na, nb", [(1, 1), (2, 4), (4, 2)])
+def test_batched_arx_output_at_other_orders_equals_a_float_loop(na, nb):
+    from eha_gym.dynamics import arx_output
+
+    rng = np.random.default_rng(na * 10 + nb)
+    a, b = rng.normal(size=(na, 20)), rng.normal(size=(nb, 20))
+    y, u = rng.normal(size=(na + 1, 20)), rng.normal(size=(nb, 20))  # y longer
+    got = arx_output(a, b, y, u)
+    for i in range(20):
+        want = 0.0
+        for j in range(na):
+            want = want - float(a[j, i]) * float(y[j, i])
+        for j in range(nb):
+            want = want + float(b[j, i]) * float(u[j, i])
+        assert got[i] == want, (i, got[i], want)
+
+
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
 def test_non_finite_outputs_terminate_like_the_single_env(mode):
     """A plant that overflows to infinity in one sample (a1 = -1e308) ends the
