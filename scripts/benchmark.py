@@ -1,6 +1,6 @@
 """Benchmark: every controller on the same episodes, against the clairvoyant bound.
 
-    python scripts/benchmark.py                      # defaults: every controller, 5 scenarios, 5 seeds
+    python scripts/benchmark.py                      # defaults: every controller, 5 scenarios, 20 seeds (5 per RL checkpoint)
     python scripts/benchmark.py --quick              # smoke run: 1 seed, paper scenario
     python scripts/benchmark.py --agent runs/x/best_model.zip --resume
 
@@ -43,8 +43,11 @@ class Args:
 
     out: str = "benchmark_results"
     """output folder"""
-    seeds: int = 5
-    """number of seeds: episodes 0..seeds-1 of each scenario"""
+    seeds: int = 20
+    """number of seeds: episodes 0..seeds-1 of each scenario (scripted controllers)"""
+    agent_seeds: int = 5
+    """episodes 0..agent_seeds-1 for each RL checkpoint (an agent of 5 training seeds
+    then gives 25 episodes per scenario)"""
     scenarios: list[str] = field(default_factory=lambda: list(DEFAULT_SCENARIOS))
     """scenarios to run (any of baselines.benchmark.jobs.SCENARIOS)"""
     controllers: list[str] | None = None
@@ -83,6 +86,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
     args = cli.parse(Args, argv, p)
     if args.seeds < 1:
         p.error(f"--seeds must be >= 1, got {args.seeds}")
+    if args.agent_seeds < 1:
+        p.error(f"--agent-seeds must be >= 1, got {args.agent_seeds}")
     from baselines.benchmark.backends import check_backend
 
     try:  # before any work: a bad choice, or Ray asked for without the extra
@@ -90,7 +95,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
     except (ValueError, ImportError) as e:
         p.error(f"--backend {args.backend}: {e}")
     if args.quick:
-        args.scenarios, args.seeds = ["paper"], 1
+        args.scenarios, args.seeds, args.agent_seeds = ["paper"], 1, 1
     return args
 
 
@@ -111,13 +116,18 @@ def build_jobs(args: Args) -> tuple[list[Any], list[str], list[str]]:
                 bj.check_agent(c, agents[c], scenarios[0])
     except (ValueError, ImportError) as e:
         raise SystemExit(f"error: {e}") from e
-    jobs = bj.plan_jobs(scenarios, controllers, args.seeds, agents)
+    jobs = bj.plan_jobs(
+        scenarios, controllers, args.seeds, agents, agent_seeds=args.agent_seeds
+    )
     ran = [c for c in controllers if any(j.controller == c for j in jobs)]
-    return jobs, scenarios, ran
+    # The tables show an agent's training seeds together (ppo_eha_v0_seed0..4 as
+    # ppo_eha_v0).
+    return jobs, scenarios, list(dict.fromkeys(bj.agent_group(c) for c in ran))
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    from baselines.benchmark import jobs as bj
     from baselines.benchmark.aggregate import write_results
     from baselines.benchmark.runner import load_rows, run_benchmark
 
@@ -149,9 +159,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_figures:
         from baselines.benchmark.figures import make_figures
 
-        trajectories = {
-            c: run.trajectories[c] for c in controllers if c in run.trajectories
-        }
+        by_group = {bj.agent_group(c): t for c, t in run.trajectories.items()}
+        trajectories = {c: by_group[c] for c in controllers if c in by_group}
         figs = make_figures(out, trajectories, run.rows, scenarios, controllers)
     print(table)
     n_err = sum(1 for r in run.rows if r.get("error"))

@@ -53,6 +53,58 @@ def test_resolve_names_with_clear_errors():
         bj.resolve_controllers(["pid"], agents)
     assert bj.agent_name("runs/a/best_model.zip") == "a"
     assert bj.agent_name("runs/b.zip") == "b"
+    assert bj.agent_name("models/ppo_x/seed12/best_model.zip") == "ppo_x_seed12"
+    assert bj.agent_group("ppo_x_seed12") == "ppo_x"
+    assert bj.agent_train_seed("ppo_x_seed12") == 12
+    assert bj.agent_train_seed("oracle") is None
+
+
+def test_discover_agents_reads_seed_folders_in_seed_order(tmp_path):
+    for k in (10, 2, 0):
+        (tmp_path / "ppo_a" / f"seed{k}").mkdir(parents=True)
+        (tmp_path / "ppo_a" / f"seed{k}" / "best_model.zip").write_bytes(b"")
+    (tmp_path / "single").mkdir()
+    (tmp_path / "single" / "best_model.zip").write_bytes(b"")
+    found = bj.discover_agents(tmp_path)
+    assert list(found) == ["ppo_a_seed0", "ppo_a_seed2", "ppo_a_seed10", "single"]
+    assert found["ppo_a_seed2"].endswith("ppo_a/seed2/best_model.zip")
+
+
+def test_plan_jobs_runs_agents_on_their_own_number_of_episodes():
+    agents = {f"ppo_a_seed{k}": f"m/ppo_a/seed{k}/best_model.zip" for k in range(3)}
+    ctrls = ["fixed", *agents]
+    jobs = bj.plan_jobs(["paper"], ctrls, seeds=4, agents=agents, agent_seeds=2)
+    episodes = [j for j in jobs if j.kind == "episode"]
+    assert sum(j.controller == "fixed" for j in episodes) == 4
+    for name in agents:
+        assert sorted(j.seed for j in episodes if j.controller == name) == [0, 1]
+    # One tracking trace per agent group: its first training seed's.
+    kept = sorted(j.controller for j in jobs if j.keep_trajectory)
+    assert kept == ["fixed", "ppo_a_seed0"]
+    with pytest.raises(ValueError, match="agent_seeds must be >= 1, got 0"):
+        bj.plan_jobs(["paper"], ctrls, seeds=4, agents=agents, agent_seeds=0)
+
+
+def test_agent_groups_aggregate_over_training_seeds_by_hand():
+    # Two training seeds x three episodes of one agent, and the self-tuning
+    # controller on the same episodes.
+    costs = {0: [10.0, 20.0, 30.0], 1: [40.0, 5.0, 60.0]}
+    rows = [
+        _row(f"ppo_a_seed{k}", "paper", e, c)
+        for k, cs in costs.items()
+        for e, c in enumerate(cs)
+    ]
+    rows += [_row("self_tuning", "paper", e, 25.0) for e in range(3)]
+    rows.append(_row("ppo_a_seed1", "paper", 3, 1.0))  # an episode seed 0 lacks
+    m, seeds = aggregate.score_matrix(rows, "paper", "ppo_a")
+    assert seeds == [0, 1, 2] and m == [costs[0], costs[1]]
+    assert len(aggregate.episodes(rows, "paper", "ppo_a")) == 7
+    text = aggregate.rl_tables(rows, ["paper"], ["self_tuning", "ppo_a"])
+    # IQM of the six costs: sorted 5 10 20 30 40 60, middle half 10 20 30 40 -> 25.
+    assert "| ppo_a | 2 | 25 [" in text
+    # P(agent < 25): pairs per episode: (10, 40) -> 1/2, (20, 5) -> 1, (30, 60) -> 0.
+    assert text.rstrip().endswith("| ppo_a | 2 | 0.50 |")
+    assert aggregate.rl_tables(rows[-4:-1], ["paper"], ["self_tuning"]) == ""
 
 
 def test_design_model_comes_from_the_scenario_argument_not_the_env():

@@ -9,6 +9,7 @@ from scipy import stats
 from baselines.benchmark.intervals import (
     iqm,
     iqm_interval,
+    performance_profile,
     probability_of_improvement,
     stratified_bootstrap,
 )
@@ -91,3 +92,19 @@ def test_agrees_with_rliable():
     ours = iqm_interval(x, reps=4000)
     assert ours.low == pytest.approx(0.6361147176162567, rel=0.05)
     assert ours.high == pytest.approx(1.497152030902649, rel=0.05)
+
+
+def test_performance_profile_by_hand_and_against_rliable():
+    x = np.random.default_rng(5).lognormal(size=(5, 6))
+    taus = np.array([0.5, 1.0, 2.0])
+    p = performance_profile(x, taus, reps=4000)
+    # By hand: the share of the 30 costs at or below each tau.
+    np.testing.assert_array_equal(p.fraction, [(x <= t).mean() for t in taus])
+    # rliable 1.2.0: create_performance_profile({"a": -x}, -taus, reps=4000) (scores
+    # higher-is-better, so costs and taus enter negated; no ties in this input).
+    np.testing.assert_allclose(p.fraction, [0.33333333, 0.63333333, 0.83333333])
+    np.testing.assert_allclose(p.low, [1 / 6, 0.46666667, 0.7], atol=0.07)
+    np.testing.assert_allclose(p.high, [0.5, 0.8, 0.93333333], atol=0.07)
+    assert np.all(p.low <= p.fraction) and np.all(p.fraction <= p.high)
+    with pytest.raises(ValueError, match="taus must be a non-empty finite array"):
+        performance_profile(x, [np.inf])

@@ -22,6 +22,8 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from baselines.benchmark.intervals import iqm_interval, probability_of_improvement
+from baselines.benchmark.jobs import agent_group, agent_train_seed
 from baselines.cli import atomic_open, atomic_write_text
 from baselines.evaluation import summarize
 
@@ -33,6 +35,8 @@ __all__ = [
     "episodes",
     "format_mean_std",
     "metrics_table",
+    "rl_tables",
+    "score_matrix",
     "summary_markdown",
     "write_csv",
     "write_results",
@@ -78,15 +82,42 @@ def attach_ratios(rows: list[dict[str, Any]]) -> None:
 def episodes(
     rows: Iterable[dict[str, Any]], scenario: str, controller: str
 ) -> list[dict[str, Any]]:
-    """The episode rows of one (scenario, controller) that did not fail."""
+    """The episode rows of one (scenario, controller) that did not fail.
+
+    ``controller`` may name an agent group (``ppo_eha_v0`` for the rows of
+    ``ppo_eha_v0_seed0``, ``..._seed1``, ...): all its training seeds' rows.
+    """
     return [
         r
         for r in rows
         if r["kind"] == "episode"
         and r["scenario"] == scenario
-        and r["controller"] == controller
+        and (
+            r["controller"] == controller or agent_group(r["controller"]) == controller
+        )
         and not r.get("error")
     ]
+
+
+def score_matrix(
+    rows: Iterable[dict[str, Any]], scenario: str, controller: str, key: str = "cost"
+) -> tuple[list[list[float]], list[int]]:
+    """``key`` (the cost) of a controller or agent group: training seeds x episodes.
+
+    Returns the matrix (one row per training seed, a scripted controller's single
+    row otherwise; one column per evaluation seed that every row has) and those
+    seeds. Failed episodes are left out; lost ones count with their cost.
+    """
+    table: dict[int, dict[int, float]] = {}
+    for r in episodes(list(rows), scenario, controller):
+        if r.get(key) is None:
+            continue
+        run = agent_train_seed(r["controller"])
+        table.setdefault(-1 if run is None else run, {})[int(r["seed"])] = r[key]
+    if not table:
+        return [], []
+    common = sorted(set.intersection(*(set(v) for v in table.values())))
+    return [[table[k][e] for e in common] for k in sorted(table)], common
 
 
 def _lost(sel: Sequence[dict[str, Any]]) -> str:
@@ -206,6 +237,92 @@ def metrics_table(
     return "\n".join(lines), dropped
 
 
+#: Scripted controllers shown beside the agents in the RL tables.
+RL_REFERENCES = ("fixed", "self_tuning", "oracle_mpc")
+
+
+def _interval_cell(matrix: list[list[float]], scripted: bool) -> str:
+    import numpy as np
+
+    if not matrix:
+        return "-"
+    x = np.asarray(matrix, dtype=float)
+    # A scripted controller has one run per episode: its episodes are the runs.
+    ci = iqm_interval(x.T if scripted else x)
+    return f"{ci.value:.4g} [{ci.low:.4g}, {ci.high:.4g}]"
+
+
+def rl_tables(
+    rows: list[dict[str, Any]], scenarios: Sequence[str], controllers: Sequence[str]
+) -> str:
+    """The RL section of ``summary.md``: IQM [95 % CI] and P(agent < self_tuning).
+
+    ``controllers`` are the display names (agent groups); the agents are those
+    whose rows carry a training seed. Empty when no agent ran.
+    """
+    groups = [
+        c
+        for c in controllers
+        if any(
+            agent_group(r["controller"]) == c
+            and agent_train_seed(r["controller"]) is not None
+            for r in rows
+        )
+    ]
+    if not groups:
+        return ""
+    refs = [c for c in RL_REFERENCES if c in controllers]
+    head = "| controller | runs | " + " | ".join(scenarios) + " |"
+    rule = "|---|---|" + "---|" * len(scenarios)
+    iqm_lines, poi_lines = [head, rule], [head, rule]
+    for c in refs + groups:
+        cells, pois, runs = [], [], 0
+        for s in scenarios:
+            m, seeds = score_matrix(rows, s, c)
+            runs = max(runs, len(m))
+            cells.append(_interval_cell(m, c in refs))
+            base, base_seeds = score_matrix(rows, s, "self_tuning")
+            both = sorted(set(seeds) & set(base_seeds))
+            if c in refs or not both or not m:
+                pois.append("-")
+                continue
+            x = [[row[seeds.index(e)] for e in both] for row in m]
+            y = [[base[0][base_seeds.index(e)] for e in both]]
+            pois.append(f"{probability_of_improvement(x, y):.2f}")
+        label = "1 (episodes as runs)" if c in refs else str(runs)
+        iqm_lines.append(f"| {c} | {label} | " + " | ".join(cells) + " |")
+        if c not in refs:
+            poi_lines.append(f"| {c} | {runs} | " + " | ".join(pois) + " |")
+    return "\n".join(
+        [
+            "## RL agents: IQM with 95 % intervals (the transfer matrix)",
+            "",
+            _RL_INTRO,
+            "",
+            *iqm_lines,
+            "",
+            "Probability of improvement over the self-tuning controller, P(agent "
+            "episode costs less than self_tuning's on the same episode seed), "
+            "averaged over the episodes (0.5: a tie; rliable's definition):",
+            "",
+            *poi_lines,
+            "",
+        ]
+    )
+
+
+_RL_INTRO = (
+    "Each agent group is several training seeds (`<group>/seed<k>/` in models/), "
+    "trained on the scenario its name gives (`eha_v0`: paper, `eha_random_v0`: "
+    "random) and evaluated on every scenario: rows are trained-on, columns "
+    "evaluated-on. Cells: the interquartile mean of the episode cost over training "
+    "seeds x evaluation episodes, and its 95 % stratified-bootstrap interval (2000 "
+    "resamples; training seeds resampled within each episode, as rliable's "
+    "`get_interval_estimates`); for the scripted references, whose runs are "
+    "deterministic, the episodes are resampled. Lower is better."
+)
+
+
 _INTRO = (
     "Mean ± std over seeds of evaluation episodes (not training returns); a spread "
     "below round-off (identical episodes) prints as ± 0. 'before'/'after': windows "
@@ -249,6 +366,7 @@ def summary_markdown(
         "",
         cost_table(rows, scenarios, controllers),
         "",
+        *([rl] if (rl := rl_tables(rows, scenarios, controllers)) else []),
         "## All metrics",
         "",
         table,

@@ -10,6 +10,10 @@ without it :class:`gymnasium.error.DependencyNotInstalled` names the ``plot`` ex
   reference dashed over the curves.
 - ``estimates.png``: the six parameter estimates of the estimating controllers
   against the true parameters, the change H -> H' marked and named.
+- ``profiles.png``: performance profiles (rliable's): per scenario with a bound, the
+  fraction of episodes (training seeds x episodes for an agent) whose cost over the
+  optimum is at most tau, with the 95 % stratified-bootstrap band, for the agents
+  and the scripted references.
 - ``cost_ratio.png``: per scenario, each controller's cost over the clairvoyant
   optimum of the same episode (log axis, one dot per seed, the mean as a bar), the
   controllers ranked; scenarios without a bound are named on the figure.
@@ -30,6 +34,7 @@ __all__ = [
     "estimates_figure",
     "families",
     "make_figures",
+    "profile_figure",
     "tracking_figure",
 ]
 
@@ -221,13 +226,10 @@ def _ratios(
     """Cost ratios of kept and of lost (terminated) episodes."""
     kept: list[float] = []
     lost: list[float] = []
-    for r in rows:
-        if (
-            r["kind"] == "episode"
-            and r["scenario"] == scenario
-            and r["controller"] == controller
-            and r.get("cost_ratio")
-        ):
+    from baselines.benchmark.aggregate import episodes
+
+    for r in episodes(rows, scenario, controller):  # an agent group: all its seeds
+        if r.get("cost_ratio"):
             (lost if r.get("terminated") else kept).append(float(r["cost_ratio"]))
     return kept, lost
 
@@ -344,6 +346,63 @@ def cost_ratio_figure(
     return fig
 
 
+def profile_figure(
+    rows: list[dict[str, Any]], scenarios: Sequence[str], controllers: Sequence[str]
+) -> Any:
+    """``profiles.png``: performance profiles of the agents and references.
+
+    Returns None when no agent group or no scenario with a bound is in ``rows``.
+    """
+    from baselines.benchmark.aggregate import RL_REFERENCES, score_matrix
+    from baselines.benchmark.intervals import performance_profile
+    from baselines.benchmark.jobs import agent_train_seed
+
+    agents = {
+        c
+        for c in controllers
+        for r in rows
+        if r["kind"] == "episode"
+        and agent_train_seed(r["controller"]) is not None
+        and r["controller"].startswith(c + "_seed")
+    }
+    shown = [
+        s
+        for s in scenarios
+        if any(r["scenario"] == s and r.get("cost_ratio") for r in rows)
+    ]
+    curves = [c for c in controllers if c in RL_REFERENCES or c in agents]
+    if not agents or not shown:
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(
+        1, len(shown), figsize=(3.6 * len(shown) + 2.6, 4.2), sharey=True, squeeze=False
+    )
+    for ax, s in zip(axes[0], shown, strict=True):
+        data = {c: score_matrix(rows, s, c, key="cost_ratio")[0] for c in curves}
+        values = [v for m in data.values() for row in m for v in row]
+        taus = np.geomspace(min(values) / 1.05, max(values) * 1.05, 200)
+        for i, (c, m) in enumerate(data.items()):
+            if not m:
+                continue
+            x = np.asarray(m, dtype=float)
+            p = performance_profile(x.T if c in RL_REFERENCES else x, taus, reps=500)
+            style = "--" if c in RL_REFERENCES else "-"
+            ax.plot(taus, p.fraction, style, color=f"C{i % 10}", lw=1.4, label=c)
+            ax.fill_between(taus, p.low, p.high, color=f"C{i % 10}", alpha=0.15, lw=0)
+        ax.set_xscale("log")
+        ax.set_title(s)
+        ax.set_xlabel("tau: cost / clairvoyant optimum")
+        ax.grid(alpha=0.3)
+    axes[0, 0].set_ylabel("fraction of episodes with cost / optimum <= tau")
+    axes[0, -1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    fig.suptitle(
+        "Performance profiles (higher and further left is better; bands: 95 % "
+        "stratified bootstrap over training seeds)"
+    )
+    fig.tight_layout()
+    return fig
+
+
 def _any_lost(rows: list[dict[str, Any]]) -> bool:
     return any(r.get("terminated") and r.get("cost_ratio") for r in rows)
 
@@ -380,4 +439,8 @@ def make_figures(
             written.append("estimates.png")
     _save(cost_ratio_figure(rows, scenarios, controllers), out / "cost_ratio.png")
     written.append("cost_ratio.png")
+    fig = profile_figure(rows, scenarios, controllers)
+    if fig is not None:
+        _save(fig, out / "profiles.png")
+        written.append("profiles.png")
     return written

@@ -26,8 +26,10 @@ from scipy import stats
 
 __all__ = [
     "Interval",
+    "Profile",
     "iqm",
     "iqm_interval",
+    "performance_profile",
     "probability_of_improvement",
     "stratified_bootstrap",
 ]
@@ -145,3 +147,47 @@ def probability_of_improvement(x_costs: ArrayLike, y_costs: ArrayLike) -> float:
     less = (x[:, None, :] < y[None, :, :]).mean(axis=(0, 1))
     ties = (x[:, None, :] == y[None, :, :]).mean(axis=(0, 1))
     return float(np.mean(less + 0.5 * ties))
+
+
+@dataclass(frozen=True)
+class Profile:
+    """A performance profile and its pointwise bootstrap band."""
+
+    taus: FloatArray
+    fraction: FloatArray
+    low: FloatArray
+    high: FloatArray
+
+
+def performance_profile(
+    costs: ArrayLike,
+    taus: ArrayLike,
+    *,
+    confidence: float = 0.95,
+    reps: int = 2000,
+    seed: int = 0,
+) -> Profile:
+    """Fraction of runs x tasks whose cost is at most ``tau``, for each ``tau``.
+
+    The cost form of rliable's ``create_performance_profile`` (there: the fraction
+    of scores above tau), with the band of its stratified bootstrap: percentile
+    intervals of the fraction over resamples of the runs within each task.
+
+    Examples
+    --------
+    >>> p = performance_profile([[1.0, 2.0], [3.0, 4.0]], [0.5, 2.0, 4.0], reps=10)
+    >>> p.fraction.tolist()
+    [0.0, 0.5, 1.0]
+    """
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must lie in (0, 1), got {confidence!r}")
+    x = _scores(costs, "costs")
+    t = np.asarray(taus, dtype=np.float64).reshape(-1)
+    if t.size == 0 or not np.all(np.isfinite(t)):
+        raise ValueError(f"taus must be a non-empty finite array, got {t[:3]} ...")
+    fraction = (x.reshape(-1)[:, None] <= t[None, :]).mean(axis=0)
+    boot = stratified_bootstrap(x, reps=reps, seed=seed).reshape(reps, -1)
+    per_rep = (boot[:, :, None] <= t[None, None, :]).mean(axis=1)
+    tail = 50.0 * (1.0 - confidence)
+    low, high = np.percentile(per_rep, [tail, 100.0 - tail], axis=0)
+    return Profile(t, fraction, low, high)

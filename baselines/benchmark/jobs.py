@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import functools
 import math
+import re
 import time
 import traceback
 import warnings
@@ -34,7 +35,9 @@ __all__ = [
     "discover_agents",
     "ROW_FIELDS",
     "MPC_PREVIEW",
+    "agent_group",
     "agent_name",
+    "agent_train_seed",
     "check_agent",
     "plan_jobs",
     "resolve_controllers",
@@ -183,12 +186,49 @@ ROW_FIELDS = (
 )
 
 
+#: An agent's name for one training seed: ``<group>_seed<k>`` (its checkpoint lies in
+#: ``models/<group>/seed<k>/``).
+_SEED_SUFFIX = re.compile(r"_seed(\d+)$")
+
+
 def discover_agents(models_dir: str | Path = "models") -> dict[str, str]:
-    """Committed RL checkpoints: ``{name: path}`` for every ``*/best_model.zip``."""
+    """Committed RL checkpoints: ``{name: path}``.
+
+    ``<group>/seed<k>/best_model.zip`` (one training seed of an agent) is named
+    ``<group>_seed<k>``; ``<name>/best_model.zip`` (a single run) ``<name>``.
+    """
     root = Path(models_dir)
     if not root.is_dir():
         return {}
-    return {p.parent.name: str(p) for p in sorted(root.glob("*/best_model.zip"))}
+    found = sorted(root.glob("*/best_model.zip")) + sorted(
+        root.glob("*/seed*/best_model.zip")
+    )
+    agents = {agent_name(p): str(p) for p in found}
+    return dict(sorted(agents.items(), key=lambda kv: _natural(kv[0])))
+
+
+def _natural(name: str) -> tuple[str, int]:
+    m = _SEED_SUFFIX.search(name)
+    return (name[: m.start()], int(m.group(1))) if m else (name, -1)
+
+
+def agent_group(name: str) -> str:
+    """The agent a training seed belongs to: ``name`` without ``_seed<k>``.
+
+    >>> agent_group("ppo_eha_v0_seed3"), agent_group("self_tuning")
+    ('ppo_eha_v0', 'self_tuning')
+    """
+    return _SEED_SUFFIX.sub("", name)
+
+
+def agent_train_seed(name: str) -> int | None:
+    """The training seed in an agent's name (None without ``_seed<k>``).
+
+    >>> agent_train_seed("ppo_eha_v0_seed3"), agent_train_seed("fixed")
+    (3, None)
+    """
+    m = _SEED_SUFFIX.search(name)
+    return int(m.group(1)) if m else None
 
 
 def make_env(scenario: str, *, mpc: bool = False) -> Any:
@@ -244,17 +284,41 @@ def make_controller(
         design_model = offline_model(scenario) if scenario else None
         return SCRIPTED_CONTROLLERS[name](env, design_model)
     if agents and name in agents:
-        from baselines.rl import load_agent
-
-        return load_agent(agents[name], env=env)
+        agent = _load_agent(agents[name])
+        agent.check_env(env)
+        return agent
     known = sorted(SCRIPTED_CONTROLLERS) + sorted(agents or {})
     raise ValueError(f"unknown controller {name!r}; expected one of {known}")
 
 
+@functools.lru_cache(maxsize=64)
+def _load_agent(path: str) -> Any:
+    """A checkpoint, loaded once per worker process.
+
+    Loading costs ~1.5 s, about four episodes of the agent; a worker runs many
+    episodes of each agent. The agent is stateless (a recurrent policy's state
+    travels through ``predict``), so sharing it between episodes is safe.
+    """
+    from baselines.rl import load_agent
+
+    return load_agent(path)
+
+
 def agent_name(path: str | Path) -> str:
-    """The controller name of a checkpoint: its folder for ``*/best_model.zip``."""
+    """The controller name of a checkpoint.
+
+    ``.../<group>/seed<k>/best_model.zip`` gives ``<group>_seed<k>``,
+    ``.../<name>/best_model.zip`` gives ``<name>``, ``.../<name>.zip`` ``<name>``.
+
+    >>> agent_name("models/ppo_eha_v0/seed2/best_model.zip")
+    'ppo_eha_v0_seed2'
+    """
     p = Path(path)
-    return p.parent.name if p.name == "best_model.zip" else p.stem
+    if p.name != "best_model.zip":
+        return p.stem
+    if re.fullmatch(r"seed\d+", p.parent.name):
+        return f"{p.parent.parent.name}_{p.parent.name}"
+    return p.parent.name
 
 
 def resolve_scenarios(scenarios: Iterable[str], *, faults: bool = False) -> list[str]:
@@ -325,27 +389,39 @@ def plan_jobs(
     seeds: int,
     agents: dict[str, str] | None = None,
     trajectory_of: tuple[str, int] = ("paper", 0),
+    agent_seeds: int | None = None,
 ) -> list[Job]:
     """Every job of a benchmark run, in the order of its results files.
 
     The clairvoyant bound of each (scenario, seed) first, then each controller on
-    each scenario and seed, skipping the pairs :func:`applicable` rules out. The
-    episodes of ``trajectory_of`` (scenario, seed) keep their arrays for the figures.
+    each scenario and seed, skipping the pairs :func:`applicable` rules out. RL
+    agents (the keys of ``agents``) run on the first ``agent_seeds`` episodes
+    (default ``seeds``): an agent group of several training seeds already gives
+    seeds x episodes samples. The episodes of ``trajectory_of`` (scenario, seed) keep
+    their arrays for the figures (of an agent group, its first training seed only).
     """
     scenarios, controllers = list(scenarios), list(controllers)
     agents = agents or {}
+    n_agent = seeds if agent_seeds is None else agent_seeds
+    if n_agent < 1:
+        raise ValueError(f"agent_seeds must be >= 1, got {n_agent}")
     jobs = [
         Job("optimum", "clairvoyant", s, seed)
         for s in scenarios
-        for seed in range(seeds)
+        for seed in range(max(seeds, n_agent if agents else 0))
         if applicable("clairvoyant", s)
     ]
+    first_seed: dict[str, str] = {}
+    for c in controllers:
+        first_seed.setdefault(agent_group(c), c)
     for s in scenarios:
         for c in controllers:
             if not applicable(c, s):
                 continue
-            for seed in range(seeds):
-                keep = (s, seed) == tuple(trajectory_of)
+            n = n_agent if c in agents else seeds
+            drawn = first_seed[agent_group(c)] == c
+            for seed in range(n):
+                keep = drawn and (s, seed) == tuple(trajectory_of)
                 jobs.append(Job("episode", c, s, seed, agents.get(c), keep))
     return jobs
 

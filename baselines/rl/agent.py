@@ -208,6 +208,29 @@ class Agent:
     def reset(self) -> None:
         """No-op: the recurrent state travels through ``predict``'s ``state``."""
 
+    def check_env(self, env: Any) -> None:
+        """Raise ValueError unless ``env``'s observation and action shapes fit.
+
+        ``env`` is anything with ``observation_space`` and ``action_space`` (an env,
+        a VecEnv); the message names the checkpoint, both shapes and the env.
+        """
+        where = str(self.path) if self.path is not None else self.name
+        env_obs = tuple(env.observation_space.shape or ())
+        env_name = getattr(getattr(env, "spec", None), "id", None) or type(env).__name__
+        if self.observation_shape != env_obs:
+            raise ValueError(
+                f"checkpoint {where!r} expects observations of shape "
+                f"{self.observation_shape}, but the env {env_name} gives shape "
+                f"{env_obs} (different history_length or preview_length?)"
+            )
+        act_shape = tuple(self.model.action_space.shape or ())
+        env_act = tuple(env.action_space.shape or ())
+        if act_shape != env_act:
+            raise ValueError(
+                f"checkpoint {where!r} acts with shape {act_shape}, but the env "
+                f"{env_name} takes actions of shape {env_act}"
+            )
+
     def normalize_observation(self, observation: np.ndarray) -> np.ndarray:
         """Return the observation as the policy saw it in training (float32)."""
         if self.statistics is None:

@@ -338,26 +338,8 @@ def load_agent(
     metadata = _read_metadata(directory)
     model = _load_model(zip_path, metadata, device)
     statistics = _load_statistics(directory, metadata, unnormalized)
-    if env is not None:
-        _check_spaces(zip_path, model, env)
     label = name or f"{ALGO_LABELS[algo_of(model)]} ({directory.name})"
-    return Agent(model, statistics, name=label, metadata=metadata, path=zip_path)
-
-
-def _check_spaces(path: Path, model: BaseAlgorithm, env: Any) -> None:
-    obs_shape = tuple(model.observation_space.shape or ())
-    env_obs = tuple(env.observation_space.shape or ())
-    env_name = getattr(getattr(env, "spec", None), "id", None) or type(env).__name__
-    if obs_shape != env_obs:
-        raise ValueError(
-            f"checkpoint {str(path)!r} expects observations of shape {obs_shape}, but "
-            f"the env {env_name} gives shape {env_obs} (different history_length or "
-            "preview_length?)"
-        )
-    act_shape = tuple(model.action_space.shape or ())
-    env_act = tuple(env.action_space.shape or ())
-    if act_shape != env_act:
-        raise ValueError(
-            f"checkpoint {str(path)!r} acts with shape {act_shape}, but the env "
-            f"{env_name} takes actions of shape {env_act}"
-        )
+    agent = Agent(model, statistics, name=label, metadata=metadata, path=zip_path)
+    if env is not None:
+        agent.check_env(env)
+    return agent

@@ -1,0 +1,93 @@
+"""RL report: learning curves and selected models of many training runs.
+
+    python scripts/rl_report.py                                    # the committed agents (models/)
+    python scripts/rl_report.py --folders sweep_results --out rl_report  # a sweep's runs
+
+Reads every run's metadata.json below the given folders (its periodic validation:
+env steps, mean validation cost), groups the runs by (algorithm, training env), and
+writes to OUT/: sample_efficiency.png (validation cost against env steps, IQM over
+training seeds with 95 % stratified-bootstrap bands, one panel per training env),
+report.md (the table of each group's selected models: IQM [95 % CI] over seeds of
+the best validation cost, median, seeds, training time; the command, commit and
+versions). The library is baselines.rl.curves.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+from baselines import cli  # noqa: E402
+
+
+@dataclass
+class Args:
+    """Arguments of the report."""
+
+    folders: list[str] = field(
+        default_factory=lambda: ["models"], metadata={"argparse": {"nargs": "*"}}
+    )
+    """folders holding runs (any depth): models/, a sweep's output folder"""
+    out: str = "rl_report"
+    """output folder"""
+    reps: int = 2000
+    """bootstrap resamples per interval"""
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = cli.build_parser(Args, prog="rl_report.py", description=__doc__)
+    args = cli.parse(Args, argv, p)
+    if args.reps < 1:
+        p.error(f"--reps must be >= 1, got {args.reps}")
+    from baselines.rl.curves import (
+        curves,
+        final_table,
+        find_runs,
+        sample_efficiency_figure,
+    )
+
+    try:
+        runs = find_runs(args.folders or ["models"])
+    except (FileNotFoundError, ValueError) as e:
+        p.error(str(e))
+    if not runs:
+        p.error(f"no training runs (metadata.json with evaluations) in {args.folders}")
+    out = cli.require_writable_dir(args.out)
+    fig = sample_efficiency_figure(curves(runs, reps=args.reps))
+    fig.savefig(out / "sample_efficiency.png", dpi=100)
+    table = final_table(runs, reps=args.reps)
+    prov = cli.provenance()
+    text = "\n".join(
+        [
+            "# RL training report",
+            "",
+            f"Command: `{prov['command']}` (commit {prov['commit']}); "
+            f"{len(runs)} runs.",
+            "",
+            "Best validation cost of each run (the model it keeps; validation "
+            "episodes are seeds 50000+, never the benchmark's):",
+            "",
+            table,
+            "",
+            "![sample efficiency](sample_efficiency.png)",
+            "",
+            "```",
+            json.dumps(prov, indent=1),
+            "```",
+            "",
+        ]
+    )
+    cli.atomic_write_text(out / "report.md", text)
+    print(table)
+    print(f"\n{len(runs)} runs -> {out}/ (report.md, sample_efficiency.png)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
