@@ -188,3 +188,64 @@ def test_importing_the_backends_does_not_import_ray():
         [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT
     )
     assert proc.stdout.strip() == "False", proc.stderr
+
+
+_DRIVER = """
+import os, sys, time
+sys.path.insert(0, {root!r})
+from baselines.benchmark.backends import run
+import tests.test_backends as tb
+for _ in run([{pidfile!r}], tb.write_pid_and_sleep, backend="process", workers=1):
+    pass
+"""
+
+
+def write_pid_and_sleep(path):
+    """A job that records its worker's pid, then outlives any test."""
+    import os
+    import time
+    from pathlib import Path
+
+    Path(path).write_text(str(os.getpid()))
+    time.sleep(120)
+
+
+def test_process_workers_exit_when_the_driver_is_killed(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import time
+
+    pidfile = tmp_path / "worker.pid"
+    root = str(Path(__file__).resolve().parents[1])
+    code = _DRIVER.format(root=root, pidfile=str(pidfile))
+    driver = subprocess.Popen([sys.executable, "-c", code], cwd=root)
+    try:
+        deadline = time.monotonic() + 60
+        while not (pidfile.exists() and pidfile.read_text()):
+            assert time.monotonic() < deadline, "the worker never started"
+            time.sleep(0.1)
+        worker = int(pidfile.read_text())
+        os.kill(driver.pid, signal.SIGKILL)  # no finally, no atexit in the driver
+        driver.wait(10)
+        deadline = time.monotonic() + 15
+        while _alive(worker):
+            assert time.monotonic() < deadline, f"worker {worker} outlived its driver"
+            time.sleep(0.2)
+    finally:
+        driver.kill()
+
+
+def _alive(pid):
+    import os
+
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # A zombie (exited, not yet reaped by its new parent) counts as gone.
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(") ")[1][0] != "Z"
+    except OSError:
+        return False

@@ -44,6 +44,7 @@ import logging
 import math
 import os
 import sys
+import time
 import traceback
 from collections import deque
 from collections.abc import Callable, Iterable, Iterator
@@ -356,7 +357,12 @@ def _run_process(jobs: list[Any], spec: _Spec) -> Iterator[tuple[Any, Any]]:
     ctx = mp.get_context("spawn")
 
     def new_pool() -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(max_workers=n, mp_context=ctx)
+        return ProcessPoolExecutor(
+            max_workers=n,
+            mp_context=ctx,
+            initializer=_exit_with_parent,
+            initargs=(os.getpid(),),
+        )
 
     pool = new_pool()
     inflight: dict[Future[Any], tuple[Any, int]] = {}
@@ -389,6 +395,25 @@ def _run_process(jobs: list[Any], spec: _Spec) -> Iterator[tuple[Any, Any]]:
                     yield job, result
     finally:
         pool.shutdown(wait=not inflight, cancel_futures=True)
+
+
+def _exit_with_parent(parent: int, period: float = 1.0) -> None:
+    """Pool-worker initializer: exit within ``period`` s once ``parent`` is gone.
+
+    A driver killed by a signal (``kill``, a CI timeout) runs no ``finally``, and its
+    spawned workers used to go on with their jobs as orphans: a sweep's training
+    runs kept both cores busy for minutes after the kill (measured). A daemon thread
+    polls the parent's pid instead (POSIX re-parents an orphan, so ``getppid``
+    changes; portable, unlike ``prctl(PR_SET_PDEATHSIG)``).
+    """
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(period)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
 
 
 def _call(fn: Callable[[Any], Any], job: Any) -> Any:
