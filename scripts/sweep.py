@@ -4,6 +4,7 @@
     python scripts/sweep.py --quick                  # smoke run: 1 tiny PPO run on the paper scenario
     python scripts/sweep.py --algos ppo sac --seeds 5 --timesteps 300000 --backend ray --address auto
     python scripts/sweep.py --tune --backend ray     # ASHA search first, then the sweep with the best values
+    python scripts/sweep.py --algos sac --seeds 5 --timesteps 30000 --resume --export models  # ship the runs
 
 Each job trains one run with baselines.rl.training.train (model selection on the
 validation seeds) into OUT/runs/<algo>_<scenario>_seed<k>_<id>/, then evaluates the
@@ -80,6 +81,9 @@ class Args:
     """hyperparameter search (Ray Tune, ASHA) before the sweep; needs --backend ray"""
     tune_samples: int = 8
     """trials per (algorithm, scenario) of --tune"""
+    export: str | None = None
+    """copy every finished run to EXPORT/<algo>_<env>/seed<k>/ (the models/ layout the
+    benchmark reads as one agent of several training seeds)"""
 
 
 def _check_ray(p: Any, args: Args) -> None:
@@ -172,6 +176,12 @@ def main(argv: list[str] | None = None) -> int:
     if rows is None:
         return 130
     best = select_best(rows, out)
+    if args.export:  # ValueError (two configurations in one folder) stops here
+        from baselines.rl.sweeps import export_runs
+
+        argv_ = ["scripts/sweep.py", *(sys.argv[1:] if argv is None else argv)]
+        n = len(export_runs(rows, Path(args.export), cli.provenance(argv_)["command"]))
+        print(f"exported {n} runs to {args.export}/", file=sys.stderr)
     wall = time.perf_counter() - t0
     print(write_report(out, rows, best, spec, wall))
     n_err = sum(1 for r in rows if r.get("error"))

@@ -141,3 +141,29 @@ def test_train_job_error_is_a_row_not_an_exit(tmp_path):
     row = run_train_job(job)
     assert row["error"].startswith("ValueError: unknown hyperparameter(s) ['n_step']")
     assert row["eval_cost_mean"] is None and row["wall_time"] > 0
+
+
+def test_export_writes_the_models_layout_the_benchmark_reads(tmp_path, capsys):
+    from baselines.benchmark.jobs import discover_agents
+    from baselines.rl.sweeps import export_runs
+
+    out, models = tmp_path / "sw", tmp_path / "models"
+    rc, text = _sweep(out, "serial", "--export", str(models))
+    assert rc == 0 and "exported 2 runs" in capsys.readouterr().err
+    rows = [json.loads(line) for line in text.splitlines()]
+    for seed in (0, 1):
+        folder = models / "ppo_eha_v0" / f"seed{seed}"
+        assert sorted(p.name for p in folder.iterdir()) == sorted(
+            ["best_model.zip", "obs_statistics.npz", "metadata.json"]
+        )
+        meta = json.loads((folder / "metadata.json").read_text())
+        assert meta["seed"] == seed and "--export" in meta["sweep_command"]
+        assert meta["command"].startswith("python scripts/train.py --algo ppo")
+        run = next(r for r in rows if r["seed"] == seed)
+        src = Path(run["checkpoint"]) / "best_model.zip"
+        assert (folder / "best_model.zip").read_bytes() == src.read_bytes()
+    assert list(discover_agents(models)) == ["ppo_eha_v0_seed0", "ppo_eha_v0_seed1"]
+    # Two configurations of one (algorithm, env, seed) cannot share a folder.
+    clash = rows[0] | {"timesteps": 999}
+    with pytest.raises(ValueError, match="two runs export to .*seed0"):
+        export_runs([rows[0], clash], models)

@@ -35,6 +35,7 @@ __all__ = [
     "TrainJob",
     "build_jobs",
     "evaluate",
+    "export_runs",
     "failure_row",
     "row_key",
     "run_id",
@@ -268,6 +269,56 @@ def select_best(rows: list[dict[str, Any]], out: Path) -> dict[str, dict[str, An
         shutil.rmtree(dest, ignore_errors=True)
         tmp.rename(dest)
     return best
+
+
+#: Files of a run that a shipped checkpoint keeps (not its train.log).
+EXPORTED_FILES = ("best_model.zip", "obs_statistics.npz", "metadata.json")
+
+
+def export_runs(
+    rows: list[dict[str, Any]], dest: Path, command: str | None = None
+) -> list[Path]:
+    """Copy every finished run to ``dest/<algo>_<env>/seed<k>/`` (the models/ layout).
+
+    ``<env>`` is the training env id in lower case with ``_`` for ``-``
+    (``ppo_eha_v0``), the layout :func:`baselines.benchmark.jobs.discover_agents`
+    reads as one agent of several training seeds. Each copy's ``metadata.json``
+    gains ``"sweep_command"`` (``command``, default this process's command line),
+    beside the training command it already records. A folder is replaced whole
+    (written beside it, then renamed). Returns the folders written.
+
+    Raises
+    ------
+    ValueError
+        If two rows would go to the same folder (two budgets or overrides of one
+        algorithm, env and seed): export one sweep configuration at a time.
+    """
+    command = command or cli.provenance()["command"]
+    targets: dict[Path, dict[str, Any]] = {}
+    for r in rows:
+        if r.get("error") or not r.get("env_id"):
+            continue
+        group = f"{r['algo']}_{r['env_id'].lower().replace('-', '_')}"
+        target = dest / group / f"seed{r['seed']}"
+        if target in targets:
+            raise ValueError(
+                f"two runs export to {str(target)!r} (timesteps "
+                f"{targets[target]['timesteps']} and {r['timesteps']}, overrides "
+                f"{targets[target]['hparams']} and {r['hparams']})"
+            )
+        targets[target] = r
+    for target, r in targets.items():
+        tmp = target.parent / f".{target.name}.tmp"
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        for name in EXPORTED_FILES:
+            shutil.copy2(Path(r["checkpoint"]) / name, tmp / name)
+        meta = json.loads((tmp / "metadata.json").read_text())
+        meta["sweep_command"] = command
+        cli.atomic_write_text(tmp / "metadata.json", json.dumps(meta, indent=1) + "\n")
+        shutil.rmtree(target, ignore_errors=True)
+        tmp.rename(target)
+    return list(targets)
 
 
 def summarize(rows: list[dict[str, Any]], best: dict[str, dict[str, Any]]) -> str:
