@@ -56,6 +56,7 @@ SCENARIOS: dict[str, tuple[str, dict[str, Any]]] = {
     "random": ("EHA-Random-v0", {}),
     "noise": ("EHA-v0", {"measurement_noise_std": NOISE_STD}),
     "physical": ("EHA-Physical-v0", {}),
+    "physical_v1": ("EHA-Physical-v1", {}),
 }
 
 #: Fault scenarios: the paper scenario under one default fault of
@@ -70,7 +71,7 @@ for _name in FAULT_SCENARIOS:
 
 #: Scenarios whose plant is nonlinear: no clairvoyant QP bound, no oracle MPC; the
 #: fixed and self-tuning controllers start from a model identified offline.
-NONLINEAR_SCENARIOS = frozenset({"physical"})
+NONLINEAR_SCENARIOS = frozenset({"physical", "physical_v1"})
 
 
 @functools.cache
