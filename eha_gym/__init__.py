@@ -80,6 +80,7 @@ register(
 register(
     id="EHA-Physical-v1",
     entry_point="eha_gym.env:EHAEnv",
+    vector_entry_point="eha_gym.physical_vector_env:HydraulicVectorEnv",
     order_enforce=False,
     kwargs={
         "plant": "physical",

@@ -875,7 +875,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._observe_row(w, ym, a, any_term)
         self._position, self._measured = y, ym
         self._voltage, self._saturated = u, saturated
-        reason = _reasons(terminated, finite) if any_term else None
+        reason = self._termination_reasons(terminated, finite) if any_term else None
         out = _StepResult(reward, terminated, truncated, reason, any_term or any_trunc)
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             return self._end_next_step(rk, r, out)
@@ -919,6 +919,12 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             )
         plant[w, 0] = y
         return y
+
+    def _termination_reasons(
+        self, terminated: np.ndarray, finite: np.ndarray | None
+    ) -> np.ndarray:
+        """``info["termination_reason"]`` of a step where some env terminated."""
+        return _reasons(terminated, finite)
 
     def _step_cost(
         self, y: np.ndarray, r: np.ndarray, a: np.ndarray, k: np.ndarray

@@ -1,8 +1,12 @@
-"""PhysicalVectorEnv against SyncVectorEnv of single EHA-Physical-v0 envs (issue 15)."""
+"""The physical vector envs against SyncVectorEnv of single envs (issue 15).
+
+PhysicalVectorEnv (EHA-Physical-v0) and HydraulicVectorEnv (EHA-Physical-v1).
+"""
 
 from __future__ import annotations
 
 import warnings
+from dataclasses import replace
 
 import gymnasium as gym
 import numpy as np
@@ -10,9 +14,11 @@ import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 import eha_gym  # noqa: F401  (registers the ids)
+from eha_gym.core import hydraulics as hyd
+from eha_gym.core.hydraulics import HydraulicParams
 from eha_gym.core.physical import PhysicalParams, initial_state, step_batch
 from eha_gym.core.references import SquareWave
-from eha_gym.physical_vector_env import PhysicalVectorEnv
+from eha_gym.physical_vector_env import HydraulicVectorEnv, PhysicalVectorEnv
 
 N = 3
 # 20-step episodes with the change at sample 10; a 0.1 m bound inside the 0.15 m
@@ -132,3 +138,168 @@ def test_registered_and_rejects_other_plants():
         PhysicalVectorEnv(num_envs=2, physical_model="v1")
     with pytest.raises(ValueError, match="plant='physical', got plant='arx'"):
         PhysicalVectorEnv(num_envs=2, plant="arx")
+
+
+# ------------------------------------------------------------------ EHA-Physical-v1
+# A 36-39 bar cylinder rating under the 40 bar supply, and a 0.1 m safety bound: the
+# random actions below end episodes by overpressure, by an end-stop impact and by
+# the safety bound, and truncate others (20-step episodes, so the envs leave lock
+# step and the groups of coefficients split). The sensor has a bias, a drift after
+# the change and a 10 um resolution; the drift schedule ramps the supply pressure
+# and the bias over 0.4 s (8 samples, so the envs in it are in different groups).
+_V1 = HydraulicParams(pressure_rating=3.9e6, sensor_resolution=1e-5, sensor_bias=1e-3)
+V1_SCHEDULES = {
+    "step": [(0.0, _V1), (0.5, replace(_V1, supply_pressure=2.5e6, sensor_drift=1e-4))],
+    "drift": [
+        (0.0, replace(_V1, sensor_resolution=0.0)),
+        (0.3, replace(_V1, supply_pressure=2.5e6, sensor_bias=2e-3), 0.4),
+    ],
+}
+# What the plant computes is not bitwise the single env's: the single plant steps
+# floats with math (libm), step_rows arrays with numpy's (SIMD) exp/log/sqrt/tanh/
+# pow, ~1 ulp apart per call, integrated over <= 20 periods of 8-28 sub-steps.
+# Measured worst differences over these runs: position 3e-16 m, velocity 5e-15 m/s,
+# pressures 7e-7 Pa (of ~4e6), cost 4.5e-13 relative. The tolerance is an absolute
+# one at ~1e-13 of each quantity's scale (0.15 m, 1 m/s, 1e7 Pa) with rtol 1e-11:
+# 20-500x the measured, far below any physical resolution. What does not depend on
+# the plant's arithmetic (time, reference, voltage, saturation, theta, flags and
+# reasons) is compared bit for bit.
+V1_ATOL = {"velocity": 1e-13, "pressure_a": 1e-6, "pressure_b": 1e-6}
+V1_ATOL["load_pressure"] = 1e-6
+V1_EXACT = {"time", "reference", "valve_voltage", "saturated", "theta"}
+
+
+def _assert_v1(got, want, where, key=""):
+    if isinstance(want, tuple):  # (obs, info) of a reset
+        for j, (g, w) in enumerate(zip(got, want, strict=True)):
+            _assert_v1(g, w, f"{where}[{j}]")
+        return
+    if isinstance(want, dict):
+        assert set(got) == set(want), (where, set(got) ^ set(want))
+        for k in want:
+            _assert_v1(got[k], want[k], f"{where}/{k}", k)
+        return
+    got, want = np.asarray(got), np.asarray(want)
+    assert got.shape == want.shape, (where, got.shape, want.shape)
+    assert got.dtype == want.dtype, (where, got.dtype, want.dtype)
+    if want.dtype == object:  # final_obs (arrays or None), termination_reason
+        for g, w in zip(got, want, strict=True):
+            if isinstance(w, np.ndarray):
+                np.testing.assert_allclose(g, w, rtol=1e-11, atol=1e-13, err_msg=where)
+            else:
+                assert g == w, (where, g, w)
+    elif want.dtype.kind == "f" and key not in V1_EXACT:
+        atol = V1_ATOL.get(key, 1e-13)
+        np.testing.assert_allclose(got, want, rtol=1e-11, atol=atol, err_msg=where)
+    else:
+        np.testing.assert_array_equal(got, want, err_msg=where)
+
+
+def _v1_pair(mode, **kwargs):
+    vec = gym.make_vec(
+        "EHA-Physical-v1",
+        num_envs=N + 1,
+        vectorization_mode="vector_entry_point",
+        autoreset_mode=mode,
+        **kwargs,
+    )
+    sync = SyncVectorEnv(
+        [
+            lambda: gym.make("EHA-Physical-v1", disable_env_checker=True, **kwargs)
+            for _ in range(N + 1)
+        ],
+        autoreset_mode=mode,
+    )
+    return vec, sync
+
+
+def _reasons_of(info, mode):
+    if mode == AutoresetMode.SAME_STEP:
+        info = info.get("final_info", {})
+    return [r for r in info.get("termination_reason", []) if r is not None]
+
+
+@pytest.mark.parametrize("schedule", sorted(V1_SCHEDULES))
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_v1_matches_sync_vector_env_of_single_envs(mode, schedule):
+    kwargs = dict(duration=1.0, position_limit=0.1, schedule=V1_SCHEDULES[schedule])
+    vec, sync = _v1_pair(mode, **kwargs)
+    assert isinstance(vec, HydraulicVectorEnv)
+    _assert_v1(vec.reset(seed=7), sync.reset(seed=7), "reset")
+    rng = np.random.default_rng(1)
+    reasons, truncated = [], 0
+    for t in range(100):
+        act = rng.uniform(-1.5, 1.5, (N + 1, 1)).astype(np.float32)
+        got, want = vec.step(act), sync.step(act)
+        for j, name in enumerate(("obs", "reward", "terminated", "truncated", "info")):
+            _assert_v1(got[j], want[j], f"step {t} {name}")
+        reasons += _reasons_of(want[4], mode)
+        truncated += int(want[3].sum())
+        if t == 49:  # reseeding mid-run: every env again from its seed
+            _assert_v1(vec.reset(seed=3), sync.reset(seed=3), "reseed")
+    # every kind of episode end was exercised
+    assert {"end_stop_impact", "overpressure", "position_limit"} <= set(reasons)
+    assert truncated >= 2
+    vec.close()
+    sync.close()
+
+
+def test_v1_first_step_by_hand_from_step_batch():
+    # Zero noise, nominal rig: the reset reads the filtered position, the first
+    # step is hydraulics.step_batch of the initial state, the info its pressures.
+    envs = gym.make_vec(
+        "EHA-Physical-v1",
+        num_envs=2,
+        vectorization_mode="vector_entry_point",
+        measurement_noise_std=0.0,
+        **KWARGS,
+    )
+    obs, info = envs.reset(seed=0)
+    p = HydraulicParams()
+    x0 = hyd.initial_state(p, 0.075)
+    np.testing.assert_array_equal(info["position"], [0.075, 0.075])
+    np.testing.assert_array_equal(info["measured_position"], [0.075, 0.075])
+    pa0, pb0 = hyd.chamber_pressures(p, x0)
+    assert info["pressure_a"][0] == pa0 and info["pressure_b"][1] == pb0
+    u = np.array([[0.3], [-0.2]], np.float32)
+    obs, reward, term, trunc, info = envs.step(u)
+    x1 = hyd.step_batch(p, np.stack([x0, x0]), u[:, 0].astype(np.float64) * 10.0)
+    np.testing.assert_array_equal(info["position"], x1[:, 0])
+    np.testing.assert_array_equal(info["filtered_position"], x1[:, 6])
+    np.testing.assert_array_equal(info["measured_position"], x1[:, 6])
+    press = hyd.chamber_pressures(p, x1)
+    np.testing.assert_array_equal(info["pressure_a"], press[:, 0])
+    load = press[:, 0] - press[:, 1] * p.annulus_area / p.piston_area
+    np.testing.assert_array_equal(info["load_pressure"], load)
+    np.testing.assert_array_equal(obs[:, 1], x1[:, 6] * 10.0)
+    assert not term.any() and not trunc.any()
+
+
+def test_v1_ends_the_episodes_the_plant_fails_in():
+    # Full voltage both ways: the rod hits a stop faster than 0.2 m/s in both
+    # directions (the single plant raises PlantFailure there); the env that hits
+    # first terminates, with the failure's reason and the stage cost of a NaN y.
+    envs = gym.make_vec(
+        "EHA-Physical-v1", num_envs=2, vectorization_mode="vector_entry_point"
+    )
+    envs.reset(seed=0)
+    act = np.array([[1.0], [-1.0]], np.float32)
+    ends = {}
+    for t in range(40):
+        *_, term, trunc, info = envs.step(act)
+        for i in np.flatnonzero(term).tolist():
+            ends.setdefault(i, (t, info["termination_reason"][i], info["position"][i]))
+        if len(ends) == 2:
+            break
+    assert {i: e[1] for i, e in ends.items()} == {
+        0: "end_stop_impact",
+        1: "end_stop_impact",
+    }
+    assert ends[0][2] > 0.149 and ends[1][2] < 0.001  # at the top and bottom stops
+
+
+def test_v1_registered_and_rejects_v0():
+    spec = gym.spec("EHA-Physical-v1")
+    assert spec.vector_entry_point == "eha_gym.physical_vector_env:HydraulicVectorEnv"
+    with pytest.raises(ValueError, match="physical_model='v1', got 'v0'"):
+        HydraulicVectorEnv(num_envs=2, physical_model="v0")

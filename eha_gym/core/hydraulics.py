@@ -114,6 +114,7 @@ __all__ = [
     "reference_arx",
     "sensor_reading",
     "step_batch",
+    "step_rows",
 ]
 
 DEFAULT_SUBSTEPS = 8
@@ -660,6 +661,26 @@ def _spool_step(ops: Backend, vl: _Valve, s: Any, z: Any, h: float) -> Any:
     return ops.where(t1 >= h, lin, exp_part)
 
 
+def _take(t: Any, rows: Any) -> Any:
+    """The NamedTuple ``t`` with its array fields restricted to ``rows``."""
+    return type(t)(*(f[rows] if np.ndim(f) else f for f in t))
+
+
+def _refine(
+    c: _C, vl: _Valve, ops: Backend, x: tuple[Any, ...], s: Any, z: Any, h: float
+) -> tuple[tuple[Any, Any, Any, Any], Any]:
+    """A sub-step of ``h`` from ``x`` redone in CONTACT_REFINE parts: ``(x1, peak)``."""
+    hf = h / CONTACT_REFINE
+    peak = 0.0 * x[0] - math.inf
+    for _ in range(CONTACT_REFINE):
+        s2 = _spool_step(ops, vl, s, z, hf)
+        y1, v1, ma1, mb1, pk = _substep(c, ops, x, s, s2, hf)
+        x = (y1, v1, ma1, mb1)
+        peak = ops.maximum(peak, pk)
+        s = s2
+    return (x[0], x[1], x[2], x[3]), peak
+
+
 def _period(
     c: _C, vl: _Valve, ops: Backend, state: tuple[Any, ...], u: Any, n: int, h: float
 ) -> tuple[tuple[Any, ...], Any, Any]:
@@ -702,16 +723,21 @@ def _period(
             # The contact (~1000 rad/s) is not resolved by h: redo this sub-step
             # in CONTACT_REFINE parts (measured: the impact of a 10 V extension
             # then matches 400 sub-steps within 0.1 mm instead of bouncing off).
+            # In a batch only the rows that enter are redone (the others keep
+            # x1, as each row's single plant does).
             impact = ops.maximum(impact, enter * abs(x[1]))
-            hf = h / CONTACT_REFINE
-            sf = s
-            for _ in range(CONTACT_REFINE):
-                s2 = _spool_step(ops, vl, sf, z, hf)
-                y1, v1, ma1, mb1, pk = _substep(c, ops, x, sf, s2, hf)
-                x = (y1, v1, ma1, mb1)
-                peak = ops.maximum(peak, pk)
-                sf = s2
-            x1 = x
+            if isinstance(enter, np.ndarray) and enter.ndim:
+                rows = enter > 0
+                cr, vr = _take(c, rows), _take(vl, rows)
+                xr, pr = _refine(
+                    cr, vr, ops, tuple(e[rows] for e in x), s[rows], z[rows], h
+                )
+                for e1, er in zip(x1, xr, strict=True):
+                    e1[rows] = er
+                peak[rows] = ops.maximum(peak[rows], pr)
+            else:
+                x1, pr = _refine(c, vl, ops, x, s, z, h)
+                peak = ops.maximum(peak, pr)
         yf = fa * yf + fc * x0y + fb * (x1[0] - x0y)
         x = x1
         s = s1
@@ -847,6 +873,34 @@ def sensor_reading(
 
 def _as_state(x: ArrayLike) -> FloatArray:
     return rig.as_state(x, NX)
+
+
+def step_rows(
+    c: _C, vl: _Valve, x: FloatArray, u: FloatArray, substeps: int, h: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """One control period of the rows ``x`` (n, 7) under ``u`` (n,), no checks.
+
+    ``c`` and ``vl`` are compiled constants (:func:`_coeffs`, :func:`_valve`, or a
+    blend of them), scalars for every row or arrays of shape (n,). The kernel of
+    :func:`step_batch` and of the v1 vector env; :meth:`HydraulicPlant.step` runs
+    the same :func:`_period` on floats.
+
+    Returns
+    -------
+    x1 : ndarray, shape (n, 7)
+    impact : ndarray, shape (n,)
+        The largest speed (m/s) at which a sub-step entered a stop's contact.
+    peak : ndarray, shape (n,)
+        The highest chamber pressure at a sub-step's start (Pa gauge; the end
+        state's is the caller's to check).
+    """
+    state = tuple(x[:, i] for i in range(NX))
+    with np.errstate(all="ignore"):  # a diverging row: the caller's test
+        out, impact, peak = _period(c, vl, NUMPY, state, u, substeps, h)
+    x1 = np.empty((x.shape[0], NX))
+    for i, col in enumerate(out):
+        x1[:, i] = col
+    return x1, impact, peak
 
 
 def step_batch(
@@ -1060,17 +1114,17 @@ class HydraulicPlant(rig.RigPlant):
         """
         y = self._state[0]
         p = self.params
+        Va = c.V0a + c.Aa * y
+        Vb = c.V0b + c.Ab * (c.L - y)
+        pa = _pressure(c, MATH, self._state[2], Va)[0]
+        pb = _pressure(c, MATH, self._state[3], Vb)[0]
+        self._pressures = (pa, pb)  # (those of the new state, a failure's too)
         if impact > p.max_impact_velocity:
             raise PlantFailure(
                 "end_stop_impact",
                 f"piston hit an end stop at {impact:.3g} m/s "
                 f"(max_impact_velocity {p.max_impact_velocity:g} m/s)",
             )
-        Va = c.V0a + c.Aa * y
-        Vb = c.V0b + c.Ab * (c.L - y)
-        pa = _pressure(c, MATH, self._state[2], Va)[0]
-        pb = _pressure(c, MATH, self._state[3], Vb)[0]
-        self._pressures = (pa, pb)
         peak = max(pa, pb, peak)
         if peak > p.pressure_rating:
             raise PlantFailure(

@@ -41,6 +41,7 @@ __all__ = [
     "Cylinder",
     "FloatArray",
     "Inverse3",
+    "any_array",
     "RigPlant",
     "as_state",
     "batch_inputs",
@@ -87,6 +88,15 @@ def clip_array(x: Any, lo: Any, hi: Any) -> Any:
     return np.minimum(np.maximum(x, lo), hi)
 
 
+def any_array(x: Any) -> bool:
+    """Whether any element of ``x`` is nonzero: :func:`numpy.any`, ~5x cheaper.
+
+    (``np.any`` costs ~7 us per call through its Python dispatch at N = 1024;
+    ``count_nonzero`` ~1 us.)
+    """
+    return bool(np.count_nonzero(x))
+
+
 class Backend(NamedTuple):
     """Elementwise functions the physics is written in (floats or arrays)."""
 
@@ -115,7 +125,7 @@ NUMPY = Backend(
     np.where,
     np.maximum,
     np.minimum,
-    np.any,
+    any_array,
 )
 """numpy arrays of any (broadcast) shape: batches."""
 

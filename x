@@ -1,0 +1,475 @@
+"""PhysicalVectorEnv: N copies of the physical rig (``EHA-Physical-v0``), batched.
+
+The native vector version of :class:`eha_gym.env.EHAEnv` with ``plant="physical"``:
+every rig is advanced by :func:`eha_gym.core.physical.step_batch`, the batched form
+of the physics the single env's :class:`~eha_gym.core.physical.PhysicalPlant` steps
+on floats (the same ``_period`` of the same equations, on arrays); everything else
+(actions, reference, reward through :mod:`eha_gym.core.task`, termination,
+truncation, noise, autoreset, seeding, info) is that of
+:class:`~eha_gym.vector_env.EHAVectorEnv`, so env ``i`` is the single env reset with
+seed ``seed + i`` and auto-reset the Gymnasium way.
+
+``gym.make_vec("EHA-Physical-v0", num_envs=N)`` builds it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from eha_gym.core import hydraulics as hyd
+from eha_gym.core.config import OBS_BOUND, POSITION_SCALE, PhysicalSchedule
+from eha_gym.core.physical import PhysicalPlant, step_batch
+from eha_gym.core.rig import NUMPY
+from eha_gym.core.task import entry_at
+from eha_gym.vector_env import _NEVER, EHAVectorEnv
+
+__all__ = ["HydraulicVectorEnv", "PhysicalVectorEnv"]
+
+#: The plant's physical state, as ``info`` keys (``PhysicalPlant.state_info``):
+#: column of the state, or None for the load pressure (computed).
+_STATE_KEYS = (
+    ("velocity", 1),
+    ("pressure_a", 2),
+    ("pressure_b", 3),
+    ("load_pressure", None),
+    ("spool_position", 4),
+    ("amplifier_output", 5),
+)
+
+
+class PhysicalVectorEnv(EHAVectorEnv):
+    r"""``num_envs`` independent copies of ``EHA-Physical-v0``, batched.
+
+    What :class:`~eha_gym.vector_env.EHAVectorEnv` specifies (spaces, autoreset
+    modes, seeding, batched info) holds; the plant of every env is the rig of
+    :mod:`eha_gym.core.physical` (``physical_model="v0"``) with its schedule of
+    :class:`~eha_gym.core.physical.PhysicalParams`, starting at rest at the single
+    plant's initial position. ``info`` adds the single env's plant state per env
+    (``velocity`` [m/s], ``pressure_a``, ``pressure_b``, ``load_pressure`` [Pa],
+    ``spool_position``, ``amplifier_output``), and ``info["theta"]`` is the
+    reference ARX model of the parameters in force, as in the single env.
+
+    Parameters
+    ----------
+    num_envs, max_episode_steps, autoreset_mode, render_mode
+        As :class:`~eha_gym.vector_env.EHAVectorEnv`'s.
+    **env_kwargs
+        The single env's keyword arguments, with ``plant="physical"`` (the default
+        here) and ``physical_model="v0"``.
+
+    Raises
+    ------
+    ValueError
+        For another plant or ``physical_model``, and what EHAVectorEnv rejects.
+
+    Notes
+    -----
+    A step calls ``step_batch`` once per group of envs whose parameters are the
+    same (one group except across a change). The state rows of the envs whose
+    state became non-finite are kept, and those envs terminate with
+    ``"non_finite"``, as the single plant's FloatingPointError does.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from gymnasium import make_vec
+    >>> import eha_gym  # registers the ids
+    >>> envs = make_vec("EHA-Physical-v0", 2, vectorization_mode="vector_entry_point")
+    >>> obs, info = envs.reset(seed=0)
+    >>> obs.shape, info["position"].tolist()
+    ((2, 9), [0.075, 0.075])
+    >>> obs, *_, info = envs.step(np.full((2, 1), 0.1, np.float32))
+    >>> bool((info["position"] > 0.075).all())
+    True
+    """
+
+    _PLANT = "physical"
+    #: The ``physical_model`` this class steps, and the class of the other one.
+    _MODEL = "v0"
+    _OTHER = "HydraulicVectorEnv"
+
+    def _init_streams(self) -> None:
+        # (the last of EHAVectorEnv.__init__'s steps, with the config resolved)
+        model = self.config.physical_model
+        if model != self._MODEL:
+            raise ValueError(
+                f"{type(self).__name__} steps physical_model={self._MODEL!r}, got "
+                f"{model!r} (use {self._OTHER}, or gym.make_vec with the "
+                "registered id of that model)"
+            )
+        super()._init_streams()
+        N = self.num_envs
+        # Parameter sets (one per schedule spec seen), per env the one it runs, the
+        # state (N, 6) and, per set and entry, the areas of the load pressure.
+        self._psets: list[tuple[Any, ...]] = []
+        self._pset_of: dict[int, tuple[PhysicalSchedule, int]] = {}
+        self._x0: list[np.ndarray] = []
+        self._substeps = 1
+        self._pset = np.zeros(N, dtype=np.intp)
+        self._x = np.zeros((N, 6))
+        self._areas = np.zeros((0, 1, 2))
+
+    # ------------------------------------------------------------------ reset
+    def _register(self, spec: PhysicalSchedule) -> int:
+        """The index of ``spec``'s parameter set (built once per spec)."""
+        cached = self._pset_of.get(id(spec))
+        if cached is not None and cached[0] is spec:
+            return cached[1]
+        plant = PhysicalPlant(spec.entries, dt=self.dt)  # as EHAEnv builds it
+        plant.reset()
+        params = tuple(p for _, p in spec.entries)
+        i = len(self._psets)
+        self._psets.append(params)
+        self._x0.append(plant.state)
+        self._substeps = plant.substeps
+        width = max(self._areas.shape[1], len(params))
+        areas = np.ones((i + 1, width, 2))
+        areas[:i, : self._areas.shape[1]] = self._areas
+        areas[i, : len(params)] = [(p.annulus_area, p.piston_area) for p in params]
+        self._areas = areas
+        self._pset_of[id(spec)] = (spec, i)
+        return i
+
+    def _reset_schedules(
+        self, idx: np.ndarray, schedule: Any, seeds: list[int]
+    ) -> int | None:
+        """The reference ARX tables (``info["theta"]``) and the parameter sets."""
+        if not isinstance(schedule, PhysicalSchedule):
+            raise TypeError(
+                f"a physical env's schedule resolves to a PhysicalSchedule, got "
+                f"{schedule!r}"
+            )
+        i = self._register(schedule)
+        self._pset[idx] = i
+        self._x[idx] = self._x0[i]
+        rows, ch = self._fixed_schedule(schedule.models)
+        self._set_fixed_schedule(idx, rows, ch)
+        return ch[0] if ch else _NEVER
+
+    def _reset_state(
+        self, idx: np.ndarray, ym: np.ndarray, first_change: int | None = None
+    ) -> None:
+        """At rest at the initial position ``y0``: past positions ``y0`` (scaled).
+
+        ``ym`` is the reset's measurement noise of envs ``idx``.
+        """
+        y0 = self._x[idx, 0]
+        measured = self._reset_measured(idx, y0, ym)
+        super()._reset_state(idx, measured, first_change)
+        w = self._hist_row
+        scaled = np.clip(y0 * (1.0 / POSITION_SCALE), -OBS_BOUND, OBS_BOUND)
+        self._obs_hist[w + 1 : w + self._depth, 0, idx] = scaled
+        # the newest row: the measured y0 (+ noise), as EHAEnv's (clipped) entry
+        self._obs_hist[w, 0, idx] = np.clip(
+            measured * (1.0 / POSITION_SCALE), -OBS_BOUND, OBS_BOUND
+        )
+        self._position[idx] = y0
+
+    def _reset_measured(
+        self, idx: np.ndarray, y0: np.ndarray, noise: np.ndarray
+    ) -> np.ndarray:
+        """The reading at reset of envs ``idx``: ``y0 + noise`` (no sensor model)."""
+        del idx
+        return y0 + noise
+
+    # ------------------------------------------------------------------ step
+    def _groups(self) -> list[tuple[Any, np.ndarray | None]]:
+        """``(params, rows)`` of the envs sharing the parameters now in force.
+
+        ``rows`` None: every env. The entry in force at sample ``k`` is that of the
+        reference ARX schedule (the plant's ``k dt >= t_i``).
+        """
+        entry = entry_at(self._changes, self._steps)
+        if len(self._psets) == 1:
+            key = entry
+        else:
+            key = self._pset * self._changes.shape[1] + entry
+        first = int(key[0])
+        if int(np.count_nonzero(key == first)) == self.num_envs:
+            return [(self._params_of(first), None)]
+        return [
+            (self._params_of(int(g)), np.flatnonzero(key == g))
+            for g in np.unique(key).tolist()
+        ]
+
+    def _params_of(self, key: int) -> Any:
+        width = self._changes.shape[1]
+        pset, entry = (0, key) if len(self._psets) == 1 else divmod(key, width)
+        return self._psets[pset][entry]
+
+    def _plant_output(self, w: int, u: np.ndarray) -> np.ndarray:
+        """Advance every rig one period under ``u(k-1)``; ``y(k)`` (NaN if failed)."""
+        x = self._x
+        new = np.empty_like(x)
+        for params, rows in self._groups():
+            if rows is None:
+                new = step_batch(params, x, u, self.dt, self._substeps)
+            else:
+                new[rows] = step_batch(
+                    params, x[rows], u[rows], self.dt, self._substeps
+                )
+        # PhysicalPlant's test of its new state: y, v, p_a and p_b finite.
+        ok = np.isfinite(new[:, 0] + new[:, 1] + new[:, 2] + new[:, 3])
+        y = new[:, 0].copy()
+        if int(np.count_nonzero(ok)) < self.num_envs:
+            bad = ~ok
+            new[bad] = x[bad]  # the failed plants keep their state
+            y[bad] = np.nan
+        self._x = new
+        self._plant_hist[w, 1] = u
+        self._plant_hist[w, 0] = y
+        return y
+
+    def _plant_info(self, info: dict[str, Any]) -> None:
+        """The plant state of every env, as the single env's ``state_info``."""
+        cols = self._x.T.copy()  # fresh: the state rows are written at resets
+        entry = entry_at(self._changes, self._steps)
+        areas = self._areas[self._pset, entry]
+        info["position"] = cols[0]
+        for key, col in _STATE_KEYS:
+            if col is None:  # PhysicalPlant.state_info's expression, per env
+                info[key] = cols[2] - cols[3] * areas[:, 0] / areas[:, 1]
+            else:
+                info[key] = cols[col]
+            info[f"_{key}"] = self._all_true.copy()
+
+
+class HydraulicVectorEnv(PhysicalVectorEnv):
+    r"""``num_envs`` independent copies of ``EHA-Physical-v1``, batched.
+
+    As :class:`PhysicalVectorEnv`, with the rig of :mod:`eha_gym.core.hydraulics`
+    (``physical_model="v1"``): every rig is advanced by
+    :func:`~eha_gym.core.hydraulics.step_rows`, the same ``_period`` of the same
+    equations the single env's :class:`~eha_gym.core.hydraulics.HydraulicPlant`
+    steps on floats, with the coefficients the single plant has in force at each
+    sample (a step or a drift of any parameter, blended as the plant blends them).
+    On top of the v0 env:
+
+    - the plant's own episode ends: an end-stop impact faster than
+      ``max_impact_velocity`` or a chamber above ``pressure_rating`` terminates the
+      env (``termination_reason`` ``"end_stop_impact"`` / ``"overpressure"``, the
+      reward that of the single env's failed step);
+    - the position sensor (anti-aliasing filter, gain, bias, drift, resolution)
+      turns ``y + noise`` into ``info["measured_position"]`` and the observation,
+      as :meth:`HydraulicPlant.measure` does;
+    - ``info`` adds the single env's ``state_info`` per env: ``velocity`` [m/s],
+      ``pressure_a``, ``pressure_b``, ``load_pressure`` [Pa], ``spool_position``
+      and ``filtered_position`` [m].
+
+    ``gym.make_vec("EHA-Physical-v1", num_envs=N)`` builds it.
+
+    Notes
+    -----
+    A step calls ``step_rows`` once per group of envs whose coefficients are the
+    same: one group while the envs run in lock step or share an entry of their
+    schedule, one per sample index during a drift. Within a period a sub-step that
+    enters an end stop's contact is redone in ``CONTACT_REFINE`` parts for the
+    rows that enter it only.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from gymnasium import make_vec
+    >>> import eha_gym  # registers the ids
+    >>> envs = make_vec("EHA-Physical-v1", 2, vectorization_mode="vector_entry_point")
+    >>> obs, info = envs.reset(seed=0)
+    >>> obs.shape, info["position"].tolist()
+    ((2, 9), [0.075, 0.075])
+    >>> obs, *_, info = envs.step(np.full((2, 1), 0.1, np.float32))
+    >>> bool((info["position"] > 0.075).all()), info["pressure_a"].shape
+    (True, (2,))
+    >>> for _ in range(10):  # full voltage drives the rod into its top stop
+    ...     *_, terminated, _, info = envs.step(np.ones((2, 1), np.float32))
+    ...     if terminated.any():
+    ...         break
+    >>> info["termination_reason"].tolist()
+    ['end_stop_impact', 'end_stop_impact']
+    """
+
+    _MODEL = "v1"
+    _OTHER = "PhysicalVectorEnv"
+
+    def _init_streams(self) -> None:
+        super()._init_streams()
+        N = self.num_envs
+        self._x = np.zeros((N, hyd.NX))
+        # Per sample index k (0 .. max_steps + 1: a finished env steps once more
+        # before its next-step autoreset) and parameter set, the record of the
+        # coefficients the single plant has in force: _gkey[pset, k]. A record is
+        # an entry of a schedule, or a sample inside a drift.
+        self._kmax = self.max_steps + 1
+        self._records: list[tuple[Any, Any]] = []  # (_C, _Valve) of each record
+        self._record_of: dict[tuple[int, str, int], int] = {}
+        self._gkey = np.zeros((0, self._kmax + 1), dtype=np.intp)
+        self._sensor_tab = np.zeros((0, 4))  # gain, bias, drift, resolution
+        self._limit_tab = np.zeros((0, 2))  # max_impact_velocity, pressure_rating
+        self._area_tab = np.zeros((0, 2))  # annulus, piston area (load pressure)
+        self._p0: list[np.ndarray] = []
+        self._h = self.dt
+        self._press = np.zeros((N, 2))  # chamber pressures of the state, Pa
+        self._key = np.zeros(N, dtype=np.intp)  # the records of this step
+        self._fail: np.ndarray | None = None  # failure reasons of this step
+
+    # ------------------------------------------------------------------ reset
+    def _register(self, spec: PhysicalSchedule) -> int:
+        """The index of ``spec``'s parameter set (its records built once per spec)."""
+        cached = self._pset_of.get(id(spec))
+        if cached is not None and cached[0] is spec:
+            return cached[1]
+        plant = hyd.HydraulicPlant(spec.entries, dt=self.dt)  # as EHAEnv builds it
+        i = len(self._psets)
+        self._psets.append(tuple(p for _, p, *_ in spec.entries))
+        self._x0.append(plant.state)
+        self._p0.append(np.array(plant._p0))
+        self._substeps, self._h = plant.substeps, plant._h
+        sched, compiled = plant._schedule, plant._compiled
+        keys = []
+        for k in range(self._kmax + 1):
+            # HydraulicPlant.step's coefficients for sample k (reset: entry 0)
+            j, cv = (0, compiled[0])
+            if k > 0 and len(sched) > 1:
+                j, cv = plant._at(k * self.dt)
+            tag = (i, "entry", j) if cv is compiled[j] else (i, "drift", k)
+            rid = self._record_of.get(tag)
+            if rid is None:
+                rid = self._add_record(cv, sched[j][1])
+                self._record_of[tag] = rid
+            keys.append(rid)
+        self._gkey = np.vstack([self._gkey, np.array(keys, dtype=np.intp)])
+        self._pset_of[id(spec)] = (spec, i)
+        return i
+
+    def _add_record(self, cv: tuple[Any, Any, Any], params: Any) -> int:
+        """File the constants ``cv = (_C, _Valve, _Sensor)`` of the entry ``params``."""
+        c, vl, sn = cv
+        self._records.append((c, vl))
+        self._sensor_tab = np.vstack([self._sensor_tab, np.array(sn, dtype=float)])
+        limits = [params.max_impact_velocity, params.pressure_rating]
+        self._limit_tab = np.vstack([self._limit_tab, limits])
+        areas = [params.annulus_area, params.piston_area]
+        self._area_tab = np.vstack([self._area_tab, areas])
+        return len(self._records) - 1
+
+    def _reset_schedules(
+        self, idx: np.ndarray, schedule: Any, seeds: list[int]
+    ) -> int | None:
+        first = super()._reset_schedules(idx, schedule, seeds)
+        self._press[idx] = self._p0[int(self._pset[idx[0]])] if len(idx) else 0.0
+        return first
+
+    def _records_now(self) -> np.ndarray:
+        """Every env's record at its current sample index."""
+        k = np.minimum(self._steps, self._kmax)
+        if self._gkey.shape[0] == 1:
+            return self._gkey[0].take(k)
+        return self._gkey[self._pset, k]
+
+    def _reading(self, noisy: np.ndarray, key: np.ndarray, k: Any) -> np.ndarray:
+        """:meth:`HydraulicPlant.measure` of every env: ``noisy = y + noise``."""
+        gain, bias, drift, q = self._sensor_tab[key].T
+        x = self._x
+        y_f = x[:, 6] + (noisy - x[:, 0])
+        ym = gain * y_f + bias + drift * k * self.dt
+        with np.errstate(all="ignore"):  # q = 0: not rounded
+            rounded = q * np.floor(ym / np.where(q > 0.0, q, 1.0) + 0.5)
+        return np.where(q > 0.0, rounded, ym)
+
+    def _reset_measured(
+        self, idx: np.ndarray, y0: np.ndarray, noise: np.ndarray
+    ) -> np.ndarray:
+        key = self._gkey[self._pset[idx], 0]  # (the step counts are not reset yet)
+        x = self._x[idx]
+        gain, bias, drift, q = self._sensor_tab[key].T
+        y_f = x[:, 6] + ((y0 + noise) - x[:, 0])
+        ym = gain * y_f + bias + drift * 0 * self.dt
+        rounded = q * np.floor(ym / np.where(q > 0.0, q, 1.0) + 0.5)
+        return np.where(q > 0.0, rounded, ym)
+
+    # ------------------------------------------------------------------ step
+    def _plant_output(self, w: int, u: np.ndarray) -> np.ndarray:
+        """Advance every rig one period under ``u(k-1)``; ``y(k)`` (NaN if failed).
+
+        As :meth:`HydraulicPlant.step`: a non-finite new state is not taken (the
+        env terminates with ``"non_finite"``); a finite one is, and then an impact
+        or an overpressure ends the episode with that reason.
+        """
+        N = self.num_envs
+        key = self._key = self._records_now()
+        x = self._x
+        first = int(key[0])
+        if int(np.count_nonzero(key == first)) == N:
+            groups: list[tuple[int, np.ndarray | None]] = [(first, None)]
+        else:
+            groups = [(g, np.flatnonzero(key == g)) for g in np.unique(key).tolist()]
+        new = np.empty_like(x)
+        impact, peak, pa, pb = np.empty(N), np.empty(N), np.empty(N), np.empty(N)
+        for g, rows in groups:
+            c, vl = self._records[g]
+            xs, us = (x, u) if rows is None else (x[rows], u[rows])
+            x1, imp, pk = hyd.step_rows(c, vl, xs, us, self._substeps, self._h)
+            with np.errstate(all="ignore"):  # (rows that failed are not kept)
+                y1 = x1[:, 0]
+                pa1 = hyd._pressure(c, NUMPY, x1[:, 2], c.V0a + c.Aa * y1)[0]
+                pb1 = hyd._pressure(c, NUMPY, x1[:, 3], c.V0b + c.Ab * (c.L - y1))[0]
+            if rows is None:
+                new, impact, peak, pa, pb = x1, imp, pk, pa1, pb1
+            else:
+                new[rows], impact[rows], peak[rows] = x1, imp, pk
+                pa[rows], pb[rows] = pa1, pb1
+        ok = np.isfinite(new[:, 0] + new[:, 1] + new[:, 2] + new[:, 3])
+        limits = self._limit_tab[key]
+        hit = impact > limits[:, 0]
+        over = np.maximum(np.maximum(pa, pb), peak) > limits[:, 1]
+        failed = ok & (hit | over)
+        y = new[:, 0].copy()
+        self._fail = None
+        if int(np.count_nonzero(ok)) < N:
+            bad = ~ok
+            new[bad] = x[bad]  # the non-finite plants keep their state
+            y[bad] = np.nan
+            self._press[ok, 0], self._press[ok, 1] = pa[ok], pb[ok]
+        else:
+            self._press = np.stack([pa, pb], axis=1)
+        if int(np.count_nonzero(failed)):
+            y[failed] = np.nan
+            fail = np.empty(N, dtype=object)
+            fail[failed & over] = "overpressure"
+            fail[failed & hit] = "end_stop_impact"  # checked first by the plant
+            self._fail = fail
+        self._x = new
+        self._plant_hist[w, 1] = u
+        self._plant_hist[w, 0] = y
+        return y
+
+    def _measure(self, y: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """The sensor's reading of ``y + noise(k)`` (fresh)."""
+        return self._reading(super()._measure(y, k), self._key, k)
+
+    def _termination_reasons(
+        self, terminated: np.ndarray, finite: np.ndarray | None
+    ) -> np.ndarray:
+        reason = super()._termination_reasons(terminated, finite)
+        if self._fail is not None:
+            rows = terminated & (self._fail != None)  # noqa: E711 (elementwise)
+            reason[rows] = self._fail[rows]
+        return reason
+
+    def _plant_info(self, info: dict[str, Any]) -> None:
+        """The plant state of every env, as the single env's ``state_info``."""
+        cols = self._x.T.copy()  # fresh: the state rows are written at resets
+        pa, pb = self._press.T.copy()
+        areas = self._area_tab[self._records_now()]
+        values = {
+            "position": cols[0],
+            "velocity": cols[1],
+            "pressure_a": pa,
+            "pressure_b": pb,
+            "load_pressure": pa - pb * areas[:, 0] / areas[:, 1],
+            "spool_position": cols[4],
+            "filtered_position": cols[6],
+        }
+        for key, value in values.items():
+            info[key] = value
+            info[f"_{key}"] = self._all_true.copy()
