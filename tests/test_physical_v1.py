@@ -278,6 +278,33 @@ def test_batch_and_single_plant_are_the_same_physics() -> None:
         np.testing.assert_allclose(plant.state, x[i], rtol=1e-12, atol=1e-15)
 
 
+@pytest.mark.parametrize("per_row", [False, True])
+def test_batch_redoes_a_contact_sub_step_only_for_the_rows_entering_it(per_row):
+    # Row 0 runs into the top stop at full voltage (its sub-step entering the
+    # contact is redone in CONTACT_REFINE parts); rows 1 and 2 stay clear of the
+    # stops in the same periods and must step as their own single plants, which
+    # refine nothing.
+    params = [NOM, NOM, NOM] if per_row else NOM
+    x = np.stack([initial_state(NOM, y) for y in (0.14, 0.075, 0.07)])
+    us = np.array([10.0, 2.0, -1.0])
+    plants = []
+    for i in range(3):
+        plant = HydraulicPlant(NOM)
+        plant.reset()
+        plant._state = tuple(float(e) for e in x[i])
+        plants.append(plant)
+    impacts = 0
+    for _ in range(3):
+        x = step_batch(params, x, us)
+        for i, plant in enumerate(plants):
+            try:
+                plant.step(us[i])
+            except PlantFailure:
+                impacts += i == 0
+            np.testing.assert_allclose(plant.state, x[i], rtol=1e-12, atol=1e-15)
+    assert impacts >= 1 and 0.0 < x[0, 0] - NOM.stroke < 1e-3  # row 0 at the stop
+
+
 # ------------------------------------------------------------------ faults
 
 

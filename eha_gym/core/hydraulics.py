@@ -662,8 +662,10 @@ def _spool_step(ops: Backend, vl: _Valve, s: Any, z: Any, h: float) -> Any:
 
 
 def _take(t: Any, rows: Any) -> Any:
-    """The NamedTuple ``t`` with its array fields restricted to ``rows``."""
-    return type(t)(*(f[rows] if np.ndim(f) else f for f in t))
+    """The NamedTuple ``t`` with its array fields (broadcast) restricted to ``rows``."""
+    return type(t)(
+        *(np.broadcast_to(f, rows.shape)[rows] if np.ndim(f) else f for f in t)
+    )
 
 
 def _refine(
