@@ -17,6 +17,7 @@ import pytest
 from scipy.optimize import brentq
 
 import eha_gym  # noqa: F401
+from eha_gym.core import hydraulics
 from eha_gym.core.hydraulics import (
     ACCURACY,
     DEFAULT_SUBSTEPS,
@@ -278,12 +279,16 @@ def test_batch_and_single_plant_are_the_same_physics() -> None:
         np.testing.assert_allclose(plant.state, x[i], rtol=1e-12, atol=1e-15)
 
 
+@pytest.mark.parametrize("float_rows", [0, 16])
 @pytest.mark.parametrize("per_row", [False, True])
-def test_batch_redoes_a_contact_sub_step_only_for_the_rows_entering_it(per_row):
+def test_batch_redoes_a_contact_sub_step_only_for_the_rows_entering_it(
+    per_row, float_rows, monkeypatch
+):
     # Row 0 runs into the top stop at full voltage (its sub-step entering the
     # contact is redone in CONTACT_REFINE parts); rows 1 and 2 stay clear of the
     # stops in the same periods and must step as their own single plants, which
-    # refine nothing.
+    # refine nothing. float_rows 0: the refinement on numpy arrays; 16: on floats.
+    monkeypatch.setattr(hydraulics, "FLOAT_REFINE_ROWS", float_rows)
     params = [NOM, NOM, NOM] if per_row else NOM
     x = np.stack([initial_state(NOM, y) for y in (0.14, 0.075, 0.07)])
     us = np.array([10.0, 2.0, -1.0])

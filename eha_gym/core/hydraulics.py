@@ -134,6 +134,10 @@ NX = 7
 CONTACT_REFINE = 20
 """Sub-step refinement of a sub-step that enters an end stop's contact."""
 
+FLOAT_REFINE_ROWS = 16
+"""A batch refines up to this many rows on Python floats, row by row (each ~0.4 ms;
+a numpy refinement costs ~20 sub-steps of call overhead, ~5-10 ms at any N)."""
+
 _P0 = 101_325.0  # atmospheric pressure, Pa absolute
 
 
@@ -683,6 +687,39 @@ def _refine(
     return (x[0], x[1], x[2], x[3]), peak
 
 
+def _refine_floats(
+    c: _C, vl: _Valve, x: tuple[Any, ...], s: Any, z: Any, h: float
+) -> tuple[tuple[Any, Any, Any, Any], Any]:
+    """:func:`_refine` of a few rows, one at a time on Python floats (MATH).
+
+    The single plant's own arithmetic, so each row's result is its single
+    plant's bit for bit; a refinement costs ~20 sub-steps of numpy calls
+    whatever the number of rows, so for a few rows floats are ~10x cheaper.
+    """
+    n = int(x[0].size)
+
+    def columns(t: Any) -> list[list[float]]:
+        return [f.tolist() if np.ndim(f) else [float(f)] * n for f in t]
+
+    cc, vv, xx = columns(c), columns(vl), columns(x)
+    ss, zz = s.tolist(), z.tolist()
+    out = np.empty((4, n))
+    peak = np.empty(n)
+    for j in range(n):
+        xj, pj = _refine(
+            _C(*(f[j] for f in cc)),
+            _Valve(*(f[j] for f in vv)),
+            MATH,
+            tuple(f[j] for f in xx),
+            ss[j],
+            zz[j],
+            h,
+        )
+        out[:, j] = xj
+        peak[j] = pj
+    return (out[0], out[1], out[2], out[3]), peak
+
+
 def _period(
     c: _C, vl: _Valve, ops: Backend, state: tuple[Any, ...], u: Any, n: int, h: float
 ) -> tuple[tuple[Any, ...], Any, Any]:
@@ -731,9 +768,11 @@ def _period(
             if isinstance(enter, np.ndarray) and enter.ndim:
                 rows = enter > 0
                 cr, vr = _take(c, rows), _take(vl, rows)
-                xr, pr = _refine(
-                    cr, vr, ops, tuple(e[rows] for e in x), s[rows], z[rows], h
-                )
+                xs, sr, zr = tuple(e[rows] for e in x), s[rows], z[rows]
+                if xs[0].size <= FLOAT_REFINE_ROWS:
+                    xr, pr = _refine_floats(cr, vr, xs, sr, zr, h)
+                else:
+                    xr, pr = _refine(cr, vr, ops, xs, sr, zr, h)
                 for e1, er in zip(x1, xr, strict=True):
                     e1[rows] = er
                 peak[rows] = ops.maximum(peak[rows], pr)
