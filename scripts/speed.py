@@ -15,8 +15,10 @@ In one process, each figure repeated (median and min/max over the repeats):
   Gymnasium's ``CartPoleVectorEnv`` at the same N and ``SyncVectorEnv`` of EHA-v0
   (N = 64 only); at the largest N also with random actions drawn ahead (autoresets),
   for EHA-v0 and EHA-Random-v0;
-- EHA-Physical-v0 with random actions: the single env, ``PhysicalVectorEnv`` at
-  N = 1024 and its kernel ``core.physical.step_batch`` alone, per env-step;
+- EHA-Physical-v0 and EHA-Physical-v1 with random actions: the single env, the
+  native vector env (``PhysicalVectorEnv``, ``HydraulicVectorEnv``) at N = 1024 and
+  its kernel (``core.physical.step_batch``, ``core.hydraulics.step_batch``) alone,
+  per env-step;
 - closed-loop steps/s (env step + ``predict``) of each scripted controller, single on
   EHA-v0 and batched (``baselines.control.batched``) on the native vector env;
 - PPO training steps/s through SB3's ``make_vec_env`` and through the adapter

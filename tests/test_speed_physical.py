@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from baselines.benchmark import speed
+from eha_gym.core import hydraulics as hyd
 from eha_gym.core.physical import PhysicalParams, initial_state, step_batch
 
 
@@ -17,6 +18,9 @@ def test_physical_rows_and_their_ratios():
         "EHA-Physical-v0 gym.make random actions",
         "PhysicalVectorEnv N=4 random actions",
         "physical.step_batch alone (kernel) N=4",
+        "EHA-Physical-v1 gym.make random actions",
+        "HydraulicVectorEnv N=4 random actions",
+        "hydraulics.step_batch alone (kernel) N=4",
     ]
     assert all(r["median"] > 0 for r in res.rows)
     got = dict(speed.ratios(res, cfg))
@@ -29,6 +33,15 @@ def test_physical_rows_and_their_ratios():
         "physical.step_batch alone (kernel) / EHA-Physical-v0 single, N=4, "
         "per env-step" in got
     )
+    single1 = res.get("EHA-Physical-v1 gym.make random actions")
+    vec1 = res.get("HydraulicVectorEnv N=4 random actions")
+    assert got["HydraulicVectorEnv / EHA-Physical-v1 single, N=4, per env-step"] == (
+        vec1 / single1
+    )
+    assert (
+        "hydraulics.step_batch alone (kernel) / EHA-Physical-v1 single, N=4, "
+        "per env-step" in got
+    )
 
 
 def test_kernel_floor_steps_the_rigs_with_the_voltage_of_the_action():
@@ -37,4 +50,13 @@ def test_kernel_floor_steps_the_rigs_with_the_voltage_of_the_action():
     a = np.array([[0.5], [-1.0], [0.0]], np.float32)
     p = PhysicalParams()
     want = step_batch(p, np.tile(initial_state(p), (3, 1)), [5.0, -10.0, 0.0])
+    np.testing.assert_array_equal(kernel.step(a), want)
+
+
+def test_v1_kernel_floor_steps_the_v1_rigs():
+    kernel = speed._StepBatchOnly(2, "v1")
+    kernel.reset()
+    a = np.array([[0.5], [-1.0]], np.float32)
+    p = hyd.HydraulicParams()
+    want = hyd.step_batch(p, np.tile(hyd.initial_state(p), (2, 1)), [5.0, -10.0])
     np.testing.assert_array_equal(kernel.step(a), want)

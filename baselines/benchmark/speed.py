@@ -28,6 +28,7 @@ from eha_gym.core.dynamics import arx_output
 
 __all__ = [
     "PARTS",
+    "PHYSICAL_MODELS",
     "BareARXEnv",
     "BareARXVector",
     "OutputsOnly",
@@ -68,7 +69,8 @@ class SpeedConfig:
     ppo_n_envs: int = 8
     """envs of the PPO runs"""
     physical_n_envs: int = 1024
-    """N of the physical vector env (EHA-Physical-v0), against its single env"""
+    """N of the physical vector envs (EHA-Physical-v0, -v1), against their single
+    envs"""
     physical_steps: int = 300
     """steps per repeat of the single physical env (vector: 4x its env-steps / N,
     at least 10 steps)"""
@@ -487,17 +489,24 @@ def vector_envs(cfg: SpeedConfig, res: Results) -> None:
 
 
 class _StepBatchOnly:
-    """The physical vector env's kernel alone: ``core.physical.step_batch`` of N rigs.
+    """A physical vector env's kernel alone: ``step_batch`` of N rigs.
 
-    The state at rest, the command of the drawn action, nothing else.
+    ``model`` "v0" (``core.physical``) or "v1" (``core.hydraulics``): the state at
+    rest, the command of the drawn action, nothing else.
     """
 
-    def __init__(self, num_envs: int) -> None:
-        from eha_gym.core.physical import PhysicalParams, initial_state
+    def __init__(self, num_envs: int, model: str = "v0") -> None:
+        if model == "v0":
+            from eha_gym.core import physical as rig_model
 
+            self._params: Any = rig_model.PhysicalParams()
+        else:
+            from eha_gym.core import hydraulics as rig_model
+
+            self._params = rig_model.HydraulicParams()
         self.num_envs = num_envs
-        self._params = PhysicalParams()
-        self._x0 = np.tile(initial_state(self._params), (num_envs, 1))
+        self._step_batch = rig_model.step_batch
+        self._x0 = np.tile(rig_model.initial_state(self._params), (num_envs, 1))
 
     def reset(self, seed: int | None = None) -> Any:
         """Back to rest."""
@@ -506,46 +515,51 @@ class _StepBatchOnly:
 
     def step(self, actions: Any) -> Any:
         """One period of every rig."""
-        from eha_gym.core.physical import step_batch
-
         u = actions[:, 0].astype(np.float64) * 10.0  # as the env: a * u_max
-        self._x = step_batch(self._params, self._x, u)
+        self._x = self._step_batch(self._params, self._x, u)
         return self._x
 
 
+#: The physical rows: (id, its vector env's class, the module of its kernel).
+PHYSICAL_MODELS = (
+    ("EHA-Physical-v0", "PhysicalVectorEnv", "physical"),
+    ("EHA-Physical-v1", "HydraulicVectorEnv", "hydraulics"),
+)
+
+
 def physical_vector(cfg: SpeedConfig, res: Results) -> None:
-    """EHA-Physical-v0: the single env and PhysicalVectorEnv, random actions."""
+    """EHA-Physical-v0 and -v1: the single env, the vector env, the kernel."""
     import warnings
 
     N = cfg.physical_n_envs
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # "EHA-Physical-v0 is out of date"
-        single = gym.make("EHA-Physical-v0")
-    vec = gym.make_vec(
-        "EHA-Physical-v0", num_envs=N, vectorization_mode="vector_entry_point"
-    )
     steps = max(10, cfg.physical_steps * 4 // N)
-    kernel = _StepBatchOnly(N)
-    actions = _drawn_vector_actions(vec.action_space, steps)
-    cases: list[Case] = [
-        (
-            "EHA-Physical-v0 gym.make random actions",
-            _random_action_rate(
-                single, draw_actions(single.action_space, cfg.physical_steps)
+    cases: list[Case] = []
+    for env_id, vec_name, module in PHYSICAL_MODELS:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "EHA-Physical-v0 is out of date"
+            single = gym.make(env_id)
+        vec = gym.make_vec(env_id, num_envs=N, vectorization_mode="vector_entry_point")
+        kernel = _StepBatchOnly(N, env_id[-2:])
+        actions = _drawn_vector_actions(vec.action_space, steps)
+        cases += [
+            (
+                f"{env_id} gym.make random actions",
+                _random_action_rate(
+                    single, draw_actions(single.action_space, cfg.physical_steps)
+                ),
+                {},
             ),
-            {},
-        ),
-        (
-            f"PhysicalVectorEnv N={N} random actions",
-            _vector_random_rate(vec, actions),
-            {"n_envs": N},
-        ),
-        (
-            f"physical.step_batch alone (kernel) N={N}",
-            _vector_random_rate(kernel, actions),
-            {"n_envs": N},
-        ),
-    ]
+            (
+                f"{vec_name} N={N} random actions",
+                _vector_random_rate(vec, actions),
+                {"n_envs": N},
+            ),
+            (
+                f"{module}.step_batch alone (kernel) N={N}",
+                _vector_random_rate(kernel, actions),
+                {"n_envs": N},
+            ),
+        ]
     _interleaved(res, "physical", "env-steps/s", cases, cfg.repeats)
 
 
@@ -812,14 +826,15 @@ def _vector_ratio_specs(cfg: SpeedConfig) -> list[tuple[str, str, str]]:
             )
         )
     P = cfg.physical_n_envs
-    for name in ("PhysicalVectorEnv", "physical.step_batch alone (kernel)"):
-        specs.append(
-            (
-                f"{name} / EHA-Physical-v0 single, N={P}, per env-step",
-                f"{name} N={P}" + (" random actions" if "Vector" in name else ""),
-                "EHA-Physical-v0 gym.make random actions",
+    for env_id, vec_name, module in PHYSICAL_MODELS:
+        for name in (vec_name, f"{module}.step_batch alone (kernel)"):
+            specs.append(
+                (
+                    f"{name} / {env_id} single, N={P}, per env-step",
+                    f"{name} N={P}" + (" random actions" if "Vector" in name else ""),
+                    f"{env_id} gym.make random actions",
+                )
             )
-        )
     sync = "SyncVectorEnv(EHA-v0) N=64"
     for num in (
         "EHAVectorEnv",

@@ -976,9 +976,14 @@ def step_batch(
     >>> bool(x1[0, 0] > 0.075 > x1[1, 0])
     True
     """
-    plist = rig.param_list(params, HydraulicParams)
-    c = rig.stack_rows(_C, [_coeffs(p) for p in plist])
-    vl = rig.stack_rows(_Valve, [_valve(p) for p in plist])
+    c: Any
+    vl: Any
+    if isinstance(params, HydraulicParams):  # floats: no (1,)-shaped broadcasts
+        c, vl = _coeffs(params), _valve(params)
+    else:
+        plist = rig.param_list(params, HydraulicParams)
+        c = rig.stack_rows(_C, [_coeffs(p) for p in plist])
+        vl = rig.stack_rows(_Valve, [_valve(p) for p in plist])
 
     def advance(st: tuple[Any, ...], ua: FloatArray, n: int, h: float) -> Any:
         return _period(c, vl, NUMPY, st, ua, n, h)[0]
