@@ -306,6 +306,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self._done: str | None = None
         self._live = False  # between a reset and the end of its episode
         self._plant: Any = None
+        self._plant_spec: Any = None  # the PhysicalSchedule self._plant was built of
         self._measure: Any = None  # the plant's sensor model, if it has one
         self._failure = "non_finite"  # the termination reason of a failed plant step
         self._thetas_of: Any = None
@@ -473,12 +474,15 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
     def _start_plant(self, spec: Any, schedule: ModelSchedule) -> None:
         """The plant of this episode, and the per-sample ``info["theta"]`` templates."""
         if isinstance(spec, PhysicalSchedule):
-            from eha_gym.core.hydraulics import HydraulicPlant
-            from eha_gym.core.physical import PhysicalPlant
+            if self._plant_spec is not spec:  # (else the last episode's plant: reset
+                # restores it as built, without its initial-state solve, ~1 ms)
+                from eha_gym.core.hydraulics import HydraulicPlant
+                from eha_gym.core.physical import PhysicalPlant
 
-            v1 = self._config.physical_model == "v1"
-            cls = HydraulicPlant if v1 else PhysicalPlant
-            self._plant = cls(spec.entries, dt=self.dt)
+                v1 = self._config.physical_model == "v1"
+                cls = HydraulicPlant if v1 else PhysicalPlant
+                self._plant = cls(spec.entries, dt=self.dt)
+                self._plant_spec = spec
         elif not (
             isinstance(self._plant, ARXPlant) and self._plant.schedule is schedule
         ):  # (the same schedule as the last episode: the plant is reset as it is)

@@ -685,3 +685,30 @@ def test_sensor_reading_of_a_batch_is_the_plant_measurement() -> None:
     ]
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-15)
     assert got[1] == pytest.approx(round(got[1] / 1e-4) * 1e-4, abs=1e-15)
+
+
+def test_a_reset_env_repeats_a_fresh_env_after_its_plant_failed() -> None:
+    # The env keeps its plant across resets of the same schedule: after an episode
+    # that ends by an end-stop impact, a seeded reset must give the episode a
+    # fresh env gives (states, pressures, readings), bit for bit.
+    acts = [np.array([a], np.float32) for a in np.linspace(-0.4, 0.6, 30)]
+    used = gym.make("EHA-Physical-v1")
+    used.reset(seed=0)
+    for _ in range(20):
+        *_, terminated, _, info = used.step(np.array([1.0], np.float32))
+        if terminated:
+            break
+    assert info["termination_reason"] == "end_stop_impact"
+    fresh = gym.make("EHA-Physical-v1")
+    (obs_u, info_u), (obs_f, info_f) = used.reset(seed=5), fresh.reset(seed=5)
+    np.testing.assert_array_equal(obs_u, obs_f)
+    assert info_u.keys() == info_f.keys()
+    for key in info_f:
+        np.testing.assert_array_equal(info_u[key], info_f[key], err_msg=key)
+    for a in acts:
+        got, want = used.step(a), fresh.step(a)
+        np.testing.assert_array_equal(got[0], want[0])
+        assert got[1:4] == want[1:4]
+        assert set(got[4]) == set(want[4])
+        for key in want[4]:
+            np.testing.assert_array_equal(got[4][key], want[4][key], err_msg=key)
