@@ -1,15 +1,17 @@
-"""PhysicalVectorEnv: N copies of the physical rig (``EHA-Physical-v0``), batched.
+"""The native vector envs of the physical rigs (``EHA-Physical-v0`` and ``-v1``).
 
-The native vector version of :class:`eha_gym.env.EHAEnv` with ``plant="physical"``:
-every rig is advanced by :func:`eha_gym.core.physical.step_batch`, the batched form
-of the physics the single env's :class:`~eha_gym.core.physical.PhysicalPlant` steps
-on floats (the same ``_period`` of the same equations, on arrays); everything else
-(actions, reference, reward through :mod:`eha_gym.core.task`, termination,
-truncation, noise, autoreset, seeding, info) is that of
-:class:`~eha_gym.vector_env.EHAVectorEnv`, so env ``i`` is the single env reset with
-seed ``seed + i`` and auto-reset the Gymnasium way.
+:class:`PhysicalVectorEnv` (v0) and :class:`HydraulicVectorEnv` (v1) are the native
+vector versions of :class:`eha_gym.env.EHAEnv` with ``plant="physical"``: every rig
+is advanced by the batched form of the physics the single env's plant steps on
+floats (:func:`eha_gym.core.physical.step_batch`,
+:func:`eha_gym.core.hydraulics.step_rows`: the same ``_period`` of the same
+equations, on arrays); everything else (actions, reference, reward through
+:mod:`eha_gym.core.task`, termination, truncation, noise, autoreset, seeding, info)
+is that of :class:`~eha_gym.vector_env.EHAVectorEnv`, so env ``i`` is the single env
+reset with seed ``seed + i`` and auto-reset the Gymnasium way.
 
-``gym.make_vec("EHA-Physical-v0", num_envs=N)`` builds it.
+``gym.make_vec("EHA-Physical-v0", num_envs=N)`` and
+``gym.make_vec("EHA-Physical-v1", num_envs=N)`` build them.
 """
 
 from __future__ import annotations
@@ -21,7 +23,6 @@ import numpy as np
 from eha_gym.core import hydraulics as hyd
 from eha_gym.core.config import OBS_BOUND, POSITION_SCALE, PhysicalSchedule
 from eha_gym.core.physical import PhysicalPlant, step_batch
-from eha_gym.core.rig import NUMPY
 from eha_gym.core.task import entry_at
 from eha_gym.vector_env import _NEVER, EHAVectorEnv
 
@@ -322,16 +323,14 @@ class HydraulicVectorEnv(PhysicalVectorEnv):
         i = len(self._psets)
         self._psets.append(tuple(p for _, p, *_ in spec.entries))
         self._x0.append(plant.state)
-        self._p0.append(np.array(plant._p0))
-        self._substeps, self._h = plant.substeps, plant._h
-        sched, compiled = plant._schedule, plant._compiled
+        self._p0.append(np.array(plant.initial_pressures))
+        self._substeps, self._h = plant.substeps, plant.dt / plant.substeps
+        sched = plant.schedule
         keys = []
         for k in range(self._kmax + 1):
-            # HydraulicPlant.step's coefficients for sample k (reset: entry 0)
-            j, cv = (0, compiled[0])
-            if k > 0 and len(sched) > 1:
-                j, cv = plant._at(k * self.dt)
-            tag = (i, "entry", j) if cv is compiled[j] else (i, "drift", k)
+            # HydraulicPlant.step's constants for sample k (reset: entry 0)
+            j, cv, drifting = plant.constants_at(k)
+            tag = (i, "drift", k) if drifting else (i, "entry", j)
             rid = self._record_of.get(tag)
             if rid is None:
                 rid = self._add_record(cv, sched[j][1])
@@ -408,11 +407,8 @@ class HydraulicVectorEnv(PhysicalVectorEnv):
         for g, rows in groups:
             c, vl = self._records[g]
             xs, us = (x, u) if rows is None else (x[rows], u[rows])
-            x1, imp, pk = hyd.step_rows(c, vl, xs, us, self._substeps, self._h)
-            with np.errstate(all="ignore"):  # (rows that failed are not kept)
-                y1 = x1[:, 0]
-                pa1 = hyd._pressure(c, NUMPY, x1[:, 2], c.V0a + c.Aa * y1)[0]
-                pb1 = hyd._pressure(c, NUMPY, x1[:, 3], c.V0b + c.Ab * (c.L - y1))[0]
+            x1, imp, pk, press = hyd.step_rows(c, vl, xs, us, self._substeps, self._h)
+            pa1, pb1 = press[:, 0], press[:, 1]
             if rows is None:
                 new, impact, peak, pa, pb = x1, imp, pk, pa1, pb1
             else:

@@ -712,3 +712,22 @@ def test_a_reset_env_repeats_a_fresh_env_after_its_plant_failed() -> None:
         assert set(got[4]) == set(want[4])
         for key in want[4]:
             np.testing.assert_array_equal(got[4][key], want[4][key], err_msg=key)
+
+
+def test_constants_at_follow_the_schedule_and_its_drift() -> None:
+    # Supply 40 -> 25 bar drifting over 0.5 s from t = 1 s (samples 20 .. 30 at
+    # 50 ms): the entry, the blend flag and the supply pressure of each sample.
+    target = replace(NOM, supply_pressure=2.5e6)
+    plant = HydraulicPlant([(0.0, NOM), (1.0, target, 0.5)])
+    assert plant.initial_pressures == tuple(chamber_pressures(NOM, plant.state))
+    for k, (index, drifting, supply) in {
+        0: (0, False, 4.0e6),
+        19: (0, False, 4.0e6),
+        20: (1, True, 4.0e6),  # the drift starts: w = 0
+        25: (1, True, 3.25e6),  # half way
+        30: (1, False, 2.5e6),  # the target reached
+        40: (1, False, 2.5e6),
+    }.items():
+        i, (c, _, _), blend = plant.constants_at(k)
+        assert (i, blend) == (index, drifting), k
+        assert c.Ps == pytest.approx(supply, rel=1e-12), k

@@ -60,8 +60,10 @@ against 400 sub-steps is stated in :data:`ACCURACY` and tested.
 
 The physics (:func:`_rates`, :func:`_substep`) is plain arithmetic over a backend of
 elementwise functions: Python floats for the single env, numpy arrays of any shape
-for batches (:func:`step_batch`); the backend, the 3x3 solve of ROS2 and the checks
-are :mod:`eha_gym.core.rig`'s, shared with ``EHA-Physical-v0``.
+for batches (:func:`step_batch`, and :func:`step_rows`, the kernel of the vector env
+:class:`eha_gym.physical_vector_env.HydraulicVectorEnv`); the backend, the 3x3 solve
+of ROS2 and the checks are :mod:`eha_gym.core.rig`'s, shared with
+``EHA-Physical-v0``.
 
 References
 ----------
@@ -918,7 +920,7 @@ def _as_state(x: ArrayLike) -> FloatArray:
 
 def step_rows(
     c: _C, vl: _Valve, x: FloatArray, u: FloatArray, substeps: int, h: float
-) -> tuple[FloatArray, FloatArray, FloatArray]:
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """One control period of the rows ``x`` (n, 7) under ``u`` (n,), no checks.
 
     ``c`` and ``vl`` are compiled constants (:func:`_coeffs`, :func:`_valve`, or a
@@ -932,16 +934,23 @@ def step_rows(
     impact : ndarray, shape (n,)
         The largest speed (m/s) at which a sub-step entered a stop's contact.
     peak : ndarray, shape (n,)
-        The highest chamber pressure at a sub-step's start (Pa gauge; the end
-        state's is the caller's to check).
+        The highest chamber pressure at a sub-step's start (Pa gauge).
+    pressures : ndarray, shape (n, 2)
+        The gauge chamber pressures ``p_a, p_b`` of ``x1`` (Pa), as the single
+        plant's failure check computes them (NaN-free only where ``x1`` is finite).
     """
     state = tuple(x[:, i] for i in range(NX))
+    n = x.shape[0]
+    x1 = np.empty((n, NX))
+    pressures = np.empty((n, 2))
     with np.errstate(all="ignore"):  # a diverging row: the caller's test
         out, impact, peak = _period(c, vl, NUMPY, state, u, substeps, h)
-    x1 = np.empty((x.shape[0], NX))
-    for i, col in enumerate(out):
-        x1[:, i] = col
-    return x1, impact, peak
+        for i, col in enumerate(out):
+            x1[:, i] = col
+        y1 = x1[:, 0]
+        pressures[:, 0] = _pressure(c, NUMPY, x1[:, 2], c.V0a + c.Aa * y1)[0]
+        pressures[:, 1] = _pressure(c, NUMPY, x1[:, 3], c.V0b + c.Ab * (c.L - y1))[0]
+    return x1, impact, peak, pressures
 
 
 def step_batch(
@@ -1129,6 +1138,34 @@ class HydraulicPlant(rig.RigPlant):
     def params(self) -> HydraulicParams:
         """The parameters of the entry in force (the target of a running drift)."""
         return self._schedule[self._index][1]
+
+    @property
+    def initial_pressures(self) -> tuple[float, float]:
+        """Gauge chamber pressures ``(p_a, p_b)`` of the initial state, Pa."""
+        return self._p0
+
+    def constants_at(self, k: int) -> tuple[int, Any, bool]:
+        """What :meth:`step` integrates the period ending at sample ``k`` with.
+
+        Returns
+        -------
+        index : int
+            The schedule entry in force (its parameters: ``schedule[index][1]``).
+        constants : tuple
+            The compiled ``(coefficients, valve, sensor)`` constants of
+            :func:`step_rows` and of the sensor; for ``k = 0`` those of the reset.
+        drifting : bool
+            Whether they are a blend of two entries (inside a ramp).
+        """
+        if k <= 0 or len(self._schedule) == 1:
+            return 0, self._compiled[0], False
+        i, cv = self._at(k * self.dt)
+        return i, cv, cv is not self._compiled[i]
+
+    @property
+    def schedule(self) -> list[tuple[float, HydraulicParams, float]]:
+        """The normalised schedule ``[(t_i, p_i, ramp_i), ...]`` (a copy)."""
+        return list(self._schedule)
 
     def reset(self, rng: np.random.Generator | None = None) -> float:
         """Back to the initial state; return the true position (m). ``rng`` unused."""
