@@ -157,15 +157,17 @@ V1_SCHEDULES = {
 }
 # What the plant computes is not bitwise the single env's: the single plant steps
 # floats with math (libm), step_rows arrays with numpy's (SIMD) exp/log/sqrt/tanh/
-# pow, ~1 ulp apart per call, integrated over <= 20 periods of 8-28 sub-steps.
-# Measured worst differences over these runs: position 3e-16 m, velocity 5e-15 m/s,
-# pressures 7e-7 Pa (of ~4e6), cost 4.5e-13 relative. The tolerance is an absolute
-# one at ~1e-13 of each quantity's scale (0.15 m, 1 m/s, 1e7 Pa) with rtol 1e-11:
-# 20-500x the measured, far below any physical resolution. What does not depend on
-# the plant's arithmetic (time, reference, voltage, saturation, theta, flags and
-# reasons) is compared bit for bit.
-V1_ATOL = {"velocity": 1e-13, "pressure_a": 1e-6, "pressure_b": 1e-6}
-V1_ATOL["load_pressure"] = 1e-6
+# pow, ~1 ulp apart per call, and the dynamics carry those bits along (most of all
+# the velocity in the stick phase, under the friction's 1/v_eps = 5000 s/m slope).
+# Measured worst differences, these runs and 64 envs x 300 steps of 2 s episodes:
+# position 3e-14 m, velocity 1.5e-12 m/s, pressures 9e-6 Pa (of ~4e6), cost 1e-11
+# relative. The tolerance: rtol 1e-9 and an absolute one at ~1e-11 of each
+# quantity's scale (0.15 m, 1 m/s, 1e7 Pa): 30-100x the measured, far below any
+# physical resolution. What does not depend on the plant's arithmetic (time,
+# reference, voltage, saturation, theta, flags and reasons) is compared bit for bit.
+V1_RTOL = 1e-9
+V1_ATOL = {"velocity": 1e-10, "pressure_a": 1e-3, "pressure_b": 1e-3}
+V1_ATOL["load_pressure"] = 1e-3
 V1_EXACT = {"time", "reference", "valve_voltage", "saturated", "theta"}
 
 
@@ -185,12 +187,14 @@ def _assert_v1(got, want, where, key=""):
     if want.dtype == object:  # final_obs (arrays or None), termination_reason
         for g, w in zip(got, want, strict=True):
             if isinstance(w, np.ndarray):
-                np.testing.assert_allclose(g, w, rtol=1e-11, atol=1e-13, err_msg=where)
+                np.testing.assert_allclose(
+                    g, w, rtol=V1_RTOL, atol=1e-12, err_msg=where
+                )
             else:
                 assert g == w, (where, g, w)
     elif want.dtype.kind == "f" and key not in V1_EXACT:
-        atol = V1_ATOL.get(key, 1e-13)
-        np.testing.assert_allclose(got, want, rtol=1e-11, atol=atol, err_msg=where)
+        atol = V1_ATOL.get(key, 1e-12)
+        np.testing.assert_allclose(got, want, rtol=V1_RTOL, atol=atol, err_msg=where)
     else:
         np.testing.assert_array_equal(got, want, err_msg=where)
 
