@@ -265,7 +265,8 @@ class HydraulicVectorEnv(PhysicalVectorEnv):
     -----
     A step calls ``step_rows`` once per group of envs whose coefficients are the
     same: one group while the envs run in lock step or share an entry of their
-    schedule, one per sample index during a drift. Within a period a sub-step that
+    schedule, one per sample index during a drift; above :attr:`MAX_GROUPS` groups,
+    once with the coefficients of every env as arrays. Within a period a sub-step that
     enters an end stop's contact is redone in ``CONTACT_REFINE`` parts for the
     rows that enter it only.
 
@@ -291,6 +292,10 @@ class HydraulicVectorEnv(PhysicalVectorEnv):
 
     _MODEL = "v1"
     _OTHER = "PhysicalVectorEnv"
+    #: Above this many groups of coefficients (envs at different samples of a
+    #: drift), one kernel call with per-row coefficient arrays: a call costs
+    #: ~4 ms of overhead at any size, per-row arrays ~30 % more element work.
+    MAX_GROUPS = 3
 
     def _init_streams(self) -> None:
         super()._init_streams()
@@ -302,6 +307,8 @@ class HydraulicVectorEnv(PhysicalVectorEnv):
         # an entry of a schedule, or a sample inside a drift.
         self._kmax = self.max_steps + 1
         self._records: list[tuple[Any, Any]] = []  # (_C, _Valve) of each record
+        self._const_rows: list[np.ndarray] = []  # the records' constants, as rows
+        self._const_tab: np.ndarray | None = None  # (stacked when first needed)
         self._record_of: dict[tuple[int, str, int], int] = {}
         self._gkey = np.zeros((0, self._kmax + 1), dtype=np.intp)
         self._sensor_tab = np.zeros((0, 4))  # gain, bias, drift, resolution
@@ -344,6 +351,8 @@ class HydraulicVectorEnv(PhysicalVectorEnv):
         """File the constants ``cv = (_C, _Valve, _Sensor)`` of the entry ``params``."""
         c, vl, sn = cv
         self._records.append((c, vl))
+        self._const_rows.append(np.array([*c, *vl], dtype=np.float64))
+        self._const_tab = None
         self._sensor_tab = np.vstack([self._sensor_tab, np.array(sn, dtype=float)])
         limits = [params.max_impact_velocity, params.pressure_rating]
         self._limit_tab = np.vstack([self._limit_tab, limits])
@@ -398,14 +407,21 @@ class HydraulicVectorEnv(PhysicalVectorEnv):
         key = self._key = self._records_now()
         x = self._x
         first = int(key[0])
+        groups: list[tuple[Any, np.ndarray | None]]
         if int(np.count_nonzero(key == first)) == N:
-            groups: list[tuple[int, np.ndarray | None]] = [(first, None)]
+            groups = [(self._records[first], None)]
         else:
-            groups = [(g, np.flatnonzero(key == g)) for g in np.unique(key).tolist()]
+            unique = np.unique(key)
+            if unique.size > self.MAX_GROUPS:  # one call, coefficients per row
+                groups = [(self._row_constants(key), None)]
+            else:
+                groups = [
+                    (self._records[g], np.flatnonzero(key == g))
+                    for g in unique.tolist()
+                ]
         new = np.empty_like(x)
         impact, peak, pa, pb = np.empty(N), np.empty(N), np.empty(N), np.empty(N)
-        for g, rows in groups:
-            c, vl = self._records[g]
+        for (c, vl), rows in groups:
             xs, us = (x, u) if rows is None else (x[rows], u[rows])
             x1, imp, pk, press = hyd.step_rows(c, vl, xs, us, self._substeps, self._h)
             pa1, pb1 = press[:, 0], press[:, 1]
@@ -438,6 +454,15 @@ class HydraulicVectorEnv(PhysicalVectorEnv):
         self._plant_hist[w, 1] = u
         self._plant_hist[w, 0] = y
         return y
+
+    def _row_constants(self, key: np.ndarray) -> tuple[Any, Any]:
+        """The ``(_C, _Valve)`` of every env's record, as arrays of shape (N,)."""
+        if self._const_tab is None:
+            self._const_tab = np.array(self._const_rows)
+        cols = np.ascontiguousarray(self._const_tab[key].T)
+        c, vl = self._records[0]
+        nc = len(c)
+        return type(c)(*cols[:nc]), type(vl)(*cols[nc:])
 
     def _measure(self, y: np.ndarray, k: np.ndarray) -> np.ndarray:
         """The sensor's reading of ``y + noise(k)`` (fresh)."""

@@ -223,12 +223,16 @@ def _reasons_of(info, mode):
     return [r for r in info.get("termination_reason", []) if r is not None]
 
 
-@pytest.mark.parametrize("schedule", sorted(V1_SCHEDULES))
+@pytest.mark.parametrize(
+    "schedule, max_groups", [("step", 3), ("drift", 3), ("drift", 1)]
+)
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
-def test_v1_matches_sync_vector_env_of_single_envs(mode, schedule):
+def test_v1_matches_sync_vector_env_of_single_envs(mode, schedule, max_groups):
+    # max_groups 1: the drift's groups are stepped as one call, per-row constants
     kwargs = dict(duration=1.0, position_limit=0.1, schedule=V1_SCHEDULES[schedule])
     vec, sync = _v1_pair(mode, **kwargs)
     assert isinstance(vec, HydraulicVectorEnv)
+    vec.unwrapped.MAX_GROUPS = max_groups
     _assert_v1(vec.reset(seed=7), sync.reset(seed=7), "reset")
     rng = np.random.default_rng(1)
     reasons, truncated = [], 0
