@@ -243,8 +243,17 @@ def test_v1_matches_sync_vector_env_of_single_envs(mode, schedule, max_groups):
             _assert_v1(got[j], want[j], f"step {t} {name}")
         reasons += _reasons_of(want[4], mode)
         truncated += int(want[3].sum())
-        if t == 49:  # reseeding mid-run: every env again from its seed
-            _assert_v1(vec.reset(seed=3), sync.reset(seed=3), "reseed")
+        if t == 49:  # reseeding mid-run, every env from its seed, the other
+            # schedule for this episode (a second parameter set; the autoresets
+            # return to the constructor's)
+            other = {
+                "schedule": V1_SCHEDULES["drift" if schedule == "step" else "step"]
+            }
+            got, want = (
+                vec.reset(seed=3, options=other),
+                sync.reset(seed=3, options=other),
+            )
+            _assert_v1(got, want, "reseed")
     # every kind of episode end was exercised
     assert {"end_stop_impact", "overpressure", "position_limit"} <= set(reasons)
     assert truncated >= 2
