@@ -694,9 +694,10 @@ def _refine_floats(
 ) -> tuple[tuple[Any, Any, Any, Any], Any]:
     """:func:`_refine` of a few rows, one at a time on Python floats (MATH).
 
-    The single plant's own arithmetic, so each row's result is its single
-    plant's bit for bit; a refinement costs ~20 sub-steps of numpy calls
-    whatever the number of rows, so for a few rows floats are ~10x cheaper.
+    The single plant's own arithmetic (from the same state, a row's refinement is
+    its single plant's bit for bit); a numpy refinement costs ~20 sub-steps of
+    call overhead whatever the number of rows, so for a few rows floats are ~10x
+    cheaper.
     """
     n = int(x[0].size)
 
