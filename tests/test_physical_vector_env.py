@@ -5,6 +5,7 @@ PhysicalVectorEnv (EHA-Physical-v0) and HydraulicVectorEnv (EHA-Physical-v1).
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import replace
 
@@ -320,3 +321,35 @@ def test_v1_registered_and_rejects_v0():
     assert spec.vector_entry_point == "eha_gym.physical_vector_env:HydraulicVectorEnv"
     with pytest.raises(ValueError, match="physical_model='v1', got 'v0'"):
         HydraulicVectorEnv(num_envs=2, physical_model="v0")
+
+
+def test_v1_non_finite_plants_end_as_the_single_envs_do(monkeypatch):
+    # A plant whose period diverges (here: forced, for the command of the action
+    # 0.777) keeps its state and ends with "non_finite" (the single plant raises
+    # FloatingPointError from its finite test); the others go on. The same patched
+    # _period runs in both envs: floats in the single plant, arrays in the batch.
+    poison = float(np.float32(0.777)) * 10.0
+    real = hyd._period
+
+    def diverging(c, vl, ops, state, u, n, h):
+        out, impact, peak = real(c, vl, ops, state, u, n, h)
+        bad = np.asarray(u) == poison
+        if bad.ndim == 0:
+            return ((math.nan,) * 4 + out[4:] if bad else out), impact, peak
+        return (*(np.where(bad, math.nan, e) for e in out[:4]), *out[4:]), impact, peak
+
+    monkeypatch.setattr(hyd, "_period", diverging)
+    kwargs = dict(duration=1.0, position_limit=0.1)
+    vec, sync = _v1_pair(AutoresetMode.NEXT_STEP, **kwargs)
+    _assert_v1(vec.reset(seed=0), sync.reset(seed=0), "reset")
+    act = np.full((N + 1, 1), 0.05, np.float32)
+    for t in range(6):
+        a = act.copy()
+        if t == 2:
+            a[1] = 0.777
+        got, want = vec.step(a), sync.step(a)
+        for j, name in enumerate(("obs", "reward", "terminated", "truncated", "info")):
+            _assert_v1(got[j], want[j], f"step {t} {name}")
+        if t == 2:
+            assert want[2].tolist() == [False, True, False, False]
+            assert want[4]["termination_reason"][1] == "non_finite"
