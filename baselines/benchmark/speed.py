@@ -496,14 +496,14 @@ class _StepBatchOnly:
     """
 
     def __init__(self, num_envs: int, model: str = "v0") -> None:
+        from eha_gym.core import hydraulics, physical
+
+        rig_model: Any
+        self._params: Any
         if model == "v0":
-            from eha_gym.core import physical as rig_model
-
-            self._params: Any = rig_model.PhysicalParams()
+            rig_model, self._params = physical, physical.PhysicalParams()
         else:
-            from eha_gym.core import hydraulics as rig_model
-
-            self._params = rig_model.HydraulicParams()
+            rig_model, self._params = hydraulics, hydraulics.HydraulicParams()
         self.num_envs = num_envs
         self._step_batch = rig_model.step_batch
         self._x0 = np.tile(rig_model.initial_state(self._params), (num_envs, 1))
