@@ -17,6 +17,7 @@ import pytest
 from scipy.optimize import brentq
 
 import eha_gym  # noqa: F401
+from eha_gym.core import hydraulics
 from eha_gym.core.hydraulics import (
     ACCURACY,
     DEFAULT_SUBSTEPS,
@@ -276,6 +277,37 @@ def test_batch_and_single_plant_are_the_same_physics() -> None:
         for _ in range(5):
             plant.step(us[i])
         np.testing.assert_allclose(plant.state, x[i], rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("float_rows", [0, 16])
+@pytest.mark.parametrize("per_row", [False, True])
+def test_batch_redoes_a_contact_sub_step_only_for_the_rows_entering_it(
+    per_row, float_rows, monkeypatch
+):
+    # Row 0 runs into the top stop at full voltage (its sub-step entering the
+    # contact is redone in CONTACT_REFINE parts); rows 1 and 2 stay clear of the
+    # stops in the same periods and must step as their own single plants, which
+    # refine nothing. float_rows 0: the refinement on numpy arrays; 16: on floats.
+    monkeypatch.setattr(hydraulics, "FLOAT_REFINE_ROWS", float_rows)
+    params = [NOM, NOM, NOM] if per_row else NOM
+    x = np.stack([initial_state(NOM, y) for y in (0.14, 0.075, 0.07)])
+    us = np.array([10.0, 2.0, -1.0])
+    plants = []
+    for i in range(3):
+        plant = HydraulicPlant(NOM)
+        plant.reset()
+        plant._state = tuple(float(e) for e in x[i])
+        plants.append(plant)
+    impacts = 0
+    for _ in range(3):
+        x = step_batch(params, x, us)
+        for i, plant in enumerate(plants):
+            try:
+                plant.step(us[i])
+            except PlantFailure:
+                impacts += i == 0
+            np.testing.assert_allclose(plant.state, x[i], rtol=1e-12, atol=1e-15)
+    assert impacts >= 1 and 0.0 < x[0, 0] - NOM.stroke < 1e-3  # row 0 at the stop
 
 
 # ------------------------------------------------------------------ faults
@@ -653,3 +685,49 @@ def test_sensor_reading_of_a_batch_is_the_plant_measurement() -> None:
     ]
     np.testing.assert_allclose(got, want, rtol=0, atol=1e-15)
     assert got[1] == pytest.approx(round(got[1] / 1e-4) * 1e-4, abs=1e-15)
+
+
+def test_a_reset_env_repeats_a_fresh_env_after_its_plant_failed() -> None:
+    # The env keeps its plant across resets of the same schedule: after an episode
+    # that ends by an end-stop impact, a seeded reset must give the episode a
+    # fresh env gives (states, pressures, readings), bit for bit.
+    acts = [np.array([a], np.float32) for a in np.linspace(-0.4, 0.6, 30)]
+    used = gym.make("EHA-Physical-v1")
+    used.reset(seed=0)
+    for _ in range(20):
+        *_, terminated, _, info = used.step(np.array([1.0], np.float32))
+        if terminated:
+            break
+    assert info["termination_reason"] == "end_stop_impact"
+    fresh = gym.make("EHA-Physical-v1")
+    (obs_u, info_u), (obs_f, info_f) = used.reset(seed=5), fresh.reset(seed=5)
+    np.testing.assert_array_equal(obs_u, obs_f)
+    assert info_u.keys() == info_f.keys()
+    for key in info_f:
+        np.testing.assert_array_equal(info_u[key], info_f[key], err_msg=key)
+    for a in acts:
+        got, want = used.step(a), fresh.step(a)
+        np.testing.assert_array_equal(got[0], want[0])
+        assert got[1:4] == want[1:4]
+        assert set(got[4]) == set(want[4])
+        for key in want[4]:
+            np.testing.assert_array_equal(got[4][key], want[4][key], err_msg=key)
+
+
+def test_constants_at_follow_the_schedule_and_its_drift() -> None:
+    # Supply 40 -> 25 bar drifting over 0.5 s from t = 1 s (samples 20 .. 30 at
+    # 50 ms): the entry, the blend flag and the supply pressure of each sample.
+    target = replace(NOM, supply_pressure=2.5e6)
+    plant = HydraulicPlant([(0.0, NOM), (1.0, target, 0.5)])
+    assert plant.initial_pressures == tuple(chamber_pressures(NOM, plant.state))
+    for k, (index, drifting, supply) in {
+        0: (0, False, 4.0e6),
+        19: (0, False, 4.0e6),
+        20: (1, True, 4.0e6),  # the drift starts: w = 0
+        25: (1, True, 3.25e6),  # half way
+        30: (1, False, 2.5e6),  # the target reached
+        40: (1, False, 2.5e6),
+    }.items():
+        i, (c, _, _), blend = plant.constants_at(k)
+        assert (i, blend) == (index, drifting), k
+        assert c.Ps == pytest.approx(supply, rel=1e-12), k

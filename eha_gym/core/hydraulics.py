@@ -60,8 +60,10 @@ against 400 sub-steps is stated in :data:`ACCURACY` and tested.
 
 The physics (:func:`_rates`, :func:`_substep`) is plain arithmetic over a backend of
 elementwise functions: Python floats for the single env, numpy arrays of any shape
-for batches (:func:`step_batch`); the backend, the 3x3 solve of ROS2 and the checks
-are :mod:`eha_gym.core.rig`'s, shared with ``EHA-Physical-v0``.
+for batches (:func:`step_batch`, and :func:`step_rows`, the kernel of the vector env
+:class:`eha_gym.physical_vector_env.HydraulicVectorEnv`); the backend, the 3x3 solve
+of ROS2 and the checks are :mod:`eha_gym.core.rig`'s, shared with
+``EHA-Physical-v0``.
 
 References
 ----------
@@ -114,6 +116,7 @@ __all__ = [
     "reference_arx",
     "sensor_reading",
     "step_batch",
+    "step_rows",
 ]
 
 DEFAULT_SUBSTEPS = 8
@@ -132,6 +135,10 @@ NX = 7
 
 CONTACT_REFINE = 20
 """Sub-step refinement of a sub-step that enters an end stop's contact."""
+
+FLOAT_REFINE_ROWS = 16
+"""A batch refines up to this many rows on Python floats, row by row (each ~0.4 ms;
+a numpy refinement costs ~20 sub-steps of call overhead, ~5-10 ms at any N)."""
 
 _P0 = 101_325.0  # atmospheric pressure, Pa absolute
 
@@ -660,6 +667,62 @@ def _spool_step(ops: Backend, vl: _Valve, s: Any, z: Any, h: float) -> Any:
     return ops.where(t1 >= h, lin, exp_part)
 
 
+def _take(t: Any, rows: Any) -> Any:
+    """The NamedTuple ``t`` with its array fields (broadcast) restricted to ``rows``."""
+    return type(t)(
+        *(np.broadcast_to(f, rows.shape)[rows] if np.ndim(f) else f for f in t)
+    )
+
+
+def _refine(
+    c: _C, vl: _Valve, ops: Backend, x: tuple[Any, ...], s: Any, z: Any, h: float
+) -> tuple[tuple[Any, Any, Any, Any], Any]:
+    """A sub-step of ``h`` from ``x`` redone in CONTACT_REFINE parts: ``(x1, peak)``."""
+    hf = h / CONTACT_REFINE
+    peak = 0.0 * x[0] - math.inf
+    for _ in range(CONTACT_REFINE):
+        s2 = _spool_step(ops, vl, s, z, hf)
+        y1, v1, ma1, mb1, pk = _substep(c, ops, x, s, s2, hf)
+        x = (y1, v1, ma1, mb1)
+        peak = ops.maximum(peak, pk)
+        s = s2
+    return (x[0], x[1], x[2], x[3]), peak
+
+
+def _refine_floats(
+    c: _C, vl: _Valve, x: tuple[Any, ...], s: Any, z: Any, h: float
+) -> tuple[tuple[Any, Any, Any, Any], Any]:
+    """:func:`_refine` of a few rows, one at a time on Python floats (MATH).
+
+    The single plant's own arithmetic (from the same state, a row's refinement is
+    its single plant's bit for bit); a numpy refinement costs ~20 sub-steps of
+    call overhead whatever the number of rows, so for a few rows floats are ~10x
+    cheaper.
+    """
+    n = int(x[0].size)
+
+    def columns(t: Any) -> list[list[float]]:
+        return [f.tolist() if np.ndim(f) else [float(f)] * n for f in t]
+
+    cc, vv, xx = columns(c), columns(vl), columns(x)
+    ss, zz = s.tolist(), z.tolist()
+    out = np.empty((4, n))
+    peak = np.empty(n)
+    for j in range(n):
+        xj, pj = _refine(
+            _C(*(f[j] for f in cc)),
+            _Valve(*(f[j] for f in vv)),
+            MATH,
+            tuple(f[j] for f in xx),
+            ss[j],
+            zz[j],
+            h,
+        )
+        out[:, j] = xj
+        peak[j] = pj
+    return (out[0], out[1], out[2], out[3]), peak
+
+
 def _period(
     c: _C, vl: _Valve, ops: Backend, state: tuple[Any, ...], u: Any, n: int, h: float
 ) -> tuple[tuple[Any, ...], Any, Any]:
@@ -702,16 +765,23 @@ def _period(
             # The contact (~1000 rad/s) is not resolved by h: redo this sub-step
             # in CONTACT_REFINE parts (measured: the impact of a 10 V extension
             # then matches 400 sub-steps within 0.1 mm instead of bouncing off).
+            # In a batch only the rows that enter are redone (the others keep
+            # x1, as each row's single plant does).
             impact = ops.maximum(impact, enter * abs(x[1]))
-            hf = h / CONTACT_REFINE
-            sf = s
-            for _ in range(CONTACT_REFINE):
-                s2 = _spool_step(ops, vl, sf, z, hf)
-                y1, v1, ma1, mb1, pk = _substep(c, ops, x, sf, s2, hf)
-                x = (y1, v1, ma1, mb1)
-                peak = ops.maximum(peak, pk)
-                sf = s2
-            x1 = x
+            if isinstance(enter, np.ndarray) and enter.ndim:
+                rows = enter > 0
+                cr, vr = _take(c, rows), _take(vl, rows)
+                xs, sr, zr = tuple(e[rows] for e in x), s[rows], z[rows]
+                if xs[0].size <= FLOAT_REFINE_ROWS:
+                    xr, pr = _refine_floats(cr, vr, xs, sr, zr, h)
+                else:
+                    xr, pr = _refine(cr, vr, ops, xs, sr, zr, h)
+                for e1, er in zip(x1, xr, strict=True):
+                    e1[rows] = er
+                peak[rows] = ops.maximum(peak[rows], pr)
+            else:
+                x1, pr = _refine(c, vl, ops, x, s, z, h)
+                peak = ops.maximum(peak, pr)
         yf = fa * yf + fc * x0y + fb * (x1[0] - x0y)
         x = x1
         s = s1
@@ -849,6 +919,41 @@ def _as_state(x: ArrayLike) -> FloatArray:
     return rig.as_state(x, NX)
 
 
+def step_rows(
+    c: _C, vl: _Valve, x: FloatArray, u: FloatArray, substeps: int, h: float
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """One control period of the rows ``x`` (n, 7) under ``u`` (n,), no checks.
+
+    ``c`` and ``vl`` are compiled constants (:func:`_coeffs`, :func:`_valve`, or a
+    blend of them), scalars for every row or arrays of shape (n,). The kernel of
+    :func:`step_batch` and of the v1 vector env; :meth:`HydraulicPlant.step` runs
+    the same :func:`_period` on floats.
+
+    Returns
+    -------
+    x1 : ndarray, shape (n, 7)
+    impact : ndarray, shape (n,)
+        The largest speed (m/s) at which a sub-step entered a stop's contact.
+    peak : ndarray, shape (n,)
+        The highest chamber pressure at a sub-step's start (Pa gauge).
+    pressures : ndarray, shape (n, 2)
+        The gauge chamber pressures ``p_a, p_b`` of ``x1`` (Pa), as the single
+        plant's failure check computes them (NaN-free only where ``x1`` is finite).
+    """
+    state = tuple(x[:, i] for i in range(NX))
+    n = x.shape[0]
+    x1 = np.empty((n, NX))
+    pressures = np.empty((n, 2))
+    with np.errstate(all="ignore"):  # a diverging row: the caller's test
+        out, impact, peak = _period(c, vl, NUMPY, state, u, substeps, h)
+        for i, col in enumerate(out):
+            x1[:, i] = col
+        y1 = x1[:, 0]
+        pressures[:, 0] = _pressure(c, NUMPY, x1[:, 2], c.V0a + c.Aa * y1)[0]
+        pressures[:, 1] = _pressure(c, NUMPY, x1[:, 3], c.V0b + c.Ab * (c.L - y1))[0]
+    return x1, impact, peak, pressures
+
+
 def step_batch(
     params: HydraulicParams | Sequence[HydraulicParams],
     x: ArrayLike,
@@ -881,9 +986,14 @@ def step_batch(
     >>> bool(x1[0, 0] > 0.075 > x1[1, 0])
     True
     """
-    plist = rig.param_list(params, HydraulicParams)
-    c = rig.stack_rows(_C, [_coeffs(p) for p in plist])
-    vl = rig.stack_rows(_Valve, [_valve(p) for p in plist])
+    c: Any
+    vl: Any
+    if isinstance(params, HydraulicParams):  # floats: no (1,)-shaped broadcasts
+        c, vl = _coeffs(params), _valve(params)
+    else:
+        plist = rig.param_list(params, HydraulicParams)
+        c = rig.stack_rows(_C, [_coeffs(p) for p in plist])
+        vl = rig.stack_rows(_Valve, [_valve(p) for p in plist])
 
     def advance(st: tuple[Any, ...], ua: FloatArray, n: int, h: float) -> Any:
         return _period(c, vl, NUMPY, st, ua, n, h)[0]
@@ -1030,6 +1140,34 @@ class HydraulicPlant(rig.RigPlant):
         """The parameters of the entry in force (the target of a running drift)."""
         return self._schedule[self._index][1]
 
+    @property
+    def initial_pressures(self) -> tuple[float, float]:
+        """Gauge chamber pressures ``(p_a, p_b)`` of the initial state, Pa."""
+        return self._p0
+
+    def constants_at(self, k: int) -> tuple[int, Any, bool]:
+        """What :meth:`step` integrates the period ending at sample ``k`` with.
+
+        Returns
+        -------
+        index : int
+            The schedule entry in force (its parameters: ``schedule[index][1]``).
+        constants : tuple
+            The compiled ``(coefficients, valve, sensor)`` constants of
+            :func:`step_rows` and of the sensor; for ``k = 0`` those of the reset.
+        drifting : bool
+            Whether they are a blend of two entries (inside a ramp).
+        """
+        if k <= 0 or len(self._schedule) == 1:
+            return 0, self._compiled[0], False
+        i, cv = self._at(k * self.dt)
+        return i, cv, cv is not self._compiled[i]
+
+    @property
+    def schedule(self) -> list[tuple[float, HydraulicParams, float]]:
+        """The normalised schedule ``[(t_i, p_i, ramp_i), ...]`` (a copy)."""
+        return list(self._schedule)
+
     def reset(self, rng: np.random.Generator | None = None) -> float:
         """Back to the initial state; return the true position (m). ``rng`` unused."""
         del rng
@@ -1060,17 +1198,17 @@ class HydraulicPlant(rig.RigPlant):
         """
         y = self._state[0]
         p = self.params
+        Va = c.V0a + c.Aa * y
+        Vb = c.V0b + c.Ab * (c.L - y)
+        pa = _pressure(c, MATH, self._state[2], Va)[0]
+        pb = _pressure(c, MATH, self._state[3], Vb)[0]
+        self._pressures = (pa, pb)  # (those of the new state, a failure's too)
         if impact > p.max_impact_velocity:
             raise PlantFailure(
                 "end_stop_impact",
                 f"piston hit an end stop at {impact:.3g} m/s "
                 f"(max_impact_velocity {p.max_impact_velocity:g} m/s)",
             )
-        Va = c.V0a + c.Aa * y
-        Vb = c.V0b + c.Ab * (c.L - y)
-        pa = _pressure(c, MATH, self._state[2], Va)[0]
-        pb = _pressure(c, MATH, self._state[3], Vb)[0]
-        self._pressures = (pa, pb)
         peak = max(pa, pb, peak)
         if peak > p.pressure_rating:
             raise PlantFailure(
