@@ -707,3 +707,39 @@ def test_sb3_defaults_script_trains_evaluates_and_records(tmp_path: Path) -> Non
     assert result["costs"][0] > 0 and "commit" in result
     with pytest.raises(SystemExit):
         mod.main(["--timesteps", "0", "--out", str(out)])
+
+
+@pytest.mark.parametrize("algo", ["ppo", "recurrent_ppo", "sac"])
+def test_plain_sb3_load_of_a_normalised_checkpoint_refuses(
+    algo: str, trained: dict[str, Path]
+) -> None:
+    """SB3's own load stops with a message; load_agent acts exactly as before."""
+    import zipfile
+
+    from baselines.rl.checkpoints import guard_checkpoint
+    from baselines.rl.factories import algo_class
+
+    folder = trained[algo]
+    zip_path = folder / "best_model.zip"
+    with pytest.raises(ValueError, match=r"load_agent\(<its folder>\).*obs_statistics"):
+        algo_class(algo).load(zip_path)
+    agent = load_agent(folder)
+    obs = np.random.default_rng(0).normal(0.0, 1.0, (4, *agent.observation_shape))
+    start = np.ones(4, dtype=bool)
+    before, _ = agent.predict(obs, episode_start=start)
+    # The guard rewrites the data entry only (idempotent), never the weights.
+    entries = {i.filename: zipfile.ZipFile(zip_path).read(i.filename)
+               for i in zipfile.ZipFile(zip_path).infolist()}  # fmt: skip
+    guard_checkpoint(zip_path)
+    again = {i.filename: zipfile.ZipFile(zip_path).read(i.filename)
+             for i in zipfile.ZipFile(zip_path).infolist()}  # fmt: skip
+    assert again == entries
+    after, _ = load_agent(folder).predict(obs, episode_start=start)
+    np.testing.assert_array_equal(before, after)
+    # Without the guard (SB3's plain save), plain load builds the policy and acts
+    # like load_agent's model on the normalised observations.
+    agent.model.save(folder.parent / f"{algo}_plain.zip")
+    plain = algo_class(algo).load(folder.parent / f"{algo}_plain.zip")
+    norm = agent.normalize_observation(obs)
+    a_plain, _ = plain.predict(norm, episode_start=start, deterministic=True)
+    np.testing.assert_array_equal(a_plain, before)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -161,7 +162,8 @@ def test_export_writes_the_models_layout_the_benchmark_reads(tmp_path, capsys):
         assert meta["command"].startswith("python scripts/train.py --algo ppo")
         run = next(r for r in rows if r["seed"] == seed)
         src = Path(run["checkpoint"]) / "best_model.zip"
-        assert (folder / "best_model.zip").read_bytes() == src.read_bytes()
+        with zipfile.ZipFile(src) as a, zipfile.ZipFile(folder / "best_model.zip") as b:
+            assert a.read("policy.pth") == b.read("policy.pth")  # the same weights
     assert list(discover_agents(models)) == ["ppo_eha_v0_seed0", "ppo_eha_v0_seed1"]
     # Two configurations of one (algorithm, env, seed) cannot share a folder.
     clash = rows[0] | {"timesteps": 999}

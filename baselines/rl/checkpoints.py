@@ -21,7 +21,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
+from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.save_util import data_to_json, json_to_data
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 import eha_gym
@@ -34,7 +37,9 @@ __all__ = [
     "METADATA_NAME",
     "OBS_STATISTICS_NAME",
     "VECNORMALIZE_NAME",
+    "NormalizedObservationsRequired",
     "convert_vecnormalize",
+    "guard_checkpoint",
     "load_agent",
     "save_agent",
     "versions",
@@ -49,6 +54,63 @@ METADATA_NAME = "metadata.json"
 VECNORMALIZE_NAME = "vecnormalize.pkl"
 #: Version of the metadata.json schema.
 METADATA_FORMAT = 1
+
+
+class NormalizedObservationsRequired(BaseFeaturesExtractor):
+    """The feature extractor a normalised checkpoint's zip names: it refuses to build.
+
+    A policy trained behind ``VecNormalize`` acts on normalised observations; SB3's
+    plain ``PPO.load("best_model.zip")`` would build it without them and feed it raw
+    observations (the first shipped PPO then cost 4,679 instead of 416 on EHA-v0,
+    silently). :func:`guard_checkpoint` names this class as the zip's
+    ``features_extractor_class``, so that plain ``load`` stops with this message;
+    :func:`load_agent` puts SB3's default extractor back and applies
+    ``obs_statistics.npz``, which it reads beside the zip.
+    """
+
+    def __init__(self, observation_space: spaces.Space, **_: Any) -> None:
+        raise ValueError(
+            "this checkpoint's policy acts on normalised observations: load it with "
+            "baselines.rl.load_agent(<its folder>), which applies the "
+            f"{OBS_STATISTICS_NAME} beside it (SB3's plain load would feed the "
+            "policy raw observations; see models/README.md)"
+        )
+
+
+def _zip_policy_kwargs(zip_path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The zip's data entries as stored (JSON) and its policy_kwargs, deserialised."""
+    with zipfile.ZipFile(zip_path) as zf:
+        raw = json.loads(zf.read("data").decode())
+    entry = raw.get("policy_kwargs")
+    if entry is None:
+        return raw, {}
+    kwargs = json_to_data(json.dumps({"policy_kwargs": entry}))["policy_kwargs"]
+    return raw, dict(kwargs or {})
+
+
+def guard_checkpoint(zip_path: str | Path) -> Path:
+    """Make SB3's plain ``load`` of a normalised checkpoint refuse, with a message.
+
+    Rewrites only the ``policy_kwargs`` entry of the zip's ``data`` (its
+    ``features_extractor_class`` becomes :class:`NormalizedObservationsRequired`);
+    every other entry, the weights included, is copied byte for byte. Idempotent.
+    Returns ``zip_path``.
+    """
+    path = Path(zip_path)
+    raw, kwargs = _zip_policy_kwargs(path)
+    kwargs["features_extractor_class"] = NormalizedObservationsRequired
+    raw["policy_kwargs"] = json.loads(data_to_json({"policy_kwargs": kwargs}))[
+        "policy_kwargs"
+    ]
+    tmp = path.with_name(path.name + ".tmp")
+    with zipfile.ZipFile(path) as src, zipfile.ZipFile(tmp, "w") as dst:
+        for item in src.infolist():
+            body = src.read(item.filename)
+            if item.filename == "data":
+                body = json.dumps(raw, indent=4).encode()
+            dst.writestr(item, body)
+    os.replace(tmp, path)
+    return path
 
 
 def versions() -> dict[str, str]:
@@ -129,6 +191,7 @@ def save_agent(
     model.save(path)
     (directory / VECNORMALIZE_NAME).unlink(missing_ok=True)
     if stats is not None:
+        guard_checkpoint(path)  # SB3's plain load now refuses, naming load_agent
         stats.save(directory / OBS_STATISTICS_NAME)
     else:
         (directory / OBS_STATISTICS_NAME).unlink(missing_ok=True)
@@ -190,6 +253,8 @@ def convert_vecnormalize(directory: str | Path, *, remove: bool = False) -> Path
     expected: Any = vn.normalize_obs(probe)
     if not np.array_equal(back.normalize(probe), expected):
         raise ValueError(f"the converted statistics of {str(pkl)!r} do not round-trip")
+    if (pkl.parent / CHECKPOINT_NAME).is_file():
+        guard_checkpoint(pkl.parent / CHECKPOINT_NAME)
     if remove:
         pkl.unlink()
     return out
@@ -240,11 +305,18 @@ def _load_model(zip_path: Path, metadata: dict[str, Any], device: str) -> Any:
         )
     # Schedules are only needed to train; replacing them avoids unpickling closures
     # across Python versions (what rl-zoo3's enjoy.py does).
-    custom_objects = {
+    custom_objects: dict[str, Any] = {
         "learning_rate": 0.0,
         "lr_schedule": lambda _: 0.0,
         "clip_range": lambda _: 0.0,
     }
+    try:
+        _, policy_kwargs = _zip_policy_kwargs(zip_path)
+    except (zipfile.BadZipFile, KeyError, ValueError, OSError):
+        policy_kwargs = {}  # SB3's own load names what is wrong with the file
+    if policy_kwargs.get("features_extractor_class") is NormalizedObservationsRequired:
+        del policy_kwargs["features_extractor_class"]  # SB3's default: FlattenExtractor
+        custom_objects["policy_kwargs"] = policy_kwargs
     try:
         return algo_class(algo).load(
             zip_path, device=device, custom_objects=custom_objects

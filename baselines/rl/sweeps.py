@@ -284,8 +284,10 @@ def export_runs(
     (``ppo_eha_v0``), the layout :func:`baselines.benchmark.jobs.discover_agents`
     reads as one agent of several training seeds. Each copy's ``metadata.json``
     gains ``"sweep_command"`` (``command``, default this process's command line),
-    beside the training command it already records. A folder is replaced whole
-    (written beside it, then renamed). Returns the folders written.
+    beside the training command it already records, and a normalised checkpoint's
+    zip is guarded (:func:`baselines.rl.checkpoints.guard_checkpoint`: SB3's plain
+    ``load`` refuses it with a message). A folder is replaced whole (written beside
+    it, then renamed). Returns the folders written.
 
     Raises
     ------
@@ -314,6 +316,10 @@ def export_runs(
         for name in EXPORTED_FILES:
             shutil.copy2(Path(r["checkpoint"]) / name, tmp / name)
         meta = json.loads((tmp / "metadata.json").read_text())
+        if meta.get("normalize"):  # SB3's plain load refuses, naming load_agent
+            from baselines.rl.checkpoints import guard_checkpoint
+
+            guard_checkpoint(tmp / "best_model.zip")
         meta["sweep_command"] = command
         cli.atomic_write_text(tmp / "metadata.json", json.dumps(meta, indent=1) + "\n")
         shutil.rmtree(target, ignore_errors=True)
