@@ -422,16 +422,17 @@ def test_training_env_passes_the_env_reward_through() -> None:
 
 
 # ------------------------------------------------------------ shipped models
-SHIPPED = sorted(p for p in MODELS.glob("*_eha_*") if p.is_dir())
+#: One folder per training seed: models/<algo>_<env>/seed<k>/.
+SHIPPED = sorted(p for p in MODELS.glob("*_eha_*/seed*") if p.is_dir())
 
 
 @pytest.mark.skipif(not SHIPPED, reason="no checkpoints under models/")
-@pytest.mark.parametrize("directory", SHIPPED, ids=lambda p: p.name)
+@pytest.mark.parametrize("directory", SHIPPED, ids=lambda p: p.parent.name + p.name)
 def test_shipped_checkpoint_loads_and_acts(directory: Path) -> None:
     meta = json.loads((directory / "metadata.json").read_text())
-    assert (
-        directory.name == f"{meta['algo']}_{meta['env_id'].lower().replace('-', '_')}"
-    )
+    group = f"{meta['algo']}_{meta['env_id'].lower().replace('-', '_')}"
+    assert (directory.parent.name, directory.name) == (group, f"seed{meta['seed']}")
+    assert meta["reward"] == "scaled" and "sweep_command" in meta
     size = sum(f.stat().st_size for f in directory.iterdir())
     assert size < 1_000_000
     env = gym.make(meta["env_id"], **meta["env_kwargs"])
@@ -444,7 +445,7 @@ def test_shipped_checkpoint_loads_and_acts(directory: Path) -> None:
 
 @pytest.mark.slow
 @pytest.mark.skipif(not SHIPPED, reason="no checkpoints under models/")
-@pytest.mark.parametrize("directory", SHIPPED, ids=lambda p: p.name)
+@pytest.mark.parametrize("directory", SHIPPED, ids=lambda p: p.parent.name + p.name)
 def test_shipped_checkpoint_reproduces_validation_cost(directory: Path) -> None:
     meta = json.loads((directory / "metadata.json").read_text())
     env = gym.make(meta["env_id"], **meta["env_kwargs"])
@@ -553,7 +554,7 @@ def test_missing_statistics_are_refused(tmp_path: Path) -> None:
     bare = tmp_path / "bare"
     bare.mkdir()
     for name in ("best_model.zip", "metadata.json"):
-        (bare / name).write_bytes((MODELS / "ppo_eha_v0" / name).read_bytes())
+        (bare / name).write_bytes((MODELS / "ppo_eha_v0/seed0" / name).read_bytes())
     with pytest.raises(FileNotFoundError, match=r"bare.*obs_statistics\.npz.*4,679"):
         load_agent(bare)
     # Explicitly unnormalised (a model trained on raw observations) loads.
@@ -564,12 +565,15 @@ def test_missing_statistics_are_refused(tmp_path: Path) -> None:
 
 
 def test_shipped_ppo_cost_needs_its_statistics() -> None:
-    """415.69 with the statistics (as with vecnormalize.pkl before the conversion)."""
+    """The test cost the sweep measured, to the bit; far worse without statistics."""
     env = gym.make("EHA-v0")
-    agent = load_agent(MODELS / "ppo_eha_v0", env=env)
-    assert rollout(env, agent, seed=0).cost == 415.69245681964355
-    raw = Agent(agent.model, None)  # what PPO.load alone gives
-    assert rollout(env, raw, seed=0).cost == pytest.approx(4679.0, abs=1.0)
+    folder = MODELS / "ppo_eha_v0" / "seed0"
+    meta = json.loads((folder / "metadata.json").read_text())
+    agent = load_agent(folder, env=env)
+    assert meta["test_seeds"][0] == 0
+    assert rollout(env, agent, seed=0).cost == meta["test_costs"][0]
+    raw = Agent(agent.model, None)  # the policy fed raw observations
+    assert rollout(env, raw, seed=0).cost > 3 * meta["test_costs"][0]
     for d in SHIPPED:
         assert not (d / "vecnormalize.pkl").exists(), d
 

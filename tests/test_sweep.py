@@ -159,6 +159,8 @@ def test_export_writes_the_models_layout_the_benchmark_reads(tmp_path, capsys):
         )
         meta = json.loads((folder / "metadata.json").read_text())
         assert meta["seed"] == seed and "--export" in meta["sweep_command"]
+        run_row = next(r for r in rows if r["seed"] == seed)
+        assert meta["test_costs"] == run_row["eval_costs"] and meta["test_seeds"] == [0]
         assert meta["command"].startswith("python scripts/train.py --algo ppo")
         run = next(r for r in rows if r["seed"] == seed)
         src = Path(run["checkpoint"]) / "best_model.zip"

@@ -346,7 +346,7 @@ def _load_statistics(
     raise FileNotFoundError(
         f"checkpoint {str(directory)!r} has no {OBS_STATISTICS_NAME}: without the "
         "observation statistics of training the policy acts on wrongly scaled "
-        "inputs (the shipped PPO costs 4,679 instead of 416)." + hint + " Pass "
+        "inputs (the first shipped PPO cost 4,679 instead of 416)." + hint + " Pass "
         "unnormalized=True only for a model trained without normalisation."
     )
 

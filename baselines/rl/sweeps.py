@@ -284,7 +284,8 @@ def export_runs(
     (``ppo_eha_v0``), the layout :func:`baselines.benchmark.jobs.discover_agents`
     reads as one agent of several training seeds. Each copy's ``metadata.json``
     gains ``"sweep_command"`` (``command``, default this process's command line),
-    beside the training command it already records, and a normalised checkpoint's
+    beside the training command it already records, ``"test_seeds"`` and
+    ``"test_costs"`` (the row's held-out evaluation), and a normalised checkpoint's
     zip is guarded (:func:`baselines.rl.checkpoints.guard_checkpoint`: SB3's plain
     ``load`` refuses it with a message). A folder is replaced whole (written beside
     it, then renamed). Returns the folders written.
@@ -321,6 +322,8 @@ def export_runs(
 
             guard_checkpoint(tmp / "best_model.zip")
         meta["sweep_command"] = command
+        # The sweep's held-out evaluation (the benchmark's episodes), as measured.
+        meta["test_seeds"], meta["test_costs"] = r["eval_seeds"], r["eval_costs"]
         cli.atomic_write_text(tmp / "metadata.json", json.dumps(meta, indent=1) + "\n")
         shutil.rmtree(target, ignore_errors=True)
         tmp.rename(target)
