@@ -44,7 +44,7 @@ Examples
 >>> from baselines.rl import load_agent
 >>> from baselines.evaluation import rollout
 >>> env = gym.make("EHA-v0")
->>> agent = load_agent("models/ppo_eha_v0", env=env)  # doctest: +SKIP
+>>> agent = load_agent("models/ppo_eha_v0/seed0", env=env)  # doctest: +SKIP
 >>> rollout(env, agent, seed=0).cost  # doctest: +SKIP
 """
 
