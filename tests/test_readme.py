@@ -1,5 +1,6 @@
 """The README's quick start runs as written."""
 
+import json
 import re
 from pathlib import Path
 
@@ -26,5 +27,9 @@ def test_every_python_block_of_the_readme_runs(capsys):
     assert len(blocks) >= 3, "README lost its Python examples"
     for i, block in enumerate(blocks[1:], start=2):
         exec(compile(block, f"README.md block {i}", "exec"), {})
-    # The trained-agents example prints the committed PPO's cost on seed 0.
-    assert "415.69" in capsys.readouterr().out
+    # The trained-agents example prints the committed PPO's cost on seed 0: the
+    # figure its comment gives, which is the sweep's own test cost of that seed.
+    claimed = re.search(r"\.cost\)  # ([0-9.]+)", README.read_text()).group(1)
+    assert claimed in capsys.readouterr().out
+    meta = (README.parent / "models/ppo_eha_v0/seed0/metadata.json").read_text()
+    assert f"{json.loads(meta)['test_costs'][0]:.2f}" == claimed
