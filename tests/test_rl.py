@@ -432,7 +432,10 @@ def test_shipped_checkpoint_loads_and_acts(directory: Path) -> None:
     meta = json.loads((directory / "metadata.json").read_text())
     group = f"{meta['algo']}_{meta['env_id'].lower().replace('-', '_')}"
     assert (directory.parent.name, directory.name) == (group, f"seed{meta['seed']}")
-    assert meta["reward"] == "scaled" and "sweep_command" in meta
+    # A sweep's export (the scaled reward), or a first-release run (its wrapper).
+    assert ("sweep_command" in meta and meta["reward"] == "scaled") or (
+        "sweep_command" not in meta and meta["reward_scale"] == 10
+    )
     size = sum(f.stat().st_size for f in directory.iterdir())
     assert size < 1_000_000
     env = gym.make(meta["env_id"], **meta["env_kwargs"])
