@@ -387,8 +387,9 @@ def profile_figure(
             x = np.asarray(m, dtype=float)
             p = performance_profile(x.T if c in RL_REFERENCES else x, taus, reps=500)
             style = "--" if c in RL_REFERENCES else "-"
-            ax.plot(taus, p.fraction, style, color=f"C{i % 10}", lw=1.4, label=c)
-            ax.fill_between(taus, p.low, p.high, color=f"C{i % 10}", alpha=0.15, lw=0)
+            colour = plt.get_cmap("tab20")(i % 20)  # more curves than C0-C9
+            ax.plot(taus, p.fraction, style, color=colour, lw=1.4, label=c)
+            ax.fill_between(taus, p.low, p.high, color=colour, alpha=0.15, lw=0)
         ax.set_xscale("log")
         ax.set_title(s)
         ax.set_xlabel("tau: cost / clairvoyant optimum")
