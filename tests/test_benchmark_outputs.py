@@ -308,6 +308,31 @@ def test_cost_ratio_figure_ranks_and_names_the_missing_scenario():
     plt.close(fig)
 
 
+def test_profile_figure_draws_the_share_of_episodes_below_tau():
+    plt = pytest.importorskip("matplotlib.pyplot")
+    rows = []
+    for seed in range(4):
+        rows.append(_row("clairvoyant", "paper", seed, 1.0, kind="optimum"))
+        rows.append(_row("self_tuning", "paper", seed, 10.0 + seed))  # 10 11 12 13
+        for k in range(2):  # an agent of two training seeds: 20-23 and 30-33
+            rows.append(_row(f"ppo_a_seed{k}", "paper", seed, 20.0 + 10 * k + seed))
+    aggregate.attach_ratios(rows)
+    # No agent group among the controllers: no figure.
+    assert figures.profile_figure(rows, ["paper"], ["self_tuning"]) is None
+    fig = figures.profile_figure(rows, ["paper", "physical"], ["self_tuning", "ppo_a"])
+    (ax,) = [a for a in fig.axes if a.get_visible()]
+    assert ax.get_title() == "paper" and ax.get_xscale() == "log"
+    lines = {line.get_label(): line for line in ax.get_lines()}
+    assert set(lines) == {"self_tuning", "ppo_a"}
+    tau, frac = lines["ppo_a"].get_data()
+    # By hand: 8 agent episodes 20-23, 30-33; at tau = 25 half are below.
+    j = int(np.searchsorted(tau, 25.0))
+    assert frac[j] == 0.5 and frac[-1] == 1.0 and frac[0] == 0.0
+    tau_s, frac_s = lines["self_tuning"].get_data()
+    assert frac_s[int(np.searchsorted(tau_s, 11.5))] == 0.5
+    plt.close(fig)
+
+
 def test_figures_without_matplotlib_name_the_plot_extra(monkeypatch, tmp_path):
     from gymnasium.error import DependencyNotInstalled
 
