@@ -39,6 +39,28 @@ Families (:data:`FAMILIES`, the descriptions are the specification):
 ``random``
     ``EHA-Random-v0`` itself, ``reset(seed=seed)``.
 
+Rig families (:data:`RIG_FAMILIES`, on ``EHA-Physical-v1``, the nonlinear rig of
+:mod:`eha_gym.core.hydraulics`, with its registered 50 um sensor noise and its
+55-95 mm square wave; not in the default run, see ``docs/STRESS.md``):
+
+``rig``
+    ``EHA-Physical-v1``'s own episode: the supply drops 40 -> 25 bar at 25 s.
+``rig_<name>`` for each ``name`` of
+:data:`eha_gym.core.hydraulics.SCENARIO_FAMILIES` (supply_pressure_drop,
+entrained_air, seal_wear, load_mass, valve_wear, pump_flow_loss)
+    nominal parameters -> the family's changed parameters at sample k in [200, 800]
+    (t = 10-40 s), each changed field moved linearly by a severity s in [0.5, 1]
+    of the documented change: ``p0 + s (p1 - p0)`` (s = 1: the family of
+    ``docs/PHYSICAL.md``). ``rig_pump_flow_loss`` always takes the full change
+    (s = 1): the pump's flow limit is a threshold the loop reaches only near
+    2.5 L/min (the identified model's step response moves 0 % at 19 L/min, 2.5 %
+    at 4.9 L/min, 39 % at 2.5 L/min).
+
+The fixed and self-tuning controllers on the rig start from its offline
+identification (:func:`baselines.benchmark.jobs.offline_model` of
+``physical_v1``: the commissioned rig, seed 0); the oracle reads the reference ARX
+model of the parameters in force (``info["theta"]``).
+
 A job (:class:`StressJob`, picklable) runs one controller of
 :data:`baselines.benchmark.jobs.SCRIPTED_CONTROLLERS` on one episode and returns one
 row (:func:`run_stress_job`): the *post-change cost* (the env's per-step costs
@@ -67,10 +89,13 @@ __all__ = [
     "CONTROLLERS",
     "DEFAULT_CONTROLLERS",
     "EXTRA_CONTROLLERS",
+    "ARX_FAMILIES",
     "FAMILIES",
+    "RIG_FAMILIES",
     "Episode",
     "Family",
     "StressJob",
+    "design_model",
     "draw_episode",
     "make_env",
     "post_change_cost",
@@ -98,9 +123,10 @@ class Episode:
     seed : int
         The seed it was drawn from (also the env's ``reset`` seed).
     env_id : str
-        ``"EHA-v0"``, or ``"EHA-Random-v0"`` (then ``schedule`` is None: the env
-        draws it).
-    schedule : ModelSchedule or None
+        ``"EHA-v0"``, ``"EHA-Random-v0"`` (then ``schedule`` is None: the env
+        draws it) or ``"EHA-Physical-v1"`` (then ``schedule`` is None, the env's
+        default episode, or a tuple of ``(time, HydraulicParams, ramp)``).
+    schedule : ModelSchedule, tuple or None
         The plants and their start times [s].
     noise_std : float
         Sensor noise std [m].
@@ -109,8 +135,9 @@ class Episode:
     family: str
     seed: int
     env_id: str
-    schedule: ModelSchedule | None
+    schedule: ModelSchedule | tuple[tuple[float, Any, float], ...] | None
     noise_std: float = 0.0
+    severity: float | None = None
 
 
 @dataclass(frozen=True)
@@ -118,7 +145,7 @@ class Family:
     """A named rule ``rng -> (schedule, noise std)`` with its one-line description."""
 
     description: str
-    draw: Callable[[np.random.Generator], tuple[ModelSchedule | None, float]]
+    draw: Callable[[np.random.Generator], tuple[Any, float]]
     env_id: str = "EHA-v0"
 
 
@@ -220,6 +247,64 @@ FAMILIES: dict[str, Family] = {
 }
 
 
+#: The stress families on the ARX plants (``EHA-v0``, ``EHA-Random-v0``).
+ARX_FAMILIES: tuple[str, ...] = tuple(FAMILIES)
+
+_RIG = "EHA-Physical-v1"
+_RIG_NOISE = 5e-5  # EHA-Physical-v1's registered sensor noise [m]
+
+
+def _rig_change(
+    name: str, full_only: bool
+) -> Callable[[np.random.Generator], tuple[Any, float]]:
+    """The draw of ``rig_<name>``: change sample, severity, changed parameters."""
+
+    def draw(rng: np.random.Generator) -> tuple[Any, float]:
+        from dataclasses import fields, replace
+
+        from eha_gym.core.hydraulics import SCENARIO_FAMILIES, HydraulicParams
+
+        k = int(rng.integers(200, 801))
+        s = 1.0 if full_only else float(rng.uniform(0.5, 1.0))
+        p0 = HydraulicParams()
+        p1 = SCENARIO_FAMILIES[name][1](p0)
+        moved = {
+            f.name: getattr(p0, f.name)
+            + s * (getattr(p1, f.name) - getattr(p0, f.name))
+            for f in fields(p0)
+            if getattr(p1, f.name) != getattr(p0, f.name)
+        }
+        return ((0.0, p0, 0.0), (k * _DT, replace(p0, **moved), 0.0)), s
+
+    return draw
+
+
+def _rig_families() -> dict[str, Family]:
+    from eha_gym.core.hydraulics import SCENARIO_FAMILIES
+
+    out = {
+        "rig": Family(
+            "EHA-Physical-v1's episode: supply 40 -> 25 bar at 25 s",
+            lambda rng: (None, 1.0),
+            _RIG,
+        )
+    }
+    for name, (desc, _) in SCENARIO_FAMILIES.items():
+        full = name == "pump_flow_loss"
+        out[f"rig_{name}"] = Family(
+            f"{desc} at sample k in [200, 800]"
+            + (" (full change)" if full else ", severity s in [0.5, 1]"),
+            _rig_change(name, full),
+            _RIG,
+        )
+    return out
+
+
+#: The stress families on the rig ``EHA-Physical-v1`` (module docstring).
+RIG_FAMILIES: tuple[str, ...] = tuple(_rig_families())
+FAMILIES.update(_rig_families())
+
+
 def draw_episode(family: str, seed: int) -> Episode:
     """The episode of ``family`` drawn from ``seed`` (deterministic).
 
@@ -243,6 +328,8 @@ def draw_episode(family: str, seed: int) -> Episode:
     fam = FAMILIES[family]
     rng = np.random.default_rng([int(seed), zlib.crc32(family.encode())])
     schedule, noise = fam.draw(rng)
+    if fam.env_id == _RIG:  # the rig's draw gives the severity; its noise is fixed
+        return Episode(family, int(seed), _RIG, schedule, _RIG_NOISE, noise)
     return Episode(family, int(seed), fam.env_id, schedule, noise)
 
 
@@ -261,6 +348,20 @@ def make_env(episode: Episode) -> Any:
     )
 
 
+def design_model(episode: Episode) -> Any:
+    """The model the fixed and self-tuning controllers of ``episode`` start from.
+
+    None (the paper's H) on the ARX plants; on the rig its offline identification
+    (:func:`baselines.benchmark.jobs.offline_model` of ``"physical_v1"``: the rig as
+    commissioned, the same for every rig episode).
+    """
+    if episode.env_id != _RIG:
+        return None
+    from baselines.benchmark.jobs import offline_model
+
+    return offline_model("physical_v1")
+
+
 def post_change_cost(traj: Any) -> float:
     """The cost of a trajectory from its first change to its end.
 
@@ -275,17 +376,17 @@ def post_change_cost(traj: Any) -> float:
     return float(window_metrics(traj, traj.change_times[0])["cost"])
 
 
-def _stc_robust(env: Any) -> Any:
+def _stc_robust(env: Any, design_model: Any = None) -> Any:
     from baselines.control.controllers import SelfTuningController
 
-    return SelfTuningController.robust(env=env)
+    return SelfTuningController.robust(design_model, env=env)
 
 
 #: Controllers of the stress suite beyond the benchmark's: ``self_tuning_robust``,
 #: the self-tuning controller with the safe-adaptation settings
 #: (:meth:`~baselines.control.controllers.SelfTuningController.robust`), paired
 #: with ``oracle``/``fixed``.
-EXTRA_CONTROLLERS: dict[str, Callable[[Any], Any]] = {
+EXTRA_CONTROLLERS: dict[str, Callable[..., Any]] = {
     "self_tuning_robust": _stc_robust,
 }
 
@@ -337,7 +438,8 @@ def _episode_row(job: StressJob) -> dict[str, Any]:
         )
     episode = draw_episode(job.family, job.seed)
     env = make_env(episode)
-    traj = rollout(env, _factory(job.controller)(env), seed=job.seed)
+    ctrl = _factory(job.controller)(env, design_model(episode))
+    traj = rollout(env, ctrl, seed=job.seed)
     samples = [int(math.ceil(t / traj.dt - 1e-9)) for t in traj.change_times]
     assert traj.theta_true is not None
     return {
@@ -351,6 +453,7 @@ def _episode_row(job: StressJob) -> dict[str, Any]:
             for k in samples
         ],
         "noise_std": episode.noise_std,
+        "severity": episode.severity,
         "n_steps": traj.n_steps,
     }
 
@@ -361,7 +464,8 @@ def run_stress_job(job: StressJob) -> dict[str, Any]:
     Row keys: ``family``, ``controller``, ``seed``, ``post_change_cost`` (None when
     the episode ended before its first change), ``cost`` (whole episode), ``lost``,
     ``lost_at`` [s], ``change_times`` [s], ``plants`` (theta in force from each
-    change), ``noise_std`` [m], ``n_steps``, ``wall_time`` [s], ``error``.
+    change), ``noise_std`` [m], ``severity`` (rig families; else None),
+    ``n_steps``, ``wall_time`` [s], ``error``.
     """
     t0 = time.perf_counter()
     row: dict[str, Any] = {
