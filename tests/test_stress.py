@@ -53,7 +53,7 @@ def _check_random_change(model: object) -> None:
     assert 0.4 <= _kappa(model) <= 1.6
 
 
-@pytest.mark.parametrize("family", list(stress.FAMILIES))
+@pytest.mark.parametrize("family", list(stress.ARX_FAMILIES))
 def test_families_deterministic_per_seed_and_differ_across_seeds(family: str) -> None:
     eps = [stress.draw_episode(family, s) for s in range(6)]
     assert eps == [stress.draw_episode(family, s) for s in range(6)]
@@ -201,7 +201,8 @@ def _rewards_after_change(
 @pytest.mark.parametrize(
     ("family", "controller", "seed"),
     [("between_steps", "self_tuning", 1), ("random", "fixed", 4),
-     ("three_changes", "oracle", 2), ("at_step", "fixed", 2)],
+     ("three_changes", "oracle", 2), ("at_step", "fixed", 2),
+     ("rig_seal_wear", "oracle", 1)],
 )  # fmt: skip
 def test_post_change_cost_equals_the_env_rewards(
     family: str, controller: str, seed: int
@@ -299,8 +300,12 @@ def test_script_end_to_end(tmp_path: Path) -> None:
         (c, s) for c in ("fixed", "self_tuning", "oracle") for s in (0, 1)
     )
     assert "| gain_b | oracle | 2 | 100% | 100% | 1 | 1 (0) | 0 | 0 | 0 |" in res.stdout
-    assert doc.read_text() == (tmp_path / "summary.md").read_text()
-    assert doc.read_text() in res.stdout
+    section = (tmp_path / "summary.md").read_text()
+    assert doc.read_text() == (
+        f"<!-- BEGIN stress section: arx -->\n{section}"
+        "<!-- END stress section: arx -->\n"
+    )
+    assert section in res.stdout
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert [s["controller"] for s in summary["summary"]] == [
         "fixed",
@@ -324,3 +329,144 @@ def test_self_tuning_robust_is_a_stress_controller_paired_with_the_oracle():
         for c, v in (("self_tuning_robust", 3.0), ("oracle", 2.0))
     ]
     assert stress.ratios(rows) == [1.5, 1.0]
+
+
+# ------------------------------------------------------------------ rig families
+#: docs/PHYSICAL.md's nominal values and each family's documented change, restated.
+RIG_CHANGES = {
+    "supply_pressure_drop": {"supply_pressure": (4.0e6, 2.5e6)},
+    "entrained_air": {"air_fraction": (0.005, 0.10)},
+    "seal_wear": {"internal_leakage": (1e-13, 3e-11)},
+    "load_mass": {"mass": (100.0, 200.0)},
+    "valve_wear": {"lap": (0.0, -0.03), "null_leakage": (5e-13, 5e-12)},
+    "pump_flow_loss": {"pump_flow": (6.0e-4, 4.2e-5)},  # 36 -> 2.52 L/min
+}
+
+
+def _rig_change(family: str, seed: int) -> tuple[float, object, float]:
+    """Change time, changed parameters and severity, checked against RIG_CHANGES."""
+    from dataclasses import fields
+
+    from eha_gym.core.hydraulics import HydraulicParams
+
+    ep = stress.draw_episode(f"rig_{family}", seed)
+    assert ep.env_id == "EHA-Physical-v1" and ep.noise_std == 5e-5
+    assert ep.schedule is not None
+    (t0, p0, r0), (t1, p1, r1) = ep.schedule
+    assert (t0, r0, r1) == (0.0, 0.0, 0.0) and p0 == HydraulicParams()
+    k = round(t1 / 0.05)
+    assert 200 <= k <= 800 and t1 == pytest.approx(k * 0.05, abs=1e-12)
+    changed = {f.name for f in fields(p0) if getattr(p0, f.name) != getattr(p1, f.name)}
+    assert changed == set(RIG_CHANGES[family])
+    severities = {
+        (getattr(p1, name) - a) / (b - a)
+        for name, (a, b) in RIG_CHANGES[family].items()
+    }  # one severity moves every changed field
+    s = severities.pop()
+    assert all(math.isclose(x, s, rel_tol=1e-9) for x in severities)
+    assert ep.severity == pytest.approx(s, rel=1e-9)
+    if family == "pump_flow_loss":
+        assert s == pytest.approx(1.0, rel=1e-12)
+    else:
+        assert 0.5 <= s <= 1.0
+    return t1, p1, s
+
+
+@pytest.mark.parametrize("family", list(RIG_CHANGES))
+def test_rig_families_draw_the_documented_change(family: str) -> None:
+    draws = [_rig_change(family, seed) for seed in SEEDS]
+    times = [t for t, _, _ in draws]
+    assert 10.0 <= min(times) < 13.0 and 37.0 < max(times) <= 40.0
+    if family != "pump_flow_loss":
+        sev = [s for _, _, s in draws]
+        assert min(sev) < 0.6 and max(sev) > 0.9
+    assert stress.draw_episode(f"rig_{family}", 3) == stress.draw_episode(
+        f"rig_{family}", 3
+    )
+    assert stress.RIG_FAMILIES == ("rig", *(f"rig_{f}" for f in RIG_CHANGES))
+    assert not set(stress.RIG_FAMILIES) & set(stress.ARX_FAMILIES)
+
+
+@pytest.mark.parametrize("family", ["rig", *(f"rig_{f}" for f in RIG_CHANGES)])
+def test_rig_smoke_the_change_happens_in_the_env(family: str) -> None:
+    """2 seeds of each rig family: theta before and after the change, in the env."""
+    from dataclasses import replace
+
+    from eha_gym.core.hydraulics import HydraulicParams, model_change, reference_arx
+
+    nominal = reference_arx(HydraulicParams())
+    for seed in (0, 1):
+        row = stress.run_stress_job(stress.StressJob("oracle", family, seed))
+        assert row["error"] is None and not row["lost"]
+        if family == "rig":  # the env's own episode: 40 -> 25 bar at 25 s
+            t1, s = 25.0, 1.0
+            p1 = replace(HydraulicParams(), supply_pressure=2.5e6)
+        else:
+            t1, p1, s = _rig_change(family.removeprefix("rig_"), seed)
+        assert row["change_times"] == [pytest.approx(t1, abs=1e-9)]
+        after = np.array(row["plants"][0])
+        np.testing.assert_allclose(after, reference_arx(p1), rtol=1e-12)
+        moved = model_change(nominal, after)
+        # docs/PHYSICAL.md: the full change moves the 1 s step response by
+        # 21.9 / 8.3 / 19.1 / 1.7 / 17.8 / 39.0 %; a severity s >= 0.5 by
+        # at least a third of that (measured: about s times it, pump excepted)
+        full = {"rig": 0.219, "rig_supply_pressure_drop": 0.219,
+                "rig_entrained_air": 0.083, "rig_seal_wear": 0.191,
+                "rig_load_mass": 0.017, "rig_valve_wear": 0.178,
+                "rig_pump_flow_loss": 0.390}[family]  # fmt: skip
+        if s == 1.0:
+            assert moved == pytest.approx(full, abs=0.0015), (family, moved)
+        elif family != "rig_load_mass":  # 1.7 % at s = 1: 0.2 % at s = 0.5
+            assert full / 3 < moved <= full + 0.0015, (family, s, moved)
+        assert row["post_change_cost"] > 0
+        assert row["severity"] == pytest.approx(s, rel=1e-9)
+
+
+def test_rig_controllers_start_from_the_commissioned_rig() -> None:
+    """fixed and self-tuning start from the offline model of the nominal rig."""
+    from baselines.benchmark.jobs import offline_model
+
+    ep = stress.draw_episode("rig_seal_wear", 0)
+    assert stress.design_model(ep) is offline_model("physical_v1")
+    assert stress.design_model(stress.draw_episode("gain_b", 0)) is None
+    env = stress.make_env(ep)
+    ctrl = stress.EXTRA_CONTROLLERS["self_tuning_robust"](env, stress.design_model(ep))
+    np.testing.assert_array_equal(ctrl.model.A, offline_model("physical_v1").A)
+    assert ctrl.reset_covariance == 100.0
+
+
+def test_gap_closed_and_against_fixed_by_hand() -> None:
+    rows = [
+        _row("oracle", 0, 100.0), _row("oracle", 1, 200.0),
+        _row("fixed", 0, 120.0), _row("fixed", 1, 260.0),
+        _row("self_tuning", 0, 110.0), _row("self_tuning", 1, 265.0),
+    ]  # fmt: skip
+    s = {x["controller"]: x for x in stress.summarize(rows)}
+    stc = s["self_tuning"]  # ratios 1.1, 1.325 (mean 1.2125); fixed 1.2, 1.3 (1.25)
+    assert stc["mean_ratio"] == pytest.approx(1.2125)
+    assert stc["gap_closed"] == pytest.approx((1.25 - 1.2125) / 0.25)
+    assert stc["mean_vs_fixed"] == pytest.approx((110 / 120 + 265 / 260) / 2)
+    assert (stc["worst_vs_fixed_seed"], stc["worse_than_fixed"]) == (1, 1)
+    assert s["oracle"]["gap_closed"] == pytest.approx(1.0)
+    assert s["fixed"]["gap_closed"] == pytest.approx(0.0)
+    table = stress.render_gap_table(stress.summarize(rows))
+    assert (
+        "| f | self_tuning | 1.212 | 15% | 0.9679 | 1 | 1.019 (1) | missed |" in table
+    )
+    assert "| f | fixed | 1.25 | 0% | 1 | 0 | 1 (0) |  |  |" in table
+
+
+def test_doc_sections_replace_their_own(tmp_path: Path) -> None:
+    from scripts.stress import parse_args, write_doc
+
+    page = tmp_path / "S.md"
+    write_doc(str(page), "arx", "A1\n")
+    write_doc(str(page), "rig", "R1\n")
+    write_doc(str(page), "arx", "A2\n")
+    assert page.read_text() == (
+        "<!-- BEGIN stress section: arx -->\nA2\n<!-- END stress section: arx -->\n"
+        "\n<!-- BEGIN stress section: rig -->\nR1\n<!-- END stress section: rig -->\n"
+    )
+    with pytest.raises(SystemExit):
+        parse_args(["--families", "gain_b", "rig", "--doc", str(page)])
+    assert parse_args([]).families == list(stress.ARX_FAMILIES)

@@ -100,6 +100,7 @@ __all__ = [
     "make_env",
     "post_change_cost",
     "ratios",
+    "render_gap_table",
     "render_table",
     "run_stress_job",
     "run_stress_jobs",
@@ -532,7 +533,14 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     Keys: ``family``, ``controller``, ``seeds``, ``within_1_1`` and ``within_1_2``
     (shares of seeds with a ratio at most 1.1 and 1.2), ``median_ratio``,
     ``worst_ratio`` and ``worst_seed``, ``lost``, ``lost_oracle_survives``,
-    ``lost_fixed_survives`` (against the partner of the same T), ``errors``.
+    ``lost_fixed_survives`` (against the partner of the same T); against the
+    fixed controller of the same T on the same seeds: ``mean_ratio`` (mean ratio to
+    the oracle), ``gap_closed`` (``(m_fixed - m) / (m_fixed - 1)`` with ``m`` the
+    mean ratio to the oracle over the seeds both have; 1: the oracle's cost, 0:
+    the fixed controller's; None if ``m_fixed == 1``), ``mean_vs_fixed`` (mean of
+    the per-seed post-change cost over the fixed controller's), ``worst_vs_fixed``
+    and ``worst_vs_fixed_seed``, ``worse_than_fixed`` (seeds above
+    :data:`TARGET_VS_FIXED` times the fixed cost).
     """
     rows = [r for r in rows if not r.get("error")]
     groups: dict[tuple[str, str], list[tuple[dict[str, Any], float | None]]] = {}
@@ -565,9 +573,58 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 "lost": sum(bool(r["lost"]) for r, _ in members),
                 "lost_oracle_survives": _lost_in(members, survivors["oracle"]),
                 "lost_fixed_survives": _lost_in(members, survivors["fixed"]),
+                **_against_fixed(family, ctrl, members, rows, qs),
             }
         )
     return out
+
+
+#: The target of the rig families (issue 13): at least this share of the gap
+#: between the fixed controller and the oracle closed ...
+TARGET_GAP_CLOSED = 0.5
+#: ... and never more than this factor of the fixed controller's post-change cost.
+TARGET_VS_FIXED = 1.01
+
+
+def _against_fixed(
+    family: str,
+    ctrl: str,
+    members: list[tuple[dict[str, Any], float | None]],
+    rows: Sequence[dict[str, Any]],
+    qs: list[tuple[float, int]],
+) -> dict[str, Any]:
+    """Mean ratio, share of the fixed-oracle gap closed, cost against fixed's."""
+    fixed_name = _partner(ctrl, "fixed")
+    fixed = {
+        r["seed"]: r.get("post_change_cost")
+        for r in rows
+        if (r["family"], r["controller"]) == (family, fixed_name)
+    }
+    fixed_q = {
+        r["seed"]: q
+        for r, q in zip(rows, ratios(rows), strict=True)
+        if (r["family"], r["controller"]) == (family, fixed_name) and q is not None
+    }
+    paired = [(q, fixed_q[seed], seed) for q, seed in qs if seed in fixed_q]
+    vs = [
+        (r["post_change_cost"] / fixed[r["seed"]], r["seed"])
+        for r, _ in members
+        if r.get("post_change_cost") is not None and fixed.get(r["seed"])
+    ]
+    mean_q = statistics.fmean(q for q, _, _ in paired) if paired else None
+    mean_fixed = statistics.fmean(f for _, f, _ in paired) if paired else None
+    gap = None
+    if mean_q is not None and mean_fixed is not None and mean_fixed != 1.0:
+        gap = (mean_fixed - mean_q) / (mean_fixed - 1.0)
+    worst = max(vs, key=lambda x: x[0], default=(None, None))
+    return {
+        "mean_ratio": statistics.fmean(q for q, _ in qs) if qs else None,
+        "gap_closed": gap,
+        "mean_vs_fixed": statistics.fmean(v for v, _ in vs) if vs else None,
+        "worst_vs_fixed": worst[0],
+        "worst_vs_fixed_seed": worst[1],
+        "worse_than_fixed": sum(v > TARGET_VS_FIXED for v, _ in vs),
+    }
 
 
 def _lost_in(members: list[tuple[dict[str, Any], Any]], seeds: set[int]) -> int:
@@ -597,4 +654,45 @@ def render_table(summary: Sequence[dict[str, Any]]) -> str:
         f"| {s['lost']} | {s['lost_oracle_survives']} | {s['lost_fixed_survives']} |"
         for s in summary
     ]
+    return head + "\n".join(lines) + "\n"
+
+
+def render_gap_table(summary: Sequence[dict[str, Any]]) -> str:
+    """The summary against the fixed controller, with the target's verdict.
+
+    Target (issue 13's rig target): ``gap_closed >= TARGET_GAP_CLOSED`` and the
+    cost never above ``TARGET_VS_FIXED`` times the fixed controller's, read per
+    family (``mean_vs_fixed``) and per seed (``worse_than_fixed == 0``). The
+    fixed and oracle rows have no verdict.
+    """
+    head = (
+        "| family | controller | mean ratio | gap closed | mean vs fixed "
+        "| seeds > 1.01x fixed | worst vs fixed (seed) | target: family | "
+        "target: every seed |\n|---|---|---|---|---|---|---|---|---|\n"
+    )
+    lines = []
+    for s in summary:
+        if (
+            _partner(s["controller"], "oracle") == s["controller"]
+            or _partner(s["controller"], "fixed") == s["controller"]
+        ):
+            verdict = ("", "")
+        else:
+            ok = (
+                s["gap_closed"] is not None
+                and s["gap_closed"] >= TARGET_GAP_CLOSED
+                and s["mean_vs_fixed"] is not None
+                and s["mean_vs_fixed"] <= TARGET_VS_FIXED
+            )
+            verdict = (
+                "met" if ok else "missed",
+                "met" if ok and s["worse_than_fixed"] == 0 else "missed",
+            )
+        lines.append(
+            f"| {s['family']} | {s['controller']} "
+            f"| {_fmt(s['mean_ratio'], '.4g')} | {_fmt(s['gap_closed'], '.0%')} "
+            f"| {_fmt(s['mean_vs_fixed'], '.4g')} | {s['worse_than_fixed']} "
+            f"| {_fmt(s['worst_vs_fixed'], '.4g')} "
+            f"({_fmt(s['worst_vs_fixed_seed'], 'd')}) | {verdict[0]} | {verdict[1]} |"
+        )
     return head + "\n".join(lines) + "\n"
