@@ -435,6 +435,21 @@ def test_rig_controllers_start_from_the_commissioned_rig() -> None:
     assert ctrl.reset_covariance == 100.0
 
 
+def test_self_tuning_rig_is_the_robust_cusum_preset() -> None:
+    from baselines.control.controllers import SelfTuningController
+    from baselines.estimation.robust_detection import RobustCusumDetector
+
+    assert SelfTuningController.RIG_SETTINGS == {"detector": "robust-cusum"}
+    ep = stress.draw_episode("rig_entrained_air", 0)
+    env = stress.make_env(ep)
+    ctrl = stress.EXTRA_CONTROLLERS["self_tuning_rig"](env, stress.design_model(ep))
+    assert isinstance(ctrl.detector, RobustCusumDetector)
+    assert ctrl.rls.error_clip == 0.2  # the estimator's defaults otherwise
+    default = SelfTuningController(stress.design_model(ep), env=env)
+    assert not isinstance(default.detector, RobustCusumDetector)
+    assert "self_tuning_rig" in stress.CONTROLLERS
+
+
 def test_gap_closed_and_against_fixed_by_hand() -> None:
     rows = [
         _row("oracle", 0, 100.0), _row("oracle", 1, 200.0),
@@ -454,6 +469,14 @@ def test_gap_closed_and_against_fixed_by_hand() -> None:
         "| f | self_tuning | 1.212 | 15% | 0.9679 | 1 | 1.019 (1) | missed |" in table
     )
     assert "| f | fixed | 1.25 | 0% | 1 | 0 | 1 (0) |  |  |" in table
+    # the oracle no better than fixed (mean ratio 0.95): no gap; only vs fixed counts
+    rows = [_row("oracle", 0, 100.0), _row("fixed", 0, 95.0),
+            _row("self_tuning", 0, 95.5)]  # fmt: skip
+    stc = {x["controller"]: x for x in stress.summarize(rows)}["self_tuning"]
+    assert stc["gap_closed"] is None and stc["worse_than_fixed"] == 0
+    assert "| f | self_tuning | 0.955 | - | 1.005 | 0 | 1.005 (0) | met | met |" in (
+        stress.render_gap_table(stress.summarize(rows))
+    )
 
 
 def test_doc_sections_replace_their_own(tmp_path: Path) -> None:

@@ -383,12 +383,21 @@ def _stc_robust(env: Any, design_model: Any = None) -> Any:
     return SelfTuningController.robust(design_model, env=env)
 
 
+def _stc_rig(env: Any, design_model: Any = None) -> Any:
+    from baselines.control.controllers import SelfTuningController
+
+    return SelfTuningController.rig(design_model, env=env)
+
+
 #: Controllers of the stress suite beyond the benchmark's: ``self_tuning_robust``,
 #: the self-tuning controller with the safe-adaptation settings
-#: (:meth:`~baselines.control.controllers.SelfTuningController.robust`), paired
-#: with ``oracle``/``fixed``.
+#: (:meth:`~baselines.control.controllers.SelfTuningController.robust`), and
+#: ``self_tuning_rig``, with the rig's settings
+#: (:meth:`~baselines.control.controllers.SelfTuningController.rig`), paired with
+#: ``oracle``/``fixed``.
 EXTRA_CONTROLLERS: dict[str, Callable[..., Any]] = {
     "self_tuning_robust": _stc_robust,
+    "self_tuning_rig": _stc_rig,
 }
 
 
@@ -537,7 +546,8 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     fixed controller of the same T on the same seeds: ``mean_ratio`` (mean ratio to
     the oracle), ``gap_closed`` (``(m_fixed - m) / (m_fixed - 1)`` with ``m`` the
     mean ratio to the oracle over the seeds both have; 1: the oracle's cost, 0:
-    the fixed controller's; None if ``m_fixed == 1``), ``mean_vs_fixed`` (mean of
+    the fixed controller's; None if ``m_fixed <= 1``: the oracle is no better than
+    the fixed controller, no gap to close), ``mean_vs_fixed`` (mean of
     the per-seed post-change cost over the fixed controller's), ``worst_vs_fixed``
     and ``worst_vs_fixed_seed``, ``worse_than_fixed`` (seeds above
     :data:`TARGET_VS_FIXED` times the fixed cost).
@@ -614,7 +624,7 @@ def _against_fixed(
     mean_q = statistics.fmean(q for q, _, _ in paired) if paired else None
     mean_fixed = statistics.fmean(f for _, f, _ in paired) if paired else None
     gap = None
-    if mean_q is not None and mean_fixed is not None and mean_fixed != 1.0:
+    if mean_q is not None and mean_fixed is not None and mean_fixed > 1.0:
         gap = (mean_fixed - mean_q) / (mean_fixed - 1.0)
     worst = max(vs, key=lambda x: x[0], default=(None, None))
     return {
@@ -660,10 +670,11 @@ def render_table(summary: Sequence[dict[str, Any]]) -> str:
 def render_gap_table(summary: Sequence[dict[str, Any]]) -> str:
     """The summary against the fixed controller, with the target's verdict.
 
-    Target (issue 13's rig target): ``gap_closed >= TARGET_GAP_CLOSED`` and the
-    cost never above ``TARGET_VS_FIXED`` times the fixed controller's, read per
-    family (``mean_vs_fixed``) and per seed (``worse_than_fixed == 0``). The
-    fixed and oracle rows have no verdict.
+    Target (issue 13's rig target): ``gap_closed >= TARGET_GAP_CLOSED`` (where
+    there is a gap: ``gap_closed`` None passes) and the cost never above
+    ``TARGET_VS_FIXED`` times the fixed controller's, read per family
+    (``mean_vs_fixed``) and per seed (``worse_than_fixed == 0``). The fixed and
+    oracle rows have no verdict.
     """
     head = (
         "| family | controller | mean ratio | gap closed | mean vs fixed "
@@ -679,8 +690,7 @@ def render_gap_table(summary: Sequence[dict[str, Any]]) -> str:
             verdict = ("", "")
         else:
             ok = (
-                s["gap_closed"] is not None
-                and s["gap_closed"] >= TARGET_GAP_CLOSED
+                (s["gap_closed"] is None or s["gap_closed"] >= TARGET_GAP_CLOSED)
                 and s["mean_vs_fixed"] is not None
                 and s["mean_vs_fixed"] <= TARGET_VS_FIXED
             )

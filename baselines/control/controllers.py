@@ -945,6 +945,35 @@ class SelfTuningController(_RSTPolicy):
         "rls_kwargs": {"error_clip": 1.0, "max_trace": 600.0},
     }
 
+    #: The settings of :meth:`rig`, chosen with the stress suite's rig families
+    #: (``EHA-Physical-v1`` with its 50 um sensor noise; ``docs/STRESS.md``): the
+    #: MAD-scaled, clipped CUSUM detector in place of the innovation detector, the
+    #: estimator's defaults otherwise. On the rig the innovation detector fires at
+    #: nearly every reference step (the nonlinear plant's residual at a step, e.g.
+    #: 9 resets in 37 s on ``rig_entrained_air`` seed 18, before its change), and
+    #: every reset lets the noisy estimate wander: on ``rig_entrained_air`` and
+    #: ``rig_pump_flow_loss`` the defaults end up worse than the fixed design.
+    #: Measured while choosing (20 seeds a rig family; the mean ratio to the
+    #: oracle's post-change cost; fixed 1.06 / 1.08): entrained air 1.028 (defaults
+    #: 1.089, ``robust()`` 1.067, ``estimator="els"`` 1.090, forgetting 0.995
+    #: 1.123, ``excitation_gate=0.05`` 1.088), pump flow loss 1.027 on 14 seeds
+    #: (defaults 1.091, ``robust()`` 1.172); with the robust-cusum's recommended
+    #: error clip (3 x noise, 0.015 scaled) one ``rig_supply_pressure_drop``
+    #: episode of 20 costs 804 times the oracle's; the clip alone (innovation
+    #: detector) gives 1.38 on entrained air. Not the default: the paper's
+    #: algorithm (Table 2) has the innovation detector, and on the ARX plants
+    #: ``robust-cusum``'s persistence delays the resets (its ``detector`` entry).
+    RIG_SETTINGS: dict[str, Any] = {"detector": "robust-cusum"}
+
+    @classmethod
+    def rig(cls, model: ARXModel | None = None, **kwargs: Any) -> SelfTuningController:
+        """The controller with :attr:`RIG_SETTINGS` (``kwargs`` override them).
+
+        For the nonlinear rig with a noisy sensor (``EHA-Physical-v1``); the ARX
+        scenarios keep :meth:`robust` or the defaults.
+        """
+        return cls(model, **{**cls.RIG_SETTINGS, **kwargs})
+
     @classmethod
     def robust(
         cls, model: ARXModel | None = None, **kwargs: Any
