@@ -128,6 +128,11 @@ than 1 % worse than fixed, read per family (mean vs fixed <= 1.01) and per seed
 """
 
 
+def _common_notes() -> str:
+    """NOTES without its sentences on the ARX families' reference steps."""
+    return NOTES.split(" The default reference")[0] + "\n"
+
+
 def _marker(section: str, end: bool = False) -> str:
     return f"<!-- {'END' if end else 'BEGIN'} stress section: {section} -->"
 
@@ -147,9 +152,9 @@ def render_doc(summary: list[dict[str, Any]], prov: dict[str, Any], args: Args,
         "hand.\n\n"
     )
     return (
-        head + f"| family | episode drawn from the seed |\n|---|---|\n{fams}\n\n"
-        f"{NOTES}\n"
-        + (RIG_NOTES + "\n" if rig else "")
+        head
+        + f"| family | episode drawn from the seed |\n|---|---|\n{fams}\n\n"
+        + (f"{_common_notes()}\n{RIG_NOTES}\n" if rig else f"{NOTES}\n")
         + f"Command: `{prov['command']}`  \n"
         f"Seeds 0-{args.seeds - 1} of every family; controllers "
         f"{', '.join(args.controllers)}; {n_rows} episodes, {n_run} of them run by "
