@@ -838,7 +838,8 @@ class SelfTuningController(_RSTPolicy):
         the spikes fault, 10 seeds: 5.0 false alarms an hour against 924 for
         ``"innovation"``, none lost, delay 4 samples median, 6 max), but its
         persistence delays every reset: on the stress suite (20 seeds a family)
-        it lost 33 episodes against 14 (with its own defaults).
+        it lost 33 episodes against 14 (with its own defaults). On the noisy
+        nonlinear rig it is the better choice (:attr:`RIG_SETTINGS`).
     detector_kwargs : dict, optional
         Arguments of the named detector.
     windup_guard : str
@@ -960,7 +961,12 @@ class SelfTuningController(_RSTPolicy):
     #: (defaults 1.091, ``robust()`` 1.172); with the robust-cusum's recommended
     #: error clip (3 x noise, 0.015 scaled) one ``rig_supply_pressure_drop``
     #: episode of 20 costs 804 times the oracle's; the clip alone (innovation
-    #: detector) gives 1.38 on entrained air. Not the default: the paper's
+    #: detector) gives 1.38 on entrained air. Over 100 seeds a family
+    #: (``docs/STRESS.md``, rig section) it closes 90 / 87 / 56 / 87 / 36 / 76 % of
+    #: the fixed-oracle gap on ``rig``, supply drop, entrained air, seal wear, load
+    #: mass and pump flow loss (the defaults: 91 / 87 / -10 / 74 / 6 / -66 %) and
+    #: costs 1.002 times the fixed design on valve wear, where the oracle is no
+    #: better than fixed (defaults 1.016). Not the default: the paper's
     #: algorithm (Table 2) has the innovation detector, and on the ARX plants
     #: ``robust-cusum``'s persistence delays the resets (its ``detector`` entry).
     RIG_SETTINGS: dict[str, Any] = {"detector": "robust-cusum"}
