@@ -77,7 +77,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
         bad = [x for x in given if x not in known]
         if bad:
             parser.error(f"--{name}: unknown {bad}; expected some of {known}")
-    if args.doc and _section(args.families) is None:
+    if args.doc and stress.doc_section(args.families) is None:
         parser.error(
             "--doc: run the ARX families and the rig families (RIG_FAMILIES) "
             f"separately, one section each; got {args.families}"
@@ -85,12 +85,6 @@ def parse_args(argv: list[str] | None = None) -> Args:
     if args.address is not None and args.backend != "ray":
         parser.error(f"--address needs --backend ray, got --backend {args.backend}")
     return args
-
-
-def _section(families: list[str]) -> str | None:
-    """The doc section of a run's families: "arx", "rig", or None if mixed."""
-    rig = {f in stress.RIG_FAMILIES for f in families}
-    return None if len(rig) != 1 else ("rig" if rig == {True} else "arx")
 
 
 def _key(row: dict[str, Any]) -> tuple[str, str, int]:
@@ -111,36 +105,15 @@ samples (0.5 s) from every step. The families in full are in the docstring of
 """
 
 
-RIG_NOTES = """\
-The rig families run on `EHA-Physical-v1` (the nonlinear rig of
-`eha_gym.core.hydraulics`, 50 um sensor noise, the 55-95 mm square wave). The
-fixed and self-tuning controllers start from the rig's offline identification (the
-commissioned rig, seed 0); the oracle uses the reference ARX model of the
-parameters in force (`info["theta"]`), so it is the certainty-equivalence design
-on the best linear model, not a bound: on a family whose change the linear model
-hardly sees, fixed and self-tuning may beat it. Gap closed: `(m_fixed - m) /
-(m_fixed - 1)` with `m` the mean ratio to the oracle over the seeds (1: the
-oracle's cost; 0: the fixed controller's). Mean vs fixed: the mean over the seeds
-of the post-change cost over the fixed controller's; seeds > 1.01x fixed counts the
-seeds above 1.01 times it. Target (issue 13): gap closed >= 50 % and never more
-than 1 % worse than fixed, read per family (mean vs fixed <= 1.01) and per seed
-(no seed above 1.01x).
-"""
-
-
 def _common_notes() -> str:
     """NOTES without its sentences on the ARX families' reference steps."""
     return NOTES.split(" The default reference")[0] + "\n"
 
 
-def _marker(section: str, end: bool = False) -> str:
-    return f"<!-- {'END' if end else 'BEGIN'} stress section: {section} -->"
-
-
 def render_doc(summary: list[dict[str, Any]], prov: dict[str, Any], args: Args,
                wall: float, n_rows: int, n_run: int) -> str:  # fmt: skip
     """The Markdown section: families, definitions, provenance and the table."""
-    rig = _section(args.families) == "rig"
+    rig = stress.doc_section(args.families) == "rig"
     fams = "\n".join(
         f"| `{n}` | {stress.FAMILIES[n].description} |" for n in args.families
     )
@@ -154,7 +127,7 @@ def render_doc(summary: list[dict[str, Any]], prov: dict[str, Any], args: Args,
     return (
         head
         + f"| family | episode drawn from the seed |\n|---|---|\n{fams}\n\n"
-        + (f"{_common_notes()}\n{RIG_NOTES}\n" if rig else f"{NOTES}\n")
+        + (f"{_common_notes()}\n{stress.RIG_NOTES}\n" if rig else f"{NOTES}\n")
         + f"Command: `{prov['command']}`  \n"
         f"Seeds 0-{args.seeds - 1} of every family; controllers "
         f"{', '.join(args.controllers)}; {n_rows} episodes, {n_run} of them run by "
@@ -164,23 +137,6 @@ def render_doc(summary: list[dict[str, Any]], prov: dict[str, Any], args: Args,
         + stress.render_table(summary)
         + ("\n" + stress.render_gap_table(summary) if rig else "")
     )
-
-
-def write_doc(path: str, section: str, text: str) -> None:
-    """Put ``text`` into the section ``section`` of the page ``path``.
-
-    The section lies between its markers: replaced where the page has them,
-    appended where it has not (a new page: the section alone).
-    """
-    begin, end = _marker(section), _marker(section, end=True)
-    block = f"{begin}\n{text}{end}\n"
-    page = Path(path).read_text() if Path(path).exists() else ""
-    if begin in page and end in page:
-        i, j = page.index(begin), page.index(end) + len(end) + 1
-        page = page[:i] + block + page[j:]
-    else:
-        page = (page + "\n" if page else "") + block
-    cli.atomic_write_text(path, page)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -225,7 +181,9 @@ def main(argv: list[str] | None = None) -> int:
         indent=2,
     )
     if args.doc:
-        write_doc(args.doc, _section(args.families) or "arx", doc)
+        stress.write_doc_section(
+            args.doc, stress.doc_section(args.families) or "arx", doc
+        )
     print(doc)
     return 1 if errors else 0
 

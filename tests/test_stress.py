@@ -480,8 +480,9 @@ def test_gap_closed_and_against_fixed_by_hand() -> None:
 
 
 def test_doc_sections_replace_their_own(tmp_path: Path) -> None:
-    from scripts.stress import parse_args, write_doc
+    from scripts.stress import parse_args
 
+    write_doc = stress.write_doc_section
     page = tmp_path / "S.md"
     write_doc(str(page), "arx", "A1\n")
     write_doc(str(page), "rig", "R1\n")

@@ -95,7 +95,9 @@ __all__ = [
     "Episode",
     "Family",
     "StressJob",
+    "RIG_NOTES",
     "design_model",
+    "doc_section",
     "draw_episode",
     "make_env",
     "post_change_cost",
@@ -105,6 +107,7 @@ __all__ = [
     "run_stress_job",
     "run_stress_jobs",
     "summarize",
+    "write_doc_section",
 ]
 
 _DT = 0.05
@@ -706,3 +709,52 @@ def render_gap_table(summary: Sequence[dict[str, Any]]) -> str:
             f"({_fmt(s['worst_vs_fixed_seed'], 'd')}) | {verdict[0]} | {verdict[1]} |"
         )
     return head + "\n".join(lines) + "\n"
+
+
+#: The rig section's notes of ``docs/STRESS.md`` (``scripts/stress.py --doc``).
+RIG_NOTES = """\
+The rig families run on `EHA-Physical-v1` (the nonlinear rig of
+`eha_gym.core.hydraulics`, 50 um sensor noise, the 55-95 mm square wave). The
+fixed and self-tuning controllers start from the rig's offline identification (the
+commissioned rig, seed 0); the oracle uses the reference ARX model of the
+parameters in force (`info["theta"]`), so it is the certainty-equivalence design
+on the best linear model, not a bound: on a family whose change the linear model
+hardly sees, fixed and self-tuning may beat it. Gap closed: `(m_fixed - m) /
+(m_fixed - 1)` with `m` the mean ratio to the oracle over the seeds (1: the
+oracle's cost; 0: the fixed controller's). Mean vs fixed: the mean over the seeds
+of the post-change cost over the fixed controller's; seeds > 1.01x fixed counts the
+seeds above 1.01 times it. Target (issue 13): gap closed >= 50 % and never more
+than 1 % worse than fixed, read per family (mean vs fixed <= 1.01) and per seed
+(no seed above 1.01x).
+"""
+
+
+def doc_section(families: Iterable[str]) -> str | None:
+    """The docs/STRESS.md section of a run's families: "arx", "rig" (None: mixed)."""
+    rig = {f in RIG_FAMILIES for f in families}
+    return None if len(rig) != 1 else ("rig" if rig == {True} else "arx")
+
+
+def _marker(section: str, end: bool = False) -> str:
+    return f"<!-- {'END' if end else 'BEGIN'} stress section: {section} -->"
+
+
+def write_doc_section(path: str, section: str, text: str) -> None:
+    """Put ``text`` into the section ``section`` of the page ``path``.
+
+    The section lies between its markers: replaced where the page has them,
+    appended where it has not (a new page: the section alone).
+    """
+    from pathlib import Path
+
+    from baselines.cli import atomic_write_text
+
+    begin, end = _marker(section), _marker(section, end=True)
+    block = f"{begin}\n{text}{end}\n"
+    page = Path(path).read_text() if Path(path).exists() else ""
+    if begin in page and end in page:
+        i, j = page.index(begin), page.index(end) + len(end) + 1
+        page = page[:i] + block + page[j:]
+    else:
+        page = (page + "\n" if page else "") + block
+    atomic_write_text(path, page)
