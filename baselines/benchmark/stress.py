@@ -39,6 +39,28 @@ Families (:data:`FAMILIES`, the descriptions are the specification):
 ``random``
     ``EHA-Random-v0`` itself, ``reset(seed=seed)``.
 
+Rig families (:data:`RIG_FAMILIES`, on ``EHA-Physical-v1``, the nonlinear rig of
+:mod:`eha_gym.core.hydraulics`, with its registered 50 um sensor noise and its
+55-95 mm square wave; not in the default run, see ``docs/STRESS.md``):
+
+``rig``
+    ``EHA-Physical-v1``'s own episode: the supply drops 40 -> 25 bar at 25 s.
+``rig_<name>`` for each ``name`` of
+:data:`eha_gym.core.hydraulics.SCENARIO_FAMILIES` (supply_pressure_drop,
+entrained_air, seal_wear, load_mass, valve_wear, pump_flow_loss)
+    nominal parameters -> the family's changed parameters at sample k in [200, 800]
+    (t = 10-40 s), each changed field moved linearly by a severity s in [0.5, 1]
+    of the documented change: ``p0 + s (p1 - p0)`` (s = 1: the family of
+    ``docs/PHYSICAL.md``). ``rig_pump_flow_loss`` always takes the full change
+    (s = 1): the pump's flow limit is a threshold the loop reaches only near
+    2.5 L/min (the identified model's step response moves 0 % at 19 L/min, 2.5 %
+    at 4.9 L/min, 39 % at 2.5 L/min).
+
+The fixed and self-tuning controllers on the rig start from its offline
+identification (:func:`baselines.benchmark.jobs.offline_model` of
+``physical_v1``: the commissioned rig, seed 0); the oracle reads the reference ARX
+model of the parameters in force (``info["theta"]``).
+
 A job (:class:`StressJob`, picklable) runs one controller of
 :data:`baselines.benchmark.jobs.SCRIPTED_CONTROLLERS` on one episode and returns one
 row (:func:`run_stress_job`): the *post-change cost* (the env's per-step costs
@@ -67,18 +89,25 @@ __all__ = [
     "CONTROLLERS",
     "DEFAULT_CONTROLLERS",
     "EXTRA_CONTROLLERS",
+    "ARX_FAMILIES",
     "FAMILIES",
+    "RIG_FAMILIES",
     "Episode",
     "Family",
     "StressJob",
+    "RIG_NOTES",
+    "design_model",
+    "doc_section",
     "draw_episode",
     "make_env",
     "post_change_cost",
     "ratios",
+    "render_gap_table",
     "render_table",
     "run_stress_job",
     "run_stress_jobs",
     "summarize",
+    "write_doc_section",
 ]
 
 _DT = 0.05
@@ -98,9 +127,10 @@ class Episode:
     seed : int
         The seed it was drawn from (also the env's ``reset`` seed).
     env_id : str
-        ``"EHA-v0"``, or ``"EHA-Random-v0"`` (then ``schedule`` is None: the env
-        draws it).
-    schedule : ModelSchedule or None
+        ``"EHA-v0"``, ``"EHA-Random-v0"`` (then ``schedule`` is None: the env
+        draws it) or ``"EHA-Physical-v1"`` (then ``schedule`` is None, the env's
+        default episode, or a tuple of ``(time, HydraulicParams, ramp)``).
+    schedule : ModelSchedule, tuple or None
         The plants and their start times [s].
     noise_std : float
         Sensor noise std [m].
@@ -109,8 +139,9 @@ class Episode:
     family: str
     seed: int
     env_id: str
-    schedule: ModelSchedule | None
+    schedule: ModelSchedule | tuple[tuple[float, Any, float], ...] | None
     noise_std: float = 0.0
+    severity: float | None = None
 
 
 @dataclass(frozen=True)
@@ -118,7 +149,7 @@ class Family:
     """A named rule ``rng -> (schedule, noise std)`` with its one-line description."""
 
     description: str
-    draw: Callable[[np.random.Generator], tuple[ModelSchedule | None, float]]
+    draw: Callable[[np.random.Generator], tuple[Any, float]]
     env_id: str = "EHA-v0"
 
 
@@ -220,6 +251,64 @@ FAMILIES: dict[str, Family] = {
 }
 
 
+#: The stress families on the ARX plants (``EHA-v0``, ``EHA-Random-v0``).
+ARX_FAMILIES: tuple[str, ...] = tuple(FAMILIES)
+
+_RIG = "EHA-Physical-v1"
+_RIG_NOISE = 5e-5  # EHA-Physical-v1's registered sensor noise [m]
+
+
+def _rig_change(
+    name: str, full_only: bool
+) -> Callable[[np.random.Generator], tuple[Any, float]]:
+    """The draw of ``rig_<name>``: change sample, severity, changed parameters."""
+
+    def draw(rng: np.random.Generator) -> tuple[Any, float]:
+        from dataclasses import fields, replace
+
+        from eha_gym.core.hydraulics import SCENARIO_FAMILIES, HydraulicParams
+
+        k = int(rng.integers(200, 801))
+        s = 1.0 if full_only else float(rng.uniform(0.5, 1.0))
+        p0 = HydraulicParams()
+        p1 = SCENARIO_FAMILIES[name][1](p0)
+        moved = {
+            f.name: getattr(p0, f.name)
+            + s * (getattr(p1, f.name) - getattr(p0, f.name))
+            for f in fields(p0)
+            if getattr(p1, f.name) != getattr(p0, f.name)
+        }
+        return ((0.0, p0, 0.0), (k * _DT, replace(p0, **moved), 0.0)), s
+
+    return draw
+
+
+def _rig_families() -> dict[str, Family]:
+    from eha_gym.core.hydraulics import SCENARIO_FAMILIES
+
+    out = {
+        "rig": Family(
+            "EHA-Physical-v1's episode: supply 40 -> 25 bar at 25 s",
+            lambda rng: (None, 1.0),
+            _RIG,
+        )
+    }
+    for name, (desc, _) in SCENARIO_FAMILIES.items():
+        full = name == "pump_flow_loss"
+        out[f"rig_{name}"] = Family(
+            f"{desc} at sample k in [200, 800]"
+            + (" (full change)" if full else ", severity s in [0.5, 1]"),
+            _rig_change(name, full),
+            _RIG,
+        )
+    return out
+
+
+#: The stress families on the rig ``EHA-Physical-v1`` (module docstring).
+RIG_FAMILIES: tuple[str, ...] = tuple(_rig_families())
+FAMILIES.update(_rig_families())
+
+
 def draw_episode(family: str, seed: int) -> Episode:
     """The episode of ``family`` drawn from ``seed`` (deterministic).
 
@@ -243,6 +332,8 @@ def draw_episode(family: str, seed: int) -> Episode:
     fam = FAMILIES[family]
     rng = np.random.default_rng([int(seed), zlib.crc32(family.encode())])
     schedule, noise = fam.draw(rng)
+    if fam.env_id == _RIG:  # the rig's draw gives the severity; its noise is fixed
+        return Episode(family, int(seed), _RIG, schedule, _RIG_NOISE, noise)
     return Episode(family, int(seed), fam.env_id, schedule, noise)
 
 
@@ -261,6 +352,20 @@ def make_env(episode: Episode) -> Any:
     )
 
 
+def design_model(episode: Episode) -> Any:
+    """The model the fixed and self-tuning controllers of ``episode`` start from.
+
+    None (the paper's H) on the ARX plants; on the rig its offline identification
+    (:func:`baselines.benchmark.jobs.offline_model` of ``"physical_v1"``: the rig as
+    commissioned, the same for every rig episode).
+    """
+    if episode.env_id != _RIG:
+        return None
+    from baselines.benchmark.jobs import offline_model
+
+    return offline_model("physical_v1")
+
+
 def post_change_cost(traj: Any) -> float:
     """The cost of a trajectory from its first change to its end.
 
@@ -275,18 +380,27 @@ def post_change_cost(traj: Any) -> float:
     return float(window_metrics(traj, traj.change_times[0])["cost"])
 
 
-def _stc_robust(env: Any) -> Any:
+def _stc_robust(env: Any, design_model: Any = None) -> Any:
     from baselines.control.controllers import SelfTuningController
 
-    return SelfTuningController.robust(env=env)
+    return SelfTuningController.robust(design_model, env=env)
+
+
+def _stc_rig(env: Any, design_model: Any = None) -> Any:
+    from baselines.control.controllers import SelfTuningController
+
+    return SelfTuningController.rig(design_model, env=env)
 
 
 #: Controllers of the stress suite beyond the benchmark's: ``self_tuning_robust``,
 #: the self-tuning controller with the safe-adaptation settings
-#: (:meth:`~baselines.control.controllers.SelfTuningController.robust`), paired
-#: with ``oracle``/``fixed``.
-EXTRA_CONTROLLERS: dict[str, Callable[[Any], Any]] = {
+#: (:meth:`~baselines.control.controllers.SelfTuningController.robust`), and
+#: ``self_tuning_rig``, with the rig's settings
+#: (:meth:`~baselines.control.controllers.SelfTuningController.rig`), paired with
+#: ``oracle``/``fixed``.
+EXTRA_CONTROLLERS: dict[str, Callable[..., Any]] = {
     "self_tuning_robust": _stc_robust,
+    "self_tuning_rig": _stc_rig,
 }
 
 
@@ -337,7 +451,8 @@ def _episode_row(job: StressJob) -> dict[str, Any]:
         )
     episode = draw_episode(job.family, job.seed)
     env = make_env(episode)
-    traj = rollout(env, _factory(job.controller)(env), seed=job.seed)
+    ctrl = _factory(job.controller)(env, design_model(episode))
+    traj = rollout(env, ctrl, seed=job.seed)
     samples = [int(math.ceil(t / traj.dt - 1e-9)) for t in traj.change_times]
     assert traj.theta_true is not None
     return {
@@ -351,6 +466,7 @@ def _episode_row(job: StressJob) -> dict[str, Any]:
             for k in samples
         ],
         "noise_std": episode.noise_std,
+        "severity": episode.severity,
         "n_steps": traj.n_steps,
     }
 
@@ -361,7 +477,8 @@ def run_stress_job(job: StressJob) -> dict[str, Any]:
     Row keys: ``family``, ``controller``, ``seed``, ``post_change_cost`` (None when
     the episode ended before its first change), ``cost`` (whole episode), ``lost``,
     ``lost_at`` [s], ``change_times`` [s], ``plants`` (theta in force from each
-    change), ``noise_std`` [m], ``n_steps``, ``wall_time`` [s], ``error``.
+    change), ``noise_std`` [m], ``severity`` (rig families; else None),
+    ``n_steps``, ``wall_time`` [s], ``error``.
     """
     t0 = time.perf_counter()
     row: dict[str, Any] = {
@@ -428,7 +545,15 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     Keys: ``family``, ``controller``, ``seeds``, ``within_1_1`` and ``within_1_2``
     (shares of seeds with a ratio at most 1.1 and 1.2), ``median_ratio``,
     ``worst_ratio`` and ``worst_seed``, ``lost``, ``lost_oracle_survives``,
-    ``lost_fixed_survives`` (against the partner of the same T), ``errors``.
+    ``lost_fixed_survives`` (against the partner of the same T); against the
+    fixed controller of the same T on the same seeds: ``mean_ratio`` (mean ratio to
+    the oracle), ``gap_closed`` (``(m_fixed - m) / (m_fixed - 1)`` with ``m`` the
+    mean ratio to the oracle over the seeds both have; 1: the oracle's cost, 0:
+    the fixed controller's; None if ``m_fixed <= 1``: the oracle is no better than
+    the fixed controller, no gap to close), ``mean_vs_fixed`` (mean of
+    the per-seed post-change cost over the fixed controller's), ``worst_vs_fixed``
+    and ``worst_vs_fixed_seed``, ``worse_than_fixed`` (seeds above
+    :data:`TARGET_VS_FIXED` times the fixed cost).
     """
     rows = [r for r in rows if not r.get("error")]
     groups: dict[tuple[str, str], list[tuple[dict[str, Any], float | None]]] = {}
@@ -461,9 +586,58 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 "lost": sum(bool(r["lost"]) for r, _ in members),
                 "lost_oracle_survives": _lost_in(members, survivors["oracle"]),
                 "lost_fixed_survives": _lost_in(members, survivors["fixed"]),
+                **_against_fixed(family, ctrl, members, rows, qs),
             }
         )
     return out
+
+
+#: The target of the rig families (issue 13): at least this share of the gap
+#: between the fixed controller and the oracle closed ...
+TARGET_GAP_CLOSED = 0.5
+#: ... and never more than this factor of the fixed controller's post-change cost.
+TARGET_VS_FIXED = 1.01
+
+
+def _against_fixed(
+    family: str,
+    ctrl: str,
+    members: list[tuple[dict[str, Any], float | None]],
+    rows: Sequence[dict[str, Any]],
+    qs: list[tuple[float, int]],
+) -> dict[str, Any]:
+    """Mean ratio, share of the fixed-oracle gap closed, cost against fixed's."""
+    fixed_name = _partner(ctrl, "fixed")
+    fixed = {
+        r["seed"]: r.get("post_change_cost")
+        for r in rows
+        if (r["family"], r["controller"]) == (family, fixed_name)
+    }
+    fixed_q = {
+        r["seed"]: q
+        for r, q in zip(rows, ratios(rows), strict=True)
+        if (r["family"], r["controller"]) == (family, fixed_name) and q is not None
+    }
+    paired = [(q, fixed_q[seed], seed) for q, seed in qs if seed in fixed_q]
+    vs = [
+        (r["post_change_cost"] / fixed[r["seed"]], r["seed"])
+        for r, _ in members
+        if r.get("post_change_cost") is not None and fixed.get(r["seed"])
+    ]
+    mean_q = statistics.fmean(q for q, _, _ in paired) if paired else None
+    mean_fixed = statistics.fmean(f for _, f, _ in paired) if paired else None
+    gap = None
+    if mean_q is not None and mean_fixed is not None and mean_fixed > 1.0:
+        gap = (mean_fixed - mean_q) / (mean_fixed - 1.0)
+    worst = max(vs, key=lambda x: x[0], default=(None, None))
+    return {
+        "mean_ratio": statistics.fmean(q for q, _ in qs) if qs else None,
+        "gap_closed": gap,
+        "mean_vs_fixed": statistics.fmean(v for v, _ in vs) if vs else None,
+        "worst_vs_fixed": worst[0],
+        "worst_vs_fixed_seed": worst[1],
+        "worse_than_fixed": sum(v > TARGET_VS_FIXED for v, _ in vs),
+    }
 
 
 def _lost_in(members: list[tuple[dict[str, Any], Any]], seeds: set[int]) -> int:
@@ -494,3 +668,93 @@ def render_table(summary: Sequence[dict[str, Any]]) -> str:
         for s in summary
     ]
     return head + "\n".join(lines) + "\n"
+
+
+def render_gap_table(summary: Sequence[dict[str, Any]]) -> str:
+    """The summary against the fixed controller, with the target's verdict.
+
+    Target (issue 13's rig target): ``gap_closed >= TARGET_GAP_CLOSED`` (where
+    there is a gap: ``gap_closed`` None passes) and the cost never above
+    ``TARGET_VS_FIXED`` times the fixed controller's, read per family
+    (``mean_vs_fixed``) and per seed (``worse_than_fixed == 0``). The fixed and
+    oracle rows have no verdict.
+    """
+    head = (
+        "| family | controller | mean ratio | gap closed | mean vs fixed "
+        "| seeds > 1.01x fixed | worst vs fixed (seed) | target: family | "
+        "target: every seed |\n|---|---|---|---|---|---|---|---|---|\n"
+    )
+    lines = []
+    for s in summary:
+        if (
+            _partner(s["controller"], "oracle") == s["controller"]
+            or _partner(s["controller"], "fixed") == s["controller"]
+        ):
+            verdict = ("", "")
+        else:
+            ok = (
+                (s["gap_closed"] is None or s["gap_closed"] >= TARGET_GAP_CLOSED)
+                and s["mean_vs_fixed"] is not None
+                and s["mean_vs_fixed"] <= TARGET_VS_FIXED
+            )
+            verdict = (
+                "met" if ok else "missed",
+                "met" if ok and s["worse_than_fixed"] == 0 else "missed",
+            )
+        lines.append(
+            f"| {s['family']} | {s['controller']} "
+            f"| {_fmt(s['mean_ratio'], '.4g')} | {_fmt(s['gap_closed'], '.0%')} "
+            f"| {_fmt(s['mean_vs_fixed'], '.4g')} | {s['worse_than_fixed']} "
+            f"| {_fmt(s['worst_vs_fixed'], '.4g')} "
+            f"({_fmt(s['worst_vs_fixed_seed'], 'd')}) | {verdict[0]} | {verdict[1]} |"
+        )
+    return head + "\n".join(lines) + "\n"
+
+
+#: The rig section's notes of ``docs/STRESS.md`` (``scripts/stress.py --doc``).
+RIG_NOTES = """\
+The rig families run on `EHA-Physical-v1` (the nonlinear rig of
+`eha_gym.core.hydraulics`, 50 um sensor noise, the 55-95 mm square wave). The
+fixed and self-tuning controllers start from the rig's offline identification (the
+commissioned rig, seed 0); the oracle uses the reference ARX model of the
+parameters in force (`info["theta"]`), so it is the certainty-equivalence design
+on the best linear model, not a bound: on a family whose change the linear model
+hardly sees, fixed and self-tuning may beat it. Gap closed: `(m_fixed - m) /
+(m_fixed - 1)` with `m` the mean ratio to the oracle over the seeds (1: the
+oracle's cost; 0: the fixed controller's). Mean vs fixed: the mean over the seeds
+of the post-change cost over the fixed controller's; seeds > 1.01x fixed counts the
+seeds above 1.01 times it. Target (issue 13): gap closed >= 50 % and never more
+than 1 % worse than fixed, read per family (mean vs fixed <= 1.01) and per seed
+(no seed above 1.01x).
+"""
+
+
+def doc_section(families: Iterable[str]) -> str | None:
+    """The docs/STRESS.md section of a run's families: "arx", "rig" (None: mixed)."""
+    rig = {f in RIG_FAMILIES for f in families}
+    return None if len(rig) != 1 else ("rig" if rig == {True} else "arx")
+
+
+def _marker(section: str, end: bool = False) -> str:
+    return f"<!-- {'END' if end else 'BEGIN'} stress section: {section} -->"
+
+
+def write_doc_section(path: str, section: str, text: str) -> None:
+    """Put ``text`` into the section ``section`` of the page ``path``.
+
+    The section lies between its markers: replaced where the page has them,
+    appended where it has not (a new page: the section alone).
+    """
+    from pathlib import Path
+
+    from baselines.cli import atomic_write_text
+
+    begin, end = _marker(section), _marker(section, end=True)
+    block = f"{begin}\n{text}{end}\n"
+    page = Path(path).read_text() if Path(path).exists() else ""
+    if begin in page and end in page:
+        i, j = page.index(begin), page.index(end) + len(end) + 1
+        page = page[:i] + block + page[j:]
+    else:
+        page = (page + "\n" if page else "") + block
+    atomic_write_text(path, page)

@@ -838,7 +838,8 @@ class SelfTuningController(_RSTPolicy):
         the spikes fault, 10 seeds: 5.0 false alarms an hour against 924 for
         ``"innovation"``, none lost, delay 4 samples median, 6 max), but its
         persistence delays every reset: on the stress suite (20 seeds a family)
-        it lost 33 episodes against 14 (with its own defaults).
+        it lost 33 episodes against 14 (with its own defaults). On the noisy
+        nonlinear rig it is the better choice (:attr:`RIG_SETTINGS`).
     detector_kwargs : dict, optional
         Arguments of the named detector.
     windup_guard : str
@@ -944,6 +945,40 @@ class SelfTuningController(_RSTPolicy):
         "reset_covariance": 100.0,
         "rls_kwargs": {"error_clip": 1.0, "max_trace": 600.0},
     }
+
+    #: The settings of :meth:`rig`, chosen with the stress suite's rig families
+    #: (``EHA-Physical-v1`` with its 50 um sensor noise; ``docs/STRESS.md``): the
+    #: MAD-scaled, clipped CUSUM detector in place of the innovation detector, the
+    #: estimator's defaults otherwise. On the rig the innovation detector fires at
+    #: nearly every reference step (the nonlinear plant's residual at a step, e.g.
+    #: 9 resets in 37 s on ``rig_entrained_air`` seed 18, before its change), and
+    #: every reset lets the noisy estimate wander: on ``rig_entrained_air`` and
+    #: ``rig_pump_flow_loss`` the defaults end up worse than the fixed design.
+    #: Measured while choosing (20 seeds a rig family; the mean ratio to the
+    #: oracle's post-change cost; fixed 1.06 / 1.08): entrained air 1.028 (defaults
+    #: 1.089, ``robust()`` 1.067, ``estimator="els"`` 1.090, forgetting 0.995
+    #: 1.123, ``excitation_gate=0.05`` 1.088), pump flow loss 1.027 on 14 seeds
+    #: (defaults 1.091, ``robust()`` 1.172); with the robust-cusum's recommended
+    #: error clip (3 x noise, 0.015 scaled) one ``rig_supply_pressure_drop``
+    #: episode of 20 costs 804 times the oracle's; the clip alone (innovation
+    #: detector) gives 1.38 on entrained air. Over 100 seeds a family
+    #: (``docs/STRESS.md``, rig section) it closes 90 / 87 / 56 / 87 / 36 / 76 % of
+    #: the fixed-oracle gap on ``rig``, supply drop, entrained air, seal wear, load
+    #: mass and pump flow loss (the defaults: 91 / 87 / -10 / 74 / 6 / -66 %) and
+    #: costs 1.002 times the fixed design on valve wear, where the oracle is no
+    #: better than fixed (defaults 1.016). Not the default: the paper's
+    #: algorithm (Table 2) has the innovation detector, and on the ARX plants
+    #: ``robust-cusum``'s persistence delays the resets (its ``detector`` entry).
+    RIG_SETTINGS: dict[str, Any] = {"detector": "robust-cusum"}
+
+    @classmethod
+    def rig(cls, model: ARXModel | None = None, **kwargs: Any) -> SelfTuningController:
+        """The controller with :attr:`RIG_SETTINGS` (``kwargs`` override them).
+
+        For the nonlinear rig with a noisy sensor (``EHA-Physical-v1``); the ARX
+        scenarios keep :meth:`robust` or the defaults.
+        """
+        return cls(model, **{**cls.RIG_SETTINGS, **kwargs})
 
     @classmethod
     def robust(
