@@ -56,6 +56,9 @@ _INFO_KEYS = (
 _MASK_KEYS = tuple(f"_{key}" for key in _INFO_KEYS)
 #: Number of True entries of a bool array: 3x faster than .any()/.all() for small N.
 _count = np.count_nonzero
+#: The smallest and largest entry of an array (NaN if it has one), without the
+#: dispatch of np.min/np.max.
+_min, _max = np.minimum.reduce, np.maximum.reduce
 
 
 def _is_int(value: Any) -> bool:
@@ -129,6 +132,7 @@ class _StepResult(NamedTuple):
     truncated: np.ndarray
     reason: np.ndarray | None
     any_done: bool
+    any_trunc: bool
 
 
 def _reasons(terminated: np.ndarray, finite: np.ndarray | None) -> np.ndarray:
@@ -338,6 +342,8 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         # info["theta"]: read-only, rebuilt when some env's parameters change.
         self._theta_info: np.ndarray | None = None
         self._theta_rows = np.zeros((N, self.na + self.nb))  # _coef.T, C order
+        # The (a, b) that arx_output gets (see _arx_coefficients; None: to find).
+        self._arx_coef: tuple[Any, Any] | None = None
         self._a_prev = np.zeros(N)
         # Per-episode schedule tables: coefficients of each entry and change samples
         # (changes[:, e] is the sample at which entry e + 1 starts, or _NEVER).
@@ -348,8 +354,10 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._pending = np.zeros(N, dtype=np.int64)
         self._schedule_cache: dict[int, tuple[Any, np.ndarray, list[int]]] = {}
         # The rows of the fixed schedule every env's table holds (None: mixed), so
-        # that an autoreset into it writes no table.
+        # that an autoreset into it writes no table, and whether every env is still
+        # on their first entry (no change has fallen due since they were laid).
         self._uniform_table: np.ndarray | None = None
+        self._all_first = False
         # Steps until a truncation may fall due in some env (a scalar, so that the
         # steps in between test no env), and the envs whose next change falls due at
         # each value of the step clock (so that a step tests only those).
@@ -370,10 +378,11 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         N = self.num_envs
         self._length = self.max_steps + 1 + self._preview
         # One spare sample per row: a finished env steps once more (into values that
-        # its autoreset discards) before it is reset.
+        # its autoreset discards) before it is reset. The observation entries are
+        # kept in the observation's dtype, so that a gather reads them as they are.
         self._row = self._length + 1
         self._ref_flat = np.zeros(0)
-        self._ref_obs_flat = np.zeros(0)
+        self._ref_obs_flat = np.zeros(0, self._obs_dtype)
         self._ref_shared_rows = 0
         self._ref_env_block = False
         self._ref_rows: dict[int, tuple[Any, int]] = {}
@@ -409,6 +418,9 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._all_true = np.ones(N, dtype=np.bool_)
         self._all_true.flags.writeable = False
         self._ik = np.zeros(N, dtype=np.int64)
+        # The step's actions for the observation: a, or the actions as passed when
+        # they needed no clipping (the same values, without a float64 -> float32 cast).
+        self._action_obs = np.zeros(N)
         self._inside = np.zeros(N, dtype=np.bool_)
         # Info values of the latest reset or step, per env.
         self._position = np.zeros(N)
@@ -464,7 +476,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._voltage, self._saturated = np.zeros(N), np.zeros(N, dtype=np.bool_)
         self._cost = None
         self._reset_envs(self._arange, schedule, reference)
-        self._prev_done[:] = False
+        self._prev_done = np.zeros(N, dtype=np.bool_)  # (it may be a returned array)
         self._prev_any_done = False
         self._needs_reset = False
         rk = self._ref_index()
@@ -549,7 +561,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         size = new + (R * N if env_block else 0)
         for name in ("_ref_flat", "_ref_obs_flat"):
             src = getattr(self, name)
-            dst = np.zeros(size)
+            dst = np.zeros(size, src.dtype)
             dst[:old] = src[:old]
             if self._ref_env_block:
                 dst[new:] = src[old:]
@@ -666,13 +678,15 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         elif first_change != _NEVER and len(idx):  # all at sample 0: one group
             events = self._change_events
             events.setdefault(self._clock + first_change, []).append(idx)
-        self._update_due()
-        # Envs idx are at sample 0: all at one sample means all at 0 (count_nonzero
-        # is ~10x cheaper than a comparison and .all() at N = 8192).
-        steps = self._steps
-        self._same_k = (
-            _count(steps) == 0 if len(idx) else bool((steps == steps[0]).all())
-        )
+        # Envs idx are at sample 0. A reset of every env (reset()) puts them in lock
+        # step and the next truncation max_steps away; an autoreset (inside a step,
+        # which has counted every other env past sample 0) leaves them out of lock
+        # step, and it can only put the next truncation further off: the countdown
+        # stays as it is (a step that finds it due recounts it).
+        whole = len(idx) == self.num_envs
+        if whole:
+            self._update_due()
+        self._same_k = whole
         if self._uniform_ref is not None:
             own = 0
             same_row = True
@@ -774,6 +788,9 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             self._changes[idx, : len(changes)] = changes
             whole = len(idx) == self.num_envs
             self._uniform_table = rows if whole else None
+            self._all_first = whole
+        elif self._all_first:
+            return  # no env has left its first entry: nothing moved
         elif len(idx):
             # With this table in every env, an env is on its first entry exactly
             # when its next change is the first change sample (the change samples
@@ -787,7 +804,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             if moved.size:
                 self._coef[:, moved] = first[:, None]
                 self._theta_rows[moved] = first
-                self._theta_info = None
+                self._theta_info = self._arx_coef = None
             return
         self._start_entries(idx)
 
@@ -795,7 +812,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         first = self._table[idx, 0]
         self._coef[:, idx] = first.T
         self._theta_rows[idx] = first
-        self._theta_info = None
+        self._theta_info = self._arx_coef = None
         self._next_change[idx] = self._changes[idx, 0]
 
     # ------------------------------------------------------------------ step
@@ -808,8 +825,10 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             and actions.dtype.kind == "f"
         ):
             col = actions[:, 0]
-            # Within the bounds (so finite: NaN fails the test): nothing to clip.
-            if _count(np.abs(col) <= 1.0) == N:
+            # Within the bounds (so finite: a NaN is the extreme it reaches and fails
+            # the test): nothing to clip.
+            if _min(col) >= -1.0 and _max(col) <= 1.0:
+                self._action_obs = col  # a as it came: the same value in any dtype
                 return col.astype(np.float64), np.zeros(N, dtype=np.bool_)
         arr = np.asarray(actions)
         if arr.dtype.kind not in "fiu":
@@ -829,6 +848,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         saturated = a > 1.0
         saturated |= a < -1.0
         np.clip(a, -1.0, 1.0, out=a)
+        self._action_obs = a
         return a, saturated
 
     def step(
@@ -872,11 +892,13 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         ym = self._measure(y, k)
         truncated = self._truncations(k, terminated if any_term else None, due)
         any_trunc = due and bool(_count(truncated) > 0)
-        self._observe_row(w, ym, a, any_term)
+        self._observe_row(w, ym, self._action_obs, any_term)
         self._position, self._measured = y, ym
         self._voltage, self._saturated = u, saturated
         reason = self._termination_reasons(terminated, finite) if any_term else None
-        out = _StepResult(reward, terminated, truncated, reason, any_term or any_trunc)
+        out = _StepResult(
+            reward, terminated, truncated, reason, any_term or any_trunc, any_trunc
+        )
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             return self._end_next_step(rk, r, out)
         return self._end_same_step(rk, r, out)
@@ -905,15 +927,33 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._hist_row = w
         return w
 
+    def _arx_coefficients(self) -> tuple[Any, Any]:
+        """The ``(a, b)`` arguments of :func:`arx_output` for the coefficients now.
+
+        Floats when every env has the same coefficients (bit for bit: the fixed
+        schedule's envs before and after the change), so that each product reads
+        one array instead of two; else the rows of ``_coef``. Found again after
+        every write of ``_coef`` (once per change or reset of an env past one).
+        """
+        coef, na = self._coef, self.na
+        bits = coef.view(np.int64)
+        if _count(bits == bits[:, :1]) == bits.size:
+            first = coef[:, 0].tolist()
+            return first[:na], first[na:]
+        return coef[:na], coef[na:]
+
     def _plant_output(self, w: int, u: np.ndarray) -> np.ndarray:
         """Apply ``u(k-1)`` and return ``y(k)`` of every env, recorded in row ``w``."""
         na, nb = self.na, self.nb
+        coef = self._arx_coef
+        if coef is None:
+            coef = self._arx_coef = self._arx_coefficients()
         plant = self._plant_hist
         plant[w, 1] = u
         with np.errstate(over="ignore", invalid="ignore"):
             y = arx_output(
-                self._coef[:na],
-                self._coef[na : na + nb],
+                coef[0],
+                coef[1],
                 plant[w + 1 : w + 1 + na, 0],  # y(k-1), y(k-2), ...
                 plant[w : w + nb, 1],  # u(k-1), u(k-2), ...
             )
@@ -941,16 +981,19 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         the bound, as in the single env (:func:`eha_gym.core.task.cost_position`).
         """
         limit = self.position_limit
+        w = self.reward_weights
         # Within the safety bound, and so finite (NaN fails the test).
         inside = np.less_equal(np.abs(y, out=self._scratch), limit, out=self._inside)
         if _count(inside) == self.num_envs:
             error = np.subtract(r, y, out=self._scratch)  # |y| is spent
-            cost = stage_cost(error, a, self._a_prev, self.reward_weights)
+            cost = stage_cost(error, a, self._a_prev, w)
             reward = scaled_reward(cost) if self._scaled else -cost
             return y, cost, reward, None, None
         # Only the envs outside the bound (a non-finite y is one of them) need
         # cost_position and the termination cost: within it cost_position(y) is y,
-        # and the cost of the others is that of the first branch, bit for bit.
+        # and the cost of the others is that of the first branch, bit for bit. The
+        # whole batch is computed as in that branch, and the terminated entries are
+        # then redone on their own (element-wise arithmetic: the same bits).
         terminated = ~inside
         out = np.flatnonzero(terminated)
         y_out = y[out]
@@ -961,12 +1004,15 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             y_out = y[out]
         error = np.subtract(r, y, out=self._scratch)
         error[out] = r[out] - cost_position(y_out, limit)
-        w = self.reward_weights
-        stage = stage_cost(error, a, self._a_prev, w)
-        left = terminated * (self.max_steps - k)
-        cost = stage.copy()  # only on steps where some env terminates
-        cost[out] += termination_cost(w, limit, left[out])
-        reward = scaled_reward(stage, left) if self._scaled else -cost
+        cost = stage_cost(error, a, self._a_prev, w)
+        left = self.max_steps - k[out]
+        if self._scaled:  # the reward of the stage cost, before cost gets its extra
+            reward = scaled_reward(cost)
+            reward[out] = scaled_reward(cost[out], left)
+            cost[out] += termination_cost(w, limit, left)
+        else:
+            cost[out] += termination_cost(w, limit, left)
+            reward = -cost
         return y, cost, reward, terminated, finite
 
     def _measure(self, y: np.ndarray, k: np.ndarray) -> np.ndarray:
@@ -1013,11 +1059,12 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self, rk: np.ndarray | None, r: np.ndarray, out: _StepResult
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Next-step autoreset: reset the envs that ended at the previous step."""
-        reward, terminated, truncated, reason, any_done = out
+        reward, terminated, truncated, reason, any_done, _ = out
         if self._prev_any_done:
             idx = np.flatnonzero(self._prev_done)
             config = self._config
             flat = self._ref_flat  # (replaced when the tables are laid out anew)
+            shared = self._uniform_ref
             self._reset_envs(idx, config.default_schedule, config.default_reference)
             reward[idx] = 0.0
             cost = self._cost
@@ -1028,19 +1075,31 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             truncated[idx] = False
             if reason is not None:
                 reason[idx] = None
-            if rk is None or self._lockstep or self._ref_flat is not flat:
+            if (
+                rk is None
+                or self._lockstep
+                or self._ref_flat is not flat
+                or (rk is self._steps and self._uniform_ref != shared)
+            ):
                 rk = self._ref_index()
                 r = self._reference_now(rk)
+            elif rk is self._steps:  # one shared row still: envs idx read sample 0
+                r[idx] = flat[shared]
             else:  # only envs idx moved (to sample 0): update their entries
                 rk[idx] = self._ref_base[idx]
                 r[idx] = self._ref_flat[rk[idx]]
         if any_done:
-            self._prev_done = terminated | truncated
-            self._prev_any_done = bool(_count(self._prev_done) > 0)
+            n_term = _count(terminated)
+            if out.any_trunc:
+                self._prev_done = terminated | truncated
+                self._prev_any_done = bool(_count(self._prev_done) > 0)
+            else:  # (a returned array is never written: it may be kept as it is)
+                self._prev_done = terminated
+                self._prev_any_done = bool(n_term > 0)
+            if reason is not None and n_term == 0:
+                reason = None
         else:
             self._prev_any_done = False
-        if reason is not None and _count(terminated) == 0:
-            reason = None
         info = self._info(r, reason, terminated)
         return self._observe(rk), reward, terminated, truncated, info
 
@@ -1048,7 +1107,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self, rk: np.ndarray | None, r: np.ndarray, out: _StepResult
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Same-step autoreset: reset the envs that end now; the last step in info."""
-        reward, terminated, truncated, reason, any_done = out
+        reward, terminated, truncated, reason, any_done, _ = out
         info = self._info(r, reason, terminated)
         obs = self._observe(rk)
         if not any_done:
@@ -1080,15 +1139,29 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """Flat index of every env's current reference sample (a scratch buffer).
 
         None in lock step: one reference row and one sample index for all envs, as
-        after a common reset with a deterministic reference.
+        after a common reset with a deterministic reference. While every env reads
+        one shared row (``_uniform_ref``), the step counter itself: an index into
+        that row (see :meth:`_ref_tables`), with no arithmetic.
         """
         if self._lockstep:
             return None
+        if self._uniform_ref is not None:
+            return self._steps
         if self._unit_stride:
             return np.add(self._ref_base, self._steps, out=self._rk)
         rk = np.multiply(self._steps, self._ref_stride, out=self._rk)
         rk += self._ref_base
         return rk
+
+    def _ref_tables(self, rk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The reference and observation-entry tables that ``rk`` indexes.
+
+        The whole tables, or from the shared row on when ``rk`` is the step counter.
+        """
+        if rk is self._steps:
+            at = self._uniform_ref
+            return self._ref_flat[at:], self._ref_obs_flat[at:]
+        return self._ref_flat, self._ref_obs_flat
 
     def _reference_now(self, rk: np.ndarray | None) -> np.ndarray:
         """Every env's reference at its current sample (fresh).
@@ -1099,7 +1172,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             out = np.empty(self.num_envs)
             out.fill(self._ref_flat[int(self._ref_base[0] + self._steps[0])])
             return out
-        return self._ref_flat.take(rk, mode="clip")
+        return self._ref_tables(rk)[0].take(rk, mode="clip")
 
     def _observe(self, rk: np.ndarray | None) -> np.ndarray:
         """A fresh observation batch, written once: shape (N, D), Fortran order.
@@ -1108,13 +1181,14 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """
         h, p = self._history, self._preview
         out = np.empty((self.observation_layout.size, self.num_envs), self._obs_dtype)
-        ref_obs = self._ref_obs_flat
         if rk is None:
+            ref_obs = self._ref_obs_flat
             at = int(self._ref_base[0] + self._steps[0])
             out[0] = ref_obs[at]
             for i in range(p):
                 out[1 + 2 * h + i] = ref_obs[at + 1 + i]
         else:
+            ref_obs = self._ref_tables(rk)[1]
             ref_obs.take(rk, out=out[0], mode="clip")
             for i in range(p):
                 ahead = (
@@ -1131,11 +1205,12 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     def _advance_schedules(self, idx: np.ndarray, k: np.ndarray) -> None:
         """Envs ``idx`` move to the schedule entry in force at their sample ``k``."""
+        self._all_first = False
         entry = entry_at(self._changes[idx], k[idx])  # several may fall on one sample
         rows = self._table[idx, entry]
         self._coef[:, idx] = rows.T
         self._theta_rows[idx] = rows
-        self._theta_info = None
+        self._theta_info = self._arx_coef = None
         self._next_change[idx] = self._changes[idx, entry]
         self._schedule_events(idx)
 

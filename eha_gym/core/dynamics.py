@@ -45,9 +45,9 @@ def arx_output(a: Any, b: Any, y_past: Any, u_past: Any) -> Any:
     """
     if isinstance(y_past, np.ndarray) and y_past.ndim == 2 and len(a) > 0:
         # A batch (rows of shape (n,)): the loops below, accumulated in place in one
-        # buffer (``0 - x`` is ``-x``), any order.
-        out = np.multiply(a[0], y_past[0])
-        np.negative(out, out=out)
+        # buffer (``0 - x`` is ``-x``, and ``-(a y)`` is ``(-a) y``: one pass fewer
+        # where ``a[0]`` is a float, the same bits as the float path's ``-a[0] * y``).
+        out = np.multiply(-a[0], y_past[0])
         t = np.empty_like(out)
         for i in range(1, len(a)):
             out -= np.multiply(a[i], y_past[i], out=t)

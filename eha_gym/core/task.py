@@ -183,7 +183,9 @@ def scaled_reward(stage: Any, steps_left: Any = 0) -> Any:
     else:
         capped = np.minimum(stage, COST_CAP)
         left = np.minimum(steps_left, TERMINATION_HORIZON)
-    return -(capped + COST_CAP * left) / REWARD_SCALE
+    # Divided by -REWARD_SCALE rather than negated, then divided: the same bits (an
+    # IEEE quotient's sign is the XOR of the operands'), one pass fewer on a batch.
+    return (capped + COST_CAP * left) / -REWARD_SCALE
 
 
 def sample_index(t: Any, dt: float) -> Any:
