@@ -29,6 +29,7 @@ from eha_gym.core.dynamics import arx_output
 from eha_gym.core.models import ModelSchedule, RandomChangeSampler, paper_models
 from eha_gym.core.task import (
     cost_position,
+    cost_position_bound,
     entry_at,
     sample_index,
     scaled_reward,
@@ -350,8 +351,10 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._table = np.zeros((N, 1, self.na + self.nb))
         self._changes = np.full((N, 1), _NEVER, dtype=np.int64)
         self._next_change = np.full(N, _NEVER, dtype=np.int64)
-        # Child-seed draws owed by each env's generator (see _child_seeds).
+        # Child-seed draws owed by each env's generator (see _child_seeds), and the
+        # envs of the episodes counted since (folded into it when read).
         self._pending = np.zeros(N, dtype=np.int64)
+        self._owed: list[np.ndarray] = []
         self._schedule_cache: dict[int, tuple[Any, np.ndarray, list[int]]] = {}
         # The rows of the fixed schedule every env's table holds (None: mixed), so
         # that an autoreset into it writes no table, and whether every env is still
@@ -465,6 +468,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
                     f"seed must be an int or a sequence of {self.num_envs} seeds, "
                     f"got {len(seeds)}: {seed!r}"
                 )
+        self._fold_owed()
         for i, s in enumerate(seeds):
             if s is not None or self._rngs[i] is None:
                 self._rngs[i] = seeding.np_random(s)[0]
@@ -508,6 +512,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         yields the same stream as ``m`` calls of size 3 (64-bit bounded integers are
         not buffered by numpy).
         """
+        self._fold_owed()
         out = []
         for i in idx.tolist():
             rng = self._rngs[i]
@@ -519,11 +524,28 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     def _flush_seed_draws(self) -> None:
         """Make every owed child-seed draw, leaving the generators as EHAEnv's."""
+        self._fold_owed()
         for i in np.flatnonzero(self._pending).tolist():
             rng = self._rngs[i]
             assert rng is not None
             rng.integers(0, 2**63 - 1, size=3 * int(self._pending[i]))
             self._pending[i] = 0
+
+    def _owe(self, idx: np.ndarray) -> None:
+        """Count a child-seed draw owed by each env of ``idx`` (an episode each).
+
+        Kept as a list of the index arrays, folded into ``_pending`` when it is read
+        (or every 64 autoresets): one list append per step instead of a scatter.
+        """
+        self._owed.append(idx)
+        if len(self._owed) >= 64:
+            self._fold_owed()
+
+    def _fold_owed(self) -> None:
+        owed = self._owed
+        if owed:
+            self._pending += np.bincount(np.concatenate(owed), minlength=self.num_envs)
+            owed.clear()
 
     @property
     def env_rngs(self) -> list[np.random.Generator]:
@@ -583,7 +605,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         fixed_schedule = isinstance(schedule, ModelSchedule)
         need_noise = self._noise is not None
         if fixed_schedule and not reference.random and not need_noise:
-            self._pending[idx] += 1
+            self._owe(idx)
             seeds: list[list[int]] = []
         else:
             seeds = self._child_seeds(idx)
@@ -996,22 +1018,28 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         # then redone on their own (element-wise arithmetic: the same bits).
         terminated = ~inside
         out = np.flatnonzero(terminated)
-        y_out = y[out]
         finite: np.ndarray | None = None
-        if _count(np.isfinite(y_out)) < out.size:
-            finite = np.isfinite(y)
-            y = np.where(finite, y, cost_position(y, limit))
+        # The largest |y| beyond the bound (NaN if some y is): within the bound of
+        # cost_position every y is finite and charged as it is.
+        if _max(self._scratch[out]) <= cost_position_bound(limit):
+            error = np.subtract(r, y, out=self._scratch)
+        else:
             y_out = y[out]
-        error = np.subtract(r, y, out=self._scratch)
-        error[out] = r[out] - cost_position(y_out, limit)
+            if _count(np.isfinite(y_out)) < out.size:
+                finite = np.isfinite(y)
+                y = np.where(finite, y, cost_position(y, limit))
+                y_out = y[out]
+            error = np.subtract(r, y, out=self._scratch)
+            error[out] = r[out] - cost_position(y_out, limit)
         cost = stage_cost(error, a, self._a_prev, w)
         left = self.max_steps - k[out]
+        stage = cost[out]
         if self._scaled:  # the reward of the stage cost, before cost gets its extra
             reward = scaled_reward(cost)
-            reward[out] = scaled_reward(cost[out], left)
-            cost[out] += termination_cost(w, limit, left)
+            reward[out] = scaled_reward(stage, left)
+            cost[out] = stage + termination_cost(w, limit, left)
         else:
-            cost[out] += termination_cost(w, limit, left)
+            cost[out] = stage + termination_cost(w, limit, left)
             reward = -cost
         return y, cost, reward, terminated, finite
 

@@ -276,6 +276,30 @@ def test_deferred_seed_draws_match_single_env_generators():
     assert state == [e.unwrapped.np_random.bit_generator.state for e in singles]
 
 
+def test_deferred_seed_draws_match_after_many_autoresets():
+    """More autoresets than the vector env counts before folding its owed draws
+    (64), with the envs out of step: every generator still matches its single
+    env's, which made one draw per episode."""
+    kwargs = dict(duration=0.25, change_time=None)  # 5 steps an episode
+    vec = EHAVectorEnv(num_envs=3, **kwargs)
+    singles = [gym.make("EHA-v0", disable_env_checker=True, **kwargs) for _ in range(3)]
+    vec.reset(seed=11)
+    for i, e in enumerate(singles):
+        e.reset(seed=11 + i)
+    push = np.array([[1.0], [0.0], [0.0]], np.float32)  # env 0 ends early
+    ends = [0, 0, 0]
+    for _ in range(700):
+        _, _, term, trunc, _ = vec.step(push)
+        for i in np.flatnonzero(term | trunc).tolist():
+            ends[i] += 1
+    assert min(ends) > 64 and ends[0] != ends[1], ends
+    for i, e in enumerate(singles):
+        for _ in range(ends[i]):
+            e.reset()
+    state = [r.bit_generator.state for r in vec.env_rngs]
+    assert state == [e.unwrapped.np_random.bit_generator.state for e in singles]
+
+
 def test_make_vec_spaces_and_data():
     envs = gym.make_vec(
         "EHA-Random-v0", num_envs=4, vectorization_mode="vector_entry_point"

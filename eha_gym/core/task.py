@@ -24,6 +24,7 @@ __all__ = [
     "NOTIFICATION_LEVELS",
     "RewardWeights",
     "cost_position",
+    "cost_position_bound",
     "entry_at",
     "notification_size",
     "notification_table",
@@ -225,13 +226,27 @@ def cost_position(y: Any, position_limit: float) -> Any:
     >>> cost_position(np.array([0.1, np.inf]), 0.3).tolist()
     [0.1, 3.0]
     """
-    big = position_limit * 10.0
+    big = cost_position_bound(position_limit)
     if isinstance(y, np.ndarray):
         y = np.where(np.isnan(y), big, y)
         return np.clip(y, -big, big)
     if math.isnan(y):
         return big
     return math.copysign(min(abs(y), big), y)
+
+
+def cost_position_bound(position_limit: float) -> float:
+    """The bound of :func:`cost_position`: ``10 position_limit``.
+
+    ``cost_position(y)`` is ``y`` itself for every ``|y|`` up to it (so a batch whose
+    positions all lie within it needs no :func:`cost_position`).
+
+    Examples
+    --------
+    >>> cost_position_bound(0.3), cost_position(2.9, 0.3)
+    (3.0, 2.9)
+    """
+    return position_limit * 10.0
 
 
 def entry_at(change_samples: Any, k: Any) -> Any:
