@@ -47,6 +47,8 @@ _INF = math.inf
 _DETERMINISTIC = (*REFERENCES.values(), ArrayReference)
 #: Passed to ``draw_schedule`` for a fixed spec, which draws nothing from it.
 _UNUSED_RNG = np.random.default_rng(0)
+#: The child seeds of an episode are drawn from [0, _SEED_END).
+_SEED_END = 2**63 - 1
 
 
 def _theta_templates(schedule: ModelSchedule, n: int) -> list[np.ndarray]:
@@ -310,6 +312,9 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self._measure: Any = None  # the plant's sensor model, if it has one
         self._failure = "non_finite"  # the termination reason of a failed plant step
         self._thetas_of: Any = None
+        # The last fixed schedule spec drawn (and checked) and its ModelSchedule.
+        self._fixed_spec: Any = None
+        self._fixed_schedule: Any = None
         self._notice: np.ndarray | None = None  # notification entries per sample
         self._init_streams()
 
@@ -398,12 +403,21 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         spec, reference = config.episode_spec(options)
         # Three child seeds are always drawn (np_random advances as it always did);
         # a generator (~10 us to build) is built only for a stream this episode uses.
-        seeds = self.np_random.integers(0, 2**63 - 1, size=3).tolist()
+        # Three scalar draws are the stream of one draw of size 3 (numpy buffers no
+        # 64-bit bounded integers), without its size handling (~1.5 us).
+        draw = self.np_random.integers
+        seeds = [draw(0, _SEED_END), draw(0, _SEED_END), draw(0, _SEED_END)]
         fixed = isinstance(spec, (ModelSchedule, PhysicalSchedule))
+        if fixed and spec is self._fixed_spec:  # drawn and checked already
+            schedule = self._fixed_schedule
+        else:
+            schedule = config.draw_schedule(
+                spec, _UNUSED_RNG if fixed else np.random.default_rng(seeds[0])
+            )
+            if fixed:
+                self._fixed_spec, self._fixed_schedule = spec, schedule
         #: This episode's models (for the physical plant: the reference ARX models).
-        self.schedule = schedule = config.draw_schedule(
-            spec, _UNUSED_RNG if fixed else np.random.default_rng(seeds[0])
-        )
+        self.schedule = schedule
         self._set_reference(reference, seeds[1])
         self._start_plant(spec, schedule)
         std = config.measurement_noise_std
@@ -444,7 +458,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             self.render()
         return self._obs(), info
 
-    def _set_reference(self, reference: Any, seed: int) -> None:
+    def _set_reference(self, reference: Any, seed: int | np.integer[Any]) -> None:
         """The episode's reference (a deterministic one is sampled once and reused).
 
         Sets ``reference_array`` (read-only when reused), its list ``_ref`` and the
