@@ -136,10 +136,15 @@ class _StepResult(NamedTuple):
     any_trunc: bool
 
 
-def _reasons(terminated: np.ndarray, finite: np.ndarray | None) -> np.ndarray:
-    """``info["termination_reason"]``: an object array, None where not terminated."""
+def _reasons(
+    terminated: np.ndarray, finite: np.ndarray | None, where: Any = None
+) -> np.ndarray:
+    """``info["termination_reason"]``: an object array, None where not terminated.
+
+    ``where``: the indices of the terminated envs, if known (cheaper than the mask).
+    """
     reason = np.empty(terminated.shape[0], dtype=object)  # None-filled
-    reason[terminated] = "position_limit"
+    reason[terminated if where is None else where] = "position_limit"
     if finite is not None:
         reason[terminated & ~finite] = "non_finite"
     return reason
@@ -425,6 +430,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         # they needed no clipping (the same values, without a float64 -> float32 cast).
         self._action_obs = np.zeros(N)
         self._inside = np.zeros(N, dtype=np.bool_)
+        self._term_idx = np.zeros(0, dtype=np.intp)  # the last _step_cost's terminated
         # Info values of the latest reset or step, per env.
         self._position = np.zeros(N)
         self._measured = np.zeros(N)
@@ -986,7 +992,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self, terminated: np.ndarray, finite: np.ndarray | None
     ) -> np.ndarray:
         """``info["termination_reason"]`` of a step where some env terminated."""
-        return _reasons(terminated, finite)
+        return _reasons(terminated, finite, self._term_idx)
 
     def _step_cost(
         self, y: np.ndarray, r: np.ndarray, a: np.ndarray, k: np.ndarray
@@ -1017,7 +1023,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         # whole batch is computed as in that branch, and the terminated entries are
         # then redone on their own (element-wise arithmetic: the same bits).
         terminated = ~inside
-        out = np.flatnonzero(terminated)
+        out = self._term_idx = np.flatnonzero(terminated)
         finite: np.ndarray | None = None
         # The largest |y| beyond the bound (NaN if some y is): within the bound of
         # cost_position every y is finite and charged as it is.

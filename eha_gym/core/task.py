@@ -102,8 +102,12 @@ def stage_cost(error: Any, action: Any, prev_action: Any, w: RewardWeights) -> A
     # assignments rebind floats and update arrays in place (3 temporaries fewer per
     # batch), the same operations in the same order either way.
     e = error * (1.0 / w.error_scale)
-    cost = w.error_weight * e
-    cost *= e
+    if w.error_weight == 1.0:  # 1.0 * e is e, bit for bit: one pass fewer
+        e *= e
+        cost = e
+    else:
+        cost = w.error_weight * e
+        cost *= e
     t = w.action_weight * action
     t *= action
     cost += t
