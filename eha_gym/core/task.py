@@ -24,6 +24,7 @@ __all__ = [
     "NOTIFICATION_LEVELS",
     "RewardWeights",
     "cost_position",
+    "cost_position_bound",
     "entry_at",
     "notification_size",
     "notification_table",
@@ -101,8 +102,12 @@ def stage_cost(error: Any, action: Any, prev_action: Any, w: RewardWeights) -> A
     # assignments rebind floats and update arrays in place (3 temporaries fewer per
     # batch), the same operations in the same order either way.
     e = error * (1.0 / w.error_scale)
-    cost = w.error_weight * e
-    cost *= e
+    if w.error_weight == 1.0:  # 1.0 * e is e, bit for bit: one pass fewer
+        e *= e
+        cost = e
+    else:
+        cost = w.error_weight * e
+        cost *= e
     t = w.action_weight * action
     t *= action
     cost += t
@@ -183,7 +188,9 @@ def scaled_reward(stage: Any, steps_left: Any = 0) -> Any:
     else:
         capped = np.minimum(stage, COST_CAP)
         left = np.minimum(steps_left, TERMINATION_HORIZON)
-    return -(capped + COST_CAP * left) / REWARD_SCALE
+    # Divided by -REWARD_SCALE rather than negated, then divided: the same bits (an
+    # IEEE quotient's sign is the XOR of the operands'), one pass fewer on a batch.
+    return (capped + COST_CAP * left) / -REWARD_SCALE
 
 
 def sample_index(t: Any, dt: float) -> Any:
@@ -223,13 +230,27 @@ def cost_position(y: Any, position_limit: float) -> Any:
     >>> cost_position(np.array([0.1, np.inf]), 0.3).tolist()
     [0.1, 3.0]
     """
-    big = position_limit * 10.0
+    big = cost_position_bound(position_limit)
     if isinstance(y, np.ndarray):
         y = np.where(np.isnan(y), big, y)
         return np.clip(y, -big, big)
     if math.isnan(y):
         return big
     return math.copysign(min(abs(y), big), y)
+
+
+def cost_position_bound(position_limit: float) -> float:
+    """The bound of :func:`cost_position`: ``10 position_limit``.
+
+    ``cost_position(y)`` is ``y`` itself for every ``|y|`` up to it (so a batch whose
+    positions all lie within it needs no :func:`cost_position`).
+
+    Examples
+    --------
+    >>> cost_position_bound(0.3), cost_position(2.9, 0.3)
+    (3.0, 2.9)
+    """
+    return position_limit * 10.0
 
 
 def entry_at(change_samples: Any, k: Any) -> Any:
