@@ -275,13 +275,14 @@ def rl_tables(
     head = "| controller | runs | " + " | ".join(scenarios) + " |"
     rule = "|---|---|" + "---|" * len(scenarios)
     iqm_lines, poi_lines = [head, rule], [head, rule]
+    baseline = {s: score_matrix(rows, s, "self_tuning") for s in scenarios}
     for c in refs + groups:
         cells, pois, runs = [], [], 0
         for s in scenarios:
             m, seeds = score_matrix(rows, s, c)
             runs = max(runs, len(m))
             cells.append(_interval_cell(m, c in refs))
-            base, base_seeds = score_matrix(rows, s, "self_tuning")
+            base, base_seeds = baseline[s]
             both = sorted(set(seeds) & set(base_seeds))
             if c in refs or not both or not m:
                 pois.append("-")

@@ -355,16 +355,14 @@ def profile_figure(
     """
     from baselines.benchmark.aggregate import RL_REFERENCES, score_matrix
     from baselines.benchmark.intervals import performance_profile
-    from baselines.benchmark.jobs import agent_train_seed
+    from baselines.benchmark.jobs import agent_group, agent_train_seed
 
-    agents = {
-        c
-        for c in controllers
+    trained = {
+        agent_group(r["controller"])
         for r in rows
-        if r["kind"] == "episode"
-        and agent_train_seed(r["controller"]) is not None
-        and r["controller"].startswith(c + "_seed")
+        if r["kind"] == "episode" and agent_train_seed(r["controller"]) is not None
     }
+    agents = trained & set(controllers)
     shown = [
         s
         for s in scenarios

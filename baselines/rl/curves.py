@@ -53,9 +53,12 @@ class RunRecord:
     """Short hash of the run's hyperparameters (runs of one group share it)."""
 
     @classmethod
-    def read(cls, metadata: Path) -> RunRecord:
-        """Read a run's ``metadata.json``; ValueError names a file without a curve."""
-        m = json.loads(metadata.read_text())
+    def read(cls, metadata: Path, parsed: dict[str, Any] | None = None) -> RunRecord:
+        """Read a run's ``metadata.json`` (or its ``parsed`` content).
+
+        ValueError names a file without a curve.
+        """
+        m = json.loads(metadata.read_text()) if parsed is None else parsed
         ev = m.get("evaluations") or []
         if not ev:
             raise ValueError(f"{str(metadata)!r} has no 'evaluations' (not a run?)")
@@ -108,7 +111,7 @@ def find_runs(folders: Iterable[str | Path]) -> list[RunRecord]:
         for meta in sorted(root.rglob("metadata.json")):
             m = json.loads(meta.read_text())
             if m.get("status", "done") == "done" and m.get("evaluations"):
-                runs.append(RunRecord.read(meta))
+                runs.append(RunRecord.read(meta, m))
     return sorted(runs, key=lambda r: (r.env_id, r.algo, r.seed))
 
 
