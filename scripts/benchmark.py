@@ -113,8 +113,9 @@ def build_jobs(args: Args) -> tuple[list[Any], list[str], list[str]]:
             agents[bj.agent_name(path)] = path
         controllers = bj.resolve_controllers(args.controllers, agents)
         for c in controllers:  # fail early, here, on a checkpoint that cannot load
-            if c in agents:
-                bj.check_agent(c, agents[c], scenarios[0])
+            fits = [s for s in scenarios if c in agents and bj.agent_fits(agents[c], s)]
+            if fits:  # (an agent no scenario of the run fits gets no rows)
+                bj.check_agent(c, agents[c], fits[0])
     except (ValueError, ImportError) as e:
         raise SystemExit(f"error: {e}") from e
     jobs = bj.plan_jobs(

@@ -85,6 +85,48 @@ def test_plan_jobs_runs_agents_on_their_own_number_of_episodes():
         bj.plan_jobs(["paper"], ctrls, seeds=4, agents=agents, agent_seeds=0)
 
 
+def test_agents_run_only_on_scenarios_with_their_observations(tmp_path):
+    # An agent trained with the parameters observed (metadata env_kwargs) runs on
+    # random_parameters only; one without (or without metadata) everywhere else.
+    def agent(name, env_kwargs):
+        folder = tmp_path / name / "seed0"
+        folder.mkdir(parents=True)
+        (folder / "best_model.zip").write_bytes(b"")
+        if env_kwargs is not None:
+            meta = {"env_id": "EHA-Random-v0", "env_kwargs": env_kwargs}
+            (folder / "metadata.json").write_text(json.dumps(meta))
+        return str(folder / "best_model.zip")
+
+    agents = {
+        "told_seed0": agent("told", {"notification": "parameters"}),
+        "blind_seed0": agent("blind", {}),
+        "bare_seed0": agent("bare", None),
+    }
+    assert [bj.agent_notification(p) for p in agents.values()] == [
+        "parameters", "none", "none"
+    ]  # fmt: skip
+    scenarios = ["random", "random_parameters"]
+    jobs = bj.plan_jobs(scenarios, ["fixed", *agents], seeds=1, agents=agents)
+    ran = {(j.controller, j.scenario) for j in jobs if j.kind == "episode"}
+    assert ran == {
+        ("fixed", "random"), ("fixed", "random_parameters"),
+        ("told_seed0", "random_parameters"),
+        ("blind_seed0", "random"), ("bare_seed0", "random"),
+    }  # fmt: skip
+    # The two scenarios are the same episodes; only the observation differs.
+    import gymnasium as gym
+
+    a, b = bj.make_env("random"), bj.make_env("random_parameters")
+    oa, _ = a.reset(seed=3)
+    ob, info = b.reset(seed=3)
+    n = oa.shape[0]
+    assert np.array_equal(oa, ob[:n]) and ob.shape == (n + 6,)
+    # a_1..a_3 as they are, b_1..b_3 / 0.01 (the parameters in force at reset)
+    expect = np.asarray(info["theta"], dtype=np.float64) * [1, 1, 1, 100, 100, 100]
+    assert np.allclose(ob[n:], expect.astype(ob.dtype), rtol=1e-6)
+    assert isinstance(b.observation_space, gym.spaces.Box)
+
+
 def test_agent_groups_aggregate_over_training_seeds_by_hand():
     # Two training seeds x three episodes of one agent, and the self-tuning
     # controller on the same episodes.

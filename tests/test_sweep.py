@@ -167,6 +167,13 @@ def test_export_writes_the_models_layout_the_benchmark_reads(tmp_path, capsys):
         with zipfile.ZipFile(src) as a, zipfile.ZipFile(folder / "best_model.zip") as b:
             assert a.read("policy.pth") == b.read("policy.pth")  # the same weights
     assert list(discover_agents(models)) == ["ppo_eha_v0_seed0", "ppo_eha_v0_seed1"]
+    # A scenario with env keywords gets its own folder (the learned oracle is not
+    # filed with the agents of the same env id that do not see the parameters).
+    from baselines.rl.sweeps import export_group
+
+    told = rows[0] | {"env_id": "EHA-Random-v0", "scenario": "random_parameters"}
+    assert export_group(told) == "ppo_eha_random_v0_parameters"
+    assert export_group(rows[0] | {"scenario": "printed"}) == "ppo_eha_v0_printed"
     # Two configurations of one (algorithm, env, seed) cannot share a folder.
     clash = rows[0] | {"timesteps": 999}
     with pytest.raises(ValueError, match="two runs export to .*seed0"):

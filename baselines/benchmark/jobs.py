@@ -12,6 +12,7 @@ run; :mod:`baselines.benchmark.runner` runs them into a resumable log.
 from __future__ import annotations
 
 import functools
+import json
 import math
 import re
 import time
@@ -35,14 +36,17 @@ __all__ = [
     "discover_agents",
     "ROW_FIELDS",
     "MPC_PREVIEW",
+    "agent_fits",
     "agent_group",
     "agent_name",
+    "agent_notification",
     "agent_train_seed",
     "check_agent",
     "plan_jobs",
     "resolve_controllers",
     "resolve_scenarios",
     "row_as_dict",
+    "scenario_notification",
 ]
 
 #: Realistic displacement-sensor noise of the "noise" scenario [m] (50 um std, about
@@ -57,6 +61,10 @@ SCENARIOS: dict[str, tuple[str, dict[str, Any]]] = {
     "noise": ("EHA-v0", {"measurement_noise_std": NOISE_STD}),
     "physical": ("EHA-Physical-v0", {}),
     "physical_v1": ("EHA-Physical-v1", {}),
+    # EHA-Random-v0's episodes (the same seeds give the same plants, references and
+    # noise) with the parameters in force appended to the observation (NS-Gym's
+    # "parameters" level): an agent trained here is the learned oracle.
+    "random_parameters": ("EHA-Random-v0", {"notification": "parameters"}),
 }
 
 #: Fault scenarios: the paper scenario under one default fault of
@@ -83,6 +91,36 @@ def offline_model(scenario: str) -> Any:
         env_id, kwargs = SCENARIOS[scenario]
         return identify_offline_model(env_id, seed=0, **kwargs)
     return None
+
+
+def scenario_notification(scenario: str) -> str:
+    """The change-notification level a scenario's observations carry.
+
+    >>> scenario_notification("random"), scenario_notification("random_parameters")
+    ('none', 'parameters')
+    """
+    return str(SCENARIOS[scenario][1].get("notification", "none"))
+
+
+def agent_notification(path: str | Path) -> str:
+    """The notification level an agent was trained with (its ``metadata.json``).
+
+    ``"none"`` when the checkpoint has no metadata beside it or it names none.
+    """
+    meta = Path(path).with_name("metadata.json")
+    if not meta.is_file():
+        return "none"
+    kwargs = json.loads(meta.read_text()).get("env_kwargs") or {}
+    return str(kwargs.get("notification", "none"))
+
+
+def agent_fits(path: str | Path, scenario: str) -> bool:
+    """Whether an agent's observations are a scenario's (the same notification).
+
+    An agent trained with the parameters observed cannot act on an episode that
+    does not show them, and the other way round: such pairs are not planned.
+    """
+    return agent_notification(path) == scenario_notification(scenario)
 
 
 def applicable(controller: str, scenario: str) -> bool:
@@ -417,7 +455,7 @@ def plan_jobs(
         first_seed.setdefault(agent_group(c), c)
     for s in scenarios:
         for c in controllers:
-            if not applicable(c, s):
+            if not applicable(c, s) or (c in agents and not agent_fits(agents[c], s)):
                 continue
             n = n_agent if c in agents else seeds
             drawn = first_seed[agent_group(c)] == c

@@ -20,6 +20,7 @@ import dataclasses
 import hashlib
 import json
 import math
+import re
 import shutil
 import time
 import traceback
@@ -35,6 +36,7 @@ __all__ = [
     "TrainJob",
     "build_jobs",
     "evaluate",
+    "export_group",
     "export_runs",
     "failure_row",
     "row_key",
@@ -275,13 +277,34 @@ def select_best(rows: list[dict[str, Any]], out: Path) -> dict[str, dict[str, An
 EXPORTED_FILES = ("best_model.zip", "obs_statistics.npz", "metadata.json")
 
 
+def export_group(row: dict[str, Any]) -> str:
+    """The models/ folder of a sweep row's agent: ``<algo>_<env>[_<kwargs>]``.
+
+    ``<env>`` is the training env id in lower case with ``_`` for ``-``; a
+    scenario with env keywords adds their values, so that agents of one env id
+    trained on different observations or plants do not share a folder.
+
+    >>> export_group({"algo": "ppo", "env_id": "EHA-v0", "scenario": "paper"})
+    'ppo_eha_v0'
+    >>> export_group(
+    ...     {"algo": "ppo", "env_id": "EHA-Random-v0", "scenario": "random_parameters"}
+    ... )
+    'ppo_eha_random_v0_parameters'
+    """
+    from baselines.benchmark.jobs import SCENARIOS
+
+    _, kwargs = SCENARIOS.get(row.get("scenario", ""), ("", {}))
+    parts = [row["algo"], row["env_id"], *(str(v) for _, v in sorted(kwargs.items()))]
+    return "_".join(re.sub(r"[^0-9a-z]+", "_", p.lower()).strip("_") for p in parts)
+
+
 def export_runs(
     rows: list[dict[str, Any]], dest: Path, command: str | None = None
 ) -> list[Path]:
     """Copy every finished run to ``dest/<algo>_<env>/seed<k>/`` (the models/ layout).
 
-    ``<env>`` is the training env id in lower case with ``_`` for ``-``
-    (``ppo_eha_v0``), the layout :func:`baselines.benchmark.jobs.discover_agents`
+    ``<algo>_<env>`` is :func:`export_group` (``ppo_eha_v0``), the layout
+    :func:`baselines.benchmark.jobs.discover_agents`
     reads as one agent of several training seeds. Each copy's ``metadata.json``
     gains ``"sweep_command"`` (``command``, default this process's command line),
     beside the training command it already records, ``"test_seeds"`` and
@@ -301,8 +324,7 @@ def export_runs(
     for r in rows:
         if r.get("error") or not r.get("env_id"):
             continue
-        group = f"{r['algo']}_{r['env_id'].lower().replace('-', '_')}"
-        target = dest / group / f"seed{r['seed']}"
+        target = dest / export_group(r) / f"seed{r['seed']}"
         if target in targets:
             raise ValueError(
                 f"two runs export to {str(target)!r} (timesteps "
