@@ -395,7 +395,7 @@ def test_help_tells_the_truth_and_documents_every_option(capsys):
     text = capsys.readouterr().out
     flat = " ".join(text.split())
     n = len(benchmark.DEFAULT_SCENARIOS)
-    assert n == 6 and f"all {n} by default" in flat
+    assert n == 7 and f"all {n} by default" in flat
     for s in benchmark.DEFAULT_SCENARIOS:
         assert s in flat
     assert f"{len(bj.FAULT_SCENARIOS)} fault scenarios" in flat
