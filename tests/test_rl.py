@@ -431,6 +431,8 @@ SHIPPED = sorted(p for p in MODELS.glob("*_eha_*/seed*") if p.is_dir())
 def test_shipped_checkpoint_loads_and_acts(directory: Path) -> None:
     meta = json.loads((directory / "metadata.json").read_text())
     group = f"{meta['algo']}_{meta['env_id'].lower().replace('-', '_')}"
+    for _, value in sorted(meta["env_kwargs"].items()):  # the learned oracle's
+        group += f"_{value}"  # notification level, "parameters"
     assert (directory.parent.name, directory.name) == (group, f"seed{meta['seed']}")
     # A sweep's export (the scaled reward), or a first-release run (its wrapper).
     assert ("sweep_command" in meta and meta["reward"] == "scaled") or (

@@ -51,6 +51,10 @@ TEST_SEEDS = (0, 1, 2, 3, 4)
 
 #: Training budget of the shipped checkpoints [env steps].
 _TIMESTEPS = {"ppo": 300_000, "recurrent_ppo": 150_000, "sac": 30_000, "td3": 30_000}
+#: Budgets of one (algorithm, env) that differ from the algorithm's: TD3 on EHA-v0
+#: was still improving at 30k steps (median seed 2.65x PPO's); at 100k the median
+#: seed costs 529.6, 1.01x PPO's (models/README.md).
+_ENV_TIMESTEPS = {("td3", "EHA-v0"): 100_000}
 
 
 def check_algo(algo: str) -> str:
@@ -70,9 +74,12 @@ def default_timesteps(algo: str, env_id: str = "EHA-v0") -> int:
     """Training budget of the shipped checkpoints (env steps).
 
     Sized for a 2-core CPU (measured: PPO ~2,000 steps/s, RecurrentPPO ~600, SAC
-    and TD3 ~100-120): a few minutes each, see ``models/README.md``.
+    and TD3 ~100-160): a few minutes each, see ``models/README.md``.
+
+    >>> default_timesteps("td3"), default_timesteps("td3", "EHA-Random-v0")
+    (100000, 30000)
     """
-    return _TIMESTEPS[check_algo(algo)]
+    return _ENV_TIMESTEPS.get((check_algo(algo), env_id), _TIMESTEPS[algo])
 
 
 def _on_policy(
