@@ -24,9 +24,10 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from eha_gym.core import pcg
 from eha_gym.core.config import OBS_BOUND, POSITION_SCALE, EnvConfig
 from eha_gym.core.dynamics import arx_output
-from eha_gym.core.models import ModelSchedule, RandomChangeSampler, paper_models
+from eha_gym.core.models import ModelSchedule, RandomChangeSampler
 from eha_gym.core.task import (
     cost_position,
     cost_position_bound,
@@ -360,6 +361,11 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         # envs of the episodes counted since (folded into it when read).
         self._pending = np.zeros(N, dtype=np.int64)
         self._owed: list[np.ndarray] = []
+        # The generators' PCG64 states as arrays (see _child_seed_array): where
+        # _in_arrays[i], row i of _pcg is env i's generator state, and _rngs[i]'s own
+        # state is stale until _sync_rngs writes it back.
+        self._pcg: pcg.States | None = None
+        self._in_arrays = np.zeros(N, dtype=np.bool_)
         self._schedule_cache: dict[int, tuple[Any, np.ndarray, list[int]]] = {}
         # The rows of the fixed schedule every env's table holds (None: mixed), so
         # that an autoreset into it writes no table, and whether every env is still
@@ -372,6 +378,11 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._due = 0
         self._clock = 0
         self._change_events: dict[int, list[np.ndarray]] = {}
+        # Envs filed one by one (drawn change times: ~one clock value per env) keep
+        # the clock value of their next change here instead (-1: none filed); a step
+        # tests them all with one comparison once any was filed.
+        self._due_at = np.full(N, -1, dtype=np.int64)
+        self._due_filed = False
         self._prev_any_done = False
         self._needs_reset = True
 
@@ -479,6 +490,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             if s is not None or self._rngs[i] is None:
                 self._rngs[i] = seeding.np_random(s)[0]
                 self._pending[i] = 0
+                self._in_arrays[i] = False
         schedule, reference = self._config.episode_spec(options)
         # Fresh info arrays: those of the last step belong to the caller now.
         N = self.num_envs
@@ -519,6 +531,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         not buffered by numpy).
         """
         self._fold_owed()
+        self._sync_rngs(idx)
         out = []
         for i in idx.tolist():
             rng = self._rngs[i]
@@ -528,14 +541,74 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             out.append(rng.integers(0, 2**63 - 1, size=3 * m)[-3:].tolist())
         return out
 
-    def _flush_seed_draws(self) -> None:
-        """Make every owed child-seed draw, leaving the generators as EHAEnv's."""
+    def _child_seed_array(self, idx: np.ndarray) -> np.ndarray:
+        """:meth:`_child_seeds` as an ``(n, 3)`` int64 array, drawn for all at once.
+
+        The generators' PCG64 states are kept as arrays (``pcg``: numpy's own
+        arithmetic, checked against numpy at first use) while the envs draw only
+        child seeds; ``_sync_rngs`` writes them back into the generators before any
+        other use. Envs owing draws make them through their generator first.
+        """
         self._fold_owed()
-        for i in np.flatnonzero(self._pending).tolist():
+        owing = idx[self._pending[idx] != 0]
+        if owing.size:
+            self._flush_envs(owing)
+        out_of = idx[~self._in_arrays[idx]]
+        if out_of.size:
+            got = pcg.states_of([self._rngs[i] for i in out_of.tolist()])
+            if got is None:  # not a plain PCG64 (a user's generator): one at a time
+                return np.array(self._child_seeds(idx), dtype=np.int64).reshape(-1, 3)
+            if self._pcg is None:
+                z = np.zeros(self.num_envs, dtype=np.uint64)
+                self._pcg = (z, z.copy(), z.copy(), z.copy())
+            for dst, src in zip(self._pcg, got, strict=True):
+                dst[out_of] = src
+            self._in_arrays[out_of] = True
+        assert self._pcg is not None
+        sub: pcg.States = (
+            self._pcg[0][idx],
+            self._pcg[1][idx],
+            self._pcg[2][idx],
+            self._pcg[3][idx],
+        )
+        seeds = pcg.bounded_int63(sub, 3)
+        self._pcg[0][idx] = sub[0]
+        self._pcg[1][idx] = sub[1]
+        return seeds
+
+    def _sync_rngs(self, idx: np.ndarray | None = None) -> None:
+        """Write the array states of envs ``idx`` (None: all) into their generators."""
+        if self._pcg is None:
+            return
+        held = self._in_arrays if idx is None else self._in_arrays[idx]
+        if not _count(held):
+            return
+        rows = np.flatnonzero(held) if idx is None else idx[held]
+        pcg.set_states(
+            [self._rngs[i] for i in rows.tolist()],  # type: ignore[misc]
+            (
+                self._pcg[0][rows],
+                self._pcg[1][rows],
+                self._pcg[2][rows],
+                self._pcg[3][rows],
+            ),
+        )
+        self._in_arrays[rows] = False
+
+    def _flush_envs(self, idx: np.ndarray) -> None:
+        """Make the owed child-seed draws of envs ``idx`` through their generators."""
+        self._sync_rngs(idx)
+        for i in idx.tolist():
             rng = self._rngs[i]
             assert rng is not None
             rng.integers(0, 2**63 - 1, size=3 * int(self._pending[i]))
             self._pending[i] = 0
+
+    def _flush_seed_draws(self) -> None:
+        """Make every owed child-seed draw, leaving the generators as EHAEnv's."""
+        self._fold_owed()
+        self._sync_rngs()
+        self._flush_envs(np.flatnonzero(self._pending))
 
     def _owe(self, idx: np.ndarray) -> None:
         """Count a child-seed draw owed by each env of ``idx`` (an episode each).
@@ -610,12 +683,21 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """Start a new episode in envs ``idx`` (a sorted int array)."""
         fixed_schedule = isinstance(schedule, ModelSchedule)
         need_noise = self._noise is not None
+        schedule_seeds: Any
         if fixed_schedule and not reference.random and not need_noise:
             self._owe(idx)
             seeds: list[list[int]] = []
+            schedule_seeds = []
+        elif type(schedule) is RandomChangeSampler and pcg.available():
+            # Every env's seeds in one pass over their generators' states (no
+            # generator per env; the same numbers, see _child_seed_array).
+            seed_array = self._child_seed_array(idx)
+            schedule_seeds = seed_array[:, 0]
+            seeds = seed_array.tolist() if reference.random or need_noise else []
         else:
             seeds = self._child_seeds(idx)
-        first_change = self._reset_schedules(idx, schedule, [s[0] for s in seeds])
+            schedule_seeds = [s[0] for s in seeds]
+        first_change = self._reset_schedules(idx, schedule, schedule_seeds)
         self._reset_references(idx, reference, [s[1] for s in seeds])
         ym = np.zeros(len(idx))
         if need_noise:
@@ -629,7 +711,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._reset_state(idx, ym, first_change)
 
     def _reset_schedules(
-        self, idx: np.ndarray, schedule: Any, seeds: list[int]
+        self, idx: np.ndarray, schedule: Any, seeds: Any
     ) -> int | None:
         """The schedule tables of envs ``idx`` (``seeds``: their schedule seeds).
 
@@ -742,36 +824,50 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if due.min() == due.max():  # one group (a fixed schedule's autoresets)
             self._change_events.setdefault(int(due[0]), []).append(idx)
             return
-        order = np.argsort(due, kind="stable")
-        due, idx = due[order], idx[order]
-        cuts = np.flatnonzero(np.diff(due)) + 1
-        events = self._change_events
-        starts = due[np.r_[0, cuts]].tolist()
-        for at, group in zip(starts, np.split(idx, cuts), strict=True):
-            events.setdefault(at, []).append(group)
+        # Many groups (drawn change times): a dict entry per env costs more than one
+        # comparison over all envs per step.
+        self._due_at[idx] = due
+        self._due_filed = True
 
     def _draw_random_changes(
-        self, idx: np.ndarray, sampler: RandomChangeSampler, seeds: list[int]
+        self, idx: np.ndarray, sampler: RandomChangeSampler, seeds: Any
     ) -> None:
-        # RandomChangeSampler's own draws, per env, and its polynomials, batched;
-        # the equivalence test holds it to the sampler's own schedules.
-        draws = np.array([sampler.draw(np.random.default_rng(s)) for s in seeds])
-        times, alpha, gain = draws[:, 0], draws[:, 1:2], draws[:, 2:3]
+        """RandomChangeSampler's schedules of envs ``idx`` (``seeds``: theirs).
+
+        Its own draws, ``sampler.draw(default_rng(s))``, batched: the generators'
+        first three doubles for every seed at once (``pcg``), mapped by
+        ``sampler.from_uniforms`` on arrays (the same operations); the equivalence
+        test holds them to the sampler's own schedules.
+        """
+        if pcg.available():
+            seeds = np.asarray(seeds, dtype=np.int64).astype(np.uint64)
+            x = pcg.random(pcg.seed_states(seeds), 3)
+        else:
+            x = np.array([np.random.default_rng(s).random(3) for s in seeds])
+            x = x.reshape(-1, 3)
+        times, alpha, gain = sampler.from_uniforms(x[:, 0], x[:, 1:2], x[:, 2:3])
         end = self.max_steps * self.dt
-        for t in times.tolist():
-            if not 0.0 < t < end:
-                raise ValueError(
-                    f"change time {t} s lies outside the episode (0, {end}) s"
-                )
-        H = paper_models(sampler.model_set)[0]
+        outside = ~((times > 0.0) & (times < end))
+        if _count(outside):
+            t = float(times[np.flatnonzero(outside)[0]])
+            raise ValueError(f"change time {t} s lies outside the episode (0, {end}) s")
+        H = sampler.nominal
         A, B = sampler.changed_polynomials(alpha, gain)
-        table = np.zeros((len(idx), 2, self.na + self.nb))
-        table[:, 0, : self.na] = H.A[1:]
-        table[:, 0, self.na :] = H.B[1:]
-        table[:, 1, : self.na] = A[:, 1:]
-        table[:, 1, self.na :] = B[:, 1:]
-        changes = [[c] for c in sample_index(times, H.dt).tolist()]
-        self._set_schedules(idx, list(table), changes)
+        n, na = len(idx), self.na
+        width = max(2, self._table.shape[1])
+        if width > self._table.shape[1]:
+            self._widen_tables(width)
+        table = np.zeros((n, width, na + self.nb))
+        table[:, 0, :na] = H.A[1:]
+        table[:, 0, na:] = H.B[1:]
+        table[:, 1, :na] = A[:, 1:]
+        table[:, 1, na:] = B[:, 1:]
+        changes = np.full((n, width), _NEVER, dtype=np.int64)
+        changes[:, 0] = sample_index(times, H.dt)
+        self._table[idx] = table
+        self._changes[idx] = changes
+        self._uniform_table = None
+        self._start_entries(idx)
 
     def _widen_tables(self, width: int) -> None:
         N = self.num_envs
@@ -935,6 +1031,10 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """Bring in the models whose change falls due at this step (``k``: samples)."""
         self._clock += 1
         events = self._change_events.pop(self._clock, None)
+        if self._due_filed:
+            filed = np.flatnonzero(self._due_at == self._clock)
+            if filed.size:
+                events = [filed] if events is None else [*events, filed]
         if events is not None:
             # The model producing y(k) comes into force at its change sample. Envs
             # reset since they were filed have another next change: not theirs.

@@ -487,20 +487,39 @@ class RandomChangeSampler:
         in this order, are the whole use of ``rng``: the single env's schedule and the
         vector env's batched tables come from the same numbers.
         """
-        dt = _sampler_models(self.model_set)[0].dt
         # rng.uniform(lo, hi) is lo + (hi - lo) * rng.random() in float64, draw for
         # draw; the three doubles in one call cost a third of three uniform calls.
         x0, x1, x2 = rng.random(3).tolist()
+        return self.from_uniforms(x0, x1, x2)
+
+    def from_uniforms(self, x0: Any, x1: Any, x2: Any) -> tuple[Any, Any, Any]:
+        """:meth:`draw` of the three ``rng.random()`` doubles it takes, in order.
+
+        Floats give floats; arrays (one entry per episode) give arrays of the same
+        doubles, operation for operation (``np.rint`` rounds half to even as
+        ``round`` does).
+        """
+        dt = _sampler_models(self.model_set)[0].dt
         (t0, t1), (a0, a1), (g0, g1) = (
             self.change_time_range,
             self.alpha_range,
             self.gain_range,
         )
-        t = float(t0 + (t1 - t0) * x0)
-        t = round(t / dt) * dt
-        alpha = float(a0 + (a1 - a0) * x1)
-        kappa = float(g0 + (g1 - g0) * x2)
+        t = t0 + (t1 - t0) * x0
+        if isinstance(t, np.ndarray):
+            t = np.rint(t / dt) * dt
+        else:
+            t = round(float(t) / dt) * dt
+        alpha = a0 + (a1 - a0) * x1
+        kappa = g0 + (g1 - g0) * x2
+        if not isinstance(alpha, np.ndarray):
+            alpha, kappa = float(alpha), float(kappa)
         return t, alpha, kappa
+
+    @property
+    def nominal(self) -> ARXModel:
+        """The nominal H every schedule starts with (one shared, immutable model)."""
+        return _sampler_models(self.model_set)[0]
 
     def changed_polynomials(self, alpha: Any, gain: Any) -> tuple[Any, Any]:
         """``(A', B')`` after the change: ``A_H + alpha (A_H' - A_H)``, ``gain B_H``.
