@@ -10,6 +10,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from eha_gym.core import pcg
 from eha_gym.core.config import (
     OBS_BOUND,
     PLANTS,
@@ -19,13 +20,14 @@ from eha_gym.core.config import (
     PhysicalSchedule,
 )
 from eha_gym.core.dynamics import ARXPlant
-from eha_gym.core.models import ARXModel, ModelSchedule
+from eha_gym.core.models import ARXModel, ModelSchedule, RandomChangeSampler
 from eha_gym.core.references import REFERENCES, ArrayReference
 from eha_gym.core.task import (
     RewardWeights,
     cost_position,
     entry_at,
     notification_table,
+    sample_index,
     scaled_reward,
     stage_cost,
     termination_cost,
@@ -70,6 +72,64 @@ def _theta_templates(schedule: ModelSchedule, n: int) -> list[np.ndarray]:
     for i, th in enumerate(thetas):
         out += [th] * max(bounds[i + 1] - len(out), 0)
     return out
+
+
+#: The info["theta"] templates a random-change reset builds at first (see _info).
+_THETA_CHUNK = 64
+
+
+def _template(theta: tuple[float, ...]) -> np.ndarray:
+    """A read-only ``info["theta"]`` template (copied into every info dict)."""
+    th = np.array(theta)
+    th.flags.writeable = False
+    return th
+
+
+class _DrawsAhead:
+    """``default_rng(s).random(3)`` of the schedule seeds of the coming episodes.
+
+    A random-change episode's schedule is three doubles of ``default_rng(seed)``,
+    ~12 us to build for ~1 us of draws. The next ``size`` episodes' seeds are known
+    from a copy of the env's ``np_random`` (each reset draws three, the first the
+    schedule's), so their doubles are computed in one batch (:mod:`eha_gym.core.pcg`)
+    and looked up by the seed the reset actually drew: a moved stream (a reseed, a
+    draw from ``np_random`` between episodes) only misses the table, and a miss
+    draws through ``default_rng`` as before. The numbers are the same either way.
+    """
+
+    def __init__(self) -> None:
+        self.table: dict[int, tuple[float, float, float]] = {}
+        self.size = 64
+
+    def uniforms(
+        self, seed: int, rng: np.random.Generator, seeded: bool
+    ) -> tuple[float, float, float]:
+        """The draws of ``seed``; ``rng``: the env's generator after this reset's."""
+        got = self.table.pop(seed, None)
+        if got is not None:
+            return got
+        if seeded:  # a new np_random: its successors are predicted at a miss
+            self.table.clear()
+        else:
+            if self.table:  # the stream moved under the predictions: fewer next time
+                self.size //= 2
+                self.table.clear()
+            else:  # a batch was used up (or none was made)
+                self.size = min(2 * self.size, 1024)
+            if self.size >= 8:
+                self._predict(rng)
+        x0, x1, x2 = np.random.default_rng(seed).random(3).tolist()
+        return x0, x1, x2
+
+    def _predict(self, rng: np.random.Generator) -> None:
+        bit_gen = rng.bit_generator
+        ahead = np.random.Generator(type(bit_gen)())
+        ahead.bit_generator.state = bit_gen.state
+        # Each reset's three scalar draws are the stream of one draw of 3 per reset.
+        seeds = ahead.integers(0, _SEED_END, size=3 * self.size)[0::3]
+        x = pcg.random(pcg.seed_states(seeds), 3).tolist()
+        pairs = zip(seeds.tolist(), x, strict=True)
+        self.table = {s: (r[0], r[1], r[2]) for s, r in pairs}
 
 
 class _ShiftedIndex:
@@ -312,6 +372,12 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self._measure: Any = None  # the plant's sensor model, if it has one
         self._failure = "non_finite"  # the termination reason of a failed plant step
         self._thetas_of: Any = None
+        self._schedule: ModelSchedule | None = None
+        # A RandomChangeSampler's per-spec constants (see _start_changed_plant), and
+        # the schedule draws of the coming episodes.
+        self._sampler_of: Any = None
+        self._sampler_consts: Any = None
+        self._ahead = _DrawsAhead()
         # The last fixed schedule spec drawn (and checked) and its ModelSchedule.
         self._fixed_spec: Any = None
         self._fixed_schedule: Any = None
@@ -404,22 +470,40 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         # Three child seeds are always drawn (np_random advances as it always did);
         # a generator (~10 us to build) is built only for a stream this episode uses.
         # Three scalar draws are the stream of one draw of size 3 (numpy buffers no
-        # 64-bit bounded integers), without its size handling (~1.5 us).
-        draw = self.np_random.integers
-        seeds = [draw(0, _SEED_END), draw(0, _SEED_END), draw(0, _SEED_END)]
+        # 64-bit bounded integers), without its size handling (~1.5 us); from a
+        # PCG64's raw outputs they are the same numbers for ~1/3 of the time.
+        bit_gen = self.np_random.bit_generator
+        seeds: list[Any]
+        if type(bit_gen) is np.random.PCG64 and pcg.available():
+            seeds = pcg.int63_draws(bit_gen, 3)  # (the same draws, 2-3x faster)
+        else:
+            draw = self.np_random.integers
+            seeds = [draw(0, _SEED_END), draw(0, _SEED_END), draw(0, _SEED_END)]
         fixed = isinstance(spec, (ModelSchedule, PhysicalSchedule))
+        change = None
         if fixed and spec is self._fixed_spec:  # drawn and checked already
             schedule = self._fixed_schedule
+        elif type(spec) is RandomChangeSampler and self._sampler_ready(spec):
+            # The sampler's draw without its generator or schedule (built if read).
+            x = self._ahead.uniforms(seeds[0], self.np_random, seed is not None)
+            change = spec.from_uniforms(*x)
+            if not 0.0 < change[0] < self._max_steps * self.dt:
+                schedule = spec.schedule_of(*change)  # (its error)
+                config.check_schedule(schedule)
         else:
             schedule = config.draw_schedule(
                 spec, _UNUSED_RNG if fixed else np.random.default_rng(seeds[0])
             )
             if fixed:
                 self._fixed_spec, self._fixed_schedule = spec, schedule
-        #: This episode's models (for the physical plant: the reference ARX models).
-        self.schedule = schedule
-        self._set_reference(reference, seeds[1])
-        self._start_plant(spec, schedule)
+        if change is None:
+            self.schedule = schedule
+            self._set_reference(reference, seeds[1])
+            self._start_plant(spec, schedule)
+        else:
+            self._schedule = None
+            self._set_reference(reference, seeds[1])
+            self._start_changed_plant(spec, change)
         std = config.measurement_noise_std
         n = self._max_steps + 1
         if std > 0 or not isinstance(self._plant, ARXPlant):
@@ -515,6 +599,89 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
                 )
             )
 
+    @property
+    def schedule(self) -> ModelSchedule:
+        """The episode's models (for the physical plant: the reference ARX models)."""
+        if self._schedule is None:
+            if self._k < 0:
+                raise AttributeError("the env has no schedule before reset()")
+            self._schedule = self._plant.schedule  # (a drawn one, built when read)
+        return self._schedule
+
+    @schedule.setter
+    def schedule(self, value: ModelSchedule) -> None:
+        self._schedule = value
+
+    def _sampler_ready(self, spec: RandomChangeSampler) -> bool:
+        """Whether ``spec``'s episodes can skip its generator and schedule objects.
+
+        Sets the per-spec constants of :meth:`_start_changed_plant`.
+        """
+        if spec is self._sampler_of:
+            return self._sampler_consts is not None
+        self._sampler_of, self._sampler_consts = spec, None
+        config = self._config
+        H = spec.nominal
+        if not (
+            pcg.available()
+            and config.plant == "arx"
+            and config.notification == "none"
+            and H.dt == self.dt  # (else check_schedule's error, from a draw)
+        ):
+            return False
+        na, nb = H.na, H.nb
+        a0 = tuple(H.A[1:].tolist())
+        b0 = tuple(H.B[1:].tolist())
+        th0 = np.array(a0 + b0)
+        th0.flags.writeable = False
+        n = self._max_steps + 1
+        self._sampler_consts = (na, nb, (a0, b0), [th0] * n)
+        return True
+
+    def _start_changed_plant(
+        self, spec: RandomChangeSampler, change: tuple[float, float, float]
+    ) -> None:
+        """:meth:`_start_plant` of ``spec.schedule_of(*change)``, without building it.
+
+        The plant takes the two entries' coefficients (the same floats as the
+        schedule's, ``spec.changed_coefficients``) and the schedule is built only
+        when read (``env.schedule``, ``env.model``); the ``info["theta"]`` templates
+        are the nominal one's up to the change sample, then the changed one's.
+        """
+        t, alpha, kappa = change
+        na, nb, first, theta0 = self._sampler_consts
+        a, b = spec.changed_coefficients(alpha, kappa)
+        c = sample_index(t, self.dt)
+        plant = self._plant
+        make = functools.partial(spec.schedule_of, t, alpha, kappa)
+        if type(plant) is ARXPlant and (plant._na, plant._nb) == (na, nb):
+            plant.rebind([first, (a, b)], (c,), make)
+        else:
+            plant = self._plant = ARXPlant(make())
+            self._plant_spec = None
+        self._plant_step = plant.step
+        self._has_plant_info = False
+        n = self._max_steps + 1
+        c = min(max(c, 0), n)
+        # Templates for the first samples only (a random-action episode ends after
+        # ~25-50): _info completes them from _theta_rest when a step goes further.
+        if c > _THETA_CHUNK:
+            self._theta_at = theta0[:_THETA_CHUNK]
+            self._theta_rest = (c, a + b)
+        else:
+            self._theta_at = theta0[:c] + [_template(a + b)] * (n - c)
+        self._thetas_of = None
+        self._notice = None
+
+    def _more_thetas(self, k: int) -> np.ndarray:
+        """``_theta_at[k]`` past the first chunk: the rest of the templates, built."""
+        c, theta = self._theta_rest
+        theta0 = self._sampler_consts[3]
+        n = self._max_steps + 1
+        have = self._theta_at
+        self._theta_at = have + theta0[len(have) : c] + [_template(theta)] * (n - c)
+        return self._theta_at[k]
+
     def _fill_streams(self, y: float, ym: float) -> None:
         """Write this episode's references and the initial histories into the streams.
 
@@ -553,7 +720,9 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             "measured_position": ym,
             "valve_voltage": u,
             "saturated": saturated,
-            "theta": self._theta_at[k].copy(),
+            "theta": (
+                self._theta_at[k] if k < len(self._theta_at) else self._more_thetas(k)
+            ).copy(),
         }
         if self._has_plant_info:
             info.update(self._plant.state_info())

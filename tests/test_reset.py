@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import eha_gym  # noqa: F401
+from eha_gym.core.dynamics import ARXPlant
 from eha_gym.core.models import (
     ARXModel,
     ModelSchedule,
@@ -171,3 +172,65 @@ def test_sampler_change_rounded_to_time_zero_is_refused_as_before():
     sampler = RandomChangeSampler(change_time_range=(0.01, 0.02))
     with pytest.raises(ValueError, match="must increase strictly, got \\[0.0, 0.0\\]"):
         sampler(np.random.default_rng(0))
+
+
+def _episode_against_reference(env, ref_rng, sampler, amplitude, rng):
+    """One episode of ``env`` (just reset) against the sampler's own schedule.
+
+    ``ref_rng`` is a copy of what the env's ``np_random`` was before the reset: the
+    child seeds are drawn from it as EHAEnv always drew them, and the schedule is
+    ``sampler(default_rng(seed))``, stepped by a freshly built ARXPlant.
+    """
+    u = env.unwrapped
+    s0 = int(ref_rng.integers(0, 2**63 - 1, size=3)[0])
+    want = sampler(np.random.default_rng(s0))
+    plant = ARXPlant(want)
+    plant.reset()
+    changes = want.change_samples()
+    for k in range(1, u.max_steps + 1):
+        a = rng.uniform(-amplitude, amplitude, (1,)).astype(np.float32)
+        _, _, term, trunc, info = env.step(a)
+        y = plant.step(float(a[0]) * u.u_max)
+        assert info["position"] == y, f"sample {k}: position {info['position']} != {y}"
+        m = want.models[1 if changes and k >= changes[0] else 0]
+        assert info["theta"].tolist() == _theta(m), f"sample {k}: theta of {m.name}"
+        if term or trunc:
+            break
+    got = u.schedule
+    assert got.change_times == want.change_times
+    assert [_theta(m) for m in got.models] == [_theta(m) for m in want.models]
+    assert got.models[1].name == want.models[1].name
+    return k
+
+
+@pytest.mark.parametrize("generator", ["pcg64", "mt19937"])
+def test_random_change_episodes_are_the_samplers_own(generator):
+    # The reset takes its schedule draws from a batch predicted from np_random and
+    # builds no schedule unless it is read; whatever the pattern of resets (seeded,
+    # unseeded runs, a draw from np_random between episodes, another generator), each
+    # episode is sampler(default_rng(child seed)) as before, theta included past the
+    # templates a reset builds first (changes at samples 80-120).
+    sampler = RandomChangeSampler(change_time_range=(4.0, 6.0))
+    env = gym.make("EHA-Random-v0", schedule=sampler)
+    u = env.unwrapped
+    rng = np.random.default_rng(5)
+    plan = ["seed"] + ["none"] * 12 + ["draw", "none", "none", "seed", "none"] * 3
+    lengths = []
+    for i, how in enumerate(plan):
+        if how == "seed" and generator == "pcg64":
+            env.reset(seed=100 + i)
+            ref = np.random.default_rng(100 + i)  # gymnasium's np_random(seed)
+        elif how == "seed":  # a user's generator of another kind, then resets
+            u.np_random = np.random.Generator(np.random.MT19937(100 + i))
+            ref = np.random.Generator(np.random.MT19937(100 + i))
+            env.reset()
+        elif how == "draw":  # the stream moves under the env's predictions
+            u.np_random.random()
+            ref.random()
+            env.reset()
+        else:
+            env.reset()
+        amplitude = 0.002 if i % 4 == 1 else 1.0
+        lengths.append(_episode_against_reference(env, ref, sampler, amplitude, rng))
+    assert max(lengths) == u.max_steps, "some episode must reach its change"
+    assert min(lengths) < 80, "some must end before the change"

@@ -90,7 +90,8 @@ class ARXPlant:
     position_limits = (-np.inf, np.inf)
 
     def __init__(self, schedule: ModelSchedule) -> None:
-        self.schedule = schedule
+        self._schedule: ModelSchedule | None = schedule
+        self._make_schedule: Any = None
         self.dt = schedule.dt
         self._na = schedule.na
         self._nb = schedule.nb
@@ -101,6 +102,30 @@ class ARXPlant:
             self._coeffs.append((a, b))
         self._changes = schedule.change_samples()
         self.reset()
+
+    @property
+    def schedule(self) -> ModelSchedule:
+        """Models and their start times (built when first read after a rebind)."""
+        if self._schedule is None:
+            self._schedule = self._make_schedule()
+        return self._schedule
+
+    def rebind(
+        self,
+        coeffs: list[tuple[tuple[float, ...], tuple[float, ...]]],
+        changes: tuple[int, ...],
+        make_schedule: Any,
+    ) -> None:
+        """Take another schedule of the same orders and dt, without building it.
+
+        ``coeffs``: each entry's ``(a1..a_na, b1..b_nb)`` as floats (padded to the
+        plant's orders, as ``__init__`` pads them); ``changes``: its change samples;
+        ``make_schedule()`` builds the schedule when :attr:`schedule` is read. Reset
+        the plant before stepping it.
+        """
+        self._coeffs = coeffs
+        self._changes = changes
+        self._schedule, self._make_schedule = None, make_schedule
 
     def reset(self, rng: np.random.Generator | None = None) -> float:
         """Back to rest at sample 0; returns ``y(0) = 0``."""

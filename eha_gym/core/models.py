@@ -521,6 +521,18 @@ class RandomChangeSampler:
         """The nominal H every schedule starts with (one shared, immutable model)."""
         return _sampler_models(self.model_set)[0]
 
+    def changed_coefficients(
+        self, alpha: float, gain: float
+    ) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """:meth:`changed_polynomials` of floats as ``(a1..a_na)``, ``(b1..b_nb)``.
+
+        The same doubles: one multiplication and one addition per entry, in numpy's
+        order (``A_H + (alpha dA)``, ``B_H gain``), on Python floats.
+        """
+        hA, dA, hB = _sampler_floats(self.model_set)
+        a = tuple([h + alpha * d for h, d in zip(hA, dA, strict=True)])
+        return a, tuple([h * gain for h in hB])
+
     def changed_polynomials(self, alpha: Any, gain: Any) -> tuple[Any, Any]:
         """``(A', B')`` after the change: ``A_H + alpha (A_H' - A_H)``, ``gain B_H``.
 
@@ -543,8 +555,11 @@ class RandomChangeSampler:
         The nominal H is one shared (immutable) model per ``model_set``: rebuilding
         ``paper_models`` three times per draw was ~60 % of an EHA-Random-v0 reset.
         """
+        return self.schedule_of(*self.draw(rng))
+
+    def schedule_of(self, t: float, alpha: float, kappa: float) -> ModelSchedule:
+        """The schedule of one draw ``(time, alpha, gain)`` (:meth:`draw`'s)."""
         H = _sampler_models(self.model_set)[0]
-        t, alpha, kappa = self.draw(rng)
         A, B = self.changed_polynomials(alpha, kappa)
         name = f"H(alpha={alpha:.3f}, gain={kappa:.3f})"
         entries = ((0.0, H), (t, _valid_model(A, B, H.dt, name)))
@@ -567,6 +582,13 @@ def _sampler_models(model_set: str) -> tuple[ARXModel, np.ndarray]:
     dA = H2.A - H.A
     dA.setflags(write=False)
     return H, dA
+
+
+@functools.lru_cache(maxsize=len(MODEL_SETS))
+def _sampler_floats(model_set: str) -> tuple[list[float], list[float], list[float]]:
+    """``A_H[1:]``, ``dA[1:]`` and ``B_H[1:]`` of ``model_set`` as float lists."""
+    H, dA = _sampler_models(model_set)
+    return H.A[1:].tolist(), dA[1:].tolist(), H.B[1:].tolist()
 
 
 def _valid_model(A: np.ndarray, B: np.ndarray, dt: float, name: str) -> ARXModel:

@@ -31,6 +31,7 @@ import numpy as np
 __all__ = [
     "available",
     "bounded_int63",
+    "int63_draws",
     "random",
     "seed_states",
     "set_states",
@@ -226,6 +227,23 @@ def bounded_int63(st: States, n: int = 1) -> np.ndarray:
     return np.stack([_int63_one(st) for _ in range(n)], axis=1)
 
 
+def int63_draws(bit_gen: Any, n: int) -> list[int]:
+    """``n`` ``Generator.integers(0, 2**63 - 1)`` draws of a PCG64 generator's stream.
+
+    From its raw 64-bit outputs (``random_raw``: ``next_uint64``, what ``integers``
+    reads for a range above 32 bits) by Lemire's method on Python ints: ~3x faster
+    than ``n`` scalar ``integers`` calls. ``bit_gen`` must be a ``PCG64``.
+    """
+    out: list[int] = []
+    r, m64, thresh = 2**63 - 1, (1 << 64) - 1, int(_THRESH63)
+    while len(out) < n:  # (each output gives at most one draw: none drawn too many)
+        for x in bit_gen.random_raw(n - len(out)).tolist():
+            m = x * r
+            if m & m64 >= thresh:  # else rejected: the next output is drawn instead
+                out.append(m >> 64)
+    return out
+
+
 def states_of(gens: list[np.random.Generator]) -> States | None:
     """The PCG64 states of ``gens`` as arrays (None: one is not a plain PCG64)."""
     rows = []
@@ -271,6 +289,10 @@ def available() -> bool:
                 return False
             want = [int(g.integers(0, 2**63 - 1)) for _ in range(4)]
             if want != [*ints[j].tolist(), int(one[j])]:
+                return False
+        for s in seeds:
+            g, h = np.random.default_rng(s), np.random.default_rng(s)
+            if int63_draws(g.bit_generator, 5) != h.integers(0, 2**63 - 1, 5).tolist():
                 return False
         gens = [np.random.default_rng(s) for s in seeds]
         sts = states_of(gens)
