@@ -44,6 +44,7 @@ __all__ = [
 ]
 
 _INV_SCALE = 1.0 / POSITION_SCALE
+_copysign = math.copysign
 _INF = math.inf
 #: Reference classes whose non-random instances draw nothing from their rng.
 _DETERMINISTIC = (*REFERENCES.values(), ArrayReference)
@@ -85,6 +86,13 @@ def _template(theta: tuple[float, ...]) -> np.ndarray:
     return th
 
 
+def _changed(
+    spec: RandomChangeSampler, change: tuple[float, float, float]
+) -> list[tuple[tuple[float, ...], tuple[float, ...]]]:
+    """The changed entry's plant coefficients of a random-change draw."""
+    return [spec.changed_coefficients(change[1], change[2])]
+
+
 class _DrawsAhead:
     """``default_rng(s).random(3)`` of the schedule seeds of the coming episodes.
 
@@ -98,12 +106,12 @@ class _DrawsAhead:
     """
 
     def __init__(self) -> None:
-        self.table: dict[int, tuple[float, float, float]] = {}
+        self.table: dict[int, list[float]] = {}
         self.size = 64
 
     def uniforms(
         self, seed: int, rng: np.random.Generator, seeded: bool
-    ) -> tuple[float, float, float]:
+    ) -> list[float]:
         """The draws of ``seed``; ``rng``: the env's generator after this reset's."""
         got = self.table.pop(seed, None)
         if got is not None:
@@ -118,8 +126,8 @@ class _DrawsAhead:
                 self.size = min(2 * self.size, 1024)
             if self.size >= 8:
                 self._predict(rng)
-        x0, x1, x2 = np.random.default_rng(seed).random(3).tolist()
-        return x0, x1, x2
+        x: list[float] = np.random.default_rng(seed).random(3).tolist()
+        return x
 
     def _predict(self, rng: np.random.Generator) -> None:
         bit_gen = rng.bit_generator
@@ -128,8 +136,7 @@ class _DrawsAhead:
         # Each reset's three scalar draws are the stream of one draw of 3 per reset.
         seeds = ahead.integers(0, _SEED_END, size=3 * self.size)[0::3]
         x = pcg.random(pcg.seed_states(seeds), 3).tolist()
-        pairs = zip(seeds.tolist(), x, strict=True)
-        self.table = {s: (r[0], r[1], r[2]) for s, r in pairs}
+        self.table = dict(zip(seeds.tolist(), x, strict=True))
 
 
 class _ShiftedIndex:
@@ -394,6 +401,8 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self._y_write = self._y_at + h - 1  # y(k) goes to _y_write + k
         # The reference part of _obs_buf holds this (set by _fill_streams).
         self._ref_in_buf: np.ndarray | None = None
+        # Whether the initial positions in _obs_buf are +0.0 (see _fill_streams).
+        self._zero_hist = True
         # (reference, reference_array, its list, scaled copy) of a deterministic one.
         self._ref_cache: tuple[Any, np.ndarray, list[float], np.ndarray] | None = None
         self._zeros: list[float] = []  # the noise stream of a noise-free ARX plant
@@ -650,12 +659,13 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         """
         t, alpha, kappa = change
         na, nb, first, theta0 = self._sampler_consts
-        a, b = spec.changed_coefficients(alpha, kappa)
         c = sample_index(t, self.dt)
         plant = self._plant
         make = functools.partial(spec.schedule_of, t, alpha, kappa)
         if type(plant) is ARXPlant and (plant._na, plant._nb) == (na, nb):
-            plant.rebind([first, (a, b)], (c,), make)
+            # The changed coefficients are computed at the change (most random-
+            # action episodes end before it).
+            plant.rebind([first], (c,), make, functools.partial(_changed, spec, change))
         else:
             plant = self._plant = ARXPlant(make())
             self._plant_spec = None
@@ -665,21 +675,23 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         c = min(max(c, 0), n)
         # Templates for the first samples only (a random-action episode ends after
         # ~25-50): _info completes them from _theta_rest when a step goes further.
+        self._theta_rest = (c, spec, change)
         if c > _THETA_CHUNK:
             self._theta_at = theta0[:_THETA_CHUNK]
-            self._theta_rest = (c, a + b)
         else:
-            self._theta_at = theta0[:c] + [_template(a + b)] * (n - c)
+            self._theta_at = theta0[:0]
+            self._more_thetas(0)
         self._thetas_of = None
         self._notice = None
 
     def _more_thetas(self, k: int) -> np.ndarray:
         """``_theta_at[k]`` past the first chunk: the rest of the templates, built."""
-        c, theta = self._theta_rest
+        c, spec, change = self._theta_rest
+        ((a, b),) = _changed(spec, change)
         theta0 = self._sampler_consts[3]
         n = self._max_steps + 1
         have = self._theta_at
-        self._theta_at = have + theta0[len(have) : c] + [_template(theta)] * (n - c)
+        self._theta_at = have + theta0[len(have) : c] + [_template(a + b)] * (n - c)
         return self._theta_at[k]
 
     def _fill_streams(self, y: float, ym: float) -> None:
@@ -691,11 +703,16 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._ref_in_buf is not self._ref_scaled:  # (only reset writes this part)
             buf[: self._ref_scaled.size] = self._ref_scaled
             self._ref_in_buf = self._ref_scaled
-        h = self._layout.history_length
-        # The plant was at rest at y(0) before the episode: past positions are y(0).
-        buf[self._y_at : self._y_at + h - 1] = self._clip_obs(y * _INV_SCALE)
-        buf[self._y_at + h - 1] = self._clip_obs(ym * _INV_SCALE)
-        buf[self._a_at : self._a_at + h] = 0.0
+        # The plant was at rest at y(0) before the episode: past positions are y(0),
+        # past actions 0. Steps write after these entries, so a reset from +0.0 (an
+        # ARX plant without noise) into entries a reset from +0.0 wrote keeps them;
+        # the past actions are the zeros the buffer was made of.
+        zero = y == 0.0 and ym == 0.0 and _copysign(1.0, y) + _copysign(1.0, ym) > 0
+        if not (zero and self._zero_hist):
+            h = self._layout.history_length
+            buf[self._y_at : self._y_at + h - 1] = self._clip_obs(y * _INV_SCALE)
+            buf[self._y_at + h - 1] = self._clip_obs(ym * _INV_SCALE)
+            self._zero_hist = zero
 
     @staticmethod
     def _clip_obs(v: float) -> float:
