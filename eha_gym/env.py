@@ -562,7 +562,11 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         # Built-in deterministic references ignore their rng (a user's subclass
         # gets a generator as before, and is never cached).
         reuse = type(reference) in _DETERMINISTIC and not reference.random
-        if reuse and cached is not None and cached[0] == reference:
+        if (
+            reuse
+            and cached is not None
+            and (cached[0] is reference or cached[0] == reference)
+        ):
             _, self.reference_array, self._ref, self._ref_scaled = cached
             return
         rng = None if reuse else np.random.default_rng(seed)
