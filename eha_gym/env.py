@@ -103,30 +103,33 @@ class _DrawsAhead:
     and looked up by the seed the reset actually drew: a moved stream (a reseed, a
     draw from ``np_random`` between episodes) only misses the table, and a miss
     draws through ``default_rng`` as before. The numbers are the same either way.
+    Entries stay (up to ``_TABLE_MAX``) across reseeds, so a seed that is reset
+    again finds its episodes' draws.
     """
 
     def __init__(self) -> None:
         self.table: dict[int, list[float]] = {}
-        self.size = 64
+        self.size = 32  # the next batch's
+        self.left = 0  # entries of the last batch not yet used (about: see uniforms)
 
     def uniforms(
         self, seed: int, rng: np.random.Generator, seeded: bool
     ) -> list[float]:
         """The draws of ``seed``; ``rng``: the env's generator after this reset's."""
-        got = self.table.pop(seed, None)
+        got = self.table.get(seed)
         if got is not None:
+            self.left -= 1  # (a hit of an older batch counts too: sizes only)
             return got
-        if seeded:  # a new np_random: its successors are predicted at a miss
-            self.table.clear()
-        else:
-            if self.table:  # the stream moved under the predictions: fewer next time
+        if not seeded:  # (a reseed's successors are predicted at their first miss)
+            if self.left > 0:  # the stream moved under the predictions: fewer
                 self.size //= 2
-                self.table.clear()
             else:  # a batch was used up (or none was made)
-                self.size = min(2 * self.size, 1024)
+                self.size = min(2 * self.size, _BATCH_MAX)
             if self.size >= 8:
                 self._predict(rng)
         x: list[float] = np.random.default_rng(seed).random(3).tolist()
+        if len(self.table) < _TABLE_MAX:
+            self.table[seed] = x  # (this seed's episode, should it come again)
         return x
 
     def _predict(self, rng: np.random.Generator) -> None:
@@ -136,7 +139,15 @@ class _DrawsAhead:
         # Each reset's three scalar draws are the stream of one draw of 3 per reset.
         seeds = ahead.integers(0, _SEED_END, size=3 * self.size)[0::3]
         x = pcg.random(pcg.seed_states(seeds), 3).tolist()
-        self.table = dict(zip(seeds.tolist(), x, strict=True))
+        if len(self.table) + self.size > _TABLE_MAX:
+            self.table.clear()
+        self.table.update(zip(seeds.tolist(), x, strict=True))
+        self.left = self.size
+
+
+#: The largest batch of predicted draws, and the most entries kept (~200 B each).
+_BATCH_MAX = 512
+_TABLE_MAX = 1024
 
 
 class _ShiftedIndex:
