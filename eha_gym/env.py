@@ -745,6 +745,10 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _info(self, y: float, ym: float, u: float, saturated: bool) -> dict[str, Any]:
         k = self._k
+        try:
+            theta = self._theta_at[k]
+        except IndexError:  # (past a random-change reset's first templates)
+            theta = self._more_thetas(k)
         info: dict[str, Any] = {
             "time": k * self.dt,
             "reference": self._ref[k],
@@ -752,9 +756,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             "measured_position": ym,
             "valve_voltage": u,
             "saturated": saturated,
-            "theta": (
-                self._theta_at[k] if k < len(self._theta_at) else self._more_thetas(k)
-            ).copy(),
+            "theta": theta.copy(),
         }
         if self._has_plant_info:
             info.update(self._plant.state_info())
