@@ -134,8 +134,12 @@ class _DrawsAhead:
 
     def _predict(self, rng: np.random.Generator) -> None:
         bit_gen = rng.bit_generator
-        ahead = np.random.Generator(type(bit_gen)())
-        ahead.bit_generator.state = bit_gen.state
+        try:  # (a user's bit generator may not build without arguments)
+            ahead = np.random.Generator(type(bit_gen)())
+            ahead.bit_generator.state = bit_gen.state
+        except (TypeError, ValueError):
+            self.size = 0  # no predictions: every reset draws through default_rng
+            return
         # Each reset's three scalar draws are the stream of one draw of 3 per reset.
         seeds = ahead.integers(0, _SEED_END, size=3 * self.size)[0::3]
         x = pcg.random(pcg.seed_states(seeds), 3).tolist()

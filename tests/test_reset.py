@@ -234,3 +234,24 @@ def test_random_change_episodes_are_the_samplers_own(generator):
         lengths.append(_episode_against_reference(env, ref, sampler, amplitude, rng))
     assert max(lengths) == u.max_steps, "some episode must reach its change"
     assert min(lengths) < 80, "some must end before the change"
+
+
+class _ArgumentBitGenerator(np.random.PCG64):
+    """A bit generator that cannot be built without an argument."""
+
+    def __init__(self, seed: int) -> None:
+        super().__init__(seed)
+
+
+def test_random_change_episodes_with_a_bit_generator_that_needs_arguments():
+    # The predicted draws need a copy of np_random; where it cannot be built the
+    # resets draw through default_rng, the same episodes.
+    sampler = RandomChangeSampler(change_time_range=(4.0, 6.0))
+    env = gym.make("EHA-Random-v0", schedule=sampler)
+    env.reset(seed=0)
+    env.unwrapped.np_random = np.random.Generator(_ArgumentBitGenerator(3))
+    ref = np.random.Generator(_ArgumentBitGenerator(3))
+    rng = np.random.default_rng(1)
+    for _ in range(6):
+        env.reset()
+        _episode_against_reference(env, ref, sampler, 1.0, rng)
