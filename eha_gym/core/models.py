@@ -487,20 +487,51 @@ class RandomChangeSampler:
         in this order, are the whole use of ``rng``: the single env's schedule and the
         vector env's batched tables come from the same numbers.
         """
-        dt = _sampler_models(self.model_set)[0].dt
         # rng.uniform(lo, hi) is lo + (hi - lo) * rng.random() in float64, draw for
         # draw; the three doubles in one call cost a third of three uniform calls.
         x0, x1, x2 = rng.random(3).tolist()
+        return self.from_uniforms(x0, x1, x2)
+
+    def from_uniforms(self, x0: Any, x1: Any, x2: Any) -> tuple[Any, Any, Any]:
+        """:meth:`draw` of the three ``rng.random()`` doubles it takes, in order.
+
+        Floats give floats; arrays (one entry per episode) give arrays of the same
+        doubles, operation for operation (``np.rint`` rounds half to even as
+        ``round`` does).
+        """
+        dt = _sampler_models(self.model_set)[0].dt
         (t0, t1), (a0, a1), (g0, g1) = (
             self.change_time_range,
             self.alpha_range,
             self.gain_range,
         )
-        t = float(t0 + (t1 - t0) * x0)
-        t = round(t / dt) * dt
-        alpha = float(a0 + (a1 - a0) * x1)
-        kappa = float(g0 + (g1 - g0) * x2)
+        t = t0 + (t1 - t0) * x0
+        if isinstance(t, np.ndarray):
+            t = np.rint(t / dt) * dt
+        else:
+            t = round(float(t) / dt) * dt
+        alpha = a0 + (a1 - a0) * x1
+        kappa = g0 + (g1 - g0) * x2
+        if not isinstance(alpha, np.ndarray):
+            alpha, kappa = float(alpha), float(kappa)
         return t, alpha, kappa
+
+    @property
+    def nominal(self) -> ARXModel:
+        """The nominal H every schedule starts with (one shared, immutable model)."""
+        return _sampler_models(self.model_set)[0]
+
+    def changed_coefficients(
+        self, alpha: float, gain: float
+    ) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """:meth:`changed_polynomials` of floats as ``(a1..a_na)``, ``(b1..b_nb)``.
+
+        The same doubles: one multiplication and one addition per entry, in numpy's
+        order (``A_H + (alpha dA)``, ``B_H gain``), on Python floats.
+        """
+        hA, dA, hB = _sampler_floats(self.model_set)
+        a = tuple([h + alpha * d for h, d in zip(hA, dA, strict=True)])
+        return a, tuple([h * gain for h in hB])
 
     def changed_polynomials(self, alpha: Any, gain: Any) -> tuple[Any, Any]:
         """``(A', B')`` after the change: ``A_H + alpha (A_H' - A_H)``, ``gain B_H``.
@@ -524,8 +555,11 @@ class RandomChangeSampler:
         The nominal H is one shared (immutable) model per ``model_set``: rebuilding
         ``paper_models`` three times per draw was ~60 % of an EHA-Random-v0 reset.
         """
+        return self.schedule_of(*self.draw(rng))
+
+    def schedule_of(self, t: float, alpha: float, kappa: float) -> ModelSchedule:
+        """The schedule of one draw ``(time, alpha, gain)`` (:meth:`draw`'s)."""
         H = _sampler_models(self.model_set)[0]
-        t, alpha, kappa = self.draw(rng)
         A, B = self.changed_polynomials(alpha, kappa)
         name = f"H(alpha={alpha:.3f}, gain={kappa:.3f})"
         entries = ((0.0, H), (t, _valid_model(A, B, H.dt, name)))
@@ -548,6 +582,13 @@ def _sampler_models(model_set: str) -> tuple[ARXModel, np.ndarray]:
     dA = H2.A - H.A
     dA.setflags(write=False)
     return H, dA
+
+
+@functools.lru_cache(maxsize=len(MODEL_SETS))
+def _sampler_floats(model_set: str) -> tuple[list[float], list[float], list[float]]:
+    """``A_H[1:]``, ``dA[1:]`` and ``B_H[1:]`` of ``model_set`` as float lists."""
+    H, dA = _sampler_models(model_set)
+    return H.A[1:].tolist(), dA[1:].tolist(), H.B[1:].tolist()
 
 
 def _valid_model(A: np.ndarray, B: np.ndarray, dt: float, name: str) -> ARXModel:
