@@ -16,7 +16,13 @@ Measures
 (c) each default fault of eha_gym.faults against the fixed, self-tuning and oracle
     controllers: terminated or not, cost, and cost over the clean episode's
     clairvoyant optimum (baselines.optimal.clairvoyant_optimum);
-(d) every bad input of a table, and the exception and message it gets.
+(d) every bad input of a table, and the exception and message it gets;
+(e) the self-tuning presets (paper default, robust, rig, spikes) under the spikes
+    fault with 50 um sensor noise, --spike-seeds seeds (default 100): episodes lost,
+    false alarms per hour with their exposure, delay to the paper's change.
+
+--parts picks some of them (e.g. --parts spikes); --doc docs/RELIABILITY.md also
+writes the spikes table into that page's section between its markers.
 
 Writes reliability.json and reliability.md into --out and prints the tables. The
 measurements live in baselines.benchmark.reliability.
@@ -26,13 +32,17 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from baselines import cli  # noqa: E402
+
+PARTS = ("detectors", "long_run", "faults", "validation", "spikes")
+SPIKES_BEGIN = "<!-- BEGIN reliability section: spikes -->"
+SPIKES_END = "<!-- END reliability section: spikes -->"
 
 
 @dataclass
@@ -49,6 +59,19 @@ class Args:
     """random-action steps of the long run (half on EHA-v0, half on EHA-Random-v0)"""
     long_episodes: int = 100
     """self-tuning episodes of the long run on EHA-Random-v0"""
+    spike_seeds: int = 100
+    """seeds of the spikes measurement (e)"""
+    spike_first_seed: int = 0
+    """first seed of the spikes measurement (unseen seeds: e.g. 100)"""
+    spike_stationary_duration: float = 120.0
+    """length of each no-change episode of the spikes measurement [s]"""
+    parts: list[str] = field(
+        default_factory=lambda: list(PARTS),
+        metadata={"choices": PARTS},
+    )
+    """parts to run"""
+    doc: str | None = None
+    """also write the spikes table into this page's spikes section"""
     quick: bool = False
     """smoke run (seconds): 2 seeds, 20 s stationary episodes, 10,000 steps, 3
     episodes"""
@@ -60,13 +83,31 @@ def parse_args(argv: list[str] | None = None) -> Args:
     if args.quick:
         args.seeds, args.stationary_duration = 2, 20.0
         args.long_steps, args.long_episodes = 10_000, 3
-    for name, low in (("seeds", 1), ("long_episodes", 1), ("long_steps", 2)):
+        args.spike_seeds, args.spike_stationary_duration = 2, 20.0
+    if args.doc and "spikes" not in args.parts:
+        p.error("--doc writes the spikes table: add spikes to --parts")
+    checks = (("seeds", 1), ("long_episodes", 1), ("long_steps", 2), ("spike_seeds", 1))
+    for name, low in checks:
         if getattr(args, name) < low:
             flag = "--" + name.replace("_", "-")
             p.error(f"{flag} must be >= {low}, got {getattr(args, name)}")
-    if not args.stationary_duration > 0:
-        p.error(f"--stationary-duration must be > 0, got {args.stationary_duration}")
+    for name in ("stationary_duration", "spike_stationary_duration"):
+        if not getattr(args, name) > 0:
+            flag = "--" + name.replace("_", "-")
+            p.error(f"{flag} must be > 0, got {getattr(args, name)}")
     return args
+
+
+def write_doc_section(path: str, text: str) -> None:
+    """Replace the text between the spikes markers of ``path`` (appended if none)."""
+    page = Path(path).read_text(encoding="utf-8") if Path(path).exists() else ""
+    block = f"{SPIKES_BEGIN}\n{text}{SPIKES_END}"
+    if SPIKES_BEGIN in page and SPIKES_END in page:
+        head, rest = page.split(SPIKES_BEGIN, 1)
+        page = head + block + rest.split(SPIKES_END, 1)[1]
+    else:
+        page = page.rstrip("\n") + "\n\n" + block + "\n"
+    cli.atomic_write_text(Path(path), page)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -76,10 +117,19 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     out = cli.require_writable_dir(args.out)
     t0 = time.perf_counter()
     results: dict[str, Any] = {"args": asdict(args), "provenance": cli.provenance()}
-    results["detectors"] = rel.detector_figures(args.seeds, args.stationary_duration)
-    results["long_run"] = rel.long_run_figures(args.long_steps, args.long_episodes)
-    results["faults"] = rel.fault_figures(args.seeds)
-    results["validation"] = rel.validation_table()
+    runs = {
+        "detectors": lambda: rel.detector_figures(args.seeds, args.stationary_duration),
+        "long_run": lambda: rel.long_run_figures(args.long_steps, args.long_episodes),
+        "faults": lambda: rel.fault_figures(args.seeds),
+        "validation": rel.validation_table,
+        "spikes": lambda: rel.spike_figures(
+            args.spike_seeds,
+            args.spike_stationary_duration,
+            first_seed=args.spike_first_seed,
+        ),
+    }
+    for part in args.parts:
+        results[part] = runs[part]()
     results["wall_s"] = time.perf_counter() - t0
     prov = results["provenance"]
     header = (
@@ -87,6 +137,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         f"{results['wall_s']:.0f} s\n\n"
     )
     md = header + rel.render(results)
+    if args.doc:
+        write_doc_section(args.doc, header + rel.render_spikes(results["spikes"]))
     cli.atomic_write_json(out / "reliability.json", results, indent=2, default=str)
     cli.atomic_write_text(out / "reliability.md", md)
     print(md)

@@ -304,7 +304,7 @@ def test_batched_predict_protocol_and_errors():
         ctrl.predict(obs)
     with pytest.raises(ValueError, match=r"episode_start must have shape \(3,\)"):
         ctrl.predict(np.zeros((3, 9)), episode_start=np.ones(2, bool))
-    with pytest.raises(ValueError, match="supports detector 'innovation' or 'none'"):
+    with pytest.raises(ValueError, match="'innovation', 'robust-cusum' or 'none'"):
         BatchedSelfTuningController(2, detector="cusum")
     with pytest.raises(ValueError, match="n_envs must be an integer >= 1"):
         BatchedFixedPolePlacementController(0)
@@ -330,3 +330,69 @@ def test_batched_self_tuning_on_the_native_vector_env():
         obs1, *_ = single_env.step(a1.astype(np.float32))
         start[:] = False
     assert sorted(i for i, *_ in batch.detector.events) == [0, 1, 2]
+
+
+def _lockstep_spiky(seeds, restart, **kw):
+    """As _lockstep on EHA-v0 with 50 um noise and SensorSpikes (wrapped envs)."""
+    from eha_gym.faults import SensorSpikes
+
+    envs = [SensorSpikes(gym.make("EHA-v0", measurement_noise_std=5e-5)) for _ in seeds]
+    singles = [SelfTuningController(env=e, **kw) for e in envs]
+    batch = BatchedSelfTuningController(len(seeds), env=envs[0], **kw)
+    obs = [e.reset(seed=s)[0] for e, s in zip(envs, seeds, strict=True)]
+    start = np.ones(len(seeds), dtype=bool)
+    worst = 0.0
+    for k in range(1000):
+        if k == restart[0]:
+            obs[restart[1]] = envs[restart[1]].reset(seed=restart[2])[0]
+            start[restart[1]] = True
+        starts = start.copy()
+        got, _ = batch.predict(np.array(obs), episode_start=starts)
+        start[:] = False
+        for i, (e, c) in enumerate(zip(envs, singles, strict=True)):
+            a, _ = c.predict(obs[i], episode_start=np.array([starts[i]]))
+            worst = max(worst, abs(float(a[0]) - float(got[i, 0])))
+            obs[i], _, term, trunc, _ = e.step(a)
+            if term or trunc:  # a lost episode: the row starts another
+                obs[i] = e.reset(seed=100 + k)[0]
+                start[i] = True
+    return worst, singles, batch
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [
+        {"detector": "robust-cusum"},
+        SelfTuningController.RIG_SETTINGS,
+        SelfTuningController.SPIKE_SETTINGS,
+    ],
+    ids=["robust-cusum", "rig", "spikes"],
+)
+def test_batched_equals_single_with_robust_cusum_and_the_change_clip(settings):
+    """robust-cusum and change_error_clip run in the batched controller as alone.
+
+    Under sensor noise and spikes, with a restart in one row; the loose clip after
+    a detected change must start, count and end as in the single controller.
+    """
+    worst, singles, batch = _lockstep_spiky([0, 1, 3, 5], (400, 2, 7), **settings)
+    assert worst <= 1e-12, f"largest action difference {worst:.3g} V, allowed 1e-12"
+    single_events = sorted(
+        (i, e.k) for i, c in enumerate(singles) for e in c.reset_events
+    )
+    batch_events = sorted((i, k) for i, k, *_ in batch.detector.events)
+    assert batch_events == single_events
+    assert len(single_events) >= 3, f"too few resets to test: {single_events}"
+    np.testing.assert_allclose(
+        batch.theta, [c.theta for c in singles], rtol=0, atol=1e-12
+    )
+    if "change_error_clip" in settings:
+        clips = [c.rls.error_clip for c in singles]
+        np.testing.assert_array_equal(batch.rls.error_clip, clips)
+        np.testing.assert_array_equal(
+            batch._loose_left, [c._loose_left for c in singles]
+        )
+
+
+def test_batched_rejects_an_unknown_detector():
+    with pytest.raises(ValueError, match="'innovation', 'robust-cusum' or 'none'"):
+        BatchedSelfTuningController(2, detector="cusum")

@@ -152,8 +152,9 @@ def test_batched_refuses_the_single_only_options_by_name():
     ):
         with pytest.raises(ValueError, match=f"does not support {name}="):
             BatchedSelfTuningController(4, **{name: value})
-    with pytest.raises(ValueError, match="robust-cusum"):
-        BatchedSelfTuningController(4, detector="robust-cusum")
+    # robust-cusum runs batched (tests/test_batched.py); plain cusum does not.
+    with pytest.raises(ValueError, match="got 'cusum'"):
+        BatchedSelfTuningController(4, detector="cusum")
     # The SB3 batch path of a single controller with such an option says so too.
     single = SelfTuningController(design_check=0.98)
     obs = np.zeros((2, single.layout.size))

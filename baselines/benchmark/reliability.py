@@ -10,7 +10,9 @@ tables:
   randomised changes (non-finite values, terminations);
 - :func:`fault_figures`: each default fault of :mod:`eha_gym.faults` against the
   fixed, self-tuning and oracle controllers, cost over the clean episode's optimum;
-- :func:`validation_table`: every bad input of a table and the error it gets.
+- :func:`validation_table`: every bad input of a table and the error it gets;
+- :func:`spike_figures`: the self-tuning presets under the spikes fault with sensor
+  noise: episodes lost, false alarms per hour, delay to the real change.
 """
 
 from __future__ import annotations
@@ -31,6 +33,8 @@ __all__ = [
     "fault_figures",
     "long_run_figures",
     "render",
+    "render_spikes",
+    "spike_figures",
     "validation_table",
 ]
 
@@ -119,6 +123,107 @@ def detector_figures(seeds: int, stationary_duration: float) -> dict[str, Any]:
         row["delay_noise_free"] = _delays(det, seeds, 0.0)
         out[det] = row
     return out
+
+
+#: Self-tuning presets of :func:`spike_figures`: name -> factory of the controller.
+SPIKE_PRESETS: dict[str, str] = {
+    "self_tuning": "SelfTuningController(env=env)",
+    "self_tuning_robust": "SelfTuningController.robust(env=env)",
+    "self_tuning_rig": "SelfTuningController.rig(env=env)",
+    "self_tuning_spikes": "SelfTuningController.spikes(env=env)",
+}
+
+
+def _spike_preset(name: str, env: Any) -> Any:
+    from baselines import SelfTuningController
+
+    factory = {
+        "self_tuning": SelfTuningController,
+        "self_tuning_robust": SelfTuningController.robust,
+        "self_tuning_rig": SelfTuningController.rig,
+        "self_tuning_spikes": SelfTuningController.spikes,
+    }[name]
+    return factory(env=env)
+
+
+def _spiky_env(noise: float, duration: float | None) -> Any:
+    from eha_gym.faults import SensorSpikes
+
+    kw: dict[str, Any] = {}
+    if duration is not None:
+        kw = {
+            "change_time": None,
+            "duration": duration,
+            "max_episode_steps": int(round(duration / 0.05)),
+        }
+    return SensorSpikes(_make(measurement_noise_std=noise, **kw))
+
+
+def spike_figures(
+    seeds: int, stationary_duration: float, noise: float = NOISE, first_seed: int = 0
+) -> list[dict[str, Any]]:
+    """The self-tuning presets of :data:`SPIKE_PRESETS` under the spikes fault.
+
+    Per preset and seed two episodes with :class:`~eha_gym.faults.SensorSpikes`
+    (its defaults: 1 % of samples, +-10 mm) and white sensor noise of ``noise``:
+    EHA-v0 with the paper's change at 25 s (lost or not; the delay of the first
+    covariance reset at or after the change, or missed), and EHA-v0 without a
+    change for ``stationary_duration`` s (lost or not; every reset is a false
+    alarm). The false-alarm exposure is the stationary time only (the change
+    episode's first 25 s repeat the stationary one's with the same seed). Seeds
+    ``first_seed .. first_seed + seeds - 1``.
+    """
+    from baselines import rollout
+
+    rows = []
+    for name in SPIKE_PRESETS:
+        lost_change = lost_stat = alarms = missed = 0
+        delays: list[float] = []
+        exposure = 0.0
+        for s in range(first_seed, first_seed + seeds):
+            env = _spiky_env(noise, None)
+            traj = rollout(env, _spike_preset(name, env), seed=s)
+            lost_change += traj.terminated
+            after = [
+                t - CHANGE_TIME for t in traj.reset_times if t >= CHANGE_TIME - 1e-9
+            ]
+            if after:
+                delays.append(after[0])
+            else:
+                missed += 1
+            env = _spiky_env(noise, stationary_duration)
+            traj = rollout(env, _spike_preset(name, env), seed=s)
+            lost_stat += traj.terminated
+            alarms += len(traj.reset_times)
+            exposure += traj.n_steps * traj.dt
+        hours = exposure / 3600.0
+        q = np.quantile(delays, [0.5, 0.9]) if delays else [math.nan] * 2
+        rows.append({
+            "controller": name, "seeds": f"{first_seed}-{first_seed + seeds - 1}",
+            "lost (change)": lost_change, "lost (no change)": lost_stat,
+            "false alarms": alarms, "exposure h": hours,
+            "false alarms / h": alarms / hours if hours > 0 else math.nan,
+            "delay median s": float(q[0]) if delays else None,
+            "delay p90 s": float(q[1]) if delays else None,
+            "delay max s": max(delays) if delays else None,
+            "missed": missed,
+        })  # fmt: skip
+    return rows
+
+
+def render_spikes(rows: list[dict[str, Any]], noise: float = NOISE) -> str:
+    """The Markdown table of :func:`spike_figures`'s rows."""
+    presets = "; ".join(f"`{k}`: `{v}`" for k, v in SPIKE_PRESETS.items())
+    return (
+        f"### Spikes with {noise * 1e6:.0f} um sensor noise (self-tuning presets)\n"
+        f"SensorSpikes() (1 % of samples, +-10 mm) on EHA-v0 with "
+        f"measurement_noise_std={noise:g}; {presets}. Lost: terminated at the safety "
+        "bound, in the episode with the paper's change at 25 s and in the no-change "
+        "episode. False alarms: covariance resets in the no-change episodes "
+        "(exposure: their time). Delay: first reset at or after the change.\n\n"
+        + _table(rows, list(rows[0]))
+        + "\n"
+    )
 
 
 def _random_actions(env_id: str, steps: int) -> dict[str, Any]:
@@ -360,19 +465,28 @@ _FAULT_COLUMNS = [
 
 def render(results: dict[str, Any]) -> str:
     """The Markdown tables of ``reliability.md`` from the four parts' results."""
-    det_rows = _detector_rows(results["detectors"])
-    long_rows = [{"run": k, **v} for k, v in results["long_run"].items()]
-    parts = [
-        "### Change detection (SelfTuningController)",
-        _table(det_rows, list(det_rows[0])),
-        "",
-        "### Long runs",
-        _table(long_rows, _LONG_COLUMNS),
-        "",
-        "### Faults (EHA-v0, default fault instances)",
-        _table(results["faults"], _FAULT_COLUMNS),
-        "",
-        "### Input validation",
-        _table(results["validation"], ["input", "exception", "message"]),
-    ]
-    return "\n".join(parts) + "\n"
+    parts = []
+    if "detectors" in results:
+        det_rows = _detector_rows(results["detectors"])
+        parts += [
+            "### Change detection (SelfTuningController)",
+            _table(det_rows, list(det_rows[0])),
+            "",
+        ]
+    if "long_run" in results:
+        long_rows = [{"run": k, **v} for k, v in results["long_run"].items()]
+        parts += ["### Long runs", _table(long_rows, _LONG_COLUMNS), ""]
+    if "faults" in results:
+        parts += [
+            "### Faults (EHA-v0, default fault instances)",
+            _table(results["faults"], _FAULT_COLUMNS),
+            "",
+        ]
+    if "spikes" in results:
+        parts += [render_spikes(results["spikes"])]
+    if "validation" in results:
+        parts += [
+            "### Input validation",
+            _table(results["validation"], ["input", "exception", "message"]),
+        ]
+    return "\n".join(parts).rstrip("\n") + "\n"

@@ -392,15 +392,24 @@ def _stc_rig(env: Any, design_model: Any = None) -> Any:
     return SelfTuningController.rig(design_model, env=env)
 
 
+def _stc_spikes(env: Any, design_model: Any = None) -> Any:
+    from baselines.control.controllers import SelfTuningController
+
+    return SelfTuningController.spikes(design_model, env=env)
+
+
 #: Controllers of the stress suite beyond the benchmark's: ``self_tuning_robust``,
 #: the self-tuning controller with the safe-adaptation settings
 #: (:meth:`~baselines.control.controllers.SelfTuningController.robust`), and
 #: ``self_tuning_rig``, with the rig's settings
-#: (:meth:`~baselines.control.controllers.SelfTuningController.rig`), paired with
-#: ``oracle``/``fixed``.
+#: (:meth:`~baselines.control.controllers.SelfTuningController.rig`), and
+#: ``self_tuning_spikes``, with the settings against sensor spikes
+#: (:meth:`~baselines.control.controllers.SelfTuningController.spikes`), paired
+#: with ``oracle``/``fixed``.
 EXTRA_CONTROLLERS: dict[str, Callable[..., Any]] = {
     "self_tuning_robust": _stc_robust,
     "self_tuning_rig": _stc_rig,
+    "self_tuning_spikes": _stc_spikes,
 }
 
 

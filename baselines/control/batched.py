@@ -57,6 +57,7 @@ from baselines.estimation.rls import (
     DeferredStateMixin,
     rls_step6,
 )
+from baselines.estimation.robust_detection import BatchedRobustCusumDetector
 from eha_gym.core.models import ARXModel, ModelSchedule, paper_schedule
 from eha_gym.env import ObservationLayout
 
@@ -432,7 +433,8 @@ class _BatchedControllerRLS(DeferredStateMixin, BatchedRecursiveLeastSquares):
         self.fast = self._p == 6 and self.settings.plain
         trace = self.settings.trace
         self._bound = self._max_trace if trace else np.full(self._N, np.inf)
-        self.error_clip = self.settings.error_clip
+        # A float, or one clip per row (the controller's change_error_clip).
+        self.error_clip: Any = self.settings.error_clip
         self._cols: tuple[FloatArray, FloatArray] | None = None
 
     def _columns(self) -> tuple[FloatArray, FloatArray]:
@@ -497,7 +499,9 @@ class _BatchedControllerRLS(DeferredStateMixin, BatchedRecursiveLeastSquares):
             yy,
             self._lambda[sel],
             self._bound[sel],
-            self.error_clip,
+            self.error_clip
+            if not isinstance(self.error_clip, np.ndarray)
+            else self.error_clip[sel],
         )
         if not np.isfinite(eps).all():
             self._flush()
@@ -554,12 +558,16 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         Number of envs N.
     model : ARXModel, optional
         Initial estimate (default H).
-    detector : {"innovation", "none"}
+    detector : {"innovation", "robust-cusum", "none"}
         The change detector (default ``"innovation"``, the single controller's, with
-        its defaults ``SelfTuningController.DEFAULT_DETECTOR_KWARGS``).
+        its defaults ``SelfTuningController.DEFAULT_DETECTOR_KWARGS``;
+        ``"robust-cusum"``: one
+        :class:`~baselines.estimation.robust_detection.RobustCusumDetector` per
+        row (``BatchedRobustCusumDetector``).
     **kwargs
         As :class:`~baselines.control.controllers.SelfTuningController`
         (``forgetting``, ``covariance``, ``reset_covariance``, ``detector_kwargs``,
+        ``change_error_clip``, ``change_clip_samples`` (a clip per row),
         ``windup_guard``, ``rls_kwargs``, ``y_scale``, ``u_scale``, ``cond_max``,
         ``env``, ``T``, ``t1``, ``integral``, ``anti_windup``, ``u_max``, ``layout``).
 
@@ -573,7 +581,8 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
     Raises
     ------
     ValueError
-        For any argument the single controller rejects, another detector, or one
+        For any argument the single controller rejects, another detector
+        (``"cusum"``, a detector object), or one
         of the single controller's safe-adaptation options (``admissible``,
         ``design_check``, ``excitation_gate``) switched on: the batched kernel
         runs the paper's algorithm only.
@@ -600,10 +609,10 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         windup_guard: Any = "trace",
         **kwargs: Any,
     ) -> None:
-        if detector not in ("innovation", "none"):
+        if detector not in ("innovation", "robust-cusum", "none"):
             raise ValueError(
-                f"BatchedSelfTuningController supports detector 'innovation' or "
-                f"'none', got {detector!r}"
+                "BatchedSelfTuningController supports detector 'innovation', "
+                f"'robust-cusum' or 'none', got {detector!r}"
             )
         for name, off in _SINGLE_ONLY.items():
             if kwargs.get(name, off) not in (off, False):
@@ -639,11 +648,25 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
             windup_guard=windup_guard,
             **{**SelfTuningController.DEFAULT_RLS_KWARGS, **(rls_kwargs or {})},
         )
-        self.detector: BatchedInnovationDetector | None = None
-        if detector == "innovation":
-            kw = dict(SelfTuningController.DEFAULT_DETECTOR_KWARGS["innovation"])
+        self.detector: BatchedInnovationDetector | BatchedRobustCusumDetector | None
+        self.detector = None
+        if detector != "none":
+            kw = dict(SelfTuningController.DEFAULT_DETECTOR_KWARGS.get(detector, {}))
             kw.update(detector_kwargs or {})
-            self.detector = BatchedInnovationDetector(N, dt=self.dt, **kw)
+            cls = (
+                BatchedInnovationDetector
+                if detector == "innovation"
+                else BatchedRobustCusumDetector
+            )
+            self.detector = cls(N, dt=self.dt, **kw)
+        # The loose error clip after a detected change (change_error_clip): the
+        # clip of each row, and the updates its loose clip has left.
+        self.change_error_clip = proto.change_error_clip
+        self.change_clip_samples = proto.change_clip_samples
+        self._tight_clip = self.rls.error_clip
+        self._loose_left = np.zeros(N, dtype=np.int64)
+        if self.change_error_clip is not None:
+            self.rls.error_clip = np.full(N, self._tight_clip)
         self.designer = SylvesterDesigner(
             self.T, self.integral, proto.cond_max, n_rows=N
         )
@@ -666,6 +689,9 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         self.rls.reset(mask=rows, theta=self.initial_estimate_scaled)
         if self.detector is not None:
             self.detector.reset(rows)
+        if self.change_error_clip is not None:
+            self._loose_left[rows] = 0
+            self.rls.error_clip[rows] = self._tight_clip
         self._set_rows(rows, *self._law0)
         self._last_theta[rows] = np.nan
         self.designer.forget(rows)
@@ -727,6 +753,15 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         F, G, Kf = d.control_law_coefficients()
         self._set_rows(i, F, G, Kf)
 
+    def _update_clips(self, fire: BoolArray, rows: BoolArray) -> None:
+        """The single controller's clip switch, per row (``change_error_clip``)."""
+        clip, left = self.rls.error_clip, self._loose_left
+        clip[fire] = self.change_error_clip
+        left[fire] = self.change_clip_samples
+        count = rows & ~fire & (left > 0)
+        left[count] -= 1
+        clip[count & (left == 0)] = self._tight_clip
+
     def _act(self, obs: FloatArray) -> FloatArray:
         r, y, u = self._parse(obs)
         ys, us = self.y_scale, self.u_scale
@@ -743,6 +778,8 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
                 fire = self.detector.update(self._k, eps / np.sqrt(1.0 + xi), rows)
                 if fire.any():
                     self.rls.reset(mask=fire, covariance=self.reset_covariance)
+                if self.change_error_clip is not None:
+                    self._update_clips(fire, rows)
             self._redesign(rows)
         return self._law(r, y, u)
 

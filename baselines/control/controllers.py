@@ -839,7 +839,9 @@ class SelfTuningController(_RSTPolicy):
         ``"innovation"``, none lost, delay 4 samples median, 6 max), but its
         persistence delays every reset: on the stress suite (20 seeds a family)
         it lost 33 episodes against 14 (with its own defaults). On the noisy
-        nonlinear rig it is the better choice (:attr:`RIG_SETTINGS`).
+        nonlinear rig it is the better choice (:attr:`RIG_SETTINGS`). It tests a
+        shift of the innovations' mean: changes whose innovations alternate in
+        sign (a gain change of B) can go unseen (:attr:`SPIKE_SETTINGS`).
     detector_kwargs : dict, optional
         Arguments of the named detector.
     windup_guard : str
@@ -887,6 +889,16 @@ class SelfTuningController(_RSTPolicy):
         1.003x the oracle (RLS 1.027x, worst 1.02x against 1.10x), 1 episode of
         200 lost where the oracle survives (RLS 14); on EHA-Physical-v0 (20 seeds)
         mean cost 1148.8 against RLS 1161.4, fixed 1140.4, oracle 1106.7.
+    change_error_clip : float or None
+        Error clip of the estimator's robust update (scaled units, as
+        ``rls_kwargs["error_clip"]``) for the `change_clip_samples` updates after
+        each detected change; its own clip (``rls_kwargs``) on the others. A tight
+        clip keeps sensor spikes out of the estimate while the plant holds; a
+        change confirmed by the detector then re-identifies at the loose clip.
+        Needs the plain RLS with an error clip. Default None (off).
+    change_clip_samples : int
+        Updates the loose clip lasts after a detected change (default 50: the
+        detectors' hold-off, 2.5 s at 20 Hz).
     **kwargs
         As :class:`FixedPolePlacementController` (``env``, ``T``, ``t1``,
         ``integral``, ``anti_windup``, ``u_max``, ``layout``).
@@ -971,6 +983,38 @@ class SelfTuningController(_RSTPolicy):
     #: ``robust-cusum``'s persistence delays the resets (its ``detector`` entry).
     RIG_SETTINGS: dict[str, Any] = {"detector": "robust-cusum"}
 
+    #: The settings of :meth:`spikes`, for a sensor with rare large outliers
+    #: (:class:`~eha_gym.faults.SensorSpikes`, 50 um noise): the robust-cusum
+    #: detector (persistence: a spike alone cannot fire it), a tight error clip of
+    #: 3 x the noise (0.015 scaled: a spike barely moves the estimate) while no
+    #: change is detected, and :attr:`ROBUST_SETTINGS`' reset with a clip of 1.0 for
+    #: the 50 updates after a detected change (``change_error_clip``). Measured by
+    #: ``scripts/reliability.py`` (docs/RELIABILITY.md, "Spikes"; the paper's change
+    #: under SensorSpikes() and 50 um noise): seeds 0-99, 1 change episode and 1
+    #: no-change episode of 100 lost, 0.6 false alarms an hour (3.3 h), delay 0.2 s
+    #: median, 0.5 s max; seeds 100-199, 4 and 0 lost, 0.6 an hour. The defaults lose
+    #: 12 and 9 (967 an hour), :meth:`robust` 9 and 17 (796 an hour). What is left:
+    #: a spike inside the loose window after a detected change passes the clip of
+    #: 1.0 at the reset covariance and kicks the estimate (seed 140: a1 from -1.92
+    #: to -0.74 at one spike, 0.65 s after the reset). Not for plant changes without
+    #: spikes: the detector tests a shift of the innovations' mean and misses
+    #: changes whose innovations alternate in sign, so on the stress suite
+    #: (docs/STRESS.md) it is close to the fixed design on ``gain_b``.
+    SPIKE_SETTINGS: dict[str, Any] = {
+        "detector": "robust-cusum",
+        "reset_covariance": 100.0,
+        "rls_kwargs": {"error_clip": 0.015, "max_trace": 600.0},
+        "change_error_clip": 1.0,
+        "change_clip_samples": 50,
+    }
+
+    @classmethod
+    def spikes(
+        cls, model: ARXModel | None = None, **kwargs: Any
+    ) -> SelfTuningController:
+        """The controller with :attr:`SPIKE_SETTINGS` (``kwargs`` override them)."""
+        return cls(model, **{**cls.SPIKE_SETTINGS, **kwargs})
+
     @classmethod
     def rig(cls, model: ARXModel | None = None, **kwargs: Any) -> SelfTuningController:
         """The controller with :attr:`RIG_SETTINGS` (``kwargs`` override them).
@@ -1010,6 +1054,8 @@ class SelfTuningController(_RSTPolicy):
         design_check: float | None = None,
         excitation_gate: float = 0.0,
         estimator: str = "rls",
+        change_error_clip: float | None = None,
+        change_clip_samples: int = 50,
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
@@ -1044,6 +1090,11 @@ class SelfTuningController(_RSTPolicy):
             cond_max=cond_max,
             **kwargs,
         )
+        if change_error_clip is not None:
+            self._kwargs.update(
+                change_error_clip=change_error_clip,
+                change_clip_samples=change_clip_samples,
+            )
         # The safe-adaptation options only when on: the batched twin refuses them.
         safe: dict[str, Any] = {
             "admissible": admissible,
@@ -1062,6 +1113,7 @@ class SelfTuningController(_RSTPolicy):
             (forgetting, windup_guard, rls_kwargs),
             (admissible, design_check),
         )
+        self._set_change_clip(change_error_clip, change_clip_samples)
         # The estimate of the latest re-design and its outcome (None: it failed, with
         # that reason), to skip the work when the estimate has not moved.
         self._last_theta: list[float] | None = None
@@ -1111,6 +1163,26 @@ class SelfTuningController(_RSTPolicy):
             self.cond_max,
             self.model,
         )
+
+    def _set_change_clip(self, clip: float | None, samples: int) -> None:
+        """Check and keep the loose clip after a change (``change_error_clip``)."""
+        self.change_error_clip = None if clip is None else float(clip)
+        if int(samples) != samples or samples < 1:
+            raise ValueError(
+                f"change_clip_samples must be an integer >= 1, got {samples!r}"
+            )
+        self.change_clip_samples = int(samples)
+        self._loose_left = 0
+        if clip is None:
+            return
+        _check_positive(change_error_clip=float(clip))
+        if not getattr(self.rls, "fast", False) or self.rls.error_clip is None:
+            raise ValueError(
+                "change_error_clip needs the plain RLS estimator with an error clip "
+                "(rls_kwargs error_clip set, no other option); got estimator="
+                f"{self.estimator!r}, rls_kwargs={self._kwargs['rls_kwargs']!r}"
+            )
+        self._tight_clip = self.rls.error_clip
 
     def _build_detector(
         self, detector: Any, detector_kwargs: dict[str, Any] | None, dt: float
@@ -1166,6 +1238,9 @@ class SelfTuningController(_RSTPolicy):
         self._last_theta = None
         self._last_failure = None
         self.safety.reset()
+        if self.change_error_clip is not None:
+            self._loose_left = 0
+            self.rls.error_clip = self._tight_clip
 
     def _redesign(self) -> None:
         ts = self.rls.theta_list()
@@ -1268,6 +1343,13 @@ class SelfTuningController(_RSTPolicy):
             if fire:
                 rls.reset(covariance=self.reset_covariance)
                 tr = float(np.trace(rls.covariance))
+                if self.change_error_clip is not None:
+                    rls.error_clip = self.change_error_clip
+                    self._loose_left = self.change_clip_samples
+            elif self._loose_left:
+                self._loose_left -= 1
+                if not self._loose_left:
+                    rls.error_clip = self._tight_clip
             self._redesign()
         else:
             eps = 0.0

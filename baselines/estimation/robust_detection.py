@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from baselines.estimation.change_detection import ResetEvent, normalised_error
 
-__all__ = ["MAD_TO_SIGMA", "RobustCusumDetector"]
+__all__ = ["MAD_TO_SIGMA", "BatchedRobustCusumDetector", "RobustCusumDetector"]
 
 #: ``1 / Phi^-1(3/4)``: 1.4826 times the median absolute deviation estimates the
 #: standard deviation of Gaussian data.
@@ -185,3 +186,59 @@ class RobustCusumDetector:
             return True
         self.recent.append(e)
         return False
+
+
+class BatchedRobustCusumDetector:
+    """:class:`RobustCusumDetector` for N independent rows.
+
+    One single detector per row, updated on the selected rows only, so a row
+    decides exactly as the single detector on its samples (the median of a short
+    window gains nothing from vectorising). The interface of
+    :class:`~baselines.estimation.change_detection.BatchedInnovationDetector`:
+    ``update(k, e, rows)`` with the *normalised* innovation, ``reset(mask)``, and
+    :attr:`events` as tuples ``(row, k, time, statistic, reason)``.
+
+    Parameters
+    ----------
+    n_envs : int
+        Number of rows N.
+    **settings
+        As :class:`RobustCusumDetector` (validated by it).
+    """
+
+    def __init__(self, n_envs: int, **settings: Any) -> None:
+        n = int(n_envs)
+        if n != n_envs or n < 1:
+            raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
+        self.n_envs = n
+        self.rows = [RobustCusumDetector(**settings) for _ in range(n)]
+
+    @property
+    def events(self) -> list[tuple[int, int, float, float | None, str]]:
+        """``(row, k, time, statistic, reason)`` of every alarm since a row's reset."""
+        return [
+            (i, e.k, e.time, e.statistic, e.reason)
+            for i, det in enumerate(self.rows)
+            for e in det.events
+        ]
+
+    def reset(self, mask: ArrayLike | None = None) -> None:
+        """Forget the state of the rows in ``mask`` (default all) and their events."""
+        sel = np.ones(self.n_envs, bool) if mask is None else np.asarray(mask, bool)
+        for i in np.flatnonzero(sel).tolist():
+            self.rows[i].reset()
+
+    def update(
+        self, k: NDArray[np.int64], e: NDArray[np.float64], rows: NDArray[np.bool_]
+    ) -> NDArray[np.bool_]:
+        """Process one sample of the rows in ``rows``; True where an alarm fires.
+
+        ``k``: each row's sample index; ``e``: the normalised innovation
+        ``eps / sqrt(1 + phi' P phi)``; ValueError if it is not finite in a selected
+        row (as the single detector).
+        """
+        fire = np.zeros(self.n_envs, dtype=bool)
+        empty = np.zeros(0)
+        for i in np.flatnonzero(rows).tolist():
+            fire[i] = self.rows[i].update(int(k[i]), float(e[i]), empty, None)
+        return fire
