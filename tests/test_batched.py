@@ -396,3 +396,56 @@ def test_batched_equals_single_with_robust_cusum_and_the_change_clip(settings):
 def test_batched_rejects_an_unknown_detector():
     with pytest.raises(ValueError, match="'innovation', 'robust-cusum' or 'none'"):
         BatchedSelfTuningController(2, detector="cusum")
+
+
+def test_batched_equals_single_with_the_b1_gate():
+    """b1_gate keeps the design in use in the batched rows as in the single ones."""
+    kw = {**SelfTuningController.ROBUST_SETTINGS, "b1_gate": (0.8, 1.25)}
+    worst, singles, batch = _lockstep(
+        SelfTuningController, BatchedSelfTuningController, "EHA-Random-v0",
+        [10, 11, 12, 13], restart=(300, 2, 99), **kw,
+    )  # fmt: skip
+    assert worst <= 1e-12, f"largest action difference {worst:.3g} V, allowed 1e-12"
+    gated = [
+        (i, e.k, e.reason)
+        for i, c in enumerate(singles)
+        for e in c.design_events
+        if e.reason.startswith("B(1) gate")
+    ]
+    assert len(gated) >= 5, f"the gate was hardly exercised: {gated}"
+    batch_gated = [
+        (i, e.k, e.reason)
+        for i, e in batch.design_events
+        if e.reason.startswith("B(1) gate")
+    ]
+    assert sorted(batch_gated) == sorted(gated)
+    np.testing.assert_allclose(
+        batch.theta, [c.theta for c in singles], rtol=0, atol=1e-12
+    )
+
+
+def test_b1_gate_rejects_bad_ranges():
+    for bad in ((0.0, 1.0), (2.0, 1.0), (0.5, float("inf"))):
+        with pytest.raises(ValueError, match="b1_gate must be"):
+            SelfTuningController(b1_gate=bad)
+
+
+def test_b1_gate_keeps_the_design_in_use_on_a_wrong_sign_estimate():
+    """An estimate with B(1) < 0 (H's B negated) is not designed on; H's is."""
+    from eha_gym.core.models import paper_models
+
+    H = paper_models()[0]
+    ctrl = SelfTuningController(H, b1_gate=(0.33, 10.0))
+    law0 = ctrl.law
+    bf = ctrl.b_factor
+    wrong = [*H.A[1:], *(-bf * np.asarray(H.B[1:]))]  # B(1) = -3.02e-3: ratio -1
+    ctrl.rls.set_theta(wrong)
+    ctrl._redesign()
+    assert ctrl.law == law0
+    assert ctrl.design_events[-1].reason.startswith(
+        "B(1) gate: estimated B(1) = -0.00302"
+    )
+    half = [*H.A[1:], *(0.5 * bf * np.asarray(H.B[1:]))]  # ratio 0.5: inside
+    ctrl.rls.set_theta(half)
+    ctrl._redesign()
+    assert ctrl.law != law0

@@ -392,6 +392,12 @@ def _stc_rig(env: Any, design_model: Any = None) -> Any:
     return SelfTuningController.rig(design_model, env=env)
 
 
+def _stc_gated(env: Any, design_model: Any = None) -> Any:
+    from baselines.control.controllers import SelfTuningController
+
+    return SelfTuningController.robust(design_model, env=env, b1_gate=(0.33, 10.0))
+
+
 def _stc_spikes(env: Any, design_model: Any = None) -> Any:
     from baselines.control.controllers import SelfTuningController
 
@@ -404,12 +410,14 @@ def _stc_spikes(env: Any, design_model: Any = None) -> Any:
 #: ``self_tuning_rig``, with the rig's settings
 #: (:meth:`~baselines.control.controllers.SelfTuningController.rig`), and
 #: ``self_tuning_spikes``, with the settings against sensor spikes
-#: (:meth:`~baselines.control.controllers.SelfTuningController.spikes`), paired
+#: (:meth:`~baselines.control.controllers.SelfTuningController.spikes`), and
+#: ``self_tuning_gated``, the robust settings with ``b1_gate=(0.33, 10)``, paired
 #: with ``oracle``/``fixed``.
 EXTRA_CONTROLLERS: dict[str, Callable[..., Any]] = {
     "self_tuning_robust": _stc_robust,
     "self_tuning_rig": _stc_rig,
     "self_tuning_spikes": _stc_spikes,
+    "self_tuning_gated": _stc_gated,
 }
 
 

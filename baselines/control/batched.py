@@ -568,6 +568,7 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         As :class:`~baselines.control.controllers.SelfTuningController`
         (``forgetting``, ``covariance``, ``reset_covariance``, ``detector_kwargs``,
         ``change_error_clip``, ``change_clip_samples`` (a clip per row),
+        ``b1_gate``,
         ``windup_guard``, ``rls_kwargs``, ``y_scale``, ``u_scale``, ``cond_max``,
         ``env``, ``T``, ``t1``, ``integral``, ``anti_windup``, ``u_max``, ``layout``).
 
@@ -659,6 +660,10 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
                 else BatchedRobustCusumDetector
             )
             self.detector = cls(N, dt=self.dt, **kw)
+        # The B(1) gate of the single controller (its _gate gives the message).
+        self._proto = proto
+        self.b1_gate = proto.b1_gate
+        self._b1_model = proto._b1_model
         # The loose error clip after a detected change (change_error_clip): the
         # clip of each row, and the updates its loose clip has left.
         self.change_error_clip = proto.change_error_clip
@@ -712,7 +717,11 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
             return
         self._last_theta[idx] = th
         B1 = ((0.0 + th[:, 3]) + th[:, 4]) + th[:, 5]
-        pre = np.flatnonzero(np.isfinite(th).all(axis=1) & (np.abs(B1) >= 1e-6))
+        usable = np.isfinite(th).all(axis=1) & (np.abs(B1) >= 1e-6)
+        if self.b1_gate is not None:
+            ratio = B1 / self._b1_model
+            usable &= (self.b1_gate[0] <= ratio) & (ratio <= self.b1_gate[1])
+        pre = np.flatnonzero(usable)
         ok = np.zeros(idx.size, dtype=bool)
         if self.designer.usable and pre.size:
             okp, F, G, Kf = self.designer.solve_rows(idx[pre], th[pre])
@@ -739,6 +748,8 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
             B1 = 0.0 + th[3] + th[4] + th[5]
             if abs(B1) < 1e-6:
                 raise ValueError(f"estimated B(1) = {B1:.3g} is too close to 0")
+            if self.b1_gate is not None:
+                self._proto._gate(float(B1))
             d = design_pole_placement(
                 np.r_[1.0, th[:3]],
                 np.r_[0.0, th[3:]],

@@ -899,6 +899,21 @@ class SelfTuningController(_RSTPolicy):
     change_clip_samples : int
         Updates the loose clip lasts after a detected change (default 50: the
         detectors' hold-off, 2.5 s at 20 Hz).
+    b1_gate : (float, float) or None
+        A candidate design is used only if its model's ``B(1) = sum(b)`` lies
+        within ``lo .. hi`` times the initial model's; otherwise the design in use
+        is kept (a :class:`DesignEvent` logs it) and the estimate is left alone.
+        Right after a covariance reset the estimate passes through a B(1) near 0
+        or of the wrong sign (``at_step`` seed 19: from 3.0e-3 to -0.7e-3 in two
+        samples), and the design on it drives the valve to +-10 V. Default None
+        (off). Measured with :meth:`robust` at (0.33, 10) (``self_tuning_gated``,
+        docs/STRESS.md, 100 seeds a family): the worst ratio per family falls
+        from 7.6 / 6.2 / 3.9 / 2.6 to 2.5 / 2.1 / 2.8 / 1.2 on
+        ``three_changes`` / ``at_step`` / ``two_changes`` / ``random``, but on
+        ``plant_stable`` and ``plant_unstable``, whose plants reach B(1) of 0.08x
+        H, 1 and 5 episodes are lost (the gate rejects the true plant). At (0.05,
+        20) none of those is lost but the plant families' medians and worst cases
+        are worse than without the gate.
     **kwargs
         As :class:`FixedPolePlacementController` (``env``, ``T``, ``t1``,
         ``integral``, ``anti_windup``, ``u_max``, ``layout``).
@@ -1056,6 +1071,7 @@ class SelfTuningController(_RSTPolicy):
         estimator: str = "rls",
         change_error_clip: float | None = None,
         change_clip_samples: int = 50,
+        b1_gate: tuple[float, float] | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
@@ -1114,6 +1130,7 @@ class SelfTuningController(_RSTPolicy):
             (admissible, design_check),
         )
         self._set_change_clip(change_error_clip, change_clip_samples)
+        self._set_b1_gate(b1_gate)
         # The estimate of the latest re-design and its outcome (None: it failed, with
         # that reason), to skip the work when the estimate has not moved.
         self._last_theta: list[float] | None = None
@@ -1163,6 +1180,22 @@ class SelfTuningController(_RSTPolicy):
             self.cond_max,
             self.model,
         )
+
+    def _set_b1_gate(self, gate: tuple[float, float] | None) -> None:
+        """Check and keep ``b1_gate`` (and the initial model's B(1) it scales)."""
+        self.b1_gate: tuple[float, float] | None = None
+        self._b1_model = float(np.sum(self.model.B))
+        if gate is None:
+            return
+        lo, hi = (float(v) for v in gate)
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo < hi):
+            raise ValueError(f"b1_gate must be (lo, hi) with 0 < lo < hi, got {gate!r}")
+        if not (math.isfinite(self._b1_model) and self._b1_model != 0.0):
+            raise ValueError(
+                f"b1_gate needs an initial model with B(1) != 0, got {self._b1_model!r}"
+            )
+        self.b1_gate = (lo, hi)
+        self._kwargs["b1_gate"] = self.b1_gate
 
     def _set_change_clip(self, clip: float | None, samples: int) -> None:
         """Check and keep the loose clip after a change (``change_error_clip``)."""
@@ -1271,6 +1304,8 @@ class SelfTuningController(_RSTPolicy):
             B1 = 0.0 + th[3] + th[4] + th[5]
             if abs(B1) < 1e-6:
                 raise ValueError(f"estimated B(1) = {B1:.3g} is too close to 0")
+            if self.b1_gate is not None:
+                self._gate(B1)
             fast = self.designer.solve(th) if self.designer.usable else None
             if fast is not None:
                 F, G, Kf = fast
@@ -1290,6 +1325,16 @@ class SelfTuningController(_RSTPolicy):
             self.design_events.append(DesignEvent(self._k, self._k * self.dt, str(e)))
             return
         self._set_design(design)
+
+    def _gate(self, B1: float) -> None:
+        """The B(1) gate: ValueError (the last design is kept) outside its range."""
+        lo, hi = self.b1_gate  # type: ignore[misc]
+        ratio = B1 / self._b1_model
+        if not lo <= ratio <= hi:
+            raise ValueError(
+                f"B(1) gate: estimated B(1) = {B1:.3g} is {ratio:.3g} times the "
+                f"initial model's, outside [{lo:g}, {hi:g}]"
+            )
 
     def _check(self, th: list[float], F: Any, G: Any) -> None:
         """The design check: ValueError (the candidate is not used) if it fails."""
