@@ -219,7 +219,9 @@ def test_self_tuning_docstring_lists_exactly_the_constructor_parameters():
     doc = SelfTuningController.__doc__ or ""
     section = doc.split("Parameters\n    ----------\n")[1].split("\n    Attributes")[0]
     listed = set()
-    for m in re.finditer(r"^    (\*\*)?([a-z_]+(?:, [a-z_]+)*)(?: :|$)", section, re.M):
+    for m in re.finditer(
+        r"^    (\*\*)?([a-z_][a-z0-9_]*(?:, [a-z_][a-z0-9_]*)*)(?: :|$)", section, re.M
+    ):
         listed.update(m.group(2).split(", "))
     params = set(inspect.signature(SelfTuningController.__init__).parameters)
     assert listed == params - {"self"}
