@@ -47,6 +47,14 @@ def test_curves_are_the_iqm_over_seeds_at_each_step(tmp_path):
     four_row = next(line for line in text.splitlines() if "| 4 |" in line)
     assert four_row.startswith("| EHA-v0 | PPO [") and "| 4 | 2.5 [" in four_row
     assert four_row.endswith("| 2.5 | 12 |")
+    # The same env id with env keywords (the learned oracle) is its own scenario.
+    _run(tmp_path / "d", "ppo", 0, [7.0], {"lr": 1})
+    meta = json.loads((tmp_path / "d" / "metadata.json").read_text())
+    told = meta | {"env_kwargs": {"notification": "parameters"}}
+    (tmp_path / "d" / "metadata.json").write_text(json.dumps(told))
+    text = final_table(find_runs([tmp_path]), reps=50)
+    assert "| EHA-v0 (notification=parameters) | PPO | 1 | 7 [" in text
+    assert "| 4 | 2.5 [" in text  # the four seeds without it, as before
 
 
 def test_missing_folder_is_named():

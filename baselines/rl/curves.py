@@ -42,6 +42,7 @@ class RunRecord:
     path: Path
     algo: str
     env_id: str
+    """The training env id, with its env keywords where it has any."""
     seed: int
     timesteps: tuple[int, ...]
     """Env steps of each validation."""
@@ -62,10 +63,18 @@ class RunRecord:
         ev = m.get("evaluations") or []
         if not ev:
             raise ValueError(f"{str(metadata)!r} has no 'evaluations' (not a run?)")
+        # Runs on one env id with other observations (the learned oracle's
+        # notification="parameters") are another training scenario.
+        kwargs = m.get("env_kwargs") or {}
+        env = m["env_id"] + (
+            " (" + ", ".join(f"{k}={v}" for k, v in sorted(kwargs.items())) + ")"
+            if kwargs
+            else ""
+        )
         return cls(
             metadata.parent,
             m["algo"],
-            m["env_id"],
+            env,
             int(m["seed"]),
             tuple(int(e["timesteps"]) for e in ev),
             tuple(float(e["mean_cost"]) for e in ev),
