@@ -89,7 +89,9 @@ def offline_model(scenario: str) -> Any:
         from baselines.identification import identify_offline_model
 
         env_id, kwargs = SCENARIOS[scenario]
-        return identify_offline_model(env_id, seed=0, **kwargs)
+        with warnings.catch_warnings():  # (EHA-Physical-v0's "out of date": make_env)
+            warnings.filterwarnings("ignore", ".*is out of date", Warning)
+            return identify_offline_model(env_id, seed=0, **kwargs)
     return None
 
 
