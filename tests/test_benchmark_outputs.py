@@ -373,6 +373,15 @@ def test_profile_figure_draws_the_share_of_episodes_below_tau():
     tau_s, frac_s = lines["self_tuning"].get_data()
     assert frac_s[int(np.searchsorted(tau_s, 11.5))] == 0.5
     plt.close(fig)
+    # An agent that runs on the second scenario only is in the legend too.
+    for seed in range(2):
+        rows.append(_row("clairvoyant", "random", seed, 1.0, kind="optimum"))
+        rows.append(_row("ppo_b_seed0", "random", seed, 5.0))
+    aggregate.attach_ratios(rows)
+    fig = figures.profile_figure(rows, ["paper", "random"], ["ppo_a", "ppo_b"])
+    legend = next(a.get_legend() for a in fig.axes if a.get_legend())
+    assert [t.get_text() for t in legend.get_texts()] == ["ppo_a", "ppo_b"]
+    plt.close(fig)
 
 
 def test_figures_without_matplotlib_name_the_plot_extra(monkeypatch, tmp_path):

@@ -393,7 +393,16 @@ def profile_figure(
         ax.set_xlabel("tau: cost / clairvoyant optimum")
         ax.grid(alpha=0.3)
     axes[0, 0].set_ylabel("fraction of episodes with cost / optimum <= tau")
-    axes[0, -1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.02, 1.0))
+    # Every curve of every panel in the legend (an agent may run on one scenario
+    # only, as the learned oracle on random_parameters).
+    handles: dict[str, Any] = {}
+    for ax in axes[0]:
+        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            handles.setdefault(label, h)
+    axes[0, -1].legend(
+        list(handles.values()), list(handles), fontsize=7, loc="upper left",
+        bbox_to_anchor=(1.02, 1.0),
+    )  # fmt: skip
     fig.suptitle(
         "Performance profiles (higher and further left is better; bands: 95 % "
         "stratified bootstrap over training seeds)"
