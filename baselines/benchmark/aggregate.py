@@ -315,8 +315,9 @@ def rl_tables(
 _RL_INTRO = (
     "Each agent group is several training seeds (`<group>/seed<k>/` in models/), "
     "trained on the scenario its name gives (`eha_v0`: paper, `eha_random_v0`: "
-    "random) and evaluated on every scenario: rows are trained-on, columns "
-    "evaluated-on. Cells: the interquartile mean of the episode cost over training "
+    "random, `eha_random_v0_parameters`: random_parameters, `eha_physical_v1`: "
+    "physical_v1) and evaluated on every scenario whose observations it was "
+    "trained with: rows are trained-on, columns evaluated-on. Cells: the interquartile mean of the episode cost over training "
     "seeds x evaluation episodes, and its 95 % stratified-bootstrap interval (2000 "
     "resamples; training seeds resampled within each episode, as rliable's "
     "`get_interval_estimates`); for the scripted references, whose runs are "
