@@ -398,6 +398,12 @@ def _stc_gated(env: Any, design_model: Any = None) -> Any:
     return SelfTuningController.robust(design_model, env=env, b1_gate=(0.33, 10.0))
 
 
+def _stc_mm(env: Any, design_model: Any = None) -> Any:
+    from baselines.control.controllers import SelfTuningController
+
+    return SelfTuningController.robust(design_model, env=env, multiple_models=True)
+
+
 def _stc_spikes(env: Any, design_model: Any = None) -> Any:
     from baselines.control.controllers import SelfTuningController
 
@@ -411,13 +417,16 @@ def _stc_spikes(env: Any, design_model: Any = None) -> Any:
 #: (:meth:`~baselines.control.controllers.SelfTuningController.rig`), and
 #: ``self_tuning_spikes``, with the settings against sensor spikes
 #: (:meth:`~baselines.control.controllers.SelfTuningController.spikes`), and
-#: ``self_tuning_gated``, the robust settings with ``b1_gate=(0.33, 10)``, paired
-#: with ``oracle``/``fixed``.
+#: ``self_tuning_gated``, the robust settings with ``b1_gate=(0.33, 10)``,
+#: and ``self_tuning_mm``, the robust settings with ``multiple_models=True`` (the
+#: design in use kept after a detected change until the restarted estimate
+#: predicts better), paired with ``oracle``/``fixed``.
 EXTRA_CONTROLLERS: dict[str, Callable[..., Any]] = {
     "self_tuning_robust": _stc_robust,
     "self_tuning_rig": _stc_rig,
     "self_tuning_spikes": _stc_spikes,
     "self_tuning_gated": _stc_gated,
+    "self_tuning_mm": _stc_mm,
 }
 
 

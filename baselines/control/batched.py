@@ -546,6 +546,7 @@ _SINGLE_ONLY: dict[str, Any] = {
     "design_check": None,
     "excitation_gate": 0.0,
     "estimator": "rls",
+    "multiple_models": None,
 }
 
 
@@ -585,8 +586,8 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         For any argument the single controller rejects, another detector
         (``"cusum"``, a detector object), or one
         of the single controller's safe-adaptation options (``admissible``,
-        ``design_check``, ``excitation_gate``) switched on: the batched kernel
-        runs the paper's algorithm only.
+        ``design_check``, ``excitation_gate``, ``multiple_models``) switched on:
+        the batched kernel runs the paper's algorithm only.
 
     Notes
     -----

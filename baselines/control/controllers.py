@@ -65,6 +65,8 @@ __all__ = [
     "make_detector",
     "env_model",
     "SafeAdaptation",
+    "MultipleModels",
+    "MonitoringSignal",
     "OracleMPCController",
 ]
 
@@ -805,6 +807,167 @@ class SafeAdaptation:
         return None
 
 
+@dataclass(frozen=True)
+class MultipleModels:
+    """Settings of the two-model supervisor of :class:`SelfTuningController`.
+
+    After a detected change the controller has two models: the *held* one, the
+    estimate its design in use was made from (frozen at the covariance reset), and
+    the *fresh* one, the estimator restarted by the reset. Each is scored by
+    Narendra and Balakrishnan's monitoring signal on its a-priori prediction error
+    ``e_i(k)`` (scaled units: ``y / y_scale``),
+
+    ``J_i(k) = a e_i(k)^2 + b sum_{j=k0}^{k} l^(k-j) e_i(j)^2``,
+
+    from the first sample after the reset (``k0``). The fresh model takes over when
+    ``(1 + hysteresis) J_fresh(k) < J_held(k)``, at least `min_samples` updates
+    after the reset; from then on the design follows the estimate every sample, as
+    without the option, until the next detected change. Until then a candidate
+    (the fresh estimate of the sample) is designed on only if its ``B(1)`` lies
+    within `b1_ratio` times the held model's (a trust region around the model in
+    use, not a prior on the plant: the switch releases it); otherwise the design
+    in use is kept. Right after a reset the estimate passes through a ``B(1)``
+    near 0 or of the wrong sign, and the design on it drives the valve to +-10 V.
+
+    Parameters
+    ----------
+    a, b : float
+        Weights of the instantaneous and of the accumulated squared error (>= 0,
+        not both 0).
+    forgetting : float
+        ``l`` in [0, 1]: the memory of the accumulated term.
+    hysteresis : float
+        ``h >= 0``: the fresh model must score below ``J_held / (1 + h)``.
+    min_samples : int
+        Updates after the reset before the switch is allowed (>= 1).
+    b1_ratio : (float, float) or None
+        ``(lo, hi)``, ``0 < lo < hi``: the candidates used before the switch. None:
+        the design in use is kept until the switch.
+
+    Notes
+    -----
+    The defaults were chosen on the stress suite (``self_tuning_mm``, 100 seeds of
+    each ARX family, with :meth:`SelfTuningController.robust`; episodes above
+    1.2x the oracle, of 1000, none lost in any row): 144 at these settings; 150 /
+    150 at ``min_samples`` 2 / 4 and 1 and 2 lost at 6 and 10; 145 at hysteresis
+    1; 166 at ``min_samples=1``, 176 at ``min_samples=1, hysteresis=0``, 202 at
+    ``b1_ratio=(0.5, 2)``; without ``b1_ratio`` (hysteresis 0.5, ``min_samples``
+    1) 277: the first samples after a change, often at a reference step, cost
+    most under the design of the old plant. ``robust()`` alone: 192.
+    """
+
+    a: float = 1.0
+    b: float = 1.0
+    forgetting: float = 0.9
+    hysteresis: float = 2.0
+    min_samples: int = 3
+    b1_ratio: tuple[float, float] | None = (0.33, 3.0)
+
+    def __post_init__(self) -> None:
+        for name in ("a", "b"):
+            _nonnegative(name, getattr(self, name))
+        if self.a == 0.0 and self.b == 0.0:
+            raise ValueError("MultipleModels needs a > 0 or b > 0, got a = b = 0")
+        if not (0.0 <= self.forgetting <= 1.0):
+            raise ValueError(f"forgetting must be in [0, 1], got {self.forgetting!r}")
+        _nonnegative("hysteresis", self.hysteresis)
+        if int(self.min_samples) != self.min_samples or self.min_samples < 1:
+            raise ValueError(
+                f"min_samples must be an integer >= 1, got {self.min_samples!r}"
+            )
+        if self.b1_ratio is not None:
+            lo, hi = (float(v) for v in self.b1_ratio)
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo < hi):
+                raise ValueError(
+                    f"b1_ratio must be (lo, hi) with 0 < lo < hi, got {self.b1_ratio!r}"
+                )
+
+
+class MonitoringSignal:
+    """``J(k) = a e(k)^2 + b S(k)``, ``S(k) = l S(k-1) + e(k)^2``, ``S = 0`` at start.
+
+    Parameters
+    ----------
+    a, b, forgetting : float
+        As :class:`MultipleModels`.
+    """
+
+    def __init__(self, a: float, b: float, forgetting: float) -> None:
+        self.a, self.b, self.forgetting = float(a), float(b), float(forgetting)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the past: ``S = 0``, ``J = 0``."""
+        self.sum = 0.0
+        self.value = 0.0
+
+    def update(self, e: float) -> float:
+        """Add the error ``e`` of one sample; return ``J(k)``."""
+        e2 = e * e
+        self.sum = self.forgetting * self.sum + e2
+        self.value = self.a * e2 + self.b * self.sum
+        return self.value
+
+
+class _Supervisor:
+    """The held and the fresh model after a detected change, and the switch."""
+
+    def __init__(self, settings: MultipleModels) -> None:
+        self.settings = settings
+        self.held = MonitoringSignal(settings.a, settings.b, settings.forgetting)
+        self.fresh = MonitoringSignal(settings.a, settings.b, settings.forgetting)
+        self.threshold = 1.0 + settings.hysteresis
+        self.switches: list[int] = []
+        self.reset()
+
+    def reset(self) -> None:
+        """Start an episode: no change pending."""
+        self.active = False
+        self.theta: list[float] = []
+        self.n = 0
+        self.switches = []
+
+    def start(self, theta_held_scaled: list[float]) -> None:
+        """A detected change: hold the model of the design in use, scores at 0."""
+        self.active = True
+        self.theta = list(theta_held_scaled)
+        self.n = 0
+        self.held.reset()
+        self.fresh.reset()
+
+    def trusts(self, theta_scaled: list[float]) -> bool:
+        """Whether a candidate's B(1) is within ``b1_ratio`` times the held one's."""
+        rng = self.settings.b1_ratio
+        if rng is None:
+            return False
+        th = self.theta
+        held = th[3] + th[4] + th[5]
+        if held == 0.0:
+            return False
+        ratio = (theta_scaled[3] + theta_scaled[4] + theta_scaled[5]) / held
+        return rng[0] <= ratio <= rng[1]
+
+    def update(self, k: int, phi: list[float], y: float, eps_fresh: float) -> bool:
+        """Score one sample (scaled units); True when the fresh model takes over."""
+        th = self.theta
+        e_held = y - (
+            phi[0] * th[0]
+            + phi[1] * th[1]
+            + phi[2] * th[2]
+            + phi[3] * th[3]
+            + phi[4] * th[4]
+            + phi[5] * th[5]
+        )
+        j_held = self.held.update(e_held)
+        j_fresh = self.fresh.update(eps_fresh)
+        self.n += 1
+        if self.n >= self.settings.min_samples and self.threshold * j_fresh < j_held:
+            self.active = False
+            self.switches.append(k)
+            return True
+        return False
+
+
 class SelfTuningController(_RSTPolicy):
     """The paper's indirect self-tuning pole-placement controller.
 
@@ -914,6 +1077,13 @@ class SelfTuningController(_RSTPolicy):
         H, 1 and 5 episodes are lost (the gate rejects the true plant). At (0.05,
         20) none of those is lost but the plant families' medians and worst cases
         are worse than without the gate.
+    multiple_models : MultipleModels, bool or None
+        After each detected change keep the design in use (the *held* model) until
+        the restarted estimate predicts better by the monitoring signal of
+        :class:`MultipleModels` (``True``: its defaults); a candidate near the held
+        model's B(1) is used before that. Default None (off). Measured with
+        :meth:`robust` (``self_tuning_mm``, docs/STRESS.md, 100 seeds a family):
+        none of 1000 episodes lost; MEASURED.
     **kwargs
         As :class:`FixedPolePlacementController` (``env``, ``T``, ``t1``,
         ``integral``, ``anti_windup``, ``u_max``, ``layout``).
@@ -1072,6 +1242,7 @@ class SelfTuningController(_RSTPolicy):
         change_error_clip: float | None = None,
         change_clip_samples: int = 50,
         b1_gate: tuple[float, float] | None = None,
+        multiple_models: MultipleModels | bool | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
@@ -1117,6 +1288,7 @@ class SelfTuningController(_RSTPolicy):
             "design_check": design_check,
             "excitation_gate": excitation_gate,
             "estimator": None if estimator == "rls" else estimator,
+            "multiple_models": multiple_models or None,
         }
         self._kwargs.update({k: v for k, v in safe.items() if v not in (None, 0.0)})
         self.y_scale, self.u_scale = float(y_scale), float(u_scale)
@@ -1131,6 +1303,7 @@ class SelfTuningController(_RSTPolicy):
         )
         self._set_change_clip(change_error_clip, change_clip_samples)
         self._set_b1_gate(b1_gate)
+        self._set_multiple_models(multiple_models)
         # The estimate of the latest re-design and its outcome (None: it failed, with
         # that reason), to skip the work when the estimate has not moved.
         self._last_theta: list[float] | None = None
@@ -1196,6 +1369,23 @@ class SelfTuningController(_RSTPolicy):
             )
         self.b1_gate = (lo, hi)
         self._kwargs["b1_gate"] = self.b1_gate
+
+    def _set_multiple_models(self, mm: MultipleModels | bool | None) -> None:
+        """Check and keep ``multiple_models`` (its supervisor, or None)."""
+        if mm is True:
+            mm = MultipleModels()
+        if mm is None or mm is False:
+            self.multiple_models: MultipleModels | None = None
+            self.supervisor: _Supervisor | None = None
+            return
+        if not isinstance(mm, MultipleModels):
+            raise ValueError(
+                f"multiple_models must be a MultipleModels, True or None, got {mm!r}"
+            )
+        self.multiple_models = mm
+        self.supervisor = _Supervisor(mm)
+        # The estimate (scaled) of the design in use: the held model at a reset.
+        self._design_theta = list(self._theta0_scaled.tolist())
 
     def _set_change_clip(self, clip: float | None, samples: int) -> None:
         """Check and keep the loose clip after a change (``change_error_clip``)."""
@@ -1271,6 +1461,9 @@ class SelfTuningController(_RSTPolicy):
         self._last_theta = None
         self._last_failure = None
         self.safety.reset()
+        if self.supervisor is not None:
+            self.supervisor.reset()
+            self._design_theta = list(self._theta0_scaled.tolist())
         if self.change_error_clip is not None:
             self._loose_left = 0
             self.rls.error_clip = self._tight_clip
@@ -1312,6 +1505,7 @@ class SelfTuningController(_RSTPolicy):
                 if safety.design_radius is not None:
                     self._check(th, F, G)
                 if self._set_law(F, G, Kf, self._design_builder_for(th, F, G, Kf)):
+                    self._designed(th)
                     return
             A = np.r_[1.0, th[:3]]
             B = np.r_[0.0, th[3:]]
@@ -1325,6 +1519,13 @@ class SelfTuningController(_RSTPolicy):
             self.design_events.append(DesignEvent(self._k, self._k * self.dt, str(e)))
             return
         self._set_design(design)
+        self._designed(th)
+
+    def _designed(self, th: list[float]) -> None:
+        """Keep the estimate (physical units) of the design now in use."""
+        if self.supervisor is not None:
+            bf = self._b_factor
+            self._design_theta = [*th[:3], th[3] * bf, th[4] * bf, th[5] * bf]
 
     def _gate(self, B1: float) -> None:
         """The B(1) gate: ValueError (the last design is kept) outside its range."""
@@ -1385,17 +1586,25 @@ class SelfTuningController(_RSTPolicy):
                 P_prior = rls.covariance
                 eps, _, tr = rls.step(phi, y[0] / ys)
                 fire = self.detector.update(self._k, eps, np.array(phi), P_prior)
+            sup = self.supervisor
             if fire:
                 rls.reset(covariance=self.reset_covariance)
                 tr = float(np.trace(rls.covariance))
                 if self.change_error_clip is not None:
                     rls.error_clip = self.change_error_clip
                     self._loose_left = self.change_clip_samples
+                if sup is not None:
+                    sup.start(self._design_theta)
             elif self._loose_left:
                 self._loose_left -= 1
                 if not self._loose_left:
                     rls.error_clip = self._tight_clip
-            self._redesign()
+            if sup is None or not sup.active:
+                self._redesign()
+            elif not fire and sup.update(self._k, phi, y[0] / ys, eps):
+                self._redesign()  # the fresh model takes over
+            elif sup.trusts(rls.theta_list()):
+                self._redesign()  # a candidate near the held model, used
         else:
             eps = 0.0
             tr = float(np.trace(rls.covariance))
