@@ -1083,7 +1083,13 @@ class SelfTuningController(_RSTPolicy):
         :class:`MultipleModels` (``True``: its defaults); a candidate near the held
         model's B(1) is used before that. Default None (off). Measured with
         :meth:`robust` (``self_tuning_mm``, docs/STRESS.md, 100 seeds a family):
-        none of 1000 episodes lost; MEASURED.
+        none of 1000 episodes lost (as ``robust()``); the worst ratio per family
+        falls from 7.6 / 7.2 / 6.2 / 5.3 / 3.9 / 2.6 to 2.7 / 2.6 / 1.6 / 2.4 / 2.7
+        / 1.4 on ``three_changes`` / ``plant_unstable`` / ``at_step`` /
+        ``plant_stable`` / ``two_changes`` / ``random`` (1.53 / 1.26 / 1.47 / 1.14
+        to 1.51 / 1.13 / 1.47 / 1.14 on the others); 144 episodes above 1.2x the
+        oracle against 192, but ``three_changes`` has fewer seeds within 1.2x (66 %
+        against 71 %). Not in :meth:`robust`: issue 13's 1.2x is still not met.
     **kwargs
         As :class:`FixedPolePlacementController` (``env``, ``T``, ``t1``,
         ``integral``, ``anti_windup``, ``u_max``, ``layout``).
