@@ -228,3 +228,21 @@ def test_held_model_is_the_one_of_the_design_in_use():
     assert ctrl.supervisor.active
     np.testing.assert_allclose(ctrl.supervisor.theta, half, rtol=1e-15, atol=0)
     assert ctrl.law == law, "the design in use must be kept at the reset"
+
+
+def test_stress_episode_where_the_held_design_saves_the_loop():
+    """at_step seed 19: the fresh estimate's B(1) passes 0 right after the reset.
+
+    robust() designs on it and costs 6.2x the oracle after the change (measured);
+    with the held design the ratio is 1.04 (measured). Bounds: 1.2x and 3x.
+    """
+    from baselines.benchmark import stress
+
+    cost = {
+        c: stress.run_stress_job(stress.StressJob(c, "at_step", 19))["post_change_cost"]
+        for c in ("oracle", "self_tuning_robust", "self_tuning_mm")
+    }
+    mm = cost["self_tuning_mm"] / cost["oracle"]
+    rb = cost["self_tuning_robust"] / cost["oracle"]
+    assert mm <= 1.2, f"self_tuning_mm at {mm:.3g}x the oracle, allowed <= 1.2"
+    assert rb >= 3.0, f"robust() at {rb:.3g}x: the case no longer exercises the hold"
