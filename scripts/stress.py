@@ -2,6 +2,7 @@
 
     python scripts/stress.py                          # 100 seeds, the ARX families
     python scripts/stress.py --seeds 2 --families gain_b --out /tmp/s   # smoke run
+    python scripts/stress.py --first-seed 100 --controllers self_tuning_mm oracle  # unseen seeds
     python scripts/stress.py --resume                 # finish an interrupted run
     python scripts/stress.py --doc docs/STRESS.md     # also write the committed table
     python scripts/stress.py --families rig rig_seal_wear --doc docs/STRESS.md
@@ -40,7 +41,9 @@ class Args:
     out: str = "stress_results"
     """Output folder."""
     seeds: int = 100
-    """Number of seeds (episodes 0..seeds-1 of each family)."""
+    """Number of seeds (episodes first_seed..first_seed+seeds-1 of each family)."""
+    first_seed: int = 0
+    """First seed (e.g. 100 for unseen instances of families tuned on 0-99)."""
     families: list[str] = field(default_factory=lambda: list(stress.ARX_FAMILIES))
     """Families to run (see baselines.benchmark.stress.FAMILIES; default the ARX
     ones, the rig's are RIG_FAMILIES)."""
@@ -70,6 +73,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
     args = cli.parse(Args, argv, parser)
     if args.seeds < 1:
         parser.error(f"--seeds must be >= 1, got {args.seeds}")
+    if args.first_seed < 0:
+        parser.error(f"--first-seed must be >= 0, got {args.first_seed}")
     for name, given, known in (
         ("families", args.families, list(stress.FAMILIES)),
         ("controllers", args.controllers, list(stress.CONTROLLERS)),
@@ -129,7 +134,8 @@ def render_doc(summary: list[dict[str, Any]], prov: dict[str, Any], args: Args,
         + f"| family | episode drawn from the seed |\n|---|---|\n{fams}\n\n"
         + (f"{_common_notes()}\n{stress.RIG_NOTES}\n" if rig else f"{NOTES}\n")
         + f"Command: `{prov['command']}`  \n"
-        f"Seeds 0-{args.seeds - 1} of every family; controllers "
+        f"Seeds {args.first_seed}-{args.first_seed + args.seeds - 1} of every "
+        "family; controllers "
         f"{', '.join(args.controllers)}; {n_rows} episodes, {n_run} of them run by "
         f"this command in {wall:.0f} s on {prov['machine']} (backend "
         f"{args.backend}; the others were already in the log, --resume).  \n"
@@ -145,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     out = cli.require_writable_dir(args.out)
     jobs = [
         stress.StressJob(c, f, s)
-        for s in range(args.seeds)
+        for s in range(args.first_seed, args.first_seed + args.seeds)
         for f in args.families
         for c in args.controllers
     ]

@@ -287,6 +287,28 @@ def test_resume_writes_no_duplicate_rows(tmp_path: Path) -> None:
     assert rows[0] == json.loads(lines[0])  # the finished row was kept, not rerun
 
 
+def test_first_seed_runs_unseen_instances(tmp_path: Path) -> None:
+    from scripts.stress import main
+
+    argv = ["--seeds", "2", "--first-seed", "7", "--families", "gain_b",
+            "--controllers", "oracle", "--backend", "serial", "--out", str(tmp_path),
+            "--no-progress"]  # fmt: skip
+    assert main(argv) == 0
+    rows = [
+        json.loads(x) for x in (tmp_path / "results.jsonl").read_text().splitlines()
+    ]
+    assert sorted(r["seed"] for r in rows) == [7, 8]
+    # The same episodes as those seeds of a run from 0 (family + seed -> episode).
+    ref = stress.run_stress_job(stress.StressJob("oracle", "gain_b", 8))
+    assert (
+        next(r for r in rows if r["seed"] == 8)["post_change_cost"]
+        == (ref["post_change_cost"])
+    )
+    assert "Seeds 7-8 of every family" in (tmp_path / "summary.md").read_text()
+    with pytest.raises(SystemExit):
+        main(["--first-seed", "-1", "--out", str(tmp_path)])
+
+
 def test_script_end_to_end(tmp_path: Path) -> None:
     doc = tmp_path / "STRESS.md"
     res = _script("--seeds", "2", "--families", "gain_b", "--backend", "process",
