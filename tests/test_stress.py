@@ -470,6 +470,10 @@ def test_self_tuning_rig_is_the_robust_cusum_preset() -> None:
     default = SelfTuningController(stress.design_model(ep), env=env)
     assert not isinstance(default.detector, RobustCusumDetector)
     assert "self_tuning_rig" in stress.CONTROLLERS
+    both = stress.EXTRA_CONTROLLERS["self_tuning_rig_mm"](env, stress.design_model(ep))
+    assert isinstance(both.detector, RobustCusumDetector)
+    assert both.multiple_models is not None and ctrl.multiple_models is None
+    assert "self_tuning_rig_mm" in stress.CONTROLLERS
 
 
 def test_gap_closed_and_against_fixed_by_hand() -> None:

@@ -404,6 +404,12 @@ def _stc_mm(env: Any, design_model: Any = None) -> Any:
     return SelfTuningController.robust(design_model, env=env, multiple_models=True)
 
 
+def _stc_rig_mm(env: Any, design_model: Any = None) -> Any:
+    from baselines.control.controllers import SelfTuningController
+
+    return SelfTuningController.rig(design_model, env=env, multiple_models=True)
+
+
 def _stc_spikes(env: Any, design_model: Any = None) -> Any:
     from baselines.control.controllers import SelfTuningController
 
@@ -420,13 +426,15 @@ def _stc_spikes(env: Any, design_model: Any = None) -> Any:
 #: ``self_tuning_gated``, the robust settings with ``b1_gate=(0.33, 10)``,
 #: and ``self_tuning_mm``, the robust settings with ``multiple_models=True`` (the
 #: design in use kept after a detected change until the restarted estimate
-#: predicts better), paired with ``oracle``/``fixed``.
+#: predicts better), and ``self_tuning_rig_mm``, the rig's settings with
+#: ``multiple_models=True``, paired with ``oracle``/``fixed``.
 EXTRA_CONTROLLERS: dict[str, Callable[..., Any]] = {
     "self_tuning_robust": _stc_robust,
     "self_tuning_rig": _stc_rig,
     "self_tuning_spikes": _stc_spikes,
     "self_tuning_gated": _stc_gated,
     "self_tuning_mm": _stc_mm,
+    "self_tuning_rig_mm": _stc_rig_mm,
 }
 
 
