@@ -51,10 +51,11 @@ TEST_SEEDS = (0, 1, 2, 3, 4)
 
 #: Training budget of the shipped checkpoints [env steps].
 _TIMESTEPS = {"ppo": 300_000, "recurrent_ppo": 150_000, "sac": 30_000, "td3": 30_000}
-#: Budgets of one (algorithm, env) that differ from the algorithm's: TD3 on EHA-v0
-#: was still improving at 30k steps (median seed 2.65x PPO's); at 100k the median
-#: seed costs 529.6, 1.01x PPO's (models/README.md).
-_ENV_TIMESTEPS = {("td3", "EHA-v0"): 100_000}
+#: Budgets of one (algorithm, env) that differ from the algorithm's: TD3 and SAC on
+#: EHA-v0 were still improving at 30k steps (median seeds 2.65x and 1.06x PPO's);
+#: at 100k TD3's median seed costs 529.6 (1.01x PPO's), SAC's below PPO's
+#: (models/README.md).
+_ENV_TIMESTEPS = {("td3", "EHA-v0"): 100_000, ("sac", "EHA-v0"): 100_000}
 
 
 def check_algo(algo: str) -> str:

@@ -1,7 +1,7 @@
 # rl-zoo3 hyperparameters of sac on the eha-gym envs.
 # Generated from baselines.rl.default_hyperparameters by baselines.rl.zoo.write_zoo_files(); do not edit.
 EHA-v0:
-  n_timesteps: 30000
+  n_timesteps: 100000
   normalize:
     norm_obs: true
     norm_reward: false
