@@ -11,6 +11,7 @@ run; :mod:`baselines.benchmark.runner` runs them into a resumable log.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import math
@@ -82,6 +83,19 @@ for _name in FAULT_SCENARIOS:
 NONLINEAR_SCENARIOS = frozenset({"physical", "physical_v1"})
 
 
+@contextlib.contextmanager
+def _quiet_out_of_date() -> Iterator[None]:
+    """Gymnasium's "out of date" notice silenced (making EHA-Physical-v0's envs).
+
+    The physical scenario stays on EHA-Physical-v0 (its rows are the baseline every
+    result so far is compared with); the notice, issued since EHA-Physical-v1 is
+    registered, is for users, not for the benchmark's jobs.
+    """
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*is out of date", category=Warning)
+        yield
+
+
 @functools.cache
 def offline_model(scenario: str) -> Any:
     """The design model of a scenario (None: H; the nonlinear plant: identified)."""
@@ -89,8 +103,7 @@ def offline_model(scenario: str) -> Any:
         from baselines.identification import identify_offline_model
 
         env_id, kwargs = SCENARIOS[scenario]
-        with warnings.catch_warnings():  # (EHA-Physical-v0's "out of date": make_env)
-            warnings.filterwarnings("ignore", ".*is out of date", Warning)
+        with _quiet_out_of_date():
             return identify_offline_model(env_id, seed=0, **kwargs)
     return None
 
@@ -108,7 +121,13 @@ def agent_notification(path: str | Path) -> str:
     """The notification level an agent was trained with (its ``metadata.json``).
 
     ``"none"`` when the checkpoint has no metadata beside it or it names none.
+    Read once per checkpoint (``plan_jobs`` asks for every scenario).
     """
+    return _notification_of(str(path))
+
+
+@functools.cache
+def _notification_of(path: str) -> str:
     meta = Path(path).with_name("metadata.json")
     if not meta.is_file():
         return "none"
@@ -286,11 +305,7 @@ def make_env(scenario: str, *, mpc: bool = False) -> Any:
     kwargs = dict(kwargs)
     if mpc:
         kwargs["preview_length"] = MPC_PREVIEW
-    with warnings.catch_warnings():
-        # The physical scenario stays on EHA-Physical-v0 (its rows are the baseline
-        # every result so far is compared with); Gymnasium's "out of date" notice,
-        # issued since EHA-Physical-v1 is registered, is for users, not this job.
-        warnings.filterwarnings("ignore", message=".*is out of date", category=Warning)
+    with _quiet_out_of_date():
         env = gym.make(env_id, **kwargs)
     if scenario in FAULT_SCENARIOS:
         from eha_gym.faults import FAULTS
