@@ -364,9 +364,14 @@ def _lockstep_spiky(seeds, restart, **kw):
     [
         {"detector": "robust-cusum"},
         SelfTuningController.RIG_SETTINGS,
-        SelfTuningController.SPIKE_SETTINGS,
+        # (the batched kernel has no outlier gate: it refuses it by name)
+        {
+            k: v
+            for k, v in SelfTuningController.SPIKE_SETTINGS.items()
+            if k != "outlier_gate"
+        },
     ],
-    ids=["robust-cusum", "rig", "spikes"],
+    ids=["robust-cusum", "rig", "spikes-without-outlier-gate"],
 )
 def test_batched_equals_single_with_robust_cusum_and_the_change_clip(settings):
     """robust-cusum and change_error_clip run in the batched controller as alone.

@@ -131,6 +131,8 @@ SPIKE_PRESETS: dict[str, str] = {
     "self_tuning_robust": "SelfTuningController.robust(env=env)",
     "self_tuning_rig": "SelfTuningController.rig(env=env)",
     "self_tuning_spikes": "SelfTuningController.spikes(env=env)",
+    "self_tuning_spikes_ungated": "SelfTuningController.spikes(env=env, "
+    "outlier_gate=None)",
 }
 
 
@@ -142,6 +144,9 @@ def _spike_preset(name: str, env: Any) -> Any:
         "self_tuning_robust": SelfTuningController.robust,
         "self_tuning_rig": SelfTuningController.rig,
         "self_tuning_spikes": SelfTuningController.spikes,
+        "self_tuning_spikes_ungated": lambda env: SelfTuningController.spikes(
+            env=env, outlier_gate=None
+        ),
     }[name]
     return factory(env=env)
 

@@ -547,6 +547,7 @@ _SINGLE_ONLY: dict[str, Any] = {
     "excitation_gate": 0.0,
     "estimator": "rls",
     "multiple_models": None,
+    "outlier_gate": None,
 }
 
 

@@ -46,6 +46,7 @@ from baselines.estimation.change_detection import (
     NoReset,
     ResetEvent,
 )
+from baselines.estimation.outliers import OutlierFilter, OutlierGate
 from baselines.estimation.rls import (
     UPPER6,
     DeferredStateMixin,
@@ -1090,6 +1091,15 @@ class SelfTuningController(_RSTPolicy):
         to 1.51 / 1.13 / 1.47 / 1.14 on the others); 144 episodes above 1.2x the
         oracle against 192, but ``three_changes`` has fewer seeds within 1.2x (66 %
         against 71 %). Not in :meth:`robust`: issue 13's 1.2x is still not met.
+    outlier_gate : OutlierGate, bool or None
+        Validate each reading against the estimate's one-step prediction before
+        the estimator, the detector and the law see it
+        (:class:`~baselines.estimation.outliers.OutlierGate`; ``True``: its
+        defaults): a single-sample outlier is replaced by the prediction, an error
+        that persists to the next sample is the plant's and goes back into the
+        history. Default None (off); :meth:`spikes` has it. Measured there
+        (``scripts/reliability.py --parts spikes``, seeds 0-99): none of 200
+        spike episodes lost against 1 + 1 without it.
     **kwargs
         As :class:`FixedPolePlacementController` (``env``, ``T``, ``t1``,
         ``integral``, ``anti_windup``, ``u_max``, ``layout``).
@@ -1175,28 +1185,34 @@ class SelfTuningController(_RSTPolicy):
     RIG_SETTINGS: dict[str, Any] = {"detector": "robust-cusum"}
 
     #: The settings of :meth:`spikes`, for a sensor with rare large outliers
-    #: (:class:`~eha_gym.faults.SensorSpikes`, 50 um noise): the robust-cusum
-    #: detector (persistence: a spike alone cannot fire it), a tight error clip of
-    #: 3 x the noise (0.015 scaled: a spike barely moves the estimate) while no
-    #: change is detected, and :attr:`ROBUST_SETTINGS`' reset with a clip of 1.0 for
-    #: the 50 updates after a detected change (``change_error_clip``). Measured by
-    #: ``scripts/reliability.py`` (docs/RELIABILITY.md, "Spikes"; the paper's change
-    #: under SensorSpikes() and 50 um noise): seeds 0-99, 1 change episode and 1
-    #: no-change episode of 100 lost, 0.6 false alarms an hour (3.3 h), delay 0.2 s
-    #: median, 0.5 s max; seeds 100-199, 4 and 0 lost, 0.6 an hour. The defaults lose
-    #: 12 and 9 (967 an hour), :meth:`robust` 9 and 17 (796 an hour). What is left:
-    #: a spike inside the loose window after a detected change passes the clip of
-    #: 1.0 at the reset covariance and kicks the estimate (seed 140: a1 from -1.92
-    #: to -0.74 at one spike, 0.65 s after the reset). Not for plant changes without
-    #: spikes: the detector tests a shift of the innovations' mean and misses
-    #: changes whose innovations alternate in sign, so on the stress suite
-    #: (docs/STRESS.md) it is close to the fixed design on ``gain_b``.
+    #: (:class:`~eha_gym.faults.SensorSpikes`, 50 um noise): the outlier gate
+    #: (:class:`~baselines.estimation.outliers.OutlierGate`: a reading far from the
+    #: estimate's one-step prediction, by a robust scale, is replaced by the
+    #: prediction, in the estimator's data, its regressors and the law, unless the
+    #: next sample shows the error persists), the robust-cusum detector
+    #: (persistence: a spike alone cannot fire it), a tight error clip of 3 x the
+    #: noise (0.015 scaled) while no change is detected, and :attr:`ROBUST_SETTINGS`'
+    #: reset with a clip of 1.0 for the 50 updates after a detected change
+    #: (``change_error_clip``). Measured by ``scripts/reliability.py --parts
+    #: spikes`` (docs/RELIABILITY.md, "Spikes"; the paper's change under
+    #: SensorSpikes() and 50 um noise, 1 change episode and 1 no-change episode of
+    #: 120 s per seed): seeds 0-99 none of 200 lost, 0.3 false alarms an hour,
+    #: delay 0.25 s median and max; unseen seeds 100-199 (``--first-seed 100``) none
+    #: lost, 0.9 an hour, 0.25 s median, 0.5 s max. Without the gate: 1 + 1 lost
+    #: (seeds 100-199: 4 + 0), each by a spike inside the loose window after a
+    #: detected change (seed 1: a1 from -1.83 to -1.28 at one spike at 9.55 s, 2.25
+    #: s after a reset); the defaults lose 12 + 9 (967 false alarms an hour),
+    #: :meth:`robust` 9 + 17 (796 an hour). Not for plant changes without spikes:
+    #: the detector tests a shift of the innovations' mean and misses changes whose
+    #: innovations alternate in sign, so on the stress suite (docs/STRESS.md) it is
+    #: close to the fixed design on ``gain_b``.
     SPIKE_SETTINGS: dict[str, Any] = {
         "detector": "robust-cusum",
         "reset_covariance": 100.0,
         "rls_kwargs": {"error_clip": 0.015, "max_trace": 600.0},
         "change_error_clip": 1.0,
         "change_clip_samples": 50,
+        "outlier_gate": OutlierGate(),
     }
 
     @classmethod
@@ -1249,6 +1265,7 @@ class SelfTuningController(_RSTPolicy):
         change_clip_samples: int = 50,
         b1_gate: tuple[float, float] | None = None,
         multiple_models: MultipleModels | bool | None = None,
+        outlier_gate: OutlierGate | bool | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
@@ -1295,6 +1312,7 @@ class SelfTuningController(_RSTPolicy):
             "excitation_gate": excitation_gate,
             "estimator": None if estimator == "rls" else estimator,
             "multiple_models": multiple_models or None,
+            "outlier_gate": outlier_gate or None,
         }
         self._kwargs.update({k: v for k, v in safe.items() if v not in (None, 0.0)})
         self.y_scale, self.u_scale = float(y_scale), float(u_scale)
@@ -1310,6 +1328,7 @@ class SelfTuningController(_RSTPolicy):
         self._set_change_clip(change_error_clip, change_clip_samples)
         self._set_b1_gate(b1_gate)
         self._set_multiple_models(multiple_models)
+        self._set_outlier_gate(outlier_gate)
         # The estimate of the latest re-design and its outcome (None: it failed, with
         # that reason), to skip the work when the estimate has not moved.
         self._last_theta: list[float] | None = None
@@ -1393,6 +1412,26 @@ class SelfTuningController(_RSTPolicy):
         # The estimate (scaled) of the design in use: the held model at a reset.
         self._design_theta = list(self._theta0_scaled.tolist())
 
+    def _set_outlier_gate(self, gate: OutlierGate | bool | None) -> None:
+        """Check and keep ``outlier_gate`` (its filter, or None)."""
+        if gate is True:
+            gate = OutlierGate()
+        if gate is None or gate is False:
+            self.outlier_gate: OutlierGate | None = None
+            self._outliers: OutlierFilter | None = None
+            return
+        if not isinstance(gate, OutlierGate):
+            raise ValueError(
+                f"outlier_gate must be an OutlierGate, True or None, got {gate!r}"
+            )
+        self.outlier_gate = gate
+        self._outliers = OutlierFilter(gate)
+
+    @property
+    def replaced_samples(self) -> list[int]:
+        """Samples ``k`` the outlier gate replaced this episode (none without it)."""
+        return [] if self._outliers is None else list(self._outliers.replaced)
+
     def _set_change_clip(self, clip: float | None, samples: int) -> None:
         """Check and keep the loose clip after a change (``change_error_clip``)."""
         self.change_error_clip = None if clip is None else float(clip)
@@ -1473,6 +1512,8 @@ class SelfTuningController(_RSTPolicy):
         if self.change_error_clip is not None:
             self._loose_left = 0
             self.rls.error_clip = self._tight_clip
+        if self._outliers is not None:
+            self._outliers.reset()
 
     def _redesign(self) -> None:
         ts = self.rls.theta_list()
@@ -1574,10 +1615,17 @@ class SelfTuningController(_RSTPolicy):
     def _act_one(self, obs: list[float]) -> float:
         r, y, u = self._parse(obs)
         ys, us = self.y_scale, self.u_scale
-        phi = [-y[1] / ys, -y[2] / ys, -y[3] / ys, u[0] / us, u[1] / us, u[2] / us]
         rls = self.rls
+        outlier = False
+        if self._outliers is not None:  # y(k) may be replaced by its prediction
+            y, outlier = self._outliers.validate(
+                self._k, y, u, rls.theta_list(), ys, us
+            )
+        phi = [-y[1] / ys, -y[2] / ys, -y[3] / ys, u[0] / us, u[1] / us, u[2] / us]
         gate = self.excitation_gate
-        if gate and max(abs(u[0] - u[1]), abs(u[1] - u[2]), abs(u[2] - u[3])) < gate:
+        if outlier:
+            phi = []  # an outlier: no update, no detection
+        elif gate and max(abs(u[0] - u[1]), abs(u[1] - u[2]), abs(u[2] - u[3])) < gate:
             phi = []  # not excited: no update, no detection, the design kept
         if self._k > 0 and any(phi):
             if self._normalise_here:

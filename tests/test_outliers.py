@@ -1,0 +1,158 @@
+"""The single-sample outlier gate of SelfTuningController (``outlier_gate``).
+
+Reference values by hand (the robust threshold, the prediction that replaces a
+spike), and a closed loop compared with the same loop without the spike.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import eha_gym  # noqa: F401
+from baselines import SelfTuningController, rollout
+from baselines.control.batched import BatchedSelfTuningController
+from baselines.estimation.outliers import OutlierFilter, OutlierGate
+from eha_gym.faults import SensorSpikes
+
+#: A third-order model in scaled units (y / 0.01 m, u / 1 V): a1..a3, b1..b3.
+THETA = [-1.5, 0.7, -0.1, 0.2, 0.1, 0.05]
+
+
+def _outputs(n: int, rng: np.random.Generator) -> tuple[list[float], list[float]]:
+    """``n`` samples of the ARX THETA (noise-free), y in m, u in V."""
+    u = rng.uniform(-1.0, 1.0, n).tolist()
+    ys = [0.0] * n
+    for k in range(3, n):
+        ys[k] = 0.01 * (
+            -THETA[0] * ys[k - 1] / 0.01
+            - THETA[1] * ys[k - 2] / 0.01
+            - THETA[2] * ys[k - 3] / 0.01
+            + THETA[3] * u[k - 1]
+            + THETA[4] * u[k - 2]
+            + THETA[5] * u[k - 3]
+        )
+    return ys, u
+
+
+def _feed(filt: OutlierFilter, ys: list[float], u: list[float], readings: list[float]):
+    """Call validate as the controller does: histories of the readings, newest first."""
+    used = []
+    for k in range(3, len(ys)):
+        y_hist = [readings[k - i] for i in range(4)]
+        u_hist = [u[k - 1 - i] for i in range(4)]
+        out, replaced = filt.validate(k - 3, y_hist, u_hist, THETA, 0.01, 1.0)
+        used.append((k, out[0], replaced))
+    return used
+
+
+def test_threshold_by_hand():
+    """Errors 1, 2, ..., 5: median 3; threshold = 8 * 1.4826... * 3, floor 0.2."""
+    filt = OutlierFilter(OutlierGate(threshold=8.0, floor=0.2, window=5, min_samples=5))
+    assert filt.threshold() == np.inf  # fewer than min_samples errors
+    filt._errors.extend([5.0, 1.0, 4.0, 2.0, 3.0])
+    assert filt.threshold() == pytest.approx(8.0 * 1.482602218505602 * 3.0, rel=1e-15)
+    filt._errors.clear()
+    filt._errors.extend([1e-4] * 5)
+    assert filt.threshold() == 0.2  # the floor
+    filt = OutlierFilter(OutlierGate(window=4, min_samples=4))
+    filt._errors.extend([1.0, 4.0, 2.0, 3.0])  # even count: mean of the middle two
+    assert filt.threshold() == pytest.approx(8.0 * 1.482602218505602 * 2.5)
+
+
+def test_a_spike_is_replaced_by_the_prediction_and_kept_out_of_the_regressors():
+    ys, u = _outputs(60, np.random.default_rng(0))
+    readings = list(ys)
+    readings[40] += 0.01  # +10 mm at sample 40
+    filt = OutlierFilter(OutlierGate())
+    used = _feed(filt, ys, u, readings)
+    for k, y_used, replaced in used:
+        # Noise-free data of the model itself: the prediction is the true output,
+        # so every used value is the clean one (to rounding), the spike included.
+        assert y_used == pytest.approx(ys[k], abs=1e-15), k
+        assert replaced == (k == 40), k
+    assert filt.replaced == [40 - 3] and filt.restored == []
+
+
+def test_a_persistent_error_is_put_back_and_pauses_the_gate():
+    """A step of +5 mm in the plant's output from sample 40 on (not a spike)."""
+    ys, u = _outputs(80, np.random.default_rng(1))
+    readings = [y + (0.005 if k >= 40 else 0.0) for k, y in enumerate(ys)]
+    gate = OutlierGate(window=25)
+    filt = OutlierFilter(gate)
+    used = _feed(filt, ys, u, readings)
+    # Sample 40 is replaced first; at 41 the reading explains y(41) better than
+    # the prediction did: 40 goes back, and the gate is off for 25 samples.
+    assert filt.restored == [40 - 3]
+    assert filt.replaced == []
+    assert filt._past is not None
+    late = {k: y_used for k, y_used, _ in used}
+    for k in range(41, 41 + gate.window):
+        assert late[k] == readings[k], k
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"threshold": 0.0}, "threshold must be a finite number > 0, got 0.0"),
+        ({"floor": -1.0}, "floor must be a finite number >= 0, got -1.0"),
+        ({"window": 2}, "window must be an integer >= 3, got 2"),
+        ({"max_run": 0}, "max_run must be an integer >= 1, got 0"),
+        ({"min_samples": 30}, r"min_samples must be <= window \(25\), got 30"),
+    ],
+)
+def test_bad_settings_are_refused(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        OutlierGate(**kwargs)
+
+
+def test_controller_refuses_a_wrong_type_and_batched_refuses_it_by_name():
+    with pytest.raises(ValueError, match="outlier_gate must be an OutlierGate"):
+        SelfTuningController(outlier_gate=3)
+    with pytest.raises(ValueError, match="does not support outlier_gate="):
+        BatchedSelfTuningController(2, outlier_gate=True)
+
+
+def _spike_run(gated: bool, times: tuple[float, ...]) -> tuple[np.ndarray, list[int]]:
+    env = SensorSpikes(gym.make("EHA-v0"), probability=0.0, times=times)
+    ctl = SelfTuningController.spikes(env=env, outlier_gate=gated)
+    traj = rollout(env, ctl, seed=0)
+    return np.asarray(traj.position), ctl.replaced_samples
+
+
+def test_closed_loop_with_a_spike_is_the_loop_without_it():
+    """Noise-free EHA-v0, one +10 mm spike at 10 s, before the change.
+
+    The initial model is the plant, so the prediction that replaces the spike is
+    the clean reading to rounding: up to the change the gated loop's positions
+    equal those of the loop without the spike. After it they differ by the one
+    update the gated estimator skipped (its covariance), below 1 um. Without the
+    gate the spike moves them by millimetres.
+    """
+    clean, none = _spike_run(True, ())
+    spiked, replaced = _spike_run(True, (10.0,))
+    assert none == [] and replaced == [200]
+    np.testing.assert_allclose(spiked[:501], clean[:501], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(spiked, clean, rtol=0, atol=1e-6)
+    ungated, _ = _spike_run(False, (10.0,))
+    assert np.max(np.abs(ungated[:501] - clean[:501])) > 1e-3
+
+
+def test_off_by_default_and_on_in_spikes():
+    ctl = SelfTuningController()
+    assert ctl.outlier_gate is None and ctl.replaced_samples == []
+    assert SelfTuningController.robust().outlier_gate is None
+    assert SelfTuningController.rig().outlier_gate is None
+    assert SelfTuningController.spikes().outlier_gate == OutlierGate()
+    assert SelfTuningController.spikes(outlier_gate=None).outlier_gate is None
+
+
+def test_spike_figures_rows_name_every_preset():
+    from baselines.benchmark.reliability import SPIKE_PRESETS, spike_figures
+
+    rows = spike_figures(seeds=1, stationary_duration=5.0)
+    assert [r["controller"] for r in rows] == list(SPIKE_PRESETS)
+    assert "self_tuning_spikes_ungated" in SPIKE_PRESETS
+    for r in rows:
+        assert r["seeds"] == "0-0" and r["exposure h"] == pytest.approx(5.0 / 3600)
