@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -57,6 +57,8 @@ from baselines.estimation.robust_detection import RobustCusumDetector
 from baselines.optimal import OracleMPCController
 from eha_gym.core.models import ARXModel, ModelSchedule, paper_models
 from eha_gym.env import ObservationLayout
+
+_T = TypeVar("_T")
 
 __all__ = [
     "FixedPolePlacementController",
@@ -969,6 +971,20 @@ class _Supervisor:
         return False
 
 
+def _settings_or_none(name: str, value: Any, kind: type[_T]) -> _T | None:
+    """An option given as settings, ``True`` (the defaults) or None/False (off)."""
+    if value is True:
+        return kind()
+    if value is None or value is False:
+        return None
+    if not isinstance(value, kind):
+        article = "an" if kind.__name__[0] in "AEIOU" else "a"
+        raise ValueError(
+            f"{name} must be {article} {kind.__name__}, True or None, got {value!r}"
+        )
+    return value
+
+
 class SelfTuningController(_RSTPolicy):
     """The paper's indirect self-tuning pole-placement controller.
 
@@ -1397,35 +1413,19 @@ class SelfTuningController(_RSTPolicy):
 
     def _set_multiple_models(self, mm: MultipleModels | bool | None) -> None:
         """Check and keep ``multiple_models`` (its supervisor, or None)."""
-        if mm is True:
-            mm = MultipleModels()
-        if mm is None or mm is False:
-            self.multiple_models: MultipleModels | None = None
-            self.supervisor: _Supervisor | None = None
-            return
-        if not isinstance(mm, MultipleModels):
-            raise ValueError(
-                f"multiple_models must be a MultipleModels, True or None, got {mm!r}"
-            )
-        self.multiple_models = mm
-        self.supervisor = _Supervisor(mm)
+        self.multiple_models = _settings_or_none("multiple_models", mm, MultipleModels)
+        self.supervisor = (
+            None if self.multiple_models is None else _Supervisor(self.multiple_models)
+        )
         # The estimate (scaled) of the design in use: the held model at a reset.
         self._design_theta = list(self._theta0_scaled.tolist())
 
     def _set_outlier_gate(self, gate: OutlierGate | bool | None) -> None:
         """Check and keep ``outlier_gate`` (its filter, or None)."""
-        if gate is True:
-            gate = OutlierGate()
-        if gate is None or gate is False:
-            self.outlier_gate: OutlierGate | None = None
-            self._outliers: OutlierFilter | None = None
-            return
-        if not isinstance(gate, OutlierGate):
-            raise ValueError(
-                f"outlier_gate must be an OutlierGate, True or None, got {gate!r}"
-            )
-        self.outlier_gate = gate
-        self._outliers = OutlierFilter(gate)
+        self.outlier_gate = _settings_or_none("outlier_gate", gate, OutlierGate)
+        self._outliers = (
+            None if self.outlier_gate is None else OutlierFilter(self.outlier_gate)
+        )
 
     @property
     def replaced_samples(self) -> list[int]:
