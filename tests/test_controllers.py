@@ -227,3 +227,39 @@ def test_self_tuning_docstring_lists_exactly_the_constructor_parameters():
     assert listed == params - {"self"}
     with pytest.raises(TypeError, match="min_design_samples"):
         SelfTuningController(min_design_samples=5)
+
+
+@pytest.mark.parametrize("delay", [1, 3])
+def test_delayed_oracle_switches_d_samples_after_the_change(delay):
+    """OracleController(delay=d) on the paper's episode (change at sample 500).
+
+    u(k) first acts on y(k+1): the oracle uses H' from k = 499, the delayed one
+    from k = 499 + d, and the law before that is H's (the fixed design's).
+    """
+    env = gym.make("EHA-v0")
+    fixed_law = FixedPolePlacementController(env=env).law
+    oracle = OracleController(env=env)
+    late = OracleController(env=env, delay=delay)
+    obs, _ = env.reset(seed=0)
+    oracle.reset()
+    late.reset()
+    laws = []
+    for _ in range(520):
+        oracle.predict(obs)
+        late.predict(obs)
+        laws.append((oracle.law, late.law))
+        obs, *_ = env.step(np.zeros(1, dtype=np.float32))  # (any action)
+    h_prime_law = laws[499][0]
+    assert h_prime_law != fixed_law
+    for k, (o, d) in enumerate(laws):
+        assert o == (fixed_law if k < 499 else h_prime_law), k
+        assert d == (fixed_law if k < 499 + delay else h_prime_law), k
+
+
+def test_delayed_oracle_refuses_bad_delays_and_batching():
+    with pytest.raises(ValueError, match="delay must be an integer >= 0, got -1"):
+        OracleController(delay=-1)
+    with pytest.raises(ValueError, match="delay must be an integer >= 0, got 1.5"):
+        OracleController(delay=1.5)
+    with pytest.raises(ValueError, match="does not support delay=2"):
+        OracleController(delay=2)._make_batched(4)

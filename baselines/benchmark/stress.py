@@ -410,6 +410,15 @@ def _stc_rig_mm(env: Any, design_model: Any = None) -> Any:
     return SelfTuningController.rig(design_model, env=env, multiple_models=True)
 
 
+def _oracle_delayed(delay: int) -> Callable[..., Any]:
+    def make(env: Any, design_model: Any = None) -> Any:
+        from baselines.control.controllers import OracleController
+
+        return OracleController(env=env, delay=delay)  # knows the plant, d late
+
+    return make
+
+
 def _stc_spikes(env: Any, design_model: Any = None) -> Any:
     from baselines.control.controllers import SelfTuningController
 
@@ -427,8 +436,12 @@ def _stc_spikes(env: Any, design_model: Any = None) -> Any:
 #: and ``self_tuning_mm``, the robust settings with ``multiple_models=True`` (the
 #: design in use kept after a detected change until the restarted estimate
 #: predicts better), and ``self_tuning_rig_mm``, the rig's settings with
-#: ``multiple_models=True``, paired with ``oracle``/``fixed``.
+#: ``multiple_models=True``, paired with ``oracle``/``fixed``; ``oracle_delay<d>``
+#: (d = 1, 2, 3, 5), the oracle that uses each new plant's design d samples after
+#: the change (``OracleController(delay=d)``): what a controller that learns of
+#: the change that late, and then knows the new plant exactly, reaches.
 EXTRA_CONTROLLERS: dict[str, Callable[..., Any]] = {
+    **{f"oracle_delay{d}": _oracle_delayed(d) for d in (1, 2, 3, 5)},
     "self_tuning_robust": _stc_robust,
     "self_tuning_rig": _stc_rig,
     "self_tuning_spikes": _stc_spikes,

@@ -381,6 +381,12 @@ class OracleController(_RSTPolicy):
         ``env.unwrapped.schedule`` (so random scenarios work).
     schedule : ModelSchedule, optional
         A fixed schedule instead of an env (default: the paper's).
+    delay : int
+        Samples (>= 0) after each change before the oracle uses the new model's
+        design (default 0). With ``delay=d`` it is the best a controller that
+        learns of a change ``d`` samples late and then knows the new plant
+        exactly could do: a bound on what any detection-based adaptive controller
+        reaches (``oracle_delay1``, ``oracle_delay5`` of the stress suite).
     **kwargs
         As :class:`FixedPolePlacementController`.
 
@@ -391,8 +397,15 @@ class OracleController(_RSTPolicy):
     """
 
     def __init__(
-        self, env: Any = None, schedule: ModelSchedule | None = None, **kwargs: Any
+        self,
+        env: Any = None,
+        schedule: ModelSchedule | None = None,
+        delay: int = 0,
+        **kwargs: Any,
     ) -> None:
+        if isinstance(delay, bool) or int(delay) != delay or delay < 0:
+            raise ValueError(f"delay must be an integer >= 0, got {delay!r}")
+        self.delay = int(delay)
         super().__init__(env=env, **kwargs)
         self._kwargs = kwargs
         self._env = single_env(env)
@@ -432,12 +445,18 @@ class OracleController(_RSTPolicy):
         """
         from baselines.control.batched import BatchedOracleController
 
+        if self.delay:
+            raise ValueError(
+                f"BatchedOracleController does not support delay={self.delay} "
+                "(only 0); use OracleController, one per env"
+            )
+
         return BatchedOracleController(
             n_envs, schedules=self.schedule, env=self._env, **self._kwargs
         )
 
     def _act_one(self, obs: list[float]) -> float:
-        nxt = self._k + 1
+        nxt = self._k + 1 - self.delay
         while self._entry < len(self._changes) and nxt >= self._changes[self._entry]:
             self._entry += 1
             self._set_design(self._designs[self._entry])
