@@ -107,9 +107,9 @@ was not lost. The default reference steps at every 2.5 s (samples 50 m): "at a s
 puts the first sample of the new plant on a step sample, "between steps" at least 10
 samples (0.5 s) from every step. The families in full are in the docstring of
 `baselines/benchmark/stress.py`. `oracle_delay<d>`: the oracle that uses each new
-plant's design only d samples after the change (`OracleController(delay=d)`), the
-best a controller can do that learns of a change d samples late and then knows the
-new plant exactly.
+plant's design only d samples after the change (`OracleController(delay=d)`): the
+oracle's pole placement when it learns of each change d samples late and then knows
+the new plant exactly.
 """
 
 
