@@ -419,6 +419,24 @@ def _oracle_delayed(delay: int) -> Callable[..., Any]:
     return make
 
 
+#: Settings of ``self_tuning_rig_fast``: on top of :meth:`SelfTuningController.rig`.
+RIG_FAST: dict[str, Any] = {"covariance": 100.0, "forgetting": 0.98}
+
+
+def _stc_rig_fast(env: Any, design_model: Any = None) -> Any:
+    from baselines.control.controllers import SelfTuningController
+
+    return SelfTuningController.rig(design_model, env=env, **RIG_FAST)
+
+
+def _stc_rig_fast_mm(env: Any, design_model: Any = None) -> Any:
+    from baselines.control.controllers import SelfTuningController
+
+    return SelfTuningController.rig(
+        design_model, env=env, multiple_models=True, **RIG_FAST
+    )
+
+
 def _stc_spikes(env: Any, design_model: Any = None) -> Any:
     from baselines.control.controllers import SelfTuningController
 
@@ -439,7 +457,11 @@ def _stc_spikes(env: Any, design_model: Any = None) -> Any:
 #: ``multiple_models=True``, paired with ``oracle``/``fixed``; ``oracle_delay<d>``
 #: (d = 1, 2, 3, 5), the oracle that uses each new plant's design d samples after
 #: the change (``OracleController(delay=d)``): what a controller that learns of
-#: the change that late, and then knows the new plant exactly, reaches.
+#: the change that late, and then knows the new plant exactly, reaches;
+#: ``self_tuning_rig_fast``, the rig's settings with a covariance of 100 (trace
+#: bound 900) and forgetting 0.98: faster tracking by the estimator itself, for
+#: the rig's changes, on which the robust-cusum detector seldom fires; and
+#: ``self_tuning_rig_fast_mm``, the same with ``multiple_models=True``.
 EXTRA_CONTROLLERS: dict[str, Callable[..., Any]] = {
     **{f"oracle_delay{d}": _oracle_delayed(d) for d in (1, 2, 3, 5)},
     "self_tuning_robust": _stc_robust,
@@ -448,6 +470,8 @@ EXTRA_CONTROLLERS: dict[str, Callable[..., Any]] = {
     "self_tuning_gated": _stc_gated,
     "self_tuning_mm": _stc_mm,
     "self_tuning_rig_mm": _stc_rig_mm,
+    "self_tuning_rig_fast": _stc_rig_fast,
+    "self_tuning_rig_fast_mm": _stc_rig_fast_mm,
 }
 
 
