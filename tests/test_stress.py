@@ -520,3 +520,20 @@ def test_doc_sections_replace_their_own(tmp_path: Path) -> None:
     with pytest.raises(SystemExit):
         parse_args(["--families", "gain_b", "rig", "--doc", str(page)])
     assert parse_args([]).families == list(stress.ARX_FAMILIES)
+
+
+def test_rig_fast_controllers_settings() -> None:
+    from baselines.estimation.robust_detection import RobustCusumDetector
+
+    ep = stress.draw_episode("rig_load_mass", 0)
+    env = stress.make_env(ep)
+    for name, mm in (("self_tuning_rig_fast", False), ("self_tuning_rig_fast_mm", True)):
+        assert name in stress.CONTROLLERS
+        ctrl = stress.EXTRA_CONTROLLERS[name](env, stress.design_model(ep))
+        assert isinstance(ctrl.detector, RobustCusumDetector)
+        assert ctrl.covariance0 == 100.0 and ctrl.reset_covariance == 100.0
+        assert ctrl._kwargs["forgetting"] == 0.98
+        assert (ctrl.multiple_models is not None) == mm
+        np.testing.assert_array_equal(ctrl.model.A, stress.design_model(ep).A)
+        # (the estimator's initial covariance: 100 I)
+        np.testing.assert_array_equal(ctrl.rls.covariance, 100.0 * np.eye(6))
