@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from eha_gym.core import compiled
 from eha_gym.core import hydraulics as hyd
 from eha_gym.core.config import OBS_BOUND, POSITION_SCALE, PhysicalSchedule
 from eha_gym.core.physical import PhysicalPlant, step_batch
@@ -406,6 +407,16 @@ class HydraulicVectorEnv(PhysicalVectorEnv):
         N = self.num_envs
         key = self._key = self._records_now()
         x = self._x
+        if compiled.enabled():  # one call, each row with its record's constants
+            new, impact, peak, press = compiled.hydraulic_rows(
+                self._constants(),
+                np.ascontiguousarray(key, dtype=np.intp),
+                np.ascontiguousarray(x),
+                np.ascontiguousarray(u, dtype=np.float64),
+                self._substeps,
+                self._h,
+            )
+            return self._take_step(w, u, key, new, impact, peak, press)
         first = int(key[0])
         groups: list[tuple[Any, np.ndarray | None]]
         if int(np.count_nonzero(key == first)) == N:
@@ -430,6 +441,22 @@ class HydraulicVectorEnv(PhysicalVectorEnv):
             else:
                 new[rows], impact[rows], peak[rows] = x1, imp, pk
                 pa[rows], pb[rows] = pa1, pb1
+        return self._take_step(w, u, key, new, impact, peak, np.stack([pa, pb], 1))
+
+    def _take_step(
+        self,
+        w: int,
+        u: np.ndarray,
+        key: np.ndarray,
+        new: np.ndarray,
+        impact: np.ndarray,
+        peak: np.ndarray,
+        press: np.ndarray,
+    ) -> np.ndarray:
+        """The kernel's results taken as the plants' step: state, failures, y(k)."""
+        N = self.num_envs
+        x = self._x
+        pa, pb = press[:, 0], press[:, 1]
         ok = np.isfinite(new[:, 0] + new[:, 1] + new[:, 2] + new[:, 3])
         limits = self._limit_tab[key]
         hit = impact > limits[:, 0]
@@ -455,11 +482,15 @@ class HydraulicVectorEnv(PhysicalVectorEnv):
         self._plant_hist[w, 0] = y
         return y
 
+    def _constants(self) -> np.ndarray:
+        """The records' constants, one row each (the fields of _C, then _Valve)."""
+        if self._const_tab is None:
+            self._const_tab = np.ascontiguousarray(self._const_rows, dtype=np.float64)
+        return self._const_tab
+
     def _row_constants(self, key: np.ndarray) -> tuple[Any, Any]:
         """The ``(_C, _Valve)`` of every env's record, as arrays of shape (N,)."""
-        if self._const_tab is None:
-            self._const_tab = np.array(self._const_rows)
-        cols = np.ascontiguousarray(self._const_tab[key].T)
+        cols = np.ascontiguousarray(self._constants()[key].T)
         c, vl = self._records[0]
         nc = len(c)
         return type(c)(*cols[:nc]), type(vl)(*cols[nc:])

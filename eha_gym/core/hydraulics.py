@@ -96,7 +96,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from eha_gym.core import rig
+from eha_gym.core import compiled, rig
 from eha_gym.core.physical import fit_arx3
 from eha_gym.core.rig import MATH, NUMPY, Backend, FloatArray
 
@@ -940,6 +940,11 @@ def step_rows(
         The gauge chamber pressures ``p_a, p_b`` of ``x1`` (Pa), as the single
         plant's failure check computes them (NaN-free only where ``x1`` is finite).
     """
+    if compiled.enabled():  # the same _period, compiled (eha_gym.core.compiled)
+        tab, key = compiled.row_table((c, vl), (x.shape[0],))
+        xc = np.ascontiguousarray(x, dtype=np.float64)
+        uc = np.ascontiguousarray(np.broadcast_to(u, x.shape[:1]), dtype=np.float64)
+        return compiled.hydraulic_rows(tab, key, xc, uc, substeps, h)
     state = tuple(x[:, i] for i in range(NX))
     n = x.shape[0]
     x1 = np.empty((n, NX))
@@ -994,6 +999,10 @@ def step_batch(
         plist = rig.param_list(params, HydraulicParams)
         c = rig.stack_rows(_C, [_coeffs(p) for p in plist])
         vl = rig.stack_rows(_Valve, [_valve(p) for p in plist])
+    if compiled.enabled():  # the same _period, compiled (eha_gym.core.compiled)
+        return compiled.batch_step(
+            compiled.hydraulic_rows, (c, vl), x, u, NX, dt, substeps
+        )
 
     def advance(st: tuple[Any, ...], ua: FloatArray, n: int, h: float) -> Any:
         return _period(c, vl, NUMPY, st, ua, n, h)[0]

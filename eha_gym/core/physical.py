@@ -136,6 +136,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
+from eha_gym.core import compiled
 from eha_gym.core.arx_fit import arx_least_squares
 from eha_gym.core.rig import (
     GAMMA,
@@ -982,6 +983,11 @@ def step_batch(
     """
     check_substeps(dt, substeps)
     c = _coeffs_any(params)
+    if compiled.enabled():  # the same _period, compiled (eha_gym.core.compiled)
+        vc = _valve_coeffs(c, dt / substeps)
+        return compiled.batch_step(
+            compiled.physical_rows, (c, vc), x, u, NX, dt, substeps
+        )
 
     def advance(state: tuple[Any, ...], ua: FloatArray, n: int, h: float) -> Any:
         return _period(c, _valve_coeffs(c, h), NUMPY, state, ua, n, h)
