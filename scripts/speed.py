@@ -18,7 +18,9 @@ In one process, each figure repeated (median and min/max over the repeats):
 - EHA-Physical-v0 and EHA-Physical-v1 with random actions: the single env, the
   native vector env (``PhysicalVectorEnv``, ``HydraulicVectorEnv``) at N = 1024 and
   its kernel (``core.physical.step_batch``, ``core.hydraulics.step_batch``) alone,
-  per env-step;
+  per env-step; with numba installed the vector env and kernel rows run the
+  compiled kernel (``core.compiled``) and the "(numpy kernel)" rows the same with
+  ``EHA_GYM_NUMBA=0``;
 - closed-loop steps/s (env step + ``predict``) of each scripted controller, single on
   EHA-v0 and batched (``baselines.control.batched``) on the native vector env;
 - PPO training steps/s through SB3's ``make_vec_env`` and through the adapter

@@ -15,6 +15,7 @@ import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 import eha_gym  # noqa: F401  (registers the ids)
+from eha_gym.core import compiled
 from eha_gym.core import hydraulics as hyd
 from eha_gym.core.hydraulics import HydraulicParams
 from eha_gym.core.physical import PhysicalParams, initial_state, step_batch
@@ -22,12 +23,30 @@ from eha_gym.core.references import SquareWave
 from eha_gym.physical_vector_env import HydraulicVectorEnv, PhysicalVectorEnv
 
 N = 3
+
+
+@pytest.fixture(autouse=True, params=["numba", "numpy"])
+def kernel(request, monkeypatch):
+    """Every test on both kernels: compiled (numba, in the test extra) and numpy."""
+    if request.param == "numba":
+        pytest.importorskip("numba")
+    monkeypatch.setenv(compiled.ENV_VAR, "1" if request.param == "numba" else "0")
+    assert compiled.enabled() == (request.param == "numba")
+    return request.param
+
+
+def _rtol(rtol):
+    """``rtol`` for the numpy kernel; 0 for the compiled one (bit for bit)."""
+    return 0.0 if compiled.enabled() else rtol
+
+
 # 20-step episodes with the change at sample 10; a 0.1 m bound inside the 0.15 m
 # stroke, so that random actions terminate some episodes (the envs leave lock step
 # and the parameter groups split) and the others truncate.
 KWARGS = dict(duration=1.0, change_time=0.5, position_limit=0.1)
 # The single plant steps floats with math, step_batch arrays with numpy's ufuncs:
-# they differ in the last bit (~2e-16 relative, measured), so not bit for bit.
+# they differ in the last bit (~2e-16 relative, measured), so not bit for bit. The
+# compiled kernel calls math's functions on floats: bit for bit (tolerance 0).
 RTOL = 1e-12
 
 
@@ -46,12 +65,17 @@ def _assert_close(got, want, where):
     if want.dtype == object:
         for g, w in zip(got, want, strict=True):
             if isinstance(w, np.ndarray):
-                np.testing.assert_allclose(g, w, rtol=RTOL, atol=0, err_msg=where)
+                np.testing.assert_allclose(
+                    g, w, rtol=_rtol(RTOL), atol=0, err_msg=where
+                )
             else:
                 assert g == w, (where, g, w)
     elif want.dtype.kind == "f":
         assert got.dtype == want.dtype, where
-        np.testing.assert_allclose(got, want, rtol=RTOL, atol=1e-300, err_msg=where)
+        atol = _rtol(1e-300)
+        np.testing.assert_allclose(
+            got, want, rtol=_rtol(RTOL), atol=atol, err_msg=where
+        )
     else:
         np.testing.assert_array_equal(got, want, err_msg=where)
 
@@ -189,13 +213,14 @@ def _assert_v1(got, want, where, key=""):
         for g, w in zip(got, want, strict=True):
             if isinstance(w, np.ndarray):
                 np.testing.assert_allclose(
-                    g, w, rtol=V1_RTOL, atol=1e-12, err_msg=where
+                    g, w, rtol=_rtol(V1_RTOL), atol=_rtol(1e-12), err_msg=where
                 )
             else:
                 assert g == w, (where, g, w)
     elif want.dtype.kind == "f" and key not in V1_EXACT:
-        atol = V1_ATOL.get(key, 1e-12)
-        np.testing.assert_allclose(got, want, rtol=V1_RTOL, atol=atol, err_msg=where)
+        atol = _rtol(V1_ATOL.get(key, 1e-12))
+        rtol = _rtol(V1_RTOL)
+        np.testing.assert_allclose(got, want, rtol=rtol, atol=atol, err_msg=where)
     else:
         np.testing.assert_array_equal(got, want, err_msg=where)
 
@@ -338,7 +363,15 @@ def test_v1_non_finite_plants_end_as_the_single_envs_do(monkeypatch):
             return ((math.nan,) * 4 + out[4:] if bad else out), impact, peak
         return (*(np.where(bad, math.nan, e) for e in out[:4]), *out[4:]), impact, peak
 
-    monkeypatch.setattr(hyd, "_period", diverging)
+    monkeypatch.setattr(hyd, "_period", diverging)  # the single plants, numpy
+    real_rows = compiled.hydraulic_rows
+
+    def diverging_rows(tab, key, x, u, n, h):  # the compiled kernel's
+        x1, impact, peak, press = real_rows(tab, key, x, u, n, h)
+        x1[u == poison, :4] = math.nan
+        return x1, impact, peak, press
+
+    monkeypatch.setattr(compiled, "hydraulic_rows", diverging_rows)
     kwargs = dict(duration=1.0, position_limit=0.1)
     vec, sync = _v1_pair(AutoresetMode.NEXT_STEP, **kwargs)
     _assert_v1(vec.reset(seed=0), sync.reset(seed=0), "reset")

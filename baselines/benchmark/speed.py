@@ -10,6 +10,7 @@ costs with nothing but the plant, or nothing but the returned arrays.
 
 from __future__ import annotations
 
+import os
 import statistics
 import subprocess
 import sys
@@ -527,9 +528,34 @@ PHYSICAL_MODELS = (
 )
 
 
+def _numpy_kernel(fn: Callable[[], float]) -> Callable[[], float]:
+    """``fn`` run with ``EHA_GYM_NUMBA=0``: the numpy kernels, not the compiled."""
+    from eha_gym.core import compiled
+
+    def run() -> float:
+        before = os.environ.get(compiled.ENV_VAR)
+        os.environ[compiled.ENV_VAR] = "0"
+        try:
+            return fn()
+        finally:
+            if before is None:
+                del os.environ[compiled.ENV_VAR]
+            else:
+                os.environ[compiled.ENV_VAR] = before
+
+    return run
+
+
 def physical_vector(cfg: SpeedConfig, res: Results) -> None:
-    """EHA-Physical-v0 and -v1: the single env, the vector env, the kernel."""
+    """EHA-Physical-v0 and -v1: the single env, the vector env, the kernel.
+
+    The vector env and the kernel run on the compiled kernel
+    (:mod:`eha_gym.core.compiled`) where numba is installed, then also with the
+    numpy kernel (rows "(numpy kernel)"), interleaved.
+    """
     import warnings
+
+    from eha_gym.core import compiled
 
     N = cfg.physical_n_envs
     steps = max(10, cfg.physical_steps * 4 // N)
@@ -560,6 +586,18 @@ def physical_vector(cfg: SpeedConfig, res: Results) -> None:
                 {"n_envs": N},
             ),
         ]
+        if compiled.enabled():
+            cases += [
+                (
+                    f"{name} (numpy kernel)",
+                    _numpy_kernel(_vector_random_rate(env, actions)),
+                    {"n_envs": N},
+                )
+                for name, env in (
+                    (f"{vec_name} N={N} random actions", vec),
+                    (f"{module}.step_batch alone (kernel) N={N}", kernel),
+                )
+            ]
     _interleaved(res, "physical", "env-steps/s", cases, cfg.repeats)
 
 
@@ -828,13 +866,15 @@ def _vector_ratio_specs(cfg: SpeedConfig) -> list[tuple[str, str, str]]:
     P = cfg.physical_n_envs
     for env_id, vec_name, module in PHYSICAL_MODELS:
         for name in (vec_name, f"{module}.step_batch alone (kernel)"):
-            specs.append(
-                (
-                    f"{name} / {env_id} single, N={P}, per env-step",
-                    f"{name} N={P}" + (" random actions" if "Vector" in name else ""),
-                    f"{env_id} gym.make random actions",
+            row = f"{name} N={P}" + (" random actions" if "Vector" in name else "")
+            for kernel in ("", " (numpy kernel)"):  # (the second: numba installed)
+                specs.append(
+                    (
+                        f"{name}{kernel} / {env_id} single, N={P}, per env-step",
+                        row + kernel,
+                        f"{env_id} gym.make random actions",
+                    )
                 )
-            )
     sync = "SyncVectorEnv(EHA-v0) N=64"
     for num in (
         "EHAVectorEnv",

@@ -388,16 +388,18 @@ def physical_kernel() -> Any:
     from eha_gym.core import physical as ph
     from eha_gym.core import rig
 
+    P = ph.KERNEL_PARTS
+
     base = {
         "inverse3": _jit(rebind(rig.inverse3, {})),
         "solve3": _jit(rebind(rig.solve3, {})),
         "ros2_update": _jit(rebind(rig.ros2_update, {})),
     }
-    rates = by_flag(ph._rates, "jac", base)
-    sub = _jit(rebind(ph._ros2_substep, {**base, "_rates": rates}))
-    period = _jit(rebind(ph._period, {"_ros2_substep": sub}))
+    rates = by_flag(P["_rates"], "jac", base)
+    sub = _jit(rebind(P["_ros2_substep"], {**base, "_rates": rates}))
+    period = _jit(rebind(P["_period"], {"_ros2_substep": sub}))
     outputs = "for i in range(6):\n    out[j, i] = res[i]\n"
-    consts = [("c", ph._Coeffs), ("vc", ph._ValveCoeffs)]
+    consts = [("c", P["_Coeffs"]), ("vc", P["_ValveCoeffs"])]
     return _rows_kernel("physical_rows_kernel", period, consts, ph.NX, outputs, {})
 
 
@@ -413,25 +415,27 @@ def hydraulic_kernel() -> Any:
     from eha_gym.core import hydraulics as hy
     from eha_gym.core import rig
 
+    P = hy.KERNEL_PARTS
+
     jrig = types.ModuleType("rig_compiled")
     jrig.GAMMA = rig.GAMMA  # type: ignore[attr-defined]
     jrig.inverse3 = _jit(rebind(rig.inverse3, {}))  # type: ignore[attr-defined]
     jrig.solve3 = _jit(rebind(rig.solve3, {}))  # type: ignore[attr-defined]
     jrig.ros2_update = _jit(rebind(rig.ros2_update, {}))  # type: ignore[attr-defined]
     base = {"rig": jrig}
-    rates = by_flag(hy._rates, "jac", base)
-    sub = _jit(rebind(hy._substep, {**base, "_rates": rates}))
-    spool = _jit(rebind(hy._spool_step, {}))
-    refine = _jit(rebind(hy._refine, {"_spool_step": spool, "_substep": sub}))
+    rates = by_flag(P["_rates"], "jac", base)
+    sub = _jit(rebind(P["_substep"], {**base, "_rates": rates}))
+    spool = _jit(rebind(P["_spool_step"], {}))
+    refine = _jit(rebind(P["_refine"], {"_spool_step": spool, "_substep": sub}))
     ns = {
-        **hy._period.__globals__,
+        **P["_period"].__globals__,
         "_spool_step": spool,
         "_substep": sub,
         "_refine": refine,
     }
     batch_only = "isinstance(enter, np.ndarray) and enter.ndim"
-    period = _jit(specialise(hy._period, tests={batch_only: False}, namespace=ns))
-    pressure = _jit(rebind(hy._pressure, {}))
+    period = _jit(specialise(P["_period"], tests={batch_only: False}, namespace=ns))
+    pressure = _jit(rebind(P["_pressure"], {}))
     outputs = """
         xs, imp, pk = res
         for i in range(7):
@@ -443,7 +447,7 @@ def hydraulic_kernel() -> Any:
         press[j, 0] = _pressure(c, ops, xs[2], c.V0a + c.Aa * y1)[0]
         press[j, 1] = _pressure(c, ops, xs[3], c.V0b + c.Ab * (c.L - y1))[0]
     """
-    consts = [("c", hy._C), ("vl", hy._Valve)]
+    consts = [("c", P["_C"]), ("vl", P["_Valve"])]
     return _rows_kernel(
         "hydraulic_rows_kernel",
         period,

@@ -788,6 +788,20 @@ def _period(
     return (*x, s, z, yf), impact, peak
 
 
+#: The physics :mod:`eha_gym.core.compiled` compiles into the batch kernel, by the
+#: global names through which the functions call each other.
+KERNEL_PARTS: dict[str, Any] = {
+    "_rates": _rates,
+    "_substep": _substep,
+    "_spool_step": _spool_step,
+    "_refine": _refine,
+    "_period": _period,
+    "_pressure": _pressure,
+    "_C": _C,
+    "_Valve": _Valve,
+}
+
+
 # --------------------------------------------------------------------------- public
 
 

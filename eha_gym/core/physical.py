@@ -621,6 +621,17 @@ def _period(
     return y, v, pa, pb, s, a
 
 
+#: The physics :mod:`eha_gym.core.compiled` compiles into the batch kernel, by the
+#: global names through which the functions call each other.
+KERNEL_PARTS: dict[str, Any] = {
+    "_rates": _rates,
+    "_ros2_substep": _ros2_substep,
+    "_period": _period,
+    "_Coeffs": _Coeffs,
+    "_ValveCoeffs": _ValveCoeffs,
+}
+
+
 # --------------------------------------------------------------------------- public
 
 
