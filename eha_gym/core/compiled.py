@@ -355,8 +355,13 @@ def _rows_kernel(
     ``consts`` names the NamedTuple classes whose fields fill a table row, in
     order; ``outputs`` is the loop body's code after ``res = period(...)``.
     """
+    ops = backend()
+    fns = [f"_ops_{f}" for f in ops._fields]
     lines = [
-        f"def {name}(ops, tab, key, x, u, n, h, out, *more):",
+        f"def {name}(tab, key, x, u, n, h, out, *more):",
+        # the backend built here from global dispatchers: as an argument, numba
+        # would type the tuple of 9 dispatchers at every call (~0.1-1 ms)
+        f"    ops = Backend({', '.join(fns)})",
         "    for j in range(x.shape[0]):",
         "        r = tab[key[j]]",
     ]
@@ -371,7 +376,8 @@ def _rows_kernel(
     lines.append(f"        st = ({state},)")
     lines.append(f"        res = _period({', '.join(args)}, ops, st, u[j], n, h)")
     lines.extend(textwrap.indent(textwrap.dedent(outputs), " " * 8).splitlines())
-    ns: dict[str, Any] = {"_period": period, **extra}
+    ns: dict[str, Any] = {"_period": period, "Backend": type(ops), **extra}
+    ns.update(zip(fns, ops, strict=True))
     ns.update({cls.__name__: cls for _, cls in consts})
     exec("\n".join(lines), ns)  # noqa: S102
     return _jit(ns[name])
@@ -381,7 +387,7 @@ def _rows_kernel(
 def physical_kernel() -> Any:
     """The compiled row loop of ``EHA-Physical-v0`` (compiled once, lazily).
 
-    ``kernel(ops, tab, key, x, u, n, h, out)``: row ``j`` of ``x`` (N, 6) advanced
+    ``kernel(tab, key, x, u, n, h, out)``: row ``j`` of ``x`` (N, 6) advanced
     by ``n`` sub-steps of ``h`` under ``u[j]`` with the constants ``tab[key[j]]``
     (the fields of ``_Coeffs`` then ``_ValveCoeffs``), into ``out`` (N, 6).
     """
@@ -407,7 +413,7 @@ def physical_kernel() -> Any:
 def hydraulic_kernel() -> Any:
     """The compiled row loop of ``EHA-Physical-v1`` (compiled once, lazily).
 
-    ``kernel(ops, tab, key, x, u, n, h, out, impact, peak, press)``: as
+    ``kernel(tab, key, x, u, n, h, out, impact, peak, press)``: as
     :func:`physical_kernel` with the fields of ``_C`` then ``_Valve`` per table
     row; also the row's impact speed, peak pressure and the end state's chamber
     pressures, as :func:`eha_gym.core.hydraulics.step_rows` returns them.
@@ -523,7 +529,7 @@ def physical_rows(
     arrays must be float64 (``key`` intp) and C-contiguous.
     """
     out = np.empty_like(x)
-    physical_kernel()(backend(), tab, key, x, u, n, h, out)
+    physical_kernel()(tab, key, x, u, n, h, out)
     return out
 
 
@@ -539,5 +545,5 @@ def hydraulic_rows(
     N = x.shape[0]
     out, impact, peak = np.empty_like(x), np.empty(N), np.empty(N)
     press = np.empty((N, 2))
-    hydraulic_kernel()(backend(), tab, key, x, u, n, h, out, impact, peak, press)
+    hydraulic_kernel()(tab, key, x, u, n, h, out, impact, peak, press)
     return out, impact, peak, press
