@@ -10,6 +10,12 @@ equations, on arrays); everything else (actions, reference, reward through
 is that of :class:`~eha_gym.vector_env.EHAVectorEnv`, so env ``i`` is the single env
 reset with seed ``seed + i`` and auto-reset the Gymnasium way.
 
+The kernel is compiled where numba is installed (``pip install eha-gym[fast]``):
+:mod:`eha_gym.core.compiled` compiles the same Python physics functions and runs
+them row by row on floats, so env ``i``'s plant is its single env's bit for bit
+(the numpy kernel: ~1 ulp per operation apart). ``EHA_GYM_NUMBA=0`` forces the
+numpy kernel; without numba it is the one used.
+
 ``gym.make_vec("EHA-Physical-v0", num_envs=N)`` and
 ``gym.make_vec("EHA-Physical-v1", num_envs=N)`` build them.
 """
@@ -264,7 +270,9 @@ class HydraulicVectorEnv(PhysicalVectorEnv):
 
     Notes
     -----
-    A step calls ``step_rows`` once per group of envs whose coefficients are the
+    With the compiled kernel (:mod:`eha_gym.core.compiled`) a step is one call,
+    each row with the constants of its record. With the numpy kernel it calls
+    ``step_rows`` once per group of envs whose coefficients are the
     same: one group while the envs run in lock step or share an entry of their
     schedule, one per sample index during a drift; above :attr:`MAX_GROUPS` groups,
     once with the coefficients of every env as arrays. Within a period a sub-step that

@@ -61,9 +61,11 @@ against 400 sub-steps is stated in :data:`ACCURACY` and tested.
 The physics (:func:`_rates`, :func:`_substep`) is plain arithmetic over a backend of
 elementwise functions: Python floats for the single env, numpy arrays of any shape
 for batches (:func:`step_batch`, and :func:`step_rows`, the kernel of the vector env
-:class:`eha_gym.physical_vector_env.HydraulicVectorEnv`); the backend, the 3x3 solve
-of ROS2 and the checks are :mod:`eha_gym.core.rig`'s, shared with
-``EHA-Physical-v0``.
+:class:`eha_gym.physical_vector_env.HydraulicVectorEnv`), and, where numba is
+installed, the same functions compiled, row by row on floats
+(:mod:`eha_gym.core.compiled`: what :func:`step_batch` and :func:`step_rows` run
+then, bit for bit the single plant's arithmetic); the backend, the 3x3 solve of
+ROS2 and the checks are :mod:`eha_gym.core.rig`'s, shared with ``EHA-Physical-v0``.
 
 References
 ----------
@@ -941,7 +943,10 @@ def step_rows(
     ``c`` and ``vl`` are compiled constants (:func:`_coeffs`, :func:`_valve`, or a
     blend of them), scalars for every row or arrays of shape (n,). The kernel of
     :func:`step_batch` and of the v1 vector env; :meth:`HydraulicPlant.step` runs
-    the same :func:`_period` on floats.
+    the same :func:`_period` on floats. Where numba is installed (and
+    ``EHA_GYM_NUMBA`` is not ``0``) it runs the compiled :func:`_period`
+    (:mod:`eha_gym.core.compiled`), row by row on floats: the single plant's
+    results bit for bit; otherwise :func:`_period` on numpy arrays.
 
     Returns
     -------

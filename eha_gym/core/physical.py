@@ -95,9 +95,11 @@ second single-env (Python floats), ~60,000 env-steps per second batched (n = 256
 The physics is written once (:func:`_rates`, :func:`_period`) in plain arithmetic
 over a small backend of elementwise functions, so that the same code runs on Python
 floats (the single-environment hot path, ~10x faster than numpy on 0-d arrays) and
-on numpy arrays of any leading shape (:func:`step_batch`, :func:`derivatives`). The
-backend, the 3x3 solve of ROS2 and the checks are :mod:`eha_gym.core.rig`'s, shared
-with ``EHA-Physical-v1``.
+on numpy arrays of any leading shape (:func:`step_batch`, :func:`derivatives`);
+where numba is installed :func:`step_batch` runs the same functions compiled, row by
+row on floats (:mod:`eha_gym.core.compiled`: the single plant's results bit for
+bit). The backend, the 3x3 solve of ROS2 and the checks are :mod:`eha_gym.core.rig`'s,
+shared with ``EHA-Physical-v1``.
 
 References
 ----------
@@ -978,7 +980,10 @@ def step_batch(
     Returns
     -------
     ndarray, same shape as ``x``
-        States one period later (end stops and pressure bounds applied).
+        States one period later (end stops and pressure bounds applied). Computed
+        by the compiled kernel where numba is installed (bit for bit what
+        :class:`PhysicalPlant` computes per row), else by numpy (``EHA_GYM_NUMBA=0``
+        forces it; ~1 ulp per operation apart): :mod:`eha_gym.core.compiled`.
 
     Raises
     ------
