@@ -2,26 +2,45 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
+import pytest
 
 from baselines.benchmark import speed
+from eha_gym.core import compiled
 from eha_gym.core import hydraulics as hyd
 from eha_gym.core.physical import PhysicalParams, initial_state, step_batch
 
 
-def test_physical_rows_and_their_ratios():
+@pytest.mark.parametrize("numba", ["1", "0"])
+def test_physical_rows_and_their_ratios(numba, monkeypatch):
+    # with the compiled kernel (numba, in the test extra) also the numpy kernel's
+    # rows; with EHA_GYM_NUMBA=0 only the numpy kernel's, under the plain names
+    if numba == "1":
+        pytest.importorskip("numba")
+    monkeypatch.setenv(compiled.ENV_VAR, numba)
     cfg = speed.SpeedConfig(repeats=1, physical_n_envs=4, physical_steps=10)
     res = speed.Results(echo=False)
     speed.physical_vector(cfg, res)
     names = [r["name"] for r in res.rows]
-    assert names == [
-        "EHA-Physical-v0 gym.make random actions",
-        "PhysicalVectorEnv N=4 random actions",
-        "physical.step_batch alone (kernel) N=4",
-        "EHA-Physical-v1 gym.make random actions",
-        "HydraulicVectorEnv N=4 random actions",
-        "hydraulics.step_batch alone (kernel) N=4",
-    ]
+    extra = " (numpy kernel)"
+    want = []
+    for single, vec, kernel in (
+        ("EHA-Physical-v0", "PhysicalVectorEnv", "physical"),
+        ("EHA-Physical-v1", "HydraulicVectorEnv", "hydraulics"),
+    ):
+        rows = [f"{vec} N=4 random actions", f"{kernel}.step_batch alone (kernel) N=4"]
+        want += [f"{single} gym.make random actions", *rows]
+        if numba == "1":
+            want += [r + extra for r in rows]
+    assert names == want
+    if numba == "1":
+        label = f"HydraulicVectorEnv{extra} / EHA-Physical-v1 single, N=4, per env-step"
+        assert dict(speed.ratios(res, cfg))[label] == res.get(
+            f"HydraulicVectorEnv N=4 random actions{extra}"
+        ) / res.get("EHA-Physical-v1 gym.make random actions")
+    assert os.environ[compiled.ENV_VAR] == numba  # restored
     assert all(r["median"] > 0 for r in res.rows)
     got = dict(speed.ratios(res, cfg))
     single = res.get("EHA-Physical-v0 gym.make random actions")
@@ -60,3 +79,14 @@ def test_v1_kernel_floor_steps_the_v1_rigs():
     p = hyd.HydraulicParams()
     want = hyd.step_batch(p, np.tile(hyd.initial_state(p), (2, 1)), [5.0, -10.0])
     np.testing.assert_array_equal(kernel.step(a), want)
+
+
+def test_numpy_kernel_rows_run_with_the_compiled_kernel_off(monkeypatch):
+    monkeypatch.setenv(compiled.ENV_VAR, "1")
+    seen = []
+    run = speed._numpy_kernel(lambda: seen.append(compiled.enabled()) or 1.0)
+    assert run() == 1.0 and seen == [False]
+    assert os.environ[compiled.ENV_VAR] == "1"
+    monkeypatch.delenv(compiled.ENV_VAR)
+    run()
+    assert compiled.ENV_VAR not in os.environ
