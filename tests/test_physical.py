@@ -87,6 +87,7 @@ def test_halving_substep_changes_50s_trajectory_below_tolerance() -> None:
     assert d24 < d12 / 2.0  # second order: ~ d12 / 4
 
 
+@pytest.mark.usefixtures("kernel")
 def test_ros2_matches_radau_reference() -> None:
     p = PhysicalParams()
     x = initial_state(p, 0.075)
@@ -109,6 +110,7 @@ def test_ros2_matches_radau_reference() -> None:
         np.testing.assert_allclose(x[4:], xr[4:], atol=1e-9)
 
 
+@pytest.mark.usefixtures("kernel")
 def test_end_stops_and_pressure_bounds_under_random_commands() -> None:
     p = PhysicalParams()
     plant = PhysicalPlant(p)
@@ -291,6 +293,7 @@ def test_plant_schedule_switches_at_the_new_sample_time() -> None:
 # ------------------------------------------------------------------ batch
 
 
+@pytest.mark.usefixtures("kernel")
 def test_step_batch_equals_single_plants() -> None:
     p = PhysicalParams()
     q = replace(p, mass=50.0)
@@ -355,6 +358,7 @@ def test_params_validation(kwargs: dict, match: str) -> None:
         PhysicalParams(**kwargs)
 
 
+@pytest.mark.usefixtures("kernel")
 def test_api_errors() -> None:
     p = PhysicalParams()
     with pytest.raises(

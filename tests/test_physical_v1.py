@@ -265,6 +265,7 @@ def test_default_substeps_match_400_substeps_to_the_stated_accuracy() -> None:
     assert np.max(np.abs(p1 - p2)) <= ACCURACY["pressure"]
 
 
+@pytest.mark.usefixtures("kernel")
 def test_batch_and_single_plant_are_the_same_physics() -> None:
     ps = [NOM, replace(NOM, supply_pressure=2.5e6), replace(NOM, lap=0.05)]
     x = np.stack([initial_state(p) for p in ps])
@@ -281,6 +282,7 @@ def test_batch_and_single_plant_are_the_same_physics() -> None:
 
 @pytest.mark.parametrize("float_rows", [0, 16])
 @pytest.mark.parametrize("per_row", [False, True])
+@pytest.mark.usefixtures("numpy_kernel")
 def test_batch_redoes_a_contact_sub_step_only_for_the_rows_entering_it(
     per_row, float_rows, monkeypatch
 ):
@@ -571,6 +573,7 @@ def test_four_change_families_move_the_identified_model_by_ten_percent() -> None
     assert {"supply_pressure_drop", "seal_wear", "valve_wear"} <= set(big)
 
 
+@pytest.mark.usefixtures("kernel")
 def test_step_batch_names_a_command_that_does_not_broadcast() -> None:
     """v1's batch checks are rig.batch_inputs/param_list (as v0's)."""
     from eha_gym.core.hydraulics import HydraulicParams, initial_state, step_batch

@@ -25,14 +25,8 @@ from eha_gym.physical_vector_env import HydraulicVectorEnv, PhysicalVectorEnv
 N = 3
 
 
-@pytest.fixture(autouse=True, params=["numba", "numpy"])
-def kernel(request, monkeypatch):
-    """Every test on both kernels: compiled (numba, in the test extra) and numpy."""
-    if request.param == "numba":
-        pytest.importorskip("numba")
-    monkeypatch.setenv(compiled.ENV_VAR, "1" if request.param == "numba" else "0")
-    assert compiled.enabled() == (request.param == "numba")
-    return request.param
+# Every test on both batch kernels: compiled (numba) and numpy (tests/conftest.py).
+pytestmark = pytest.mark.usefixtures("kernel")
 
 
 def _rtol(rtol):
