@@ -6,13 +6,14 @@ Backend` of elementwise functions: the single plant runs it on Python floats
 (``MATH``), the batched kernels on numpy arrays (``NUMPY``, one numpy call per
 float operation: their cost at N = 1024 is the calls'). This module runs **the same
 Python functions** compiled by numba, one row at a time on floats, in a compiled
-loop over the rows: the third backend, :data:`NUMBA`-style, of the one physics.
+loop over the rows: the third backend of the one physics.
 
 How the same source becomes compilable:
 
 * :func:`backend` is a ``Backend`` of ``numba.njit`` functions with the semantics
   of ``MATH`` (Python's ``max``/``min`` for two arguments, ``rig.clip_scalar``,
-  ``rig.where_scalar``), passed to the physics as its ``ops`` argument.
+  ``rig.where_scalar``), passed to the physics as its ``ops`` argument (built
+  inside the compiled row loop).
 * The physics functions are recompiled with their callees (module globals such as
   ``_rates``, ``inverse3``, or the module ``rig`` of ``rig.solve3``) bound to their
   compiled copies (:func:`rebind`).
@@ -23,10 +24,12 @@ How the same source becomes compilable:
   copies of ``_rates`` with the ``if`` on ``jac`` folded away (:func:`specialise`,
   a mechanical AST edit of the unchanged source) and picks one per call site from
   numba's literal type of the constant. (``numba.literally`` inside ``_rates``
-  would change the shared source and does not run on floats.)
+  would put numba into the shared physics, which the core must run without.)
 * ``hydraulics._period``'s batch-only branch (``isinstance(enter, np.ndarray) and
   enter.ndim``: refine the rows that enter a contact) is folded to its ``else``:
   on one row, the scalar refinement, which is exactly what the single plant runs.
+* A constant integer exponent (``w ** 5``) is made a float (``w ** 5.0``): what
+  CPython computes for a float base, where numba would multiply.
 
 Arithmetic: the compiled functions call the C library's ``exp``, ``log``, ``tanh``
 and ``pow`` as Python's ``math`` and float operators do, with no fast-math and
@@ -40,8 +43,8 @@ Use: :func:`enabled` says whether the kernels are used. They are when numba is
 importable (``pip install eha-gym[fast]``) unless the environment variable
 ``EHA_GYM_NUMBA`` is ``0`` (read at every call: tests and benchmarks switch it
 at run time); otherwise the numpy kernels run. The kernels are compiled on first
-use (:func:`physical_kernel`, :func:`hydraulic_kernel`: several seconds each,
-once per process; numba's on-disk cache is not used, see :func:`_jit`).
+use (:func:`physical_kernel`, :func:`hydraulic_kernel`: ~2 s each on the project's
+machine, once per process; numba's on-disk cache is not used, see :func:`_jit`).
 """
 
 from __future__ import annotations
