@@ -61,9 +61,11 @@ against 400 sub-steps is stated in :data:`ACCURACY` and tested.
 The physics (:func:`_rates`, :func:`_substep`) is plain arithmetic over a backend of
 elementwise functions: Python floats for the single env, numpy arrays of any shape
 for batches (:func:`step_batch`, and :func:`step_rows`, the kernel of the vector env
-:class:`eha_gym.physical_vector_env.HydraulicVectorEnv`); the backend, the 3x3 solve
-of ROS2 and the checks are :mod:`eha_gym.core.rig`'s, shared with
-``EHA-Physical-v0``.
+:class:`eha_gym.physical_vector_env.HydraulicVectorEnv`), and, where numba is
+installed, the same functions compiled, row by row on floats
+(:mod:`eha_gym.core.compiled`: what :func:`step_batch` and :func:`step_rows` run
+then, bit for bit the single plant's arithmetic); the backend, the 3x3 solve of
+ROS2 and the checks are :mod:`eha_gym.core.rig`'s, shared with ``EHA-Physical-v0``.
 
 References
 ----------
@@ -96,7 +98,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from eha_gym.core import rig
+from eha_gym.core import compiled, rig
 from eha_gym.core.physical import fit_arx3
 from eha_gym.core.rig import MATH, NUMPY, Backend, FloatArray
 
@@ -788,6 +790,20 @@ def _period(
     return (*x, s, z, yf), impact, peak
 
 
+#: The physics :mod:`eha_gym.core.compiled` compiles into the batch kernel, by the
+#: global names through which the functions call each other.
+KERNEL_PARTS: dict[str, Any] = {
+    "_rates": _rates,
+    "_substep": _substep,
+    "_spool_step": _spool_step,
+    "_refine": _refine,
+    "_period": _period,
+    "_pressure": _pressure,
+    "_C": _C,
+    "_Valve": _Valve,
+}
+
+
 # --------------------------------------------------------------------------- public
 
 
@@ -927,7 +943,10 @@ def step_rows(
     ``c`` and ``vl`` are compiled constants (:func:`_coeffs`, :func:`_valve`, or a
     blend of them), scalars for every row or arrays of shape (n,). The kernel of
     :func:`step_batch` and of the v1 vector env; :meth:`HydraulicPlant.step` runs
-    the same :func:`_period` on floats.
+    the same :func:`_period` on floats. Where numba is installed (and
+    ``EHA_GYM_NUMBA`` is not ``0``) it runs the compiled :func:`_period`
+    (:mod:`eha_gym.core.compiled`), row by row on floats: the single plant's
+    results bit for bit; otherwise :func:`_period` on numpy arrays.
 
     Returns
     -------
@@ -940,6 +959,11 @@ def step_rows(
         The gauge chamber pressures ``p_a, p_b`` of ``x1`` (Pa), as the single
         plant's failure check computes them (NaN-free only where ``x1`` is finite).
     """
+    if compiled.enabled():  # the same _period, compiled (eha_gym.core.compiled)
+        tab, key = compiled.row_table((c, vl), (x.shape[0],))
+        xc = np.ascontiguousarray(x, dtype=np.float64)
+        uc = np.ascontiguousarray(np.broadcast_to(u, x.shape[:1]), dtype=np.float64)
+        return compiled.hydraulic_rows(tab, key, xc, uc, substeps, h)
     state = tuple(x[:, i] for i in range(NX))
     n = x.shape[0]
     x1 = np.empty((n, NX))
@@ -994,6 +1018,10 @@ def step_batch(
         plist = rig.param_list(params, HydraulicParams)
         c = rig.stack_rows(_C, [_coeffs(p) for p in plist])
         vl = rig.stack_rows(_Valve, [_valve(p) for p in plist])
+    if compiled.enabled():  # the same _period, compiled (eha_gym.core.compiled)
+        return compiled.batch_step(
+            compiled.hydraulic_rows, (c, vl), x, u, NX, dt, substeps
+        )
 
     def advance(st: tuple[Any, ...], ua: FloatArray, n: int, h: float) -> Any:
         return _period(c, vl, NUMPY, st, ua, n, h)[0]

@@ -95,9 +95,11 @@ second single-env (Python floats), ~60,000 env-steps per second batched (n = 256
 The physics is written once (:func:`_rates`, :func:`_period`) in plain arithmetic
 over a small backend of elementwise functions, so that the same code runs on Python
 floats (the single-environment hot path, ~10x faster than numpy on 0-d arrays) and
-on numpy arrays of any leading shape (:func:`step_batch`, :func:`derivatives`). The
-backend, the 3x3 solve of ROS2 and the checks are :mod:`eha_gym.core.rig`'s, shared
-with ``EHA-Physical-v1``.
+on numpy arrays of any leading shape (:func:`step_batch`, :func:`derivatives`);
+where numba is installed :func:`step_batch` runs the same functions compiled, row by
+row on floats (:mod:`eha_gym.core.compiled`: the single plant's results bit for
+bit). The backend, the 3x3 solve of ROS2 and the checks are :mod:`eha_gym.core.rig`'s,
+shared with ``EHA-Physical-v1``.
 
 References
 ----------
@@ -136,6 +138,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
+from eha_gym.core import compiled
 from eha_gym.core.arx_fit import arx_least_squares
 from eha_gym.core.rig import (
     GAMMA,
@@ -620,6 +623,17 @@ def _period(
     return y, v, pa, pb, s, a
 
 
+#: The physics :mod:`eha_gym.core.compiled` compiles into the batch kernel, by the
+#: global names through which the functions call each other.
+KERNEL_PARTS: dict[str, Any] = {
+    "_rates": _rates,
+    "_ros2_substep": _ros2_substep,
+    "_period": _period,
+    "_Coeffs": _Coeffs,
+    "_ValveCoeffs": _ValveCoeffs,
+}
+
+
 # --------------------------------------------------------------------------- public
 
 
@@ -966,7 +980,10 @@ def step_batch(
     Returns
     -------
     ndarray, same shape as ``x``
-        States one period later (end stops and pressure bounds applied).
+        States one period later (end stops and pressure bounds applied). Computed
+        by the compiled kernel where numba is installed (bit for bit what
+        :class:`PhysicalPlant` computes per row), else by numpy (``EHA_GYM_NUMBA=0``
+        forces it; ~1 ulp per operation apart): :mod:`eha_gym.core.compiled`.
 
     Raises
     ------
@@ -982,6 +999,11 @@ def step_batch(
     """
     check_substeps(dt, substeps)
     c = _coeffs_any(params)
+    if compiled.enabled():  # the same _period, compiled (eha_gym.core.compiled)
+        vc = _valve_coeffs(c, dt / substeps)
+        return compiled.batch_step(
+            compiled.physical_rows, (c, vc), x, u, NX, dt, substeps
+        )
 
     def advance(state: tuple[Any, ...], ua: FloatArray, n: int, h: float) -> Any:
         return _period(c, _valve_coeffs(c, h), NUMPY, state, ua, n, h)
