@@ -96,21 +96,7 @@ def _key(row: dict[str, Any]) -> tuple[str, str, int]:
     return (row["family"], row["controller"], int(row["seed"]))
 
 
-NOTES = """\
-Post-change cost: the env's per-step costs (info["cost"]) summed over the steps
-whose sample lies at or after the first change, the termination charge included.
-Ratio: post-change cost over that of the oracle with the same desired polynomial
-(`oracle`; `oracle_tuned` for `*_tuned`), same family and seed. Lost: terminated at
-the safety bound; "lost, oracle survives" and "lost, fixed survives" count the lost
-episodes whose partner of the same T (`oracle`/`fixed`, or their `_tuned` variants)
-was not lost. The default reference steps at every 2.5 s (samples 50 m): "at a step"
-puts the first sample of the new plant on a step sample, "between steps" at least 10
-samples (0.5 s) from every step. The families in full are in the docstring of
-`baselines/benchmark/stress.py`. `oracle_delay<d>`: the oracle that uses each new
-plant's design only d samples after the change (`OracleController(delay=d)`): the
-oracle's pole placement when it learns of each change d samples late and then knows
-the new plant exactly.
-"""
+NOTES = stress.NOTES
 
 
 def _common_notes() -> str:
