@@ -15,6 +15,7 @@ seed ``seed + i`` and then auto-reset the Gymnasium way.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
@@ -24,7 +25,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from eha_gym.core import pcg
+from eha_gym.core import compiled, pcg
 from eha_gym.core.config import OBS_BOUND, POSITION_SCALE, EnvConfig
 from eha_gym.core.dynamics import arx_output
 from eha_gym.core.models import ModelSchedule, RandomChangeSampler
@@ -168,6 +169,95 @@ def _final_info(info: dict[str, Any], idx: np.ndarray) -> dict[str, Any]:
         mask[idx] = info[f"_{key}"][idx]
         final_info[f"_{key}"] = mask
     return final_info
+
+
+def _fused_rows(
+    coef: np.ndarray,
+    plant: np.ndarray,
+    w: int,
+    a: np.ndarray,
+    u_max: float,
+    r: np.ndarray,
+    a_prev: np.ndarray,
+    k: np.ndarray,
+    noise: np.ndarray,
+    act: np.ndarray,
+    obs: np.ndarray,
+    limit: float,
+    wts: Any,
+    scaled: bool,
+    max_steps: int,
+    u: np.ndarray,
+    y: np.ndarray,
+    cost: np.ndarray,
+    reward: np.ndarray,
+    ym: np.ndarray,
+    term: np.ndarray,
+) -> tuple[int, int]:
+    """One step of every env (third-order ARX plants), one env at a time.
+
+    The loop that :func:`eha_gym.core.compiled.arx_vector_kernel` compiles for
+    :meth:`EHAVectorEnv._fused_step`. Per env ``j``, what the numpy path's calls
+    do on the batch, in their order:
+    ``u = a u_max`` (into ``u`` and ``plant[w, 1]``); ``y(k)`` by
+    :func:`~eha_gym.core.dynamics.arx_output` from ``coef[:, j]`` and the streams
+    (into ``plant[w, 0]`` as it came); the cost and reward of
+    :mod:`eha_gym.core.task` (within ``limit``: ``stage_cost``, ``scaled_reward`` or
+    ``-cost``; beyond it: a non-finite ``y`` replaced by ``cost_position``, the
+    error at ``cost_position(y)``, ``termination_cost`` of the ``max_steps - k``
+    steps left); the measurement ``y + noise[k N + j]`` (``noise`` flat, empty:
+    none); row ``w`` of the observation streams (the measurement scaled and
+    clipped in the observation's dtype, the action ``act``). ``wts``: the reward
+    weights as a :class:`~eha_gym.core.compiled.RewardTuple`. Returns how many envs
+    terminated (``term``) and how many of them have a non-finite ``y``.
+    """
+    n_out = 0
+    n_bad = 0
+    N = a.shape[0]
+    size = noise.shape[0]
+    for j in range(N):
+        aj = a[j]
+        uj = aj * u_max
+        u[j] = uj
+        plant[w, 1, j] = uj
+        yj = arx_output(
+            (coef[0, j], coef[1, j], coef[2, j]),
+            (coef[3, j], coef[4, j], coef[5, j]),
+            (plant[w + 1, 0, j], plant[w + 2, 0, j], plant[w + 3, 0, j]),
+            (uj, plant[w + 1, 1, j], plant[w + 2, 1, j]),
+        )
+        plant[w, 0, j] = yj
+        if abs(yj) <= limit:  # within the safety bound, and so finite
+            term[j] = False
+            cj = stage_cost(r[j] - yj, aj, a_prev[j], wts)
+            rj = scaled_reward(cj) if scaled else -cj
+        else:
+            term[j] = True
+            n_out += 1
+            if not math.isfinite(yj):
+                n_bad += 1
+                yj = cost_position(yj, limit)
+            stage = stage_cost(r[j] - cost_position(yj, limit), aj, a_prev[j], wts)
+            left = max_steps - k[j]
+            if scaled:
+                rj = scaled_reward(stage, left)
+                cj = stage + termination_cost(wts, limit, left)
+            else:
+                cj = stage + termination_cost(wts, limit, left)
+                rj = -cj
+        y[j] = yj
+        cost[j] = cj
+        reward[j] = rj
+        if size:
+            at = k[j] * N + j
+            mj = yj + noise[at if at < size else size - 1]
+        else:
+            mj = yj
+        ym[j] = mj
+        obs[w, 0, j] = mj * (1.0 / POSITION_SCALE)  # in the observation's dtype
+        obs[w, 0, j] = max(min(obs[w, 0, j], OBS_BOUND), -OBS_BOUND)
+        obs[w, 1, j] = act[j]
+    return n_out, n_bad
 
 
 class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
@@ -442,6 +532,19 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._action_obs = np.zeros(N)
         self._inside = np.zeros(N, dtype=np.bool_)
         self._term_idx = np.zeros(0, dtype=np.intp)  # the last _step_cost's terminated
+        # The compiled step (see _fused_step): for the ARX plant of this class at
+        # the paper's orders, when numba is there (compiled.enabled(), at each step).
+        cls = type(self)
+        self._fusable = (
+            (self.na, self.nb) == (3, 3)
+            and compiled.available()
+            and all(
+                getattr(cls, name) is getattr(EHAVectorEnv, name)
+                for name in ("_plant_output", "_step_cost", "_measure", "_observe_row")
+            )
+        )
+        self._no_noise = np.zeros(0)
+        self._weights_tuple = compiled.reward_tuple(self.reward_weights)
         # Info values of the latest reset or step, per env.
         self._position = np.zeros(N)
         self._measured = np.zeros(N)
@@ -997,26 +1100,34 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if self._needs_reset:
             raise gym.error.ResetNeeded("call reset() before step()")
         a, saturated = self._actions(actions)
-        u = a * self.u_max
         k = self._steps
         k += 1
         self._due -= 1
         due = self._due <= 0
         self._change_due(k)
         w = self._next_row()
-        y = self._plant_output(w, u)
-        rk = self._ref_index()
-        r = self._reference_now(rk)
-        y, cost, reward, terminated, finite = self._step_cost(y, r, a, k)
+        if self._fusable and compiled.enabled():
+            rk = self._ref_index()
+            r = self._reference_now(rk)
+            u, y, cost, reward, terminated, finite, ym, any_term = self._fused_step(
+                w, a, r, k
+            )
+        else:
+            u = a * self.u_max
+            y = self._plant_output(w, u)
+            rk = self._ref_index()
+            r = self._reference_now(rk)
+            y, cost, reward, term, finite = self._step_cost(y, r, a, k)
+            any_term = term is not None
+            terminated = (
+                np.zeros(self.num_envs, dtype=np.bool_) if term is None else term
+            )
+            ym = self._measure(y, k)
+            self._observe_row(w, ym, self._action_obs, any_term)
         self._cost, self._cost_mask = cost, None
-        any_term = terminated is not None
-        if terminated is None:
-            terminated = np.zeros(self.num_envs, dtype=np.bool_)
         self._a_prev = a
-        ym = self._measure(y, k)
         truncated = self._truncations(k, terminated if any_term else None, due)
         any_trunc = due and bool(_count(truncated) > 0)
-        self._observe_row(w, ym, self._action_obs, any_term)
         self._position, self._measured = y, ym
         self._voltage, self._saturated = u, saturated
         reason = self._termination_reasons(terminated, finite) if any_term else None
@@ -1026,6 +1137,61 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             return self._end_next_step(rk, r, out)
         return self._end_same_step(rk, r, out)
+
+    def _fused_step(
+        self, w: int, a: np.ndarray, r: np.ndarray, k: np.ndarray
+    ) -> tuple[
+        np.ndarray,
+        np.ndarray,
+        np.ndarray,
+        np.ndarray,
+        np.ndarray,
+        np.ndarray | None,
+        np.ndarray,
+        bool,
+    ]:
+        """What the numpy path's plant, cost, measurement and observation row do.
+
+        :meth:`_plant_output`, :meth:`_step_cost`, :meth:`_measure` and
+        :meth:`_observe_row`, in one compiled loop over the envs
+        (:func:`_fused_rows` through :func:`eha_gym.core.compiled.
+        arx_vector_kernel`: the same functions, the same bits). Returns fresh
+        ``(u, y, cost, reward, terminated, finite, ym, any_term)``: ``finite`` is
+        None when every output is finite, ``any_term`` whether some env
+        terminated.
+        """
+        N = self.num_envs
+        u, y, cost, reward, ym = (np.empty(N) for _ in range(5))
+        terminated = np.empty(N, dtype=np.bool_)
+        noise = self._noise_flat
+        n_out, n_bad = compiled.arx_vector_kernel(_fused_rows)(
+            self._coef,
+            self._plant_hist,
+            w,
+            a,
+            self.u_max,
+            r,
+            self._a_prev,
+            k,
+            self._no_noise if noise is None else noise,
+            self._action_obs,
+            self._obs_hist,
+            self.position_limit,
+            self._weights_tuple,
+            self._scaled,
+            self.max_steps,
+            u,
+            y,
+            cost,
+            reward,
+            ym,
+            terminated,
+        )
+        if n_out:
+            self._term_idx = np.flatnonzero(terminated)
+        # (the outputs as they came, non-finite ones included, are in row w)
+        finite = np.isfinite(self._plant_hist[w, 0]) if n_bad else None
+        return u, y, cost, reward, terminated, finite, ym, bool(n_out)
 
     def _change_due(self, k: np.ndarray) -> None:
         """Bring in the models whose change falls due at this step (``k``: samples)."""

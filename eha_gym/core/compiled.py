@@ -57,12 +57,14 @@ import textwrap
 import types
 from collections.abc import Callable, Iterable, Mapping
 from functools import cache
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 __all__ = [
     "ENV_VAR",
+    "RewardTuple",
+    "arx_vector_kernel",
     "available",
     "backend",
     "batch_step",
@@ -73,6 +75,7 @@ __all__ = [
     "physical_kernel",
     "physical_rows",
     "rebind",
+    "reward_tuple",
     "row_table",
     "specialise",
 ]
@@ -550,3 +553,72 @@ def hydraulic_rows(
     press = np.empty((N, 2))
     hydraulic_kernel()(tab, key, x, u, n, h, out, impact, peak, press)
     return out, impact, peak, press
+
+
+# ------------------------------------------------------------------ ARX vector step
+
+
+class RewardTuple(NamedTuple):
+    """:class:`~eha_gym.core.task.RewardWeights`' fields, as numba takes them."""
+
+    error_scale: float
+    error_weight: float
+    action_weight: float
+    action_rate_weight: float
+
+
+def reward_tuple(w: Any) -> RewardTuple:
+    """The fields of a ``RewardWeights`` as a :class:`RewardTuple`."""
+    return RewardTuple(
+        float(w.error_scale),
+        float(w.error_weight),
+        float(w.action_weight),
+        float(w.action_rate_weight),
+    )
+
+
+@cache
+def arx_vector_kernel(rows: Callable[..., Any]) -> Any:
+    """``rows`` compiled, with the plant's and the task's functions compiled in.
+
+    ``rows`` is the row loop of :class:`~eha_gym.vector_env.EHAVectorEnv`'s step
+    (``vector_env._fused_rows``, at na = nb = 3), a plain Python function whose
+    globals ``arx_output``, ``stage_cost``, ``scaled_reward``, ``cost_position``,
+    ``termination_cost``, ``min`` and ``max`` are rebound to compiled copies of
+    the same functions: :func:`~eha_gym.core.dynamics.arx_output`'s float path
+    (its batch branch folded away, the unrolled third-order expression kept),
+    :mod:`eha_gym.core.task`'s float paths (the ``isinstance`` branches folded),
+    and Python's two-argument ``min``/``max``. Compiled on first use (~1 s; once
+    per dtype of the observation and of the actions).
+    """
+    from eha_gym.core import dynamics, task
+
+    batch = "isinstance(y_past, np.ndarray) and y_past.ndim == 2 and (len(a) > 0)"
+    arx = specialise(
+        dynamics.arx_output, tests={batch: False, "len(a) == 3 and len(b) == 3": True}
+    )
+    mini, maxi = _jit(_minimum), _jit(_maximum)
+    bound = _jit(rebind(task.cost_position_bound, {}))
+    step_cost = _jit(rebind(task.termination_step_cost, {}))
+    position = specialise(
+        task.cost_position,
+        tests={"isinstance(y, np.ndarray)": False},
+        namespace={
+            **task.cost_position.__globals__,
+            "min": mini,
+            "cost_position_bound": bound,
+        },
+    )
+    reward = specialise(task.scaled_reward, tests={"isinstance(stage, float)": True})
+    ns = {
+        "arx_output": _jit(arx),
+        "stage_cost": _jit(rebind(task.stage_cost, {})),
+        "scaled_reward": _jit(reward),
+        "cost_position": _jit(position),
+        "termination_cost": _jit(
+            rebind(task.termination_cost, {"termination_step_cost": step_cost})
+        ),
+        "min": mini,
+        "max": maxi,
+    }
+    return _jit(rebind(rows, ns))
