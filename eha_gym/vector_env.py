@@ -5,8 +5,9 @@ The native vector version of :class:`eha_gym.env.EHAEnv`, in the shape of Gymnas
 counters. There is no copy of the physics or of the task here: every plant is advanced
 by :func:`eha_gym.core.dynamics.arx_output` and every reward is
 :func:`eha_gym.core.task.stage_cost`, on arrays with a batch axis, the functions the
-single env calls on floats; the settings are the single env's
-:class:`~eha_gym.core.config.EnvConfig`.
+single env calls on floats (or, where numba is installed, the same functions compiled
+and called on floats in one loop over the envs: :func:`_fused_rows`); the settings
+are the single env's :class:`~eha_gym.core.config.EnvConfig`.
 
 ``gym.make_vec("EHA-v0", num_envs=N, vectorization_mode="vector_entry_point")`` builds
 it. Env ``i`` behaves exactly (bit for bit) like ``gym.make("EHA-v0", ...)`` reset with
@@ -307,7 +308,11 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     A step is a fixed number of numpy calls whatever N (see docs/SPEED.md): the
     histories are time-major streams read in place, temporaries live in scratch
     buffers, and while the envs run in lock step (same sample, same deterministic
-    reference) the reference and time are broadcast rather than gathered.
+    reference) the reference and time are broadcast rather than gathered. Where
+    numba is importable (:func:`eha_gym.core.compiled.enabled`; ``EHA_GYM_NUMBA=0``
+    turns it off) the plant, the cost and reward, the measurement and the
+    observation row of a third-order ARX plant are one compiled loop over the envs
+    (:func:`_fused_rows`), bit for bit the numpy calls' results.
 
     Parameters
     ----------

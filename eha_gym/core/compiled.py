@@ -39,6 +39,14 @@ differ by ~1 ulp). Division by zero and overflow give inf/nan as in numpy
 (``error_model="numpy"``), where Python's floats would raise: a diverging row
 comes out non-finite, for the caller's finite test, as from the numpy kernel.
 
+The ARX vector env: :func:`arx_vector_kernel` compiles the row loop of
+:class:`~eha_gym.vector_env.EHAVectorEnv`'s step (``vector_env._fused_rows``: the
+plant, the cost and reward, the measurement, the observation row), its calls of
+:func:`~eha_gym.core.dynamics.arx_output` and of :mod:`eha_gym.core.task`'s
+functions bound to compiled copies of their float paths (the batch branches folded
+by :func:`specialise`), so that the vector env's arithmetic is one loop instead of
+~45 numpy calls, with the numpy calls' results bit for bit.
+
 Use: :func:`enabled` says whether the kernels are used. They are when numba is
 importable (``pip install eha-gym[fast]``) unless the environment variable
 ``EHA_GYM_NUMBA`` is ``0`` (read at every call: tests and benchmarks switch it
