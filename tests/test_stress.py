@@ -527,7 +527,10 @@ def test_rig_fast_controllers_settings() -> None:
 
     ep = stress.draw_episode("rig_load_mass", 0)
     env = stress.make_env(ep)
-    for name, mm in (("self_tuning_rig_fast", False), ("self_tuning_rig_fast_mm", True)):
+    for name, mm in (
+        ("self_tuning_rig_fast", False),
+        ("self_tuning_rig_fast_mm", True),
+    ):
         assert name in stress.CONTROLLERS
         ctrl = stress.EXTRA_CONTROLLERS[name](env, stress.design_model(ep))
         assert isinstance(ctrl.detector, RobustCusumDetector)

@@ -139,7 +139,7 @@ SPIKE_PRESETS: dict[str, str] = {
 def _spike_preset(name: str, env: Any) -> Any:
     from baselines import SelfTuningController
 
-    factory = {
+    factory: dict[str, Callable[..., Any]] = {
         "self_tuning": SelfTuningController,
         "self_tuning_robust": SelfTuningController.robust,
         "self_tuning_rig": SelfTuningController.rig,
@@ -147,8 +147,8 @@ def _spike_preset(name: str, env: Any) -> Any:
         "self_tuning_spikes_ungated": lambda env: SelfTuningController.spikes(
             env=env, outlier_gate=None
         ),
-    }[name]
-    return factory(env=env)
+    }
+    return factory[name](env=env)
 
 
 def _spiky_env(noise: float, duration: float | None) -> Any:
