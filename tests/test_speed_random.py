@@ -39,3 +39,37 @@ def test_random_action_and_reset_rows_and_their_ratios():
     got = dict(ratios(res, cfg))
     want = res.get("EHA-v0 reset unseeded") / res.get("CartPole-v1 reset unseeded")
     assert got["reset time EHA-v0 / CartPole-v1, unseeded"] == want
+
+
+def test_vector_random_rows_have_the_numpy_path_beside_the_compiled(monkeypatch):
+    import os
+
+    from baselines.benchmark import speed
+    from eha_gym.core import compiled
+
+    monkeypatch.delenv(compiled.ENV_VAR, raising=False)
+    seen: list[str | None] = []
+    real = speed._vector_random_rate
+
+    def spy(envs, actions):
+        run = real(envs, actions)
+
+        def wrapped():
+            seen.append(os.environ.get(compiled.ENV_VAR))
+            return run()
+
+        return wrapped
+
+    monkeypatch.setattr(speed, "_vector_random_rate", spy)
+    cases = speed._random_vector_cases(8, 5)
+    names = [name for name, _, _ in cases]
+    assert names == [
+        "EHAVectorEnv N=8 random actions",
+        "EHAVectorEnv N=8 random actions (numpy path)",
+        "EHAVectorEnv(EHA-Random-v0) N=8 random actions",
+        "CartPoleVectorEnv N=8 random actions",
+    ]
+    for _, fn, _ in cases[:2]:
+        assert fn() > 0
+    assert seen == [None, "0"]  # the second ran with the compiled step off
+    assert compiled.ENV_VAR not in os.environ  # and the variable is restored

@@ -420,14 +420,15 @@ def _random_vector_cases(N: int, steps: int) -> list[Case]:
         ("EHAVectorEnv(EHA-Random-v0)", gym.make_vec("EHA-Random-v0", **make)),
         ("CartPoleVectorEnv", CartPoleVectorEnv(num_envs=N)),
     )
-    return [
-        (
-            f"{name} N={N} random actions",
-            _vector_random_rate(e, _drawn_vector_actions(e.action_space, steps)),
-            {},
-        )
-        for name, e in envs
-    ]
+    cases: list[Case] = []
+    for name, e in envs:
+        rate = _vector_random_rate(e, _drawn_vector_actions(e.action_space, steps))
+        cases.append((f"{name} N={N} random actions", rate, {}))
+        if name == "EHAVectorEnv":  # the same env on the numpy path, interleaved
+            cases.append(
+                (f"{name} N={N} random actions (numpy path)", _numpy_kernel(rate), {})
+            )
+    return cases
 
 
 def _native_cases(N: int, steps: int, largest: bool) -> list[Case]:
@@ -855,11 +856,20 @@ def _vector_ratio_specs(cfg: SpeedConfig) -> list[tuple[str, str, str]]:
             f"CartPoleVectorEnv N={N}",
         )
     )
-    for name in ("EHAVectorEnv", "EHAVectorEnv(EHA-Random-v0)"):
+    for name in (
+        "EHAVectorEnv",
+        "EHAVectorEnv(EHA-Random-v0)",
+        "EHAVectorEnv random actions (numpy path)",
+    ):
+        row = (
+            f"EHAVectorEnv N={N} random actions (numpy path)"
+            if "numpy" in name
+            else f"{name} N={N} random actions"
+        )
         specs.append(
             (
                 f"{name} / CartPoleVectorEnv, N={N}, random actions",
-                f"{name} N={N} random actions",
+                row,
                 f"CartPoleVectorEnv N={N} random actions",
             )
         )
