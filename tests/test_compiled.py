@@ -8,9 +8,12 @@ numpy path is forced with ``EHA_GYM_NUMBA=0``.
 
 from __future__ import annotations
 
+import contextlib
 import math
+import os
 import subprocess
 import sys
+from collections.abc import Iterator
 from dataclasses import replace
 
 import numpy as np
@@ -22,6 +25,20 @@ from eha_gym.core import physical as ph
 from eha_gym.core.rig import MATH
 
 numba = pytest.importorskip("numba")  # in the test extra: CI runs these
+
+
+@contextlib.contextmanager
+def _on_floats() -> Iterator[None]:
+    """The single plants on Python floats (``EHA_GYM_NUMBA=0``) inside the block."""
+    before = os.environ.get(compiled.ENV_VAR)
+    os.environ[compiled.ENV_VAR] = "0"
+    try:
+        yield
+    finally:
+        if before is None:
+            del os.environ[compiled.ENV_VAR]
+        else:
+            os.environ[compiled.ENV_VAR] = before
 
 
 @pytest.fixture
@@ -169,7 +186,8 @@ def test_v0_compiled_kernel_is_the_single_plant_bit_for_bit(use_numba):
     for k in range(len(cmds)):
         x = ph.step_batch(params, x, cmds[k])
         for i, pl in enumerate(plants):
-            pl.step(float(cmds[k, i]))
+            with _on_floats():  # (the plant steps the compiled kernel where enabled)
+                pl.step(float(cmds[k, i]))
             assert np.array_equal(x[i], pl.state), (k, i, x[i] - pl.state)
         at_stop |= (x[:, 0] == 0.0) | (x[:, 0] == p.stroke)
     assert at_stop.all()
@@ -320,3 +338,66 @@ def test_core_works_without_numba():
     )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "ok"
+
+
+# ------------------------------------------------------------------ single plants
+
+
+def _env_episodes(env_id: str, seed: int, steps: int, numba: bool, **kw):
+    """Observations, rewards, ends and plant info of ``steps`` random actions."""
+    import gymnasium as gym
+
+    import eha_gym  # noqa: F401
+
+    os.environ[compiled.ENV_VAR] = "1" if numba else "0"
+    try:
+        env = gym.make(env_id, **kw)
+        rng = np.random.default_rng(seed)
+        obs, _ = env.reset(seed=seed)
+        out: list = [obs.tolist()]
+        for _ in range(steps):
+            a = rng.uniform(-1.0, 1.0, size=(1,)).astype(np.float32)
+            obs, r, te, tr, info = env.step(a)
+            keys = ("position", "velocity", "pressure_a", "termination_reason")
+            out.append((obs.tolist(), r, te, tr, [info.get(key) for key in keys]))
+            if te or tr:
+                obs, _ = env.reset()
+                out.append(obs.tolist())
+        return out
+    finally:
+        del os.environ[compiled.ENV_VAR]
+
+
+@pytest.mark.parametrize(
+    "env_id, kw",
+    [
+        ("EHA-Physical-v0", {}),
+        # its supply drop, at 2 s: random actions end v1 episodes within ~5 s
+        ("EHA-Physical-v1", {"change_time": 2.0}),
+        # a drift: the constants blended anew at every step of the ramp
+        (
+            "EHA-Physical-v1",
+            {
+                "schedule": [
+                    (0.0, hyd.HydraulicParams()),
+                    (5.0, replace(hyd.HydraulicParams(), supply_pressure=2.5e6), 10.0),
+                ]
+            },
+        ),
+    ],
+)
+def test_single_env_on_the_compiled_kernel_is_the_float_env_bit_for_bit(env_id, kw):
+    """The single rigs step compiled where numba is there: the same episodes.
+
+    Random actions (the v1 rod hits its stops hard: end-stop impacts and
+    overpressure end episodes), 1500 steps with resets, against the same env with
+    ``EHA_GYM_NUMBA=0`` (``_period`` on Python floats): every observation, reward,
+    end and plant info value equal.
+    """
+    pytest.importorskip("numba")
+    compiled_run = _env_episodes(env_id, 0, 1500, True, **kw)
+    float_run = _env_episodes(env_id, 0, 1500, False, **kw)
+    assert compiled_run == float_run
+    if env_id.endswith("v1") and "change_time" in kw:
+        reasons = {s[4][3] for s in compiled_run if isinstance(s, tuple) and s[2]}
+        assert {"end_stop_impact", "overpressure"} <= reasons

@@ -32,14 +32,26 @@ def test_physical_rows_and_their_ratios(numba, monkeypatch):
     ):
         rows = [f"{vec} N=4 random actions", f"{kernel}.step_batch alone (kernel) N=4"]
         want += [f"{single} gym.make random actions", *rows]
-        if numba == "1":
+        if numba == "1":  # the single env on floats, then the numpy kernel's rows
+            want += [f"{single} gym.make random actions{extra}"]
             want += [r + extra for r in rows]
     assert names == want
     if numba == "1":
-        label = f"HydraulicVectorEnv{extra} / EHA-Physical-v1 single, N=4, per env-step"
-        assert dict(speed.ratios(res, cfg))[label] == res.get(
+        got = dict(speed.ratios(res, cfg))
+        label = (
+            f"HydraulicVectorEnv{extra} / EHA-Physical-v1 single{extra}, N=4, "
+            "per env-step"
+        )
+        assert got[label] == res.get(
             f"HydraulicVectorEnv N=4 random actions{extra}"
-        ) / res.get("EHA-Physical-v1 gym.make random actions")
+        ) / res.get(f"EHA-Physical-v1 gym.make random actions{extra}")
+        label = (
+            f"PhysicalVectorEnv / EHA-Physical-v0 single on floats{extra}, N=4, "
+            "per env-step"
+        )
+        assert got[label] == res.get("PhysicalVectorEnv N=4 random actions") / (
+            res.get(f"EHA-Physical-v0 gym.make random actions{extra}")
+        )
     assert os.environ[compiled.ENV_VAR] == numba  # restored
     assert all(r["median"] > 0 for r in res.rows)
     got = dict(speed.ratios(res, cfg))

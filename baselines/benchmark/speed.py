@@ -550,9 +550,10 @@ def _numpy_kernel(fn: Callable[[], float]) -> Callable[[], float]:
 def physical_vector(cfg: SpeedConfig, res: Results) -> None:
     """EHA-Physical-v0 and -v1: the single env, the vector env, the kernel.
 
-    The vector env and the kernel run on the compiled kernel
+    The single env, the vector env and the kernel run on the compiled kernel
     (:mod:`eha_gym.core.compiled`) where numba is installed, then also with the
-    numpy kernel (rows "(numpy kernel)"), interleaved.
+    numpy kernel (rows "(numpy kernel)": the single env on Python floats),
+    interleaved.
     """
     import warnings
 
@@ -588,6 +589,14 @@ def physical_vector(cfg: SpeedConfig, res: Results) -> None:
             ),
         ]
         if compiled.enabled():
+            drawn = draw_actions(single.action_space, cfg.physical_steps)
+            cases.append(
+                (
+                    f"{env_id} gym.make random actions (numpy kernel)",
+                    _numpy_kernel(_random_action_rate(single, drawn)),
+                    {},
+                )
+            )
             cases += [
                 (
                     f"{name} (numpy kernel)",
@@ -877,14 +886,25 @@ def _vector_ratio_specs(cfg: SpeedConfig) -> list[tuple[str, str, str]]:
     for env_id, vec_name, module in PHYSICAL_MODELS:
         for name in (vec_name, f"{module}.step_batch alone (kernel)"):
             row = f"{name} N={P}" + (" random actions" if "Vector" in name else "")
+            single = f"{env_id} gym.make random actions"
             for kernel in ("", " (numpy kernel)"):  # (the second: numba installed)
                 specs.append(
                     (
-                        f"{name}{kernel} / {env_id} single, N={P}, per env-step",
+                        f"{name}{kernel} / {env_id} single{kernel}, N={P}, "
+                        "per env-step",
                         row + kernel,
-                        f"{env_id} gym.make random actions",
+                        single + kernel,
                     )
                 )
+            # the compiled vector env against the single env on Python floats
+            specs.append(
+                (
+                    f"{name} / {env_id} single on floats (numpy kernel), N={P}, "
+                    "per env-step",
+                    row,
+                    single + " (numpy kernel)",
+                )
+            )
     sync = "SyncVectorEnv(EHA-v0) N=64"
     for num in (
         "EHAVectorEnv",

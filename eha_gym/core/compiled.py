@@ -1,12 +1,14 @@
-"""Compiled batch kernels of the physical rigs (optional, with numba).
+"""Compiled kernels of the physical rigs and of the ARX vector step (optional, numba).
 
 The physics of ``EHA-Physical-v0`` (:mod:`eha_gym.core.physical`) and ``-v1``
 (:mod:`eha_gym.core.hydraulics`) is written once, over a :class:`~eha_gym.core.rig.
-Backend` of elementwise functions: the single plant runs it on Python floats
-(``MATH``), the batched kernels on numpy arrays (``NUMPY``, one numpy call per
-float operation: their cost at N = 1024 is the calls'). This module runs **the same
-Python functions** compiled by numba, one row at a time on floats, in a compiled
-loop over the rows: the third backend of the one physics.
+Backend` of elementwise functions: on Python floats (``MATH``) for one plant, on
+numpy arrays (``NUMPY``, one numpy call per float operation: their cost at N = 1024
+is the calls') for batches. This module runs **the same Python functions** compiled
+by numba, one row at a time on floats, in a compiled loop over the rows: the third
+backend of the one physics. Where it is enabled the batch kernels and the single
+plants (:func:`physical_one`, :func:`hydraulic_one`: a loop of one row) step on
+it, bit for bit the float path.
 
 How the same source becomes compilable:
 
@@ -81,7 +83,9 @@ __all__ = [
     "hydraulic_kernel",
     "hydraulic_rows",
     "physical_kernel",
+    "physical_one",
     "physical_rows",
+    "hydraulic_one",
     "rebind",
     "reward_tuple",
     "row_table",
@@ -630,3 +634,39 @@ def arx_vector_kernel(rows: Callable[..., Any]) -> Any:
         "max": maxi,
     }
     return _jit(rebind(rows, ns))
+
+
+# ------------------------------------------------------------------ one row
+
+_KEY0 = np.zeros(1, dtype=np.intp)
+
+
+def physical_one(
+    tab: np.ndarray, state: tuple[float, ...], u: float, n: int, h: float
+) -> tuple[float, ...]:
+    """v0, one plant: the state ``n`` sub-steps of ``h`` later under ``u``.
+
+    What ``physical._period(c, vc, MATH, state, u, n, h)`` returns, bit for bit,
+    compiled (``tab``: the one row of :func:`row_table` of ``(c, vc)``).
+    :class:`~eha_gym.core.physical.PhysicalPlant` steps on it where the kernels are
+    :func:`enabled` (~3 us a period against ~67 us on Python floats).
+    """
+    x = np.array([state], dtype=np.float64)
+    out = physical_rows(tab, _KEY0, x, np.array([u], dtype=np.float64), n, h)
+    return tuple(out[0].tolist())
+
+
+def hydraulic_one(
+    tab: np.ndarray, state: tuple[float, ...], u: float, n: int, h: float
+) -> tuple[tuple[float, ...], float, float]:
+    """v1, one plant: ``(state, impact, peak)`` as ``hydraulics._period`` on floats.
+
+    Bit for bit, compiled (``tab``: the one row of :func:`row_table` of ``(c,
+    vl)``); :class:`~eha_gym.core.hydraulics.HydraulicPlant` steps on it where the
+    kernels are :func:`enabled`.
+    """
+    x = np.array([state], dtype=np.float64)
+    out, impact, peak, _ = hydraulic_rows(
+        tab, _KEY0, x, np.array([u], dtype=np.float64), n, h
+    )
+    return tuple(out[0].tolist()), float(impact[0]), float(peak[0])

@@ -63,9 +63,10 @@ elementwise functions: Python floats for the single env, numpy arrays of any sha
 for batches (:func:`step_batch`, and :func:`step_rows`, the kernel of the vector env
 :class:`eha_gym.physical_vector_env.HydraulicVectorEnv`), and, where numba is
 installed, the same functions compiled, row by row on floats
-(:mod:`eha_gym.core.compiled`: what :func:`step_batch` and :func:`step_rows` run
-then, bit for bit the single plant's arithmetic); the backend, the 3x3 solve of
-ROS2 and the checks are :mod:`eha_gym.core.rig`'s, shared with ``EHA-Physical-v0``.
+(:mod:`eha_gym.core.compiled`: what :func:`step_batch`, :func:`step_rows` and
+:meth:`HydraulicPlant.step` run then, bit for bit the float path's arithmetic);
+the backend, the 3x3 solve of ROS2 and the checks are :mod:`eha_gym.core.rig`'s,
+shared with ``EHA-Physical-v0``.
 
 References
 ----------
@@ -1140,6 +1141,9 @@ class HydraulicPlant(rig.RigPlant):
         self._index = 0
         self._state = self._x0
         self._cv = self._compiled[0]
+        # the compiled kernel's row of the constants in force, and whose they are
+        self._tab: np.ndarray | None = None
+        self._tab_of: _C | None = None
         pa0, pb0 = chamber_pressures(p0, np.array(self._x0))
         self._p0 = (float(pa0), float(pb0))
         self._pressures = self._p0
@@ -1212,7 +1216,18 @@ class HydraulicPlant(rig.RigPlant):
         if len(self._schedule) > 1:
             self._index, self._cv = self._at(self._k * self.dt)
         c, vl, _ = self._cv
-        st, impact, peak = _period(c, vl, MATH, self._state, uf, self.substeps, self._h)
+        if compiled.enabled():  # the same _period, compiled: the same bits
+            tab = self._tab
+            if tab is None or self._tab_of is not c:  # (a drift: new constants)
+                tab = self._tab = compiled.row_table((c, vl), (1,))[0]
+                self._tab_of = c
+            st, impact, peak = compiled.hydraulic_one(
+                tab, self._state, uf, self.substeps, self._h
+            )
+        else:
+            st, impact, peak = _period(
+                c, vl, MATH, self._state, uf, self.substeps, self._h
+            )
         self._accept(st, uf)
         self._check_failure(c, impact, peak)
         return st[0]

@@ -96,10 +96,11 @@ The physics is written once (:func:`_rates`, :func:`_period`) in plain arithmeti
 over a small backend of elementwise functions, so that the same code runs on Python
 floats (the single-environment hot path, ~10x faster than numpy on 0-d arrays) and
 on numpy arrays of any leading shape (:func:`step_batch`, :func:`derivatives`);
-where numba is installed :func:`step_batch` runs the same functions compiled, row by
-row on floats (:mod:`eha_gym.core.compiled`: the single plant's results bit for
-bit). The backend, the 3x3 solve of ROS2 and the checks are :mod:`eha_gym.core.rig`'s,
-shared with ``EHA-Physical-v1``.
+where numba is installed :func:`step_batch` and :meth:`PhysicalPlant.step` run the
+same functions compiled, row by row on floats (:mod:`eha_gym.core.compiled`: the
+float path's results bit for bit; a period ~3 us instead of ~67 us). The backend, the
+3x3 solve of ROS2 and the checks are :mod:`eha_gym.core.rig`'s, shared with
+``EHA-Physical-v1``.
 
 References
 ----------
@@ -1252,6 +1253,8 @@ class PhysicalPlant(RigPlant):
         self._compiled = [
             (_coeffs(p), _valve_coeffs(_coeffs(p), self._h)) for _, p in sched
         ]
+        # their rows for the compiled kernel (eha_gym.core.compiled), built on use
+        self._tabs: list[np.ndarray | None] = [None] * len(sched)
         self._k = 0
         self._index = 0
         self._state: tuple[float, ...] = tuple(float(e) for e in self._x0)
@@ -1302,8 +1305,16 @@ class PhysicalPlant(RigPlant):
         uf = self._command(u)
         if len(self._times) > 1:
             self._index = self._index_at(self._k)
-        c, vc = self._compiled[self._index]
-        st = _period(c, vc, MATH, self._state, uf, self.substeps, self._h)
+        if compiled.enabled():  # the same _period, compiled: the same bits
+            tab = self._tabs[self._index]
+            if tab is None:
+                tab = self._tabs[self._index] = compiled.row_table(
+                    self._compiled[self._index], (1,)
+                )[0]
+            st = compiled.physical_one(tab, self._state, uf, self.substeps, self._h)
+        else:
+            c, vc = self._compiled[self._index]
+            st = _period(c, vc, MATH, self._state, uf, self.substeps, self._h)
         self._accept(st, uf)
         return st[0]
 
