@@ -147,8 +147,9 @@ class OutlierFilter:
             return self._past, False
         out = [y[0], *past[: len(y) - 1]]
 
-        def error(hist: list[float]) -> float:
-            pred = (
+        def predicted(hist: list[float]) -> float:
+            """The one-step prediction of y(k) / y_scale from the outputs ``hist``."""
+            return (
                 -theta[0] * hist[1]
                 - theta[1] * hist[2]
                 - theta[2] * hist[3]
@@ -156,27 +157,27 @@ class OutlierFilter:
                 + theta[4] * u[1] / u_scale
                 + theta[5] * u[2] / u_scale
             )
-            return y[0] / y_scale - pred
 
+        now = y[0] / y_scale
         scaled = [v / y_scale for v in out]
-        err = abs(error(scaled))
+        pred = predicted(scaled)
+        err = abs(now - pred)
         if self._run:
             # y(k-1) was replaced. Had it been a spike, its prediction explains
             # y(k) better than the reading does; otherwise the reading was the
             # plant's (a transient): it goes back into the history.
-            raw = [scaled[0], y[1] / y_scale, *scaled[2:]]
-            err_raw = abs(error(raw))
+            err_raw = abs(now - predicted([scaled[0], y[1] / y_scale, *scaled[2:]]))
             if err_raw < err:
                 out[1] = y[1]
                 self.replaced.pop()
                 self.restored.append(k - 1)
-                self._hold = self.gate.window
+                self._hold = self.gate.window  # (so y(k) is not replaced below)
                 self._run = 0
                 err = err_raw
         large = not (err <= self.threshold())  # (NaN: large)
         replaced = False
         if large and self._run < self.gate.max_run and not self._hold:
-            out[0] = (y[0] / y_scale - error(scaled)) * y_scale  # the prediction
+            out[0] = pred * y_scale
             self._run += 1
             self.replaced.append(k)
             replaced = True
