@@ -8,12 +8,10 @@ numpy path is forced with ``EHA_GYM_NUMBA=0``.
 
 from __future__ import annotations
 
-import contextlib
 import math
 import os
 import subprocess
 import sys
-from collections.abc import Iterator
 from dataclasses import replace
 
 import numpy as np
@@ -25,20 +23,6 @@ from eha_gym.core import physical as ph
 from eha_gym.core.rig import MATH
 
 numba = pytest.importorskip("numba")  # in the test extra: CI runs these
-
-
-@contextlib.contextmanager
-def _on_floats() -> Iterator[None]:
-    """The single plants on Python floats (``EHA_GYM_NUMBA=0``) inside the block."""
-    before = os.environ.get(compiled.ENV_VAR)
-    os.environ[compiled.ENV_VAR] = "0"
-    try:
-        yield
-    finally:
-        if before is None:
-            del os.environ[compiled.ENV_VAR]
-        else:
-            os.environ[compiled.ENV_VAR] = before
 
 
 @pytest.fixture
@@ -186,7 +170,7 @@ def test_v0_compiled_kernel_is_the_single_plant_bit_for_bit(use_numba):
     for k in range(len(cmds)):
         x = ph.step_batch(params, x, cmds[k])
         for i, pl in enumerate(plants):
-            with _on_floats():  # (the plant steps the compiled kernel where enabled)
+            with compiled.kernels(False):  # (else the plant steps the compiled kernel)
                 pl.step(float(cmds[k, i]))
             assert np.array_equal(x[i], pl.state), (k, i, x[i] - pl.state)
         at_stop |= (x[:, 0] == 0.0) | (x[:, 0] == p.stroke)
@@ -349,8 +333,7 @@ def _env_episodes(env_id: str, seed: int, steps: int, numba: bool, **kw):
 
     import eha_gym  # noqa: F401
 
-    os.environ[compiled.ENV_VAR] = "1" if numba else "0"
-    try:
+    with compiled.kernels(numba):
         env = gym.make(env_id, **kw)
         rng = np.random.default_rng(seed)
         obs, _ = env.reset(seed=seed)
@@ -364,8 +347,6 @@ def _env_episodes(env_id: str, seed: int, steps: int, numba: bool, **kw):
                 obs, _ = env.reset()
                 out.append(obs.tolist())
         return out
-    finally:
-        del os.environ[compiled.ENV_VAR]
 
 
 @pytest.mark.parametrize(
@@ -401,3 +382,15 @@ def test_single_env_on_the_compiled_kernel_is_the_float_env_bit_for_bit(env_id, 
     if env_id.endswith("v1") and "change_time" in kw:
         reasons = {s[4][3] for s in compiled_run if isinstance(s, tuple) and s[2]}
         assert {"end_stop_impact", "overpressure"} <= reasons
+
+
+def test_kernels_sets_the_variable_for_the_block_and_restores_it(monkeypatch):
+    monkeypatch.delenv(compiled.ENV_VAR, raising=False)
+    with compiled.kernels(False):
+        assert os.environ[compiled.ENV_VAR] == "0" and not compiled.enabled()
+    assert compiled.ENV_VAR not in os.environ  # unset again
+    monkeypatch.setenv(compiled.ENV_VAR, "0")
+    with pytest.raises(RuntimeError), compiled.kernels(True):
+        assert compiled.enabled()
+        raise RuntimeError  # restored on the way out of an error too
+    assert os.environ[compiled.ENV_VAR] == "0"

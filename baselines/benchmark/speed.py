@@ -10,7 +10,6 @@ costs with nothing but the plant, or nothing but the returned arrays.
 
 from __future__ import annotations
 
-import os
 import statistics
 import subprocess
 import sys
@@ -534,15 +533,8 @@ def _numpy_kernel(fn: Callable[[], float]) -> Callable[[], float]:
     from eha_gym.core import compiled
 
     def run() -> float:
-        before = os.environ.get(compiled.ENV_VAR)
-        os.environ[compiled.ENV_VAR] = "0"
-        try:
+        with compiled.kernels(False):
             return fn()
-        finally:
-            if before is None:
-                del os.environ[compiled.ENV_VAR]
-            else:
-                os.environ[compiled.ENV_VAR] = before
 
     return run
 

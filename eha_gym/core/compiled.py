@@ -60,12 +60,13 @@ machine, once per process; numba's on-disk cache is not used, see :func:`_jit`).
 from __future__ import annotations
 
 import ast
+import contextlib
 import inspect
 import math
 import os
 import textwrap
 import types
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from functools import cache
 from typing import Any, NamedTuple
 
@@ -82,6 +83,7 @@ __all__ = [
     "enabled",
     "hydraulic_kernel",
     "hydraulic_rows",
+    "kernels",
     "physical_kernel",
     "physical_one",
     "physical_rows",
@@ -112,6 +114,29 @@ def enabled() -> bool:
     numba importable and ``EHA_GYM_NUMBA`` not ``"0"`` (read at every call).
     """
     return os.environ.get(ENV_VAR, "1").strip() != "0" and available()
+
+
+@contextlib.contextmanager
+def kernels(on: bool) -> Iterator[None]:
+    """Within the block the compiled kernels are on (where numba is) or off.
+
+    ``EHA_GYM_NUMBA`` set to ``"1"`` or ``"0"`` for the block and restored after it
+    (unset again if it was unset). Off: the numpy kernels and, for the single
+    plants, Python floats.
+
+    >>> with kernels(False):
+    ...     enabled()
+    False
+    """
+    before = os.environ.get(ENV_VAR)
+    os.environ[ENV_VAR] = "1" if on else "0"
+    try:
+        yield
+    finally:
+        if before is None:
+            del os.environ[ENV_VAR]
+        else:
+            os.environ[ENV_VAR] = before
 
 
 # ------------------------------------------------------------------ specialiser
