@@ -12,6 +12,7 @@ from dataclasses import replace
 import gymnasium as gym
 import numpy as np
 import pytest
+from _compare import assert_tree
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 import eha_gym  # noqa: F401  (registers the ids)
@@ -44,27 +45,8 @@ KWARGS = dict(duration=1.0, change_time=0.5, position_limit=0.1)
 RTOL = 1e-12
 
 
-def _assert_close(got, want, where):
-    if isinstance(want, tuple):  # (obs, info) of a reset
-        for j, (g, w) in enumerate(zip(got, want, strict=True)):
-            _assert_close(g, w, f"{where}[{j}]")
-        return
-    if isinstance(want, dict):
-        assert set(got) == set(want), (where, set(got) ^ set(want))
-        for key in want:
-            _assert_close(got[key], want[key], f"{where}/{key}")
-        return
-    got, want = np.asarray(got), np.asarray(want)
-    assert got.shape == want.shape, (where, got.shape, want.shape)
-    if want.dtype == object:
-        for g, w in zip(got, want, strict=True):
-            if isinstance(w, np.ndarray):
-                np.testing.assert_allclose(
-                    g, w, rtol=_rtol(RTOL), atol=0, err_msg=where
-                )
-            else:
-                assert g == w, (where, g, w)
-    elif want.dtype.kind == "f":
+def _close(got, want, where):
+    if want.dtype.kind == "f":
         assert got.dtype == want.dtype, where
         atol = _rtol(1e-300)
         np.testing.assert_allclose(
@@ -72,6 +54,10 @@ def _assert_close(got, want, where):
         )
     else:
         np.testing.assert_array_equal(got, want, err_msg=where)
+
+
+def _assert_close(got, want, where):
+    assert_tree(got, want, where, _close)
 
 
 def _pair(mode, **kwargs):
@@ -190,33 +176,19 @@ V1_ATOL["load_pressure"] = 1e-3
 V1_EXACT = {"time", "reference", "valve_voltage", "saturated", "theta"}
 
 
-def _assert_v1(got, want, where, key=""):
-    if isinstance(want, tuple):  # (obs, info) of a reset
-        for j, (g, w) in enumerate(zip(got, want, strict=True)):
-            _assert_v1(g, w, f"{where}[{j}]")
-        return
-    if isinstance(want, dict):
-        assert set(got) == set(want), (where, set(got) ^ set(want))
-        for k in want:
-            _assert_v1(got[k], want[k], f"{where}/{k}", k)
-        return
-    got, want = np.asarray(got), np.asarray(want)
-    assert got.shape == want.shape, (where, got.shape, want.shape)
+def _v1_leaf(got, want, where):
+    key = where.rsplit("/", 1)[1] if "/" in where else ""  # the info key
     assert got.dtype == want.dtype, (where, got.dtype, want.dtype)
-    if want.dtype == object:  # final_obs (arrays or None), termination_reason
-        for g, w in zip(got, want, strict=True):
-            if isinstance(w, np.ndarray):
-                np.testing.assert_allclose(
-                    g, w, rtol=_rtol(V1_RTOL), atol=_rtol(1e-12), err_msg=where
-                )
-            else:
-                assert g == w, (where, g, w)
-    elif want.dtype.kind == "f" and key not in V1_EXACT:
+    if want.dtype.kind == "f" and key not in V1_EXACT:
         atol = _rtol(V1_ATOL.get(key, 1e-12))
         rtol = _rtol(V1_RTOL)
         np.testing.assert_allclose(got, want, rtol=rtol, atol=atol, err_msg=where)
     else:
         np.testing.assert_array_equal(got, want, err_msg=where)
+
+
+def _assert_v1(got, want, where):
+    assert_tree(got, want, where, _v1_leaf)
 
 
 def _v1_pair(mode, **kwargs):

@@ -17,6 +17,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from _compare import assert_tree
 from gymnasium.vector import AutoresetMode
 
 import eha_gym
@@ -31,28 +32,14 @@ N = 64
 MODES = [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP]
 
 
+def _same_bytes(g, w, where):
+    assert g.dtype == w.dtype, (where, g.dtype, w.dtype)
+    # bit for bit: the same bytes (a -0.0 for a 0.0 or two NaNs apart fail)
+    assert g.tobytes() == w.tobytes(), (where, g, w)
+
+
 def _equal(got, want, where):
-    if isinstance(want, tuple):
-        assert len(got) == len(want), where
-        for i, (g, w) in enumerate(zip(got, want, strict=True)):
-            _equal(g, w, f"{where}[{i}]")
-        return
-    if isinstance(want, dict):
-        assert set(got) == set(want), (where, set(got) ^ set(want))
-        for key in want:
-            _equal(got[key], want[key], f"{where}/{key}")
-        return
-    g, w = np.asarray(got), np.asarray(want)
-    assert g.dtype == w.dtype and g.shape == w.shape, (where, g.dtype, w.dtype)
-    if w.dtype == object:
-        for gi, wi in zip(g.ravel(), w.ravel(), strict=True):
-            if isinstance(wi, (np.ndarray, dict)):
-                _equal(gi, wi, where)
-            else:
-                assert gi == wi, (where, gi, wi)
-    else:
-        # bit for bit: the same bytes (a -0.0 for a 0.0 or two NaNs apart fail)
-        assert g.tobytes() == w.tobytes(), (where, g, w)
+    assert_tree(got, want, where, _same_bytes)
 
 
 def _gentle_first(t, rng):
