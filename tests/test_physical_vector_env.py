@@ -338,6 +338,13 @@ def test_v1_non_finite_plants_end_as_the_single_envs_do(monkeypatch):
         return x1, impact, peak, press
 
     monkeypatch.setattr(compiled, "hydraulic_rows", diverging_rows)
+    real_one = compiled.OneRow.hydraulic
+
+    def diverging_one(self, tab, state, u, n, h):  # the compiled single plants'
+        out, impact, peak = real_one(self, tab, state, u, n, h)
+        return ((math.nan,) * 4 + out[4:] if u == poison else out), impact, peak
+
+    monkeypatch.setattr(compiled.OneRow, "hydraulic", diverging_one)
     kwargs = dict(duration=1.0, position_limit=0.1)
     vec, sync = _v1_pair(AutoresetMode.NEXT_STEP, **kwargs)
     _assert_v1(vec.reset(seed=0), sync.reset(seed=0), "reset")

@@ -7,7 +7,7 @@ numpy arrays (``NUMPY``, one numpy call per float operation: their cost at N = 1
 is the calls') for batches. This module runs **the same Python functions** compiled
 by numba, one row at a time on floats, in a compiled loop over the rows: the third
 backend of the one physics. Where it is enabled the batch kernels and the single
-plants (:func:`physical_one`, :func:`hydraulic_one`: a loop of one row) step on
+plants (:class:`OneRow`: a loop of one row) step on
 it, bit for bit the float path.
 
 How the same source becomes compilable:
@@ -74,6 +74,7 @@ import numpy as np
 
 __all__ = [
     "ENV_VAR",
+    "OneRow",
     "RewardTuple",
     "arx_vector_kernel",
     "available",
@@ -85,9 +86,7 @@ __all__ = [
     "hydraulic_rows",
     "kernels",
     "physical_kernel",
-    "physical_one",
     "physical_rows",
-    "hydraulic_one",
     "rebind",
     "reward_tuple",
     "row_table",
@@ -666,32 +665,56 @@ def arx_vector_kernel(rows: Callable[..., Any]) -> Any:
 _KEY0 = np.zeros(1, dtype=np.intp)
 
 
-def physical_one(
-    tab: np.ndarray, state: tuple[float, ...], u: float, n: int, h: float
-) -> tuple[float, ...]:
-    """v0, one plant: the state ``n`` sub-steps of ``h`` later under ``u``.
+class OneRow:
+    """One plant's period on a compiled row kernel, in buffers of its own.
 
-    What ``physical._period(c, vc, MATH, state, u, n, h)`` returns, bit for bit,
-    compiled (``tab``: the one row of :func:`row_table` of ``(c, vc)``).
-    :class:`~eha_gym.core.physical.PhysicalPlant` steps on it where the kernels are
-    :func:`enabled` (~3 us a period against ~67 us on Python floats).
+    :class:`~eha_gym.core.physical.PhysicalPlant` and
+    :class:`~eha_gym.core.hydraulics.HydraulicPlant` step on it where the kernels
+    are :func:`enabled`: the same ``_period``, a loop of one row, bit for bit the
+    float path. The buffers are reused at every period (one object per plant:
+    not shared between threads); fresh arrays cost ~1 us of the ~3 us a period
+    takes.
+
+    Parameters
+    ----------
+    nx : int
+        State size (6 for v0, 7 for v1).
     """
-    x = np.array([state], dtype=np.float64)
-    out = physical_rows(tab, _KEY0, x, np.array([u], dtype=np.float64), n, h)
-    return tuple(out[0].tolist())
 
+    def __init__(self, nx: int) -> None:
+        self._x = np.empty((1, nx))
+        self._u = np.empty(1)
+        self._out = np.empty((1, nx))
+        self._impact, self._peak = np.empty(1), np.empty(1)
+        self._press = np.empty((1, 2))
 
-def hydraulic_one(
-    tab: np.ndarray, state: tuple[float, ...], u: float, n: int, h: float
-) -> tuple[tuple[float, ...], float, float]:
-    """v1, one plant: ``(state, impact, peak)`` as ``hydraulics._period`` on floats.
+    def physical(
+        self, tab: np.ndarray, state: tuple[float, ...], u: float, n: int, h: float
+    ) -> tuple[float, ...]:
+        """v0: ``physical._period(c, vc, MATH, state, u, n, h)``, compiled.
 
-    Bit for bit, compiled (``tab``: the one row of :func:`row_table` of ``(c,
-    vl)``); :class:`~eha_gym.core.hydraulics.HydraulicPlant` steps on it where the
-    kernels are :func:`enabled`.
-    """
-    x = np.array([state], dtype=np.float64)
-    out, impact, peak, _ = hydraulic_rows(
-        tab, _KEY0, x, np.array([u], dtype=np.float64), n, h
-    )
-    return tuple(out[0].tolist()), float(impact[0]), float(peak[0])
+        ``tab``: the one row of :func:`row_table` of ``(c, vc)``.
+        """
+        self._x[0] = state
+        self._u[0] = u
+        physical_kernel()(tab, _KEY0, self._x, self._u, n, h, self._out)
+        return tuple(self._out[0].tolist())
+
+    def hydraulic(
+        self, tab: np.ndarray, state: tuple[float, ...], u: float, n: int, h: float
+    ) -> tuple[tuple[float, ...], float, float]:
+        """v1: ``(state, impact, peak)`` of ``hydraulics._period`` on floats, compiled.
+
+        ``tab``: the one row of :func:`row_table` of ``(c, vl)``.
+        """
+        self._x[0] = state
+        self._u[0] = u
+        hydraulic_kernel()(
+            tab, _KEY0, self._x, self._u, n, h,
+            self._out, self._impact, self._peak, self._press,
+        )  # fmt: skip
+        return (
+            tuple(self._out[0].tolist()),
+            float(self._impact[0]),
+            float(self._peak[0]),
+        )

@@ -1144,6 +1144,7 @@ class HydraulicPlant(rig.RigPlant):
         # the compiled kernel's row of the constants in force, and whose they are
         self._tab: np.ndarray | None = None
         self._tab_of: _C | None = None
+        self._row: compiled.OneRow | None = None  # its buffers, made on first use
         pa0, pb0 = chamber_pressures(p0, np.array(self._x0))
         self._p0 = (float(pa0), float(pb0))
         self._pressures = self._p0
@@ -1221,7 +1222,9 @@ class HydraulicPlant(rig.RigPlant):
             if tab is None or self._tab_of is not c:  # (a drift: new constants)
                 tab = self._tab = compiled.row_table((c, vl), (1,))[0]
                 self._tab_of = c
-            st, impact, peak = compiled.hydraulic_one(
+            if self._row is None:
+                self._row = compiled.OneRow(NX)
+            st, impact, peak = self._row.hydraulic(
                 tab, self._state, uf, self.substeps, self._h
             )
         else:

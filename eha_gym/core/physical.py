@@ -1255,6 +1255,7 @@ class PhysicalPlant(RigPlant):
         ]
         # their rows for the compiled kernel (eha_gym.core.compiled), built on use
         self._tabs: list[np.ndarray | None] = [None] * len(sched)
+        self._row: compiled.OneRow | None = None  # its buffers, made on first use
         self._k = 0
         self._index = 0
         self._state: tuple[float, ...] = tuple(float(e) for e in self._x0)
@@ -1311,7 +1312,9 @@ class PhysicalPlant(RigPlant):
                 tab = self._tabs[self._index] = compiled.row_table(
                     self._compiled[self._index], (1,)
                 )[0]
-            st = compiled.physical_one(tab, self._state, uf, self.substeps, self._h)
+            if self._row is None:
+                self._row = compiled.OneRow(NX)
+            st = self._row.physical(tab, self._state, uf, self.substeps, self._h)
         else:
             c, vc = self._compiled[self._index]
             st = _period(c, vc, MATH, self._state, uf, self.substeps, self._h)
