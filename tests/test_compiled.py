@@ -394,3 +394,9 @@ def test_kernels_sets_the_variable_for_the_block_and_restores_it(monkeypatch):
         assert compiled.enabled()
         raise RuntimeError  # restored on the way out of an error too
     assert os.environ[compiled.ENV_VAR] == "0"
+
+
+def test_kernels_refuses_a_non_bool():
+    with pytest.raises(ValueError, match="takes True or False, got '0'"):
+        with compiled.kernels("0"):  # type: ignore[arg-type]
+            pass

@@ -127,6 +127,8 @@ def kernels(on: bool) -> Iterator[None]:
     ...     enabled()
     False
     """
+    if not isinstance(on, (bool, np.bool_)):
+        raise ValueError(f"kernels(on) takes True or False, got {on!r}")
     before = os.environ.get(ENV_VAR)
     os.environ[ENV_VAR] = "1" if on else "0"
     try:
