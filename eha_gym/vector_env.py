@@ -17,6 +17,7 @@ seed ``seed + i`` and then auto-reset the Gymnasium way.
 from __future__ import annotations
 
 import math
+import sys
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
@@ -137,19 +138,70 @@ class _StepResult(NamedTuple):
     reason: np.ndarray | None
     any_done: bool
     any_trunc: bool
+    #: The terminated envs' indices when they are final (the compiled step's: no
+    #: env that the autoreset resets among them), else None.
+    final_idx: np.ndarray | None = None
+
+
+#: The reasons as 0-d object arrays: assigned to an object array's entries they are
+#: stored as they are (a str is first made an array of str, then a new str per entry).
+_POSITION_LIMIT = np.array("position_limit", dtype=object)
+_NON_FINITE = np.array("non_finite", dtype=object)
+
+
+class _ReasonArrays:
+    """``info["termination_reason"]`` arrays of N entries, reused when unreferenced.
+
+    An object array of N = 8192 entries costs ~20 us to make and free (a reference
+    to None taken and dropped per entry), more than the rest of a step's termination
+    work. An array that nobody but this pool references (``sys.getrefcount``, as
+    numpy's own temporary elision decides) can be seen by no one, so that writing it
+    again keeps the contract that a returned array is never written afterwards: the
+    entries of its last use go back to None and it serves again. Its writers write
+    only the terminated entries (the ``where`` of :meth:`take`).
+    """
+
+    #: References to a free array while :meth:`take` looks: its entry in the pool,
+    #: the loop's name and ``getrefcount``'s argument.
+    _FREE = 3
+    #: The arrays kept: the caller's last info holds one while the next step looks.
+    _KEEP = 3
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self._pool: list[list[Any]] = []
+
+    def take(self, where: np.ndarray) -> np.ndarray:
+        """A None-filled object array, to be written at the indices ``where`` only."""
+        for entry in self._pool:
+            arr = entry[0]
+            if sys.getrefcount(arr) == self._FREE:
+                arr[entry[1]] = None
+                entry[1] = where
+                return arr
+            del arr
+        arr = np.empty(self.n, dtype=object)  # None-filled
+        if len(self._pool) >= self._KEEP:
+            self._pool.pop(0)
+        self._pool.append([arr, where])
+        return arr
 
 
 def _reasons(
-    terminated: np.ndarray, finite: np.ndarray | None, where: Any = None
+    terminated: np.ndarray,
+    finite: np.ndarray | None,
+    where: np.ndarray,
+    arrays: _ReasonArrays,
 ) -> np.ndarray:
     """``info["termination_reason"]``: an object array, None where not terminated.
 
-    ``where``: the indices of the terminated envs, if known (cheaper than the mask).
+    ``where``: indices that include every terminated env (cheaper than the mask);
+    ``arrays``: where the array comes from.
     """
-    reason = np.empty(terminated.shape[0], dtype=object)  # None-filled
-    reason[terminated if where is None else where] = "position_limit"
+    reason = arrays.take(where)
+    reason[where] = _POSITION_LIMIT
     if finite is not None:
-        reason[terminated & ~finite] = "non_finite"
+        reason[terminated & ~finite] = _NON_FINITE
     return reason
 
 
@@ -194,6 +246,8 @@ def _fused_rows(
     reward: np.ndarray,
     ym: np.ndarray,
     term: np.ndarray,
+    skip: np.ndarray,
+    where: np.ndarray,
 ) -> tuple[int, int]:
     """One step of every env (third-order ARX plants), one env at a time.
 
@@ -209,8 +263,11 @@ def _fused_rows(
     steps left); the measurement ``y + noise[k N + j]`` (``noise`` flat, empty:
     none); row ``w`` of the observation streams (the measurement scaled and
     clipped in the observation's dtype, the action ``act``). ``wts``: the reward
-    weights as a :class:`~eha_gym.core.compiled.RewardTuple`. Returns how many envs
-    terminated (``term``) and how many of them have a non-finite ``y``.
+    weights as a :class:`~eha_gym.core.compiled.RewardTuple`. The envs flagged in
+    ``skip`` (those that a next-step autoreset resets in this step, which overwrites
+    their rows) never count as terminated. Returns how many envs terminated
+    (``term``; their indices, ascending, in ``where[:n]``) and how many envs have a
+    non-finite ``y``.
     """
     n_out = 0
     n_bad = 0
@@ -233,8 +290,12 @@ def _fused_rows(
             cj = stage_cost(r[j] - yj, aj, a_prev[j], wts)
             rj = scaled_reward(cj) if scaled else -cj
         else:
-            term[j] = True
-            n_out += 1
+            if skip[j]:
+                term[j] = False
+            else:
+                term[j] = True
+                where[n_out] = j
+                n_out += 1
             if not math.isfinite(yj):
                 n_bad += 1
                 yj = cost_position(yj, limit)
@@ -479,6 +540,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._due_at = np.full(N, -1, dtype=np.int64)
         self._due_filed = False
         self._prev_any_done = False
+        self._prev_idx: np.ndarray | None = None  # its indices, where known
         self._needs_reset = True
 
     def _init_references(self) -> None:
@@ -549,6 +611,8 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             )
         )
         self._no_noise = np.zeros(0)
+        self._reason_arrays = _ReasonArrays(N)
+        self._no_skip = np.zeros(N, dtype=np.bool_)  # (writeable: numba types it so)
         self._weights_tuple = compiled.reward_tuple(self.reward_weights)
         # Info values of the latest reset or step, per env.
         self._position = np.zeros(N)
@@ -608,6 +672,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._reset_envs(self._arange, schedule, reference)
         self._prev_done = np.zeros(N, dtype=np.bool_)  # (it may be a returned array)
         self._prev_any_done = False
+        self._prev_idx = None
         self._needs_reset = False
         rk = self._ref_index()
         return self._observe(rk), self._info(self._reference_now(rk), None)
@@ -1117,6 +1182,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             u, y, cost, reward, terminated, finite, ym, any_term = self._fused_step(
                 w, a, r, k
             )
+            final_idx = self._term_idx if any_term else None
         else:
             u = a * self.u_max
             y = self._plant_output(w, u)
@@ -1129,6 +1195,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             )
             ym = self._measure(y, k)
             self._observe_row(w, ym, self._action_obs, any_term)
+            final_idx = None
         self._cost, self._cost_mask = cost, None
         self._a_prev = a
         truncated = self._truncations(k, terminated if any_term else None, due)
@@ -1137,7 +1204,13 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._voltage, self._saturated = u, saturated
         reason = self._termination_reasons(terminated, finite) if any_term else None
         out = _StepResult(
-            reward, terminated, truncated, reason, any_term or any_trunc, any_trunc
+            reward,
+            terminated,
+            truncated,
+            reason,
+            any_term or any_trunc,
+            any_trunc,
+            final_idx,
         )
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             return self._end_next_step(rk, r, out)
@@ -1168,7 +1241,14 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         N = self.num_envs
         u, y, cost, reward, ym = (np.empty(N) for _ in range(5))
         terminated = np.empty(N, dtype=np.bool_)
+        where = np.empty(N, dtype=np.intp)
         noise = self._noise_flat
+        # The envs a next-step autoreset resets in this step are not counted as
+        # terminated, so that the indices come out final (no np.flatnonzero here nor
+        # of the next step's done mask: ~7 us a step at N = 8192, random actions).
+        reset_now = (
+            self._prev_any_done and self.autoreset_mode == AutoresetMode.NEXT_STEP
+        )
         n_out, n_bad = compiled.arx_vector_kernel(_fused_rows)(
             self._coef,
             self._plant_hist,
@@ -1191,9 +1271,11 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             reward,
             ym,
             terminated,
+            self._prev_done if reset_now else self._no_skip,
+            where,
         )
         if n_out:
-            self._term_idx = np.flatnonzero(terminated)
+            self._term_idx = where[:n_out]
         # (the outputs as they came, non-finite ones included, are in row w)
         finite = np.isfinite(self._plant_hist[w, 0]) if n_bad else None
         return u, y, cost, reward, terminated, finite, ym, bool(n_out)
@@ -1263,7 +1345,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self, terminated: np.ndarray, finite: np.ndarray | None
     ) -> np.ndarray:
         """``info["termination_reason"]`` of a step where some env terminated."""
-        return _reasons(terminated, finite, self._term_idx)
+        return _reasons(terminated, finite, self._term_idx, self._reason_arrays)
 
     def _step_cost(
         self, y: np.ndarray, r: np.ndarray, a: np.ndarray, k: np.ndarray
@@ -1364,9 +1446,11 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self, rk: np.ndarray | None, r: np.ndarray, out: _StepResult
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Next-step autoreset: reset the envs that ended at the previous step."""
-        reward, terminated, truncated, reason, any_done, _ = out
+        reward, terminated, truncated, reason, any_done = out[:5]
         if self._prev_any_done:
-            idx = np.flatnonzero(self._prev_done)
+            idx = self._prev_idx
+            if idx is None:
+                idx = np.flatnonzero(self._prev_done)
             config = self._config
             flat = self._ref_flat  # (replaced when the tables are laid out anew)
             shared = self._uniform_ref
@@ -1393,6 +1477,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             else:  # only envs idx moved (to sample 0): update their entries
                 rk[idx] = self._ref_base[idx]
                 r[idx] = self._ref_flat[rk[idx]]
+        self._prev_idx = None
         if any_done:
             n_term = _count(terminated)
             if out.any_trunc:
@@ -1401,6 +1486,8 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             else:  # (a returned array is never written: it may be kept as it is)
                 self._prev_done = terminated
                 self._prev_any_done = bool(n_term > 0)
+                if out.final_idx is not None:
+                    self._prev_idx = out.final_idx
             if reason is not None and n_term == 0:
                 reason = None
         else:
@@ -1412,7 +1499,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self, rk: np.ndarray | None, r: np.ndarray, out: _StepResult
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Same-step autoreset: reset the envs that end now; the last step in info."""
-        reward, terminated, truncated, reason, any_done, _ = out
+        reward, terminated, truncated, reason, any_done = out[:5]
         info = self._info(r, reason, terminated)
         obs = self._observe(rk)
         if not any_done:

@@ -517,3 +517,42 @@ def test_theta_kept_across_autoresets_that_change_no_parameters():
         *_, info = envs.step(still)
     assert envs.steps[1] == 1
     np.testing.assert_array_equal(info["theta"][1], want_h)
+
+
+def test_termination_reasons_exact_and_kept_arrays_never_written_again():
+    """info["termination_reason"] is "position_limit" exactly where an env
+    terminated and None elsewhere, at every step; its arrays are reused once the
+    caller drops them (a pool), and one the caller keeps is never written again."""
+    import weakref
+
+    N = 64
+    envs = gym.make_vec(
+        "EHA-v0", num_envs=N, vectorization_mode="vector_entry_point",
+        position_limit=0.05,
+    )  # fmt: skip
+    envs.reset(seed=1)
+    rng = np.random.default_rng(1)
+    kept, reused, ended, dropped = [], 0, 0, None
+    for t in range(150):
+        _, _, terminated, _, info = envs.step(
+            rng.uniform(-1, 1, (N, 1)).astype(np.float32)
+        )
+        reason = info.pop("termination_reason", None)
+        del info
+        if reason is None:
+            assert not terminated.any()
+            continue
+        ended += int(terminated.sum())
+        want = [("position_limit" if t_ else None) for t_ in terminated.tolist()]
+        assert reason.tolist() == want, t
+        if dropped is not None and dropped() is reason:
+            reused += 1
+        if t % 3 == 0:
+            kept.append((reason, reason.tolist()))
+            dropped = None
+        else:
+            dropped = weakref.ref(reason)
+        del reason
+    assert ended > 3 * N and reused > 20
+    for arr, values in kept:
+        assert arr.tolist() == values
