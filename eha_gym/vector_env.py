@@ -226,6 +226,7 @@ def _final_info(info: dict[str, Any], idx: np.ndarray) -> dict[str, Any]:
 
 def _fused_rows(
     coef: np.ndarray,
+    cs: int,
     plant: np.ndarray,
     w: int,
     a: np.ndarray,
@@ -253,7 +254,8 @@ def _fused_rows(
 
     The loop that :func:`eha_gym.core.compiled.arx_vector_kernel` compiles for
     :meth:`EHAVectorEnv._fused_step`. Per env ``j``, what the numpy path's calls
-    do on the batch, in their order:
+    do on the batch, in their order (``cs``: 1, or 0 when every env's coefficients
+    are column 0's, bit for bit):
     ``u = a u_max`` (into ``u`` and ``plant[w, 1]``); ``y(k)`` by
     :func:`~eha_gym.core.dynamics.arx_output` from ``coef[:, j]`` and the streams
     (into ``plant[w, 0]`` as it came); the cost and reward of
@@ -278,9 +280,10 @@ def _fused_rows(
         uj = aj * u_max
         u[j] = uj
         plant[w, 1, j] = uj
+        c = j * cs
         yj = arx_output(
-            (coef[0, j], coef[1, j], coef[2, j]),
-            (coef[3, j], coef[4, j], coef[5, j]),
+            (coef[0, c], coef[1, c], coef[2, c]),
+            (coef[3, c], coef[4, c], coef[5, c]),
             (plant[w + 1, 0, j], plant[w + 2, 0, j], plant[w + 3, 0, j]),
             (uj, plant[w + 1, 1, j], plant[w + 2, 1, j]),
         )
@@ -507,6 +510,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._theta_rows = np.zeros((N, self.na + self.nb))  # _coef.T, C order
         # The (a, b) that arx_output gets (see _arx_coefficients; None: to find).
         self._arx_coef: tuple[Any, Any] | None = None
+        self._coef_stride: int | None = None  # the compiled step's (_fused_step)
         self._a_prev = np.zeros(N)
         # Per-episode schedule tables: coefficients of each entry and change samples
         # (changes[:, e] is the sample at which entry e + 1 starts, or _NEVER).
@@ -1101,7 +1105,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             if moved.size:
                 self._coef[:, moved] = first[:, None]
                 self._theta_rows[moved] = first
-                self._theta_info = self._arx_coef = None
+                self._theta_info = self._arx_coef = self._coef_stride = None
             return
         self._start_entries(idx)
 
@@ -1109,7 +1113,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         first = self._table[idx, 0]
         self._coef[:, idx] = first.T
         self._theta_rows[idx] = first
-        self._theta_info = self._arx_coef = None
+        self._theta_info = self._arx_coef = self._coef_stride = None
         self._next_change[idx] = self._changes[idx, 0]
 
     # ------------------------------------------------------------------ step
@@ -1249,8 +1253,14 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         reset_now = (
             self._prev_any_done and self.autoreset_mode == AutoresetMode.NEXT_STEP
         )
+        cs = self._coef_stride
+        if cs is None:  # one column read for all while the envs share it (EHA-v0
+            # before its change: 390 kB less to read a step at N = 8192)
+            bits = self._coef.view(np.int64)
+            cs = self._coef_stride = int(_count(bits == bits[:, :1]) != bits.size)
         n_out, n_bad = compiled.arx_vector_kernel(_fused_rows)(
             self._coef,
+            cs,
             self._plant_hist,
             w,
             a,
@@ -1602,7 +1612,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         rows = self._table[idx, entry]
         self._coef[:, idx] = rows.T
         self._theta_rows[idx] = rows
-        self._theta_info = self._arx_coef = None
+        self._theta_info = self._arx_coef = self._coef_stride = None
         self._next_change[idx] = self._changes[idx, entry]
         self._schedule_events(idx)
 
