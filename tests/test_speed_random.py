@@ -18,7 +18,9 @@ from baselines.benchmark.speed import (
 
 def test_drawn_actions_are_seeded_and_inside_the_space():
     box = gym.spaces.Box(-2.0, 3.0, (1,), np.float32)
-    a, b = draw_actions(box, 500), draw_actions(box, 500)
+    drawn = draw_actions(box, 500)
+    assert isinstance(drawn, list) and len(drawn) == 500  # one object a step
+    a, b = np.asarray(drawn), np.asarray(draw_actions(box, 500))
     np.testing.assert_array_equal(a, b)
     assert a.shape == (500, 1) and a.dtype == np.float32
     assert a.min() >= -2.0 and a.max() <= 3.0 and a.std() > 1.0  # uniform: ~1.44

@@ -283,13 +283,19 @@ def single_envs(cfg: SpeedConfig, res: Results) -> None:
     _interleaved(res, "single env", "steps/s", cases, cfg.repeats)
 
 
-def draw_actions(space: Any, n: int, seed: int = 0) -> Any:
-    """``n`` actions of ``space`` drawn ahead from a seeded generator (uniform)."""
+def draw_actions(space: Any, n: int, seed: int = 0) -> list[Any]:
+    """``n`` actions of ``space`` drawn ahead from a seeded generator (uniform).
+
+    A list of one object per step for every space (ints for ``Discrete``, arrays
+    of ``space.shape`` for ``Box``), so that no env pays the harness's work in its
+    step: iterating the rows of one drawn array makes a view per step (~0.2 us, 6 %
+    of an EHA-v0 step) where CartPole's ints cost nothing.
+    """
     rng = np.random.default_rng(seed)
     if isinstance(space, gym.spaces.Discrete):
         return rng.integers(0, int(space.n), size=n).tolist()
     low, high = space.low, space.high
-    return rng.uniform(low, high, size=(n, *space.shape)).astype(space.dtype)
+    return list(rng.uniform(low, high, size=(n, *space.shape)).astype(space.dtype))
 
 
 def _random_action_rate(env: Any, actions: Any) -> Callable[[], float]:
