@@ -49,6 +49,23 @@ def test_outputs_only_returns_the_vector_env_layout():
         assert np.shape(info2[k]) == np.shape(info[k]), k
 
 
+def test_unwritten_observation_floor_steps_the_env_but_not_its_observation():
+    """The floor's step is EHA-v0's vector step (rewards, flags, info the same bits)
+    with an observation of the right shape and dtype that is never written."""
+    real = gym.make_vec("EHA-v0", num_envs=6, vectorization_mode="vector_entry_point")
+    floor = speed.unwritten_observation_env(6)
+    real.reset(seed=2)
+    floor.reset(seed=2)
+    rng = np.random.default_rng(2)
+    for _ in range(80):  # random actions: terminations and autoresets
+        a = rng.uniform(-1, 1, (6, 1)).astype(np.float32)
+        got, want = floor.step(a), real.step(a)
+        assert got[0].shape == want[0].shape and got[0].dtype == want[0].dtype
+        for g, w in zip(got[1:4], want[1:4], strict=True):
+            assert g.tobytes() == w.tobytes()
+        assert got[4]["position"].tobytes() == want[4]["position"].tobytes()
+
+
 def test_ratios_use_medians_and_skip_missing_parts():
     cfg = speed.SpeedConfig(n_envs=[64], batched_n_envs=[1024])
     res = speed.Results(echo=False)

@@ -70,6 +70,7 @@ def test_vector_random_rows_have_the_numpy_path_beside_the_compiled(monkeypatch)
         "EHAVectorEnv N=8 random actions (numpy path)",
         "EHAVectorEnv(EHA-Random-v0) N=8 random actions",
         "CartPoleVectorEnv N=8 random actions",
+        "observation unwritten (floor) N=8 random actions",
     ]
     for _, fn, _ in cases[:2]:
         assert fn() > 0

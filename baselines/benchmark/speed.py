@@ -38,6 +38,7 @@ __all__ = [
     "ratios",
     "run_all",
     "table",
+    "unwritten_observation_env",
 ]
 
 _ROOT = Path(__file__).resolve().parents[2]
@@ -251,6 +252,23 @@ class OutputsOnly:
         return obs, np.empty(n), np.zeros(n, dtype=bool), np.zeros(n, dtype=bool), info
 
 
+def unwritten_observation_env(num_envs: int) -> Any:
+    """EHA-v0's native vector env whose observation is allocated but not written.
+
+    Everything else of the step as it is: what the step would cost if its (N, 9)
+    float64 observation (590 kB a step at N = 8192, CartPole's is 131 kB) were
+    free. A floor for the random-action ratio, not an env (its observations are
+    garbage).
+    """
+    from eha_gym.vector_env import EHAVectorEnv
+
+    class UnwrittenObservation(EHAVectorEnv):
+        def _observe(self, rk: Any) -> np.ndarray:
+            return np.empty((self.observation_layout.size, self.num_envs)).T
+
+    return UnwrittenObservation(num_envs=num_envs)
+
+
 # ------------------------------------------------------------------ envs
 def _single_env_rate(env: Any, action: Any, steps: int) -> Callable[[], float]:
     def run() -> float:
@@ -424,6 +442,7 @@ def _random_vector_cases(N: int, steps: int) -> list[Case]:
         ("EHAVectorEnv", gym.make_vec("EHA-v0", **make)),
         ("EHAVectorEnv(EHA-Random-v0)", gym.make_vec("EHA-Random-v0", **make)),
         ("CartPoleVectorEnv", CartPoleVectorEnv(num_envs=N)),
+        ("observation unwritten (floor)", unwritten_observation_env(N)),
     )
     cases: list[Case] = []
     for name, e in envs:
@@ -867,6 +886,7 @@ def _vector_ratio_specs(cfg: SpeedConfig) -> list[tuple[str, str, str]]:
         "EHAVectorEnv",
         "EHAVectorEnv(EHA-Random-v0)",
         "EHAVectorEnv random actions (numpy path)",
+        "observation unwritten (floor)",
     ):
         row = (
             f"EHAVectorEnv N={N} random actions (numpy path)"
