@@ -161,25 +161,28 @@ class _ReasonArrays:
     only the terminated entries (the ``where`` of :meth:`take`).
     """
 
-    #: References to a free array while :meth:`take` looks: its entry in the pool,
-    #: the loop's name and ``getrefcount``'s argument.
-    _FREE = 3
     #: The arrays kept: the caller's last info holds one while the next step looks.
     _KEEP = 3
 
     def __init__(self, n: int) -> None:
         self.n = n
         self._pool: list[list[Any]] = []
+        # The count of an array held by its pool entry alone, as _refs sees it on
+        # this interpreter (which may borrow references that another one counts).
+        self._free = self._refs([np.empty(0, dtype=object), None])
+
+    @staticmethod
+    def _refs(entry: list[Any]) -> int:
+        return sys.getrefcount(entry[0])
 
     def take(self, where: np.ndarray) -> np.ndarray:
         """A None-filled object array, to be written at the indices ``where`` only."""
         for entry in self._pool:
-            arr = entry[0]
-            if sys.getrefcount(arr) == self._FREE:
+            if self._refs(entry) == self._free:
+                arr = entry[0]
                 arr[entry[1]] = None
                 entry[1] = where
                 return arr
-            del arr
         arr = np.empty(self.n, dtype=object)  # None-filled
         if len(self._pool) >= self._KEEP:
             self._pool.pop(0)
