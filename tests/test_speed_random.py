@@ -68,6 +68,7 @@ def test_vector_random_rows_have_the_numpy_path_beside_the_compiled(monkeypatch)
     assert names == [
         "EHAVectorEnv N=8 random actions",
         "EHAVectorEnv N=8 random actions (numpy path)",
+        "EHAVectorEnv float32 observations N=8 random actions",
         "EHAVectorEnv(EHA-Random-v0) N=8 random actions",
         "CartPoleVectorEnv N=8 random actions",
         "observation unwritten (floor) N=8 random actions",

@@ -440,6 +440,10 @@ def _random_vector_cases(N: int, steps: int) -> list[Case]:
     make: dict[str, Any] = dict(num_envs=N, vectorization_mode="vector_entry_point")
     envs = (
         ("EHAVectorEnv", gym.make_vec("EHA-v0", **make)),
+        (
+            "EHAVectorEnv float32 observations",
+            gym.make_vec("EHA-v0", **make, observation_dtype=np.float32),
+        ),
         ("EHAVectorEnv(EHA-Random-v0)", gym.make_vec("EHA-Random-v0", **make)),
         ("CartPoleVectorEnv", CartPoleVectorEnv(num_envs=N)),
         ("observation unwritten (floor)", unwritten_observation_env(N)),
@@ -884,6 +888,7 @@ def _vector_ratio_specs(cfg: SpeedConfig) -> list[tuple[str, str, str]]:
     )
     for name in (
         "EHAVectorEnv",
+        "EHAVectorEnv float32 observations",
         "EHAVectorEnv(EHA-Random-v0)",
         "EHAVectorEnv random actions (numpy path)",
         "observation unwritten (floor)",
