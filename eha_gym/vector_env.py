@@ -368,7 +368,9 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     written afterwards, except ``"theta"``: it is read-only and the same array from
     step to step until some env's parameters change (a change, or the reset of an
     env past one), so that copying 48 bytes per env-step is not the price of every
-    step.
+    step. (A ``"termination_reason"`` array may be one returned before that nothing
+    references any more, rewritten: an N-entry object array costs more to make than
+    the step's other termination work. One the caller holds is never written.)
 
     ## Speed
 
