@@ -555,12 +555,11 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._measure is not None:
             ym = self._measure(ym, 0)
         self._fill_streams(y, ym)
-        # Per-step records (plain lists: cheaper than numpy item assignment).
-        self._log_y = [y]
-        self._log_ym = [ym]  # the sensor's reading (a plant's faults included)
-        self._log_u: list[float] = []
-        self._log_rew: list[float] = []
-        self._log_cost: list[float] = []
+        # Per-step records: the reset's (y, ym) and one tuple a step, (y, ym, u,
+        # reward, cost) (one append: cheaper than five, and than numpy item
+        # assignment). ym is the sensor's reading (a plant's faults included).
+        self._log0 = (y, ym)
+        self._log: list[tuple[float, float, float, float, float]] = []
         info = self._info(y, ym, 0.0, False)
         if self.render_mode == "human":
             self.render()
@@ -844,9 +843,6 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             else (OBS_BOUND if ys > 0 else -OBS_BOUND)
         )
         buf[self._a_write + k] = a
-        self._log_y.append(y)
-        self._log_ym.append(ym)
-        self._log_u.append(u)
         info = self._info(y, ym, u, saturated)
         info["cost"] = cost
         truncated = False
@@ -856,8 +852,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         elif k >= self._max_steps:
             self._done, self._live = "truncated", False
             truncated = True
-        self._log_rew.append(reward)
-        self._log_cost.append(cost)
+        self._log.append((y, ym, u, reward, cost))
         if self.render_mode == "human":
             self.render()
         obs = buf[self._obs_index[k]]
@@ -904,7 +899,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
     def initial_history(self) -> tuple[np.ndarray, np.ndarray]:
         """``(y_past, u_past)`` at k = 0: ``[y(0), y(-1), ..]``, ``[u(-1), ..]``."""
         na, nb = (self.schedule.na, self.schedule.nb) if self._k >= 0 else (3, 3)
-        y0 = self._log_y[0] if self._k >= 0 else 0.0
+        y0 = self._log0[0] if self._k >= 0 else 0.0
         return np.full(na, y0), np.zeros(max(nb - 1, 0))
 
     @property
@@ -917,17 +912,19 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         if self._k < 0:
             raise gym.error.ResetNeeded("call reset() before episode_log()")
         n = self._k + 1
+        steps = np.array(self._log, dtype=np.float64).reshape(-1, 5).T
+        y0, ym0 = self._log0
         return {
             "time": np.arange(n) * self.dt,
             "reference": np.array(self._ref[:n]),
-            "position": np.array(self._log_y),
+            "position": np.r_[y0, steps[0]],
             # what step() observed: y + noise, through the plant's sensor model
-            "measured_position": np.array(self._log_ym),
+            "measured_position": np.r_[ym0, steps[1]],
             # Step k's command, reward and documented cost, aligned with sample k
             # (NaN at the last one).
-            "valve_voltage": np.r_[self._log_u, np.nan],
-            "reward": np.r_[self._log_rew, np.nan],
-            "cost": np.r_[self._log_cost, np.nan],
+            "valve_voltage": np.r_[steps[2], np.nan],
+            "reward": np.r_[steps[3], np.nan],
+            "cost": np.r_[steps[4], np.nan],
         }
 
     def render(self) -> np.ndarray | None:
