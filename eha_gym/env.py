@@ -381,6 +381,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self.action_space, self.observation_space = env_spaces(config)
         # Read in the hot loop: plain attributes rather than config lookups.
         self._u_max = config.u_max
+        self._dt = config.dt
         self._limit = config.position_limit
         self._w = config.reward_weights
         self._scaled = config.reward == "scaled"
@@ -753,7 +754,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         except IndexError:  # (past a random-change reset's first templates)
             theta = self._more_thetas(k)
         info: dict[str, Any] = {
-            "time": k * self.dt,
+            "time": k * self._dt,
             "reference": self._ref[k],
             "position": y,
             "measured_position": ym,
