@@ -1,0 +1,325 @@
+"""Review of the pooled termination_reason arrays and the compiled step's indices.
+
+EHAVectorEnv's step at 790104d..1ad48a6: the compiled step gives the terminated
+indices (the envs a next-step autoreset resets never count) and reuses them as the
+next step's reset indices; ``info["termination_reason"]`` arrays come from a pool
+and are reused once ``sys.getrefcount`` shows that only the pool holds them. The
+references here are independent of the pool and of the compiled loop: the reason
+a terminated env has (``"position_limit"`` where ``terminated``, None elsewhere,
+read off the returned flags), ``SyncVectorEnv`` of single envs, the numpy path
+(``EHA_GYM_NUMBA=0``) and deep copies of what a step returned.
+"""
+
+from __future__ import annotations
+
+import copy
+import gc
+import weakref
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from _compare import assert_tree
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
+
+import eha_gym
+from eha_gym.core import compiled
+
+MODES = [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP]
+N = 16
+
+
+def _make(mode, **kwargs):
+    kwargs.setdefault("position_limit", 0.05)
+    return gym.make_vec(
+        "EHA-v0",
+        num_envs=N,
+        vectorization_mode="vector_entry_point",
+        autoreset_mode=mode,
+        **kwargs,
+    )
+
+
+def _reason(info, mode):
+    """The step's termination_reason array (same-step: in final_info), or None."""
+    if mode == AutoresetMode.SAME_STEP:
+        info = info.get("final_info", {})
+    return info.get("termination_reason")
+
+
+def _want(terminated):
+    return ["position_limit" if t else None for t in terminated.tolist()]
+
+
+def _same_bytes(g, w, where):
+    assert g.dtype == w.dtype, (where, g.dtype, w.dtype)
+    assert g.tobytes() == w.tobytes(), (where, g, w)
+
+
+@pytest.mark.parametrize("path", ["1", "0"])
+@pytest.mark.parametrize("mode", MODES)
+def test_a_reason_array_the_caller_wrote_and_dropped_leaks_into_no_later_step(
+    monkeypatch, mode, path
+):
+    """A caller that fills the None entries of its termination_reason (for logging,
+    say) and drops it must not see those entries in a later step's array: every
+    step's reasons are "position_limit" exactly where an env terminated, None
+    elsewhere (as fresh arrays, and SyncVectorEnv, give)."""
+    monkeypatch.setenv(compiled.ENV_VAR, path)
+    envs = _make(mode)
+    envs.reset(seed=1)
+    rng = np.random.default_rng(1)
+    checked = 0
+    for t in range(120):
+        _, _, terminated, _, info = envs.step(
+            rng.uniform(-1, 1, (N, 1)).astype(np.float32)
+        )
+        reason = _reason(info, mode)
+        if reason is None:
+            assert not terminated.any(), t
+            continue
+        assert reason.tolist() == _want(terminated), (
+            f"step {t}: termination_reason {reason.tolist()}, allowed only "
+            f"{_want(terminated)} (terminated {terminated.tolist()})"
+        )
+        checked += 1
+        try:  # the caller's own array: it writes it (a read-only one may refuse)
+            reason[reason == None] = "none"  # noqa: E711 (elementwise)
+        except ValueError:
+            pass
+        del info, reason
+    assert checked > 50
+
+
+def test_a_reason_array_seen_through_a_weak_reference_is_never_rewritten():
+    """The pool reuses an array that only a weak reference still reaches: the
+    caller's weakref then shows a later step's reasons, not those of the step
+    that returned it (a fresh array would be gone: the weakref gives None)."""
+    envs = _make(AutoresetMode.NEXT_STEP)
+    envs.reset(seed=1)
+    rng = np.random.default_rng(1)
+    seen = []
+    for _ in range(60):
+        _, _, terminated, _, info = envs.step(
+            rng.uniform(-1, 1, (N, 1)).astype(np.float32)
+        )
+        reason = info.pop("termination_reason", None)
+        if reason is not None:
+            seen.append((weakref.ref(reason), reason.tolist()))
+        del info, reason
+    assert len(seen) > 30
+    gc.collect()
+    rewritten = [
+        i for i, (ref, values) in enumerate(seen) if ref() is not None and (
+            ref().tolist() != values
+        )
+    ]  # fmt: skip
+    assert not rewritten, (
+        f"{len(rewritten)} of {len(seen)} arrays returned earlier were written "
+        f"again while a weakref reached them (first: step {rewritten[0]})"
+    )
+
+
+@pytest.mark.parametrize("path", ["1", "0"])
+def test_a_caller_clearing_its_terminated_array_changes_no_autoreset(monkeypatch, path):
+    """The returned ``terminated`` is the caller's: clearing it in place (a wrapper
+    that masks terminations, say) must not change which envs the next step resets.
+    SyncVectorEnv of single envs, whose autoreset mask is its own, is the
+    reference; both envs get the same actions and the same writes."""
+    monkeypatch.setenv(compiled.ENV_VAR, path)
+    n = 6
+    kwargs = dict(duration=2.0, position_limit=0.05)
+    vec = gym.make_vec(
+        "EHA-v0", num_envs=n, vectorization_mode="vector_entry_point", **kwargs
+    )
+    sync = SyncVectorEnv(
+        [lambda: gym.make("EHA-v0", disable_env_checker=True, **kwargs)] * n,
+        autoreset_mode=AutoresetMode.NEXT_STEP,
+    )
+    np.testing.assert_array_equal(vec.reset(seed=0)[0], sync.reset(seed=0)[0])
+    rng = np.random.default_rng(0)
+    ends = 0
+    for t in range(60):
+        a = rng.uniform(-1, 1, (n, 1)).astype(np.float32)
+        got, want = vec.step(a), sync.step(a)
+        for j, name in enumerate(("obs", "reward", "terminated", "truncated")):
+            np.testing.assert_array_equal(
+                got[j], want[j], err_msg=f"{name} at step {t} (SyncVectorEnv's)"
+            )
+        ends += int(want[2].sum())
+        got[2][:] = False
+        want[2][:] = False
+    assert ends >= n
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_termination_on_the_time_limit_step_is_truncated_too_as_time_limit_does(
+    mode,
+):
+    """max_episode_steps has "the semantics of gymnasium.wrappers.TimeLimit": an
+    env that terminates on the step its time limit is reached is also truncated
+    (TimeLimit sets truncated from the step count alone), as SyncVectorEnv of
+    gym.make(..., max_episode_steps=3) gives. Env 0 terminates at step 3 (0.2 of
+    full command against a 0.05 m bound), the others never do."""
+    n, limit = 3, 3
+    kwargs = dict(duration=2.0, position_limit=0.05, max_episode_steps=limit)
+    vec = gym.make_vec(
+        "EHA-v0",
+        num_envs=n,
+        vectorization_mode="vector_entry_point",
+        autoreset_mode=mode,
+        **kwargs,
+    )
+    sync = SyncVectorEnv(
+        [lambda: gym.make("EHA-v0", disable_env_checker=True, **kwargs)] * n,
+        autoreset_mode=mode,
+    )
+    vec.reset(seed=0)
+    sync.reset(seed=0)
+    a = np.zeros((n, 1), np.float32)
+    a[0] = 0.2
+    for t in range(1, limit + 1):
+        got, want = vec.step(a), sync.step(a)
+        for j, name in ((2, "terminated"), (3, "truncated")):
+            assert got[j].tolist() == want[j].tolist(), (
+                f"step {t}: {name} {got[j].tolist()}, SyncVectorEnv's (TimeLimit) "
+                f"{want[j].tolist()}"
+            )
+    assert want[2].tolist() == [True, False, False]  # the case is the one meant
+    assert want[3].tolist() == [True, True, True]
+
+
+# ------------------------------------------------------------ scenarios that hold
+def _fast_and_slow(monkeypatch, mode, **kwargs):
+    make = dict(num_envs=32, vectorization_mode="vector_entry_point")
+    fast = gym.make_vec("EHA-v0", autoreset_mode=mode, **make, **kwargs).unwrapped
+    slow = gym.make_vec("EHA-v0", autoreset_mode=mode, **make, **kwargs).unwrapped
+    assert fast._fusable
+    return fast, slow
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("limit", [1, 7, 23, None])
+def test_toggled_path_mid_resets_and_time_limits_give_the_numpy_bits(
+    monkeypatch, mode, limit
+):
+    """The env var toggled at random between steps (the compiled step's indices
+    then feed a numpy step and back), reset() in the middle with and without
+    options (another schedule, a change time, a list of seeds), max_episode_steps
+    below the episode (terminations on the truncation step, envs a next-step
+    autoreset resets at their time limit), against an env always on numpy: the
+    same bytes in every array of every step; every returned array, kept, is as
+    it was returned (deep copies) at the end."""
+    pytest.importorskip("numba")
+    H, H2 = eha_gym.paper_models()
+    kwargs = dict(duration=2.0, change_time=1.0, position_limit=0.08)
+    fast, slow = _fast_and_slow(monkeypatch, mode, **kwargs, max_episode_steps=limit)
+    n = fast.num_envs
+    mid = {
+        30: dict(seed=5, options={"schedule": H2}),
+        60: dict(options={"change_time": 0.3}),
+        61: dict(),
+        90: dict(seed=[None] * n),
+        120: dict(seed=7, options={"schedule": [(0.0, H2), (0.5, H)]}),
+    }
+    monkeypatch.setenv(compiled.ENV_VAR, "0")
+    assert_tree(fast.reset(seed=3), slow.reset(seed=3), "reset", _same_bytes)
+    rng, coin = np.random.default_rng(3), np.random.default_rng(4)
+    kept, fused, ends = [], 0, 0
+    for t in range(150):
+        on = bool(coin.random() < 0.6)
+        fused += on
+        if t in mid:
+            monkeypatch.setenv(compiled.ENV_VAR, "1" if on else "0")
+            got = fast.reset(**mid[t])
+            monkeypatch.setenv(compiled.ENV_VAR, "0")
+            assert_tree(got, slow.reset(**mid[t]), f"reset at {t}", _same_bytes)
+        a = rng.uniform(-1.6, 1.6, (n, 1)).astype(np.float32)
+        monkeypatch.setenv(compiled.ENV_VAR, "1" if on else "0")
+        got = fast.step(a)
+        monkeypatch.setenv(compiled.ENV_VAR, "0")
+        want = slow.step(a)
+        assert_tree(got, want, f"step {t}", _same_bytes)
+        ends += int(want[2].sum())
+        kept.append((got, copy.deepcopy(got)))
+    assert ends >= n and 60 < fused < 120
+    for t, (out, snap) in enumerate(kept):
+        assert_tree(out, snap, f"kept step {t}", _same_bytes)
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_reason_arrays_held_through_views_copies_and_final_info_stay_written_once(
+    mode,
+):
+    """Every third step's reasons kept through something that references the
+    array (a view, a reshaped view, a shallow copy of info, final_info, an
+    iterator), the other steps' dropped (so the pool reuses arrays): the kept
+    ones read, at the end, what the steps returned; every step's reasons are
+    exact."""
+    envs = _make(mode)
+    envs.reset(seed=2)
+    rng = np.random.default_rng(2)
+    holders = [
+        lambda r, i: r[1:],
+        lambda r, i: r.reshape(4, -1),
+        lambda r, i: copy.copy(i),
+        lambda r, i: i.get("final_info", i),
+        lambda r, i: iter(r),
+    ]
+    kept, steps = [], 0
+    for t in range(150):
+        _, _, terminated, _, info = envs.step(
+            rng.uniform(-1, 1, (N, 1)).astype(np.float32)
+        )
+        reason = _reason(info, mode)
+        if reason is None:
+            continue
+        steps += 1
+        assert reason.tolist() == _want(terminated), t
+        if t % 3 == 0:
+            held = holders[len(kept) % 5](reason, info)
+            kept.append((len(kept), held, _want(terminated)))
+        del info, reason
+    assert steps > 60
+    for i, held, values in kept:
+        if i % 5 == 0:
+            now = [None, *held.tolist()]
+            values = [None, *values[1:]]
+        elif i % 5 == 1:
+            now = held.ravel().tolist()
+        elif i % 5 == 2:  # info, shallow-copied
+            now = _reason(held, mode).tolist()
+        elif i % 5 == 3:  # final_info (same-step), info (next-step)
+            now = held["termination_reason"].tolist()
+        else:
+            now = list(held)
+        assert now == values, (i, now, values)
+
+
+def test_hydraulic_env_reasons_exact_and_kept_arrays_never_written_again():
+    """EHA-Physical-v1 (its own reasons: end-stop impacts written over the
+    pool's array): full command drives every rod into its stop again and again;
+    the reasons kept from every other termination are as returned at the end."""
+    envs = gym.make_vec(
+        "EHA-Physical-v1", num_envs=4, vectorization_mode="vector_entry_point"
+    )
+    envs.reset(seed=0)
+    kept, seen = [], 0
+    for t in range(80):
+        a = np.full((4, 1), 1.0 if (t // 7) % 2 == 0 else -1.0, np.float32)
+        _, _, terminated, _, info = envs.step(a)
+        reason = info.get("termination_reason")
+        if reason is None:
+            continue
+        seen += 1
+        values = reason.tolist()
+        assert all(
+            (v is not None) == bool(x) for v, x in zip(values, terminated, strict=True)
+        ), (t, values, terminated)
+        if seen % 2:
+            kept.append((reason, values))
+        del info, reason
+    assert seen >= 4
+    assert any("end_stop_impact" in v for _, v in kept)
+    for arr, values in kept:
+        assert arr.tolist() == values
