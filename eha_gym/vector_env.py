@@ -158,7 +158,9 @@ class _ReasonArrays:
     numpy's own temporary elision decides) can be seen by no one, so that writing it
     again keeps the contract that a returned array is never written afterwards: the
     entries of its last use go back to None and it serves again. Its writers write
-    only the terminated entries (the ``where`` of :meth:`take`).
+    only the terminated entries (the ``where`` of :meth:`take`); the caller gets it
+    read-only (:meth:`EHAVectorEnv._info`), so that no entry it could write outlives
+    its use (only the entries of ``where`` are reset).
     """
 
     #: The arrays kept: the caller's last info holds one while the next step looks.
@@ -180,6 +182,7 @@ class _ReasonArrays:
         for entry in self._pool:
             if self._refs(entry) == self._free:
                 arr = entry[0]
+                arr.flags.writeable = True  # (read-only while the caller had it)
                 arr[entry[1]] = None
                 entry[1] = where
                 return arr
@@ -368,7 +371,8 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     written afterwards, except ``"theta"``: it is read-only and the same array from
     step to step until some env's parameters change (a change, or the reset of an
     env past one), so that copying 48 bytes per env-step is not the price of every
-    step.
+    step; and ``"termination_reason"``: it is read-only, and once nothing but the
+    env references it any more it may serve a later step again.
 
     ## Speed
 
@@ -1656,7 +1660,8 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if self._cost is not None and (m is None or _count(m) > 0):
             info["cost"] = self._cost
             info["_cost"] = true.copy() if m is None else m
-        if reason is not None:
+        if reason is not None:  # (read-only: the pool reuses it once dropped)
+            reason.flags.writeable = False
             info["termination_reason"] = reason
             info["_termination_reason"] = mask.copy()  # type: ignore[union-attr]
         self._plant_info(info)
