@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import sys
+import weakref
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
@@ -149,13 +150,17 @@ _POSITION_LIMIT = np.array("position_limit", dtype=object)
 _NON_FINITE = np.array("non_finite", dtype=object)
 
 
+_weakrefs = weakref.getweakrefcount
+
+
 class _ReasonArrays:
     """``info["termination_reason"]`` arrays of N entries, reused when unreferenced.
 
     An object array of N = 8192 entries costs ~20 us to make and free (a reference
     to None taken and dropped per entry), more than the rest of a step's termination
     work. An array that nobody but this pool references (``sys.getrefcount``, as
-    numpy's own temporary elision decides) can be seen by no one, so that writing it
+    numpy's own temporary elision decides) and no weak reference reaches
+    (``weakref.getweakrefcount``) can be seen by no one, so that writing it
     again keeps the contract that a returned array is never written afterwards: the
     entries of its last use go back to None and it serves again. Its writers write
     only the terminated entries (the ``where`` of :meth:`take`); the caller gets it
@@ -180,7 +185,8 @@ class _ReasonArrays:
     def take(self, where: np.ndarray) -> np.ndarray:
         """A None-filled object array, to be written at the indices ``where`` only."""
         for entry in self._pool:
-            if self._refs(entry) == self._free:
+            # (a weak reference reaches it too: the caller could still see it)
+            if self._refs(entry) == self._free and not _weakrefs(entry[0]):
                 arr = entry[0]
                 arr.flags.writeable = True  # (read-only while the caller had it)
                 arr[entry[1]] = None

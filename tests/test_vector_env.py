@@ -522,9 +522,11 @@ def test_theta_kept_across_autoresets_that_change_no_parameters():
 def test_termination_reasons_exact_and_kept_arrays_never_written_again():
     """info["termination_reason"] is "position_limit" exactly where an env
     terminated and None elsewhere, at every step; its arrays are reused once the
-    caller drops them (a pool), and one the caller keeps is never written again."""
-    import weakref
+    caller drops them (a pool), and one the caller keeps is never written again.
 
+    Reuse is seen by id: a dropped array stays alive in the pool (only arrays the
+    caller holds leave it), so the same id is the same array (a weakref would
+    keep the pool from reusing it)."""
     N = 64
     envs = gym.make_vec(
         "EHA-v0", num_envs=N, vectorization_mode="vector_entry_point",
@@ -545,13 +547,13 @@ def test_termination_reasons_exact_and_kept_arrays_never_written_again():
         ended += int(terminated.sum())
         want = [("position_limit" if t_ else None) for t_ in terminated.tolist()]
         assert reason.tolist() == want, t
-        if dropped is not None and dropped() is reason:
+        if dropped is not None and dropped == id(reason):
             reused += 1
         if t % 3 == 0:
             kept.append((reason, reason.tolist()))
             dropped = None
         else:
-            dropped = weakref.ref(reason)
+            dropped = id(reason)
         del reason
     assert ended > 3 * N and reused > 20
     for arr, values in kept:
