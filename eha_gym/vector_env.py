@@ -1506,8 +1506,8 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             if out.any_trunc:
                 self._prev_done = terminated | truncated
                 self._prev_any_done = bool(_count(self._prev_done) > 0)
-            else:  # (a returned array is never written: it may be kept as it is)
-                self._prev_done = terminated
+            else:  # (a copy: the returned array is the caller's, to write or not)
+                self._prev_done = terminated.copy()
                 self._prev_any_done = bool(n_term > 0)
                 if out.final_idx is not None:
                     self._prev_idx = out.final_idx
