@@ -323,3 +323,18 @@ def test_hydraulic_env_reasons_exact_and_kept_arrays_never_written_again():
     assert any("end_stop_impact" in v for _, v in kept)
     for arr, values in kept:
         assert arr.tolist() == values
+
+
+@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("limit", [1, 7, 23])
+def test_random_actions_under_a_time_limit_match_sync_vector_env(mode, limit):
+    """max_episode_steps below the episode's 40 steps, random saturating actions
+    (terminations on and off the time-limit step, autoresets), against
+    SyncVectorEnv of gym.make(..., max_episode_steps=limit) (TimeLimit)."""
+    from test_vector_env import _compare_with_sync
+
+    kwargs = dict(
+        duration=2.0, change_time=1.0, position_limit=0.08, max_episode_steps=limit
+    )
+    ends, _, _ = _compare_with_sync("EHA-v0", kwargs, mode, steps=120)
+    assert ends >= 120 // limit
