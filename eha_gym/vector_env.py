@@ -1443,10 +1443,10 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if not due:
             return np.zeros(self.num_envs, dtype=np.bool_)
         truncated = k >= self.max_steps
-        if self.max_episode_steps is not None:
-            truncated |= k >= self.max_episode_steps
-        if terminated is not None:
+        if terminated is not None:  # the episode's own end: not both
             truncated &= ~terminated
+        if self.max_episode_steps is not None:  # TimeLimit's: from the count alone
+            truncated |= k >= self.max_episode_steps
         self._update_due()
         return truncated
 
