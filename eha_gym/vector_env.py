@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import sys
+import weakref
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
@@ -149,16 +150,22 @@ _POSITION_LIMIT = np.array("position_limit", dtype=object)
 _NON_FINITE = np.array("non_finite", dtype=object)
 
 
+_weakrefs = weakref.getweakrefcount
+
+
 class _ReasonArrays:
     """``info["termination_reason"]`` arrays of N entries, reused when unreferenced.
 
     An object array of N = 8192 entries costs ~20 us to make and free (a reference
     to None taken and dropped per entry), more than the rest of a step's termination
     work. An array that nobody but this pool references (``sys.getrefcount``, as
-    numpy's own temporary elision decides) can be seen by no one, so that writing it
+    numpy's own temporary elision decides) and no weak reference reaches
+    (``weakref.getweakrefcount``) can be seen by no one, so that writing it
     again keeps the contract that a returned array is never written afterwards: the
     entries of its last use go back to None and it serves again. Its writers write
-    only the terminated entries (the ``where`` of :meth:`take`).
+    only the terminated entries (the ``where`` of :meth:`take`); the caller gets it
+    read-only (:meth:`EHAVectorEnv._info`), so that no entry it could write outlives
+    its use (only the entries of ``where`` are reset).
     """
 
     #: The arrays kept: the caller's last info holds one while the next step looks.
@@ -167,6 +174,7 @@ class _ReasonArrays:
     def __init__(self, n: int) -> None:
         self.n = n
         self._pool: list[list[Any]] = []
+        self.made = 0  # arrays made (the others were reused)
         # The count of an array held by its pool entry alone, as _refs sees it on
         # this interpreter (which may borrow references that another one counts).
         self._free = self._refs([np.empty(0, dtype=object), None])
@@ -178,12 +186,15 @@ class _ReasonArrays:
     def take(self, where: np.ndarray) -> np.ndarray:
         """A None-filled object array, to be written at the indices ``where`` only."""
         for entry in self._pool:
-            if self._refs(entry) == self._free:
+            # (a weak reference reaches it too: the caller could still see it)
+            if self._refs(entry) == self._free and not _weakrefs(entry[0]):
                 arr = entry[0]
+                arr.flags.writeable = True  # (read-only while the caller had it)
                 arr[entry[1]] = None
                 entry[1] = where
                 return arr
         arr = np.empty(self.n, dtype=object)  # None-filled
+        self.made += 1
         if len(self._pool) >= self._KEEP:
             self._pool.pop(0)
         self._pool.append([arr, where])
@@ -368,9 +379,9 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     written afterwards, except ``"theta"``: it is read-only and the same array from
     step to step until some env's parameters change (a change, or the reset of an
     env past one), so that copying 48 bytes per env-step is not the price of every
-    step. (A ``"termination_reason"`` array may be one returned before that nothing
-    references any more, rewritten: an N-entry object array costs more to make than
-    the step's other termination work. One the caller holds is never written.)
+    step; and ``"termination_reason"``: it is read-only, and once nothing but the
+    env references it any more it may serve a later step again (an N-entry object
+    array costs more to make than the step's other termination work).
 
     ## Speed
 
@@ -1435,10 +1446,10 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if not due:
             return np.zeros(self.num_envs, dtype=np.bool_)
         truncated = k >= self.max_steps
-        if self.max_episode_steps is not None:
-            truncated |= k >= self.max_episode_steps
-        if terminated is not None:
+        if terminated is not None:  # the episode's own end: not both
             truncated &= ~terminated
+        if self.max_episode_steps is not None:  # TimeLimit's: from the count alone
+            truncated |= k >= self.max_episode_steps
         self._update_due()
         return truncated
 
@@ -1498,8 +1509,8 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             if out.any_trunc:
                 self._prev_done = terminated | truncated
                 self._prev_any_done = bool(_count(self._prev_done) > 0)
-            else:  # (a returned array is never written: it may be kept as it is)
-                self._prev_done = terminated
+            else:  # (a copy: the returned array is the caller's, to write or not)
+                self._prev_done = terminated.copy()
                 self._prev_any_done = bool(n_term > 0)
                 if out.final_idx is not None:
                     self._prev_idx = out.final_idx
@@ -1658,7 +1669,8 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if self._cost is not None and (m is None or _count(m) > 0):
             info["cost"] = self._cost
             info["_cost"] = true.copy() if m is None else m
-        if reason is not None:
+        if reason is not None:  # (read-only: the pool reuses it once dropped)
+            reason.flags.writeable = False
             info["termination_reason"] = reason
             info["_termination_reason"] = mask.copy()  # type: ignore[union-attr]
         self._plant_info(info)
