@@ -1,13 +1,15 @@
-"""Review of the pooled termination_reason arrays and the compiled step's indices.
+"""EHAVectorEnv's contract where a caller keeps, writes or weakly references what a
+step returned, and under a time limit.
 
-EHAVectorEnv's step at 790104d..1ad48a6: the compiled step gives the terminated
-indices (the envs a next-step autoreset resets never count) and reuses them as the
-next step's reset indices; ``info["termination_reason"]`` arrays come from a pool
-and are reused once ``sys.getrefcount`` shows that only the pool holds them. The
-references here are independent of the pool and of the compiled loop: the reason
-a terminated env has (``"position_limit"`` where ``terminated``, None elsewhere,
-read off the returned flags), ``SyncVectorEnv`` of single envs, the numpy path
-(``EHA_GYM_NUMBA=0``) and deep copies of what a step returned.
+The compiled step gives the terminated indices (the envs a next-step autoreset
+resets never count) and reuses them as the next step's reset indices;
+``info["termination_reason"]`` arrays come from a pool and are reused once
+``sys.getrefcount`` shows that only the pool holds them. The references here are
+independent of the pool and of the compiled loop: the reason a terminated env has
+(``"position_limit"`` where ``terminated``, None elsewhere, read off the returned
+flags), ``SyncVectorEnv`` of single envs (TimeLimit-wrapped for
+``max_episode_steps``), the numpy path (``EHA_GYM_NUMBA=0``) and deep copies of what
+a step returned.
 """
 
 from __future__ import annotations
