@@ -139,9 +139,6 @@ class _StepResult(NamedTuple):
     reason: np.ndarray | None
     any_done: bool
     any_trunc: bool
-    #: The terminated envs' indices when they are final (the compiled step's: no
-    #: env that the autoreset resets among them), else None.
-    final_idx: np.ndarray | None = None
 
 
 #: The reasons as 0-d object arrays: assigned to an object array's entries they are
@@ -1121,7 +1118,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             if moved.size:
                 self._coef[:, moved] = first[:, None]
                 self._theta_rows[moved] = first
-                self._theta_info = self._arx_coef = self._coef_stride = None
+                self._coefficients_written()
             return
         self._start_entries(idx)
 
@@ -1129,7 +1126,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         first = self._table[idx, 0]
         self._coef[:, idx] = first.T
         self._theta_rows[idx] = first
-        self._theta_info = self._arx_coef = self._coef_stride = None
+        self._coefficients_written()
         self._next_change[idx] = self._changes[idx, 0]
 
     # ------------------------------------------------------------------ step
@@ -1196,26 +1193,37 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         due = self._due <= 0
         self._change_due(k)
         w = self._next_row()
+        # The envs a next-step autoreset resets in this step (their outputs are
+        # overwritten) never count as terminated, on either path: the terminated
+        # indices (_term_idx) are then final, and the next step's autoreset reuses
+        # them (no np.flatnonzero of its done mask, ~7 us at N = 8192).
+        skip = (
+            self._prev_done
+            if self._prev_any_done and self.autoreset_mode == AutoresetMode.NEXT_STEP
+            else None
+        )
         if self._fusable and compiled.enabled():
             rk = self._ref_index()
             r = self._reference_now(rk)
             u, y, cost, reward, terminated, finite, ym, any_term = self._fused_step(
-                w, a, r, k
+                w, a, r, k, skip
             )
-            final_idx = self._term_idx if any_term else None
         else:
             u = a * self.u_max
             y = self._plant_output(w, u)
             rk = self._ref_index()
             r = self._reference_now(rk)
             y, cost, reward, term, finite = self._step_cost(y, r, a, k)
-            any_term = term is not None
+            outside = term is not None
+            ym = self._measure(y, k)
+            self._observe_row(w, ym, self._action_obs, outside)
+            if term is not None and skip is not None:
+                term &= ~skip  # (a fresh array of _step_cost's)
+                self._term_idx = np.flatnonzero(term)
+            any_term = outside and self._term_idx.size > 0
             terminated = (
                 np.zeros(self.num_envs, dtype=np.bool_) if term is None else term
             )
-            ym = self._measure(y, k)
-            self._observe_row(w, ym, self._action_obs, any_term)
-            final_idx = None
         self._cost, self._cost_mask = cost, None
         self._a_prev = a
         truncated = self._truncations(k, terminated if any_term else None, due)
@@ -1224,20 +1232,19 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._voltage, self._saturated = u, saturated
         reason = self._termination_reasons(terminated, finite) if any_term else None
         out = _StepResult(
-            reward,
-            terminated,
-            truncated,
-            reason,
-            any_term or any_trunc,
-            any_trunc,
-            final_idx,
+            reward, terminated, truncated, reason, any_term or any_trunc, any_trunc
         )
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             return self._end_next_step(rk, r, out)
         return self._end_same_step(rk, r, out)
 
     def _fused_step(
-        self, w: int, a: np.ndarray, r: np.ndarray, k: np.ndarray
+        self,
+        w: int,
+        a: np.ndarray,
+        r: np.ndarray,
+        k: np.ndarray,
+        skip: np.ndarray | None,
     ) -> tuple[
         np.ndarray,
         np.ndarray,
@@ -1263,17 +1270,10 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         terminated = np.empty(N, dtype=np.bool_)
         where = np.empty(N, dtype=np.intp)
         noise = self._noise_flat
-        # The envs a next-step autoreset resets in this step are not counted as
-        # terminated, so that the indices come out final (no np.flatnonzero here nor
-        # of the next step's done mask: ~7 us a step at N = 8192, random actions).
-        reset_now = (
-            self._prev_any_done and self.autoreset_mode == AutoresetMode.NEXT_STEP
-        )
         cs = self._coef_stride
         if cs is None:  # one column read for all while the envs share it (EHA-v0
             # before its change: 390 kB less to read a step at N = 8192)
-            bits = self._coef.view(np.int64)
-            cs = self._coef_stride = int(_count(bits == bits[:, :1]) != bits.size)
+            cs = self._coef_stride = 0 if self._shared_coefficients() else 1
         n_out, n_bad = compiled.arx_vector_kernel(_fused_rows)(
             self._coef,
             cs,
@@ -1297,7 +1297,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             reward,
             ym,
             terminated,
-            self._prev_done if reset_now else self._no_skip,
+            self._no_skip if skip is None else skip,
             where,
         )
         if n_out:
@@ -1343,11 +1343,19 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         every write of ``_coef`` (once per change or reset of an env past one).
         """
         coef, na = self._coef, self.na
-        bits = coef.view(np.int64)
-        if _count(bits == bits[:, :1]) == bits.size:
+        if self._shared_coefficients():
             first = coef[:, 0].tolist()
             return first[:na], first[na:]
         return coef[:na], coef[na:]
+
+    def _coefficients_written(self) -> None:
+        """``_coef`` changed: what is derived from it is found again when needed."""
+        self._theta_info = self._arx_coef = self._coef_stride = None
+
+    def _shared_coefficients(self) -> bool:
+        """Whether every env's coefficients are env 0's, bit for bit."""
+        bits = self._coef.view(np.int64)
+        return bool(_count(bits == bits[:, :1]) == bits.size)
 
     def _plant_output(self, w: int, u: np.ndarray) -> np.ndarray:
         """Apply ``u(k-1)`` and return ``y(k)`` of every env, recorded in row ``w``."""
@@ -1486,10 +1494,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             if cost is not None:  # those envs report their reset, as a single env
                 cost[idx] = 0.0
                 self._cost_mask = ~self._prev_done
-            terminated[idx] = False
-            truncated[idx] = False
-            if reason is not None:
-                reason[idx] = None
+            truncated[idx] = False  # (terminated is False there already)
             if (
                 rk is None
                 or self._lockstep
@@ -1512,10 +1517,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             else:  # (a copy: the returned array is the caller's, to write or not)
                 self._prev_done = terminated.copy()
                 self._prev_any_done = bool(n_term > 0)
-                if out.final_idx is not None:
-                    self._prev_idx = out.final_idx
-            if reason is not None and n_term == 0:
-                reason = None
+                self._prev_idx = self._term_idx  # (this step's, when n_term > 0)
         else:
             self._prev_any_done = False
         info = self._info(r, reason, terminated)
@@ -1628,7 +1630,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         rows = self._table[idx, entry]
         self._coef[:, idx] = rows.T
         self._theta_rows[idx] = rows
-        self._theta_info = self._arx_coef = self._coef_stride = None
+        self._coefficients_written()
         self._next_change[idx] = self._changes[idx, entry]
         self._schedule_events(idx)
 
