@@ -504,3 +504,37 @@ def test_observation_rebuilt_from_info_every_step(history, preview, duration):
     clone = pickle.loads(pickle.dumps(env))
     a = np.array([0.2], np.float32)
     np.testing.assert_array_equal(env.step(a)[0], clone.step(a)[0])
+
+
+def test_episode_log_records_what_each_step_returned():
+    """episode_log()'s columns are the values step() and reset() returned, aligned
+    by sample (a step's command, reward and cost at the sample it starts from),
+    through a termination."""
+    env = gym.make("EHA-v0", measurement_noise_std=1e-4)  # (ym is not y)
+    _, info = env.reset(seed=4)
+    rng = np.random.default_rng(4)
+    rows = [info]
+    rewards = []
+    terminated = truncated = False
+    while not (terminated or truncated):
+        _, rew, terminated, truncated, info = env.step(
+            rng.uniform(-0.3, 0.3, 1).astype(np.float32)
+        )
+        rows.append(info)
+        rewards.append(rew)
+    assert terminated and len(rows) > 10, len(rows)
+    log = env.unwrapped.episode_log()
+    n = len(rows)
+    np.testing.assert_array_equal(log["time"], [i["time"] for i in rows])
+    np.testing.assert_array_equal(log["position"], [i["position"] for i in rows])
+    np.testing.assert_array_equal(
+        log["measured_position"], [i["measured_position"] for i in rows]
+    )
+    steps = rows[1:]
+    np.testing.assert_array_equal(
+        log["valve_voltage"][: n - 1], [i["valve_voltage"] for i in steps]
+    )
+    np.testing.assert_array_equal(log["reward"][: n - 1], rewards)
+    np.testing.assert_array_equal(log["cost"][: n - 1], [i["cost"] for i in steps])
+    for key in ("valve_voltage", "reward", "cost"):
+        assert log[key].shape == (n,) and np.isnan(log[key][-1])
