@@ -145,7 +145,7 @@ def test_train_writes_a_loadable_checkpoint(
     assert traj.n_steps == 200 or traj.terminated
     assert np.all(np.abs(traj.action) <= 1.0)
     # The stored model *and* statistics are those of the best evaluation.
-    assert traj.cost == pytest.approx(meta["best_eval_cost_mean"], rel=1e-9)
+    assert traj.cost == pytest.approx(meta["best_eval_cost_mean"], rel=1e-6)
 
 
 @pytest.mark.parametrize("algo", ALGOS)
@@ -570,13 +570,15 @@ def test_missing_statistics_are_refused(tmp_path: Path) -> None:
 
 
 def test_shipped_ppo_cost_needs_its_statistics() -> None:
-    """The test cost the sweep measured, to the bit; far worse without statistics."""
+    """Regression pin: the sweep's recorded test cost, to 1e-6 relative (torch and BLAS
+    differ in the last bits between CPUs); far worse without statistics."""
     env = gym.make("EHA-v0")
     folder = MODELS / "ppo_eha_v0" / "seed0"
     meta = json.loads((folder / "metadata.json").read_text())
     agent = load_agent(folder, env=env)
     assert meta["test_seeds"][0] == 0
-    assert rollout(env, agent, seed=0).cost == meta["test_costs"][0]
+    pinned = meta["test_costs"][0]
+    assert rollout(env, agent, seed=0).cost == pytest.approx(pinned, rel=1e-6)
     raw = Agent(agent.model, None)  # the policy fed raw observations
     assert rollout(env, raw, seed=0).cost > 3 * meta["test_costs"][0]
     for d in SHIPPED:

@@ -96,7 +96,7 @@ def test_ray_sweep_checkpoints_load_in_the_benchmark(tmp_path, capsys):
     (row,) = [r for r in data["rows"] if r["controller"] == "ppo_paper"]
     assert row["error"] is None
     # The benchmark's episode 0 is the sweep's held-out evaluation episode.
-    assert row["cost"] == pytest.approx(best["eval_costs"][0], rel=1e-9)
+    assert row["cost"] == pytest.approx(best["eval_costs"][0], rel=1e-6)
 
 
 def test_sweep_bad_arguments(capsys):
@@ -128,8 +128,13 @@ def test_process_sweep_resumes_and_matches_a_standalone_training(tmp_path, capsy
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     alone = json.loads((tmp_path / "alone" / "metadata.json").read_text())
-    assert alone["evaluations"] == meta["evaluations"]
-    assert run["val_cost"] == meta["best_eval_cost_mean"]
+    # Two trainings' costs pass through torch: compared to 1e-6, not to the bit.
+    assert [e["timesteps"] for e in alone["evaluations"]] == [
+        e["timesteps"] for e in meta["evaluations"]
+    ]
+    for a, b in zip(alone["evaluations"], meta["evaluations"], strict=True):
+        assert a["mean_cost"] == pytest.approx(b["mean_cost"], rel=1e-6)
+    assert run["val_cost"] == pytest.approx(meta["best_eval_cost_mean"], rel=1e-6)
     # The command recorded by the sweep's run reproduces it with train.py.
     assert meta["command"].startswith("python scripts/train.py --algo ppo --env EHA-v0")
 
