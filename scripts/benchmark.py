@@ -1,30 +1,14 @@
 """Benchmark: every controller on the same episodes, against the clairvoyant bound.
 
-    python scripts/benchmark.py                      # defaults: every controller, 7 scenarios, 20 seeds (5 per RL checkpoint)
+    python scripts/benchmark.py                      # defaults: every controller and agent, every scenario, 20 seeds (5 per agent)
     python scripts/benchmark.py --quick              # smoke run: 1 seed, paper scenario
+    python scripts/benchmark.py --publish            # the defaults into docs/benchmark and the README
     python scripts/benchmark.py --agent runs/x/best_model.zip --resume
 
-Scenarios (all 7 by default): paper (EHA-v0, the change H -> H' at 25 s), printed
-(the models as printed in the paper), random (EHA-Random-v0: a random change per
-episode), random_parameters (random's episodes with the true parameters observed:
-the learned oracle's scenario; agents run on the scenarios whose observations they
-were trained with), noise (50 um sensor noise), physical (EHA-Physical-v0: a
-nonlinear plant, so no clairvoyant bound and no oracle MPC), physical_v1
-(EHA-Physical-v1: the rig model with catalogue parameters); --faults adds 6 fault
-scenarios.
-
-Controllers: fixed, self_tuning and oracle pole placement with the paper's T; the same
-with a desired polynomial tuned to the env's cost (fixed_tuned, self_tuning_tuned,
-oracle_tuned); oracle_mpc (knows the plant, 10-step horizon, sees no reference
-preview: it holds the current reference over the horizon) and oracle_mpc_preview (the
-same MPC, seeing r(k+1..k+10)); every committed RL checkpoint in models/ (and each
---agent).
-
-For each (controller, scenario, seed) the metrics of DESIGN.md; then a table of mean
-+- std on stdout and, in the output folder, results.jsonl (rows appended as they
-finish: an interrupted run keeps them and --resume finishes it), results.json (with
-versions, commit and command), results.csv, summary.md and figures (tracking.png,
-estimates.png, cost_ratio.png). The work is done by baselines.benchmark.
+Scenarios and controllers: docs/site/benchmark.md. Each run writes, in its output
+folder, results.jsonl (rows appended as jobs finish: --resume finishes an interrupted
+run), results.json, results.csv, summary.md, headline.md (the README's table) and the
+figures. The work is done by baselines.benchmark.
 """
 
 from __future__ import annotations
@@ -34,7 +18,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
 
 from baselines import cli  # noqa: E402
 
@@ -69,7 +54,8 @@ class Args:
     )
     """extra checkpoint (path to a best_model.zip) to evaluate; repeatable"""
     models_dir: str = "models"
-    """folder of the committed checkpoints (every */best_model.zip is an agent)"""
+    """folder of the checkpoints (every */best_model.zip and */seed*/best_model.zip is
+    an agent); the default is the repository's models/, from any working folder"""
     backend: str = field(
         default="process", metadata={"choices": ("serial", "process", "ray")}
     )
@@ -91,6 +77,9 @@ class Args:
     """skip the figures (and the re-runs of resumed episodes that feed them)"""
     no_progress: bool = False
     """no progress bar on stderr"""
+    publish: bool = False
+    """write the published results: --out docs/benchmark and the README's headline
+    table (between its markers); needs the defaults otherwise"""
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
@@ -106,8 +95,15 @@ def parse_args(argv: list[str] | None = None) -> Args:
         check_backend(args.backend, args.workers, args.address)
     except (ValueError, ImportError) as e:
         p.error(f"--backend {args.backend}: {e}")
+    if args.publish:  # the defaults only, into docs/benchmark
+        kept = {k: getattr(args, k) for k in ("backend", "workers", "address", "no_progress")}
+        if args != Args(publish=True, **kept):
+            p.error("--publish writes the published tables: give it with the defaults")
+        args.out = str(ROOT / "docs" / "benchmark")
     if args.quick:
         args.scenarios, args.seeds, args.agent_seeds = ["paper"], 1, 1
+    if args.models_dir == "models" and not Path("models").is_dir():
+        args.models_dir = str(ROOT / "models")  # run from another folder
     return args
 
 
@@ -118,6 +114,8 @@ def build_jobs(args: Args) -> tuple[list[Any], list[str], list[str]]:
     try:
         scenarios = bj.resolve_scenarios(args.scenarios, faults=args.faults)
         agents = bj.discover_agents(args.models_dir)
+        if not agents and not args.agent and args.controllers is None:
+            print(f"note: no checkpoints under {args.models_dir!r}", file=sys.stderr)
         for path in args.agent:
             if not Path(path).is_file():
                 raise ValueError(f"checkpoint {path!r} does not exist")
@@ -141,7 +139,7 @@ def build_jobs(args: Args) -> tuple[list[Any], list[str], list[str]]:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     from baselines.benchmark import jobs as bj
-    from baselines.benchmark.aggregate import write_results
+    from baselines.benchmark.aggregate import publish_headline, write_results
     from baselines.benchmark.runner import load_rows, run_benchmark
 
     out = cli.require_writable_dir(args.out)
@@ -175,9 +173,12 @@ def main(argv: list[str] | None = None) -> int:
         by_group = {bj.agent_group(c): t for c, t in run.trajectories.items()}
         trajectories = {c: by_group[c] for c in controllers if c in by_group}
         figs = make_figures(out, trajectories, run.rows, scenarios, controllers)
+    if args.publish:
+        publish_headline(ROOT / "README.md", run.rows)
     print(table)
     n_err = sum(1 for r in run.rows if r.get("error"))
-    files = ["results.jsonl", "results.json", "results.csv", "summary.md", *figs]
+    files = ["results.jsonl", "results.json", "results.csv", "summary.md",
+             "headline.md", *figs]  # fmt: skip
     print(
         f"\n{len(run.rows)} rows in {run.wall_time_s:.1f} s -> {out}/ ({', '.join(files)})"
         + (f"; {n_err} failed jobs (see summary.md)" if n_err else "")

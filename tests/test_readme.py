@@ -33,3 +33,15 @@ def test_every_python_block_of_the_readme_runs(capsys):
     assert claimed in capsys.readouterr().out
     meta = (README.parent / "models/ppo_eha_v0/seed0/metadata.json").read_text()
     assert f"{json.loads(meta)['test_costs'][0]:.2f}" == claimed
+
+
+def test_readme_headline_is_what_the_benchmark_writes_from_the_shipped_rows():
+    """The README's results table is the benchmark's headline of docs/benchmark's rows."""
+    from baselines.benchmark import aggregate
+
+    rows = aggregate.read_csv(README.parent / "docs" / "benchmark" / "results.csv")
+    text = README.read_text()
+    start = text.index(aggregate.README_START) + len(aggregate.README_START)
+    block = text[start : text.index(aggregate.README_END)]
+    assert block == "\n" + aggregate.headline_markdown(rows) + "\n"
+    assert aggregate.replace_block(text, aggregate.headline_markdown(rows)) == text

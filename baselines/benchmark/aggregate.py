@@ -34,7 +34,11 @@ __all__ = [
     "cost_table",
     "episodes",
     "format_mean_std",
+    "headline_markdown",
+    "publish_headline",
+    "replace_block",
     "metrics_table",
+    "read_csv",
     "rl_tables",
     "score_matrix",
     "summary_markdown",
@@ -241,6 +245,38 @@ def metrics_table(
 RL_REFERENCES = ("fixed", "self_tuning", "oracle_mpc")
 
 
+def one_task(rows: Sequence[dict[str, Any]], scenario: str) -> bool:
+    """Whether a scenario's evaluation seeds all give the same episode.
+
+    True when every scripted controller's cost is the same (to :data:`ROUNDOFF`) on
+    every seed: a deterministic scenario is one task, and its seeds are not
+    independent episodes (an interval over them would be too narrow).
+    """
+    costs: dict[str, list[float]] = {}
+    for r in rows:
+        if (
+            r["kind"] == "episode"
+            and r["scenario"] == scenario
+            and agent_train_seed(r["controller"]) is None
+            and r.get("cost") is not None
+        ):
+            costs.setdefault(r["controller"], []).append(float(r["cost"]))
+    return bool(costs) and all(
+        len(c) > 1 and max(c) - min(c) <= ROUNDOFF * abs(max(c)) for c in costs.values()
+    )
+
+
+def task_matrix(
+    rows: list[dict[str, Any]], scenario: str, controller: str
+) -> tuple[list[list[float]], list[int]]:
+    """:func:`score_matrix`, with a deterministic scenario (:func:`one_task`) as one
+    task: its first evaluation seed only (the runs x 1 form)."""
+    m, seeds = score_matrix(rows, scenario, controller)
+    if m and one_task(rows, scenario):
+        return [row[:1] for row in m], seeds[:1]
+    return m, seeds
+
+
 def _interval_cell(matrix: list[list[float]], scripted: bool) -> str:
     import numpy as np
 
@@ -275,11 +311,11 @@ def rl_tables(
     head = "| controller | runs | " + " | ".join(scenarios) + " |"
     rule = "|---|---|" + "---|" * len(scenarios)
     iqm_lines, poi_lines = [head, rule], [head, rule]
-    baseline = {s: score_matrix(rows, s, "self_tuning") for s in scenarios}
+    baseline = {s: task_matrix(rows, s, "self_tuning") for s in scenarios}
     for c in refs + groups:
         cells, pois, runs = [], [], 0
         for s in scenarios:
-            m, seeds = score_matrix(rows, s, c)
+            m, seeds = task_matrix(rows, s, c)
             runs = max(runs, len(m))
             cells.append(_interval_cell(m, c in refs))
             base, base_seeds = baseline[s]
@@ -322,8 +358,104 @@ _RL_INTRO = (
     "seeds x evaluation episodes, and its 95 % stratified-bootstrap interval (2000 "
     "resamples; training seeds resampled within each episode, as rliable's "
     "`get_interval_estimates`); for the scripted references, whose runs are "
-    "deterministic, the episodes are resampled. Lower is better."
+    "deterministic, the episodes are resampled. A deterministic scenario (every "
+    "seed the same episode: paper, printed) is one task: training seeds x 1. "
+    "Lower is better."
 )
+
+
+#: Rows and columns of the README's headline table (those present in a run).
+HEADLINE_SCRIPTED = ("fixed", "self_tuning", "oracle", "self_tuning_tuned", "oracle_mpc")
+HEADLINE_SCENARIOS = ("paper", "random", "noise", "physical_v1")
+#: Most agent groups shown (the best per scenario first).
+HEADLINE_AGENTS = 3
+#: A cell is marked sensitive (its figures may move in the last digits between
+#: machines) when an episode of it was lost or cost more than this times its median.
+SENSITIVE_SPREAD = 10.0
+README_START = "<!-- benchmark-headline:start (written by scripts/benchmark.py) -->"
+README_END = "<!-- benchmark-headline:end -->"
+
+
+def _sensitive(rows: list[dict[str, Any]], scenario: str, controller: str) -> bool:
+    sel = [r for r in episodes(rows, scenario, controller) if r.get("cost") is not None]
+    if not sel:
+        return False
+    costs = sorted(float(r["cost"]) for r in sel)
+    median = costs[len(costs) // 2]
+    return any(r.get("terminated") for r in sel) or costs[-1] > SENSITIVE_SPREAD * median
+
+
+def headline_markdown(rows: list[dict[str, Any]]) -> str:
+    """The README's headline: IQM [95 % CI] of the episode cost and a verdict line.
+
+    Rows: :data:`HEADLINE_SCRIPTED` and at most :data:`HEADLINE_AGENTS` agent groups:
+    the best on each scenario of :data:`HEADLINE_SCENARIOS`, then the next best on
+    the first stochastic one;
+    columns: those scenarios present in ``rows``. Cells as in :func:`rl_tables`,
+    ``‡`` where the cell is sensitive (:data:`SENSITIVE_SPREAD`). The verdict names,
+    per scenario, the controller of lowest IQM among those that do not know the plant.
+    """
+    import numpy as np
+
+    scen = [s for s in HEADLINE_SCENARIOS if any(r["scenario"] == s for r in rows)]
+    have = {agent_group(r["controller"]) for r in rows if r["kind"] == "episode"}
+    scripted = [c for c in HEADLINE_SCRIPTED if c in have]
+    groups = sorted(
+        {
+            agent_group(r["controller"])
+            for r in rows
+            if agent_train_seed(r["controller"]) is not None
+        }
+    )
+    stochastic = [s for s in scen if not one_task(rows, s)]
+
+    def value(c: str, s: str) -> float:
+        m, _ = task_matrix(rows, s, c)
+        x = np.asarray(m, dtype=float)
+        return iqm_interval(x if c in groups else x.T).value if m else math.inf
+
+    picked = [min(groups, key=lambda c: value(c, s)) for s in scen if groups]
+    if stochastic:
+        picked += sorted(groups, key=lambda c: value(c, stochastic[0]))
+    shown = scripted + list(dict.fromkeys(picked))[:HEADLINE_AGENTS]
+    lines = [
+        "| controller | " + " | ".join(scen) + " |",
+        "|---|" + "---|" * len(scen),
+    ]
+    for c in shown:
+        cells = []
+        for s in scen:
+            cell = _interval_cell(task_matrix(rows, s, c)[0], c not in groups)
+            cells.append(cell + (" ‡" if _sensitive(rows, s, c) else ""))
+        lines.append(f"| {c} | " + " | ".join(cells) + " |")
+    best = []
+    for s in scen:
+        blind = [c for c in shown if not c.startswith("oracle")]
+        c = min(blind, key=lambda c: value(c, s))
+        ref = f", self_tuning {value('self_tuning', s):.4g}" if "self_tuning" in shown else ""
+        best.append(f"{s}: {c} ({value(c, s):.4g}{ref})")
+    lines += [
+        "",
+        "Lowest IQM cost without knowing the plant: " + "; ".join(best) + ".",
+    ]
+    return "\n".join(lines)
+
+
+def replace_block(text: str, block: str) -> str:
+    """``text`` with the part between :data:`README_START` and :data:`README_END`
+    replaced by ``block`` (ValueError when the markers are missing)."""
+    i, j = text.find(README_START), text.find(README_END)
+    if i < 0 or j < i:
+        raise ValueError(
+            f"the markers {README_START!r} ... {README_END!r} are missing or out of order"
+        )
+    return text[: i + len(README_START)] + "\n" + block + "\n" + text[j:]
+
+
+def publish_headline(readme: str | Path, rows: list[dict[str, Any]]) -> None:
+    """Write :func:`headline_markdown` of ``rows`` between the markers of ``readme``."""
+    path = Path(readme)
+    atomic_write_text(path, replace_block(path.read_text(), headline_markdown(rows)))
 
 
 _INTRO = (
@@ -400,6 +532,25 @@ def write_csv(path: str | Path, rows: list[dict[str, Any]]) -> None:
             w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in fields})
 
 
+def _cell(text: str) -> Any:
+    if text == "":
+        return None
+    if text in ("True", "False"):
+        return text == "True"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def read_csv(path: str | Path) -> list[dict[str, Any]]:
+    """The rows :func:`write_csv` wrote: empty cells None, numbers and booleans parsed."""
+    with Path(path).open(newline="") as f:
+        return [{k: _cell(v) for k, v in r.items()} for r in csv.DictReader(f)]
+
+
 def write_results(
     out: Path,
     rows: list[dict[str, Any]],
@@ -408,7 +559,7 @@ def write_results(
     scenarios: Sequence[str],
     controllers: Sequence[str],
 ) -> str:
-    """Write ``results.json``, ``results.csv`` and ``summary.md`` into ``out``.
+    """Write ``results.json``, ``results.csv``, ``summary.md`` and ``headline.md``.
 
     Ratios are attached to ``rows`` first (:func:`attach_ratios`). Returns the two
     tables, for stdout.
@@ -421,6 +572,7 @@ def write_results(
         ),
     )
     write_csv(out / "results.csv", rows)
+    atomic_write_text(out / "headline.md", headline_markdown(rows) + "\n")
     atomic_write_text(
         out / "summary.md", summary_markdown(rows, scenarios, controllers, prov)
     )

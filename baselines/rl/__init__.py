@@ -19,8 +19,8 @@ The package is split by concern:
   Tune search before them;
 - :mod:`~baselines.rl.sb3_vec_env`: SB3's VecEnv over the native vector env.
 
-The public names of the first six modules (their ``__all__``) are importable from
-``baselines.rl`` itself; the submodules are imported on first use, so
+The public names of hyperparameters, factories, agent, checkpoints, training and
+sb3_vec_env (their ``__all__``) are importable from ``baselines.rl`` itself; the submodules are imported on first use, so
 ``from baselines.rl import ALGOS`` does not import torch.
 
 The pieces fit together as follows::
@@ -61,6 +61,7 @@ _MODULES = (
     "agent",
     "checkpoints",
     "training",
+    "sb3_vec_env",
 )
 
 if TYPE_CHECKING:
@@ -68,6 +69,7 @@ if TYPE_CHECKING:
     from baselines.rl.checkpoints import *  # noqa: F403
     from baselines.rl.factories import *  # noqa: F403
     from baselines.rl.hyperparameters import *  # noqa: F403
+    from baselines.rl.sb3_vec_env import *  # noqa: F403
     from baselines.rl.training import *  # noqa: F403
 
 

@@ -1,0 +1,79 @@
+"""The README's headline table: one task per deterministic scenario, marks, markers."""
+
+import pytest
+from scipy.stats import trim_mean
+
+from baselines.benchmark import aggregate
+
+
+def _row(controller, scenario, seed, cost, terminated=False):
+    return {"kind": "episode", "controller": controller, "scenario": scenario,
+            "seed": seed, "cost": cost, "terminated": terminated, "error": None}  # fmt: skip
+
+
+def _rows():
+    rows = []
+    for seed in range(4):
+        # paper: every seed the same episode; random: a different one each seed.
+        rows.append(_row("fixed", "paper", seed, 700.0))
+        rows.append(_row("self_tuning", "paper", seed, 600.0))
+        rows.append(_row("fixed", "random", seed, 100.0 * (seed + 1), seed == 3))
+        rows.append(_row("self_tuning", "random", seed, 50.0 + seed))
+        for run in range(3):
+            agent = f"ppo_x_seed{run}"
+            rows.append(_row(agent, "paper", seed, 400.0 + 10 * run))
+            rows.append(_row(agent, "random", seed, 300.0 + 10 * run + seed))
+    return rows
+
+
+def test_a_deterministic_scenario_is_one_task():
+    rows = _rows()
+    assert aggregate.one_task(rows, "paper") and not aggregate.one_task(rows, "random")
+    m, seeds = aggregate.task_matrix(rows, "paper", "ppo_x")
+    assert m == [[400.0], [410.0], [420.0]] and seeds == [0]
+    m, seeds = aggregate.task_matrix(rows, "random", "ppo_x")
+    assert len(m) == 3 and seeds == [0, 1, 2, 3]
+
+
+def test_headline_cells_marks_and_verdict():
+    text = aggregate.headline_markdown(_rows())
+    lines = text.splitlines()
+    assert lines[0] == "| controller | paper | random |"
+    # The agent's paper cell: the IQM of its three runs on one task (a plain mean
+    # of three values once scipy trims a quarter from each end: none).
+    iqm = trim_mean([400.0, 410.0, 420.0], 0.25)
+    assert f"| ppo_x | {iqm:.4g} [" in text
+    # fixed lost an episode on random: its cell is marked; self_tuning's is not.
+    fixed = next(line for line in lines if line.startswith("| fixed |"))
+    assert fixed.endswith("‡ |") and fixed.count("‡") == 1
+    assert "‡" not in next(line for line in lines if line.startswith("| self_tuning"))
+    assert lines[-1].startswith("Lowest IQM cost without knowing the plant: paper: ppo_x")
+    assert "random: self_tuning (51.5" in lines[-1]  # IQM of 50..53
+
+
+def test_replace_block_needs_both_markers():
+    text = f"a\n{aggregate.README_START}\nold\n{aggregate.README_END}\nb\n"
+    new = aggregate.replace_block(text, "new")
+    assert new == f"a\n{aggregate.README_START}\nnew\n{aggregate.README_END}\nb\n"
+    with pytest.raises(ValueError, match="markers .* are missing"):
+        aggregate.replace_block("no markers here", "new")
+
+
+def test_publish_takes_the_defaults_only(capsys):
+    from scripts import benchmark
+
+    args = benchmark.parse_args(["--publish", "--workers", "2"])
+    assert args.out == str(benchmark.ROOT / "docs" / "benchmark")
+    with pytest.raises(SystemExit):
+        benchmark.parse_args(["--publish", "--seeds", "3"])
+    assert "--publish writes the published tables" in capsys.readouterr().err
+
+
+def test_agents_found_from_another_folder(tmp_path, monkeypatch):
+    from scripts import benchmark
+
+    monkeypatch.chdir(tmp_path)  # no models/ here: the repository's are used
+    args = benchmark.parse_args(["--quick"])
+    assert args.models_dir == str(benchmark.ROOT / "models")
+    _, _, controllers = benchmark.build_jobs(args)
+    assert "ppo_eha_v0" in controllers
