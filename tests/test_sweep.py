@@ -160,7 +160,7 @@ def test_export_writes_the_models_layout_the_benchmark_reads(tmp_path, capsys):
     for seed in (0, 1):
         folder = models / "ppo_eha_v0" / f"seed{seed}"
         assert sorted(p.name for p in folder.iterdir()) == sorted(
-            ["best_model.zip", "obs_statistics.npz", "metadata.json"]
+            ["best_model.zip", "metadata.json", "obs_statistics.npz", "vecnormalize.pkl"]
         )
         meta = json.loads((folder / "metadata.json").read_text())
         assert meta["seed"] == seed and "--export" in meta["sweep_command"]

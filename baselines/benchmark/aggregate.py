@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from baselines.benchmark.intervals import iqm_interval, probability_of_improvement
-from baselines.benchmark.jobs import agent_group, agent_train_seed
+from baselines.benchmark.jobs import SCRIPTED_CONTROLLERS, agent_group, agent_train_seed
 from baselines.cli import atomic_open, atomic_write_text
 from baselines.evaluation import summarize
 
@@ -400,13 +400,7 @@ def headline_markdown(rows: list[dict[str, Any]]) -> str:
     scen = [s for s in HEADLINE_SCENARIOS if any(r["scenario"] == s for r in rows)]
     have = {agent_group(r["controller"]) for r in rows if r["kind"] == "episode"}
     scripted = [c for c in HEADLINE_SCRIPTED if c in have]
-    groups = sorted(
-        {
-            agent_group(r["controller"])
-            for r in rows
-            if agent_train_seed(r["controller"]) is not None
-        }
-    )
+    groups = sorted(have - set(SCRIPTED_CONTROLLERS))  # agents, one seed or several
     stochastic = [s for s in scen if not one_task(rows, s)]
 
     def value(c: str, s: str) -> float:
@@ -431,13 +425,13 @@ def headline_markdown(rows: list[dict[str, Any]]) -> str:
     best = []
     for s in scen:
         blind = [c for c in shown if not c.startswith("oracle")]
+        if not blind:
+            continue
         c = min(blind, key=lambda c: value(c, s))
         ref = f", self_tuning {value('self_tuning', s):.4g}" if "self_tuning" in shown else ""
         best.append(f"{s}: {c} ({value(c, s):.4g}{ref})")
-    lines += [
-        "",
-        "Lowest IQM cost without knowing the plant: " + "; ".join(best) + ".",
-    ]
+    if best:
+        lines += ["", "Lowest IQM cost without knowing the plant: " + "; ".join(best) + "."]
     return "\n".join(lines)
 
 

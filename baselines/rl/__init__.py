@@ -9,7 +9,7 @@ The package is split by concern:
 - :mod:`~baselines.rl.agent`: :class:`Agent` (a model acting on raw observations)
   and :class:`ObservationStatistics` (the normalisation as plain arrays);
 - :mod:`~baselines.rl.checkpoints`: :func:`save_agent`, :func:`load_agent`,
-  :func:`convert_vecnormalize`;
+  :func:`write_vecnormalize`;
 - :mod:`~baselines.rl.training`: :func:`train` (periodic evaluation on held-out
   seeds, best-model selection, run metadata);
 - :mod:`~baselines.rl.zoo`: the defaults as rl-zoo3 hyperparameter files

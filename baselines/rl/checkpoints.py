@@ -1,10 +1,10 @@
 """Checkpoint directories: :func:`save_agent`, :func:`load_agent`, conversion.
 
-A checkpoint directory holds ``best_model.zip`` (SB3's model, without replay buffer),
-``obs_statistics.npz`` (the observation normalisation as plain arrays, see
-:class:`~baselines.rl.agent.ObservationStatistics`) and ``metadata.json``.
-Checkpoints of earlier versions kept the statistics in SB3's ``vecnormalize.pkl``:
-:func:`convert_vecnormalize` rewrites them once.
+A checkpoint directory holds ``best_model.zip`` (SB3's plain model, without replay
+buffer: ``PPO.load`` opens it), the observation normalisation twice, as
+``obs_statistics.npz`` (plain arrays, read without unpickling, see
+:class:`~baselines.rl.agent.ObservationStatistics`) and as SB3's ``vecnormalize.pkl``
+(what rl-zoo3 and huggingface_sb3 read), and ``metadata.json``.
 """
 
 from __future__ import annotations
@@ -23,9 +23,7 @@ import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.save_util import data_to_json, json_to_data
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-from stable_baselines3.common.vec_env import VecEnv, VecNormalize
+from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
 
 import eha_gym
 from baselines.rl.agent import Agent, ObservationStatistics
@@ -37,80 +35,22 @@ __all__ = [
     "METADATA_NAME",
     "OBS_STATISTICS_NAME",
     "VECNORMALIZE_NAME",
-    "NormalizedObservationsRequired",
-    "convert_vecnormalize",
-    "guard_checkpoint",
     "load_agent",
     "save_agent",
+    "model_card",
     "versions",
     "write_json",
+    "write_vecnormalize",
 ]
 
 #: File names inside a checkpoint directory.
 CHECKPOINT_NAME = "best_model.zip"
 OBS_STATISTICS_NAME = "obs_statistics.npz"
 METADATA_NAME = "metadata.json"
-#: SB3's pickled ``VecNormalize`` of earlier checkpoints (read only by the conversion).
+#: SB3's pickled ``VecNormalize`` (rl-zoo3's and huggingface_sb3's file name).
 VECNORMALIZE_NAME = "vecnormalize.pkl"
 #: Version of the metadata.json schema.
 METADATA_FORMAT = 1
-
-
-class NormalizedObservationsRequired(BaseFeaturesExtractor):
-    """The feature extractor a normalised checkpoint's zip names: it refuses to build.
-
-    A policy trained behind ``VecNormalize`` acts on normalised observations; SB3's
-    plain ``PPO.load("best_model.zip")`` would build it without them and feed it raw
-    observations (the first shipped PPO then cost 4,679 instead of 416 on EHA-v0,
-    silently). :func:`guard_checkpoint` names this class as the zip's
-    ``features_extractor_class``, so that plain ``load`` stops with this message;
-    :func:`load_agent` puts SB3's default extractor back and applies
-    ``obs_statistics.npz``, which it reads beside the zip.
-    """
-
-    def __init__(self, observation_space: spaces.Space, **_: Any) -> None:
-        raise ValueError(
-            "this checkpoint's policy acts on normalised observations: load it with "
-            "baselines.rl.load_agent(<its folder>), which applies the "
-            f"{OBS_STATISTICS_NAME} beside it (SB3's plain load would feed the "
-            "policy raw observations; see models/README.md)"
-        )
-
-
-def _zip_policy_kwargs(zip_path: Path) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The zip's data entries as stored (JSON) and its policy_kwargs, deserialised."""
-    with zipfile.ZipFile(zip_path) as zf:
-        raw = json.loads(zf.read("data").decode())
-    entry = raw.get("policy_kwargs")
-    if entry is None:
-        return raw, {}
-    kwargs = json_to_data(json.dumps({"policy_kwargs": entry}))["policy_kwargs"]
-    return raw, dict(kwargs or {})
-
-
-def guard_checkpoint(zip_path: str | Path) -> Path:
-    """Make SB3's plain ``load`` of a normalised checkpoint refuse, with a message.
-
-    Rewrites only the ``policy_kwargs`` entry of the zip's ``data`` (its
-    ``features_extractor_class`` becomes :class:`NormalizedObservationsRequired`);
-    every other entry, the weights included, is copied byte for byte. Idempotent.
-    Returns ``zip_path``.
-    """
-    path = Path(zip_path)
-    raw, kwargs = _zip_policy_kwargs(path)
-    kwargs["features_extractor_class"] = NormalizedObservationsRequired
-    raw["policy_kwargs"] = json.loads(data_to_json({"policy_kwargs": kwargs}))[
-        "policy_kwargs"
-    ]
-    tmp = path.with_name(path.name + ".tmp")
-    with zipfile.ZipFile(path) as src, zipfile.ZipFile(tmp, "w") as dst:
-        for item in src.infolist():
-            body = src.read(item.filename)
-            if item.filename == "data":
-                body = json.dumps(raw, indent=4).encode()
-            dst.writestr(item, body)
-    os.replace(tmp, path)
-    return path
 
 
 def versions() -> dict[str, str]:
@@ -160,7 +100,8 @@ def save_agent(
     """Write a checkpoint directory that :func:`load_agent` reads.
 
     Writes ``best_model.zip`` (the model, without replay buffer),
-    ``obs_statistics.npz`` unless there are no statistics, and ``metadata.json``:
+    ``obs_statistics.npz`` and ``vecnormalize.pkl`` unless there are no statistics,
+    and ``metadata.json``:
     ``metadata`` plus ``format_version``, ``algo``, ``observation_shape``,
     ``action_shape``, ``normalize`` and ``versions`` (the caller's keys win, except
     those six, which describe the files written).
@@ -172,8 +113,8 @@ def save_agent(
     statistics : ObservationStatistics, VecNormalize or None
         The training normalisation (``model.get_vec_normalize_env()``).
     directory : str or Path
-        Created if needed; files in it are overwritten (a stale
-        ``vecnormalize.pkl`` is removed).
+        Created if needed; files in it are overwritten (stale statistics of a
+        model without them are removed).
     metadata : mapping, optional
         JSON-serialisable run information (training writes the schema documented
         in ``models/README.md``).
@@ -189,12 +130,12 @@ def save_agent(
     stats = _statistics(statistics)
     path = directory / CHECKPOINT_NAME
     model.save(path)
-    (directory / VECNORMALIZE_NAME).unlink(missing_ok=True)
     if stats is not None:
-        guard_checkpoint(path)  # SB3's plain load now refuses, naming load_agent
         stats.save(directory / OBS_STATISTICS_NAME)
+        write_vecnormalize(stats, model, directory / VECNORMALIZE_NAME)
     else:
         (directory / OBS_STATISTICS_NAME).unlink(missing_ok=True)
+        (directory / VECNORMALIZE_NAME).unlink(missing_ok=True)
     meta = dict(metadata or {})
     meta.update(
         format_version=METADATA_FORMAT,
@@ -208,56 +149,47 @@ def save_agent(
     return path
 
 
-def convert_vecnormalize(directory: str | Path, *, remove: bool = False) -> Path:
-    """Rewrite a checkpoint's ``vecnormalize.pkl`` as ``obs_statistics.npz``.
+class _Spaces(gym.Env[Any, Any]):
+    """An env of given spaces only: what ``VecNormalize`` needs to be built."""
 
-    Unpickles the file (it can run code: only for checkpoints you trust), copies the
-    observation statistics, checks that the written file gives back the same arrays
-    and normalises a probe batch to the same float32 bits as the ``VecNormalize``.
+    def __init__(self, observation_space: spaces.Space, action_space: spaces.Space):
+        self.observation_space, self.action_space = observation_space, action_space
 
-    Parameters
-    ----------
-    directory : str or Path
-        A checkpoint directory holding ``vecnormalize.pkl``.
-    remove : bool
-        Delete the pickle after a successful conversion.
 
-    Returns
-    -------
-    Path
-        The written ``obs_statistics.npz``.
+def write_vecnormalize(
+    statistics: ObservationStatistics, model: BaseAlgorithm, path: str | Path
+) -> Path:
+    """Write ``statistics`` as SB3's ``VecNormalize`` pickle (``VecNormalize.load``).
 
-    Raises
-    ------
-    FileNotFoundError
-        If the directory holds no ``vecnormalize.pkl``.
-    ValueError
-        If the pickle is not a ``VecNormalize`` with observation normalisation.
+    The pickle normalises observations as ``statistics`` does (tested); it does not
+    normalise rewards. Returns ``path``.
     """
-    pkl = Path(directory) / VECNORMALIZE_NAME
-    if not pkl.is_file():
-        raise FileNotFoundError(f"no {VECNORMALIZE_NAME} to convert in {str(pkl)!r}")
-    with open(pkl, "rb") as f:
-        vn = pickle.load(f)  # noqa: S301 - trusted input, documented
+    obs, act = model.observation_space, model.action_space
+    vn = VecNormalize(
+        DummyVecEnv([lambda: _Spaces(obs, act)]),
+        training=False,
+        norm_reward=False,
+        clip_obs=statistics.clip_obs,
+        epsilon=statistics.epsilon,
+    )
+    vn.obs_rms.mean, vn.obs_rms.var = statistics.mean.copy(), statistics.var.copy()
+    vn.obs_rms.count = statistics.count
+    vn.save(str(path))
+    return Path(path)
+
+
+def _read_vecnormalize(path: Path) -> ObservationStatistics:
+    with open(path, "rb") as f:
+        try:
+            vn = pickle.load(f)  # noqa: S301 - as trusted as the zip beside it
+        except Exception as e:  # noqa: BLE001 - a broken pickle raises anything
+            raise ValueError(f"cannot read {str(path)!r}: {type(e).__name__}: {e}") from e
     if not isinstance(vn, VecNormalize) or not vn.norm_obs:
         raise ValueError(
-            f"{str(pkl)!r} holds a {type(vn).__name__} without observation "
-            "normalisation; nothing to convert"
+            f"{str(path)!r} holds a {type(vn).__name__} without observation "
+            "normalisation"
         )
-    stats = ObservationStatistics.from_vecnormalize(vn)
-    out = stats.save(pkl.with_name(OBS_STATISTICS_NAME))
-    back = ObservationStatistics.load(out)
-    # A probe batch over the observed range and beyond (clipped entries too).
-    spread = 3 * np.sqrt(back.var) + 1
-    probe = np.random.default_rng(0).normal(back.mean, spread, (64, back.mean.size))
-    expected: Any = vn.normalize_obs(probe)
-    if not np.array_equal(back.normalize(probe), expected):
-        raise ValueError(f"the converted statistics of {str(pkl)!r} do not round-trip")
-    if (pkl.parent / CHECKPOINT_NAME).is_file():
-        guard_checkpoint(pkl.parent / CHECKPOINT_NAME)
-    if remove:
-        pkl.unlink()
-    return out
+    return ObservationStatistics.from_vecnormalize(vn)
 
 
 def _read_metadata(directory: Path) -> dict[str, Any]:
@@ -311,13 +243,6 @@ def _load_model(zip_path: Path, metadata: dict[str, Any], device: str) -> Any:
         "clip_range": lambda _: 0.0,
     }
     try:
-        _, policy_kwargs = _zip_policy_kwargs(zip_path)
-    except (zipfile.BadZipFile, KeyError, ValueError, OSError):
-        policy_kwargs = {}  # SB3's own load names what is wrong with the file
-    if policy_kwargs.get("features_extractor_class") is NormalizedObservationsRequired:
-        del policy_kwargs["features_extractor_class"]  # SB3's default: FlattenExtractor
-        custom_objects["policy_kwargs"] = policy_kwargs
-    try:
         return algo_class(algo).load(
             zip_path, device=device, custom_objects=custom_objects
         )
@@ -334,20 +259,16 @@ def _load_statistics(
     path = directory / OBS_STATISTICS_NAME
     if path.exists():
         return ObservationStatistics.load(path)
+    if (directory / VECNORMALIZE_NAME).exists():
+        return _read_vecnormalize(directory / VECNORMALIZE_NAME)
     if unnormalized or metadata.get("normalize") is False:
         return None
-    hint = ""
-    if (directory / VECNORMALIZE_NAME).exists():
-        hint = (
-            f" It holds {VECNORMALIZE_NAME}, a pickle that is not loaded (it can run "
-            "code): convert it once with baselines.rl.convert_vecnormalize"
-            f"({str(directory)!r}) if you trust it."
-        )
     raise FileNotFoundError(
-        f"checkpoint {str(directory)!r} has no {OBS_STATISTICS_NAME}: without the "
-        "observation statistics of training the policy acts on wrongly scaled "
-        "inputs (the first shipped PPO cost 4,679 instead of 416)." + hint + " Pass "
-        "unnormalized=True only for a model trained without normalisation."
+        f"checkpoint {str(directory)!r} has neither {OBS_STATISTICS_NAME} nor "
+        f"{VECNORMALIZE_NAME}: without the observation statistics of training the "
+        "policy acts on wrongly scaled inputs (the first shipped PPO cost 4,679 "
+        "instead of 416). Put the statistics saved with the model beside it, or pass "
+        "unnormalized=True for a model trained on raw observations."
     )
 
 
@@ -365,8 +286,8 @@ def load_agent(
     ----------
     path : str or Path
         A checkpoint directory (holding ``best_model.zip``, ``obs_statistics.npz``
-        and ``metadata.json``) or the ``.zip`` file itself (the other two files are
-        looked up beside it).
+        or ``vecnormalize.pkl``, and ``metadata.json``) or the ``.zip`` file itself
+        (the other files are looked up beside it).
     env : gymnasium.Env or VecEnv, optional
         If given, its observation and action spaces must match the checkpoint's.
     name : str, optional
@@ -375,8 +296,8 @@ def load_agent(
     device : str
         Torch device.
     unnormalized : bool
-        Accept a checkpoint without ``obs_statistics.npz`` whose metadata does not
-        say ``"normalize": false`` (a model trained on raw observations).
+        Accept a checkpoint without statistics whose metadata does not say
+        ``"normalize": false`` (a model trained on raw observations).
 
     Returns
     -------
@@ -385,9 +306,8 @@ def load_agent(
     Raises
     ------
     FileNotFoundError
-        If ``path``, the checkpoint in the directory, or the observation statistics
-        are missing; the message names the file (and the conversion of a
-        ``vecnormalize.pkl``).
+        If ``path``, the checkpoint in the directory (the message names the seed
+        folders of an agent folder), or the observation statistics are missing.
     ValueError
         If a file is not a valid checkpoint (not a zip, truncated, unreadable
         statistics or JSON), the algorithm cannot be determined, or the
@@ -396,16 +316,26 @@ def load_agent(
 
     Notes
     -----
-    ``best_model.zip`` holds pickled parts (SB3's format): load only checkpoints
-    you trust. The statistics are read with ``allow_pickle=False``.
+    ``best_model.zip`` and ``vecnormalize.pkl`` hold pickled parts (SB3's format):
+    load only checkpoints you trust. ``obs_statistics.npz``, read first, is read with
+    ``allow_pickle=False``.
     """
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"no checkpoint at {str(p)!r}: the path does not exist")
     directory, zip_path = (p, p / CHECKPOINT_NAME) if p.is_dir() else (p.parent, p)
     if not zip_path.exists():
+        found = [d for d in p.iterdir() if (d / CHECKPOINT_NAME).is_file()] if p.is_dir() else []
+        seeds = [d.name for d in sorted(found, key=lambda d: (len(d.name), d.name))]
+        hint = (
+            f"; it is an agent of {len(seeds)} training seeds ({', '.join(seeds)}): "
+            f"load one of them, e.g. load_agent({str(p / seeds[0])!r})"
+            if seeds
+            else ""
+        )
         raise FileNotFoundError(
             f"no checkpoint in directory {str(p)!r}: {CHECKPOINT_NAME} is missing"
+            + hint
         )
     metadata = _read_metadata(directory)
     model = _load_model(zip_path, metadata, device)
@@ -415,3 +345,56 @@ def load_agent(
     if env is not None:
         agent.check_env(env)
     return agent
+
+
+def model_card(group: str | Path) -> str:
+    """The ``README.md`` of an agent folder (``<group>/seed<k>/``), from its metadata.
+
+    One row per training seed: budget, the checkpoint's step, the validation cost
+    it was selected on (and its episodes), the test cost and the training command.
+    """
+    group = Path(group)
+    seeds = sorted(
+        (d for d in group.iterdir() if (d / METADATA_NAME).is_file()),
+        key=lambda d: (len(d.name), d.name),
+    )
+    if not seeds:
+        raise FileNotFoundError(f"no {METADATA_NAME} in the seed folders of {str(group)!r}")
+    metas = [_read_metadata(d) for d in seeds]
+    first = metas[0]
+    label = ALGO_LABELS.get(first.get("algo", ""), first.get("algo", "?"))
+    lines = [
+        f"# {group.name}",
+        "",
+        f"{label} on `{first.get('env_id')}` (env keywords {first.get('env_kwargs', {})}),"
+        f" {len(seeds)} training seeds. Load one with",
+        f"`baselines.rl.load_agent(\"models/{group.name}/{seeds[0].name}\")`, or with"
+        " SB3 itself: `best_model.zip` and `vecnormalize.pkl` in each seed folder.",
+        "",
+        "| seed | budget | selected at | validation cost (episodes) | test cost (episodes) |",
+        "|---|---|---|---|---|",
+    ]
+    for d, m in zip(seeds, metas, strict=True):
+        test = m.get("test_costs") or []
+        test_cell = (
+            f"{float(np.mean(test)):.4g} ({_seed_range(m.get('test_seeds', []))})"
+            if test
+            else "-"
+        )
+        val = m.get("best_eval_cost_mean")
+        val_cell = f"{val:.4g} ({_seed_range(m.get('eval_seeds', []))})" if val else "-"
+        lines.append(
+            f"| {d.name} | {m.get('timesteps', '-')} | {m.get('best_timesteps', '-')} "
+            f"| {val_cell} | {test_cell} |"
+        )
+    commands = sorted({m.get("sweep_command") or m.get("command", "") for m in metas})
+    lines += ["", "Trained with:", "", "```bash", *commands, "```", ""]
+    return "\n".join(lines)
+
+
+def _seed_range(seeds: list[int]) -> str:
+    if not seeds:
+        return "-"
+    if list(seeds) == list(range(seeds[0], seeds[0] + len(seeds))) and len(seeds) > 1:
+        return f"seeds {seeds[0]}-{seeds[-1]}"
+    return "seeds " + ", ".join(map(str, seeds))

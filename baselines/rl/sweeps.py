@@ -274,7 +274,8 @@ def select_best(rows: list[dict[str, Any]], out: Path) -> dict[str, dict[str, An
 
 
 #: Files of a run that a shipped checkpoint keeps (not its train.log).
-EXPORTED_FILES = ("best_model.zip", "obs_statistics.npz", "metadata.json")
+#: Files of a run copied by :func:`export_runs` (the statistics where there are some).
+EXPORTED_FILES = ("best_model.zip", "metadata.json", "obs_statistics.npz", "vecnormalize.pkl")
 
 
 def export_group(row: dict[str, Any]) -> str:
@@ -308,10 +309,9 @@ def export_runs(
     reads as one agent of several training seeds. Each copy's ``metadata.json``
     gains ``"sweep_command"`` (``command``, default this process's command line),
     beside the training command it already records, ``"test_seeds"`` and
-    ``"test_costs"`` (the row's held-out evaluation), and a normalised checkpoint's
-    zip is guarded (:func:`baselines.rl.checkpoints.guard_checkpoint`: SB3's plain
-    ``load`` refuses it with a message). A folder is replaced whole (written beside
-    it, then renamed). Returns the folders written.
+    ``"test_costs"`` (the row's held-out evaluation). A folder is replaced whole
+    (written beside it, then renamed); each group folder gets its model card
+    (:func:`baselines.rl.checkpoints.model_card`). Returns the folders written.
 
     Raises
     ------
@@ -337,18 +337,19 @@ def export_runs(
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir(parents=True)
         for name in EXPORTED_FILES:
-            shutil.copy2(Path(r["checkpoint"]) / name, tmp / name)
+            if (Path(r["checkpoint"]) / name).exists() or name in EXPORTED_FILES[:2]:
+                shutil.copy2(Path(r["checkpoint"]) / name, tmp / name)
         meta = json.loads((tmp / "metadata.json").read_text())
-        if meta.get("normalize"):  # SB3's plain load refuses, naming load_agent
-            from baselines.rl.checkpoints import guard_checkpoint
-
-            guard_checkpoint(tmp / "best_model.zip")
         meta["sweep_command"] = command
         # The sweep's held-out evaluation (the benchmark's episodes), as measured.
         meta["test_seeds"], meta["test_costs"] = r["eval_seeds"], r["eval_costs"]
         cli.atomic_write_text(tmp / "metadata.json", json.dumps(meta, indent=1) + "\n")
         shutil.rmtree(target, ignore_errors=True)
         tmp.rename(target)
+    from baselines.rl.checkpoints import model_card
+
+    for group in {t.parent for t in targets}:
+        cli.atomic_write_text(group / "README.md", model_card(group))
     return list(targets)
 
 
