@@ -11,6 +11,7 @@ import platform
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -146,8 +147,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )
     ap.add_argument(
         "--out",
-        default="docs/DETECTORS.md",
-        help="markdown file to write, default docs/DETECTORS.md",
+        default="detector_results/DETECTORS.md",
+        help="markdown file to write (its folder is created), default "
+        "detector_results/DETECTORS.md; the published one: --out docs/DETECTORS.md",
     )
     return ap.parse_args(argv)
 
@@ -189,6 +191,7 @@ def main(argv: list[str] | None = None) -> None:
         f"- commit {commit()}; python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, gymnasium {gym.__version__}; {time.time() - t0:.0f} s",
         "",
     ]
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     with open(args.out, "w", encoding="utf-8") as fh:
         fh.write("\n".join(head + lines) + "\n")
     print("\n".join(lines))

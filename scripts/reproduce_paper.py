@@ -13,13 +13,12 @@ and after the change) next to the true values. A summary goes to stdout and
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -34,22 +33,16 @@ class Args:
     """Output folder (created; files in it are overwritten)."""
     seed: int = 0
     """Seed of the episode (matters only with noise)."""
-    model_set: str = "sign-consistent"
+    model_set: Literal["sign-consistent", "printed"] = "sign-consistent"
     """Reading of the paper's models: sign-consistent or printed."""
     noise: float = 0.0
     """Measurement noise std [m] (the paper's simulation: 0)."""
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
-    p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    for name, default in vars(Args()).items():
-        p.add_argument(
-            f"--{name.replace('_', '-')}", type=type(default), default=default
-        )
-    ns = p.parse_args(argv)
-    return Args(**vars(ns))
+    import tyro
+
+    return tyro.cli(Args, args=argv, description=__doc__)
 
 
 def main(argv: list[str] | None = None) -> int:
