@@ -148,8 +148,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap.add_argument(
         "--out",
         default="detector_results/DETECTORS.md",
-        help="markdown file to write (its folder is created), default "
-        "detector_results/DETECTORS.md; the published one: --out docs/DETECTORS.md",
+        help="markdown file to write; the published one: --out docs/DETECTORS.md",
     )
     return ap.parse_args(argv)
 
