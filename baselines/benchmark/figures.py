@@ -122,6 +122,11 @@ def _tracking_row(
         axes[0].plot(tt[w], 1e3 * tr["position"][w], label=name, **style)
         wu = w[:-1]
         axes[1].step(tt[:-1][wu], tr["voltage"][wu], where="post", **style)
+    # The reference's range and a margin: a curve that swings far off (an agent on
+    # a plant it was not trained on) leaves the panel instead of squeezing the rest.
+    r = 1e3 * ref["reference"][(ref["time"] >= t0) & (ref["time"] <= t1)]
+    span = float(r.max() - r.min()) or 1.0
+    axes[0].set_ylim(float(r.min()) - 0.4 * span, float(r.max()) + 0.4 * span)
 
 
 def tracking_figure(
@@ -346,6 +351,23 @@ def cost_ratio_figure(
     return fig
 
 
+#: Colours of the algorithms and line styles of the training scenarios in
+#: ``profiles.png`` (references: greys, dashed).
+_ALGO_COLOURS = {"recurrent_ppo": "C1", "ppo": "C0", "sac": "C2", "td3": "C3"}
+_TRAIN_STYLES = {"eha_random_v0_parameters": "-.", "eha_random_v0": ":",
+                 "eha_physical_v1": (0, (5, 1, 1, 1)), "eha_v0": "-"}  # fmt: skip
+_REFERENCE_GREYS = {"fixed": "0.65", "self_tuning": "0.35", "oracle_mpc": "0.0"}
+
+
+def _profile_style(name: str) -> tuple[Any, str]:
+    """(line style, colour) of a curve: colour by algorithm, style by training env."""
+    if name in _REFERENCE_GREYS:
+        return "--", _REFERENCE_GREYS[name]
+    algo = next((a for a in _ALGO_COLOURS if name.startswith(a + "_")), None)
+    env = next((e for e in _TRAIN_STYLES if name.endswith(e)), None)
+    return _TRAIN_STYLES.get(env or "", "-"), _ALGO_COLOURS.get(algo or "", "C4")
+
+
 def profile_figure(
     rows: list[dict[str, Any]], scenarios: Sequence[str], controllers: Sequence[str]
 ) -> Any:
@@ -379,14 +401,13 @@ def profile_figure(
         data = {c: score_matrix(rows, s, c, key="cost_ratio")[0] for c in curves}
         values = [v for m in data.values() for row in m for v in row]
         taus = np.geomspace(min(values) / 1.05, max(values) * 1.05, 200)
-        for i, (c, m) in enumerate(data.items()):
+        for c, m in data.items():
             if not m:
                 continue
             x = np.asarray(m, dtype=float)
             p = performance_profile(x.T if c in RL_REFERENCES else x, taus, reps=500)
-            style = "--" if c in RL_REFERENCES else "-"
-            colour = plt.get_cmap("tab20")(i % 20)  # more curves than C0-C9
-            ax.plot(taus, p.fraction, style, color=colour, lw=1.4, label=c)
+            style, colour = _profile_style(c)
+            ax.plot(taus, p.fraction, linestyle=style, color=colour, lw=1.4, label=c)
             ax.fill_between(taus, p.low, p.high, color=colour, alpha=0.15, lw=0)
         ax.set_xscale("log")
         ax.set_title(s)
