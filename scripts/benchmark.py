@@ -5,8 +5,16 @@
     python scripts/benchmark.py --publish            # the defaults into docs/benchmark and the README
     python scripts/benchmark.py --agent runs/x/best_model.zip --resume
 
-Scenarios and controllers: docs/site/benchmark.md. Each run writes, in its output
-folder, results.jsonl (rows appended as jobs finish: --resume finishes an interrupted
+Scenarios (all 7 by default): paper (EHA-v0, H -> H' at 25 s), printed (the models
+as printed), random (EHA-Random-v0), random_parameters (random's episodes with the
+true parameters observed), noise (50 um sensor noise), physical (EHA-Physical-v0),
+physical_v1 (EHA-Physical-v1; the rigs have no bound and no MPC); --faults adds 6
+fault scenarios. Controllers: fixed, self_tuning and oracle pole placement, the same
+tuned to the cost (fixed_tuned, self_tuning_tuned, oracle_tuned), oracle_mpc (knows
+the plant, 10-step horizon, sees no reference preview) and oracle_mpc_preview (the
+same MPC, seeing r(k+1..k+10)), and every agent in models/ (and each --agent).
+
+Each run writes, in its output folder, results.jsonl (rows appended as jobs finish: --resume finishes an interrupted
 run), results.json, results.csv, summary.md, headline.md (the README's table) and the
 figures. The work is done by baselines.benchmark.
 """
