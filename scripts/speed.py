@@ -30,7 +30,7 @@ In one process, each figure repeated (median and min/max over the repeats):
 Prints a table with ratios measured in the same run and writes ``speed.json`` (with
 versions, commit, command and machine). Parts whose dependencies are missing print
 ``skipped: why``. The machine may be shared: compare ratios, not absolute figures.
-The cases live in baselines.benchmark.speed.
+The cases live in benchmarks/speed.py.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from baselines import cli  # noqa: E402
-from baselines.benchmark.speed import SpeedConfig, ratios, run_all, table  # noqa: E402
+from benchmarks.speed import SpeedConfig, ratios, run_all, table  # noqa: E402
 
 
 @dataclass

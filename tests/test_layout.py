@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("eha_gym", "baselines", "scripts")
+PACKAGES = ("eha_gym", "baselines", "scripts", "benchmarks")
 
 #: The limits of docs/DESIGN.md ("Sizes").
 MAX_LONG_FUNCTIONS = 5

@@ -1,4 +1,4 @@
-"""baselines.benchmark.speed: the floors compute what they claim; ratios; the CLI."""
+"""benchmarks.speed: the floors compute what they claim; ratios; the CLI."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from baselines.benchmark import speed
+from benchmarks import speed
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:

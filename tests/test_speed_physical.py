@@ -1,4 +1,4 @@
-"""The physical vector env's cases of baselines.benchmark.speed (tiny sizes)."""
+"""The physical vector env's cases of benchmarks.speed (tiny sizes)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import os
 import numpy as np
 import pytest
 
-from baselines.benchmark import speed
+from benchmarks import speed
 from eha_gym.core import compiled
 from eha_gym.core import hydraulics as hyd
 from eha_gym.core.physical import PhysicalParams, initial_state, step_batch

@@ -1,11 +1,11 @@
-"""The random-action and reset cases of baselines.benchmark.speed (tiny sizes)."""
+"""The random-action and reset cases of benchmarks.speed (tiny sizes)."""
 
 from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
 
-from baselines.benchmark.speed import (
+from benchmarks.speed import (
     RANDOM_IDS,
     Results,
     SpeedConfig,
@@ -46,7 +46,7 @@ def test_random_action_and_reset_rows_and_their_ratios():
 def test_vector_random_rows_have_the_numpy_path_beside_the_compiled(monkeypatch):
     import os
 
-    from baselines.benchmark import speed
+    from benchmarks import speed
     from eha_gym.core import compiled
 
     monkeypatch.delenv(compiled.ENV_VAR, raising=False)

@@ -7,8 +7,9 @@
 - :mod:`~baselines.benchmark.aggregate`: cost ratios, the tables, ``summary.md``;
 - :mod:`~baselines.benchmark.figures`: ``tracking.png``, ``estimates.png``,
   ``cost_ratio.png`` (matplotlib, the ``plot`` extra);
-- :mod:`~baselines.benchmark.speed`, :mod:`~baselines.benchmark.reliability`: the
-  measurements of ``scripts/speed.py`` and ``scripts/reliability.py``.
+- :mod:`~baselines.benchmark.reliability`: the measurements of
+  ``scripts/reliability.py`` (the speed harness is ``benchmarks/speed.py``, not
+  installed).
 
 Importing this package imports none of them.
 """

@@ -41,7 +41,7 @@ __all__ = [
     "unwritten_observation_env",
 ]
 
-_ROOT = Path(__file__).resolve().parents[2]
+_ROOT = Path(__file__).resolve().parents[1]
 
 Case = tuple[str, Callable[[], float], dict[str, Any]]
 
