@@ -100,7 +100,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
         p.error(f"--seeds must be >= 1, got {args.seeds}")
     if args.agent_seeds < 1:
         p.error(f"--agent-seeds must be >= 1, got {args.agent_seeds}")
-    from baselines.benchmark.backends import check_backend
+    from baselines.common.backends import check_backend
 
     try:  # before any work: a bad choice, or Ray asked for without the extra
         check_backend(args.backend, args.workers, args.address)

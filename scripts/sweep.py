@@ -31,7 +31,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from baselines import cli  # noqa: E402
-from baselines.benchmark.backends import BACKENDS  # noqa: E402
+from baselines.common.backends import BACKENDS  # noqa: E402
 from baselines.rl.sweeps import SweepSpec  # noqa: E402
 
 #: Hyperparameter overrides of --quick (a PPO update every 128 samples).
@@ -92,7 +92,7 @@ def _check_ray(p: Any, args: Args) -> None:
     if args.tune and args.backend != "ray":
         p.error("--tune needs --backend ray")
     if args.backend == "ray":
-        from baselines.benchmark.backends import MissingExtraError, require_ray
+        from baselines.common.backends import MissingExtraError, require_ray
 
         try:
             require_ray()
@@ -159,7 +159,7 @@ def _sweep(args: Args, spec: SweepSpec, out: Path) -> list[dict[str, Any]] | Non
 def main(argv: list[str] | None = None) -> int:
     """Run the sweep; 0 if every job succeeded, 1 otherwise, 130 if interrupted."""
     args, spec = parse_args(argv)
-    from baselines.benchmark.backends import init_ray
+    from baselines.common.backends import init_ray
     from baselines.rl.sweeps import select_best, write_report
 
     out = cli.require_writable_dir(args.out)

@@ -15,8 +15,8 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from baselines.benchmark import backends  # noqa: E402
-from baselines.benchmark.backends import JobFailure, run  # noqa: E402
+from baselines.common import backends  # noqa: E402
+from baselines.common.backends import JobFailure, run  # noqa: E402
 from baselines.benchmark.jobs import Job, run_job, run_jobs  # noqa: E402
 
 MATRIX = [
@@ -183,7 +183,7 @@ def test_ray_missing_names_the_extra(monkeypatch, capsys):
 
 
 def test_importing_the_backends_does_not_import_ray():
-    code = "import sys, baselines.benchmark.backends, baselines.benchmark.jobs; print('ray' in sys.modules)"
+    code = "import sys, baselines.common.backends, baselines.benchmark.jobs; print('ray' in sys.modules)"
     proc = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT
     )
@@ -193,7 +193,7 @@ def test_importing_the_backends_does_not_import_ray():
 _DRIVER = """
 import os, sys, time
 sys.path.insert(0, {root!r})
-from baselines.benchmark.backends import run
+from baselines.common.backends import run
 import tests.test_backends as tb
 for _ in run([{pidfile!r}], tb.write_pid_and_sleep, backend="process", workers=1):
     pass

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from baselines.benchmark.intervals import (
+from baselines.common.intervals import (
     iqm,
     iqm_interval,
     performance_profile,

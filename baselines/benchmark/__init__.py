@@ -1,9 +1,9 @@
-"""The benchmark, in layers: jobs -> backends -> runner -> aggregate -> figures.
+"""The benchmark, in layers: jobs -> runner -> aggregate -> figures.
 
 - :mod:`~baselines.benchmark.jobs`: scenarios, controllers, picklable jobs, one job ->
   one row, and the plan of a run (:func:`~baselines.benchmark.jobs.plan_jobs`);
-- :mod:`~baselines.benchmark.backends`: where jobs run (serial, processes, Ray);
-- :mod:`~baselines.benchmark.runner`: a run into a resumable ``results.jsonl``;
+- :mod:`~baselines.benchmark.runner`: a run into a resumable ``results.jsonl``, on a
+  backend of :mod:`baselines.common.backends` (serial, processes, Ray);
 - :mod:`~baselines.benchmark.aggregate`: cost ratios, the tables, ``summary.md``;
 - :mod:`~baselines.benchmark.figures`: ``tracking.png``, ``estimates.png``,
   ``cost_ratio.png`` (matplotlib, the ``plot`` extra);

@@ -4,7 +4,7 @@ A job is a pure, picklable description ``(kind, controller, scenario, seed)``; r
 it gives one row of the results schema (:data:`ROW_FIELDS`). ``kind`` is ``"episode"``
 (a controller on an episode) or ``"optimum"`` (the clairvoyant bound of that
 episode). Backends (serial, a local process pool, Ray;
-:mod:`baselines.benchmark.backends`) only decide where jobs run, never what they
+:mod:`baselines.common.backends`) only decide where jobs run, never what they
 return, so every backend writes the same rows. :func:`plan_jobs` lists the jobs of a
 run; :mod:`baselines.benchmark.runner` runs them into a resumable log.
 """
@@ -583,10 +583,10 @@ def run_jobs(
     A job whose row carries an error is retried once. ``backend`` is ``"serial"``,
     ``"process"`` (a local process pool, default ``os.cpu_count()`` workers) or
     ``"ray"`` (Ray tasks on the cluster at ``address``, default a local one); see
-    :mod:`baselines.benchmark.backends`. A job whose worker died on both attempts
+    :mod:`baselines.common.backends`. A job whose worker died on both attempts
     gets a row with the error.
     """
-    from baselines.benchmark.backends import JobFailure, run
+    from baselines.common.backends import JobFailure, run
 
     stream = run(
         jobs, run_job, backend=backend, workers=workers, address=address, retries=1

@@ -3,7 +3,7 @@
 Each row is appended to the log (and flushed) as its job finishes, so an interrupted
 run keeps every finished row; ``resume=True`` keeps them and runs only the missing
 jobs (a line cut by a crash, or a row with an error, is run again). The rows do not
-depend on the backend (:mod:`baselines.benchmark.backends`).
+depend on the backend (:mod:`baselines.common.backends`).
 """
 
 from __future__ import annotations

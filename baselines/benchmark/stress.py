@@ -575,10 +575,10 @@ def run_stress_jobs(
 ) -> Iterator[dict[str, Any]]:
     """Yield the rows of ``jobs`` as they finish.
 
-    The jobs run on a backend of :func:`baselines.benchmark.backends.run` (a failed
+    The jobs run on a backend of :func:`baselines.common.backends.run` (a failed
     job is retried once; one that raised twice gets a row with its ``error``).
     """
-    from baselines.benchmark.backends import JobFailure, run
+    from baselines.common.backends import JobFailure, run
 
     stream = run(jobs, run_stress_job, backend, workers, address, retries=1)
     for job, res in stream:

@@ -4,7 +4,7 @@ Every run of :func:`baselines.rl.training.train` records its periodic validation
 its ``metadata.json`` (``evaluations``: env steps, mean validation cost). This module
 reads the runs under some folders (a sweep's ``runs/``, the committed ``models/``),
 groups them by (algorithm, training env), and aggregates over training seeds the
-way the benchmark does (:mod:`baselines.benchmark.intervals`): the IQM of the
+way the benchmark does (:mod:`baselines.common.intervals`): the IQM of the
 validation cost at each evaluation step, with its 95 % stratified-bootstrap
 interval. :func:`sample_efficiency_figure` draws them (cost against env steps, one
 panel per training env, one band per algorithm); ``scripts/rl_report.py`` is the
@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from baselines.benchmark.intervals import Interval, iqm_interval
+from baselines.common.intervals import Interval, iqm_interval
 from baselines.rl.hyperparameters import ALGO_LABELS
 
 __all__ = [

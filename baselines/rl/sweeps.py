@@ -5,7 +5,7 @@ selection on the validation seeds) into its own checkpoint folder, then evaluate
 selected model on held-out seeds (the benchmark's episodes; never seen in training or
 selection) with :func:`baselines.evaluation.rollout` (cost: summed ``info["cost"]``).
 :func:`run_sweep` runs the jobs on the serial, process or Ray backend
-(:func:`baselines.benchmark.backends.run`), appends one row per finished job to
+(:func:`baselines.common.backends.run`), appends one row per finished job to
 ``OUT/sweep.jsonl`` (``resume=True`` skips the finished ones), copies the best
 checkpoint per (algorithm, scenario) to ``OUT/best/<algo>_<scenario>/`` and writes
 the table ``OUT/sweep.md``. ``scripts/sweep.py`` is its command line;
@@ -362,7 +362,7 @@ def summarize(rows: list[dict[str, Any]], best: dict[str, dict[str, Any]]) -> st
     """
     import numpy as np
 
-    from baselines.benchmark.intervals import iqm_interval
+    from baselines.common.intervals import iqm_interval
 
     lines = [
         "| algorithm | scenario | eval cost IQM [95 % CI] (seeds x episodes) | "
@@ -459,7 +459,7 @@ def run_sweep(
     out : Path
         The sweep's folder.
     backend, workers, address
-        As :func:`baselines.benchmark.backends.run` (``retries=1``).
+        As :func:`baselines.common.backends.run` (``retries=1``).
     resume : bool
         Keep the finished rows of the log and run only the missing jobs.
     echo : callable, optional
@@ -470,7 +470,7 @@ def run_sweep(
     list of dict
         One row per job, in the order of ``jobs``.
     """
-    from baselines.benchmark.backends import JobFailure, run
+    from baselines.common.backends import JobFailure, run
 
     say = echo or (lambda _line: None)
     log = out / "sweep.jsonl"

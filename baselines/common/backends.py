@@ -32,7 +32,7 @@ if it raised. The other jobs go on either way.
 
 Examples
 --------
->>> from baselines.benchmark.backends import run
+>>> from baselines.common.backends import run
 >>> sorted(r for _, r in run([1, 2, 3], abs, backend="serial"))
 [1, 2, 3]
 """
