@@ -249,7 +249,7 @@ def test_batched_equals_single_with_the_robust_settings():
 
 
 def test_batched_self_tuning_with_integral_action_and_tuned_law():
-    from baselines.design.tuning import TUNED_ANTI_WINDUP
+    from baselines.control.tuning import TUNED_ANTI_WINDUP
 
     worst, *_ = _lockstep(
         SelfTuningController,

@@ -160,7 +160,7 @@ MPC_PREVIEW = 10
 
 
 def _tuned_kwargs() -> dict[str, Any]:
-    from baselines.design.tuning import TUNED_ANTI_WINDUP, TUNED_T
+    from baselines.control.tuning import TUNED_ANTI_WINDUP, TUNED_T
 
     return {"T": np.array(TUNED_T), "anti_windup": np.array(TUNED_ANTI_WINDUP)}
 
@@ -207,7 +207,7 @@ PREVIEW_CONTROLLERS = frozenset({"oracle_mpc_preview"})
 #: name -> ``factory(env, design_model=None)``. ``design_model`` is the model the
 #: fixed and self-tuning controllers start from (None: the paper's H; see
 #: :func:`offline_model`); the oracles and the MPC read the true plant from the env.
-#: "_tuned" variants use baselines.design.tuning's T with anti-windup.
+#: "_tuned" variants use baselines.control.tuning's T with anti-windup.
 SCRIPTED_CONTROLLERS: dict[str, Callable[..., Any]] = {
     "fixed": _fixed,
     "self_tuning": _stc,

@@ -8,7 +8,7 @@ of the fixed design on the nominal plant (H, no change, the default reference),
 anti-windup on (observer ``A_aw = 1 - 0.5 z^-1``). The result is recorded in
 :data:`TUNED_T` with the command that produced it::
 
-    python -c "import baselines.design.tuning as m; print(m.tune_desired_polynomial())"
+    python -c "import baselines.control.tuning as m; print(m.tune_desired_polynomial())"
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ __all__ = ["tune_desired_polynomial", "TUNED_T", "TUNED_ANTI_WINDUP"]
 
 #: Result of :func:`tune_desired_polynomial` with its defaults (poles 0.5 and 0.45,
 #: cost 379.0 on the nominal plant against 629.9 for the paper's T; see the module
-#: docstring for the command). A test re-runs the search on a coarse grid.
+#: docstring for the command).
 TUNED_T = (1.0, -0.95, 0.225)
 #: Observer polynomial of the anti-windup form used with :data:`TUNED_T`.
 TUNED_ANTI_WINDUP = (1.0, -0.5, 0.0)
