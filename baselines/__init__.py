@@ -4,11 +4,8 @@ Nothing here imports torch: :mod:`baselines.rl` (stable-baselines3 agents) is im
 on its own.
 """
 
-from baselines.control.controllers import (
-    FixedPolePlacementController,
-    OracleController,
-    SelfTuningController,
-)
+from baselines.control.fixed import FixedPolePlacementController, OracleController
+from baselines.control.self_tuning import SelfTuningController
 from baselines.design.pole_placement import (
     NotCoprimeError,
     PolePlacementDesign,
@@ -16,13 +13,14 @@ from baselines.design.pole_placement import (
     feedforward_gain,
     solve_diophantine,
 )
+from baselines.estimation.batched_rls import BatchedRecursiveLeastSquares
 from baselines.estimation.change_detection import (
     CusumDetector,
     InnovationDetector,
     NoReset,
     ScheduledReset,
 )
-from baselines.estimation.rls import BatchedRecursiveLeastSquares, RecursiveLeastSquares
+from baselines.estimation.rls import RecursiveLeastSquares
 from baselines.evaluation import Trajectory, metrics, rollout
 
 __all__ = [

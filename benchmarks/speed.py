@@ -654,11 +654,8 @@ def _single_loop_rate(env: Any, ctrl: Any, episodes: int) -> Callable[[], float]
 
 def closed_loop_single(cfg: SpeedConfig, res: Results) -> None:
     """Steps/s of env step + ``predict`` of each scripted controller on EHA-v0."""
-    from baselines.control.controllers import (
-        FixedPolePlacementController,
-        OracleController,
-        SelfTuningController,
-    )
+    from baselines.control.fixed import FixedPolePlacementController, OracleController
+    from baselines.control.self_tuning import SelfTuningController
 
     env = gym.make("EHA-v0").unwrapped
     episodes = max(1, cfg.single_steps // 1000)
@@ -692,11 +689,11 @@ def _batched_loop_rate(envs: Any, ctrl: Any, steps: int) -> Callable[[], float]:
 
 def closed_loop_batched(cfg: SpeedConfig, res: Results) -> None:
     """Steps/s of each batched controller on the native vector env at each N."""
-    from baselines.control.batched import (
+    from baselines.control.fixed import (
         BatchedFixedPolePlacementController,
         BatchedOracleController,
-        BatchedSelfTuningController,
     )
+    from baselines.control.self_tuning import BatchedSelfTuningController
 
     for N in cfg.batched_n_envs:
         envs = gym.make_vec(

@@ -17,7 +17,7 @@ import numpy as np
 import scipy
 
 import eha_gym  # noqa: F401  (registers the envs)
-from baselines.control.controllers import FixedPolePlacementController
+from baselines.control.fixed import FixedPolePlacementController
 from baselines.estimation.change_detection import InnovationDetector
 from baselines.estimation.rls import RecursiveLeastSquares
 from baselines.estimation.robust_detection import RobustCusumDetector

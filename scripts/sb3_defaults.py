@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     import eha_gym  # noqa: F401  (registers the ids)
-    from baselines.control.controllers import FixedPolePlacementController
+    from baselines.control.fixed import FixedPolePlacementController
     from baselines.rl.factories import check_env_id
 
     try:

@@ -22,7 +22,7 @@ In one process, each figure repeated (median and min/max over the repeats):
   compiled kernel (``core.compiled``) and the "(numpy kernel)" rows the same with
   ``EHA_GYM_NUMBA=0``;
 - closed-loop steps/s (env step + ``predict``) of each scripted controller, single on
-  EHA-v0 and batched (``baselines.control.batched``) on the native vector env;
+  EHA-v0 and batched (``baselines.control.fixed``, ``.self_tuning``) on the native vector env;
 - PPO training steps/s through SB3's ``make_vec_env`` and through the adapter
   ``baselines.rl.sb3_vec_env`` (torch threads 1);
 - the wall time of ``python scripts/benchmark.py --quick --no-figures`` (subprocess).

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from baselines.control.controllers import FixedPolePlacementController
+from baselines.control.fixed import FixedPolePlacementController
 from baselines.design.admissible import (
     AdmissibleSet,
     check_design,

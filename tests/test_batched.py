@@ -13,21 +13,23 @@ import numpy as np
 import pytest
 
 import eha_gym  # noqa: F401
-from baselines.control.batched import (
+from baselines.control.fixed import (
     BatchedFixedPolePlacementController,
-    BatchedInnovationDetector,
     BatchedOracleController,
-    BatchedSelfTuningController,
-)
-from baselines.control.controllers import (
     FixedPolePlacementController,
     OracleController,
+)
+from baselines.control.self_tuning import (
+    BatchedSelfTuningController,
     SelfTuningController,
 )
 from baselines.design.pole_placement import NotCoprimeError, design_pole_placement
 from baselines.design.polynomials import sylvester_matrix
 from baselines.design.sylvester import SylvesterDesigner
-from baselines.estimation.change_detection import InnovationDetector
+from baselines.estimation.change_detection import (
+    BatchedInnovationDetector,
+    InnovationDetector,
+)
 from baselines.estimation.rls import RecursiveLeastSquares
 from eha_gym import paper_models
 

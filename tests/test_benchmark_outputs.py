@@ -156,7 +156,7 @@ def test_design_model_comes_from_the_scenario_argument_not_the_env():
     ctrl = bj.make_controller("fixed", env, scenario="physical")
     np.testing.assert_array_equal(ctrl.model.A, offline.A)
     np.testing.assert_array_equal(ctrl.model.B, offline.B)
-    from baselines.control.controllers import env_model
+    from baselines.control.policy import env_model
     from eha_gym.core.models import paper_models
 
     H = paper_models()[0]

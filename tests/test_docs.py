@@ -274,7 +274,7 @@ def test_site_has_figures_and_api(built_site):
     for page, obj in [
         ("eha_gym", "eha_gym.EHAEnv"),
         ("eha_gym", "eha_gym.vector_env.EHAVectorEnv"),
-        ("controllers", "baselines.control.controllers.SelfTuningController"),
+        ("controllers", "baselines.control.self_tuning.SelfTuningController"),
         ("estimation", "baselines.estimation.rls.RecursiveLeastSquares"),
         ("evaluation", "baselines.evaluation.rollout"),
         ("optimal", "baselines.optimal.clairvoyant_optimum"),

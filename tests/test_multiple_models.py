@@ -12,13 +12,11 @@ import pytest
 
 import eha_gym  # noqa: F401
 from baselines.benchmark.stress import EXTRA_CONTROLLERS
-from baselines.control.batched import BatchedSelfTuningController
-from baselines.control.controllers import (
-    MonitoringSignal,
-    MultipleModels,
+from baselines.control.self_tuning import (
+    BatchedSelfTuningController,
     SelfTuningController,
-    _Supervisor,
 )
+from baselines.control.supervision import MonitoringSignal, MultipleModels, _Supervisor
 from eha_gym.core.models import paper_models
 
 

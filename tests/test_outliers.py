@@ -12,7 +12,7 @@ import pytest
 
 import eha_gym  # noqa: F401
 from baselines import SelfTuningController, rollout
-from baselines.control.batched import BatchedSelfTuningController
+from baselines.control.self_tuning import BatchedSelfTuningController
 from baselines.estimation.outliers import OutlierFilter, OutlierGate
 from eha_gym.faults import SensorSpikes
 

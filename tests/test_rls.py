@@ -9,10 +9,8 @@ import numpy as np
 import pytest
 from scipy.signal import lfilter
 
-from baselines.estimation.rls import (
-    BatchedRecursiveLeastSquares,
-    RecursiveLeastSquares,
-)
+from baselines.estimation.batched_rls import BatchedRecursiveLeastSquares
+from baselines.estimation.rls import RecursiveLeastSquares
 
 # Paper model H (sign-consistent, project default).
 A_H = np.array([1.0, -1.841, 0.9311, -0.08952])

@@ -16,14 +16,14 @@ import numpy as np
 import pytest
 
 import eha_gym  # noqa: F401
-from baselines.control.batched import BatchedSelfTuningController
-from baselines.control.controllers import (
-    FixedPolePlacementController,
-    SafeAdaptation,
+from baselines.control.estimators import make_detector
+from baselines.control.fixed import FixedPolePlacementController
+from baselines.control.policy import env_model
+from baselines.control.self_tuning import (
+    BatchedSelfTuningController,
     SelfTuningController,
-    env_model,
-    make_detector,
 )
+from baselines.control.supervision import SafeAdaptation
 from baselines.design.admissible import AdmissibleSet
 from baselines.design.pole_placement import design_pole_placement
 from baselines.estimation.robust_detection import RobustCusumDetector
@@ -165,7 +165,7 @@ def test_batched_refuses_the_single_only_options_by_name():
 def test_controllers_take_their_model_from_a_physical_env(monkeypatch):
     import sys
 
-    from baselines.control import controllers
+    from baselines.control import policy
 
     fake = ARXModel(A=[1.0, -0.9], B=[0.0, 0.01], dt=0.05, name="fake")
     calls = []
@@ -177,7 +177,7 @@ def test_controllers_take_their_model_from_a_physical_env(monkeypatch):
     # A stand-in module: the real one imports scipy.signal (seconds).
     module = SimpleNamespace(identify_offline_model=identify)
     monkeypatch.setitem(sys.modules, "baselines.identification", module)
-    monkeypatch.setattr(controllers, "_ENV_MODELS", {})
+    monkeypatch.setattr(policy, "_ENV_MODELS", {})
     # A stand-in for gym.make("EHA-Physical-v0", measurement_noise_std=1e-5), whose
     # construction takes seconds: what env_model and the controllers read of it.
     env = SimpleNamespace(

@@ -340,7 +340,7 @@ def test_script_end_to_end(tmp_path: Path) -> None:
 
 
 def test_self_tuning_robust_is_a_stress_controller_paired_with_the_oracle():
-    from baselines.control.controllers import SelfTuningController
+    from baselines.control.self_tuning import SelfTuningController
 
     assert "self_tuning_robust" in stress.CONTROLLERS
     ctrl = stress.EXTRA_CONTROLLERS["self_tuning_robust"](gym.make("EHA-v0"))
@@ -458,7 +458,7 @@ def test_rig_controllers_start_from_the_commissioned_rig() -> None:
 
 
 def test_self_tuning_rig_is_the_robust_cusum_preset() -> None:
-    from baselines.control.controllers import SelfTuningController
+    from baselines.control.self_tuning import SelfTuningController
     from baselines.estimation.robust_detection import RobustCusumDetector
 
     assert SelfTuningController.RIG_SETTINGS == {"detector": "robust-cusum"}

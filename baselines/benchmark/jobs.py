@@ -166,19 +166,19 @@ def _tuned_kwargs() -> dict[str, Any]:
 
 
 def _fixed(env: Any, design_model: Any = None, **kw: Any) -> Any:
-    from baselines.control.controllers import FixedPolePlacementController
+    from baselines.control.fixed import FixedPolePlacementController
 
     return FixedPolePlacementController(design_model, env=env, **kw)
 
 
 def _stc(env: Any, design_model: Any = None, **kw: Any) -> Any:
-    from baselines.control.controllers import SelfTuningController
+    from baselines.control.self_tuning import SelfTuningController
 
     return SelfTuningController(design_model, env=env, **kw)
 
 
 def _oracle(env: Any, design_model: Any = None, **kw: Any) -> Any:
-    from baselines.control.controllers import OracleController
+    from baselines.control.fixed import OracleController
 
     return OracleController(env=env, **kw)  # knows the plant: no design model
 

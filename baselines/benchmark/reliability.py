@@ -40,7 +40,7 @@ __all__ = [
 
 #: Sensor noise of the detector measurements [m] (the benchmark's `noise` scenario).
 NOISE = 5e-5
-#: Change detectors of :class:`baselines.control.controllers.SelfTuningController`.
+#: Change detectors of :class:`baselines.control.self_tuning.SelfTuningController`.
 DETECTORS = ("innovation", "cusum")
 #: Time of the paper's plant change [s].
 CHANGE_TIME = 25.0

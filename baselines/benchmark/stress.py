@@ -382,38 +382,38 @@ def post_change_cost(traj: Any) -> float:
 
 
 def _stc_robust(env: Any, design_model: Any = None) -> Any:
-    from baselines.control.controllers import SelfTuningController
+    from baselines.control.self_tuning import SelfTuningController
 
     return SelfTuningController.robust(design_model, env=env)
 
 
 def _stc_rig(env: Any, design_model: Any = None) -> Any:
-    from baselines.control.controllers import SelfTuningController
+    from baselines.control.self_tuning import SelfTuningController
 
     return SelfTuningController.rig(design_model, env=env)
 
 
 def _stc_gated(env: Any, design_model: Any = None) -> Any:
-    from baselines.control.controllers import SelfTuningController
+    from baselines.control.self_tuning import SelfTuningController
 
     return SelfTuningController.robust(design_model, env=env, b1_gate=(0.33, 10.0))
 
 
 def _stc_mm(env: Any, design_model: Any = None) -> Any:
-    from baselines.control.controllers import SelfTuningController
+    from baselines.control.self_tuning import SelfTuningController
 
     return SelfTuningController.robust(design_model, env=env, multiple_models=True)
 
 
 def _stc_rig_mm(env: Any, design_model: Any = None) -> Any:
-    from baselines.control.controllers import SelfTuningController
+    from baselines.control.self_tuning import SelfTuningController
 
     return SelfTuningController.rig(design_model, env=env, multiple_models=True)
 
 
 def _oracle_delayed(delay: int) -> Callable[..., Any]:
     def make(env: Any, design_model: Any = None) -> Any:
-        from baselines.control.controllers import OracleController
+        from baselines.control.fixed import OracleController
 
         return OracleController(env=env, delay=delay)  # knows the plant, d late
 
@@ -425,13 +425,13 @@ RIG_FAST: dict[str, Any] = {"covariance": 100.0, "forgetting": 0.98}
 
 
 def _stc_rig_fast(env: Any, design_model: Any = None) -> Any:
-    from baselines.control.controllers import SelfTuningController
+    from baselines.control.self_tuning import SelfTuningController
 
     return SelfTuningController.rig(design_model, env=env, **RIG_FAST)
 
 
 def _stc_rig_fast_mm(env: Any, design_model: Any = None) -> Any:
-    from baselines.control.controllers import SelfTuningController
+    from baselines.control.self_tuning import SelfTuningController
 
     return SelfTuningController.rig(
         design_model, env=env, multiple_models=True, **RIG_FAST
@@ -439,18 +439,18 @@ def _stc_rig_fast_mm(env: Any, design_model: Any = None) -> Any:
 
 
 def _stc_spikes(env: Any, design_model: Any = None) -> Any:
-    from baselines.control.controllers import SelfTuningController
+    from baselines.control.self_tuning import SelfTuningController
 
     return SelfTuningController.spikes(design_model, env=env)
 
 
 #: Controllers of the stress suite beyond the benchmark's: ``self_tuning_robust``,
 #: the self-tuning controller with the safe-adaptation settings
-#: (:meth:`~baselines.control.controllers.SelfTuningController.robust`), and
+#: (:meth:`~baselines.control.self_tuning.SelfTuningController.robust`), and
 #: ``self_tuning_rig``, with the rig's settings
-#: (:meth:`~baselines.control.controllers.SelfTuningController.rig`), and
+#: (:meth:`~baselines.control.self_tuning.SelfTuningController.rig`), and
 #: ``self_tuning_spikes``, with the settings against sensor spikes
-#: (:meth:`~baselines.control.controllers.SelfTuningController.spikes`), and
+#: (:meth:`~baselines.control.self_tuning.SelfTuningController.spikes`), and
 #: ``self_tuning_gated``, the robust settings with ``b1_gate=(0.33, 10)``,
 #: and ``self_tuning_mm``, the robust settings with ``multiple_models=True`` (the
 #: design in use kept after a detected change until the restarted estimate

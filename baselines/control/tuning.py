@@ -40,7 +40,7 @@ def tune_desired_polynomial(
     import gymnasium as gym
 
     import eha_gym  # noqa: F401
-    from baselines.control.controllers import FixedPolePlacementController
+    from baselines.control.fixed import FixedPolePlacementController
     from baselines.evaluation import rollout
 
     grid = (

@@ -63,7 +63,7 @@ class OutlierGate:
     -----
     The defaults were chosen with ``scripts/reliability.py --parts spikes`` (50 um
     noise: errors of ~0.005 scaled; a spike's ~1.0), seeds 0-99, with
-    :meth:`~baselines.control.controllers.SelfTuningController.spikes`: floor
+    :meth:`~baselines.control.self_tuning.SelfTuningController.spikes`: floor
     0.05 and no putting back: 8 of 100 change episodes lost (a transient after
     the change taken for a spike, its prediction then in the regressor); floor
     0.2 with the putting back: none of 200.

@@ -1,0 +1,374 @@
+"""The estimator and the detector of the self-tuning controllers, as they drive them.
+
+- :class:`_ControllerRLS`, :class:`_BatchedControllerRLS`: recursive least squares
+  stepped with the p = 6 kernels of :mod:`baselines.estimation.rls6` (one estimator,
+  or N rows), returning what the controller needs next;
+- :class:`_ControllerELS`: extended least squares behind the same interface;
+- :class:`_History`: the per-sample records of an episode;
+- :func:`make_detector`: a change detector by name.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from baselines.estimation.batched_rls import BatchedRecursiveLeastSquares
+from baselines.estimation.change_detection import (
+    CusumDetector,
+    InnovationDetector,
+    NoReset,
+)
+from baselines.estimation.rls import RecursiveLeastSquares
+from baselines.estimation.rls6 import _IL6, _IU6, DeferredStateMixin, rls_step6
+from baselines.estimation.robust_detection import RobustCusumDetector
+
+__all__ = ["make_detector"]
+
+_F64 = NDArray[np.float64]
+_Bool = NDArray[np.bool_]
+
+
+def make_detector(name: str = "innovation", dt: float = 0.05, **kwargs: Any) -> Any:
+    """A change detector by name.
+
+    ``"innovation"`` (:class:`InnovationDetector`), ``"cusum"``
+    (:class:`CusumDetector`), ``"robust-cusum"``
+    (:class:`~baselines.estimation.robust_detection.RobustCusumDetector`) or
+    ``"none"``; ``kwargs`` go to its constructor.
+    """
+    factories: dict[str, Callable[..., Any]] = {
+        "innovation": InnovationDetector,
+        "cusum": CusumDetector,
+        "robust-cusum": RobustCusumDetector,
+        "none": NoReset,
+    }
+    if name not in factories:
+        raise ValueError(
+            f"unknown detector {name!r}; expected one of {sorted(factories)}"
+        )
+    return factories[name](dt=dt, **kwargs)
+
+
+class _History:
+    """Per-sample records of a self-tuning episode.
+
+    Attributes
+    ----------
+    theta : list of ndarray, shape (6,)
+        The estimate after each sample, physical units (converted when read).
+    eps : list of float
+        A-priori prediction error [m] (0 where no update was made).
+    trace : list of float
+        ``trace(P)`` after each sample (scaled units).
+    """
+
+    def __init__(self, b_factor: float = 1.0) -> None:
+        self._b_factor = float(b_factor)
+        self._theta_scaled: list[list[float]] = []
+        self._theta: list[np.ndarray] = []
+        self.eps: list[float] = []
+        self.trace: list[float] = []
+
+    def record(self, theta_scaled: list[float], eps: float, trace: float) -> None:
+        """Append one sample: estimate (scaled units), error [m], ``trace(P)``."""
+        self._theta_scaled.append(theta_scaled)
+        self.eps.append(eps)
+        self.trace.append(trace)
+
+    @property
+    def theta(self) -> list[np.ndarray]:
+        """Estimates in physical units, one per sample."""
+        done = len(self._theta)
+        for th in self._theta_scaled[done:]:
+            out = np.array(th)
+            out[3:] /= self._b_factor
+            self._theta.append(out)
+        return self._theta
+
+
+class _ControllerRLS(DeferredStateMixin, RecursiveLeastSquares):
+    """:class:`RecursiveLeastSquares` with a fast step for the controller's loop.
+
+    `step` does what `update` does, on plain floats (the kernels
+    :func:`~baselines.estimation.rls6.rls_step6`, which the batched controller runs
+    on arrays), and also returns what the controller needs next: ``xi = phi' P phi``
+    (P before the update, for the detector's normalisation) and ``trace(P)`` after it
+    (for the history). Between steps the state lives in those floats; every inherited
+    method and property first writes it back into the arrays the base class works
+    on, so the object behaves as a plain :class:`RecursiveLeastSquares`. Only the
+    plain algorithm, with or without the trace guard and the robust clip, for p = 6,
+    takes the fast step; any other configuration runs `update` and computes the two
+    extras separately.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.fast = self._theta.size == 6 and self.settings.plain
+        self.step_bound = self._max_trace if self.settings.trace else math.inf
+        self.error_clip = self.settings.error_clip
+        # (P's upper triangle, theta) as floats while they are ahead of the arrays.
+        self._floats: tuple[list[float], list[float]] | None = None
+
+    def _flush(self) -> None:
+        floats = self._floats
+        if floats is not None:
+            Pu, th = floats
+            self._theta[:] = th
+            self._P[_IU6] = Pu
+            self._P[_IL6] = Pu
+            self._floats = None
+
+    def theta_list(self) -> list[float]:
+        """The current estimate as a list of floats."""
+        floats = self._floats
+        return list(floats[1]) if floats is not None else self._theta.tolist()
+
+    def set_theta(self, theta: list[float]) -> None:
+        """Replace the estimate (P, lambda and the counters unchanged)."""
+        self._flush()
+        self._theta[:] = theta
+
+    def step(self, phi: list[float], y: float) -> tuple[float, float, float]:
+        """Process one sample; return ``(eps, xi, trace(P))``.
+
+        Parameters
+        ----------
+        phi : list of float, length p
+            Regressor (not validated: the caller builds it).
+        y : float
+            Measurement.
+
+        Returns
+        -------
+        eps : float
+            A-priori prediction error (Eq. 8).
+        xi : float
+            ``phi' P phi`` with P before the update.
+        trace : float
+            ``trace(P)`` after the update.
+
+        Raises
+        ------
+        ValueError
+            As `update` (the state is unchanged then).
+        """
+        if not self.fast:
+            P_prior = self.covariance
+            phi_arr = np.array(phi)
+            eps = self.update(phi_arr, y)
+            return eps, float(phi_arr @ P_prior @ phi_arr), float(self._P.trace())
+        floats = self._floats
+        if floats is None:
+            floats = (self._P[_IU6].tolist(), self._theta.tolist())
+        Pu, th = floats
+        eps, xi, th_new, P_new, tr = rls_step6(
+            Pu, th, phi, y, self._lambda, self.step_bound, self.error_clip
+        )
+        if th_new is None or P_new is None or not math.isfinite(eps):
+            self._floats = floats
+            self._flush()
+            if not math.isfinite(eps):
+                self._raise_non_finite(np.array(phi), y)
+            self._raise_not_pd(xi)
+        self._floats = (P_new, th_new)
+        self._n_updates += 1
+        self._n_since_reset += 1
+        return eps, xi, tr
+
+
+class _BatchedControllerRLS(DeferredStateMixin, BatchedRecursiveLeastSquares):
+    """:class:`BatchedRecursiveLeastSquares` with a masked step for the controller.
+
+    `step` updates only the selected rows with the single controller's kernels
+    (:func:`~baselines.estimation.rls6.rls_step6`) run on columns: P's upper
+    triangle as a (21, N) array, theta as (6, N). Between steps the state lives in
+    those columns; every inherited method and property first writes it back into the
+    arrays the base class works on. It returns ``phi' P phi`` (P before), for the
+    detector. The plain algorithm with or without the trace guard and the robust
+    clip takes the kernels; any other configuration runs `update` and restores the
+    unselected rows.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.fast = self._p == 6 and self.settings.plain
+        trace = self.settings.trace
+        self._bound = self._max_trace if trace else np.full(self._N, np.inf)
+        # A float, or one clip per row (the controller's change_error_clip).
+        self.error_clip: Any = self.settings.error_clip
+        self._cols: tuple[_F64, _F64] | None = None
+
+    def _columns(self) -> tuple[_F64, _F64]:
+        cols = self._cols
+        if cols is None:
+            cols = self._cols = (
+                np.ascontiguousarray(self._P[:, _IU6[0], _IU6[1]].T),
+                np.ascontiguousarray(self._theta.T),
+            )
+        return cols
+
+    def _flush(self) -> None:
+        cols = self._cols
+        if cols is not None:
+            Pc, tc = cols
+            self._P[:, _IU6[0], _IU6[1]] = Pc.T
+            self._P[:, _IL6[0], _IL6[1]] = Pc.T
+            self._theta[:] = tc.T
+            self._cols = None
+
+    def estimate_columns(self, idx: NDArray[np.intp] | None = None) -> _F64:
+        """The estimates of rows ``idx`` (default all) as columns, shape (6, m)."""
+        tc = self._columns()[1] if self.fast else self._theta.T
+        return tc.copy() if idx is None else tc[:, idx]
+
+    def step(self, phi: _F64, y: _F64, rows: _Bool) -> tuple[_F64, _F64]:
+        """Process one sample of the selected rows; return ``(eps, xi)`` over all rows.
+
+        Parameters
+        ----------
+        phi : ndarray, shape (6, N)
+            Regressors, as columns.
+        y : ndarray, shape (N,)
+            Measurements.
+        rows : ndarray of bool, shape (N,)
+            Rows to update (0 is returned for the others).
+
+        Returns
+        -------
+        eps, xi : ndarray, shape (N,)
+            A-priori errors and ``phi' P phi`` (P before the update).
+
+        Raises
+        ------
+        ValueError
+            As :meth:`BatchedRecursiveLeastSquares.update` (nothing changed then).
+        """
+        if not self.fast:
+            return self._general_step(phi.T, y, rows)
+        Pc, tc = self._columns()
+        idx = np.flatnonzero(rows)
+        full = idx.size == self._N
+        sel: Any = slice(None) if full else idx
+        P, th = list(Pc[:, sel]), list(tc[:, sel])
+        yy = y[sel]
+        eps, xi, th_new, P_new, _ = rls_step6(
+            P,
+            th,
+            list(phi[:, sel]),
+            yy,
+            self._lambda[sel],
+            self._bound[sel],
+            self.error_clip
+            if not isinstance(self.error_clip, np.ndarray)
+            else self.error_clip[sel],
+        )
+        if not np.isfinite(eps).all():
+            self._flush()
+            self._raise_non_finite(phi.T[sel], yy)
+        if th_new is None or P_new is None:
+            raise ValueError(
+                f"phi' P phi < 0 in rows {idx[~(xi >= 0.0)].tolist()}: the covariance "
+                "is no longer positive definite in floating point (covariance "
+                "windup): use a windup guard or reset the covariance"
+            )
+        self._n_updates += 1
+        Pc[:, sel] = P_new
+        tc[:, sel] = th_new
+        if full:
+            return eps, xi
+        eps_all, xi_all = np.zeros(self._N), np.zeros(self._N)
+        eps_all[idx], xi_all[idx] = eps, xi
+        return eps_all, xi_all
+
+    def _general_step(self, phi: _F64, y: _F64, rows: _Bool) -> tuple[_F64, _F64]:
+        """`step` by `update` (any configuration); unselected rows restored."""
+        theta0, P0, lam0 = self._theta.copy(), self._P.copy(), self._lambda.copy()
+        Pphi = np.matmul(P0, phi[:, :, None])[:, :, 0]
+        xi = np.einsum("ni,ni->n", phi, Pphi)
+        eps = self.update(phi, y)
+        keep = ~rows
+        if keep.any():
+            self._theta[keep] = theta0[keep]
+            self._P[keep] = P0[keep]
+            self._lambda[keep] = lam0[keep]
+            eps[keep] = 0.0
+            xi[keep] = 0.0
+        return eps, xi
+
+
+class _ControllerELS:
+    """Extended least squares behind the controller's estimator interface.
+
+    :class:`~baselines.estimation.els.ExtendedLeastSquares` with what the
+    controller uses of its RLS (``step``, ``theta_list``, ``set_theta``, ``reset``,
+    ``covariance``) and the "trace" guard.
+
+    C of order 3 (white sensor noise on y gives C = A), its projection radius
+    0.9995 (A has a root at 0.998 on the paper's plant); the design uses the
+    A and B part. The error clip is not applied (ELS has none).
+    """
+
+    def __init__(
+        self, theta0: np.ndarray, covariance: float, forgetting: float
+    ) -> None:
+        from baselines.estimation.els import ExtendedLeastSquares
+
+        self.els = ExtendedLeastSquares(
+            3,
+            3,
+            3,
+            np.r_[theta0, 0.0, 0.0, 0.0],
+            covariance,
+            forgetting,
+            c_radius=0.9995,
+        )
+        self.covariance0 = float(covariance)
+        self.max_trace = 9.0 * self.covariance0
+        self.error_clip = None
+
+    @property
+    def covariance(self) -> np.ndarray:
+        """The A-B block of P, shape (6, 6)."""
+        return self.els.covariance[:6, :6].copy()
+
+    def theta_list(self) -> list[float]:
+        """The A-B estimate (scaled units) as floats."""
+        return [float(v) for v in self.els.theta[:6]]
+
+    def set_theta(self, theta: list[float]) -> None:
+        """Replace the A-B estimate (C, P and the residuals kept)."""
+        self.els.theta[:6] = theta
+
+    def step(self, phi: list[float], y: float) -> tuple[float, float, float]:
+        """One ELS update: ``(eps, xi, trace(P))`` as `_ControllerRLS.step`."""
+        els = self.els
+        varphi = els.regressor(phi)
+        xi = float(varphi @ els.covariance @ varphi)
+        eps = els.update(phi, y)
+        tr = float(np.trace(els.covariance))
+        if tr > self.max_trace:
+            els.covariance *= self.max_trace / tr
+            tr = self.max_trace
+        return eps, xi, tr
+
+    def reset(
+        self, theta: np.ndarray | None = None, covariance: float | None = None
+    ) -> None:
+        """P back to ``covariance I`` (default the initial one); theta as given."""
+        p = self.els.theta.size
+        c = self.covariance0 if covariance is None else float(covariance)
+        self.els.covariance = c * np.eye(p)
+        if theta is not None:
+            self.els.theta[:6] = theta
+            self.els.theta[6:] = 0.0
+            self.els.residuals[:] = 0.0
+            self.els.psi_history[:] = 0.0
+
+
+#: Detectors the controller hands the normalised innovation (and P = None).
+_NORMALISED_HERE = (InnovationDetector, CusumDetector, RobustCusumDetector)

@@ -1,0 +1,900 @@
+"""The paper's indirect self-tuning pole-placement controller, single and batched.
+
+:class:`SelfTuningController`: recursive least squares with forgetting and
+covariance resetting estimates ``theta``; every sample the pole-placement controller
+is re-designed from the estimate (indirect self-tuning, certainty equivalence). It is
+not told when the plant changes: a change detector on the prediction error triggers
+the covariance reset. :class:`BatchedSelfTuningController` runs N of them in one
+``predict`` call.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from baselines.control.estimators import (
+    _NORMALISED_HERE,
+    _BatchedControllerRLS,
+    _ControllerELS,
+    _ControllerRLS,
+    _History,
+    make_detector,
+)
+from baselines.control.policy import (
+    DesignEvent,
+    _BatchedRSTPolicy,
+    _check_positive,
+    _nonnegative,
+    _RSTPolicy,
+    _settings_or_none,
+    env_model,
+    single_env,
+)
+from baselines.control.supervision import (
+    MultipleModels,
+    SafeAdaptation,
+    _admissible_set,
+    _b1_gate_range,
+    _check_b1_gate,
+    _Supervisor,
+)
+from baselines.design.admissible import AdmissibleSet
+from baselines.design.pole_placement import PolePlacementDesign, design_pole_placement
+from baselines.design.sylvester import BoolArray, FloatArray, SylvesterDesigner
+from baselines.estimation.change_detection import BatchedInnovationDetector, ResetEvent
+from baselines.estimation.outliers import OutlierFilter, OutlierGate
+from baselines.estimation.robust_detection import BatchedRobustCusumDetector
+from eha_gym.core.models import ARXModel
+
+__all__ = ["BatchedSelfTuningController", "SelfTuningController"]
+
+
+class SelfTuningController(_RSTPolicy):
+    """The paper's indirect self-tuning pole-placement controller.
+
+    Every sample: read ``phi(k) = [-y(k-1), -y(k-2), -y(k-3), u(k-1), u(k-2), u(k-3)]``
+    and ``y(k)`` from the observation, update the RLS estimate (Eqs. 8-10), let the
+    change detector decide on a covariance reset, re-design ``F``, ``G`` and ``K_f``
+    from the estimate (Eqs. 12-14, the correct Sylvester system), and apply the RST
+    law. Estimation runs on scaled signals (``y / y_scale``, ``u / u_scale``) so that
+    P is well conditioned; :attr:`theta` is reported in physical units. The options'
+    measured effects are in docs/STRESS.md and docs/RELIABILITY.md.
+
+    Parameters
+    ----------
+    model : ARXModel, optional
+        Initial estimate (default :func:`~baselines.control.policy.env_model` of
+        ``env``: H on the ARX envs, as the paper initialises from its offline model;
+        the env's offline identification on EHA-Physical-v0/v1).
+    forgetting : float
+        RLS forgetting factor lambda (default 0.99).
+    covariance : float
+        Initial covariance ``P0 = covariance * I`` in scaled units.
+    reset_covariance : float, optional
+        Covariance restored on a detected change (scaled units; default =
+        covariance). The "trace" guard's bound stays ``trace(P0)``: set
+        ``rls_kwargs={"max_trace": ...}`` to let a larger reset last beyond its
+        first update.
+    detector : str or object
+        ``"innovation"`` (default), ``"cusum"``, ``"robust-cusum"``, ``"none"``, or
+        a detector object with ``update(k, eps, phi, P) -> bool``, ``reset()`` and
+        ``events``. ``"robust-cusum"`` (with ``rls_kwargs={"error_clip": 3 *
+        noise / y_scale}``) ignores sensor spikes; it tests a shift of the
+        innovations' mean, so changes whose innovations alternate in sign (a gain
+        change of B) can go unseen.
+    detector_kwargs : dict, optional
+        Arguments of the named detector.
+    windup_guard : str
+        RLS guard (default ``"trace"``: trace(P) never exceeds its reset level).
+    rls_kwargs : dict, optional
+        Further arguments of the estimator
+        (:class:`~baselines.estimation.rls.RecursiveLeastSquares`), merged over
+        :attr:`DEFAULT_RLS_KWARGS`. Its units are the scaled ones it estimates in:
+        ``y / y_scale``, so ``dead_zone=5e-3`` is a 50 um zone on the raw prediction
+        error at the default ``y_scale`` of 1 cm.
+    y_scale, u_scale : float
+        Scaling of position [m] and voltage [V] for estimation.
+    cond_max : float
+        Largest accepted condition number of the re-design's Sylvester matrix
+        (default 1e8); a re-design above it fails and the last good one is kept.
+    admissible : AdmissibleSet, bool or None
+        Projection of the estimate onto an admissible set before each re-design
+        (:func:`~baselines.design.admissible.project_arx`, written back into the
+        estimator). ``True``: the set around the initial model (its B(1) times
+        0.1..10, pole radius 1.3, zero radius 0.95). Default None (off: the paper
+        has none).
+    design_check : float or None
+        Closed-loop pole radius bound of the design check
+        (:class:`~baselines.control.supervision.SafeAdaptation`): a candidate that
+        fails it on the estimate or on the model of the last accepted design is
+        rejected and the last good design kept. Default None (off).
+    excitation_gate : float
+        Skip the estimator's update (and the detector) on samples where the
+        applied command barely moved: ``max |u(k-i) - u(k-i-1)|``, i = 1..3,
+        below this level [V]. Without excitation the data say nothing about B,
+        and forgetting lets the estimate drift. Default 0 (off).
+    estimator : {"rls", "els"}
+        ``"rls"`` (default, the paper's) or ``"els"``: extended least squares
+        (:class:`~baselines.estimation.els.ExtendedLeastSquares`, C of order 3,
+        the "trace" guard at 9 times the initial covariance, no error clip,
+        ``rls_kwargs`` not accepted), consistent where the equation error is
+        coloured (sensor noise).
+    change_error_clip : float or None
+        Error clip of the estimator's robust update (scaled units, as
+        ``rls_kwargs["error_clip"]``) for the `change_clip_samples` updates after
+        each detected change; its own clip (``rls_kwargs``) on the others. A tight
+        clip keeps sensor spikes out of the estimate while the plant holds; a
+        change confirmed by the detector then re-identifies at the loose clip.
+        Needs the plain RLS with an error clip. Default None (off).
+    change_clip_samples : int
+        Updates the loose clip lasts after a detected change (default 50: the
+        detectors' hold-off, 2.5 s at 20 Hz).
+    b1_gate : (float, float) or None
+        A candidate design is used only if its model's ``B(1) = sum(b)`` lies
+        within ``lo .. hi`` times the initial model's; otherwise the design in use
+        is kept (a :class:`~baselines.control.policy.DesignEvent` logs it) and the
+        estimate is left alone. Right after a covariance reset the estimate passes
+        through a B(1) near 0 or of the wrong sign, and the design on it drives the
+        valve to +-10 V. Default None (off).
+    multiple_models : MultipleModels, bool or None
+        After each detected change keep the design in use (the *held* model) until
+        the restarted estimate predicts better by the monitoring signal of
+        :class:`~baselines.control.supervision.MultipleModels` (``True``: its
+        defaults); a candidate near the held model's B(1) is used before that.
+        Default None (off).
+    outlier_gate : OutlierGate, bool or None
+        Validate each reading against the estimate's one-step prediction before
+        the estimator, the detector and the law see it
+        (:class:`~baselines.estimation.outliers.OutlierGate`; ``True``: its
+        defaults): a single-sample outlier is replaced by the prediction, an error
+        that persists to the next sample is the plant's and goes back into the
+        history. Default None (off); :meth:`spikes` has it.
+    **kwargs
+        As :class:`~baselines.control.fixed.FixedPolePlacementController` (``env``,
+        ``T``, ``t1``, ``integral``, ``anti_windup``, ``u_max``, ``layout``).
+
+    Attributes
+    ----------
+    theta : ndarray, shape (6,)
+        Current estimate ``[a1, a2, a3, b1, b2, b3]`` in physical units.
+    reset_events : list of ResetEvent
+        Covariance resets of this episode.
+    design_events : list of DesignEvent
+        Re-designs that failed (the last good design was kept).
+    safety : SafeAdaptation
+        The projection and the design check in use, with their counters.
+
+    Notes
+    -----
+    With env= on a nonlinear plant (``EHA-Physical-v0``/``-v1``) and no `model`,
+    the initial model is the env's offline identification
+    (:func:`~baselines.identification.identify_offline_model`, seed 0, the env's
+    id and keyword arguments), not the paper's H, which starts the loop far from
+    the rig.
+    """
+
+    #: Detector defaults: the noise-level floor of 2e-3 (scaled units: 20 um), a wire
+    #: sensor's resolution.
+    DEFAULT_DETECTOR_KWARGS: dict[str, dict[str, Any]] = {
+        "innovation": {"sigma_floor": 2e-3},
+        "cusum": {"sigma_floor": 2e-3},
+    }
+    #: Estimator defaults: the robust update clips the normalised prediction error at
+    #: 0.2 (scaled units: 2 mm), so that one sensor outlier moves the estimate by a
+    #: bounded amount.
+    DEFAULT_RLS_KWARGS: dict[str, Any] = {"error_clip": 0.2}
+
+    #: The settings of :meth:`robust`, chosen with the stress suite
+    #: (``scripts/stress.py``, docs/STRESS.md): faster re-identification after a
+    #: change, an error clip of 1.0 instead of 0.2 and a reset to 100 whose trace
+    #: bound (600) lets it last. Not the default: it moves the paper's Table 2. The
+    #: batched controller runs it too.
+    ROBUST_SETTINGS: dict[str, Any] = {
+        "reset_covariance": 100.0,
+        "rls_kwargs": {"error_clip": 1.0, "max_trace": 600.0},
+    }
+
+    #: The settings of :meth:`rig`, chosen with the stress suite's rig families
+    #: (``EHA-Physical-v1`` with its 50 um sensor noise; docs/STRESS.md): the
+    #: MAD-scaled, clipped CUSUM detector in place of the innovation detector (which
+    #: fires at nearly every reference step of the nonlinear plant), the estimator's
+    #: defaults otherwise. Not the default: the paper's algorithm (Table 2) has the
+    #: innovation detector.
+    RIG_SETTINGS: dict[str, Any] = {"detector": "robust-cusum"}
+
+    #: The settings of :meth:`spikes`, for a sensor with rare large outliers
+    #: (:class:`~eha_gym.faults.SensorSpikes`, 50 um noise; docs/RELIABILITY.md,
+    #: "Spikes"): the outlier gate
+    #: (:class:`~baselines.estimation.outliers.OutlierGate`),
+    #: the robust-cusum detector (a spike alone cannot fire it), a tight error clip of
+    #: 3 x the noise (0.015 scaled) while no change is detected, and
+    #: :attr:`ROBUST_SETTINGS`' reset with a clip of 1.0 for the 50 updates after a
+    #: detected change (``change_error_clip``). Not for plant changes without spikes:
+    #: the detector misses changes whose innovations alternate in sign.
+    SPIKE_SETTINGS: dict[str, Any] = {
+        "detector": "robust-cusum",
+        "reset_covariance": 100.0,
+        "rls_kwargs": {"error_clip": 0.015, "max_trace": 600.0},
+        "change_error_clip": 1.0,
+        "change_clip_samples": 50,
+        "outlier_gate": OutlierGate(),
+    }
+
+    @classmethod
+    def spikes(
+        cls, model: ARXModel | None = None, **kwargs: Any
+    ) -> SelfTuningController:
+        """The controller with :attr:`SPIKE_SETTINGS` (``kwargs`` override them)."""
+        return cls(model, **{**cls.SPIKE_SETTINGS, **kwargs})
+
+    @classmethod
+    def rig(cls, model: ARXModel | None = None, **kwargs: Any) -> SelfTuningController:
+        """The controller with :attr:`RIG_SETTINGS` (``kwargs`` override them).
+
+        For the nonlinear rig with a noisy sensor (``EHA-Physical-v1``); the ARX
+        scenarios keep :meth:`robust` or the defaults.
+        """
+        return cls(model, **{**cls.RIG_SETTINGS, **kwargs})
+
+    @classmethod
+    def robust(
+        cls, model: ARXModel | None = None, **kwargs: Any
+    ) -> SelfTuningController:
+        """The controller with :attr:`ROBUST_SETTINGS` (``kwargs`` override them).
+
+        A keyword given replaces the setting whole (``rls_kwargs`` too: pass
+        ``max_trace`` with it). The paper's scenario is the default
+        configuration's (``SelfTuningController()``).
+        """
+        return cls(model, **{**cls.ROBUST_SETTINGS, **kwargs})
+
+    def __init__(
+        self,
+        model: ARXModel | None = None,
+        *,
+        forgetting: float = 0.99,
+        covariance: float = 10.0,
+        reset_covariance: float | None = None,
+        detector: Any = "innovation",
+        detector_kwargs: dict[str, Any] | None = None,
+        windup_guard: Any = "trace",
+        rls_kwargs: dict[str, Any] | None = None,
+        y_scale: float = 0.01,
+        u_scale: float = 1.0,
+        cond_max: float = 1e8,
+        admissible: AdmissibleSet | bool | None = None,
+        design_check: float | None = None,
+        excitation_gate: float = 0.0,
+        estimator: str = "rls",
+        change_error_clip: float | None = None,
+        change_clip_samples: int = 50,
+        b1_gate: tuple[float, float] | None = None,
+        multiple_models: MultipleModels | bool | None = None,
+        outlier_gate: OutlierGate | bool | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(**kwargs)
+        if estimator not in ("rls", "els"):
+            raise ValueError(f"estimator must be 'rls' or 'els', got {estimator!r}")
+        self.estimator = estimator
+        self.model = model if model is not None else env_model(kwargs.get("env"))
+        if self.model.na != 3 or self.model.nb != 3:
+            raise ValueError(
+                "SelfTuningController estimates a 3rd-order ARX; got "
+                f"na={self.model.na}, nb={self.model.nb}"
+            )
+        reset = covariance if reset_covariance is None else reset_covariance
+        _check_positive(
+            y_scale=y_scale,
+            u_scale=u_scale,
+            covariance=covariance,
+            reset_covariance=reset,
+        )
+        self.excitation_gate = _nonnegative("excitation_gate", excitation_gate)
+        # The settings, for the batched twin (predict on a batch).
+        self._kwargs = dict(
+            forgetting=forgetting,
+            covariance=covariance,
+            reset_covariance=reset_covariance,
+            detector=detector,
+            detector_kwargs=detector_kwargs,
+            windup_guard=windup_guard,
+            rls_kwargs=rls_kwargs,
+            y_scale=y_scale,
+            u_scale=u_scale,
+            cond_max=cond_max,
+            **kwargs,
+        )
+        if change_error_clip is not None:
+            self._kwargs.update(
+                change_error_clip=change_error_clip,
+                change_clip_samples=change_clip_samples,
+            )
+        # The safe-adaptation options only when on: the batched twin refuses them.
+        safe: dict[str, Any] = {
+            "admissible": admissible,
+            "design_check": design_check,
+            "excitation_gate": excitation_gate,
+            "estimator": None if estimator == "rls" else estimator,
+            "multiple_models": multiple_models or None,
+            "outlier_gate": outlier_gate or None,
+        }
+        self._kwargs.update({k: v for k, v in safe.items() if v not in (None, 0.0)})
+        self.y_scale, self.u_scale = float(y_scale), float(u_scale)
+        self._b_factor = self.u_scale / self.y_scale  # b_scaled = b * u_scale / y_scale
+        self.covariance0 = float(covariance)
+        self.reset_covariance = float(reset)
+        self.cond_max = float(cond_max)
+        self._build_parts(
+            (detector, detector_kwargs),
+            (forgetting, windup_guard, rls_kwargs),
+            (admissible, design_check),
+        )
+        self._set_change_clip(change_error_clip, change_clip_samples)
+        self._set_b1_gate(b1_gate)
+        self._set_multiple_models(multiple_models)
+        self._set_outlier_gate(outlier_gate)
+        # The estimate of the latest re-design and its outcome (None: it failed, with
+        # that reason), to skip the work when the estimate has not moved.
+        self._last_theta: list[float] | None = None
+        self._last_failure: str | None = None
+        # Known detectors get the innovation normalised here (P = None): the same z,
+        # without a copy of P and a second phi' P phi.
+        self._normalise_here = type(self.detector) in _NORMALISED_HERE
+
+    def _build_parts(
+        self,
+        detection: tuple[Any, dict[str, Any] | None],
+        estimation: tuple[float, Any, dict[str, Any] | None],
+        safety: tuple[AdmissibleSet | bool | None, float | None],
+    ) -> None:
+        """The detector, the estimator, the initial design, the designer, the guards."""
+        dt = self.dt = self.model.dt
+        self.detector = self._build_detector(*detection, dt)
+        self._theta0_scaled = self._to_scaled(self.model.theta)
+        forgetting, windup_guard, rls_kwargs = estimation
+        if self.estimator == "els":
+            if rls_kwargs:
+                raise ValueError(
+                    f"rls_kwargs {rls_kwargs!r} given with estimator='els'"
+                )
+            self.rls: Any = _ControllerELS(
+                self._theta0_scaled, self.covariance0, forgetting
+            )
+        else:
+            self.rls = _ControllerRLS(
+                self._theta0_scaled,
+                self.covariance0,
+                forgetting,
+                windup_guard=windup_guard,
+                **{**self.DEFAULT_RLS_KWARGS, **(rls_kwargs or {})},
+            )
+        self._initial_design = design_pole_placement(
+            self.model.A, self.model.B, self.T, integral=self.integral
+        )
+        self._set_design(self._initial_design)
+        self.design_events: list[DesignEvent] = []
+        self.history = _History(self._b_factor)
+        self.designer = SylvesterDesigner(self.T, self.integral, self.cond_max)
+        admissible, design_check = safety
+        self.safety = SafeAdaptation(
+            _admissible_set(admissible, self.model),
+            design_check,
+            self.cond_max,
+            self.model,
+        )
+
+    def _set_b1_gate(self, gate: tuple[float, float] | None) -> None:
+        """Check and keep ``b1_gate`` (and the initial model's B(1) it scales)."""
+        self._b1_model = float(np.sum(self.model.B))
+        self.b1_gate = _b1_gate_range(gate, self._b1_model)
+        if self.b1_gate is not None:
+            self._kwargs["b1_gate"] = self.b1_gate
+
+    def _set_multiple_models(self, mm: MultipleModels | bool | None) -> None:
+        """Check and keep ``multiple_models`` (its supervisor, or None)."""
+        self.multiple_models = _settings_or_none("multiple_models", mm, MultipleModels)
+        self.supervisor = (
+            None if self.multiple_models is None else _Supervisor(self.multiple_models)
+        )
+        # The estimate (scaled) of the design in use: the held model at a reset.
+        self._design_theta = list(self._theta0_scaled.tolist())
+
+    def _set_outlier_gate(self, gate: OutlierGate | bool | None) -> None:
+        """Check and keep ``outlier_gate`` (its filter, or None)."""
+        self.outlier_gate = _settings_or_none("outlier_gate", gate, OutlierGate)
+        self._outliers = (
+            None if self.outlier_gate is None else OutlierFilter(self.outlier_gate)
+        )
+
+    @property
+    def replaced_samples(self) -> list[int]:
+        """Samples ``k`` the outlier gate replaced this episode (none without it)."""
+        return [] if self._outliers is None else list(self._outliers.replaced)
+
+    def _set_change_clip(self, clip: float | None, samples: int) -> None:
+        """Check and keep the loose clip after a change (``change_error_clip``)."""
+        self.change_error_clip = None if clip is None else float(clip)
+        if int(samples) != samples or samples < 1:
+            raise ValueError(
+                f"change_clip_samples must be an integer >= 1, got {samples!r}"
+            )
+        self.change_clip_samples = int(samples)
+        self._loose_left = 0
+        if clip is None:
+            return
+        _check_positive(change_error_clip=float(clip))
+        if not getattr(self.rls, "fast", False) or self.rls.error_clip is None:
+            raise ValueError(
+                "change_error_clip needs the plain RLS estimator with an error clip "
+                "(rls_kwargs error_clip set, no other option); got estimator="
+                f"{self.estimator!r}, rls_kwargs={self._kwargs['rls_kwargs']!r}"
+            )
+        self._tight_clip = self.rls.error_clip
+
+    def _build_detector(
+        self, detector: Any, detector_kwargs: dict[str, Any] | None, dt: float
+    ) -> Any:
+        if isinstance(detector, str):
+            kw = dict(self.DEFAULT_DETECTOR_KWARGS.get(detector, {}))
+            kw.update(detector_kwargs or {})
+            return make_detector(detector, dt=dt, **kw)
+        if detector_kwargs:
+            raise ValueError("detector_kwargs given with a detector object")
+        return detector
+
+    def _make_batched(self, n_envs: int) -> Any:
+        return BatchedSelfTuningController(n_envs, self.model, **self._kwargs)
+
+    @property
+    def b_factor(self) -> float:
+        """``u_scale / y_scale``: ``b_scaled = b * b_factor`` (a's are unscaled)."""
+        return self._b_factor
+
+    @property
+    def initial_estimate_scaled(self) -> np.ndarray:
+        """The estimate every episode starts from, scaled units, shape (6,)."""
+        return self._theta0_scaled.copy()
+
+    def _to_scaled(self, theta: np.ndarray) -> np.ndarray:
+        out = np.array(theta, dtype=np.float64)
+        out[3:] *= self._b_factor
+        return out
+
+    @property
+    def theta(self) -> np.ndarray:
+        """Current estimate ``[a1, a2, a3, b1, b2, b3]`` in physical units."""
+        out = np.array(self.rls.theta_list())
+        out[3:] /= self._b_factor
+        return out
+
+    @property
+    def reset_events(self) -> list[ResetEvent]:
+        """Covariance resets of this episode (time, statistic, reason)."""
+        return list(self.detector.events)
+
+    def reset(self) -> None:
+        """Start an episode from the initial model H with the initial covariance."""
+        super().reset()
+        self.rls.reset(theta=self._theta0_scaled, covariance=self.covariance0)
+        self.detector.reset()
+        self._set_design(self._initial_design)
+        self.design_events = []
+        self.history = _History(self._b_factor)
+        self._last_theta = None
+        self._last_failure = None
+        self.safety.reset()
+        if self.supervisor is not None:
+            self.supervisor.reset()
+            self._design_theta = list(self._theta0_scaled.tolist())
+        if self.change_error_clip is not None:
+            self._loose_left = 0
+            self.rls.error_clip = self._tight_clip
+        if self._outliers is not None:
+            self._outliers.reset()
+
+    def _redesign(self) -> None:
+        ts = self.rls.theta_list()
+        bf = self._b_factor
+        th = [ts[0], ts[1], ts[2], ts[3] / bf, ts[4] / bf, ts[5] / bf]
+        safety = self.safety
+        projected = (
+            safety.project(th)
+            if safety.admissible is not None and math.isfinite(sum(th))
+            else None
+        )
+        if projected is not None:
+            th = projected
+            self.rls.set_theta([*th[:3], th[3] * bf, th[4] * bf, th[5] * bf])
+        if th == self._last_theta:
+            # Same estimate, same outcome: nothing to re-do (a failure is logged again,
+            # as a fresh attempt would).
+            if self._last_failure is not None:
+                self.design_events.append(
+                    DesignEvent(self._k, self._k * self.dt, self._last_failure)
+                )
+            return
+        self._last_theta = th
+        self._last_failure = None
+        try:
+            if not math.isfinite(sum(th)):
+                raise ValueError(f"non-finite estimate {th}")
+            B1 = 0.0 + th[3] + th[4] + th[5]
+            if abs(B1) < 1e-6:
+                raise ValueError(f"estimated B(1) = {B1:.3g} is too close to 0")
+            if self.b1_gate is not None:
+                _check_b1_gate(B1, self.b1_gate, self._b1_model)
+            fast = self.designer.solve(th) if self.designer.usable else None
+            if fast is not None:
+                F, G, Kf = fast
+                if safety.design_radius is not None:
+                    self._check(th, F, G)
+                if self._set_law(F, G, Kf, self._design_builder_for(th, F, G, Kf)):
+                    self._designed(th)
+                    return
+            A = np.r_[1.0, th[:3]]
+            B = np.r_[0.0, th[3:]]
+            design = design_pole_placement(
+                A, B, self.T, integral=self.integral, cond_max=self.cond_max
+            )
+            if fast is None:
+                self._check(th, design.F, design.G)
+        except ValueError as e:  # NotCoprimeError is a ValueError
+            self._last_failure = str(e)
+            self.design_events.append(DesignEvent(self._k, self._k * self.dt, str(e)))
+            return
+        self._set_design(design)
+        self._designed(th)
+
+    def _designed(self, th: list[float]) -> None:
+        """Keep the estimate (physical units) of the design now in use."""
+        if self.supervisor is not None:
+            bf = self._b_factor
+            self._design_theta = [*th[:3], th[3] * bf, th[4] * bf, th[5] * bf]
+
+    def _check(self, th: list[float], F: Any, G: Any) -> None:
+        """The design check: ValueError (the candidate is not used) if it fails."""
+        reason = self.safety.check(th, F, G)
+        if reason is not None:
+            raise ValueError(reason)
+
+    def _design_builder_for(
+        self,
+        th: list[float],
+        F: tuple[float, ...],
+        G: tuple[float, ...],
+        Kf: float,
+    ) -> Callable[[], PolePlacementDesign]:
+        def build() -> PolePlacementDesign:
+            cond = float(np.linalg.cond(self.designer.sylvester(th)))
+            return PolePlacementDesign(
+                A=np.r_[1.0, th[:3]],
+                B=np.r_[0.0, th[3:]],
+                T=self.T,
+                F=np.array(F),
+                G=np.array(G),
+                Kf=Kf,
+                integral=self.integral,
+                condition_number=cond,
+            )
+
+        return build
+
+    def _act_one(self, obs: list[float]) -> float:
+        r, y, u = self._parse(obs)
+        ys, us = self.y_scale, self.u_scale
+        rls = self.rls
+        outlier = False
+        if self._outliers is not None:  # y(k) may be replaced by its prediction
+            y, outlier = self._outliers.validate(
+                self._k, y, u, rls.theta_list(), ys, us
+            )
+        phi = [-y[1] / ys, -y[2] / ys, -y[3] / ys, u[0] / us, u[1] / us, u[2] / us]
+        gate = self.excitation_gate
+        if outlier:
+            phi = []  # an outlier: no update, no detection
+        elif gate and max(abs(u[0] - u[1]), abs(u[1] - u[2]), abs(u[2] - u[3])) < gate:
+            phi = []  # not excited: no update, no detection, the design kept
+        if self._k > 0 and any(phi):
+            if self._normalise_here:
+                eps, xi, tr = rls.step(phi, y[0] / ys)
+                # The detector's own normalisation (its _prepare), from the RLS's xi.
+                if not (math.isfinite(xi) and xi > -1.0):
+                    raise ValueError(f"phi' P phi must be finite and > -1, got {xi!r}")
+                fire = self.detector.update(
+                    self._k, eps / math.sqrt(1.0 + xi), phi, None
+                )
+            else:
+                P_prior = rls.covariance
+                eps, _, tr = rls.step(phi, y[0] / ys)
+                fire = self.detector.update(self._k, eps, np.array(phi), P_prior)
+            sup = self.supervisor
+            if fire:
+                rls.reset(covariance=self.reset_covariance)
+                tr = float(np.trace(rls.covariance))
+                if self.change_error_clip is not None:
+                    rls.error_clip = self.change_error_clip
+                    self._loose_left = self.change_clip_samples
+                if sup is not None:
+                    sup.start(self._design_theta)
+            elif self._loose_left:
+                self._loose_left -= 1
+                if not self._loose_left:
+                    rls.error_clip = self._tight_clip
+            if sup is None or not sup.active:
+                self._redesign()
+            elif not fire and sup.update(self._k, phi, y[0] / ys, eps):
+                self._redesign()  # the fresh model takes over
+            elif sup.trusts(rls.theta_list()):
+                self._redesign()  # a candidate near the held model, used
+        else:
+            eps = 0.0
+            tr = float(np.trace(rls.covariance))
+        self.history.record(rls.theta_list(), eps * ys, tr)
+        return self._law(r, y, u)
+
+
+#: Options of the single self-tuning controller the batched kernel does not have,
+#: with the value that turns each off (the only one accepted here).
+_SINGLE_ONLY: dict[str, Any] = {
+    "admissible": None,
+    "design_check": None,
+    "excitation_gate": 0.0,
+    "estimator": "rls",
+    "multiple_models": None,
+    "outlier_gate": None,
+}
+
+
+class BatchedSelfTuningController(_BatchedRSTPolicy):
+    """N copies of :class:`~baselines.control.self_tuning.SelfTuningController`.
+
+    Parameters
+    ----------
+    n_envs : int
+        Number of envs N.
+    model : ARXModel, optional
+        Initial estimate (default H).
+    detector : {"innovation", "robust-cusum", "none"}
+        The change detector (default ``"innovation"``, the single controller's, with
+        its defaults ``SelfTuningController.DEFAULT_DETECTOR_KWARGS``;
+        ``"robust-cusum"``: one
+        :class:`~baselines.estimation.robust_detection.RobustCusumDetector` per
+        row (``BatchedRobustCusumDetector``).
+    **kwargs
+        As :class:`~baselines.control.self_tuning.SelfTuningController`
+        (``forgetting``, ``covariance``, ``reset_covariance``, ``detector_kwargs``,
+        ``change_error_clip``, ``change_clip_samples`` (a clip per row),
+        ``b1_gate``,
+        ``windup_guard``, ``rls_kwargs``, ``y_scale``, ``u_scale``, ``cond_max``,
+        ``env``, ``T``, ``t1``, ``integral``, ``anti_windup``, ``u_max``, ``layout``).
+
+    Attributes
+    ----------
+    theta : ndarray, shape (N, 6)
+        Current estimates in physical units.
+    design_events : list of (int, DesignEvent)
+        Failed re-designs (row, event); the row kept its last good design.
+
+    Raises
+    ------
+    ValueError
+        For any argument the single controller rejects, another detector
+        (``"cusum"``, a detector object), or one
+        of the single controller's safe-adaptation options (``admissible``,
+        ``design_check``, ``excitation_gate``, ``multiple_models``) switched on:
+        the batched kernel runs the paper's algorithm only.
+
+    Notes
+    -----
+    Per call: the regressors of all rows, a masked RLS step (rows with ``k > 0``
+    and a non-zero regressor, as the single controller), the detector on the
+    normalised innovation, covariance resets of the rows that fire, a re-design of
+    the rows whose estimate moved (one :class:`SylvesterDesigner` stack), then the
+    law. A failed re-design goes through :func:`design_pole_placement` for its
+    message.
+    """
+
+    def __init__(
+        self,
+        n_envs: int,
+        model: ARXModel | None = None,
+        *,
+        detector: str = "innovation",
+        detector_kwargs: dict[str, Any] | None = None,
+        rls_kwargs: dict[str, Any] | None = None,
+        forgetting: float = 0.99,
+        windup_guard: Any = "trace",
+        **kwargs: Any,
+    ) -> None:
+        if detector not in ("innovation", "robust-cusum", "none"):
+            raise ValueError(
+                "BatchedSelfTuningController supports detector 'innovation', "
+                f"'robust-cusum' or 'none', got {detector!r}"
+            )
+        for name, off in _SINGLE_ONLY.items():
+            if kwargs.get(name, off) not in (off, False):
+                raise ValueError(
+                    f"BatchedSelfTuningController does not support {name}="
+                    f"{kwargs[name]!r} (only {off!r}); use SelfTuningController, "
+                    "one per env"
+                )
+        if "env" in kwargs:
+            kwargs["env"] = single_env(kwargs["env"])
+        proto = SelfTuningController(
+            model,
+            detector=detector,
+            detector_kwargs=detector_kwargs,
+            rls_kwargs=rls_kwargs,
+            forgetting=forgetting,
+            windup_guard=windup_guard,
+            **kwargs,
+        )
+        super().__init__(n_envs, proto)
+        N = self.n_envs
+        self.model = proto.model
+        self.y_scale, self.u_scale = proto.y_scale, proto.u_scale
+        self.b_factor = proto.b_factor
+        self.dt = proto.dt
+        self.reset_covariance = proto.reset_covariance
+        self.initial_estimate_scaled = proto.initial_estimate_scaled
+        self.rls = _BatchedControllerRLS(
+            self.initial_estimate_scaled,
+            proto.covariance0,
+            forgetting,
+            n_envs=N,
+            windup_guard=windup_guard,
+            **{**SelfTuningController.DEFAULT_RLS_KWARGS, **(rls_kwargs or {})},
+        )
+        self.detector: BatchedInnovationDetector | BatchedRobustCusumDetector | None
+        self.detector = None
+        if detector != "none":
+            kw = dict(SelfTuningController.DEFAULT_DETECTOR_KWARGS.get(detector, {}))
+            kw.update(detector_kwargs or {})
+            cls = (
+                BatchedInnovationDetector
+                if detector == "innovation"
+                else BatchedRobustCusumDetector
+            )
+            self.detector = cls(N, dt=self.dt, **kw)
+        # The B(1) gate of the single controller.
+        self.b1_gate = proto.b1_gate
+        self._b1_model = proto._b1_model
+        # The loose error clip after a detected change (change_error_clip): the
+        # clip of each row, and the updates its loose clip has left.
+        self.change_error_clip = proto.change_error_clip
+        self.change_clip_samples = proto.change_clip_samples
+        self._tight_clip = self.rls.error_clip
+        self._loose_left = np.zeros(N, dtype=np.int64)
+        if self.change_error_clip is not None:
+            self.rls.error_clip = np.full(N, self._tight_clip)
+        self.designer = SylvesterDesigner(
+            self.T, self.integral, proto.cond_max, n_rows=N
+        )
+        self._law0 = proto.law
+        self._set_rows(slice(None), *self._law0)
+        self._last_theta = np.full((N, 6), np.nan)
+        # Rows whose latest re-design failed, and why (consulted only where failed).
+        self._failed = np.zeros(N, dtype=bool)
+        self._fail_reason: dict[int, str] = {}
+        self.design_events: list[tuple[int, DesignEvent]] = []
+
+    @property
+    def theta(self) -> FloatArray:
+        """Current estimates ``[a1, a2, a3, b1, b2, b3]``, physical units, (N, 6)."""
+        out = self.rls.theta
+        out[:, 3:] /= self.b_factor
+        return out
+
+    def _reset_rows(self, rows: BoolArray) -> None:
+        self.rls.reset(mask=rows, theta=self.initial_estimate_scaled)
+        if self.detector is not None:
+            self.detector.reset(rows)
+        if self.change_error_clip is not None:
+            self._loose_left[rows] = 0
+            self.rls.error_clip[rows] = self._tight_clip
+        self._set_rows(rows, *self._law0)
+        self._last_theta[rows] = np.nan
+        self.designer.forget(rows)
+        self._failed[rows] = False
+        self.design_events = [e for e in self.design_events if not rows[e[0]]]
+
+    def _redesign(self, rows: BoolArray) -> None:
+        idx = np.flatnonzero(rows)
+        th = self.rls.estimate_columns(idx).T.copy()
+        th[:, 3:] /= self.b_factor
+        same = (th == self._last_theta[idx]).all(axis=1)
+        if same.any():
+            # Same estimate, same outcome; a failure is logged again (see the single).
+            for i in idx[same & self._failed[idx]].tolist():
+                self._log_failure(i, self._fail_reason[i])
+            idx, th = idx[~same], th[~same]
+        if not idx.size:
+            return
+        self._last_theta[idx] = th
+        B1 = ((0.0 + th[:, 3]) + th[:, 4]) + th[:, 5]
+        usable = np.isfinite(th).all(axis=1) & (np.abs(B1) >= 1e-6)
+        if self.b1_gate is not None:
+            ratio = B1 / self._b1_model
+            usable &= (self.b1_gate[0] <= ratio) & (ratio <= self.b1_gate[1])
+        pre = np.flatnonzero(usable)
+        ok = np.zeros(idx.size, dtype=bool)
+        if self.designer.usable and pre.size:
+            okp, F, G, Kf = self.designer.solve_rows(idx[pre], th[pre])
+            ok[pre] = okp
+            if not okp.all():
+                F, G = [_pick(f, okp) for f in F], [_pick(g, okp) for g in G]
+                Kf = Kf[okp]
+            self._set_rows(idx[pre[okp]], F, G, Kf)
+        self._failed[idx[ok]] = False
+        for j in np.flatnonzero(~ok).tolist():
+            self._general(int(idx[j]), th[j])
+
+    def _log_failure(self, i: int, reason: str) -> None:
+        k = int(self._k[i])
+        self._failed[i] = True
+        self._fail_reason[i] = reason
+        self.design_events.append((i, DesignEvent(k, k * self.dt, reason)))
+
+    def _general(self, i: int, th: FloatArray) -> None:
+        """The single controller's general path for row i (messages, rare cases)."""
+        try:
+            if not np.all(np.isfinite(th)):
+                raise ValueError(f"non-finite estimate {th.tolist()}")
+            B1 = 0.0 + th[3] + th[4] + th[5]
+            if abs(B1) < 1e-6:
+                raise ValueError(f"estimated B(1) = {B1:.3g} is too close to 0")
+            if self.b1_gate is not None:
+                _check_b1_gate(float(B1), self.b1_gate, self._b1_model)
+            d = design_pole_placement(
+                np.r_[1.0, th[:3]],
+                np.r_[0.0, th[3:]],
+                self.T,
+                integral=self.integral,
+                cond_max=self.designer.cond_max,
+            )
+        except ValueError as e:
+            self._log_failure(i, str(e))
+            return
+        self._failed[i] = False
+        F, G, Kf = d.control_law_coefficients()
+        self._set_rows(i, F, G, Kf)
+
+    def _update_clips(self, fire: BoolArray, rows: BoolArray) -> None:
+        """The single controller's clip switch, per row (``change_error_clip``)."""
+        clip, left = self.rls.error_clip, self._loose_left
+        clip[fire] = self.change_error_clip
+        left[fire] = self.change_clip_samples
+        count = rows & ~fire & (left > 0)
+        left[count] -= 1
+        clip[count & (left == 0)] = self._tight_clip
+
+    def _act(self, obs: FloatArray) -> FloatArray:
+        r, y, u = self._parse(obs)
+        ys, us = self.y_scale, self.u_scale
+        phi = np.empty((6, self.n_envs))
+        # -y / ys: the single controller computes (-y) / ys; x / -c == -x / c exactly.
+        np.divide(y[1:4], -ys, out=phi[:3])
+        np.divide(u[0:3], us, out=phi[3:])
+        rows = (self._k > 0) & phi.any(axis=0)
+        if rows.any():
+            eps, xi = self.rls.step(phi, y[0] / ys, rows)
+            if self.detector is not None:
+                if not (np.isfinite(xi[rows]).all() and (xi[rows] > -1.0).all()):
+                    raise ValueError(f"phi' P phi must be finite and > -1, got {xi}")
+                fire = self.detector.update(self._k, eps / np.sqrt(1.0 + xi), rows)
+                if fire.any():
+                    self.rls.reset(mask=fire, covariance=self.reset_covariance)
+                if self.change_error_clip is not None:
+                    self._update_clips(fire, rows)
+            self._redesign(rows)
+        return self._law(r, y, u)
+
+
+def _pick(col: Any, keep: BoolArray) -> Any:
+    """``col[keep]`` for a column, ``col`` for a float (F's leading 1)."""
+    return col[keep] if isinstance(col, np.ndarray) else col
