@@ -61,7 +61,7 @@ class Args:
     """episodes 0..agent_seeds-1 for each RL checkpoint (an agent of 5 training seeds
     then gives 25 episodes per scenario)"""
     scenarios: list[str] = field(default_factory=lambda: list(DEFAULT_SCENARIOS))
-    """scenarios to run (any of baselines.benchmark.jobs.SCENARIOS)"""
+    """scenarios to run (any of baselines.common.scenarios.SCENARIOS)"""
     controllers: list[str] | None = None
     """controllers to run (default: every scripted controller and every agent)"""
     agent: list[str] = field(
@@ -86,7 +86,7 @@ class Args:
     quick: bool = False
     """smoke run: 1 seed, the paper scenario only"""
     faults: bool = False
-    """add the 6 fault scenarios of baselines.benchmark.jobs.FAULT_SCENARIOS"""
+    """add the 6 fault scenarios of baselines.common.scenarios.FAULT_SCENARIOS"""
     no_figures: bool = False
     """skip the figures (and the re-runs of resumed episodes that feed them)"""
     no_progress: bool = False

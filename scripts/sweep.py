@@ -54,7 +54,7 @@ class Args:
     algos: list[str] = field(default_factory=lambda: ["ppo"])
     """algorithms (baselines.rl.ALGOS: ppo, sac, td3, recurrent_ppo)"""
     scenarios: list[str] = field(default_factory=lambda: ["paper", "random"])
-    """training scenarios (baselines.benchmark.jobs.SCENARIOS); evaluation on the same"""
+    """training scenarios (baselines.common.scenarios.SCENARIOS); evaluation on the same"""
     seeds: int = 3
     """training seeds 0..seeds-1 per (algorithm, scenario)"""
     timesteps: int = 50_000

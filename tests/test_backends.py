@@ -15,9 +15,9 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from baselines.benchmark.jobs import Job, run_job, run_jobs  # noqa: E402
 from baselines.common import backends  # noqa: E402
 from baselines.common.backends import JobFailure, run  # noqa: E402
-from baselines.benchmark.jobs import Job, run_job, run_jobs  # noqa: E402
 
 MATRIX = [
     Job("episode", c, s, seed)

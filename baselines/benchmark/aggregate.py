@@ -22,9 +22,9 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-from baselines.common.intervals import iqm_interval, probability_of_improvement
 from baselines.benchmark.jobs import agent_group, agent_train_seed
 from baselines.cli import atomic_open, atomic_write_text
+from baselines.common.intervals import iqm_interval, probability_of_improvement
 from baselines.evaluation import summarize
 
 __all__ = [

@@ -354,8 +354,8 @@ def profile_figure(
     Returns None when no agent group or no scenario with a bound is in ``rows``.
     """
     from baselines.benchmark.aggregate import RL_REFERENCES, score_matrix
-    from baselines.common.intervals import performance_profile
     from baselines.benchmark.jobs import agent_group, agent_train_seed
+    from baselines.common.intervals import performance_profile
 
     trained = {
         agent_group(r["controller"])

@@ -58,7 +58,7 @@ class SweepSpec:
     algos : list of str
         Algorithms (:data:`~baselines.rl.hyperparameters.ALGOS`).
     scenarios : list of str
-        Training scenarios (``baselines.benchmark.jobs.SCENARIOS``); evaluation on
+        Training scenarios (``baselines.common.scenarios.SCENARIOS``); evaluation on
         the same.
     seeds : int
         Training seeds ``0..seeds-1`` per (algorithm, scenario).
@@ -85,7 +85,7 @@ class SweepSpec:
 
     def check(self) -> None:
         """Raise ValueError naming the first bad value (before any work)."""
-        from baselines.benchmark.jobs import SCENARIOS
+        from baselines.common.scenarios import SCENARIOS
         from baselines.rl.hyperparameters import check_algo
 
         for a in self.algos:
@@ -166,7 +166,7 @@ def evaluate(
     checkpoint: str | Path, scenario: str, seeds: tuple[int, ...]
 ) -> list[float]:
     """Cost (summed ``info["cost"]``) of a checkpoint on episodes of ``scenario``."""
-    from baselines.benchmark.jobs import make_env
+    from baselines.common.scenarios import make_env
     from baselines.evaluation import rollout
     from baselines.rl.checkpoints import load_agent
 
@@ -180,7 +180,7 @@ def evaluate(
 def _train_and_evaluate(job: TrainJob) -> dict[str, Any]:
     import numpy as np
 
-    from baselines.benchmark.jobs import SCENARIOS
+    from baselines.common.scenarios import SCENARIOS
     from baselines.rl.training import TrainConfig, train
 
     env_id, env_kwargs = SCENARIOS[job.scenario]
@@ -291,7 +291,7 @@ def export_group(row: dict[str, Any]) -> str:
     ... )
     'ppo_eha_random_v0_parameters'
     """
-    from baselines.benchmark.jobs import SCENARIOS
+    from baselines.common.scenarios import SCENARIOS
 
     _, kwargs = SCENARIOS.get(row.get("scenario", ""), ("", {}))
     parts = [row["algo"], row["env_id"], *(str(v) for _, v in sorted(kwargs.items()))]

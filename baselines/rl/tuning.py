@@ -42,7 +42,7 @@ def _trainable(config: dict[str, Any]) -> None:
     import torch
     from ray import tune
 
-    from baselines.benchmark.jobs import SCENARIOS, make_env
+    from baselines.common.scenarios import SCENARIOS, make_env
     from baselines.evaluation import rollout
     from baselines.rl.agent import Agent
     from baselines.rl.training import TrainConfig, build_run
