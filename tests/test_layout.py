@@ -17,10 +17,10 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("eha_gym", "baselines", "scripts", "benchmarks")
 
-#: The limits of docs/DESIGN.md ("Sizes").
-MAX_LONG_FUNCTIONS = 5
-LONG_FUNCTION_LINES = 80
+#: The limits of docs/DESIGN.md ("Sizes"). The length of a function is ruff's rule
+#: (PLR0915, ``max-statements`` in pyproject.toml), not a test.
 MAX_SCRIPT_LINES = 200
+MAX_MODULE_LINES = 900
 MAX_PRIVATE_REACH_INS = 10
 
 
@@ -38,17 +38,76 @@ def _imports(path: Path) -> set[str]:
     return out
 
 
-def long_functions(paths: list[Path]) -> list[str]:
-    """Functions (and methods) longer than LONG_FUNCTION_LINES, as 'file:line name (n)'."""
-    out = []
-    for p in paths:
+def module_graph(root: Path, package: str) -> dict[str, set[str]]:
+    """Module -> the modules of ``package`` it imports (anywhere in its body).
+
+    A name imported from a package resolves to its submodule where there is one.
+    """
+    paths = {}
+    for p in sorted((root / package).rglob("*.py")):
+        parts = p.relative_to(root).with_suffix("").parts
+        if parts[-1] == "__init__":
+            parts = parts[:-1]
+        paths[".".join(parts)] = p
+
+    def resolve(name: str) -> str | None:
+        while name and name not in paths:
+            name = name.rpartition(".")[0]
+        return name or None
+
+    graph: dict[str, set[str]] = {}
+    for mod, p in paths.items():
+        pkg = mod if p.name == "__init__.py" else mod.rpartition(".")[0]
+        found: set[str] = set()
         for node in ast.walk(ast.parse(p.read_text())):
-            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                n = (node.end_lineno or node.lineno) - node.lineno + 1
-                if n > LONG_FUNCTION_LINES:
-                    rel = p.relative_to(ROOT)
-                    out.append(f"{rel}:{node.lineno} {node.name} ({n} lines)")
-    return out
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = node.module or ""
+                if node.level:
+                    up = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
+                    base = ".".join(up + ([base] if base else []))
+                names = [base] + [f"{base}.{a.name}" for a in node.names]
+            else:
+                continue
+            for n in names:
+                target = resolve(n)
+                if target and target != mod and not mod.startswith(target + "."):
+                    found.add(target)
+        graph[mod] = found
+    return graph
+
+
+def import_circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected groups of more than one module (Tarjan), sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            group = []
+            while True:
+                w = stack.pop()
+                group.append(w)
+                if w == v:
+                    break
+            if len(group) > 1:
+                out.append(sorted(group))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sorted(out)
 
 
 def private_reach_ins(paths: list[Path]) -> list[str]:
@@ -71,17 +130,24 @@ def private_reach_ins(paths: list[Path]) -> list[str]:
 
 
 def test_the_helpers_see_what_they_claim(tmp_path: Path) -> None:
-    """The two scanners catch a long function and a reach-in in a file made to have them."""
+    """The scanners catch a reach-in and a circle in files made to have them."""
     f = tmp_path / "m.py"
-    body = "\n".join(f"    x{i} = {i}" for i in range(LONG_FUNCTION_LINES))
-    f.write_text(f"def f(o):\n{body}\n    return o._secret + self._ok\n")
+    f.write_text("def f(o):\n    return o._secret + self._ok\n")
     global ROOT
     old, ROOT = ROOT, tmp_path
     try:
-        assert long_functions([f]) == [f"m.py:1 f ({LONG_FUNCTION_LINES + 2} lines)"]
-        assert private_reach_ins([f]) == ["m.py:82 o._secret"]
+        assert private_reach_ins([f]) == ["m.py:2 o._secret"]
     finally:
         ROOT = old
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from pkg.b import x\n")
+    (pkg / "b.py").write_text("def x():\n    from pkg import a\n")
+    (pkg / "c.py").write_text("import pkg.a\n")
+    graph = module_graph(tmp_path, "pkg")
+    assert graph["pkg.c"] == {"pkg.a"}
+    assert import_circles(graph) == [["pkg.a", "pkg.b"]]
 
 
 def test_core_imports_neither_gymnasium_nor_baselines() -> None:
@@ -124,9 +190,54 @@ def test_scripts_are_thin() -> None:
     assert not fat, f"scripts over {MAX_SCRIPT_LINES} lines: {fat}"
 
 
-def test_few_long_functions() -> None:
-    found = long_functions(_sources(*PACKAGES))
-    assert len(found) <= MAX_LONG_FUNCTIONS, "\n".join(found)
+def test_modules_are_small() -> None:
+    sizes = {
+        str(p.relative_to(ROOT)): len(p.read_text().splitlines())
+        for p in _sources("baselines")
+    }
+    fat = {k: v for k, v in sizes.items() if v > MAX_MODULE_LINES}
+    assert not fat, f"modules over {MAX_MODULE_LINES} lines: {fat}"
+
+
+def test_no_module_of_baselines_imports_in_a_circle() -> None:
+    """Imports inside functions count: a deferred import is still a dependency."""
+    circles = import_circles(module_graph(ROOT, "baselines"))
+    assert not circles, circles
+
+
+#: Subpackage -> the baselines subpackages it must not import (the layers, bottom up:
+#: design, estimation -> control -> common -> rl -> benchmark).
+FORBIDDEN = {
+    "baselines.design": ("control", "common", "rl", "benchmark"),
+    "baselines.estimation": ("design", "control", "common", "rl", "benchmark"),
+    "baselines.control": ("common", "rl", "benchmark"),
+    "baselines.common": ("rl", "benchmark"),
+    "baselines.rl": ("benchmark",),
+}
+
+
+@pytest.mark.parametrize("package", sorted(FORBIDDEN))
+def test_the_layers(package: str) -> None:
+    graph = module_graph(ROOT, "baselines")
+    banned = tuple(f"baselines.{b}" for b in FORBIDDEN[package])
+    bad = sorted(
+        f"{m} imports {t}"
+        for m, targets in graph.items()
+        if m == package or m.startswith(package + ".")
+        for t in targets
+        if t.startswith(banned)
+    )
+    assert not bad, bad
+
+
+def test_only_the_scripts_and_tests_import_the_speed_harness() -> None:
+    bad = [
+        f"{p.relative_to(ROOT)} imports {m}"
+        for p in _sources("eha_gym", "baselines")
+        for m in _imports(p)
+        if m.split(".")[0] == "benchmarks"
+    ]
+    assert not bad, bad
 
 
 def test_few_private_reach_ins() -> None:
