@@ -171,12 +171,6 @@ def test_paper_poles_both_readings():
     np.testing.assert_allclose(np.abs(H.zeros()), [0.708, 0.708], atol=1e-3)
 
 
-def test_continuous_poles_of_H():
-    H, _ = paper_models()
-    s = np.sort(H.continuous_poles().real)
-    np.testing.assert_allclose(s, [-41.6, -6.61, -0.047], rtol=0.01)
-
-
 def _run(env, seed, actions):
     obs, info = env.reset(seed=seed)
     out = [obs]

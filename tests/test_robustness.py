@@ -202,7 +202,7 @@ def test_unstable_plant_under_full_action_terminates_before_overflow(
     a, dtype, position_limit
 ):
     _, H2 = paper_models()
-    assert not H2.is_stable()  # H' has a pole outside the unit circle
+    assert np.abs(H2.poles()).max() > 1.0  # H' has a pole outside the unit circle
     env = gym.make(
         "EHA-v0",
         schedule=H2,

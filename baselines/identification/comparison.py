@@ -118,10 +118,6 @@ def compare_methods(
     return rows
 
 
-def _verdict(passed: bool) -> str:
-    return "pass" if passed else "fail"
-
-
 def format_comparison(rows: Sequence[MethodRow]) -> str:
     """Markdown table: poles, loss, validation fit, parameter error, residual tests.
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable, Iterable
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -175,47 +175,6 @@ class ARXModel:
         """Finite zeros in the z-plane (roots of ``B`` with its delay removed)."""
         b = np.trim_zeros(self.B, "f")
         return np.roots(b) if b.size > 1 else np.zeros(0, dtype=complex)
-
-    def is_stable(self) -> bool:
-        """True when every pole lies strictly inside the unit circle."""
-        return bool(np.all(np.abs(self.poles()) < 1.0))
-
-    def static_gain(self) -> float:
-        """DC gain ``B(1)/A(1)`` [m/V]; ``inf`` for a pure integrator."""
-        a1 = float(np.sum(self.A))
-        b1 = float(np.sum(self.B))
-        return math.copysign(math.inf, b1) if a1 == 0.0 else b1 / a1
-
-    def continuous_poles(self) -> np.ndarray:
-        """``log(p)/dt`` for each pole (zero-order-hold equivalent) [rad/s].
-
-        Negative real poles have no real continuous equivalent; their imaginary part
-        is then ``pi/dt``.
-        """
-        return np.log(self.poles().astype(complex)) / self.dt
-
-    def to_dlti(self) -> Any:
-        """The model as a :class:`scipy.signal.dlti` transfer function."""
-        from scipy import signal
-
-        n = max(self.A.size, self.B.size)
-        num = np.pad(self.B, (0, n - self.B.size))
-        den = np.pad(self.A, (0, n - self.A.size))
-        return signal.dlti(num, den, dt=self.dt)
-
-    def impulse_response(self, n: int) -> np.ndarray:
-        """First ``n`` samples of the response to a unit impulse at k = 0 [m]."""
-        from scipy import signal
-
-        u = np.zeros(int(n))
-        u[0] = 1.0
-        return signal.lfilter(self.B, self.A, u)
-
-    def step_response(self, n: int, amplitude: float = 1.0) -> np.ndarray:
-        """First ``n`` samples of the response to a step of ``amplitude`` V [m]."""
-        from scipy import signal
-
-        return signal.lfilter(self.B, self.A, np.full(int(n), float(amplitude)))
 
     def with_gain(self, scale: float) -> ARXModel:
         """The same model with ``B`` scaled by ``scale`` (a flow-gain change)."""
@@ -604,6 +563,3 @@ def _valid_model(A: np.ndarray, B: np.ndarray, dt: float, name: str) -> ARXModel
     for key, value in (("A", A), ("B", B), ("dt", dt), ("name", name)):
         object.__setattr__(model, key, value)
     return model
-
-
-ScheduleLike = ModelSchedule | Callable[[np.random.Generator], ModelSchedule]
