@@ -188,14 +188,9 @@ class MultipleModels:
 
     Notes
     -----
-    The defaults were chosen on the stress suite (``self_tuning_mm``, 100 seeds of
-    each ARX family, with :meth:`SelfTuningController.robust`; episodes above
-    1.2x the oracle, of 1000, none lost in any row): 144 at these settings; 150 /
-    150 at ``min_samples`` 2 / 4 and 1 and 2 lost at 6 and 10; 145 at hysteresis
-    1; 166 at ``min_samples=1``, 176 at ``min_samples=1, hysteresis=0``, 202 at
-    ``b1_ratio=(0.5, 2)``; without ``b1_ratio`` (hysteresis 0.5, ``min_samples``
-    1) 277: the first samples after a change, often at a reference step, cost
-    most under the design of the old plant. ``robust()`` alone: 192.
+    The defaults were chosen on the stress suite (``self_tuning_mm``, with
+    :meth:`~baselines.control.self_tuning.SelfTuningController.robust`;
+    docs/STRESS.md).
     """
 
     a: float = 1.0
