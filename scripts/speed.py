@@ -22,7 +22,7 @@ In one process, each figure repeated (median and min/max over the repeats):
   compiled kernel (``core.compiled``) and the "(numpy kernel)" rows the same with
   ``EHA_GYM_NUMBA=0``;
 - closed-loop steps/s (env step + ``predict``) of each scripted controller, single on
-  EHA-v0 and batched (``baselines.control.batched``) on the native vector env;
+  EHA-v0 and batched (``baselines.control.fixed``, ``.self_tuning``) on the native vector env;
 - PPO training steps/s through SB3's ``make_vec_env`` and through the adapter
   ``baselines.rl.sb3_vec_env`` (torch threads 1);
 - the wall time of ``python scripts/benchmark.py --quick --no-figures`` (subprocess).
@@ -30,7 +30,7 @@ In one process, each figure repeated (median and min/max over the repeats):
 Prints a table with ratios measured in the same run and writes ``speed.json`` (with
 versions, commit, command and machine). Parts whose dependencies are missing print
 ``skipped: why``. The machine may be shared: compare ratios, not absolute figures.
-The cases live in baselines.benchmark.speed.
+The cases live in benchmarks/speed.py.
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from baselines import cli  # noqa: E402
-from baselines.benchmark.speed import SpeedConfig, ratios, run_all, table  # noqa: E402
+from benchmarks.speed import SpeedConfig, ratios, run_all, table  # noqa: E402
 
 
 @dataclass

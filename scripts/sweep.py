@@ -31,7 +31,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from baselines import cli  # noqa: E402
-from baselines.benchmark.backends import BACKENDS  # noqa: E402
+from baselines.common.backends import BACKENDS  # noqa: E402
 from baselines.rl.sweeps import SweepSpec  # noqa: E402
 
 #: Hyperparameter overrides of --quick (a PPO update every 128 samples).
@@ -54,7 +54,7 @@ class Args:
     algos: list[str] = field(default_factory=lambda: ["ppo"])
     """algorithms (baselines.rl.ALGOS: ppo, sac, td3, recurrent_ppo)"""
     scenarios: list[str] = field(default_factory=lambda: ["paper", "random"])
-    """training scenarios (baselines.benchmark.jobs.SCENARIOS); evaluation on the same"""
+    """training scenarios (baselines.common.scenarios.SCENARIOS); evaluation on the same"""
     seeds: int = 3
     """training seeds 0..seeds-1 per (algorithm, scenario)"""
     timesteps: int = 50_000
@@ -92,7 +92,7 @@ def _check_ray(p: Any, args: Args) -> None:
     if args.tune and args.backend != "ray":
         p.error("--tune needs --backend ray")
     if args.backend == "ray":
-        from baselines.benchmark.backends import MissingExtraError, require_ray
+        from baselines.common.backends import MissingExtraError, require_ray
 
         try:
             require_ray()
@@ -159,7 +159,7 @@ def _sweep(args: Args, spec: SweepSpec, out: Path) -> list[dict[str, Any]] | Non
 def main(argv: list[str] | None = None) -> int:
     """Run the sweep; 0 if every job succeeded, 1 otherwise, 130 if interrupted."""
     args, spec = parse_args(argv)
-    from baselines.benchmark.backends import init_ray
+    from baselines.common.backends import init_ray
     from baselines.rl.sweeps import select_best, write_report
 
     out = cli.require_writable_dir(args.out)

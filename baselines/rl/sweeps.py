@@ -5,7 +5,7 @@ selection on the validation seeds) into its own checkpoint folder, then evaluate
 selected model on held-out seeds (the benchmark's episodes; never seen in training or
 selection) with :func:`baselines.evaluation.rollout` (cost: summed ``info["cost"]``).
 :func:`run_sweep` runs the jobs on the serial, process or Ray backend
-(:func:`baselines.benchmark.backends.run`), appends one row per finished job to
+(:func:`baselines.common.backends.run`), appends one row per finished job to
 ``OUT/sweep.jsonl`` (``resume=True`` skips the finished ones), copies the best
 checkpoint per (algorithm, scenario) to ``OUT/best/<algo>_<scenario>/`` and writes
 the table ``OUT/sweep.md``. ``scripts/sweep.py`` is its command line;
@@ -58,7 +58,7 @@ class SweepSpec:
     algos : list of str
         Algorithms (:data:`~baselines.rl.hyperparameters.ALGOS`).
     scenarios : list of str
-        Training scenarios (``baselines.benchmark.jobs.SCENARIOS``); evaluation on
+        Training scenarios (``baselines.common.scenarios.SCENARIOS``); evaluation on
         the same.
     seeds : int
         Training seeds ``0..seeds-1`` per (algorithm, scenario).
@@ -85,7 +85,7 @@ class SweepSpec:
 
     def check(self) -> None:
         """Raise ValueError naming the first bad value (before any work)."""
-        from baselines.benchmark.jobs import SCENARIOS
+        from baselines.common.scenarios import SCENARIOS
         from baselines.rl.hyperparameters import check_algo
 
         for a in self.algos:
@@ -166,7 +166,7 @@ def evaluate(
     checkpoint: str | Path, scenario: str, seeds: tuple[int, ...]
 ) -> list[float]:
     """Cost (summed ``info["cost"]``) of a checkpoint on episodes of ``scenario``."""
-    from baselines.benchmark.jobs import make_env
+    from baselines.common.scenarios import make_env
     from baselines.evaluation import rollout
     from baselines.rl.checkpoints import load_agent
 
@@ -180,7 +180,7 @@ def evaluate(
 def _train_and_evaluate(job: TrainJob) -> dict[str, Any]:
     import numpy as np
 
-    from baselines.benchmark.jobs import SCENARIOS
+    from baselines.common.scenarios import SCENARIOS
     from baselines.rl.training import TrainConfig, train
 
     env_id, env_kwargs = SCENARIOS[job.scenario]
@@ -292,7 +292,7 @@ def export_group(row: dict[str, Any]) -> str:
     ... )
     'ppo_eha_random_v0_parameters'
     """
-    from baselines.benchmark.jobs import SCENARIOS
+    from baselines.common.scenarios import SCENARIOS
 
     _, kwargs = SCENARIOS.get(row.get("scenario", ""), ("", {}))
     parts = [row["algo"], row["env_id"], *(str(v) for _, v in sorted(kwargs.items()))]
@@ -363,7 +363,7 @@ def summarize(rows: list[dict[str, Any]], best: dict[str, dict[str, Any]]) -> st
     """
     import numpy as np
 
-    from baselines.benchmark.intervals import iqm_interval
+    from baselines.common.intervals import iqm_interval
 
     lines = [
         "| algorithm | scenario | eval cost IQM [95 % CI] (seeds x episodes) | "
@@ -460,7 +460,7 @@ def run_sweep(
     out : Path
         The sweep's folder.
     backend, workers, address
-        As :func:`baselines.benchmark.backends.run` (``retries=1``).
+        As :func:`baselines.common.backends.run` (``retries=1``).
     resume : bool
         Keep the finished rows of the log and run only the missing jobs.
     echo : callable, optional
@@ -471,7 +471,7 @@ def run_sweep(
     list of dict
         One row per job, in the order of ``jobs``.
     """
-    from baselines.benchmark.backends import JobFailure, run
+    from baselines.common.backends import JobFailure, run
 
     say = echo or (lambda _line: None)
     log = out / "sweep.jsonl"
