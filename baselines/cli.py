@@ -1,38 +1,21 @@
 """What every command-line script shares: arguments, provenance, safe writes, progress.
 
 A script declares its options as a dataclass, one field per option, each field followed
-by its help text as an attribute docstring (the cleanrl style) or carrying it in
-``field(metadata={"help": ...})``; :func:`build_parser` turns the dataclass into an
-:class:`argparse.ArgumentParser` (``--snake-case`` flags, defaults printed once) and
-:func:`parse` returns a filled-in instance:
-
->>> from dataclasses import dataclass
->>> @dataclass
-... class Args:
-...     seeds: int = 5
-...     '''number of seeds'''
-...     quick: bool = False
-...     '''smoke run'''
->>> parse(Args, ["--seeds", "3"])
-Args(seeds=3, quick=False)
+by its help text as an attribute docstring (the cleanrl style); :func:`parse` reads
+the command line into an instance with tyro, and :meth:`Parser.error` reports the
+script's own checks.
 
 Results come with :func:`provenance` (command line, git commit, package versions, time,
 machine) and are written with :func:`atomic_write_text` / :func:`atomic_write_json`
 (a crash never leaves a half-written file). Long runs append one JSON row per finished
 job to a ``.jsonl`` log (:func:`append_jsonl`) that :func:`load_done` reads back to
 resume; :func:`progress` is a tqdm bar when tqdm is installed and a no-op otherwise.
-
-Only the standard library is imported here (no numpy, no gymnasium), so a script's
-``--help`` is instant.
 """
 
 from __future__ import annotations
 
-import argparse
-import ast
 import dataclasses
 import datetime as _dt
-import inspect
 import json
 import os
 import platform
@@ -40,13 +23,11 @@ import shlex
 import subprocess
 import sys
 import tempfile
-import textwrap
-import typing
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from importlib import metadata
 from pathlib import Path
-from typing import IO, Any, TypeVar
+from typing import IO, Any, NoReturn, TypeVar
 
 __all__ = [
     "PACKAGES",
@@ -54,8 +35,8 @@ __all__ = [
     "atomic_open",
     "atomic_write_json",
     "atomic_write_text",
+    "Parser",
     "build_parser",
-    "field_help",
     "git_commit",
     "json_object_arg",
     "load_done",
@@ -88,158 +69,64 @@ _ROOT = Path(__file__).resolve().parents[1]
 
 
 # ------------------------------------------------------------------ arguments
-def _attribute_docstrings(cls: type) -> dict[str, str]:
-    """The string literal after each annotated field in the class body of ``cls``."""
-    try:
-        source = textwrap.dedent(inspect.getsource(cls))
-    except (OSError, TypeError):  # defined in a REPL or a doctest: no source file
-        return {}
-    docs: dict[str, str] = {}
-    body = ast.parse(source).body[0].body  # type: ignore[attr-defined]
-    for node, nxt in zip(body, body[1:], strict=False):
-        if (
-            isinstance(node, ast.AnnAssign)
-            and isinstance(node.target, ast.Name)
-            and isinstance(nxt, ast.Expr)
-            and isinstance(nxt.value, ast.Constant)
-            and isinstance(nxt.value.value, str)
-        ):
-            docs[node.target.id] = " ".join(nxt.value.value.split())
-    return docs
+class Parser:
+    """The command line of a dataclass of options, parsed by tyro (as cleanrl does).
 
-
-def field_help(cls: type) -> dict[str, str]:
-    """The help text of each field of a dataclass.
-
-    Parameters
-    ----------
-    cls : type
-        A dataclass.
-
-    Returns
-    -------
-    dict of str to str
-        Field name to help: ``field(metadata={"help": ...})`` if given, else the
-        string literal right after the field (an attribute docstring), joined into
-        one line; fields inherited from a dataclass base keep the base's text.
-        Fields with neither are absent.
+    Each field is a ``--snake-case`` option; its help is the attribute docstring
+    after the field. ``Literal[...]`` types give choices, ``list[T]`` several
+    values, ``tyro.conf.UseAppendAction[list[T]]`` a repeatable option.
+    :meth:`error` reports a script's own checks as argparse does.
     """
-    docs: dict[str, str] = {}
-    for klass in reversed(cls.__mro__):  # a subclass's text wins over its base's
-        if dataclasses.is_dataclass(klass):
-            docs.update(_attribute_docstrings(klass))
-    for f in dataclasses.fields(cls):
-        if "help" in f.metadata:
-            docs[f.name] = str(f.metadata["help"])
-    return docs
 
+    def __init__(
+        self, cls: type[Any], *, prog: str | None = None, description: str | None = None
+    ) -> None:
+        if not dataclasses.is_dataclass(cls):
+            raise TypeError(f"build_parser needs a dataclass, got {cls!r}")
+        self.cls, self.prog, self.description = cls, prog, description
 
-def _default(f: dataclasses.Field[Any]) -> Any:
-    if f.default_factory is not dataclasses.MISSING:
-        return f.default_factory()
-    return None if f.default is dataclasses.MISSING else f.default
+    def parse(self, argv: Sequence[str] | None = None) -> Any:
+        """Parse ``argv`` (default ``sys.argv[1:]``) into an instance of the class."""
+        import tyro
 
+        return tyro.cli(
+            self.cls,
+            args=None if argv is None else list(argv),
+            prog=self.prog,
+            description=self.description,
+            # One flag per bool: --x for a default False, --no-x for a default True.
+            config=(tyro.conf.FlagCreatePairsOff,),
+        )
 
-def _with_default(help_: str, default: Any) -> str:
-    """``help_`` with the default appended once (unless it already names one)."""
-    if "default" in help_.lower() or default is None or default is False:
-        return help_
-    if isinstance(default, list | tuple):
-        shown = " ".join(str(v) for v in default) or "none"
-    else:
-        shown = "%(default)s"
-    return f"{help_} (default: {shown})".strip()
-
-
-def _add_field(
-    parser: argparse.ArgumentParser,
-    f: dataclasses.Field[Any],
-    kind: Any,
-    help_: str,
-) -> None:
-    flag = "--" + f.name.replace("_", "-")
-    default = _default(f)
-    kwargs: dict[str, Any] = {"default": default, "dest": f.name}
-    if kind is bool and default is True:
-        # "--x / --no-x"; the "%(default)s" keeps argparse from appending it again.
-        kwargs.update(action=argparse.BooleanOptionalAction)
-        kwargs["help"] = (help_ + " (default: %(default)s)").strip()
-    elif kind is bool:
-        kwargs.update(action="store_true", help=help_)
-    else:
-        base = kind
-        args = [t for t in typing.get_args(kind) if t is not type(None)]
-        if typing.get_origin(kind) is list:
-            kwargs["nargs"] = "+"
-            base = typing.get_args(kind)[0]
-        elif args:  # X | None
-            base = args[0]
-            if typing.get_origin(base) is list:
-                kwargs["nargs"] = "+"
-                base = typing.get_args(base)[0]
-        kwargs.update(type=base, help=_with_default(help_, default))
-        if "choices" in f.metadata:
-            kwargs["choices"] = tuple(f.metadata["choices"])
-    kwargs.update(f.metadata.get("argparse", {}))
-    parser.add_argument(flag, **kwargs)
-
-
-class _Formatter(argparse.RawDescriptionHelpFormatter):
-    """Keeps the description's layout (usage examples) and wraps option help."""
+    def error(self, message: str) -> NoReturn:
+        """Print ``prog: error: message`` to stderr and exit with status 2."""
+        prog = self.prog or Path(sys.argv[0]).name
+        print(f"{prog}: error: {message}", file=sys.stderr)
+        raise SystemExit(2)
 
 
 def build_parser(
-    cls: type,
-    *,
-    prog: str | None = None,
-    description: str | None = None,
-    epilog: str | None = None,
-) -> argparse.ArgumentParser:
-    """An argparse parser with one ``--option`` per field of the dataclass ``cls``.
-
-    Parameters
-    ----------
-    cls : type
-        A dataclass whose fields all have defaults. Types: ``bool`` (a flag;
-        ``--x/--no-x`` when the default is True), ``int``, ``float``, ``str``,
-        ``list[T]`` (``nargs="+"``) and ``T | None``. ``field(metadata=...)`` may give
-        ``"help"``, ``"choices"`` (a sequence) and ``"argparse"`` (a dict of extra
-        keyword arguments of ``add_argument``, e.g. ``{"action": "append"}``).
-    prog, description, epilog : str, optional
-        As for :class:`argparse.ArgumentParser` (the description keeps its line
-        breaks: put the usage examples there).
-
-    Returns
-    -------
-    argparse.ArgumentParser
-        Each option's help ends with its default, printed once (not for flags that
-        default to off or for options whose help already names the default).
-    """
-    if not dataclasses.is_dataclass(cls):
-        raise TypeError(f"build_parser needs a dataclass, got {cls!r}")
-    parser = argparse.ArgumentParser(
-        prog=prog, description=description, epilog=epilog, formatter_class=_Formatter
-    )
-    docs = field_help(cls)
-    hints = typing.get_type_hints(cls)
-    for f in dataclasses.fields(cls):
-        _add_field(parser, f, hints[f.name], docs.get(f.name, ""))
-    return parser
+    cls: type[Any], *, prog: str | None = None, description: str | None = None
+) -> Parser:
+    """The :class:`Parser` of the dataclass ``cls`` (TypeError for anything else)."""
+    return Parser(cls, prog=prog, description=description)
 
 
 def parse(
-    cls: type[T],
-    argv: Sequence[str] | None = None,
-    parser: argparse.ArgumentParser | None = None,
+    cls: type[T], argv: Sequence[str] | None = None, parser: Parser | None = None
 ) -> T:
-    """Parse ``argv`` (default ``sys.argv[1:]``) into an instance of dataclass ``cls``.
+    """Parse ``argv`` into an instance of dataclass ``cls`` (see :class:`Parser`).
 
-    ``parser`` defaults to ``build_parser(cls)``; pass one to keep it for
-    ``parser.error`` in the script's own checks.
+    >>> from dataclasses import dataclass
+    >>> @dataclass
+    ... class Args:
+    ...     seeds: int = 5
+    ...     quick: bool = False
+    >>> parse(Args, ["--seeds", "3", "--quick"])
+    Args(seeds=3, quick=True)
     """
-    p = parser if parser is not None else build_parser(cls)
-    ns = p.parse_args(None if argv is None else list(argv))
-    return cls(**vars(ns))
+    result: T = (parser or Parser(cls)).parse(argv)
+    return result
 
 
 def json_object_arg(text: str | None, what: str) -> dict[str, Any]:
@@ -411,7 +298,7 @@ def load_done(
 
 
 def rewrite_jsonl(
-    path: str | os.PathLike[str], rows: typing.Iterable[Mapping[str, Any]]
+    path: str | os.PathLike[str], rows: Iterable[Mapping[str, Any]]
 ) -> None:
     """Replace the log at ``path`` with ``rows``, one JSON object a line (atomically).
 

@@ -24,7 +24,9 @@ from __future__ import annotations
 import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
+
+from tyro.conf import UseAppendAction
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -57,16 +59,12 @@ class Args:
     """scenarios to run (any of baselines.common.scenarios.SCENARIOS)"""
     controllers: list[str] | None = None
     """controllers to run (default: every scripted controller and every agent)"""
-    agent: list[str] = field(
-        default_factory=list, metadata={"argparse": {"action": "append", "nargs": None}}
-    )
+    agent: UseAppendAction[list[str]] = field(default_factory=list)
     """extra checkpoint (path to a best_model.zip) to evaluate; repeatable"""
     models_dir: str = "models"
     """folder of the checkpoints (every */best_model.zip and */seed*/best_model.zip is
     an agent); the default is the repository's models/, from any working folder"""
-    backend: str = field(
-        default="process", metadata={"choices": ("serial", "process", "ray")}
-    )
+    backend: Literal["serial", "process", "ray"] = "process"
     """where jobs run: serial (this process), process (a local process pool) or ray
     (a Ray cluster, docs/CLUSTER.md); the rows are the same on every backend"""
     address: str | None = None

@@ -34,7 +34,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -65,10 +65,7 @@ class Args:
     """first seed of the spikes measurement (unseen seeds: e.g. 100)"""
     spike_stationary_duration: float = 120.0
     """length of each no-change episode of the spikes measurement [s]"""
-    parts: list[str] = field(
-        default_factory=lambda: list(PARTS),
-        metadata={"choices": PARTS},
-    )
+    parts: list[Literal[PARTS]] = field(default_factory=lambda: list(PARTS))
     """parts to run"""
     doc: str | None = None
     """also write the spikes table into this page's spikes section"""

@@ -30,9 +30,7 @@ from baselines import cli  # noqa: E402
 class Args:
     """Arguments of the report."""
 
-    folders: list[str] = field(
-        default_factory=lambda: ["models"], metadata={"argparse": {"nargs": "*"}}
-    )
+    folders: list[str] = field(default_factory=lambda: ["models"])
     """folders holding runs (any depth): models/, a sweep's output folder"""
     out: str = "rl_report"
     """output folder"""

@@ -18,6 +18,7 @@ import statistics
 import sys
 import time
 from dataclasses import dataclass, field
+from typing import Literal
 from pathlib import Path
 
 _ROOT = Path(__file__).resolve().parents[1]
@@ -34,7 +35,7 @@ ALGOS = ("ppo", "sac", "td3", "a2c")
 class Args:
     """Arguments of the SB3-defaults check."""
 
-    algo: str = field(default="ppo", metadata={"choices": ALGOS})
+    algo: Literal[ALGOS] = "ppo"
     """SB3 algorithm, every hyperparameter at SB3's default"""
     env: str = "EHA-v0"
     """environment id (gym.make(env) with no keyword and no wrapper)"""

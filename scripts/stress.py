@@ -26,7 +26,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -51,9 +51,7 @@ class Args:
         default_factory=lambda: list(stress.DEFAULT_CONTROLLERS)
     )
     """Controllers (any of baselines.benchmark.stress.CONTROLLERS)."""
-    backend: str = field(
-        default="process", metadata={"choices": ("serial", "process", "ray")}
-    )
+    backend: Literal["serial", "process", "ray"] = "process"
     """Where jobs run: serial, process (a local pool) or ray."""
     workers: int | None = None
     """Jobs at once for process/ray (default: all cores)."""

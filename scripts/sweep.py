@@ -24,7 +24,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
@@ -67,7 +67,7 @@ class Args:
     """validation episodes per periodic evaluation during training (model selection)"""
     eval_freq: int | None = None
     """validation every this many env steps (default: timesteps / 15, at least 1000)"""
-    backend: str = field(default="process", metadata={"choices": BACKENDS})
+    backend: Literal[BACKENDS] = "process"
     """serial, process (local pool over all cores) or ray (see docs/CLUSTER.md)"""
     workers: int | None = None
     """jobs at once (default: all cores, or all the Ray cluster's CPUs)"""

@@ -16,7 +16,8 @@ from __future__ import annotations
 import shlex
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Literal
 from pathlib import Path
 
 _ROOT = Path(__file__).resolve().parents[1]
@@ -31,7 +32,7 @@ from baselines.rl.hyperparameters import ALGOS  # noqa: E402  (no torch)
 class Args:
     """Arguments of the training script (one docstring per field, as cleanrl)."""
 
-    algo: str = field(default="ppo", metadata={"choices": ALGOS})
+    algo: Literal[ALGOS] = "ppo"
     """algorithm"""
     env: str = "EHA-v0"
     """environment id (EHA-v0: the paper's scenario; EHA-Random-v0: random change)"""
@@ -55,7 +56,7 @@ class Args:
     """hyperparameter overrides: a JSON object or the path of a JSON file"""
     env_kwargs: str | None = None
     """keyword arguments of gym.make: a JSON object, e.g. '{"history_length": 6}'"""
-    vec_env: str = field(default="dummy", metadata={"choices": ("dummy", "native")})
+    vec_env: Literal["dummy", "native"] = "dummy"
     """training envs: dummy (SB3's make_vec_env, the committed checkpoints) or native
     (eha_gym's vector env through the SB3 adapter: same episodes, PPO 1.05-1.3x faster)"""
     torch_threads: int = 1

@@ -403,6 +403,9 @@ def test_help_tells_the_truth_and_documents_every_option(capsys):
         benchmark.parse_args(["--help"])
     text = capsys.readouterr().out
     flat = " ".join(text.split())
+    for box in "│╭╮╰╯─":
+        flat = flat.replace(box, " ")
+    flat = " ".join(flat.split())
     n = len(benchmark.DEFAULT_SCENARIOS)
     assert n == 7 and f"all {n} by default" in flat
     for s in benchmark.DEFAULT_SCENARIOS:
@@ -416,13 +419,24 @@ def test_help_tells_the_truth_and_documents_every_option(capsys):
         in flat
     )
     assert "oracle_mpc_preview (the same MPC, seeing r(k+1..k+10))" in flat
-    options = re.findall(r"^  (--[a-z-]+)(.*?)(?=^  -|\Z)", text, re.M | re.S)
-    names = {o for o, _ in options}
-    assert {"--backend", "--workers", "--no-figures", "--quick", "--resume"} <= names
-    for opt, body in options:
-        words = " ".join(body.split())
-        assert len(words) > 20, (opt, words)  # a help text, not only a metavar
-        assert words.count("(default") <= 1, (opt, words)
+    # Every option is there with its help text: the field's docstring (read here
+    # from the source), as tyro prints it after the flag.
+    import ast
+    import inspect
+
+    body = ast.parse(inspect.getsource(benchmark.Args)).body[0].body
+    docs = {
+        a.target.id: " ".join(b.value.value.split())
+        for a, b in zip(body, body[1:], strict=False)
+        if isinstance(a, ast.AnnAssign) and isinstance(b, ast.Expr)
+    }
+    import dataclasses
+
+    for f in dataclasses.fields(benchmark.Args):
+        flag = "--" + ("no-" if f.default is True else "") + f.name.replace("_", "-")
+        assert f.name in docs, f"{f.name} has no help text"
+        words = " ".join(docs[f.name].split()[:4])
+        assert re.search(re.escape(flag) + r"\b.*?" + re.escape(words), flat), flag
 
 
 def test_bad_workers_is_refused(capsys):

@@ -109,7 +109,7 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     root = tmp_path_factory.mktemp("rl")
     procs = {}
     for algo in ALGOS:
-        extra = ("--progress",) if algo == "ppo" else ("--no-progress",)
+        extra = () if algo == "ppo" else ("--no-progress",)
         if algo in ("td3", "recurrent_ppo"):  # the native vector env path, too
             extra += ("--vec-env", "native")
         procs[algo] = subprocess.Popen(

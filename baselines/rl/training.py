@@ -218,7 +218,7 @@ def train_command(config: TrainConfig) -> str:
         str(config.seed),
     ]
     args += ["--out", str(config.out)]
-    args += ["--progress" if config.progress_bar else "--no-progress"]
+    args += [] if config.progress_bar else ["--no-progress"]  # the default: a bar
     optional = {
         "--n-envs": config.n_envs,
         "--eval-freq": config.eval_freq,
