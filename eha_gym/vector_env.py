@@ -5,9 +5,8 @@ The native vector version of :class:`eha_gym.env.EHAEnv`, in the shape of Gymnas
 counters. There is no copy of the physics or of the task here: every plant is advanced
 by :func:`eha_gym.core.dynamics.arx_output` and every reward is
 :func:`eha_gym.core.task.stage_cost`, on arrays with a batch axis, the functions the
-single env calls on floats (or, where numba is installed, the same functions compiled
-and called on floats in one loop over the envs: :func:`_fused_rows`); the settings
-are the single env's :class:`~eha_gym.core.config.EnvConfig`.
+single env calls on floats; the settings are the single env's
+:class:`~eha_gym.core.config.EnvConfig`.
 
 ``gym.make_vec("EHA-v0", num_envs=N, vectorization_mode="vector_entry_point")`` builds
 it. Env ``i`` behaves exactly (bit for bit) like ``gym.make("EHA-v0", ...)`` reset with
@@ -16,7 +15,6 @@ seed ``seed + i`` and then auto-reset the Gymnasium way.
 
 from __future__ import annotations
 
-import math
 import sys
 import weakref
 from collections.abc import Sequence
@@ -28,7 +26,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from eha_gym.core import compiled, pcg
+from eha_gym.core import pcg
 from eha_gym.core.config import OBS_BOUND, POSITION_SCALE, EnvConfig
 from eha_gym.core.dynamics import arx_output
 from eha_gym.core.models import ModelSchedule, RandomChangeSampler
@@ -235,107 +233,6 @@ def _final_info(info: dict[str, Any], idx: np.ndarray) -> dict[str, Any]:
     return final_info
 
 
-def _fused_rows(
-    coef: np.ndarray,
-    cs: int,
-    plant: np.ndarray,
-    w: int,
-    a: np.ndarray,
-    u_max: float,
-    r: np.ndarray,
-    a_prev: np.ndarray,
-    k: np.ndarray,
-    noise: np.ndarray,
-    act: np.ndarray,
-    obs: np.ndarray,
-    limit: float,
-    wts: Any,
-    scaled: bool,
-    max_steps: int,
-    u: np.ndarray,
-    y: np.ndarray,
-    cost: np.ndarray,
-    reward: np.ndarray,
-    ym: np.ndarray,
-    term: np.ndarray,
-    skip: np.ndarray,
-    where: np.ndarray,
-) -> tuple[int, int]:
-    """One step of every env (third-order ARX plants), one env at a time.
-
-    The loop that :func:`eha_gym.core.compiled.arx_vector_kernel` compiles for
-    :meth:`EHAVectorEnv._fused_step`. Per env ``j``, what the numpy path's calls
-    do on the batch, in their order (``cs``: 1, or 0 when every env's coefficients
-    are column 0's, bit for bit):
-    ``u = a u_max`` (into ``u`` and ``plant[w, 1]``); ``y(k)`` by
-    :func:`~eha_gym.core.dynamics.arx_output` from ``coef[:, j]`` and the streams
-    (into ``plant[w, 0]`` as it came); the cost and reward of
-    :mod:`eha_gym.core.task` (within ``limit``: ``stage_cost``, ``scaled_reward`` or
-    ``-cost``; beyond it: a non-finite ``y`` replaced by ``cost_position``, the
-    error at ``cost_position(y)``, ``termination_cost`` of the ``max_steps - k``
-    steps left); the measurement ``y + noise[k N + j]`` (``noise`` flat, empty:
-    none); row ``w`` of the observation streams (the measurement scaled and
-    clipped in the observation's dtype, the action ``act``). ``wts``: the reward
-    weights as a :class:`~eha_gym.core.compiled.RewardTuple`. The envs flagged in
-    ``skip`` (those that a next-step autoreset resets in this step, which overwrites
-    their rows) never count as terminated. Returns how many envs terminated
-    (``term``; their indices, ascending, in ``where[:n]``) and how many envs have a
-    non-finite ``y``.
-    """
-    n_out = 0
-    n_bad = 0
-    N = a.shape[0]
-    size = noise.shape[0]
-    for j in range(N):
-        aj = a[j]
-        uj = aj * u_max
-        u[j] = uj
-        plant[w, 1, j] = uj
-        c = j * cs
-        yj = arx_output(
-            (coef[0, c], coef[1, c], coef[2, c]),
-            (coef[3, c], coef[4, c], coef[5, c]),
-            (plant[w + 1, 0, j], plant[w + 2, 0, j], plant[w + 3, 0, j]),
-            (uj, plant[w + 1, 1, j], plant[w + 2, 1, j]),
-        )
-        plant[w, 0, j] = yj
-        if abs(yj) <= limit:  # within the safety bound, and so finite
-            term[j] = False
-            cj = stage_cost(r[j] - yj, aj, a_prev[j], wts)
-            rj = scaled_reward(cj) if scaled else -cj
-        else:
-            if skip[j]:
-                term[j] = False
-            else:
-                term[j] = True
-                where[n_out] = j
-                n_out += 1
-            if not math.isfinite(yj):
-                n_bad += 1
-                yj = cost_position(yj, limit)
-            stage = stage_cost(r[j] - cost_position(yj, limit), aj, a_prev[j], wts)
-            left = max_steps - k[j]
-            if scaled:
-                rj = scaled_reward(stage, left)
-                cj = stage + termination_cost(wts, limit, left)
-            else:
-                cj = stage + termination_cost(wts, limit, left)
-                rj = -cj
-        y[j] = yj
-        cost[j] = cj
-        reward[j] = rj
-        if size:
-            at = k[j] * N + j
-            mj = yj + noise[at if at < size else size - 1]
-        else:
-            mj = yj
-        ym[j] = mj
-        obs[w, 0, j] = mj * (1.0 / POSITION_SCALE)  # in the observation's dtype
-        obs[w, 0, j] = max(min(obs[w, 0, j], OBS_BOUND), -OBS_BOUND)
-        obs[w, 1, j] = act[j]
-    return n_out, n_bad
-
-
 class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     r"""``num_envs`` independent copies of :class:`~eha_gym.env.EHAEnv`, batched.
 
@@ -385,11 +282,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     A step is a fixed number of numpy calls whatever N (see docs/SPEED.md): the
     histories are time-major streams read in place, temporaries live in scratch
     buffers, and while the envs run in lock step (same sample, same deterministic
-    reference) the reference and time are broadcast rather than gathered. Where
-    numba is importable (:func:`eha_gym.core.compiled.enabled`; ``EHA_GYM_NUMBA=0``
-    turns it off) the plant, the cost and reward, the measurement and the
-    observation row of a third-order ARX plant are one compiled loop over the envs
-    (:func:`_fused_rows`), bit for bit the numpy calls' results.
+    reference) the reference and time are broadcast rather than gathered.
 
     Parameters
     ----------
@@ -523,7 +416,6 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._theta_rows = np.zeros((N, self.na + self.nb))  # _coef.T, C order
         # The (a, b) that arx_output gets (see _arx_coefficients; None: to find).
         self._arx_coef: tuple[Any, Any] | None = None
-        self._coef_stride: int | None = None  # the compiled step's (_fused_step)
         self._a_prev = np.zeros(N)
         # Per-episode schedule tables: coefficients of each entry and change samples
         # (changes[:, e] is the sample at which entry e + 1 starts, or _NEVER).
@@ -616,21 +508,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._action_obs = np.zeros(N)
         self._inside = np.zeros(N, dtype=np.bool_)
         self._term_idx = np.zeros(0, dtype=np.intp)  # the last _step_cost's terminated
-        # The compiled step (see _fused_step): for the ARX plant of this class at
-        # the paper's orders, when numba is there (compiled.enabled(), at each step).
-        cls = type(self)
-        self._fusable = (
-            (self.na, self.nb) == (3, 3)
-            and compiled.available()
-            and all(
-                getattr(cls, name) is getattr(EHAVectorEnv, name)
-                for name in ("_plant_output", "_step_cost", "_measure", "_observe_row")
-            )
-        )
-        self._no_noise = np.zeros(0)
         self._reason_arrays = _ReasonArrays(N)
-        self._no_skip = np.zeros(N, dtype=np.bool_)  # (writeable: numba types it so)
-        self._weights_tuple = compiled.reward_tuple(self.reward_weights)
         # Info values of the latest reset or step, per env.
         self._position = np.zeros(N)
         self._measured = np.zeros(N)
@@ -1194,36 +1072,26 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._change_due(k)
         w = self._next_row()
         # The envs a next-step autoreset resets in this step (their outputs are
-        # overwritten) never count as terminated, on either path: the terminated
-        # indices (_term_idx) are then final, and the next step's autoreset reuses
-        # them (no np.flatnonzero of its done mask, ~7 us at N = 8192).
+        # overwritten) never count as terminated: the terminated indices
+        # (_term_idx) are then final, and the next step's autoreset reuses them.
         skip = (
             self._prev_done
             if self._prev_any_done and self.autoreset_mode == AutoresetMode.NEXT_STEP
             else None
         )
-        if self._fusable and compiled.enabled():
-            rk = self._ref_index()
-            r = self._reference_now(rk)
-            u, y, cost, reward, terminated, finite, ym, any_term = self._fused_step(
-                w, a, r, k, skip
-            )
-        else:
-            u = a * self.u_max
-            y = self._plant_output(w, u)
-            rk = self._ref_index()
-            r = self._reference_now(rk)
-            y, cost, reward, term, finite = self._step_cost(y, r, a, k)
-            outside = term is not None
-            ym = self._measure(y, k)
-            self._observe_row(w, ym, self._action_obs, outside)
-            if term is not None and skip is not None:
-                term &= ~skip  # (a fresh array of _step_cost's)
-                self._term_idx = np.flatnonzero(term)
-            any_term = outside and self._term_idx.size > 0
-            terminated = (
-                np.zeros(self.num_envs, dtype=np.bool_) if term is None else term
-            )
+        u = a * self.u_max
+        y = self._plant_output(w, u)
+        rk = self._ref_index()
+        r = self._reference_now(rk)
+        y, cost, reward, term, finite = self._step_cost(y, r, a, k)
+        outside = term is not None
+        ym = self._measure(y, k)
+        self._observe_row(w, ym, self._action_obs, outside)
+        if term is not None and skip is not None:
+            term &= ~skip  # (a fresh array of _step_cost's)
+            self._term_idx = np.flatnonzero(term)
+        any_term = outside and self._term_idx.size > 0
+        terminated = np.zeros(self.num_envs, dtype=np.bool_) if term is None else term
         self._cost, self._cost_mask = cost, None
         self._a_prev = a
         truncated = self._truncations(k, terminated if any_term else None, due)
@@ -1237,74 +1105,6 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             return self._end_next_step(rk, r, out)
         return self._end_same_step(rk, r, out)
-
-    def _fused_step(
-        self,
-        w: int,
-        a: np.ndarray,
-        r: np.ndarray,
-        k: np.ndarray,
-        skip: np.ndarray | None,
-    ) -> tuple[
-        np.ndarray,
-        np.ndarray,
-        np.ndarray,
-        np.ndarray,
-        np.ndarray,
-        np.ndarray | None,
-        np.ndarray,
-        bool,
-    ]:
-        """What the numpy path's plant, cost, measurement and observation row do.
-
-        :meth:`_plant_output`, :meth:`_step_cost`, :meth:`_measure` and
-        :meth:`_observe_row`, in one compiled loop over the envs
-        (:func:`_fused_rows` through :func:`eha_gym.core.compiled.
-        arx_vector_kernel`: the same functions, the same bits). Returns fresh
-        ``(u, y, cost, reward, terminated, finite, ym, any_term)``: ``finite`` is
-        None when every output is finite, ``any_term`` whether some env
-        terminated.
-        """
-        N = self.num_envs
-        u, y, cost, reward, ym = (np.empty(N) for _ in range(5))
-        terminated = np.empty(N, dtype=np.bool_)
-        where = np.empty(N, dtype=np.intp)
-        noise = self._noise_flat
-        cs = self._coef_stride
-        if cs is None:  # one column read for all while the envs share it (EHA-v0
-            # before its change: 390 kB less to read a step at N = 8192)
-            cs = self._coef_stride = 0 if self._shared_coefficients() else 1
-        n_out, n_bad = compiled.arx_vector_kernel(_fused_rows)(
-            self._coef,
-            cs,
-            self._plant_hist,
-            w,
-            a,
-            self.u_max,
-            r,
-            self._a_prev,
-            k,
-            self._no_noise if noise is None else noise,
-            self._action_obs,
-            self._obs_hist,
-            self.position_limit,
-            self._weights_tuple,
-            self._scaled,
-            self.max_steps,
-            u,
-            y,
-            cost,
-            reward,
-            ym,
-            terminated,
-            self._no_skip if skip is None else skip,
-            where,
-        )
-        if n_out:
-            self._term_idx = where[:n_out]
-        # (the outputs as they came, non-finite ones included, are in row w)
-        finite = np.isfinite(self._plant_hist[w, 0]) if n_bad else None
-        return u, y, cost, reward, terminated, finite, ym, bool(n_out)
 
     def _change_due(self, k: np.ndarray) -> None:
         """Bring in the models whose change falls due at this step (``k``: samples)."""
@@ -1350,7 +1150,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     def _coefficients_written(self) -> None:
         """``_coef`` changed: what is derived from it is found again when needed."""
-        self._theta_info = self._arx_coef = self._coef_stride = None
+        self._theta_info = self._arx_coef = None
 
     def _shared_coefficients(self) -> bool:
         """Whether every env's coefficients are env 0's, bit for bit."""

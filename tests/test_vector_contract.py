@@ -1,15 +1,11 @@
 """EHAVectorEnv's contract where a caller keeps, writes or weakly references what a
 step returned, and under a time limit.
 
-The compiled step gives the terminated indices (the envs a next-step autoreset
-resets never count) and reuses them as the next step's reset indices;
-``info["termination_reason"]`` arrays come from a pool and are reused once
-``sys.getrefcount`` shows that only the pool holds them. The references here are
-independent of the pool and of the compiled loop: the reason a terminated env has
-(``"position_limit"`` where ``terminated``, None elsewhere, read off the returned
-flags), ``SyncVectorEnv`` of single envs (TimeLimit-wrapped for
-``max_episode_steps``), the numpy path (``EHA_GYM_NUMBA=0``) and deep copies of what
-a step returned.
+The step reuses its terminated indices (the envs a next-step autoreset resets never
+count) as the next step's reset indices. The references here are independent of
+that: the reason a terminated env has (``"position_limit"`` where ``terminated``,
+None elsewhere, read off the returned flags), ``SyncVectorEnv`` of single envs
+(TimeLimit-wrapped for ``max_episode_steps``) and what a step returned, kept.
 """
 
 from __future__ import annotations
@@ -21,11 +17,7 @@ import weakref
 import gymnasium as gym
 import numpy as np
 import pytest
-from _compare import assert_tree
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
-
-import eha_gym
-from eha_gym.core import compiled
 
 MODES = [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP]
 N = 16
@@ -53,21 +45,14 @@ def _want(terminated):
     return ["position_limit" if t else None for t in terminated.tolist()]
 
 
-def _same_bytes(g, w, where):
-    assert g.dtype == w.dtype, (where, g.dtype, w.dtype)
-    assert g.tobytes() == w.tobytes(), (where, g, w)
-
-
-@pytest.mark.parametrize("path", ["1", "0"])
 @pytest.mark.parametrize("mode", MODES)
 def test_a_reason_array_the_caller_wrote_and_dropped_leaks_into_no_later_step(
-    monkeypatch, mode, path
+    mode,
 ):
     """A caller that fills the None entries of its termination_reason (for logging,
     say) and drops it must not see those entries in a later step's array: every
     step's reasons are "position_limit" exactly where an env terminated, None
     elsewhere (as fresh arrays, and SyncVectorEnv, give)."""
-    monkeypatch.setenv(compiled.ENV_VAR, path)
     envs = _make(mode)
     envs.reset(seed=1)
     rng = np.random.default_rng(1)
@@ -122,13 +107,11 @@ def test_a_reason_array_seen_through_a_weak_reference_is_never_rewritten():
     )
 
 
-@pytest.mark.parametrize("path", ["1", "0"])
-def test_a_caller_clearing_its_terminated_array_changes_no_autoreset(monkeypatch, path):
+def test_a_caller_clearing_its_terminated_array_changes_no_autoreset():
     """The returned ``terminated`` is the caller's: clearing it in place (a wrapper
     that masks terminations, say) must not change which envs the next step resets.
     SyncVectorEnv of single envs, whose autoreset mask is its own, is the
     reference; both envs get the same actions and the same writes."""
-    monkeypatch.setenv(compiled.ENV_VAR, path)
     n = 6
     kwargs = dict(duration=2.0, position_limit=0.05)
     vec = gym.make_vec(
@@ -192,63 +175,6 @@ def test_termination_on_the_time_limit_step_is_truncated_too_as_time_limit_does(
 
 
 # ------------------------------------------------------------ scenarios that hold
-def _fast_and_slow(monkeypatch, mode, **kwargs):
-    make = dict(num_envs=32, vectorization_mode="vector_entry_point")
-    fast = gym.make_vec("EHA-v0", autoreset_mode=mode, **make, **kwargs).unwrapped
-    slow = gym.make_vec("EHA-v0", autoreset_mode=mode, **make, **kwargs).unwrapped
-    assert fast._fusable
-    return fast, slow
-
-
-@pytest.mark.parametrize("mode", MODES)
-@pytest.mark.parametrize("limit", [1, 7, 23, None])
-def test_toggled_path_mid_resets_and_time_limits_give_the_numpy_bits(
-    monkeypatch, mode, limit
-):
-    """The env var toggled at random between steps (the compiled step's indices
-    then feed a numpy step and back), reset() in the middle with and without
-    options (another schedule, a change time, a list of seeds), max_episode_steps
-    below the episode (terminations on the truncation step, envs a next-step
-    autoreset resets at their time limit), against an env always on numpy: the
-    same bytes in every array of every step; every returned array, kept, is as
-    it was returned (deep copies) at the end."""
-    pytest.importorskip("numba")
-    H, H2 = eha_gym.paper_models()
-    kwargs = dict(duration=2.0, change_time=1.0, position_limit=0.08)
-    fast, slow = _fast_and_slow(monkeypatch, mode, **kwargs, max_episode_steps=limit)
-    n = fast.num_envs
-    mid = {
-        30: dict(seed=5, options={"schedule": H2}),
-        60: dict(options={"change_time": 0.3}),
-        61: dict(),
-        90: dict(seed=[None] * n),
-        120: dict(seed=7, options={"schedule": [(0.0, H2), (0.5, H)]}),
-    }
-    monkeypatch.setenv(compiled.ENV_VAR, "0")
-    assert_tree(fast.reset(seed=3), slow.reset(seed=3), "reset", _same_bytes)
-    rng, coin = np.random.default_rng(3), np.random.default_rng(4)
-    kept, fused, ends = [], 0, 0
-    for t in range(150):
-        on = bool(coin.random() < 0.6)
-        fused += on
-        if t in mid:
-            monkeypatch.setenv(compiled.ENV_VAR, "1" if on else "0")
-            got = fast.reset(**mid[t])
-            monkeypatch.setenv(compiled.ENV_VAR, "0")
-            assert_tree(got, slow.reset(**mid[t]), f"reset at {t}", _same_bytes)
-        a = rng.uniform(-1.6, 1.6, (n, 1)).astype(np.float32)
-        monkeypatch.setenv(compiled.ENV_VAR, "1" if on else "0")
-        got = fast.step(a)
-        monkeypatch.setenv(compiled.ENV_VAR, "0")
-        want = slow.step(a)
-        assert_tree(got, want, f"step {t}", _same_bytes)
-        ends += int(want[2].sum())
-        kept.append((got, copy.deepcopy(got)))
-    assert ends >= n and 60 < fused < 120
-    for t, (out, snap) in enumerate(kept):
-        assert_tree(out, snap, f"kept step {t}", _same_bytes)
-
-
 @pytest.mark.parametrize("mode", MODES)
 def test_reason_arrays_held_through_views_copies_and_final_info_stay_written_once(
     mode,

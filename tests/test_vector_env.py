@@ -496,6 +496,38 @@ def test_non_finite_outputs_terminate_like_the_single_env(mode):
     assert np.isfinite(reward).all() and np.isfinite(obs).all()
 
 
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+def test_diverging_plants_nan_inf_and_far_beyond_the_bound_match_sync(mode):
+    """y(k+1) = 1e308 y(k) + u(k) - 1e308 u(k-1), summed left to right: NaN (inf -
+    inf), +-inf and finite outputs far beyond cost_position's 30 m, all within 30
+    steps, compared with SyncVectorEnv bit for bit; no warning escapes."""
+    model = eha_gym.ARXModel([1.0, -1e308, 0.0, 0.0], [0.0, 1.0, -1e308, 0.0])
+    kwargs = dict(schedule=model, position_limit=3.0, duration=1.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ends, _, _ = _compare_with_sync("EHA-v0", kwargs, mode, steps=30)
+    assert ends >= 2 * N
+
+
+def test_huge_bound_overflows_the_float32_observation_not_the_cost():
+    """A bound of 1e100: y overflows to inf inside the episode, and a finite y of
+    ~1e101 scaled into a float32 observation overflows (clipped), as in the single
+    env."""
+    model = eha_gym.ARXModel([1.0, -1e200, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0])
+    kwargs = dict(
+        schedule=model,
+        position_limit=1e100,
+        duration=1.0,
+        observation_dtype=np.float32,
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        ends, _, _ = _compare_with_sync(
+            "EHA-v0", kwargs, AutoresetMode.NEXT_STEP, steps=20
+        )
+    assert ends >= N
+
+
 def test_theta_kept_across_autoresets_that_change_no_parameters():
     """An autoreset before the change leaves info["theta"] the same array (nothing
     moved); the change, and the reset of an env past it, give a new one with H."""

@@ -1,4 +1,4 @@
-"""Compiled kernels of the physical rigs and of the ARX vector step (optional, numba).
+"""Compiled kernels of the physical rigs (optional, numba).
 
 The physics of ``EHA-Physical-v0`` (:mod:`eha_gym.core.physical`) and ``-v1``
 (:mod:`eha_gym.core.hydraulics`) is written once, over a :class:`~eha_gym.core.rig.
@@ -41,14 +41,6 @@ differ by ~1 ulp). Division by zero and overflow give inf/nan as in numpy
 (``error_model="numpy"``), where Python's floats would raise: a diverging row
 comes out non-finite, for the caller's finite test, as from the numpy kernel.
 
-The ARX vector env: :func:`arx_vector_kernel` compiles the row loop of
-:class:`~eha_gym.vector_env.EHAVectorEnv`'s step (``vector_env._fused_rows``: the
-plant, the cost and reward, the measurement, the observation row), its calls of
-:func:`~eha_gym.core.dynamics.arx_output` and of :mod:`eha_gym.core.task`'s
-functions bound to compiled copies of their float paths (the batch branches folded
-by :func:`specialise`), so that the vector env's arithmetic is one loop instead of
-~45 numpy calls, with the numpy calls' results bit for bit.
-
 Use: :func:`enabled` says whether the kernels are used. They are when numba is
 importable (``pip install eha-gym[fast]``) unless the environment variable
 ``EHA_GYM_NUMBA`` is ``0`` (read at every call: tests and benchmarks switch it
@@ -68,15 +60,13 @@ import textwrap
 import types
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from functools import cache
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
 __all__ = [
     "ENV_VAR",
     "OneRow",
-    "RewardTuple",
-    "arx_vector_kernel",
     "available",
     "backend",
     "batch_step",
@@ -88,7 +78,6 @@ __all__ = [
     "physical_kernel",
     "physical_rows",
     "rebind",
-    "reward_tuple",
     "row_table",
     "specialise",
 ]
@@ -591,75 +580,6 @@ def hydraulic_rows(
     press = np.empty((N, 2))
     hydraulic_kernel()(tab, key, x, u, n, h, out, impact, peak, press)
     return out, impact, peak, press
-
-
-# ------------------------------------------------------------------ ARX vector step
-
-
-class RewardTuple(NamedTuple):
-    """:class:`~eha_gym.core.task.RewardWeights`' fields, as numba takes them."""
-
-    error_scale: float
-    error_weight: float
-    action_weight: float
-    action_rate_weight: float
-
-
-def reward_tuple(w: Any) -> RewardTuple:
-    """The fields of a ``RewardWeights`` as a :class:`RewardTuple`."""
-    return RewardTuple(
-        float(w.error_scale),
-        float(w.error_weight),
-        float(w.action_weight),
-        float(w.action_rate_weight),
-    )
-
-
-@cache
-def arx_vector_kernel(rows: Callable[..., Any]) -> Any:
-    """``rows`` compiled, with the plant's and the task's functions compiled in.
-
-    ``rows`` is the row loop of :class:`~eha_gym.vector_env.EHAVectorEnv`'s step
-    (``vector_env._fused_rows``, at na = nb = 3), a plain Python function whose
-    globals ``arx_output``, ``stage_cost``, ``scaled_reward``, ``cost_position``,
-    ``termination_cost``, ``min`` and ``max`` are rebound to compiled copies of
-    the same functions: :func:`~eha_gym.core.dynamics.arx_output`'s float path
-    (its batch branch folded away, the unrolled third-order expression kept),
-    :mod:`eha_gym.core.task`'s float paths (the ``isinstance`` branches folded),
-    and Python's two-argument ``min``/``max``. Compiled on first use (~1 s; once
-    per dtype of the observation and of the actions).
-    """
-    from eha_gym.core import dynamics, task
-
-    batch = "isinstance(y_past, np.ndarray) and y_past.ndim == 2 and (len(a) > 0)"
-    arx = specialise(
-        dynamics.arx_output, tests={batch: False, "len(a) == 3 and len(b) == 3": True}
-    )
-    mini, maxi = _jit(_minimum), _jit(_maximum)
-    bound = _jit(rebind(task.cost_position_bound, {}))
-    step_cost = _jit(rebind(task.termination_step_cost, {}))
-    position = specialise(
-        task.cost_position,
-        tests={"isinstance(y, np.ndarray)": False},
-        namespace={
-            **task.cost_position.__globals__,
-            "min": mini,
-            "cost_position_bound": bound,
-        },
-    )
-    reward = specialise(task.scaled_reward, tests={"isinstance(stage, float)": True})
-    ns = {
-        "arx_output": _jit(arx),
-        "stage_cost": _jit(rebind(task.stage_cost, {})),
-        "scaled_reward": _jit(reward),
-        "cost_position": _jit(position),
-        "termination_cost": _jit(
-            rebind(task.termination_cost, {"termination_step_cost": step_cost})
-        ),
-        "min": mini,
-        "max": maxi,
-    }
-    return _jit(rebind(rows, ns))
 
 
 # ------------------------------------------------------------------ one row
