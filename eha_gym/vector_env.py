@@ -15,8 +15,6 @@ seed ``seed + i`` and then auto-reset the Gymnasium way.
 
 from __future__ import annotations
 
-import sys
-import weakref
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
@@ -145,75 +143,6 @@ _POSITION_LIMIT = np.array("position_limit", dtype=object)
 _NON_FINITE = np.array("non_finite", dtype=object)
 
 
-_weakrefs = weakref.getweakrefcount
-
-
-class _ReasonArrays:
-    """``info["termination_reason"]`` arrays of N entries, reused when unreferenced.
-
-    An object array of N = 8192 entries costs ~20 us to make and free (a reference
-    to None taken and dropped per entry), more than the rest of a step's termination
-    work. An array that nobody but this pool references (``sys.getrefcount``, as
-    numpy's own temporary elision decides) and no weak reference reaches
-    (``weakref.getweakrefcount``) can be seen by no one, so that writing it
-    again keeps the contract that a returned array is never written afterwards: the
-    entries of its last use go back to None and it serves again. Its writers write
-    only the terminated entries (the ``where`` of :meth:`take`); the caller gets it
-    read-only (:meth:`EHAVectorEnv._info`), so that no entry it could write outlives
-    its use (only the entries of ``where`` are reset).
-    """
-
-    #: The arrays kept: the caller's last info holds one while the next step looks.
-    _KEEP = 3
-
-    def __init__(self, n: int) -> None:
-        self.n = n
-        self._pool: list[list[Any]] = []
-        self.made = 0  # arrays made (the others were reused)
-        # The count of an array held by its pool entry alone, as _refs sees it on
-        # this interpreter (which may borrow references that another one counts).
-        self._free = self._refs([np.empty(0, dtype=object), None])
-
-    @staticmethod
-    def _refs(entry: list[Any]) -> int:
-        return sys.getrefcount(entry[0])
-
-    def take(self, where: np.ndarray) -> np.ndarray:
-        """A None-filled object array, to be written at the indices ``where`` only."""
-        for entry in self._pool:
-            # (a weak reference reaches it too: the caller could still see it)
-            if self._refs(entry) == self._free and not _weakrefs(entry[0]):
-                arr = entry[0]
-                arr.flags.writeable = True  # (read-only while the caller had it)
-                arr[entry[1]] = None
-                entry[1] = where
-                return arr
-        arr = np.empty(self.n, dtype=object)  # None-filled
-        self.made += 1
-        if len(self._pool) >= self._KEEP:
-            self._pool.pop(0)
-        self._pool.append([arr, where])
-        return arr
-
-
-def _reasons(
-    terminated: np.ndarray,
-    finite: np.ndarray | None,
-    where: np.ndarray,
-    arrays: _ReasonArrays,
-) -> np.ndarray:
-    """``info["termination_reason"]``: an object array, None where not terminated.
-
-    ``where``: indices that include every terminated env (cheaper than the mask);
-    ``arrays``: where the array comes from.
-    """
-    reason = arrays.take(where)
-    reason[where] = _POSITION_LIMIT
-    if finite is not None:
-        reason[terminated & ~finite] = _NON_FINITE
-    return reason
-
-
 def _final_info(info: dict[str, Any], idx: np.ndarray) -> dict[str, Any]:
     """The info of envs ``idx`` (the rest zeroed and masked off), for same-step."""
     final_info = {}
@@ -272,10 +201,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     the envs that terminated in this step. Every array is new at every step and never
     written afterwards, except ``"theta"``: it is read-only and the same array from
     step to step until some env's parameters change (a change, or the reset of an
-    env past one), so that copying 48 bytes per env-step is not the price of every
-    step; and ``"termination_reason"``: it is read-only, and once nothing but the
-    env references it any more it may serve a later step again (an N-entry object
-    array costs more to make than the step's other termination work).
+    env past one).
 
     ## Speed
 
@@ -508,7 +434,6 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._action_obs = np.zeros(N)
         self._inside = np.zeros(N, dtype=np.bool_)
         self._term_idx = np.zeros(0, dtype=np.intp)  # the last _step_cost's terminated
-        self._reason_arrays = _ReasonArrays(N)
         # Info values of the latest reset or step, per env.
         self._position = np.zeros(N)
         self._measured = np.zeros(N)
@@ -1178,8 +1103,16 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def _termination_reasons(
         self, terminated: np.ndarray, finite: np.ndarray | None
     ) -> np.ndarray:
-        """``info["termination_reason"]`` of a step where some env terminated."""
-        return _reasons(terminated, finite, self._term_idx, self._reason_arrays)
+        """``info["termination_reason"]`` of a step where some env terminated.
+
+        A fresh object array: ``"position_limit"`` or ``"non_finite"`` where
+        ``terminated``, None elsewhere.
+        """
+        reason = np.empty(self.num_envs, dtype=object)  # None-filled
+        reason[terminated] = _POSITION_LIMIT
+        if finite is not None:
+            reason[terminated & ~finite] = _NON_FINITE
+        return reason
 
     def _step_cost(
         self, y: np.ndarray, r: np.ndarray, a: np.ndarray, k: np.ndarray
@@ -1471,8 +1404,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if self._cost is not None and (m is None or _count(m) > 0):
             info["cost"] = self._cost
             info["_cost"] = true.copy() if m is None else m
-        if reason is not None:  # (read-only: the pool reuses it once dropped)
-            reason.flags.writeable = False
+        if reason is not None:
             info["termination_reason"] = reason
             info["_termination_reason"] = mask.copy()  # type: ignore[union-attr]
         self._plant_info(info)

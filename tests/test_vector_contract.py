@@ -10,10 +10,6 @@ None elsewhere, read off the returned flags), ``SyncVectorEnv`` of single envs
 
 from __future__ import annotations
 
-import copy
-import gc
-import weakref
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -70,41 +66,9 @@ def test_a_reason_array_the_caller_wrote_and_dropped_leaks_into_no_later_step(
             f"{_want(terminated)} (terminated {terminated.tolist()})"
         )
         checked += 1
-        try:  # the caller's own array: it writes it (a read-only one may refuse)
-            reason[reason == None] = "none"  # noqa: E711 (elementwise)
-        except ValueError:
-            pass
+        reason[reason == None] = "none"  # noqa: E711 (the caller's own array)
         del info, reason
     assert checked > 50
-
-
-def test_a_reason_array_seen_through_a_weak_reference_is_never_rewritten():
-    """The pool reuses an array that only a weak reference still reaches: the
-    caller's weakref then shows a later step's reasons, not those of the step
-    that returned it (a fresh array would be gone: the weakref gives None)."""
-    envs = _make(AutoresetMode.NEXT_STEP)
-    envs.reset(seed=1)
-    rng = np.random.default_rng(1)
-    seen = []
-    for _ in range(60):
-        _, _, terminated, _, info = envs.step(
-            rng.uniform(-1, 1, (N, 1)).astype(np.float32)
-        )
-        reason = info.pop("termination_reason", None)
-        if reason is not None:
-            seen.append((weakref.ref(reason), reason.tolist()))
-        del info, reason
-    assert len(seen) > 30
-    gc.collect()
-    rewritten = [
-        i for i, (ref, values) in enumerate(seen) if ref() is not None and (
-            ref().tolist() != values
-        )
-    ]  # fmt: skip
-    assert not rewritten, (
-        f"{len(rewritten)} of {len(seen)} arrays returned earlier were written "
-        f"again while a weakref reached them (first: step {rewritten[0]})"
-    )
 
 
 def test_a_caller_clearing_its_terminated_array_changes_no_autoreset():
@@ -175,58 +139,9 @@ def test_termination_on_the_time_limit_step_is_truncated_too_as_time_limit_does(
 
 
 # ------------------------------------------------------------ scenarios that hold
-@pytest.mark.parametrize("mode", MODES)
-def test_reason_arrays_held_through_views_copies_and_final_info_stay_written_once(
-    mode,
-):
-    """Every third step's reasons kept through something that references the
-    array (a view, a reshaped view, a shallow copy of info, final_info, an
-    iterator), the other steps' dropped (so the pool reuses arrays): the kept
-    ones read, at the end, what the steps returned; every step's reasons are
-    exact."""
-    envs = _make(mode)
-    envs.reset(seed=2)
-    rng = np.random.default_rng(2)
-    holders = [
-        lambda r, i: r[1:],
-        lambda r, i: r.reshape(4, -1),
-        lambda r, i: copy.copy(i),
-        lambda r, i: i.get("final_info", i),
-        lambda r, i: iter(r),
-    ]
-    kept, steps = [], 0
-    for t in range(150):
-        _, _, terminated, _, info = envs.step(
-            rng.uniform(-1, 1, (N, 1)).astype(np.float32)
-        )
-        reason = _reason(info, mode)
-        if reason is None:
-            continue
-        steps += 1
-        assert reason.tolist() == _want(terminated), t
-        if t % 3 == 0:
-            held = holders[len(kept) % 5](reason, info)
-            kept.append((len(kept), held, _want(terminated)))
-        del info, reason
-    assert steps > 60
-    for i, held, values in kept:
-        if i % 5 == 0:
-            now = [None, *held.tolist()]
-            values = [None, *values[1:]]
-        elif i % 5 == 1:
-            now = held.ravel().tolist()
-        elif i % 5 == 2:  # info, shallow-copied
-            now = _reason(held, mode).tolist()
-        elif i % 5 == 3:  # final_info (same-step), info (next-step)
-            now = held["termination_reason"].tolist()
-        else:
-            now = list(held)
-        assert now == values, (i, now, values)
-
-
 def test_hydraulic_env_reasons_exact_and_kept_arrays_never_written_again():
     """EHA-Physical-v1 (its own reasons: end-stop impacts written over the
-    pool's array): full command drives every rod into its stop again and again;
+    base class's array): full command drives every rod into its stop again and again;
     the reasons kept from every other termination are as returned at the end."""
     envs = gym.make_vec(
         "EHA-Physical-v1", num_envs=4, vectorization_mode="vector_entry_point"

@@ -551,14 +551,10 @@ def test_theta_kept_across_autoresets_that_change_no_parameters():
     np.testing.assert_array_equal(info["theta"][1], want_h)
 
 
-def test_termination_reasons_exact_and_kept_arrays_never_written_again():
+def test_termination_reasons_exact_fresh_writable_and_kept_as_returned():
     """info["termination_reason"] is "position_limit" exactly where an env
-    terminated and None elsewhere, at every step; its arrays are reused once the
-    caller drops them (a pool), and one the caller keeps is never written again.
-
-    Reuse is seen by id: a dropped array stays alive in the pool (only arrays the
-    caller holds leave it), so the same id is the same array (a weakref would
-    keep the pool from reusing it)."""
+    terminated and None elsewhere, at every step; every step's array is a new,
+    writable one, and one the caller keeps (and writes) is never written again."""
     N = 64
     envs = gym.make_vec(
         "EHA-v0", num_envs=N, vectorization_mode="vector_entry_point",
@@ -566,30 +562,21 @@ def test_termination_reasons_exact_and_kept_arrays_never_written_again():
     )  # fmt: skip
     envs.reset(seed=1)
     rng = np.random.default_rng(1)
-    kept, reused, ended, dropped = [], 0, 0, None
+    kept, ended = [], 0
     for t in range(150):
         _, _, terminated, _, info = envs.step(
             rng.uniform(-1, 1, (N, 1)).astype(np.float32)
         )
-        reason = info.pop("termination_reason", None)
-        del info
+        reason = info.get("termination_reason")
         if reason is None:
             assert not terminated.any()
             continue
         ended += int(terminated.sum())
         want = [("position_limit" if t_ else None) for t_ in terminated.tolist()]
         assert reason.tolist() == want, t
-        if dropped is not None and dropped == id(reason):
-            reused += 1
-        if t % 3 == 0:
-            kept.append((reason, reason.tolist()))
-            dropped = None
-        else:
-            dropped = id(reason)
-        del reason
-    assert ended > 3 * N and reused > 20
-    # each array made was either kept by the caller or one of the pool's few
-    made = envs.unwrapped._reason_arrays.made
-    assert made <= len(kept) + 3, (made, len(kept))
+        assert all(reason is not r for r, _ in kept), t
+        reason[~terminated] = "mine"  # the caller's to write
+        kept.append((reason, reason.tolist()))
+    assert ended > 3 * N and len(kept) > 30
     for arr, values in kept:
         assert arr.tolist() == values
