@@ -10,7 +10,6 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from eha_gym.core import pcg
 from eha_gym.core.config import (
     OBS_BOUND,
     PLANTS,
@@ -93,67 +92,6 @@ def _changed(
     return [spec.changed_coefficients(change[1], change[2])]
 
 
-class _DrawsAhead:
-    """``default_rng(s).random(3)`` of the schedule seeds of the coming episodes.
-
-    A random-change episode's schedule is three doubles of ``default_rng(seed)``,
-    ~12 us to build for ~1 us of draws. The next ``size`` episodes' seeds are known
-    from a copy of the env's ``np_random`` (each reset draws three, the first the
-    schedule's), so their doubles are computed in one batch (:mod:`eha_gym.core.pcg`)
-    and looked up by the seed the reset actually drew: a moved stream (a reseed, a
-    draw from ``np_random`` between episodes) only misses the table, and a miss
-    draws through ``default_rng`` as before. The numbers are the same either way.
-    Entries stay (up to ``_TABLE_MAX``) across reseeds, so a seed that is reset
-    again finds its episodes' draws.
-    """
-
-    def __init__(self) -> None:
-        self.table: dict[int, list[float]] = {}
-        self.size = 32  # the next batch's
-        self.left = 0  # entries of the last batch not yet used (about: see uniforms)
-
-    def uniforms(
-        self, seed: int, rng: np.random.Generator, seeded: bool
-    ) -> list[float]:
-        """The draws of ``seed``; ``rng``: the env's generator after this reset's."""
-        got = self.table.get(seed)
-        if got is not None:
-            self.left -= 1  # (a hit of an older batch counts too: sizes only)
-            return got
-        if not seeded:  # (a reseed's successors are predicted at their first miss)
-            if self.left > 0:  # the stream moved under the predictions: fewer
-                self.size //= 2
-            else:  # a batch was used up (or none was made)
-                self.size = min(2 * self.size, _BATCH_MAX)
-            if self.size >= 8:
-                self._predict(rng)
-        x: list[float] = np.random.default_rng(seed).random(3).tolist()
-        if len(self.table) < _TABLE_MAX:
-            self.table[seed] = x  # (this seed's episode, should it come again)
-        return x
-
-    def _predict(self, rng: np.random.Generator) -> None:
-        bit_gen = rng.bit_generator
-        try:  # (a user's bit generator may not build without arguments)
-            ahead = np.random.Generator(type(bit_gen)())
-            ahead.bit_generator.state = bit_gen.state
-        except (TypeError, ValueError):
-            self.size = 0  # no predictions: every reset draws through default_rng
-            return
-        # Each reset's three scalar draws are the stream of one draw of 3 per reset.
-        seeds = ahead.integers(0, _SEED_END, size=3 * self.size)[0::3]
-        x = pcg.random(pcg.seed_states(seeds), 3).tolist()
-        if len(self.table) + self.size > _TABLE_MAX:
-            self.table.clear()
-        self.table.update(zip(seeds.tolist(), x, strict=True))
-        self.left = self.size
-
-
-#: The largest batch of predicted draws, and the most entries kept (~200 B each).
-_BATCH_MAX = 512
-_TABLE_MAX = 1024
-
-
 class _ShiftedIndex:
     """``index[k]`` is ``base + k``: the observation index of step k, computed."""
 
@@ -181,9 +119,9 @@ def _observation_index(n: int, history: int, preview: int) -> Any:
     The buffer holds, for an episode of ``n`` samples, the scaled references
     ``r(0..n+p-1)``, then the measured positions ``y(-(h-1)..n-1)``, then the actions
     ``a(-h..n-2)``; see :meth:`EHAEnv.reset`. Every entry of step k's observation is
-    at ``base + k``, so the rows are precomputed (one fancy-indexed read per step,
-    ~0.1 us) and shared by every env of the same layout; past 50,000 samples they are
-    computed per step instead, to bound the memory.
+    at ``base + k``, so the rows are precomputed (one fancy-indexed read per step)
+    and shared by every env of the same layout; past 50,000 samples they are computed
+    per step instead, to bound the memory.
     """
     h, p = history, preview
     y_at, a_at, _ = _stream_layout(n, h, p)
@@ -396,11 +334,9 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self._failure = "non_finite"  # the termination reason of a failed plant step
         self._thetas_of: Any = None
         self._schedule: ModelSchedule | None = None
-        # A RandomChangeSampler's per-spec constants (see _start_changed_plant), and
-        # the schedule draws of the coming episodes.
+        # A RandomChangeSampler's per-spec constants (see _start_changed_plant).
         self._sampler_of: Any = None
         self._sampler_consts: Any = None
-        self._ahead = _DrawsAhead()
         # The last fixed schedule spec drawn (and checked) and its ModelSchedule.
         self._fixed_spec: Any = None
         self._fixed_schedule: Any = None
@@ -492,26 +428,16 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         super().reset(seed=seed)
         config = self._config
         spec, reference = config.episode_spec(options)
-        # Three child seeds are always drawn (np_random advances as it always did);
-        # a generator (~10 us to build) is built only for a stream this episode uses.
-        # Three scalar draws are the stream of one draw of size 3 (numpy buffers no
-        # 64-bit bounded integers), without its size handling (~1.5 us); from a
-        # PCG64's raw outputs they are the same numbers for ~1/3 of the time.
-        bit_gen = self.np_random.bit_generator
-        seeds: list[Any]
-        if type(bit_gen) is np.random.PCG64 and pcg.available():
-            seeds = pcg.int63_draws(bit_gen, 3)  # (the same draws, 2-3x faster)
-        else:
-            draw = self.np_random.integers
-            seeds = [draw(0, _SEED_END), draw(0, _SEED_END), draw(0, _SEED_END)]
+        # Three child seeds (schedule, reference, noise) are drawn every episode; a
+        # generator is built only for a stream this episode uses.
+        seeds = self.np_random.integers(0, _SEED_END, size=3).tolist()
         fixed = isinstance(spec, (ModelSchedule, PhysicalSchedule))
         change = None
         if fixed and spec is self._fixed_spec:  # drawn and checked already
             schedule = self._fixed_schedule
         elif type(spec) is RandomChangeSampler and self._sampler_ready(spec):
-            # The sampler's draw without its generator or schedule (built if read).
-            x = self._ahead.uniforms(seeds[0], self.np_random, seed is not None)
-            change = spec.from_uniforms(*x)
+            # The sampler's draw without its schedule (built if read).
+            change = spec.draw(np.random.default_rng(seeds[0]))
             if not 0.0 < change[0] < self._max_steps * self.dt:
                 schedule = spec.schedule_of(*change)  # (its error)
                 config.check_schedule(schedule)
@@ -601,7 +527,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         """The plant of this episode, and the per-sample ``info["theta"]`` templates."""
         if isinstance(spec, PhysicalSchedule):
             if self._plant_spec is not spec:  # (else the last episode's plant: reset
-                # restores it as built, without its initial-state solve, ~1 ms)
+                # restores it as built, without its initial-state solve)
                 from eha_gym.core.hydraulics import HydraulicPlant
                 from eha_gym.core.physical import PhysicalPlant
 
@@ -651,8 +577,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         config = self._config
         H = spec.nominal
         if not (
-            pcg.available()
-            and config.plant == "arx"
+            config.plant == "arx"
             and config.notification == "none"
             and H.dt == self.dt  # (else check_schedule's error, from a draw)
         ):
@@ -794,7 +719,6 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self, action: Any
     ) -> tuple[np.ndarray, SupportsFloat, bool, bool, dict[str, Any]]:
         """Apply the valve command for one sample (0.05 s)."""
-        # The hot path: ~1.5 us. Profiled line by line; see docs/SPEED.md.
         if not self._live:
             self._raise_reset_needed()
         if type(action) is np.ndarray and action.shape == (1,):

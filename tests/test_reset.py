@@ -205,11 +205,10 @@ def _episode_against_reference(env, ref_rng, sampler, amplitude, rng):
 
 @pytest.mark.parametrize("generator", ["pcg64", "mt19937"])
 def test_random_change_episodes_are_the_samplers_own(generator):
-    # The reset takes its schedule draws from a batch predicted from np_random and
-    # builds no schedule unless it is read; whatever the pattern of resets (seeded,
-    # unseeded runs, a draw from np_random between episodes, another generator), each
-    # episode is sampler(default_rng(child seed)) as before, theta included past the
-    # templates a reset builds first (changes at samples 80-120).
+    # The reset builds no schedule unless it is read; whatever the pattern of resets
+    # (seeded, unseeded runs, a draw from np_random between episodes, another
+    # generator), each episode is sampler(default_rng(child seed)), theta included
+    # past the templates a reset builds first (changes at samples 80-120).
     sampler = RandomChangeSampler(change_time_range=(4.0, 6.0))
     env = gym.make("EHA-Random-v0", schedule=sampler)
     u = env.unwrapped
@@ -224,7 +223,7 @@ def test_random_change_episodes_are_the_samplers_own(generator):
             u.np_random = np.random.Generator(np.random.MT19937(100 + i))
             ref = np.random.Generator(np.random.MT19937(100 + i))
             env.reset()
-        elif how == "draw":  # the stream moves under the env's predictions
+        elif how == "draw":  # a draw from np_random between episodes
             u.np_random.random()
             ref.random()
             env.reset()
@@ -234,24 +233,3 @@ def test_random_change_episodes_are_the_samplers_own(generator):
         lengths.append(_episode_against_reference(env, ref, sampler, amplitude, rng))
     assert max(lengths) == u.max_steps, "some episode must reach its change"
     assert min(lengths) < 80, "some must end before the change"
-
-
-class _ArgumentBitGenerator(np.random.PCG64):
-    """A bit generator that cannot be built without an argument."""
-
-    def __init__(self, seed: int) -> None:
-        super().__init__(seed)
-
-
-def test_random_change_episodes_with_a_bit_generator_that_needs_arguments():
-    # The predicted draws need a copy of np_random; where it cannot be built the
-    # resets draw through default_rng, the same episodes.
-    sampler = RandomChangeSampler(change_time_range=(4.0, 6.0))
-    env = gym.make("EHA-Random-v0", schedule=sampler)
-    env.reset(seed=0)
-    env.unwrapped.np_random = np.random.Generator(_ArgumentBitGenerator(3))
-    ref = np.random.Generator(_ArgumentBitGenerator(3))
-    rng = np.random.default_rng(1)
-    for _ in range(6):
-        env.reset()
-        _episode_against_reference(env, ref, sampler, 1.0, rng)
