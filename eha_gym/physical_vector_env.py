@@ -140,9 +140,7 @@ class PhysicalVectorEnv(EHAVectorEnv):
         self._pset_of[id(spec)] = (spec, i)
         return i
 
-    def _reset_schedules(
-        self, idx: np.ndarray, schedule: Any, seeds: list[int]
-    ) -> int | None:
+    def _reset_schedules(self, idx: np.ndarray, schedule: Any) -> int | None:
         """The reference ARX tables (``info["theta"]``) and the parameter sets."""
         if not isinstance(schedule, PhysicalSchedule):
             raise TypeError(
@@ -369,10 +367,8 @@ class HydraulicVectorEnv(PhysicalVectorEnv):
         self._area_tab = np.vstack([self._area_tab, areas])
         return len(self._records) - 1
 
-    def _reset_schedules(
-        self, idx: np.ndarray, schedule: Any, seeds: list[int]
-    ) -> int | None:
-        first = super()._reset_schedules(idx, schedule, seeds)
+    def _reset_schedules(self, idx: np.ndarray, schedule: Any) -> int | None:
+        first = super()._reset_schedules(idx, schedule)
         self._press[idx] = self._p0[int(self._pset[idx[0]])] if len(idx) else 0.0
         return first
 

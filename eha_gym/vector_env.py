@@ -9,22 +9,21 @@ single env calls on floats; the settings are the single env's
 :class:`~eha_gym.core.config.EnvConfig`.
 
 ``gym.make_vec("EHA-v0", num_envs=N, vectorization_mode="vector_entry_point")`` builds
-it. Env ``i`` behaves exactly (bit for bit) like ``gym.make("EHA-v0", ...)`` reset with
-seed ``seed + i`` and then auto-reset the Gymnasium way.
+it. Where an episode draws nothing (a fixed schedule, a deterministic reference, no
+noise: ``EHA-v0``), env ``i`` behaves exactly (bit for bit) like ``gym.make("EHA-v0",
+...)`` auto-reset the Gymnasium way; drawn episodes come from the vector env's own
+generator, from the single env's distributions.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from eha_gym.core import pcg
 from eha_gym.core.config import OBS_BOUND, POSITION_SCALE, EnvConfig
 from eha_gym.core.dynamics import arx_output
 from eha_gym.core.models import ModelSchedule, RandomChangeSampler
@@ -186,10 +185,14 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     ## Seeding
 
-    ``reset(seed=s)`` seeds env ``i`` with ``s + i`` (a list seeds each env); every env
-    owns a generator seeded as ``gym.Env.reset`` seeds its ``np_random``, and draws the
-    same three child seeds (schedule, reference, noise) per episode, so env ``i``
-    reproduces a single ``EHAEnv`` reset with seed ``s + i`` exactly.
+    As ``CartPoleVectorEnv``: ``reset(seed=s)`` seeds the vector env's generator
+    ``np_random``, and every episode of every env (at a reset or an autoreset) draws
+    from it what is random in the configuration, in the single env's order: the
+    schedule, the reference, the measurement noise. An env's drawn episodes thus
+    follow the single env's distributions (they are not the episodes of a single
+    env seeded ``s + i``); where nothing is drawn (a fixed schedule, a
+    deterministic reference, no noise), env ``i`` is a single ``EHAEnv`` bit for
+    bit.
 
     ## Info
 
@@ -245,8 +248,8 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     ``(nb, N)``, the coefficients in force ``(na + nb, N)``, and per-episode arrays laid
     out sample-major, the reference ``(steps + 1 + p, N)`` and the measurement noise
     ``(steps + 1, N)``. A step is then a fixed number of numpy operations whatever
-    ``N``; only the envs being reset loop in Python (to draw from their own
-    generators).
+    ``N``; only the envs being reset with a callable schedule or a random reference
+    loop in Python (one draw each).
 
     Examples
     --------
@@ -333,7 +336,6 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def _init_schedules(self) -> None:
         N = self.num_envs
         self._arange = np.arange(N)
-        self._rngs: list[np.random.Generator | None] = [None] * N
         self._steps = np.zeros(N, dtype=np.int64)
         self._prev_done = np.zeros(N, dtype=np.bool_)
         self._coef = np.zeros((self.na + self.nb, N))
@@ -348,15 +350,6 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._table = np.zeros((N, 1, self.na + self.nb))
         self._changes = np.full((N, 1), _NEVER, dtype=np.int64)
         self._next_change = np.full(N, _NEVER, dtype=np.int64)
-        # Child-seed draws owed by each env's generator (see _child_seeds), and the
-        # envs of the episodes counted since (folded into it when read).
-        self._pending = np.zeros(N, dtype=np.int64)
-        self._owed: list[np.ndarray] = []
-        # The generators' PCG64 states as arrays (see _child_seed_array): where
-        # _in_arrays[i], row i of _pcg is env i's generator state, and _rngs[i]'s own
-        # state is stale until _sync_rngs writes it back.
-        self._pcg: pcg.States | None = None
-        self._in_arrays = np.zeros(N, dtype=np.bool_)
         self._schedule_cache: dict[int, tuple[Any, np.ndarray, list[int]]] = {}
         # The rows of the fixed schedule every env's table holds (None: mixed), so
         # that an autoreset into it writes no table, and whether every env is still
@@ -444,16 +437,16 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def reset(
         self,
         *,
-        seed: int | Sequence[int | None] | None = None,
+        seed: int | None = None,
         options: dict[str, Any] | None = None,
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset every env; ``options`` (as the single env's) apply to this episode.
 
         Parameters
         ----------
-        seed : int or sequence of (int or None), optional
-            An int ``s`` seeds env ``i`` with ``s + i``; a sequence of length
-            ``num_envs`` seeds each env (``None`` keeps that env's generator).
+        seed : int, optional
+            Seeds ``np_random``, the generator every env's episodes are drawn from
+            (None: it goes on as it is, or is seeded from the OS at first use).
         options : dict, optional
             ``schedule``, ``change_time``, ``reference``, ``reference_kwargs`` for the
             first episode of every env (autoresets use the constructor's).
@@ -464,25 +457,14 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         info : dict
             Batched info of the reset.
         """
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            super().reset(seed=int(seed))
-            seeds: list[int | None] = [int(seed) + i for i in range(self.num_envs)]
-        elif seed is None:
-            super().reset(seed=None)
-            seeds = [None] * self.num_envs
-        else:
-            seeds = list(seed)  # type: ignore[arg-type]
-            if len(seeds) != self.num_envs:
-                raise ValueError(
-                    f"seed must be an int or a sequence of {self.num_envs} seeds, "
-                    f"got {len(seeds)}: {seed!r}"
-                )
-        self._fold_owed()
-        for i, s in enumerate(seeds):
-            if s is not None or self._rngs[i] is None:
-                self._rngs[i] = seeding.np_random(s)[0]
-                self._pending[i] = 0
-                self._in_arrays[i] = False
+        if isinstance(seed, np.integer):
+            seed = int(seed)
+        if seed is not None and (not _is_int(seed) or seed < 0):
+            raise ValueError(
+                "seed must be an integer >= 0 or None (one generator draws the "
+                f"episodes of every env), got {seed!r}"
+            )
+        super().reset(seed=seed)
         schedule, reference = self._config.episode_spec(options)
         # Fresh info arrays: those of the last step belong to the caller now.
         N = self.num_envs
@@ -512,118 +494,6 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             ]
         )
         return rows, list(schedule.change_samples())
-
-    def _child_seeds(self, idx: np.ndarray) -> list[list[int]]:
-        """Draw this episode's (schedule, reference, noise) seeds of envs ``idx``.
-
-        ``EHAEnv.reset`` draws ``integers(0, 2**63 - 1, size=3)`` from its
-        ``np_random`` every episode. Episodes that use none of the three children
-        (fixed schedule, deterministic reference, no noise) only count the draw; it is
-        made when a later episode needs its seeds, as one call of size ``3 m``, which
-        yields the same stream as ``m`` calls of size 3 (64-bit bounded integers are
-        not buffered by numpy).
-        """
-        self._fold_owed()
-        self._sync_rngs(idx)
-        out = []
-        for i in idx.tolist():
-            rng = self._rngs[i]
-            assert rng is not None
-            m = int(self._pending[i]) + 1
-            self._pending[i] = 0
-            out.append(rng.integers(0, 2**63 - 1, size=3 * m)[-3:].tolist())
-        return out
-
-    def _child_seed_array(self, idx: np.ndarray) -> np.ndarray:
-        """:meth:`_child_seeds` as an ``(n, 3)`` int64 array, drawn for all at once.
-
-        The generators' PCG64 states are kept as arrays (``pcg``: numpy's own
-        arithmetic, checked against numpy at first use) while the envs draw only
-        child seeds; ``_sync_rngs`` writes them back into the generators before any
-        other use. Envs owing draws make them through their generator first.
-        """
-        self._fold_owed()
-        owing = idx[self._pending[idx] != 0]
-        if owing.size:
-            self._flush_envs(owing)
-        out_of = idx[~self._in_arrays[idx]]
-        if out_of.size:
-            got = pcg.states_of([self._rngs[i] for i in out_of.tolist()])
-            if got is None:  # not a plain PCG64 (a user's generator): one at a time
-                return np.array(self._child_seeds(idx), dtype=np.int64).reshape(-1, 3)
-            if self._pcg is None:
-                z = np.zeros(self.num_envs, dtype=np.uint64)
-                self._pcg = (z, z.copy(), z.copy(), z.copy())
-            for dst, src in zip(self._pcg, got, strict=True):
-                dst[out_of] = src
-            self._in_arrays[out_of] = True
-        assert self._pcg is not None
-        sub: pcg.States = (
-            self._pcg[0][idx],
-            self._pcg[1][idx],
-            self._pcg[2][idx],
-            self._pcg[3][idx],
-        )
-        seeds = pcg.bounded_int63(sub, 3)
-        self._pcg[0][idx] = sub[0]
-        self._pcg[1][idx] = sub[1]
-        return seeds
-
-    def _sync_rngs(self, idx: np.ndarray | None = None) -> None:
-        """Write the array states of envs ``idx`` (None: all) into their generators."""
-        if self._pcg is None:
-            return
-        held = self._in_arrays if idx is None else self._in_arrays[idx]
-        if not _count(held):
-            return
-        rows = np.flatnonzero(held) if idx is None else idx[held]
-        pcg.set_states(
-            [self._rngs[i] for i in rows.tolist()],  # type: ignore[misc]
-            (
-                self._pcg[0][rows],
-                self._pcg[1][rows],
-                self._pcg[2][rows],
-                self._pcg[3][rows],
-            ),
-        )
-        self._in_arrays[rows] = False
-
-    def _flush_envs(self, idx: np.ndarray) -> None:
-        """Make the owed child-seed draws of envs ``idx`` through their generators."""
-        self._sync_rngs(idx)
-        for i in idx.tolist():
-            rng = self._rngs[i]
-            assert rng is not None
-            rng.integers(0, 2**63 - 1, size=3 * int(self._pending[i]))
-            self._pending[i] = 0
-
-    def _flush_seed_draws(self) -> None:
-        """Make every owed child-seed draw, leaving the generators as EHAEnv's."""
-        self._fold_owed()
-        self._sync_rngs()
-        self._flush_envs(np.flatnonzero(self._pending))
-
-    def _owe(self, idx: np.ndarray) -> None:
-        """Count a child-seed draw owed by each env of ``idx`` (an episode each).
-
-        Kept as a list of the index arrays, folded into ``_pending`` when it is read
-        (or every 64 autoresets): one list append per step instead of a scatter.
-        """
-        self._owed.append(idx)
-        if len(self._owed) >= 64:
-            self._fold_owed()
-
-    def _fold_owed(self) -> None:
-        owed = self._owed
-        if owed:
-            self._pending += np.bincount(np.concatenate(owed), minlength=self.num_envs)
-            owed.clear()
-
-    @property
-    def env_rngs(self) -> list[np.random.Generator]:
-        """Each env's generator, in the state a single EHAEnv's ``np_random`` has."""
-        self._flush_seed_draws()
-        return [r for r in self._rngs if r is not None]
 
     def _fixed_schedule(self, schedule: ModelSchedule) -> tuple[np.ndarray, list[int]]:
         cached = self._schedule_cache.get(id(schedule))
@@ -673,40 +543,24 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         )
 
     def _reset_envs(self, idx: np.ndarray, schedule: Any, reference: Any) -> None:
-        """Start a new episode in envs ``idx`` (a sorted int array)."""
-        fixed_schedule = isinstance(schedule, ModelSchedule)
-        need_noise = self._noise is not None
-        schedule_seeds: Any
-        if fixed_schedule and not reference.random and not need_noise:
-            self._owe(idx)
-            seeds: list[list[int]] = []
-            schedule_seeds = []
-        elif type(schedule) is RandomChangeSampler and pcg.available():
-            # Every env's seeds in one pass over their generators' states (no
-            # generator per env; the same numbers, see _child_seed_array).
-            seed_array = self._child_seed_array(idx)
-            schedule_seeds = seed_array[:, 0]
-            seeds = seed_array.tolist() if reference.random or need_noise else []
-        else:
-            seeds = self._child_seeds(idx)
-            schedule_seeds = [s[0] for s in seeds]
-        first_change = self._reset_schedules(idx, schedule, schedule_seeds)
-        self._reset_references(idx, reference, [s[1] for s in seeds])
+        """Start a new episode in envs ``idx`` (a sorted int array).
+
+        The schedules, then the references, then the measurement noise are drawn
+        from ``np_random`` (where they are random), as the single env draws its
+        episode's.
+        """
+        first_change = self._reset_schedules(idx, schedule)
+        self._reset_references(idx, reference)
         ym = np.zeros(len(idx))
-        if need_noise:
-            assert self._noise is not None
+        if self._noise is not None:
             n = self.max_steps + 1
-            std = self.measurement_noise_std
-            self._noise[:n, idx] = np.array(
-                [std * np.random.default_rng(s[2]).standard_normal(n) for s in seeds]
-            ).T
+            draws = self.np_random.standard_normal((n, len(idx)))
+            self._noise[:n, idx] = self.measurement_noise_std * draws
             ym = self._noise[0, idx]
         self._reset_state(idx, ym, first_change)
 
-    def _reset_schedules(
-        self, idx: np.ndarray, schedule: Any, seeds: Any
-    ) -> int | None:
-        """The schedule tables of envs ``idx`` (``seeds``: their schedule seeds).
+    def _reset_schedules(self, idx: np.ndarray, schedule: Any) -> int | None:
+        """The schedule tables of envs ``idx`` (drawn ones from ``np_random``).
 
         Returns the first change sample every env of ``idx`` shares (``_NEVER``: no
         change) for a fixed schedule, None for drawn ones.
@@ -716,21 +570,19 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             self._set_fixed_schedule(idx, rows, ch)
             return ch[0] if ch else _NEVER
         elif type(schedule) is RandomChangeSampler:
-            self._draw_random_changes(idx, schedule, seeds)
+            self._draw_random_changes(idx, schedule)
         else:
             tables, changes = [], []
-            for s in seeds:
-                drawn = self._config.draw_schedule(schedule, np.random.default_rng(s))
+            for _ in range(len(idx)):
+                drawn = self._config.draw_schedule(schedule, self.np_random)
                 rows, ch = self._schedule_rows(drawn)
                 tables.append(rows)
                 changes.append(ch)
             self._set_schedules(idx, tables, changes)
         return None
 
-    def _reset_references(
-        self, idx: np.ndarray, reference: Any, seeds: list[int]
-    ) -> None:
-        """Where envs ``idx`` read this episode's reference (``seeds``: reference's)."""
+    def _reset_references(self, idx: np.ndarray, reference: Any) -> None:
+        """Where envs ``idx`` read this episode's reference (a random one drawn)."""
         if not reference.random:
             base = self._shared_ref_row(reference) * self._row
             if self._uniform_ref == base:  # every env reads it already
@@ -745,7 +597,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if not self._ref_env_block:
             self._relayout_refs(self._ref_shared_rows, True)
         values = np.array(
-            [reference.sample(L, self.dt, np.random.default_rng(s)) for s in seeds]
+            [reference.sample(L, self.dt, self.np_random) for _ in range(len(idx))]
         )
         start = self._ref_shared_rows * self._row
         # Rows of the time-major block are samples, columns are envs.
@@ -823,21 +675,14 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._due_filed = True
 
     def _draw_random_changes(
-        self, idx: np.ndarray, sampler: RandomChangeSampler, seeds: Any
+        self, idx: np.ndarray, sampler: RandomChangeSampler
     ) -> None:
-        """RandomChangeSampler's schedules of envs ``idx`` (``seeds``: theirs).
+        """RandomChangeSampler's schedules of envs ``idx``, drawn from ``np_random``.
 
-        Its own draws, ``sampler.draw(default_rng(s))``, batched: the generators'
-        first three doubles for every seed at once (``pcg``), mapped by
-        ``sampler.from_uniforms`` on arrays (the same operations); the equivalence
-        test holds them to the sampler's own schedules.
+        Its own draw (``sampler.draw``: three doubles, mapped by
+        ``sampler.from_uniforms``) for every env at once.
         """
-        if pcg.available():
-            seeds = np.asarray(seeds, dtype=np.int64).astype(np.uint64)
-            x = pcg.random(pcg.seed_states(seeds), 3)
-        else:
-            x = np.array([np.random.default_rng(s).random(3) for s in seeds])
-            x = x.reshape(-1, 3)
+        x = self.np_random.random((len(idx), 3))
         times, alpha, gain = sampler.from_uniforms(x[:, 0], x[:, 1:2], x[:, 2:3])
         end = self.max_steps * self.dt
         outside = ~((times > 0.0) & (times < end))

@@ -61,6 +61,8 @@ def _assert_close(got, want, where):
 
 
 def _pair(mode, **kwargs):
+    # (noise-free: the vector env draws its noise from its own generator)
+    kwargs.setdefault("measurement_noise_std", 0.0)
     vec = gym.make_vec(
         "EHA-Physical-v0",
         num_envs=N,
@@ -192,6 +194,8 @@ def _assert_v1(got, want, where):
 
 
 def _v1_pair(mode, **kwargs):
+    # (noise-free: the vector env draws its noise from its own generator)
+    kwargs.setdefault("measurement_noise_std", 0.0)
     vec = gym.make_vec(
         "EHA-Physical-v1",
         num_envs=N + 1,

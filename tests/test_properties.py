@@ -203,29 +203,31 @@ def test_rls_stays_symmetric_positive_definite_on_random_data(
         assert np.trace(P) <= rls.max_trace * (1 + 1e-12)
 
 
+#: The references that draw nothing (the vector env draws the others from its own
+#: generator: tests/test_vector_draws.py replays those).
+DETERMINISTIC_REFERENCES = sorted(n for n, c in REFERENCES.items() if not c().random)
+
+
 @settings(SETTINGS, max_examples=30)
 @given(
     schedule=schedules(),
-    reference=st.sampled_from(sorted(REFERENCES)),
+    reference=st.sampled_from(DETERMINISTIC_REFERENCES),
     seed=st.integers(0, 2**31 - 1),
-    noise=st.sampled_from([0.0, 5e-5]),
     preview=st.integers(0, 2),
     bound=st.sampled_from([0.5, 1.0, 1.5]),
 )
 def test_vector_env_equals_single_envs_on_random_scenarios(
-    schedule, reference, seed, noise, preview, bound
+    schedule, reference, seed, preview, bound
 ):
     """The native vector env (3 envs) against SyncVectorEnv of single envs, bit for
-    bit, through autoresets: random models and 1-3 changes, every reference (random
-    ones take the time-major gather path), noise, previews and actions in and
-    beyond the bounds."""
+    bit, through autoresets: random models and 1-3 changes, every reference that
+    draws nothing, previews and actions in and beyond the bounds."""
     from gymnasium.vector import SyncVectorEnv
 
     kwargs = dict(
         schedule=schedule,
         reference=reference,
         duration=N_STEPS * DT,
-        measurement_noise_std=noise,
         preview_length=preview,
     )
     n = 3

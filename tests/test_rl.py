@@ -460,12 +460,13 @@ def test_shipped_checkpoint_reproduces_validation_cost(directory: Path) -> None:
 
 
 def test_native_training_env_gives_the_dummy_envs_numbers():
-    """rl.make_env(vec_env="native") steps the same episodes as SB3's make_vec_env."""
+    """rl.make_env(vec_env="native") steps the same episodes as SB3's make_vec_env
+    (episodes that draw nothing: the native env draws from its own generator)."""
     import numpy as np
 
     from baselines import rl
 
-    kw = {"duration": 5.0, "change_time": 2.0, "measurement_noise_std": 1e-4}
+    kw = {"duration": 5.0, "change_time": 2.0}
     dummy = rl.make_env("EHA-v0", seed=7, n_envs=3, normalize=False, **kw)
     native = rl.make_env(
         "EHA-v0", seed=7, n_envs=3, normalize=False, vec_env="native", **kw

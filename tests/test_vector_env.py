@@ -10,15 +10,10 @@ import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 import eha_gym  # noqa: F401  (registers the ids)
-from eha_gym import RandomChangeSampler, paper_models, paper_schedule
+from eha_gym import paper_models
 from eha_gym.vector_env import EHAVectorEnv
 
 N = 5
-
-
-def _switch_schedule(rng: np.random.Generator):
-    """Plain callable schedule (not a RandomChangeSampler): H -> H' at a random time."""
-    return paper_schedule(change_time=round(float(rng.uniform(0.3, 1.6)), 2))
 
 
 def _multi_change_schedule():
@@ -28,33 +23,21 @@ def _multi_change_schedule():
     return [(0.0, H), (0.46, H2), (0.5, H3), (1.2, H)]
 
 
+#: Configurations that draw nothing: the vector env is SyncVectorEnv bit for bit.
 CONFIGS = {
     # Terminations through the small safety bound, truncations at 40 steps.
     "paper-short": ("EHA-v0", dict(duration=2.0, change_time=1.0, position_limit=0.06)),
-    # Per-env random schedules (RandomChangeSampler fast path), noise, preview.
-    "random-sampler": (
+    # EHA-Random-v0's id with a fixed schedule of three changes, a deterministic
+    # reference of its own, a preview, float32 observations, a longer history.
+    "fixed-sine-float32": (
         "EHA-Random-v0",
         dict(
-            duration=2.0,
-            schedule=RandomChangeSampler(
-                change_time_range=(0.3, 1.7), gain_range=(0.5, 3)
-            ),
-            measurement_noise_std=1e-3,
-            position_limit=0.06,
-            preview_length=3,
-        ),
-    ),
-    # The generic callable path, a random reference, float32 observations.
-    "callable-randref": (
-        "EHA-v0",
-        dict(
             duration=2.5,
-            schedule=_switch_schedule,
-            reference="random_steps",
-            reference_kwargs={"min_hold": 0.2, "max_hold": 0.6},
-            measurement_noise_std=5e-4,
+            schedule=_multi_change_schedule(),
+            reference="sine",
             position_limit=0.08,
             history_length=5,
+            preview_length=3,
             observation_dtype=np.float32,
         ),
     ),
@@ -135,11 +118,10 @@ def test_next_step_matches_sync_vector_env_of_single_envs(name):
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
 def test_long_episodes_and_in_bound_actions_match_sync_vector_env(mode):
     """Episodes of 150 steps (the history streams wrap every 64) and actions within
-    the bounds (the vector env's no-clip path), with noise and a preview."""
+    the bounds (the vector env's no-clip path), with a preview."""
     kwargs = dict(
         duration=7.5,
         change_time=4.0,
-        measurement_noise_std=1e-3,
         position_limit=0.12,
         preview_length=2,
     )
@@ -160,30 +142,7 @@ def test_several_changes_per_episode_match_sync_vector_env(mode):
     assert ends >= 2 * N
 
 
-@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
-def test_random_then_shared_references_with_preview_match_sync_vector_env(mode):
-    """First episodes on per-env random references (the time-major block), the
-    autoresets on the constructor's square wave (a shared row created then, which
-    moves the block while some envs still read it), a preview, noise, and
-    terminations that take the envs out of lock step."""
-    kwargs = dict(
-        duration=2.0,
-        change_time=1.0,
-        measurement_noise_std=1e-3,
-        position_limit=0.07,
-        preview_length=2,
-    )
-    options = {
-        "reference": "random_steps",
-        "reference_kwargs": {"min_hold": 0.1, "max_hold": 0.4, "high": 0.06},
-    }
-    ends, _, _ = _compare_with_sync(
-        "EHA-v0", kwargs, mode, steps=200, reset_options=options
-    )
-    assert ends >= 2 * N
-
-
-@pytest.mark.parametrize("name", ["paper-short", "random-sampler"])
+@pytest.mark.parametrize("name", sorted(CONFIGS))
 def test_same_step_matches_sync_vector_env_final_obs_and_info(name):
     env_id, kwargs = CONFIGS[name]
     ends, _, _ = _compare_with_sync(env_id, kwargs, AutoresetMode.SAME_STEP, 150)
@@ -252,54 +211,6 @@ def test_first_step_by_hand_and_termination_penalty():
     assert info["_cost"].tolist() == [True, False, False]
 
 
-def test_deferred_seed_draws_match_single_env_generators():
-    """Autoresets that need no randomness defer their seed draws, exactly."""
-    kwargs = dict(duration=0.5, change_time=None)
-    vec = EHAVectorEnv(num_envs=3, **kwargs)
-    singles = [gym.make("EHA-v0", disable_env_checker=True, **kwargs) for _ in range(3)]
-    vec.reset(seed=5)
-    for i, e in enumerate(singles):
-        e.reset(seed=5 + i)
-    zero = np.zeros((3, 1), np.float32)
-    for _ in range(35):  # three episodes of 10 steps and autoresets
-        vec.step(zero)
-    for e in singles:
-        for _ in range(3):
-            e.reset()
-    opts = {"reference": "random_steps"}
-    obs_v, info_v = vec.reset(options=opts)
-    for i, e in enumerate(singles):
-        o, info = e.reset(options=opts)
-        np.testing.assert_array_equal(obs_v[i], o)
-        assert info_v["reference"][i] == info["reference"]
-    state = [r.bit_generator.state for r in vec.env_rngs]
-    assert state == [e.unwrapped.np_random.bit_generator.state for e in singles]
-
-
-def test_deferred_seed_draws_match_after_many_autoresets():
-    """More autoresets than the vector env counts before folding its owed draws
-    (64), with the envs out of step: every generator still matches its single
-    env's, which made one draw per episode."""
-    kwargs = dict(duration=0.25, change_time=None)  # 5 steps an episode
-    vec = EHAVectorEnv(num_envs=3, **kwargs)
-    singles = [gym.make("EHA-v0", disable_env_checker=True, **kwargs) for _ in range(3)]
-    vec.reset(seed=11)
-    for i, e in enumerate(singles):
-        e.reset(seed=11 + i)
-    push = np.array([[1.0], [0.0], [0.0]], np.float32)  # env 0 ends early
-    ends = [0, 0, 0]
-    for _ in range(700):
-        _, _, term, trunc, _ = vec.step(push)
-        for i in np.flatnonzero(term | trunc).tolist():
-            ends[i] += 1
-    assert min(ends) > 64 and ends[0] != ends[1], ends
-    for i, e in enumerate(singles):
-        for _ in range(ends[i]):
-            e.reset()
-    state = [r.bit_generator.state for r in vec.env_rngs]
-    assert state == [e.unwrapped.np_random.bit_generator.state for e in singles]
-
-
 def test_make_vec_spaces_and_data():
     envs = gym.make_vec(
         "EHA-Random-v0", num_envs=4, vectorization_mode="vector_entry_point"
@@ -349,6 +260,12 @@ def test_bad_actions_and_arguments_raise():
         EHAVectorEnv(num_envs=2, plant="physical")
     with pytest.raises(ValueError, match="unknown reset option"):
         envs.reset(options={"colour": 1})
+    with pytest.raises(
+        ValueError, match=r"seed must be an integer >= 0 or None.*\[1, 2\]"
+    ):
+        envs.reset(seed=[1, 2])
+    with pytest.raises(ValueError, match="seed must be an integer >= 0 or None.*-1"):
+        envs.reset(seed=-1)
 
 
 # ---------------------------------------------------------------------- SB3 adapter

@@ -57,8 +57,8 @@ class SB3VecEnvAdapter(VecEnv):
     Per step, ``dones = terminated | truncated``; for a finished env ``i``,
     ``infos[i]["terminal_observation"]`` is its last observation and
     ``infos[i]["TimeLimit.truncated"] = truncated and not terminated`` (SB3 uses it to
-    bootstrap the value of a time-limited end). Seeds set by :meth:`seed` are used by
-    the next :meth:`reset` (env ``i`` gets ``seed + i``), then forgotten.
+    bootstrap the value of a time-limited end). A seed set by :meth:`seed` seeds the
+    vector env's generator at the next :meth:`reset`, then is forgotten.
     """
 
     def __init__(
@@ -92,8 +92,8 @@ class SB3VecEnvAdapter(VecEnv):
     # ------------------------------------------------------------------ VecEnv API
     def reset(self) -> np.ndarray:
         """Reset every env (with the seeds and options set before, if any)."""
-        seeds = self._seeds
-        seed: Any = None if all(s is None for s in seeds) else list(seeds)
+        # SB3's seed(s) sets the seeds s, s + 1, ...: the vector env takes s.
+        seed = self._seeds[0] if self._seeds else None
         options = self._options[0] if self._options and self._options[0] else None
         if any(o != self._options[0] for o in self._options):
             raise ValueError(
@@ -218,7 +218,7 @@ def make_sb3_vec_env(
     n_envs : int
         Number of envs.
     seed : int, optional
-        Env ``i`` is seeded with ``seed + i`` at the first reset.
+        Seeds the vector env's generator at the first reset.
     monitor : bool
         Wrap in ``VecMonitor`` (episode returns and lengths for SB3's logger and
         ``evaluate_policy``).

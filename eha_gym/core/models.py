@@ -484,8 +484,8 @@ class RandomChangeSampler:
         """Draw one episode's change: ``(time [s], alpha, gain)``.
 
         The time is rounded to a whole sample of the paper's ``dt``. The three draws,
-        in this order, are the whole use of ``rng``: the single env's schedule and the
-        vector env's batched tables come from the same numbers.
+        in this order, are the whole use of ``rng``; the vector env maps its own
+        draws by :meth:`from_uniforms` as this does.
         """
         # rng.uniform(lo, hi) is lo + (hi - lo) * rng.random() in float64, draw for
         # draw; the three doubles in one call cost a third of three uniform calls.
