@@ -1264,9 +1264,5 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """Per-env sample index ``k`` of the current observation, shape (N,)."""
         return self._steps.copy()
 
-    def plant_theta(self) -> np.ndarray:
-        """Return the true ``[a1..a_na, b1..b_nb]`` in force per env, (N, na+nb)."""
-        return self._coef.T.copy()
-
     def close_extras(self, **kwargs: Any) -> None:
         """Nothing to release."""
