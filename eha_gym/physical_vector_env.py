@@ -8,7 +8,7 @@ floats (:func:`eha_gym.core.physical.step_batch`,
 equations, on arrays); everything else (actions, reference, reward through
 :mod:`eha_gym.core.task`, termination, truncation, noise, autoreset, seeding, info)
 is that of :class:`~eha_gym.vector_env.EHAVectorEnv`, so env ``i`` is the single env
-reset with seed ``seed + i`` and auto-reset the Gymnasium way.
+auto-reset the Gymnasium way (without noise; the noise is drawn as EHAVectorEnv's).
 
 The kernel is compiled where numba is installed (``pip install eha-gym[fast]``):
 :mod:`eha_gym.core.compiled` compiles the same Python physics functions and runs

@@ -142,7 +142,8 @@ def make_env(
         ``make_vec_env`` over single envs. ``"native"``: the native
         :class:`~eha_gym.vector_env.EHAVectorEnv` through
         :class:`~baselines.rl.sb3_vec_env.SB3VecEnvAdapter` (the same episodes, bit for
-        bit; PPO trains 1.05-1.3x faster, docs/SPEED.md).
+        bit, where an episode draws nothing; drawn ones come from the native env's
+        own generator, from the same distributions; docs/SPEED.md).
     **env_kwargs
         Passed to ``gym.make`` (e.g. ``history_length=6``).
 
