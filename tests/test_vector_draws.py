@@ -109,8 +109,8 @@ def test_drawn_changes_follow_the_single_envs_distribution():
 
 def test_measurement_noise_follows_the_single_envs_distribution():
     """measured_position - position at rest (zero actions): 20,000 samples of each
-    env, KS at p > 1e-3 (a std off by 10 % fails: D ~ 0.04 against a critical
-    ~0.02)."""
+    env, KS at p > 1e-3 (checked by mutation: the vector env's std 10 % larger
+    fails it, D = 0.03, p ~ 5e-8)."""
     std = 2e-3
     kwargs = dict(measurement_noise_std=std, duration=50.0)
     vec = EHAVectorEnv(num_envs=20, **kwargs)
