@@ -8,7 +8,7 @@ floats (:func:`eha_gym.core.physical.step_batch`,
 equations, on arrays); everything else (actions, reference, reward through
 :mod:`eha_gym.core.task`, termination, truncation, noise, autoreset, seeding, info)
 is that of :class:`~eha_gym.vector_env.EHAVectorEnv`, so env ``i`` is the single env
-reset with seed ``seed + i`` and auto-reset the Gymnasium way.
+auto-reset the Gymnasium way (without noise; the noise is drawn as EHAVectorEnv's).
 
 The kernel is compiled where numba is installed (``pip install eha-gym[fast]``):
 :mod:`eha_gym.core.compiled` compiles the same Python physics functions and runs
@@ -140,9 +140,7 @@ class PhysicalVectorEnv(EHAVectorEnv):
         self._pset_of[id(spec)] = (spec, i)
         return i
 
-    def _reset_schedules(
-        self, idx: np.ndarray, schedule: Any, seeds: list[int]
-    ) -> int | None:
+    def _reset_schedules(self, idx: np.ndarray, schedule: Any) -> int | None:
         """The reference ARX tables (``info["theta"]``) and the parameter sets."""
         if not isinstance(schedule, PhysicalSchedule):
             raise TypeError(
@@ -369,10 +367,8 @@ class HydraulicVectorEnv(PhysicalVectorEnv):
         self._area_tab = np.vstack([self._area_tab, areas])
         return len(self._records) - 1
 
-    def _reset_schedules(
-        self, idx: np.ndarray, schedule: Any, seeds: list[int]
-    ) -> int | None:
-        first = super()._reset_schedules(idx, schedule, seeds)
+    def _reset_schedules(self, idx: np.ndarray, schedule: Any) -> int | None:
+        first = super()._reset_schedules(idx, schedule)
         self._press[idx] = self._p0[int(self._pset[idx[0]])] if len(idx) else 0.0
         return first
 

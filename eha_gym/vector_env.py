@@ -5,48 +5,41 @@ The native vector version of :class:`eha_gym.env.EHAEnv`, in the shape of Gymnas
 counters. There is no copy of the physics or of the task here: every plant is advanced
 by :func:`eha_gym.core.dynamics.arx_output` and every reward is
 :func:`eha_gym.core.task.stage_cost`, on arrays with a batch axis, the functions the
-single env calls on floats (or, where numba is installed, the same functions compiled
-and called on floats in one loop over the envs: :func:`_fused_rows`); the settings
-are the single env's :class:`~eha_gym.core.config.EnvConfig`.
+single env calls on floats; the settings are the single env's
+:class:`~eha_gym.core.config.EnvConfig`. Each env's schedule and reference live in
+the tables of :class:`~eha_gym.vector_tables.EpisodeTables` (this class's base);
+this module steps them.
 
 ``gym.make_vec("EHA-v0", num_envs=N, vectorization_mode="vector_entry_point")`` builds
-it. Env ``i`` behaves exactly (bit for bit) like ``gym.make("EHA-v0", ...)`` reset with
-seed ``seed + i`` and then auto-reset the Gymnasium way.
+it. Where an episode draws nothing (a fixed schedule, a deterministic reference, no
+noise: ``EHA-v0``), env ``i`` behaves exactly (bit for bit) like ``gym.make("EHA-v0",
+...)`` auto-reset the Gymnasium way; drawn episodes come from the vector env's own
+generator, from the single env's distributions.
 """
 
 from __future__ import annotations
 
-import math
-import sys
-import weakref
-from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from eha_gym.core import compiled, pcg
 from eha_gym.core.config import OBS_BOUND, POSITION_SCALE, EnvConfig
 from eha_gym.core.dynamics import arx_output
-from eha_gym.core.models import ModelSchedule, RandomChangeSampler
 from eha_gym.core.task import (
     cost_position,
     cost_position_bound,
-    entry_at,
-    sample_index,
     scaled_reward,
     stage_cost,
     termination_cost,
 )
 from eha_gym.env import env_spaces
+from eha_gym.vector_tables import _NEVER, EpisodeTables
 
 __all__ = ["EHAVectorEnv"]
 
-#: Sample index standing for "no further change".
-_NEVER = np.iinfo(np.int64).max
 #: Rows of the history streams beyond the history itself (see EHAVectorEnv.__init__).
 _SPARE_ROWS = 16
 #: Info keys present for every env on every reset and step.
@@ -147,75 +140,6 @@ _POSITION_LIMIT = np.array("position_limit", dtype=object)
 _NON_FINITE = np.array("non_finite", dtype=object)
 
 
-_weakrefs = weakref.getweakrefcount
-
-
-class _ReasonArrays:
-    """``info["termination_reason"]`` arrays of N entries, reused when unreferenced.
-
-    An object array of N = 8192 entries costs ~20 us to make and free (a reference
-    to None taken and dropped per entry), more than the rest of a step's termination
-    work. An array that nobody but this pool references (``sys.getrefcount``, as
-    numpy's own temporary elision decides) and no weak reference reaches
-    (``weakref.getweakrefcount``) can be seen by no one, so that writing it
-    again keeps the contract that a returned array is never written afterwards: the
-    entries of its last use go back to None and it serves again. Its writers write
-    only the terminated entries (the ``where`` of :meth:`take`); the caller gets it
-    read-only (:meth:`EHAVectorEnv._info`), so that no entry it could write outlives
-    its use (only the entries of ``where`` are reset).
-    """
-
-    #: The arrays kept: the caller's last info holds one while the next step looks.
-    _KEEP = 3
-
-    def __init__(self, n: int) -> None:
-        self.n = n
-        self._pool: list[list[Any]] = []
-        self.made = 0  # arrays made (the others were reused)
-        # The count of an array held by its pool entry alone, as _refs sees it on
-        # this interpreter (which may borrow references that another one counts).
-        self._free = self._refs([np.empty(0, dtype=object), None])
-
-    @staticmethod
-    def _refs(entry: list[Any]) -> int:
-        return sys.getrefcount(entry[0])
-
-    def take(self, where: np.ndarray) -> np.ndarray:
-        """A None-filled object array, to be written at the indices ``where`` only."""
-        for entry in self._pool:
-            # (a weak reference reaches it too: the caller could still see it)
-            if self._refs(entry) == self._free and not _weakrefs(entry[0]):
-                arr = entry[0]
-                arr.flags.writeable = True  # (read-only while the caller had it)
-                arr[entry[1]] = None
-                entry[1] = where
-                return arr
-        arr = np.empty(self.n, dtype=object)  # None-filled
-        self.made += 1
-        if len(self._pool) >= self._KEEP:
-            self._pool.pop(0)
-        self._pool.append([arr, where])
-        return arr
-
-
-def _reasons(
-    terminated: np.ndarray,
-    finite: np.ndarray | None,
-    where: np.ndarray,
-    arrays: _ReasonArrays,
-) -> np.ndarray:
-    """``info["termination_reason"]``: an object array, None where not terminated.
-
-    ``where``: indices that include every terminated env (cheaper than the mask);
-    ``arrays``: where the array comes from.
-    """
-    reason = arrays.take(where)
-    reason[where] = _POSITION_LIMIT
-    if finite is not None:
-        reason[terminated & ~finite] = _NON_FINITE
-    return reason
-
-
 def _final_info(info: dict[str, Any], idx: np.ndarray) -> dict[str, Any]:
     """The info of envs ``idx`` (the rest zeroed and masked off), for same-step."""
     final_info = {}
@@ -235,108 +159,7 @@ def _final_info(info: dict[str, Any], idx: np.ndarray) -> dict[str, Any]:
     return final_info
 
 
-def _fused_rows(
-    coef: np.ndarray,
-    cs: int,
-    plant: np.ndarray,
-    w: int,
-    a: np.ndarray,
-    u_max: float,
-    r: np.ndarray,
-    a_prev: np.ndarray,
-    k: np.ndarray,
-    noise: np.ndarray,
-    act: np.ndarray,
-    obs: np.ndarray,
-    limit: float,
-    wts: Any,
-    scaled: bool,
-    max_steps: int,
-    u: np.ndarray,
-    y: np.ndarray,
-    cost: np.ndarray,
-    reward: np.ndarray,
-    ym: np.ndarray,
-    term: np.ndarray,
-    skip: np.ndarray,
-    where: np.ndarray,
-) -> tuple[int, int]:
-    """One step of every env (third-order ARX plants), one env at a time.
-
-    The loop that :func:`eha_gym.core.compiled.arx_vector_kernel` compiles for
-    :meth:`EHAVectorEnv._fused_step`. Per env ``j``, what the numpy path's calls
-    do on the batch, in their order (``cs``: 1, or 0 when every env's coefficients
-    are column 0's, bit for bit):
-    ``u = a u_max`` (into ``u`` and ``plant[w, 1]``); ``y(k)`` by
-    :func:`~eha_gym.core.dynamics.arx_output` from ``coef[:, j]`` and the streams
-    (into ``plant[w, 0]`` as it came); the cost and reward of
-    :mod:`eha_gym.core.task` (within ``limit``: ``stage_cost``, ``scaled_reward`` or
-    ``-cost``; beyond it: a non-finite ``y`` replaced by ``cost_position``, the
-    error at ``cost_position(y)``, ``termination_cost`` of the ``max_steps - k``
-    steps left); the measurement ``y + noise[k N + j]`` (``noise`` flat, empty:
-    none); row ``w`` of the observation streams (the measurement scaled and
-    clipped in the observation's dtype, the action ``act``). ``wts``: the reward
-    weights as a :class:`~eha_gym.core.compiled.RewardTuple`. The envs flagged in
-    ``skip`` (those that a next-step autoreset resets in this step, which overwrites
-    their rows) never count as terminated. Returns how many envs terminated
-    (``term``; their indices, ascending, in ``where[:n]``) and how many envs have a
-    non-finite ``y``.
-    """
-    n_out = 0
-    n_bad = 0
-    N = a.shape[0]
-    size = noise.shape[0]
-    for j in range(N):
-        aj = a[j]
-        uj = aj * u_max
-        u[j] = uj
-        plant[w, 1, j] = uj
-        c = j * cs
-        yj = arx_output(
-            (coef[0, c], coef[1, c], coef[2, c]),
-            (coef[3, c], coef[4, c], coef[5, c]),
-            (plant[w + 1, 0, j], plant[w + 2, 0, j], plant[w + 3, 0, j]),
-            (uj, plant[w + 1, 1, j], plant[w + 2, 1, j]),
-        )
-        plant[w, 0, j] = yj
-        if abs(yj) <= limit:  # within the safety bound, and so finite
-            term[j] = False
-            cj = stage_cost(r[j] - yj, aj, a_prev[j], wts)
-            rj = scaled_reward(cj) if scaled else -cj
-        else:
-            if skip[j]:
-                term[j] = False
-            else:
-                term[j] = True
-                where[n_out] = j
-                n_out += 1
-            if not math.isfinite(yj):
-                n_bad += 1
-                yj = cost_position(yj, limit)
-            stage = stage_cost(r[j] - cost_position(yj, limit), aj, a_prev[j], wts)
-            left = max_steps - k[j]
-            if scaled:
-                rj = scaled_reward(stage, left)
-                cj = stage + termination_cost(wts, limit, left)
-            else:
-                cj = stage + termination_cost(wts, limit, left)
-                rj = -cj
-        y[j] = yj
-        cost[j] = cj
-        reward[j] = rj
-        if size:
-            at = k[j] * N + j
-            mj = yj + noise[at if at < size else size - 1]
-        else:
-            mj = yj
-        ym[j] = mj
-        obs[w, 0, j] = mj * (1.0 / POSITION_SCALE)  # in the observation's dtype
-        obs[w, 0, j] = max(min(obs[w, 0, j], OBS_BOUND), -OBS_BOUND)
-        obs[w, 1, j] = act[j]
-    return n_out, n_bad
-
-
-class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
+class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     r"""``num_envs`` independent copies of :class:`~eha_gym.env.EHAEnv`, batched.
 
     Everything the single env's docstring specifies (action, observation, reward,
@@ -360,10 +183,14 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
 
     ## Seeding
 
-    ``reset(seed=s)`` seeds env ``i`` with ``s + i`` (a list seeds each env); every env
-    owns a generator seeded as ``gym.Env.reset`` seeds its ``np_random``, and draws the
-    same three child seeds (schedule, reference, noise) per episode, so env ``i``
-    reproduces a single ``EHAEnv`` reset with seed ``s + i`` exactly.
+    As ``CartPoleVectorEnv``: ``reset(seed=s)`` seeds the vector env's generator
+    ``np_random``, and every episode of every env (at a reset or an autoreset) draws
+    from it what is random in the configuration, in the single env's order: the
+    schedule, the reference, the measurement noise. An env's drawn episodes thus
+    follow the single env's distributions (they are not the episodes of a single
+    env seeded ``s + i``); where nothing is drawn (a fixed schedule, a
+    deterministic reference, no noise), env ``i`` is a single ``EHAEnv`` bit for
+    bit.
 
     ## Info
 
@@ -375,21 +202,14 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     the envs that terminated in this step. Every array is new at every step and never
     written afterwards, except ``"theta"``: it is read-only and the same array from
     step to step until some env's parameters change (a change, or the reset of an
-    env past one), so that copying 48 bytes per env-step is not the price of every
-    step; and ``"termination_reason"``: it is read-only, and once nothing but the
-    env references it any more it may serve a later step again (an N-entry object
-    array costs more to make than the step's other termination work).
+    env past one).
 
     ## Speed
 
     A step is a fixed number of numpy calls whatever N (see docs/SPEED.md): the
     histories are time-major streams read in place, temporaries live in scratch
     buffers, and while the envs run in lock step (same sample, same deterministic
-    reference) the reference and time are broadcast rather than gathered. Where
-    numba is importable (:func:`eha_gym.core.compiled.enabled`; ``EHA_GYM_NUMBA=0``
-    turns it off) the plant, the cost and reward, the measurement and the
-    observation row of a third-order ARX plant are one compiled loop over the envs
-    (:func:`_fused_rows`), bit for bit the numpy calls' results.
+    reference) the reference and time are broadcast rather than gathered.
 
     Parameters
     ----------
@@ -426,8 +246,8 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     ``(nb, N)``, the coefficients in force ``(na + nb, N)``, and per-episode arrays laid
     out sample-major, the reference ``(steps + 1 + p, N)`` and the measurement noise
     ``(steps + 1, N)``. A step is then a fixed number of numpy operations whatever
-    ``N``; only the envs being reset loop in Python (to draw from their own
-    generators).
+    ``N``; only the envs being reset with a callable schedule or a random reference
+    loop in Python (one draw each).
 
     Examples
     --------
@@ -511,87 +331,20 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         """The configuration every env shares (as a single env's ``config``)."""
         return self._config
 
-    def _init_schedules(self) -> None:
-        N = self.num_envs
-        self._arange = np.arange(N)
-        self._rngs: list[np.random.Generator | None] = [None] * N
-        self._steps = np.zeros(N, dtype=np.int64)
-        self._prev_done = np.zeros(N, dtype=np.bool_)
-        self._coef = np.zeros((self.na + self.nb, N))
-        # info["theta"]: read-only, rebuilt when some env's parameters change.
-        self._theta_info: np.ndarray | None = None
-        self._theta_rows = np.zeros((N, self.na + self.nb))  # _coef.T, C order
-        # The (a, b) that arx_output gets (see _arx_coefficients; None: to find).
-        self._arx_coef: tuple[Any, Any] | None = None
-        self._coef_stride: int | None = None  # the compiled step's (_fused_step)
-        self._a_prev = np.zeros(N)
-        # Per-episode schedule tables: coefficients of each entry and change samples
-        # (changes[:, e] is the sample at which entry e + 1 starts, or _NEVER).
-        self._table = np.zeros((N, 1, self.na + self.nb))
-        self._changes = np.full((N, 1), _NEVER, dtype=np.int64)
-        self._next_change = np.full(N, _NEVER, dtype=np.int64)
-        # Child-seed draws owed by each env's generator (see _child_seeds), and the
-        # envs of the episodes counted since (folded into it when read).
-        self._pending = np.zeros(N, dtype=np.int64)
-        self._owed: list[np.ndarray] = []
-        # The generators' PCG64 states as arrays (see _child_seed_array): where
-        # _in_arrays[i], row i of _pcg is env i's generator state, and _rngs[i]'s own
-        # state is stale until _sync_rngs writes it back.
-        self._pcg: pcg.States | None = None
-        self._in_arrays = np.zeros(N, dtype=np.bool_)
-        self._schedule_cache: dict[int, tuple[Any, np.ndarray, list[int]]] = {}
-        # The rows of the fixed schedule every env's table holds (None: mixed), so
-        # that an autoreset into it writes no table, and whether every env is still
-        # on their first entry (no change has fallen due since they were laid).
-        self._uniform_table: np.ndarray | None = None
-        self._all_first = False
-        # Steps until a truncation may fall due in some env (a scalar, so that the
-        # steps in between test no env), and the envs whose next change falls due at
-        # each value of the step clock (so that a step tests only those).
-        self._due = 0
-        self._clock = 0
-        self._change_events: dict[int, list[np.ndarray]] = {}
-        # Envs filed one by one (drawn change times: ~one clock value per env) keep
-        # the clock value of their next change here instead (-1: none filed); a step
-        # tests them all with one comparison once any was filed.
-        self._due_at = np.full(N, -1, dtype=np.int64)
-        self._due_filed = False
-        self._prev_any_done = False
-        self._prev_idx: np.ndarray | None = None  # its indices, where known
-        self._needs_reset = True
-
-    def _init_references(self) -> None:
-        # Per-episode references: env i reads sample k of its reference (and of its
-        # scaled, clipped observation entry) at flat index
-        # _ref_base[i] + k * _ref_stride[i] of _ref_flat (_ref_obs_flat). A
-        # deterministic reference is one shared row (stride 1) for every env using
-        # it; random references live in a time-major block after the shared rows
-        # (allocated on first use; stride N), so that the envs' samples at one k are
-        # adjacent in memory and a gather reads one contiguous stretch.
-        N = self.num_envs
-        self._length = self.max_steps + 1 + self._preview
-        # One spare sample per row: a finished env steps once more (into values that
-        # its autoreset discards) before it is reset. The observation entries are
-        # kept in the observation's dtype, so that a gather reads them as they are.
-        self._row = self._length + 1
-        self._ref_flat = np.zeros(0)
-        self._ref_obs_flat = np.zeros(0, self._obs_dtype)
-        self._ref_shared_rows = 0
-        self._ref_env_block = False
-        self._ref_rows: dict[int, tuple[Any, int]] = {}
-        self._ref_base = np.zeros(N, dtype=np.int64)
-        self._ref_stride = np.ones(N, dtype=np.int64)
-        self._own_ref = np.zeros(N, dtype=np.bool_)
-        # The shared row's base every env reads (None: mixed or random references),
-        # so that an autoreset into it writes nothing.
-        self._uniform_ref: int | None = None
-        self._rk = np.zeros(N, dtype=np.int64)
-        self._lockstep = self._same_k = False
-        self._unit_stride = True
-
     def _init_streams(self) -> None:
         N = self.num_envs
         n = self.max_steps + 1
+        self._arange = np.arange(N)
+        self._steps = np.zeros(N, dtype=np.int64)
+        self._a_prev = np.zeros(N)
+        # The envs that ended at the last step (and their indices, where known).
+        self._prev_done = np.zeros(N, dtype=np.bool_)
+        self._prev_any_done = False
+        self._prev_idx: np.ndarray | None = None
+        self._needs_reset = True
+        # Steps until a truncation may fall due in some env (a scalar, so that the
+        # steps in between test no env).
+        self._due = 0
         # Measurement noise, time-major (sample, env): one row per sample.
         self._noise = np.zeros((n + 1, N)) if self.measurement_noise_std > 0 else None
         self._noise_flat = None if self._noise is None else self._noise.reshape(-1)
@@ -616,21 +369,6 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._action_obs = np.zeros(N)
         self._inside = np.zeros(N, dtype=np.bool_)
         self._term_idx = np.zeros(0, dtype=np.intp)  # the last _step_cost's terminated
-        # The compiled step (see _fused_step): for the ARX plant of this class at
-        # the paper's orders, when numba is there (compiled.enabled(), at each step).
-        cls = type(self)
-        self._fusable = (
-            (self.na, self.nb) == (3, 3)
-            and compiled.available()
-            and all(
-                getattr(cls, name) is getattr(EHAVectorEnv, name)
-                for name in ("_plant_output", "_step_cost", "_measure", "_observe_row")
-            )
-        )
-        self._no_noise = np.zeros(0)
-        self._reason_arrays = _ReasonArrays(N)
-        self._no_skip = np.zeros(N, dtype=np.bool_)  # (writeable: numba types it so)
-        self._weights_tuple = compiled.reward_tuple(self.reward_weights)
         # Info values of the latest reset or step, per env.
         self._position = np.zeros(N)
         self._measured = np.zeros(N)
@@ -641,16 +379,16 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def reset(
         self,
         *,
-        seed: int | Sequence[int | None] | None = None,
+        seed: int | None = None,
         options: dict[str, Any] | None = None,
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Reset every env; ``options`` (as the single env's) apply to this episode.
 
         Parameters
         ----------
-        seed : int or sequence of (int or None), optional
-            An int ``s`` seeds env ``i`` with ``s + i``; a sequence of length
-            ``num_envs`` seeds each env (``None`` keeps that env's generator).
+        seed : int, optional
+            Seeds ``np_random``, the generator every env's episodes are drawn from
+            (None: it goes on as it is, or is seeded from the OS at first use).
         options : dict, optional
             ``schedule``, ``change_time``, ``reference``, ``reference_kwargs`` for the
             first episode of every env (autoresets use the constructor's).
@@ -661,25 +399,14 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         info : dict
             Batched info of the reset.
         """
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            super().reset(seed=int(seed))
-            seeds: list[int | None] = [int(seed) + i for i in range(self.num_envs)]
-        elif seed is None:
-            super().reset(seed=None)
-            seeds = [None] * self.num_envs
-        else:
-            seeds = list(seed)  # type: ignore[arg-type]
-            if len(seeds) != self.num_envs:
-                raise ValueError(
-                    f"seed must be an int or a sequence of {self.num_envs} seeds, "
-                    f"got {len(seeds)}: {seed!r}"
-                )
-        self._fold_owed()
-        for i, s in enumerate(seeds):
-            if s is not None or self._rngs[i] is None:
-                self._rngs[i] = seeding.np_random(s)[0]
-                self._pending[i] = 0
-                self._in_arrays[i] = False
+        if isinstance(seed, np.integer):
+            seed = int(seed)
+        if seed is not None and (not _is_int(seed) or seed < 0):
+            raise ValueError(
+                "seed must be an integer >= 0 or None (one generator draws the "
+                f"episodes of every env), got {seed!r}"
+            )
+        super().reset(seed=seed)
         schedule, reference = self._config.episode_spec(options)
         # Fresh info arrays: those of the last step belong to the caller now.
         N = self.num_envs
@@ -694,263 +421,22 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         rk = self._ref_index()
         return self._observe(rk), self._info(self._reference_now(rk), None)
 
-    def _schedule_rows(self, schedule: ModelSchedule) -> tuple[np.ndarray, list[int]]:
-        self._config.check_schedule(schedule)
-        if (schedule.na, schedule.nb) != (self.na, self.nb):
-            raise ValueError(
-                f"every episode's schedule must have na={self.na}, nb={self.nb} in "
-                f"EHAVectorEnv, got na={schedule.na}, nb={schedule.nb}"
-            )
-        na, nb = self.na, self.nb
-        rows = np.array(
-            [
-                np.r_[np.pad(m.A[1:], (0, na - m.na)), np.pad(m.B[1:], (0, nb - m.nb))]
-                for m in schedule.models
-            ]
-        )
-        return rows, list(schedule.change_samples())
-
-    def _child_seeds(self, idx: np.ndarray) -> list[list[int]]:
-        """Draw this episode's (schedule, reference, noise) seeds of envs ``idx``.
-
-        ``EHAEnv.reset`` draws ``integers(0, 2**63 - 1, size=3)`` from its
-        ``np_random`` every episode. Episodes that use none of the three children
-        (fixed schedule, deterministic reference, no noise) only count the draw; it is
-        made when a later episode needs its seeds, as one call of size ``3 m``, which
-        yields the same stream as ``m`` calls of size 3 (64-bit bounded integers are
-        not buffered by numpy).
-        """
-        self._fold_owed()
-        self._sync_rngs(idx)
-        out = []
-        for i in idx.tolist():
-            rng = self._rngs[i]
-            assert rng is not None
-            m = int(self._pending[i]) + 1
-            self._pending[i] = 0
-            out.append(rng.integers(0, 2**63 - 1, size=3 * m)[-3:].tolist())
-        return out
-
-    def _child_seed_array(self, idx: np.ndarray) -> np.ndarray:
-        """:meth:`_child_seeds` as an ``(n, 3)`` int64 array, drawn for all at once.
-
-        The generators' PCG64 states are kept as arrays (``pcg``: numpy's own
-        arithmetic, checked against numpy at first use) while the envs draw only
-        child seeds; ``_sync_rngs`` writes them back into the generators before any
-        other use. Envs owing draws make them through their generator first.
-        """
-        self._fold_owed()
-        owing = idx[self._pending[idx] != 0]
-        if owing.size:
-            self._flush_envs(owing)
-        out_of = idx[~self._in_arrays[idx]]
-        if out_of.size:
-            got = pcg.states_of([self._rngs[i] for i in out_of.tolist()])
-            if got is None:  # not a plain PCG64 (a user's generator): one at a time
-                return np.array(self._child_seeds(idx), dtype=np.int64).reshape(-1, 3)
-            if self._pcg is None:
-                z = np.zeros(self.num_envs, dtype=np.uint64)
-                self._pcg = (z, z.copy(), z.copy(), z.copy())
-            for dst, src in zip(self._pcg, got, strict=True):
-                dst[out_of] = src
-            self._in_arrays[out_of] = True
-        assert self._pcg is not None
-        sub: pcg.States = (
-            self._pcg[0][idx],
-            self._pcg[1][idx],
-            self._pcg[2][idx],
-            self._pcg[3][idx],
-        )
-        seeds = pcg.bounded_int63(sub, 3)
-        self._pcg[0][idx] = sub[0]
-        self._pcg[1][idx] = sub[1]
-        return seeds
-
-    def _sync_rngs(self, idx: np.ndarray | None = None) -> None:
-        """Write the array states of envs ``idx`` (None: all) into their generators."""
-        if self._pcg is None:
-            return
-        held = self._in_arrays if idx is None else self._in_arrays[idx]
-        if not _count(held):
-            return
-        rows = np.flatnonzero(held) if idx is None else idx[held]
-        pcg.set_states(
-            [self._rngs[i] for i in rows.tolist()],  # type: ignore[misc]
-            (
-                self._pcg[0][rows],
-                self._pcg[1][rows],
-                self._pcg[2][rows],
-                self._pcg[3][rows],
-            ),
-        )
-        self._in_arrays[rows] = False
-
-    def _flush_envs(self, idx: np.ndarray) -> None:
-        """Make the owed child-seed draws of envs ``idx`` through their generators."""
-        self._sync_rngs(idx)
-        for i in idx.tolist():
-            rng = self._rngs[i]
-            assert rng is not None
-            rng.integers(0, 2**63 - 1, size=3 * int(self._pending[i]))
-            self._pending[i] = 0
-
-    def _flush_seed_draws(self) -> None:
-        """Make every owed child-seed draw, leaving the generators as EHAEnv's."""
-        self._fold_owed()
-        self._sync_rngs()
-        self._flush_envs(np.flatnonzero(self._pending))
-
-    def _owe(self, idx: np.ndarray) -> None:
-        """Count a child-seed draw owed by each env of ``idx`` (an episode each).
-
-        Kept as a list of the index arrays, folded into ``_pending`` when it is read
-        (or every 64 autoresets): one list append per step instead of a scatter.
-        """
-        self._owed.append(idx)
-        if len(self._owed) >= 64:
-            self._fold_owed()
-
-    def _fold_owed(self) -> None:
-        owed = self._owed
-        if owed:
-            self._pending += np.bincount(np.concatenate(owed), minlength=self.num_envs)
-            owed.clear()
-
-    @property
-    def env_rngs(self) -> list[np.random.Generator]:
-        """Each env's generator, in the state a single EHAEnv's ``np_random`` has."""
-        self._flush_seed_draws()
-        return [r for r in self._rngs if r is not None]
-
-    def _fixed_schedule(self, schedule: ModelSchedule) -> tuple[np.ndarray, list[int]]:
-        cached = self._schedule_cache.get(id(schedule))
-        if cached is None or cached[0] is not schedule:
-            rows, ch = self._schedule_rows(schedule)
-            cached = (schedule, rows, ch)
-            self._schedule_cache[id(schedule)] = cached
-        return cached[1], cached[2]
-
-    def _shared_ref_row(self, reference: Any) -> int:
-        cached = self._ref_rows.get(id(reference))
-        if cached is not None and cached[0] is reference:
-            return cached[1]
-        row = self._ref_shared_rows
-        self._relayout_refs(row + 1, self._ref_env_block)
-        at = row * self._row
-        self._fill_refs(
-            slice(at, at + self._length),
-            reference.sample(self._length, self.dt, None),
-        )
-        self._ref_rows[id(reference)] = (reference, row)
-        return row
-
-    def _relayout_refs(self, shared_rows: int, env_block: bool) -> None:
-        """Grow the reference tables to ``shared_rows`` rows (and the env block)."""
-        R, N = self._row, self.num_envs
-        old = self._ref_shared_rows * R
-        new = shared_rows * R
-        size = new + (R * N if env_block else 0)
-        for name in ("_ref_flat", "_ref_obs_flat"):
-            src = getattr(self, name)
-            dst = np.zeros(size, src.dtype)
-            dst[:old] = src[:old]
-            if self._ref_env_block:
-                dst[new:] = src[old:]
-            setattr(self, name, dst)
-        # The env block moved: so did the references of the envs that read it.
-        self._ref_base[self._own_ref] += new - old
-        self._ref_shared_rows = shared_rows
-        self._ref_env_block = env_block
-
-    def _fill_refs(self, where: Any, values: np.ndarray) -> None:
-        self._ref_flat[where] = values
-        # Scaled and clipped once per episode, as EHAEnv's observation entries.
-        self._ref_obs_flat[where] = np.clip(
-            values * (1.0 / POSITION_SCALE), -OBS_BOUND, OBS_BOUND
-        )
-
     def _reset_envs(self, idx: np.ndarray, schedule: Any, reference: Any) -> None:
-        """Start a new episode in envs ``idx`` (a sorted int array)."""
-        fixed_schedule = isinstance(schedule, ModelSchedule)
-        need_noise = self._noise is not None
-        schedule_seeds: Any
-        if fixed_schedule and not reference.random and not need_noise:
-            self._owe(idx)
-            seeds: list[list[int]] = []
-            schedule_seeds = []
-        elif type(schedule) is RandomChangeSampler and pcg.available():
-            # Every env's seeds in one pass over their generators' states (no
-            # generator per env; the same numbers, see _child_seed_array).
-            seed_array = self._child_seed_array(idx)
-            schedule_seeds = seed_array[:, 0]
-            seeds = seed_array.tolist() if reference.random or need_noise else []
-        else:
-            seeds = self._child_seeds(idx)
-            schedule_seeds = [s[0] for s in seeds]
-        first_change = self._reset_schedules(idx, schedule, schedule_seeds)
-        self._reset_references(idx, reference, [s[1] for s in seeds])
+        """Start a new episode in envs ``idx`` (a sorted int array).
+
+        The schedules, then the references, then the measurement noise are drawn
+        from ``np_random`` (where they are random), as the single env draws its
+        episode's.
+        """
+        first_change = self._reset_schedules(idx, schedule)
+        self._reset_references(idx, reference)
         ym = np.zeros(len(idx))
-        if need_noise:
-            assert self._noise is not None
+        if self._noise is not None:
             n = self.max_steps + 1
-            std = self.measurement_noise_std
-            self._noise[:n, idx] = np.array(
-                [std * np.random.default_rng(s[2]).standard_normal(n) for s in seeds]
-            ).T
+            draws = self.np_random.standard_normal((n, len(idx)))
+            self._noise[:n, idx] = self.measurement_noise_std * draws
             ym = self._noise[0, idx]
         self._reset_state(idx, ym, first_change)
-
-    def _reset_schedules(
-        self, idx: np.ndarray, schedule: Any, seeds: Any
-    ) -> int | None:
-        """The schedule tables of envs ``idx`` (``seeds``: their schedule seeds).
-
-        Returns the first change sample every env of ``idx`` shares (``_NEVER``: no
-        change) for a fixed schedule, None for drawn ones.
-        """
-        if isinstance(schedule, ModelSchedule):
-            rows, ch = self._fixed_schedule(schedule)
-            self._set_fixed_schedule(idx, rows, ch)
-            return ch[0] if ch else _NEVER
-        elif type(schedule) is RandomChangeSampler:
-            self._draw_random_changes(idx, schedule, seeds)
-        else:
-            tables, changes = [], []
-            for s in seeds:
-                drawn = self._config.draw_schedule(schedule, np.random.default_rng(s))
-                rows, ch = self._schedule_rows(drawn)
-                tables.append(rows)
-                changes.append(ch)
-            self._set_schedules(idx, tables, changes)
-        return None
-
-    def _reset_references(
-        self, idx: np.ndarray, reference: Any, seeds: list[int]
-    ) -> None:
-        """Where envs ``idx`` read this episode's reference (``seeds``: reference's)."""
-        if not reference.random:
-            base = self._shared_ref_row(reference) * self._row
-            if self._uniform_ref == base:  # every env reads it already
-                return
-            self._ref_base[idx] = base
-            self._ref_stride[idx] = 1
-            self._own_ref[idx] = False
-            self._uniform_ref = base if len(idx) == self.num_envs else None
-            return
-        self._uniform_ref = None
-        L, N = self._length, self.num_envs
-        if not self._ref_env_block:
-            self._relayout_refs(self._ref_shared_rows, True)
-        values = np.array(
-            [reference.sample(L, self.dt, np.random.default_rng(s)) for s in seeds]
-        )
-        start = self._ref_shared_rows * self._row
-        # Rows of the time-major block are samples, columns are envs.
-        cells = start + np.arange(L)[:, None] * N + idx
-        self._fill_refs(cells, values.T)
-        self._ref_base[idx] = start + idx
-        self._ref_stride[idx] = N
-        self._own_ref[idx] = True
 
     def _reset_state(
         self, idx: np.ndarray, ym: np.ndarray, first_change: int | None = None
@@ -1002,132 +488,6 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if self.max_episode_steps is not None:
             limit = min(limit, self.max_episode_steps)
         self._due = limit - int(self._steps.max())
-
-    def _schedule_events(self, idx: np.ndarray) -> None:
-        """File the next change of envs ``idx`` under the clock value it falls due."""
-        nc = self._next_change[idx]
-        pending = nc != _NEVER
-        if not pending.any():
-            return
-        idx = idx[pending]
-        due = (self._clock - self._steps[idx]) + nc[pending]
-        if due.min() == due.max():  # one group (a fixed schedule's autoresets)
-            self._change_events.setdefault(int(due[0]), []).append(idx)
-            return
-        # Many groups (drawn change times): a dict entry per env costs more than one
-        # comparison over all envs per step.
-        self._due_at[idx] = due
-        self._due_filed = True
-
-    def _draw_random_changes(
-        self, idx: np.ndarray, sampler: RandomChangeSampler, seeds: Any
-    ) -> None:
-        """RandomChangeSampler's schedules of envs ``idx`` (``seeds``: theirs).
-
-        Its own draws, ``sampler.draw(default_rng(s))``, batched: the generators'
-        first three doubles for every seed at once (``pcg``), mapped by
-        ``sampler.from_uniforms`` on arrays (the same operations); the equivalence
-        test holds them to the sampler's own schedules.
-        """
-        if pcg.available():
-            seeds = np.asarray(seeds, dtype=np.int64).astype(np.uint64)
-            x = pcg.random(pcg.seed_states(seeds), 3)
-        else:
-            x = np.array([np.random.default_rng(s).random(3) for s in seeds])
-            x = x.reshape(-1, 3)
-        times, alpha, gain = sampler.from_uniforms(x[:, 0], x[:, 1:2], x[:, 2:3])
-        end = self.max_steps * self.dt
-        outside = ~((times > 0.0) & (times < end))
-        if _count(outside):
-            t = float(times[np.flatnonzero(outside)[0]])
-            raise ValueError(f"change time {t} s lies outside the episode (0, {end}) s")
-        H = sampler.nominal
-        A, B = sampler.changed_polynomials(alpha, gain)
-        n, na = len(idx), self.na
-        width = max(2, self._table.shape[1])
-        if width > self._table.shape[1]:
-            self._widen_tables(width)
-        table = np.zeros((n, width, na + self.nb))
-        table[:, 0, :na] = H.A[1:]
-        table[:, 0, na:] = H.B[1:]
-        table[:, 1, :na] = A[:, 1:]
-        table[:, 1, na:] = B[:, 1:]
-        changes = np.full((n, width), _NEVER, dtype=np.int64)
-        changes[:, 0] = sample_index(times, H.dt)
-        self._table[idx] = table
-        self._changes[idx] = changes
-        self._uniform_table = None
-        self._start_entries(idx)
-
-    def _widen_tables(self, width: int) -> None:
-        N = self.num_envs
-        table = np.zeros((N, width, self.na + self.nb))
-        table[:, : self._table.shape[1]] = self._table
-        ch = np.full((N, width), _NEVER, dtype=np.int64)
-        ch[:, : self._changes.shape[1]] = self._changes
-        self._table, self._changes = table, ch
-        self._uniform_table = None
-
-    def _set_schedules(
-        self, idx: np.ndarray, tables: list[np.ndarray], changes: list[list[int]]
-    ) -> None:
-        width = max(len(t) for t in tables)
-        if width > self._table.shape[1]:
-            self._widen_tables(width)
-        width = self._table.shape[1]
-        t_arr = np.zeros((len(idx), width, self.na + self.nb))
-        c_arr = np.full((len(idx), width), _NEVER, dtype=np.int64)
-        for j, (t, c) in enumerate(zip(tables, changes, strict=True)):
-            t_arr[j, : len(t)] = t
-            c_arr[j, : len(c)] = c
-        self._table[idx] = t_arr
-        self._changes[idx] = c_arr
-        self._uniform_table = None
-        self._start_entries(idx)
-
-    def _set_fixed_schedule(
-        self, idx: np.ndarray, rows: np.ndarray, changes: list[int]
-    ) -> None:
-        """One schedule for every env of ``idx``: ``_set_schedules`` without a loop.
-
-        When every env's table holds it already (the autoresets of a fixed
-        schedule), only the envs whose parameters moved on are written back.
-        """
-        if self._uniform_table is not rows:
-            if len(rows) > self._table.shape[1]:
-                self._widen_tables(len(rows))
-            self._table[idx, : len(rows)] = rows
-            self._table[idx, len(rows) :] = 0.0
-            self._changes[idx] = _NEVER
-            self._changes[idx, : len(changes)] = changes
-            whole = len(idx) == self.num_envs
-            self._uniform_table = rows if whole else None
-            self._all_first = whole
-        elif self._all_first:
-            return  # no env has left its first entry: nothing moved
-        elif len(idx):
-            # With this table in every env, an env is on its first entry exactly
-            # when its next change is the first change sample (the change samples
-            # are sorted, and an advance moves past the samples reached).
-            first = rows[0]
-            if changes:
-                moved = idx[self._next_change[idx] != changes[0]]
-                self._next_change[idx] = changes[0]
-            else:
-                moved = idx[:0]
-            if moved.size:
-                self._coef[:, moved] = first[:, None]
-                self._theta_rows[moved] = first
-                self._coefficients_written()
-            return
-        self._start_entries(idx)
-
-    def _start_entries(self, idx: np.ndarray) -> None:
-        first = self._table[idx, 0]
-        self._coef[:, idx] = first.T
-        self._theta_rows[idx] = first
-        self._coefficients_written()
-        self._next_change[idx] = self._changes[idx, 0]
 
     # ------------------------------------------------------------------ step
     def _actions(self, actions: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -1194,36 +554,26 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         self._change_due(k)
         w = self._next_row()
         # The envs a next-step autoreset resets in this step (their outputs are
-        # overwritten) never count as terminated, on either path: the terminated
-        # indices (_term_idx) are then final, and the next step's autoreset reuses
-        # them (no np.flatnonzero of its done mask, ~7 us at N = 8192).
+        # overwritten) never count as terminated: the terminated indices
+        # (_term_idx) are then final, and the next step's autoreset reuses them.
         skip = (
             self._prev_done
             if self._prev_any_done and self.autoreset_mode == AutoresetMode.NEXT_STEP
             else None
         )
-        if self._fusable and compiled.enabled():
-            rk = self._ref_index()
-            r = self._reference_now(rk)
-            u, y, cost, reward, terminated, finite, ym, any_term = self._fused_step(
-                w, a, r, k, skip
-            )
-        else:
-            u = a * self.u_max
-            y = self._plant_output(w, u)
-            rk = self._ref_index()
-            r = self._reference_now(rk)
-            y, cost, reward, term, finite = self._step_cost(y, r, a, k)
-            outside = term is not None
-            ym = self._measure(y, k)
-            self._observe_row(w, ym, self._action_obs, outside)
-            if term is not None and skip is not None:
-                term &= ~skip  # (a fresh array of _step_cost's)
-                self._term_idx = np.flatnonzero(term)
-            any_term = outside and self._term_idx.size > 0
-            terminated = (
-                np.zeros(self.num_envs, dtype=np.bool_) if term is None else term
-            )
+        u = a * self.u_max
+        y = self._plant_output(w, u)
+        rk = self._ref_index()
+        r = self._reference_now(rk)
+        y, cost, reward, term, finite = self._step_cost(y, r, a, k)
+        outside = term is not None
+        ym = self._measure(y, k)
+        self._observe_row(w, ym, self._action_obs, outside)
+        if term is not None and skip is not None:
+            term &= ~skip  # (a fresh array of _step_cost's)
+            self._term_idx = np.flatnonzero(term)
+        any_term = outside and self._term_idx.size > 0
+        terminated = np.zeros(self.num_envs, dtype=np.bool_) if term is None else term
         self._cost, self._cost_mask = cost, None
         self._a_prev = a
         truncated = self._truncations(k, terminated if any_term else None, due)
@@ -1238,91 +588,6 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             return self._end_next_step(rk, r, out)
         return self._end_same_step(rk, r, out)
 
-    def _fused_step(
-        self,
-        w: int,
-        a: np.ndarray,
-        r: np.ndarray,
-        k: np.ndarray,
-        skip: np.ndarray | None,
-    ) -> tuple[
-        np.ndarray,
-        np.ndarray,
-        np.ndarray,
-        np.ndarray,
-        np.ndarray,
-        np.ndarray | None,
-        np.ndarray,
-        bool,
-    ]:
-        """What the numpy path's plant, cost, measurement and observation row do.
-
-        :meth:`_plant_output`, :meth:`_step_cost`, :meth:`_measure` and
-        :meth:`_observe_row`, in one compiled loop over the envs
-        (:func:`_fused_rows` through :func:`eha_gym.core.compiled.
-        arx_vector_kernel`: the same functions, the same bits). Returns fresh
-        ``(u, y, cost, reward, terminated, finite, ym, any_term)``: ``finite`` is
-        None when every output is finite, ``any_term`` whether some env
-        terminated.
-        """
-        N = self.num_envs
-        u, y, cost, reward, ym = (np.empty(N) for _ in range(5))
-        terminated = np.empty(N, dtype=np.bool_)
-        where = np.empty(N, dtype=np.intp)
-        noise = self._noise_flat
-        cs = self._coef_stride
-        if cs is None:  # one column read for all while the envs share it (EHA-v0
-            # before its change: 390 kB less to read a step at N = 8192)
-            cs = self._coef_stride = 0 if self._shared_coefficients() else 1
-        n_out, n_bad = compiled.arx_vector_kernel(_fused_rows)(
-            self._coef,
-            cs,
-            self._plant_hist,
-            w,
-            a,
-            self.u_max,
-            r,
-            self._a_prev,
-            k,
-            self._no_noise if noise is None else noise,
-            self._action_obs,
-            self._obs_hist,
-            self.position_limit,
-            self._weights_tuple,
-            self._scaled,
-            self.max_steps,
-            u,
-            y,
-            cost,
-            reward,
-            ym,
-            terminated,
-            self._no_skip if skip is None else skip,
-            where,
-        )
-        if n_out:
-            self._term_idx = where[:n_out]
-        # (the outputs as they came, non-finite ones included, are in row w)
-        finite = np.isfinite(self._plant_hist[w, 0]) if n_bad else None
-        return u, y, cost, reward, terminated, finite, ym, bool(n_out)
-
-    def _change_due(self, k: np.ndarray) -> None:
-        """Bring in the models whose change falls due at this step (``k``: samples)."""
-        self._clock += 1
-        events = self._change_events.pop(self._clock, None)
-        if self._due_filed:
-            filed = np.flatnonzero(self._due_at == self._clock)
-            if filed.size:
-                events = [filed] if events is None else [*events, filed]
-        if events is not None:
-            # The model producing y(k) comes into force at its change sample. Envs
-            # reset since they were filed have another next change: not theirs.
-            # One group (flatnonzero's: sorted, unique) needs no np.unique.
-            idx = events[0] if len(events) == 1 else np.unique(np.concatenate(events))
-            idx = idx[self._next_change[idx] <= k[idx]]
-            if idx.size:
-                self._advance_schedules(idx, k)
-
     def _next_row(self) -> int:
         """The streams' next row (see ``_init_streams``), carried back when needed."""
         w = self._hist_row - 1
@@ -1333,29 +598,6 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
             w = _SPARE_ROWS
         self._hist_row = w
         return w
-
-    def _arx_coefficients(self) -> tuple[Any, Any]:
-        """The ``(a, b)`` arguments of :func:`arx_output` for the coefficients now.
-
-        Floats when every env has the same coefficients (bit for bit: the fixed
-        schedule's envs before and after the change), so that each product reads
-        one array instead of two; else the rows of ``_coef``. Found again after
-        every write of ``_coef`` (once per change or reset of an env past one).
-        """
-        coef, na = self._coef, self.na
-        if self._shared_coefficients():
-            first = coef[:, 0].tolist()
-            return first[:na], first[na:]
-        return coef[:na], coef[na:]
-
-    def _coefficients_written(self) -> None:
-        """``_coef`` changed: what is derived from it is found again when needed."""
-        self._theta_info = self._arx_coef = self._coef_stride = None
-
-    def _shared_coefficients(self) -> bool:
-        """Whether every env's coefficients are env 0's, bit for bit."""
-        bits = self._coef.view(np.int64)
-        return bool(_count(bits == bits[:, :1]) == bits.size)
 
     def _plant_output(self, w: int, u: np.ndarray) -> np.ndarray:
         """Apply ``u(k-1)`` and return ``y(k)`` of every env, recorded in row ``w``."""
@@ -1378,8 +620,16 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def _termination_reasons(
         self, terminated: np.ndarray, finite: np.ndarray | None
     ) -> np.ndarray:
-        """``info["termination_reason"]`` of a step where some env terminated."""
-        return _reasons(terminated, finite, self._term_idx, self._reason_arrays)
+        """``info["termination_reason"]`` of a step where some env terminated.
+
+        A fresh object array: ``"position_limit"`` or ``"non_finite"`` where
+        ``terminated``, None elsewhere.
+        """
+        reason = np.empty(self.num_envs, dtype=object)  # None-filled
+        reason[terminated] = _POSITION_LIMIT
+        if finite is not None:
+            reason[terminated & ~finite] = _NON_FINITE
+        return reason
 
     def _step_cost(
         self, y: np.ndarray, r: np.ndarray, a: np.ndarray, k: np.ndarray
@@ -1555,45 +805,6 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         info["_final_info"] = done
         return self._observe(rk), reward, terminated, truncated, info
 
-    def _ref_index(self) -> np.ndarray | None:
-        """Flat index of every env's current reference sample (a scratch buffer).
-
-        None in lock step: one reference row and one sample index for all envs, as
-        after a common reset with a deterministic reference. While every env reads
-        one shared row (``_uniform_ref``), the step counter itself: an index into
-        that row (see :meth:`_ref_tables`), with no arithmetic.
-        """
-        if self._lockstep:
-            return None
-        if self._uniform_ref is not None:
-            return self._steps
-        if self._unit_stride:
-            return np.add(self._ref_base, self._steps, out=self._rk)
-        rk = np.multiply(self._steps, self._ref_stride, out=self._rk)
-        rk += self._ref_base
-        return rk
-
-    def _ref_tables(self, rk: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The reference and observation-entry tables that ``rk`` indexes.
-
-        The whole tables, or from the shared row on when ``rk`` is the step counter.
-        """
-        if rk is self._steps:
-            at = self._uniform_ref
-            return self._ref_flat[at:], self._ref_obs_flat[at:]
-        return self._ref_flat, self._ref_obs_flat
-
-    def _reference_now(self, rk: np.ndarray | None) -> np.ndarray:
-        """Every env's reference at its current sample (fresh).
-
-        ``rk`` from :meth:`_ref_index` (None: in lock step, one value broadcast).
-        """
-        if rk is None:
-            out = np.empty(self.num_envs)
-            out.fill(self._ref_flat[int(self._ref_base[0] + self._steps[0])])
-            return out
-        return self._ref_tables(rk)[0].take(rk, mode="clip")
-
     def _observe(self, rk: np.ndarray | None) -> np.ndarray:
         """A fresh observation batch, written once: shape (N, D), Fortran order.
 
@@ -1622,17 +833,6 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         out[1 + h : 1 + 2 * h] = self._obs_hist[w : w + h, 1]
         # The transpose, as CartPoleVectorEnv's ``state.T.astype``.
         return out.T
-
-    def _advance_schedules(self, idx: np.ndarray, k: np.ndarray) -> None:
-        """Envs ``idx`` move to the schedule entry in force at their sample ``k``."""
-        self._all_first = False
-        entry = entry_at(self._changes[idx], k[idx])  # several may fall on one sample
-        rows = self._table[idx, entry]
-        self._coef[:, idx] = rows.T
-        self._theta_rows[idx] = rows
-        self._coefficients_written()
-        self._next_change[idx] = self._changes[idx, entry]
-        self._schedule_events(idx)
 
     def _info(
         self,
@@ -1671,8 +871,7 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
         if self._cost is not None and (m is None or _count(m) > 0):
             info["cost"] = self._cost
             info["_cost"] = true.copy() if m is None else m
-        if reason is not None:  # (read-only: the pool reuses it once dropped)
-            reason.flags.writeable = False
+        if reason is not None:
             info["termination_reason"] = reason
             info["_termination_reason"] = mask.copy()  # type: ignore[union-attr]
         self._plant_info(info)
@@ -1686,10 +885,6 @@ class EHAVectorEnv(VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     def steps(self) -> np.ndarray:
         """Per-env sample index ``k`` of the current observation, shape (N,)."""
         return self._steps.copy()
-
-    def plant_theta(self) -> np.ndarray:
-        """Return the true ``[a1..a_na, b1..b_nb]`` in force per env, (N, na+nb)."""
-        return self._coef.T.copy()
 
     def close_extras(self, **kwargs: Any) -> None:
         """Nothing to release."""
