@@ -260,6 +260,16 @@ def test_site_builds_without_warnings(built_site):
         assert html.is_file(), html
 
 
+def test_equations_render_offline(built_site):
+    out, _ = built_site
+    page = (out / "envs" / "eha-v0.html").read_text()
+    scripts = re.findall(r'<script[^>]*src="([^"]*mathjax[^"]*)"', page, re.I)
+    assert scripts, "the page loads no MathJax"
+    assert not any(src.startswith(("http:", "https:", "//")) for src in scripts), scripts
+    for src in scripts:
+        assert (out / "envs" / src.split("?")[0]).resolve().is_file(), src
+
+
 def test_site_has_figures_and_api(built_site):
     out, proc = built_site
     assert proc.returncode == 0

@@ -37,6 +37,7 @@ extensions = [
     "sphinx.ext.autodoc",
     "sphinx.ext.autosummary",
     "sphinx.ext.mathjax",
+    "sphinx-mathjax-offline",  # MathJax from the package: equations render offline
 ]
 
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
