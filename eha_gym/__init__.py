@@ -5,8 +5,6 @@ Importing the package registers the environment ids:
 - ``EHA-v0``: the paper's scenario (ARX H, then H' from t = 25 s, the middle of the
   50 s episode; ``change_time`` defaults to ``duration / 2``).
 - ``EHA-Random-v0``: a randomised change of A and of B's gain at a random time.
-- ``EHA-Physical-v0``: the nonlinear cylinder-and-valve model of the paper's rig
-  (:mod:`eha_gym.core.physical`), half its load removed at t = 25 s, sensor noise on.
 - ``EHA-Physical-v1``: the rig with a catalogue NG6 valve, cavitation, relief valves,
   end-stop contact, faults and drifts (:mod:`eha_gym.core.hydraulics`); the supply
   pressure drops from 40 to 25 bar at t = 25 s, sensor noise on.
@@ -49,7 +47,7 @@ __all__ = [
 # before reset (and for a step after the end), so the wrapper only cost time.
 
 #: Every id this package registers.
-ENV_IDS = ("EHA-v0", "EHA-Random-v0", "EHA-Physical-v0", "EHA-Physical-v1")
+ENV_IDS = ("EHA-v0", "EHA-Random-v0", "EHA-Physical-v1")
 
 register(
     id="EHA-v0",
@@ -65,19 +63,6 @@ register(
     kwargs={"schedule": "random"},
 )
 register(
-    id="EHA-Physical-v0",
-    entry_point="eha_gym.env:EHAEnv",
-    vector_entry_point="eha_gym.physical_vector_env:PhysicalVectorEnv",
-    order_enforce=False,
-    kwargs={
-        "plant": "physical",
-        # Square wave about mid-stroke (the rod rests at 75 mm), and the displacement
-        # sensor's noise (eha_gym.core.physical.DEFAULT_SENSOR_NOISE_STD, 50 um).
-        "reference_kwargs": {"low": 0.055, "high": 0.095},
-        "measurement_noise_std": 5e-5,
-    },
-)
-register(
     id="EHA-Physical-v1",
     entry_point="eha_gym.env:EHAEnv",
     vector_entry_point="eha_gym.physical_vector_env:HydraulicVectorEnv",
@@ -85,6 +70,8 @@ register(
     kwargs={
         "plant": "physical",
         "physical_model": "v1",
+        # Square wave about mid-stroke (the rod rests at 75 mm), and the displacement
+        # sensor's noise (50 um).
         "reference_kwargs": {"low": 0.055, "high": 0.095},
         "measurement_noise_std": 5e-5,
     },

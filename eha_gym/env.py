@@ -323,15 +323,14 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
     - ``position_limit``: safety bound [m]; ``duration``: episode length [s].
     - ``observation_dtype``: ``np.float64`` (default) or ``np.float32``.
     - ``plant``: ``"arx"`` (default) or ``"physical"``, the nonlinear rig of
-      :mod:`eha_gym.core.physical` (``EHA-Physical-v0``). With ``"physical"``,
-      ``schedule`` takes ``PhysicalParams`` or ``(time, PhysicalParams)`` pairs
-      (default: half the load removed at ``change_time``), ``info`` adds the chamber
-      pressures, velocity and spool position, ``info["theta"]`` is the reference ARX
-      model of the parameters in force, and the rod starts at rest at mid-stroke.
+      :mod:`eha_gym.core.hydraulics` (``EHA-Physical-v1``). With ``"physical"``,
+      ``info`` adds the chamber pressures, velocity and spool position,
+      ``info["theta"]`` is the reference ARX model of the parameters in force, and
+      the rod starts at rest at mid-stroke.
     - ``reward``: ``"scaled"`` (default) or ``"cost"`` (above).
     - ``notification``: ``"none"`` (default), ``"flag"`` or ``"parameters"``: what
       the observation tells of a change (above).
-    - ``physical_model``: ``"v0"`` (default) or ``"v1"``, the rig of
+    - ``physical_model``: ``"v1"`` (default, the only one), the rig of
       :mod:`eha_gym.core.hydraulics` (``EHA-Physical-v1``): ``schedule`` takes
       ``HydraulicParams`` and ``(time, params[, ramp])`` entries (drifts), the
       position sensor's faults apply to the measurement, and an end-stop impact or
@@ -350,8 +349,8 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
     - v0: initial release. Since 0.2: the default reward is ``"scaled"`` (the
       documented cost moved to ``info["cost"]``; ``reward="cost"`` gives the old
       reward), and the ``notification`` keyword.
-    - EHA-Physical-v1: the rig of :mod:`eha_gym.core.hydraulics` (EHA-Physical-v0
-      unchanged).
+    - EHA-Physical-v1: the rig of :mod:`eha_gym.core.hydraulics`; EHA-Physical-v0
+      (a spring and a slow amplifier the rig lacks) is retired.
 
     Examples
     --------
@@ -472,7 +471,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
 
     @property
     def physical_model(self) -> str:
-        """``"v0"`` or ``"v1"``: the rig model of ``plant="physical"``."""
+        """``"v1"``: the rig model of ``plant="physical"``."""
         return self._config.physical_model
 
     @property
@@ -603,11 +602,8 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             if self._plant_spec is not spec:  # (else the last episode's plant: reset
                 # restores it as built, without its initial-state solve, ~1 ms)
                 from eha_gym.core.hydraulics import HydraulicPlant
-                from eha_gym.core.physical import PhysicalPlant
 
-                v1 = self._config.physical_model == "v1"
-                cls = HydraulicPlant if v1 else PhysicalPlant
-                self._plant = cls(spec.entries, dt=self.dt)
+                self._plant = HydraulicPlant(spec.entries, dt=self.dt)
                 self._plant_spec = spec
         elif not (
             isinstance(self._plant, ARXPlant) and self._plant.schedule is schedule

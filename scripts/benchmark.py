@@ -1,17 +1,16 @@
 """Benchmark: every controller on the same episodes, against the clairvoyant bound.
 
-    python scripts/benchmark.py                      # defaults: every controller, 7 scenarios, 20 seeds (5 per RL checkpoint)
+    python scripts/benchmark.py                      # defaults: every controller, 6 scenarios, 20 seeds (5 per RL checkpoint)
     python scripts/benchmark.py --quick              # smoke run: 1 seed, paper scenario
     python scripts/benchmark.py --agent runs/x/best_model.zip --resume
 
-Scenarios (all 7 by default): paper (EHA-v0, the change H -> H' at 25 s), printed
+Scenarios (all 6 by default): paper (EHA-v0, the change H -> H' at 25 s), printed
 (the models as printed in the paper), random (EHA-Random-v0: a random change per
 episode), random_parameters (random's episodes with the true parameters observed:
 the learned oracle's scenario; agents run on the scenarios whose observations they
-were trained with), noise (50 um sensor noise), physical (EHA-Physical-v0: a
-nonlinear plant, so no clairvoyant bound and no oracle MPC), physical_v1
-(EHA-Physical-v1: the rig model with catalogue parameters); --faults adds 6 fault
-scenarios.
+were trained with), noise (50 um sensor noise), physical_v1 (EHA-Physical-v1: the
+rig model with catalogue parameters, a nonlinear plant, so no clairvoyant bound and
+no oracle MPC); --faults adds 6 fault scenarios.
 
 Controllers: fixed, self_tuning and oracle pole placement with the paper's T; the same
 with a desired polynomial tuned to the env's cost (fixed_tuned, self_tuning_tuned,
@@ -44,7 +43,6 @@ DEFAULT_SCENARIOS = (
     "random",
     "random_parameters",
     "noise",
-    "physical",
     "physical_v1",
 )
 

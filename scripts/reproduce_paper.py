@@ -1,5 +1,5 @@
-"""Reproduce the paper's Figures 7, 8, 9 and Table 2 (and Table 1, Figure 5 when the
-physical plant is available).
+"""Reproduce the paper's Figures 7, 8, 9 and Table 2 (Table 1 on the rig model:
+``scripts/calibrate_physical.py``).
 
     python scripts/reproduce_paper.py                 # writes paper_results/
     python scripts/reproduce_paper.py --out DIR --seed 0
@@ -19,7 +19,6 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -72,7 +71,6 @@ def main(argv: list[str] | None = None) -> int:
     rows = pf.table2(stc)
     summary = pf.adaptation_summary(fixed, stc)
     lines = pf.summary_lines(provenance()["command"], rows, summary)
-    lines += _physical_section(out, args, plt)
     lines += ["", "## Provenance", "", "```", json.dumps(provenance(), indent=1), "```"]
     (out / "summary.md").write_text("\n".join(lines) + "\n")
     (out / "table2.md").write_text("\n".join(lines[4 : 4 + 4 + len(rows)]) + "\n")
@@ -85,15 +83,6 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"\nwrote {out}/ ({files}) in {time.perf_counter() - t0:.1f} s")
     return 0
-
-
-def _physical_section(out: Path, args: Args, plt: Any) -> list[str]:
-    """Table 1, Figure 5 and residual analysis from EHA-Physical-v0, when available."""
-    try:
-        from scripts._paper_physical import physical_identification
-    except ImportError:
-        return []
-    return physical_identification(out, args.seed, plt)
 
 
 if __name__ == "__main__":

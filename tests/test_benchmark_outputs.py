@@ -29,14 +29,14 @@ def _row(controller, scenario, seed, cost, kind="episode", **kw):
 
 # ------------------------------------------------------------------ job plans
 def test_plan_jobs_counts_and_trajectories():
-    scen = ["paper", "random", "physical"]
+    scen = ["paper", "random", "physical_v1"]
     ctrls = ["fixed", "oracle_mpc", "oracle_mpc_preview"]
     jobs = bj.plan_jobs(scen, ctrls, seeds=2)
     # Bounds: 2 linear scenarios x 2 seeds; episodes: fixed everywhere (3 x 2), the
     # two MPCs on the linear scenarios only (2 x 2 x 2).
     assert sum(j.kind == "optimum" for j in jobs) == 4
     assert sum(j.kind == "episode" for j in jobs) == 6 + 8
-    assert not any(j.scenario == "physical" and "mpc" in j.controller for j in jobs)
+    assert not any(j.scenario == "physical_v1" and "mpc" in j.controller for j in jobs)
     kept = sorted(j.controller for j in jobs if j.keep_trajectory)
     assert kept == sorted(ctrls)
     assert all((j.scenario, j.seed) == ("paper", 0) for j in jobs if j.keep_trajectory)
@@ -150,10 +150,10 @@ def test_agent_groups_aggregate_over_training_seeds_by_hand():
 
 
 def test_design_model_comes_from_the_scenario_argument_not_the_env():
-    env = bj.make_env("physical")
+    env = bj.make_env("physical_v1")
     assert not hasattr(env.unwrapped, "_benchmark_scenario")
-    offline = bj.offline_model("physical")
-    ctrl = bj.make_controller("fixed", env, scenario="physical")
+    offline = bj.offline_model("physical_v1")
+    ctrl = bj.make_controller("fixed", env, scenario="physical_v1")
     np.testing.assert_array_equal(ctrl.model.A, offline.A)
     np.testing.assert_array_equal(ctrl.model.B, offline.B)
     from baselines.control.controllers import env_model
@@ -332,11 +332,11 @@ def test_cost_ratio_figure_ranks_and_names_the_missing_scenario():
         rows += [
             _row("fixed", "paper", seed, 5000.0 + seed),
             _row("self_tuning", "paper", seed, 3000.0),
-            _row("fixed", "physical", seed, 7.0),
+            _row("fixed", "physical_v1", seed, 7.0),
         ]
     aggregate.attach_ratios(rows)
     fig = figures.cost_ratio_figure(
-        rows, ["paper", "physical"], ["fixed", "self_tuning"]
+        rows, ["paper", "physical_v1"], ["fixed", "self_tuning"]
     )
     panels = [ax for ax in fig.axes if ax.get_visible()]
     assert [ax.get_title() for ax in panels] == ["paper"]
@@ -344,7 +344,7 @@ def test_cost_ratio_figure_ranks_and_names_the_missing_scenario():
     ticks = [t.get_text() for t in panels[0].get_yticklabels()]
     assert ticks == ["self_tuning", "fixed"]  # ranked: lower ratio on top
     texts = " ".join(t.get_text() for t in fig.texts)
-    assert "Not shown: physical (nonlinear plant: no clairvoyant bound" in texts
+    assert "Not shown: physical_v1 (nonlinear plant: no clairvoyant bound" in texts
     values = {t.get_text() for t in panels[0].texts}
     assert values == {"3e+03", "5e+03"}  # means 3000 and 5000.5 at .3g
     plt.close(fig)
@@ -361,7 +361,9 @@ def test_profile_figure_draws_the_share_of_episodes_below_tau():
     aggregate.attach_ratios(rows)
     # No agent group among the controllers: no figure.
     assert figures.profile_figure(rows, ["paper"], ["self_tuning"]) is None
-    fig = figures.profile_figure(rows, ["paper", "physical"], ["self_tuning", "ppo_a"])
+    fig = figures.profile_figure(
+        rows, ["paper", "physical_v1"], ["self_tuning", "ppo_a"]
+    )
     (ax,) = [a for a in fig.axes if a.get_visible()]
     assert ax.get_title() == "paper" and ax.get_xscale() == "log"
     lines = {line.get_label(): line for line in ax.get_lines()}
@@ -404,7 +406,7 @@ def test_help_tells_the_truth_and_documents_every_option(capsys):
     text = capsys.readouterr().out
     flat = " ".join(text.split())
     n = len(benchmark.DEFAULT_SCENARIOS)
-    assert n == 7 and f"all {n} by default" in flat
+    assert n == 6 and f"all {n} by default" in flat
     for s in benchmark.DEFAULT_SCENARIOS:
         assert s in flat
     assert f"{len(bj.FAULT_SCENARIOS)} fault scenarios" in flat

@@ -19,7 +19,6 @@ import pytest
 
 from eha_gym.core import compiled
 from eha_gym.core import hydraulics as hyd
-from eha_gym.core import physical as ph
 from eha_gym.core.rig import MATH
 
 numba = pytest.importorskip("numba")  # in the test extra: CI runs these
@@ -53,19 +52,6 @@ def _held_commands(seed, n_steps, n_rows, volts=10.0):
 # ------------------------------------------------------------------ specialiser
 
 
-def _v0_rates_args(rng):
-    c = ph._coeffs(ph.PhysicalParams())
-    return (
-        c,
-        MATH,
-        float(rng.uniform(0.0, 0.15)),
-        float(rng.uniform(-1.0, 1.0)),
-        float(rng.uniform(0.0, 4e6)),
-        float(rng.uniform(0.0, 4e6)),
-        float(rng.uniform(-1.0, 1.0)),
-    )
-
-
 def _v1_rates_args(rng):
     p = hyd.HydraulicParams()
     x = hyd.initial_state(p, float(rng.uniform(0.0, 0.15)))
@@ -80,10 +66,8 @@ def _v1_rates_args(rng):
     )
 
 
-@pytest.mark.parametrize(
-    "module, make_args", [(ph, _v0_rates_args), (hyd, _v1_rates_args)]
-)
-def test_specialised_rates_equal_the_original_on_floats(module, make_args):
+def test_specialised_rates_equal_the_original_on_floats():
+    module, make_args = hyd, _v1_rates_args
     rng = np.random.default_rng(3)
     fold = {v: compiled.specialise(module._rates, {"jac": v}) for v in (True, False)}
     lengths = set()
@@ -96,7 +80,7 @@ def test_specialised_rates_equal_the_original_on_floats(module, make_args):
             # the flag is folded: the other branch is gone whatever it is passed
             assert len(fold[v](*args, not v)) == len(want)
             lengths.add((v, len(want)))
-    assert lengths == {(True, 13 if module is ph else 8), (False, 4)}
+    assert lengths == {(True, 8), (False, 4)}
 
 
 def test_specialised_v1_period_is_the_float_path():
@@ -120,7 +104,7 @@ def test_specialised_v1_period_is_the_float_path():
 
 def test_specialise_checks_what_it_folds():
     with pytest.raises(ValueError, match=r"no if statement on \['jacobian'\]"):
-        compiled.specialise(ph._rates, {"jacobian": True})
+        compiled.specialise(hyd._rates, {"jacobian": True})
     with pytest.raises(ValueError, match="no if statement on"):
         compiled.specialise(hyd._period, tests={"enter.ndim": False})
 
@@ -151,30 +135,6 @@ def test_integer_exponents_compile_as_cpython_computes_them():
 
 
 # ------------------------------------------------------------------ kernels
-
-
-def test_v0_compiled_kernel_is_the_single_plant_bit_for_bit(use_numba):
-    # 6 rigs, two parameter sets (per-row coefficients), 15 s of held +-10 V
-    # commands: the rods hit both stops. step_batch on the compiled kernel equals
-    # PhysicalPlant.step (floats, math) exactly.
-    p = ph.PhysicalParams()
-    q = replace(p, mass=50.0, coulomb_friction=80.0)
-    params = [p, q, p, q, p, q]
-    n = len(params)
-    plants = [ph.PhysicalPlant(r) for r in params]
-    for pl in plants:
-        pl.reset()
-    x = np.stack([pl.state for pl in plants])
-    cmds = _held_commands(1, 300, n)
-    at_stop = np.zeros(n, dtype=bool)
-    for k in range(len(cmds)):
-        x = ph.step_batch(params, x, cmds[k])
-        for i, pl in enumerate(plants):
-            with compiled.kernels(False):  # (else the plant steps the compiled kernel)
-                pl.step(float(cmds[k, i]))
-            assert np.array_equal(x[i], pl.state), (k, i, x[i] - pl.state)
-        at_stop |= (x[:, 0] == 0.0) | (x[:, 0] == p.stroke)
-    assert at_stop.all()
 
 
 def test_v1_compiled_kernel_is_the_float_period_bit_for_bit(use_numba):
@@ -212,11 +172,8 @@ def test_v1_compiled_kernel_is_the_float_period_bit_for_bit(use_numba):
     assert impacts >= 10  # contact refinements on the compiled path
 
 
-@pytest.mark.parametrize("model", ["v0", "v1"])
-def test_compiled_and_numpy_kernels_agree(model, monkeypatch):
-    mod, p = (
-        (ph, ph.PhysicalParams()) if model == "v0" else (hyd, hyd.HydraulicParams())
-    )
+def test_compiled_and_numpy_kernels_agree(monkeypatch):
+    mod, p = hyd, hyd.HydraulicParams()
     x0 = np.tile(mod.initial_state(p), (16, 1))
     cmds = _held_commands(4, 40, 16)
     runs = {}
@@ -227,43 +184,39 @@ def test_compiled_and_numpy_kernels_agree(model, monkeypatch):
             x = mod.step_batch(p, x, u)
             xs.append(x)
         runs[flag] = np.array(xs)
-    scale = np.array([0.15, 1.0, 1e7, 1e7, 1.0, 1.0, 0.15][: x0.shape[1]])
-    if model == "v1":
-        scale[2:4] = x0[0, 2:4]  # oil volumes, m^3
-    # Worst difference per step, relative to each state's scale. Measured: v0
-    # <= 1.9e-16 over the 40 steps; v1 <= 3.2e-15 over the first 8, then the
-    # ~1 ulp differences of numpy's exp/log/tanh grow ~10x per step through a stop
-    # contact and the friction's stick phase, to 1.3e-8 (of 1 m/s) at step 12.
+    scale = np.array([0.15, 1.0, 1e7, 1e7, 1.0, 1.0, 0.15])
+    scale[2:4] = x0[0, 2:4]  # oil volumes, m^3
+    # Worst difference per step, relative to each state's scale. Measured:
+    # <= 3.2e-15 over the first 8, then the ~1 ulp differences of numpy's
+    # exp/log/tanh grow ~10x per step through a stop contact and the friction's
+    # stick phase, to 1.3e-8 (of 1 m/s) at step 12.
     worst = (np.abs(runs["1"] - runs["0"]) / scale).max(axis=(1, 2))
-    if model == "v0":
-        assert worst.max() <= 1e-14, worst
-    else:
-        assert worst[:8].max() <= 1e-13 and worst.max() <= 1e-6, worst
+    assert worst[:8].max() <= 1e-13 and worst.max() <= 1e-6, worst
     assert not np.array_equal(runs["1"], runs["0"])  # two arithmetics indeed
 
 
 def test_bad_input_keeps_its_errors_on_the_compiled_path(use_numba):
-    p, hp = ph.PhysicalParams(), hyd.HydraulicParams()
-    with pytest.raises(ValueError, match=r"x must have shape \(\.\.\., 6\)"):
-        ph.step_batch(p, np.zeros((3, 5)), np.zeros(3))
+    hp = hyd.HydraulicParams()
+    with pytest.raises(ValueError, match=r"x must have shape \(\.\.\., 7\)"):
+        hyd.step_batch(hp, np.zeros((3, 5)), np.zeros(3))
     with pytest.raises(ValueError, match="u must be finite"):
-        ph.step_batch(p, np.tile(ph.initial_state(p), (2, 1)), [0.0, math.nan])
+        hyd.step_batch(hp, np.tile(hyd.initial_state(hp), (2, 1)), [0.0, math.nan])
     with pytest.raises(ValueError, match="x must be finite"):
         hyd.step_batch(hp, np.full((2, 7), math.inf), [0.0, 0.0])
     with pytest.raises(ValueError, match="substeps must be an integer >= 1"):
         hyd.step_batch(hp, np.tile(hyd.initial_state(hp), (2, 1)), 0.0, substeps=0)
     with pytest.raises(ValueError, match="does not broadcast"):
-        ph.step_batch(p, np.tile(ph.initial_state(p), (2, 1)), np.zeros(3))
+        hyd.step_batch(hp, np.tile(hyd.initial_state(hp), (2, 1)), np.zeros(3))
 
 
 def test_any_leading_shape_and_broadcast_commands(use_numba):
-    p = ph.PhysicalParams()
-    x = np.tile(ph.initial_state(p), (2, 3, 1))
+    p = hyd.HydraulicParams()
+    x = np.tile(hyd.initial_state(p), (2, 3, 1))
     u = np.array([-2.0, 0.0, 3.0])  # broadcast over the first axis
-    got = ph.step_batch(p, x, u)
-    assert got.shape == (2, 3, 6)
+    got = hyd.step_batch(p, x, u)
+    assert got.shape == (2, 3, 7)
     for j in range(3):
-        single = ph.PhysicalPlant(p)
+        single = hyd.HydraulicPlant(p)
         single.step(u[j])
         assert np.array_equal(got[0, j], single.state)
         assert np.array_equal(got[1, j], single.state)
@@ -284,9 +237,6 @@ def test_a_diverging_row_comes_out_non_finite(flag, monkeypatch):
     )
     assert not np.isfinite(x1[1, :4]).all()
     assert np.isfinite(x1[[0, 2]]).all() and np.array_equal(x1[0], x1[2])
-    with np.errstate(all="ignore"):  # v0: a zero mass inverse -> inf
-        bad = ph.step_batch(ph.PhysicalParams(), np.full((1, 6), 1e300), 0.0)
-    assert not np.isfinite(bad).all()
 
 
 # ------------------------------------------------------------------ switch
@@ -307,10 +257,10 @@ def test_core_works_without_numba():
     code = (
         "import sys; sys.modules['numba'] = None\n"
         "import numpy as np, gymnasium as gym, eha_gym\n"
-        "from eha_gym.core import compiled, physical as ph, hydraulics as hyd\n"
+        "from eha_gym.core import compiled, hydraulics as hyd\n"
         "assert not compiled.available() and not compiled.enabled()\n"
-        "p = ph.PhysicalParams(); x = np.tile(ph.initial_state(p), (2, 1))\n"
-        "assert ph.step_batch(p, x, [1.0, -1.0]).shape == (2, 6)\n"
+        "p = hyd.HydraulicParams(); x = np.tile(hyd.initial_state(p), (2, 1))\n"
+        "assert hyd.step_batch(p, x, [1.0, -1.0]).shape == (2, 7)\n"
         "envs = gym.make_vec('EHA-Physical-v1', 2, "
         "vectorization_mode='vector_entry_point')\n"
         "envs.reset(seed=0); envs.step(np.zeros((2, 1), np.float32))\n"
@@ -352,7 +302,6 @@ def _env_episodes(env_id: str, seed: int, steps: int, numba: bool, **kw):
 @pytest.mark.parametrize(
     "env_id, kw",
     [
-        ("EHA-Physical-v0", {}),
         # its supply drop, at 2 s: random actions end v1 episodes within ~5 s
         ("EHA-Physical-v1", {"change_time": 2.0}),
         # a drift: the constants blended anew at every step of the ramp

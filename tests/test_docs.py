@@ -121,7 +121,7 @@ def test_every_env_id_has_a_page():
     missing = sorted(i for i in eha_gym.ENV_IDS if i.lower() not in pages)
     assert not missing, (
         f"no page for {missing}: add docs/site/envs/<id in lower case>.md "
-        "(copy eha-physical-v0.md and keep its Specification table)"
+        "(copy eha-physical-v1.md and keep its Specification table)"
     )
     for page in ENV_PAGES:
         assert spec_table(page)["Id"] in eha_gym.ENV_IDS, page

@@ -409,7 +409,7 @@ def test_physical_env_determinism_pickling_and_info():
         np.array([v], np.float32)
         for v in np.random.default_rng(3).uniform(-0.05, 0.05, 60)
     ]
-    env = gym.make("EHA-Physical-v0")
+    env = gym.make("EHA-Physical-v1")
     a = _run(env, 4, acts)
     b = _run(env, 4, acts)
     np.testing.assert_array_equal(a, b)
@@ -430,7 +430,7 @@ def test_physical_env_determinism_pickling_and_info():
 
 
 def test_physical_env_rest_history_and_change_time_option():
-    env = gym.make("EHA-Physical-v0", measurement_noise_std=0.0, change_time=None)
+    env = gym.make("EHA-Physical-v1", measurement_noise_std=0.0, change_time=None)
     obs, info = env.reset(seed=0)
     lay = env.unwrapped.observation_layout
     # The rod rests at mid-stroke before the episode: the history says so.
@@ -438,7 +438,7 @@ def test_physical_env_rest_history_and_change_time_option():
     assert env.unwrapped.change_times == ()
     env.reset(options={"change_time": 10.0})
     assert env.unwrapped.change_times == (10.0,)
-    with pytest.raises(ValueError, match="not a PhysicalParams"):
+    with pytest.raises(ValueError, match="not HydraulicParams"):
         EHAEnv(plant="physical", schedule=[(0.0, "steel")])
 
 

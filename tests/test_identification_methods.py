@@ -28,8 +28,7 @@ from baselines.identification import (
 from baselines.identification.arx import check_fit_data
 from baselines.identification.instrumental import stable_denominator
 from baselines.identification.output_error import simulation_error_jacobian
-from eha_gym.core.arx_fit import arx_least_squares
-from eha_gym.core.physical import fit_arx3
+from eha_gym.core.arx_fit import arx_least_squares, fit_arx3
 
 # A second-order plant with a resonance (poles 0.75 +- 0.37j) and its theta.
 A2 = np.array([1.0, -1.5, 0.7])

@@ -16,7 +16,8 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-import eha_gym  # noqa: F401
+import eha_gym
+from eha_gym import EHAEnv
 from eha_gym.core import hydraulics
 from eha_gym.core.hydraulics import (
     ACCURACY,
@@ -32,7 +33,6 @@ from eha_gym.core.hydraulics import (
     reference_arx,
     step_batch,
 )
-from eha_gym.core.physical import PhysicalParams
 
 P0 = 101_325.0
 NOM = HydraulicParams()
@@ -92,7 +92,7 @@ def test_bad_schedule_entries_are_named() -> None:
     with pytest.raises(ValueError, match="start at time 0.0"):
         normalise_schedule([(1.0, NOM)])
     with pytest.raises(ValueError, match="not HydraulicParams"):
-        normalise_schedule([(0.0, PhysicalParams())])
+        normalise_schedule([(0.0, "nominal")])
     with pytest.raises(ValueError, match="ramp"):
         normalise_schedule([(0.0, NOM), (1.0, NOM, -1.0)])
     with pytest.raises(ValueError, match="each ramp must end"):
@@ -505,13 +505,22 @@ def test_env_terminates_on_an_end_stop_impact() -> None:
     assert info["position"] > NOM.stroke - 1e-3  # the true position, from the plant
 
 
-def test_v0_is_still_the_v0_plant() -> None:
-    """EHA-Physical-v0 does not route through the v1 code."""
-    from eha_gym.core.physical import PhysicalPlant
+def test_v0_is_retired() -> None:
+    """EHA-Physical-v0 is gone: Gymnasium's own error for a deprecated version.
 
-    env = gym.make("EHA-Physical-v0")
-    env.reset(seed=0)
-    assert type(env.unwrapped._plant) is PhysicalPlant
+    Its poles came from a spring and a 151 ms amplifier lag the rig lacks. With
+    EHA-Physical-v1 registered Gymnasium names v1 in the error; the keyword of the
+    rig model takes "v1" only.
+    """
+    assert "EHA-Physical-v0" not in gym.registry
+    assert "EHA-Physical-v0" not in eha_gym.ENV_IDS
+    with pytest.raises(gym.error.DeprecatedEnv, match="EHA-Physical-v1"):
+        gym.make("EHA-Physical-v0")
+    with pytest.raises(gym.error.DeprecatedEnv, match="EHA-Physical-v1"):
+        gym.make_vec("EHA-Physical-v0", num_envs=2)
+    with pytest.raises(ValueError, match="unknown physical_model 'v0'"):
+        EHAEnv(plant="physical", physical_model="v0")
+    assert EHAEnv(plant="physical").physical_model == "v1"
 
 
 def _real_poles(th: np.ndarray) -> np.ndarray:

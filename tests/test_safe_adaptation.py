@@ -178,21 +178,21 @@ def test_controllers_take_their_model_from_a_physical_env(monkeypatch):
     module = SimpleNamespace(identify_offline_model=identify)
     monkeypatch.setitem(sys.modules, "baselines.identification", module)
     monkeypatch.setattr(controllers, "_ENV_MODELS", {})
-    # A stand-in for gym.make("EHA-Physical-v0", measurement_noise_std=1e-5), whose
+    # A stand-in for gym.make("EHA-Physical-v1", measurement_noise_std=1e-5), whose
     # construction takes seconds: what env_model and the controllers read of it.
     env = SimpleNamespace(
         observation_layout=ObservationLayout(4, 0),
         u_max=10.0,
         plant="physical",
         spec=SimpleNamespace(
-            id="EHA-Physical-v0", kwargs={"measurement_noise_std": 1e-5}
+            id="EHA-Physical-v1", kwargs={"measurement_noise_std": 1e-5}
         ),
     )
     assert env_model(env) is fake
     assert FixedPolePlacementController(env=env).model is fake
     assert len(calls) == 1  # cached per (id, kwargs)
     env_id, seed, kwargs = calls[0]
-    assert env_id == "EHA-Physical-v0" and seed == 0
+    assert env_id == "EHA-Physical-v1" and seed == 0
     assert kwargs["measurement_noise_std"] == 1e-5
     # The ARX envs keep the paper's H.
     for arx_id in ("EHA-v0", "EHA-Random-v0"):
@@ -201,12 +201,13 @@ def test_controllers_take_their_model_from_a_physical_env(monkeypatch):
 
 @pytest.mark.slow
 def test_physical_env_model_is_the_benchmarks_design_model():
-    """env= on EHA-Physical-v0 starts where the benchmark's physical rows start."""
+    """env= on EHA-Physical-v1 starts where the benchmark's physical_v1 rows start."""
     from baselines.benchmark.jobs import offline_model
 
-    env = gym.make("EHA-Physical-v0")
+    env = gym.make("EHA-Physical-v1")
     ctrl = SelfTuningController(env=env)
-    np.testing.assert_array_equal(ctrl.model.theta, offline_model("physical").theta)
+    theta = offline_model("physical_v1").theta
+    np.testing.assert_array_equal(ctrl.model.theta, theta)
     assert not np.allclose(ctrl.model.theta, H.theta, rtol=0.1)
 
 

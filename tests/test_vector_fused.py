@@ -23,7 +23,7 @@ from gymnasium.vector import AutoresetMode
 import eha_gym
 from eha_gym import RandomChangeSampler
 from eha_gym.core import compiled
-from eha_gym.physical_vector_env import PhysicalVectorEnv
+from eha_gym.physical_vector_env import HydraulicVectorEnv
 from eha_gym.vector_env import EHAVectorEnv
 
 pytest.importorskip("numba")  # in the test extra: CI runs these
@@ -188,7 +188,7 @@ def test_other_orders_and_subclasses_stay_on_numpy():
     assert not env._fusable
     env.reset(seed=0)
     env.step(np.full((2, 1), 0.5, np.float32))  # the numpy path, whatever the flag
-    assert not PhysicalVectorEnv(num_envs=2)._fusable
+    assert not HydraulicVectorEnv(num_envs=2)._fusable
 
 
 def test_bad_actions_still_raise_on_the_compiled_path(monkeypatch):

@@ -334,8 +334,8 @@ _INTRO = (
     "only); reconv.: time after the change until the parameter error stays below 5 % "
     "(estimating controllers); cost / optimum: the episode cost over the clairvoyant "
     "optimum of the same episode (1.0 is the physical limit; none for the nonlinear "
-    "`physical` plant). '(k lost)', in both tables: k of the episodes ended early at "
-    "the safety bound (their cost includes the termination cost)."
+    "`physical_v1` plant). '(k lost)', in both tables: k of the episodes ended early "
+    "at the safety bound (their cost includes the termination cost)."
 )
 
 _COST_INTRO = (

@@ -11,14 +11,12 @@ run; :mod:`baselines.benchmark.runner` runs them into a resumable log.
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import json
 import math
 import re
 import time
 import traceback
-import warnings
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -60,7 +58,6 @@ SCENARIOS: dict[str, tuple[str, dict[str, Any]]] = {
     "printed": ("EHA-v0", {"model_set": "printed"}),
     "random": ("EHA-Random-v0", {}),
     "noise": ("EHA-v0", {"measurement_noise_std": NOISE_STD}),
-    "physical": ("EHA-Physical-v0", {}),
     "physical_v1": ("EHA-Physical-v1", {}),
     # EHA-Random-v0's episodes (the same seeds give the same plants, references and
     # noise) with the parameters in force appended to the observation (NS-Gym's
@@ -80,20 +77,7 @@ for _name in FAULT_SCENARIOS:
 
 #: Scenarios whose plant is nonlinear: no clairvoyant QP bound, no oracle MPC; the
 #: fixed and self-tuning controllers start from a model identified offline.
-NONLINEAR_SCENARIOS = frozenset({"physical", "physical_v1"})
-
-
-@contextlib.contextmanager
-def _quiet_out_of_date() -> Iterator[None]:
-    """Gymnasium's "out of date" notice silenced (making EHA-Physical-v0's envs).
-
-    The physical scenario stays on EHA-Physical-v0 (its rows are the baseline every
-    result so far is compared with); the notice, issued since EHA-Physical-v1 is
-    registered, is for users, not for the benchmark's jobs.
-    """
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*is out of date", category=Warning)
-        yield
+NONLINEAR_SCENARIOS = frozenset({"physical_v1"})
 
 
 @functools.cache
@@ -103,8 +87,7 @@ def offline_model(scenario: str) -> Any:
         from baselines.identification import identify_offline_model
 
         env_id, kwargs = SCENARIOS[scenario]
-        with _quiet_out_of_date():
-            return identify_offline_model(env_id, seed=0, **kwargs)
+        return identify_offline_model(env_id, seed=0, **kwargs)
     return None
 
 
@@ -305,8 +288,7 @@ def make_env(scenario: str, *, mpc: bool = False) -> Any:
     kwargs = dict(kwargs)
     if mpc:
         kwargs["preview_length"] = MPC_PREVIEW
-    with _quiet_out_of_date():
-        env = gym.make(env_id, **kwargs)
+    env = gym.make(env_id, **kwargs)
     if scenario in FAULT_SCENARIOS:
         from eha_gym.faults import FAULTS
 

@@ -329,7 +329,7 @@ class FixedPolePlacementController(_RSTPolicy):
     model : ARXModel, optional
         Design model (default: :func:`env_model` of `env`: the paper's H,
         sign-consistent reading, on the ARX envs and without an env; the env's
-        offline identification on EHA-Physical-v0/v1).
+        offline identification on EHA-Physical-v1).
     env : gymnasium.Env, optional
         Read the observation layout and ``u_max`` from it (else the defaults:
         history 4, no preview, 10 V).
@@ -711,7 +711,7 @@ def env_model(env: Any) -> ARXModel:
     """The model a controller built with ``env=`` starts from.
 
     The paper's H for the ARX envs (and without an env); on a nonlinear plant
-    (``env.unwrapped.plant == "physical"``, EHA-Physical-v0/v1) the env's offline
+    (``env.unwrapped.plant == "physical"``, EHA-Physical-v1) the env's offline
     identification (:func:`~baselines.identification.identify_offline_model`, seed
     0, with the env's id and keyword arguments), computed once per (id, kwargs).
     """
@@ -1019,7 +1019,7 @@ class SelfTuningController(_RSTPolicy):
     model : ARXModel, optional
         Initial estimate (default :func:`env_model` of ``env``: H on the ARX envs,
         as the paper initialises from its offline model; the env's offline
-        identification on EHA-Physical-v0/v1).
+        identification on EHA-Physical-v1).
     forgetting : float
         RLS forgetting factor lambda (default 0.99).
     covariance : float
@@ -1086,8 +1086,8 @@ class SelfTuningController(_RSTPolicy):
         ``rls_kwargs`` not accepted), consistent where the equation error is
         coloured (sensor noise). Measured (20 seeds a family): ``noise`` median
         1.003x the oracle (RLS 1.027x, worst 1.02x against 1.10x), 1 episode of
-        200 lost where the oracle survives (RLS 14); on EHA-Physical-v0 (20 seeds)
-        mean cost 1148.8 against RLS 1161.4, fixed 1140.4, oracle 1106.7.
+        200 lost where the oracle survives (RLS 14); on the retired EHA-Physical-v0
+        (20 seeds) mean cost 1148.8 against RLS 1161.4, fixed 1140.4, oracle 1106.7.
     change_error_clip : float or None
         Error clip of the estimator's robust update (scaled units, as
         ``rls_kwargs["error_clip"]``) for the `change_clip_samples` updates after
@@ -1152,11 +1152,11 @@ class SelfTuningController(_RSTPolicy):
 
     Notes
     -----
-    With env= on a nonlinear plant (``EHA-Physical-v0``/``-v1``) and no `model`,
+    With env= on a nonlinear plant (``EHA-Physical-v1``) and no `model`,
     the initial model is the env's offline identification
     (:func:`~baselines.identification.identify_offline_model`, seed 0, the env's
     id and keyword arguments), not the paper's H: H starts the loop far from the
-    rig (measured on EHA-Physical-v0: cost 2506 from H against 1164 from the
+    rig (measured on the retired EHA-Physical-v0: cost 2506 from H against 1164 from the
     offline model).
     """
 

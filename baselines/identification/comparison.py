@@ -165,7 +165,7 @@ def method_comparison_report(
     seed: int,
     estimation: tuple[ArrayLike, ArrayLike],
     validation: tuple[ArrayLike, ArrayLike],
-    env_id: str = "EHA-Physical-v0",
+    env_id: str = "EHA-Physical-v1",
     order: int = 3,
 ) -> str:
     """Markdown report of the ARX, IV and OE fits of an env's identification data.
@@ -177,7 +177,7 @@ def method_comparison_report(
         design on the noise-free position, ``measurement_noise_std=0``) uses it too.
     estimation, validation : (u, y) pairs of array_like, shape (N,)
         Records of :func:`~baselines.identification.run_identification_experiment`.
-    env_id : str, default "EHA-Physical-v0"
+    env_id : str, default "EHA-Physical-v1"
         The env the records come from.
     order : int, default 3
         Order of the side-by-side comparison.

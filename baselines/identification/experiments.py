@@ -63,7 +63,7 @@ def run_identification_experiment(
 
 
 def identify_offline_model(
-    env_id: str = "EHA-Physical-v0",
+    env_id: str = "EHA-Physical-v1",
     *,
     seed: int = 0,
     order: int = 3,
@@ -74,7 +74,7 @@ def identify_offline_model(
 
     Parameters
     ----------
-    env_id : str, default "EHA-Physical-v0"
+    env_id : str, default "EHA-Physical-v1"
         Gymnasium id of the env.
     seed : int, default 0
         Seed of the experiment (:func:`run_identification_experiment`).

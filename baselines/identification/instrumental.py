@@ -3,8 +3,8 @@
 Least squares on ``A y = B u + e`` is consistent only when ``e`` is white: a
 measurement noise ``v`` on ``y`` enters as the coloured equation error ``A v``,
 which is correlated with the regressors ``-y(k-i)``, and the estimate is biased
-(on EHA-Physical-v0 the order-3 ARX fit on the measured position puts the third
-pole at 0.016, the fit on the noise-free position at 0.146; IV: 0.137). IV
+(on the retired EHA-Physical-v0 the order-3 ARX fit on the measured position put the
+third pole at 0.016, the fit on the noise-free position at 0.146; IV: 0.137). IV
 replaces the regressor in the normal equations by instruments that are correlated
 with the noise-free signals but not with the noise: here the regressor built from
 the noise-free output ``x = (B/A) u`` of an auxiliary model (Soderstrom & Stoica

@@ -6,8 +6,9 @@ the noise by ``A`` as least squares on the equation error does: for a
 measurement noise ``v`` on ``y`` it is the maximum-likelihood (white ``v``) or at
 least a consistent (coloured ``v``, open loop) estimate [1]_. The criterion is
 not convex and, on a near-integrating plant, dominated by the low-frequency drift
-of the simulation: on EHA-Physical-v0 it gives the best validation simulation fit
-of the three methods but parameters that vary strongly from record to record.
+of the simulation: on the retired EHA-Physical-v0 it gave the best validation
+simulation fit of the three methods but parameters that varied strongly from record
+to record.
 
 References
 ----------
@@ -176,8 +177,9 @@ def fit_oe(
     :func:`simulation_error_jacobian`, ``x_scale="jac"``), each start with its
     unstable poles reflected into the unit circle. The criterion is not convex;
     the second start guards against a local minimum (with finite-difference
-    Jacobians the two searches on EHA-Physical-v0's order-3 data ended in minima
-    of loss 5.38e-7 and 5.25e-7 m^2; with the analytic one both reach 2.00e-7).
+    Jacobians the two searches on the retired EHA-Physical-v0's order-3 data
+    ended in minima of loss 5.38e-7 and 5.25e-7 m^2; with the analytic one both
+    reached 2.00e-7).
 
     Examples
     --------

@@ -16,7 +16,6 @@ Run by hand::
 from __future__ import annotations
 
 import sys
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -78,11 +77,7 @@ def main(out: str | Path) -> list[Path]:
     import eha_gym
 
     out = Path(out)
-    with warnings.catch_warnings():
-        # EHA-Physical-v0 is drawn on purpose: Gymnasium's "out of date" notice
-        # (issued since EHA-Physical-v1 is registered) is not a docs warning.
-        warnings.filterwarnings("ignore", message=".*is out of date", category=Warning)
-        return [draw(env_id, out / f"{env_id}.png") for env_id in eha_gym.ENV_IDS]
+    return [draw(env_id, out / f"{env_id}.png") for env_id in eha_gym.ENV_IDS]
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 """The one ARX least-squares kernel: the regressor and its (scaled) solution.
 
-Both :func:`baselines.identification.fit_arx` and
-:func:`eha_gym.core.physical.fit_arx3` call :func:`arx_least_squares`; it lives in
+Both :func:`baselines.identification.fit_arx` and :func:`fit_arx3` (the reference
+model of the rig, :func:`eha_gym.core.hydraulics.reference_arx`) call
+:func:`arx_least_squares`; it lives in
 ``eha_gym.core`` because ``eha_gym`` may not import ``baselines``. Pure numpy.
 
 Model and ordering (MATLAB's): ``A(z^-1) y(k) = B(z^-1) u(k) + c0 + e(k)`` with
@@ -14,9 +15,9 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["ARXLeastSquares", "arx_least_squares", "arx_regressor"]
+__all__ = ["ARXLeastSquares", "arx_least_squares", "arx_regressor", "fit_arx3"]
 
 FloatArray = NDArray[np.float64]
 
@@ -148,3 +149,37 @@ def arx_least_squares(
         theta, _, rank, _ = np.linalg.lstsq(Phi, Y, rcond=None)
     theta = np.asarray(theta, dtype=np.float64)
     return ARXLeastSquares(theta, Y - Phi @ theta, Phi, scale, int(rank))
+
+
+def fit_arx3(u: ArrayLike, y: ArrayLike) -> FloatArray:
+    """Least-squares third-order ARX fit with an intercept.
+
+    ``y(k) = phi(k)' theta + c0``, ``phi(k) = [-y(k-1), -y(k-2), -y(k-3), u(k-1),
+    u(k-2), u(k-3)]`` for k = 3..N-1; the intercept absorbs the operating point's
+    offset (the plant's A(1) is small but not zero).
+
+    Parameters
+    ----------
+    u, y : array_like, shape (N,)
+        Input (V) and output (m).
+
+    Returns
+    -------
+    theta : ndarray, shape (6,)
+        ``[a1, a2, a3, b1, b2, b3]``.
+
+    Raises
+    ------
+    ValueError
+        If ``u`` and ``y`` are not 1-D of equal length >= 10.
+    """
+    ua = np.asarray(u, dtype=np.float64)
+    ya = np.asarray(y, dtype=np.float64)
+    if ua.shape != ya.shape or ua.ndim != 1 or ua.size < 10:
+        raise ValueError(
+            f"u and y must be 1-D of equal length >= 10, got {ua.shape}, {ya.shape}"
+        )
+    # Unscaled columns: scaling them moves theta by up to 1.1e-12 (relative) and
+    # with it every number built on reference_arx.
+    ls = arx_least_squares(ya, ua, 3, 3, 1, 3, intercept=True, column_scaling=False)
+    return np.asarray(ls.theta[:6], dtype=np.float64)

@@ -1,8 +1,8 @@
 """Compiled kernels of the physical rigs and of the ARX vector step (optional, numba).
 
-The physics of ``EHA-Physical-v0`` (:mod:`eha_gym.core.physical`) and ``-v1``
-(:mod:`eha_gym.core.hydraulics`) is written once, over a :class:`~eha_gym.core.rig.
-Backend` of elementwise functions: on Python floats (``MATH``) for one plant, on
+The physics of ``EHA-Physical-v1`` (:mod:`eha_gym.core.hydraulics`) is written
+once, over a :class:`~eha_gym.core.rig.Backend` of elementwise functions:
+on Python floats (``MATH``) for one plant, on
 numpy arrays (``NUMPY``, one numpy call per float operation: their cost at N = 1024
 is the calls') for batches. This module runs **the same Python functions** compiled
 by numba, one row at a time on floats, in a compiled loop over the rows: the third
@@ -85,8 +85,6 @@ __all__ = [
     "hydraulic_kernel",
     "hydraulic_rows",
     "kernels",
-    "physical_kernel",
-    "physical_rows",
     "rebind",
     "reward_tuple",
     "row_table",
@@ -428,32 +426,6 @@ def _rows_kernel(
 
 
 @cache
-def physical_kernel() -> Any:
-    """The compiled row loop of ``EHA-Physical-v0`` (compiled once, lazily).
-
-    ``kernel(tab, key, x, u, n, h, out)``: row ``j`` of ``x`` (N, 6) advanced
-    by ``n`` sub-steps of ``h`` under ``u[j]`` with the constants ``tab[key[j]]``
-    (the fields of ``_Coeffs`` then ``_ValveCoeffs``), into ``out`` (N, 6).
-    """
-    from eha_gym.core import physical as ph
-    from eha_gym.core import rig
-
-    P = ph.KERNEL_PARTS
-
-    base = {
-        "inverse3": _jit(rebind(rig.inverse3, {})),
-        "solve3": _jit(rebind(rig.solve3, {})),
-        "ros2_update": _jit(rebind(rig.ros2_update, {})),
-    }
-    rates = by_flag(P["_rates"], "jac", base)
-    sub = _jit(rebind(P["_ros2_substep"], {**base, "_rates": rates}))
-    period = _jit(rebind(P["_period"], {"_ros2_substep": sub}))
-    outputs = "for i in range(6):\n    out[j, i] = res[i]\n"
-    consts = [("c", P["_Coeffs"]), ("vc", P["_ValveCoeffs"])]
-    return _rows_kernel("physical_rows_kernel", period, consts, ph.NX, outputs, {})
-
-
-@cache
 def hydraulic_kernel() -> Any:
     """The compiled row loop of ``EHA-Physical-v1`` (compiled once, lazily).
 
@@ -561,20 +533,6 @@ def batch_step(
     if isinstance(out, tuple):
         out = out[0]
     return np.asarray(out.reshape(xa.shape), dtype=np.float64)
-
-
-def physical_rows(
-    tab: np.ndarray, key: np.ndarray, x: np.ndarray, u: np.ndarray, n: int, h: float
-) -> np.ndarray:
-    """v0: the rows ``x`` (N, 6) one period of ``n`` sub-steps of ``h`` later.
-
-    ``tab`` (m, 28) holds per row the fields of ``physical._Coeffs`` then
-    ``physical._ValveCoeffs``; row ``j`` uses ``tab[key[j]]``. No checks: the
-    arrays must be float64 (``key`` intp) and C-contiguous.
-    """
-    out = np.empty_like(x)
-    physical_kernel()(tab, key, x, u, n, h, out)
-    return out
 
 
 def hydraulic_rows(
@@ -689,18 +647,6 @@ class OneRow:
         self._out = np.empty((1, nx))
         self._impact, self._peak = np.empty(1), np.empty(1)
         self._press = np.empty((1, 2))
-
-    def physical(
-        self, tab: np.ndarray, state: tuple[float, ...], u: float, n: int, h: float
-    ) -> tuple[float, ...]:
-        """v0: ``physical._period(c, vc, MATH, state, u, n, h)``, compiled.
-
-        ``tab``: the one row of :func:`row_table` of ``(c, vc)``.
-        """
-        self._x[0] = state
-        self._u[0] = u
-        physical_kernel()(tab, _KEY0, self._x, self._u, n, h, self._out)
-        return tuple(self._out[0].tolist())
 
     def hydraulic(
         self, tab: np.ndarray, state: tuple[float, ...], u: float, n: int, h: float

@@ -7,7 +7,7 @@ keyword, the resolved default schedule and reference, and the per-episode rules 
 ``reset(options=...)`` (:meth:`EnvConfig.episode_spec`).
 
 Layering: this module imports :mod:`eha_gym.core.models`, ``references`` and ``task``
-(and ``physical`` lazily, for ``plant="physical"``); ``eha_gym.env`` and
+(and ``hydraulics`` lazily, for ``plant="physical"``); ``eha_gym.env`` and
 ``eha_gym.vector_env`` import it.
 """
 
@@ -54,9 +54,9 @@ POSITION_SCALE = 0.1
 OBS_BOUND = 10.0
 #: Plants an env can step.
 PLANTS = ("arx", "physical")
-#: The physical rig models: ``"v0"`` (:mod:`eha_gym.core.physical`, EHA-Physical-v0)
-#: and ``"v1"`` (:mod:`eha_gym.core.hydraulics`, EHA-Physical-v1).
-PHYSICAL_MODELS = ("v0", "v1")
+#: The physical rig models: ``"v1"`` (:mod:`eha_gym.core.hydraulics`,
+#: EHA-Physical-v1), the only one.
+PHYSICAL_MODELS = ("v1",)
 #: Default ``change_time``: the middle of the episode, ``duration / 2`` (25 s of the
 #: paper's 50 s, so the paper's default episode is unchanged).
 MIDDLE = "middle"
@@ -121,8 +121,8 @@ class PhysicalSchedule:
 
     Attributes
     ----------
-    entries : tuple of (float, PhysicalParams)
-        Start time [s] and parameters of each stretch.
+    entries : tuple of (float, HydraulicParams, float)
+        Start time [s], parameters and ramp [s] of each stretch.
     models : ModelSchedule
         The reference ARX model of each entry (``info["theta"]``).
     """
@@ -261,7 +261,7 @@ class EnvConfig:
     duration: float = 50.0
     plant: str = "arx"
     observation_dtype: Any = np.float64
-    physical_model: str = "v0"
+    physical_model: str = "v1"
     notification: str = "none"
     reward: str = "scaled"
     dt: float = field(init=False)
@@ -390,15 +390,13 @@ class EnvConfig:
         """
         if schedule is not None and change_time not in (None, MIDDLE):
             raise ValueError("give either schedule or change_time, not both")
-        if self.plant == "physical" and self.physical_model == "v1":
+        if self.plant == "physical":
             from eha_gym.core.hydraulics import env_schedule
 
             entries, models = env_schedule(
                 schedule, self._change_time(change_time), self.duration
             )
             return PhysicalSchedule(tuple(entries), models)
-        if self.plant == "physical":
-            return _resolve_physical(schedule, self._change_time(change_time))
         if schedule is None:
             return paper_schedule(self.model_set, self._change_time(change_time))
         if isinstance(schedule, str):
@@ -477,27 +475,3 @@ class EnvConfig:
                 options.get("reference", "square"), options.get("reference_kwargs")
             )
         return schedule, reference
-
-
-def _physical_entries(schedule: Any, change_time: float | None) -> list[Any]:
-    from eha_gym.core.physical import default_physical_schedule, physical_schedule
-
-    if schedule is None:
-        entries = default_physical_schedule()
-        if change_time is None:
-            return entries[:1]
-        return [entries[0], (change_time, entries[1][1])]
-    return physical_schedule(schedule)
-
-
-def _resolve_physical(schedule: Any, change_time: float | None) -> PhysicalSchedule:
-    """The physical plant's schedule and the reference ARX model of each entry."""
-    from eha_gym.core.models import DEFAULT_DT
-    from eha_gym.core.physical import reference_arx
-    from eha_gym.core.rig import reference_schedule
-
-    entries = _physical_entries(schedule, change_time)
-    models = reference_schedule(
-        entries, reference_arx, DEFAULT_DT, "reference ARX of the rig"
-    )
-    return PhysicalSchedule(tuple(entries), models)

@@ -4,8 +4,8 @@ A single-rod cylinder (40 mm bore, 25 mm rod, 150 mm stroke; Ghazali et al. 2011
 Section V) driven by an NG6 proportional valve from a fixed-displacement pump, after
 Merritt (1967) and Jelali & Kroll (2003). Every default has a physical counterpart
 and a stated range (:class:`HydraulicParams`, ``docs/PHYSICAL.md``); there is no
-calibration spring and no slow amplifier. ``EHA-Physical-v0``
-(:mod:`eha_gym.core.physical`) is unchanged.
+calibration spring and no slow amplifier (the retired ``EHA-Physical-v0`` had both:
+its poles came from them, not from the rig).
 
 State (``NX = 7``, index: meaning, unit)::
 
@@ -66,7 +66,7 @@ installed, the same functions compiled, row by row on floats
 (:mod:`eha_gym.core.compiled`: what :func:`step_batch`, :func:`step_rows` and
 :meth:`HydraulicPlant.step` run then, bit for bit the float path's arithmetic);
 the backend, the 3x3 solve of ROS2 and the checks are :mod:`eha_gym.core.rig`'s,
-shared with ``EHA-Physical-v0``.
+shared with what batches and checks the rig.
 
 References
 ----------
@@ -100,7 +100,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from eha_gym.core import compiled, rig
-from eha_gym.core.physical import fit_arx3
+from eha_gym.core.arx_fit import fit_arx3
 from eha_gym.core.rig import MATH, NUMPY, Backend, FloatArray
 
 __all__ = [
@@ -134,7 +134,7 @@ the drift of the oil volume of a closed chamber (valve closed, no leakage) relat
 to its content (-). Measured values are in ``docs/PHYSICAL.md``."""
 
 NX = 7
-"""Number of states of the v1 rig (the six of v0's layout and the filtered position)."""
+"""Number of states of the v1 rig (rod, chambers, spool, hysteresis, filter)."""
 
 CONTACT_REFINE = 20
 """Sub-step refinement of a sub-step that enters an end stop's contact."""
@@ -1327,8 +1327,8 @@ def identification_experiment(
     ``u(k) = amplitude e(k) - feedback_gain (y(k) - position)``, ``e`` a random
     +-1 sequence switching with probability 1/2 every ``hold`` samples, seeded by
     ``seed``; the weak position feedback keeps the integrating rod inside the
-    stroke (the paper's "regulator in the EHA system"). Inputs as in
-    :func:`eha_gym.core.physical.identification_experiment`.
+    stroke (the paper's "regulator in the EHA system"); ``substeps`` as
+    :class:`HydraulicPlant`'s.
 
     Returns
     -------
@@ -1354,7 +1354,7 @@ def _reference_arx_cached(params: HydraulicParams, dt: float) -> tuple[float, ..
 def reference_arx(params: HydraulicParams, dt: float = 0.05) -> FloatArray:
     """Third-order ARX ``[a1, a2, a3, b1, b2, b3]`` identified from ``params``.
 
-    :func:`eha_gym.core.physical.fit_arx3` on :func:`identification_experiment`
+    :func:`eha_gym.core.arx_fit.fit_arx3` on :func:`identification_experiment`
     (cached per ``(params, dt)``; ~0.3 s the first time).
     """
     rig.check_substeps(dt, 1)

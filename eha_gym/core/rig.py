@@ -1,9 +1,9 @@
-"""Numerics shared by the two physical rig models (``EHA-Physical-v0`` and ``-v1``).
+"""Numerics of the physical rig model (``EHA-Physical-v1``) apart from its physics.
 
-:mod:`eha_gym.core.physical` (v0) and :mod:`eha_gym.core.hydraulics` (v1) write their
+:mod:`eha_gym.core.hydraulics` writes its
 physics once in plain arithmetic over a :class:`Backend` of elementwise functions, so
 that the same code runs on Python floats (the single-env hot path) and on numpy arrays
-(batches). This module holds what both use: the backend, the closed-form 3x3 solve
+(batches). This module holds the rest: the backend, the closed-form 3x3 solve
 and the update of the ROS2 Rosenbrock step (Verwer et al. 1999), the argument checks,
 the identification experiment loop and the reference-model schedule.
 
