@@ -2,18 +2,17 @@
 
 :class:`HydraulicVectorEnv` is the native vector version of
 :class:`eha_gym.env.EHAEnv` with ``plant="physical"``: every rig is advanced by
-the batched form of the physics the single env's plant steps on floats
-(:func:`eha_gym.core.hydraulics.step_rows`: the same ``_period`` of the same
-equations, on arrays); everything else (actions, reference, reward through
+:func:`eha_gym.core.hydraulics.step_rows`, a loop over the rows calling the
+function the single env's plant calls
+(:func:`eha_gym.core.hydraulic_physics.step`), so env ``i``'s plant is its single
+env's bit for bit; everything else (actions, reference, reward through
 :mod:`eha_gym.core.task`, termination, truncation, noise, autoreset, seeding, info)
 is that of :class:`~eha_gym.vector_env.EHAVectorEnv`, so env ``i`` is the single env
 reset with seed ``seed + i`` and auto-reset the Gymnasium way.
 
-The kernel is compiled where numba is installed (``pip install eha-gym[fast]``):
-:mod:`eha_gym.core.compiled` compiles the same Python physics functions and runs
-them row by row on floats, so env ``i``'s plant is its single env's bit for bit
-(the numpy kernel: ~1 ulp per operation apart). ``EHA_GYM_NUMBA=0`` forces the
-numpy kernel; without numba it is the one used.
+The loop is compiled where numba is installed (``pip install eha-gym[fast]``, see
+:mod:`eha_gym.core.jit`); without numba (or with ``EHA_GYM_NUMBA=0``) it runs as
+Python, on floats.
 
 ``gym.make_vec("EHA-Physical-v1", num_envs=N)`` builds it.
 """
@@ -24,7 +23,6 @@ from typing import Any
 
 import numpy as np
 
-from eha_gym.core import compiled
 from eha_gym.core import hydraulics as hyd
 from eha_gym.core.config import OBS_BOUND, POSITION_SCALE, PhysicalSchedule
 from eha_gym.vector_env import _NEVER, EHAVectorEnv
@@ -40,10 +38,10 @@ class HydraulicVectorEnv(EHAVectorEnv):
     :mod:`eha_gym.core.hydraulics`, starting at the single plant's initial state,
     and ``info["theta"]`` is the reference ARX model of the parameters in force,
     as in the single env. Every rig is advanced by
-    :func:`~eha_gym.core.hydraulics.step_rows`, the same ``_period`` of the same
-    equations the single env's :class:`~eha_gym.core.hydraulics.HydraulicPlant`
-    steps on floats, with the coefficients the single plant has in force at each
-    sample (a step or a drift of any parameter, blended as the plant blends them).
+    :func:`~eha_gym.core.hydraulics.step_rows`, the period of the single env's
+    :class:`~eha_gym.core.hydraulics.HydraulicPlant` row by row, with the
+    coefficients the single plant has in force at each sample (a step or a drift
+    of any parameter, blended as the plant blends them).
     Besides:
 
     - the plant's own episode ends: an end-stop impact faster than
@@ -76,15 +74,8 @@ class HydraulicVectorEnv(EHAVectorEnv):
     -----
     The state rows of the envs whose state became non-finite are kept, and those
     envs terminate with ``"non_finite"``, as the single plant's FloatingPointError
-    does.
-    With the compiled kernel (:mod:`eha_gym.core.compiled`) a step is one call,
-    each row with the constants of its record. With the numpy kernel it calls
-    ``step_rows`` once per group of envs whose coefficients are the
-    same: one group while the envs run in lock step or share an entry of their
-    schedule, one per sample index during a drift; above :attr:`MAX_GROUPS` groups,
-    once with the coefficients of every env as arrays. Within a period a sub-step that
-    enters an end stop's contact is redone in ``CONTACT_REFINE`` parts for the
-    rows that enter it only.
+    does. A step is one call of ``step_rows``, each row with the constants of its
+    record (an entry of its schedule, or a sample inside a drift).
 
     Examples
     --------
@@ -107,10 +98,6 @@ class HydraulicVectorEnv(EHAVectorEnv):
     """
 
     _PLANT = "physical"
-    #: Above this many groups of coefficients (envs at different samples of a
-    #: drift), one kernel call with per-row coefficient arrays: a call costs
-    #: ~4 ms of overhead at any size, per-row arrays ~30 % more element work.
-    MAX_GROUPS = 3
 
     def _init_streams(self) -> None:
         # (the last of EHAVectorEnv.__init__'s steps, with the config resolved)
@@ -129,7 +116,6 @@ class HydraulicVectorEnv(EHAVectorEnv):
         # coefficients the single plant has in force: _gkey[pset, k]. A record is
         # an entry of a schedule, or a sample inside a drift.
         self._kmax = self.max_steps + 1
-        self._records: list[tuple[Any, Any]] = []  # (_C, _Valve) of each record
         self._const_rows: list[np.ndarray] = []  # the records' constants, as rows
         self._const_tab: np.ndarray | None = None  # (stacked when first needed)
         self._record_of: dict[tuple[int, str, int], int] = {}
@@ -171,9 +157,8 @@ class HydraulicVectorEnv(EHAVectorEnv):
         return i
 
     def _add_record(self, cv: tuple[Any, Any, Any], params: Any) -> int:
-        """File the constants ``cv = (_C, _Valve, _Sensor)`` of the entry ``params``."""
+        """File the constants ``cv`` (coefficients, valve, sensor) of ``params``."""
         c, vl, sn = cv
-        self._records.append((c, vl))
         self._const_rows.append(np.array([*c, *vl], dtype=np.float64))
         self._const_tab = None
         self._sensor_tab = np.vstack([self._sensor_tab, np.array(sn, dtype=float)])
@@ -181,7 +166,7 @@ class HydraulicVectorEnv(EHAVectorEnv):
         self._limit_tab = np.vstack([self._limit_tab, limits])
         areas = [params.annulus_area, params.piston_area]
         self._area_tab = np.vstack([self._area_tab, areas])
-        return len(self._records) - 1
+        return len(self._const_rows) - 1
 
     def _reset_schedules(
         self, idx: np.ndarray, schedule: Any, seeds: list[int]
@@ -256,44 +241,11 @@ class HydraulicVectorEnv(EHAVectorEnv):
         env terminates with ``"non_finite"``); a finite one is, and then an impact
         or an overpressure ends the episode with that reason.
         """
-        N = self.num_envs
         key = self._key = self._records_now()
-        x = self._x
-        if compiled.enabled():  # one call, each row with its record's constants
-            new, impact, peak, press = compiled.hydraulic_rows(
-                self._constants(),
-                np.ascontiguousarray(key, dtype=np.intp),
-                np.ascontiguousarray(x),
-                np.ascontiguousarray(u, dtype=np.float64),
-                self._substeps,
-                self._h,
-            )
-            return self._take_step(w, u, key, new, impact, peak, press)
-        first = int(key[0])
-        groups: list[tuple[Any, np.ndarray | None]]
-        if int(np.count_nonzero(key == first)) == N:
-            groups = [(self._records[first], None)]
-        else:
-            unique = np.unique(key)
-            if unique.size > self.MAX_GROUPS:  # one call, coefficients per row
-                groups = [(self._row_constants(key), None)]
-            else:
-                groups = [
-                    (self._records[g], np.flatnonzero(key == g))
-                    for g in unique.tolist()
-                ]
-        new = np.empty_like(x)
-        impact, peak, pa, pb = np.empty(N), np.empty(N), np.empty(N), np.empty(N)
-        for (c, vl), rows in groups:
-            xs, us = (x, u) if rows is None else (x[rows], u[rows])
-            x1, imp, pk, press = hyd.step_rows(c, vl, xs, us, self._substeps, self._h)
-            pa1, pb1 = press[:, 0], press[:, 1]
-            if rows is None:
-                new, impact, peak, pa, pb = x1, imp, pk, pa1, pb1
-            else:
-                new[rows], impact[rows], peak[rows] = x1, imp, pk
-                pa[rows], pb[rows] = pa1, pb1
-        return self._take_step(w, u, key, new, impact, peak, np.stack([pa, pb], 1))
+        new, impact, peak, press = hyd.step_rows(
+            self._constants(), key, self._x, u, self._substeps, self._h
+        )
+        return self._take_step(w, u, key, new, impact, peak, press)
 
     def _take_step(
         self,
@@ -335,17 +287,10 @@ class HydraulicVectorEnv(EHAVectorEnv):
         return y
 
     def _constants(self) -> np.ndarray:
-        """The records' constants, one row each (the fields of _C, then _Valve)."""
+        """The records' constants, one row each (``hydraulic_physics.table``'s)."""
         if self._const_tab is None:
             self._const_tab = np.ascontiguousarray(self._const_rows, dtype=np.float64)
         return self._const_tab
-
-    def _row_constants(self, key: np.ndarray) -> tuple[Any, Any]:
-        """The ``(_C, _Valve)`` of every env's record, as arrays of shape (N,)."""
-        cols = np.ascontiguousarray(self._constants()[key].T)
-        c, vl = self._records[0]
-        nc = len(c)
-        return type(c)(*cols[:nc]), type(vl)(*cols[nc:])
 
     def _measure(self, y: np.ndarray, k: np.ndarray) -> np.ndarray:
         """The sensor's reading of ``y + noise(k)`` (fresh)."""

@@ -18,7 +18,6 @@ from scipy.optimize import brentq
 
 import eha_gym
 from eha_gym import EHAEnv
-from eha_gym.core import hydraulics
 from eha_gym.core.hydraulics import (
     ACCURACY,
     DEFAULT_SUBSTEPS,
@@ -265,8 +264,9 @@ def test_default_substeps_match_400_substeps_to_the_stated_accuracy() -> None:
     assert np.max(np.abs(p1 - p2)) <= ACCURACY["pressure"]
 
 
-@pytest.mark.usefixtures("kernel")
 def test_batch_and_single_plant_are_the_same_physics() -> None:
+    # step_batch's rows and the single plants: the same function on the same
+    # floats, compiled or not, so the same bits.
     ps = [NOM, replace(NOM, supply_pressure=2.5e6), replace(NOM, lap=0.05)]
     x = np.stack([initial_state(p) for p in ps])
     us = np.array([2.0, -3.0, 0.4])
@@ -277,20 +277,15 @@ def test_batch_and_single_plant_are_the_same_physics() -> None:
         plant.reset()
         for _ in range(5):
             plant.step(us[i])
-        np.testing.assert_allclose(plant.state, x[i], rtol=1e-12, atol=1e-15)
+        np.testing.assert_array_equal(plant.state, x[i])
 
 
-@pytest.mark.parametrize("float_rows", [0, 16])
 @pytest.mark.parametrize("per_row", [False, True])
-@pytest.mark.usefixtures("numpy_kernel")
-def test_batch_redoes_a_contact_sub_step_only_for_the_rows_entering_it(
-    per_row, float_rows, monkeypatch
-):
+def test_batch_redoes_a_contact_sub_step_only_for_the_rows_entering_it(per_row):
     # Row 0 runs into the top stop at full voltage (its sub-step entering the
     # contact is redone in CONTACT_REFINE parts); rows 1 and 2 stay clear of the
     # stops in the same periods and must step as their own single plants, which
-    # refine nothing. float_rows 0: the refinement on numpy arrays; 16: on floats.
-    monkeypatch.setattr(hydraulics, "FLOAT_REFINE_ROWS", float_rows)
+    # refine nothing.
     params = [NOM, NOM, NOM] if per_row else NOM
     x = np.stack([initial_state(NOM, y) for y in (0.14, 0.075, 0.07)])
     us = np.array([10.0, 2.0, -1.0])
@@ -308,7 +303,7 @@ def test_batch_redoes_a_contact_sub_step_only_for_the_rows_entering_it(
                 plant.step(us[i])
             except PlantFailure:
                 impacts += i == 0
-            np.testing.assert_allclose(plant.state, x[i], rtol=1e-12, atol=1e-15)
+            np.testing.assert_array_equal(plant.state, x[i])
     assert impacts >= 1 and 0.0 < x[0, 0] - NOM.stroke < 1e-3  # row 0 at the stop
 
 
@@ -582,9 +577,9 @@ def test_four_change_families_move_the_identified_model_by_ten_percent() -> None
     assert {"supply_pressure_drop", "seal_wear", "valve_wear"} <= set(big)
 
 
-@pytest.mark.usefixtures("kernel")
 def test_step_batch_names_a_command_that_does_not_broadcast() -> None:
-    """v1's batch checks are rig.batch_inputs/param_list (as v0's)."""
+    """step_batch's checks: rig.batch_inputs and rig.param_list, and one set of
+    parameters for all rows or one per row."""
     from eha_gym.core.hydraulics import HydraulicParams, initial_state, step_batch
 
     p = HydraulicParams()
@@ -593,6 +588,8 @@ def test_step_batch_names_a_command_that_does_not_broadcast() -> None:
         step_batch(p, x0, [1.0, 2.0, 3.0])
     with pytest.raises(ValueError, match=r"params must be a HydraulicParams"):
         step_batch([], x0, 1.0)
+    with pytest.raises(ValueError, match=r"one set or 2 \(one per row\), got 3"):
+        step_batch([p, p, p], x0, 1.0)
 
 
 def test_overpressure_is_checked_at_every_sub_step_boundary() -> None:

@@ -15,21 +15,12 @@ from _compare import assert_tree
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 import eha_gym  # noqa: F401  (registers the ids)
-from eha_gym.core import compiled
+from eha_gym.core import hydraulic_physics as physics
 from eha_gym.core import hydraulics as hyd
 from eha_gym.core.hydraulics import HydraulicParams
 from eha_gym.physical_vector_env import HydraulicVectorEnv
 
 N = 3
-
-
-# Every test on both batch kernels: compiled (numba) and numpy (tests/conftest.py).
-pytestmark = pytest.mark.usefixtures("kernel")
-
-
-def _rtol(rtol):
-    """``rtol`` for the numpy kernel; 0 for the compiled one (bit for bit)."""
-    return 0.0 if compiled.enabled() else rtol
 
 
 # 20-step episodes with the change at sample 10; a 0.1 m bound inside the 0.15 m
@@ -53,31 +44,14 @@ V1_SCHEDULES = {
         (0.3, replace(_V1, supply_pressure=2.5e6, sensor_bias=2e-3), 0.4),
     ],
 }
-# What the plant computes is not bitwise the single env's: the single plant steps
-# floats with math (libm), step_rows arrays with numpy's (SIMD) exp/log/sqrt/tanh/
-# pow, ~1 ulp apart per call, and the dynamics carry those bits along (most of all
-# the velocity in the stick phase, under the friction's 1/v_eps = 5000 s/m slope).
-# Measured worst differences, these runs and 64 envs x 300 steps of 2 s episodes:
-# position 3e-14 m, velocity 1.5e-12 m/s, pressures 9e-6 Pa (of ~4e6), cost 1e-11
-# relative. The tolerance: rtol 1e-9 and an absolute one at ~1e-11 of each
-# quantity's scale (0.15 m, 1 m/s, 1e7 Pa): 30-100x the measured, far below any
-# physical resolution. What does not depend on the plant's arithmetic (time,
-# reference, voltage, saturation, theta, flags and reasons) is compared bit for bit.
-V1_RTOL = 1e-9
-V1_ATOL = {"velocity": 1e-10, "pressure_a": 1e-3, "pressure_b": 1e-3}
-V1_ATOL["load_pressure"] = 1e-3
-V1_EXACT = {"time", "reference", "valve_voltage", "saturated", "theta"}
+# The vector env steps each row with the function the single plant calls
+# (eha_gym.core.hydraulic_physics.step), compiled or not: every value is compared
+# bit for bit.
 
 
 def _v1_leaf(got, want, where):
-    key = where.rsplit("/", 1)[1] if "/" in where else ""  # the info key
     assert got.dtype == want.dtype, (where, got.dtype, want.dtype)
-    if want.dtype.kind == "f" and key not in V1_EXACT:
-        atol = _rtol(V1_ATOL.get(key, 1e-12))
-        rtol = _rtol(V1_RTOL)
-        np.testing.assert_allclose(got, want, rtol=rtol, atol=atol, err_msg=where)
-    else:
-        np.testing.assert_array_equal(got, want, err_msg=where)
+    np.testing.assert_array_equal(got, want, err_msg=where)
 
 
 def _assert_v1(got, want, where):
@@ -108,16 +82,12 @@ def _reasons_of(info, mode):
     return [r for r in info.get("termination_reason", []) if r is not None]
 
 
-@pytest.mark.parametrize(
-    "schedule, max_groups", [("step", 3), ("drift", 3), ("drift", 1)]
-)
+@pytest.mark.parametrize("schedule", ["step", "drift"])
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
-def test_v1_matches_sync_vector_env_of_single_envs(mode, schedule, max_groups):
-    # max_groups 1: the drift's groups are stepped as one call, per-row constants
+def test_v1_matches_sync_vector_env_of_single_envs(mode, schedule):
     kwargs = dict(duration=1.0, position_limit=0.1, schedule=V1_SCHEDULES[schedule])
     vec, sync = _v1_pair(mode, **kwargs)
     assert isinstance(vec, HydraulicVectorEnv)
-    vec.unwrapped.MAX_GROUPS = max_groups
     _assert_v1(vec.reset(seed=7), sync.reset(seed=7), "reset")
     rng = np.random.default_rng(1)
     reasons, truncated = [], 0
@@ -212,34 +182,25 @@ def test_v1_registered_and_rejects_v0_and_other_plants():
 def test_v1_non_finite_plants_end_as_the_single_envs_do(monkeypatch):
     # A plant whose period diverges (here: forced, for the command of the action
     # 0.777) keeps its state and ends with "non_finite" (the single plant raises
-    # FloatingPointError from its finite test); the others go on. The same patched
-    # _period runs in both envs: floats in the single plant, arrays in the batch.
+    # FloatingPointError from its finite test); the others go on. The single
+    # plants call hydraulic_physics.step, the vector env hydraulics.step_rows:
+    # both patched to give a non-finite state for that command.
     poison = float(np.float32(0.777)) * 10.0
-    real = hyd._period
+    real = physics.step
 
-    def diverging(c, vl, ops, state, u, n, h):
-        out, impact, peak = real(c, vl, ops, state, u, n, h)
-        bad = np.asarray(u) == poison
-        if bad.ndim == 0:
-            return ((math.nan,) * 4 + out[4:] if bad else out), impact, peak
-        return (*(np.where(bad, math.nan, e) for e in out[:4]), *out[4:]), impact, peak
+    def diverging(c, vl, state, u, n, h):
+        out, *rest = real(c, vl, state, u, n, h)
+        return ((math.nan,) * 4 + out[4:] if u == poison else out), *rest
 
-    monkeypatch.setattr(hyd, "_period", diverging)  # the single plants, numpy
-    real_rows = compiled.hydraulic_rows
+    monkeypatch.setattr(physics, "step", diverging)
+    real_rows = hyd.step_rows
 
-    def diverging_rows(tab, key, x, u, n, h):  # the compiled kernel's
+    def diverging_rows(tab, key, x, u, n, h):
         x1, impact, peak, press = real_rows(tab, key, x, u, n, h)
         x1[u == poison, :4] = math.nan
         return x1, impact, peak, press
 
-    monkeypatch.setattr(compiled, "hydraulic_rows", diverging_rows)
-    real_one = compiled.OneRow.hydraulic
-
-    def diverging_one(self, tab, state, u, n, h):  # the compiled single plants'
-        out, impact, peak = real_one(self, tab, state, u, n, h)
-        return ((math.nan,) * 4 + out[4:] if u == poison else out), impact, peak
-
-    monkeypatch.setattr(compiled.OneRow, "hydraulic", diverging_one)
+    monkeypatch.setattr(hyd, "step_rows", diverging_rows)
     kwargs = dict(duration=1.0, position_limit=0.1)
     vec, sync = _v1_pair(AutoresetMode.NEXT_STEP, **kwargs)
     _assert_v1(vec.reset(seed=0), sync.reset(seed=0), "reset")

@@ -1,25 +1,9 @@
-"""Numerics of the physical rig model (``EHA-Physical-v1``) apart from its physics.
+"""Checks, schedules and the identification loop of the rig plant (not its physics).
 
-:mod:`eha_gym.core.hydraulics` writes its
-physics once in plain arithmetic over a :class:`Backend` of elementwise functions, so
-that the same code runs on Python floats (the single-env hot path) and on numpy arrays
-(batches). This module holds the rest: the backend, the closed-form 3x3 solve
-and the update of the ROS2 Rosenbrock step (Verwer et al. 1999), the argument checks,
+The physics of ``EHA-Physical-v1`` is :mod:`eha_gym.core.hydraulic_physics`; this
+module holds what the plant and the batch functions around it use besides: the
+argument checks, the cylinder's geometry, the timing and state of the sampled plant,
 the identification experiment loop and the reference-model schedule.
-
-References
-----------
-.. [1] J. G. Verwer, E. J. Spee, J. G. Blom and W. Hundsdorfer, "A second-order
-   Rosenbrock method applied to photochemical dispersion problems", SIAM J. Sci.
-   Comput. 20(4), 1999, pp. 1456-1480 (ROS2).
-
-Examples
---------
->>> m = inverse3(2.0, 0.0, 0.0, 0.0, 4.0, 0.0, 0.0, 0.0, 5.0)
->>> solve3(m, 2.0, 2.0, 10.0)
-(1.0, 0.5, 2.0)
->>> ros2_update((0.0, 0.0, 0.0, 1.0), (2.0, 0.0, 0.0, 0.0), (0.0, 4.0, 0.0, 0.0), 1.0)
-(3.0, 2.0, 0.0, 1.0)
 """
 
 from __future__ import annotations
@@ -27,174 +11,29 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import fields
-from typing import Any, NamedTuple, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
-    "GAMMA",
-    "MATH",
-    "NUMPY",
-    "NX",
-    "Backend",
     "Cylinder",
     "FloatArray",
-    "Inverse3",
-    "any_array",
     "RigPlant",
     "as_state",
     "batch_inputs",
-    "batch_step",
     "param_list",
     "check_cylinder",
     "check_position",
     "check_substeps",
     "coerce_real_fields",
-    "clip_array",
-    "clip_scalar",
     "identification_loop",
-    "inverse3",
     "reference_schedule",
-    "ros2_update",
-    "solve3",
     "stack_rows",
     "timed_pairs",
-    "where_scalar",
 ]
 
 FloatArray = NDArray[np.float64]
-
-NX = 6
-"""Number of states of the v0 rig (rod, two chambers, two valve states); the v1
-rig adds its filtered position (:data:`eha_gym.core.hydraulics.NX` = 7)."""
-
-GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
-"""ROS2's ``gamma = 1 + 1/sqrt(2)`` (Verwer et al. 1999): the L-stable choice."""
-
-
-def where_scalar(cond: Any, a: Any, b: Any) -> Any:
-    """``a if cond else b``: :func:`numpy.where` for Python scalars."""
-    return a if cond else b
-
-
-def clip_scalar(x: float, lo: float, hi: float) -> float:
-    """``x`` clipped into ``[lo, hi]`` (Python floats)."""
-    return lo if x < lo else (hi if x > hi else x)
-
-
-def clip_array(x: Any, lo: Any, hi: Any) -> Any:
-    """``x`` clipped into ``[lo, hi]`` elementwise (numpy)."""
-    return np.minimum(np.maximum(x, lo), hi)
-
-
-def any_array(x: Any) -> bool:
-    """Whether any element of ``x`` is nonzero: :func:`numpy.any`, ~5x cheaper.
-
-    (``np.any`` costs ~7 us per call through its Python dispatch at N = 1024;
-    ``count_nonzero`` ~1 us.)
-    """
-    return bool(np.count_nonzero(x))
-
-
-class Backend(NamedTuple):
-    """Elementwise functions the physics is written in (floats or arrays)."""
-
-    exp: Callable[[Any], Any]
-    log: Callable[[Any], Any]
-    sqrt: Callable[[Any], Any]
-    tanh: Callable[[Any], Any]
-    clip: Callable[[Any, Any, Any], Any]
-    where: Callable[[Any, Any, Any], Any]
-    maximum: Callable[[Any, Any], Any]
-    minimum: Callable[[Any, Any], Any]
-    any: Callable[[Any], bool]
-
-
-MATH = Backend(
-    math.exp, math.log, math.sqrt, math.tanh, clip_scalar, where_scalar, max, min, bool
-)
-"""Python floats: ~10x faster than numpy on 0-d arrays (the single-env hot path)."""
-
-NUMPY = Backend(
-    np.exp,
-    np.log,
-    np.sqrt,
-    np.tanh,
-    clip_array,
-    np.where,
-    np.maximum,
-    np.minimum,
-    any_array,
-)
-"""numpy arrays of any (broadcast) shape: batches."""
-
-
-class Inverse3(NamedTuple):
-    """Cofactors ``m_ij`` and ``1/det`` of a 3x3 matrix: ``W^-1 = M * idet``."""
-
-    m11: Any
-    m12: Any
-    m13: Any
-    m21: Any
-    m22: Any
-    m23: Any
-    m31: Any
-    m32: Any
-    m33: Any
-    idet: Any
-
-
-def inverse3(
-    w11: Any,
-    w12: Any,
-    w13: Any,
-    w21: Any,
-    w22: Any,
-    w23: Any,
-    w31: Any,
-    w32: Any,
-    w33: Any,
-) -> Inverse3:
-    """Inverse of ``W = [[w11, w12, w13], [w21, ...], ...]`` by cofactors.
-
-    Elementwise (floats or arrays): a batch of 3x3 systems without a loop.
-    """
-    m11 = w22 * w33 - w23 * w32
-    m12 = w13 * w32 - w12 * w33
-    m13 = w12 * w23 - w13 * w22
-    m21 = w23 * w31 - w21 * w33
-    m22 = w11 * w33 - w13 * w31
-    m23 = w13 * w21 - w11 * w23
-    m31 = w21 * w32 - w22 * w31
-    m32 = w12 * w31 - w11 * w32
-    m33 = w11 * w22 - w12 * w21
-    idet = 1.0 / (w11 * m11 + w12 * m21 + w13 * m31)
-    return Inverse3(m11, m12, m13, m21, m22, m23, m31, m32, m33, idet)
-
-
-def solve3(m: Inverse3, r1: Any, r2: Any, r3: Any) -> tuple[Any, Any, Any]:
-    """``W^-1 r`` with ``m = inverse3(W)``."""
-    # tuple unpacking: ~3x cheaper than 10 attribute reads (the single-env hot path)
-    m11, m12, m13, m21, m22, m23, m31, m32, m33, idet = m
-    return (
-        (m11 * r1 + m12 * r2 + m13 * r3) * idet,
-        (m21 * r1 + m22 * r2 + m23 * r3) * idet,
-        (m31 * r1 + m32 * r2 + m33 * r3) * idet,
-    )
-
-
-def ros2_update(
-    x: Sequence[Any], k1: Sequence[Any], k2: Sequence[Any], h: float
-) -> tuple[Any, Any, Any, Any]:
-    """ROS2's new state ``x1 = x0 + 1.5 h k1 + 0.5 h k2`` of the 4 integrated states."""
-    hh = 0.5 * h
-    return (
-        x[0] + hh * (3.0 * k1[0] + k2[0]),
-        x[1] + hh * (3.0 * k1[1] + k2[1]),
-        x[2] + hh * (3.0 * k1[2] + k2[2]),
-        x[3] + hh * (3.0 * k1[3] + k2[3]),
-    )
 
 
 def as_state(x: ArrayLike, nx: int, name: str = "x") -> FloatArray:
@@ -226,40 +65,6 @@ def batch_inputs(x: ArrayLike, u: ArrayLike, nx: int) -> tuple[FloatArray, Float
             f"u of shape {ua.shape} does not broadcast to the batch {xa.shape[:-1]}"
         ) from e
     return xa, ua
-
-
-def batch_step(
-    advance: Callable[[tuple[Any, ...], FloatArray, int, float], Sequence[Any]],
-    x: ArrayLike,
-    u: ArrayLike,
-    nx: int,
-    dt: float,
-    substeps: int,
-) -> FloatArray:
-    """The body of both rigs' ``step_batch``: checks, columns, one period, stack.
-
-    Parameters
-    ----------
-    advance : callable
-        ``advance(state, u, substeps, h)`` -> the ``nx`` state columns one period
-        later; ``state`` is a tuple of ``nx`` arrays (``x[..., i]``), ``u`` the
-        commands (V) broadcast to them, ``h = dt / substeps`` (s).
-    x : array_like, shape (..., nx)
-    u : array_like, broadcastable to ``x.shape[:-1]``
-    nx : int
-    dt : float
-        Control period, s.
-    substeps : int
-
-    Returns
-    -------
-    ndarray, same shape as ``x``
-    """
-    check_substeps(dt, substeps)
-    xa, ua = batch_inputs(x, u, nx)
-    state = tuple(xa[..., i] for i in range(nx))
-    out = advance(state, ua, int(substeps), dt / substeps)
-    return np.stack(np.broadcast_arrays(*out), axis=-1).astype(np.float64)
 
 
 def param_list(params: Any, kind: type) -> list[Any]:
@@ -517,7 +322,7 @@ class RigPlant:
 
     @property
     def state(self) -> FloatArray:
-        """Current state, shape (NX,) of the rig's module (a copy)."""
+        """Current state, shape (NX,) (a copy)."""
         return np.array(self._state, dtype=np.float64)
 
     def _command(self, u: float) -> float:

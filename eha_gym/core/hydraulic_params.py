@@ -1,0 +1,255 @@
+"""The parameters of ``EHA-Physical-v1``: :class:`HydraulicParams` and their ranges.
+
+Every default has a physical counterpart and a stated range (:data:`RANGES`,
+``docs/PHYSICAL.md``); the physics that uses them is
+:mod:`eha_gym.core.hydraulic_physics`, the plant :mod:`eha_gym.core.hydraulics`
+(which re-exports both names).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+from eha_gym.core import rig
+
+__all__ = ["P0", "RANGES", "HydraulicParams"]
+
+P0 = 101_325.0
+"""Atmospheric pressure, Pa absolute (the pressures of the model are gauge)."""
+
+#: Stated range of every parameter (low, high), in the field's unit: where a catalogue
+#: or textbook puts it for this rig. Every default lies inside (tested);
+#: ``HydraulicParams`` accepts values outside (faults and scenarios go beyond a
+#: catalogue) and rejects only what the model cannot represent.
+RANGES: dict[str, tuple[float, float]] = {
+    "bore_diameter": (0.040, 0.040),
+    "rod_diameter": (0.025, 0.025),
+    "stroke": (0.150, 0.150),
+    "dead_volume_a": (2e-5, 3e-4),
+    "dead_volume_b": (2e-5, 3e-4),
+    "bulk_modulus": (5e8, 1.8e9),
+    "air_fraction": (0.0, 0.1),
+    "vapour_pressure": (1e2, 1e4),
+    "mass": (3.0, 500.0),
+    "gravity": (0.0, 9.81),
+    "viscous_friction": (100.0, 3000.0),
+    "coulomb_friction": (20.0, 300.0),
+    "static_friction": (20.0, 450.0),
+    "stribeck_velocity": (1e-3, 2e-2),
+    "friction_velocity": (5e-5, 1e-3),
+    "load_force": (-2000.0, 2000.0),
+    "supply_pressure": (1e6, 2.1e7),
+    "tank_pressure": (0.0, 5e5),
+    "pump_flow": (1e-5, 2e-3),
+    "rated_flow": (6.7e-5, 6.7e-4),
+    "rated_pressure_drop": (1e6, 3.5e6),
+    "pressure_smoothing": (1e4, 2e5),
+    "null_leakage": (0.0, 1e-11),
+    "lap": (-0.05, 0.2),
+    "null_shift": (-1.0, 1.0),
+    "hysteresis": (0.0, 0.1),
+    "valve_time_constant": (3e-3, 6e-2),
+    "spool_rate_limit": (10.0, 1000.0),
+    "rated_voltage": (10.0, 10.0),
+    "internal_leakage": (0.0, 5e-11),
+    "relief_pressure": (2e6, 3e7),
+    "relief_conductance": (1e-11, 1e-9),
+    "stop_stiffness": (1e6, 1e8),
+    "stop_damping": (1e3, 1e5),
+    "max_impact_velocity": (0.05, 0.5),
+    "pressure_rating": (1e7, 3.5e7),
+    "sensor_bias": (-5e-3, 5e-3),
+    "sensor_drift": (-1e-4, 1e-4),
+    "sensor_gain": (0.95, 1.05),
+    "sensor_resolution": (0.0, 1e-3),
+    "sensor_time_constant": (0.0, 0.16),
+}
+
+
+@dataclass(frozen=True)
+class HydraulicParams(rig.Cylinder):
+    """Parameters of the v1 rig (SI units; ranges in :data:`RANGES`).
+
+    Sources by name: the paper (geometry), Merritt (1967), Jelali & Kroll (2003),
+    NG6 proportional-valve data sheets (Bosch Rexroth 4WREE 6, Parker D1FB, Atos
+    DHZO: flow classes, step response, hysteresis, leakage), ISO 6020/2 cylinder
+    catalogues (pressure rating, impact speed without cushioning), seal makers'
+    friction data (Hallite, Trelleborg). ``docs/PHYSICAL.md`` gives the table.
+
+    Raises
+    ------
+    ValueError
+        Naming the field and value, when a value is not finite, not positive where
+        it must be, or outside what the model can represent.
+
+    Examples
+    --------
+    >>> p = HydraulicParams()
+    >>> round(p.piston_area * 1e4, 3), round(p.annulus_area * 1e4, 3)
+    (12.566, 7.658)
+    >>> HydraulicParams(lap=0.7)
+    Traceback (most recent call last):
+    ...
+    ValueError: lap must lie in [-0.5, 0.5] (normalised spool travel), got 0.7
+    """
+
+    bore_diameter: float = 0.040
+    """Piston diameter, m (paper)."""
+    rod_diameter: float = 0.025
+    """Rod diameter, m (paper)."""
+    stroke: float = 0.150
+    """Stroke L, m (paper); the stops are at 0 and L."""
+    dead_volume_a: float = 8.0e-5
+    """Cap-side volume at y = 0 (valve manifold, ~0.6 m of 1/2-inch hose at
+    1.27e-4 m^3/m, cylinder port), m^3."""
+    dead_volume_b: float = 8.0e-5
+    """Rod-side volume at y = L, m^3 (as the cap side)."""
+    bulk_modulus: float = 1.0e9
+    """Bulk modulus of oil and hose walls, air excluded, Pa. Mineral oil ISO VG 46:
+    1.4-1.8e9; hoses lower the effective value (Merritt sec. 2.6; Jelali & Kroll:
+    0.7-1.4e9)."""
+    air_fraction: float = 0.005
+    """Free (entrained) air, volume fraction at atmospheric pressure, -. A bled
+    system: 0.1-1 %; a badly bled or foaming one: up to 10 %."""
+    vapour_pressure: float = 2.0e3
+    """Absolute pressure floor (vapour / air release pressure of mineral oil), Pa."""
+    mass: float = 100.0
+    """Moving mass (piston, rod, the load on top of the rod), kg. The paper gives
+    none; a 40 mm piston with a 25 mm rod weighs ~2.5 kg, the rest is the load.
+    100 kg is the load whose weight balances the area ratio at 40 bar,
+    ``M g = (A_a - A_b) P_s / 2``: extension and retraction then have equal gains
+    and a zero-lap valve holds the rod at null. A lighter load makes the rig
+    asymmetric (retraction 20 % slower at 20 kg) and the open-loop fit of a linear
+    model collapses (``docs/PHYSICAL.md``)."""
+    gravity: float = 9.81
+    """Gravity along the rod (vertical rig, load on top: Fig. 1), m/s^2."""
+    viscous_friction: float = 1500.0
+    """Viscous friction B, N s/m (Jelali & Kroll: 10^2-10^4 for small cylinders;
+    seal friction of a 40 mm piston rises ~1-3 kN per m/s). It must exceed the
+    Stribeck curve's steepest negative slope (1.3 kN s/m here), or the hydraulic
+    mode self-excites at low speed (stick-slip)."""
+    coulomb_friction: float = 60.0
+    """Coulomb (sliding) friction F_c, N (seal makers: 30-150 N for a 40 mm
+    piston + 25 mm rod seal at 40 bar)."""
+    static_friction: float = 75.0
+    """Breakaway (static) friction F_s >= F_c, N (typically 1.2-2 F_c)."""
+    stribeck_velocity: float = 1.0e-2
+    """Stribeck velocity v_s, m/s (1-20 mm/s for hydraulic seals)."""
+    friction_velocity: float = 2.0e-4
+    """Velocity v_eps of the tanh regularisation of the friction sign, m/s: below
+    breakaway the rod creeps at < v_eps (the stick phase)."""
+    load_force: float = 0.0
+    """External force on the rod, positive pushing it in, N (disturbance)."""
+    supply_pressure: float = 4.0e6
+    """Pump relief setting P_s, Pa (a bench power pack's 40 bar)."""
+    tank_pressure: float = 0.0
+    """Return-line pressure P_t, Pa gauge."""
+    pump_flow: float = 6.0e-4
+    """Fixed-displacement pump delivery, m^3/s (36 L/min, above the valve's
+    full-open demand of ~28 L/min: no limit nominally). A P-edge cannot pass more."""
+    rated_flow: float = 2.667e-4
+    """Flow of one fully open edge at ``rated_pressure_drop``, m^3/s: 16 L/min at
+    10 bar (NG6 proportional valve flow classes 8/16/32 L/min at 10 bar per edge,
+    i.e. 30 L/min at 35 bar per edge)."""
+    rated_pressure_drop: float = 1.0e6
+    """Pressure drop per edge at which ``rated_flow`` is rated, Pa."""
+    pressure_smoothing: float = 5.0e4
+    """Pressure scale delta of the regularised square root (laminar below), Pa."""
+    null_leakage: float = 5.0e-13
+    """Laminar leakage conductance of each metering edge at null, m^3/(s Pa):
+    0.3 L/min P->T at 100 bar (data sheets: 0.1-0.6 L/min for NG6 zero-lap)."""
+    lap: float = 0.0
+    """Spool lap, normalised travel: > 0 overlap (dead band ``lap u_rated`` V),
+    < 0 underlap. Zero-lap servo spool by default."""
+    null_shift: float = 0.0
+    """Valve null shift, V: the command at which the spool is centred."""
+    hysteresis: float = 0.002
+    """Hysteresis width, fraction of full command (data sheets: < 0.1-0.5 % with
+    spool position feedback)."""
+    valve_time_constant: float = 0.024
+    """First-order time constant of the spool's position loop, s: 0-90 % in
+    55 ms (NG6 proportional valves: 0-100 % in 25-60 ms)."""
+    spool_rate_limit: float = 100.0
+    """Maximum spool speed, full strokes per second, 1/s (solenoid force limit);
+    nominally above what the lag asks (2 / tau = 83 1/s)."""
+    rated_voltage: float = 10.0
+    """Command for full spool stroke, V (+-10 V card input)."""
+    internal_leakage: float = 1.0e-13
+    """Cross-piston leakage C_i, m^3/(s Pa) (new seal: 0.06 L/min at 100 bar)."""
+    relief_pressure: float = 8.0e6
+    """Cracking pressure difference of the cross-port relief valves, Pa."""
+    relief_conductance: float = 3.0e-10
+    """Relief flow per Pa above cracking, m^3/(s Pa) (20 L/min at 11 bar
+    override)."""
+    stop_stiffness: float = 2.0e7
+    """Contact stiffness of the end stops (cylinder head and mounting), N/m."""
+    stop_damping: float = 1.0e4
+    """Contact damping of the end stops, N s/m."""
+    max_impact_velocity: float = 0.2
+    """Largest speed at which the piston may hit a stop, m/s (catalogues of
+    cylinders without end cushioning: 0.1-0.3 m/s); faster ends the episode."""
+    pressure_rating: float = 1.6e7
+    """Nominal pressure of the cylinder, Pa (ISO 6020/2: 160 bar); above it the
+    episode ends."""
+    sensor_bias: float = 0.0
+    """Position sensor offset, m."""
+    sensor_drift: float = 0.0
+    """Position sensor offset drift, m/s (added ``sensor_drift * t``)."""
+    sensor_gain: float = 1.0
+    """Position sensor gain, -."""
+    sensor_resolution: float = 0.0
+    """Position sensor quantisation step, m (0: none; 12 bits over 0.2 m: 5e-5)."""
+    sensor_time_constant: float = 0.151
+    """Time constant of the first-order analogue anti-aliasing filter in front of
+    the position sampling, s (0: none). Sampled at 50 ms, the Nyquist frequency is
+    10 Hz; a first-order filter attenuates it by 20 dB only with its corner at
+    1.0 Hz (tau = 0.16 s), the upper end of the range; 0.151 s (1.05 Hz, 19.6 dB)
+    puts the identified pole at H's 0.7185."""
+
+    def __post_init__(self) -> None:
+        rig.coerce_real_fields(self, finite=True)
+        signed = {"load_force", "null_shift", "lap", "sensor_bias", "sensor_drift"}
+        zero_ok = {
+            "air_fraction",
+            "gravity",
+            "viscous_friction",
+            "coulomb_friction",
+            "static_friction",
+            "tank_pressure",
+            "null_leakage",
+            "hysteresis",
+            "internal_leakage",
+            "stop_damping",
+            "sensor_resolution",
+            "sensor_time_constant",
+        }
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if f.name in signed:
+                continue
+            if f.name in zero_ok and v < 0.0:
+                raise ValueError(f"{f.name} must be >= 0, got {v!r}")
+            if f.name not in zero_ok and v <= 0.0:
+                raise ValueError(f"{f.name} must be positive, got {v!r}")
+        self._check_relations()
+
+    def _check_relations(self) -> None:
+        rig.check_cylinder(self)
+        if not -0.5 <= self.lap <= 0.5:
+            raise ValueError(
+                f"lap must lie in [-0.5, 0.5] (normalised spool travel), got {self.lap}"
+            )
+        if self.static_friction < self.coulomb_friction:
+            raise ValueError(
+                "static_friction must be >= coulomb_friction "
+                f"({self.coulomb_friction:g} N), got {self.static_friction:g}"
+            )
+        if self.air_fraction >= 0.5:
+            raise ValueError(f"air_fraction must be below 0.5, got {self.air_fraction}")
+        if self.hysteresis >= 1.0:
+            raise ValueError(f"hysteresis must be below 1, got {self.hysteresis}")
+        if self.vapour_pressure >= P0:
+            raise ValueError(
+                f"vapour_pressure must be below atmospheric ({P0} Pa), "
+                f"got {self.vapour_pressure}"
+            )
