@@ -304,7 +304,7 @@ class Forces(NamedTuple):
     F: float  # the force on the rod, N
 
 
-@njit
+@njit(inline=True)  # (a call returning 25 floats costs ~20 % of a period)
 def forces(
     c: Coefficients, y: float, v: float, ma: float, mb: float, s: float
 ) -> Forces:

@@ -48,8 +48,18 @@ ENABLED = _NUMBA is not None
 """Whether :func:`njit` compiles (numba importable, ``EHA_GYM_NUMBA`` not ``0``)."""
 
 
-def njit(fn: F) -> F:
+def njit(fn: F | None = None, *, inline: bool = False) -> Any:
     """``fn`` compiled by numba (cached on disk) where :data:`ENABLED`, else ``fn``.
+
+    Parameters
+    ----------
+    fn : function
+        A plain function of numbers, tuples and arrays (``@njit``), or None for
+        ``@njit(inline=True)``.
+    inline : bool, default False
+        Have numba inline ``fn`` into the compiled functions that call it
+        (``inline="always"``): for a helper that returns many values (as a
+        NamedTuple) to callers that use some of them. No effect as Python.
 
     Examples
     --------
@@ -59,10 +69,13 @@ def njit(fn: F) -> F:
     >>> twice(1.5)
     3.0
     """
+    if fn is None:
+        return lambda f: njit(f, inline=inline)
     if _NUMBA is None:
         return fn
+    options = {"error_model": "numpy", "inline": "always" if inline else "never"}
     try:
-        compiled: F = _NUMBA.njit(cache=True, error_model="numpy")(fn)
+        compiled: F = _NUMBA.njit(cache=True, **options)(fn)
     except RuntimeError:  # no writable cache location: compiled in every process
-        compiled = _NUMBA.njit(error_model="numpy")(fn)
+        compiled = _NUMBA.njit(**options)(fn)
     return compiled
