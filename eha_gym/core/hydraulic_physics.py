@@ -71,13 +71,13 @@ References
 
 Examples
 --------
->>> from eha_gym.core.hydraulic_params import HydraulicParams
+>>> from eha_gym.core.hydraulics import HydraulicParams, initial_state
 >>> p = HydraulicParams()
 >>> c, vl = coefficients(p), valve(p)
->>> x = (0.075, 0.0, 1.0e-4, 1.0e-4, 0.0, 0.0, 0.075)
->>> x1, impact, peak, pa, pb = step(c, vl, x, 0.0, 8, 0.05 / 8)
->>> len(x1), impact
-(7, 0.0)
+>>> x = tuple(initial_state(p).tolist())  # at rest at 75 mm, 20 bar each side
+>>> x1, impact, peak, pa, pb = step(c, vl, x, 1.0, 8, 0.05 / 8)  # 1 V for 50 ms
+>>> bool(x1[0] > x[0]), impact  # the rod extends, far from the stops
+(True, 0.0)
 """
 
 from __future__ import annotations

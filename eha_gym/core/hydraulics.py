@@ -24,7 +24,7 @@ References
 .. [1] H. E. Merritt, *Hydraulic Control Systems*, Wiley, 1967.
 .. [2] M. Jelali and A. Kroll, *Hydraulic Servo-systems: Modelling, Identification
    and Control*, Springer, 2003.
-.. [4] R. Ghazali et al., IJSSIS 4(2), 2011 (the rig, model H).
+.. [3] R. Ghazali et al., IJSSIS 4(2), 2011 (the rig, model H).
 
 Examples
 --------
