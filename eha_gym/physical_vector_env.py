@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from eha_gym.core import hydraulic_physics as physics
 from eha_gym.core import hydraulics as hyd
 from eha_gym.core.config import OBS_BOUND, POSITION_SCALE, PhysicalSchedule
 from eha_gym.vector_env import _NEVER, EHAVectorEnv
@@ -159,7 +160,7 @@ class HydraulicVectorEnv(EHAVectorEnv):
     def _add_record(self, cv: tuple[Any, Any, Any], params: Any) -> int:
         """File the constants ``cv`` (coefficients, valve, sensor) of ``params``."""
         c, vl, sn = cv
-        self._const_rows.append(np.array([*c, *vl], dtype=np.float64))
+        self._const_rows.append(physics.table([(c, vl)])[0])  # step_rows' layout
         self._const_tab = None
         self._sensor_tab = np.vstack([self._sensor_tab, np.array(sn, dtype=float)])
         limits = [params.max_impact_velocity, params.pressure_rating]
