@@ -70,7 +70,7 @@ class SpeedConfig:
     ppo_n_envs: int = 8
     """envs of the PPO runs"""
     physical_n_envs: int = 1024
-    """N of the physical vector envs (EHA-Physical-v0, -v1), against their single
+    """N of the rig's vector env (EHA-Physical-v1), against its single
     envs"""
     physical_steps: int = 300
     """steps per repeat of the single physical env (vector: 4x its env-steps / N,
@@ -452,10 +452,6 @@ def _random_vector_cases(N: int, steps: int) -> list[Case]:
     for name, e in envs:
         rate = _vector_random_rate(e, _drawn_vector_actions(e.action_space, steps))
         cases.append((f"{name} N={N} random actions", rate, {}))
-        if name == "EHAVectorEnv":  # the same env on the numpy path, interleaved
-            cases.append(
-                (f"{name} N={N} random actions (numpy path)", _numpy_kernel(rate), {})
-            )
     return cases
 
 
@@ -519,24 +515,18 @@ def vector_envs(cfg: SpeedConfig, res: Results) -> None:
 
 
 class _StepBatchOnly:
-    """A physical vector env's kernel alone: ``step_batch`` of N rigs.
+    """The rig's vector env's kernel alone: ``hydraulics.step_batch`` of N rigs.
 
-    ``model`` "v0" (``core.physical``) or "v1" (``core.hydraulics``): the state at
-    rest, the command of the drawn action, nothing else.
+    The state at rest, the command of the drawn action, nothing else.
     """
 
-    def __init__(self, num_envs: int, model: str = "v0") -> None:
-        from eha_gym.core import hydraulics, physical
+    def __init__(self, num_envs: int) -> None:
+        from eha_gym.core import hydraulics
 
-        rig_model: Any
-        self._params: Any
-        if model == "v0":
-            rig_model, self._params = physical, physical.PhysicalParams()
-        else:
-            rig_model, self._params = hydraulics, hydraulics.HydraulicParams()
+        self._params = hydraulics.HydraulicParams()
         self.num_envs = num_envs
-        self._step_batch = rig_model.step_batch
-        self._x0 = np.tile(rig_model.initial_state(self._params), (num_envs, 1))
+        self._step_batch = hydraulics.step_batch
+        self._x0 = np.tile(hydraulics.initial_state(self._params), (num_envs, 1))
 
     def reset(self, seed: int | None = None) -> Any:
         """Back to rest."""
@@ -551,44 +541,22 @@ class _StepBatchOnly:
 
 
 #: The physical rows: (id, its vector env's class, the module of its kernel).
-PHYSICAL_MODELS = (
-    ("EHA-Physical-v0", "PhysicalVectorEnv", "physical"),
-    ("EHA-Physical-v1", "HydraulicVectorEnv", "hydraulics"),
-)
-
-
-def _numpy_kernel(fn: Callable[[], float]) -> Callable[[], float]:
-    """``fn`` run with ``EHA_GYM_NUMBA=0``: the numpy kernels, not the compiled."""
-    from eha_gym.core import compiled
-
-    def run() -> float:
-        with compiled.kernels(False):
-            return fn()
-
-    return run
+PHYSICAL_MODELS = (("EHA-Physical-v1", "HydraulicVectorEnv", "hydraulics"),)
 
 
 def physical_vector(cfg: SpeedConfig, res: Results) -> None:
-    """EHA-Physical-v0 and -v1: the single env, the vector env, the kernel.
+    """EHA-Physical-v1: the single env, the vector env, the kernel.
 
-    The single env, the vector env and the kernel run on the compiled kernel
-    (:mod:`eha_gym.core.compiled`) where numba is installed, then also with the
-    numpy kernel (rows "(numpy kernel)": the single env on Python floats),
-    interleaved.
+    Each runs the rig's physics compiled by numba where it is installed
+    (:mod:`eha_gym.core.jit`; ``EHA_GYM_NUMBA=0`` at import for plain Python).
     """
-    import warnings
-
-    from eha_gym.core import compiled
-
     N = cfg.physical_n_envs
     steps = max(10, cfg.physical_steps * 4 // N)
     cases: list[Case] = []
     for env_id, vec_name, module in PHYSICAL_MODELS:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # "EHA-Physical-v0 is out of date"
-            single = gym.make(env_id)
+        single = gym.make(env_id)
         vec = gym.make_vec(env_id, num_envs=N, vectorization_mode="vector_entry_point")
-        kernel = _StepBatchOnly(N, env_id[-2:])
+        kernel = _StepBatchOnly(N)
         actions = _drawn_vector_actions(vec.action_space, steps)
         cases += [
             (
@@ -609,26 +577,6 @@ def physical_vector(cfg: SpeedConfig, res: Results) -> None:
                 {"n_envs": N},
             ),
         ]
-        if compiled.enabled():
-            drawn = draw_actions(single.action_space, cfg.physical_steps)
-            cases.append(
-                (
-                    f"{env_id} gym.make random actions (numpy kernel)",
-                    _numpy_kernel(_random_action_rate(single, drawn)),
-                    {},
-                )
-            )
-            cases += [
-                (
-                    f"{name} (numpy kernel)",
-                    _numpy_kernel(_vector_random_rate(env, actions)),
-                    {"n_envs": N},
-                )
-                for name, env in (
-                    (f"{vec_name} N={N} random actions", vec),
-                    (f"{module}.step_batch alone (kernel) N={N}", kernel),
-                )
-            ]
     _interleaved(res, "physical", "env-steps/s", cases, cfg.repeats)
 
 
@@ -887,14 +835,9 @@ def _vector_ratio_specs(cfg: SpeedConfig) -> list[tuple[str, str, str]]:
         "EHAVectorEnv",
         "EHAVectorEnv float32 observations",
         "EHAVectorEnv(EHA-Random-v0)",
-        "EHAVectorEnv random actions (numpy path)",
         "observation unwritten (floor)",
     ):
-        row = (
-            f"EHAVectorEnv N={N} random actions (numpy path)"
-            if "numpy" in name
-            else f"{name} N={N} random actions"
-        )
+        row = f"{name} N={N} random actions"
         specs.append(
             (
                 f"{name} / CartPoleVectorEnv, N={N}, random actions",
@@ -907,24 +850,8 @@ def _vector_ratio_specs(cfg: SpeedConfig) -> list[tuple[str, str, str]]:
         for name in (vec_name, f"{module}.step_batch alone (kernel)"):
             row = f"{name} N={P}" + (" random actions" if "Vector" in name else "")
             single = f"{env_id} gym.make random actions"
-            for kernel in ("", " (numpy kernel)"):  # (the second: numba installed)
-                specs.append(
-                    (
-                        f"{name}{kernel} / {env_id} single{kernel}, N={P}, "
-                        "per env-step",
-                        row + kernel,
-                        single + kernel,
-                    )
-                )
-            # the compiled vector env against the single env on Python floats
-            specs.append(
-                (
-                    f"{name} / {env_id} single on floats (numpy kernel), N={P}, "
-                    "per env-step",
-                    row,
-                    single + " (numpy kernel)",
-                )
-            )
+            label = f"{name} / {env_id} single, N={P}, per env-step"
+            specs.append((label, row, single))
     sync = "SyncVectorEnv(EHA-v0) N=64"
     for num in (
         "EHAVectorEnv",

@@ -55,8 +55,8 @@ def _new_figure(plt: Any, change_times: Sequence[float], duration: float, u_max:
     # Above the data, never on it.
     ax_y.legend(loc="lower right", bbox_to_anchor=(1.0, 1.0), ncol=2, fontsize=8,
                 frameon=False)  # fmt: skip
-    ax_y.set_title("EHA position loop" + ("  (red: plant change)" if change_times else ""),
-                   loc="left", fontsize=10)  # fmt: skip
+    title = "EHA position loop" + ("  (red: plant change)" if change_times else "")
+    ax_y.set_title(title, loc="left", fontsize=10)
     fig.tight_layout()
     fig._eha_lines = lines  # type: ignore[attr-defined]
     return fig

@@ -17,9 +17,9 @@ from __future__ import annotations
 import statistics
 import sys
 import time
-from dataclasses import dataclass, field
-from typing import Literal
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 _ROOT = Path(__file__).resolve().parents[1]
 if str(_ROOT) not in sys.path:

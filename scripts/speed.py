@@ -15,12 +15,9 @@ In one process, each figure repeated (median and min/max over the repeats):
   Gymnasium's ``CartPoleVectorEnv`` at the same N and ``SyncVectorEnv`` of EHA-v0
   (N = 64 only); at the largest N also with random actions drawn ahead (autoresets),
   for EHA-v0 and EHA-Random-v0;
-- EHA-Physical-v0 and EHA-Physical-v1 with random actions: the single env, the
-  native vector env (``PhysicalVectorEnv``, ``HydraulicVectorEnv``) at N = 1024 and
-  its kernel (``core.physical.step_batch``, ``core.hydraulics.step_batch``) alone,
-  per env-step; with numba installed the vector env and kernel rows run the
-  compiled kernel (``core.compiled``) and the "(numpy kernel)" rows the same with
-  ``EHA_GYM_NUMBA=0``;
+- EHA-Physical-v1 with random actions: the single env, the native vector env
+  (``HydraulicVectorEnv``) at N = 1024 and its kernel (``core.hydraulics.step_batch``)
+  alone, per env-step (the physics compiled by numba where it is installed);
 - closed-loop steps/s (env step + ``predict``) of each scripted controller, single on
   EHA-v0 and batched (``baselines.control.fixed``, ``.self_tuning``) on the native vector env;
 - PPO training steps/s through SB3's ``make_vec_env`` and through the adapter

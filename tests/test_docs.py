@@ -121,7 +121,7 @@ def test_every_env_id_has_a_page():
     missing = sorted(i for i in eha_gym.ENV_IDS if i.lower() not in pages)
     assert not missing, (
         f"no page for {missing}: add docs/site/envs/<id in lower case>.md "
-        "(copy eha-physical-v0.md and keep its Specification table)"
+        "(copy eha-physical-v1.md and keep its Specification table)"
     )
     for page in ENV_PAGES:
         assert spec_table(page)["Id"] in eha_gym.ENV_IDS, page
@@ -265,7 +265,9 @@ def test_equations_render_offline(built_site):
     page = (out / "envs" / "eha-v0.html").read_text()
     scripts = re.findall(r'<script[^>]*src="([^"]*mathjax[^"]*)"', page, re.I)
     assert scripts, "the page loads no MathJax"
-    assert not any(src.startswith(("http:", "https:", "//")) for src in scripts), scripts
+    assert not any(src.startswith(("http:", "https:", "//")) for src in scripts), (
+        scripts
+    )
     for src in scripts:
         assert (out / "envs" / src.split("?")[0]).resolve().is_file(), src
 

@@ -47,7 +47,9 @@ def test_headline_cells_marks_and_verdict():
     fixed = next(line for line in lines if line.startswith("| fixed |"))
     assert fixed.endswith("‡ |") and fixed.count("‡") == 1
     assert "‡" not in next(line for line in lines if line.startswith("| self_tuning"))
-    assert lines[-1].startswith("Lowest IQM cost without knowing the plant: paper: ppo_x")
+    assert lines[-1].startswith(
+        "Lowest IQM cost without knowing the plant: paper: ppo_x"
+    )
     assert "random: self_tuning (51.5" in lines[-1]  # IQM of 50..53
 
 

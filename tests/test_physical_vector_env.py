@@ -1,12 +1,11 @@
-"""The physical vector envs against SyncVectorEnv of single envs (issue 15).
+"""The physical vector env against SyncVectorEnv of single envs (issue 15).
 
-PhysicalVectorEnv (EHA-Physical-v0) and HydraulicVectorEnv (EHA-Physical-v1).
+HydraulicVectorEnv (EHA-Physical-v1).
 """
 
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import replace
 
 import gymnasium as gym
@@ -16,135 +15,18 @@ from _compare import assert_tree
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 import eha_gym  # noqa: F401  (registers the ids)
-from eha_gym.core import compiled
+from eha_gym.core import hydraulic_physics as physics
 from eha_gym.core import hydraulics as hyd
 from eha_gym.core.hydraulics import HydraulicParams
-from eha_gym.core.physical import PhysicalParams, initial_state, step_batch
-from eha_gym.core.references import SquareWave
-from eha_gym.physical_vector_env import HydraulicVectorEnv, PhysicalVectorEnv
+from eha_gym.physical_vector_env import HydraulicVectorEnv
 
 N = 3
-
-
-# Every test on both batch kernels: compiled (numba) and numpy (tests/conftest.py).
-pytestmark = pytest.mark.usefixtures("kernel")
-
-
-def _rtol(rtol):
-    """``rtol`` for the numpy kernel; 0 for the compiled one (bit for bit)."""
-    return 0.0 if compiled.enabled() else rtol
 
 
 # 20-step episodes with the change at sample 10; a 0.1 m bound inside the 0.15 m
 # stroke, so that random actions terminate some episodes (the envs leave lock step
 # and the parameter groups split) and the others truncate.
 KWARGS = dict(duration=1.0, change_time=0.5, position_limit=0.1)
-# The single plant steps floats with math, step_batch arrays with numpy's ufuncs:
-# they differ in the last bit (~2e-16 relative, measured), so not bit for bit. The
-# compiled kernel calls math's functions on floats: bit for bit (tolerance 0).
-RTOL = 1e-12
-
-
-def _close(got, want, where):
-    if want.dtype.kind == "f":
-        assert got.dtype == want.dtype, where
-        atol = _rtol(1e-300)
-        np.testing.assert_allclose(
-            got, want, rtol=_rtol(RTOL), atol=atol, err_msg=where
-        )
-    else:
-        np.testing.assert_array_equal(got, want, err_msg=where)
-
-
-def _assert_close(got, want, where):
-    assert_tree(got, want, where, _close)
-
-
-def _pair(mode, **kwargs):
-    # (noise-free: the vector env draws its noise from its own generator)
-    kwargs.setdefault("measurement_noise_std", 0.0)
-    vec = gym.make_vec(
-        "EHA-Physical-v0",
-        num_envs=N,
-        vectorization_mode="vector_entry_point",
-        autoreset_mode=mode,
-        **kwargs,
-    )
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # EHA-Physical-v0 "out of date"
-        sync = SyncVectorEnv(
-            [
-                lambda: gym.make("EHA-Physical-v0", disable_env_checker=True, **kwargs)
-                for _ in range(N)
-            ],
-            autoreset_mode=mode,
-        )
-    return vec, sync
-
-
-@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
-def test_matches_sync_vector_env_of_single_envs_across_autoresets(mode):
-    vec, sync = _pair(mode, **KWARGS)
-    assert isinstance(vec, PhysicalVectorEnv)
-    got, want = vec.reset(seed=7), sync.reset(seed=7)
-    _assert_close(got, want, "reset")
-    rng = np.random.default_rng(1)
-    terminated = truncated = 0
-    for t in range(45):
-        act = rng.uniform(-1.5, 1.5, (N, 1)).astype(np.float32)
-        got, want = vec.step(act), sync.step(act)
-        for j, name in enumerate(("obs", "reward", "terminated", "truncated", "info")):
-            _assert_close(got[j], want[j], f"step {t} {name}")
-        terminated += int(want[2].sum())
-        truncated += int(want[3].sum())
-    assert terminated >= N and truncated >= 2  # both kinds of autoreset exercised
-
-
-def test_first_steps_by_hand_from_step_batch():
-    # Env 0 with zero noise: the rod at rest at 75 mm, then the state step_batch
-    # gives for the nominal parameters (the change at 0.5 s is not reached).
-    envs = gym.make_vec(
-        "EHA-Physical-v0",
-        num_envs=2,
-        vectorization_mode="vector_entry_point",
-        measurement_noise_std=0.0,
-        **KWARGS,
-    )
-    obs, info = envs.reset(seed=0)
-    p = PhysicalParams()
-    x0 = initial_state(p, 0.075)
-    np.testing.assert_array_equal(info["position"], [0.075, 0.075])
-    np.testing.assert_array_equal(obs[:, 1:5], np.full((2, 4), 0.75))
-    assert info["pressure_a"][0] == x0[2] and info["velocity"][0] == 0.0
-    u = np.array([[0.3], [-0.2]], np.float32)
-    obs, reward, term, trunc, info = envs.step(u)
-    x1 = step_batch(p, np.stack([x0, x0]), u[:, 0].astype(np.float64) * 10.0)
-    np.testing.assert_array_equal(info["position"], x1[:, 0])
-    np.testing.assert_array_equal(info["spool_position"], x1[:, 4])
-    load = x1[:, 2] - x1[:, 3] * p.annulus_area / p.piston_area
-    np.testing.assert_array_equal(info["load_pressure"], load)
-    np.testing.assert_array_equal(obs[:, 1], x1[:, 0] * 10.0)
-    np.testing.assert_array_equal(obs[:, 2:5], np.full((2, 3), 0.75))
-    np.testing.assert_array_equal(obs[:, 5], u[:, 0])
-    # cost: (e / 10 mm)^2 + 0.01 a^2 + 0.01 (a - 0)^2, e against the square wave
-    # of 55-95 mm the id registers; the reward is minus it over 10 (under the cap)
-    r1 = SquareWave(low=0.055, high=0.095).sample(3, 0.05)[1]
-    e = r1 - x1[:, 0]
-    a = u[:, 0].astype(np.float64)
-    cost = (e / 0.01) ** 2 + 0.02 * a * a
-    assert np.all(cost < 100.0)
-    np.testing.assert_allclose(info["cost"], cost, rtol=1e-13, atol=0)
-    np.testing.assert_allclose(reward, -cost / 10.0, rtol=1e-13, atol=0)
-    assert not term.any() and not trunc.any()
-
-
-def test_registered_and_rejects_other_plants():
-    spec = gym.spec("EHA-Physical-v0")
-    assert spec.vector_entry_point == "eha_gym.physical_vector_env:PhysicalVectorEnv"
-    with pytest.raises(ValueError, match="physical_model='v0', got 'v1'"):
-        PhysicalVectorEnv(num_envs=2, physical_model="v1")
-    with pytest.raises(ValueError, match="plant='physical', got plant='arx'"):
-        PhysicalVectorEnv(num_envs=2, plant="arx")
 
 
 # ------------------------------------------------------------------ EHA-Physical-v1
@@ -162,31 +44,14 @@ V1_SCHEDULES = {
         (0.3, replace(_V1, supply_pressure=2.5e6, sensor_bias=2e-3), 0.4),
     ],
 }
-# What the plant computes is not bitwise the single env's: the single plant steps
-# floats with math (libm), step_rows arrays with numpy's (SIMD) exp/log/sqrt/tanh/
-# pow, ~1 ulp apart per call, and the dynamics carry those bits along (most of all
-# the velocity in the stick phase, under the friction's 1/v_eps = 5000 s/m slope).
-# Measured worst differences, these runs and 64 envs x 300 steps of 2 s episodes:
-# position 3e-14 m, velocity 1.5e-12 m/s, pressures 9e-6 Pa (of ~4e6), cost 1e-11
-# relative. The tolerance: rtol 1e-9 and an absolute one at ~1e-11 of each
-# quantity's scale (0.15 m, 1 m/s, 1e7 Pa): 30-100x the measured, far below any
-# physical resolution. What does not depend on the plant's arithmetic (time,
-# reference, voltage, saturation, theta, flags and reasons) is compared bit for bit.
-V1_RTOL = 1e-9
-V1_ATOL = {"velocity": 1e-10, "pressure_a": 1e-3, "pressure_b": 1e-3}
-V1_ATOL["load_pressure"] = 1e-3
-V1_EXACT = {"time", "reference", "valve_voltage", "saturated", "theta"}
+# The vector env steps each row with the function the single plant calls
+# (eha_gym.core.hydraulic_physics.step), compiled or not: every value is compared
+# bit for bit.
 
 
 def _v1_leaf(got, want, where):
-    key = where.rsplit("/", 1)[1] if "/" in where else ""  # the info key
     assert got.dtype == want.dtype, (where, got.dtype, want.dtype)
-    if want.dtype.kind == "f" and key not in V1_EXACT:
-        atol = _rtol(V1_ATOL.get(key, 1e-12))
-        rtol = _rtol(V1_RTOL)
-        np.testing.assert_allclose(got, want, rtol=rtol, atol=atol, err_msg=where)
-    else:
-        np.testing.assert_array_equal(got, want, err_msg=where)
+    np.testing.assert_array_equal(got, want, err_msg=where)
 
 
 def _assert_v1(got, want, where):
@@ -219,16 +84,12 @@ def _reasons_of(info, mode):
     return [r for r in info.get("termination_reason", []) if r is not None]
 
 
-@pytest.mark.parametrize(
-    "schedule, max_groups", [("step", 3), ("drift", 3), ("drift", 1)]
-)
+@pytest.mark.parametrize("schedule", ["step", "drift"])
 @pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
-def test_v1_matches_sync_vector_env_of_single_envs(mode, schedule, max_groups):
-    # max_groups 1: the drift's groups are stepped as one call, per-row constants
+def test_v1_matches_sync_vector_env_of_single_envs(mode, schedule):
     kwargs = dict(duration=1.0, position_limit=0.1, schedule=V1_SCHEDULES[schedule])
     vec, sync = _v1_pair(mode, **kwargs)
     assert isinstance(vec, HydraulicVectorEnv)
-    vec.unwrapped.MAX_GROUPS = max_groups
     _assert_v1(vec.reset(seed=7), sync.reset(seed=7), "reset")
     rng = np.random.default_rng(1)
     reasons, truncated = [], 0
@@ -311,44 +172,37 @@ def test_v1_ends_the_episodes_the_plant_fails_in():
     assert ends[0][2] > 0.149 and ends[1][2] < 0.001  # at the top and bottom stops
 
 
-def test_v1_registered_and_rejects_v0():
+def test_v1_registered_and_rejects_v0_and_other_plants():
     spec = gym.spec("EHA-Physical-v1")
     assert spec.vector_entry_point == "eha_gym.physical_vector_env:HydraulicVectorEnv"
-    with pytest.raises(ValueError, match="physical_model='v1', got 'v0'"):
+    with pytest.raises(ValueError, match="unknown physical_model 'v0'"):
         HydraulicVectorEnv(num_envs=2, physical_model="v0")
+    with pytest.raises(ValueError, match="plant='physical', got plant='arx'"):
+        HydraulicVectorEnv(num_envs=2, plant="arx")
 
 
 def test_v1_non_finite_plants_end_as_the_single_envs_do(monkeypatch):
     # A plant whose period diverges (here: forced, for the command of the action
     # 0.777) keeps its state and ends with "non_finite" (the single plant raises
-    # FloatingPointError from its finite test); the others go on. The same patched
-    # _period runs in both envs: floats in the single plant, arrays in the batch.
+    # FloatingPointError from its finite test); the others go on. The single
+    # plants call hydraulic_physics.step, the vector env hydraulics.step_rows:
+    # both patched to give a non-finite state for that command.
     poison = float(np.float32(0.777)) * 10.0
-    real = hyd._period
+    real = physics.step
 
-    def diverging(c, vl, ops, state, u, n, h):
-        out, impact, peak = real(c, vl, ops, state, u, n, h)
-        bad = np.asarray(u) == poison
-        if bad.ndim == 0:
-            return ((math.nan,) * 4 + out[4:] if bad else out), impact, peak
-        return (*(np.where(bad, math.nan, e) for e in out[:4]), *out[4:]), impact, peak
+    def diverging(c, vl, state, u, n, h):
+        out, *rest = real(c, vl, state, u, n, h)
+        return ((math.nan,) * 4 + out[4:] if u == poison else out), *rest
 
-    monkeypatch.setattr(hyd, "_period", diverging)  # the single plants, numpy
-    real_rows = compiled.hydraulic_rows
+    monkeypatch.setattr(physics, "step", diverging)
+    real_rows = hyd.step_rows
 
-    def diverging_rows(tab, key, x, u, n, h):  # the compiled kernel's
+    def diverging_rows(tab, key, x, u, n, h):
         x1, impact, peak, press = real_rows(tab, key, x, u, n, h)
         x1[u == poison, :4] = math.nan
         return x1, impact, peak, press
 
-    monkeypatch.setattr(compiled, "hydraulic_rows", diverging_rows)
-    real_one = compiled.OneRow.hydraulic
-
-    def diverging_one(self, tab, state, u, n, h):  # the compiled single plants'
-        out, impact, peak = real_one(self, tab, state, u, n, h)
-        return ((math.nan,) * 4 + out[4:] if u == poison else out), impact, peak
-
-    monkeypatch.setattr(compiled.OneRow, "hydraulic", diverging_one)
+    monkeypatch.setattr(hyd, "step_rows", diverging_rows)
     kwargs = dict(duration=1.0, position_limit=0.1)
     vec, sync = _v1_pair(AutoresetMode.NEXT_STEP, **kwargs)
     _assert_v1(vec.reset(seed=0), sync.reset(seed=0), "reset")

@@ -552,7 +552,9 @@ def test_written_vecnormalize_normalises_as_the_statistics(trained) -> None:
         str(folder / "vecnormalize.pkl"),
         DummyVecEnv([lambda: gym.make("EHA-v0", **TINY_ENV)]),
     )
-    obs = np.random.default_rng(2).normal(stats.mean, 3 * np.sqrt(stats.var) + 1, (64, 9))
+    obs = np.random.default_rng(2).normal(
+        stats.mean, 3 * np.sqrt(stats.var) + 1, (64, 9)
+    )
     np.testing.assert_array_equal(vn.normalize_obs(obs), stats.normalize(obs))
     assert not vn.norm_reward
 
@@ -580,7 +582,9 @@ def test_model_card_rows_from_metadata(tmp_path: Path) -> None:
 
 
 def test_agent_folder_names_its_seed_folders() -> None:
-    with pytest.raises(FileNotFoundError, match=r"5 training seeds \(seed0, seed1,.*ppo_eha_v0.seed0"):
+    with pytest.raises(
+        FileNotFoundError, match=r"5 training seeds \(seed0, seed1,.*ppo_eha_v0.seed0"
+    ):
         load_agent(MODELS / "ppo_eha_v0")
 
 
@@ -590,7 +594,8 @@ def test_missing_statistics_are_refused(tmp_path: Path) -> None:
     for name in ("best_model.zip", "metadata.json"):
         (bare / name).write_bytes((MODELS / "ppo_eha_v0/seed0" / name).read_bytes())
     with pytest.raises(
-        FileNotFoundError, match=r"bare.*neither obs_statistics\.npz nor vecnormalize\.pkl"
+        FileNotFoundError,
+        match=r"bare.*neither obs_statistics\.npz nor vecnormalize\.pkl",
     ):
         load_agent(bare)
     # Explicitly unnormalised (a model trained on raw observations) loads.
@@ -617,7 +622,9 @@ def test_shipped_ppo_cost_needs_its_statistics() -> None:
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     model = PPO.load(folder / "best_model.zip")
-    venv = VecNormalize.load(str(folder / "vecnormalize.pkl"), DummyVecEnv([lambda: env]))
+    venv = VecNormalize.load(
+        str(folder / "vecnormalize.pkl"), DummyVecEnv([lambda: env])
+    )
     venv.training = False
     venv.seed(0)
     obs, cost, done = venv.reset(), 0.0, False

@@ -269,8 +269,10 @@ def one_task(rows: Sequence[dict[str, Any]], scenario: str) -> bool:
 def task_matrix(
     rows: list[dict[str, Any]], scenario: str, controller: str
 ) -> tuple[list[list[float]], list[int]]:
-    """:func:`score_matrix`, with a deterministic scenario (:func:`one_task`) as one
-    task: its first evaluation seed only (the runs x 1 form)."""
+    """:func:`score_matrix`, a deterministic scenario as one task (runs x 1).
+
+    On a scenario of :func:`one_task` only the first evaluation seed is kept.
+    """
     m, seeds = score_matrix(rows, scenario, controller)
     if m and one_task(rows, scenario):
         return [row[:1] for row in m], seeds[:1]
@@ -365,7 +367,13 @@ _RL_INTRO = (
 
 
 #: Rows and columns of the README's headline table (those present in a run).
-HEADLINE_SCRIPTED = ("fixed", "self_tuning", "oracle", "self_tuning_tuned", "oracle_mpc")
+HEADLINE_SCRIPTED = (
+    "fixed",
+    "self_tuning",
+    "oracle",
+    "self_tuning_tuned",
+    "oracle_mpc",
+)
 HEADLINE_SCENARIOS = ("paper", "random", "noise", "physical_v1")
 #: Most agent groups shown (the best per scenario first).
 HEADLINE_AGENTS = 3
@@ -382,7 +390,9 @@ def _sensitive(rows: list[dict[str, Any]], scenario: str, controller: str) -> bo
         return False
     costs = sorted(float(r["cost"]) for r in sel)
     median = costs[len(costs) // 2]
-    return any(r.get("terminated") for r in sel) or costs[-1] > SENSITIVE_SPREAD * median
+    return (
+        any(r.get("terminated") for r in sel) or costs[-1] > SENSITIVE_SPREAD * median
+    )
 
 
 def headline_markdown(rows: list[dict[str, Any]]) -> str:
@@ -428,20 +438,30 @@ def headline_markdown(rows: list[dict[str, Any]]) -> str:
         if not blind:
             continue
         c = min(blind, key=lambda c: value(c, s))
-        ref = f", self_tuning {value('self_tuning', s):.4g}" if "self_tuning" in shown else ""
+        ref = (
+            f", self_tuning {value('self_tuning', s):.4g}"
+            if "self_tuning" in shown
+            else ""
+        )
         best.append(f"{s}: {c} ({value(c, s):.4g}{ref})")
     if best:
-        lines += ["", "Lowest IQM cost without knowing the plant: " + "; ".join(best) + "."]
+        lines += [
+            "",
+            "Lowest IQM cost without knowing the plant: " + "; ".join(best) + ".",
+        ]
     return "\n".join(lines)
 
 
 def replace_block(text: str, block: str) -> str:
-    """``text`` with the part between :data:`README_START` and :data:`README_END`
-    replaced by ``block`` (ValueError when the markers are missing)."""
+    """``text`` with ``block`` between :data:`README_START` and :data:`README_END`.
+
+    Raises ValueError when the markers are missing or out of order.
+    """
     i, j = text.find(README_START), text.find(README_END)
     if i < 0 or j < i:
         raise ValueError(
-            f"the markers {README_START!r} ... {README_END!r} are missing or out of order"
+            f"the markers {README_START!r} ... {README_END!r} are missing or out of "
+            "order"
         )
     return text[: i + len(README_START)] + "\n" + block + "\n" + text[j:]
 
@@ -460,8 +480,8 @@ _INTRO = (
     "only); reconv.: time after the change until the parameter error stays below 5 % "
     "(estimating controllers); cost / optimum: the episode cost over the clairvoyant "
     "optimum of the same episode (1.0 is the physical limit; none for the nonlinear "
-    "`physical` plant). '(k lost)', in both tables: k of the episodes ended early at "
-    "the safety bound (their cost includes the termination cost)."
+    "`physical_v1` plant). '(k lost)', in both tables: k of the episodes ended early "
+    "at the safety bound (their cost includes the termination cost)."
 )
 
 _COST_INTRO = (
@@ -540,7 +560,7 @@ def _cell(text: str) -> Any:
 
 
 def read_csv(path: str | Path) -> list[dict[str, Any]]:
-    """The rows :func:`write_csv` wrote: empty cells None, numbers and booleans parsed."""
+    """The rows :func:`write_csv` wrote: empty cells None, numbers and bools parsed."""
     with Path(path).open(newline="") as f:
         return [{k: _cell(v) for k, v in r.items()} for r in csv.DictReader(f)]
 

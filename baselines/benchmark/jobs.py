@@ -29,7 +29,6 @@ from baselines.common.scenarios import (
     MPC_PREVIEW,
     NONLINEAR_SCENARIOS,
     SCENARIOS,
-    _quiet_out_of_date,
     make_env,
 )
 
@@ -65,8 +64,7 @@ def offline_model(scenario: str) -> Any:
         from baselines.identification import identify_offline_model
 
         env_id, kwargs = SCENARIOS[scenario]
-        with _quiet_out_of_date():
-            return identify_offline_model(env_id, seed=0, **kwargs)
+        return identify_offline_model(env_id, seed=0, **kwargs)
     return None
 
 

@@ -7,9 +7,6 @@ fault of :data:`eha_gym.faults.FAULTS`).
 
 from __future__ import annotations
 
-import contextlib
-import warnings
-from collections.abc import Iterator
 from typing import Any
 
 __all__ = [
@@ -31,7 +28,6 @@ SCENARIOS: dict[str, tuple[str, dict[str, Any]]] = {
     "printed": ("EHA-v0", {"model_set": "printed"}),
     "random": ("EHA-Random-v0", {}),
     "noise": ("EHA-v0", {"measurement_noise_std": NOISE_STD}),
-    "physical": ("EHA-Physical-v0", {}),
     "physical_v1": ("EHA-Physical-v1", {}),
     # EHA-Random-v0's episodes (the same seeds give the same plants, references and
     # noise) with the parameters in force appended to the observation (NS-Gym's
@@ -51,7 +47,7 @@ for _name in FAULT_SCENARIOS:
 
 #: Scenarios whose plant is nonlinear: no clairvoyant QP bound, no oracle MPC; the
 #: fixed and self-tuning controllers start from a model identified offline.
-NONLINEAR_SCENARIOS = frozenset({"physical", "physical_v1"})
+NONLINEAR_SCENARIOS = frozenset({"physical_v1"})
 
 
 #: Preview given to ``oracle_mpc_preview`` (its env sees r(k+1..k+10); the plant,
@@ -60,19 +56,6 @@ NONLINEAR_SCENARIOS = frozenset({"physical", "physical_v1"})
 #: causal controller without preview cannot know at a reference step, so its cost is
 #: the practical floor for the other controllers.
 MPC_PREVIEW = 10
-
-
-@contextlib.contextmanager
-def _quiet_out_of_date() -> Iterator[None]:
-    """Gymnasium's "out of date" notice silenced (making EHA-Physical-v0's envs).
-
-    The physical scenario stays on EHA-Physical-v0 (its rows are the baseline every
-    result so far is compared with); the notice, issued since EHA-Physical-v1 is
-    registered, is for users, not for the benchmark's jobs.
-    """
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=".*is out of date", category=Warning)
-        yield
 
 
 def make_env(scenario: str, *, mpc: bool = False) -> Any:
@@ -89,8 +72,7 @@ def make_env(scenario: str, *, mpc: bool = False) -> Any:
     kwargs = dict(kwargs)
     if mpc:
         kwargs["preview_length"] = MPC_PREVIEW
-    with _quiet_out_of_date():
-        env = gym.make(env_id, **kwargs)
+    env = gym.make(env_id, **kwargs)
     if scenario in FAULT_SCENARIOS:
         from eha_gym.faults import FAULTS
 

@@ -90,7 +90,7 @@ def env_model(env: Any) -> ARXModel:
     """The model a controller built with ``env=`` starts from.
 
     The paper's H for the ARX envs (and without an env); on a nonlinear plant
-    (``env.unwrapped.plant == "physical"``, EHA-Physical-v0/v1) the env's offline
+    (``env.unwrapped.plant == "physical"``, EHA-Physical-v1) the env's offline
     identification (:func:`~baselines.identification.identify_offline_model`, seed
     0, with the env's id and keyword arguments), computed once per (id, kwargs).
     """

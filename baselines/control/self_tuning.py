@@ -69,7 +69,7 @@ class SelfTuningController(_RSTPolicy):
     model : ARXModel, optional
         Initial estimate (default :func:`~baselines.control.policy.env_model` of
         ``env``: H on the ARX envs, as the paper initialises from its offline model;
-        the env's offline identification on EHA-Physical-v0/v1).
+        the env's offline identification on EHA-Physical-v1).
     forgetting : float
         RLS forgetting factor lambda (default 0.99).
     covariance : float
@@ -170,7 +170,7 @@ class SelfTuningController(_RSTPolicy):
 
     Notes
     -----
-    With env= on a nonlinear plant (``EHA-Physical-v0``/``-v1``) and no `model`,
+    With env= on a nonlinear plant (``EHA-Physical-v1``) and no `model`,
     the initial model is the env's offline identification
     (:func:`~baselines.identification.identify_offline_model`, seed 0, the env's
     id and keyword arguments), not the paper's H, which starts the loop far from

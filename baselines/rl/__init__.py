@@ -20,8 +20,9 @@ The package is split by concern:
 - :mod:`~baselines.rl.sb3_vec_env`: SB3's VecEnv over the native vector env.
 
 The public names of hyperparameters, factories, agent, checkpoints, training and
-sb3_vec_env (their ``__all__``) are importable from ``baselines.rl`` itself; the submodules are imported on first use, so
-``from baselines.rl import ALGOS`` does not import torch.
+sb3_vec_env (their ``__all__``) are importable from ``baselines.rl`` itself; the
+submodules are imported on first use, so ``from baselines.rl import ALGOS`` does not
+import torch.
 
 The pieces fit together as follows::
 

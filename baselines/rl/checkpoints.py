@@ -183,7 +183,9 @@ def _read_vecnormalize(path: Path) -> ObservationStatistics:
         try:
             vn = pickle.load(f)  # noqa: S301 - as trusted as the zip beside it
         except Exception as e:  # noqa: BLE001 - a broken pickle raises anything
-            raise ValueError(f"cannot read {str(path)!r}: {type(e).__name__}: {e}") from e
+            raise ValueError(
+                f"cannot read {str(path)!r}: {type(e).__name__}: {e}"
+            ) from e
     if not isinstance(vn, VecNormalize) or not vn.norm_obs:
         raise ValueError(
             f"{str(path)!r} holds a {type(vn).__name__} without observation "
@@ -325,7 +327,11 @@ def load_agent(
         raise FileNotFoundError(f"no checkpoint at {str(p)!r}: the path does not exist")
     directory, zip_path = (p, p / CHECKPOINT_NAME) if p.is_dir() else (p.parent, p)
     if not zip_path.exists():
-        found = [d for d in p.iterdir() if (d / CHECKPOINT_NAME).is_file()] if p.is_dir() else []
+        found = (
+            [d for d in p.iterdir() if (d / CHECKPOINT_NAME).is_file()]
+            if p.is_dir()
+            else []
+        )
         seeds = [d.name for d in sorted(found, key=lambda d: (len(d.name), d.name))]
         hint = (
             f"; it is an agent of {len(seeds)} training seeds ({', '.join(seeds)}): "
@@ -359,19 +365,22 @@ def model_card(group: str | Path) -> str:
         key=lambda d: (len(d.name), d.name),
     )
     if not seeds:
-        raise FileNotFoundError(f"no {METADATA_NAME} in the seed folders of {str(group)!r}")
+        raise FileNotFoundError(
+            f"no {METADATA_NAME} in the seed folders of {str(group)!r}"
+        )
     metas = [_read_metadata(d) for d in seeds]
     first = metas[0]
     label = ALGO_LABELS.get(first.get("algo", ""), first.get("algo", "?"))
     lines = [
         f"# {group.name}",
         "",
-        f"{label} on `{first.get('env_id')}` (env keywords {first.get('env_kwargs', {})}),"
-        f" {len(seeds)} training seeds. Load one with",
-        f"`baselines.rl.load_agent(\"models/{group.name}/{seeds[0].name}\")`, or with"
+        f"{label} on `{first.get('env_id')}` (env keywords "
+        f"{first.get('env_kwargs', {})}), {len(seeds)} training seeds. Load one with",
+        f'`baselines.rl.load_agent("models/{group.name}/{seeds[0].name}")`, or with'
         " SB3 itself: `best_model.zip` and `vecnormalize.pkl` in each seed folder.",
         "",
-        "| seed | budget | selected at | validation cost (episodes) | test cost (episodes) |",
+        "| seed | budget | selected at | validation cost (episodes) "
+        "| test cost (episodes) |",
         "|---|---|---|---|---|",
     ]
     for d, m in zip(seeds, metas, strict=True):

@@ -275,7 +275,12 @@ def select_best(rows: list[dict[str, Any]], out: Path) -> dict[str, dict[str, An
 
 #: Files of a run that a shipped checkpoint keeps (not its train.log).
 #: Files of a run copied by :func:`export_runs` (the statistics where there are some).
-EXPORTED_FILES = ("best_model.zip", "metadata.json", "obs_statistics.npz", "vecnormalize.pkl")
+EXPORTED_FILES = (
+    "best_model.zip",
+    "metadata.json",
+    "obs_statistics.npz",
+    "vecnormalize.pkl",
+)
 
 
 def export_group(row: dict[str, Any]) -> str:
