@@ -43,6 +43,7 @@ __all__ = [
     "parse",
     "progress",
     "provenance",
+    "replace_between",
     "require_writable_dir",
     "rewrite_jsonl",
     "versions",
@@ -350,3 +351,16 @@ def progress(
         yield bar
     finally:
         bar.close()
+
+
+def replace_between(text: str, start: str, end: str, block: str) -> str:
+    """``text`` with ``block`` between the marker lines ``start`` and ``end``.
+
+    Raises ValueError naming the markers when they are missing or out of order.
+    """
+    i, j = text.find(start), text.find(end)
+    if i < 0 or j < i:
+        raise ValueError(
+            f"the markers {start!r} ... {end!r} are missing or out of order"
+        )
+    return text[: i + len(start)] + "\n" + block + "\n" + text[j:]

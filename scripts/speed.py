@@ -44,6 +44,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from baselines import cli  # noqa: E402
 from benchmarks.speed import SpeedConfig, ratios, run_all, table  # noqa: E402
 
+#: The lines between which --doc writes the table.
+DOC_MARKERS = ("<!-- speed-table:start (written by scripts/speed.py --doc) -->",
+               "<!-- speed-table:end -->")  # fmt: skip
+
 
 @dataclass
 class Args(SpeedConfig):
@@ -53,6 +57,9 @@ class Args(SpeedConfig):
     """~10 s: 3 repeats, N up to 1024, fewer steps, no PPO and no benchmark"""
     out: str = "speed.json"
     """where to write the results (JSON)"""
+    doc: str | None = None
+    """also write the table, with the command and the machine's load, between the
+    markers of this page (the published one: docs/SPEED.md)"""
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
@@ -106,6 +113,13 @@ def main(argv: list[str] | None = None) -> int:
         "ratios": dict(rat),
     }
     cli.atomic_write_json(Path(args.out), record, indent=2)
+    if args.doc:
+        load = ", ".join(f"{x:.1f}" for x in record["load_average"] or [])
+        head = (f"`{record['command']}` on {record['machine']} (load average "
+                f"{load}), {record['wall_time_s']:.0f} s:")  # fmt: skip
+        page = Path(args.doc)
+        block = head + "\n\n" + text
+        cli.atomic_write_text(page, cli.replace_between(page.read_text(), *DOC_MARKERS, block))
     print(f"\n{len(res.rows)} figures in {record['wall_time_s']:.0f} s -> {args.out}")
     return 0
 

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from baselines.benchmark.jobs import SCRIPTED_CONTROLLERS, agent_group, agent_train_seed
-from baselines.cli import atomic_open, atomic_write_text
+from baselines.cli import atomic_open, atomic_write_text, replace_between
 from baselines.common.intervals import iqm_interval, probability_of_improvement
 from baselines.evaluation import summarize
 
@@ -457,13 +457,7 @@ def replace_block(text: str, block: str) -> str:
 
     Raises ValueError when the markers are missing or out of order.
     """
-    i, j = text.find(README_START), text.find(README_END)
-    if i < 0 or j < i:
-        raise ValueError(
-            f"the markers {README_START!r} ... {README_END!r} are missing or out of "
-            "order"
-        )
-    return text[: i + len(README_START)] + "\n" + block + "\n" + text[j:]
+    return replace_between(text, README_START, README_END, block)
 
 
 def publish_headline(readme: str | Path, rows: list[dict[str, Any]]) -> None:
