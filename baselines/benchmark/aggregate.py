@@ -152,6 +152,14 @@ def format_mean_std(
     return f"{mean:{fmt}} ± {sd}"
 
 
+def _head(scenarios: Sequence[str]) -> list[str]:
+    """The header and rule of a controllers x scenarios table."""
+    return [
+        "| controller | " + " | ".join(scenarios) + " |",
+        "|---|" + "---|" * len(scenarios),
+    ]
+
+
 def cost_table(
     rows: list[dict[str, Any]], scenarios: Sequence[str], controllers: Sequence[str]
 ) -> str:
@@ -160,10 +168,7 @@ def cost_table(
     The last line is the clairvoyant optimum (mean over seeds; ``-`` where there is
     no bound).
     """
-    lines = [
-        "| controller | " + " | ".join(scenarios) + " |",
-        "|---|" + "---|" * len(scenarios),
-    ]
+    lines = _head(scenarios)
     for c in controllers:
         cells = []
         for s in scenarios:
@@ -422,10 +427,7 @@ def headline_markdown(rows: list[dict[str, Any]]) -> str:
     if stochastic:
         picked += sorted(groups, key=lambda c: value(c, stochastic[0]))
     shown = scripted + list(dict.fromkeys(picked))[:HEADLINE_AGENTS]
-    lines = [
-        "| controller | " + " | ".join(scen) + " |",
-        "|---|" + "---|" * len(scen),
-    ]
+    lines = _head(scen)
     for c in shown:
         cells = []
         for s in scen:
