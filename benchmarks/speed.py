@@ -665,12 +665,33 @@ def closed_loop_batched(cfg: SpeedConfig, res: Results) -> None:
 
 # ------------------------------------------------------------------ training
 def _ppo_rate(
-    make: Callable[[], Any], timesteps: int, n_steps: int
+    make: Callable[[], Any],
+    timesteps: int,
+    n_steps: int,
+    shares: list[float] | None = None,
 ) -> Callable[[], float]:
+    """PPO timesteps/s of ``learn``; each run appends to ``shares`` the fraction of
+    ``learn``'s time spent in the envs' ``step`` (the rest: the policy and the
+    learner).
+    """
     from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    class Timed(VecEnvWrapper):  # type: ignore[misc]
+        seconds = 0.0
+
+        def reset(self) -> Any:
+            return self.venv.reset()
+
+        def step_wait(self) -> Any:
+            t = time.perf_counter()
+            out = self.venv.step_wait()
+            Timed.seconds += time.perf_counter() - t
+            return out
 
     def run() -> float:
-        venv = make()
+        venv = Timed(make())
+        Timed.seconds = 0.0
         model = PPO(
             "MlpPolicy",
             venv,
@@ -683,9 +704,11 @@ def _ppo_rate(
         )
         t0 = time.perf_counter()
         model.learn(total_timesteps=timesteps)
-        rate = model.num_timesteps / (time.perf_counter() - t0)
+        wall = time.perf_counter() - t0
+        if shares is not None:
+            shares.append(100.0 * Timed.seconds / wall)
         venv.close()
-        return float(rate)
+        return float(model.num_timesteps / wall)
 
     return run
 
@@ -705,16 +728,24 @@ def ppo(cfg: SpeedConfig, res: Results) -> None:
         return
     torch.set_num_threads(1)
     n = cfg.ppo_n_envs
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
     makers: list[tuple[str, Callable[[], Any]]] = [
         (
             "PPO make_vec_env (DummyVecEnv)",
             lambda: make_vec_env("EHA-v0", n_envs=n, seed=0),
         ),
+        (
+            "PPO make_vec_env (SubprocVecEnv)",
+            lambda: make_vec_env("EHA-v0", n_envs=n, seed=0, vec_env_cls=SubprocVecEnv),
+        ),
         ("PPO SB3VecEnvAdapter", lambda: make_sb3_vec_env("EHA-v0", n_envs=n, seed=0)),
     ]
     n_steps = 128
     for name, make in makers:
-        samples = _repeat(_ppo_rate(make, cfg.ppo_timesteps, n_steps), cfg.repeats)
+        shares: list[float] = []
+        rate = _ppo_rate(make, cfg.ppo_timesteps, n_steps, shares)
+        samples = _repeat(rate, cfg.repeats)
         res.add(
             "ppo",
             name,
@@ -725,6 +756,7 @@ def ppo(cfg: SpeedConfig, res: Results) -> None:
             n_epochs=2,
             batch_size=256,
         )
+        res.add("ppo", f"{name}: env step share of learn()", "%", shares[1:])
 
 
 def benchmark_wall_time(cfg: SpeedConfig, res: Results) -> None:
@@ -906,6 +938,13 @@ def _ratio_specs(cfg: SpeedConfig) -> list[tuple[str, str, str]]:
         (
             "PPO adapter / make_vec_env",
             "PPO SB3VecEnvAdapter",
+            "PPO make_vec_env (DummyVecEnv)",
+        )
+    )
+    specs.append(
+        (
+            "PPO SubprocVecEnv / make_vec_env",
+            "PPO make_vec_env (SubprocVecEnv)",
             "PPO make_vec_env (DummyVecEnv)",
         )
     )

@@ -90,3 +90,26 @@ def test_quick_and_bad_arguments(capsys):
     with pytest.raises(SystemExit):
         script.parse_args(["--single-steps", "0"])
     assert "--single-steps must be >= 1, got 0" in capsys.readouterr().err
+
+
+def test_ppo_env_share_sees_a_slow_env():
+    """The env-step share of learn() is large when the env step is made slow."""
+    import time as _time
+
+    import gymnasium as gym
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from benchmarks import speed
+
+    class Slow(gym.Wrapper):
+        def step(self, action):
+            _time.sleep(0.004)  # ~100x the learner's cost per step here
+            return self.env.step(action)
+
+    def make():
+        return make_vec_env("EHA-v0", n_envs=2, seed=0, wrapper_class=Slow)
+
+    shares: list[float] = []
+    rate = speed._ppo_rate(make, 256, 128, shares)()
+    assert rate > 0 and len(shares) == 1
+    assert 60.0 < shares[0] < 100.0, shares
