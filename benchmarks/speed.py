@@ -670,9 +670,10 @@ def _ppo_rate(
     n_steps: int,
     shares: list[float] | None = None,
 ) -> Callable[[], float]:
-    """PPO timesteps/s of ``learn``; each run appends to ``shares`` the fraction of
-    ``learn``'s time spent in the envs' ``step`` (the rest: the policy and the
-    learner).
+    """PPO timesteps/s of ``learn``, and the share of it spent in the envs' step.
+
+    Each run appends to ``shares`` the percentage of ``learn``'s time spent in the
+    envs' ``step`` (the rest: the policy and the learner).
     """
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecEnvWrapper

@@ -103,7 +103,7 @@ def test_ppo_env_share_sees_a_slow_env():
 
     class Slow(gym.Wrapper):
         def step(self, action):
-            _time.sleep(0.004)  # ~100x the learner's cost per step here
+            _time.sleep(0.004)
             return self.env.step(action)
 
     def make():
@@ -111,5 +111,7 @@ def test_ppo_env_share_sees_a_slow_env():
 
     shares: list[float] = []
     rate = speed._ppo_rate(make, 256, 128, shares)()
-    assert rate > 0 and len(shares) == 1
-    assert 60.0 < shares[0] < 100.0, shares
+    assert rate > 0 and len(shares) == 1 and 0.0 < shares[0] < 100.0
+    # The env seconds it counted hold the 128 steps' sleeps (256 steps of 2 envs).
+    wall = 256 / rate
+    assert shares[0] / 100 * wall >= 128 * 0.004
