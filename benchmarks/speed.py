@@ -3,9 +3,8 @@
 :func:`run_all` measures, in this process, each case of :data:`PARTS` with the sizes
 of a :class:`SpeedConfig` into a :class:`Results` (median, min and max over the
 repeats; cases of a ratio are interleaved so that the drifts of a shared machine hit
-both alike); :func:`ratios` and :func:`table` turn them into the report. The floors
-(:class:`BareARXEnv`, :class:`BareARXVector`, :class:`OutputsOnly`) are what a step
-costs with nothing but the plant, or nothing but the returned arrays.
+both alike); :func:`ratios` and :func:`table` turn them into the report. The floor
+:func:`unwritten_observation_env` is the vector step without writing its observation.
 """
 
 from __future__ import annotations
@@ -24,14 +23,10 @@ import gymnasium as gym
 import numpy as np
 
 import eha_gym  # noqa: F401
-from eha_gym.core.dynamics import arx_output
 
 __all__ = [
     "PARTS",
     "PHYSICAL_MODELS",
-    "BareARXEnv",
-    "BareARXVector",
-    "OutputsOnly",
     "Results",
     "SpeedConfig",
     "draw_actions",
@@ -150,108 +145,6 @@ def _interleaved(
 
 
 # ------------------------------------------------------------------ floors
-class BareARXEnv(gym.Env):
-    """The floor of a Python env step: EHA-v0's plant through ``arx_output``.
-
-    No reference, history, reward terms, checks or info.
-    """
-
-    def __init__(self) -> None:
-        from eha_gym.core.models import paper_models
-
-        H, _ = paper_models()
-        self._a, self._b = tuple(H.A[1:].tolist()), tuple(H.B[1:].tolist())
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (1,), np.float64)
-
-    def reset(self, *, seed: int | None = None, options: Any = None) -> Any:
-        """Zero state."""
-        super().reset(seed=seed)
-        self._y, self._u, self._k = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0
-        return np.array([0.0]), {}
-
-    def step(self, action: Any) -> Any:
-        """One plant step (the action times 10 V)."""
-        u = self._u
-        u.insert(0, float(action[0]) * 10.0)
-        u.pop()
-        y = arx_output(self._a, self._b, self._y, u)
-        self._y.insert(0, y)
-        self._y.pop()
-        self._k += 1
-        return np.array([y]), -y * y, False, self._k >= 1000, {}
-
-
-class BareARXVector:
-    """The floor of a numpy vector step: N plants through ``arx_output`` on arrays.
-
-    A fresh observation of the position and a reward; nothing else (no reference,
-    autoreset, checks or info).
-    """
-
-    def __init__(self, num_envs: int) -> None:
-        from eha_gym.core.models import paper_models
-
-        H, _ = paper_models()
-        self.num_envs = n = num_envs
-        self._a = np.repeat(H.A[1:, None], n, axis=1)
-        self._b = np.repeat(H.B[1:, None], n, axis=1)
-
-    def reset(self, seed: int | None = None) -> Any:
-        """Zero state."""
-        n = self.num_envs
-        self._y, self._u = np.zeros((3, n)), np.zeros((3, n))
-        return self._y[:1].T.copy(), {}
-
-    def step(self, actions: Any) -> Any:
-        """One step of the N plants."""
-        u, yp = self._u, self._y
-        u[2], u[1] = u[1], u[0]
-        np.multiply(actions[:, 0], 10.0, out=u[0])
-        y = arx_output(self._a, self._b, yp, u)
-        yp[2], yp[1], yp[0] = yp[1], yp[0], y
-        return y[:, None], -(y * y), None, None, {}
-
-
-class OutputsOnly:
-    """The floor of any vector step under Gymnasium's API and EHA's contract.
-
-    No computation, only the fresh arrays one step of ``EHAVectorEnv`` returns: the
-    (N, 9) observation, reward, the two flags, its float info arrays,
-    ``saturated`` and the masks (``theta`` shared, as in EHAVectorEnv), and the
-    info dict. The info keys are read from one step of a real EHAVectorEnv.
-    """
-
-    def __init__(self, num_envs: int) -> None:
-        envs = gym.make_vec(
-            "EHA-v0", num_envs=1, vectorization_mode="vector_entry_point"
-        )
-        envs.reset(seed=0)
-        info = envs.step(np.zeros((1, 1), np.float32))[4]
-        envs.close()
-        keys = [k for k in info if not k.startswith("_")]
-        self.float_keys = tuple(k for k in keys if k not in ("saturated", "theta"))
-        self.mask_keys = tuple(k for k in info if k.startswith("_"))
-        self.num_envs = num_envs
-        self._true = np.ones(num_envs, dtype=bool)
-        self._theta = np.zeros((num_envs, 6))
-
-    def reset(self, seed: int | None = None) -> Any:
-        """Nothing to reset."""
-        return None, {}
-
-    def step(self, actions: Any) -> Any:
-        """The arrays of one step, uninitialised."""
-        n = self.num_envs
-        info: dict[str, Any] = {key: np.empty(n) for key in self.float_keys}
-        info["saturated"] = np.zeros(n, dtype=bool)
-        info["theta"] = self._theta
-        for key in self.mask_keys:
-            info[key] = self._true.copy()
-        obs = np.empty((9, n)).T
-        return obs, np.empty(n), np.zeros(n, dtype=bool), np.zeros(n, dtype=bool), info
-
-
 def unwritten_observation_env(num_envs: int) -> Any:
     """EHA-v0's native vector env whose observation is allocated but not written.
 
@@ -296,8 +189,6 @@ def single_envs(cfg: SpeedConfig, res: Results) -> None:
             target = env if how == "gym.make" else env.unwrapped
             rate = _single_env_rate(target, action, cfg.single_steps)
             cases.append((f"{env_id} {how}", rate, {}))
-    floor = _single_env_rate(BareARXEnv(), np.zeros(1, np.float32), cfg.single_steps)
-    cases.append(("bare ARX env (floor) unwrapped", floor, {}))
     _interleaved(res, "single env", "steps/s", cases, cfg.repeats)
 
 
@@ -473,20 +364,10 @@ def _native_cases(N: int, steps: int, largest: bool) -> list[Case]:
     return cases
 
 
-def _floor_cases(N: int, steps: int) -> list[Case]:
+def _sync_cases(N: int, steps: int) -> list[Case]:
     a = np.zeros((N, 1), dtype=np.float32)
     sync = gym.make_vec("EHA-v0", num_envs=N, vectorization_mode="sync")
     return [
-        (
-            f"bare numpy ARX vector step (floor) N={N}",
-            _vector_rate(BareARXVector(N), a, steps),
-            {},
-        ),
-        (
-            f"output arrays alone (floor) N={N}",
-            _vector_rate(OutputsOnly(N), a, steps),
-            {},
-        ),
         (
             f"SyncVectorEnv(EHA-v0) N={N}",
             _vector_rate(sync, a, max(20, steps // 10)),
@@ -496,7 +377,7 @@ def _floor_cases(N: int, steps: int) -> list[Case]:
 
 
 def vector_envs(cfg: SpeedConfig, res: Results) -> None:
-    """Env-steps/s of EHAVectorEnv and CartPoleVectorEnv at each N; floors at 64."""
+    """Env-steps/s of EHAVectorEnv and CartPoleVectorEnv at each N; SyncVectorEnv at 64."""
     from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 
     for N in cfg.n_envs:
@@ -506,7 +387,7 @@ def vector_envs(cfg: SpeedConfig, res: Results) -> None:
         a_cp = np.zeros(N, dtype=np.int64)
         cases.append((f"CartPoleVectorEnv N={N}", _vector_rate(cp, a_cp, steps), {}))
         if N == 64:
-            cases += _floor_cases(N, steps)
+            cases += _sync_cases(N, steps)
         if N == max(cfg.n_envs):
             cases += _random_vector_cases(N, steps)
         for _, _, extra in cases:
@@ -886,12 +767,9 @@ def _vector_ratio_specs(cfg: SpeedConfig) -> list[tuple[str, str, str]]:
             label = f"{name} / {env_id} single, N={P}, per env-step"
             specs.append((label, row, single))
     sync = "SyncVectorEnv(EHA-v0) N=64"
-    for num in (
-        "EHAVectorEnv",
-        "bare numpy ARX vector step (floor)",
-        "output arrays alone (floor)",
-    ):
-        specs.append((f"{num} / SyncVectorEnv(EHA-v0), N=64", f"{num} N=64", sync))
+    specs.append(
+        ("EHAVectorEnv / SyncVectorEnv(EHA-v0), N=64", "EHAVectorEnv N=64", sync)
+    )
     return specs
 
 
@@ -903,13 +781,6 @@ def _ratio_specs(cfg: SpeedConfig) -> list[tuple[str, str, str]]:
             specs.append(
                 (f"EHA-v0 / {other}, single, {how}", f"EHA-v0 {how}", f"{other} {how}")
             )
-    specs.append(
-        (
-            "bare ARX env (floor) / CartPole-v1, unwrapped",
-            "bare ARX env (floor) unwrapped",
-            "CartPole-v1 unwrapped",
-        )
-    )
     specs += _early_end_ratio_specs()
     specs += _vector_ratio_specs(cfg)
     specs.append(

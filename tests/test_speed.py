@@ -1,4 +1,4 @@
-"""benchmarks.speed: the floors compute what they claim; ratios; the CLI."""
+"""benchmarks.speed: the floor computes what it claims; ratios; the CLI."""
 
 from __future__ import annotations
 
@@ -14,39 +14,6 @@ from benchmarks import speed
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
-
-
-def test_bare_floors_follow_the_paper_plant():
-    # The single and vector floors against EHA-v0 itself (before its change at 25 s).
-    # A zero-mean sine keeps the near-integrator inside the safety bound.
-    k = np.arange(200)
-    actions = (0.2 * np.sin(2 * np.pi * k / 40))[:, None].astype(np.float32)
-    env = gym.make("EHA-v0").unwrapped
-    env.reset(seed=0)
-    bare, vec = speed.BareARXEnv(), speed.BareARXVector(3)
-    bare.reset(seed=0)
-    vec.reset()
-    for a in actions:
-        y_env = env.step(a)[4]["position"]
-        y_bare = bare.step(a)[0][0]
-        y_vec = vec.step(np.repeat(a[None], 3, axis=0))[0][:, 0]
-        assert y_bare == pytest.approx(y_env, rel=1e-12, abs=1e-15)
-        # The vector floor scales the float32 action in float32 (measured relative
-        # gap 1.4e-8 after 200 steps): a timing floor, not a model.
-        np.testing.assert_allclose(y_vec, y_env, rtol=1e-6, atol=1e-12)
-
-
-def test_outputs_only_returns_the_vector_env_layout():
-    envs = gym.make_vec("EHA-v0", num_envs=4, vectorization_mode="vector_entry_point")
-    envs.reset(seed=0)
-    obs, rew, term, trunc, info = envs.step(np.zeros((4, 1), np.float32))
-    o = speed.OutputsOnly(4)
-    obs2, rew2, term2, trunc2, info2 = o.step(np.zeros((4, 1), np.float32))
-    assert obs2.shape == obs.shape and rew2.shape == rew.shape
-    assert term2.dtype == term.dtype and trunc2.shape == trunc.shape
-    assert set(info2) == set(info)
-    for k in info:
-        assert np.shape(info2[k]) == np.shape(info[k]), k
 
 
 def test_unwritten_observation_floor_steps_the_env_but_not_its_observation():
