@@ -377,7 +377,7 @@ def _sync_cases(N: int, steps: int) -> list[Case]:
 
 
 def vector_envs(cfg: SpeedConfig, res: Results) -> None:
-    """Env-steps/s of EHAVectorEnv and CartPoleVectorEnv at each N; SyncVectorEnv at 64."""
+    """Env-steps/s of EHAVectorEnv and CartPoleVectorEnv at each N (Sync at 64)."""
     from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 
     for N in cfg.n_envs:
