@@ -459,9 +459,9 @@ def _stc_spikes(env: Any, design_model: Any = None) -> Any:
 #: (d = 1, 2, 3, 5), the oracle that uses each new plant's design d samples after
 #: the change (``OracleController(delay=d)``): what a controller that learns of
 #: the change that late, and then knows the new plant exactly, reaches;
-#: ``self_tuning_rig_fast``, the rig's settings with a covariance of 100 (trace
-#: bound 900) and forgetting 0.98: faster tracking by the estimator itself, for
-#: the rig's changes, on which the robust-cusum detector seldom fires; and
+#: ``self_tuning_rig_fast``, the rig's settings (trace bound 600) with a
+#: covariance of 100 and forgetting 0.98: faster tracking by the estimator itself,
+#: for the rig's changes, on which the robust-cusum detector seldom fires; and
 #: ``self_tuning_rig_fast_mm``, the same with ``multiple_models=True``.
 EXTRA_CONTROLLERS: dict[str, Callable[..., Any]] = {
     **{f"oracle_delay{d}": _oracle_delayed(d) for d in (1, 2, 3, 5)},
