@@ -62,8 +62,11 @@ METADATA_SCHEMA: dict[str, type | tuple[type, ...]] = {
     "best_eval_cost_mean": float,
     "best_eval_cost_std": float,
     "eval_seeds": list,
+    "validation_episodes": list,
     "eval_freq": int,
     "evaluations": list,
+    "final_timesteps": int,
+    "final_eval_cost_mean": float,
     "hyperparameters": dict,
     "reward": str,
     "wall_time_s": (int, float),
@@ -140,12 +143,35 @@ def test_train_writes_a_loadable_checkpoint(
     assert agent.recurrent == (algo == "recurrent_ppo")
     assert isinstance(agent.name, str) and agent.name
     meta = json.loads((directory / "metadata.json").read_text())
-    traj = rollout(env, agent, seed=meta["eval_seeds"][0])
+    # The recorded validation episode, replayed as recorded (seed and reference).
+    (episode,) = meta["validation_episodes"]
+    options = {k: episode[k] for k in ("reference", "reference_kwargs")}
+    traj = rollout(env, agent, seed=episode["seed"], options=options)
     # The episode ran to its end: truncated after 200 steps or terminated.
     assert traj.n_steps == 200 or traj.terminated
     assert np.all(np.abs(traj.action) <= 1.0)
     # The stored model *and* statistics are those of the best evaluation.
     assert traj.cost == pytest.approx(meta["best_eval_cost_mean"], rel=1e-6)
+    # The final checkpoint: the model and statistics of the last step, in the
+    # same files; its cost on the episode is the last evaluation's.
+    final = directory / "final"
+    for name in ("best_model.zip", "obs_statistics.npz", "vecnormalize.pkl"):
+        assert (final / name).is_file(), name
+    final_meta = json.loads((final / "metadata.json").read_text())
+    assert final_meta["checkpoint"] == "final" and final_meta["status"] == "done"
+    assert final_meta["final_timesteps"] == meta["trained_timesteps"]
+    assert meta["final_eval_costs"] == final_meta["final_eval_costs"]
+    cost = rollout(env, load_agent(final, env=env), seed=episode["seed"],
+                   options=options).cost  # fmt: skip
+    assert cost == pytest.approx(meta["final_eval_cost_mean"], rel=1e-6)
+    # The final model is not the selected one (one more update after the last
+    # evaluation at least): the weights differ.
+    import zipfile
+
+    with zipfile.ZipFile(final / "best_model.zip") as a, zipfile.ZipFile(
+        directory / "best_model.zip"
+    ) as b:
+        assert a.read("policy.pth") != b.read("policy.pth")
 
 
 @pytest.mark.parametrize("algo", ALGOS)
@@ -163,6 +189,11 @@ def test_metadata_follows_schema(trained: dict[str, Path], algo: str) -> None:
     assert meta["observation_shape"] == [9] and meta["action_shape"] == [1]
     assert meta["normalize"] is True
     assert meta["eval_seeds"] == [50_000]
+    # EHA-v0 gives one episode for every seed: validation runs another reference
+    # (a square wave of a period no test episode has), recorded in full.
+    (episode,) = meta["validation_episodes"]
+    assert episode["seed"] == 50_000 and episode["reference"] == "square"
+    assert episode["reference_kwargs"]["period"] not in (4.0, 5.0, 7.0)
     # The overrides were applied on top of the defaults, and recorded.
     hp = meta["hyperparameters"]
     for key, value in TINY_HPARAMS[algo].items():

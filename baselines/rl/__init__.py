@@ -34,9 +34,11 @@ The pieces fit together as follows::
 
 Seeds: training env ``i`` of run seed ``s`` is seeded with
 ``TRAIN_SEED_OFFSET + 1000 s + i`` at its first reset (later episodes continue its
-generator); the periodic evaluation of training uses ``VALIDATION_SEEDS``; the costs
-in ``models/README.md`` use :data:`TEST_SEEDS` (0-4, the benchmark's seeds). The three
-sets do not overlap.
+generator); the periodic evaluation of training uses the episodes of
+:func:`validation_episodes` (seeds ``VALIDATION_SEEDS``, and on a fixed-schedule env
+such as EHA-v0 other references, since there every seed gives the same episode); the
+sweeps test on :func:`held_out_episodes` (the benchmark's episode 0 first). No
+validation episode is a test episode.
 
 Examples
 --------
@@ -57,6 +59,7 @@ from typing import TYPE_CHECKING, Any
 #: The submodules whose ``__all__`` names this package re-exports, torch-free first.
 _MODULES = (
     "hyperparameters",
+    "episodes",
     "factories",
     "agent",
     "checkpoints",
@@ -67,6 +70,7 @@ _MODULES = (
 if TYPE_CHECKING:
     from baselines.rl.agent import *  # noqa: F403
     from baselines.rl.checkpoints import *  # noqa: F403
+    from baselines.rl.episodes import *  # noqa: F403
     from baselines.rl.factories import *  # noqa: F403
     from baselines.rl.hyperparameters import *  # noqa: F403
     from baselines.rl.sb3_vec_env import *  # noqa: F403

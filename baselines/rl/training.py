@@ -1,17 +1,24 @@
 """Training as a library function: :func:`train` a config, get a checkpoint.
 
 :func:`train` builds the training VecEnv and the model from a :class:`TrainConfig`,
-evaluates the policy every ``eval_freq`` env steps on held-out validation seeds
-(:class:`SeedEvalCallback`: the raw env through :class:`~baselines.rl.agent.Agent`
-and :func:`baselines.evaluation.rollout`, the very path of the benchmark), keeps the
-best model and its observation statistics, and writes the run metadata (schema in
-``models/README.md``). ``scripts/train.py`` and :mod:`baselines.rl.sweeps` call it.
+evaluates the policy every ``eval_freq`` env steps on validation episodes that are
+no test episode (:func:`baselines.rl.episodes.validation_episodes`: other references
+on a fixed-schedule env such as EHA-v0, seeds 50000+ on EHA-Random-v0), through
+:class:`SeedEvalCallback` (the raw env through :class:`~baselines.rl.agent.Agent` and
+:func:`baselines.evaluation.rollout`, the very path of the benchmark), keeps the best
+model and its observation statistics (the selected checkpoint), saves the model of
+the last step beside it in ``final/`` (the final checkpoint, the same files), and
+writes the run metadata (schema in ``models/README.md``; ``validation_episodes``
+lists the episodes exactly). ``scripts/train.py`` and :mod:`baselines.rl.sweeps`
+call it.
 
 Examples
 --------
 >>> from baselines.rl.training import TrainConfig
 >>> TrainConfig(algo="ppo", timesteps=300_000).resolved_eval_freq()
 20000
+>>> [e.seed for e in TrainConfig(eval_episodes=2).validation_episodes()]
+[50000, 50001]
 """
 
 from __future__ import annotations
@@ -36,6 +43,7 @@ from baselines.cli import git_commit
 from baselines.evaluation import rollout
 from baselines.rl.agent import Agent
 from baselines.rl.checkpoints import METADATA_NAME, save_agent, write_json
+from baselines.rl.episodes import Episode, validation_episodes
 from baselines.rl.factories import (
     build_algo_kwargs,
     check_env_id,
@@ -52,10 +60,13 @@ from baselines.rl.hyperparameters import (
     merge_hyperparameters,
 )
 
+#: Sub-folder of a run's checkpoint folder holding the model of the last step.
+FINAL_DIR = "final"
 #: The env's action space, for checking hyperparameters without an env.
 _ACTION_SPACE = gym.spaces.Box(-1.0, 1.0, (1,))
 
 __all__ = [
+    "FINAL_DIR",
     "SeedEvalCallback",
     "TrainConfig",
     "TrainResult",
@@ -79,7 +90,7 @@ class TrainConfig:
     out : str or Path
         Checkpoint directory (created; its files are overwritten).
     timesteps : int, optional
-        Budget in env steps (default :func:`default_timesteps`).
+        Budget in env steps (default :func:`default_timesteps`: the matched budget).
     seed : int
         Run seed: torch/numpy/action space; training env ``i`` gets
         ``TRAIN_SEED_OFFSET + 1000 seed + i``.
@@ -93,7 +104,10 @@ class TrainConfig:
     eval_freq : int, optional
         Evaluate every this many env steps (default ``timesteps / 15``, >= 1000).
     eval_episodes : int
-        Validation episodes (seeds ``VALIDATION_SEEDS[:eval_episodes]``).
+        Validation episodes: the first ``eval_episodes`` of
+        :func:`~baselines.rl.episodes.validation_episodes` (seeds
+        ``VALIDATION_SEEDS[:eval_episodes]``, with other references on a
+        fixed-schedule env).
     tensorboard_log : str, optional
         TensorBoard log directory (needs the ``tensorboard`` package).
     progress_bar : bool
@@ -139,9 +153,13 @@ class TrainConfig:
             hp["n_envs"] = self.n_envs
         return hp
 
+    def validation_episodes(self) -> list[Episode]:
+        """The episodes of the periodic evaluation (model selection)."""
+        return validation_episodes(self.env_id, self.eval_episodes, self.env_kwargs)
+
     def validation_seeds(self) -> list[int]:
         """The seeds of the periodic evaluation."""
-        return list(VALIDATION_SEEDS[: self.eval_episodes])
+        return [e.seed for e in self.validation_episodes()]
 
     def check(self) -> None:
         """Check every value before any work.
@@ -237,7 +255,7 @@ def train_command(config: TrainConfig) -> str:
 
 
 class SeedEvalCallback(BaseCallback):
-    """Every ``eval_freq`` env steps: cost on the validation seeds; keep the best.
+    """Every ``eval_freq`` env steps: cost on the validation episodes; keep the best.
 
     The evaluation runs the raw env through :class:`~baselines.rl.agent.Agent` and
     :func:`baselines.evaluation.rollout`, with the training env's current
@@ -249,8 +267,8 @@ class SeedEvalCallback(BaseCallback):
     ----------
     eval_env : gymnasium.Env
         The raw evaluation env.
-    seeds : list of int
-        Validation seeds, one episode each.
+    episodes : list of Episode
+        Validation episodes (:meth:`TrainConfig.validation_episodes`).
     eval_freq : int
         Evaluation period [env steps].
     on_best : callable
@@ -262,23 +280,32 @@ class SeedEvalCallback(BaseCallback):
     def __init__(
         self,
         eval_env: gym.Env,
-        seeds: list[int],
+        episodes: list[Episode],
         eval_freq: int,
         on_best: Callable[[BaseAlgorithm, Any], None],
         log: Callable[[str], None] | None = None,
     ) -> None:
         super().__init__()
-        self.eval_env, self.seeds, self.eval_freq = eval_env, seeds, eval_freq
+        self.episodes = list(episodes)
+        self.seeds = [e.seed for e in self.episodes]
+        self.eval_env, self.eval_freq = eval_env, eval_freq
         self.on_best, self.log = on_best, log
         self.history: list[dict[str, Any]] = []
         self.best: dict[str, Any] = {}
         self.last = 0
 
+    def costs(self) -> list[float]:
+        """The current policy's cost on each validation episode (nothing saved)."""
+        agent = Agent(self.model, self.model.get_vec_normalize_env())
+        return [
+            float(rollout(self.eval_env, agent, seed=e.seed, options=e.options).cost)
+            for e in self.episodes
+        ]
+
     def evaluate(self) -> None:
         """Score the current policy; save it if it is the best so far."""
         vecnorm = self.model.get_vec_normalize_env()
-        agent = Agent(self.model, vecnorm)
-        costs = [rollout(self.eval_env, agent, seed=s).cost for s in self.seeds]
+        costs = self.costs()
         mean, std = float(np.mean(costs)), float(np.std(costs))
         n = int(self.num_timesteps)
         self.history.append({"timesteps": n, "mean_cost": mean, "std_cost": std})
@@ -323,6 +350,11 @@ class TrainResult:
         """Mean validation cost of the kept model."""
         return float(self.metadata["best_eval_cost_mean"])
 
+    @property
+    def final_directory(self) -> Path:
+        """The checkpoint folder of the model of the last step."""
+        return self.directory / FINAL_DIR
+
 
 def _metadata(
     config: TrainConfig,
@@ -330,6 +362,7 @@ def _metadata(
     callback: SeedEvalCallback,
     model: BaseAlgorithm,
     extra: dict[str, Any],
+    final_costs: list[float] | None = None,
 ) -> dict[str, Any]:
     best = callback.best
     train_seed = TRAIN_SEED_OFFSET + 1000 * config.seed
@@ -346,8 +379,12 @@ def _metadata(
         "best_eval_cost_mean": best.get("mean_cost"),
         "best_eval_cost_std": best.get("std_cost"),
         "eval_seeds": callback.seeds,
+        "validation_episodes": [e.as_dict() for e in callback.episodes],
         "eval_freq": callback.eval_freq,
         "evaluations": callback.history,
+        "final_timesteps": int(model.num_timesteps),
+        "final_eval_costs": final_costs,
+        "final_eval_cost_mean": float(np.mean(final_costs)) if final_costs else None,
         "hyperparameters": hp,
         "reward": config.env_kwargs.get("reward", "scaled"),
     } | extra
@@ -395,7 +432,13 @@ def train(
     command: str | None = None,
     log: Callable[[str], None] | None = None,
 ) -> TrainResult:
-    """Train ``config``; write ``best_model.zip``, ``obs_statistics.npz``, metadata.
+    """Train ``config``; write the selected and the final checkpoint and the metadata.
+
+    ``OUT/`` holds the selected checkpoint (``best_model.zip``,
+    ``obs_statistics.npz``, ``vecnormalize.pkl``: the model of the lowest mean
+    validation cost) and ``metadata.json``; ``OUT/final/`` the model of the last
+    step in the same files (:func:`~baselines.rl.checkpoints.load_agent` reads
+    both folders; its ``metadata.json`` says ``"checkpoint": "final"``).
 
     Parameters
     ----------
@@ -437,14 +480,22 @@ def train(
         save_agent(m, vecnorm, out, meta)
 
     callback = SeedEvalCallback(
-        eval_env, config.validation_seeds(), config.resolved_eval_freq(), on_best, log
+        eval_env, config.validation_episodes(), config.resolved_eval_freq(), on_best, log
     )
     model.learn(
         config.resolved_timesteps(), callback=callback, progress_bar=config.progress_bar
     )
+    # The model of the last step (after the last update, which follows the last
+    # periodic evaluation), whatever its validation cost: the final checkpoint,
+    # scored on the validation episodes for the record, not for selection.
+    final_costs = callback.costs()
+    final_meta = _metadata(config, hp, callback, model, extra, final_costs)
+    final_meta |= stamp("done")
+    save_agent(model, model.get_vec_normalize_env(), out / FINAL_DIR,
+               final_meta | {"checkpoint": "final"})  # fmt: skip
     # The final metadata beside the best model (whose files stay as saved).
     saved = json.loads((out / METADATA_NAME).read_text())
-    saved.update(_metadata(config, hp, callback, model, extra) | stamp("done"))
+    saved.update(final_meta)
     write_json(out / METADATA_NAME, saved)
     env.close()
     eval_env.close()

@@ -59,12 +59,15 @@ def _trainable(config: dict[str, Any]) -> None:
     )
     env, model = build_run(run)
     val_env = make_env(config["scenario"])
-    seeds = run.validation_seeds()
+    episodes = run.validation_episodes()
     total = int(config["timesteps"])
     for rung in range(1, 5):
         model.learn(total * rung // 4 - model.num_timesteps, reset_num_timesteps=False)
         agent = Agent(model, model.get_vec_normalize_env())
-        cost = float(np.mean([rollout(val_env, agent, seed=s).cost for s in seeds]))
+        cost = float(np.mean([
+            rollout(val_env, agent, seed=e.seed, options=e.options).cost
+            for e in episodes
+        ]))  # fmt: skip
         tune.report({"val_cost": cost, "timesteps": int(model.num_timesteps)})
     env.close()
 
