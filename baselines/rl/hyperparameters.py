@@ -15,6 +15,8 @@ __all__ = [
     "ALGOS",
     "ALGO_LABELS",
     "DEFAULT_GAMMA",
+    "MATCHED_TIMESTEPS",
+    "SWEEP_SEEDS",
     "TEST_SEEDS",
     "TRAIN_SEED_OFFSET",
     "VALIDATION_SEEDS",
@@ -44,18 +46,23 @@ ALGO_LABELS = {
 DEFAULT_GAMMA = 0.97
 #: Training env ``i`` of run seed ``s`` gets ``TRAIN_SEED_OFFSET + 1000 s + i``.
 TRAIN_SEED_OFFSET = 100_000
-#: Seeds of the periodic evaluation during training (model selection).
+#: Seeds of the periodic evaluation during training (model selection); on a
+#: fixed-schedule env each also gets another reference
+#: (:func:`baselines.rl.episodes.validation_episodes`).
 VALIDATION_SEEDS = tuple(range(50_000, 50_100))
-#: Seeds of the reported evaluation (``models/README.md``, the benchmark).
+#: Seeds of the benchmark's episodes (the shipped checkpoints' ``test_seeds``); the
+#: sweeps' held-out test set is :func:`baselines.rl.episodes.held_out_episodes`.
 TEST_SEEDS = (0, 1, 2, 3, 4)
 
-#: Training budget of the shipped checkpoints [env steps].
-_TIMESTEPS = {"ppo": 300_000, "recurrent_ppo": 150_000, "sac": 30_000, "td3": 30_000}
-#: Budgets of one (algorithm, env) that differ from the algorithm's: TD3 and SAC on
-#: EHA-v0 were still improving at 30k steps (median seeds 2.65x and 1.06x PPO's);
-#: at 100k TD3's median seed costs 529.6 (1.01x PPO's), SAC's below PPO's
-#: (models/README.md).
-_ENV_TIMESTEPS = {("td3", "EHA-v0"): 100_000, ("sac", "EHA-v0"): 100_000}
+#: The one training budget [env steps] at which the algorithms are compared: every
+#: algorithm, every training env. 300k is the shipped PPO's budget, the largest of
+#: the shipped checkpoints (RecurrentPPO had 150k, SAC and TD3 30k or 100k), so no
+#: algorithm gets less than it had; SAC and TD3 on EHA-v0 were still improving at
+#: 30k steps (median seeds 2.65x and 1.06x PPO's) and matched PPO at 100k.
+MATCHED_TIMESTEPS = 300_000
+#: Training seeds per (algorithm, training scenario) of a sweep: 10 for the cheap,
+#: high-variance on-policy learners, 5 for the off-policy ones (~10x slower per step).
+SWEEP_SEEDS = {"ppo": 10, "recurrent_ppo": 10, "sac": 5, "td3": 5}
 
 
 def check_algo(algo: str) -> str:
@@ -72,15 +79,17 @@ def check_algo(algo: str) -> str:
 
 
 def default_timesteps(algo: str, env_id: str = "EHA-v0") -> int:
-    """Training budget of the shipped checkpoints (env steps).
+    """Training budget (env steps): :data:`MATCHED_TIMESTEPS` for every algorithm.
 
-    Sized for a 2-core CPU (measured: PPO ~2,000 steps/s, RecurrentPPO ~600, SAC
-    and TD3 ~100-160): a few minutes each, see ``models/README.md``.
+    Measured on a 2-core CPU (one core per run): PPO ~1,500-2,800 steps/s,
+    RecurrentPPO ~135, SAC ~160-190, TD3 ~110-280, so a run takes 2-60 min.
+    ``env_id`` is accepted for the callers that pass it (the budget is one).
 
-    >>> default_timesteps("td3"), default_timesteps("td3", "EHA-Random-v0")
-    (100000, 30000)
+    >>> default_timesteps("td3"), default_timesteps("ppo", "EHA-Random-v0")
+    (300000, 300000)
     """
-    return _ENV_TIMESTEPS.get((check_algo(algo), env_id), _TIMESTEPS[algo])
+    check_algo(algo)
+    return MATCHED_TIMESTEPS
 
 
 def _on_policy(

@@ -1,7 +1,7 @@
 # rl-zoo3 hyperparameters of ppo_lstm on the eha-gym envs.
 # Generated from baselines.rl.default_hyperparameters by baselines.rl.zoo.write_zoo_files(); do not edit.
 EHA-v0:
-  n_timesteps: 150000
+  n_timesteps: 300000
   normalize:
     norm_obs: true
     norm_reward: false
@@ -20,7 +20,7 @@ EHA-v0:
   policy_kwargs: dict(activation_fn=nn.Tanh, log_std_init=-1.0, net_arch=[64], lstm_hidden_size=32,
     n_lstm_layers=1, enable_critic_lstm=True)
 EHA-Random-v0:
-  n_timesteps: 150000
+  n_timesteps: 300000
   normalize:
     norm_obs: true
     norm_reward: false

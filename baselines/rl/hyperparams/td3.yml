@@ -1,7 +1,7 @@
 # rl-zoo3 hyperparameters of td3 on the eha-gym envs.
 # Generated from baselines.rl.default_hyperparameters by baselines.rl.zoo.write_zoo_files(); do not edit.
 EHA-v0:
-  n_timesteps: 100000
+  n_timesteps: 300000
   normalize:
     norm_obs: true
     norm_reward: false
@@ -19,7 +19,7 @@ EHA-v0:
   noise_std: 0.1
   policy_kwargs: dict(net_arch=[64, 64], activation_fn=nn.ReLU)
 EHA-Random-v0:
-  n_timesteps: 30000
+  n_timesteps: 300000
   normalize:
     norm_obs: true
     norm_reward: false
