@@ -1,20 +1,26 @@
 """Training sweeps: seeds x algorithms x scenarios, each run trained and evaluated.
 
-    python scripts/sweep.py                          # PPO on paper + random, 3 seeds x 50k steps (~3 min, 2 cores)
+    python scripts/sweep.py                          # PPO on paper + random, 10 seeds x 300k steps (the protocol)
     python scripts/sweep.py --quick                  # smoke run: 1 tiny PPO run on the paper scenario
-    python scripts/sweep.py --algos ppo sac --seeds 5 --timesteps 300000 --backend ray --address auto
+    python scripts/sweep.py --algos ppo sac --backend ray --address auto   # 10 PPO and 5 SAC seeds each
     python scripts/sweep.py --tune --backend ray     # ASHA search first, then the sweep with the best values
-    python scripts/sweep.py --algos sac --seeds 5 --timesteps 30000 --resume --export models  # ship the runs
+    python scripts/sweep.py --algos sac --resume --export models   # ship the runs
 
-Each job trains one run with baselines.rl.training.train (model selection on the
-validation seeds) into OUT/runs/<algo>_<scenario>_seed<k>_<id>/, then evaluates the
-selected model on held-out seeds (episodes 0..eval_seeds-1, the benchmark's seeds;
-never seen in training or selection) on the raw env (cost: the summed info["cost"]). Rows
-are appended to OUT/sweep.jsonl as jobs finish (--resume skips the finished ones);
-the best checkpoint per (algorithm, scenario) is copied to OUT/best/<algo>_<scenario>/
-(load it with `python scripts/benchmark.py --agent OUT/best/<algo>_<scenario>/best_model.zip`),
-and a table of the evaluation cost, mean +- std over seeds, goes to stdout and
-OUT/sweep.md. The library is baselines.rl.sweeps (and baselines.rl.tuning for --tune:
+Every algorithm trains for the one matched budget (baselines.rl.MATCHED_TIMESTEPS,
+300k env steps) on 10 seeds (PPO, RecurrentPPO) or 5 (SAC, TD3) unless told
+otherwise. Each job trains one run with baselines.rl.training.train (model selection
+on validation episodes that are no test episode: other references on EHA-v0, seeds
+50000+ on EHA-Random-v0) into OUT/runs/<algo>_<scenario>_seed<k>_<id>/, then
+evaluates its selected and its final checkpoint on the scenario's held-out test
+episodes (baselines.rl.sweeps.scenario_test_episodes: on EHA-v0 the paper episode,
+square waves of 4 s and 7 s and 10 random-step episodes; on EHA-Random-v0 seeds
+0-49) on the raw env (cost: the summed info["cost"]). Rows are appended to
+OUT/sweep.jsonl as jobs finish (--resume skips the finished ones); the run of the
+lowest validation cost per (algorithm, scenario) is copied to
+OUT/best/<algo>_<scenario>/ (load it with
+`python scripts/benchmark.py --agent OUT/best/<algo>_<scenario>/best_model.zip`), and
+a table of the test cost (IQM [95 % CI] over seeds x distinct episodes, selected and
+final checkpoints) goes to stdout and OUT/sweep.md. The library is baselines.rl.sweeps (and baselines.rl.tuning for --tune:
 Ray Tune's ASHA over learning rate, gamma and n_steps, results in OUT/tune_best.json).
 """
 
@@ -32,6 +38,7 @@ if str(ROOT) not in sys.path:
 
 from baselines import cli  # noqa: E402
 from baselines.common.backends import BACKENDS  # noqa: E402
+from baselines.rl.hyperparameters import MATCHED_TIMESTEPS  # noqa: E402
 from baselines.rl.sweeps import SweepSpec  # noqa: E402
 
 #: Hyperparameter overrides of --quick (a PPO update every 128 samples).
@@ -55,14 +62,17 @@ class Args:
     """algorithms (baselines.rl.ALGOS: ppo, sac, td3, recurrent_ppo)"""
     scenarios: list[str] = field(default_factory=lambda: ["paper", "random"])
     """training scenarios (baselines.common.scenarios.SCENARIOS); evaluation on the same"""
-    seeds: int = 3
-    """training seeds 0..seeds-1 per (algorithm, scenario)"""
-    timesteps: int = 50_000
-    """training budget per job [env steps] (the shipped checkpoints use 300k for PPO)"""
+    seeds: int | None = None
+    """training seeds 0..seeds-1 per (algorithm, scenario) (default: 10 for ppo and
+    recurrent_ppo, 5 for sac and td3, baselines.rl.SWEEP_SEEDS)"""
+    timesteps: int = MATCHED_TIMESTEPS
+    """training budget per job [env steps] (default: the matched budget of every
+    algorithm, baselines.rl.MATCHED_TIMESTEPS)"""
     hparams: str | None = None
     """hyperparameter overrides for every algorithm: a JSON object or a JSON file"""
-    eval_seeds: int = 5
-    """held-out evaluation episodes per job: seeds 0..eval_seeds-1"""
+    test_episodes: int | None = None
+    """held-out test episodes per job: the first N of the scenario's test set
+    (default all: 13 on EHA-v0, 50 on EHA-Random-v0)"""
     val_episodes: int = 3
     """validation episodes per periodic evaluation during training (model selection)"""
     eval_freq: int | None = None
@@ -76,7 +86,7 @@ class Args:
     resume: bool = False
     """keep the rows in OUT/sweep.jsonl and run only the missing jobs"""
     quick: bool = False
-    """smoke run: PPO, paper scenario, 1 seed, 2048 steps, 2 evaluation seeds"""
+    """smoke run: PPO, paper scenario, 1 seed, 2048 steps, 2 test episodes"""
     tune: bool = False
     """hyperparameter search (Ray Tune, ASHA) before the sweep; needs --backend ray"""
     tune_samples: int = 8
@@ -111,7 +121,7 @@ def parse_args(argv: list[str] | None = None) -> tuple[Args, SweepSpec]:
     args = cli.parse(Args, argv, p)
     if args.quick:
         args.algos, args.scenarios, args.seeds = ["ppo"], ["paper"], 1
-        args.timesteps, args.eval_seeds, args.val_episodes = QUICK_TIMESTEPS, 2, 2
+        args.timesteps, args.test_episodes, args.val_episodes = QUICK_TIMESTEPS, 2, 2
         args.tune_samples = min(args.tune_samples, 4)
     try:
         overrides = cli.json_object_arg(args.hparams, "hparams")
@@ -121,7 +131,7 @@ def parse_args(argv: list[str] | None = None) -> tuple[Args, SweepSpec]:
             seeds=args.seeds,
             timesteps=args.timesteps,
             hparams=({**QUICK_HPARAMS, **overrides} if args.quick else overrides),
-            eval_seeds=args.eval_seeds,
+            test_episodes=args.test_episodes,
             val_episodes=args.val_episodes,
             eval_freq=args.eval_freq,
         )

@@ -32,7 +32,7 @@ def _sweep(out: Path, backend: str, *extra: str) -> tuple[int, str]:
         "--scenarios", "paper",
         "--seeds", "2",
         "--timesteps", "256",
-        "--eval-seeds", "1",
+        "--test-episodes", "1",
         "--val-episodes", "1",
         "--hparams", json.dumps(TINY_PPO),
         *extra,
@@ -45,6 +45,10 @@ def _interrupt_and_resume(out: Path, backend: str, capsys) -> list[dict]:
     assert rc == 0
     rows = [json.loads(line) for line in text.splitlines()]
     assert len(rows) == 2 and all(r["error"] is None for r in rows)
+    for r in rows:  # the paper episode, by the selected and the final checkpoint
+        assert r["eval_episodes"] == [{"seed": 0}] and r["eval_seeds"] == [0]
+        assert len(r["eval_costs"]) == len(r["final_eval_costs"]) == 1
+        assert (Path(r["checkpoint"]) / "final" / "best_model.zip").is_file()
     # Interrupted midway: one row lost (and a line cut by the crash).
     kept, lost = rows[0], rows[1]
     (out / "sweep.jsonl").write_text(json.dumps(kept) + "\n" + '{"algo": "pp')
@@ -80,8 +84,8 @@ def test_ray_sweep_checkpoints_load_in_the_benchmark(tmp_path, capsys):
     for r in rows:
         assert (Path(r["checkpoint"]) / "best_model.zip").is_file()
         assert r["trained_timesteps"] >= 256
-    # The best copy is the lower-cost seed's run.
-    best = min(rows, key=lambda r: r["eval_cost_mean"])
+    # The best copy is the lower-validation-cost seed's run (never chosen on test).
+    best = min(rows, key=lambda r: r["val_cost"])
     meta = json.loads((out / "best" / "ppo_paper" / "metadata.json").read_text())
     assert meta["seed"] == best["seed"]
     agent = out / "best" / "ppo_paper" / "best_model.zip"
@@ -140,10 +144,11 @@ def test_process_sweep_resumes_and_matches_a_standalone_training(tmp_path, capsy
 
 
 def test_train_job_error_is_a_row_not_an_exit(tmp_path):
+    from baselines.rl.episodes import Episode
     from baselines.rl.sweeps import TrainJob, run_train_job
 
     job = TrainJob("ppo", "paper", 0, 256, json.dumps({"n_step": 3}),
-                   str(tmp_path / "bad"), (0,), 1)  # fmt: skip
+                   str(tmp_path / "bad"), (Episode(0),), 1)  # fmt: skip
     row = run_train_job(job)
     assert row["error"].startswith("ValueError: unknown hyperparameter(s) ['n_step']")
     assert row["eval_cost_mean"] is None and row["wall_time"] > 0
@@ -159,13 +164,17 @@ def test_export_writes_the_models_layout_the_benchmark_reads(tmp_path, capsys):
     rows = [json.loads(line) for line in text.splitlines()]
     for seed in (0, 1):
         folder = models / "ppo_eha_v0" / f"seed{seed}"
-        assert sorted(p.name for p in folder.iterdir()) == sorted(
-            ["best_model.zip", "metadata.json", "obs_statistics.npz", "vecnormalize.pkl"]
-        )
+        files = ["best_model.zip", "metadata.json", "obs_statistics.npz",
+                 "vecnormalize.pkl"]  # fmt: skip
+        assert sorted(p.name for p in folder.iterdir()) == sorted([*files, "final"])
+        # The final checkpoint, whole, beside the selected one.
+        assert sorted(p.name for p in (folder / "final").iterdir()) == sorted(files)
         meta = json.loads((folder / "metadata.json").read_text())
         assert meta["seed"] == seed and "--export" in meta["sweep_command"]
         run_row = next(r for r in rows if r["seed"] == seed)
         assert meta["test_costs"] == run_row["eval_costs"] and meta["test_seeds"] == [0]
+        assert meta["final_test_costs"] == run_row["final_eval_costs"]
+        assert meta["test_episodes"] == [{"seed": 0}]
         assert meta["command"].startswith("python scripts/train.py --algo ppo")
         run = next(r for r in rows if r["seed"] == seed)
         src = Path(run["checkpoint"]) / "best_model.zip"
@@ -183,3 +192,88 @@ def test_export_writes_the_models_layout_the_benchmark_reads(tmp_path, capsys):
     clash = rows[0] | {"timesteps": 999}
     with pytest.raises(ValueError, match="two runs export to .*seed0"):
         export_runs([rows[0], clash], models)
+
+
+# ------------------------------------------------------------------ summaries
+def _rows(costs: list[list[float]], final: list[list[float]] | None = None) -> list[dict]:
+    final = final or costs
+    return [
+        {"algo": "ppo", "scenario": "paper", "timesteps": 300_000, "seed": i,
+         "error": None, "eval_costs": c, "eval_cost_mean": sum(c) / len(c),
+         "final_eval_costs": f, "val_cost": 10.0 + i}
+        for i, (c, f) in enumerate(zip(costs, final, strict=True))
+    ]  # fmt: skip
+
+
+def _cells(table: str) -> list[str]:
+    return [c.strip() for c in table.splitlines()[-1].strip("|").split("|")]
+
+
+def test_summary_counts_identical_episodes_as_one_task():
+    """A deterministic scenario measured on 5 seeds (the old EHA-v0 rows: one episode)
+    is seeds x 1: its interval is that of the 4 runs' costs alone."""
+    import numpy as np
+
+    from baselines.common.intervals import iqm_interval
+    from baselines.rl.sweeps import summarize
+
+    per_run = [500.0, 420.0, 610.0, 455.0]
+    same = _rows([[c] * 5 for c in per_run])
+    cells = _cells(summarize(same, {}))
+    assert cells[3:5] == ["4", "1"]  # runs, tasks
+    assert cells[5] == str(iqm_interval(np.array(per_run)[:, None]))
+    # Five seeds as five tasks would resample each column: another interval.
+    assert cells[5] != str(iqm_interval(np.array([[c] * 5 for c in per_run])))
+    # Distinct episodes (held-out references) are tasks of their own.
+    varied = _rows([[c, c + 1.0, 2.0 * c] for c in per_run])
+    assert _cells(summarize(varied, {}))[4] == "3"
+
+
+def test_summary_reports_the_final_checkpoint_and_the_validation_best():
+    import numpy as np
+
+    from baselines.common.intervals import iqm_interval
+    from baselines.rl.sweeps import summarize
+
+    rows = _rows([[5.0, 6.0], [1.0, 2.0]], final=[[7.0, 9.0], [3.0, 4.0]])
+    # The best seed is the lowest validation cost (seed 0: 10.0), not test (seed 1).
+    best = {"ppo_paper": rows[0]}
+    cells = _cells(summarize(rows, best))
+    assert cells[6] == str(iqm_interval(np.array([[7.0, 9.0], [3.0, 4.0]])))
+    assert cells[8:] == ["0", "5.5"]
+
+
+def test_select_best_chooses_on_validation(tmp_path):
+    from baselines.rl.sweeps import select_best
+
+    rows = _rows([[5.0], [1.0]])
+    for r in rows:
+        r["checkpoint"] = str(tmp_path / f"run{r['seed']}")
+        Path(r["checkpoint"]).mkdir()
+        (Path(r["checkpoint"]) / "tag").write_text(str(r["seed"]))
+    best = select_best(rows, tmp_path)
+    assert best["ppo_paper"]["seed"] == 0  # validation 10.0 < 11.0; test 5.0 > 1.0
+    assert (tmp_path / "best" / "ppo_paper" / "tag").read_text() == "0"
+
+
+def test_sweep_defaults_are_the_protocol():
+    from scripts import sweep
+
+    _, spec = sweep.parse_args(["--algos", "ppo", "recurrent_ppo", "sac", "td3"])
+    assert spec.timesteps == 300_000
+    assert [spec.seeds_of(a) for a in spec.algos] == [10, 10, 5, 5]
+    from baselines.rl.sweeps import build_jobs
+
+    jobs = build_jobs(spec, Path("/tmp/unused"))
+    assert len(jobs) == 2 * (10 + 10 + 5 + 5)  # paper and random scenarios
+    assert {j.timesteps for j in jobs} == {300_000}
+    paper = next(j for j in jobs if j.scenario == "paper")
+    rand = next(j for j in jobs if j.scenario == "random")
+    assert len(paper.test_episodes) == 13 and len(rand.test_episodes) == 50
+
+
+def test_unknown_scenario_names_the_value():
+    from baselines.rl.sweeps import scenario_test_episodes
+
+    with pytest.raises(ValueError, match=r"unknown scenario 'mars'; expected one of"):
+        scenario_test_episodes("mars")

@@ -25,7 +25,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
 __all__ = [
+    "ROUNDOFF",
     "Interval",
+    "distinct_tasks",
     "Profile",
     "iqm",
     "iqm_interval",
@@ -48,6 +50,36 @@ def _scores(scores: ArrayLike, name: str = "scores") -> FloatArray:
     if not np.all(np.isfinite(x)):
         raise ValueError(f"{name} must be finite, got {x[~np.isfinite(x)][:3]} ...")
     return x
+
+
+#: Relative difference below which two costs are one (the benchmark's tolerance,
+#: ``baselines.benchmark.aggregate.ROUNDOFF``: the same episode gives the same bits).
+ROUNDOFF = 1e-12
+
+
+def distinct_tasks(scores: ArrayLike, *, rtol: float = ROUNDOFF) -> FloatArray:
+    """``scores`` with each repeated task (column) kept once: the (runs, tasks) form.
+
+    A column equal to an earlier one for every run (to ``rtol``) is the same
+    episode measured again (a deterministic env gives one episode for every seed),
+    not another task: counting it would narrow the interval for nothing. The
+    first of each set of equal columns is kept, in order.
+
+    Examples
+    --------
+    >>> distinct_tasks([[1.0, 1.0, 2.0], [3.0, 3.0, 4.0]]).tolist()  # 2 tasks
+    [[1.0, 2.0], [3.0, 4.0]]
+    >>> distinct_tasks([[1.0, 1.0], [3.0, 5.0]]).shape  # equal for one run only
+    (2, 2)
+    """
+    x = _scores(scores)
+    kept: list[int] = []
+    for j in range(x.shape[1]):
+        if not any(
+            np.allclose(x[:, j], x[:, k], rtol=rtol, atol=0.0) for k in kept
+        ):
+            kept.append(j)
+    return x[:, kept]
 
 
 def iqm(scores: ArrayLike) -> float:

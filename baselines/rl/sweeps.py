@@ -1,9 +1,12 @@
 """Training sweeps: seeds x algorithms x scenarios, each run trained and evaluated.
 
 Each :class:`TrainJob` trains one run with :func:`baselines.rl.training.train` (model
-selection on the validation seeds) into its own checkpoint folder, then evaluates the
-selected model on held-out seeds (the benchmark's episodes; never seen in training or
-selection) with :func:`baselines.evaluation.rollout` (cost: summed ``info["cost"]``).
+selection on the validation episodes, :func:`baselines.rl.episodes.
+validation_episodes`) into its own checkpoint folder, then evaluates the selected and
+the final checkpoint on the scenario's held-out test episodes
+(:func:`scenario_test_episodes`: the benchmark's episode 0 first; never used in
+selection) with :func:`baselines.evaluation.rollout` (cost: summed
+``info["cost"]``).
 :func:`run_sweep` runs the jobs on the serial, process or Ray backend
 (:func:`baselines.common.backends.run`), appends one row per finished job to
 ``OUT/sweep.jsonl`` (``resume=True`` skips the finished ones), copies the best
@@ -30,12 +33,14 @@ from pathlib import Path
 from typing import Any
 
 from baselines import cli
+from baselines.rl.episodes import Episode
 
 __all__ = [
     "SweepSpec",
     "TrainJob",
     "build_jobs",
     "evaluate",
+    "scenario_test_episodes",
     "export_group",
     "export_runs",
     "failure_row",
@@ -60,14 +65,18 @@ class SweepSpec:
     scenarios : list of str
         Training scenarios (``baselines.common.scenarios.SCENARIOS``); evaluation on
         the same.
-    seeds : int
-        Training seeds ``0..seeds-1`` per (algorithm, scenario).
+    seeds : int, optional
+        Training seeds ``0..seeds-1`` per (algorithm, scenario) (default the
+        algorithm's :data:`~baselines.rl.hyperparameters.SWEEP_SEEDS`: 10 for PPO
+        and RecurrentPPO, 5 for SAC and TD3).
     timesteps : int
-        Budget per run [env steps].
+        Budget per run [env steps] (default the matched budget,
+        :data:`~baselines.rl.hyperparameters.MATCHED_TIMESTEPS`).
     hparams : dict
         Overrides of the defaults for every algorithm.
-    eval_seeds : int
-        Held-out evaluation episodes per run: seeds ``0..eval_seeds-1``.
+    test_episodes : int, optional
+        Held-out test episodes per run: the first ``test_episodes`` of
+        :func:`scenario_test_episodes` (default all of them).
     val_episodes : int
         Validation episodes per periodic evaluation (model selection).
     eval_freq : int, optional
@@ -76,10 +85,10 @@ class SweepSpec:
 
     algos: list[str] = field(default_factory=lambda: ["ppo"])
     scenarios: list[str] = field(default_factory=lambda: ["paper", "random"])
-    seeds: int = 3
-    timesteps: int = 50_000
+    seeds: int | None = None
+    timesteps: int = field(default_factory=lambda: _matched())
     hparams: dict[str, Any] = field(default_factory=dict)
-    eval_seeds: int = 5
+    test_episodes: int | None = None
     val_episodes: int = 3
     eval_freq: int | None = None
 
@@ -95,15 +104,51 @@ class SweepSpec:
                 raise ValueError(
                     f"unknown scenario {s!r}; expected one of {sorted(SCENARIOS)}"
                 )
-        for name in ("seeds", "timesteps", "eval_seeds", "val_episodes"):
-            if getattr(self, name) < 1:
+        for name in ("seeds", "timesteps", "test_episodes", "val_episodes"):
+            if getattr(self, name) is not None and getattr(self, name) < 1:
                 flag = name.replace("_", "-")
                 raise ValueError(f"--{flag} must be >= 1, got {getattr(self, name)}")
+
+    def seeds_of(self, algo: str) -> int:
+        """Training seeds of ``algo``: ``seeds`` or the algorithm's default."""
+        from baselines.rl.hyperparameters import SWEEP_SEEDS
+
+        return self.seeds or SWEEP_SEEDS[algo]
 
     @property
     def hparams_json(self) -> str:
         """The overrides as canonical JSON (sorted keys): part of a row's identity."""
         return json.dumps(self.hparams, sort_keys=True)
+
+
+def _matched() -> int:
+    from baselines.rl.hyperparameters import MATCHED_TIMESTEPS
+
+    return MATCHED_TIMESTEPS
+
+
+def scenario_test_episodes(scenario: str) -> list[Episode]:
+    """The held-out test episodes of a training scenario.
+
+    :func:`baselines.rl.episodes.held_out_episodes` of the scenario's env: on
+    EHA-v0 (and every fixed-schedule env) the paper episode, square waves of 4 s
+    and 7 s and random steps on seeds 0-9 (13 episodes); on EHA-Random-v0 seeds
+    0-49. The first is always the benchmark's episode 0.
+
+    Raises
+    ------
+    ValueError
+        Naming an unknown scenario and listing the known ones.
+    """
+    from baselines.common.scenarios import SCENARIOS
+    from baselines.rl.episodes import held_out_episodes
+
+    if scenario not in SCENARIOS:
+        raise ValueError(
+            f"unknown scenario {scenario!r}; expected one of {sorted(SCENARIOS)}"
+        )
+    env_id, kwargs = SCENARIOS[scenario]
+    return held_out_episodes(env_id, kwargs)
 
 
 @dataclass(frozen=True)
@@ -118,7 +163,8 @@ class TrainJob:
     """Hyperparameter overrides, canonical JSON (sorted keys)."""
     checkpoint: str
     """Checkpoint folder of the run."""
-    eval_seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
+    test_episodes: tuple[Episode, ...] = (Episode(0),)
+    """Held-out test episodes (:func:`scenario_test_episodes`)."""
     val_episodes: int = 3
     eval_freq: int | None = None
 
@@ -151,28 +197,35 @@ def build_jobs(
     for algo in spec.algos:
         for scenario in spec.scenarios:
             hp = (hparams or {}).get(f"{algo}_{scenario}", spec.hparams_json)
-            for seed in range(spec.seeds):
+            test = tuple(scenario_test_episodes(scenario)[: spec.test_episodes])
+            for seed in range(spec.seeds_of(algo)):
                 name = run_id(algo, scenario, seed, spec.timesteps, hp)
                 ckpt = str((out / "runs" / name).resolve())
-                eval_seeds = tuple(range(spec.eval_seeds))
                 jobs.append(
                     TrainJob(algo, scenario, seed, spec.timesteps, hp, ckpt,
-                             eval_seeds, spec.val_episodes, spec.eval_freq)
+                             test, spec.val_episodes, spec.eval_freq)
                 )  # fmt: skip
     return jobs
 
 
 def evaluate(
-    checkpoint: str | Path, scenario: str, seeds: tuple[int, ...]
+    checkpoint: str | Path,
+    scenario: str,
+    episodes: list[Episode] | tuple[Episode | int, ...],
 ) -> list[float]:
-    """Cost (summed ``info["cost"]``) of a checkpoint on episodes of ``scenario``."""
+    """Cost (summed ``info["cost"]``) of a checkpoint on episodes of ``scenario``.
+
+    ``episodes`` are :class:`~baselines.rl.episodes.Episode` (a plain int: that
+    seed with the env's own reference), e.g. :func:`scenario_test_episodes`.
+    """
     from baselines.common.scenarios import make_env
     from baselines.evaluation import rollout
     from baselines.rl.checkpoints import load_agent
 
     env = make_env(scenario)
     agent = load_agent(checkpoint, env=env)
-    costs = [float(rollout(env, agent, seed=s).cost) for s in seeds]
+    eps = [e if isinstance(e, Episode) else Episode(int(e)) for e in episodes]
+    costs = [float(rollout(env, agent, seed=e.seed, options=e.options).cost) for e in eps]
     env.close()
     return costs
 
@@ -181,7 +234,7 @@ def _train_and_evaluate(job: TrainJob) -> dict[str, Any]:
     import numpy as np
 
     from baselines.common.scenarios import SCENARIOS
-    from baselines.rl.training import TrainConfig, train
+    from baselines.rl.training import FINAL_DIR, TrainConfig, train
 
     env_id, env_kwargs = SCENARIOS[job.scenario]
     ckpt = Path(job.checkpoint)
@@ -199,13 +252,17 @@ def _train_and_evaluate(job: TrainJob) -> dict[str, Any]:
     )
     with (ckpt / "train.log").open("w") as f:
         meta = train(config, log=lambda line: print(line, file=f, flush=True)).metadata
-    costs = evaluate(ckpt, job.scenario, job.eval_seeds)
+    costs = evaluate(ckpt, job.scenario, job.test_episodes)
+    final = evaluate(ckpt / FINAL_DIR, job.scenario, job.test_episodes)
     return {
         "env_id": env_id,
         "eval_costs": costs,
         "eval_cost_mean": float(np.mean(costs)),
         "eval_cost_std": float(np.std(costs)),
+        "final_eval_costs": final,
+        "final_eval_cost_mean": float(np.mean(final)),
         "val_cost": meta.get("best_eval_cost_mean"),
+        "final_val_cost": meta.get("final_eval_cost_mean"),
         "best_timesteps": meta.get("best_timesteps"),
         "trained_timesteps": meta.get("trained_timesteps"),
         "train_wall_time": meta.get("wall_time_s"),
@@ -216,11 +273,20 @@ def _empty_row(job: TrainJob) -> dict[str, Any]:
     row: dict[str, Any] = {
         k: getattr(job, k) for k in ("algo", "scenario", "seed", "timesteps", "hparams")
     }
-    keys = ("env_id", "eval_costs", "eval_cost_mean", "eval_cost_std", "val_cost",
+    keys = ("env_id", "eval_costs", "eval_cost_mean", "eval_cost_std",
+            "final_eval_costs", "final_eval_cost_mean", "val_cost", "final_val_cost",
             "best_timesteps", "trained_timesteps", "train_wall_time",
             "wall_time")  # fmt: skip
     row |= dict.fromkeys(keys) | {"checkpoint": job.checkpoint}
-    return row | {"eval_seeds": list(job.eval_seeds), "error": None}
+    return row | _episodes(job) | {"error": None}
+
+
+def _episodes(job: TrainJob) -> dict[str, Any]:
+    """The row's record of its test episodes (seeds, and the episodes in full)."""
+    return {
+        "eval_seeds": [e.seed for e in job.test_episodes],
+        "eval_episodes": [e.as_dict() for e in job.test_episodes],
+    }
 
 
 def run_train_job(job: TrainJob) -> dict[str, Any]:
@@ -240,28 +306,25 @@ def run_train_job(job: TrainJob) -> dict[str, Any]:
 
 def failure_row(job: TrainJob, error: str) -> dict[str, Any]:
     """A row for a job whose worker raised or died (no result came back)."""
-    return (
-        _empty_row(job)
-        | dataclasses.asdict(job)
-        | {
-            "eval_seeds": list(job.eval_seeds),
-            "error": error,
-        }
-    )
+    fields = {f.name: getattr(job, f.name) for f in dataclasses.fields(job)}
+    fields.pop("test_episodes")
+    return _empty_row(job) | fields | _episodes(job) | {"error": error}
 
 
 # ----------------------------------------------------------------- summarising
 def select_best(rows: list[dict[str, Any]], out: Path) -> dict[str, dict[str, Any]]:
-    """Copy the lowest-eval-cost checkpoint of each (algorithm, scenario) to OUT/best/.
+    """Copy the lowest-validation-cost run of each (algorithm, scenario) to OUT/best/.
 
-    Returns ``{"<algo>_<scenario>": row}`` of the selected runs.
+    The run is chosen on its validation cost (``val_cost``, the episodes of model
+    selection), never on the test cost it is then reported with. Returns
+    ``{"<algo>_<scenario>": row}`` of the selected runs.
     """
     best: dict[str, dict[str, Any]] = {}
     for r in rows:
-        if r.get("error") or r.get("eval_cost_mean") is None:
+        if r.get("error") or r.get("eval_cost_mean") is None or r.get("val_cost") is None:
             continue
         name = f"{r['algo']}_{r['scenario']}"
-        if name not in best or r["eval_cost_mean"] < best[name]["eval_cost_mean"]:
+        if name not in best or r["val_cost"] < best[name]["val_cost"]:
             best[name] = r
     for name, r in best.items():
         dest = out / "best" / name
@@ -273,9 +336,10 @@ def select_best(rows: list[dict[str, Any]], out: Path) -> dict[str, dict[str, An
     return best
 
 
-#: Files of a run that a shipped checkpoint keeps (not its train.log).
-#: Files of a run copied by :func:`export_runs` (the statistics where there are some).
+#: Files of a run copied by :func:`export_runs` (the statistics where there are
+#: some), and the folder of its final checkpoint (not its train.log).
 EXPORTED_FILES = ("best_model.zip", "metadata.json", "obs_statistics.npz", "vecnormalize.pkl")
+EXPORTED_FINAL = "final"
 
 
 def export_group(row: dict[str, Any]) -> str:
@@ -308,8 +372,10 @@ def export_runs(
     :func:`baselines.benchmark.jobs.discover_agents`
     reads as one agent of several training seeds. Each copy's ``metadata.json``
     gains ``"sweep_command"`` (``command``, default this process's command line),
-    beside the training command it already records, ``"test_seeds"`` and
-    ``"test_costs"`` (the row's held-out evaluation). A folder is replaced whole
+    beside the training command it already records, ``"test_seeds"``,
+    ``"test_episodes"`` (in full), ``"test_costs"`` (the selected checkpoint's) and
+    ``"final_test_costs"`` (the final checkpoint's, copied in ``final/``). A folder
+    is replaced whole
     (written beside it, then renamed); each group folder gets its model card
     (:func:`baselines.rl.checkpoints.model_card`). Returns the folders written.
 
@@ -339,10 +405,15 @@ def export_runs(
         for name in EXPORTED_FILES:
             if (Path(r["checkpoint"]) / name).exists() or name in EXPORTED_FILES[:2]:
                 shutil.copy2(Path(r["checkpoint"]) / name, tmp / name)
+        if (Path(r["checkpoint"]) / EXPORTED_FINAL).is_dir():
+            shutil.copytree(Path(r["checkpoint"]) / EXPORTED_FINAL, tmp / EXPORTED_FINAL)
         meta = json.loads((tmp / "metadata.json").read_text())
         meta["sweep_command"] = command
-        # The sweep's held-out evaluation (the benchmark's episodes), as measured.
+        # The sweep's held-out evaluation (the benchmark's episode 0 first), as
+        # measured, of the selected and of the final checkpoint.
         meta["test_seeds"], meta["test_costs"] = r["eval_seeds"], r["eval_costs"]
+        meta["test_episodes"] = r.get("eval_episodes")
+        meta["final_test_costs"] = r.get("final_eval_costs")
         cli.atomic_write_text(tmp / "metadata.json", json.dumps(meta, indent=1) + "\n")
         shutil.rmtree(target, ignore_errors=True)
         tmp.rename(target)
@@ -353,42 +424,65 @@ def export_runs(
     return list(targets)
 
 
-def summarize(rows: list[dict[str, Any]], best: dict[str, dict[str, Any]]) -> str:
-    """Markdown table per (algo, scenario): IQM [95 % CI] over seeds x episodes, mean.
+def _task_matrix(rows: list[dict[str, Any]], key: str) -> Any:
+    """The runs x distinct-tasks matrix of ``key`` (None: missing or ragged)."""
+    import numpy as np
 
-    The IQM and its stratified-bootstrap interval (:mod:`baselines.benchmark.
+    from baselines.common.intervals import distinct_tasks
+
+    costs = [r.get(key) or [] for r in rows]
+    if not costs or not costs[0] or any(len(c) != len(costs[0]) for c in costs):
+        return None
+    return distinct_tasks(np.array(costs, dtype=float))
+
+
+def summarize(rows: list[dict[str, Any]], best: dict[str, dict[str, Any]]) -> str:
+    """Markdown table per (algorithm, scenario, budget): test cost IQM [95 % CI].
+
+    The IQM and its stratified-bootstrap interval (:mod:`baselines.common.
     intervals`, rliable's statistics) are over the matrix of training seeds x
-    evaluation episodes (every run evaluated on the same episodes, each episode a
-    task); the mean ± std is over the seeds of each run's mean.
+    tasks, for the selected and for the final checkpoints. The tasks are the
+    distinct test episodes: episodes that give every run the same cost (the seeds
+    of a deterministic env, which all give one episode) are one task
+    (:func:`~baselines.common.intervals.distinct_tasks`), so such a scenario
+    measured on several seeds is seeds x 1, as rliable has it. The mean ± std is
+    over the seeds of each run's mean test cost; the best seed is the one of the
+    lowest *validation* cost (the one copied to ``best/``), with its test cost.
     """
     import numpy as np
 
     from baselines.common.intervals import iqm_interval
 
     lines = [
-        "| algorithm | scenario | eval cost IQM [95 % CI] (seeds x episodes) | "
-        "mean ± std over seeds | best seed | best cost | n |",
-        "|---|---|---|---|---|---|---|",
+        "| algorithm | scenario | budget | runs | tasks "
+        "| selected: test cost IQM [95 % CI] | final: test cost IQM [95 % CI] "
+        "| selected: mean ± std over seeds | best seed (validation) | its test cost |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
-    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    groups: dict[tuple[str, str, Any], list[dict[str, Any]]] = {}
     for r in rows:
-        groups.setdefault((r["algo"], r["scenario"]), []).append(r)
-    for (algo, scenario), rs in groups.items():
+        groups.setdefault((r["algo"], r["scenario"], r["timesteps"]), []).append(r)
+    for (algo, scenario, budget), rs in groups.items():
         ok = [
             r for r in rs if not r.get("error") and r.get("eval_cost_mean") is not None
         ]
-        ci, cell, bs, bc = "-", "-", "-", "-"
+        ci, final_ci, cell, tasks, bs, bc = "-", "-", "-", "-", "-", "-"
         if ok:
             v = np.array([r["eval_cost_mean"] for r in ok], dtype=float)
             cell = f"{v.mean():.4g} ± {v.std():.2g}"
-            costs = [r.get("eval_costs") or [] for r in ok]
-            if costs[0] and all(len(c) == len(costs[0]) for c in costs):
-                ci = str(iqm_interval(np.array(costs, dtype=float)))
-            if b := best.get(f"{algo}_{scenario}"):
+            if (m := _task_matrix(ok, "eval_costs")) is not None:
+                ci, tasks = str(iqm_interval(m)), str(m.shape[1])
+            if (m := _task_matrix(ok, "final_eval_costs")) is not None:
+                final_ci = str(iqm_interval(m))
+            b = best.get(f"{algo}_{scenario}")
+            if b is not None and b in ok:
                 bs, bc = b["seed"], f"{b['eval_cost_mean']:.4g}"
         n_err = len(rs) - len(ok)
         n = f"{len(ok)}" + (f", {n_err} failed" if n_err else "")
-        lines.append(f"| {algo} | {scenario} | {ci} | {cell} | {bs} | {bc} | {n} |")
+        lines.append(
+            f"| {algo} | {scenario} | {budget} | {n} | {tasks} | {ci} | {final_ci} "
+            f"| {cell} | {bs} | {bc} |"
+        )
     return "\n".join(lines)
 
 
@@ -406,16 +500,20 @@ def write_report(
         "# Training sweep", "",
         f"Command: `{prov['command']}` (commit {prov['commit']}, {prov['machine']}, "
         f"{wall:.0f} s wall).", "",
-        f"Evaluation cost (summed info['cost']) of each run's selected checkpoint on "
-        "the "
-        f"held-out seeds {list(range(spec.eval_seeds))} of its training scenario; mean "
-        "± std over the training seeds (a run's own cost is its mean over those "
-        f"episodes). Budget {spec.timesteps} env steps per run; overrides "
+        "Test cost (summed info['cost']) of each run's selected checkpoint (lowest "
+        "validation cost; validation episodes are no test episode) and of its final "
+        "checkpoint, on the held-out test episodes of its training scenario "
+        "(baselines.rl.sweeps.scenario_test_episodes"
+        + (f", the first {spec.test_episodes}" if spec.test_episodes else "")
+        + "; the benchmark's episode 0 first). IQM over training seeds x tasks "
+        "(identical episodes count once); mean ± std over the training seeds of "
+        f"each run's mean. Budget {spec.timesteps} env steps per run; overrides "
         f"`{spec.hparams_json}`.", "",
         table, "", "## Best checkpoints", "",
     ]  # fmt: skip
     md += [
-        f"- `best/{name}/` (seed {r['seed']}, cost {r['eval_cost_mean']:.4g}): "
+        f"- `best/{name}/` (seed {r['seed']}, validation cost {r['val_cost']:.4g}, "
+        f"test cost {r['eval_cost_mean']:.4g}): "
         f"`python scripts/benchmark.py --agent {out}/best/{name}/best_model.zip`"
         for name, r in best.items()
     ] or ["(none)"]
@@ -435,7 +533,10 @@ def _status(row: dict[str, Any]) -> str:
     if row.get("error"):
         return "FAILED " + str(row["error"]).splitlines()[0]
     wall = row.get("wall_time") or math.nan
-    return f"eval cost {row['eval_cost_mean']:.4g} ({wall:.0f} s)"
+    return (
+        f"test cost {row['eval_cost_mean']:.4g} (final checkpoint "
+        f"{row['final_eval_cost_mean']:.4g}; {wall:.0f} s)"
+    )
 
 
 def run_sweep(
