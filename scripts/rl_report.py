@@ -7,9 +7,9 @@ Reads every run's metadata.json below the given folders (its periodic validation
 env steps, mean validation cost), groups the runs by (algorithm, training env), and
 writes to OUT/: sample_efficiency.png (validation cost against env steps, IQM over
 training seeds with 95 % stratified-bootstrap bands, one panel per training env),
-report.md (the table of each group's selected models: IQM [95 % CI] over seeds of
-the best validation cost, median, seeds, training time; the command, commit and
-versions). The library is baselines.rl.curves.
+report.md (the table of each group's selected models at the common budget of its
+training env: IQM [95 % CI] over seeds of the best validation cost up to that step,
+median, seeds, training time; the command, commit and versions). The library is baselines.rl.curves.
 """
 
 from __future__ import annotations
@@ -68,8 +68,9 @@ def main(argv: list[str] | None = None) -> int:
             f"Command: `{prov['command']}` (commit {prov['commit']}); "
             f"{len(runs)} runs.",
             "",
-            "Best validation cost of each run (the model it keeps; validation "
-            "episodes are seeds 50000+, never the benchmark's):",
+            "Best validation cost of each run at the common budget of its "
+            "training env (the model it keeps; validation episodes are no test "
+            "episode: baselines.rl.episodes.validation_episodes):",
             "",
             table,
             "",

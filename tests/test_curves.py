@@ -43,18 +43,22 @@ def test_curves_are_the_iqm_over_seeds_at_each_step(tmp_path):
     assert [p.value for p in four.points] == [7.0, 2.5]
     assert all(label.startswith("PPO [") for label, _ in found)  # two variants named
     text = final_table(runs, reps=50)
-    # Best costs 4, 3, 1, 2 -> IQM 2.5, median 2.5, mean wall time 11.5 s.
+    # Best costs 4, 3, 1, 2 -> IQM 2.5, median 2.5, mean wall time 11.5 s, at the
+    # common budget of EHA-v0's runs (2000 steps: the four seeds' last).
     four_row = next(line for line in text.splitlines() if "| 4 |" in line)
-    assert four_row.startswith("| EHA-v0 | PPO [") and "| 4 | 2.5 [" in four_row
+    assert four_row.startswith("| EHA-v0 | PPO [") and "| 4 | 2000 | 2.5 [" in four_row
     assert four_row.endswith("| 2.5 | 12 |")
+    # The run of 3000 steps is compared at 2000: its best up to there.
+    one_row = next(line for line in text.splitlines() if "| 1 |" in line)
+    assert "| 1 | 2000 | 5 [" in one_row
     # The same env id with env keywords (the learned oracle) is its own scenario.
     _run(tmp_path / "d", "ppo", 0, [7.0], {"lr": 1})
     meta = json.loads((tmp_path / "d" / "metadata.json").read_text())
     told = meta | {"env_kwargs": {"notification": "parameters"}}
     (tmp_path / "d" / "metadata.json").write_text(json.dumps(told))
     text = final_table(find_runs([tmp_path]), reps=50)
-    assert "| EHA-v0 (notification=parameters) | PPO | 1 | 7 [" in text
-    assert "| 4 | 2.5 [" in text  # the four seeds without it, as before
+    assert "| EHA-v0 (notification=parameters) | PPO | 1 | 1000 | 7 [" in text
+    assert "| 4 | 2000 | 2.5 [" in text  # the four seeds without it, as before
 
 
 def test_missing_folder_is_named():
@@ -73,9 +77,25 @@ def test_report_script_writes_table_and_figure(tmp_path):
     )  # fmt: skip
     assert res.returncode == 0, res.stderr
     assert (out / "sample_efficiency.png").stat().st_size > 10_000
-    assert "| EHA-v0 | TD3 | 2 |" in (out / "report.md").read_text()
+    assert "| EHA-v0 | TD3 | 2 | 2000 |" in (out / "report.md").read_text()
     bad = subprocess.run(
         [*cmd, str(tmp_path / "none"), "--out", str(out)],
         capture_output=True, text=True, check=False,
     )  # fmt: skip
     assert bad.returncode == 2 and "no folder" in bad.stderr
+
+
+def test_common_budget_compares_algorithms_at_the_same_step(tmp_path):
+    """A run trained longer is compared at the shorter runs' budget: its later,
+    lower costs do not count (and its final/ checkpoint is not another run)."""
+    _run(tmp_path / "ppo", "ppo", 0, [9.0, 8.0, 1.0], {})  # 3000 steps
+    _run(tmp_path / "sac", "sac", 0, [7.0, 6.0], {})  # 2000 steps
+    final = tmp_path / "ppo" / "final"
+    final.mkdir()
+    meta = json.loads((tmp_path / "ppo" / "metadata.json").read_text())
+    (final / "metadata.json").write_text(json.dumps(meta | {"checkpoint": "final"}))
+    runs = find_runs([tmp_path])
+    assert len(runs) == 2
+    rows = {line.split("|")[2].strip(): line for line in
+            final_table(runs, reps=20).splitlines()[2:]}  # fmt: skip
+    assert "| 2000 | 8 [" in rows["PPO"] and "| 2000 | 6 [" in rows["SAC"]

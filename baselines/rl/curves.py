@@ -7,8 +7,10 @@ groups them by (algorithm, training env), and aggregates over training seeds the
 way the benchmark does (:mod:`baselines.common.intervals`): the IQM of the
 validation cost at each evaluation step, with its 95 % stratified-bootstrap
 interval. :func:`sample_efficiency_figure` draws them (cost against env steps, one
-panel per training env, one band per algorithm); ``scripts/rl_report.py`` is the
-command line. No torch is imported.
+panel per training env, one band per algorithm: every algorithm on the one env-step
+axis); :func:`final_table` compares the algorithms of a training env at their
+common budget (:func:`common_budget`); ``scripts/rl_report.py`` is the command line.
+No torch is imported.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from baselines.rl.hyperparameters import ALGO_LABELS
 __all__ = [
     "Curve",
     "RunRecord",
+    "common_budget",
     "curves",
     "find_runs",
     "final_table",
@@ -119,6 +122,8 @@ def find_runs(folders: Iterable[str | Path]) -> list[RunRecord]:
             raise FileNotFoundError(f"no folder {str(root)!r}")
         for meta in sorted(root.rglob("metadata.json")):
             m = json.loads(meta.read_text())
+            if m.get("checkpoint") == "final":  # a run's final/ checkpoint: the run
+                continue  # is read from its own folder
             if m.get("status", "done") == "done" and m.get("evaluations"):
                 runs.append(RunRecord.read(meta, m))
     return sorted(runs, key=lambda r: (r.env_id, r.algo, r.seed))
@@ -159,25 +164,40 @@ def curves(runs: Sequence[RunRecord], *, reps: int = 2000) -> list[Curve]:
     return out
 
 
+def common_budget(runs: Sequence[RunRecord], env_id: str) -> int:
+    """The env steps every run trained on ``env_id`` reached: the smallest last
+    evaluation step among them (runs of a matched budget: that budget)."""
+    return min(r.timesteps[-1] for r in runs if r.env_id == env_id)
+
+
+def _best_by(run: RunRecord, budget: int) -> float:
+    """The lowest validation cost of the evaluations at or before ``budget``: the
+    model the run would have kept had it stopped there."""
+    return min(c for t, c in zip(run.timesteps, run.cost, strict=True) if t <= budget)
+
+
 def final_table(runs: Sequence[RunRecord], *, reps: int = 2000) -> str:
     """Markdown: per (algorithm, env), the selected models' validation cost.
 
-    IQM [95 % CI] over seeds of each run's best validation cost (the model a run
-    keeps), the median, the seeds and the mean training wall time.
+    The algorithms of one training env are compared at their common budget
+    (:func:`common_budget`): IQM [95 % CI] over seeds of each run's best validation
+    cost among its evaluations up to that step (the model it keeps when every run
+    has the matched budget), the median, the seeds and the mean training wall time.
     """
     groups = _groups(runs)
     lines = [
-        "| trained on | algorithm | seeds | best validation cost, IQM [95 % CI] "
-        "| median | train time [s] |",
-        "|---|---|---|---|---|---|",
+        "| trained on | algorithm | seeds | at [env steps] "
+        "| best validation cost, IQM [95 % CI] | median | train time [s] |",
+        "|---|---|---|---|---|---|---|",
     ]
     for (env_id, algo, variant), members in groups.items():
-        best = np.array([r.best_cost for r in members])
+        budget = common_budget(runs, env_id)
+        best = np.array([_best_by(r, budget) for r in members])
         ci = iqm_interval(best, reps=reps)
         wall = float(np.nanmean([r.wall_time_s for r in members]))
         label = _label(algo, variant, [k for k in groups if k[0] == env_id])
         lines.append(
-            f"| {env_id} | {label} | {len(members)} | {ci} "
+            f"| {env_id} | {label} | {len(members)} | {budget} | {ci} "
             f"| {np.median(best):.4g} | {wall:.0f} |"
         )
     return "\n".join(lines)
@@ -185,6 +205,9 @@ def final_table(runs: Sequence[RunRecord], *, reps: int = 2000) -> str:
 
 def sample_efficiency_figure(found: Sequence[Curve]) -> Any:
     """Validation cost (IQM, 95 % band) against env steps; a panel per training env.
+
+    Every algorithm of a panel is drawn on its one env-step axis; a dotted line
+    marks the common budget (the last step every curve of the panel reached).
 
     Raises
     ------
@@ -207,6 +230,8 @@ def sample_efficiency_figure(found: Sequence[Curve]) -> Any:
             ax.plot(c.timesteps, value, color=f"C{i}", lw=1.6, marker="o", ms=3,
                     label=label)  # fmt: skip
             ax.fill_between(c.timesteps, low, high, color=f"C{i}", alpha=0.2, lw=0)
+        common = min(int(c.timesteps[-1]) for c in found if c.env_id == env_id)
+        ax.axvline(common, color="0.4", ls=":", lw=1.0, label=f"common budget {common}")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_title(f"trained and validated on {env_id}")
