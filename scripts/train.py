@@ -3,11 +3,14 @@
     python scripts/train.py --algo ppo --env EHA-v0 --timesteps 300000 --seed 0 \\
         --out models/ppo_eha_v0
 
-Writes OUT/best_model.zip (best by the mean evaluation cost on held-out seeds),
-OUT/obs_statistics.npz (observation statistics at that moment, plain arrays) and
-OUT/metadata.json (algorithm, env, hyperparameters, budget, wall time, versions,
-evaluation history and the exact command). Load the result with
-baselines.rl.load_agent(OUT). The training itself is baselines.rl.training.train;
+Writes OUT/best_model.zip (the selected model: best by the mean cost on the
+validation episodes, which are no test episode: on EHA-v0 other square waves and
+random steps, on EHA-Random-v0 seeds 50000+; see baselines.rl.episodes),
+OUT/obs_statistics.npz and OUT/vecnormalize.pkl (observation statistics at that
+moment), OUT/metadata.json (algorithm, env, hyperparameters, budget, wall time,
+versions, the validation episodes in full, evaluation history and the exact
+command), and OUT/final/ (the model of the last step, in the same files). Load the
+result with baselines.rl.load_agent(OUT) or baselines.rl.load_agent(OUT/final). The training itself is baselines.rl.training.train;
 this script only maps a command line onto its TrainConfig.
 """
 
@@ -37,7 +40,8 @@ class Args:
     env: str = "EHA-v0"
     """environment id (EHA-v0: the paper's scenario; EHA-Random-v0: random change)"""
     timesteps: int | None = None
-    """training budget in env steps (default: baselines.rl.default_timesteps)"""
+    """training budget in env steps (default: the matched budget of every algorithm,
+    baselines.rl.MATCHED_TIMESTEPS = 300k)"""
     seed: int = 0
     """run seed: torch/numpy/action space, and the training envs' seeds"""
     out: str | None = None
@@ -47,7 +51,7 @@ class Args:
     eval_freq: int | None = None
     """evaluate every this many env steps (default: timesteps / 15, at least 1000)"""
     eval_episodes: int = 5
-    """episodes (held-out validation seeds) per evaluation"""
+    """validation episodes per evaluation (baselines.rl.validation_episodes)"""
     tensorboard: str | None = None
     """TensorBoard log directory (needs the tensorboard package: the rl extra)"""
     progress: bool = True

@@ -252,6 +252,9 @@ def test_load_missing_path_names_it(tmp_path: Path) -> None:
     empty.mkdir()
     with pytest.raises(FileNotFoundError, match=r"empty_dir.*best_model\.zip"):
         load_agent(empty)
+    # ... and says what to do: the folder of a run, or train one there.
+    with pytest.raises(FileNotFoundError, match=r"train one into it: python scripts/train.py --out .*empty_dir"):
+        load_agent(empty)
 
 
 def test_load_corrupt_zip_names_path(tmp_path: Path) -> None:
@@ -601,10 +604,16 @@ def test_model_card_rows_from_metadata(tmp_path: Path) -> None:
     card = model_card(tmp_path / "ppo_x").splitlines()
     rows = [line for line in card if line.startswith("| seed")][1:]
     assert rows == [
-        "| seed0 | 1000 | 500 | 12.5 (seeds 7, 9) | 15 (seeds 0-1) |",
-        "| seed2 | 1002 | 500 | 12.5 (seeds 7, 9) | - |",
-        "| seed10 | 1010 | 500 | 12.5 (seeds 7, 9) | 1.5 (seeds 0-1) |",
+        "| seed0 | 1000 | 500 | 12.5 (seeds 7, 9) | 15 (seeds 0-1) | - |",
+        "| seed2 | 1002 | 500 | 12.5 (seeds 7, 9) | - | - |",
+        "| seed10 | 1010 | 500 | 12.5 (seeds 7, 9) | 1.5 (seeds 0-1) | - |",
     ]
+    # A sweep's export: the held-out set and the final checkpoint's cost.
+    meta |= {"test_episodes": [{"seed": 0}, {"seed": 0, "reference": "square"}],
+             "test_costs": [4.0, 6.0], "final_test_costs": [8.0, 12.0]}  # fmt: skip
+    (tmp_path / "ppo_x" / "seed2" / "metadata.json").write_text(json.dumps(meta))
+    card = model_card(tmp_path / "ppo_x").splitlines()
+    assert "| seed2 | 1002 | 500 | 12.5 (seeds 7, 9) | 5 (2 held-out episodes) | 10 |" in card
     assert "python scripts/train.py --seed 10" in card
     with pytest.raises(FileNotFoundError, match="no metadata.json"):
         model_card(tmp_path)

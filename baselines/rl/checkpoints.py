@@ -333,9 +333,13 @@ def load_agent(
             if seeds
             else ""
         )
+        fix = hint or (
+            f"; pass the folder of a run (its {CHECKPOINT_NAME}, {OBS_STATISTICS_NAME} "
+            f"and {METADATA_NAME}, as scripts/train.py --out writes them) or train "
+            f"one into it: python scripts/train.py --out {str(p)!r}"
+        )
         raise FileNotFoundError(
-            f"no checkpoint in directory {str(p)!r}: {CHECKPOINT_NAME} is missing"
-            + hint
+            f"no checkpoint in directory {str(p)!r}: {CHECKPOINT_NAME} is missing" + fix
         )
     metadata = _read_metadata(directory)
     model = _load_model(zip_path, metadata, device)
@@ -351,7 +355,9 @@ def model_card(group: str | Path) -> str:
     """The ``README.md`` of an agent folder (``<group>/seed<k>/``), from its metadata.
 
     One row per training seed: budget, the checkpoint's step, the validation cost
-    it was selected on (and its episodes), the test cost and the training command.
+    it was selected on (and its episodes), the test cost of the selected and of
+    the final checkpoint (``final/``, where the sweep measured it) and the training
+    command.
     """
     group = Path(group)
     seeds = sorted(
@@ -371,21 +377,25 @@ def model_card(group: str | Path) -> str:
         f"`baselines.rl.load_agent(\"models/{group.name}/{seeds[0].name}\")`, or with"
         " SB3 itself: `best_model.zip` and `vecnormalize.pkl` in each seed folder.",
         "",
-        "| seed | budget | selected at | validation cost (episodes) | test cost (episodes) |",
-        "|---|---|---|---|---|",
+        "| seed | budget | selected at | validation cost (episodes) "
+        "| test cost (episodes) | final checkpoint's test cost |",
+        "|---|---|---|---|---|---|",
     ]
     for d, m in zip(seeds, metas, strict=True):
         test = m.get("test_costs") or []
-        test_cell = (
-            f"{float(np.mean(test)):.4g} ({_seed_range(m.get('test_seeds', []))})"
-            if test
-            else "-"
+        where = (
+            f"{len(m['test_episodes'])} held-out episodes"
+            if m.get("test_episodes")
+            else _seed_range(m.get("test_seeds", []))
         )
+        test_cell = f"{float(np.mean(test)):.4g} ({where})" if test else "-"
+        final = m.get("final_test_costs") or []
+        final_cell = f"{float(np.mean(final)):.4g}" if final else "-"
         val = m.get("best_eval_cost_mean")
         val_cell = f"{val:.4g} ({_seed_range(m.get('eval_seeds', []))})" if val else "-"
         lines.append(
             f"| {d.name} | {m.get('timesteps', '-')} | {m.get('best_timesteps', '-')} "
-            f"| {val_cell} | {test_cell} |"
+            f"| {val_cell} | {test_cell} | {final_cell} |"
         )
     commands = sorted({m.get("sweep_command") or m.get("command", "") for m in metas})
     lines += ["", "Trained with:", "", "```bash", *commands, "```", ""]
