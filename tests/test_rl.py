@@ -491,7 +491,13 @@ def test_shipped_checkpoint_reproduces_validation_cost(directory: Path) -> None:
     meta = json.loads((directory / "metadata.json").read_text())
     env = gym.make(meta["env_id"], **meta["env_kwargs"])
     agent = load_agent(directory, env=env)
-    costs = [rollout(env, agent, seed=s).cost for s in meta["eval_seeds"]]
+    # The recorded validation episodes (older checkpoints: seeds, the env's own
+    # reference).
+    from baselines.rl.episodes import Episode
+
+    recorded = meta.get("validation_episodes") or [{"seed": s} for s in meta["eval_seeds"]]
+    episodes = [Episode.from_dict(e) for e in recorded]
+    costs = [rollout(env, agent, seed=e.seed, options=e.options).cost for e in episodes]
     # A near-unstable policy amplifies the last bits of torch's arithmetic: its
     # cost moves by percents between CPUs (measured 0.1-7.8 %).
     rel = 0.1 if f"{directory.parent.name}/{directory.name}" in NEAR_UNSTABLE else 1e-6
