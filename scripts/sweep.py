@@ -6,21 +6,14 @@
     python scripts/sweep.py --tune --backend ray     # ASHA search first, then the sweep with the best values
     python scripts/sweep.py --algos sac --resume --export models   # ship the runs
 
-Every algorithm trains for the one matched budget (baselines.rl.MATCHED_TIMESTEPS,
-300k env steps) on 10 seeds (PPO, RecurrentPPO) or 5 (SAC, TD3) unless told
-otherwise. Each job trains one run with baselines.rl.training.train (model selection
-on validation episodes that are no test episode: other references on EHA-v0, seeds
-50000+ on EHA-Random-v0) into OUT/runs/<algo>_<scenario>_seed<k>_<id>/, then
-evaluates its selected and its final checkpoint on the scenario's held-out test
-episodes (baselines.rl.sweeps.scenario_test_episodes: on EHA-v0 the paper episode,
-square waves of 4 s and 7 s and 10 random-step episodes; on EHA-Random-v0 seeds
-0-49) on the raw env (cost: the summed info["cost"]). Rows are appended to
-OUT/sweep.jsonl as jobs finish (--resume skips the finished ones); the run of the
-lowest validation cost per (algorithm, scenario) is copied to
-OUT/best/<algo>_<scenario>/ (load it with
-`python scripts/benchmark.py --agent OUT/best/<algo>_<scenario>/best_model.zip`), and
-a table of the test cost (IQM [95 % CI] over seeds x distinct episodes, selected and
-final checkpoints) goes to stdout and OUT/sweep.md. The library is baselines.rl.sweeps (and baselines.rl.tuning for --tune:
+Defaults: 300k env steps for every algorithm (MATCHED_TIMESTEPS), 10 seeds for PPO
+and RecurrentPPO, 5 for SAC and TD3. Each job trains a run (selection on validation
+episodes that are no test episode) into OUT/runs/<algo>_<scenario>_seed<k>_<id>/ and
+tests its selected and final checkpoints on the scenario's held-out episodes
+(baselines.rl.sweeps.scenario_test_episodes). Rows go to OUT/sweep.jsonl as jobs
+finish (--resume skips the finished ones); the lowest-validation-cost run per
+(algorithm, scenario) goes to OUT/best/<algo>_<scenario>/; the table (test-cost IQM
+[95 % CI] over seeds x distinct episodes) to stdout and OUT/sweep.md. The library is baselines.rl.sweeps (and baselines.rl.tuning for --tune:
 Ray Tune's ASHA over learning rate, gamma and n_steps, results in OUT/tune_best.json).
 """
 
@@ -63,16 +56,13 @@ class Args:
     scenarios: list[str] = field(default_factory=lambda: ["paper", "random"])
     """training scenarios (baselines.common.scenarios.SCENARIOS); evaluation on the same"""
     seeds: int | None = None
-    """training seeds 0..seeds-1 per (algorithm, scenario) (default: 10 for ppo and
-    recurrent_ppo, 5 for sac and td3, baselines.rl.SWEEP_SEEDS)"""
+    """training seeds 0..seeds-1 per (algorithm, scenario) (default baselines.rl.SWEEP_SEEDS)"""
     timesteps: int = MATCHED_TIMESTEPS
-    """training budget per job [env steps] (default: the matched budget of every
-    algorithm, baselines.rl.MATCHED_TIMESTEPS)"""
+    """training budget per job [env steps] (default: the matched budget of every algorithm)"""
     hparams: str | None = None
     """hyperparameter overrides for every algorithm: a JSON object or a JSON file"""
     test_episodes: int | None = None
-    """held-out test episodes per job: the first N of the scenario's test set
-    (default all: 13 on EHA-v0, 50 on EHA-Random-v0)"""
+    """held-out test episodes per job: the first N of the scenario's (default all)"""
     val_episodes: int = 3
     """validation episodes per periodic evaluation during training (model selection)"""
     eval_freq: int | None = None

@@ -75,9 +75,7 @@ def distinct_tasks(scores: ArrayLike, *, rtol: float = ROUNDOFF) -> FloatArray:
     x = _scores(scores)
     kept: list[int] = []
     for j in range(x.shape[1]):
-        if not any(
-            np.allclose(x[:, j], x[:, k], rtol=rtol, atol=0.0) for k in kept
-        ):
+        if not any(np.allclose(x[:, j], x[:, k], rtol=rtol, atol=0.0) for k in kept):
             kept.append(j)
     return x[:, kept]
 

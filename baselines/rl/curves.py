@@ -165,14 +165,19 @@ def curves(runs: Sequence[RunRecord], *, reps: int = 2000) -> list[Curve]:
 
 
 def common_budget(runs: Sequence[RunRecord], env_id: str) -> int:
-    """The env steps every run trained on ``env_id`` reached: the smallest last
-    evaluation step among them (runs of a matched budget: that budget)."""
+    """The env steps every run trained on ``env_id`` reached.
+
+    The smallest last evaluation step among them (runs of a matched budget: that
+    budget).
+    """
     return min(r.timesteps[-1] for r in runs if r.env_id == env_id)
 
 
 def _best_by(run: RunRecord, budget: int) -> float:
-    """The lowest validation cost of the evaluations at or before ``budget``: the
-    model the run would have kept had it stopped there."""
+    """The lowest validation cost of the evaluations at or before ``budget``.
+
+    The model the run would have kept had it stopped there.
+    """
     return min(c for t, c in zip(run.timesteps, run.cost, strict=True) if t <= budget)
 
 

@@ -28,7 +28,8 @@ No torch is imported.
 
 Examples
 --------
->>> [e.as_dict() for e in validation_episodes("EHA-v0", 2)]  # doctest: +NORMALIZE_WHITESPACE
+>>> episodes = validation_episodes("EHA-v0", 2)
+>>> [e.as_dict() for e in episodes]  # doctest: +NORMALIZE_WHITESPACE
 [{'seed': 50000, 'reference': 'square',
   'reference_kwargs': {'low': 0.01, 'high': 0.05, 'period': 3.5, 'start_high': False}},
  {'seed': 50001, 'reference': 'random_steps',
@@ -85,13 +86,19 @@ class Episode:
         """The ``env.reset`` options (None: the env's own reference)."""
         if self.reference is None:
             return None
-        return {"reference": self.reference, "reference_kwargs": dict(self.reference_kwargs)}
+        return {
+            "reference": self.reference,
+            "reference_kwargs": dict(self.reference_kwargs),
+        }
 
     def as_dict(self) -> dict[str, Any]:
         """JSON form (what metadata.json and sweep.jsonl record)."""
         out: dict[str, Any] = {"seed": self.seed}
         if self.reference is not None:
-            out |= {"reference": self.reference, "reference_kwargs": dict(self.reference_kwargs)}
+            out |= {
+                "reference": self.reference,
+                "reference_kwargs": dict(self.reference_kwargs),
+            }
         return out
 
     @classmethod
@@ -173,7 +180,10 @@ def held_out_episodes(
     if drawn_schedule(env_id, env_kwargs):
         return [Episode(s) for s in RANDOM_TEST_SEEDS]
     levels = _levels(env_id, env_kwargs)
-    squares = [Episode(0, "square", _pairs(levels | {"period": p})) for p in TEST_PERIODS]
-    steps = [Episode(s, "random_steps", _pairs(levels | _HOLD)) for s in STEP_TEST_SEEDS]
+    squares = [
+        Episode(0, "square", _pairs(levels | {"period": p})) for p in TEST_PERIODS
+    ]
+    steps = [
+        Episode(s, "random_steps", _pairs(levels | _HOLD)) for s in STEP_TEST_SEEDS
+    ]
     return [Episode(0), *squares, *steps]
-

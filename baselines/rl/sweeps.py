@@ -225,7 +225,9 @@ def evaluate(
     env = make_env(scenario)
     agent = load_agent(checkpoint, env=env)
     eps = [e if isinstance(e, Episode) else Episode(int(e)) for e in episodes]
-    costs = [float(rollout(env, agent, seed=e.seed, options=e.options).cost) for e in eps]
+    costs = [
+        float(rollout(env, agent, seed=e.seed, options=e.options).cost) for e in eps
+    ]
     env.close()
     return costs
 
@@ -321,7 +323,7 @@ def select_best(rows: list[dict[str, Any]], out: Path) -> dict[str, dict[str, An
     """
     best: dict[str, dict[str, Any]] = {}
     for r in rows:
-        if r.get("error") or r.get("eval_cost_mean") is None or r.get("val_cost") is None:
+        if r.get("error") or None in (r.get("eval_cost_mean"), r.get("val_cost")):
             continue
         name = f"{r['algo']}_{r['scenario']}"
         if name not in best or r["val_cost"] < best[name]["val_cost"]:
@@ -406,7 +408,8 @@ def export_runs(
             if (Path(r["checkpoint"]) / name).exists() or name in EXPORTED_FILES[:2]:
                 shutil.copy2(Path(r["checkpoint"]) / name, tmp / name)
         if (Path(r["checkpoint"]) / EXPORTED_FINAL).is_dir():
-            shutil.copytree(Path(r["checkpoint"]) / EXPORTED_FINAL, tmp / EXPORTED_FINAL)
+            src = Path(r["checkpoint"]) / EXPORTED_FINAL
+            shutil.copytree(src, tmp / EXPORTED_FINAL)
         meta = json.loads((tmp / "metadata.json").read_text())
         meta["sweep_command"] = command
         # The sweep's held-out evaluation (the benchmark's episode 0 first), as

@@ -480,7 +480,11 @@ def train(
         save_agent(m, vecnorm, out, meta)
 
     callback = SeedEvalCallback(
-        eval_env, config.validation_episodes(), config.resolved_eval_freq(), on_best, log
+        eval_env,
+        config.validation_episodes(),
+        config.resolved_eval_freq(),
+        on_best,
+        log,
     )
     model.learn(
         config.resolved_timesteps(), callback=callback, progress_bar=config.progress_bar
