@@ -119,7 +119,9 @@ def main(argv: list[str] | None = None) -> int:
                 f"{load}), {record['wall_time_s']:.0f} s:")  # fmt: skip
         page = Path(args.doc)
         block = head + "\n\n" + text
-        cli.atomic_write_text(page, cli.replace_between(page.read_text(), *DOC_MARKERS, block))
+        cli.atomic_write_text(
+            page, cli.replace_between(page.read_text(), *DOC_MARKERS, block)
+        )
     print(f"\n{len(res.rows)} figures in {record['wall_time_s']:.0f} s -> {args.out}")
     return 0
 
