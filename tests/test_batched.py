@@ -19,6 +19,7 @@ from baselines.control.fixed import (
     FixedPolePlacementController,
     OracleController,
 )
+from baselines.control.presets import preset
 from baselines.control.self_tuning import (
     BatchedSelfTuningController,
     SelfTuningController,
@@ -237,7 +238,7 @@ def test_batched_equals_single_controllers_across_the_change(single_cls, batched
 
 def test_batched_equals_single_with_the_robust_settings():
     """SelfTuningController.robust()'s settings run in the batched kernel too."""
-    kw = SelfTuningController.ROBUST_SETTINGS
+    kw = preset("robust")
     worst, singles, batch = _lockstep(
         SelfTuningController, BatchedSelfTuningController, "EHA-Random-v0",
         [10, 11], **kw,
@@ -365,13 +366,9 @@ def _lockstep_spiky(seeds, restart, **kw):
     "settings",
     [
         {"detector": "robust-cusum"},
-        SelfTuningController.RIG_SETTINGS,
+        preset("rig"),
         # (the batched kernel has no outlier gate: it refuses it by name)
-        {
-            k: v
-            for k, v in SelfTuningController.SPIKE_SETTINGS.items()
-            if k != "outlier_gate"
-        },
+        {k: v for k, v in preset("spikes").items() if k != "outlier_gate"},
     ],
     ids=["robust-cusum", "rig", "spikes-without-outlier-gate"],
 )
@@ -407,7 +404,7 @@ def test_batched_rejects_an_unknown_detector():
 
 def test_batched_equals_single_with_the_b1_gate():
     """b1_gate keeps the design in use in the batched rows as in the single ones."""
-    kw = {**SelfTuningController.ROBUST_SETTINGS, "b1_gate": (0.8, 1.25)}
+    kw = {**preset("robust"), "b1_gate": (0.8, 1.25)}
     worst, singles, batch = _lockstep(
         SelfTuningController, BatchedSelfTuningController, "EHA-Random-v0",
         [10, 11, 12, 13], restart=(300, 2, 99), **kw,

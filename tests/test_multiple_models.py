@@ -12,6 +12,7 @@ import pytest
 
 import eha_gym  # noqa: F401
 from baselines.benchmark.stress import EXTRA_CONTROLLERS
+from baselines.control.presets import preset
 from baselines.control.self_tuning import (
     BatchedSelfTuningController,
     SelfTuningController,
@@ -178,10 +179,7 @@ def test_stress_controller_is_robust_with_the_option():
     env = gym.make("EHA-v0")
     ctrl = EXTRA_CONTROLLERS["self_tuning_mm"](env, paper_models()[0])
     assert ctrl.multiple_models == MultipleModels()
-    assert (
-        ctrl.reset_covariance
-        == SelfTuningController.ROBUST_SETTINGS["reset_covariance"]
-    )
+    assert ctrl.reset_covariance == preset("robust")["reset_covariance"]
     env.close()
 
 

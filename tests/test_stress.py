@@ -22,6 +22,7 @@ import pytest
 import eha_gym  # noqa: F401
 from baselines.benchmark import stress
 from baselines.benchmark.jobs import SCRIPTED_CONTROLLERS
+from baselines.control.presets import preset
 from eha_gym.core.models import paper_models, paper_schedule
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -461,7 +462,7 @@ def test_self_tuning_rig_is_the_robust_cusum_preset() -> None:
     from baselines.control.self_tuning import SelfTuningController
     from baselines.estimation.robust_detection import RobustCusumDetector
 
-    assert SelfTuningController.RIG_SETTINGS == {"detector": "robust-cusum"}
+    assert preset("rig") == {"detector": "robust-cusum"}
     ep = stress.draw_episode("rig_entrained_air", 0)
     env = stress.make_env(ep)
     ctrl = stress.EXTRA_CONTROLLERS["self_tuning_rig"](env, stress.design_model(ep))

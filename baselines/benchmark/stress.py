@@ -83,6 +83,7 @@ from typing import Any
 
 import numpy as np
 
+from baselines.control.presets import PRESETS
 from eha_gym.core.models import ARXModel, ModelSchedule, paper_models
 
 __all__ = [
@@ -381,36 +382,6 @@ def post_change_cost(traj: Any) -> float:
     return float(window_metrics(traj, traj.change_times[0])["cost"])
 
 
-def _stc_robust(env: Any, design_model: Any = None) -> Any:
-    from baselines.control.self_tuning import SelfTuningController
-
-    return SelfTuningController.robust(design_model, env=env)
-
-
-def _stc_rig(env: Any, design_model: Any = None) -> Any:
-    from baselines.control.self_tuning import SelfTuningController
-
-    return SelfTuningController.rig(design_model, env=env)
-
-
-def _stc_gated(env: Any, design_model: Any = None) -> Any:
-    from baselines.control.self_tuning import SelfTuningController
-
-    return SelfTuningController.robust(design_model, env=env, b1_gate=(0.33, 10.0))
-
-
-def _stc_mm(env: Any, design_model: Any = None) -> Any:
-    from baselines.control.self_tuning import SelfTuningController
-
-    return SelfTuningController.robust(design_model, env=env, multiple_models=True)
-
-
-def _stc_rig_mm(env: Any, design_model: Any = None) -> Any:
-    from baselines.control.self_tuning import SelfTuningController
-
-    return SelfTuningController.rig(design_model, env=env, multiple_models=True)
-
-
 def _oracle_delayed(delay: int) -> Callable[..., Any]:
     def make(env: Any, design_model: Any = None) -> Any:
         from baselines.control.fixed import OracleController
@@ -420,59 +391,28 @@ def _oracle_delayed(delay: int) -> Callable[..., Any]:
     return make
 
 
-#: Settings of ``self_tuning_rig_fast``: on top of :meth:`SelfTuningController.rig`.
-RIG_FAST: dict[str, Any] = {"covariance": 100.0, "forgetting": 0.98}
+def _self_tuning_preset(name: str) -> Callable[..., Any]:
+    def make(env: Any, design_model: Any = None) -> Any:
+        from baselines.control.self_tuning import SelfTuningController
+
+        return SelfTuningController.preset(name, design_model, env=env)
+
+    return make
 
 
-def _stc_rig_fast(env: Any, design_model: Any = None) -> Any:
-    from baselines.control.self_tuning import SelfTuningController
-
-    return SelfTuningController.rig(design_model, env=env, **RIG_FAST)
-
-
-def _stc_rig_fast_mm(env: Any, design_model: Any = None) -> Any:
-    from baselines.control.self_tuning import SelfTuningController
-
-    return SelfTuningController.rig(
-        design_model, env=env, multiple_models=True, **RIG_FAST
-    )
-
-
-def _stc_spikes(env: Any, design_model: Any = None) -> Any:
-    from baselines.control.self_tuning import SelfTuningController
-
-    return SelfTuningController.spikes(design_model, env=env)
-
-
-#: Controllers of the stress suite beyond the benchmark's: ``self_tuning_robust``,
-#: the self-tuning controller with the safe-adaptation settings
-#: (:meth:`~baselines.control.self_tuning.SelfTuningController.robust`), and
-#: ``self_tuning_rig``, with the rig's settings
-#: (:meth:`~baselines.control.self_tuning.SelfTuningController.rig`), and
-#: ``self_tuning_spikes``, with the settings against sensor spikes
-#: (:meth:`~baselines.control.self_tuning.SelfTuningController.spikes`), and
-#: ``self_tuning_gated``, the robust settings with ``b1_gate=(0.33, 10)``,
-#: and ``self_tuning_mm``, the robust settings with ``multiple_models=True`` (the
-#: design in use kept after a detected change until the restarted estimate
-#: predicts better), and ``self_tuning_rig_mm``, the rig's settings with
-#: ``multiple_models=True``, paired with ``oracle``/``fixed``; ``oracle_delay<d>``
-#: (d = 1, 2, 3, 5), the oracle that uses each new plant's design d samples after
-#: the change (``OracleController(delay=d)``): what a controller that learns of
-#: the change that late, and then knows the new plant exactly, reaches;
-#: ``self_tuning_rig_fast``, the rig's settings (trace bound 600) with a
-#: covariance of 100 and forgetting 0.98: faster tracking by the estimator itself,
-#: for the rig's changes, on which the robust-cusum detector seldom fires; and
-#: ``self_tuning_rig_fast_mm``, the same with ``multiple_models=True``.
+#: Controllers of the stress suite beyond the benchmark's: ``self_tuning_<name>`` for
+#: every preset of :data:`baselines.control.presets.PRESETS` but the paper's (which
+#: is ``self_tuning``), and ``oracle_delay<d>`` (d = 1, 2, 3, 5), the oracle that uses
+#: each new plant's design d samples after the change (``OracleController(delay=d)``):
+#: what a controller that learns of the change that late, and then knows the new
+#: plant exactly, reaches.
 EXTRA_CONTROLLERS: dict[str, Callable[..., Any]] = {
     **{f"oracle_delay{d}": _oracle_delayed(d) for d in (1, 2, 3, 5)},
-    "self_tuning_robust": _stc_robust,
-    "self_tuning_rig": _stc_rig,
-    "self_tuning_spikes": _stc_spikes,
-    "self_tuning_gated": _stc_gated,
-    "self_tuning_mm": _stc_mm,
-    "self_tuning_rig_mm": _stc_rig_mm,
-    "self_tuning_rig_fast": _stc_rig_fast,
-    "self_tuning_rig_fast_mm": _stc_rig_fast_mm,
+    **{
+        f"self_tuning_{name}": _self_tuning_preset(name)
+        for name in PRESETS
+        if name != "paper"
+    },
 }
 
 

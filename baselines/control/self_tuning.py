@@ -188,69 +188,37 @@ class SelfTuningController(_RSTPolicy):
     #: bounded amount.
     DEFAULT_RLS_KWARGS: dict[str, Any] = {"error_clip": 0.2}
 
-    #: The settings of :meth:`robust`, chosen with the stress suite
-    #: (``scripts/stress.py``, docs/STRESS.md): faster re-identification after a
-    #: change, an error clip of 1.0 instead of 0.2 and a reset to 100 whose trace
-    #: bound (600) lets it last. Not the default: it moves the paper's Table 2. The
-    #: batched controller runs it too.
-    ROBUST_SETTINGS: dict[str, Any] = {
-        "reset_covariance": 100.0,
-        "rls_kwargs": {"error_clip": 1.0, "max_trace": 600.0},
-    }
-
-    #: The settings of :meth:`rig`, chosen with the stress suite's rig families
-    #: (``EHA-Physical-v1`` with its 50 um sensor noise; docs/STRESS.md): the
-    #: MAD-scaled, clipped CUSUM detector in place of the innovation detector (which
-    #: fires at nearly every reference step of the nonlinear plant), the estimator's
-    #: defaults otherwise. Not the default: the paper's algorithm (Table 2) has the
-    #: innovation detector.
-    RIG_SETTINGS: dict[str, Any] = {"detector": "robust-cusum"}
-
-    #: The settings of :meth:`spikes`, for a sensor with rare large outliers
-    #: (:class:`~eha_gym.faults.SensorSpikes`, 50 um noise; docs/RELIABILITY.md,
-    #: "Spikes"): the outlier gate
-    #: (:class:`~baselines.estimation.outliers.OutlierGate`),
-    #: the robust-cusum detector (a spike alone cannot fire it), a tight error clip of
-    #: 3 x the noise (0.015 scaled) while no change is detected, and
-    #: :attr:`ROBUST_SETTINGS`' reset with a clip of 1.0 for the 50 updates after a
-    #: detected change (``change_error_clip``). Not for plant changes without spikes:
-    #: the detector misses changes whose innovations alternate in sign.
-    SPIKE_SETTINGS: dict[str, Any] = {
-        "detector": "robust-cusum",
-        "reset_covariance": 100.0,
-        "rls_kwargs": {"error_clip": 0.015, "max_trace": 600.0},
-        "change_error_clip": 1.0,
-        "change_clip_samples": 50,
-        "outlier_gate": OutlierGate(),
-    }
-
     @classmethod
-    def spikes(
-        cls, model: ARXModel | None = None, **kwargs: Any
+    def preset(
+        cls, name: str, model: ARXModel | None = None, **kwargs: Any
     ) -> SelfTuningController:
-        """The controller with :attr:`SPIKE_SETTINGS` (``kwargs`` override them)."""
-        return cls(model, **{**cls.SPIKE_SETTINGS, **kwargs})
+        """The controller of :data:`~baselines.control.presets.PRESETS` ``name``.
 
-    @classmethod
-    def rig(cls, model: ARXModel | None = None, **kwargs: Any) -> SelfTuningController:
-        """The controller with :attr:`RIG_SETTINGS` (``kwargs`` override them).
-
-        For the nonlinear rig with a noisy sensor (``EHA-Physical-v1``); the ARX
-        scenarios keep :meth:`robust` or the defaults.
+        ``kwargs`` override the preset's settings (a keyword replaces a setting
+        whole: ``rls_kwargs`` too). ValueError for an unknown name, listing them.
         """
-        return cls(model, **{**cls.RIG_SETTINGS, **kwargs})
+        from baselines.control.presets import preset
+
+        return cls(model, **{**preset(name), **kwargs})
 
     @classmethod
     def robust(
         cls, model: ARXModel | None = None, **kwargs: Any
     ) -> SelfTuningController:
-        """The controller with :attr:`ROBUST_SETTINGS` (``kwargs`` override them).
+        """``preset("robust", ...)``: faster re-identification after a change."""
+        return cls.preset("robust", model, **kwargs)
 
-        A keyword given replaces the setting whole (``rls_kwargs`` too: pass
-        ``max_trace`` with it). The paper's scenario is the default
-        configuration's (``SelfTuningController()``).
-        """
-        return cls(model, **{**cls.ROBUST_SETTINGS, **kwargs})
+    @classmethod
+    def rig(cls, model: ARXModel | None = None, **kwargs: Any) -> SelfTuningController:
+        """``preset("rig", ...)``: the robust-cusum detector, for the noisy rig."""
+        return cls.preset("rig", model, **kwargs)
+
+    @classmethod
+    def spikes(
+        cls, model: ARXModel | None = None, **kwargs: Any
+    ) -> SelfTuningController:
+        """``preset("spikes", ...)``: the outlier gate, for rare sensor outliers."""
+        return cls.preset("spikes", model, **kwargs)
 
     def __init__(
         self,
