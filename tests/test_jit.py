@@ -25,8 +25,9 @@ from eha_gym.core import jit
 ROOT = Path(__file__).resolve().parents[1]
 
 # What a process records: single-env episodes through stops and failures (a
-# supply drop at 2 s; a drift, the constants blended anew at every step), a vector
-# env of 4 whose episodes end in every way, and step_batch with per-row parameters.
+# supply drop at 2 s; a drift, the constants blended anew at every step; a low
+# pressure rating), a vector env of 4 whose episodes end in every way, and
+# step_batch with per-row parameters.
 EPISODES = """
 import pickle, sys
 from dataclasses import replace
@@ -84,6 +85,7 @@ for k in range(60):
 res = {
     "change": single(1500, 0, change_time=2.0),
     "drift": single(600, 1, schedule=drift),
+    "rating": single(300, 2, schedule=V),
     "vector": vector(100, 4, duration=1.0, position_limit=0.1, schedule=V),
     "batch": batches,
 }
@@ -125,7 +127,8 @@ def test_compiled_episodes_are_the_python_episodes_bit_for_bit(tmp_path):
         assert compiled[key] == plain[key], key
     reasons = {
         dict(s[4]).get("termination_reason")
-        for s in compiled["change"]
+        for run in ("change", "rating")
+        for s in compiled[run]
         if len(s) == 5 and s[2]
     }
     assert {"'end_stop_impact'", "'overpressure'"} <= reasons

@@ -282,10 +282,10 @@ def test_batch_and_single_plant_are_the_same_physics() -> None:
 
 @pytest.mark.parametrize("per_row", [False, True])
 def test_batch_redoes_a_contact_sub_step_only_for_the_rows_entering_it(per_row):
-    # Row 0 runs into the top stop at full voltage (its sub-step entering the
-    # contact is redone in CONTACT_REFINE parts); rows 1 and 2 stay clear of the
-    # stops in the same periods and must step as their own single plants, which
-    # refine nothing.
+    # Row 0 runs into the top stop at full voltage (the error control shortens
+    # its steps entering the contact); rows 1 and 2 stay clear of the stops in
+    # the same periods and must step as their own single plants, which shorten
+    # fewer or none.
     params = [NOM, NOM, NOM] if per_row else NOM
     x = np.stack([initial_state(NOM, y) for y in (0.14, 0.075, 0.07)])
     us = np.array([10.0, 2.0, -1.0])
@@ -536,7 +536,9 @@ def test_reference_arx_has_h_poles_from_the_filter_the_valve_and_the_rod() -> No
         math.exp(-dt / NOM.sensor_time_constant),
         math.exp(-dt / NOM.valve_time_constant),
     ]
-    assert real == pytest.approx(by_hand, abs=0.004)
+    # the spool's pole carries the hydraulic mode's lag too (0.1281 at 400
+    # sub-steps, 0.0036 above exp(-dt/tau_v)): 0.006 for it
+    assert np.all(np.abs(real - by_hand) <= [0.004, 0.004, 0.006])
     h = np.array([0.9976, 0.7185, 0.1249])
     assert np.all(np.abs(real - h) <= [0.004, 0.01, 0.02])
 

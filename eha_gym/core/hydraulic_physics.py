@@ -46,8 +46,14 @@ penetration ``d`` beyond either stop.
 Numerics: the mechanical-hydraulic part ``(y, v, m_a, m_b)`` is integrated with the
 L-stable ROS2 Rosenbrock method (Verwer et al. 1999) with the analytic Jacobian
 (``y`` eliminated, a 3x3 solve in closed form), a fixed number of sub-steps per
-control period; the spool's rate-limited lag is advanced exactly; a sub-step that
-enters an end stop's contact is redone in :data:`CONTACT_REFINE` parts.
+control period, each error-controlled: ROS2's embedded first-order estimate
+``h (k1 + k2) / 2`` against :data:`TOL_Y`, :data:`TOL_V`, :data:`TOL_P` halves the
+step where the rod enters or leaves an end stop's contact or the hydraulic mode
+(55 Hz at mid-stroke, ``omega_h h = 2.2-2.8`` at 8 sub-steps) is excited, and
+doubles it back on the grid of halves, so every sub-step ends where it would; the
+spool's rate-limited lag and the position filter are advanced exactly over each
+step. ``substeps`` (of :func:`step_batch` and the plant) sets the grid: 400 is a
+reference (steps 20 times shorter, the same tolerances).
 
 Code: every function of the physics is a plain Python function of floats and
 NamedTuples of floats, as Gymnasium's phys2d writes its physics, decorated with
@@ -95,9 +101,9 @@ from eha_gym.core.hydraulic_params import P0, HydraulicParams
 from eha_gym.core.jit import njit
 
 __all__ = [
-    "CONTACT_REFINE",
     "DEFAULT_SUBSTEPS",
     "GAMMA",
+    "MAX_DEPTH",
     "NX",
     "Coefficients",
     "Forces",
@@ -112,7 +118,6 @@ __all__ = [
     "pressure",
     "rates",
     "rates_jacobian",
-    "refine",
     "ros2_update",
     "rows",
     "solve3",
@@ -121,6 +126,9 @@ __all__ = [
     "step_batch",
     "step_rows",
     "substep",
+    "TOL_P",
+    "TOL_V",
+    "TOL_Y",
     "table",
     "unpack",
     "valve",
@@ -130,12 +138,24 @@ NX = 7
 """Number of states of the rig (rod, chambers, spool, hysteresis, filter)."""
 
 DEFAULT_SUBSTEPS = 8
-"""ROS2 sub-steps per 50 ms control period (6.25 ms): the fewest that meet
-:data:`eha_gym.core.hydraulics.ACCURACY` with margin (measured 2.5e-5 m, 0.40 bar;
-10 give 1.6e-5 m, 0.29 bar at 1.25 times the cost)."""
+"""ROS2 sub-steps per 50 ms control period (6.25 ms), each error-controlled
+(:func:`period`). Against 400 sub-steps, +-10 V episodes that hit and leave the
+stops are within 0.1 mm and 1 bar at the samples (tested)."""
 
-CONTACT_REFINE = 20
-"""Sub-step refinement of a sub-step that enters an end stop's contact."""
+MAX_DEPTH = 8
+"""Deepest halving of a sub-step by the error control (``h / 256``)."""
+
+TOL_Y = 3e-5
+"""Local error tolerance of the rod position per step, m (the three tolerances are
+the loosest measured to keep +-10 V episodes within 0.1 mm and 2 bar of 400
+sub-steps; a third of them costs twice the steps)."""
+
+TOL_V = 3e-2
+"""Local error tolerance of the rod velocity per step, m/s."""
+
+TOL_P = 3e5
+"""Local error tolerance of the chamber pressures per step, Pa (as the oil's error
+``dm / m`` times the oil's bulk modulus)."""
 
 GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 """ROS2's ``gamma = 1 + 1/sqrt(2)`` (Verwer et al. 1999): the L-stable choice."""
@@ -503,11 +523,12 @@ def substep(
     s0: float,
     s1: float,
     h: float,
-) -> tuple[float, float, float, float, float]:
+) -> tuple[float, float, float, float, float, float]:
     """One ROS2 step of ``(y, v, m_a, m_b)`` while the spool moves ``s0 -> s1``.
 
-    Returns the new ``(y, v, m_a, m_b)`` and the higher chamber pressure at the
-    start (Pa gauge).
+    Returns the new ``(y, v, m_a, m_b)``, the higher chamber pressure at the
+    start (Pa gauge) and the local error estimate relative to the tolerances
+    (:data:`TOL_Y`, :data:`TOL_V`, :data:`TOL_P`; above 1: too long a step).
 
     ``W = I - gamma h J``; the row ``k_y - gamma h k_v = f_y`` is eliminated, which
     leaves a 3x3 system in ``(k_v, k_a, k_b)`` solved by cofactors::
@@ -547,7 +568,16 @@ def substep(
     k2v, k2a, k2b = solve3(m, r1, r2, r3)
     k2y = gy + g * k2v
     y1, v1, ma1, mb1 = ros2_update(x, (k1y, k1v, k1a, k1b), (k2y, k2v, k2a, k2b), h)
-    return y1, v1, ma1, mb1, peak
+    # ROS2's embedded first-order estimate x1 - (x0 + h k1) = h (k1 + k2) / 2,
+    # scaled by the tolerances (the oil's as a pressure error, dp = beta dm / m)
+    hh = 0.5 * h
+    err = max(
+        abs(hh * (k1y + k2y)) * (1.0 / TOL_Y),
+        abs(hh * (k1v + k2v)) * (1.0 / TOL_V),
+        abs(hh * (k1a + k2a)) / (ma * c.ib * TOL_P),
+        abs(hh * (k1b + k2b)) / (mb * c.ib * TOL_P),
+    )
+    return y1, v1, ma1, mb1, peak, err
 
 
 # --------------------------------------------------------------------------- period
@@ -568,43 +598,29 @@ def spool_step(vl: Valve, s: float, z: float, h: float) -> float:
 
 
 @njit
-def refine(
-    c: Coefficients,
-    vl: Valve,
-    x: tuple[float, float, float, float],
-    s: float,
-    z: float,
-    h: float,
-) -> tuple[tuple[float, float, float, float], float]:
-    """A sub-step of ``h`` from ``x`` redone in CONTACT_REFINE parts: ``(x1, peak)``."""
-    hf = h / CONTACT_REFINE
-    peak = 0.0 * x[0] - math.inf
-    for _ in range(CONTACT_REFINE):
-        s2 = spool_step(vl, s, z, hf)
-        y1, v1, ma1, mb1, pk = substep(c, x, s, s2, hf)
-        x = (y1, v1, ma1, mb1)
-        peak = max(peak, pk)
-        s = s2
-    return (x[0], x[1], x[2], x[3]), peak
-
-
-@njit
 def period(
     c: Coefficients, vl: Valve, state: tuple[float, ...], u: float, n: int, h: float
 ) -> tuple[tuple[float, ...], float, float]:
     """Advance ``state`` by ``n`` sub-steps of ``h`` seconds with ``u`` held.
 
-    Returns the new state, the largest speed (m/s) at which a sub-step entered
-    an end stop's contact (0 if none), and the highest chamber pressure (Pa gauge)
-    at the start of any sub-step (the end state's is :func:`step`'s).
+    Each sub-step is error-controlled: a ROS2 step whose local error estimate
+    exceeds the tolerances is redone as two halves, down to ``h / 2**MAX_DEPTH``;
+    after a step well inside them the length doubles again (on the grid of halves,
+    so every sub-step ends where it would). The rod entering or leaving an end
+    stop's contact, a valve reversal at full flow, the hydraulic mode excited at
+    ``omega_h h > 1``: the step shortens there and only there.
+
+    Returns the new state, the largest speed (m/s) at which a step entered an end
+    stop's contact (0 if none), and the highest chamber pressure (Pa gauge) at the
+    start of any step (the end state's is :func:`step`'s).
     """
     y, v, ma, mb, s, z, yf = state
-    # the position filter, exact for y linear over a sub-step:
-    # y_f1 = a y_f0 + (1 - a) y0 + (1 - b) (y1 - y0), a = exp(-h/tau_f),
-    # b = tau_f (1 - a) / h; tau_f = 0 gives a = b = 0 (y_f = y)
-    fa = math.exp(-h / max(vl.tau_f, 1e-300))
+    # the position filter, exact for y linear over a step of length hl:
+    # y_f1 = a y_f0 + (1 - a) y0 + (1 - b) (y1 - y0), a = exp(-hl/tau_f),
+    # b = tau_f (1 - a) / hl; tau_f = 0 gives a = b = 0 (y_f = y)
+    tf = max(vl.tau_f, 1e-300)
+    fa = math.exp(-h / tf)
     fb = 1.0 - vl.tau_f * (1.0 - fa) / h
-    fc = 1.0 - fa
     decay = math.exp(-h / vl.tau)  # the spool lag's decay over a sub-step
     band = vl.rate * vl.tau  # errors above it are rate limited
     cmd = (u - vl.null) * vl.inv_ur
@@ -613,30 +629,39 @@ def period(
     x = (y, v, ma, mb)
     impact = 0.0 * y
     peak = 0.0 * y - math.inf
+    full = 1 << MAX_DEPTH  # a sub-step in units of its finest part
+    d = 0  # the current step is h / 2**d (kept from one sub-step to the next)
     for _ in range(n):
-        x0y = x[0]
-        if abs(z - s) > band:
-            s1 = spool_step(vl, s, z, h)
-        else:  # the same value as spool_step's, without its rate-limit branch
-            s1 = z - (z - s) * decay
-        y1, v1, ma1, mb1, pk = substep(c, x, s, s1, h)
-        x1 = (y1, v1, ma1, mb1)
-        peak = max(peak, pk)
-        # does the sub-step enter a stop's contact (at its end, or at the explicit
-        # predictor y + h v its second stage evaluates)?
-        yp = min(x1[0], x[0] + h * x[1])
-        yq = max(x1[0], x[0] + h * x[1])
-        enter = ((yp < 0.0) > (x[0] < 0.0)) + ((yq > c.L) > (x[0] > c.L))
-        if enter:
-            # The contact (~1000 rad/s) is not resolved by h: redo this sub-step
-            # in CONTACT_REFINE parts (measured: the impact of a 10 V extension
-            # then matches 400 sub-steps within 0.1 mm instead of bouncing off).
+        pos = 0  # progress through the sub-step, in units of h / full
+        while pos < full:
+            hl = h * 0.5**d
+            if d == 0 and abs(z - s) <= band:
+                s1 = z - (z - s) * decay  # spool_step's value, no rate-limit branch
+            else:
+                s1 = spool_step(vl, s, z, hl)
+            y1, v1, ma1, mb1, pk, err = substep(c, x, s, s1, hl)
+            if err > 1.0 and d < MAX_DEPTH:
+                d += 1
+                continue
+            # does the step enter a stop's contact (at its end, or at the
+            # explicit predictor y + hl v its second stage evaluates)?
+            yp = min(y1, x[0] + hl * x[1])
+            yq = max(y1, x[0] + hl * x[1])
+            enter = ((yp < 0.0) > (x[0] < 0.0)) + ((yq > c.L) > (x[0] > c.L))
             impact = max(impact, enter * abs(x[1]))
-            x1, pr = refine(c, vl, x, s, z, h)
-            peak = max(peak, pr)
-        yf = fa * yf + fc * x0y + fb * (x1[0] - x0y)
-        x = x1
-        s = s1
+            peak = max(peak, pk)
+            if d == 0:
+                ga, gb = fa, fb
+            else:
+                ga = math.exp(-hl / tf)
+                gb = 1.0 - vl.tau_f * (1.0 - ga) / hl
+            yf = ga * yf + (1.0 - ga) * x[0] + gb * (y1 - x[0])
+            x = (y1, v1, ma1, mb1)
+            s = s1
+            pos += full >> d
+            # well inside the tolerances, on the grid of the coarser step: double
+            if d > 0 and err < 0.25 and pos % (full >> (d - 1)) == 0:
+                d -= 1
     return (x[0], x[1], x[2], x[3], s, z, yf), impact, peak
 
 
