@@ -635,17 +635,21 @@ def test_episode_log_records_the_sensor_reading_with_its_faults() -> None:
 
 
 def _orifice_velocity(p: HydraulicParams, s: float) -> float:
-    """Steady speed (m/s) at spool opening ``s`` by hand: continuity of each chamber
-    (the metering edges' orifice law Q = K_v o r(dp), the null leakage G_n per edge,
-    the cross-piston leakage C_i) in the state's unit, oil as volume at atmospheric
-    pressure (a chamber growing at A v at steady pressure p takes exp(Phi(p)) A v,
-    Phi of the module docstring), and the force balance with the weight, viscous
-    and Coulomb friction."""
+    """Steady speed (m/s) at spool opening ``s`` by hand: the mass balance of each
+    chamber (Simscape's isothermal liquid: mass flow through every element), in
+    units of the density at atmospheric pressure ``rho(P0)``. A chamber growing at
+    A v at steady pressure p takes rho(p) A v; a metering edge passes Cd A
+    sqrt(2 rho_up dp), Cd A rated with air-free oil (density rho_N = e^x0
+    rho(P0): the air's volume fraction at atmospheric), so K_v o r(dp)
+    sqrt(rho_N rho_up); a laminar leak (null leakage G_n per edge, cross-piston
+    C_i) rho_up times its volume flow; and the force balance with the weight,
+    viscous and Coulomb friction."""
     from scipy.optimize import fsolve
 
     Kv = p.rated_flow / math.sqrt(p.rated_pressure_drop)
     Aa, Ab, Ps, d2 = p.piston_area, p.annulus_area, p.supply_pressure, 5e4**2
     Gn, Ci, oPA, oAT = p.null_leakage, p.internal_leakage, max(s, 0.0), max(-s, 0.0)
+    rho_n = math.exp(p.air_fraction)
 
     def r(x: float) -> float:
         return x * (x * x + d2) ** -0.25
@@ -654,10 +658,19 @@ def _orifice_velocity(p: HydraulicParams, s: float) -> float:
         P = pg + P0
         return math.exp(pg / p.bulk_modulus + p.air_fraction * (1.0 - P0 / P))
 
+    def edge(p_up: float, p_down: float, o: float) -> float:  # mass, up -> down
+        up = p_up if p_up >= p_down else p_down
+        return Kv * o * r(p_up - p_down) * math.sqrt(rho_n * rho(up))
+
+    def leak(p_up: float, p_down: float, g: float) -> float:
+        return g * (p_up - p_down) * rho(max(p_up, p_down))
+
     def eqs(z: np.ndarray) -> list[float]:
         pa, pb, v = z[0] * 1e6, z[1] * 1e6, z[2]
-        qa = Kv * (oPA * r(Ps - pa) - oAT * r(pa)) + Gn * (Ps - 2 * pa) - Ci * (pa - pb)
-        qb = Kv * (oAT * r(Ps - pb) - oPA * r(pb)) + Gn * (Ps - 2 * pb) + Ci * (pa - pb)
+        qa = edge(Ps, pa, oPA) - edge(pa, 0.0, oAT) + leak(Ps, pa, Gn)
+        qa += -leak(pa, 0.0, Gn) - leak(pa, pb, Ci)
+        qb = edge(Ps, pb, oAT) - edge(pb, 0.0, oPA) + leak(Ps, pb, Gn)
+        qb += -leak(pb, 0.0, Gn) + leak(pa, pb, Ci)
         F = p.mass * p.gravity + p.viscous_friction * v
         F += math.copysign(p.coulomb_friction, s)
         return [

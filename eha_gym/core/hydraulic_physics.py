@@ -16,11 +16,12 @@ Equations (gauge pressures; ``P0`` atmospheric; ``o_PA = max(s - lap, 0)``,
     c = clip((u - u_null) / u_rated, -1, 1)            command at the spool
     z = clip(z, c - w/2, c + w/2)                      hysteresis of width w
     s' = clip((z - s) / tau_v, -R, R)                  spool lag, rate limit R
-    Q_a = min(K_v o_PA r(P_s - p_a), Q_pump) - K_v o_AT r(p_a - P_t)
-          + G_n (P_s - 2 p_a + P_t)                    metering edges + null leakage
-    Q_b = likewise with o_PB = o_AT, o_BT = o_PA
+    q_PA = k K_v o_PA r(P_s - p_a),  q_AT = K_v o_AT r(p_a - P_t)   nominal edge flows
+    k = min(1, Q_pump' / (q_PA+ + q_PB+))              the pump's limit on P's total
+    m_a' = u_PA q_PA - u_AT q_AT + G_n (d_PA (P_s - p_a) - d_AT (p_a - P_t))
+           - d_ab (C_i (p_a - p_b) + Q_r)              mass continuity (below)
+    m_b' = likewise with o_PB = o_AT, o_BT = o_PA, + d_ab (C_i (p_a - p_b) + Q_r)
     Q_r = G_r (max(p_a - p_b - P_r, 0) - max(p_b - p_a - P_r, 0))  cross-port relief
-    m_a' = Q_a - C_i (p_a - p_b) - Q_r,  m_b' = Q_b + C_i (p_a - p_b) + Q_r
     p = max(P(ln(m / V)), P_vap) - P0                  chamber pressure (below)
     M v' = p_a A_a - p_b A_b - M g - F_ext - B v - F_f(v) + F_stop(y, v),  y' = v
 
@@ -35,6 +36,17 @@ approaches zero absolute without reaching it; the vapour-pressure floor ``P_vap`
 only acts for air-free oil, where the chamber then holds vapour while the oil
 volume ``m`` is still tracked. The rod side may exceed the supply pressure
 (intensification); the cross-port relief valves bound the pressure difference.
+
+Mass continuity (as Simscape's isothermal-liquid domain, mass flow the through
+variable): ``d(rho V)/dt`` is the sum of mass flows, each its volume flow times the
+density of its upstream side, ``d = rho_up / rho(P0)`` (``exp(Phi)`` of the supply
+or tank pressure, ``m / V`` of a chamber). An orifice passes ``Cd A sqrt(2 rho_up
+dp)``; its rating (``K_v``) is for air-free oil, ``rho_N = e^x0 rho(P0)``, so an
+edge passes ``u = sqrt(e^x0 d)`` times its nominal flow ``K_v o r(dp)`` (``u ~ 1``
+for oil under pressure, whatever the air at atmospheric). Entrained air then
+changes the stiffness (``beta_eff``) and the dynamics, not the steady speed. The
+pump delivers ``Q_pump`` at the supply's density in all, shared by the P-edges
+(``Q_pump'``: that flow as nominal flow).
 
 Friction (Stribeck curve; Jelali & Kroll 2003, sec. 3.5)::
 
@@ -188,7 +200,7 @@ class Coefficients(NamedTuple):
     ive: float  # 1 / v_eps
     Ps: float
     Pt: float
-    Qp: float
+    Qp: float  # the pump's delivery as the P-edges' nominal flow K_v o r(dp)
     Kv: float
     d2: float
     Gn: float
@@ -198,6 +210,11 @@ class Coefficients(NamedTuple):
     Gr: float
     ks: float
     cs: float
+    # mass flow per nominal flow K_v o r(dp) of an edge fed from supply / tank,
+    # sqrt(e^x0 rho(P) / rho(P0)) (see forces); e^x0
+    rs: float
+    rt: float
+    ex: float
 
 
 class Valve(NamedTuple):
@@ -214,6 +231,7 @@ class Valve(NamedTuple):
 @lru_cache(maxsize=256)
 def coefficients(p: HydraulicParams) -> Coefficients:
     """The :class:`Coefficients` of ``p`` (cached per parameter set)."""
+    ex = math.exp(p.air_fraction)
     return Coefficients(
         *p.geometry(),
         ib=1.0 / p.bulk_modulus,
@@ -231,7 +249,7 @@ def coefficients(p: HydraulicParams) -> Coefficients:
         ive=1.0 / p.friction_velocity,
         Ps=p.supply_pressure,
         Pt=p.tank_pressure,
-        Qp=p.pump_flow,
+        Qp=p.pump_flow * math.sqrt(_density(p, p.supply_pressure) / ex),
         Kv=p.rated_flow / math.sqrt(p.rated_pressure_drop),
         d2=p.pressure_smoothing**2,
         Gn=p.null_leakage,
@@ -241,7 +259,16 @@ def coefficients(p: HydraulicParams) -> Coefficients:
         Gr=p.relief_conductance,
         ks=p.stop_stiffness,
         cs=p.stop_damping,
+        rs=math.sqrt(ex * _density(p, p.supply_pressure)),
+        rt=math.sqrt(ex * _density(p, p.tank_pressure)),
+        ex=ex,
     )
+
+
+def _density(p: HydraulicParams, gauge: float) -> float:
+    """The oil's density at ``gauge`` pressure relative to atmospheric, ``exp(Phi)``."""
+    P = gauge + P0
+    return math.exp(gauge / p.bulk_modulus + p.air_fraction * (1.0 - P0 / P))
 
 
 def valve(p: HydraulicParams) -> Valve:
@@ -273,8 +300,9 @@ def unpack(r: Any) -> tuple[Coefficients, Valve]:
         r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8], r[9],
         r[10], r[11], r[12], r[13], r[14], r[15], r[16], r[17], r[18], r[19],
         r[20], r[21], r[22], r[23], r[24], r[25], r[26], r[27], r[28], r[29],
+        r[30], r[31], r[32],
     )  # fmt: skip
-    return c, Valve(r[30], r[31], r[32], r[33], r[34], r[35])
+    return c, Valve(r[33], r[34], r[35], r[36], r[37], r[38])
 
 
 # --------------------------------------------------------------------------- physics
@@ -311,8 +339,14 @@ class Forces(NamedTuple):
     wAT: float
     wPB: float
     wBT: float
-    qPA: float
+    qPA: float  # nominal flows K_v o r(dp) of the P-edges, the pump's share
     qPB: float
+    kp: float  # the pump's share (1: not limiting)
+    uPA: float  # mass per nominal flow of the four edges (upstream density)
+    uAT: float
+    uPB: float
+    uBT: float
+    ucr: float  # rho_up / rho_0 of the cross-piston flow, squared root
     dpr: float  # p_a - p_b
     qa: float
     qb: float
@@ -331,7 +365,8 @@ def forces(
     """Pressures, flows and the rod's force at ``(y, v, m_a, m_b)``, spool ``s``."""
     # one unpacking instead of ~45 attribute reads (~2 us of ~10 per call)
     Aa, Ab, L, V0a, V0b, ib, xp, k0, q0, hb, Pv, Minv, W, Bv, Fc = c[:15]
-    dF, ivs2, ive, Ps, Pt, Qp, Kv, d2, Gn, lap, Ci, Pr, Gr, ks, cs = c[15:]
+    dF, ivs2, ive, Ps, Pt, Qp, Kv, d2, Gn, lap, Ci, Pr, Gr, ks, cs = c[15:30]
+    rs, rt, ex = c[30:]
     Va = V0a + Aa * y
     Vb = V0b + Ab * (L - y)
     # pressure's law, inlined (two calls cost ~10 % of this function)
@@ -351,15 +386,35 @@ def forces(
         wPA, wBT = (xPA * xPA + d2) ** -0.25, (xBT * xBT + d2) ** -0.25
     if oAT:
         wAT, wPB = (xAT * xAT + d2) ** -0.25, (xPB * xPB + d2) ** -0.25
+    # mass continuity (the state is oil mass, as volume at P0): an edge passes the
+    # mass sqrt(rho_N rho_up) K_v o r(dp) / rho_0 (Cd A sqrt(2 rho_up dp) with
+    # Cd A from the rating with air-free oil, rho_N = e^x0 rho_0), u the factor of
+    # its upstream side: supply, tank, or the chamber (rho_up / rho_0 = m / V);
+    # the laminar leaks pass rho_up / rho_0 times their volume flow
+    ua = math.sqrt(ex * ma / Va)
+    ub = math.sqrt(ex * mb / Vb)
+    uPA = rs if xPA >= 0.0 else ua
+    uAT = ua if xAT >= 0.0 else rt
+    uPB = rs if xPB >= 0.0 else ub
+    uBT = ub if xBT >= 0.0 else rt
     qPA = Kv * oPA * (xPA * wPA)
     qPB = Kv * oAT * (xPB * wPB)
+    # the pump delivers at most Q_pump in all: the P-edges share it
+    qP = max(qPA, 0.0) + max(qPB, 0.0)
+    kp = Qp / qP if qP > Qp else 1.0
+    qPA = kp * qPA
+    qPB = kp * qPB
     dpr = pa - pb
     cross = Ci * dpr  # seal leakage, and the relief valves when one is open
     if abs(dpr) > Pr:
         cross = cross + Gr * (max(dpr - Pr, 0.0) - max(-dpr - Pr, 0.0))
-    # the pump delivers at most Q_pump: a P-edge asking more passes Q_pump
-    qa = min(qPA, Qp) - Kv * oAT * (xAT * wAT) + Gn * (xPA - xAT) - cross
-    qb = min(qPB, Qp) - Kv * oPA * (xBT * wBT) + Gn * (xPB - xBT) + cross
+    ucr = ua if dpr >= 0.0 else ub
+    cross = cross * (ucr * ucr / ex)
+    iex = 1.0 / ex
+    qa = uPA * qPA - uAT * Kv * oAT * (xAT * wAT) - cross
+    qa = qa + Gn * iex * (uPA * uPA * xPA - uAT * uAT * xAT)
+    qb = uPB * qPB - uBT * Kv * oPA * (xBT * wBT) + cross
+    qb = qb + Gn * iex * (uPB * uPB * xPB - uBT * uBT * xBT)
     # friction (Stribeck) and the end stops' spring-damper contacts
     e = math.exp(-(v * v) * ivs2)
     th = math.tanh(v * ive)
@@ -369,7 +424,7 @@ def forces(
     F = pa * Aa - pb * Ab - W - Bv * v - fs * th + flo - fhi
     return Forces(
         Va, Vb, Pa, Pb, oPA, oAT, xPA, xAT, xPB, xBT, wPA, wAT, wPB, wBT,
-        qPA, qPB, dpr, qa, qb, e, th, fs, flo, fhi, F,
+        qPA, qPB, kp, uPA, uAT, uPB, uBT, ucr, dpr, qa, qb, e, th, fs, flo, fhi, F,
     )  # fmt: skip
 
 
@@ -394,20 +449,26 @@ def rates_jacobian(
     """
     f = forces(c, y, v, ma, mb, s)
     Aa, Ab, L, V0a, V0b, ib, xp, k0, q0, hb, Pv, Minv, W, Bv, Fc = c[:15]
-    dF, ivs2, ive, Ps, Pt, Qp, Kv, d2, Gn, lap, Ci, Pr, Gr, ks, cs = c[15:]
+    dF, ivs2, ive, Ps, Pt, Qp, Kv, d2, Gn, lap, Ci, Pr, Gr, ks, cs = c[15:30]
+    ex = c[32]
     Va, Vb, Pa, Pb, oPA, oAT, xPA, xAT, xPB, xBT, wPA, wAT, wPB, wBT = f[:14]
-    qPA, qPB, dpr, qa, qb, e, th, fs, flo, fhi, F = f[14:]
-    lA = qPA < Qp
-    lB = qPB < Qp
-    kx = Ci + Gr * ((dpr > Pr) + (dpr < -Pr))
+    qPA, qPB, kp, uPA, uAT, uPB, uBT, ucr, dpr, qa, qb, e, th, fs, flo, fhi, F = f[14:]
+    # the densities' own slopes (dp / beta relative) are left out: ROS2 keeps its
+    # order with any approximate Jacobian (Verwer et al. 1999); so is the pump's
+    # share's slope (its edges' flows then do not move with the pressures)
+    lA = uPA * (kp == 1.0)
+    lB = uPB * (kp == 1.0)
+    kx = (Ci + Gr * ((dpr > Pr) + (dpr < -Pr))) * (ucr * ucr / ex)
+    ga_ = Gn * (uPA * uPA + uAT * uAT) / ex
+    gb_ = Gn * (uPB * uPB + uBT * uBT) / ex
     gPA = (0.5 * xPA * xPA + d2) * wPA**5.0
     gAT = (0.5 * xAT * xAT + d2) * wAT**5.0
     gPB = (0.5 * xPB * xPB + d2) * wPB**5.0
     gBT = (0.5 * xBT * xBT + d2) * wBT**5.0
-    qa_pa = -Kv * (lA * oPA * gPA + oAT * gAT) - 2.0 * Gn - kx
-    qb_pb = -Kv * (lB * oAT * gPB + oPA * gBT) - 2.0 * Gn - kx
-    qa_s = Kv * ((oPA > 0.0) * lA * (xPA * wPA) + (oAT > 0.0) * (xAT * wAT))
-    qb_s = -Kv * ((oAT > 0.0) * lB * (xPB * wPB) + (oPA > 0.0) * (xBT * wBT))
+    qa_pa = -Kv * (lA * oPA * gPA + uAT * oAT * gAT) - ga_ - kx
+    qb_pb = -Kv * (lB * oAT * gPB + uBT * oPA * gBT) - gb_ - kx
+    qa_s = Kv * ((oPA > 0.0) * lA * (xPA * wPA) + (oAT > 0.0) * uAT * (xAT * wAT))
+    qb_s = -Kv * ((oAT > 0.0) * lB * (xPB * wPB) + (oPA > 0.0) * uBT * (xBT * wBT))
     contact = ((flo > 0.0) + (fhi > 0.0)) * 1.0
     Fy = -contact * ks
     Fv = -Bv - fs * (1.0 - th * th) * ive + 2.0 * dF * e * v * ivs2 * th
@@ -726,7 +787,7 @@ def step_rows(
 
     Parameters
     ----------
-    tab : ndarray, shape (m, 36)
+    tab : ndarray, shape (m, 39)
         :func:`table` of the constants in use.
     key : ndarray of intp, shape (N,)
         Row ``j`` steps with ``tab[key[j]]``.
