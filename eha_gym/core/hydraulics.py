@@ -70,11 +70,13 @@ from eha_gym.core.rig import FloatArray
 __all__ = [
     "ACCURACY",
     "DEFAULT_SUBSTEPS",
+    "FAULT_SEVERITIES",
     "NX",
     "RANGES",
     "HydraulicParams",
     "HydraulicPlant",
     "PlantFailure",
+    "Severity",
     "chamber_pressures",
     "default_schedule",
     "identification_experiment",
@@ -630,6 +632,77 @@ SCENARIO_FAMILIES: dict[
         lambda p: replace(p, pump_flow=4.2e-5),
     ),
 }
+
+
+class Severity(NamedTuple):
+    """A labelled range of a fault family's severity and its measured effect.
+
+    ``mild`` and ``severe`` are the parameter values (``dataclasses.replace`` of
+    a nominal set) at the range's two ends; ``change`` the :func:`model_change` of
+    :func:`reference_arx` from the nominal set's at each end (measured, tested).
+    """
+
+    label: str  # "wear/drift" or "gross failure"
+    what: str
+    mild: dict[str, float]
+    severe: dict[str, float]
+    change: tuple[float, float]
+
+
+def _sev(label: str, what: str, mild: dict, severe: dict, change: tuple) -> Severity:
+    return Severity(label, what, mild, severe, change)
+
+
+_W, _F = "wear/drift", "gross failure"
+
+#: Every family of :data:`SCENARIO_FAMILIES`: a realistic wear/drift range and a
+#: gross-failure range (fluid-power practice: leakage x3-x30 is wear, x100 and
+#: up failure; pump flow down 10-30 % wear, over 50 % failure; supply down
+#: 10-25 %; air 0.5-2 % a badly bled system, over 5 % a failure), with the
+#: identified model's change at both ends. At wear severities several barely move
+#: the model (air, seal, mass, pump: under 2.5 %): a result of the rig, not of the
+#: model; the pump matters only once it delivers less than the identification's
+#: valve demand (~4.5 L/min at +-2 V).
+FAULT_SEVERITIES: dict[str, tuple[Severity, Severity]] = {
+    "supply_pressure_drop": (
+        _sev(_W, "supply 10-25 % down (36-30 bar)", {"supply_pressure": 3.6e6},
+             {"supply_pressure": 3.0e6}, (0.0522, 0.1382)),
+        _sev(_F, "supply 50-70 % down (20-12 bar)", {"supply_pressure": 2.0e6},
+             {"supply_pressure": 1.2e6}, (0.3159, 0.5501)),
+    ),
+    "entrained_air": (
+        _sev(_W, "free air 1-2 % (badly bled)", {"air_fraction": 0.01},
+             {"air_fraction": 0.02}, (0.0002, 0.0006)),
+        _sev(_F, "free air 5-10 % (foaming)", {"air_fraction": 0.05},
+             {"air_fraction": 0.10}, (0.0020, 0.0052)),
+    ),
+    "seal_wear": (
+        _sev(_W, "cross-piston leakage x3-x30", {"internal_leakage": 3e-13},
+             {"internal_leakage": 3e-12}, (0.0015, 0.0218)),
+        _sev(_F, "leakage x100-x300 (blown seal)", {"internal_leakage": 1e-11},
+             {"internal_leakage": 3e-11}, (0.0713, 0.1910)),
+    ),
+    "load_mass": (
+        _sev(_W, "payload +10-50 % (110-150 kg)", {"mass": 110.0}, {"mass": 150.0},
+             (0.0008, 0.0018)),
+        _sev(_F, "payload x2-x3 (200-300 kg; a load change, not a fault)",
+             {"mass": 200.0}, {"mass": 300.0}, (0.0176, 0.0956)),
+    ),
+    "valve_wear": (
+        _sev(_W, "underlap 1-3 %, null leakage x3-x10",
+             {"lap": -0.01, "null_leakage": 1.5e-12},
+             {"lap": -0.03, "null_leakage": 5e-12}, (0.0597, 0.1776)),
+        _sev(_F, "underlap 5-10 %, null leakage x30-x100",
+             {"lap": -0.05, "null_leakage": 1.5e-11},
+             {"lap": -0.10, "null_leakage": 5e-11}, (0.2793, 0.4715)),
+    ),
+    "pump_flow_loss": (
+        _sev(_W, "pump flow 10-30 % down (32-25 L/min)", {"pump_flow": 5.4e-4},
+             {"pump_flow": 4.2e-4}, (0.0, 0.0)),
+        _sev(_F, "pump flow 50-93 % down (18-2.5 L/min)", {"pump_flow": 3.0e-4},
+             {"pump_flow": 4.2e-5}, (0.0, 0.3888)),
+    ),
+}  # fmt: skip
 
 
 def model_change(theta0: ArrayLike, theta1: ArrayLike, n: int = 20) -> float:
