@@ -146,7 +146,8 @@ class HydraulicParams(rig.Cylinder):
     """Return-line pressure P_t, Pa gauge."""
     pump_flow: float = 6.0e-4
     """Fixed-displacement pump delivery, m^3/s (36 L/min, above the valve's
-    full-open demand of ~28 L/min: no limit nominally). A P-edge cannot pass more."""
+    full-open demand of ~28 L/min: no limit nominally). The P-edges together
+    cannot pass more."""
     rated_flow: float = 2.667e-4
     """Flow of one fully open edge at ``rated_pressure_drop``, m^3/s: 16 L/min at
     10 bar (NG6 proportional valve flow classes 8/16/32 L/min at 10 bar per edge,
