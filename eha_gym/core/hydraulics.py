@@ -310,7 +310,9 @@ class HydraulicPlant(rig.RigPlant):
     dt : float
         Control period, s.
     substeps : int
-        ROS2 sub-steps per period.
+        The plant's resolution: ROS2 sub-steps per period, each error-controlled
+        (:func:`~eha_gym.core.hydraulic_physics.period`); 400 is a reference
+        (tested: the default is within 0.1 mm and 2 bar of it at the stops).
     initial_position : float
         Position of the quasi-steady start (:func:`initial_state`), m.
 
