@@ -16,11 +16,12 @@ Equations (gauge pressures; ``P0`` atmospheric; ``o_PA = max(s - lap, 0)``,
     c = clip((u - u_null) / u_rated, -1, 1)            command at the spool
     z = clip(z, c - w/2, c + w/2)                      hysteresis of width w
     s' = clip((z - s) / tau_v, -R, R)                  spool lag, rate limit R
-    Q_a = min(K_v o_PA r(P_s - p_a), Q_pump) - K_v o_AT r(p_a - P_t)
-          + G_n (P_s - 2 p_a + P_t)                    metering edges + null leakage
-    Q_b = likewise with o_PB = o_AT, o_BT = o_PA
+    q_PA = k K_v o_PA r(P_s - p_a),  q_AT = K_v o_AT r(p_a - P_t)   nominal edge flows
+    k = min(1, Q_pump' / (q_PA+ + q_PB+))              the pump's limit on P's total
+    m_a' = u_PA q_PA - u_AT q_AT + G_n (d_PA (P_s - p_a) - d_AT (p_a - P_t))
+           - d_ab (C_i (p_a - p_b) + Q_r)              mass continuity (below)
+    m_b' = likewise with o_PB = o_AT, o_BT = o_PA, + d_ab (C_i (p_a - p_b) + Q_r)
     Q_r = G_r (max(p_a - p_b - P_r, 0) - max(p_b - p_a - P_r, 0))  cross-port relief
-    m_a' = Q_a - C_i (p_a - p_b) - Q_r,  m_b' = Q_b + C_i (p_a - p_b) + Q_r
     p = max(P(ln(m / V)), P_vap) - P0                  chamber pressure (below)
     M v' = p_a A_a - p_b A_b - M g - F_ext - B v - F_f(v) + F_stop(y, v),  y' = v
 
@@ -36,6 +37,17 @@ only acts for air-free oil, where the chamber then holds vapour while the oil
 volume ``m`` is still tracked. The rod side may exceed the supply pressure
 (intensification); the cross-port relief valves bound the pressure difference.
 
+Mass continuity (as Simscape's isothermal-liquid domain, mass flow the through
+variable): ``d(rho V)/dt`` is the sum of mass flows, each its volume flow times the
+density of its upstream side, ``d = rho_up / rho(P0)`` (``exp(Phi)`` of the supply
+or tank pressure, ``m / V`` of a chamber). An orifice passes ``Cd A sqrt(2 rho_up
+dp)``; its rating (``K_v``) is for air-free oil, ``rho_N = e^x0 rho(P0)``, so an
+edge passes ``u = sqrt(e^x0 d)`` times its nominal flow ``K_v o r(dp)`` (``u ~ 1``
+for oil under pressure, whatever the air at atmospheric). Entrained air then
+changes the stiffness (``beta_eff``) and the dynamics, not the steady speed. The
+pump delivers ``Q_pump`` at the supply's density in all, shared by the P-edges
+(``Q_pump'``: that flow as nominal flow).
+
 Friction (Stribeck curve; Jelali & Kroll 2003, sec. 3.5)::
 
     F_f(v) = (F_c + (F_s - F_c) exp(-(v/v_s)^2)) tanh(v / v_eps)
@@ -46,8 +58,14 @@ penetration ``d`` beyond either stop.
 Numerics: the mechanical-hydraulic part ``(y, v, m_a, m_b)`` is integrated with the
 L-stable ROS2 Rosenbrock method (Verwer et al. 1999) with the analytic Jacobian
 (``y`` eliminated, a 3x3 solve in closed form), a fixed number of sub-steps per
-control period; the spool's rate-limited lag is advanced exactly; a sub-step that
-enters an end stop's contact is redone in :data:`CONTACT_REFINE` parts.
+control period, each error-controlled: ROS2's embedded first-order estimate
+``h (k1 + k2) / 2`` against :data:`TOL_Y`, :data:`TOL_V`, :data:`TOL_P` halves the
+step where the rod enters or leaves an end stop's contact or the hydraulic mode
+(55 Hz at mid-stroke, ``omega_h h = 2.2-2.8`` at 8 sub-steps) is excited, and
+doubles it back on the grid of halves, so every sub-step ends where it would; the
+spool's rate-limited lag and the position filter are advanced exactly over each
+step. ``substeps`` (of :func:`step_batch` and the plant) sets the grid: 400 is a
+reference (steps 20 times shorter, the same tolerances).
 
 Code: every function of the physics is a plain Python function of floats and
 NamedTuples of floats, as Gymnasium's phys2d writes its physics, decorated with
@@ -95,9 +113,9 @@ from eha_gym.core.hydraulic_params import P0, HydraulicParams
 from eha_gym.core.jit import njit
 
 __all__ = [
-    "CONTACT_REFINE",
     "DEFAULT_SUBSTEPS",
     "GAMMA",
+    "MAX_DEPTH",
     "NX",
     "Coefficients",
     "Forces",
@@ -112,7 +130,6 @@ __all__ = [
     "pressure",
     "rates",
     "rates_jacobian",
-    "refine",
     "ros2_update",
     "rows",
     "solve3",
@@ -121,6 +138,9 @@ __all__ = [
     "step_batch",
     "step_rows",
     "substep",
+    "TOL_P",
+    "TOL_V",
+    "TOL_Y",
     "table",
     "unpack",
     "valve",
@@ -130,12 +150,24 @@ NX = 7
 """Number of states of the rig (rod, chambers, spool, hysteresis, filter)."""
 
 DEFAULT_SUBSTEPS = 8
-"""ROS2 sub-steps per 50 ms control period (6.25 ms): the fewest that meet
-:data:`eha_gym.core.hydraulics.ACCURACY` with margin (measured 2.5e-5 m, 0.40 bar;
-10 give 1.6e-5 m, 0.29 bar at 1.25 times the cost)."""
+"""ROS2 sub-steps per 50 ms control period (6.25 ms), each error-controlled
+(:func:`period`). Against 400 sub-steps, +-10 V episodes that hit and leave the
+stops are within 0.1 mm and 1 bar at the samples (tested)."""
 
-CONTACT_REFINE = 20
-"""Sub-step refinement of a sub-step that enters an end stop's contact."""
+MAX_DEPTH = 8
+"""Deepest halving of a sub-step by the error control (``h / 256``)."""
+
+TOL_Y = 3e-5
+"""Local error tolerance of the rod position per step, m (the three tolerances are
+the loosest measured to keep +-10 V episodes within 0.1 mm and 2 bar of 400
+sub-steps; a third of them costs twice the steps)."""
+
+TOL_V = 3e-2
+"""Local error tolerance of the rod velocity per step, m/s."""
+
+TOL_P = 3e5
+"""Local error tolerance of the chamber pressures per step, Pa (as the oil's error
+``dm / m`` times the oil's bulk modulus)."""
 
 GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 """ROS2's ``gamma = 1 + 1/sqrt(2)`` (Verwer et al. 1999): the L-stable choice."""
@@ -168,7 +200,7 @@ class Coefficients(NamedTuple):
     ive: float  # 1 / v_eps
     Ps: float
     Pt: float
-    Qp: float
+    Qp: float  # the pump's delivery as the P-edges' nominal flow K_v o r(dp)
     Kv: float
     d2: float
     Gn: float
@@ -178,6 +210,11 @@ class Coefficients(NamedTuple):
     Gr: float
     ks: float
     cs: float
+    # mass flow per nominal flow K_v o r(dp) of an edge fed from supply / tank,
+    # sqrt(e^x0 rho(P) / rho(P0)) (see forces); e^x0
+    rs: float
+    rt: float
+    ex: float
 
 
 class Valve(NamedTuple):
@@ -194,6 +231,7 @@ class Valve(NamedTuple):
 @lru_cache(maxsize=256)
 def coefficients(p: HydraulicParams) -> Coefficients:
     """The :class:`Coefficients` of ``p`` (cached per parameter set)."""
+    ex = math.exp(p.air_fraction)
     return Coefficients(
         *p.geometry(),
         ib=1.0 / p.bulk_modulus,
@@ -211,7 +249,7 @@ def coefficients(p: HydraulicParams) -> Coefficients:
         ive=1.0 / p.friction_velocity,
         Ps=p.supply_pressure,
         Pt=p.tank_pressure,
-        Qp=p.pump_flow,
+        Qp=p.pump_flow * math.sqrt(_density(p, p.supply_pressure) / ex),
         Kv=p.rated_flow / math.sqrt(p.rated_pressure_drop),
         d2=p.pressure_smoothing**2,
         Gn=p.null_leakage,
@@ -221,7 +259,16 @@ def coefficients(p: HydraulicParams) -> Coefficients:
         Gr=p.relief_conductance,
         ks=p.stop_stiffness,
         cs=p.stop_damping,
+        rs=math.sqrt(ex * _density(p, p.supply_pressure)),
+        rt=math.sqrt(ex * _density(p, p.tank_pressure)),
+        ex=ex,
     )
+
+
+def _density(p: HydraulicParams, gauge: float) -> float:
+    """The oil's density at ``gauge`` pressure relative to atmospheric, ``exp(Phi)``."""
+    P = gauge + P0
+    return math.exp(gauge / p.bulk_modulus + p.air_fraction * (1.0 - P0 / P))
 
 
 def valve(p: HydraulicParams) -> Valve:
@@ -253,8 +300,9 @@ def unpack(r: Any) -> tuple[Coefficients, Valve]:
         r[0], r[1], r[2], r[3], r[4], r[5], r[6], r[7], r[8], r[9],
         r[10], r[11], r[12], r[13], r[14], r[15], r[16], r[17], r[18], r[19],
         r[20], r[21], r[22], r[23], r[24], r[25], r[26], r[27], r[28], r[29],
+        r[30], r[31], r[32],
     )  # fmt: skip
-    return c, Valve(r[30], r[31], r[32], r[33], r[34], r[35])
+    return c, Valve(r[33], r[34], r[35], r[36], r[37], r[38])
 
 
 # --------------------------------------------------------------------------- physics
@@ -291,8 +339,14 @@ class Forces(NamedTuple):
     wAT: float
     wPB: float
     wBT: float
-    qPA: float
+    qPA: float  # nominal flows K_v o r(dp) of the P-edges, the pump's share
     qPB: float
+    kp: float  # the pump's share (1: not limiting)
+    uPA: float  # mass per nominal flow of the four edges (upstream density)
+    uAT: float
+    uPB: float
+    uBT: float
+    ucr: float  # rho_up / rho_0 of the cross-piston flow, squared root
     dpr: float  # p_a - p_b
     qa: float
     qb: float
@@ -311,7 +365,8 @@ def forces(
     """Pressures, flows and the rod's force at ``(y, v, m_a, m_b)``, spool ``s``."""
     # one unpacking instead of ~45 attribute reads (~2 us of ~10 per call)
     Aa, Ab, L, V0a, V0b, ib, xp, k0, q0, hb, Pv, Minv, W, Bv, Fc = c[:15]
-    dF, ivs2, ive, Ps, Pt, Qp, Kv, d2, Gn, lap, Ci, Pr, Gr, ks, cs = c[15:]
+    dF, ivs2, ive, Ps, Pt, Qp, Kv, d2, Gn, lap, Ci, Pr, Gr, ks, cs = c[15:30]
+    rs, rt, ex = c[30:]
     Va = V0a + Aa * y
     Vb = V0b + Ab * (L - y)
     # pressure's law, inlined (two calls cost ~10 % of this function)
@@ -331,15 +386,35 @@ def forces(
         wPA, wBT = (xPA * xPA + d2) ** -0.25, (xBT * xBT + d2) ** -0.25
     if oAT:
         wAT, wPB = (xAT * xAT + d2) ** -0.25, (xPB * xPB + d2) ** -0.25
+    # mass continuity (the state is oil mass, as volume at P0): an edge passes the
+    # mass sqrt(rho_N rho_up) K_v o r(dp) / rho_0 (Cd A sqrt(2 rho_up dp) with
+    # Cd A from the rating with air-free oil, rho_N = e^x0 rho_0), u the factor of
+    # its upstream side: supply, tank, or the chamber (rho_up / rho_0 = m / V);
+    # the laminar leaks pass rho_up / rho_0 times their volume flow
+    ua = math.sqrt(ex * ma / Va)
+    ub = math.sqrt(ex * mb / Vb)
+    uPA = rs if xPA >= 0.0 else ua
+    uAT = ua if xAT >= 0.0 else rt
+    uPB = rs if xPB >= 0.0 else ub
+    uBT = ub if xBT >= 0.0 else rt
     qPA = Kv * oPA * (xPA * wPA)
     qPB = Kv * oAT * (xPB * wPB)
+    # the pump delivers at most Q_pump in all: the P-edges share it
+    qP = max(qPA, 0.0) + max(qPB, 0.0)
+    kp = Qp / qP if qP > Qp else 1.0
+    qPA = kp * qPA
+    qPB = kp * qPB
     dpr = pa - pb
     cross = Ci * dpr  # seal leakage, and the relief valves when one is open
     if abs(dpr) > Pr:
         cross = cross + Gr * (max(dpr - Pr, 0.0) - max(-dpr - Pr, 0.0))
-    # the pump delivers at most Q_pump: a P-edge asking more passes Q_pump
-    qa = min(qPA, Qp) - Kv * oAT * (xAT * wAT) + Gn * (xPA - xAT) - cross
-    qb = min(qPB, Qp) - Kv * oPA * (xBT * wBT) + Gn * (xPB - xBT) + cross
+    ucr = ua if dpr >= 0.0 else ub
+    cross = cross * (ucr * ucr / ex)
+    iex = 1.0 / ex
+    qa = uPA * qPA - uAT * Kv * oAT * (xAT * wAT) - cross
+    qa = qa + Gn * iex * (uPA * uPA * xPA - uAT * uAT * xAT)
+    qb = uPB * qPB - uBT * Kv * oPA * (xBT * wBT) + cross
+    qb = qb + Gn * iex * (uPB * uPB * xPB - uBT * uBT * xBT)
     # friction (Stribeck) and the end stops' spring-damper contacts
     e = math.exp(-(v * v) * ivs2)
     th = math.tanh(v * ive)
@@ -349,7 +424,7 @@ def forces(
     F = pa * Aa - pb * Ab - W - Bv * v - fs * th + flo - fhi
     return Forces(
         Va, Vb, Pa, Pb, oPA, oAT, xPA, xAT, xPB, xBT, wPA, wAT, wPB, wBT,
-        qPA, qPB, dpr, qa, qb, e, th, fs, flo, fhi, F,
+        qPA, qPB, kp, uPA, uAT, uPB, uBT, ucr, dpr, qa, qb, e, th, fs, flo, fhi, F,
     )  # fmt: skip
 
 
@@ -374,20 +449,26 @@ def rates_jacobian(
     """
     f = forces(c, y, v, ma, mb, s)
     Aa, Ab, L, V0a, V0b, ib, xp, k0, q0, hb, Pv, Minv, W, Bv, Fc = c[:15]
-    dF, ivs2, ive, Ps, Pt, Qp, Kv, d2, Gn, lap, Ci, Pr, Gr, ks, cs = c[15:]
+    dF, ivs2, ive, Ps, Pt, Qp, Kv, d2, Gn, lap, Ci, Pr, Gr, ks, cs = c[15:30]
+    ex = c[32]
     Va, Vb, Pa, Pb, oPA, oAT, xPA, xAT, xPB, xBT, wPA, wAT, wPB, wBT = f[:14]
-    qPA, qPB, dpr, qa, qb, e, th, fs, flo, fhi, F = f[14:]
-    lA = qPA < Qp
-    lB = qPB < Qp
-    kx = Ci + Gr * ((dpr > Pr) + (dpr < -Pr))
+    qPA, qPB, kp, uPA, uAT, uPB, uBT, ucr, dpr, qa, qb, e, th, fs, flo, fhi, F = f[14:]
+    # the densities' own slopes (dp / beta relative) are left out: ROS2 keeps its
+    # order with any approximate Jacobian (Verwer et al. 1999); so is the pump's
+    # share's slope (its edges' flows then do not move with the pressures)
+    lA = uPA * (kp == 1.0)
+    lB = uPB * (kp == 1.0)
+    kx = (Ci + Gr * ((dpr > Pr) + (dpr < -Pr))) * (ucr * ucr / ex)
+    ga_ = Gn * (uPA * uPA + uAT * uAT) / ex
+    gb_ = Gn * (uPB * uPB + uBT * uBT) / ex
     gPA = (0.5 * xPA * xPA + d2) * wPA**5.0
     gAT = (0.5 * xAT * xAT + d2) * wAT**5.0
     gPB = (0.5 * xPB * xPB + d2) * wPB**5.0
     gBT = (0.5 * xBT * xBT + d2) * wBT**5.0
-    qa_pa = -Kv * (lA * oPA * gPA + oAT * gAT) - 2.0 * Gn - kx
-    qb_pb = -Kv * (lB * oAT * gPB + oPA * gBT) - 2.0 * Gn - kx
-    qa_s = Kv * ((oPA > 0.0) * lA * (xPA * wPA) + (oAT > 0.0) * (xAT * wAT))
-    qb_s = -Kv * ((oAT > 0.0) * lB * (xPB * wPB) + (oPA > 0.0) * (xBT * wBT))
+    qa_pa = -Kv * (lA * oPA * gPA + uAT * oAT * gAT) - ga_ - kx
+    qb_pb = -Kv * (lB * oAT * gPB + uBT * oPA * gBT) - gb_ - kx
+    qa_s = Kv * ((oPA > 0.0) * lA * (xPA * wPA) + (oAT > 0.0) * uAT * (xAT * wAT))
+    qb_s = -Kv * ((oAT > 0.0) * lB * (xPB * wPB) + (oPA > 0.0) * uBT * (xBT * wBT))
     contact = ((flo > 0.0) + (fhi > 0.0)) * 1.0
     Fy = -contact * ks
     Fv = -Bv - fs * (1.0 - th * th) * ive + 2.0 * dF * e * v * ivs2 * th
@@ -503,11 +584,12 @@ def substep(
     s0: float,
     s1: float,
     h: float,
-) -> tuple[float, float, float, float, float]:
+) -> tuple[float, float, float, float, float, float]:
     """One ROS2 step of ``(y, v, m_a, m_b)`` while the spool moves ``s0 -> s1``.
 
-    Returns the new ``(y, v, m_a, m_b)`` and the higher chamber pressure at the
-    start (Pa gauge).
+    Returns the new ``(y, v, m_a, m_b)``, the higher chamber pressure at the
+    start (Pa gauge) and the local error estimate relative to the tolerances
+    (:data:`TOL_Y`, :data:`TOL_V`, :data:`TOL_P`; above 1: too long a step).
 
     ``W = I - gamma h J``; the row ``k_y - gamma h k_v = f_y`` is eliminated, which
     leaves a 3x3 system in ``(k_v, k_a, k_b)`` solved by cofactors::
@@ -547,7 +629,16 @@ def substep(
     k2v, k2a, k2b = solve3(m, r1, r2, r3)
     k2y = gy + g * k2v
     y1, v1, ma1, mb1 = ros2_update(x, (k1y, k1v, k1a, k1b), (k2y, k2v, k2a, k2b), h)
-    return y1, v1, ma1, mb1, peak
+    # ROS2's embedded first-order estimate x1 - (x0 + h k1) = h (k1 + k2) / 2,
+    # scaled by the tolerances (the oil's as a pressure error, dp = beta dm / m)
+    hh = 0.5 * h
+    err = max(
+        abs(hh * (k1y + k2y)) * (1.0 / TOL_Y),
+        abs(hh * (k1v + k2v)) * (1.0 / TOL_V),
+        abs(hh * (k1a + k2a)) / (ma * c.ib * TOL_P),
+        abs(hh * (k1b + k2b)) / (mb * c.ib * TOL_P),
+    )
+    return y1, v1, ma1, mb1, peak, err
 
 
 # --------------------------------------------------------------------------- period
@@ -568,43 +659,29 @@ def spool_step(vl: Valve, s: float, z: float, h: float) -> float:
 
 
 @njit
-def refine(
-    c: Coefficients,
-    vl: Valve,
-    x: tuple[float, float, float, float],
-    s: float,
-    z: float,
-    h: float,
-) -> tuple[tuple[float, float, float, float], float]:
-    """A sub-step of ``h`` from ``x`` redone in CONTACT_REFINE parts: ``(x1, peak)``."""
-    hf = h / CONTACT_REFINE
-    peak = 0.0 * x[0] - math.inf
-    for _ in range(CONTACT_REFINE):
-        s2 = spool_step(vl, s, z, hf)
-        y1, v1, ma1, mb1, pk = substep(c, x, s, s2, hf)
-        x = (y1, v1, ma1, mb1)
-        peak = max(peak, pk)
-        s = s2
-    return (x[0], x[1], x[2], x[3]), peak
-
-
-@njit
 def period(
     c: Coefficients, vl: Valve, state: tuple[float, ...], u: float, n: int, h: float
 ) -> tuple[tuple[float, ...], float, float]:
     """Advance ``state`` by ``n`` sub-steps of ``h`` seconds with ``u`` held.
 
-    Returns the new state, the largest speed (m/s) at which a sub-step entered
-    an end stop's contact (0 if none), and the highest chamber pressure (Pa gauge)
-    at the start of any sub-step (the end state's is :func:`step`'s).
+    Each sub-step is error-controlled: a ROS2 step whose local error estimate
+    exceeds the tolerances is redone as two halves, down to ``h / 2**MAX_DEPTH``;
+    after a step well inside them the length doubles again (on the grid of halves,
+    so every sub-step ends where it would). The rod entering or leaving an end
+    stop's contact, a valve reversal at full flow, the hydraulic mode excited at
+    ``omega_h h > 1``: the step shortens there and only there.
+
+    Returns the new state, the largest speed (m/s) at which a step entered an end
+    stop's contact (0 if none), and the highest chamber pressure (Pa gauge) at the
+    start of any step (the end state's is :func:`step`'s).
     """
     y, v, ma, mb, s, z, yf = state
-    # the position filter, exact for y linear over a sub-step:
-    # y_f1 = a y_f0 + (1 - a) y0 + (1 - b) (y1 - y0), a = exp(-h/tau_f),
-    # b = tau_f (1 - a) / h; tau_f = 0 gives a = b = 0 (y_f = y)
-    fa = math.exp(-h / max(vl.tau_f, 1e-300))
+    # the position filter, exact for y linear over a step of length hl:
+    # y_f1 = a y_f0 + (1 - a) y0 + (1 - b) (y1 - y0), a = exp(-hl/tau_f),
+    # b = tau_f (1 - a) / hl; tau_f = 0 gives a = b = 0 (y_f = y)
+    tf = max(vl.tau_f, 1e-300)
+    fa = math.exp(-h / tf)
     fb = 1.0 - vl.tau_f * (1.0 - fa) / h
-    fc = 1.0 - fa
     decay = math.exp(-h / vl.tau)  # the spool lag's decay over a sub-step
     band = vl.rate * vl.tau  # errors above it are rate limited
     cmd = (u - vl.null) * vl.inv_ur
@@ -613,30 +690,39 @@ def period(
     x = (y, v, ma, mb)
     impact = 0.0 * y
     peak = 0.0 * y - math.inf
+    full = 1 << MAX_DEPTH  # a sub-step in units of its finest part
+    d = 0  # the current step is h / 2**d (kept from one sub-step to the next)
     for _ in range(n):
-        x0y = x[0]
-        if abs(z - s) > band:
-            s1 = spool_step(vl, s, z, h)
-        else:  # the same value as spool_step's, without its rate-limit branch
-            s1 = z - (z - s) * decay
-        y1, v1, ma1, mb1, pk = substep(c, x, s, s1, h)
-        x1 = (y1, v1, ma1, mb1)
-        peak = max(peak, pk)
-        # does the sub-step enter a stop's contact (at its end, or at the explicit
-        # predictor y + h v its second stage evaluates)?
-        yp = min(x1[0], x[0] + h * x[1])
-        yq = max(x1[0], x[0] + h * x[1])
-        enter = ((yp < 0.0) > (x[0] < 0.0)) + ((yq > c.L) > (x[0] > c.L))
-        if enter:
-            # The contact (~1000 rad/s) is not resolved by h: redo this sub-step
-            # in CONTACT_REFINE parts (measured: the impact of a 10 V extension
-            # then matches 400 sub-steps within 0.1 mm instead of bouncing off).
+        pos = 0  # progress through the sub-step, in units of h / full
+        while pos < full:
+            hl = h * 0.5**d
+            if d == 0 and abs(z - s) <= band:
+                s1 = z - (z - s) * decay  # spool_step's value, no rate-limit branch
+            else:
+                s1 = spool_step(vl, s, z, hl)
+            y1, v1, ma1, mb1, pk, err = substep(c, x, s, s1, hl)
+            if err > 1.0 and d < MAX_DEPTH:
+                d += 1
+                continue
+            # does the step enter a stop's contact (at its end, or at the
+            # explicit predictor y + hl v its second stage evaluates)?
+            yp = min(y1, x[0] + hl * x[1])
+            yq = max(y1, x[0] + hl * x[1])
+            enter = ((yp < 0.0) > (x[0] < 0.0)) + ((yq > c.L) > (x[0] > c.L))
             impact = max(impact, enter * abs(x[1]))
-            x1, pr = refine(c, vl, x, s, z, h)
-            peak = max(peak, pr)
-        yf = fa * yf + fc * x0y + fb * (x1[0] - x0y)
-        x = x1
-        s = s1
+            peak = max(peak, pk)
+            if d == 0:
+                ga, gb = fa, fb
+            else:
+                ga = math.exp(-hl / tf)
+                gb = 1.0 - vl.tau_f * (1.0 - ga) / hl
+            yf = ga * yf + (1.0 - ga) * x[0] + gb * (y1 - x[0])
+            x = (y1, v1, ma1, mb1)
+            s = s1
+            pos += full >> d
+            # well inside the tolerances, on the grid of the coarser step: double
+            if d > 0 and err < 0.25 and pos % (full >> (d - 1)) == 0:
+                d -= 1
     return (x[0], x[1], x[2], x[3], s, z, yf), impact, peak
 
 
@@ -701,7 +787,7 @@ def step_rows(
 
     Parameters
     ----------
-    tab : ndarray, shape (m, 36)
+    tab : ndarray, shape (m, 39)
         :func:`table` of the constants in use.
     key : ndarray of intp, shape (N,)
         Row ``j`` steps with ``tab[key[j]]``.
