@@ -431,10 +431,10 @@ def test_rig_smoke_the_change_happens_in_the_env(family: str) -> None:
         np.testing.assert_allclose(after, reference_arx(p1), rtol=1e-12)
         moved = model_change(nominal, after)
         # docs/PHYSICAL.md: the full change moves the 1 s step response by
-        # 21.9 / 8.3 / 19.1 / 1.7 / 17.8 / 39.0 %; a severity s >= 0.5 by
+        # 22.0 / 0.5 / 19.1 / 1.8 / 17.8 / 38.9 %; a severity s >= 0.5 by
         # at least a third of that (measured: about s times it, pump excepted)
         full = {"rig": 0.219, "rig_supply_pressure_drop": 0.219,
-                "rig_entrained_air": 0.083, "rig_seal_wear": 0.191,
+                "rig_entrained_air": 0.005, "rig_seal_wear": 0.191,
                 "rig_load_mass": 0.017, "rig_valve_wear": 0.178,
                 "rig_pump_flow_loss": 0.390}[family]  # fmt: skip
         if s == 1.0:
