@@ -8,7 +8,9 @@ difference equation, and replays through the env.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
+from dataclasses import asdict
 
 import numpy as np
 import pytest
@@ -21,7 +23,6 @@ from baselines.optimal import (
     clairvoyant_optimum,
     solve_tracking_qp,
 )
-from baselines.optimal import mpc as mpc_module
 
 A_H = np.array([1.0, -1.841, 0.9311, -0.08952])
 A_H2 = np.array([1.0, -1.952, 0.9821, -0.10952])
@@ -387,13 +388,74 @@ def _record_solves(monkeypatch):
     """Record (horizon, solver used) of every QP the MPC solves."""
     solves = []
 
-    def spy(A_seq, B_seq, reference, **kwargs):
-        sol = solve_tracking_qp(A_seq, B_seq, reference, **kwargs)
+    solve = OracleMPCController._solve
+
+    def spy(self, A, B, reference, *args):
+        sol = solve(self, A, B, reference, *args)
         solves.append((len(reference), sol.solver))
         return sol
 
-    monkeypatch.setattr(mpc_module, "solve_tracking_qp", spy)
+    monkeypatch.setattr(OracleMPCController, "_solve", spy)
     return solves
+
+
+def _old_step_solve(self, A, B, reference, y_past, u_past, a_prev, x0):
+    """The MPC's step before the condensed cache: solve_tracking_qp every step."""
+    return solve_tracking_qp(
+        A, B, reference, u_max=self.u_max, **asdict(self.weights), y_past=y_past,
+        u_past=u_past, a_prev=a_prev, solver=self.solver, initial_guess=x0,
+    )  # fmt: skip
+
+
+def _qp_case(rng, rows, big):
+    """Rows of a random window of the paper's schedule, a past and a reference."""
+    A = np.array([A_H if j < rows else A_H2 for j in range(10)])
+    B = np.tile(B_P, (10, 1))
+    scale = 0.3 if big else 0.003  # m: saturating steps, or small ones
+    ref = np.full(10, rng.uniform(-scale, scale))
+    return A, B, ref, rng.normal(0, 1e-3, 3), rng.normal(0, 1.0, 2), rng.uniform(-1, 1)
+
+
+def test_condensed_qp_matches_the_dense_solver():
+    from baselines.optimal.condensed import CondensedQP
+    from eha_gym.core.task import RewardWeights
+
+    rng = np.random.default_rng(7)
+    w = RewardWeights()
+    statuses = set()
+    for case in range(40):
+        A, B, ref, yp, up, ap = _qp_case(rng, case % 11, big=case % 2 == 1)
+        x0 = None if case % 3 == 0 else rng.uniform(-1, 1, 10)
+        qp = CondensedQP.build(A, B, 10.0, w)
+        new = qp.solve(ref, yp, up, ap, x0)
+        old = solve_tracking_qp(A, B, ref, y_past=yp, u_past=up, a_prev=ap,
+                                solver="dense", initial_guess=x0)  # fmt: skip
+        statuses.add(new.status)
+        np.testing.assert_allclose(new.actions, old.actions, rtol=0, atol=1e-9)
+        assert new.objective == pytest.approx(old.objective, rel=1e-9, abs=1e-12)
+        assert new.cost == pytest.approx(old.cost, rel=1e-9, abs=1e-12)
+        assert new.replay == old.replay
+        np.testing.assert_allclose(new.positions, old.positions, rtol=1e-9, atol=1e-15)
+    assert statuses == {"closed-form", "solved"}  # both paths were compared
+    # The comparison has teeth: a Hessian wrong by 1e-6 relative is caught.
+    A, B, ref, yp, up, ap = _qp_case(rng, 4, big=False)
+    qp = CondensedQP.build(A, B, 10.0, w)
+    bad = dataclasses.replace(qp, gain=qp.gain * (1 + 1e-6))
+    old = solve_tracking_qp(A, B, ref, y_past=yp, u_past=up, a_prev=ap, solver="dense")
+    got = bad.solve(ref, yp, up, ap)
+    assert got.status == "closed-form"
+    assert np.max(np.abs(got.actions - old.actions)) > 1e-9
+
+
+@pytest.mark.parametrize("preview", [0, 10])
+def test_oracle_mpc_episode_equals_the_per_step_qp(preview, monkeypatch):
+    env = gym.make("EHA-v0", preview_length=preview)
+    fast = [run_controller(env, OracleMPCController(env=env), seed=s) for s in (0, 1)]
+    monkeypatch.setattr(OracleMPCController, "_solve", _old_step_solve)
+    for seed, (cost, y) in enumerate(fast):
+        cost_old, y_old = run_controller(env, OracleMPCController(env=env), seed=seed)
+        assert cost == pytest.approx(cost_old, rel=1e-9)
+        np.testing.assert_allclose(y, y_old, rtol=1e-9, atol=1e-12)
 
 
 @pytest.mark.parametrize("preview", [0, 10])

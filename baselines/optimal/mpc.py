@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from baselines.optimal.bound import env_polynomials
+from baselines.optimal.condensed import CondensedQP
 from baselines.optimal.qp import Solver, TrackingQPSolution, solve_tracking_qp
 from eha_gym.core.config import as_reward_weights
 
@@ -73,7 +74,10 @@ class OracleMPCController:
     measurement noise the controller acts on noisy states; it keeps its own record
     where the observation's history is shorter than the model order), and reference
     ``r(k+1) .. r(k+p)`` from the preview, held at its last value (``r(k)`` when
-    ``p = 0``) beyond it. The previous plan, shifted, warm-starts the solver.
+    ``p = 0``) beyond it. The previous plan, shifted, warm-starts the solver. The QP
+    of each distinct window of model rows is condensed once an episode
+    (:class:`~baselines.optimal.condensed.CondensedQP`: ~6x faster a step); where the
+    unconstrained optimum lies in the box it is the solution, no QP iteration.
 
     Examples
     --------
@@ -143,6 +147,8 @@ class OracleMPCController:
         self._k = 0
         self._models: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         self._plan: NDArray[np.float64] | None = None
+        #: model rows -> their condensed QP (None: not for the dense solver)
+        self._condensed: dict[tuple[Any, ...], CondensedQP | None] = {}
         self._y_rec: list[float] = []
         self._a_rec: list[float] = []
         self.last_solution: TrackingQPSolution | None = None
@@ -206,17 +212,14 @@ class OracleMPCController:
         if self.max_steps is not None and k < self.max_steps:
             H = min(H, self.max_steps - k)
         rows = np.minimum(np.arange(k + 1, k + 1 + H), A_full.shape[0] - 1)
-        sol = solve_tracking_qp(
+        sol = self._solve(
             A_full[rows],
             B_full[rows],
             self._horizon_reference(obs, H),
-            u_max=self.u_max,
-            **asdict(self.weights),
-            y_past=y_past,
-            u_past=u_past,
-            a_prev=a_prev,
-            solver=self.solver,
-            initial_guess=self._warm_start(H),
+            y_past,
+            u_past,
+            a_prev,
+            self._warm_start(H),
         )
         self.last_solution = sol
         self._plan = np.asarray(sol.actions)
@@ -227,6 +230,36 @@ class OracleMPCController:
         self._k = k + 1
         action = np.array([a], dtype=np.float32)
         return (action[None, :] if batched else action), state
+
+    def _solve(
+        self,
+        A: NDArray[np.float64],
+        B: NDArray[np.float64],
+        reference: NDArray[np.float64],
+        y_past: NDArray[np.float64],
+        u_past: NDArray[np.float64],
+        a_prev: float,
+        initial_guess: NDArray[np.float64] | None,
+    ) -> TrackingQPSolution:
+        """One step's QP (:class:`CondensedQP` per model window, else the QP call).
+
+        ``"auto"`` and ``"dense"`` condense each distinct window of rows once; other
+        solvers, or rows the dense solver does not take, call
+        :func:`solve_tracking_qp`.
+        """
+        qp: CondensedQP | None = None
+        if self.solver in ("auto", "dense"):
+            key = (A.tobytes(), B.tobytes(), A.shape, B.shape)
+            if key not in self._condensed:
+                self._condensed[key] = CondensedQP.build(A, B, self.u_max, self.weights)
+            qp = self._condensed[key]
+        if qp is not None:
+            return qp.solve(reference, y_past, u_past, a_prev, initial_guess)
+        return solve_tracking_qp(
+            A, B, reference, u_max=self.u_max, **asdict(self.weights), y_past=y_past,
+            u_past=u_past, a_prev=a_prev, solver=self.solver,
+            initial_guess=initial_guess,
+        )  # fmt: skip
 
     def _check_observation(self, observation: ArrayLike) -> tuple[NDArray[Any], bool]:
         """The observation as a float64 vector, and whether it came batched."""

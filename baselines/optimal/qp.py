@@ -860,8 +860,9 @@ def _replay(
     z: NDArray[np.float64],
     float32_actions: bool,
     consistency_rtol: float,
+    stable: bool | None = None,
 ) -> _Replay:
-    """The solver's optimum replayed through the plant (open loop or deadbeat)."""
+    """The solver's optimum replayed through the plant (``stable``: of ``p.A``)."""
     A, B, r, past, u_max, w = p
     # The solver's objective evaluated directly at its (a, z): 1/2 x'Px + q'x + const
     # loses ~|const| * eps to cancellation, which is large next to a small optimum.
@@ -870,7 +871,7 @@ def _replay(
     if float32_actions:
         a = a.astype(np.float32).astype(np.float64)
     modes = ["open-loop", "deadbeat"]
-    if not _is_stable(A):
+    if not (_is_stable(A) if stable is None else stable):
         modes.reverse()
     if np.any(B[:, 1] == 0.0):
         modes.remove("deadbeat")
