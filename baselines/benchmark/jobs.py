@@ -36,7 +36,10 @@ from baselines.common.scenarios import (
 __all__ = [
     "SCENARIOS",
     "SCRIPTED_CONTROLLERS",
+    "BatchResult",
     "Job",
+    "batch_jobs",
+    "run_batch",
     "run_job",
     "run_jobs",
     "make_env",
@@ -449,10 +452,7 @@ def _clean(v: Any) -> Any:
 def run_job(job: Job) -> JobResult:
     """Run one job and return its row (never raises: a failure is an ``error`` row)."""
     t0 = time.perf_counter()
-    row: dict[str, Any] = {k: None for k in ROW_FIELDS}
-    row.update(
-        kind=job.kind, controller=job.controller, scenario=job.scenario, seed=job.seed
-    )
+    row = _new_row(job)
     traj_out = None
     try:
         _limit_threads()
@@ -463,34 +463,116 @@ def run_job(job: Job) -> JobResult:
             sol = clairvoyant_optimum(make_env(clean), seed=job.seed)
             row["cost"] = float(sol.cost)
         elif job.kind == "episode":
-            from baselines.evaluation import metrics, rollout
+            from baselines.evaluation import rollout
 
             env = make_env(job.scenario, mpc=job.controller in PREVIEW_CONTROLLERS)
             agents = {job.controller: job.agent_path} if job.agent_path else None
             policy = make_controller(job.controller, env, agents, scenario=job.scenario)
             _limit_threads()
-            traj = rollout(env, policy, seed=job.seed)
-            m = metrics(traj)
-            for k in ROW_FIELDS:
-                if k in m:
-                    row[k] = _clean(m[k])
-            if job.keep_trajectory:
-                traj_out = {
-                    "time": traj.time,
-                    "reference": traj.reference,
-                    "position": traj.position,
-                    "voltage": traj.voltage,
-                    "theta_hat": traj.theta_hat,
-                    "theta_true": traj.theta_true,
-                    "change_times": traj.change_times,
-                    "reset_times": traj.reset_times,
-                }
+            traj_out = _episode_row(job, rollout(env, policy, seed=job.seed), row)
         else:
             raise ValueError(f"unknown job kind {job.kind!r}")
     except Exception as e:  # reported in the row, the other jobs go on
         row["error"] = f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=6)}"
     row["wall_time"] = time.perf_counter() - t0
     return JobResult(row, traj_out)
+
+
+def _new_row(job: Job) -> dict[str, Any]:
+    row: dict[str, Any] = {k: None for k in ROW_FIELDS}
+    row.update(
+        kind=job.kind, controller=job.controller, scenario=job.scenario, seed=job.seed
+    )
+    return row
+
+
+def _episode_row(job: Job, traj: Any, row: dict[str, Any]) -> dict[str, Any] | None:
+    """Fill ``row`` with the metrics of ``traj``; the arrays the figures keep."""
+    from baselines.evaluation import metrics
+
+    m = metrics(traj)
+    for k in ROW_FIELDS:
+        if k in m:
+            row[k] = _clean(m[k])
+    if not job.keep_trajectory:
+        return None
+    return {
+        "time": traj.time,
+        "reference": traj.reference,
+        "position": traj.position,
+        "voltage": traj.voltage,
+        "theta_hat": traj.theta_hat,
+        "theta_true": traj.theta_true,
+        "change_times": traj.change_times,
+        "reset_times": traj.reset_times,
+    }
+
+
+def batch_jobs(jobs: Iterable[Job]) -> list[tuple[Job, ...]]:
+    """The jobs grouped for :func:`run_batch`, in the order of their first job.
+
+    The episodes of one agent on one scenario form one batch (they step together:
+    one batched forward pass a step, :func:`baselines.evaluation.rollouts`); every
+    other job is a batch of its own.
+    """
+    out: list[list[Job]] = []
+    groups: dict[tuple[str, str, str], list[Job]] = {}
+    for j in jobs:
+        if j.kind != "episode" or j.agent_path is None:
+            out.append([j])
+            continue
+        key = (j.controller, j.scenario, j.agent_path)
+        if key not in groups:
+            groups[key] = []
+            out.append(groups[key])
+        groups[key].append(j)
+    return [tuple(b) for b in out]
+
+
+@dataclass
+class BatchResult:
+    """The results of a batch's jobs, in its order."""
+
+    results: list[JobResult]
+
+    @property
+    def row(self) -> dict[str, Any]:
+        """A row with an error if one has (what the backends' retries look at)."""
+        rows = [r.row for r in self.results]
+        return next((r for r in rows if r.get("error")), rows[0] if rows else {})
+
+
+def run_batch(batch: tuple[Job, ...]) -> BatchResult:
+    """Run a batch of :func:`batch_jobs` (never raises).
+
+    One job: :func:`run_job`. An agent's episodes: stepped together; each row is the
+    one :func:`run_job` gives (to ~1e-7: torch's batched products round otherwise
+    in the last bits), its ``wall_time`` the batch's share. Should the batch fail,
+    its jobs run one by one, each with its own row or error.
+    """
+    if len(batch) == 1:
+        return BatchResult([run_job(batch[0])])
+    t0 = time.perf_counter()
+    try:
+        from baselines.evaluation import rollouts
+
+        _limit_threads()
+        first = batch[0]
+        envs = [make_env(j.scenario) for j in batch]
+        agents = {first.controller: first.agent_path}
+        policy = make_controller(first.controller, envs[0], agents)
+        _limit_threads()
+        trajs = rollouts(envs, policy, [j.seed for j in batch])
+        rows = [_new_row(j) for j in batch]
+        kept = [
+            _episode_row(j, t, r) for j, t, r in zip(batch, trajs, rows, strict=True)
+        ]
+    except Exception:  # one by one: each failure in its own row
+        return BatchResult([run_job(j) for j in batch])
+    share = (time.perf_counter() - t0) / len(batch)
+    for r in rows:
+        r["wall_time"] = share
+    return BatchResult([JobResult(r, t) for r, t in zip(rows, kept, strict=True)])
 
 
 def _limit_threads() -> None:
@@ -511,29 +593,26 @@ def run_jobs(
 ) -> Iterator[tuple[Job, JobResult]]:
     """Run jobs on a backend, yielding ``(job, result)`` as each finishes.
 
-    A job whose row carries an error is retried once. ``backend`` is ``"serial"``,
-    ``"process"`` (a local process pool, default ``os.cpu_count()`` workers) or
-    ``"ray"`` (Ray tasks on the cluster at ``address``, default a local one); see
-    :mod:`baselines.common.backends`. A job whose worker died on both attempts
-    gets a row with the error.
+    The jobs run in batches (:func:`batch_jobs`: an agent's episodes of a scenario
+    together), yielded job by job; a batch with an error row is retried once.
+    ``backend`` is ``"serial"``, ``"process"`` (a local process pool, default
+    ``os.cpu_count()`` workers) or ``"ray"`` (Ray tasks on the cluster at
+    ``address``, default a local one); see :mod:`baselines.common.backends`. A job
+    whose worker died on both attempts gets a row with the error.
     """
     from baselines.common.backends import JobFailure, run
 
+    batches = batch_jobs(jobs)
     stream = run(
-        jobs, run_job, backend=backend, workers=workers, address=address, retries=1
-    )
-    for job, res in stream:
+        batches, run_batch, backend=backend, workers=workers, address=address,
+        retries=1,
+    )  # fmt: skip
+    for batch, res in stream:
         if isinstance(res, JobFailure):  # the worker raised or died: no row came back
-            row: dict[str, Any] = dict.fromkeys(ROW_FIELDS)
-            row.update(
-                kind=job.kind,
-                controller=job.controller,
-                scenario=job.scenario,
-                seed=job.seed,
-                error=str(res),
-            )
-            res = JobResult(row)
-        yield job, res
+            for job in batch:
+                yield job, JobResult({**_new_row(job), "error": str(res)})
+            continue
+        yield from zip(batch, res.results, strict=True)
 
 
 def row_as_dict(job: Job, res: JobResult) -> dict[str, Any]:

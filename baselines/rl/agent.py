@@ -189,6 +189,7 @@ class Agent:
         if shape is None:
             raise ValueError("the model's observation space has no shape")
         self.observation_shape: tuple[int, ...] = tuple(shape)
+        self._rowwise = False  # see _rowwise_layers
         if statistics is not None and statistics.mean.shape != self.observation_shape:
             raise ValueError(
                 f"observation statistics of shape {statistics.mean.shape} do not "
@@ -260,7 +261,9 @@ class Agent:
         Returns
         -------
         action : ndarray, shape (1,) or (n_envs, 1)
-            In the env's [-1, 1] units.
+            In the env's [-1, 1] units. Row ``i`` of a batch is, to the bit, the
+            action of observation ``i`` alone (with its own state): the policy's
+            linear and LSTM layers run each row as a batch of one.
         state : tuple of ndarray or None
             The next LSTM state (None for feed-forward policies).
 
@@ -280,6 +283,9 @@ class Agent:
             raise ValueError(f"observation must be finite, got {obs.tolist()}")
         if episode_start is not None:
             episode_start = np.asarray(episode_start, dtype=bool).reshape(-1)
+        if obs.ndim > len(n) and obs.shape[0] > 1 and not self._rowwise:
+            _rowwise_layers(self.model.policy)
+            self._rowwise = True
         action, next_state = self.model.predict(
             self.normalize_observation(obs),
             state=state,
@@ -287,3 +293,51 @@ class Agent:
             deterministic=deterministic,
         )
         return np.asarray(action), (next_state if self.recurrent else None)
+
+
+def _rowwise_layers(policy: Any) -> None:
+    """Make a policy's Linear and LSTM layers compute a batch row by row.
+
+    Torch's matrix products round differently for a batch of one (a matrix-vector
+    kernel) than for a batch (a matrix-matrix one), in the last bit of float32, and a
+    closed loop that is chaotic (a bang-bang agent on the paper's open-loop unstable
+    H') turns that into another episode. Each row here goes through the layer alone,
+    as in a single ``predict``, so a batch of episodes gives the single episodes'
+    actions exactly; the layers cost little beside SB3's per-call work (a batch of
+    five predicts in ~1.3x the time of one). A batch of one calls the layer as
+    before. Applied once, in place (the agent evaluates; it does not train).
+    """
+    import torch
+
+    def linear(layer: Any) -> Any:
+        forward = layer.forward
+
+        def rows(x: Any) -> Any:
+            if x.dim() != 2 or x.shape[0] <= 1:
+                return forward(x)
+            return torch.cat([forward(x[i : i + 1].clone()) for i in range(x.shape[0])])
+
+        return rows
+
+    def lstm(layer: Any) -> Any:
+        forward = layer.forward
+
+        def rows(x: Any, hx: Any = None) -> Any:
+            if layer.batch_first or x.dim() != 3 or x.shape[1] <= 1 or hx is None:
+                return forward(x, hx)
+            outs = [
+                forward(x[:, i : i + 1].clone(),
+                        tuple(h[:, i : i + 1].clone() for h in hx))
+                for i in range(x.shape[1])
+            ]  # fmt: skip
+            return torch.cat([o for o, _ in outs], dim=1), tuple(
+                torch.cat([st[j] for _, st in outs], dim=1) for j in range(len(hx))
+            )
+
+        return rows
+
+    for module in policy.modules():
+        if isinstance(module, torch.nn.Linear):
+            module.forward = linear(module)
+        elif isinstance(module, torch.nn.LSTM):
+            module.forward = lstm(module)

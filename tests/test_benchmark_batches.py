@@ -1,0 +1,168 @@
+"""The benchmark's batches: an agent's episodes stepped together give the single rows.
+
+Every comparison is with the single-episode path (``rollout``, ``run_job``), which
+does not batch; the rows must be equal to the bit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+import gymnasium as gym  # noqa: E402
+
+import eha_gym  # noqa: E402, F401
+from baselines.benchmark import jobs as bj  # noqa: E402
+from baselines.benchmark.runner import run_benchmark  # noqa: E402
+from baselines.evaluation import rollout, rollouts  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+AGENTS = bj.discover_agents(ROOT / "models")
+if not AGENTS:  # pragma: no cover
+    pytest.skip("no committed checkpoints", allow_module_level=True)
+FEED_FORWARD = "ppo_eha_v0_seed0"
+RECURRENT = "recurrent_ppo_eha_v0_seed0"
+#: Episodes of three lengths: two end before the others (masked in the batch).
+ENV_KWARGS = [{"duration": 10.0}, {}, {"duration": 30.0, "change_time": 5.0}]
+
+
+def _fresh_envs():
+    return [gym.make("EHA-v0", **kw) for kw in ENV_KWARGS]
+
+
+def _same(a, b):
+    """Two trajectories equal to the bit (arrays, flags, times)."""
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            assert np.array_equal(x, y, equal_nan=True), f.name
+        else:
+            assert x == y, f.name
+
+
+@pytest.mark.parametrize("name", [FEED_FORWARD, RECURRENT])
+def test_rollouts_equal_single_rollouts_to_the_bit(name):
+    agent = bj._load_agent(AGENTS[name])
+    seeds = [3, 0, 7]
+    batch = rollouts(_fresh_envs(), agent, seeds)
+    assert [t.n_steps for t in batch] == [200, 1000, 600]  # two ended early: masked
+    for env, seed, got in zip(_fresh_envs(), seeds, batch, strict=True):
+        _same(got, rollout(env, agent, seed=seed))
+
+
+def test_a_plain_batched_forward_pass_rounds_otherwise():
+    """Why the agent's layers run row by row: without, this comparison fails here."""
+    agent = bj.make_controller(FEED_FORWARD, gym.make("EHA-v0"), AGENTS)
+    rng = np.random.default_rng(0)
+    stats = agent.statistics
+    X = stats.mean + rng.normal(0, 0.01, (8, stats.mean.size)) * np.sqrt(stats.var)
+    single = np.array([agent.predict(x)[0] for x in X])
+    assert np.array_equal(agent.predict(X)[0], single)
+    import torch
+
+    policy = agent.model.policy
+    with torch.no_grad():  # the layers' original forward, one batched product
+        obs = torch.as_tensor(agent.normalize_observation(X))
+        latent = obs
+        for layer in policy.mlp_extractor.policy_net:
+            latent = type(layer).forward(layer, latent)
+        mean = torch.nn.Linear.forward(policy.action_net, latent).numpy()
+    mean = np.clip(mean, -1, 1)
+    if np.array_equal(mean, single):  # pragma: no cover - depends on the BLAS
+        pytest.skip("this BLAS rounds a batch as it rounds single rows")
+    np.testing.assert_allclose(mean, single, rtol=0, atol=1e-6)  # last bits only
+
+
+def test_rollouts_input_errors():
+    agent = bj._load_agent(AGENTS[FEED_FORWARD])
+    with pytest.raises(ValueError, match="2 envs and 1 seeds"):
+        rollouts(_fresh_envs()[:2], agent, [0])
+    fixed = bj.make_controller("fixed", gym.make("EHA-v0"))
+    fixed.theta = np.zeros(6)
+    with pytest.raises(ValueError, match="parameter estimate"):
+        rollouts(_fresh_envs(), fixed, [0, 1, 2])
+
+
+def test_batch_jobs_groups_an_agents_episodes_of_a_scenario():
+    agents = {n: AGENTS[n] for n in (FEED_FORWARD, RECURRENT)}
+    jobs = bj.plan_jobs(["paper", "random"], ["fixed", *agents], 3, agents,
+                        agent_seeds=2)  # fmt: skip
+    batches = bj.batch_jobs(jobs)
+    assert sorted(j.key for b in batches for j in b) == sorted(j.key for j in jobs)
+    multi = [(b[0].controller, b[0].scenario, [j.seed for j in b])
+             for b in batches if len(b) > 1]  # fmt: skip
+    assert multi == [
+        (FEED_FORWARD, "paper", [0, 1]),
+        (RECURRENT, "paper", [0, 1]),
+        (FEED_FORWARD, "random", [0, 1]),
+        (RECURRENT, "random", [0, 1]),
+    ]
+    assert all(len(b) == 1 for b in batches if b[0].agent_path is None)
+
+
+def _without_wall_time(row):
+    return {k: v for k, v in row.items() if k != "wall_time"}
+
+
+@pytest.mark.parametrize("scenario", ["paper", "random"])
+def test_run_batch_rows_equal_run_job_rows(scenario):
+    path = AGENTS[RECURRENT]
+    batch = tuple(
+        bj.Job("episode", RECURRENT, scenario, s, path, keep_trajectory=s == 0)
+        for s in range(3)
+    )
+    got = bj.run_batch(batch)
+    for job, res in zip(batch, got.results, strict=True):
+        one = bj.run_job(job)
+        assert res.row["error"] is None
+        assert _without_wall_time(res.row) == _without_wall_time(one.row)
+        assert res.row["wall_time"] > 0
+        assert (res.trajectory is None) == (one.trajectory is None) == (job.seed != 0)
+        if one.trajectory is not None:
+            for k, v in one.trajectory.items():
+                if v is None:
+                    assert res.trajectory[k] is None, k
+                else:
+                    np.testing.assert_array_equal(res.trajectory[k], v, err_msg=k)
+
+
+def test_a_failing_batch_runs_its_jobs_one_by_one(monkeypatch):
+    path = AGENTS[FEED_FORWARD]
+    batch = (bj.Job("episode", FEED_FORWARD, "paper", 0, path),
+             bj.Job("episode", FEED_FORWARD, "mars", 1, path))  # fmt: skip
+    res = bj.run_batch(batch)
+    assert res.results[0].row["error"] is None
+    assert "unknown scenario" in res.results[1].row["error"]
+    assert res.row is res.results[1].row  # what the backends' retry looks at
+
+
+def test_agent_batches_give_the_serial_rows_on_the_process_backend():
+    path = AGENTS[FEED_FORWARD]
+    jobs = [bj.Job("episode", FEED_FORWARD, "paper", s, path) for s in range(2)]
+    jobs += [bj.Job("episode", "fixed", "paper", 0)]
+    serial = {j.key: _without_wall_time(r.row) for j, r in bj.run_jobs(jobs, "serial")}
+    pairs = list(bj.run_jobs(jobs, "process", workers=2))
+    assert sorted(j.key for j, _ in pairs) == sorted(j.key for j in jobs)
+    assert {j.key: _without_wall_time(r.row) for j, r in pairs} == serial
+
+
+def test_resume_reruns_only_the_missing_episodes_of_a_batch(tmp_path):
+    path = AGENTS[FEED_FORWARD]
+    jobs = [bj.Job("episode", FEED_FORWARD, "paper", s, path) for s in range(3)]
+    log = tmp_path / "results.jsonl"
+    first = run_benchmark(jobs, log, backend="serial", show_progress=False)
+    lines = log.read_text().splitlines()
+    log.write_text("\n".join(lines[:1] + lines[2:]) + "\n")  # seed 1's row lost
+    again = run_benchmark(jobs, log, resume=True, backend="serial",
+                          show_progress=False)  # fmt: skip
+    assert again.n_resumed == 2
+    assert [_without_wall_time(r) for r in again.rows] == [
+        _without_wall_time(r) for r in first.rows
+    ]
+    assert len([json.loads(x) for x in log.read_text().splitlines()]) == 3
