@@ -89,19 +89,17 @@ def test_rollouts_input_errors():
         rollouts(_fresh_envs(), fixed, [0, 1, 2])
 
 
-def test_batch_jobs_groups_an_agents_episodes_of_a_scenario():
+def test_batch_jobs_groups_an_agents_episodes():
     agents = {n: AGENTS[n] for n in (FEED_FORWARD, RECURRENT)}
     jobs = bj.plan_jobs(["paper", "random"], ["fixed", *agents], 3, agents,
                         agent_seeds=2)  # fmt: skip
     batches = bj.batch_jobs(jobs)
     assert sorted(j.key for b in batches for j in b) == sorted(j.key for j in jobs)
-    multi = [(b[0].controller, b[0].scenario, [j.seed for j in b])
+    multi = [[(j.controller, j.scenario, j.seed) for j in b]
              for b in batches if len(b) > 1]  # fmt: skip
     assert multi == [
-        (FEED_FORWARD, "paper", [0, 1]),
-        (RECURRENT, "paper", [0, 1]),
-        (FEED_FORWARD, "random", [0, 1]),
-        (RECURRENT, "random", [0, 1]),
+        [(c, s, seed) for s in ("paper", "random") for seed in (0, 1)]
+        for c in (FEED_FORWARD, RECURRENT)
     ]
     assert all(len(b) == 1 for b in batches if b[0].agent_path is None)
 
@@ -110,12 +108,13 @@ def _without_wall_time(row):
     return {k: v for k, v in row.items() if k != "wall_time"}
 
 
-@pytest.mark.parametrize("scenario", ["paper", "random"])
-def test_run_batch_rows_equal_run_job_rows(scenario):
-    path = AGENTS[RECURRENT]
+@pytest.mark.parametrize("name", [FEED_FORWARD, RECURRENT])
+def test_run_batch_rows_equal_run_job_rows(name):
+    path = AGENTS[name]
     batch = tuple(
-        bj.Job("episode", RECURRENT, scenario, s, path, keep_trajectory=s == 0)
-        for s in range(3)
+        bj.Job("episode", name, scenario, s, path, keep_trajectory=s == 0)
+        for scenario in ("paper", "random", "noise")
+        for s in range(2)
     )
     got = bj.run_batch(batch)
     for job, res in zip(batch, got.results, strict=True):
@@ -123,7 +122,7 @@ def test_run_batch_rows_equal_run_job_rows(scenario):
         assert res.row["error"] is None
         assert _without_wall_time(res.row) == _without_wall_time(one.row)
         assert res.row["wall_time"] > 0
-        assert (res.trajectory is None) == (one.trajectory is None) == (job.seed != 0)
+        assert (res.trajectory is None) == (one.trajectory is None) == (job.seed > 0)
         if one.trajectory is not None:
             for k, v in one.trajectory.items():
                 if v is None:

@@ -511,17 +511,19 @@ def _episode_row(job: Job, traj: Any, row: dict[str, Any]) -> dict[str, Any] | N
 def batch_jobs(jobs: Iterable[Job]) -> list[tuple[Job, ...]]:
     """The jobs grouped for :func:`run_batch`, in the order of their first job.
 
-    The episodes of one agent on one scenario form one batch (they step together:
-    one batched forward pass a step, :func:`baselines.evaluation.rollouts`); every
-    other job is a batch of its own.
+    The episodes of one agent (a checkpoint), on every scenario, form one batch:
+    they step together, one batched forward pass a step
+    (:func:`baselines.evaluation.rollouts`), and the checkpoint is loaded once for
+    them all (~1.5 s, about three batched episodes' worth). Every other job is a
+    batch of its own.
     """
     out: list[list[Job]] = []
-    groups: dict[tuple[str, str, str], list[Job]] = {}
+    groups: dict[tuple[str, str], list[Job]] = {}
     for j in jobs:
         if j.kind != "episode" or j.agent_path is None:
             out.append([j])
             continue
-        key = (j.controller, j.scenario, j.agent_path)
+        key = (j.controller, j.agent_path)
         if key not in groups:
             groups[key] = []
             out.append(groups[key])
@@ -545,10 +547,11 @@ class BatchResult:
 def run_batch(batch: tuple[Job, ...]) -> BatchResult:
     """Run a batch of :func:`batch_jobs` (never raises).
 
-    One job: :func:`run_job`. An agent's episodes: stepped together; each row is the
-    one :func:`run_job` gives (to ~1e-7: torch's batched products round otherwise
-    in the last bits), its ``wall_time`` the batch's share. Should the batch fail,
-    its jobs run one by one, each with its own row or error.
+    One job: :func:`run_job`. An agent's episodes: stepped together; each row is,
+    to the bit, the one :func:`run_job` gives (the agent's layers run a batch row by
+    row, :meth:`baselines.rl.Agent.predict`), its ``wall_time`` the batch's time
+    over its episodes. Should the batch fail, its jobs run one by one, each with
+    its own row or error.
     """
     if len(batch) == 1:
         return BatchResult([run_job(batch[0])])
@@ -561,6 +564,8 @@ def run_batch(batch: tuple[Job, ...]) -> BatchResult:
         envs = [make_env(j.scenario) for j in batch]
         agents = {first.controller: first.agent_path}
         policy = make_controller(first.controller, envs[0], agents)
+        for env in envs[1:]:
+            policy.check_env(env)
         _limit_threads()
         trajs = rollouts(envs, policy, [j.seed for j in batch])
         rows = [_new_row(j) for j in batch]
@@ -593,8 +598,8 @@ def run_jobs(
 ) -> Iterator[tuple[Job, JobResult]]:
     """Run jobs on a backend, yielding ``(job, result)`` as each finishes.
 
-    The jobs run in batches (:func:`batch_jobs`: an agent's episodes of a scenario
-    together), yielded job by job; a batch with an error row is retried once.
+    The jobs run in batches (:func:`batch_jobs`: an agent's episodes together),
+    yielded job by job; a batch with an error row is retried once.
     ``backend`` is ``"serial"``, ``"process"`` (a local process pool, default
     ``os.cpu_count()`` workers) or ``"ray"`` (Ray tasks on the cluster at
     ``address``, default a local one); see :mod:`baselines.common.backends`. A job
