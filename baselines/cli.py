@@ -432,13 +432,21 @@ class _NoBar:
     def update(self, n: int = 1) -> None:
         """Do nothing (no tqdm, or progress turned off)."""
 
+    def set_postfix_str(self, s: str = "", refresh: bool = True) -> None:
+        """Do nothing."""
+
     def close(self) -> None:
         """Do nothing."""
 
 
 @contextmanager
 def progress(
-    total: int, *, enabled: bool = True, unit: str = "job", desc: str | None = None
+    total: int,
+    *,
+    enabled: bool = True,
+    unit: str = "job",
+    desc: str | None = None,
+    bar_format: str | None = None,
 ) -> Iterator[Any]:
     """A progress bar on stderr with ``update(n)``: tqdm if installed, else a no-op.
 
@@ -450,13 +458,18 @@ def progress(
         False gives the no-op bar (``--no-progress``).
     unit, desc : str
         tqdm's unit and description.
+    bar_format : str, optional
+        tqdm's ``bar_format`` (e.g. without its rate-based time left).
     """
     bar: Any = _NoBar()
     if enabled:
         try:
             from tqdm import tqdm
 
-            bar = tqdm(total=total, unit=unit, desc=desc, file=sys.stderr)
+            bar = tqdm(
+                total=total, unit=unit, desc=desc, file=sys.stderr,
+                bar_format=bar_format,
+            )  # fmt: skip
         except ImportError:
             pass
     try:

@@ -93,10 +93,9 @@ class Args:
 def parse_args(argv: list[str] | None = None) -> Args:
     p = cli.build_parser(Args, prog="benchmark.py", description=__doc__)
     args = cli.parse(Args, argv, p)
-    if args.seeds < 1:
-        p.error(f"--seeds must be >= 1, got {args.seeds}")
-    if args.agent_seeds < 1:
-        p.error(f"--agent-seeds must be >= 1, got {args.agent_seeds}")
+    for flag in ("seeds", "agent_seeds", "workers"):  # counts: at least one
+        if (value := getattr(args, flag)) is not None and value < 1:
+            p.error(f"--{flag.replace('_', '-')} must be >= 1, got {value}")
     from baselines.common.backends import check_backend
 
     try:  # before any work: a bad choice, or Ray asked for without the extra

@@ -165,3 +165,25 @@ def test_resume_reruns_only_the_missing_episodes_of_a_batch(tmp_path):
         _without_wall_time(r) for r in first.rows
     ]
     assert len([json.loads(x) for x in log.read_text().splitlines()]) == 3
+
+
+def test_time_left_weighs_the_jobs_left_by_their_kind():
+    from baselines.benchmark.runner import TimeLeft, job_kind
+
+    fixed = [bj.Job("episode", "fixed", "paper", s) for s in range(10)]
+    mpc = [bj.Job("episode", "oracle_mpc", "paper", s) for s in range(10)]
+    bound = [bj.Job("optimum", "clairvoyant", "paper", s) for s in range(2)]
+    agent = bj.Job("episode", FEED_FORWARD, "paper", 0, AGENTS[FEED_FORWARD])
+    assert [job_kind(j) for j in (fixed[0], mpc[0], bound[0], agent)] == [
+        "fixed", "oracle_mpc", "optimum", "agent"
+    ]  # fmt: skip
+    now = [0.0]
+    eta = TimeLeft(fixed + mpc + bound, clock=lambda: now[0])
+    assert eta.seconds_left() is None
+    for j in fixed:  # 10 jobs of 0.01 s, then one of 1 s, on two workers
+        eta.done(j, 0.01)
+    eta.done(mpc[0], 1.0)
+    now[0] = 0.55  # 1.1 s of work in 0.55 s: parallelism 2
+    # Left: 9 MPC jobs of 1 s, 2 bounds of the mean so far (1.1 / 11): 9.2 s of work.
+    assert eta.seconds_left() == pytest.approx(9.2 / 2, rel=1e-12)
+    # (A rate of 11 jobs in 0.55 s would say 11 / 20 = 0.55 s: 8x too soon.)

@@ -430,10 +430,22 @@ def test_bad_workers_is_refused(capsys):
 
     with pytest.raises(SystemExit):
         benchmark.parse_args(["--workers", "0"])
-    assert "workers must be >= 1, got 0" in capsys.readouterr().err
+    assert "--workers must be >= 1, got 0" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         benchmark.parse_args(["--address", "auto"])  # the default backend: process
     assert "'auto' is only used by the ray backend" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("names", [["nope"], ["paper", "mars"]])
+def test_unknown_scenarios_are_named_with_the_known_ones(names, capsys):
+    from scripts import benchmark
+
+    args = benchmark.parse_args(["--scenarios", *names, "--controllers", "fixed"])
+    with pytest.raises(SystemExit) as e:
+        benchmark.build_jobs(args)
+    msg = str(e.value)
+    assert f"unknown scenario {names[-1]!r}" in msg
+    assert "expected one of" in msg and "'paper'" in msg and "'random'" in msg
 
 
 def test_deterministic_rows_have_zero_std_in_the_reference_run():

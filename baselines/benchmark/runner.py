@@ -9,6 +9,7 @@ depend on the backend (:mod:`baselines.common.backends`).
 from __future__ import annotations
 
 import time
+from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,7 +18,14 @@ from typing import Any
 from baselines.benchmark.jobs import Job, row_as_dict, run_jobs
 from baselines.cli import append_jsonl, load_done, progress, rewrite_jsonl
 
-__all__ = ["BenchmarkRun", "load_rows", "row_key", "run_benchmark"]
+__all__ = [
+    "BenchmarkRun",
+    "TimeLeft",
+    "job_kind",
+    "load_rows",
+    "row_key",
+    "run_benchmark",
+]
 
 
 def row_key(row: dict[str, Any]) -> tuple[Any, ...]:
@@ -52,6 +60,63 @@ class BenchmarkRun:
     wall_time_s: float = 0.0
 
 
+def job_kind(job: Job) -> str:
+    """What a job's duration is like: the bound, any agent's episode, a controller's.
+
+    >>> job_kind(Job("episode", "oracle_mpc", "paper", 0))
+    'oracle_mpc'
+    """
+    if job.kind != "episode":
+        return job.kind
+    return "agent" if job.agent_path else job.controller
+
+
+class TimeLeft:
+    """The time a run has left, from its finished jobs' durations per kind of job.
+
+    A kind (:func:`job_kind`) has the mean ``wall_time`` of its finished rows; the
+    work left is the sum, over the jobs not finished, of their kind's mean (a kind
+    not seen yet: the mean of every finished job), and the time left that work
+    over the parallelism seen so far (finished work / elapsed time). A plain rate
+    (jobs a second) swings by 100x on the benchmark, whose jobs range from 0.01 s
+    (a fixed controller on a linear plant) to 2 s (the MPC).
+
+    Parameters
+    ----------
+    jobs : sequence of Job
+        The jobs to run.
+    clock : callable, optional
+        Seconds now (default ``time.perf_counter``; the tests pass their own).
+    """
+
+    def __init__(self, jobs: Sequence[Job], clock: Any = time.perf_counter) -> None:
+        self._left = Counter(job_kind(j) for j in jobs)
+        self._sum: Counter[str] = Counter()
+        self._n: Counter[str] = Counter()
+        self._clock = clock
+        self._t0 = clock()
+
+    def done(self, job: Job, seconds: float) -> None:
+        """A job finished after ``seconds`` of work (its row's ``wall_time``)."""
+        k = job_kind(job)
+        self._left[k] -= 1
+        self._sum[k] += seconds
+        self._n[k] += 1
+
+    def seconds_left(self) -> float | None:
+        """The estimate (None before any work is measured)."""
+        n, work_done = sum(self._n.values()), sum(self._sum.values())
+        elapsed = self._clock() - self._t0
+        if not n or work_done <= 0 or elapsed <= 0:
+            return None
+        mean = work_done / n
+        work = sum(
+            c * (self._sum[k] / self._n[k] if self._n[k] else mean)
+            for k, c in self._left.items()
+        )
+        return work / (work_done / elapsed)
+
+
 def run_benchmark(
     jobs: Sequence[Job],
     log: Path,
@@ -82,7 +147,8 @@ def run_benchmark(
     backend, workers, address
         As :func:`baselines.benchmark.jobs.run_jobs`.
     show_progress : bool
-        A progress bar on stderr (:func:`baselines.cli.progress`).
+        A progress bar on stderr (:func:`baselines.cli.progress`), its time left
+        from :class:`TimeLeft`.
     announce : callable, optional
         Called as ``announce(n_jobs, n_resumed)`` before the first job runs.
 
@@ -106,7 +172,12 @@ def run_benchmark(
     t0 = time.perf_counter()
     results = dict(done)
     arrays: dict[str, dict[str, Any]] = {}
-    with log.open("a") as f, progress(len(todo), enabled=show_progress) as bar:
+    eta = TimeLeft(todo)
+    fmt = "{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}{postfix}]"
+    with (
+        log.open("a") as f,
+        progress(len(todo), enabled=show_progress, bar_format=fmt) as bar,
+    ):
         for job, res in run_jobs(
             todo, backend=backend, workers=workers, address=address
         ):
@@ -116,6 +187,10 @@ def run_benchmark(
                 results[job.key] = row
             if res.trajectory is not None and trajectories:
                 arrays[job.controller] = res.trajectory
+            eta.done(job, float(res.row.get("wall_time") or 0.0))
+            left = eta.seconds_left()
+            if left is not None:
+                bar.set_postfix_str(f"~{left:.0f} s left", refresh=False)
             bar.update(1)
     rows = [results[j.key] for j in jobs if j.key in results]
     return BenchmarkRun(rows, arrays, n_resumed, time.perf_counter() - t0)
