@@ -308,6 +308,7 @@ def _rowwise_layers(policy: Any) -> None:
     before. Applied once, in place (the agent evaluates; it does not train).
     """
     import torch
+    from torch.nn.functional import linear as linear_
 
     def linear(layer: Any) -> Any:
         forward = layer.forward
@@ -315,7 +316,8 @@ def _rowwise_layers(policy: Any) -> None:
         def rows(x: Any) -> Any:
             if x.dim() != 2 or x.shape[0] <= 1:
                 return forward(x)
-            return torch.cat([forward(x[i : i + 1].clone()) for i in range(x.shape[0])])
+            w, b = layer.weight, layer.bias  # Linear.forward is linear(x, w, b)
+            return torch.cat([linear_(r[None].clone(), w, b) for r in x])
 
         return rows
 
