@@ -6,7 +6,9 @@ it gives one row of the results schema (:data:`ROW_FIELDS`). ``kind`` is ``"epis
 episode). Backends (serial, a local process pool, Ray;
 :mod:`baselines.common.backends`) only decide where jobs run, never what they
 return, so every backend writes the same rows. :func:`plan_jobs` lists the jobs of a
-run; :mod:`baselines.benchmark.runner` runs them into a resumable log.
+run; :mod:`baselines.benchmark.runner` runs them into a resumable log. They run in
+batches (:func:`batch_jobs`, :func:`run_batch`): an agent's episodes step together,
+one batched forward pass a step, and give the rows :func:`run_job` gives, to the bit.
 """
 
 from __future__ import annotations
