@@ -48,7 +48,7 @@ def _same(a, b):
 
 @pytest.mark.parametrize("name", [FEED_FORWARD, RECURRENT])
 def test_rollouts_equal_single_rollouts_to_the_bit(name):
-    agent = bj._load_agent(AGENTS[name])
+    agent = bj._load_agent(AGENTS[name]).exact_rows()
     seeds = [3, 0, 7]
     batch = rollouts(_fresh_envs(), agent, seeds)
     assert [t.n_steps for t in batch] == [200, 1000, 600]  # two ended early: masked
@@ -58,25 +58,20 @@ def test_rollouts_equal_single_rollouts_to_the_bit(name):
 
 def test_a_plain_batched_forward_pass_rounds_otherwise():
     """Why the agent's layers run row by row: without, this comparison fails here."""
-    agent = bj.make_controller(FEED_FORWARD, gym.make("EHA-v0"), AGENTS)
+    from baselines.rl import load_agent
+
+    agent = load_agent(AGENTS[FEED_FORWARD])  # a fresh one: SB3's batched products
     rng = np.random.default_rng(0)
     stats = agent.statistics
     X = stats.mean + rng.normal(0, 0.01, (8, stats.mean.size)) * np.sqrt(stats.var)
     single = np.array([agent.predict(x)[0] for x in X])
+    plain = agent.predict(X)[0]
+    assert agent.exact_rows() is agent
     assert np.array_equal(agent.predict(X)[0], single)
-    import torch
-
-    policy = agent.model.policy
-    with torch.no_grad():  # the layers' original forward, one batched product
-        obs = torch.as_tensor(agent.normalize_observation(X))
-        latent = obs
-        for layer in policy.mlp_extractor.policy_net:
-            latent = type(layer).forward(layer, latent)
-        mean = torch.nn.Linear.forward(policy.action_net, latent).numpy()
-    mean = np.clip(mean, -1, 1)
-    if np.array_equal(mean, single):  # pragma: no cover - depends on the BLAS
+    assert np.array_equal(np.array([agent.predict(x)[0] for x in X]), single)
+    if np.array_equal(plain, single):  # pragma: no cover - depends on the BLAS
         pytest.skip("this BLAS rounds a batch as it rounds single rows")
-    np.testing.assert_allclose(mean, single, rtol=0, atol=1e-6)  # last bits only
+    np.testing.assert_allclose(plain, single, rtol=0, atol=1e-6)  # last bits only
 
 
 def test_rollouts_input_errors():

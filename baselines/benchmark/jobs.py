@@ -551,7 +551,7 @@ def run_batch(batch: tuple[Job, ...]) -> BatchResult:
 
     One job: :func:`run_job`. An agent's episodes: stepped together; each row is,
     to the bit, the one :func:`run_job` gives (the agent's layers run a batch row by
-    row, :meth:`baselines.rl.Agent.predict`), its ``wall_time`` the batch's time
+    row, :meth:`baselines.rl.Agent.exact_rows`), its ``wall_time`` the batch's time
     over its episodes. Should the batch fail, its jobs run one by one, each with
     its own row or error.
     """
@@ -565,7 +565,7 @@ def run_batch(batch: tuple[Job, ...]) -> BatchResult:
         first = batch[0]
         envs = [make_env(j.scenario) for j in batch]
         agents = {first.controller: first.agent_path}
-        policy = make_controller(first.controller, envs[0], agents)
+        policy = make_controller(first.controller, envs[0], agents).exact_rows()
         for env in envs[1:]:
             policy.check_env(env)
         _limit_threads()

@@ -189,7 +189,7 @@ class Agent:
         if shape is None:
             raise ValueError("the model's observation space has no shape")
         self.observation_shape: tuple[int, ...] = tuple(shape)
-        self._rowwise = False  # see _rowwise_layers
+        self._rowwise = False  # see exact_rows
         if statistics is not None and statistics.mean.shape != self.observation_shape:
             raise ValueError(
                 f"observation statistics of shape {statistics.mean.shape} do not "
@@ -232,6 +232,20 @@ class Agent:
                 f"{env_name} takes actions of shape {env_act}"
             )
 
+    def exact_rows(self) -> Agent:
+        """From now on, row ``i`` of a batch is the action of observation ``i`` alone.
+
+        To the bit, with its own state: the policy's Linear and LSTM layers run a
+        batch row by row (see :func:`_rowwise_layers`), so episodes stepped together
+        give the single episodes' rows (the benchmark's batches). Changes the model
+        in place: for an agent that evaluates, never one whose model still trains.
+        Returns the agent.
+        """
+        if not self._rowwise:
+            _rowwise_layers(self.model.policy)
+            self._rowwise = True
+        return self
+
     def normalize_observation(self, observation: np.ndarray) -> np.ndarray:
         """Return the observation as the policy saw it in training (float32)."""
         if self.statistics is None:
@@ -261,9 +275,8 @@ class Agent:
         Returns
         -------
         action : ndarray, shape (1,) or (n_envs, 1)
-            In the env's [-1, 1] units. Row ``i`` of a batch is, to the bit, the
-            action of observation ``i`` alone (with its own state): the policy's
-            linear and LSTM layers run each row as a batch of one.
+            In the env's [-1, 1] units (a batch as SB3 computes it, unless
+            :meth:`exact_rows` was called).
         state : tuple of ndarray or None
             The next LSTM state (None for feed-forward policies).
 
@@ -283,9 +296,6 @@ class Agent:
             raise ValueError(f"observation must be finite, got {obs.tolist()}")
         if episode_start is not None:
             episode_start = np.asarray(episode_start, dtype=bool).reshape(-1)
-        if obs.ndim > len(n) and obs.shape[0] > 1 and not self._rowwise:
-            _rowwise_layers(self.model.policy)
-            self._rowwise = True
         action, next_state = self.model.predict(
             self.normalize_observation(obs),
             state=state,
