@@ -189,6 +189,7 @@ class Agent:
         if shape is None:
             raise ValueError("the model's observation space has no shape")
         self.observation_shape: tuple[int, ...] = tuple(shape)
+        self._rowwise = False  # see exact_rows
         if statistics is not None and statistics.mean.shape != self.observation_shape:
             raise ValueError(
                 f"observation statistics of shape {statistics.mean.shape} do not "
@@ -231,6 +232,20 @@ class Agent:
                 f"{env_name} takes actions of shape {env_act}"
             )
 
+    def exact_rows(self) -> Agent:
+        """From now on, row ``i`` of a batch is the action of observation ``i`` alone.
+
+        To the bit, with its own state: the policy's Linear and LSTM layers run a
+        batch row by row (see :func:`_rowwise_layers`), so episodes stepped together
+        give the single episodes' rows (the benchmark's batches). Changes the model
+        in place: for an agent that evaluates, never one whose model still trains.
+        Returns the agent.
+        """
+        if not self._rowwise:
+            _rowwise_layers(self.model.policy)
+            self._rowwise = True
+        return self
+
     def normalize_observation(self, observation: np.ndarray) -> np.ndarray:
         """Return the observation as the policy saw it in training (float32)."""
         if self.statistics is None:
@@ -260,7 +275,8 @@ class Agent:
         Returns
         -------
         action : ndarray, shape (1,) or (n_envs, 1)
-            In the env's [-1, 1] units.
+            In the env's [-1, 1] units (a batch as SB3 computes it, unless
+            :meth:`exact_rows` was called).
         state : tuple of ndarray or None
             The next LSTM state (None for feed-forward policies).
 
@@ -287,3 +303,53 @@ class Agent:
             deterministic=deterministic,
         )
         return np.asarray(action), (next_state if self.recurrent else None)
+
+
+def _rowwise_layers(policy: Any) -> None:
+    """Make a policy's Linear and LSTM layers compute a batch row by row.
+
+    Torch's matrix products round differently for a batch of one (a matrix-vector
+    kernel) than for a batch (a matrix-matrix one), in the last bit of float32, and a
+    closed loop that is chaotic (a bang-bang agent on the paper's open-loop unstable
+    H') turns that into another episode. Each row here goes through the layer alone,
+    as in a single ``predict``, so a batch of episodes gives the single episodes'
+    actions exactly; the layers cost little beside SB3's per-call work (a batch of
+    five predicts in ~1.3x the time of one). A batch of one calls the layer as
+    before. Applied once, in place (the agent evaluates; it does not train).
+    """
+    import torch
+    from torch.nn.functional import linear as linear_
+
+    def linear(layer: Any) -> Any:
+        forward = layer.forward
+
+        def rows(x: Any) -> Any:
+            if x.dim() != 2 or x.shape[0] <= 1:
+                return forward(x)
+            w, b = layer.weight, layer.bias  # Linear.forward is linear(x, w, b)
+            return torch.cat([linear_(r[None].clone(), w, b) for r in x])
+
+        return rows
+
+    def lstm(layer: Any) -> Any:
+        forward = layer.forward
+
+        def rows(x: Any, hx: Any = None) -> Any:
+            if layer.batch_first or x.dim() != 3 or x.shape[1] <= 1 or hx is None:
+                return forward(x, hx)
+            outs = [
+                forward(x[:, i : i + 1].clone(),
+                        tuple(h[:, i : i + 1].clone() for h in hx))
+                for i in range(x.shape[1])
+            ]  # fmt: skip
+            return torch.cat([o for o, _ in outs], dim=1), tuple(
+                torch.cat([st[j] for _, st in outs], dim=1) for j in range(len(hx))
+            )
+
+        return rows
+
+    for module in policy.modules():
+        if isinstance(module, torch.nn.Linear):
+            module.forward = linear(module)
+        elif isinstance(module, torch.nn.LSTM):
+            module.forward = lstm(module)
