@@ -79,3 +79,18 @@ def test_agents_found_from_another_folder(tmp_path, monkeypatch):
     assert args.models_dir == str(benchmark.ROOT / "models")
     _, _, controllers = benchmark.build_jobs(args)
     assert "ppo_eha_v0" in controllers
+
+
+def test_the_main_job_is_a_command():
+    """pyproject's eha-benchmark entry point is the benchmark's main."""
+    import tomllib
+    from importlib import import_module
+    from pathlib import Path
+
+    from baselines.benchmark import main
+
+    pyproject = tomllib.loads((Path(main.ROOT) / "pyproject.toml").read_text())
+    target = pyproject["project"]["scripts"]["eha-benchmark"]
+    module, name = target.split(":")
+    assert getattr(import_module(module), name) is main.main
+    assert (Path(main.ROOT) / "README.md").is_file()  # ROOT is the repository

@@ -168,9 +168,10 @@ def test_train_writes_a_loadable_checkpoint(
     # evaluation at least): the weights differ.
     import zipfile
 
-    with zipfile.ZipFile(final / "best_model.zip") as a, zipfile.ZipFile(
-        directory / "best_model.zip"
-    ) as b:
+    with (
+        zipfile.ZipFile(final / "best_model.zip") as a,
+        zipfile.ZipFile(directory / "best_model.zip") as b,
+    ):
         assert a.read("policy.pth") != b.read("policy.pth")
 
 
@@ -253,7 +254,10 @@ def test_load_missing_path_names_it(tmp_path: Path) -> None:
     with pytest.raises(FileNotFoundError, match=r"empty_dir.*best_model\.zip"):
         load_agent(empty)
     # ... and says what to do: the folder of a run, or train one there.
-    with pytest.raises(FileNotFoundError, match=r"train one into it: python scripts/train.py --out .*empty_dir"):
+    with pytest.raises(
+        FileNotFoundError,
+        match=r"train one into it: python scripts/train.py --out .*empty_dir",
+    ):
         load_agent(empty)
 
 
@@ -495,7 +499,9 @@ def test_shipped_checkpoint_reproduces_validation_cost(directory: Path) -> None:
     # reference).
     from baselines.rl.episodes import Episode
 
-    recorded = meta.get("validation_episodes") or [{"seed": s} for s in meta["eval_seeds"]]
+    recorded = meta.get("validation_episodes") or [
+        {"seed": s} for s in meta["eval_seeds"]
+    ]
     episodes = [Episode.from_dict(e) for e in recorded]
     costs = [rollout(env, agent, seed=e.seed, options=e.options).cost for e in episodes]
     # A near-unstable policy amplifies the last bits of torch's arithmetic: its
@@ -621,7 +627,10 @@ def test_model_card_rows_from_metadata(tmp_path: Path) -> None:
              "test_costs": [4.0, 6.0], "final_test_costs": [8.0, 12.0]}  # fmt: skip
     (tmp_path / "ppo_x" / "seed2" / "metadata.json").write_text(json.dumps(meta))
     card = model_card(tmp_path / "ppo_x").splitlines()
-    assert "| seed2 | 1002 | 500 | 12.5 (seeds 7, 9) | 5 (2 held-out episodes) | 10 |" in card
+    assert (
+        "| seed2 | 1002 | 500 | 12.5 (seeds 7, 9) | 5 (2 held-out episodes) | 10 |"
+        in card
+    )
     assert "python scripts/train.py --seed 10" in card
     with pytest.raises(FileNotFoundError, match="no metadata.json"):
         model_card(tmp_path)
