@@ -94,3 +94,14 @@ def test_the_main_job_is_a_command():
     module, name = target.split(":")
     assert getattr(import_module(module), name) is main.main
     assert (Path(main.ROOT) / "README.md").is_file()  # ROOT is the repository
+
+
+def test_a_cell_far_above_the_oracle_is_marked_sensitive():
+    rows = [_row("oracle", "random", s, 600.0 + s) for s in range(3)]
+    rows += [_row("self_tuning", "random", s, 650.0) for s in range(3)]
+    rows += [
+        _row("ppo_x_seed0", "random", s, c) for s, c in enumerate((500, 700, 7000))
+    ]
+    lines = aggregate.headline_markdown(rows).splitlines()
+    marked = {line.split(" | ")[0][2:]: "‡" in line for line in lines[2:-2]}
+    assert marked == {"self_tuning": False, "oracle": False, "ppo_x": True}

@@ -382,22 +382,26 @@ HEADLINE_SCRIPTED = (
 HEADLINE_SCENARIOS = ("paper", "random", "noise", "physical_v1")
 #: Most agent groups shown (the best per scenario first).
 HEADLINE_AGENTS = 3
-#: A cell is marked sensitive (its figures may move in the last digits between
-#: machines) when an episode of it was lost or cost more than this times its median.
+#: A cell is marked sensitive (its figures may move between machines: a loop far
+#: from regulation amplifies the last bits of the arithmetic) when an episode of it
+#: was lost or cost more than this times the oracle's median on the scenario (the
+#: cell's own median where no oracle ran).
 SENSITIVE_SPREAD = 10.0
 README_START = "<!-- benchmark-headline:start (written by scripts/benchmark.py) -->"
 README_END = "<!-- benchmark-headline:end -->"
 
 
 def _sensitive(rows: list[dict[str, Any]], scenario: str, controller: str) -> bool:
-    sel = [r for r in episodes(rows, scenario, controller) if r.get("cost") is not None]
-    if not sel:
+    def costs(c: str) -> list[float]:
+        sel = episodes(rows, scenario, c)
+        return sorted(float(r["cost"]) for r in sel if r.get("cost") is not None)
+
+    own = costs(controller)
+    if not own:
         return False
-    costs = sorted(float(r["cost"]) for r in sel)
-    median = costs[len(costs) // 2]
-    return (
-        any(r.get("terminated") for r in sel) or costs[-1] > SENSITIVE_SPREAD * median
-    )
+    ref = costs("oracle") or own  # the plant's own regulated cost, where known
+    lost = any(r.get("terminated") for r in episodes(rows, scenario, controller))
+    return lost or own[-1] > SENSITIVE_SPREAD * ref[len(ref) // 2]
 
 
 def headline_markdown(rows: list[dict[str, Any]]) -> str:
