@@ -14,7 +14,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -709,6 +709,13 @@ def _early_end_ratio_specs() -> list[tuple[str, str, str]]:
             )
     specs.append(
         (
+            "EHA-Physical-v1 / CartPole-v1, single, random actions",
+            "EHA-Physical-v1 gym.make random actions",
+            "CartPole-v1 gym.make random actions",
+        )
+    )
+    specs.append(
+        (
             "EHA-v0 / Pendulum-v1, single, action_space.sample() per step",
             "EHA-v0 gym.make action_space.sample()",
             "Pendulum-v1 gym.make action_space.sample()",
@@ -833,13 +840,21 @@ def ratios(res: Results, cfg: SpeedConfig) -> list[tuple[str, float]]:
     return out
 
 
-def table(res: Results, rat: list[tuple[str, float]]) -> str:
-    """Markdown: every measurement (median, min, max), the skipped parts, ratios."""
+def table(
+    res: Results, rat: list[tuple[str, float]], groups: Sequence[str] | None = None
+) -> str:
+    """Markdown: the measurements (median, min, max), the skipped parts, ratios.
+
+    ``groups``: the measurement groups to list (default every one); the ratios are
+    always all there.
+    """
     lines = [
         "| group | measurement | median | min | max | unit |",
         "|---|---|---:|---:|---:|---|",
     ]
     for r in res.rows:
+        if groups is not None and r["group"] not in groups:
+            continue
         cells = [_fmt(r[k]) for k in ("median", "min", "max")]
         lines.append(
             f"| {r['group']} | {r['name']} | " + " | ".join(cells) + f" | {r['unit']} |"

@@ -44,6 +44,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from baselines import cli  # noqa: E402
 from benchmarks.speed import SpeedConfig, ratios, run_all, table  # noqa: E402
 
+#: The measurement groups --doc lists beside the ratios.
+DOC_GROUPS = ("physical", "closed loop", "ppo", "benchmark")
 #: The lines between which --doc writes the table.
 DOC_MARKERS = ("<!-- speed-table:start (written by scripts/speed.py --doc) -->",
                "<!-- speed-table:end -->")  # fmt: skip
@@ -118,7 +120,8 @@ def main(argv: list[str] | None = None) -> int:
         head = (f"`{record['command']}` on {record['machine']} (load average "
                 f"{load}), {record['wall_time_s']:.0f} s:")  # fmt: skip
         page = Path(args.doc)
-        block = head + "\n\n" + text
+        # The page: every ratio, and the figures no ratio holds (all in the JSON).
+        block = head + "\n\n" + table(res, rat, groups=DOC_GROUPS)
         cli.atomic_write_text(
             page, cli.replace_between(page.read_text(), *DOC_MARKERS, block)
         )

@@ -83,9 +83,10 @@ def test_agents_found_from_another_folder(tmp_path, monkeypatch):
 
 def test_the_main_job_is_a_command():
     """pyproject's eha-benchmark entry point is the benchmark's main."""
-    import tomllib
     from importlib import import_module
     from pathlib import Path
+
+    import tomllib
 
     from baselines.benchmark import main
 
