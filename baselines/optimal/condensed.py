@@ -28,7 +28,7 @@ from baselines.optimal.qp import (
     TrackingQPSolution,
     _banded_lower_dense,
     _box_qp_active_set,
-    _effort_diagonals,
+    _condensed_hessian,
     _equation_residual,
     _is_stable,
     _Past,
@@ -76,13 +76,7 @@ class CondensedQP:
         we, wa, wr = w.error_weight, w.action_weight, w.action_rate_weight
         TA = _banded_lower_dense(A, 0)
         Phi = np.linalg.solve(TA, _banded_lower_dense(B, 1) * (u_max / w.error_scale))
-        main, off = _effort_diagonals(H, wa, wr)
-        Q = (2.0 * we) * (Phi.T @ Phi)
-        Q[np.diag_indices(H)] += 2.0 * main
-        if H > 1:
-            k = np.arange(H - 1)
-            Q[k, k + 1] += 2.0 * off
-            Q[k + 1, k] += 2.0 * off
+        Q = _condensed_hessian(Phi, we, wa, wr)
         try:
             np.linalg.cholesky(Q)
         except np.linalg.LinAlgError:

@@ -38,11 +38,9 @@ is a sparse banded equality constraint, so the problem stays well conditioned ev
 for open-loop unstable plants (the paper's H' has a pole at 1.22, and the condensed
 command-to-position matrix would have entries ~1.22**500).
 
-Clarabel's and OSQP's solutions are then refined by an active-set step: the bounds
-they find active are fixed and the remaining equality-constrained QP is solved
-exactly (one sparse KKT solve), repeated until the multipliers have the right signs;
-this puts interior-point iterates, which stop ~sqrt(tol) inside a weakly active
-bound, onto it.
+Clarabel's and OSQP's solutions are then refined by an active-set step (the active
+bounds fixed, one sparse KKT solve, repeated until the multipliers have the right
+signs), which puts an interior-point iterate onto a weakly active bound.
 
 The returned actions are not replayed open loop blindly: an unstable plant amplifies
 any perturbation (float32 rounding, solver tolerance, even float64 rounding) by its
@@ -459,6 +457,19 @@ def _effort_diagonals(
     return main, np.full(max(H - 1, 0), -wr)
 
 
+def _condensed_hessian(
+    Phi: NDArray[np.float64], we: float, wa: float, wr: float
+) -> NDArray[np.float64]:
+    """Hessian of the condensed cost: 2 we Phi'Phi + 2 (wa |a|^2 + wr |Da|^2)."""
+    main, off = _effort_diagonals(H := Phi.shape[1], wa, wr)
+    Q = (2.0 * we) * (Phi.T @ Phi)
+    Q[np.diag_indices(H)] += 2.0 * main
+    k = np.arange(H - 1)
+    Q[k, k + 1] += 2.0 * off
+    Q[k + 1, k] += 2.0 * off
+    return Q
+
+
 def _effort_hessian(H: int, wa: float, wr: float) -> sp.csc_matrix:
     """Hessian (x 1/2) of wa |a|^2 + wr |D a|^2: tridiagonal."""
     main, off = _effort_diagonals(H, wa, wr)
@@ -674,13 +685,7 @@ def _solve_dense(
     rhs[:, H] = _past_terms(A, B, past.y, past.u) / error_scale
     sol = np.linalg.solve(TA, rhs)
     Phi, zfree = sol[:, :H], sol[:, H]
-    main, off = _effort_diagonals(H, wa, wr)
-    Q = (2.0 * we) * (Phi.T @ Phi)
-    Q[np.diag_indices(H)] += 2.0 * main
-    if H > 1:
-        k = np.arange(H - 1)
-        Q[k, k + 1] += 2.0 * off
-        Q[k + 1, k] += 2.0 * off
+    Q = _condensed_hessian(Phi, we, wa, wr)
     f = (2.0 * we) * (Phi.T @ (zfree - r / error_scale))
     f[0] -= 2.0 * wr * past.a_prev
     np.linalg.cholesky(Q)  # raises LinAlgError if not positive definite
