@@ -382,6 +382,20 @@ def window_metrics(
     return out
 
 
+def detection_delay(traj: Trajectory) -> float | None:
+    """Seconds from the first plant change to the controller's first detection after it.
+
+    A detection is a covariance reset the controller reports (``reset_times``). None
+    without a change, or when no detection follows it (a controller without a
+    detector, or one that missed the change).
+    """
+    if not traj.change_times:
+        return None
+    tc = traj.change_times[0]
+    after = [t for t in traj.reset_times if t >= tc - 1e-9]
+    return float(after[0] - tc) if after else None
+
+
 def metrics(traj: Trajectory, optimum_cost: float | None = None) -> dict[str, Any]:
     """All metrics of a trajectory.
 
@@ -389,6 +403,7 @@ def metrics(traj: Trajectory, optimum_cost: float | None = None) -> dict[str, An
     ``<name>_after`` over the windows before the first change and after the last one
     (when there is a change), ``reconvergence_time`` (first change, seconds; None
     when it never settles or there is no estimate), ``final_param_error``,
+    ``detection_delay`` (:func:`detection_delay`),
     ``cost`` and, when ``optimum_cost`` is given, ``cost_ratio``. ``terminated`` and
     ``n_steps`` say whether the episode ended early.
     """
@@ -404,6 +419,7 @@ def metrics(traj: Trajectory, optimum_cost: float | None = None) -> dict[str, An
     out["reconvergence_time"] = rec[0] if rec else None
     out["final_param_error"] = None if pe is None else float(pe[-1])
     out["n_resets"] = len(traj.reset_times)
+    out["detection_delay"] = detection_delay(traj)
     out["terminated"] = traj.terminated
     out["n_steps"] = traj.n_steps
     if optimum_cost is not None:

@@ -61,15 +61,33 @@ METRIC_COLUMNS: tuple[tuple[str, str, float], ...] = (
     ("u_rms", "u rms [V]", 1.0),
     ("saturation_fraction", "sat. [%]", 100.0),
     ("cost_ratio", "cost / optimum", 1.0),
+    ("regret_after_change", "regret after change", 1.0),
+    ("detection_delay", "detect. [s]", 1.0),
 )
+#: The controller whose post-change cost is the regret's zero: the oracle MPC where
+#: it runs (it knows the plant), else the oracle pole placement (the rig).
+REGRET_REFERENCES = ("oracle_mpc", "oracle")
 
 
 def attach_ratios(rows: list[dict[str, Any]]) -> None:
-    """Add ``optimum_cost`` and ``cost_ratio`` to every episode row, in place.
+    """Add ``optimum_cost``, ``cost_ratio`` and ``regret_after_change``, in place.
 
     The optimum is the ``"optimum"`` row of the same (scenario, seed); without one
-    (the nonlinear plant) both are None.
+    (the nonlinear plant) both are None. ``regret_after_change`` is the episode's
+    cost after the plant change (``cost_after``) minus that of the first of
+    :data:`REGRET_REFERENCES` that ran on the same (scenario, seed).
     """
+    after: dict[tuple[Any, Any, str], float] = {
+        (r["scenario"], r["seed"], r["controller"]): r["cost_after"]
+        for r in rows
+        if r["kind"] == "episode" and r.get("cost_after") is not None
+    }
+    for r in rows:
+        if r["kind"] != "episode" or r.get("cost_after") is None:
+            continue
+        refs = [after.get((r["scenario"], r["seed"], c)) for c in REGRET_REFERENCES]
+        ref = next((v for v in refs if v is not None), None)
+        r["regret_after_change"] = None if ref is None else r["cost_after"] - ref
     opt = {
         (r["scenario"], r["seed"]): r["cost"]
         for r in rows

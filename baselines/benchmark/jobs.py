@@ -196,6 +196,8 @@ ROW_FIELDS = (
     "reconvergence_time",
     "final_param_error",
     "n_resets",
+    "cost_after",
+    "detection_delay",
     "terminated",
     "n_steps",
     "wall_time",
