@@ -638,7 +638,7 @@ def test_model_card_rows_from_metadata(tmp_path: Path) -> None:
 
 def test_agent_folder_names_its_seed_folders() -> None:
     with pytest.raises(
-        FileNotFoundError, match=r"5 training seeds \(seed0, seed1,.*ppo_eha_v0.seed0"
+        FileNotFoundError, match=r"10 training seeds \(seed0, seed1,.*ppo_eha_v0.seed0"
     ):
         load_agent(MODELS / "ppo_eha_v0")
 

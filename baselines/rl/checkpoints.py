@@ -400,7 +400,13 @@ def model_card(group: str | Path) -> str:
         final = m.get("final_test_costs") or []
         final_cell = f"{float(np.mean(final)):.4g}" if final else "-"
         val = m.get("best_eval_cost_mean")
-        val_cell = f"{val:.4g} ({_seed_range(m.get('eval_seeds', []))})" if val else "-"
+        episodes = m.get("validation_episodes")
+        where = (
+            f"{len(episodes)} validation episodes"
+            if episodes
+            else _seed_range(m.get("eval_seeds", []))
+        )
+        val_cell = f"{val:.4g} ({where})" if val else "-"
         lines.append(
             f"| {d.name} | {m.get('timesteps', '-')} | {m.get('best_timesteps', '-')} "
             f"| {val_cell} | {test_cell} | {final_cell} |"
