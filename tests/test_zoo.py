@@ -78,3 +78,34 @@ def test_zoo_entries_give_the_project_defaults(algo: str, env_id: str) -> None:
     else:  # TD3's Gaussian exploration noise of std 0.1
         assert env["noise"] == ("normal", 0.1)
         np.testing.assert_array_equal(noise._sigma, [0.1])
+
+
+def test_rl_zoo3_enjoy_runs_a_shipped_agent(tmp_path) -> None:
+    """rl-zoo3's own ``enjoy`` replays a shipped agent to the return the project gets."""
+    pytest.importorskip("rl_zoo3")
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from baselines.evaluation import rollout
+    from baselines.rl import load_agent
+    from baselines.rl.zoo import export_for_enjoy
+
+    seed_folder = Path(__file__).parents[1] / "models" / "ppo_eha_v0" / "seed0"
+    args = export_for_enjoy(seed_folder, tmp_path / "zoo")
+    run = subprocess.run(
+        [sys.executable, "-m", "rl_zoo3.enjoy", *args],
+        capture_output=True, text=True, cwd=tmp_path, timeout=300, check=True,
+    )  # fmt: skip
+    zoo_return = float(re.search(r"Mean reward: (\S+)", run.stdout).group(1))
+    env = gym.make("EHA-v0")
+    ours = float(np.sum(rollout(env, load_agent(seed_folder, env=env), seed=0).reward))
+    assert zoo_return == pytest.approx(ours, abs=0.006)  # enjoy prints 2 decimals
+
+
+def test_export_for_enjoy_names_a_folder_without_metadata(tmp_path) -> None:
+    from baselines.rl.zoo import export_for_enjoy
+
+    with pytest.raises(FileNotFoundError, match="seed folder"):
+        export_for_enjoy(tmp_path, tmp_path / "zoo")

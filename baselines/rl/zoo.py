@@ -8,7 +8,8 @@ env id, in its own conventions: ``n_timesteps`` (the budget), ``normalize`` (the
 learn from the env's own (scaled) reward, so no ``env_wrapper`` is needed.
 :func:`zoo_hyperparameters` translates
 :func:`~baselines.rl.hyperparameters.default_hyperparameters` into them;
-:func:`write_zoo_files` writes the files shipped in ``baselines/rl/hyperparams/``.
+:func:`write_zoo_files` writes the files shipped in ``baselines/rl/hyperparams/``;
+:func:`export_for_enjoy` lays a shipped agent out as rl-zoo3's ``enjoy`` reads it.
 Needs PyYAML (the ``rl`` extra). No torch is imported here.
 
 Differences that remain: rl-zoo3 seeds its envs from its own ``--seed`` (not
@@ -32,6 +33,7 @@ __all__ = [
     "HYPERPARAMS_DIR",
     "ZOO_ALGOS",
     "ZOO_ENV_IDS",
+    "export_for_enjoy",
     "write_zoo_files",
     "zoo_hyperparameters",
     "zoo_yaml",
@@ -124,3 +126,47 @@ def write_zoo_files(directory: str | Path = HYPERPARAMS_DIR) -> list[Path]:
         path.write_text(zoo_yaml(algo))
         paths.append(path)
     return paths
+
+
+def export_for_enjoy(agent: str | Path, folder: str | Path) -> list[str]:
+    """Lay one shipped agent out as rl-zoo3's ``enjoy`` reads a run; return the args.
+
+    rl-zoo3 reads ``<folder>/<zoo algo>/<env id>_1/best_model.zip`` and, beside it,
+    ``<env id>/config.yml`` (whether observations are normalised) and
+    ``<env id>/vecnormalize.pkl``. The files are copied from ``agent``, a seed folder
+    such as ``models/ppo_eha_v0/seed0`` (its ``metadata.json`` names the algorithm and
+    the env id).
+
+    Returns
+    -------
+    list of str
+        The arguments of ``python -m rl_zoo3.enjoy`` that run the selected checkpoint
+        deterministically for one episode.
+    """
+    import json
+    import shutil
+
+    import gymnasium as gym
+    import yaml
+
+    agent = Path(agent)
+    if not (agent / "metadata.json").is_file():
+        raise FileNotFoundError(
+            f"{agent} holds no metadata.json: pass a seed folder such as "
+            "models/ppo_eha_v0/seed0"
+        )
+    meta = json.loads((agent / "metadata.json").read_text())
+    algo, env_id = ZOO_ALGOS[check_algo(meta["algo"])], str(meta["env_id"])
+    run = Path(folder) / algo / f"{env_id}_1"
+    (run / env_id).mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(agent / "best_model.zip", run / "best_model.zip")
+    normalize = bool(meta.get("normalize", True))
+    if normalize:
+        shutil.copyfile(agent / "vecnormalize.pkl", run / env_id / "vecnormalize.pkl")
+    config = {"normalize": f"dict(norm_obs={normalize}, norm_reward=False)"}
+    (run / env_id / "config.yml").write_text(yaml.safe_dump(config))
+    return [
+        "--algo", algo, "--env", env_id, "-f", str(folder), "--exp-id", "1",
+        "--load-best", "--deterministic", "--no-render", "--gym-packages", "eha_gym",
+        "-n", str(gym.make(env_id, **meta.get("env_kwargs", {})).unwrapped.max_steps),
+    ]  # fmt: skip
