@@ -596,15 +596,13 @@ def _ppo_rate(
 
 
 def ppo(cfg: SpeedConfig, res: Results) -> None:
-    """PPO timesteps/s through SB3's make_vec_env and the native adapter."""
+    """PPO timesteps/s through SB3's make_vec_env (DummyVecEnv and SubprocVecEnv)."""
     if cfg.no_ppo:
         res.skip("ppo", "--no-ppo (or --quick)")
         return
     try:
         import torch
         from stable_baselines3.common.env_util import make_vec_env
-
-        from baselines.rl.sb3_vec_env import make_sb3_vec_env
     except ImportError as e:
         res.skip("ppo", f"stable-baselines3/torch not installed ({e})")
         return
@@ -621,7 +619,6 @@ def ppo(cfg: SpeedConfig, res: Results) -> None:
             "PPO make_vec_env (SubprocVecEnv)",
             lambda: make_vec_env("EHA-v0", n_envs=n, seed=0, vec_env_cls=SubprocVecEnv),
         ),
-        ("PPO SB3VecEnvAdapter", lambda: make_sb3_vec_env("EHA-v0", n_envs=n, seed=0)),
     ]
     n_steps = 128
     for name, make in makers:
@@ -813,13 +810,6 @@ def _ratio_specs(cfg: SpeedConfig) -> list[tuple[str, str, str]]:
                 f"EHAVectorEnv N={N}",
             )
         )
-    specs.append(
-        (
-            "PPO adapter / make_vec_env",
-            "PPO SB3VecEnvAdapter",
-            "PPO make_vec_env (DummyVecEnv)",
-        )
-    )
     specs.append(
         (
             "PPO SubprocVecEnv / make_vec_env",

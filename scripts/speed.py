@@ -20,8 +20,7 @@ In one process, each figure repeated (median and min/max over the repeats):
   alone, per env-step (the physics compiled by numba where it is installed);
 - closed-loop steps/s (env step + ``predict``) of each scripted controller, single on
   EHA-v0 and batched (``baselines.control.fixed``, ``.self_tuning``) on the native vector env;
-- PPO training steps/s through SB3's ``make_vec_env`` and through the adapter
-  ``baselines.rl.sb3_vec_env`` (torch threads 1);
+- PPO training steps/s through SB3's ``make_vec_env`` (torch threads 1);
 - the wall time of ``python scripts/benchmark.py --quick --no-figures`` (subprocess).
 
 Prints a table with ratios measured in the same run and writes ``speed.json`` (with

@@ -60,9 +60,6 @@ class Args:
     """hyperparameter overrides: a JSON object or the path of a JSON file"""
     env_kwargs: str | None = None
     """keyword arguments of gym.make: a JSON object, e.g. '{"history_length": 6}'"""
-    vec_env: Literal["dummy", "native"] = "dummy"
-    """training envs: dummy (SB3's make_vec_env, the committed checkpoints) or native
-    (eha_gym's vector env through the SB3 adapter: same episodes, PPO 1.05-1.3x faster)"""
     torch_threads: int = 1
     """torch CPU threads (1 is fastest for these tiny networks)"""
     verbose: int = 0
@@ -90,7 +87,6 @@ def main(argv: list[str] | None = None) -> int:
             eval_episodes=args.eval_episodes,
             tensorboard_log=args.tensorboard,
             progress_bar=args.progress,
-            vec_env=args.vec_env,
             torch_threads=args.torch_threads,
             verbose=args.verbose,
         )

@@ -113,8 +113,6 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     procs = {}
     for algo in ALGOS:
         extra = () if algo == "ppo" else ("--no-progress",)
-        if algo in ("td3", "recurrent_ppo"):  # the native vector env path, too
-            extra += ("--vec-env", "native")
         procs[algo] = subprocess.Popen(
             _train_cmd(algo, root / algo, *extra),
             cwd=ROOT,
@@ -510,38 +508,6 @@ def test_shipped_checkpoint_reproduces_validation_cost(directory: Path) -> None:
     assert float(np.mean(costs)) == pytest.approx(meta["best_eval_cost_mean"], rel=rel)
 
 
-def test_native_training_env_gives_the_dummy_envs_numbers():
-    """rl.make_env(vec_env="native") steps the same episodes as SB3's make_vec_env
-    (episodes that draw nothing: the native env draws from its own generator)."""
-    import numpy as np
-
-    from baselines import rl
-
-    kw = {"duration": 5.0, "change_time": 2.0}
-    dummy = rl.make_env("EHA-v0", seed=7, n_envs=3, normalize=False, **kw)
-    native = rl.make_env(
-        "EHA-v0", seed=7, n_envs=3, normalize=False, vec_env="native", **kw
-    )
-    np.testing.assert_array_equal(dummy.reset(), native.reset())
-    rng = np.random.default_rng(0)
-    for _ in range(250):  # several episodes: terminations (full actions) and resets
-        a = rng.uniform(-1.2, 1.2, (3, 1)).astype(np.float32)
-        o1, r1, d1, i1 = dummy.step(a)
-        o2, r2, d2, i2 = native.step(a)
-        np.testing.assert_array_equal(o1, o2)
-        np.testing.assert_allclose(r1, r2, rtol=1e-12, atol=0)
-        np.testing.assert_array_equal(d1, d2)
-        for x, y in zip(i1, i2, strict=True):
-            if "terminal_observation" in x:
-                np.testing.assert_array_equal(
-                    x["terminal_observation"], y["terminal_observation"]
-                )
-    with pytest.raises(
-        ValueError, match="vec_env must be 'dummy' or 'native', got 'gpu'"
-    ):
-        rl.make_env("EHA-v0", vec_env="gpu")
-
-
 # ------------------------------------------------------- layout and statistics
 def test_hyperparameters_import_without_torch() -> None:
     code = (
@@ -738,7 +704,6 @@ def test_train_library_function(tmp_path: Path) -> None:
         ({"hyperparameters": {"n_step": 64}}, r"unknown hyperparameter.*'n_step'"),
         ({"algo": "a3c"}, "'a3c'"),
         ({"env_id": "EHA-v9"}, "'EHA-v9'"),
-        ({"vec_env": "gpu"}, "'gpu'"),
     ],
 )
 def test_train_config_bad_values_write_nothing(

@@ -1,4 +1,4 @@
-"""Tests of EHAVectorEnv and the SB3 adapter (issue: Throughput, vector env)."""
+"""Tests of EHAVectorEnv."""
 
 from __future__ import annotations
 
@@ -266,55 +266,6 @@ def test_bad_actions_and_arguments_raise():
         envs.reset(seed=[1, 2])
     with pytest.raises(ValueError, match="seed must be an integer >= 0 or None.*-1"):
         envs.reset(seed=-1)
-
-
-# ---------------------------------------------------------------------- SB3 adapter
-def test_sb3_adapter_terminal_observation_matches_single_env():
-    pytest.importorskip("stable_baselines3")
-    from baselines.rl.sb3_vec_env import make_sb3_vec_env
-
-    kwargs = dict(duration=1.0, change_time=None, position_limit=0.06)
-    venv = make_sb3_vec_env("EHA-v0", n_envs=3, seed=2, monitor=False, **kwargs)
-    singles = [gym.make("EHA-v0", disable_env_checker=True, **kwargs) for _ in range(3)]
-    obs = venv.reset()
-    np.testing.assert_array_equal(
-        obs, np.array([e.reset(seed=2 + i)[0] for i, e in enumerate(singles)])
-    )
-    rng = np.random.default_rng(1)
-    n_done = 0
-    for _ in range(60):
-        act = rng.uniform(-1, 1, (3, 1)).astype(np.float32)
-        obs, rewards, dones, infos = venv.step(act)
-        for i, e in enumerate(singles):
-            o, r, te, tr, info = e.step(act[i])
-            assert dones[i] == (te or tr)
-            assert rewards[i] == np.float32(r)
-            if te or tr:
-                n_done += 1
-                np.testing.assert_array_equal(infos[i]["terminal_observation"], o)
-                assert infos[i]["TimeLimit.truncated"] == (tr and not te)
-                assert infos[i]["position"] == info["position"]
-                o, _ = e.reset()
-            np.testing.assert_array_equal(obs[i], o)
-    assert n_done >= 3
-
-
-def test_sb3_ppo_learn_smoke():
-    pytest.importorskip("stable_baselines3")
-    from stable_baselines3 import PPO
-
-    from baselines.rl.sb3_vec_env import make_sb3_vec_env
-
-    venv = make_sb3_vec_env("EHA-v0", n_envs=4, seed=0, duration=2.0, change_time=None)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)
-        model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, n_epochs=1, seed=0)
-        model.learn(total_timesteps=256)
-    assert model.num_timesteps >= 256
-    assert len(model.ep_info_buffer) > 0  # VecMonitor saw whole episodes
-    action, _ = model.predict(venv.reset(), deterministic=True)
-    assert action.shape == (4, 1)
-    venv.close()
 
 
 def test_package_registers_vector_entry_point():

@@ -16,11 +16,10 @@ The package is split by concern:
   (``baselines/rl/hyperparams/*.yml``);
 - :mod:`~baselines.rl.sweeps` and :mod:`~baselines.rl.tuning`: training sweeps over
   seeds, algorithms and scenarios on the serial/process/Ray backends, and the Ray
-  Tune search before them;
-- :mod:`~baselines.rl.sb3_vec_env`: SB3's VecEnv over the native vector env.
+  Tune search before them.
 
-The public names of hyperparameters, factories, agent, checkpoints, training and
-sb3_vec_env (their ``__all__``) are importable from ``baselines.rl`` itself; the
+The public names of hyperparameters, episodes, factories, agent, checkpoints and
+training (their ``__all__``) are importable from ``baselines.rl`` itself; the
 submodules are imported on first use, so ``from baselines.rl import ALGOS`` does not
 import torch.
 
@@ -65,7 +64,6 @@ _MODULES = (
     "agent",
     "checkpoints",
     "training",
-    "sb3_vec_env",
 )
 
 if TYPE_CHECKING:
@@ -74,7 +72,6 @@ if TYPE_CHECKING:
     from baselines.rl.episodes import *  # noqa: F403
     from baselines.rl.factories import *  # noqa: F403
     from baselines.rl.hyperparameters import *  # noqa: F403
-    from baselines.rl.sb3_vec_env import *  # noqa: F403
     from baselines.rl.training import *  # noqa: F403
 
 

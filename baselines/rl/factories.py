@@ -110,7 +110,6 @@ def make_env(
     *,
     gamma: float = DEFAULT_GAMMA,
     vec_env_cls: type[DummyVecEnv] | type[SubprocVecEnv] | None = None,
-    vec_env: str = "dummy",
     **env_kwargs: Any,
 ) -> VecEnv:
     """Build a training VecEnv: ``make_vec_env`` and ``VecNormalize``.
@@ -137,13 +136,6 @@ def make_env(
         Discount factor of the learner (for ``VecNormalize``'s reward statistics).
     vec_env_cls : type, optional
         ``DummyVecEnv`` (default) or ``SubprocVecEnv``.
-    vec_env : {"dummy", "native"}
-        ``"dummy"`` (default; what the committed checkpoints were trained with): SB3's
-        ``make_vec_env`` over single envs. ``"native"``: the native
-        :class:`~eha_gym.vector_env.EHAVectorEnv` through
-        :class:`~baselines.rl.sb3_vec_env.SB3VecEnvAdapter` (the same episodes, bit for
-        bit, where an episode draws nothing; drawn ones come from the native env's
-        own generator, from the same distributions; docs/SPEED.md).
     **env_kwargs
         Passed to ``gym.make`` (e.g. ``history_length=6``).
 
@@ -155,17 +147,11 @@ def make_env(
     Raises
     ------
     ValueError
-        If ``env_id`` is not registered (the message names it), ``n_envs < 1`` or
-        ``vec_env`` is unknown.
+        If ``env_id`` is not registered (the message names it) or ``n_envs < 1``.
     """
     check_env_id(env_id)
     if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
         raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}")
-    if vec_env not in ("dummy", "native"):
-        raise ValueError(f"vec_env must be 'dummy' or 'native', got {vec_env!r}")
-    if vec_env == "native":
-        venv = _native_env(env_id, seed, n_envs, env_kwargs)
-        return _normalized(venv, normalize, gamma)
     venv = make_vec_env(
         env_id,
         n_envs=n_envs,
@@ -174,15 +160,6 @@ def make_env(
         vec_env_cls=vec_env_cls,
     )
     return _normalized(venv, normalize, gamma)
-
-
-def _native_env(
-    env_id: str, seed: int, n_envs: int, env_kwargs: dict[str, Any]
-) -> VecEnv:
-    from baselines.rl.sb3_vec_env import make_sb3_vec_env
-
-    venv: VecEnv = make_sb3_vec_env(env_id, n_envs=n_envs, seed=seed, **env_kwargs)
-    return venv
 
 
 def _normalized(

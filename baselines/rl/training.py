@@ -112,8 +112,6 @@ class TrainConfig:
         TensorBoard log directory (needs the ``tensorboard`` package).
     progress_bar : bool
         SB3's progress bar (needs tqdm and rich).
-    vec_env : {"dummy", "native"}
-        Training VecEnv (see :func:`~baselines.rl.factories.make_env`).
     torch_threads : int
         Torch CPU threads (1 is fastest for these tiny networks).
     verbose : int
@@ -132,7 +130,6 @@ class TrainConfig:
     eval_episodes: int = 5
     tensorboard_log: str | None = None
     progress_bar: bool = False
-    vec_env: str = "dummy"
     torch_threads: int = 1
     verbose: int = 0
 
@@ -179,10 +176,6 @@ class TrainConfig:
             raise ValueError(
                 f"eval_episodes must lie in [1, {len(VALIDATION_SEEDS)}], got "
                 f"{self.eval_episodes}"
-            )
-        if self.vec_env not in ("dummy", "native"):
-            raise ValueError(
-                f"vec_env must be 'dummy' or 'native', got {self.vec_env!r}"
             )
         # Unknown names or activations (the action space only shapes TD3's noise).
         build_algo_kwargs(self.algo, self.resolved_hyperparameters(), _ACTION_SPACE)
@@ -249,8 +242,6 @@ def train_command(config: TrainConfig) -> str:
     args += [x for k, v in optional.items() if v is not None for x in (k, str(v))]
     if config.eval_episodes != 5:
         args += ["--eval-episodes", str(config.eval_episodes)]
-    if config.vec_env != "dummy":
-        args += ["--vec-env", config.vec_env]
     return "python scripts/train.py " + shlex.join(args)
 
 
@@ -404,7 +395,6 @@ def build_run(
         seed=TRAIN_SEED_OFFSET + 1000 * config.seed,
         n_envs=int(hp.get("n_envs", 1)),
         gamma=float(hp.get("gamma", DEFAULT_GAMMA)),
-        vec_env=config.vec_env,
         **config.env_kwargs,
     )
     model = make_model(
