@@ -36,6 +36,9 @@ class Args:
     """output folder"""
     reps: int = 2000
     """bootstrap resamples per interval"""
+    readme: str | None = None
+    """also write the table of the agent folders (their protocol and test costs) between
+    the markers of this page (the published one: models/README.md)"""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -61,16 +64,18 @@ def main(argv: list[str] | None = None) -> int:
     fig.savefig(out / "sample_efficiency.png", dpi=100)
     table = final_table(runs, reps=args.reps)
     prov = cli.provenance()
+    prov.pop("commit", None)
     text = "\n".join(
         [
             "# RL training report",
             "",
-            f"Command: `{prov['command']}` (commit {prov['commit']}); "
-            f"{len(runs)} runs.",
+            f"Command: `{prov['command']}`; {len(runs)} runs.",
             "",
             "Best validation cost of each run at the common budget of its "
-            "training env (the model it keeps; validation episodes are no test "
-            "episode: baselines.rl.episodes.validation_episodes):",
+            "training env (the model it keeps). Which runs were validated on "
+            "episodes that are no test episode "
+            "(baselines.rl.episodes.validation_episodes): the protocol column of "
+            "models/README.md.",
             "",
             table,
             "",
@@ -83,6 +88,14 @@ def main(argv: list[str] | None = None) -> int:
         ]
     )
     cli.atomic_write_text(out / "report.md", text)
+    if args.readme:
+        from baselines.rl.checkpoints import AGENTS_TABLE_MARKERS, agents_table
+
+        page = Path(args.readme)
+        block = agents_table(args.folders[0])
+        cli.atomic_write_text(
+            page, cli.replace_between(page.read_text(), *AGENTS_TABLE_MARKERS, block)
+        )
     print(table)
     print(f"\n{len(runs)} runs -> {out}/ (report.md, sample_efficiency.png)")
     return 0

@@ -41,6 +41,8 @@ __all__ = [
     "versions",
     "write_json",
     "write_vecnormalize",
+    "agents_table",
+    "AGENTS_TABLE_MARKERS",
 ]
 
 #: File names inside a checkpoint directory.
@@ -414,6 +416,60 @@ def model_card(group: str | Path) -> str:
     commands = sorted({m.get("sweep_command") or m.get("command", "") for m in metas})
     lines += ["", "Trained with:", "", "```bash", *commands, "```", ""]
     return "\n".join(lines)
+
+
+#: The lines of models/README.md between which ``scripts/rl_report.py --readme``
+#: writes :func:`agents_table`.
+AGENTS_TABLE_MARKERS = (
+    "<!-- agents-table:start (written by scripts/rl_report.py --readme) -->",
+    "<!-- agents-table:end -->",
+)
+
+
+def agents_table(models: str | Path = "models") -> str:
+    """The Markdown table of every agent folder below ``models``, from its metadata.
+
+    One row per agent: algorithm, training env, seeds, budget, whether the runs
+    follow the protocol (validation episodes disjoint from the test episodes, and
+    the final checkpoint tested; a run whose validation cost equals its test cost
+    was validated on its test episode), and the median over seeds of the selected
+    and of the final checkpoint's mean test cost.
+    """
+    rows = [
+        "| agent | algorithm | trained on | seeds | budget | protocol "
+        "| mean test cost, selected | final |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for group in sorted(Path(models).iterdir()):
+        metas = [_read_metadata(d) for d in sorted(group.glob("seed*"))]
+        if not metas:
+            continue
+        m = metas[0]
+        kw = m.get("env_kwargs") or {}
+        env = f"`{m['env_id']}`" + (f" {kw}" if kw else "")
+        if all(
+            x.get("validation_episodes") and x.get("final_test_costs") for x in metas
+        ):
+            protocol = "yes"
+        elif any(
+            x.get("best_eval_cost_mean") == np.mean(x.get("test_costs") or [np.nan])
+            for x in metas
+        ):
+            protocol = "no: validated on its test episode"
+        else:
+            protocol = "no: final checkpoint not tested"
+
+        def median(key: str, metas: list[dict[str, Any]] = metas) -> str:
+            costs = [float(np.mean(x[key])) for x in metas if x.get(key)]
+            return f"{float(np.median(costs)):.4g}" if costs else "-"
+
+        rows.append(
+            f"| `{group.name}/` | {ALGO_LABELS.get(m['algo'], m['algo'])} | {env} "
+            f"| {len(metas)} | {int(m['timesteps']) // 1000}k "
+            f"| {protocol} "
+            f"| {median('test_costs')} | {median('final_test_costs')} |"
+        )
+    return "\n".join(rows)
 
 
 def _seed_range(seeds: list[int]) -> str:
