@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     results["wall_s"] = time.perf_counter() - t0
     prov = results["provenance"]
     header = (
-        f"Command: `{prov['command']}`  \ncommit {prov['commit']}, {prov['machine']}, "
+        f"Command: `{prov['command']}`  \n{prov['machine']}, "
         f"{results['wall_s']:.0f} s\n\n"
     )
     md = header + rel.render(results)

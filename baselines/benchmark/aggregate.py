@@ -522,7 +522,7 @@ def summary_markdown(
     md = [
         "# Benchmark results",
         "",
-        f"Command: `{prov['command']}` (commit {prov['commit']}, {prov['machine']}, "
+        f"Command: `{prov['command']}` ({prov['machine']}, "
         f"{wall:.0f} s wall).",
         "",
         _INTRO,

@@ -506,7 +506,7 @@ def write_report(
     prov = cli.provenance() | {"wall_time_s": round(wall, 1)}
     md = [
         "# Training sweep", "",
-        f"Command: `{prov['command']}` (commit {prov['commit']}, {prov['machine']}, "
+        f"Command: `{prov['command']}` ({prov['machine']}, "
         f"{wall:.0f} s wall).", "",
         "Test cost (summed info['cost']) of each run's selected checkpoint (lowest "
         "validation cost; validation episodes are no test episode) and of its final "
