@@ -47,10 +47,19 @@ def test_headline_cells_marks_and_verdict():
     fixed = next(line for line in lines if line.startswith("| fixed |"))
     assert fixed.endswith("‡ |") and fixed.count("‡") == 1
     assert "‡" not in next(line for line in lines if line.startswith("| self_tuning"))
-    assert lines[-1].startswith(
-        "Lowest IQM cost without knowing the plant: paper: ppo_x"
+    paper = next(line for line in lines if line.startswith("- **paper**"))
+    random = next(line for line in lines if line.startswith("- **random**"))
+    # paper: the agent's 410 against 600; random: self_tuning's IQM of 50..53 (51.5)
+    # against the agent's IQM of 300..303, 310..313, 320..323 (the middle six: 311.5).
+    assert paper.startswith(
+        f"- **paper** (the paper's change, one episode): learning wins, `ppo_x` {iqm:.4g}"
     )
-    assert "random: self_tuning (51.5" in lines[-1]  # IQM of 50..53
+    assert f"({600 / iqm:.2f}x; it costs less on the same episode with probability " \
+        "1.00)." in paper  # fmt: skip
+    assert random.startswith(
+        "- **random** (random changes): adaptation wins, `self_tuning` 51.5 ["
+    )
+    assert "against `ppo_x` 311.5 [" in random and f"({311.5 / 51.5:.2f}x" in random
 
 
 def test_replace_block_needs_both_markers():
@@ -104,5 +113,26 @@ def test_a_cell_far_above_the_oracle_is_marked_sensitive():
         _row("ppo_x_seed0", "random", s, c) for s, c in enumerate((500, 700, 7000))
     ]
     lines = aggregate.headline_markdown(rows).splitlines()
-    marked = {line.split(" | ")[0][2:]: "‡" in line for line in lines[2:-2]}
+    table = [line for line in lines[2:] if line.startswith("| ")]
+    marked = {line.split(" | ")[0][2:]: "‡" in line for line in table}
     assert marked == {"self_tuning": False, "oracle": False, "ppo_x": True}
+
+
+def test_an_agent_trained_before_the_protocol_is_marked(tmp_path):
+    import json
+
+    for name, meta in {"old": {"best_eval_cost_mean": 5.0, "test_costs": [5.0]},
+                       "new": {"validation_episodes": [{"seed": 50000}],
+                               "final_test_costs": [6.0]}}.items():  # fmt: skip
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "metadata.json").write_text(json.dumps(meta))
+    rows = [_row("self_tuning", "random", s, 650.0 + s) for s in range(3)]
+    for name in ("old", "new"):
+        for s in range(3):
+            row = _row(f"ppo_{name}_seed0", "random", s, 500.0 + s)
+            rows.append(row | {"agent_path": str(tmp_path / name / "best_model.zip")})
+    assert not aggregate.follows_protocol(rows, "ppo_old")
+    assert aggregate.follows_protocol(rows, "ppo_new")
+    text = aggregate.headline_markdown(rows)
+    assert "| ppo_old§ |" in text and "| ppo_new |" in text
+    assert text.splitlines()[-1].startswith("§ trained before the RL protocol")

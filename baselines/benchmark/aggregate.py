@@ -35,6 +35,7 @@ __all__ = [
     "episodes",
     "format_mean_std",
     "headline_markdown",
+    "verdict_lines",
     "publish_headline",
     "replace_block",
     "metrics_table",
@@ -313,6 +314,118 @@ def _interval_cell(matrix: list[list[float]], scripted: bool) -> str:
     return f"{ci.value:.4g} [{ci.low:.4g}, {ci.high:.4g}]"
 
 
+#: The scenarios of the verdict, with what each tests.
+VERDICT_SCENARIOS = {
+    "paper": "the paper's change, one episode",
+    "random": "random changes",
+    "physical_v1": "the rig, supply drop",
+}
+
+
+def _iqm(rows: list[dict[str, Any]], scenario: str, controller: str) -> Any:
+    import numpy as np
+
+    m, _ = task_matrix(rows, scenario, controller)
+    x = np.asarray(m, dtype=float)
+    scripted = agent_train_seed(episodes(rows, scenario, controller)[0]["controller"])
+    return iqm_interval(x.T if scripted is None else x)
+
+
+def _poi(rows: list[dict[str, Any]], scenario: str, x: str, y: str) -> float:
+    """P(x costs less than y on the same episode), over x's runs x y's runs."""
+    mx, sx = task_matrix(rows, scenario, x)
+    my, sy = task_matrix(rows, scenario, y)
+    both = sorted(set(sx) & set(sy))
+    pick = lambda m, s: [[row[s.index(e)] for e in both] for row in m]  # noqa: E731
+    return probability_of_improvement(pick(mx, sx), pick(my, sy))
+
+
+def _median(rows: list[dict[str, Any]], scenario: str, c: str, key: str) -> float:
+    import numpy as np
+
+    vals = [r[key] for r in episodes(rows, scenario, c) if r.get(key) is not None]
+    return float(np.median(vals)) if vals else math.nan
+
+
+#: Marks an agent group whose runs do not follow the RL protocol (models/README.md).
+LEGACY_MARK = "§"
+_ROOT = Path(__file__).resolve().parents[2]
+_LEGACY_NOTE = (
+    "trained before the RL protocol: selected on its test episode or its final "
+    "checkpoint untested (models/README.md)."
+)
+
+
+def follows_protocol(rows: Iterable[dict[str, Any]], group: str) -> bool:
+    """Whether every checkpoint of an agent group follows the RL protocol.
+
+    Read from each row's ``agent_path``'s ``metadata.json`` (relative paths from the
+    working folder, else from the repository); True for a scripted controller and
+    where no metadata is found.
+    """
+    from baselines.rl.episodes import protocol_status
+
+    paths = {
+        Path(r["agent_path"]).parent
+        for r in rows
+        if r.get("agent_path") and agent_group(r["controller"]) == group
+    }
+    for d in paths:
+        found = [m for m in (d, _ROOT / d) if (m / "metadata.json").is_file()]
+        meta = json.loads((found[0] / "metadata.json").read_text()) if found else {}
+        if meta and protocol_status(meta) != "yes":
+            return False
+    return True
+
+
+def _name(rows: list[dict[str, Any]], c: str) -> str:
+    return f"`{c}`" + ("" if follows_protocol(rows, c) else LEGACY_MARK)
+
+
+def verdict_lines(rows: list[dict[str, Any]]) -> list[str]:
+    """Where adaptation beats learning, by how much, and how fast each adapts.
+
+    One line per scenario of :data:`VERDICT_SCENARIOS` present in ``rows``: the best
+    (lowest IQM cost) self-tuning controller against the best agent group, with
+    their IQMs [95 % CI], the ratio, the probability that the winner costs less on
+    the same episode, the median regret after the change (against the reference of
+    :data:`REGRET_REFERENCES`) and the self-tuning controller's median detection
+    delay.
+    """
+    lines = []
+    for s, what in VERDICT_SCENARIOS.items():
+        have = {agent_group(r["controller"]) for r in rows
+                if r["kind"] == "episode" and r["scenario"] == s}  # fmt: skip
+        adaptive = [c for c in have if c.startswith("self_tuning")]
+        agents = sorted(have - set(SCRIPTED_CONTROLLERS))
+        if not adaptive or not agents:
+            continue
+        a = min(adaptive, key=lambda c: _iqm(rows, s, c).value)
+        g = min(agents, key=lambda c: _iqm(rows, s, c).value)
+        ia, ig = _iqm(rows, s, a), _iqm(rows, s, g)
+        win, lose = (a, g) if ia.value <= ig.value else (g, a)
+        kind = "adaptation" if win == a else "learning"
+        iw, il = (ia, ig) if win == a else (ig, ia)
+        ref = next((c for c in REGRET_REFERENCES if c in have), "the oracle")
+        ra, rg = (_median(rows, s, c, "regret_after_change") for c in (a, g))
+        delay = _median(rows, s, a, "detection_delay")
+        line = (
+            f"- **{s}** ({what}): {kind} wins, {_name(rows, win)} {iw.value:.4g} "
+            f"[{iw.low:.4g}, {iw.high:.4g}] against {_name(rows, lose)} {il.value:.4g} "
+            f"[{il.low:.4g}, {il.high:.4g}] ({il.value / iw.value:.2f}x; it costs less "
+            f"on the same episode with probability {_poi(rows, s, win, lose):.2f})"
+        )
+        if math.isfinite(ra) and math.isfinite(rg):
+            line += (
+                f"; regret after the change against `{ref}`, median: `{a}` {ra:.4g}, "
+                f"{_name(rows, g)} {rg:.4g}"
+            )
+        if math.isfinite(delay):
+            line += f"; `{a}` detects the change in {delay:.2f} s"
+        lines.append(line + ".")
+    return lines
+
+
 def rl_tables(
     rows: list[dict[str, Any]], scenarios: Sequence[str], controllers: Sequence[str]
 ) -> str:
@@ -429,8 +542,8 @@ def headline_markdown(rows: list[dict[str, Any]]) -> str:
     the best on each scenario of :data:`HEADLINE_SCENARIOS`, then the next best on
     the first stochastic one;
     columns: those scenarios present in ``rows``. Cells as in :func:`rl_tables`,
-    ``‡`` where the cell is sensitive (:data:`SENSITIVE_SPREAD`). The verdict names,
-    per scenario, the controller of lowest IQM among those that do not know the plant.
+    ``‡`` where the cell is sensitive (:data:`SENSITIVE_SPREAD`), :data:`LEGACY_MARK`
+    after an agent trained before the RL protocol; then :func:`verdict_lines`.
     """
     import numpy as np
 
@@ -455,24 +568,13 @@ def headline_markdown(rows: list[dict[str, Any]]) -> str:
         for s in scen:
             cell = _interval_cell(task_matrix(rows, s, c)[0], c not in groups)
             cells.append(cell + (" ‡" if _sensitive(rows, s, c) else ""))
-        lines.append(f"| {c} | " + " | ".join(cells) + " |")
-    best = []
-    for s in scen:
-        blind = [c for c in shown if not c.startswith("oracle")]
-        if not blind:
-            continue
-        c = min(blind, key=lambda c: value(c, s))
-        ref = (
-            f", self_tuning {value('self_tuning', s):.4g}"
-            if "self_tuning" in shown
-            else ""
-        )
-        best.append(f"{s}: {c} ({value(c, s):.4g}{ref})")
-    if best:
-        lines += [
-            "",
-            "Lowest IQM cost without knowing the plant: " + "; ".join(best) + ".",
-        ]
+        name = c if follows_protocol(rows, c) else c + LEGACY_MARK
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    verdict = verdict_lines(rows)
+    if verdict:
+        lines += ["", "Where adaptation beats learning (IQM [95 % CI]):", "", *verdict]
+    if any(LEGACY_MARK in x for x in lines):
+        lines += ["", f"{LEGACY_MARK} " + _LEGACY_NOTE]
     return "\n".join(lines)
 
 
@@ -522,9 +624,10 @@ def summary_markdown(
     md = [
         "# Benchmark results",
         "",
-        f"Command: `{prov['command']}` ({prov['machine']}, "
-        f"{wall:.0f} s wall).",
+        f"Command: `{prov['command']}` ({prov['machine']}, {wall:.0f} s wall).",
         "",
+        *(["## Where adaptation beats learning", "", *v, "", f"{LEGACY_MARK} "
+           + _LEGACY_NOTE, ""] if (v := verdict_lines(rows)) else []),  # fmt: skip
         _INTRO,
         "",
         "## Episode cost per controller and scenario",
@@ -550,6 +653,7 @@ def summary_markdown(
             for r in errors
         ]
         md += [""]
+    prov = {k: v for k, v in prov.items() if k != "commit"}
     md += ["## Provenance", "", "```", json.dumps(prov, indent=1), "```", ""]
     return "\n".join(md)
 

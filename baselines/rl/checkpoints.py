@@ -27,6 +27,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
 
 import eha_gym
 from baselines.rl.agent import Agent, ObservationStatistics
+from baselines.rl.episodes import protocol_status
 from baselines.rl.factories import algo_class, algo_of
 from baselines.rl.hyperparameters import ALGO_LABELS, ALGOS
 
@@ -447,17 +448,10 @@ def agents_table(models: str | Path = "models") -> str:
         m = metas[0]
         kw = m.get("env_kwargs") or {}
         env = f"`{m['env_id']}`" + (f" {kw}" if kw else "")
-        if all(
-            x.get("validation_episodes") and x.get("final_test_costs") for x in metas
-        ):
-            protocol = "yes"
-        elif any(
-            x.get("best_eval_cost_mean") == np.mean(x.get("test_costs") or [np.nan])
-            for x in metas
-        ):
-            protocol = "no: validated on its test episode"
-        else:
-            protocol = "no: final checkpoint not tested"
+        states = {protocol_status(x) for x in metas}
+        worst = [x for x in ("validated on its test episode", "final checkpoint not "
+                             "tested") if x in states]  # fmt: skip
+        protocol = "no: " + worst[0] if worst else "yes"
 
         def median(key: str, metas: list[dict[str, Any]] = metas) -> str:
             costs = [float(np.mean(x[key])) for x in metas if x.get(key)]

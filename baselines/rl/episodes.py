@@ -56,6 +56,7 @@ __all__ = [
     "VALIDATION_PERIODS",
     "drawn_schedule",
     "held_out_episodes",
+    "protocol_status",
     "validation_episodes",
 ]
 
@@ -187,3 +188,24 @@ def held_out_episodes(
         Episode(s, "random_steps", _pairs(levels | _HOLD)) for s in STEP_TEST_SEEDS
     ]
     return [Episode(0), *squares, *steps]
+
+
+def protocol_status(metadata: Mapping[str, Any]) -> str:
+    """Whether a training run follows the protocol, from its ``metadata.json``.
+
+    ``"yes"``: selected on validation episodes (recorded) and its final checkpoint
+    tested; ``"validated on its test episode"``: its validation cost equals its test
+    cost (one deterministic episode served for both); otherwise ``"final checkpoint
+    not tested"``.
+
+    Examples
+    --------
+    >>> protocol_status({"best_eval_cost_mean": 3.0, "test_costs": [3.0]})
+    'validated on its test episode'
+    """
+    if metadata.get("validation_episodes") and metadata.get("final_test_costs"):
+        return "yes"
+    test = metadata.get("test_costs") or [np.nan]
+    if metadata.get("best_eval_cost_mean") == float(np.mean(test)):
+        return "validated on its test episode"
+    return "final checkpoint not tested"
