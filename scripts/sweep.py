@@ -3,7 +3,6 @@
     python scripts/sweep.py                          # PPO on paper + random, 10 seeds x 300k steps (the protocol)
     python scripts/sweep.py --quick                  # smoke run: 1 tiny PPO run on the paper scenario
     python scripts/sweep.py --algos ppo sac --backend ray --address auto   # 10 PPO and 5 SAC seeds each
-    python scripts/sweep.py --tune --backend ray     # ASHA search first, then the sweep with the best values
     python scripts/sweep.py --algos sac --resume --export models   # ship the runs
 
 Defaults: 300k env steps for every algorithm (MATCHED_TIMESTEPS), 10 seeds for PPO
@@ -13,8 +12,8 @@ tests its selected and final checkpoints on the scenario's held-out episodes
 (baselines.rl.sweeps.scenario_test_episodes). Rows go to OUT/sweep.jsonl as jobs
 finish (--resume skips the finished ones); the lowest-validation-cost run per
 (algorithm, scenario) goes to OUT/best/<algo>_<scenario>/; the table (test-cost IQM
-[95 % CI] over seeds x distinct episodes) to stdout and OUT/sweep.md. The library is baselines.rl.sweeps (and baselines.rl.tuning for --tune:
-Ray Tune's ASHA over learning rate, gamma and n_steps, results in OUT/tune_best.json).
+[95 % CI] over seeds x distinct episodes) to stdout and OUT/sweep.md. The library is
+baselines.rl.sweeps.
 """
 
 from __future__ import annotations
@@ -77,10 +76,6 @@ class Args:
     """keep the rows in OUT/sweep.jsonl and run only the missing jobs"""
     quick: bool = False
     """smoke run: PPO, paper scenario, 1 seed, 2048 steps, 2 test episodes"""
-    tune: bool = False
-    """hyperparameter search (Ray Tune, ASHA) before the sweep; needs --backend ray"""
-    tune_samples: int = 8
-    """trials per (algorithm, scenario) of --tune"""
     export: str | None = None
     """copy every finished run to EXPORT/<algo>_<env>/seed<k>/ (the models/ layout the
     benchmark reads as one agent of several training seeds)"""
@@ -89,8 +84,6 @@ class Args:
 def _check_ray(p: Any, args: Args) -> None:
     if args.address is not None and args.backend != "ray":
         p.error(f"--address needs --backend ray, got --backend {args.backend}")
-    if args.tune and args.backend != "ray":
-        p.error("--tune needs --backend ray")
     if args.backend == "ray":
         from baselines.common.backends import MissingExtraError, require_ray
 
@@ -98,11 +91,6 @@ def _check_ray(p: Any, args: Args) -> None:
             require_ray()
         except MissingExtraError as e:
             p.error(str(e))
-    if args.tune:
-        try:
-            import ray.tune  # noqa: F401
-        except ImportError as e:
-            p.error(f"--tune needs Ray Tune: pip install 'ray[tune]==2.60.0' ({e})")
 
 
 def parse_args(argv: list[str] | None = None) -> tuple[Args, SweepSpec]:
@@ -112,7 +100,6 @@ def parse_args(argv: list[str] | None = None) -> tuple[Args, SweepSpec]:
     if args.quick:
         args.algos, args.scenarios, args.seeds = ["ppo"], ["paper"], 1
         args.timesteps, args.test_episodes, args.val_episodes = QUICK_TIMESTEPS, 2, 2
-        args.tune_samples = min(args.tune_samples, 4)
     try:
         overrides = cli.json_object_arg(args.hparams, "hparams")
         spec = SweepSpec(
@@ -126,8 +113,6 @@ def parse_args(argv: list[str] | None = None) -> tuple[Args, SweepSpec]:
             eval_freq=args.eval_freq,
         )
         spec.check()
-        if args.tune_samples < 1:
-            raise ValueError(f"--tune-samples must be >= 1, got {args.tune_samples}")
     except ValueError as e:
         p.error(str(e))
     _check_ray(p, args)
@@ -135,18 +120,13 @@ def parse_args(argv: list[str] | None = None) -> tuple[Args, SweepSpec]:
 
 
 def _sweep(args: Args, spec: SweepSpec, out: Path) -> list[dict[str, Any]] | None:
-    """The search (with --tune) and the sweep; None when interrupted."""
+    """The sweep; None when interrupted."""
     from baselines.rl.sweeps import build_jobs, run_sweep
 
     def echo(line: str) -> None:
         print(line, file=sys.stderr, flush=True)
 
-    tuned = None
-    if args.tune:
-        from baselines.rl.tuning import run_tune
-
-        tuned = run_tune(spec, out, args.tune_samples, echo=echo)
-    jobs = build_jobs(spec, out, tuned)
+    jobs = build_jobs(spec, out)
     try:
         return run_sweep(jobs, out, backend=args.backend, workers=args.workers,
                          address=args.address, resume=args.resume, echo=echo)  # fmt: skip

@@ -109,7 +109,6 @@ def test_sweep_bad_arguments(capsys):
     for argv, message in [
         (["--algos", "dqn"], "unknown algorithm 'dqn'"),
         (["--scenarios", "mars"], "unknown scenario 'mars'"),
-        (["--tune"], "--tune needs --backend ray"),
         (["--address", "auto"], "--address needs --backend ray"),
         (["--hparams", "[1]"], "--hparams must be a JSON object"),
     ]:

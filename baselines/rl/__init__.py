@@ -14,9 +14,8 @@ The package is split by concern:
   seeds, best-model selection, run metadata);
 - :mod:`~baselines.rl.zoo`: the defaults as rl-zoo3 hyperparameter files
   (``baselines/rl/hyperparams/*.yml``);
-- :mod:`~baselines.rl.sweeps` and :mod:`~baselines.rl.tuning`: training sweeps over
-  seeds, algorithms and scenarios on the serial/process/Ray backends, and the Ray
-  Tune search before them.
+- :mod:`~baselines.rl.sweeps`: training sweeps over seeds, algorithms and scenarios
+  on the serial/process/Ray backends.
 
 The public names of hyperparameters, episodes, factories, agent, checkpoints and
 training (their ``__all__``) are importable from ``baselines.rl`` itself; the

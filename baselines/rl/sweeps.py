@@ -11,8 +11,7 @@ selection) with :func:`baselines.evaluation.rollout` (cost: summed
 (:func:`baselines.common.backends.run`), appends one row per finished job to
 ``OUT/sweep.jsonl`` (``resume=True`` skips the finished ones), copies the best
 checkpoint per (algorithm, scenario) to ``OUT/best/<algo>_<scenario>/`` and writes
-the table ``OUT/sweep.md``. ``scripts/sweep.py`` is its command line;
-:mod:`baselines.rl.tuning` the optional Ray Tune search before it.
+the table ``OUT/sweep.md``. ``scripts/sweep.py`` is its command line.
 
 Importing this module does not import torch (the jobs do, in their workers).
 """
@@ -185,18 +184,12 @@ def run_id(algo: str, scenario: str, seed: int, timesteps: int, hparams: str) ->
     return f"{algo}_{scenario}_seed{seed}_{digest}"
 
 
-def build_jobs(
-    spec: SweepSpec, out: Path, hparams: dict[str, str] | None = None
-) -> list[TrainJob]:
-    """The sweep's jobs, algorithm-major (the table's order).
-
-    ``hparams`` maps ``"<algo>_<scenario>"`` to overrides (canonical JSON) found by
-    the tuning (default: ``spec.hparams`` for every one).
-    """
+def build_jobs(spec: SweepSpec, out: Path) -> list[TrainJob]:
+    """The sweep's jobs, algorithm-major (the table's order)."""
     jobs = []
+    hp = spec.hparams_json
     for algo in spec.algos:
         for scenario in spec.scenarios:
-            hp = (hparams or {}).get(f"{algo}_{scenario}", spec.hparams_json)
             test = tuple(scenario_test_episodes(scenario)[: spec.test_episodes])
             for seed in range(spec.seeds_of(algo)):
                 name = run_id(algo, scenario, seed, spec.timesteps, hp)
