@@ -68,7 +68,8 @@ def test_every_default_lies_in_its_stated_range() -> None:
 def test_no_calibration_spring_or_slow_amplifier() -> None:
     names = {f.name for f in fields(HydraulicParams)}
     assert not {"spring_stiffness", "tau_amplifier"} & names
-    assert NOM.valve_time_constant <= 0.06  # NG6 data sheets: 0-100 % in <= 60 ms
+    assert NOM.valve_time_constant <= 0.05  # without spool feedback: <= 150 ms
+    assert RANGES["sensor_time_constant"][1] <= 0.032  # a corner at >= 5 Hz
 
 
 @pytest.mark.parametrize(
@@ -340,11 +341,11 @@ def test_hysteresis_leaves_the_spool_half_a_width_behind() -> None:
     p = replace(NOM, hysteresis=0.04)
     plant = HydraulicPlant(p)
     plant.reset()
-    for u in (5.0, 5.0) + (2.0,) * 10:
+    for u in (5.0, 5.0) + (2.0,) * 20:
         plant.step(u)
     assert plant.state[4] == pytest.approx(0.2 + 0.02, abs=1e-6)
     plant.reset()
-    for u in (-5.0, -5.0) + (2.0,) * 10:
+    for u in (-5.0, -5.0) + (2.0,) * 20:
         plant.step(u)
     assert plant.state[4] == pytest.approx(0.2 - 0.02, abs=1e-6)
 
@@ -524,29 +525,30 @@ def _real_poles(th: np.ndarray) -> np.ndarray:
     return np.sort(r.real)[::-1]
 
 
-def test_reference_arx_has_h_poles_from_the_filter_the_valve_and_the_rod() -> None:
+def test_reference_arx_poles_are_the_rod_the_valve_and_the_filter() -> None:
     """The identified poles are those of the rig's elements, derived by hand:
-    the rod's integrator (1), the position filter exp(-dt/tau_f) = 0.7181 and the
-    spool lag exp(-dt/tau_v) = 0.1245; and so within the stated tolerances of H's
-    0.9976, 0.7185, 0.1249 (docs/PHYSICAL.md: 0.004, 0.01, 0.02)."""
+    the rod's integrator (1), the spool lag exp(-dt/tau_v) = 0.3679 (50 ms, a valve
+    without spool-position feedback) and the position filter exp(-dt/tau_f) =
+    0.2096 (32 ms, a 5 Hz corner). No element gives H's middle pole 0.7185 (a
+    151 ms lag): none lies in [0.6, 0.85] (docs/PHYSICAL.md, Calibration)."""
     dt = 0.05
     real = _real_poles(reference_arx(NOM, dt))
     by_hand = [
         1.0,
-        math.exp(-dt / NOM.sensor_time_constant),
         math.exp(-dt / NOM.valve_time_constant),
+        math.exp(-dt / NOM.sensor_time_constant),
     ]
-    # the spool's pole carries the hydraulic mode's lag too (0.1281 at 400
-    # sub-steps, 0.0036 above exp(-dt/tau_v)): 0.006 for it
-    assert np.all(np.abs(real - by_hand) <= [0.004, 0.004, 0.006])
-    h = np.array([0.9976, 0.7185, 0.1249])
-    assert np.all(np.abs(real - h) <= [0.004, 0.01, 0.02])
+    # the hydraulic mode's lag adds to the lags (0.3747, 0.2141 at 400 sub-steps)
+    assert np.all(np.abs(real - by_hand) <= [0.001, 0.01, 0.01])
+    assert not np.any((real > 0.6) & (real < 0.85))
 
 
-def test_without_the_filter_no_pole_near_h_middle_one() -> None:
-    """tau_f = 0: the rig has no element between the valve and the integrator."""
+def test_without_the_filter_no_pole_between_the_valve_and_the_integrator() -> None:
+    """tau_f = 0: nothing between the valve's exp(-dt/tau_v) and the integrator."""
     real = _real_poles(reference_arx(replace(NOM, sensor_time_constant=0.0)))
-    assert not np.any((real > 0.3) & (real < 0.95))
+    valve = math.exp(-0.05 / NOM.valve_time_constant)
+    assert np.any(np.abs(real - valve) < 0.01)
+    assert not np.any((real > valve + 0.01) & (real < 0.95))
 
 
 def test_filtered_position_lags_a_steady_ramp_by_v_tau() -> None:
@@ -688,7 +690,7 @@ def test_the_balanced_load_extends_and_retracts_at_one_speed() -> None:
     extension is > 20 % faster (the asymmetry that breaks a linear fit)."""
     s = 0.2 - 0.5 * NOM.hysteresis  # the play operator leaves the spool w/2 behind
     for p, lo, hi in ((NOM, 0.99, 1.01), (replace(NOM, mass=20.0), 1.2, 1.3)):
-        ext, ret = steady_velocity(p, 2.0, 10), steady_velocity(p, -2.0, 10)
+        ext, ret = steady_velocity(p, 2.0, 16), steady_velocity(p, -2.0, 16)
         assert ext == pytest.approx(_orifice_velocity(p, s), rel=1e-6)
         assert ret == pytest.approx(_orifice_velocity(p, -s), rel=1e-6)
         assert lo < ext / -ret < hi

@@ -30,13 +30,15 @@ KWARGS = dict(duration=1.0, change_time=0.5, position_limit=0.1)
 
 
 # ------------------------------------------------------------------ EHA-Physical-v1
-# A 36-39 bar cylinder rating under the 40 bar supply, and a 0.1 m safety bound: the
-# random actions below end episodes by overpressure, by an end-stop impact and by
-# the safety bound, and truncate others (20-step episodes, so the envs leave lock
+# A 150 kg load, a 39 bar cylinder rating under the 40 bar supply and a 0.1 m
+# safety bound: the random actions below end episodes by overpressure, by an
+# end-stop impact and by the safety bound, and truncate others (20-step episodes, so the envs leave lock
 # step and the groups of coefficients split). The sensor has a bias, a drift after
 # the change and a 10 um resolution; the drift schedule ramps the supply pressure
 # and the bias over 0.4 s (8 samples, so the envs in it are in different groups).
-_V1 = HydraulicParams(pressure_rating=3.9e6, sensor_resolution=1e-5, sensor_bias=1e-3)
+_V1 = HydraulicParams(
+    mass=150.0, pressure_rating=3.9e6, sensor_resolution=1e-5, sensor_bias=1e-3
+)
 V1_SCHEDULES = {
     "step": [(0.0, _V1), (0.5, replace(_V1, supply_pressure=2.5e6, sensor_drift=1e-4))],
     "drift": [

@@ -48,7 +48,7 @@ RANGES: dict[str, tuple[float, float]] = {
     "lap": (-0.05, 0.2),
     "null_shift": (-1.0, 1.0),
     "hysteresis": (0.0, 0.1),
-    "valve_time_constant": (3e-3, 6e-2),
+    "valve_time_constant": (3e-3, 5e-2),
     "spool_rate_limit": (10.0, 1000.0),
     "rated_voltage": (10.0, 10.0),
     "internal_leakage": (0.0, 5e-11),
@@ -62,7 +62,7 @@ RANGES: dict[str, tuple[float, float]] = {
     "sensor_drift": (-1e-4, 1e-4),
     "sensor_gain": (0.95, 1.05),
     "sensor_resolution": (0.0, 1e-3),
-    "sensor_time_constant": (0.0, 0.16),
+    "sensor_time_constant": (0.0, 0.032),
 }
 
 
@@ -166,13 +166,15 @@ class HydraulicParams(rig.Cylinder):
     """Valve null shift, V: the command at which the spool is centred."""
     hysteresis: float = 0.002
     """Hysteresis width, fraction of full command (data sheets: < 0.1-0.5 % with
-    spool position feedback)."""
-    valve_time_constant: float = 0.024
-    """First-order time constant of the spool's position loop, s: 0-90 % in
-    55 ms (NG6 proportional valves: 0-100 % in 25-60 ms)."""
+    spool position feedback; a valve without it is worse, up to a few %)."""
+    valve_time_constant: float = 0.05
+    """First-order time constant of the spool's response, s: a direct-operated
+    proportional valve without spool-position feedback (spring-centred spool,
+    current-controlled solenoid), 0-95 % in 150 ms, the slow end of such valves'
+    50-150 ms step response (with spool-position feedback: 10-30 ms, tau 3-15 ms)."""
     spool_rate_limit: float = 100.0
     """Maximum spool speed, full strokes per second, 1/s (solenoid force limit);
-    nominally above what the lag asks (2 / tau = 83 1/s)."""
+    nominally above what the lag asks (2 / tau = 40 1/s)."""
     rated_voltage: float = 10.0
     """Command for full spool stroke, V (+-10 V card input)."""
     internal_leakage: float = 1.0e-13
@@ -200,12 +202,11 @@ class HydraulicParams(rig.Cylinder):
     """Position sensor gain, -."""
     sensor_resolution: float = 0.0
     """Position sensor quantisation step, m (0: none; 12 bits over 0.2 m: 5e-5)."""
-    sensor_time_constant: float = 0.151
+    sensor_time_constant: float = 0.032
     """Time constant of the first-order analogue anti-aliasing filter in front of
-    the position sampling, s (0: none). Sampled at 50 ms, the Nyquist frequency is
-    10 Hz; a first-order filter attenuates it by 20 dB only with its corner at
-    1.0 Hz (tau = 0.16 s), the upper end of the range; 0.151 s (1.05 Hz, 19.6 dB)
-    puts the identified pole at H's 0.7185."""
+    the position sampling, s (0: none): a corner at 5 Hz, half the 10 Hz Nyquist
+    frequency of the 50 ms sampling (bench practice for 20 Hz sampling: none, or
+    a corner at 5-10 Hz, tau 16-32 ms)."""
 
     def __post_init__(self) -> None:
         rig.coerce_real_fields(self, finite=True)
