@@ -273,7 +273,8 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
       ``HydraulicParams`` and ``(time, params[, ramp])`` entries (drifts), the
       position sensor's faults apply to the measurement, and an end-stop impact or
       an overpressure ends the episode (``termination_reason`` ``"end_stop_impact"``
-      or ``"overpressure"``).
+      or ``"overpressure"``). ``substeps`` (rig only): the plant's resolution, ROS2
+      sub-steps per sample, each error-controlled (default 8; 400 a reference).
 
     ``reset(options=...)`` accepts ``schedule``, ``change_time``, ``reference`` and
     ``reference_kwargs`` for one episode. An unknown keyword raises
@@ -529,7 +530,9 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
                 # restores it as built, without its initial-state solve)
                 from eha_gym.core.hydraulics import HydraulicPlant
 
-                self._plant = HydraulicPlant(spec.entries, dt=self.dt)
+                self._plant = HydraulicPlant(
+                    spec.entries, dt=self.dt, substeps=spec.substeps
+                )
                 self._plant_spec = spec
         elif not (
             isinstance(self._plant, ARXPlant) and self._plant.schedule is schedule

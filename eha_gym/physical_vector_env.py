@@ -136,7 +136,9 @@ class HydraulicVectorEnv(EHAVectorEnv):
         cached = self._pset_of.get(id(spec))
         if cached is not None and cached[0] is spec:
             return cached[1]
-        plant = hyd.HydraulicPlant(spec.entries, dt=self.dt)  # as EHAEnv builds it
+        plant = hyd.HydraulicPlant(  # as EHAEnv builds it
+            spec.entries, dt=self.dt, substeps=spec.substeps
+        )
         i = len(self._psets)
         self._psets.append(tuple(p for _, p, *_ in spec.entries))
         self._x0.append(plant.state)

@@ -9,6 +9,7 @@ reference run), never copied from the code's output.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import fields, replace
 
 import gymnasium as gym
@@ -757,3 +758,39 @@ def test_constants_at_follow_the_schedule_and_its_drift() -> None:
         i, (c, _, _), blend = plant.constants_at(k)
         assert (i, blend) == (index, drifting), k
         assert c.Ps == pytest.approx(supply, rel=1e-12), k
+
+
+def test_substeps_keyword_sets_the_plant_resolution() -> None:
+    """gym.make(..., substeps=n) steps the plant with n sub-steps per sample: the
+    env's positions are those of HydraulicPlant(substeps=n) under the same
+    commands (a fine reference at 400), and differ from the default's."""
+    us = [10.0, -10.0, 10.0, 3.0, -10.0, 0.0]
+    runs = {}
+    for n in (8, 400):
+        env = gym.make("EHA-Physical-v1", substeps=n, measurement_noise_std=0.0)
+        env.reset(seed=0)
+        got = [env.step(np.array([u / 10.0]))[4]["position"] for u in us]
+        plant = HydraulicPlant(NOM, substeps=n)
+        plant.reset()
+        assert got == [plant.step(u) for u in us]
+        assert env.unwrapped.config.substeps == n
+        runs[n] = got
+    assert runs[8] != runs[400]
+    vec = gym.make_vec("EHA-Physical-v1", num_envs=2, substeps=400)
+    vec.reset(seed=0)
+    assert vec.unwrapped._substeps == 400
+
+
+@pytest.mark.parametrize("bad", [0, -3, 2.5, True, "8", 10_001])
+def test_a_bad_substeps_names_the_value_and_what_is_allowed(bad) -> None:
+    with pytest.raises(
+        ValueError,
+        match=r"substeps must be an integer from 1 to "
+        r"10000 .*got " + re.escape(repr(bad)),
+    ):
+        gym.make("EHA-Physical-v1", substeps=bad)
+
+
+def test_substeps_is_the_rigs_keyword_only() -> None:
+    with pytest.raises(ValueError, match="substeps=400 applies only to plant="):
+        gym.make("EHA-v0", substeps=400)

@@ -57,6 +57,8 @@ PLANTS = ("arx", "physical")
 #: The physical rig models: ``"v1"`` (:mod:`eha_gym.core.hydraulics`,
 #: EHA-Physical-v1), the only one.
 PHYSICAL_MODELS = ("v1",)
+#: The most sub-steps per sample the ``substeps`` keyword accepts (the rig's).
+MAX_SUBSTEPS = 10_000
 #: Default ``change_time``: the middle of the episode, ``duration / 2`` (25 s of the
 #: paper's 50 s, so the paper's default episode is unchanged).
 MIDDLE = "middle"
@@ -125,10 +127,13 @@ class PhysicalSchedule:
         Start time [s], parameters and ramp [s] of each stretch.
     models : ModelSchedule
         The reference ARX model of each entry (``info["theta"]``).
+    substeps : int
+        The plant's resolution (:class:`~eha_gym.core.hydraulics.HydraulicPlant`).
     """
 
     entries: tuple[tuple[float, Any], ...]
     models: ModelSchedule
+    substeps: int = 8
 
 
 def check_number(
@@ -262,6 +267,7 @@ class EnvConfig:
     plant: str = "arx"
     observation_dtype: Any = np.float64
     physical_model: str = "v1"
+    substeps: int | None = None
     notification: str = "none"
     reward: str = "scaled"
     dt: float = field(init=False)
@@ -320,6 +326,27 @@ class EnvConfig:
             self.resolve_reference(self.reference, self.reference_kwargs),
         )
 
+    def _check_substeps(self) -> int | None:
+        """The rig's sub-steps per sample (None: the default), or ValueError."""
+        n = self.substeps
+        if n is None:
+            return None
+        if self.plant != "physical":
+            raise ValueError(
+                f"substeps={n!r} applies only to plant='physical' (EHA-Physical-v1)"
+            )
+        if (
+            isinstance(n, bool)
+            or not isinstance(n, (int, np.integer))
+            or not (1 <= n <= MAX_SUBSTEPS)
+        ):
+            raise ValueError(
+                f"substeps must be an integer from 1 to {MAX_SUBSTEPS} (ROS2 "
+                f"sub-steps per sample, each error-controlled; default 8, 400 a "
+                f"reference), got {n!r}"
+            )
+        return int(n)
+
     def _check_scalars(self) -> None:
         if self.model_set not in MODEL_SETS:
             raise ValueError(
@@ -342,6 +369,7 @@ class EnvConfig:
                 f"expected one of {PHYSICAL_MODELS}"
             )
         put = object.__setattr__
+        put(self, "substeps", self._check_substeps())
         std = check_number(
             "measurement_noise_std", self.measurement_noise_std, nonneg=True
         )
@@ -391,12 +419,13 @@ class EnvConfig:
         if schedule is not None and change_time not in (None, MIDDLE):
             raise ValueError("give either schedule or change_time, not both")
         if self.plant == "physical":
-            from eha_gym.core.hydraulics import env_schedule
+            from eha_gym.core.hydraulics import DEFAULT_SUBSTEPS, env_schedule
 
             entries, models = env_schedule(
                 schedule, self._change_time(change_time), self.duration
             )
-            return PhysicalSchedule(tuple(entries), models)
+            n = DEFAULT_SUBSTEPS if self.substeps is None else self.substeps
+            return PhysicalSchedule(tuple(entries), models, n)
         if schedule is None:
             return paper_schedule(self.model_set, self._change_time(change_time))
         if isinstance(schedule, str):
