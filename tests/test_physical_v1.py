@@ -71,6 +71,7 @@ def test_no_calibration_spring_or_slow_amplifier() -> None:
     assert not {"spring_stiffness", "tau_amplifier"} & names
     assert NOM.valve_time_constant <= 0.05  # without spool feedback: <= 150 ms
     assert RANGES["sensor_time_constant"][1] <= 0.032  # a corner at >= 5 Hz
+    assert NOM.sensor_time_constant <= 0.032
 
 
 @pytest.mark.parametrize(
@@ -530,7 +531,7 @@ def test_reference_arx_poles_are_the_rod_the_valve_and_the_filter() -> None:
     """The identified poles are those of the rig's elements, derived by hand:
     the rod's integrator (1), the spool lag exp(-dt/tau_v) = 0.3679 (50 ms, a valve
     without spool-position feedback) and the position filter exp(-dt/tau_f) =
-    0.2096 (32 ms, a 5 Hz corner). No element gives H's middle pole 0.7185 (a
+    0.1030 (22 ms, a 7.2 Hz corner). No element gives H's middle pole 0.7185 (a
     151 ms lag): none lies in [0.6, 0.85] (docs/PHYSICAL.md, Calibration)."""
     dt = 0.05
     real = _real_poles(reference_arx(NOM, dt))
@@ -539,8 +540,8 @@ def test_reference_arx_poles_are_the_rod_the_valve_and_the_filter() -> None:
         math.exp(-dt / NOM.valve_time_constant),
         math.exp(-dt / NOM.sensor_time_constant),
     ]
-    # the hydraulic mode's lag adds to the lags (0.3747, 0.2141 at 400 sub-steps)
-    assert np.all(np.abs(real - by_hand) <= [0.001, 0.01, 0.01])
+    # the hydraulic mode's lag adds to the lags (0.3721, 0.1237 at 400 sub-steps)
+    assert np.all(np.abs(real - by_hand) <= [0.001, 0.01, 0.03])
     assert not np.any((real > 0.6) & (real < 0.85))
 
 

@@ -202,11 +202,12 @@ class HydraulicParams(rig.Cylinder):
     """Position sensor gain, -."""
     sensor_resolution: float = 0.0
     """Position sensor quantisation step, m (0: none; 12 bits over 0.2 m: 5e-5)."""
-    sensor_time_constant: float = 0.032
+    sensor_time_constant: float = 0.022
     """Time constant of the first-order analogue anti-aliasing filter in front of
-    the position sampling, s (0: none): a corner at 5 Hz, half the 10 Hz Nyquist
-    frequency of the 50 ms sampling (bench practice for 20 Hz sampling: none, or
-    a corner at 5-10 Hz, tau 16-32 ms)."""
+    the position sampling, s (0: none): a corner at 7.2 Hz (bench practice for
+    20 Hz sampling: none, or a corner at 5-10 Hz, tau 16-32 ms). Inside that range
+    0.022 s keeps the filter's identified pole apart from the valve's (at 0.032 s
+    the two merge into a complex pair on half the seeds at 50 um noise)."""
 
     def __post_init__(self) -> None:
         rig.coerce_real_fields(self, finite=True)
