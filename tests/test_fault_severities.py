@@ -1,5 +1,4 @@
-"""Fault severities of the rig: a wear/drift and a gross-failure range per family,
-and the identified model's change at each end, as stated in FAULT_SEVERITIES."""
+"""Fault severities of the rig: a wear/drift and a gross-failure range per family."""
 
 from __future__ import annotations
 
@@ -34,11 +33,12 @@ def test_every_family_has_a_wear_and_a_failure_range() -> None:
 
 
 @pytest.mark.parametrize("family", sorted(FAULT_SEVERITIES))
-def test_stated_model_changes_are_measured(family: str) -> None:
+def test_a_gross_failure_moves_the_model_more_than_wear(family: str) -> None:
+    """The identified model (noise-free) moves more at the gross failure's far end
+    than at the wear range's near end (the measured table: docs/PHYSICAL.md,
+    written by scripts/calibrate_physical.py)."""
     th0 = reference_arx(NOM)
-    for sev in FAULT_SEVERITIES[family]:
-        got = [
-            model_change(th0, reference_arx(replace(NOM, **end)))
-            for end in (sev.mild, sev.severe)
-        ]
-        assert got == pytest.approx(list(sev.change), abs=5e-4), (family, sev.label)
+    wear, fail = FAULT_SEVERITIES[family]
+    near = model_change(th0, reference_arx(replace(NOM, **wear.mild)))
+    far = model_change(th0, reference_arx(replace(NOM, **fail.severe)))
+    assert far > near + 0.01, (family, near, far)

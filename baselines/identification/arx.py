@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import inspect
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Literal, NamedTuple
@@ -224,7 +225,7 @@ class ARXFit:
         -------
         float
             ``100 (1 - ||y - yhat|| / ||y - mean(y)||)`` over the samples above
-            (see :func:`fit_percent`).
+            (see :func:`fit_percent`); ``-inf`` where the simulation diverges.
 
         Raises
         ------
@@ -247,7 +248,10 @@ class ARXFit:
         if kind == "prediction":
             yhat = self.predict(ya, ua)
         else:
-            yhat = self.simulate(ua, ya[:k0] if initial == "data" else None)
+            with np.errstate(over="ignore", invalid="ignore"):
+                yhat = self.simulate(ua, ya[:k0] if initial == "data" else None)
+        if not np.all(np.isfinite(yhat[k0:])):
+            return -math.inf  # the model's simulation diverges (an unstable fit)
         return criteria.fit_percent(ya[k0:], yhat[k0:])
 
     def residual_analysis(

@@ -67,10 +67,17 @@ def identify_offline_model(
     *,
     seed: int = 0,
     order: int = 3,
-    method: Literal["arx", "iv", "oe"] = "arx",
+    method: Literal["arx", "iv", "oe"] = "iv",
+    amplitude: float = 2.0,
     **env_kwargs: Any,
 ) -> ARXModel:
     """Offline model of an env's plant: the experiment above, then a fit.
+
+    The fit is on the position's deviation from its start, ``y - y(0)`` (a model
+    without an intercept cannot carry the 75 mm offset), by instrumental variables:
+    under the sensor's white noise least squares is biased (at 50 um on
+    EHA-Physical-v1 its third pole lies at -0.12 to -0.19 over seeds 0-9; IV's at
+    0.05-0.22, the noise-free 0.127; ``docs/PHYSICAL.md``).
 
     Parameters
     ----------
@@ -80,8 +87,12 @@ def identify_offline_model(
         Seed of the experiment (:func:`run_identification_experiment`).
     order : int, default 3
         ``na = nb = order``, delay 1.
-    method : {"arx", "iv", "oe"}, default "arx"
+    method : {"arx", "iv", "oe"}, default "iv"
         Estimator (:func:`~baselines.identification.fit_model`).
+    amplitude : float, default 2.0
+        Excitation amplitude of the experiment, V (at 0.7 V and 50 um noise the
+        valve's and the filter's poles merge into a complex pair on half the
+        seeds).
     **env_kwargs
         Passed to ``gym.make``.
 
@@ -107,8 +118,8 @@ def identify_offline_model(
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     env = gym.make(env_id, change_time=None, **env_kwargs)
-    u, y = run_identification_experiment(env, seed=seed)
-    fit = fit_model(y, u, order, order, 1, method=method)
+    u, y = run_identification_experiment(env, seed=seed, amplitude=amplitude)
+    fit = fit_model(y - y[0], u, order, order, 1, method=method)
     dt = float(env.unwrapped.dt)  # type: ignore[attr-defined]
     name = (
         f"offline {'ARX' if method == 'arx' else method.upper()}({order}) of {env_id}"

@@ -158,14 +158,14 @@ MAX_DEPTH = 8
 """Deepest halving of a sub-step by the error control (``h / 256``)."""
 
 TOL_Y = 3e-5
-"""Local error tolerance of the rod position per step, m (the three tolerances are
-the loosest measured to keep +-10 V episodes within 0.1 mm and 2 bar of 400
-sub-steps; a third of them costs twice the steps)."""
+"""Local error tolerance of the rod position per step, m (with :data:`TOL_V` and
+:data:`TOL_P`: +-10 V episodes within 0.051 mm and 0.85 bar of 400 sub-steps; with
+``TOL_P`` twice as loose, 0.082 mm and 1.93 bar, too close to 0.1 mm and 2 bar)."""
 
 TOL_V = 3e-2
 """Local error tolerance of the rod velocity per step, m/s."""
 
-TOL_P = 3e5
+TOL_P = 1.5e5
 """Local error tolerance of the chamber pressures per step, Pa (as the oil's error
 ``dm / m`` times the oil's bulk modulus)."""
 

@@ -552,7 +552,7 @@ def default_schedule() -> list[tuple[float, HydraulicParams, float]]:
     """Default schedule of ``EHA-Physical-v1``: nominal, then a supply drop at 25 s.
 
     The supply pressure falls from 40 to 25 bar (a worn pump or a drifting relief
-    valve): the identified model's 1 s step response changes by 22 %
+    valve): the identified model's 1 s step response changes by 23 %
     (``docs/PHYSICAL.md``).
     """
     nominal = HydraulicParams()
@@ -637,22 +637,18 @@ SCENARIO_FAMILIES: dict[
 
 
 class Severity(NamedTuple):
-    """A labelled range of a fault family's severity and its measured effect.
+    """A labelled range of a fault family's severity.
 
     ``mild`` and ``severe`` are the parameter values (``dataclasses.replace`` of
-    a nominal set) at the range's two ends; ``change`` the :func:`model_change` of
-    :func:`reference_arx` from the nominal set's at each end (measured, tested).
+    a nominal set) at the range's two ends. ``scripts/calibrate_physical.py``
+    measures the identified model's change (:func:`model_change`) at both and
+    writes it into ``docs/PHYSICAL.md``.
     """
 
     label: str  # "wear/drift" or "gross failure"
     what: str
     mild: dict[str, float]
     severe: dict[str, float]
-    change: tuple[float, float]
-
-
-def _sev(label: str, what: str, mild: dict, severe: dict, change: tuple) -> Severity:
-    return Severity(label, what, mild, severe, change)
 
 
 _W, _F = "wear/drift", "gross failure"
@@ -660,49 +656,49 @@ _W, _F = "wear/drift", "gross failure"
 #: Every family of :data:`SCENARIO_FAMILIES`: a realistic wear/drift range and a
 #: gross-failure range (fluid-power practice: leakage x3-x30 is wear, x100 and
 #: up failure; pump flow down 10-30 % wear, over 50 % failure; supply down
-#: 10-25 %; air 0.5-2 % a badly bled system, over 5 % a failure), with the
-#: identified model's change at both ends. At wear severities several barely move
-#: the model (air, seal, mass, pump: under 2.5 %): a result of the rig, not of the
-#: model; the pump matters only once it delivers less than the identification's
-#: valve demand (~4.5 L/min at +-2 V).
+#: 10-25 %; air 0.5-2 % a badly bled system, over 5 % a failure). At wear
+#: severities several barely move the identified model (air, seal, mass, pump:
+#: ``docs/PHYSICAL.md``): a result of the rig, not of the model; the pump matters
+#: only once it delivers less than the identification's valve demand (~4.5 L/min
+#: at +-2 V).
 FAULT_SEVERITIES: dict[str, tuple[Severity, Severity]] = {
     "supply_pressure_drop": (
-        _sev(_W, "supply 10-25 % down (36-30 bar)", {"supply_pressure": 3.6e6},
-             {"supply_pressure": 3.0e6}, (0.0522, 0.1382)),
-        _sev(_F, "supply 50-70 % down (20-12 bar)", {"supply_pressure": 2.0e6},
-             {"supply_pressure": 1.2e6}, (0.3159, 0.5501)),
+        Severity(_W, "supply 10-25 % down (36-30 bar)", {"supply_pressure": 3.6e6},
+                 {"supply_pressure": 3.0e6}),
+        Severity(_F, "supply 50-70 % down (20-12 bar)", {"supply_pressure": 2.0e6},
+                 {"supply_pressure": 1.2e6}),
     ),
     "entrained_air": (
-        _sev(_W, "free air 1-2 % (badly bled)", {"air_fraction": 0.01},
-             {"air_fraction": 0.02}, (0.0002, 0.0006)),
-        _sev(_F, "free air 5-10 % (foaming)", {"air_fraction": 0.05},
-             {"air_fraction": 0.10}, (0.0020, 0.0052)),
+        Severity(_W, "free air 1-2 % (badly bled)", {"air_fraction": 0.01},
+                 {"air_fraction": 0.02}),
+        Severity(_F, "free air 5-10 % (foaming)", {"air_fraction": 0.05},
+                 {"air_fraction": 0.10}),
     ),
     "seal_wear": (
-        _sev(_W, "cross-piston leakage x3-x30", {"internal_leakage": 3e-13},
-             {"internal_leakage": 3e-12}, (0.0015, 0.0218)),
-        _sev(_F, "leakage x100-x300 (blown seal)", {"internal_leakage": 1e-11},
-             {"internal_leakage": 3e-11}, (0.0713, 0.1910)),
+        Severity(_W, "cross-piston leakage x3-x30", {"internal_leakage": 3e-13},
+                 {"internal_leakage": 3e-12}),
+        Severity(_F, "leakage x100-x300 (blown seal)", {"internal_leakage": 1e-11},
+                 {"internal_leakage": 3e-11}),
     ),
     "load_mass": (
-        _sev(_W, "payload +10-50 % (110-150 kg)", {"mass": 110.0}, {"mass": 150.0},
-             (0.0008, 0.0018)),
-        _sev(_F, "payload x2-x3 (200-300 kg; a load change, not a fault)",
-             {"mass": 200.0}, {"mass": 300.0}, (0.0176, 0.0956)),
+        Severity(_W, "payload +10-50 % (110-150 kg)", {"mass": 110.0},
+                 {"mass": 150.0}),
+        Severity(_F, "payload x2-x3 (200-300 kg; a load change, not a fault)",
+                 {"mass": 200.0}, {"mass": 300.0}),
     ),
     "valve_wear": (
-        _sev(_W, "underlap 1-3 %, null leakage x3-x10",
-             {"lap": -0.01, "null_leakage": 1.5e-12},
-             {"lap": -0.03, "null_leakage": 5e-12}, (0.0597, 0.1776)),
-        _sev(_F, "underlap 5-10 %, null leakage x30-x100",
-             {"lap": -0.05, "null_leakage": 1.5e-11},
-             {"lap": -0.10, "null_leakage": 5e-11}, (0.2793, 0.4715)),
+        Severity(_W, "underlap 1-3 %, null leakage x3-x10",
+                 {"lap": -0.01, "null_leakage": 1.5e-12},
+                 {"lap": -0.03, "null_leakage": 5e-12}),
+        Severity(_F, "underlap 5-10 %, null leakage x30-x100",
+                 {"lap": -0.05, "null_leakage": 1.5e-11},
+                 {"lap": -0.10, "null_leakage": 5e-11}),
     ),
     "pump_flow_loss": (
-        _sev(_W, "pump flow 10-30 % down (32-25 L/min)", {"pump_flow": 5.4e-4},
-             {"pump_flow": 4.2e-4}, (0.0, 0.0)),
-        _sev(_F, "pump flow 50-93 % down (18-2.5 L/min)", {"pump_flow": 3.0e-4},
-             {"pump_flow": 4.2e-5}, (0.0, 0.3888)),
+        Severity(_W, "pump flow 10-30 % down (32-25 L/min)", {"pump_flow": 5.4e-4},
+                 {"pump_flow": 4.2e-4}),
+        Severity(_F, "pump flow 50-93 % down (18-2.5 L/min)", {"pump_flow": 3.0e-4},
+                 {"pump_flow": 4.2e-5}),
     ),
 }  # fmt: skip
 

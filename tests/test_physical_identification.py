@@ -1,0 +1,81 @@
+"""The paper's identification experiment on EHA-Physical-v1 at the env's noise, and
+the calibration script that writes docs/PHYSICAL.md's measured tables."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import re
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from baselines.identification import identify_offline_model
+from eha_gym.core.hydraulics import HydraulicParams
+
+ROOT = Path(__file__).resolve().parents[1]
+NOM = HydraulicParams()
+
+
+def _poles(model) -> np.ndarray:
+    r = np.roots(model.A)
+    return r[np.argsort(-r.real)]
+
+
+def test_offline_iv_model_has_the_rigs_three_real_poles_over_seeds() -> None:
+    """The default offline model (IV, order 3) on seeds 0-9 at 50 um noise: three
+    real positive poles, the integrator in [0.99, 1.002], the valve's within 0.04
+    of exp(-dt/tau_v) and the fastest in [0, 0.4] (by hand exp(-dt/tau_f) = 0.103,
+    0.127 noise-free with the hydraulic mode's lag). Least squares on the same data
+    is biased by the white noise: its third pole is negative on every seed."""
+    valve = math.exp(-0.05 / NOM.valve_time_constant)
+    for seed in range(10):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            iv = _poles(identify_offline_model(seed=seed))
+            ls = _poles(identify_offline_model(seed=seed, method="arx"))
+        assert np.all(np.abs(iv.imag) < 1e-9), (seed, iv)
+        slow, middle, fast = iv.real
+        assert 0.99 <= slow <= 1.002, (seed, iv)
+        assert abs(middle - valve) < 0.04, (seed, iv)
+        assert 0.0 <= fast <= 0.4, (seed, iv)
+        assert ls.real[2] < 0.0, (seed, ls)
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location(
+        "calibrate_physical", ROOT / "scripts" / "calibrate_physical.py"
+    )
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("calibrate_physical", mod)  # (its dataclass needs it)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_script_rewrites_only_its_marked_sections() -> None:
+    cp = _script()
+    doc = (
+        "intro\n<!-- calibrate_physical: a -->\nold\n<!-- /calibrate_physical: a -->\n"
+        "middle\n<!-- calibrate_physical: b -->\n<!-- /calibrate_physical: b -->\nend"
+    )
+    out = cp.write_sections(doc, {"a": ["x", "y"], "b": ["z"]})
+    assert out == (
+        "intro\n<!-- calibrate_physical: a -->\nx\ny\n<!-- /calibrate_physical: a -->\n"
+        "middle\n<!-- calibrate_physical: b -->\nz\n<!-- /calibrate_physical: b -->\nend"
+    )
+    with pytest.raises(ValueError, match="no section 'c' markers"):
+        cp.write_sections(doc, {"c": []})
+
+
+def test_physical_md_holds_every_section_the_script_writes() -> None:
+    text = (ROOT / "docs" / "PHYSICAL.md").read_text()
+    for name in ("table1", "poles", "sweep", "families", "severities"):
+        assert re.search(
+            rf"<!-- calibrate_physical: {name} -->\n.+?"
+            rf"<!-- /calibrate_physical: {name} -->",
+            text,
+            re.S,
+        ), name
