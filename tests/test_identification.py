@@ -24,14 +24,11 @@ from baselines.identification import (
     fit_percent,
     format_table,
     fpe,
-    identification_experiment_input,
     mdl,
-    multisine,
     plot_residual_analysis,
     prbs,
     residual_analysis,
     select_order,
-    split_estimation_validation,
 )
 
 # The paper's H, sign-consistent reading (a3 negative), see docs/PAPER_NOTES.md.
@@ -579,81 +576,3 @@ def test_prbs_rejects_bad_arguments(kwargs, match):
         prbs(**kwargs)
 
 
-def test_multisine_spectrum_and_peak():
-    n, dt = 1000, 0.05
-    u = multisine(n, dt, rng=np.random.default_rng(0), band=(0.5, 2.0), amplitude=0.7)
-    assert np.max(np.abs(u)) == pytest.approx(0.7)
-    spec = np.abs(np.fft.rfft(u))
-    f = np.fft.rfftfreq(n, dt)
-    inside = (f >= 0.5 - 1e-9) & (f <= 2.0 + 1e-9)
-    assert np.all(spec[inside] > 1e-3 * spec.max())
-    assert np.all(spec[~inside] < 1e-9 * spec.max())
-    s1 = multisine(n, dt, band=(0.5, 2.0), phases="schroeder")
-    np.testing.assert_array_equal(
-        s1, multisine(n, dt, band=(0.5, 2.0), phases="schroeder")
-    )
-    v = multisine(200, 0.1, frequencies=[0.5, 1.5], rng=1)
-    k = np.arange(200) * 0.1
-    basis = np.column_stack(
-        [
-            np.cos(2 * np.pi * 0.5 * k),
-            np.sin(2 * np.pi * 0.5 * k),
-            np.cos(2 * np.pi * 1.5 * k),
-            np.sin(2 * np.pi * 1.5 * k),
-        ]
-    )
-    coef, res, *_ = np.linalg.lstsq(basis, v, rcond=None)
-    assert res[0] < 1e-20
-    sub = multisine(n, dt, rng=0, band=(0.5, 2.0), n_frequencies=5)
-    assert np.count_nonzero(np.abs(np.fft.rfft(sub)) > 1e-6) == 5
-
-
-@pytest.mark.parametrize(
-    ("kwargs", "match"),
-    [
-        ({}, "give exactly one of frequencies and band"),
-        ({"frequencies": [1.0], "band": (0.1, 1.0)}, "give exactly one"),
-        ({"frequencies": [10.0]}, r"frequencies must lie in \(0, 10\) Hz"),
-        ({"frequencies": [1.0, 1.0]}, "frequencies must be distinct"),
-        ({"band": (0.001, 0.01)}, "holds no frequency of the grid"),
-        ({"band": (2.0, 1.0)}, "band must satisfy 0 <= f_lo <= f_hi"),
-        ({"band": (0.1, 1.0), "n_frequencies": 1000}, "n_frequencies = 1000 exceeds"),
-        (
-            {"band": (0.1, 1.0), "phases": "zero"},
-            "phases must be 'random' or 'schroeder'",
-        ),
-    ],
-)
-def test_multisine_rejects_bad_arguments(kwargs, match):
-    with pytest.raises(ValueError, match=match):
-        multisine(100, 0.05, **kwargs)
-
-
-def test_identification_experiment_input_defaults():
-    u = identification_experiment_input(rng=0)
-    assert u.shape == (1000,)
-    assert set(np.unique(u)) == {-1.0, 1.0}
-    m = identification_experiment_input(rng=0, kind="multisine", amplitude=2.0)
-    assert m.shape == (1000,) and np.max(np.abs(m)) == pytest.approx(2.0)
-    assert identification_experiment_input(10.0, 0.1, rng=0).shape == (100,)
-    with pytest.raises(ValueError, match="kind must be 'prbs' or 'multisine'"):
-        identification_experiment_input(kind="step")  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match="dt must be a finite real number > 0"):
-        identification_experiment_input(dt=0.0)
-
-
-def test_split_estimation_validation():
-    y = np.arange(10.0)
-    u = -np.arange(10.0)
-    ye, ue, yv, uv = split_estimation_validation(y, u, 0.7)
-    np.testing.assert_array_equal(ye, y[:7])
-    np.testing.assert_array_equal(uv, u[7:])
-    assert ue.size == 7 and yv.size == 3
-    ye, _, yv, _ = split_estimation_validation(y, u)
-    assert ye.size == yv.size == 5
-    with pytest.raises(ValueError, match=r"fraction must be in \(0, 1\), got 1.0"):
-        split_estimation_validation(y, u, 1.0)
-    with pytest.raises(ValueError, match="leaves an empty part"):
-        split_estimation_validation(y, u, 0.01)
-    with pytest.raises(ValueError, match="same length, got 10 and 9"):
-        split_estimation_validation(y, u[:9])

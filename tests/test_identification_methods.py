@@ -295,26 +295,6 @@ def test_plot_without_matplotlib_names_the_plot_extra(monkeypatch):
         plot_residual_analysis(ra)
 
 
-def test_compare_methods_rows_and_table():
-    from baselines.identification import compare_methods, format_comparison
-
-    y, u = noisy_record(seed=14, n=2000, std=0.5)
-    yv, uv = noisy_record(seed=15, n=2000, std=0.5)
-    rows = compare_methods(y, u, yv, uv, 2, reference=THETA2)
-    assert [r.method for r in rows] == list(METHODS)
-    for r in rows:
-        err = np.linalg.norm(r.fit.theta - THETA2) / np.linalg.norm(THETA2)
-        assert r.parameter_error == pytest.approx(err, rel=1e-12)
-        assert r.fit_percent == r.fit.fit_percent(yv, uv)
-    assert rows[0].parameter_error > 5 * max(
-        rows[1].parameter_error, rows[2].parameter_error
-    )
-    table = format_comparison(rows)
-    assert table.count("\n") == 4 and "| OE |" in table
-    with pytest.raises(ValueError, match="reference must hold 2 order = 4"):
-        compare_methods(y, u, yv, uv, 2, reference=[1.0, 2.0])
-
-
 def test_order_table_prints_huge_values_compactly():
     from baselines.identification import format_table
 

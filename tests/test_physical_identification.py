@@ -11,7 +11,6 @@ import warnings
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from baselines.identification import identify_offline_model
 from eha_gym.core.hydraulics import HydraulicParams
@@ -55,19 +54,24 @@ def _script():
     return mod
 
 
-def test_the_script_rewrites_only_its_marked_sections() -> None:
-    cp = _script()
-    doc = (
-        "intro\n<!-- calibrate_physical: a -->\nold\n<!-- /calibrate_physical: a -->\n"
-        "middle\n<!-- calibrate_physical: b -->\n<!-- /calibrate_physical: b -->\nend"
+def test_the_script_rewrites_only_its_marked_sections(tmp_path, capsys) -> None:
+    """--quick writes Table 1 and the poles between their markers, nothing else."""
+    doc = tmp_path / "doc.md"
+    doc.write_text(
+        "intro\n<!-- calibrate_physical: table1 -->\nold\n"
+        "<!-- /calibrate_physical: table1 -->\nmiddle\n"
+        "<!-- calibrate_physical: poles -->\n<!-- /calibrate_physical: poles -->\nend"
     )
-    out = cp.write_sections(doc, {"a": ["x", "y"], "b": ["z"]})
-    assert out == (
-        "intro\n<!-- calibrate_physical: a -->\nx\ny\n<!-- /calibrate_physical: a -->\n"
-        "middle\n<!-- calibrate_physical: b -->\nz\n<!-- /calibrate_physical: b -->\nend"
-    )
-    with pytest.raises(ValueError, match="no section 'c' markers"):
-        cp.write_sections(doc, {"c": []})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        assert _script().main(["--quick", "--doc", str(doc)]) == 0
+    capsys.readouterr()
+    text = doc.read_text()
+    assert text.startswith("intro\n<!-- calibrate_physical: table1 -->\nSeeds 0/1")
+    assert "old" not in text and "\nmiddle\n" in text and text.endswith("end")
+    poles = text.split("<!-- calibrate_physical: poles -->\n")[1]
+    assert poles.startswith("| model | poles |")
+    assert "| IV, seeds 0-9 (10/10 real) |" in poles
 
 
 def test_physical_md_holds_every_section_the_script_writes() -> None:

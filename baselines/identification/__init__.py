@@ -27,22 +27,15 @@ The package is split by concern: :mod:`~baselines.identification.criteria`,
 :mod:`~baselines.identification.arx` (the least-squares fit and the result of
 every fit), :mod:`~baselines.identification.instrumental` (IV),
 :mod:`~baselines.identification.output_error` (OE and :func:`fit_model`),
-:mod:`~baselines.identification.comparison` (the methods side by side),
 :mod:`~baselines.identification.order` (order tables),
 :mod:`~baselines.identification.residuals`, :mod:`~baselines.identification.inputs`
-(excitation signals), :mod:`~baselines.identification.experiments` (experiments on an
+(the excitation signal), :mod:`~baselines.identification.experiments` (experiments on an
 env) and :mod:`~baselines.identification.plots`. Everything public is re-exported here.
 """
 
 from __future__ import annotations
 
 from baselines.identification.arx import ARXFit, fit_arx
-from baselines.identification.comparison import (
-    MethodRow,
-    compare_methods,
-    format_comparison,
-    method_comparison_report,
-)
 from baselines.identification.criteria import (
     aic,
     aic_raw,
@@ -56,12 +49,7 @@ from baselines.identification.experiments import (
     identify_offline_model,
     run_identification_experiment,
 )
-from baselines.identification.inputs import (
-    identification_experiment_input,
-    multisine,
-    prbs,
-    split_estimation_validation,
-)
+from baselines.identification.inputs import prbs
 from baselines.identification.instrumental import fit_iv
 from baselines.identification.order import (
     OrderRow,
@@ -76,7 +64,6 @@ from baselines.identification.residuals import ResidualAnalysis, residual_analys
 __all__ = [
     "METHODS",
     "ARXFit",
-    "MethodRow",
     "OrderRow",
     "OrderTable",
     "ResidualAnalysis",
@@ -84,24 +71,18 @@ __all__ = [
     "aic_raw",
     "aicc",
     "bic",
-    "compare_methods",
     "fit_arx",
     "fit_iv",
     "fit_model",
     "fit_oe",
     "fit_percent",
-    "format_comparison",
     "format_table",
     "fpe",
-    "identification_experiment_input",
     "identify_offline_model",
     "mdl",
-    "method_comparison_report",
-    "multisine",
     "plot_residual_analysis",
     "prbs",
     "residual_analysis",
     "run_identification_experiment",
     "select_order",
-    "split_estimation_validation",
 ]

@@ -1,0 +1,290 @@
+"""The rig's calibration tables: EHA-Physical-v1 against the paper's model H.
+
+The paper's identification experiment (:func:`run_identification_experiment`: a
+random binary input held 2 samples, 30 V/m position feedback, 50 s at 50 ms) on
+``gym.make("EHA-Physical-v1", schedule=params, measurement_noise_std=noise)``, the
+position as its deviation from the start, ``y - y(0)`` (an ARX model without an
+intercept cannot carry the 75 mm offset). Each function returns the lines of a
+markdown table; ``scripts/calibrate_physical.py`` writes them into
+``docs/PHYSICAL.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from baselines.identification.experiments import run_identification_experiment
+from baselines.identification.output_error import fit_model
+
+__all__ = [
+    "family_lines",
+    "poles_lines",
+    "sensor_lines",
+    "severity_lines",
+    "sweep_lines",
+    "table1_lines",
+]
+
+H_POLES = (0.9976, 0.7185, 0.1249)  # the paper's H (Table 2, a3 = -0.08952)
+H_GAIN = 0.245  # m/s per V: B(1) / ((1 - 0.7185)(1 - 0.1249)) / 50 ms
+PAPER_FIT = {2: 79.36, 3: 84.63, 4: 84.15, 5: 83.90}  # Table 1, % of fit
+ORDERS = (1, 2, 3, 4, 5)
+
+
+def experiment(params: Any, amplitude: float, noise: float, seed: int) -> Any:
+    """(u, y - y(0)) of the identification experiment on EHA-Physical-v1."""
+    import gymnasium as gym
+
+    import eha_gym  # noqa: F401
+
+    env = gym.make("EHA-Physical-v1", schedule=params, measurement_noise_std=noise)
+    u, y = run_identification_experiment(env, seed=seed, amplitude=amplitude)
+    return u, y - y[0]
+
+
+def fits(
+    params: Any, amplitude: float, noise: float, seed: int, method: str
+) -> list[Any]:
+    """``(order, fit, validation fit %)`` of orders 1-5 on seeds ``seed, seed + 1``."""
+    u, y = experiment(params, amplitude, noise, seed)
+    uv, yv = experiment(params, amplitude, noise, seed + 1)
+    k0 = max(ORDERS)  # every order on the same rows (as select_order)
+    out = []
+    for n in ORDERS:
+        f = fit_model(y, u, n, n, 1, method=method, start=k0)
+        out.append((n, f, f.fit_percent(yv, uv)))
+    return out
+
+
+def poles_and_gain(theta: Any) -> tuple[np.ndarray, float]:
+    """Poles (largest real part first) and velocity gain (m/s per V) of an ARX3."""
+    th = np.asarray(theta, dtype=np.float64)
+    poles = np.roots(np.r_[1.0, th[:3]])
+    poles = poles[np.argsort(-poles.real)]
+    lag = np.prod(1.0 - poles[1:]).real
+    return poles, float(th[3:6].sum() / lag / 0.05)
+
+
+def fmt_poles(poles: np.ndarray) -> str:
+    return ", ".join(
+        f"{p.real:.3f}" if abs(p.imag) < 1e-9 else f"{p.real:.3f}{p.imag:+.3f}j"
+        for p in poles
+    )
+
+
+def fmt_fit(value: float) -> str:
+    """A fit in %; a diverging simulation and fits below -999 % by name."""
+    if not math.isfinite(value):
+        return "diverges"
+    return "< -999" if value < -999.0 else f"{value:.1f}"
+
+
+def table1_lines(amplitude: float, noise: float, seed: int) -> list[str]:
+    """Table 1 of the nominal rig: loss, validation fit and FPE by order."""
+    from eha_gym.core.hydraulics import HydraulicParams
+
+    nominal = HydraulicParams()
+    iv = fits(nominal, amplitude, noise, seed, "iv")
+    ls = fits(nominal, amplitude, noise, seed, "arx")
+    lines = [
+        f"Seeds {seed}/{seed + 1}, {amplitude:g} V, {noise * 1e6:g} um noise.",
+        "",
+        "| Model order | " + " | ".join(str(n) for n in ORDERS) + " |",
+        "|---" + "|---:" * len(ORDERS) + "|",
+    ]
+    for name, rows in (("IV", iv), ("least squares", ls)):
+        for label, cell in (
+            ("loss", lambda f, _: f"{f.loss:.3g}"),
+            ("% of fit (validation)", lambda _, v: fmt_fit(v)),
+            ("FPE", lambda f, _: f"{f.fpe:.3g}"),
+        ):
+            cells = " | ".join(cell(f, v) for _, f, v in rows)
+            lines.append(f"| {name}: {label} | {cells} |")
+    paper = " | ".join(str(PAPER_FIT.get(n, "")) for n in ORDERS)
+    lines.append(f"| paper: % of fit | {paper} |")
+    return lines
+
+
+def poles_lines(amplitude: float, noise: float) -> list[str]:
+    """The order-3 poles of seeds 0-9 against H's and the rig's elements."""
+    from eha_gym.core.hydraulics import HydraulicParams, reference_arx
+
+    p = HydraulicParams()
+    by_hand = (
+        1.0,
+        math.exp(-0.05 / p.valve_time_constant),
+        math.exp(-0.05 / p.sensor_time_constant),
+    )
+    lines = [
+        "| model | poles | velocity gain (m/s per V) |",
+        "|---|---|---:|",
+        f"| H (paper) | {fmt_poles(np.array(H_POLES))} | {H_GAIN:.3f} |",
+        f"| the rig's elements: integrator, exp(-dt/tau_v), exp(-dt/tau_f) | "
+        f"{fmt_poles(np.array(by_hand))} | |",
+    ]
+    ref_poles, ref_gain = poles_and_gain(reference_arx(p))
+    lines.append(
+        f"| `reference_arx` (noise-free, least squares) | {fmt_poles(ref_poles)} | "
+        f"{ref_gain:.4f} |"
+    )
+    for method, name in (("iv", "IV"), ("arx", "least squares")):
+        found = []
+        for seed in range(10):
+            u, y = experiment(p, amplitude, noise, seed)
+            found.append(poles_and_gain(fit_model(y, u, 3, 3, 1, method=method).theta))
+        P = np.array([f[0] for f in found])
+        real = np.all(np.abs(P.imag) < 1e-9, axis=1)
+        spans = [
+            f"{P[:, i].real.min():.3f} to {P[:, i].real.max():.3f}" for i in range(3)
+        ]
+        gains = [f[1] for f in found]
+        lines.append(
+            f"| {name}, seeds 0-9 ({int(real.sum())}/10 real) | "
+            f"{'; '.join(spans)} | {min(gains):.4f}-{max(gains):.4f} |"
+        )
+    return lines
+
+
+def speed_ratio(params: Any, u: float) -> float:
+    """Steady extension over retraction speed at ``+-u`` volts (0.8 s from rest)."""
+    from eha_gym.core.hydraulics import HydraulicPlant
+
+    speeds = []
+    for sign in (1.0, -1.0):
+        plant = HydraulicPlant(params, initial_position=0.075 - 0.05 * sign)
+        plant.reset()
+        for _ in range(16):
+            plant.step(sign * u)
+        speeds.append(plant.state_info()["velocity"])
+    return -speeds[0] / speeds[1]
+
+
+def sweep_lines(
+    amplitude: float,
+    noise: float,
+    masses: Sequence[float],
+    supplies: Sequence[float],
+    pairs: Sequence[int],
+) -> list[str]:
+    """Validation fits of orders 2-5 against load (kg), supply (bar), seed pair."""
+    from eha_gym.core.hydraulics import HydraulicParams
+
+    names = [f"{s}/{s + 1}" for s in pairs]
+    lines = [
+        f"| load (kg) | supply (bar) | extension / retraction speed at "
+        f"{amplitude:g} V | "
+        + " | ".join(f"IV, seeds {p}" for p in names)
+        + " | least squares, seeds "
+        + names[0]
+        + " |",
+        "|---:|---:|---:|" + "---|" * (len(pairs) + 1),
+    ]
+    for m in masses:
+        for ps in supplies:
+            params = replace(HydraulicParams(), mass=m, supply_pressure=ps * 1e5)
+            cells = []
+            for seed, method in [(s, "iv") for s in pairs] + [(pairs[0], "arx")]:
+                rows = fits(params, amplitude, noise, seed, method)
+                cells.append(" / ".join(fmt_fit(v) for n, _, v in rows if n >= 2))
+            ratio = speed_ratio(params, amplitude)
+            lines.append(
+                f"| {m:g} | {ps:g} | {ratio:.3f} | " + " | ".join(cells) + " |"
+            )
+    return lines
+
+
+def sensor_lines() -> list[str]:
+    """The true and the measured position under the paper's fixed controller."""
+    import gymnasium as gym
+
+    import eha_gym  # noqa: F401
+    from baselines.control.fixed import FixedPolePlacementController
+
+    lines = [
+        "| seed | max abs(y - y_m) (mm) | rms (y - y_m) (mm) | rms (r - y) (mm) "
+        "| rms (r - y_m) (mm) | end |",
+        "|---:|---:|---:|---:|---:|---|",
+    ]
+    for seed in range(3):
+        env = gym.make("EHA-Physical-v1")
+        ctrl = FixedPolePlacementController(env=env)
+        obs, info = env.reset(seed=seed)
+        ctrl.reset()
+        y, ym, r, end = [], [], [], "truncated at 50 s"
+        while True:
+            action, _ = ctrl.predict(obs)
+            obs, _, terminated, truncated, info = env.step(action)
+            y.append(info["position"])
+            ym.append(info["measured_position"])
+            r.append(info["reference"])
+            if terminated:
+                end = f"terminated: {info.get('termination_reason')}"
+            if terminated or truncated:
+                break
+        Y, YM, R = (1e3 * np.array(a) for a in (y, ym, r))
+
+        def rms(a: np.ndarray) -> float:
+            return float(np.sqrt(np.mean(a**2)))
+
+        lines.append(
+            f"| {seed} | {np.max(np.abs(Y - YM)):.3f} | {rms(Y - YM):.3f} | "
+            f"{rms(R - Y):.2f} | {rms(R - YM):.2f} | {end} |"
+        )
+    return lines
+
+
+def family_lines() -> list[str]:
+    """The identified model's change under each change family (noise-free)."""
+    from eha_gym.core.hydraulics import (
+        SCENARIO_FAMILIES,
+        HydraulicParams,
+        model_change,
+        reference_arx,
+    )
+
+    nominal = HydraulicParams()
+    th0 = reference_arx(nominal)
+    lines = ["| family | change | step response | identified poles |"]
+    lines += [
+        "|---|---|---:|---|",
+        f"| (nominal) | | | {fmt_poles(poles_and_gain(th0)[0])} |",
+    ]
+    for name, (what, make) in SCENARIO_FAMILIES.items():
+        th = reference_arx(make(nominal))
+        change = 100 * model_change(th0, th)
+        lines.append(
+            f"| `{name}` | {what} | {change:.1f} % | "
+            f"{fmt_poles(poles_and_gain(th)[0])} |"
+        )
+    return lines
+
+
+def severity_lines() -> list[str]:
+    """The identified model's change at both ends of each severity range."""
+    from eha_gym.core.hydraulics import (
+        FAULT_SEVERITIES,
+        HydraulicParams,
+        model_change,
+        reference_arx,
+    )
+
+    nominal = HydraulicParams()
+    th0 = reference_arx(nominal)
+    lines = ["| family | range | severity | model change at its two ends |"]
+    lines.append("|---|---|---|---:|")
+    for name, ranges in FAULT_SEVERITIES.items():
+        for sev in ranges:
+            ends = [
+                100 * model_change(th0, reference_arx(replace(nominal, **end)))
+                for end in (sev.mild, sev.severe)
+            ]
+            lines.append(
+                f"| `{name}` | {sev.label} | {sev.what} | "
+                f"{ends[0]:.1f} - {ends[1]:.1f} % |"
+            )
+    return lines
