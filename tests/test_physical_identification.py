@@ -11,6 +11,7 @@ import warnings
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from baselines.identification import identify_offline_model
 from eha_gym.core.hydraulics import HydraulicParams
@@ -83,3 +84,18 @@ def test_physical_md_holds_every_section_the_script_writes() -> None:
             text,
             re.S,
         ), name
+
+
+def test_input_offset_recovers_a_known_offset() -> None:
+    """Data of an ARX model driven by u - u0 (noise-free, built with lfilter): the
+    offset is -c0 / B(1) of the fit with an intercept, u0 exactly."""
+    from scipy.signal import lfilter
+
+    from baselines.identification.rig_tables import input_offset
+
+    rng = np.random.default_rng(3)
+    u = np.repeat(rng.choice([-2.0, 2.0], 500), 2)
+    A = np.poly([0.999, 0.37, 0.12])  # the rig's poles, just inside the circle
+    B = [0.0, 0.004, -0.002, 0.0005]
+    y = lfilter(B, A, u - 0.1234)
+    assert input_offset(y, u) == pytest.approx(0.1234, rel=1e-9)

@@ -4,7 +4,8 @@ The paper's identification experiment (:func:`run_identification_experiment`: a
 random binary input held 2 samples, 30 V/m position feedback, 50 s at 50 ms) on
 ``gym.make("EHA-Physical-v1", schedule=params, measurement_noise_std=noise)``, the
 position as its deviation from the start, ``y - y(0)`` (an ARX model without an
-intercept cannot carry the 75 mm offset). Each function returns the lines of a
+intercept cannot carry the 75 mm offset), the input as its deviation from the
+input offset (:func:`input_offset`). Each function returns the lines of a
 markdown table; ``scripts/calibrate_physical.py`` writes them into
 ``docs/PHYSICAL.md``.
 """
@@ -20,6 +21,7 @@ import numpy as np
 
 from baselines.identification.experiments import run_identification_experiment
 from baselines.identification.output_error import fit_model
+from eha_gym.core.arx_fit import arx_least_squares
 
 __all__ = [
     "family_lines",
@@ -47,18 +49,40 @@ def experiment(params: Any, amplitude: float, noise: float, seed: int) -> Any:
     return u, y - y[0]
 
 
+def input_offset(y: Any, u: Any, order: int = 3) -> float:
+    """The command at which the rod holds still on average, V (MATLAB's input offset).
+
+    An unbalanced load makes a single-rod cylinder extend and retract at different
+    speeds; under the experiment's binary input (``|u| ~ amplitude``) that acts as
+    an offset ``u0`` of the input. It is ``-c0 / B(1)`` of the least-squares ARX fit
+    with an intercept ``c0`` (:func:`~eha_gym.core.arx_fit.arx_least_squares`).
+    """
+    th = arx_least_squares(y, u, order, order, 1, order, intercept=True).theta
+    return float(-th[-1] / np.sum(th[order : 2 * order]))
+
+
 def fits(
-    params: Any, amplitude: float, noise: float, seed: int, method: str
-) -> list[Any]:
-    """``(order, fit, validation fit %)`` of orders 1-5 on seeds ``seed, seed + 1``."""
+    params: Any,
+    amplitude: float,
+    noise: float,
+    seed: int,
+    method: str,
+    offset: bool = True,
+) -> tuple[float, list[Any]]:
+    """Input offset and ``(order, fit, validation fit %)`` of orders 1-5.
+
+    Estimated on seed ``seed``, validated on ``seed + 1``, both on ``u - u0`` with
+    the estimation run's :func:`input_offset` (``offset=False``: ``u0 = 0``).
+    """
     u, y = experiment(params, amplitude, noise, seed)
     uv, yv = experiment(params, amplitude, noise, seed + 1)
+    u0 = input_offset(y, u) if offset else 0.0
     k0 = max(ORDERS)  # every order on the same rows (as select_order)
     out = []
     for n in ORDERS:
-        f = fit_model(y, u, n, n, 1, method=method, start=k0)
-        out.append((n, f, f.fit_percent(yv, uv)))
-    return out
+        f = fit_model(y, u - u0, n, n, 1, method=method, start=k0)
+        out.append((n, f, f.fit_percent(yv, uv - u0)))
+    return u0, out
 
 
 def poles_and_gain(theta: Any) -> tuple[np.ndarray, float]:
@@ -89,10 +113,11 @@ def table1_lines(amplitude: float, noise: float, seed: int) -> list[str]:
     from eha_gym.core.hydraulics import HydraulicParams
 
     nominal = HydraulicParams()
-    iv = fits(nominal, amplitude, noise, seed, "iv")
-    ls = fits(nominal, amplitude, noise, seed, "arx")
+    u0, iv = fits(nominal, amplitude, noise, seed, "iv")
+    _, ls = fits(nominal, amplitude, noise, seed, "arx")
     lines = [
-        f"Seeds {seed}/{seed + 1}, {amplitude:g} V, {noise * 1e6:g} um noise.",
+        f"Seeds {seed}/{seed + 1}, {amplitude:g} V, {noise * 1e6:g} um noise, "
+        f"input offset {u0:+.4f} V.",
         "",
         "| Model order | " + " | ".join(str(n) for n in ORDERS) + " |",
         "|---" + "|---:" * len(ORDERS) + "|",
@@ -174,27 +199,45 @@ def sweep_lines(
     """Validation fits of orders 2-5 against load (kg), supply (bar), seed pair."""
     from eha_gym.core.hydraulics import HydraulicParams
 
-    names = [f"{s}/{s + 1}" for s in pairs]
+    cases = [(s, "arx", True) for s in pairs] + [(s, "iv", True) for s in pairs]
+    cases.append((pairs[0], "arx", False))
+    name = {"arx": "least squares", "iv": "IV"}
+    head = [
+        f"{name[m]}{'' if off else ' without u0'}, seeds {s}/{s + 1}"
+        for s, m, off in cases
+    ]
     lines = [
         f"| load (kg) | supply (bar) | extension / retraction speed at "
-        f"{amplitude:g} V | "
-        + " | ".join(f"IV, seeds {p}" for p in names)
-        + " | least squares, seeds "
-        + names[0]
-        + " |",
-        "|---:|---:|---:|" + "---|" * (len(pairs) + 1),
+        f"{amplitude:g} V | u0 (V) | " + " | ".join(head) + " |",
+        "|---:|---:|---:|---:|" + "---|" * len(cases),
     ]
+    met = {"arx": [0, 0, 0], "iv": [0, 0, 0]}  # cells, order 3 >= 70 %, and 4, 5
     for m in masses:
         for ps in supplies:
             params = replace(HydraulicParams(), mass=m, supply_pressure=ps * 1e5)
-            cells = []
-            for seed, method in [(s, "iv") for s in pairs] + [(pairs[0], "arx")]:
-                rows = fits(params, amplitude, noise, seed, method)
+            cells, offsets = [], []
+            for seed, method, off in cases:
+                u0, rows = fits(params, amplitude, noise, seed, method, off)
+                offsets.append(u0)
                 cells.append(" / ".join(fmt_fit(v) for n, _, v in rows if n >= 2))
+                f3, f4, f5 = (v for n, _, v in rows if n >= 3)
+                if off:
+                    count = met[method]
+                    count[0] += 1
+                    count[1] += f3 >= 70.0
+                    count[2] += f3 >= 70.0 and min(f4, f5) >= f3 - 3.0
             ratio = speed_ratio(params, amplitude)
             lines.append(
-                f"| {m:g} | {ps:g} | {ratio:.3f} | " + " | ".join(cells) + " |"
+                f"| {m:g} | {ps:g} | {ratio:.3f} | {offsets[0]:+.3f} | "
+                + " | ".join(cells)
+                + " |"
             )
+    lines.append("")
+    for method, (n, third, all_) in met.items():
+        lines.append(
+            f"{name[method]} (with u0): order 3 >= 70 % in {third} of {n} cells, "
+            f"and orders 4 and 5 within 3 points of it in {all_} of {n}."
+        )
     return lines
 
 
