@@ -574,5 +574,3 @@ def test_prbs_defaults_hold_and_seeding():
 def test_prbs_rejects_bad_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
         prbs(**kwargs)
-
-
