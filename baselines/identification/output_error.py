@@ -184,8 +184,8 @@ def fit_oe(
     Examples
     --------
     >>> from scipy.signal import lfilter
-    >>> from baselines.identification import multisine
-    >>> u = multisine(400, 0.05, band=(0.1, 8.0), rng=0)
+    >>> from baselines.identification import prbs
+    >>> u = prbs(400, np.random.default_rng(0))
     >>> y = lfilter([0.0, 1.0, 0.5], [1.0, -1.5, 0.7], u)
     >>> np.round(fit_oe(y, u, 2, 2).theta, 9)
     array([-1.5,  0.7,  1. ,  0.5])
