@@ -76,8 +76,8 @@ def identify_offline_model(
     The fit is on the position's deviation from its start, ``y - y(0)`` (a model
     without an intercept cannot carry the 75 mm offset), by instrumental variables:
     under the sensor's white noise least squares is biased (at 50 um on
-    EHA-Physical-v1 its third pole lies at -0.12 to -0.19 over seeds 0-9; IV's at
-    0.05-0.22, the noise-free 0.127; ``docs/PHYSICAL.md``).
+    EHA-Physical-v1 its third pole lies at -0.33 to -0.39 over seeds 0-9, IV's at
+    0.05-0.21, the noise-free 0.124; ``docs/PHYSICAL.md``).
 
     Parameters
     ----------
@@ -91,8 +91,8 @@ def identify_offline_model(
         Estimator (:func:`~baselines.identification.fit_model`).
     amplitude : float, default 2.0
         Excitation amplitude of the experiment, V (at 0.7 V and 50 um noise the
-        valve's and the filter's poles merge into a complex pair on half the
-        seeds).
+        valve's and the filter's poles merge into a complex pair on 4 of seeds
+        0-9).
     **env_kwargs
         Passed to ``gym.make``.
 

@@ -207,7 +207,7 @@ class HydraulicParams(rig.Cylinder):
     the position sampling, s (0: none): a corner at 7.2 Hz (bench practice for
     20 Hz sampling: none, or a corner at 5-10 Hz, tau 16-32 ms). Inside that range
     0.022 s keeps the filter's identified pole apart from the valve's (at 0.032 s
-    the two merge into a complex pair on half the seeds at 50 um noise)."""
+    the two merge into a complex pair on 4 of seeds 0-9 at 50 um noise)."""
 
     def __post_init__(self) -> None:
         rig.coerce_real_fields(self, finite=True)
