@@ -29,7 +29,7 @@ def test_offline_iv_model_has_the_rigs_three_real_poles_over_seeds() -> None:
     """The default offline model (IV, order 3) on seeds 0-9 at 50 um noise: three
     real positive poles, the integrator in [0.99, 1.002], the valve's within 0.04
     of exp(-dt/tau_v) and the fastest in [0, 0.4] (by hand exp(-dt/tau_f) = 0.103,
-    0.127 noise-free with the hydraulic mode's lag). Least squares on the same data
+    0.124 noise-free with the hydraulic mode's lag). Least squares on the same data
     is biased by the white noise: its third pole is negative on every seed."""
     valve = math.exp(-0.05 / NOM.valve_time_constant)
     for seed in range(10):
