@@ -19,14 +19,13 @@ from eha_gym.core.config import (
     PhysicalSchedule,
 )
 from eha_gym.core.dynamics import ARXPlant
-from eha_gym.core.models import ARXModel, ModelSchedule, RandomChangeSampler
+from eha_gym.core.models import ARXModel, ModelSchedule
 from eha_gym.core.references import REFERENCES, ArrayReference
 from eha_gym.core.task import (
     RewardWeights,
     cost_position,
     entry_at,
     notification_table,
-    sample_index,
     scaled_reward,
     stage_cost,
     termination_cost,
@@ -72,24 +71,6 @@ def _theta_templates(schedule: ModelSchedule, n: int) -> list[np.ndarray]:
     for i, th in enumerate(thetas):
         out += [th] * max(bounds[i + 1] - len(out), 0)
     return out
-
-
-#: The info["theta"] templates a random-change reset builds at first (see _info).
-_THETA_CHUNK = 64
-
-
-def _template(theta: tuple[float, ...]) -> np.ndarray:
-    """A read-only ``info["theta"]`` template (copied into every info dict)."""
-    th = np.array(theta)
-    th.flags.writeable = False
-    return th
-
-
-def _changed(
-    spec: RandomChangeSampler, change: tuple[float, float, float]
-) -> list[tuple[tuple[float, ...], tuple[float, ...]]]:
-    """The changed entry's plant coefficients of a random-change draw."""
-    return [spec.changed_coefficients(change[1], change[2])]
 
 
 class _ShiftedIndex:
@@ -333,10 +314,6 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self._measure: Any = None  # the plant's sensor model, if it has one
         self._failure = "non_finite"  # the termination reason of a failed plant step
         self._thetas_of: Any = None
-        self._schedule: ModelSchedule | None = None
-        # A RandomChangeSampler's per-spec constants (see _start_changed_plant).
-        self._sampler_of: Any = None
-        self._sampler_consts: Any = None
         # The last fixed schedule spec drawn (and checked) and its ModelSchedule.
         self._fixed_spec: Any = None
         self._fixed_schedule: Any = None
@@ -432,29 +409,17 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         # generator is built only for a stream this episode uses.
         seeds = self.np_random.integers(0, _SEED_END, size=3).tolist()
         fixed = isinstance(spec, (ModelSchedule, PhysicalSchedule))
-        change = None
         if fixed and spec is self._fixed_spec:  # drawn and checked already
             schedule = self._fixed_schedule
-        elif type(spec) is RandomChangeSampler and self._sampler_ready(spec):
-            # The sampler's draw without its schedule (built if read).
-            change = spec.draw(np.random.default_rng(seeds[0]))
-            if not 0.0 < change[0] < self._max_steps * self.dt:
-                schedule = spec.schedule_of(*change)  # (its error)
-                config.check_schedule(schedule)
         else:
             schedule = config.draw_schedule(
                 spec, _UNUSED_RNG if fixed else np.random.default_rng(seeds[0])
             )
             if fixed:
                 self._fixed_spec, self._fixed_schedule = spec, schedule
-        if change is None:
-            self.schedule = schedule
-            self._set_reference(reference, seeds[1])
-            self._start_plant(spec, schedule)
-        else:
-            self._schedule = None
-            self._set_reference(reference, seeds[1])
-            self._start_changed_plant(spec, change)
+        self.schedule = schedule
+        self._set_reference(reference, seeds[1])
+        self._start_plant(spec, schedule)
         std = config.measurement_noise_std
         n = self._max_steps + 1
         if std > 0 or not isinstance(self._plant, ARXPlant):
@@ -552,91 +517,6 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
                 )
             )
 
-    @property
-    def schedule(self) -> ModelSchedule:
-        """The episode's models (for the physical plant: the reference ARX models)."""
-        if self._schedule is None:
-            if self._k < 0:
-                raise AttributeError("the env has no schedule before reset()")
-            self._schedule = self._plant.schedule  # (a drawn one, built when read)
-        return self._schedule
-
-    @schedule.setter
-    def schedule(self, value: ModelSchedule) -> None:
-        self._schedule = value
-
-    def _sampler_ready(self, spec: RandomChangeSampler) -> bool:
-        """Whether ``spec``'s episodes can skip its generator and schedule objects.
-
-        Sets the per-spec constants of :meth:`_start_changed_plant`.
-        """
-        if spec is self._sampler_of:
-            return self._sampler_consts is not None
-        self._sampler_of, self._sampler_consts = spec, None
-        config = self._config
-        H = spec.nominal
-        if not (
-            config.plant == "arx"
-            and config.notification == "none"
-            and H.dt == self.dt  # (else check_schedule's error, from a draw)
-        ):
-            return False
-        na, nb = H.na, H.nb
-        a0 = tuple(H.A[1:].tolist())
-        b0 = tuple(H.B[1:].tolist())
-        th0 = np.array(a0 + b0)
-        th0.flags.writeable = False
-        n = self._max_steps + 1
-        self._sampler_consts = (na, nb, (a0, b0), [th0] * n)
-        return True
-
-    def _start_changed_plant(
-        self, spec: RandomChangeSampler, change: tuple[float, float, float]
-    ) -> None:
-        """:meth:`_start_plant` of ``spec.schedule_of(*change)``, without building it.
-
-        The plant takes the two entries' coefficients (the same floats as the
-        schedule's, ``spec.changed_coefficients``) and the schedule is built only
-        when read (``env.schedule``, ``env.model``); the ``info["theta"]`` templates
-        are the nominal one's up to the change sample, then the changed one's.
-        """
-        t, alpha, kappa = change
-        na, nb, first, theta0 = self._sampler_consts
-        c = sample_index(t, self.dt)
-        plant = self._plant
-        make = functools.partial(spec.schedule_of, t, alpha, kappa)
-        if type(plant) is ARXPlant and (plant._na, plant._nb) == (na, nb):
-            # The changed coefficients are computed at the change (most random-
-            # action episodes end before it).
-            plant.rebind([first], (c,), make, functools.partial(_changed, spec, change))
-        else:
-            plant = self._plant = ARXPlant(make())
-            self._plant_spec = None
-        self._plant_step = plant.step
-        self._has_plant_info = False
-        n = self._max_steps + 1
-        c = min(max(c, 0), n)
-        # Templates for the first samples only (a random-action episode ends after
-        # ~25-50): _info completes them from _theta_rest when a step goes further.
-        self._theta_rest = (c, spec, change)
-        if c > _THETA_CHUNK:
-            self._theta_at = theta0[:_THETA_CHUNK]
-        else:
-            self._theta_at = theta0[:0]
-            self._more_thetas(0)
-        self._thetas_of = None
-        self._notice = None
-
-    def _more_thetas(self, k: int) -> np.ndarray:
-        """``_theta_at[k]`` past the first chunk: the rest of the templates, built."""
-        c, spec, change = self._theta_rest
-        ((a, b),) = _changed(spec, change)
-        theta0 = self._sampler_consts[3]
-        n = self._max_steps + 1
-        have = self._theta_at
-        self._theta_at = have + theta0[len(have) : c] + [_template(a + b)] * (n - c)
-        return self._theta_at[k]
-
     def _fill_streams(self, y: float, ym: float) -> None:
         """Write this episode's references and the initial histories into the streams.
 
@@ -673,10 +553,6 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _info(self, y: float, ym: float, u: float, saturated: bool) -> dict[str, Any]:
         k = self._k
-        try:
-            theta = self._theta_at[k]
-        except IndexError:  # (past a random-change reset's first templates)
-            theta = self._more_thetas(k)
         info: dict[str, Any] = {
             "time": k * self._dt,
             "reference": self._ref[k],
@@ -684,7 +560,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
             "measured_position": ym,
             "valve_voltage": u,
             "saturated": saturated,
-            "theta": theta.copy(),
+            "theta": self._theta_at[k].copy(),
         }
         if self._has_plant_info:
             info.update(self._plant.state_info())

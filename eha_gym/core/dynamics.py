@@ -90,9 +90,7 @@ class ARXPlant:
     position_limits = (-np.inf, np.inf)
 
     def __init__(self, schedule: ModelSchedule) -> None:
-        self._schedule: ModelSchedule | None = schedule
-        self._make_schedule: Any = None
-        self._later: Any = None
+        self.schedule = schedule
         self.dt = schedule.dt
         self._na = schedule.na
         self._nb = schedule.nb
@@ -103,33 +101,6 @@ class ARXPlant:
             self._coeffs.append((a, b))
         self._changes = schedule.change_samples()
         self.reset()
-
-    @property
-    def schedule(self) -> ModelSchedule:
-        """Models and their start times (built when first read after a rebind)."""
-        if self._schedule is None:
-            self._schedule = self._make_schedule()
-        return self._schedule
-
-    def rebind(
-        self,
-        coeffs: list[tuple[tuple[float, ...], tuple[float, ...]]],
-        changes: tuple[int, ...],
-        make_schedule: Any,
-        later: Any = None,
-    ) -> None:
-        """Take another schedule of the same orders and dt, without building it.
-
-        ``coeffs``: each entry's ``(a1..a_na, b1..b_nb)`` as floats (padded to the
-        plant's orders, as ``__init__`` pads them), or its first entries and
-        ``later()`` returning the others' (computed when a change first needs
-        them); ``changes``: its change samples; ``make_schedule()`` builds the
-        schedule when :attr:`schedule` is read. Reset the plant before stepping it.
-        """
-        self._coeffs = coeffs
-        self._later = later
-        self._changes = changes
-        self._schedule, self._make_schedule = None, make_schedule
 
     def reset(self, rng: np.random.Generator | None = None) -> float:
         """Back to rest at sample 0; returns ``y(0) = 0``."""
@@ -159,8 +130,6 @@ class ARXPlant:
     def _advance(self, k: int) -> None:
         # entry_at, not += 1: several changes may fall on one sample.
         self._entry = entry_at(self._changes, k)
-        if self._entry >= len(self._coeffs):  # (rebind's later entries)
-            self._coeffs = self._coeffs + self._later()
         self._a, self._b = self._coeffs[self._entry]
         changes = self._changes
         self._next_change = changes[self._entry] if self._entry < len(changes) else -1

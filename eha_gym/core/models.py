@@ -480,18 +480,6 @@ class RandomChangeSampler:
         """The nominal H every schedule starts with (one shared, immutable model)."""
         return _sampler_models(self.model_set)[0]
 
-    def changed_coefficients(
-        self, alpha: float, gain: float
-    ) -> tuple[tuple[float, ...], tuple[float, ...]]:
-        """:meth:`changed_polynomials` of floats as ``(a1..a_na)``, ``(b1..b_nb)``.
-
-        The same doubles: one multiplication and one addition per entry, in numpy's
-        order (``A_H + (alpha dA)``, ``B_H gain``), on Python floats.
-        """
-        hA, dA, hB = _sampler_floats(self.model_set)
-        a = tuple([h + alpha * d for h, d in zip(hA, dA, strict=True)])
-        return a, tuple([h * gain for h in hB])
-
     def changed_polynomials(self, alpha: Any, gain: Any) -> tuple[Any, Any]:
         """``(A', B')`` after the change: ``A_H + alpha (A_H' - A_H)``, ``gain B_H``.
 
@@ -541,13 +529,6 @@ def _sampler_models(model_set: str) -> tuple[ARXModel, np.ndarray]:
     dA = H2.A - H.A
     dA.setflags(write=False)
     return H, dA
-
-
-@functools.lru_cache(maxsize=len(MODEL_SETS))
-def _sampler_floats(model_set: str) -> tuple[list[float], list[float], list[float]]:
-    """``A_H[1:]``, ``dA[1:]`` and ``B_H[1:]`` of ``model_set`` as float lists."""
-    H, dA = _sampler_models(model_set)
-    return H.A[1:].tolist(), dA[1:].tolist(), H.B[1:].tolist()
 
 
 def _valid_model(A: np.ndarray, B: np.ndarray, dt: float, name: str) -> ARXModel:
