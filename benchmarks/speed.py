@@ -26,7 +26,6 @@ import eha_gym  # noqa: F401
 
 __all__ = [
     "PARTS",
-    "PHYSICAL_MODELS",
     "Results",
     "SpeedConfig",
     "draw_actions",
@@ -47,8 +46,8 @@ class SpeedConfig:
 
     repeats: int = 5
     """repeats of every measurement (median, min and max are reported)"""
-    n_envs: list[int] = field(default_factory=lambda: [1, 64, 1024, 8192])
-    """vector sizes N of the vector-env measurements"""
+    n_envs: int = 8192
+    """N of the vector-env measurements"""
     batched_n_envs: list[int] = field(default_factory=lambda: [1024, 8192])
     """vector sizes of the batched closed-loop measurements"""
     single_steps: int = 4000
@@ -163,35 +162,6 @@ def unwritten_observation_env(num_envs: int) -> Any:
 
 
 # ------------------------------------------------------------------ envs
-def _single_env_rate(env: Any, action: Any, steps: int) -> Callable[[], float]:
-    def run() -> float:
-        env.reset(seed=0)
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            _, _, term, trunc, _ = env.step(action)
-            if term or trunc:
-                env.reset()
-        return steps / (time.perf_counter() - t0)
-
-    return run
-
-
-def single_envs(cfg: SpeedConfig, res: Results) -> None:
-    """Steps/s of EHA-v0, Pendulum-v1, CartPole-v1 (wrapped and not), the floor."""
-    cases: list[Case] = []
-    for env_id, action in (
-        ("EHA-v0", np.zeros(1, dtype=np.float32)),
-        ("Pendulum-v1", np.zeros(1, dtype=np.float32)),
-        ("CartPole-v1", 0),
-    ):
-        for how in ("gym.make", "unwrapped"):
-            env = gym.make(env_id)
-            target = env if how == "gym.make" else env.unwrapped
-            rate = _single_env_rate(target, action, cfg.single_steps)
-            cases.append((f"{env_id} {how}", rate, {}))
-    _interleaved(res, "single env", "steps/s", cases, cfg.repeats)
-
-
 def draw_actions(space: Any, n: int, seed: int = 0) -> list[Any]:
     """``n`` actions of ``space`` drawn ahead from a seeded generator (uniform).
 
@@ -222,85 +192,15 @@ def _random_action_rate(env: Any, actions: Any) -> Callable[[], float]:
     return run
 
 
-def _fresh_sample_rate(env: Any, steps: int) -> Callable[[], float]:
-    """Gymnasium's ``benchmark_step`` protocol: ``action_space.sample()`` per step."""
-
-    def run() -> float:
-        env.reset(seed=0)
-        env.action_space.seed(0)
-        sample = env.action_space.sample
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            _, _, term, trunc, _ = env.step(sample())
-            if term or trunc:
-                env.reset()
-        return steps / (time.perf_counter() - t0)
-
-    return run
-
-
-#: The ids of the random-action and reset measurements.
-RANDOM_IDS = ("EHA-v0", "EHA-Random-v0", "CartPole-v1", "Pendulum-v1")
-
-
 def single_envs_random(cfg: SpeedConfig, res: Results) -> None:
-    """Steps/s with random actions (drawn ahead) and resets; the sample() protocol."""
+    """Steps/s of EHA-v0 and CartPole-v1 with random actions (drawn ahead), resets."""
     cases: list[Case] = []
-    for env_id in RANDOM_IDS:
+    for env_id in ("EHA-v0", "CartPole-v1"):
         env = gym.make(env_id)
         actions = draw_actions(env.action_space, cfg.single_steps)
         rate = _random_action_rate(env, actions)
         cases.append((f"{env_id} gym.make random actions", rate, {}))
-    for env_id in ("EHA-v0", "Pendulum-v1"):
-        rate = _fresh_sample_rate(gym.make(env_id), cfg.single_steps)
-        cases.append((f"{env_id} gym.make action_space.sample()", rate, {}))
     _interleaved(res, "random actions", "steps/s", cases, cfg.repeats)
-
-
-def _reset_time(env: Any, seeded: bool, n: int) -> Callable[[], float]:
-    """Microseconds per ``reset`` (seed 0, 1, ... or no seed)."""
-
-    def run() -> float:
-        env.reset(seed=0)
-        t0 = time.perf_counter()
-        if seeded:
-            for i in range(n):
-                env.reset(seed=i)
-        else:
-            for _ in range(n):
-                env.reset()
-        return (time.perf_counter() - t0) / n * 1e6
-
-    return run
-
-
-def resets(cfg: SpeedConfig, res: Results) -> None:
-    """Microseconds per ``reset`` through ``gym.make``, seeded and unseeded."""
-    n = max(20, cfg.single_steps // 10)
-    cases: list[Case] = []
-    for env_id in RANDOM_IDS:
-        env = gym.make(env_id)
-        for seeded in (False, True):
-            how = "seeded" if seeded else "unseeded"
-            cases.append((f"{env_id} reset {how}", _reset_time(env, seeded, n), {}))
-    _interleaved(res, "reset", "us", cases, cfg.repeats)
-
-
-def _vector_steps(cfg: SpeedConfig, N: int) -> int:
-    return max(20, min(cfg.max_vector_steps, cfg.vector_env_steps // N))
-
-
-def _vector_rate(envs: Any, action: Any, steps: int) -> Callable[[], float]:
-    n = envs.num_envs
-
-    def run() -> float:
-        envs.reset(seed=0)
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            envs.step(action)
-        return steps * n / (time.perf_counter() - t0)
-
-    return run
 
 
 def _drawn_vector_actions(space: Any, steps: int, seed: int = 0) -> Any:
@@ -324,10 +224,12 @@ def _vector_random_rate(envs: Any, actions: Any) -> Callable[[], float]:
     return run
 
 
-def _random_vector_cases(N: int, steps: int) -> list[Case]:
-    """EHA-v0's, EHA-Random-v0's and CartPole's vector envs, random actions."""
+def vector_envs(cfg: SpeedConfig, res: Results) -> None:
+    """Env-steps/s of EHA-v0's and CartPole's vector envs at N, random actions."""
     from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 
+    N = cfg.n_envs
+    steps = max(20, min(cfg.max_vector_steps, cfg.vector_env_steps // N))
     make: dict[str, Any] = dict(num_envs=N, vectorization_mode="vector_entry_point")
     envs = (
         ("EHAVectorEnv", gym.make_vec("EHA-v0", **make)),
@@ -335,64 +237,14 @@ def _random_vector_cases(N: int, steps: int) -> list[Case]:
             "EHAVectorEnv float32 observations",
             gym.make_vec("EHA-v0", **make, observation_dtype=np.float32),
         ),
-        ("EHAVectorEnv(EHA-Random-v0)", gym.make_vec("EHA-Random-v0", **make)),
         ("CartPoleVectorEnv", CartPoleVectorEnv(num_envs=N)),
         ("observation unwritten (floor)", unwritten_observation_env(N)),
     )
     cases: list[Case] = []
     for name, e in envs:
         rate = _vector_random_rate(e, _drawn_vector_actions(e.action_space, steps))
-        cases.append((f"{name} N={N} random actions", rate, {}))
-    return cases
-
-
-def _native_cases(N: int, steps: int, largest: bool) -> list[Case]:
-    a = np.zeros((N, 1), dtype=np.float32)
-    make: dict[str, Any] = dict(num_envs=N, vectorization_mode="vector_entry_point")
-    cases: list[Case] = [
-        (
-            f"EHAVectorEnv N={N}",
-            _vector_rate(gym.make_vec("EHA-v0", **make), a, steps),
-            {},
-        )
-    ]
-    if largest:  # out of lock step: one random reference per env (gathered)
-        rand = gym.make_vec("EHA-v0", **make, reference="random_steps")
-        cases.append(
-            (f"EHAVectorEnv N={N} random references", _vector_rate(rand, a, steps), {})
-        )
-    return cases
-
-
-def _sync_cases(N: int, steps: int) -> list[Case]:
-    a = np.zeros((N, 1), dtype=np.float32)
-    sync = gym.make_vec("EHA-v0", num_envs=N, vectorization_mode="sync")
-    return [
-        (
-            f"SyncVectorEnv(EHA-v0) N={N}",
-            _vector_rate(sync, a, max(20, steps // 10)),
-            {},
-        ),
-    ]
-
-
-def vector_envs(cfg: SpeedConfig, res: Results) -> None:
-    """Env-steps/s of EHAVectorEnv and CartPoleVectorEnv at each N (Sync at 64)."""
-    from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
-
-    for N in cfg.n_envs:
-        steps = _vector_steps(cfg, N)
-        cases = _native_cases(N, steps, N == max(cfg.n_envs))
-        cp = CartPoleVectorEnv(num_envs=N)
-        a_cp = np.zeros(N, dtype=np.int64)
-        cases.append((f"CartPoleVectorEnv N={N}", _vector_rate(cp, a_cp, steps), {}))
-        if N == 64:
-            cases += _sync_cases(N, steps)
-        if N == max(cfg.n_envs):
-            cases += _random_vector_cases(N, steps)
-        for _, _, extra in cases:
-            extra["n_envs"] = N
-        _interleaved(res, "vector env", "env-steps/s", cases, cfg.repeats)
+        cases.append((f"{name} N={N} random actions", rate, {"n_envs": N}))
+    _interleaved(res, "vector env", "env-steps/s", cases, cfg.repeats)
 
 
 class _StepBatchOnly:
@@ -421,10 +273,6 @@ class _StepBatchOnly:
         return self._x
 
 
-#: The physical rows: (id, its vector env's class, the module of its kernel).
-PHYSICAL_MODELS = (("EHA-Physical-v1", "HydraulicVectorEnv", "hydraulics"),)
-
-
 def physical_vector(cfg: SpeedConfig, res: Results) -> None:
     """EHA-Physical-v1: the single env, the vector env, the kernel.
 
@@ -433,31 +281,28 @@ def physical_vector(cfg: SpeedConfig, res: Results) -> None:
     """
     N = cfg.physical_n_envs
     steps = max(10, cfg.physical_steps * 4 // N)
-    cases: list[Case] = []
-    for env_id, vec_name, module in PHYSICAL_MODELS:
-        single = gym.make(env_id)
-        vec = gym.make_vec(env_id, num_envs=N, vectorization_mode="vector_entry_point")
-        kernel = _StepBatchOnly(N)
-        actions = _drawn_vector_actions(vec.action_space, steps)
-        cases += [
-            (
-                f"{env_id} gym.make random actions",
-                _random_action_rate(
-                    single, draw_actions(single.action_space, cfg.physical_steps)
-                ),
-                {},
-            ),
-            (
-                f"{vec_name} N={N} random actions",
-                _vector_random_rate(vec, actions),
-                {"n_envs": N},
-            ),
-            (
-                f"{module}.step_batch alone (kernel) N={N}",
-                _vector_random_rate(kernel, actions),
-                {"n_envs": N},
-            ),
-        ]
+    single = gym.make("EHA-Physical-v1")
+    make: dict[str, Any] = dict(num_envs=N, vectorization_mode="vector_entry_point")
+    vec = gym.make_vec("EHA-Physical-v1", **make)
+    actions = _drawn_vector_actions(vec.action_space, steps)
+    single_actions = draw_actions(single.action_space, cfg.physical_steps)
+    cases: list[Case] = [
+        (
+            "EHA-Physical-v1 gym.make random actions",
+            _random_action_rate(single, single_actions),
+            {},
+        ),
+        (
+            f"HydraulicVectorEnv N={N} random actions",
+            _vector_random_rate(vec, actions),
+            {"n_envs": N},
+        ),
+        (
+            f"hydraulics.step_batch alone (kernel) N={N}",
+            _vector_random_rate(_StepBatchOnly(N), actions),
+            {"n_envs": N},
+        ),
+    ]
     _interleaved(res, "physical", "env-steps/s", cases, cfg.repeats)
 
 
@@ -671,9 +516,7 @@ def benchmark_wall_time(cfg: SpeedConfig, res: Results) -> None:
 
 #: The parts :func:`run_all` runs, in order.
 PARTS: tuple[Callable[[SpeedConfig, Results], None], ...] = (
-    single_envs,
     single_envs_random,
-    resets,
     vector_envs,
     physical_vector,
     closed_loop_single,
@@ -692,122 +535,41 @@ def run_all(cfg: SpeedConfig, echo: bool = True) -> Results:
 
 
 # ------------------------------------------------------------------ report
-def _early_end_ratio_specs() -> list[tuple[str, str, str]]:
-    """The ratios of the random-action and reset measurements."""
+def _ratio_specs(cfg: SpeedConfig) -> list[tuple[str, str, str]]:
+    """(label, numerator, denominator) of every ratio of the report."""
     specs = []
-    for env_id in ("EHA-v0", "EHA-Random-v0"):
-        for other in ("CartPole-v1", "Pendulum-v1"):
-            specs.append(
-                (
-                    f"{env_id} / {other}, single, random actions",
-                    f"{env_id} gym.make random actions",
-                    f"{other} gym.make random actions",
-                )
-            )
-    specs.append(
-        (
-            "EHA-Physical-v1 / CartPole-v1, single, random actions",
-            "EHA-Physical-v1 gym.make random actions",
-            "CartPole-v1 gym.make random actions",
-        )
-    )
-    specs.append(
-        (
-            "EHA-v0 / Pendulum-v1, single, action_space.sample() per step",
-            "EHA-v0 gym.make action_space.sample()",
-            "Pendulum-v1 gym.make action_space.sample()",
-        )
-    )
-    for env_id in ("EHA-v0", "EHA-Random-v0", "Pendulum-v1"):
-        for how in ("unseeded", "seeded"):
-            specs.append(
-                (
-                    f"reset time {env_id} / CartPole-v1, {how}",
-                    f"{env_id} reset {how}",
-                    f"CartPole-v1 reset {how}",
-                )
-            )
-    return specs
-
-
-def _vector_ratio_specs(cfg: SpeedConfig) -> list[tuple[str, str, str]]:
-    """The ratios of the vector-env and physical measurements."""
-    specs = []
-    for N in cfg.n_envs:
+    for env_id in ("EHA-v0", "EHA-Physical-v1"):
         specs.append(
             (
-                f"EHAVectorEnv / CartPoleVectorEnv, N={N}",
-                f"EHAVectorEnv N={N}",
-                f"CartPoleVectorEnv N={N}",
+                f"{env_id} / CartPole-v1, single, random actions",
+                f"{env_id} gym.make random actions",
+                "CartPole-v1 gym.make random actions",
             )
         )
-    N = max(cfg.n_envs)
-    specs.append(
-        (
-            f"EHAVectorEnv random references / CartPoleVectorEnv, N={N}",
-            f"EHAVectorEnv N={N} random references",
-            f"CartPoleVectorEnv N={N}",
-        )
-    )
+    N = cfg.n_envs
     for name in (
         "EHAVectorEnv",
         "EHAVectorEnv float32 observations",
-        "EHAVectorEnv(EHA-Random-v0)",
         "observation unwritten (floor)",
     ):
-        row = f"{name} N={N} random actions"
         specs.append(
             (
                 f"{name} / CartPoleVectorEnv, N={N}, random actions",
-                row,
+                f"{name} N={N} random actions",
                 f"CartPoleVectorEnv N={N} random actions",
             )
         )
     P = cfg.physical_n_envs
-    for env_id, vec_name, module in PHYSICAL_MODELS:
-        for name in (vec_name, f"{module}.step_batch alone (kernel)"):
-            row = f"{name} N={P}" + (" random actions" if "Vector" in name else "")
-            single = f"{env_id} gym.make random actions"
-            label = f"{name} / {env_id} single, N={P}, per env-step"
-            specs.append((label, row, single))
-    sync = "SyncVectorEnv(EHA-v0) N=64"
-    specs.append(
-        ("EHAVectorEnv / SyncVectorEnv(EHA-v0), N=64", "EHAVectorEnv N=64", sync)
-    )
-    return specs
-
-
-def _ratio_specs(cfg: SpeedConfig) -> list[tuple[str, str, str]]:
-    """(label, numerator, denominator) of every ratio of the report."""
-    specs = []
-    for how in ("gym.make", "unwrapped"):
-        for other in ("CartPole-v1", "Pendulum-v1"):
-            specs.append(
-                (f"EHA-v0 / {other}, single, {how}", f"EHA-v0 {how}", f"{other} {how}")
-            )
-    specs += _early_end_ratio_specs()
-    specs += _vector_ratio_specs(cfg)
-    specs.append(
-        (
-            "SelfTuning single / EHA-v0 unwrapped (zero action)",
-            "SelfTuningController single",
-            "EHA-v0 unwrapped",
-        )
-    )
+    for name in ("HydraulicVectorEnv", "hydraulics.step_batch alone (kernel)"):
+        row = f"{name} N={P}" + (" random actions" if "Vector" in name else "")
+        label = f"{name} / EHA-Physical-v1 single, N={P}, per env-step"
+        specs.append((label, row, "EHA-Physical-v1 gym.make random actions"))
     for N in cfg.batched_n_envs:
-        batched = f"BatchedSelfTuningController N={N}"
         specs.append(
             (
                 f"SelfTuning batched N={N} / single",
-                batched,
+                f"BatchedSelfTuningController N={N}",
                 "SelfTuningController single",
-            )
-        )
-        specs.append(
-            (
-                f"SelfTuning batched N={N} / EHAVectorEnv alone",
-                batched,
-                f"EHAVectorEnv N={N}",
             )
         )
     specs.append(

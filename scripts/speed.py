@@ -5,16 +5,11 @@
 
 In one process, each figure repeated (median and min/max over the repeats):
 
-- single-env steps/s of EHA-v0 through ``gym.make`` and unwrapped, next to Pendulum-v1
-  and CartPole-v1 the same way (zero actions, reset when an episode ends);
-- single-env steps/s with random actions drawn ahead from a seeded generator, reset on
-  terminated or truncated (EHA-v0, EHA-Random-v0, CartPole-v1, Pendulum-v1), and
-  Gymnasium's ``benchmark_step`` protocol (``action_space.sample()`` per step);
-- microseconds per ``reset`` of the same four ids, seeded and unseeded;
-- vector env-steps/s of the native ``EHAVectorEnv`` at N = 1, 64, 1024, 8192, next to
-  Gymnasium's ``CartPoleVectorEnv`` at the same N and ``SyncVectorEnv`` of EHA-v0
-  (N = 64 only); at the largest N also with random actions drawn ahead (autoresets),
-  for EHA-v0 and EHA-Random-v0;
+- single-env steps/s of EHA-v0 and CartPole-v1 with random actions drawn ahead from a
+  seeded generator, reset on terminated or truncated;
+- vector env-steps/s of the native ``EHAVectorEnv`` (float64 and float32
+  observations) at N = 8192 with random actions (autoresets), next to Gymnasium's
+  ``CartPoleVectorEnv`` and the step with its observation unwritten (the floor);
 - EHA-Physical-v1 with random actions: the single env, the native vector env
   (``HydraulicVectorEnv``) at N = 1024 and its kernel (``core.hydraulics.step_batch``)
   alone, per env-step (the physics compiled by numba where it is installed);
@@ -68,8 +63,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
     args = cli.parse(Args, argv, p)
     if args.repeats < 1:
         p.error(f"--repeats must be >= 1, got {args.repeats}")
-    if min(args.n_envs + args.batched_n_envs) < 1:
-        p.error(f"vector sizes must be >= 1, got {args.n_envs + args.batched_n_envs}")
+    if min(args.n_envs, *args.batched_n_envs) < 1:
+        p.error(f"vector sizes must be >= 1, got {args.n_envs}, {args.batched_n_envs}")
     for name in ("single_steps", "vector_env_steps", "max_vector_steps",
                  "batched_steps", "ppo_timesteps", "ppo_n_envs",
                  "physical_n_envs", "physical_steps"):  # fmt: skip
@@ -79,7 +74,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
             )
     if args.quick:
         args.repeats = min(args.repeats, 3)
-        args.n_envs = [n for n in args.n_envs if n <= 1024] or [1]
+        args.n_envs = min(args.n_envs, 1024)
         args.batched_n_envs = [n for n in args.batched_n_envs if n <= 1024] or [1024]
         args.single_steps = min(args.single_steps, 3000)
         args.vector_env_steps = min(args.vector_env_steps, 1_000_000)

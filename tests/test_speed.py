@@ -34,23 +34,23 @@ def test_unwritten_observation_floor_steps_the_env_but_not_its_observation():
 
 
 def test_ratios_use_medians_and_skip_missing_parts():
-    cfg = speed.SpeedConfig(n_envs=[64], batched_n_envs=[1024])
+    cfg = speed.SpeedConfig(n_envs=64, batched_n_envs=[1024])
     res = speed.Results(echo=False)
-    res.add("g", "EHA-v0 unwrapped", "steps/s", [3.0, 9.0, 6.0])
-    res.add("g", "CartPole-v1 unwrapped", "steps/s", [2.0, 2.0, 4.0])
-    res.add("g", "EHAVectorEnv N=64", "env-steps/s", [10.0])
+    res.add("g", "EHA-v0 gym.make random actions", "steps/s", [3.0, 9.0, 6.0])
+    res.add("g", "CartPole-v1 gym.make random actions", "steps/s", [2.0, 2.0, 4.0])
+    res.add("g", "EHAVectorEnv N=64 random actions", "env-steps/s", [10.0])
     got = dict(speed.ratios(res, cfg))
-    assert got == {"EHA-v0 / CartPole-v1, single, unwrapped": 6.0 / 2.0}
+    assert got == {"EHA-v0 / CartPole-v1, single, random actions": 6.0 / 2.0}
     text = speed.table(res, list(got.items()))
-    assert "| g | EHA-v0 unwrapped | 6 | 3 | 9 | steps/s |" in text
-    assert "| EHA-v0 / CartPole-v1, single, unwrapped | 3 |" in text
+    assert "| g | EHA-v0 gym.make random actions | 6 | 3 | 9 | steps/s |" in text
+    assert "| EHA-v0 / CartPole-v1, single, random actions | 3 |" in text
 
 
 def test_quick_and_bad_arguments(capsys):
     from scripts import speed as script
 
     a = script.parse_args(["--quick"])
-    assert a.repeats == 3 and max(a.n_envs) <= 1024 and a.no_ppo and a.no_benchmark
+    assert a.repeats == 3 and a.n_envs <= 1024 and a.no_ppo and a.no_benchmark
     with pytest.raises(SystemExit):
         script.parse_args(["--repeats", "0"])
     assert "--repeats must be >= 1, got 0" in capsys.readouterr().err

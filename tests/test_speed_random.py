@@ -1,4 +1,4 @@
-"""The random-action and reset cases of benchmarks.speed (tiny sizes)."""
+"""The random-action cases of benchmarks.speed (tiny sizes)."""
 
 from __future__ import annotations
 
@@ -6,13 +6,12 @@ import gymnasium as gym
 import numpy as np
 
 from benchmarks.speed import (
-    RANDOM_IDS,
     Results,
     SpeedConfig,
     draw_actions,
     ratios,
-    resets,
     single_envs_random,
+    vector_envs,
 )
 
 
@@ -28,31 +27,23 @@ def test_drawn_actions_are_seeded_and_inside_the_space():
     assert set(d) == {0, 1} and 150 < sum(d) < 250
 
 
-def test_random_action_and_reset_rows_and_their_ratios():
-    cfg = SpeedConfig(repeats=1, single_steps=60)
+def test_random_action_rows_and_their_ratios():
+    cfg = SpeedConfig(repeats=1, single_steps=60, n_envs=8, vector_env_steps=40)
     res = Results(echo=False)
     single_envs_random(cfg, res)
-    resets(cfg, res)
+    vector_envs(cfg, res)
     names = [r["name"] for r in res.rows]
-    for env_id in RANDOM_IDS:
-        assert f"{env_id} gym.make random actions" in names
-        assert f"{env_id} reset seeded" in names and f"{env_id} reset unseeded" in names
-    assert all(r["median"] > 0 for r in res.rows)
-    got = dict(ratios(res, cfg))
-    want = res.get("EHA-v0 reset unseeded") / res.get("CartPole-v1 reset unseeded")
-    assert got["reset time EHA-v0 / CartPole-v1, unseeded"] == want
-
-
-def test_vector_random_rows():
-    from benchmarks import speed
-
-    cases = speed._random_vector_cases(8, 5)
-    names = [name for name, _, _ in cases]
     assert names == [
+        "EHA-v0 gym.make random actions",
+        "CartPole-v1 gym.make random actions",
         "EHAVectorEnv N=8 random actions",
         "EHAVectorEnv float32 observations N=8 random actions",
-        "EHAVectorEnv(EHA-Random-v0) N=8 random actions",
         "CartPoleVectorEnv N=8 random actions",
         "observation unwritten (floor) N=8 random actions",
     ]
-    assert cases[0][1]() > 0
+    assert all(r["median"] > 0 for r in res.rows)
+    got = dict(ratios(res, cfg))
+    want = res.get("EHAVectorEnv N=8 random actions") / res.get(
+        "CartPoleVectorEnv N=8 random actions"
+    )
+    assert got["EHAVectorEnv / CartPoleVectorEnv, N=8, random actions"] == want
