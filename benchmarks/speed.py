@@ -1,4 +1,4 @@
-"""Throughput cases of ``scripts/speed.py``: envs, controllers and training.
+"""Throughput cases of ``scripts/speed.py``: envs and training.
 
 :func:`run_all` measures, in this process, each case of :data:`PARTS` with the sizes
 of a :class:`SpeedConfig` into a :class:`Results` (median, min and max over the
@@ -15,7 +15,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -48,17 +48,13 @@ class SpeedConfig:
     """repeats of every measurement (median, min and max are reported)"""
     n_envs: int = 8192
     """N of the vector-env measurements"""
-    batched_n_envs: list[int] = field(default_factory=lambda: [1024, 8192])
-    """vector sizes of the batched closed-loop measurements"""
     single_steps: int = 4000
-    """steps per repeat of a single env (open and closed loop)"""
+    """steps per repeat of a single env"""
     vector_env_steps: int = 2_000_000
     """env-steps per repeat of a vector env: steps = this / N, within [20,
     max_vector_steps]"""
     max_vector_steps: int = 2000
     """most vector steps per repeat (bounds the small-N runs)"""
-    batched_steps: int = 1000
-    """steps per repeat of a batched closed loop, from reset (1000: one episode)"""
     ppo_timesteps: int = 5120
     """timesteps of each PPO run"""
     ppo_n_envs: int = 8
@@ -306,89 +302,6 @@ def physical_vector(cfg: SpeedConfig, res: Results) -> None:
     _interleaved(res, "physical", "env-steps/s", cases, cfg.repeats)
 
 
-# ------------------------------------------------------------------ closed loop
-def _single_loop_rate(env: Any, ctrl: Any, episodes: int) -> Callable[[], float]:
-    def run() -> float:
-        n = 0
-        t0 = time.perf_counter()
-        for _ in range(episodes):
-            obs, _ = env.reset(seed=0)
-            start = np.ones(1, dtype=bool)
-            done = False
-            while not done:
-                a, _ = ctrl.predict(obs, episode_start=start)
-                start = np.zeros(1, dtype=bool)
-                obs, _, term, trunc, _ = env.step(a)
-                done = term or trunc
-                n += 1
-        return n / (time.perf_counter() - t0)
-
-    return run
-
-
-def closed_loop_single(cfg: SpeedConfig, res: Results) -> None:
-    """Steps/s of env step + ``predict`` of each scripted controller on EHA-v0."""
-    from baselines.control.fixed import FixedPolePlacementController, OracleController
-    from baselines.control.self_tuning import SelfTuningController
-
-    env = gym.make("EHA-v0").unwrapped
-    episodes = max(1, cfg.single_steps // 1000)
-    for cls in (FixedPolePlacementController, SelfTuningController, OracleController):
-        rate = _single_loop_rate(env, cls(env=env), episodes)
-        res.add(
-            "closed loop",
-            f"{cls.__name__} single",
-            "steps/s",
-            _repeat(rate, cfg.repeats),
-        )
-
-
-def _batched_loop_rate(envs: Any, ctrl: Any, steps: int) -> Callable[[], float]:
-    N = envs.num_envs
-
-    def run() -> float:
-        # From reset: by default a whole episode (the change at 25 s and the
-        # re-convergence included), as the single closed loop.
-        obs, _ = envs.reset(seed=0)
-        start = np.ones(N, dtype=bool)
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            a, _ = ctrl.predict(obs, episode_start=start)
-            obs, _, term, trunc, _ = envs.step(a.astype(np.float32))
-            start = term | trunc  # same-step autoreset: obs is the new episode's
-        return steps * N / (time.perf_counter() - t0)
-
-    return run
-
-
-def closed_loop_batched(cfg: SpeedConfig, res: Results) -> None:
-    """Steps/s of each batched controller on the native vector env at each N."""
-    from baselines.control.fixed import (
-        BatchedFixedPolePlacementController,
-        BatchedOracleController,
-    )
-    from baselines.control.self_tuning import BatchedSelfTuningController
-
-    for N in cfg.batched_n_envs:
-        envs = gym.make_vec(
-            "EHA-v0",
-            num_envs=N,
-            vectorization_mode="vector_entry_point",
-            autoreset_mode="same_step",
-        )
-        for cls in (
-            BatchedFixedPolePlacementController,
-            BatchedSelfTuningController,
-            BatchedOracleController,
-        ):
-            rate = _batched_loop_rate(envs, cls(N, env=envs), cfg.batched_steps)
-            samples = _repeat(rate, cfg.repeats)
-            res.add(
-                "closed loop", f"{cls.__name__} N={N}", "steps/s", samples, n_envs=N
-            )
-        envs.close()
-
-
 # ------------------------------------------------------------------ training
 def _ppo_rate(
     make: Callable[[], Any],
@@ -519,8 +432,6 @@ PARTS: tuple[Callable[[SpeedConfig, Results], None], ...] = (
     single_envs_random,
     vector_envs,
     physical_vector,
-    closed_loop_single,
-    closed_loop_batched,
     ppo,
     benchmark_wall_time,
 )
@@ -564,14 +475,6 @@ def _ratio_specs(cfg: SpeedConfig) -> list[tuple[str, str, str]]:
         row = f"{name} N={P}" + (" random actions" if "Vector" in name else "")
         label = f"{name} / EHA-Physical-v1 single, N={P}, per env-step"
         specs.append((label, row, "EHA-Physical-v1 gym.make random actions"))
-    for N in cfg.batched_n_envs:
-        specs.append(
-            (
-                f"SelfTuning batched N={N} / single",
-                f"BatchedSelfTuningController N={N}",
-                "SelfTuningController single",
-            )
-        )
     specs.append(
         (
             "PPO SubprocVecEnv / make_vec_env",

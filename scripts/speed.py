@@ -1,4 +1,4 @@
-"""Throughput of the envs, the scripted controllers and training, side by side.
+"""Throughput of the envs and of training, side by side.
 
     python scripts/speed.py            # everything, 5 repeats (a few minutes)
     python scripts/speed.py --quick    # ~10 s: 3 repeats, N <= 1024, no PPO/benchmark
@@ -13,8 +13,6 @@ In one process, each figure repeated (median and min/max over the repeats):
 - EHA-Physical-v1 with random actions: the single env, the native vector env
   (``HydraulicVectorEnv``) at N = 1024 and its kernel (``core.hydraulics.step_batch``)
   alone, per env-step (the physics compiled by numba where it is installed);
-- closed-loop steps/s (env step + ``predict``) of each scripted controller, single on
-  EHA-v0 and batched (``baselines.control.fixed``, ``.self_tuning``) on the native vector env;
 - PPO training steps/s through SB3's ``make_vec_env`` (torch threads 1);
 - the wall time of ``python scripts/benchmark.py --quick --no-figures`` (subprocess).
 
@@ -39,7 +37,7 @@ from baselines import cli  # noqa: E402
 from benchmarks.speed import SpeedConfig, ratios, run_all, table  # noqa: E402
 
 #: The measurement groups --doc lists beside the ratios.
-DOC_GROUPS = ("physical", "closed loop", "ppo", "benchmark")
+DOC_GROUPS = ("physical", "ppo", "benchmark")
 #: The lines between which --doc writes the table.
 DOC_MARKERS = ("<!-- speed-table:start (written by scripts/speed.py --doc) -->",
                "<!-- speed-table:end -->")  # fmt: skip
@@ -63,10 +61,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
     args = cli.parse(Args, argv, p)
     if args.repeats < 1:
         p.error(f"--repeats must be >= 1, got {args.repeats}")
-    if min(args.n_envs, *args.batched_n_envs) < 1:
-        p.error(f"vector sizes must be >= 1, got {args.n_envs}, {args.batched_n_envs}")
-    for name in ("single_steps", "vector_env_steps", "max_vector_steps",
-                 "batched_steps", "ppo_timesteps", "ppo_n_envs",
+    for name in ("n_envs", "single_steps", "vector_env_steps", "max_vector_steps",
+                 "ppo_timesteps", "ppo_n_envs",
                  "physical_n_envs", "physical_steps"):  # fmt: skip
         if getattr(args, name) < 1:
             p.error(
@@ -75,7 +71,6 @@ def parse_args(argv: list[str] | None = None) -> Args:
     if args.quick:
         args.repeats = min(args.repeats, 3)
         args.n_envs = min(args.n_envs, 1024)
-        args.batched_n_envs = [n for n in args.batched_n_envs if n <= 1024] or [1024]
         args.single_steps = min(args.single_steps, 3000)
         args.vector_env_steps = min(args.vector_env_steps, 1_000_000)
         args.max_vector_steps = min(args.max_vector_steps, 1000)

@@ -34,7 +34,7 @@ def test_unwritten_observation_floor_steps_the_env_but_not_its_observation():
 
 
 def test_ratios_use_medians_and_skip_missing_parts():
-    cfg = speed.SpeedConfig(n_envs=64, batched_n_envs=[1024])
+    cfg = speed.SpeedConfig(n_envs=64)
     res = speed.Results(echo=False)
     res.add("g", "EHA-v0 gym.make random actions", "steps/s", [3.0, 9.0, 6.0])
     res.add("g", "CartPole-v1 gym.make random actions", "steps/s", [2.0, 2.0, 4.0])
