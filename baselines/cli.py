@@ -60,7 +60,6 @@ PACKAGES = (
     "stable-baselines3",
     "sb3-contrib",
     "torch",
-    "osqp",
     "clarabel",
     "matplotlib",
     "ray",

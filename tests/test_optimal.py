@@ -28,7 +28,7 @@ A_H = np.array([1.0, -1.841, 0.9311, -0.08952])
 A_H2 = np.array([1.0, -1.952, 0.9821, -0.10952])
 B_P = np.array([0.0, 0.01176, -0.01463, 0.00589])
 A_STABLE = np.poly([0.9, 0.5, 0.2])
-SOLVERS = ["clarabel", "osqp", "dense"]
+SOLVERS = ["clarabel", "dense"]
 W0 = {"action_weight": 0.0, "action_rate_weight": 0.0}
 
 
@@ -267,7 +267,7 @@ def test_solvers_agree_on_short_horizons(A):
         sols = [solve_tracking_qp(A, B_P, r, solver=s, **kw) for s in SOLVERS]
         costs = [s.cost for s in sols]
         assert max(costs) - min(costs) <= 1e-6 * max(costs)
-        np.testing.assert_allclose(sols[2].actions, sols[0].actions, atol=1e-4)
+        np.testing.assert_allclose(sols[1].actions, sols[0].actions, atol=1e-4)
 
 
 def test_input_errors_name_the_bad_value():

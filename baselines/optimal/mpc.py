@@ -55,7 +55,7 @@ class OracleMPCController:
         default ``env.observation_layout``. Required without ``env``.
     max_steps : int, optional
         Episode length; default ``env.max_steps``, else unknown (horizon never cut).
-    solver : {"auto", "clarabel", "osqp", "dense"}, default "auto"
+    solver : {"auto", "clarabel", "dense"}, default "auto"
         Passed to :func:`solve_tracking_qp` (``"auto"`` is the condensed active-set
         solver for horizons up to ``DENSE_MAX_HORIZON``).
 

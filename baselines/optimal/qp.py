@@ -38,9 +38,9 @@ is a sparse banded equality constraint, so the problem stays well conditioned ev
 for open-loop unstable plants (the paper's H' has a pole at 1.22, and the condensed
 command-to-position matrix would have entries ~1.22**500).
 
-Clarabel's and OSQP's solutions are then refined by an active-set step (the active
-bounds fixed, one sparse KKT solve, repeated until the multipliers have the right
-signs), which puts an interior-point iterate onto a weakly active bound.
+Clarabel's solution is then refined by an active-set step (the active bounds fixed,
+one sparse KKT solve, repeated until the multipliers have the right signs), which puts
+an interior-point iterate onto a weakly active bound.
 
 The returned actions are not replayed open loop blindly: an unstable plant amplifies
 any perturbation (float32 rounding, solver tolerance, even float64 rounding) by its
@@ -70,8 +70,6 @@ References
    Sensing and Intelligent Systems 4(2), 2011.
 .. [2] P. Goulart, Y. Chen, "Clarabel: An interior-point solver for conic programs
    with quadratic objectives", arXiv:2405.12762, 2024.
-.. [3] B. Stellato et al., "OSQP: an operator splitting solver for quadratic
-   programs", Math. Prog. Comp. 12, 2020.
 """
 
 from __future__ import annotations
@@ -94,7 +92,7 @@ __all__ = ["DENSE_MAX_HORIZON", "Solver", "TrackingQPSolution", "solve_tracking_
 #: The env's default weights: the defaults of :func:`solve_tracking_qp`.
 _W0 = RewardWeights()
 
-Solver = Literal["auto", "clarabel", "osqp", "dense"]
+Solver = Literal["auto", "clarabel", "dense"]
 
 #: Longest horizon for which ``solver="auto"`` uses the condensed (dense) solver.
 #: The condensed command-to-position matrix grows like the plant's largest pole to
@@ -125,10 +123,10 @@ class TrackingQPSolution:
         The cost evaluated at the solver's own (unrounded) actions and positions, for
         comparison with ``cost``.
     status : str
-        Solver status (``"Solved"`` for Clarabel, ``"solved"`` for OSQP,
-        ``"solved"`` for the dense active-set solver).
+        Solver status (``"Solved"`` for Clarabel, ``"solved"`` for the dense
+        active-set solver).
     solver : str
-        Which solver produced the solution: ``"clarabel"``, ``"osqp"`` or ``"dense"``.
+        Which solver produced the solution: ``"clarabel"`` or ``"dense"``.
     solve_time : float
         Wall-clock time of the whole call (s).
     primal_residual : float
@@ -540,9 +538,9 @@ def _polish(
 
 
 def _solve_sparse(
-    d: _QPData, solver: str, tol: float, x0: NDArray[np.float64] | None
+    d: _QPData, tol: float
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], str, float]:
-    """Solve the sparse QP in (a, z). Returns a, z, status, primal residual."""
+    """Solve the sparse QP in (a, z) by Clarabel. Returns a, z, status, residual."""
     H = d.rho.shape[0]
     R = _effort_hessian(H, d.wa, d.wr)
     P = sp.block_diag([2.0 * R, sp.identity(H) * (2.0 * d.we)], format="csc")
@@ -550,59 +548,29 @@ def _solve_sparse(
     q[0] -= 2.0 * d.wr * d.a_prev
     Aeq = sp.hstack([-d.T_B, d.T_A], format="csc")
     Ibox = sp.hstack([sp.identity(H), sp.csc_matrix((H, H))], format="csc")
-    if solver == "clarabel":
-        import clarabel
+    import clarabel
 
-        Acl = sp.vstack([Aeq, Ibox, -Ibox], format="csc")
-        bcl = np.concatenate([d.c, np.ones(H), np.ones(H)])
-        settings = clarabel.DefaultSettings()
-        settings.verbose = False
-        settings.tol_gap_abs = tol
-        settings.tol_gap_rel = tol
-        settings.tol_feas = tol
-        settings.max_iter = 500
-        cones = [clarabel.ZeroConeT(H), clarabel.NonnegativeConeT(2 * H)]
-        sol = clarabel.DefaultSolver(
-            sp.triu(P, format="csc"), q, Acl, bcl, cones, settings
-        ).solve()
-        status = str(sol.status)
-        if sol.status != clarabel.SolverStatus.Solved:
-            raise RuntimeError(
-                f"Clarabel failed on the tracking QP: status {status} "
-                f"(primal residual {sol.r_prim:.3g}, dual residual {sol.r_dual:.3g})"
-            )
-        x = np.asarray(sol.x, dtype=np.float64)
-        x = _polish(P, q, Aeq, d.c, x, H)
-        return x[:H], x[H:], status, float(sol.r_prim)
-    if solver == "osqp":
-        import osqp
-
-        Aos = sp.vstack([Aeq, Ibox], format="csc")
-        lo = np.concatenate([d.c, -np.ones(H)])
-        hi = np.concatenate([d.c, np.ones(H)])
-        model = osqp.OSQP()
-        model.setup(
-            sp.triu(P, format="csc"), q, Aos, lo, hi,
-            eps_abs=tol, eps_rel=tol, polishing=True, verbose=False,
-            max_iter=200_000, polish_refine_iter=10,
-        )  # fmt: skip
-        if x0 is not None:
-            a0 = np.clip(x0, -1.0, 1.0)
-            z0 = scipy.sparse.linalg.spsolve_triangular(
-                d.T_A.tocsr(), d.T_B @ a0 + d.c, lower=True
-            )
-            model.warm_start(x=np.concatenate([a0, z0]))
-        res = model.solve(raise_error=False)  # the status is checked below
-        status = str(res.info.status)
-        if status != "solved":
-            raise RuntimeError(
-                f"OSQP failed on the tracking QP: status {status!r} "
-                f"(primal residual {res.info.prim_res:.3g})"
-            )
-        x = np.asarray(res.x, dtype=np.float64)
-        x = _polish(P, q, Aeq, d.c, x, H)
-        return x[:H], x[H:], status, float(res.info.prim_res)
-    raise ValueError(f"unknown sparse solver {solver!r}")  # pragma: no cover
+    Acl = sp.vstack([Aeq, Ibox, -Ibox], format="csc")
+    bcl = np.concatenate([d.c, np.ones(H), np.ones(H)])
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = tol
+    settings.tol_gap_rel = tol
+    settings.tol_feas = tol
+    settings.max_iter = 500
+    cones = [clarabel.ZeroConeT(H), clarabel.NonnegativeConeT(2 * H)]
+    sol = clarabel.DefaultSolver(
+        sp.triu(P, format="csc"), q, Acl, bcl, cones, settings
+    ).solve()
+    status = str(sol.status)
+    if sol.status != clarabel.SolverStatus.Solved:
+        raise RuntimeError(
+            f"Clarabel failed on the tracking QP: status {status} "
+            f"(primal residual {sol.r_prim:.3g}, dual residual {sol.r_dual:.3g})"
+        )
+    x = np.asarray(sol.x, dtype=np.float64)
+    x = _polish(P, q, Aeq, d.c, x, H)
+    return x[:H], x[H:], status, float(sol.r_prim)
 
 
 def _box_qp_active_set(
@@ -740,14 +708,14 @@ def solve_tracking_qp(
         ``a_{k0-1}`` for the first action-rate term.
     tol : float, default 1e-9
         Solver tolerance (scaled units).
-    solver : {"auto", "clarabel", "osqp", "dense"}, default "auto"
-        Interior point, ADMM with polishing (both sparse), or the condensed exact
-        active set; ``"auto"``: ``"dense"`` for ``H <= DENSE_MAX_HORIZON`` (Clarabel
-        if the condensed Hessian is singular), else ``"clarabel"``.
+    solver : {"auto", "clarabel", "dense"}, default "auto"
+        Interior point on the sparse problem, or the condensed exact active set;
+        ``"auto"``: ``"dense"`` for ``H <= DENSE_MAX_HORIZON`` (Clarabel if the
+        condensed Hessian is singular), else ``"clarabel"``.
     float32_actions : bool, default True
         Round the actions to float32 values (the env casts actions to float32).
     initial_guess : array_like, shape (H,), optional
-        Warm start for the dense and OSQP solvers (ignored by Clarabel).
+        Warm start for the dense solver (ignored by Clarabel).
     consistency_rtol : float, default 1e-6
         Largest accepted relative gap of the recomputed cost to the objective.
 
@@ -807,9 +775,9 @@ def _check_settings(
         raise ValueError(f"a_prev must be finite, got {a_prev!r}")
     if not (np.isfinite(tol) and tol > 0):
         raise ValueError(f"tol must be finite and > 0, got {tol!r}")
-    if solver not in ("auto", "clarabel", "osqp", "dense"):
+    if solver not in ("auto", "clarabel", "dense"):
         raise ValueError(
-            f"solver must be 'auto', 'clarabel', 'osqp' or 'dense', got {solver!r}"
+            f"solver must be 'auto', 'clarabel' or 'dense', got {solver!r}"
         )
     if initial_guess is None:
         return None
@@ -845,7 +813,7 @@ def _solve(
                 ) from None
             chosen = "clarabel"
     d = _qp_data(p)
-    a, z, status, pres = _solve_sparse(d, chosen, tol, x0)
+    a, z, status, pres = _solve_sparse(d, tol)
     return a, z, status, pres, chosen
 
 
