@@ -276,7 +276,18 @@ class ModelSchedule:
             raise ValueError(
                 f"all models of a schedule must share one dt, got {sorted(dts)}"
             )
-        _set_entries(self, entries)
+        object.__setattr__(self, "entries", entries)
+        models = tuple(m for _, m in entries)
+        dt = entries[0][1].dt
+        derived = {
+            "_models": models,
+            "_na": max(m.na for m in models),
+            "_nb": max(m.nb for m in models),
+            "_changes": tuple(sample_index(t, dt) for t, _ in entries[1:]),
+            "_times": tuple(t for t, _ in entries[1:]),
+        }
+        for key, value in derived.items():
+            object.__setattr__(self, key, value)
 
     @property
     def dt(self) -> float:
@@ -342,26 +353,6 @@ class ModelSchedule:
         )
 
     __hash__ = None  # type: ignore[assignment]
-
-
-def _set_entries(
-    schedule: ModelSchedule, entries: tuple[tuple[float, ARXModel], ...]
-) -> None:
-    """Set a schedule's (checked) ``entries`` and what is derived from them."""
-    object.__setattr__(schedule, "entries", entries)
-    # Read by every reset of an env (the plant, the info templates, the checks):
-    # computed once here, ~20 us of an EHA-Random-v0 reset otherwise.
-    models = tuple(m for _, m in entries)
-    dt = entries[0][1].dt
-    derived = {
-        "_models": models,
-        "_na": max(m.na for m in models),
-        "_nb": max(m.nb for m in models),
-        "_changes": tuple(sample_index(t, dt) for t, _ in entries[1:]),
-        "_times": tuple(t for t, _ in entries[1:]),
-    }
-    for key, value in derived.items():
-        object.__setattr__(schedule, key, value)
 
 
 def paper_schedule(
@@ -497,11 +488,7 @@ class RandomChangeSampler:
         return H.A + alpha * dA, H.B * gain
 
     def __call__(self, rng: np.random.Generator) -> ModelSchedule:
-        """Draw a schedule.
-
-        The nominal H is one shared (immutable) model per ``model_set``: rebuilding
-        ``paper_models`` three times per draw was ~60 % of an EHA-Random-v0 reset.
-        """
+        """Draw a schedule."""
         return self.schedule_of(*self.draw(rng))
 
     def schedule_of(self, t: float, alpha: float, kappa: float) -> ModelSchedule:
@@ -509,14 +496,7 @@ class RandomChangeSampler:
         H = _sampler_models(self.model_set)[0]
         A, B = self.changed_polynomials(alpha, kappa)
         name = f"H(alpha={alpha:.3f}, gain={kappa:.3f})"
-        entries = ((0.0, H), (t, _valid_model(A, B, H.dt, name)))
-        if not t > 0.0:  # (a range reaching below half a sample): its error
-            return ModelSchedule(entries)
-        # Valid by construction (0 < t, finite; one dt): the checks of
-        # ModelSchedule.__post_init__ were ~15 % of an EHA-Random-v0 reset.
-        schedule = object.__new__(ModelSchedule)
-        _set_entries(schedule, entries)
-        return schedule
+        return ModelSchedule(((0.0, H), (t, ARXModel(A, B, H.dt, name))))
 
 
 @functools.lru_cache(maxsize=len(MODEL_SETS))
@@ -529,18 +509,3 @@ def _sampler_models(model_set: str) -> tuple[ARXModel, np.ndarray]:
     dA = H2.A - H.A
     dA.setflags(write=False)
     return H, dA
-
-
-def _valid_model(A: np.ndarray, B: np.ndarray, dt: float, name: str) -> ARXModel:
-    """An ARXModel of coefficients valid by construction, without re-checking them.
-
-    The sampler's ``A = A_H + alpha dA`` has ``A[0] = 1`` exactly (``dA[0] = 0``) and
-    ``B = kappa B_H`` has ``B[0] = 0``; both are finite float64 (finite ranges). The
-    checks of ``ARXModel.__post_init__`` cost ~40 us, most of the draw.
-    """
-    A.setflags(write=False)
-    B.setflags(write=False)
-    model = object.__new__(ARXModel)
-    for key, value in (("A", A), ("B", B), ("dt", dt), ("name", name)):
-        object.__setattr__(model, key, value)
-    return model
