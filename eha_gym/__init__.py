@@ -69,7 +69,6 @@ register(
     order_enforce=False,
     kwargs={
         "plant": "physical",
-        "physical_model": "v1",
         # Square wave about mid-stroke (the rod rests at 75 mm), and the displacement
         # sensor's noise (50 um).
         "reference_kwargs": {"low": 0.055, "high": 0.095},

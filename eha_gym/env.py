@@ -249,8 +249,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
     - ``reward``: ``"scaled"`` (default) or ``"cost"`` (above).
     - ``notification``: ``"none"`` (default), ``"flag"`` or ``"parameters"``: what
       the observation tells of a change (above).
-    - ``physical_model``: ``"v1"`` (default, the only one), the rig of
-      :mod:`eha_gym.core.hydraulics` (``EHA-Physical-v1``): ``schedule`` takes
+    - With ``plant="physical"`` (``EHA-Physical-v1``), ``schedule`` takes
       ``HydraulicParams`` and ``(time, params[, ramp])`` entries (drifts), the
       position sensor's faults apply to the measurement, and an end-stop impact or
       an overpressure ends the episode (``termination_reason`` ``"end_stop_impact"``
@@ -382,11 +381,6 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
     def plant(self) -> str:
         """``"arx"`` or ``"physical"``."""
         return self._config.plant
-
-    @property
-    def physical_model(self) -> str:
-        """``"v1"``: the rig model of ``plant="physical"``."""
-        return self._config.physical_model
 
     @property
     def observation_layout(self) -> ObservationLayout:

@@ -18,7 +18,6 @@ import pytest
 from scipy.optimize import brentq
 
 import eha_gym
-from eha_gym import EHAEnv
 from eha_gym.core.hydraulics import (
     ACCURACY,
     DEFAULT_SUBSTEPS,
@@ -507,8 +506,7 @@ def test_v0_is_retired() -> None:
     """EHA-Physical-v0 is gone: Gymnasium's own error for a deprecated version.
 
     Its poles came from a spring and a 151 ms amplifier lag the rig lacks. With
-    EHA-Physical-v1 registered Gymnasium names v1 in the error; the keyword of the
-    rig model takes "v1" only.
+    EHA-Physical-v1 registered Gymnasium names v1 in the error.
     """
     assert "EHA-Physical-v0" not in gym.registry
     assert "EHA-Physical-v0" not in eha_gym.ENV_IDS
@@ -516,9 +514,6 @@ def test_v0_is_retired() -> None:
         gym.make("EHA-Physical-v0")
     with pytest.raises(gym.error.DeprecatedEnv, match="EHA-Physical-v1"):
         gym.make_vec("EHA-Physical-v0", num_envs=2)
-    with pytest.raises(ValueError, match="unknown physical_model 'v0'"):
-        EHAEnv(plant="physical", physical_model="v0")
-    assert EHAEnv(plant="physical").physical_model == "v1"
 
 
 def _real_poles(th: np.ndarray) -> np.ndarray:

@@ -177,8 +177,6 @@ def test_v1_ends_the_episodes_the_plant_fails_in():
 def test_v1_registered_and_rejects_v0_and_other_plants():
     spec = gym.spec("EHA-Physical-v1")
     assert spec.vector_entry_point == "eha_gym.physical_vector_env:HydraulicVectorEnv"
-    with pytest.raises(ValueError, match="unknown physical_model 'v0'"):
-        HydraulicVectorEnv(num_envs=2, physical_model="v0")
     with pytest.raises(ValueError, match="plant='physical', got plant='arx'"):
         HydraulicVectorEnv(num_envs=2, plant="arx")
 

@@ -54,9 +54,6 @@ POSITION_SCALE = 0.1
 OBS_BOUND = 10.0
 #: Plants an env can step.
 PLANTS = ("arx", "physical")
-#: The physical rig models: ``"v1"`` (:mod:`eha_gym.core.hydraulics`,
-#: EHA-Physical-v1), the only one.
-PHYSICAL_MODELS = ("v1",)
 #: The most sub-steps per sample the ``substeps`` keyword accepts (the rig's).
 MAX_SUBSTEPS = 10_000
 #: Default ``change_time``: the middle of the episode, ``duration / 2`` (25 s of the
@@ -266,7 +263,6 @@ class EnvConfig:
     duration: float = 50.0
     plant: str = "arx"
     observation_dtype: Any = np.float64
-    physical_model: str = "v1"
     substeps: int | None = None
     notification: str = "none"
     reward: str = "scaled"
@@ -362,11 +358,6 @@ class EnvConfig:
             raise ValueError(
                 f"unknown notification {self.notification!r}; "
                 f"expected one of {NOTIFICATION_LEVELS}"
-            )
-        if self.physical_model not in PHYSICAL_MODELS:
-            raise ValueError(
-                f"unknown physical_model {self.physical_model!r}; "
-                f"expected one of {PHYSICAL_MODELS}"
             )
         put = object.__setattr__
         put(self, "substeps", self._check_substeps())
