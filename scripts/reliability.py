@@ -95,18 +95,6 @@ def parse_args(argv: list[str] | None = None) -> Args:
     return args
 
 
-def write_doc_section(path: str, text: str) -> None:
-    """Replace the text between the spikes markers of ``path`` (appended if none)."""
-    page = Path(path).read_text(encoding="utf-8") if Path(path).exists() else ""
-    block = f"{SPIKES_BEGIN}\n{text}{SPIKES_END}"
-    if SPIKES_BEGIN in page and SPIKES_END in page:
-        head, rest = page.split(SPIKES_BEGIN, 1)
-        page = head + block + rest.split(SPIKES_END, 1)[1]
-    else:
-        page = page.rstrip("\n") + "\n\n" + block + "\n"
-    cli.atomic_write_text(Path(path), page)
-
-
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = parse_args(argv)
     from baselines.benchmark import reliability as rel
@@ -135,7 +123,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     )
     md = header + rel.render(results)
     if args.doc:
-        write_doc_section(args.doc, header + rel.render_spikes(results["spikes"]))
+        page = Path(args.doc)
+        block = (header + rel.render_spikes(results["spikes"])).rstrip("\n")
+        text = cli.replace_between(page.read_text(), SPIKES_BEGIN, SPIKES_END, block)
+        cli.atomic_write_text(page, text)
     cli.atomic_write_json(out / "reliability.json", results, indent=2, default=str)
     cli.atomic_write_text(out / "reliability.md", md)
     print(md)
