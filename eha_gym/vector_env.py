@@ -885,6 +885,3 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
     def steps(self) -> np.ndarray:
         """Per-env sample index ``k`` of the current observation, shape (N,)."""
         return self._steps.copy()
-
-    def close_extras(self, **kwargs: Any) -> None:
-        """Nothing to release."""

@@ -154,10 +154,6 @@ class TrainConfig:
         """The episodes of the periodic evaluation (model selection)."""
         return validation_episodes(self.env_id, self.eval_episodes, self.env_kwargs)
 
-    def validation_seeds(self) -> list[int]:
-        """The seeds of the periodic evaluation."""
-        return [e.seed for e in self.validation_episodes()]
-
     def check(self) -> None:
         """Check every value before any work.
 
@@ -340,11 +336,6 @@ class TrainResult:
     def best_cost(self) -> float:
         """Mean validation cost of the kept model."""
         return float(self.metadata["best_eval_cost_mean"])
-
-    @property
-    def final_directory(self) -> Path:
-        """The checkpoint folder of the model of the last step."""
-        return self.directory / FINAL_DIR
 
 
 def _metadata(

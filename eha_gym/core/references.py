@@ -1,10 +1,9 @@
 """Reference (set-point) generators for the EHA position loop.
 
 Every generator is a small frozen object with documented parameters (SI units: metres
-and seconds) and one method that matters, :meth:`Reference.sample`, which returns the
+and seconds) and one method, :meth:`Reference.sample`, which returns the
 whole signal ``r(0..n-1)`` at sampling time ``dt``. Random generators draw only from
-the ``rng`` they are given (the env passes a child of its ``np_random``). ``value(k)``
-and ``preview(k, p)`` are conveniences over :meth:`sample`.
+the ``rng`` they are given (the env passes a child of its ``np_random``).
 
 The default, :class:`SquareWave` between 10 mm and 50 mm with a 5 s period, stays
 inside the rig's 150 mm stroke and, through its steps, excites all six ARX parameters
@@ -107,18 +106,6 @@ class Reference(ABC):
         if not np.all(np.isfinite(r)):
             raise ValueError(f"{type(self).__name__} produced non-finite values")
         return r
-
-    def value(
-        self, k: int, dt: float = 0.05, rng: np.random.Generator | None = None
-    ) -> float:
-        """``r(k)`` [m]."""
-        return float(self.sample(int(k) + 1, dt, rng)[-1])
-
-    def preview(
-        self, k: int, p: int, dt: float = 0.05, rng: np.random.Generator | None = None
-    ) -> np.ndarray:
-        """``r(k+1..k+p)`` [m]."""
-        return self.sample(int(k) + int(p) + 1, dt, rng)[k + 1 :]
 
 
 @dataclass(frozen=True)
