@@ -20,9 +20,7 @@ __all__ = ["clairvoyant_optimum", "env_polynomials"]
 
 #: Keywords of :func:`solve_tracking_qp` that :func:`clairvoyant_optimum` passes on;
 #: the plant, reference, weights and initial state always come from the env.
-_SOLVER_KEYWORDS = frozenset(
-    {"tol", "solver", "float32_actions", "initial_guess", "consistency_rtol"}
-)
+_SOLVER_KEYWORDS = frozenset({"tol", "solver", "initial_guess", "consistency_rtol"})
 
 
 def env_polynomials(env: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -65,7 +63,7 @@ def clairvoyant_optimum(
         Reset options of the episode.
     **qp_kwargs
         Solver options of :func:`solve_tracking_qp`: ``tol``, ``solver``,
-        ``float32_actions``, ``initial_guess``, ``consistency_rtol``.
+        ``initial_guess``, ``consistency_rtol``.
 
     Returns
     -------
@@ -89,8 +87,8 @@ def clairvoyant_optimum(
     ``r = reference_array``, step ``k`` of the episode is row ``k`` of the QP with
     ``A_seq = A[1:N+1]``, ``B_seq = B[1:N+1]``, ``reference = r[1:N+1]`` and the
     initial history of ``initial_history()``. Measurement noise does not enter the
-    cost, so the bound holds for any noise level. With ``float32_actions`` (the
-    default) the returned actions are float32 values whose replay through the env
+    cost, so the bound holds for any noise level. The returned actions are float32
+    values whose replay through the env
     (``env.step(np.array([a], np.float32))``) reproduces ``cost`` to rounding, even
     through the open-loop unstable H' (see :func:`solve_tracking_qp`).
 

@@ -109,7 +109,7 @@ class TrackingQPSolution:
     ----------
     actions : ndarray, shape (H,)
         Optimal normalised actions ``a_0 .. a_{H-1}`` in [-1, 1] (float64 values that
-        are exactly representable in float32 when ``float32_actions=True``).
+        are exactly representable in float32, as the env casts actions).
     voltages : ndarray, shape (H,)
         Valve commands ``u_max * actions`` (V).
     positions : ndarray, shape (H,)
@@ -249,7 +249,6 @@ def _simulate(
     y_past: NDArray[np.float64],
     u_past: NDArray[np.float64],
     targets: NDArray[np.float64] | None = None,
-    float32: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Run the ARX recursion; optionally re-derive each action to hit ``targets``.
 
@@ -261,7 +260,7 @@ def _simulate(
 
     With ``targets`` given, step ``j``'s action is re-derived from the position the
     solver planned, ``a_j = (targets[j] - free_j) / (b_1(j) u_max)`` (then rounded to
-    float32 if asked, and clipped to [-1, 1]): a deadbeat correction that keeps the
+    float32 and clipped to [-1, 1]): a deadbeat correction that keeps the
     replay on the optimal trajectory.
 
     Returns positions (m), actions and voltages (V), each of shape (H,).
@@ -278,9 +277,7 @@ def _simulate(
     for j in range(H):
         if targets is not None:
             free = arx_output(a_rows[j], b_rows[j], yh, [0.0, *uh])
-            a = (float(targets[j]) - free) / (b_rows[j][0] * u_max)
-            if float32:
-                a = float(np.float32(a))
+            a = float(np.float32((float(targets[j]) - free) / (b_rows[j][0] * u_max)))
             acts[j] = min(1.0, max(-1.0, a))
         volts[j] = acts[j] * u_max  # as the env: u = a * u_max
         up = [volts[j], *uh]
@@ -681,7 +678,6 @@ def solve_tracking_qp(
     a_prev: float = 0.0,
     tol: float = 1e-9,
     solver: Solver = "auto",
-    float32_actions: bool = True,
     initial_guess: ArrayLike | None = None,
     consistency_rtol: float = 1e-6,
 ) -> TrackingQPSolution:
@@ -712,8 +708,6 @@ def solve_tracking_qp(
         Interior point on the sparse problem, or the condensed exact active set;
         ``"auto"``: ``"dense"`` for ``H <= DENSE_MAX_HORIZON`` (Clarabel if the
         condensed Hessian is singular), else ``"clarabel"``.
-    float32_actions : bool, default True
-        Round the actions to float32 values (the env casts actions to float32).
     initial_guess : array_like, shape (H,), optional
         Warm start for the dense solver (ignored by Clarabel).
     consistency_rtol : float, default 1e-6
@@ -738,7 +732,7 @@ def solve_tracking_qp(
     x0 = _check_settings(a_prev, tol, solver, initial_guess, r.shape[0])
     p = _Problem(A, B, r, _Past(yp, up, float(a_prev)), float(u_max), w)
     a, z, status, pres, chosen = _solve(p, solver, tol, x0)
-    rep = _replay(p, a, z, float32_actions, consistency_rtol)
+    rep = _replay(p, a, z, consistency_rtol)
     for arr in (rep.actions, rep.voltages, rep.positions):
         arr.setflags(write=False)
     return TrackingQPSolution(
@@ -831,7 +825,6 @@ def _replay(
     p: _Problem,
     a: NDArray[np.float64],
     z: NDArray[np.float64],
-    float32_actions: bool,
     consistency_rtol: float,
     stable: bool | None = None,
 ) -> _Replay:
@@ -841,8 +834,7 @@ def _replay(
     # loses ~|const| * eps to cancellation, which is large next to a small optimum.
     obj = _tracking_cost(a, z * w.error_scale, r, past.a_prev, w)
     a = np.clip(a, -1.0, 1.0)
-    if float32_actions:
-        a = a.astype(np.float32).astype(np.float64)
+    a = a.astype(np.float32).astype(np.float64)  # the env casts actions to float32
     modes = ["open-loop", "deadbeat"]
     if not (_is_stable(A) if stable is None else stable):
         modes.reverse()
@@ -853,9 +845,7 @@ def _replay(
     for mode in modes:
         targets = None if mode == "open-loop" else z * w.error_scale
         with np.errstate(all="ignore"):  # a diverging replay is detected just below
-            y, acts, volts = _simulate(
-                A, B, a, u_max, past.y, past.u, targets=targets, float32=float32_actions
-            )
+            y, acts, volts = _simulate(A, B, a, u_max, past.y, past.u, targets=targets)
             cost = _tracking_cost(acts, y, r, past.a_prev, w)
         if np.isfinite(cost) and abs(cost - obj) <= gap_tol:
             return _Replay(acts, y, volts, cost, obj, mode)
