@@ -162,13 +162,14 @@ def draw_actions(space: Any, n: int, seed: int = 0) -> list[Any]:
     """``n`` actions of ``space`` drawn ahead from a seeded generator (uniform).
 
     A list of one object per step for every space (ints for ``Discrete``, arrays
-    of ``space.shape`` for ``Box``), so that no env pays the harness's work in its
-    step: iterating the rows of one drawn array makes a view per step (~0.2 us, 6 %
-    of an EHA-v0 step) where CartPole's ints cost nothing.
+    of ``space.shape`` for ``MultiDiscrete`` and ``Box``, batched ones included), so
+    that no env pays the harness's work in its step.
     """
     rng = np.random.default_rng(seed)
     if isinstance(space, gym.spaces.Discrete):
         return rng.integers(0, int(space.n), size=n).tolist()
+    if isinstance(space, gym.spaces.MultiDiscrete):
+        return list(rng.integers(0, space.nvec, size=(n, *space.shape)))
     low, high = space.low, space.high
     return list(rng.uniform(low, high, size=(n, *space.shape)).astype(space.dtype))
 
@@ -197,14 +198,6 @@ def single_envs_random(cfg: SpeedConfig, res: Results) -> None:
         rate = _random_action_rate(env, actions)
         cases.append((f"{env_id} gym.make random actions", rate, {}))
     _interleaved(res, "random actions", "steps/s", cases, cfg.repeats)
-
-
-def _drawn_vector_actions(space: Any, steps: int, seed: int = 0) -> Any:
-    """``steps`` batched actions of ``space`` drawn ahead (uniform)."""
-    rng = np.random.default_rng(seed)
-    if isinstance(space, gym.spaces.MultiDiscrete):
-        return rng.integers(0, space.nvec, size=(steps, *space.shape))
-    return rng.uniform(space.low, space.high, (steps, *space.shape)).astype(space.dtype)
 
 
 def _vector_random_rate(envs: Any, actions: Any) -> Callable[[], float]:
@@ -238,7 +231,7 @@ def vector_envs(cfg: SpeedConfig, res: Results) -> None:
     )
     cases: list[Case] = []
     for name, e in envs:
-        rate = _vector_random_rate(e, _drawn_vector_actions(e.action_space, steps))
+        rate = _vector_random_rate(e, draw_actions(e.action_space, steps))
         cases.append((f"{name} N={N} random actions", rate, {"n_envs": N}))
     _interleaved(res, "vector env", "env-steps/s", cases, cfg.repeats)
 
@@ -280,7 +273,7 @@ def physical_vector(cfg: SpeedConfig, res: Results) -> None:
     single = gym.make("EHA-Physical-v1")
     make: dict[str, Any] = dict(num_envs=N, vectorization_mode="vector_entry_point")
     vec = gym.make_vec("EHA-Physical-v1", **make)
-    actions = _drawn_vector_actions(vec.action_space, steps)
+    actions = draw_actions(vec.action_space, steps)
     single_actions = draw_actions(single.action_space, cfg.physical_steps)
     cases: list[Case] = [
         (
@@ -402,9 +395,6 @@ def benchmark_wall_time(cfg: SpeedConfig, res: Results) -> None:
         res.skip("benchmark", "--no-benchmark (or --quick)")
         return
     script = _ROOT / "scripts" / "benchmark.py"
-    if not script.exists():
-        res.skip("benchmark", f"{script} not found")
-        return
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, str(script), "--quick", "--no-figures", "--no-progress"]
         t0 = time.perf_counter()
