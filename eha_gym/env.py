@@ -42,7 +42,6 @@ __all__ = [
 ]
 
 _INV_SCALE = 1.0 / POSITION_SCALE
-_copysign = math.copysign
 _INF = math.inf
 #: Reference classes whose non-random instances draw nothing from their rng.
 _DETERMINISTIC = (*REFERENCES.values(), ArrayReference)
@@ -327,10 +326,6 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self._obs_buf = np.zeros(size, dtype=self._config.observation_dtype)
         self._obs_index = _observation_index(n, h, p)
         self._y_write = self._y_at + h - 1  # y(k) goes to _y_write + k
-        # The reference part of _obs_buf holds this (set by _fill_streams).
-        self._ref_in_buf: np.ndarray | None = None
-        # Whether the initial positions in _obs_buf are +0.0 (see _fill_streams).
-        self._zero_hist = True
         # (reference, reference_array, its list, scaled copy) of a deterministic one.
         self._ref_cache: tuple[Any, np.ndarray, list[float], np.ndarray] | None = None
         self._zeros: list[float] = []  # the noise stream of a noise-free ARX plant
@@ -517,27 +512,14 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         The observation of step k is one fancy-indexed read of them.
         """
         buf = self._obs_buf
-        if self._ref_in_buf is not self._ref_scaled:  # (only reset writes this part)
-            buf[: self._ref_scaled.size] = self._ref_scaled
-            self._ref_in_buf = self._ref_scaled
+        buf[: self._ref_scaled.size] = self._ref_scaled
         # The plant was at rest at y(0) before the episode: past positions are y(0),
-        # past actions 0. Steps write after these entries, so a reset from +0.0 (an
-        # ARX plant without noise) into entries a reset from +0.0 wrote keeps them;
-        # the past actions are the zeros the buffer was made of.
-        zero = y == 0.0 and ym == 0.0 and _copysign(1.0, y) + _copysign(1.0, ym) > 0
-        if not (zero and self._zero_hist):
-            h = self._layout.history_length
-            buf[self._y_at : self._y_at + h - 1] = self._clip_obs(y * _INV_SCALE)
-            buf[self._y_at + h - 1] = self._clip_obs(ym * _INV_SCALE)
-            self._zero_hist = zero
-
-    @staticmethod
-    def _clip_obs(v: float) -> float:
-        if v > OBS_BOUND:
-            return OBS_BOUND
-        if v < -OBS_BOUND:
-            return -OBS_BOUND
-        return v
+        # past actions 0 (the zeros the buffer was made of: steps write after them).
+        h = self._layout.history_length
+        buf[self._y_at : self._y_at + h - 1] = min(
+            max(y * _INV_SCALE, -OBS_BOUND), OBS_BOUND
+        )
+        buf[self._y_at + h - 1] = min(max(ym * _INV_SCALE, -OBS_BOUND), OBS_BOUND)
 
     def _obs(self) -> np.ndarray:
         obs = self._obs_buf[self._obs_index[self._k]]

@@ -204,13 +204,6 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
     step to step until some env's parameters change (a change, or the reset of an
     env past one).
 
-    ## Speed
-
-    A step is a fixed number of numpy calls whatever N (see docs/SPEED.md): the
-    histories are time-major streams read in place, temporaries live in scratch
-    buffers, and while the envs run in lock step (same sample, same deterministic
-    reference) the reference and time are broadcast rather than gathered.
-
     Parameters
     ----------
     num_envs : int
@@ -242,12 +235,11 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
 
     Notes
     -----
-    State is kept as arrays over envs: the past outputs ``(na, N)``, the past commands
-    ``(nb, N)``, the coefficients in force ``(na + nb, N)``, and per-episode arrays laid
-    out sample-major, the reference ``(steps + 1 + p, N)`` and the measurement noise
-    ``(steps + 1, N)``. A step is then a fixed number of numpy operations whatever
-    ``N``; only the envs being reset with a callable schedule or a random reference
-    loop in Python (one draw each).
+    State is kept as arrays over envs (histories as time-major streams read in place,
+    the coefficients in force, per-episode reference and noise tables), so a step is a
+    fixed number of numpy calls whatever ``N`` (docs/SPEED.md); only the envs being
+    reset with a callable schedule or a random reference loop in Python (one draw
+    each).
 
     Examples
     --------
