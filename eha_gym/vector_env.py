@@ -456,24 +456,13 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
         elif first_change != _NEVER and len(idx):  # all at sample 0: one group
             events = self._change_events
             events.setdefault(self._clock + first_change, []).append(idx)
-        # Envs idx are at sample 0. A reset of every env (reset()) puts them in lock
-        # step and the next truncation max_steps away; an autoreset (inside a step,
-        # which has counted every other env past sample 0) leaves them out of lock
-        # step, and it can only put the next truncation further off: the countdown
+        # Envs idx are at sample 0. A reset of every env (reset()) puts the next
+        # truncation max_steps away; an autoreset (inside a step, which has counted
+        # every other env past sample 0) can only put it further off: the countdown
         # stays as it is (a step that finds it due recounts it).
-        whole = len(idx) == self.num_envs
-        if whole:
+        if len(idx) == self.num_envs:
             self._update_due()
-        self._same_k = whole
-        if self._uniform_ref is not None:
-            own = 0
-            same_row = True
-        else:
-            base = self._ref_base
-            own = int(_count(self._own_ref))
-            same_row = own == 0 and bool((base == base[0]).all())
-        self._lockstep = self._same_k and same_row
-        self._unit_stride = own == 0
+        self._unit_stride = self._uniform_ref is not None or not _count(self._own_ref)
 
     def _update_due(self) -> None:
         limit = self.max_steps
@@ -682,8 +671,6 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
         """The measured positions ``y + noise(k)`` (fresh)."""
         if self._noise is None:
             return y.copy()
-        if self._same_k:
-            return y + self._noise[int(k[0])]
         N = self.num_envs
         ik = np.multiply(k, N, out=self._ik)
         ik += self._arange
@@ -719,7 +706,7 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
         observed[1] = a
 
     def _end_next_step(
-        self, rk: np.ndarray | None, r: np.ndarray, out: _StepResult
+        self, rk: np.ndarray, r: np.ndarray, out: _StepResult
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Next-step autoreset: reset the envs that ended at the previous step."""
         reward, terminated, truncated, reason, any_done = out[:5]
@@ -737,11 +724,8 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
                 cost[idx] = 0.0
                 self._cost_mask = ~self._prev_done
             truncated[idx] = False  # (terminated is False there already)
-            if (
-                rk is None
-                or self._lockstep
-                or self._ref_flat is not flat
-                or (rk is self._steps and self._uniform_ref != shared)
+            if self._ref_flat is not flat or (
+                rk is self._steps and self._uniform_ref != shared
             ):
                 rk = self._ref_index()
                 r = self._reference_now(rk)
@@ -766,7 +750,7 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
         return self._observe(rk), reward, terminated, truncated, info
 
     def _end_same_step(
-        self, rk: np.ndarray | None, r: np.ndarray, out: _StepResult
+        self, rk: np.ndarray, r: np.ndarray, out: _StepResult
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Same-step autoreset: reset the envs that end now; the last step in info."""
         reward, terminated, truncated, reason, any_done = out[:5]
@@ -797,29 +781,20 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
         info["_final_info"] = done
         return self._observe(rk), reward, terminated, truncated, info
 
-    def _observe(self, rk: np.ndarray | None) -> np.ndarray:
+    def _observe(self, rk: np.ndarray) -> np.ndarray:
         """A fresh observation batch, written once: shape (N, D), Fortran order.
 
         ``rk`` as for :meth:`_reference_now`.
         """
         h, p = self._history, self._preview
         out = np.empty((self.observation_layout.size, self.num_envs), self._obs_dtype)
-        if rk is None:
-            ref_obs = self._ref_obs_flat
-            at = int(self._ref_base[0] + self._steps[0])
-            out[0] = ref_obs[at]
-            for i in range(p):
-                out[1 + 2 * h + i] = ref_obs[at + 1 + i]
-        else:
-            ref_obs = self._ref_tables(rk)[1]
-            ref_obs.take(rk, out=out[0], mode="clip")
-            for i in range(p):
-                ahead = (
-                    rk + (1 + i)
-                    if self._unit_stride
-                    else rk + (1 + i) * self._ref_stride
-                )
-                ref_obs.take(ahead, out=out[1 + 2 * h + i], mode="clip")
+        ref_obs = self._ref_tables(rk)[1]
+        ref_obs.take(rk, out=out[0], mode="clip")
+        for i in range(p):
+            ahead = (
+                rk + (1 + i) if self._unit_stride else rk + (1 + i) * self._ref_stride
+            )
+            ref_obs.take(ahead, out=out[1 + 2 * h + i], mode="clip")
         w = self._hist_row
         out[1 : 1 + h] = self._obs_hist[w : w + h, 0]
         out[1 + h : 1 + 2 * h] = self._obs_hist[w : w + h, 1]
@@ -840,14 +815,8 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
         if theta is None:
             theta = self._theta_info = self._theta_rows.copy()
             theta.flags.writeable = False
-        time: np.ndarray
-        if self._lockstep:
-            time = np.empty(self.num_envs)
-            time.fill(int(self._steps[0]) * self.dt)
-        else:
-            time = self._steps * self.dt
         info: dict[str, Any] = {
-            "time": time,
+            "time": self._steps * self.dt,
             "reference": reference,
             "position": self._position,
             "measured_position": self._measured,

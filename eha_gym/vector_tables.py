@@ -316,7 +316,6 @@ class EpisodeTables:
         # so that an autoreset into it writes nothing.
         self._uniform_ref: int | None = None
         self._rk = np.zeros(N, dtype=np.int64)
-        self._lockstep = self._same_k = False
         self._unit_stride = True
 
     def _shared_ref_row(self, reference: Any) -> int:
@@ -384,16 +383,12 @@ class EpisodeTables:
         self._ref_stride[idx] = N
         self._own_ref[idx] = True
 
-    def _ref_index(self) -> np.ndarray | None:
+    def _ref_index(self) -> np.ndarray:
         """Flat index of every env's current reference sample (a scratch buffer).
 
-        None in lock step: one reference row and one sample index for all envs, as
-        after a common reset with a deterministic reference. While every env reads
-        one shared row (``_uniform_ref``), the step counter itself: an index into
-        that row (see :meth:`_ref_tables`), with no arithmetic.
+        While every env reads one shared row (``_uniform_ref``), the step counter
+        itself: an index into that row (see :meth:`_ref_tables`), with no arithmetic.
         """
-        if self._lockstep:
-            return None
         if self._uniform_ref is not None:
             return self._steps
         if self._unit_stride:
@@ -412,13 +407,6 @@ class EpisodeTables:
             return self._ref_flat[at:], self._ref_obs_flat[at:]
         return self._ref_flat, self._ref_obs_flat
 
-    def _reference_now(self, rk: np.ndarray | None) -> np.ndarray:
-        """Every env's reference at its current sample (fresh).
-
-        ``rk`` from :meth:`_ref_index` (None: in lock step, one value broadcast).
-        """
-        if rk is None:
-            out = np.empty(self.num_envs)
-            out.fill(self._ref_flat[int(self._ref_base[0] + self._steps[0])])
-            return out
+    def _reference_now(self, rk: np.ndarray) -> np.ndarray:
+        """Every env's reference at its current sample (fresh); ``rk``: _ref_index's."""
         return self._ref_tables(rk)[0].take(rk, mode="clip")
