@@ -117,11 +117,6 @@ class Results:
         return None
 
 
-def _repeat(fn: Callable[[], float], repeats: int) -> list[float]:
-    fn()  # warm-up (imports, caches, first-episode allocations)
-    return [fn() for _ in range(repeats)]
-
-
 def _interleaved(
     res: Results, group: str, unit: str, cases: list[Case], repeats: int
 ) -> None:
@@ -372,21 +367,15 @@ def ppo(cfg: SpeedConfig, res: Results) -> None:
         ),
     ]
     n_steps = 128
-    for name, make in makers:
-        shares: list[float] = []
-        rate = _ppo_rate(make, cfg.ppo_timesteps, n_steps, shares)
-        samples = _repeat(rate, cfg.repeats)
-        res.add(
-            "ppo",
-            name,
-            "timesteps/s",
-            samples,
-            n_envs=n,
-            n_steps=n_steps,
-            n_epochs=2,
-            batch_size=256,
-        )
-        res.add("ppo", f"{name}: env step share of learn()", "%", shares[1:])
+    settings = dict(n_envs=n, n_steps=n_steps, n_epochs=2, batch_size=256)
+    shares: list[list[float]] = [[] for _ in makers]
+    cases: list[Case] = [
+        (name, _ppo_rate(make, cfg.ppo_timesteps, n_steps, got), settings)
+        for (name, make), got in zip(makers, shares, strict=True)
+    ]
+    _interleaved(res, "ppo", "timesteps/s", cases, cfg.repeats)
+    for (name, _), got in zip(makers, shares, strict=True):  # less the warm-up's
+        res.add("ppo", f"{name}: env step share of learn()", "%", got[1:])
 
 
 def benchmark_wall_time(cfg: SpeedConfig, res: Results) -> None:
