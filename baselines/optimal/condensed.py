@@ -1,9 +1,9 @@
 """The oracle MPC's tracking QP, condensed once per model window.
 
 :func:`baselines.optimal.qp.solve_tracking_qp` rebuilds and checks the whole problem at
-every call: for the MPC that is ~1.5 ms a step, most of it the same work again, since
-the plant rows of a horizon change only where the schedule changes (a few windows an
-episode). :class:`CondensedQP` keeps what depends on the rows alone (the condensed
+every call, for the MPC mostly the same work again at every step, since the plant rows
+of a horizon change only where the schedule changes (a few windows an episode).
+:class:`CondensedQP` keeps what depends on the rows alone (the condensed
 command-to-position matrix ``Phi``, the Hessian ``Q``, its inverse, the plant's
 stability); a step then costs a right-hand side, a matrix-vector product and, only
 where that unconstrained optimum leaves the box ``[-1, 1]``, the dense active-set

@@ -76,8 +76,8 @@ class OracleMPCController:
     ``r(k+1) .. r(k+p)`` from the preview, held at its last value (``r(k)`` when
     ``p = 0``) beyond it. The previous plan, shifted, warm-starts the solver. The QP
     of each distinct window of model rows is condensed once an episode
-    (:class:`~baselines.optimal.condensed.CondensedQP`: ~6x faster a step); where the
-    unconstrained optimum lies in the box it is the solution, no QP iteration.
+    (:class:`~baselines.optimal.condensed.CondensedQP`); where the unconstrained
+    optimum lies in the box it is the solution, no QP iteration.
 
     Examples
     --------

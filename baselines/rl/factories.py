@@ -126,8 +126,8 @@ def make_env(
         Env ``i`` is seeded with ``seed + i`` at its first reset (SB3's convention;
         training passes ``TRAIN_SEED_OFFSET + 1000 * run_seed``).
     n_envs : int
-        Number of copies (a ``DummyVecEnv``: the env steps in ~10 us, so processes
-        would cost more than they save).
+        Number of copies (a ``DummyVecEnv``: processes would cost more than they
+        save, docs/SPEED.md).
     normalize : bool or mapping
         True: ``VecNormalize(norm_obs=True, norm_reward=False, clip_obs=10)``;
         a mapping: ``VecNormalize`` arguments over those defaults (e.g.
