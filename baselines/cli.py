@@ -331,8 +331,6 @@ def progress(
     total: int,
     *,
     enabled: bool = True,
-    unit: str = "job",
-    desc: str | None = None,
     bar_format: str | None = None,
 ) -> Iterator[Any]:
     """A progress bar on stderr with ``update(n)``: tqdm if installed, else a no-op.
@@ -343,8 +341,6 @@ def progress(
         Number of steps.
     enabled : bool
         False gives the no-op bar (``--no-progress``).
-    unit, desc : str
-        tqdm's unit and description.
     bar_format : str, optional
         tqdm's ``bar_format`` (e.g. without its rate-based time left).
     """
@@ -354,8 +350,7 @@ def progress(
             from tqdm import tqdm
 
             bar = tqdm(
-                total=total, unit=unit, desc=desc, file=sys.stderr,
-                bar_format=bar_format,
+                total=total, unit="job", file=sys.stderr, bar_format=bar_format
             )  # fmt: skip
         except ImportError:
             pass

@@ -20,7 +20,7 @@ __all__ = ["clairvoyant_optimum", "env_polynomials"]
 
 #: Keywords of :func:`solve_tracking_qp` that :func:`clairvoyant_optimum` passes on;
 #: the plant, reference, weights and initial state always come from the env.
-_SOLVER_KEYWORDS = frozenset({"tol", "solver", "initial_guess", "consistency_rtol"})
+_SOLVER_KEYWORDS = frozenset({"tol", "solver", "initial_guess"})
 
 
 def env_polynomials(env: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -63,7 +63,7 @@ def clairvoyant_optimum(
         Reset options of the episode.
     **qp_kwargs
         Solver options of :func:`solve_tracking_qp`: ``tol``, ``solver``,
-        ``initial_guess``, ``consistency_rtol``.
+        ``initial_guess``.
 
     Returns
     -------

@@ -113,7 +113,7 @@ class CondensedQP:
             status = "solved"
         z = self.Phi @ a + zfree
         p = _Problem(A, B, reference, _Past(y_past, u_past, a_prev), self.u_max, w)
-        rep = _replay(p, a, z, 1e-6, stable=self.stable)
+        rep = _replay(p, a, z, stable=self.stable)
         res = _equation_residual(A, B, rep.voltages, rep.positions, y_past, u_past)
         return TrackingQPSolution(
             rep.actions, rep.voltages, rep.positions, rep.cost, rep.objective, status,

@@ -55,7 +55,7 @@ clipped (``replay="deadbeat"``); this is a stable correction when B is minimum p
 (actions, positions) satisfy the ARX recursion to rounding (``equation_residual``)
 and ``cost`` is computed directly from them: it is the exact cost of a feasible
 action sequence, an upper bound on the true optimum, and it must agree with the
-solver's objective within ``consistency_rtol``.
+solver's objective within 1e-6 relative.
 
 The simulation calls :func:`eha_gym.core.dynamics.arx_output`, the env's own plant
 function, with the arguments the env gives it, so replaying the float32 actions
@@ -99,6 +99,8 @@ Solver = Literal["auto", "clarabel", "dense"]
 #: the power of the horizon (1.22**40 ~ 3e3 for the paper's H'), so it stays well
 #: conditioned here and is much faster than a sparse solver for MPC-sized problems.
 DENSE_MAX_HORIZON = 40
+#: Largest accepted relative gap of the replay's cost to the solver's objective.
+_CONSISTENCY_RTOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -679,7 +681,6 @@ def solve_tracking_qp(
     tol: float = 1e-9,
     solver: Solver = "auto",
     initial_guess: ArrayLike | None = None,
-    consistency_rtol: float = 1e-6,
 ) -> TrackingQPSolution:
     r"""Minimise the env's tracking cost over a horizon, knowing plant and reference.
 
@@ -710,8 +711,6 @@ def solve_tracking_qp(
         condensed Hessian is singular), else ``"clarabel"``.
     initial_guess : array_like, shape (H,), optional
         Warm start for the dense solver (ignored by Clarabel).
-    consistency_rtol : float, default 1e-6
-        Largest accepted relative gap of the recomputed cost to the objective.
 
     Returns
     -------
@@ -732,7 +731,7 @@ def solve_tracking_qp(
     x0 = _check_settings(a_prev, tol, solver, initial_guess, r.shape[0])
     p = _Problem(A, B, r, _Past(yp, up, float(a_prev)), float(u_max), w)
     a, z, status, pres, chosen = _solve(p, solver, tol, x0)
-    rep = _replay(p, a, z, consistency_rtol)
+    rep = _replay(p, a, z)
     for arr in (rep.actions, rep.voltages, rep.positions):
         arr.setflags(write=False)
     return TrackingQPSolution(
@@ -825,7 +824,6 @@ def _replay(
     p: _Problem,
     a: NDArray[np.float64],
     z: NDArray[np.float64],
-    consistency_rtol: float,
     stable: bool | None = None,
 ) -> _Replay:
     """The solver's optimum replayed through the plant (``stable``: of ``p.A``)."""
@@ -840,7 +838,7 @@ def _replay(
         modes.reverse()
     if np.any(B[:, 1] == 0.0):
         modes.remove("deadbeat")
-    gap_tol = consistency_rtol * abs(obj) + 1e-12
+    gap_tol = _CONSISTENCY_RTOL * abs(obj) + 1e-12
     found = []
     for mode in modes:
         targets = None if mode == "open-loop" else z * w.error_scale
@@ -852,6 +850,6 @@ def _replay(
         found.append(f"{mode}: {cost:.10g}")
     raise RuntimeError(
         f"no replay of the solver's optimum (objective {obj:.10g}) reproduces its "
-        f"cost within consistency_rtol = {consistency_rtol:g} ({'; '.join(found)})"
+        f"cost within {_CONSISTENCY_RTOL:g} relative ({'; '.join(found)})"
         "; an open-loop unstable plant needs b1 != 0 and a minimum-phase B"
     )
