@@ -50,11 +50,8 @@ class SpeedConfig:
     """N of the vector-env measurements"""
     single_steps: int = 4000
     """steps per repeat of a single env"""
-    vector_env_steps: int = 2_000_000
-    """env-steps per repeat of a vector env: steps = this / N, within [20,
-    max_vector_steps]"""
-    max_vector_steps: int = 2000
-    """most vector steps per repeat (bounds the small-N runs)"""
+    vector_steps: int = 250
+    """steps per repeat of a vector env (each steps all N envs)"""
     ppo_timesteps: int = 5120
     """timesteps of each PPO run"""
     ppo_n_envs: int = 8
@@ -213,7 +210,7 @@ def vector_envs(cfg: SpeedConfig, res: Results) -> None:
     from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 
     N = cfg.n_envs
-    steps = max(20, min(cfg.max_vector_steps, cfg.vector_env_steps // N))
+    steps = cfg.vector_steps
     make: dict[str, Any] = dict(num_envs=N, vectorization_mode="vector_entry_point")
     envs = (
         ("EHAVectorEnv", gym.make_vec("EHA-v0", **make)),

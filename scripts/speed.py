@@ -61,8 +61,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
     args = cli.parse(Args, argv, p)
     if args.repeats < 1:
         p.error(f"--repeats must be >= 1, got {args.repeats}")
-    for name in ("n_envs", "single_steps", "vector_env_steps", "max_vector_steps",
-                 "ppo_timesteps", "ppo_n_envs",
+    for name in ("n_envs", "single_steps", "vector_steps", "ppo_timesteps", "ppo_n_envs",
                  "physical_n_envs", "physical_steps"):  # fmt: skip
         if getattr(args, name) < 1:
             p.error(
@@ -72,8 +71,6 @@ def parse_args(argv: list[str] | None = None) -> Args:
         args.repeats = min(args.repeats, 3)
         args.n_envs = min(args.n_envs, 1024)
         args.single_steps = min(args.single_steps, 3000)
-        args.vector_env_steps = min(args.vector_env_steps, 1_000_000)
-        args.max_vector_steps = min(args.max_vector_steps, 1000)
         args.physical_steps = min(args.physical_steps, 100)
         args.no_ppo = args.no_benchmark = True
     return args

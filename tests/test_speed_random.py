@@ -28,7 +28,7 @@ def test_drawn_actions_are_seeded_and_inside_the_space():
 
 
 def test_random_action_rows_and_their_ratios():
-    cfg = SpeedConfig(repeats=1, single_steps=60, n_envs=8, vector_env_steps=40)
+    cfg = SpeedConfig(repeats=1, single_steps=60, n_envs=8, vector_steps=5)
     res = Results(echo=False)
     single_envs_random(cfg, res)
     vector_envs(cfg, res)
