@@ -1,9 +1,9 @@
 """The oracle MPC's tracking QP, condensed once per model window.
 
 :func:`baselines.optimal.qp.solve_tracking_qp` rebuilds and checks the whole problem at
-every call: for the MPC that is ~1.5 ms a step, most of it the same work again, since
-the plant rows of a horizon change only where the schedule changes (a few windows an
-episode). :class:`CondensedQP` keeps what depends on the rows alone (the condensed
+every call, for the MPC mostly the same work again at every step, since the plant rows
+of a horizon change only where the schedule changes (a few windows an episode).
+:class:`CondensedQP` keeps what depends on the rows alone (the condensed
 command-to-position matrix ``Phi``, the Hessian ``Q``, its inverse, the plant's
 stability); a step then costs a right-hand side, a matrix-vector product and, only
 where that unconstrained optimum leaves the box ``[-1, 1]``, the dense active-set
@@ -113,7 +113,7 @@ class CondensedQP:
             status = "solved"
         z = self.Phi @ a + zfree
         p = _Problem(A, B, reference, _Past(y_past, u_past, a_prev), self.u_max, w)
-        rep = _replay(p, a, z, True, 1e-6, stable=self.stable)
+        rep = _replay(p, a, z, stable=self.stable)
         res = _equation_residual(A, B, rep.voltages, rep.positions, y_past, u_past)
         return TrackingQPSolution(
             rep.actions, rep.voltages, rep.positions, rep.cost, rep.objective, status,

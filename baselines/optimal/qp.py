@@ -38,9 +38,9 @@ is a sparse banded equality constraint, so the problem stays well conditioned ev
 for open-loop unstable plants (the paper's H' has a pole at 1.22, and the condensed
 command-to-position matrix would have entries ~1.22**500).
 
-Clarabel's and OSQP's solutions are then refined by an active-set step (the active
-bounds fixed, one sparse KKT solve, repeated until the multipliers have the right
-signs), which puts an interior-point iterate onto a weakly active bound.
+Clarabel's solution is then refined by an active-set step (the active bounds fixed,
+one sparse KKT solve, repeated until the multipliers have the right signs), which puts
+an interior-point iterate onto a weakly active bound.
 
 The returned actions are not replayed open loop blindly: an unstable plant amplifies
 any perturbation (float32 rounding, solver tolerance, even float64 rounding) by its
@@ -55,7 +55,7 @@ clipped (``replay="deadbeat"``); this is a stable correction when B is minimum p
 (actions, positions) satisfy the ARX recursion to rounding (``equation_residual``)
 and ``cost`` is computed directly from them: it is the exact cost of a feasible
 action sequence, an upper bound on the true optimum, and it must agree with the
-solver's objective within ``consistency_rtol``.
+solver's objective within 1e-6 relative.
 
 The simulation calls :func:`eha_gym.core.dynamics.arx_output`, the env's own plant
 function, with the arguments the env gives it, so replaying the float32 actions
@@ -70,8 +70,6 @@ References
    Sensing and Intelligent Systems 4(2), 2011.
 .. [2] P. Goulart, Y. Chen, "Clarabel: An interior-point solver for conic programs
    with quadratic objectives", arXiv:2405.12762, 2024.
-.. [3] B. Stellato et al., "OSQP: an operator splitting solver for quadratic
-   programs", Math. Prog. Comp. 12, 2020.
 """
 
 from __future__ import annotations
@@ -94,13 +92,15 @@ __all__ = ["DENSE_MAX_HORIZON", "Solver", "TrackingQPSolution", "solve_tracking_
 #: The env's default weights: the defaults of :func:`solve_tracking_qp`.
 _W0 = RewardWeights()
 
-Solver = Literal["auto", "clarabel", "osqp", "dense"]
+Solver = Literal["auto", "clarabel", "dense"]
 
 #: Longest horizon for which ``solver="auto"`` uses the condensed (dense) solver.
 #: The condensed command-to-position matrix grows like the plant's largest pole to
 #: the power of the horizon (1.22**40 ~ 3e3 for the paper's H'), so it stays well
 #: conditioned here and is much faster than a sparse solver for MPC-sized problems.
 DENSE_MAX_HORIZON = 40
+#: Largest accepted relative gap of the replay's cost to the solver's objective.
+_CONSISTENCY_RTOL = 1e-6
 
 
 @dataclass(frozen=True)
@@ -111,7 +111,7 @@ class TrackingQPSolution:
     ----------
     actions : ndarray, shape (H,)
         Optimal normalised actions ``a_0 .. a_{H-1}`` in [-1, 1] (float64 values that
-        are exactly representable in float32 when ``float32_actions=True``).
+        are exactly representable in float32, as the env casts actions).
     voltages : ndarray, shape (H,)
         Valve commands ``u_max * actions`` (V).
     positions : ndarray, shape (H,)
@@ -125,10 +125,10 @@ class TrackingQPSolution:
         The cost evaluated at the solver's own (unrounded) actions and positions, for
         comparison with ``cost``.
     status : str
-        Solver status (``"Solved"`` for Clarabel, ``"solved"`` for OSQP,
-        ``"solved"`` for the dense active-set solver).
+        Solver status (``"Solved"`` for Clarabel, ``"solved"`` for the dense
+        active-set solver).
     solver : str
-        Which solver produced the solution: ``"clarabel"``, ``"osqp"`` or ``"dense"``.
+        Which solver produced the solution: ``"clarabel"`` or ``"dense"``.
     solve_time : float
         Wall-clock time of the whole call (s).
     primal_residual : float
@@ -251,7 +251,6 @@ def _simulate(
     y_past: NDArray[np.float64],
     u_past: NDArray[np.float64],
     targets: NDArray[np.float64] | None = None,
-    float32: bool = False,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Run the ARX recursion; optionally re-derive each action to hit ``targets``.
 
@@ -263,7 +262,7 @@ def _simulate(
 
     With ``targets`` given, step ``j``'s action is re-derived from the position the
     solver planned, ``a_j = (targets[j] - free_j) / (b_1(j) u_max)`` (then rounded to
-    float32 if asked, and clipped to [-1, 1]): a deadbeat correction that keeps the
+    float32 and clipped to [-1, 1]): a deadbeat correction that keeps the
     replay on the optimal trajectory.
 
     Returns positions (m), actions and voltages (V), each of shape (H,).
@@ -280,9 +279,7 @@ def _simulate(
     for j in range(H):
         if targets is not None:
             free = arx_output(a_rows[j], b_rows[j], yh, [0.0, *uh])
-            a = (float(targets[j]) - free) / (b_rows[j][0] * u_max)
-            if float32:
-                a = float(np.float32(a))
+            a = float(np.float32((float(targets[j]) - free) / (b_rows[j][0] * u_max)))
             acts[j] = min(1.0, max(-1.0, a))
         volts[j] = acts[j] * u_max  # as the env: u = a * u_max
         up = [volts[j], *uh]
@@ -540,9 +537,9 @@ def _polish(
 
 
 def _solve_sparse(
-    d: _QPData, solver: str, tol: float, x0: NDArray[np.float64] | None
+    d: _QPData, tol: float
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], str, float]:
-    """Solve the sparse QP in (a, z). Returns a, z, status, primal residual."""
+    """Solve the sparse QP in (a, z) by Clarabel. Returns a, z, status, residual."""
     H = d.rho.shape[0]
     R = _effort_hessian(H, d.wa, d.wr)
     P = sp.block_diag([2.0 * R, sp.identity(H) * (2.0 * d.we)], format="csc")
@@ -550,59 +547,29 @@ def _solve_sparse(
     q[0] -= 2.0 * d.wr * d.a_prev
     Aeq = sp.hstack([-d.T_B, d.T_A], format="csc")
     Ibox = sp.hstack([sp.identity(H), sp.csc_matrix((H, H))], format="csc")
-    if solver == "clarabel":
-        import clarabel
+    import clarabel
 
-        Acl = sp.vstack([Aeq, Ibox, -Ibox], format="csc")
-        bcl = np.concatenate([d.c, np.ones(H), np.ones(H)])
-        settings = clarabel.DefaultSettings()
-        settings.verbose = False
-        settings.tol_gap_abs = tol
-        settings.tol_gap_rel = tol
-        settings.tol_feas = tol
-        settings.max_iter = 500
-        cones = [clarabel.ZeroConeT(H), clarabel.NonnegativeConeT(2 * H)]
-        sol = clarabel.DefaultSolver(
-            sp.triu(P, format="csc"), q, Acl, bcl, cones, settings
-        ).solve()
-        status = str(sol.status)
-        if sol.status != clarabel.SolverStatus.Solved:
-            raise RuntimeError(
-                f"Clarabel failed on the tracking QP: status {status} "
-                f"(primal residual {sol.r_prim:.3g}, dual residual {sol.r_dual:.3g})"
-            )
-        x = np.asarray(sol.x, dtype=np.float64)
-        x = _polish(P, q, Aeq, d.c, x, H)
-        return x[:H], x[H:], status, float(sol.r_prim)
-    if solver == "osqp":
-        import osqp
-
-        Aos = sp.vstack([Aeq, Ibox], format="csc")
-        lo = np.concatenate([d.c, -np.ones(H)])
-        hi = np.concatenate([d.c, np.ones(H)])
-        model = osqp.OSQP()
-        model.setup(
-            sp.triu(P, format="csc"), q, Aos, lo, hi,
-            eps_abs=tol, eps_rel=tol, polishing=True, verbose=False,
-            max_iter=200_000, polish_refine_iter=10,
-        )  # fmt: skip
-        if x0 is not None:
-            a0 = np.clip(x0, -1.0, 1.0)
-            z0 = scipy.sparse.linalg.spsolve_triangular(
-                d.T_A.tocsr(), d.T_B @ a0 + d.c, lower=True
-            )
-            model.warm_start(x=np.concatenate([a0, z0]))
-        res = model.solve(raise_error=False)  # the status is checked below
-        status = str(res.info.status)
-        if status != "solved":
-            raise RuntimeError(
-                f"OSQP failed on the tracking QP: status {status!r} "
-                f"(primal residual {res.info.prim_res:.3g})"
-            )
-        x = np.asarray(res.x, dtype=np.float64)
-        x = _polish(P, q, Aeq, d.c, x, H)
-        return x[:H], x[H:], status, float(res.info.prim_res)
-    raise ValueError(f"unknown sparse solver {solver!r}")  # pragma: no cover
+    Acl = sp.vstack([Aeq, Ibox, -Ibox], format="csc")
+    bcl = np.concatenate([d.c, np.ones(H), np.ones(H)])
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.tol_gap_abs = tol
+    settings.tol_gap_rel = tol
+    settings.tol_feas = tol
+    settings.max_iter = 500
+    cones = [clarabel.ZeroConeT(H), clarabel.NonnegativeConeT(2 * H)]
+    sol = clarabel.DefaultSolver(
+        sp.triu(P, format="csc"), q, Acl, bcl, cones, settings
+    ).solve()
+    status = str(sol.status)
+    if sol.status != clarabel.SolverStatus.Solved:
+        raise RuntimeError(
+            f"Clarabel failed on the tracking QP: status {status} "
+            f"(primal residual {sol.r_prim:.3g}, dual residual {sol.r_dual:.3g})"
+        )
+    x = np.asarray(sol.x, dtype=np.float64)
+    x = _polish(P, q, Aeq, d.c, x, H)
+    return x[:H], x[H:], status, float(sol.r_prim)
 
 
 def _box_qp_active_set(
@@ -713,9 +680,7 @@ def solve_tracking_qp(
     a_prev: float = 0.0,
     tol: float = 1e-9,
     solver: Solver = "auto",
-    float32_actions: bool = True,
     initial_guess: ArrayLike | None = None,
-    consistency_rtol: float = 1e-6,
 ) -> TrackingQPSolution:
     r"""Minimise the env's tracking cost over a horizon, knowing plant and reference.
 
@@ -740,16 +705,12 @@ def solve_tracking_qp(
         ``a_{k0-1}`` for the first action-rate term.
     tol : float, default 1e-9
         Solver tolerance (scaled units).
-    solver : {"auto", "clarabel", "osqp", "dense"}, default "auto"
-        Interior point, ADMM with polishing (both sparse), or the condensed exact
-        active set; ``"auto"``: ``"dense"`` for ``H <= DENSE_MAX_HORIZON`` (Clarabel
-        if the condensed Hessian is singular), else ``"clarabel"``.
-    float32_actions : bool, default True
-        Round the actions to float32 values (the env casts actions to float32).
+    solver : {"auto", "clarabel", "dense"}, default "auto"
+        Interior point on the sparse problem, or the condensed exact active set;
+        ``"auto"``: ``"dense"`` for ``H <= DENSE_MAX_HORIZON`` (Clarabel if the
+        condensed Hessian is singular), else ``"clarabel"``.
     initial_guess : array_like, shape (H,), optional
-        Warm start for the dense and OSQP solvers (ignored by Clarabel).
-    consistency_rtol : float, default 1e-6
-        Largest accepted relative gap of the recomputed cost to the objective.
+        Warm start for the dense solver (ignored by Clarabel).
 
     Returns
     -------
@@ -770,7 +731,7 @@ def solve_tracking_qp(
     x0 = _check_settings(a_prev, tol, solver, initial_guess, r.shape[0])
     p = _Problem(A, B, r, _Past(yp, up, float(a_prev)), float(u_max), w)
     a, z, status, pres, chosen = _solve(p, solver, tol, x0)
-    rep = _replay(p, a, z, float32_actions, consistency_rtol)
+    rep = _replay(p, a, z)
     for arr in (rep.actions, rep.voltages, rep.positions):
         arr.setflags(write=False)
     return TrackingQPSolution(
@@ -807,9 +768,9 @@ def _check_settings(
         raise ValueError(f"a_prev must be finite, got {a_prev!r}")
     if not (np.isfinite(tol) and tol > 0):
         raise ValueError(f"tol must be finite and > 0, got {tol!r}")
-    if solver not in ("auto", "clarabel", "osqp", "dense"):
+    if solver not in ("auto", "clarabel", "dense"):
         raise ValueError(
-            f"solver must be 'auto', 'clarabel', 'osqp' or 'dense', got {solver!r}"
+            f"solver must be 'auto', 'clarabel' or 'dense', got {solver!r}"
         )
     if initial_guess is None:
         return None
@@ -845,7 +806,7 @@ def _solve(
                 ) from None
             chosen = "clarabel"
     d = _qp_data(p)
-    a, z, status, pres = _solve_sparse(d, chosen, tol, x0)
+    a, z, status, pres = _solve_sparse(d, tol)
     return a, z, status, pres, chosen
 
 
@@ -863,8 +824,6 @@ def _replay(
     p: _Problem,
     a: NDArray[np.float64],
     z: NDArray[np.float64],
-    float32_actions: bool,
-    consistency_rtol: float,
     stable: bool | None = None,
 ) -> _Replay:
     """The solver's optimum replayed through the plant (``stable``: of ``p.A``)."""
@@ -873,27 +832,24 @@ def _replay(
     # loses ~|const| * eps to cancellation, which is large next to a small optimum.
     obj = _tracking_cost(a, z * w.error_scale, r, past.a_prev, w)
     a = np.clip(a, -1.0, 1.0)
-    if float32_actions:
-        a = a.astype(np.float32).astype(np.float64)
+    a = a.astype(np.float32).astype(np.float64)  # the env casts actions to float32
     modes = ["open-loop", "deadbeat"]
     if not (_is_stable(A) if stable is None else stable):
         modes.reverse()
     if np.any(B[:, 1] == 0.0):
         modes.remove("deadbeat")
-    gap_tol = consistency_rtol * abs(obj) + 1e-12
+    gap_tol = _CONSISTENCY_RTOL * abs(obj) + 1e-12
     found = []
     for mode in modes:
         targets = None if mode == "open-loop" else z * w.error_scale
         with np.errstate(all="ignore"):  # a diverging replay is detected just below
-            y, acts, volts = _simulate(
-                A, B, a, u_max, past.y, past.u, targets=targets, float32=float32_actions
-            )
+            y, acts, volts = _simulate(A, B, a, u_max, past.y, past.u, targets=targets)
             cost = _tracking_cost(acts, y, r, past.a_prev, w)
         if np.isfinite(cost) and abs(cost - obj) <= gap_tol:
             return _Replay(acts, y, volts, cost, obj, mode)
         found.append(f"{mode}: {cost:.10g}")
     raise RuntimeError(
         f"no replay of the solver's optimum (objective {obj:.10g}) reproduces its "
-        f"cost within consistency_rtol = {consistency_rtol:g} ({'; '.join(found)})"
+        f"cost within {_CONSISTENCY_RTOL:g} relative ({'; '.join(found)})"
         "; an open-loop unstable plant needs b1 != 0 and a minimum-phase B"
     )
