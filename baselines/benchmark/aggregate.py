@@ -626,8 +626,18 @@ def summary_markdown(
         "",
         f"Command: `{prov['command']}` ({prov['machine']}, {wall:.0f} s wall).",
         "",
-        *(["## Where adaptation beats learning", "", *v, "", f"{LEGACY_MARK} "
-           + _LEGACY_NOTE, ""] if (v := verdict_lines(rows)) else []),  # fmt: skip
+        *(
+            [
+                "## Where adaptation beats learning",
+                "",
+                *v,
+                "",
+                f"{LEGACY_MARK} " + _LEGACY_NOTE,
+                "",
+            ]
+            if (v := verdict_lines(rows))
+            else []
+        ),  # fmt: skip
         _INTRO,
         "",
         "## Episode cost per controller and scenario",
