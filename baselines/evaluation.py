@@ -13,10 +13,14 @@ from typing import Any
 
 import numpy as np
 
+from eha_gym.core.models import ModelSchedule
+
 __all__ = [
     "Trajectory",
     "rollout",
     "rollouts",
+    "seed_draws",
+    "vector_twin",
     "metrics",
     "window_metrics",
     "model_following_reference",
@@ -88,96 +92,133 @@ def model_following_reference(
     """Designed closed-loop response ``y_m = (K_f B / T) r`` on the true (varying) B.
 
     ``K_f = T(1) / B(1)`` uses the B in force at each sample, so ``y_m`` has unit static
-    gain. Implemented as the recursion ``T(q^-1) y_m(k) = K_f(k) B_k(q^-1) r(k)``.
+    gain. Implemented as the recursion ``T(q^-1) y_m(k) = K_f(k) B_k(q^-1) r(k)``, on
+    Python floats (numpy's float64 operations, in the same order, at a fifth of the
+    time of numpy scalars).
     """
-    r = np.asarray(reference, dtype=np.float64)
-    n = r.size
+    r = np.asarray(reference, dtype=np.float64).tolist()
+    n = len(r)
     T = np.asarray(T, dtype=np.float64)
-    ym = np.zeros(n)
+    t_sum, t = T.sum(), T.tolist()
+    gains = (t_sum / thetas[:n, na:].sum(axis=1)).tolist()  # K_f(k)
+    bs = thetas[:n, na:].tolist()
+    nb, nt = len(bs[0]) if bs else 0, len(t)
+    ym = [0.0] * n
     for k in range(n):
-        b = thetas[k, na:]
-        kf = float(T.sum() / b.sum())
+        b, kf = bs[k], gains[k]
         acc = 0.0
-        for j in range(1, b.size + 1):
-            if k - j >= 0:
-                acc += kf * b[j - 1] * r[k - j]
-        for i in range(1, T.size):
-            if k - i >= 0:
-                acc -= T[i] * ym[k - i]
+        if k >= nb and k >= nt:  # (the terms of the first samples are guarded)
+            for j in range(nb):
+                acc += kf * b[j] * r[k - 1 - j]
+            for i in range(1, nt):
+                acc -= t[i] * ym[k - i]
+        else:
+            for j in range(min(nb, k)):
+                acc += kf * b[j] * r[k - 1 - j]
+            for i in range(1, min(nt - 1, k) + 1):
+                acc -= t[i] * ym[k - i]
         ym[k] = acc
-    return ym
+    return np.array(ym)
 
 
 class _Recorder:
-    """The preallocated arrays of one episode of at most ``max_steps`` steps."""
+    """The preallocated arrays of ``n`` episodes of at most ``max_steps`` steps.
 
-    def __init__(self, max_steps: int, info: dict[str, Any], has_hat: bool) -> None:
-        n = max_steps + 1
-        self.time = np.zeros(n)
-        self.ref = np.zeros(n)
-        self.pos = np.zeros(n)
-        self.meas = np.zeros(n)
-        self.th_true = np.zeros((n, info["theta"].size)) if "theta" in info else None
-        self.th_hat = np.full((n, 6), np.nan) if has_hat else None
-        self.volt = np.zeros(max_steps)
-        self.act = np.zeros(max_steps)
-        self.rew = np.zeros(max_steps)
-        self.cost = np.zeros(max_steps)
-        self.sat = np.zeros(max_steps, dtype=bool)
+    Row ``i`` is episode ``i``. Single envs write their row entry by entry (``sample``,
+    ``step``), a vector env every row at once (``sample_all``, ``step_all``).
+    """
 
-    def sample(self, k: int, info: dict[str, Any]) -> None:
-        """Sample ``k`` from the info of the reset (k = 0) or of step k - 1."""
-        self.time[k] = info["time"]
-        self.ref[k] = info["reference"]
-        self.pos[k] = info["position"]
-        self.meas[k] = info["measured_position"]
+    def __init__(self, n: int, max_steps: int, theta_size: int, has_hat: bool) -> None:
+        m = max_steps + 1
+        self.time = np.zeros((n, m))
+        self.ref = np.zeros((n, m))
+        self.pos = np.zeros((n, m))
+        self.meas = np.zeros((n, m))
+        self.th_true = np.zeros((n, m, theta_size)) if theta_size else None
+        self.th_hat = np.full((n, m, 6), np.nan) if has_hat else None
+        self.volt = np.zeros((n, max_steps))
+        self.act = np.zeros((n, max_steps))
+        self.rew = np.zeros((n, max_steps))
+        self.cost = np.zeros((n, max_steps))
+        self.sat = np.zeros((n, max_steps), dtype=bool)
+
+    def sample(self, i: int, k: int, info: dict[str, Any]) -> None:
+        """Sample ``k`` of row ``i``, from the info of the reset or of step k - 1."""
+        self.time[i, k] = info["time"]
+        self.ref[i, k] = info["reference"]
+        self.pos[i, k] = info["position"]
+        self.meas[i, k] = info["measured_position"]
         if self.th_true is not None:
-            self.th_true[k] = info["theta"]
+            self.th_true[i, k] = info["theta"]
 
-    def estimate(self, k: int, policy: Any) -> None:
-        """The policy's parameter estimate after acting at ``k`` (if it has one)."""
-        if self.th_hat is not None:
-            self.th_hat[k] = policy.theta
+    def step(
+        self, i: int, k: int, action: Any, reward: float, info: dict[str, Any]
+    ) -> None:
+        """Step ``k`` of row ``i``: the action, applied voltage, reward, saturation."""
+        self.act[i, k] = float(np.asarray(action).reshape(-1)[0])
+        self.volt[i, k] = info["valve_voltage"]
+        self.rew[i, k] = float(reward)
+        self.cost[i, k] = info["cost"]
+        self.sat[i, k] = info["saturated"]
 
-    def step(self, k: int, action: Any, reward: float, info: dict[str, Any]) -> None:
-        """Step ``k``: the action, the applied voltage, the reward, saturation."""
-        self.act[k] = float(np.asarray(action).reshape(-1)[0])
-        self.volt[k] = info["valve_voltage"]
-        self.rew[k] = float(reward)
-        self.cost[k] = info["cost"]
-        self.sat[k] = info["saturated"]
+    def sample_all(self, k: int, info: dict[str, Any]) -> None:
+        """Sample ``k`` of every row from a vector env's batched info."""
+        self.time[:, k] = info["time"]
+        self.ref[:, k] = info["reference"]
+        self.pos[:, k] = info["position"]
+        self.meas[:, k] = info["measured_position"]
+        if self.th_true is not None:
+            self.th_true[:, k] = info["theta"]
+
+    def step_all(
+        self, k: int, actions: np.ndarray, rewards: np.ndarray, info: dict[str, Any]
+    ) -> None:
+        """Step ``k`` of every row from a vector env's step."""
+        self.act[:, k] = actions[:, 0]
+        self.volt[:, k] = info["valve_voltage"]
+        self.rew[:, k] = rewards
+        self.cost[:, k] = info["cost"]
+        self.sat[:, k] = info["saturated"]
 
     def trajectory(
-        self, k: int, env: Any, policy: Any, T: np.ndarray | None, **kw: Any
+        self,
+        i: int,
+        k: int,
+        change_times: tuple[float, ...],
+        dt: float,
+        T: Any,
+        resets: tuple[float, ...],
+        **kw: Any,
     ) -> Trajectory:
-        """The first ``k`` steps as a :class:`Trajectory` (``kw``: its flags)."""
+        """The first ``k`` steps of row ``i`` (``T``: the design's, for ``y_m``)."""
         sl = slice(0, k + 1)
-        # y_m is the designed response of a pole-placement policy (its own T); other
-        # policies (MPC, RL) follow no reference model unless T is given.
-        T_design = T if T is not None else getattr(policy, "T", None)
+        th_true = None if self.th_true is None else self.th_true[i, sl]
         y_m = None
-        if self.th_true is not None and T_design is not None:
-            Tpoly = np.asarray(T_design, dtype=np.float64)
-            y_m = model_following_reference(self.ref[sl], self.th_true[sl], Tpoly, na=3)
-        resets = tuple(float(e.time) for e in getattr(policy, "reset_events", ()))
+        if th_true is not None and T is not None:
+            Tpoly = np.asarray(T, dtype=np.float64)
+            y_m = model_following_reference(self.ref[i, sl], th_true, Tpoly, na=3)
         return Trajectory(
-            time=self.time[sl],
-            reference=self.ref[sl],
-            position=self.pos[sl],
-            measured_position=self.meas[sl],
-            voltage=self.volt[:k],
-            action=self.act[:k],
-            reward=self.rew[:k],
-            step_cost=self.cost[:k],
-            saturated=self.sat[:k],
-            theta_true=None if self.th_true is None else self.th_true[sl],
-            theta_hat=None if self.th_hat is None else self.th_hat[sl],
+            time=self.time[i, sl],
+            reference=self.ref[i, sl],
+            position=self.pos[i, sl],
+            measured_position=self.meas[i, sl],
+            voltage=self.volt[i, :k],
+            action=self.act[i, :k],
+            reward=self.rew[i, :k],
+            step_cost=self.cost[i, :k],
+            saturated=self.sat[i, :k],
+            theta_true=th_true,
+            theta_hat=None if self.th_hat is None else self.th_hat[i, sl],
             y_m=y_m,
-            change_times=tuple(env.unwrapped.change_times),
-            dt=float(env.unwrapped.dt),
+            change_times=tuple(change_times),
+            dt=float(dt),
             reset_times=resets,
             **kw,
         )
+
+
+def _theta_size(info: dict[str, Any]) -> int:
+    return int(np.shape(info["theta"])[-1]) if "theta" in info else 0
 
 
 def rollout(
@@ -212,8 +253,10 @@ def rollout(
     if hasattr(policy, "reset"):
         policy.reset()
     max_steps = int(env.unwrapped.max_steps)
-    rec = _Recorder(max_steps, info, hasattr(policy, "theta"))
-    rec.sample(0, info)
+    has_hat = hasattr(policy, "theta")
+    rec = _Recorder(1, max_steps, _theta_size(info), has_hat)
+    rec.sample(0, 0, info)
+    hat = rec.th_hat[0] if rec.th_hat is not None else None
     state = None
     episode_start = np.ones((1,), dtype=bool)
     k = 0
@@ -225,18 +268,24 @@ def rollout(
         )
         episode_start = np.zeros((1,), dtype=bool)
         action = np.asarray(action).reshape(env.action_space.shape)
-        rec.estimate(k, policy)
+        if hat is not None:
+            hat[k] = policy.theta
         obs, reward, terminated, truncated, info = env.step(action)
-        rec.step(k, action, reward, info)
+        rec.step(0, k, action, reward, info)
         k += 1
-        rec.sample(k, info)
+        rec.sample(0, k, info)
         reason = info.get("termination_reason")
-    rec.estimate(k, policy)  # the estimate after the last step (k <= max_steps)
+    if hat is not None:  # the estimate after the last step (k <= max_steps)
+        hat[k] = policy.theta
+    base = env.unwrapped
+    resets = tuple(float(e.time) for e in getattr(policy, "reset_events", ()))
     return rec.trajectory(
+        0,
         k,
-        env,
-        policy,
-        T,
+        base.change_times,
+        base.dt,
+        T if T is not None else getattr(policy, "T", None),
+        resets,
         terminated=bool(terminated),
         termination_reason=reason,
         seed=seed,
@@ -244,80 +293,230 @@ def rollout(
 
 
 def rollouts(
-    envs: list[Any],
+    envs: Any,
     policy: Any,
     seeds: list[int],
     *,
+    schedules: list[Any] | None = None,
     deterministic: bool = True,
 ) -> list[Trajectory]:
-    """Episodes of several envs in lockstep, one batched ``predict`` a step.
+    """Episodes in lockstep, one batched ``predict`` a step.
 
-    Episode ``i`` is :func:`rollout` of ``envs[i]`` with ``seed=seeds[i]``; the
-    policy (an RL agent: batched ``predict``, no ``theta``) acts on the stacked
-    observations of every episode at once, ``state`` (a recurrent policy's LSTM
-    state) held per episode. An episode that ended is masked: it keeps its first
-    observation in the batch, its actions are dropped and its env not stepped.
-    Policy forward passes are the cost of an agent's episode (~90 %): five episodes
-    together take about the time of two.
+    Episode ``i`` is :func:`rollout` of ``envs[i]`` with ``seed=seeds[i]`` (of env
+    ``i`` of a vector env), under the policy's row ``i``. An episode that ended is
+    masked: its row sees its first observation with ``episode_start`` set (a row
+    of its own: the others are not touched), its actions are dropped and its env
+    is not stepped. Policy forward passes are the cost of an agent's episode
+    (~90 %): five episodes together take about the time of two.
+
+    Parameters
+    ----------
+    envs : list of gymnasium.Env, or a native vector env
+        Single envs, reset with ``seeds``; or an ``EHAVectorEnv`` (from
+        :func:`vector_twin`) whose env ``i`` plays episode ``i``, with
+        ``schedules`` the model schedule each plays.
+    policy : object
+        An RL agent (batched ``predict``, its recurrent state per row, no
+        parameter estimate), or a batched scripted controller of ``n_envs`` rows
+        (:mod:`baselines.control`): its ``theta`` (N, 6), where it has one, and
+        its detector's covariance resets are recorded per row; a batched oracle
+        is given the episodes' schedules.
+    seeds : list of int
+        One per episode.
+    schedules : list of ModelSchedule, optional
+        The episodes' schedules (a vector env only; single envs have theirs).
 
     Raises
     ------
     ValueError
-        If the lengths differ, or the policy keeps a parameter estimate (``theta``:
-        one per policy, not per episode).
+        If the lengths differ, the policy keeps one parameter estimate (``theta``
+        of a single controller), or a vector env comes without ``schedules``.
     """
-    if len(envs) != len(seeds) or not envs:
-        raise ValueError(
-            f"give one seed per env, got {len(envs)} envs and {len(seeds)} seeds"
-        )
-    if hasattr(policy, "theta"):
+    vector = not isinstance(envs, (list, tuple))
+    n = int(envs.num_envs) if vector else len(envs)
+    if len(seeds) != n or not n:
+        raise ValueError(f"give one seed per env, got {n} envs and {len(seeds)} seeds")
+    rows = getattr(policy, "n_envs", None)
+    if rows is None and hasattr(policy, "theta"):
         raise ValueError("rollouts needs a policy without a parameter estimate")
+    if rows is not None and rows != n:
+        raise ValueError(f"the policy has {rows} rows for {n} envs")
+    if vector and schedules is None:
+        raise ValueError("a vector env's episodes need their schedules")
+    has_hat = hasattr(policy, "theta")
+    first, rec, steps, base = _start(envs, vector, seeds, has_hat)
+    obs = first.copy()
+    if hasattr(policy, "set_schedules"):  # a batched oracle: the rows' schedules
+        policy.set_schedules(schedules if vector else [b.schedule for b in base])
     if hasattr(policy, "reset"):
         policy.reset()
-    n = len(envs)
-    obs, recs, first = [], [], []
-    for env, seed in zip(envs, seeds, strict=True):
-        o, info = env.reset(seed=seed)
-        rec = _Recorder(int(env.unwrapped.max_steps), info, False)
-        rec.sample(0, info)
-        obs.append(o)
-        first.append(o)
-        recs.append(rec)
-    k = [0] * n
-    live = [int(env.unwrapped.max_steps) > 0 for env in envs]
-    terminated = [False] * n
+    detector = getattr(policy, "detector", None)
+    k = 0
+    live = steps > 0
+    length = np.zeros(n, dtype=np.int64)
+    terminated = np.zeros(n, dtype=bool)
     reason: list[str | None] = [None] * n
+    resets: list[tuple[float, ...]] = [()] * n
     state = None
     episode_start = np.ones((n,), dtype=bool)
-    while any(live):
+    while live.any():
         actions, state = policy.predict(
-            np.stack(obs), state=state, episode_start=episode_start,
-            deterministic=deterministic,
-        )  # fmt: skip
-        episode_start = np.zeros((n,), dtype=bool)
-        for i in np.flatnonzero(live):
-            env = envs[i]
-            action = np.asarray(actions[i]).reshape(env.action_space.shape)
-            obs[i], reward, terminated[i], truncated, info = env.step(action)
-            recs[i].step(k[i], action, reward, info)
-            k[i] += 1
-            recs[i].sample(k[i], info)
-            reason[i] = info.get("termination_reason")
-            if terminated[i] or truncated or k[i] >= env.unwrapped.max_steps:
-                live[i] = False
-                obs[i] = first[i]  # finite, and ignored from now on
+            obs, state=state, episode_start=episode_start, deterministic=deterministic
+        )
+        if rec.th_hat is not None:  # (the ended rows keep their last estimate)
+            rec.th_hat[live, k] = policy.theta[live]
+        if vector:
+            actions = np.asarray(actions, dtype=np.float64).reshape(n, 1)
+            obs, reward, term, trunc, info = envs.step(actions)
+            rec.step_all(k, actions, reward, info)
+            rec.sample_all(k + 1, info)
+            ended = live & (term | trunc | (k + 1 >= steps))
+            for i in np.flatnonzero(ended & term).tolist():
+                terminated[i] = True
+                reason[i] = info["termination_reason"][i]
+        else:
+            ended = np.zeros(n, dtype=bool)
+            for i in np.flatnonzero(live).tolist():
+                env = envs[i]
+                action = np.asarray(actions[i]).reshape(env.action_space.shape)
+                o, reward, term_i, trunc_i, inf = env.step(action)
+                obs[i] = o
+                rec.step(i, k, action, reward, inf)
+                rec.sample(i, k + 1, inf)
+                reason[i] = inf.get("termination_reason")
+                terminated[i] = term_i
+                ended[i] = term_i or trunc_i or k + 1 >= steps[i]
+        k += 1
+        for i in np.flatnonzero(ended).tolist():
+            length[i] = k
+            if rec.th_hat is not None:  # the estimate after the last step
+                rec.th_hat[i, k] = rec.th_hat[i, k - 1]
+            if detector is not None:  # (the row's events go with its next reset)
+                resets[i] = tuple(float(e[2]) for e in detector.events if e[0] == i)
+        live &= ~ended
+        obs[~live] = first[~live]  # finite, and ignored from now on
+        episode_start = ~live
+    T = getattr(policy, "T", None)
     return [
         rec.trajectory(
-            k[i],
-            envs[i],
-            policy,
-            None,
+            i,
+            int(length[i]),
+            schedules[i].change_times if vector else base[i].change_times,
+            base[i].dt,
+            T,
+            resets[i],
             terminated=bool(terminated[i]),
             termination_reason=reason[i],
             seed=seeds[i],
         )  # fmt: skip
-        for i, rec in enumerate(recs)
+        for i in range(n)
     ]
+
+
+def _start(
+    envs: Any, vector: bool, seeds: list[int], has_hat: bool
+) -> tuple[np.ndarray, _Recorder, np.ndarray, list[Any]]:
+    """Reset the episodes of :func:`rollouts`: first observations, recorder, lengths."""
+    n = len(seeds)
+    if vector:
+        first, info = envs.reset(seed=int(seeds[0]))
+        steps = np.full(n, int(envs.max_steps))
+        rec = _Recorder(n, int(steps[0]), _theta_size(info), has_hat)
+        rec.sample_all(0, info)
+        return first.copy(), rec, steps, [envs] * n
+    starts = [env.reset(seed=seed) for env, seed in zip(envs, seeds, strict=True)]
+    base = [env.unwrapped for env in envs]
+    steps = np.array([int(b.max_steps) for b in base])
+    rec = _Recorder(n, int(steps.max()), _theta_size(starts[0][1]), has_hat)
+    for i, (_, info) in enumerate(starts):
+        rec.sample(i, 0, info)
+    return np.stack([o for o, _ in starts]), rec, steps, base
+
+
+def _plain(env: Any) -> bool:
+    """Whether ``env`` is an eha_gym env under Gymnasium's checkers only."""
+    from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker
+
+    while isinstance(env, (OrderEnforcing, PassiveEnvChecker)):
+        env = env.env
+    return env is env.unwrapped and hasattr(env, "config")
+
+
+def seed_draws(env: Any) -> frozenset[str]:
+    """What an episode of ``env`` draws from its reset seed.
+
+    Some of ``"schedule"``, ``"reference"``, ``"noise"`` (the env's
+    configuration), and ``"unknown"`` for a plant other than ARX or a wrapper
+    other than Gymnasium's checkers (a fault may draw). Empty: every seed gives the
+    same episode.
+    """
+    if not _plain(env):
+        return frozenset({"unknown"})
+    c = env.unwrapped.config
+    out = set() if c.plant == "arx" else {"unknown"}
+    if not isinstance(c.default_schedule, ModelSchedule):
+        out.add("schedule")
+    if c.default_reference.random:
+        out.add("reference")
+    if c.measurement_noise_std > 0:
+        out.add("noise")
+    return frozenset(out)
+
+
+class _Deal:
+    """A schedule callable that deals ``schedules`` in turn, whatever the ``rng``.
+
+    A vector env's reset draws its envs' schedules in env order: env ``i`` gets the
+    ``i``-th (autoresets go on dealing).
+    """
+
+    def __init__(self, schedules: list[Any]) -> None:
+        self.schedules = schedules
+        self.turn = 0
+
+    def __call__(self, rng: Any) -> Any:
+        out = self.schedules[self.turn % len(self.schedules)]
+        self.turn += 1
+        return out
+
+
+def vector_twin(envs: list[Any], seeds: list[int]) -> tuple[Any, list[Any]] | None:
+    """The native vector env that plays the episodes of ``envs``, and their schedules.
+
+    Env ``i`` of it plays ``envs[i]`` reset with ``seeds[i]``, bit for bit, where the
+    episodes draw nothing but their schedule (:func:`seed_draws`) and the envs
+    differ in nothing but it (one env id and keyword arguments, no notification):
+    the envs are reset to read their schedules, and the vector env deals env ``i``
+    the ``i``-th (DESIGN.md, "Seeds": env i of the vector env is a single env where
+    nothing is drawn). None where it would not play them.
+    """
+    import gymnasium as gym
+
+    def settings(env: Any) -> str | None:  # the env id and keywords but schedule
+        spec = env.unwrapped.spec
+        if spec is None or seed_draws(env) - {"schedule"}:
+            return None
+        if env.unwrapped.config.notification != "none":
+            return None
+        kw = sorted((k, v) for k, v in spec.kwargs.items() if k != "schedule")
+        return repr((spec.id, kw))
+
+    spec = envs[0].unwrapped.spec
+    first = settings(envs[0])
+    if first is None or any(settings(env) != first for env in envs[1:]):
+        return None
+    kwargs = {k: v for k, v in spec.kwargs.items() if k != "schedule"}
+    schedules = []
+    for env, seed in zip(envs, seeds, strict=True):
+        env.reset(seed=seed)
+        schedules.append(env.unwrapped.schedule)
+    deal = _Deal(schedules)
+    venv = gym.make_vec(
+        spec.id, num_envs=len(envs), vectorization_mode="vector_entry_point",
+        schedule=deal, **kwargs,
+    )  # fmt: skip
+    deal.turn = 0  # (the configuration drew one to learn the orders)
+    return venv, schedules
 
 
 def param_error(traj: Trajectory) -> np.ndarray | None:
