@@ -84,19 +84,23 @@ def test_rollouts_input_errors():
         rollouts(_fresh_envs(), fixed, [0, 1, 2])
 
 
-def test_batch_jobs_groups_an_agents_episodes():
+def test_batch_jobs_groups_by_checkpoint_or_controller_and_scenario():
     agents = {n: AGENTS[n] for n in (FEED_FORWARD, RECURRENT)}
     jobs = bj.plan_jobs(["paper", "random"], ["fixed", *agents], 3, agents,
                         agent_seeds=2)  # fmt: skip
     batches = bj.batch_jobs(jobs)
     assert sorted(j.key for b in batches for j in b) == sorted(j.key for j in jobs)
-    multi = [[(j.controller, j.scenario, j.seed) for j in b]
-             for b in batches if len(b) > 1]  # fmt: skip
-    assert multi == [
-        [(c, s, seed) for s in ("paper", "random") for seed in (0, 1)]
-        for c in (FEED_FORWARD, RECURRENT)
+    got = [[(j.controller, j.scenario, j.seed) for j in b] for b in batches]
+    fixed = [[("fixed", s, seed) for seed in range(3)] for s in ("paper", "random")]
+    assert got == [  # in the order of their first job
+        *([("clairvoyant", s, seed) for seed in range(3)] for s in ("paper", "random")),
+        fixed[0],
+        *(
+            [(c, s, seed) for s in ("paper", "random") for seed in (0, 1)]
+            for c in (FEED_FORWARD, RECURRENT)
+        ),
+        fixed[1],
     ]
-    assert all(len(b) == 1 for b in batches if b[0].agent_path is None)
 
 
 def _without_wall_time(row):

@@ -41,6 +41,7 @@ __all__ = [
     "Job",
     "batch_jobs",
     "run_batch",
+    "scripted_rollouts",
     "run_job",
     "run_jobs",
     "make_env",
@@ -516,16 +517,14 @@ def batch_jobs(jobs: Iterable[Job]) -> list[tuple[Job, ...]]:
     The episodes of one agent (a checkpoint), on every scenario, form one batch:
     they step together, one batched forward pass a step
     (:func:`baselines.evaluation.rollouts`), and the checkpoint is loaded once for
-    them all (~1.5 s, about three batched episodes' worth). Every other job is a
-    batch of its own.
+    them all (~1.5 s, about three batched episodes' worth). The episodes of a
+    scripted controller on a scenario form one batch (its batched twin steps them
+    together), and so do the bounds of a scenario.
     """
     out: list[list[Job]] = []
-    groups: dict[tuple[str, str], list[Job]] = {}
+    groups: dict[tuple[Any, ...], list[Job]] = {}
     for j in jobs:
-        if j.kind != "episode" or j.agent_path is None:
-            out.append([j])
-            continue
-        key = (j.controller, j.agent_path)
+        key = (j.kind, j.controller, j.agent_path or j.scenario)
         if key not in groups:
             groups[key] = []
             out.append(groups[key])
@@ -546,40 +545,114 @@ class BatchResult:
         return next((r for r in rows if r.get("error")), rows[0] if rows else {})
 
 
+@functools.cache
+def _draws_nothing(scenario: str, mpc: bool) -> bool:
+    from baselines.evaluation import seed_draws
+
+    return not seed_draws(make_env(scenario, mpc=mpc))
+
+
+def _episode_of(job: Job) -> tuple[str, int | None]:
+    """The episode a job plays: every seed of a scenario that draws nothing is one."""
+    mpc = job.controller in PREVIEW_CONTROLLERS
+    scenario = (
+        "paper"
+        if job.kind == "optimum" and job.scenario in FAULT_SCENARIOS
+        else job.scenario
+    )
+    if scenario in SCENARIOS and _draws_nothing(scenario, mpc):
+        return (scenario, None)
+    return (scenario, job.seed)
+
+
 def run_batch(batch: tuple[Job, ...]) -> BatchResult:
     """Run a batch of :func:`batch_jobs` (never raises).
 
-    One job: :func:`run_job`. An agent's episodes: stepped together; each row is,
-    to the bit, the one :func:`run_job` gives (the agent's layers run a batch row by
-    row, :meth:`baselines.rl.Agent.exact_rows`), its ``wall_time`` the batch's time
-    over its episodes. Should the batch fail, its jobs run one by one, each with
-    its own row or error.
+    Each row is, to the bit, the one :func:`run_job` gives. The jobs of one
+    episode (the seeds of a scenario whose episodes draw nothing from the seed:
+    ``paper``, ``printed``) run it once and share its row. The episodes left step
+    together where they can (an agent's: its layers run a batch row by row,
+    :meth:`baselines.rl.Agent.exact_rows`; a scripted controller's:
+    :func:`scripted_rollouts`), the others one by one; a row's ``wall_time`` is the
+    batch's time over its jobs. Should the batch fail, its episodes run one by one,
+    each with its own row or error.
     """
-    if len(batch) == 1:
-        return BatchResult([run_job(batch[0])])
     t0 = time.perf_counter()
+    groups: dict[tuple[str, int | None], list[Job]] = {}
+    for j in batch:
+        groups.setdefault(_episode_of(j), []).append(j)
+    # The job that keeps its arrays plays the episode of its group.
+    played = [next((j for j in g if j.keep_trajectory), g[0]) for g in groups.values()]
     try:
-        from baselines.evaluation import rollouts
-
         _limit_threads()
-        first = batch[0]
-        envs = [make_env(j.scenario) for j in batch]
+        results = _run_together(played) if len(played) > 1 else None
+    except Exception:  # one by one: each failure in its own row
+        results = None
+    if results is None:
+        results = [run_job(j) for j in played]
+    share = (time.perf_counter() - t0) / len(batch)
+    out = {}
+    for job, res, g in zip(played, results, groups.values(), strict=True):
+        for j in g:
+            row = {**res.row, "seed": j.seed, "wall_time": share}
+            out[j] = JobResult(row, res.trajectory if j is job else None)
+    return BatchResult([out[j] for j in batch])
+
+
+def _run_together(batch: list[Job]) -> list[JobResult] | None:
+    """The episodes of ``batch`` stepped together; None where they cannot be."""
+    from baselines.evaluation import rollouts
+
+    first = batch[0]
+    if first.kind != "episode":
+        return None
+    envs = [make_env(j.scenario) for j in batch]
+    seeds = [j.seed for j in batch]
+    if first.agent_path is not None:
         agents = {first.controller: first.agent_path}
         policy = make_controller(first.controller, envs[0], agents).exact_rows()
         for env in envs[1:]:
             policy.check_env(env)
         _limit_threads()
-        trajs = rollouts(envs, policy, [j.seed for j in batch])
-        rows = [_new_row(j) for j in batch]
-        kept = [
-            _episode_row(j, t, r) for j, t, r in zip(batch, trajs, rows, strict=True)
-        ]
-    except Exception:  # one by one: each failure in its own row
-        return BatchResult([run_job(j) for j in batch])
-    share = (time.perf_counter() - t0) / len(batch)
-    for r in rows:
-        r["wall_time"] = share
-    return BatchResult([JobResult(r, t) for r, t in zip(rows, kept, strict=True)])
+        trajs = rollouts(envs, policy, seeds)
+    else:
+        if first.controller in PREVIEW_CONTROLLERS:
+            return None
+        ctrl = make_controller(first.controller, envs[0], scenario=first.scenario)
+        trajs = scripted_rollouts(envs, ctrl, seeds)
+        if trajs is None:
+            return None
+    rows = [_new_row(j) for j in batch]
+    kept = [_episode_row(j, t, r) for j, t, r in zip(batch, trajs, rows, strict=True)]
+    return [JobResult(r, t) for r, t in zip(rows, kept, strict=True)]
+
+
+def scripted_rollouts(envs: list[Any], controller: Any, seeds: list[int]) -> Any:
+    """The episodes of ``envs`` under copies of ``controller``, stepped together.
+
+    Episode ``i`` is :func:`baselines.evaluation.rollout` of ``envs[i]`` with
+    ``seeds[i]`` under a fresh copy of ``controller`` (a scripted controller built
+    on ``envs[0]``), to the bit: its batched twin (:mod:`baselines.control`, the same
+    settings) runs the rows, on the native vector env where it plays the episodes
+    (:func:`baselines.evaluation.vector_twin`), else on ``envs`` in lockstep. None
+    where the controller has no batched twin, the twin refuses its options, or
+    integral action is on (the twins' 6x6 solves round otherwise).
+    """
+    from baselines.control.fixed import FixedPolePlacementController, OracleController
+    from baselines.control.self_tuning import SelfTuningController
+    from baselines.evaluation import rollouts, vector_twin
+
+    twins = (FixedPolePlacementController, OracleController, SelfTuningController)
+    if not isinstance(controller, twins) or controller.integral:
+        return None
+    try:  # the twin of the same settings (baselines.control.policy's hook)
+        twin = controller._make_batched(len(envs))
+    except ValueError:  # an option only the single controller has
+        return None
+    vector = vector_twin(envs, seeds)
+    if vector is None:
+        return rollouts(envs, twin, seeds)
+    return rollouts(vector[0], twin, seeds, schedules=vector[1])
 
 
 def _limit_threads() -> None:
