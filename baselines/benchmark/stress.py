@@ -96,6 +96,7 @@ __all__ = [
     "Episode",
     "Family",
     "StressJob",
+    "batch_stress_jobs",
     "NOTES",
     "RIG_NOTES",
     "design_model",
@@ -106,6 +107,7 @@ __all__ = [
     "ratios",
     "render_gap_table",
     "render_table",
+    "run_stress_batch",
     "run_stress_job",
     "run_stress_jobs",
     "summarize",
@@ -454,17 +456,13 @@ def _as_float(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def _episode_row(job: StressJob) -> dict[str, Any]:
-    from baselines.evaluation import rollout
+def _check_controller(name: str) -> None:
+    if name not in CONTROLLERS:
+        raise ValueError(f"unknown controller {name!r}; expected one of {CONTROLLERS}")
 
-    if job.controller not in CONTROLLERS:
-        raise ValueError(
-            f"unknown controller {job.controller!r}; expected one of {CONTROLLERS}"
-        )
-    episode = draw_episode(job.family, job.seed)
-    env = make_env(episode)
-    ctrl = _factory(job.controller)(env, design_model(episode))
-    traj = rollout(env, ctrl, seed=job.seed)
+
+def _episode_row(episode: Episode, traj: Any) -> dict[str, Any]:
+    """The row's measurements of ``episode``'s trajectory."""
     samples = [int(math.ceil(t / traj.dt - 1e-9)) for t in traj.change_times]
     assert traj.theta_true is not None
     return {
@@ -483,6 +481,14 @@ def _episode_row(job: StressJob) -> dict[str, Any]:
     }
 
 
+def _new_row(job: StressJob) -> dict[str, Any]:
+    return {"family": job.family, "controller": job.controller, "seed": job.seed}
+
+
+def _error(e: Exception) -> str:
+    return f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=6)}"
+
+
 def run_stress_job(job: StressJob) -> dict[str, Any]:
     """Run one job; its row (never raises: a failure is a row with ``error``).
 
@@ -492,19 +498,64 @@ def run_stress_job(job: StressJob) -> dict[str, Any]:
     change), ``noise_std`` [m], ``severity`` (rig families; else None),
     ``n_steps``, ``wall_time`` [s], ``error``.
     """
+    from baselines.evaluation import rollout
+
     t0 = time.perf_counter()
-    row: dict[str, Any] = {
-        "family": job.family,
-        "controller": job.controller,
-        "seed": job.seed,
-    }
+    row = _new_row(job)
     try:
-        row.update(_episode_row(job))
+        _check_controller(job.controller)
+        episode = draw_episode(job.family, job.seed)
+        env = make_env(episode)
+        ctrl = _factory(job.controller)(env, design_model(episode))
+        row.update(_episode_row(episode, rollout(env, ctrl, seed=job.seed)))
         row["error"] = None
     except Exception as e:  # reported in the row; the other jobs go on
-        row["error"] = f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=6)}"
+        row["error"] = _error(e)
     row["wall_time"] = time.perf_counter() - t0
     return row
+
+
+def batch_stress_jobs(jobs: Iterable[StressJob]) -> list[tuple[StressJob, ...]]:
+    """The jobs grouped by (family, controller), in the order of their first job."""
+    groups: dict[tuple[str, str], list[StressJob]] = {}
+    for j in jobs:
+        groups.setdefault((j.family, j.controller), []).append(j)
+    return [tuple(g) for g in groups.values()]
+
+
+def run_stress_batch(batch: tuple[StressJob, ...]) -> Any:
+    """The rows of a batch of one (family, controller) (never raises).
+
+    Each row is, to the bit, the one :func:`run_stress_job` gives: the controller's
+    batched twin steps the seeds' episodes together
+    (:func:`baselines.benchmark.jobs.scripted_rollouts`: on one native vector env
+    where it plays them, else on their envs in lockstep), a row's ``wall_time`` the
+    batch's time over its jobs. A controller without a twin for its options, or a
+    batch that fails, runs its jobs one by one. Returns a
+    :class:`baselines.benchmark.jobs.BatchResult` of the rows.
+    """
+    from baselines.benchmark.jobs import BatchResult, JobResult, scripted_rollouts
+
+    t0 = time.perf_counter()
+    try:
+        first = batch[0]
+        _check_controller(first.controller)
+        episodes = [draw_episode(j.family, j.seed) for j in batch]
+        envs = [make_env(e) for e in episodes]
+        ctrl = _factory(first.controller)(envs[0], design_model(episodes[0]))
+        trajs = None
+        if len(batch) > 1:
+            trajs = scripted_rollouts(envs, ctrl, [j.seed for j in batch])
+    except Exception:  # one by one: each failure in its own row
+        trajs = None
+    if trajs is None:
+        return BatchResult([JobResult(run_stress_job(j)) for j in batch])
+    share = (time.perf_counter() - t0) / len(batch)
+    rows = [
+        {**_new_row(j), **_episode_row(e, t), "error": None, "wall_time": share}
+        for j, e, t in zip(batch, episodes, trajs, strict=True)
+    ]
+    return BatchResult([JobResult(r) for r in rows])
 
 
 def run_stress_jobs(
@@ -513,19 +564,22 @@ def run_stress_jobs(
     workers: int | None = None,
     address: str | None = None,
 ) -> Iterator[dict[str, Any]]:
-    """Yield the rows of ``jobs`` as they finish.
+    """Yield the rows of ``jobs`` as their batches finish.
 
-    The jobs run on a backend of :func:`baselines.common.backends.run` (a failed
-    job is retried once; one that raised twice gets a row with its ``error``).
+    The jobs run in batches (:func:`batch_stress_jobs`, :func:`run_stress_batch`) on
+    a backend of :func:`baselines.common.backends.run` (a batch with an error row
+    is retried once; one that raised twice gives its jobs rows with its ``error``).
     """
     from baselines.common.backends import JobFailure, run
 
-    stream = run(jobs, run_stress_job, backend, workers, address, retries=1)
-    for job, res in stream:
+    stream = run(batch_stress_jobs(jobs), run_stress_batch, backend, workers, address,
+                 retries=1)  # fmt: skip
+    for batch, res in stream:
         if isinstance(res, JobFailure):
-            res = {"family": job.family, "controller": job.controller,
-                   "seed": job.seed, "error": str(res)}  # fmt: skip
-        yield res
+            for job in batch:
+                yield {**_new_row(job), "error": str(res)}
+            continue
+        yield from (r.row for r in res.results)
 
 
 def _partner(controller: str, base: str) -> str:
