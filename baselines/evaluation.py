@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from eha_gym.core.config import PhysicalSchedule
 from eha_gym.core.models import ModelSchedule
 
 __all__ = [
@@ -454,7 +455,7 @@ def seed_draws(env: Any) -> frozenset[str]:
         return frozenset({"unknown"})
     c = env.unwrapped.config
     out = set() if c.plant == "arx" else {"unknown"}
-    if not isinstance(c.default_schedule, ModelSchedule):
+    if not isinstance(c.default_schedule, (ModelSchedule, PhysicalSchedule)):
         out.add("schedule")
     if c.default_reference.random:
         out.add("reference")
