@@ -71,6 +71,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
     args = cli.parse(Args, argv, parser)
     if args.seeds < 1:
         parser.error(f"--seeds must be >= 1, got {args.seeds}")
+    if args.workers is not None and args.workers < 1:
+        parser.error(f"--workers must be >= 1, got {args.workers}")
     if args.first_seed < 0:
         parser.error(f"--first-seed must be >= 0, got {args.first_seed}")
     for name, given, known in (
@@ -78,8 +80,9 @@ def parse_args(argv: list[str] | None = None) -> Args:
         ("controllers", args.controllers, list(stress.CONTROLLERS)),
     ):
         bad = [x for x in given if x not in known]
-        if bad:
-            parser.error(f"--{name}: unknown {bad}; expected some of {known}")
+        if bad or not given:
+            what = f"unknown {bad}" if bad else "names nothing"
+            parser.error(f"--{name}: {what}; expected some of {known}")
     if args.doc and stress.doc_section(args.families) is None:
         parser.error(
             "--doc: run the ARX families and the rig families (RIG_FAMILIES) "
@@ -87,6 +90,12 @@ def parse_args(argv: list[str] | None = None) -> Args:
         )
     if args.address is not None and args.backend != "ray":
         parser.error(f"--address needs --backend ray, got --backend {args.backend}")
+    from baselines.common.backends import check_backend
+
+    try:  # before any work: Ray asked for without the extra
+        check_backend(args.backend, args.workers, args.address)
+    except (ValueError, ImportError) as e:
+        parser.error(f"--backend {args.backend}: {e}")
     return args
 
 

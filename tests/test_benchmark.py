@@ -102,6 +102,14 @@ def test_results_files_schema_and_resume(tmp_path):
             ["--agent", "does/not/exist.zip"],
             "checkpoint 'does/not/exist.zip' does not exist",
         ),
+        (["--workers", "0"], "--workers must be >= 1, got 0"),
+        (["--scenarios"], "--scenarios names nothing; expected some of ['fault_"),
+        (["--controllers"], "--controllers names nothing"),
+        (
+            ["--scenarios", "physical_v1", "--controllers", "oracle_mpc"],
+            "no jobs: none of the controllers ['oracle_mpc'] runs on the scenarios "
+            "['physical_v1']",
+        ),
     ],
 )
 def test_bad_names_give_clear_errors(tmp_path, args, message):

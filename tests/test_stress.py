@@ -336,8 +336,14 @@ def test_script_end_to_end(tmp_path: Path) -> None:
         "oracle",
     ]
     assert summary["provenance"]["versions"]["numpy"] == np.__version__
-    bad = _script("--families", "nope", "--out", str(tmp_path), cwd=tmp_path)
-    assert bad.returncode == 2 and "unknown ['nope']" in bad.stderr
+    for args, message in [
+        (["--families", "nope"], "unknown ['nope']"),
+        (["--families"], "--families: names nothing; expected some of ['gain_b'"),
+        (["--controllers"], "--controllers: names nothing; expected some of ['fixed'"),
+        (["--workers", "0"], "--workers must be >= 1, got 0"),
+    ]:
+        bad = _script(*args, "--out", str(tmp_path / "bad"), cwd=tmp_path)
+        assert bad.returncode == 2 and message in bad.stderr, args
 
 
 def test_self_tuning_robust_is_a_stress_controller_paired_with_the_oracle():

@@ -97,6 +97,12 @@ def parse_args(argv: list[str] | None = None) -> Args:
     for flag in ("seeds", "agent_seeds", "workers"):  # counts: at least one
         if (value := getattr(args, flag)) is not None and value < 1:
             p.error(f"--{flag.replace('_', '-')} must be >= 1, got {value}")
+    if not args.scenarios:
+        from baselines.common.scenarios import SCENARIOS
+
+        p.error(f"--scenarios names nothing; expected some of {sorted(SCENARIOS)}")
+    if args.controllers == []:
+        p.error("--controllers names nothing; name some, or leave it out for all")
     from baselines.common.backends import check_backend
 
     try:  # before any work: a bad choice, or Ray asked for without the extra
@@ -141,6 +147,11 @@ def build_jobs(args: Args) -> tuple[list[Any], list[str], list[str]]:
     jobs = bj.plan_jobs(
         scenarios, controllers, args.seeds, agents, agent_seeds=args.agent_seeds
     )
+    if not jobs:
+        raise SystemExit(
+            f"error: no jobs: none of the controllers {controllers} runs on the "
+            f"scenarios {scenarios}"
+        )
     ran = [c for c in controllers if any(j.controller == c for j in jobs)]
     # The tables show an agent's training seeds together (ppo_eha_v0_seed0..4 as
     # ppo_eha_v0).
