@@ -627,7 +627,9 @@ def _run_together(batch: list[Job]) -> list[JobResult] | None:
     return [JobResult(r, t) for r, t in zip(rows, kept, strict=True)]
 
 
-def scripted_rollouts(envs: list[Any], controller: Any, seeds: list[int]) -> Any:
+def scripted_rollouts(
+    envs: list[Any], controller: Any, seeds: list[int]
+) -> list[Any] | None:
     """The episodes of ``envs`` under copies of ``controller``, stepped together.
 
     Episode ``i`` is :func:`baselines.evaluation.rollout` of ``envs[i]`` with
