@@ -238,11 +238,17 @@ class Agent:
         To the bit, with its own state: the policy's Linear and LSTM layers run a
         batch row by row (see :func:`_rowwise_layers`), so episodes stepped together
         give the single episodes' rows (the benchmark's batches). Changes the model
-        in place: for an agent that evaluates, never one whose model still trains.
+        in place and keeps it in evaluation mode: for an agent that evaluates, never
+        one whose model still trains.
         Returns the agent.
         """
         if not self._rowwise:
-            _rowwise_layers(self.model.policy)
+            policy = self.model.policy
+            _rowwise_layers(policy)
+            # SB3's predict sets evaluation mode on every call (a walk over the
+            # modules); set it once and keep it.
+            policy.set_training_mode(False)
+            policy.set_training_mode = lambda mode: None
             self._rowwise = True
         return self
 
