@@ -27,6 +27,9 @@ __all__ = [
     "model_following_reference",
     "param_error",
     "reconvergence_time",
+    "time_to_recover",
+    "RECOVERY_MARGIN",
+    "RECOVERY_RATIO",
     "summarize",
     "METRIC_NAMES",
 ]
@@ -594,6 +597,46 @@ def detection_delay(traj: Trajectory) -> float | None:
     tc = traj.change_times[0]
     after = [t for t in traj.reset_times if t >= tc - 1e-9]
     return float(after[0] - tc) if after else None
+
+
+#: The band of :func:`time_to_recover`: this times the oracle's tracking error, plus
+#: :data:`RECOVERY_MARGIN`.
+RECOVERY_RATIO = 1.1
+#: The band's absolute part [m] (2.5 % of the paper's 40 mm reference step).
+RECOVERY_MARGIN = 1e-3
+
+
+def time_to_recover(
+    traj: Trajectory,
+    oracle_error: np.ndarray,
+    ratio: float = RECOVERY_RATIO,
+    margin: float = RECOVERY_MARGIN,
+) -> float | None:
+    """Seconds from the first change until the loop tracks within the oracle's band.
+
+    The band at sample k is ``ratio`` times the oracle's tracking error on the same
+    episode, ``|r(k) - y_oracle(k)|`` (``oracle_error``, one entry per sample), plus
+    ``margin``. The time is that of the first sample from which the true tracking
+    error ``|r(k) - y(k)|`` stays within the band up to the next change (or the
+    episode's end). 0 when it never leaves the band; None without a change, for an
+    episode that ended early, or when the last sample of the segment is outside.
+    """
+    if not traj.change_times or traj.terminated:
+        return None
+    e = np.abs(traj.reference - traj.position)
+    n = min(e.size, np.asarray(oracle_error).size)
+    t = traj.time[:n]
+    tc = traj.change_times[0]
+    end = traj.change_times[1] if len(traj.change_times) > 1 else math.inf
+    seg = np.flatnonzero((t >= tc - 1e-9) & (t < end - 1e-9))
+    if seg.size == 0:
+        return None
+    out = np.flatnonzero(e[seg] > ratio * np.asarray(oracle_error)[seg] + margin)
+    if out.size == 0:
+        return 0.0
+    if out[-1] == seg.size - 1:
+        return None
+    return float(t[seg[out[-1] + 1]] - tc)
 
 
 def metrics(traj: Trajectory, optimum_cost: float | None = None) -> dict[str, Any]:

@@ -45,3 +45,46 @@ def test_regret_after_change_against_the_oracle_mpc_else_the_oracle():
     assert regret[("paper", "oracle_mpc", 0)] == 0.0
     assert regret[("rig", "self_tuning", 0)] == 10.0  # no MPC: against the oracle
     assert regret[("paper", "self_tuning", 1)] is None  # no reference on seed 1
+
+
+def _steps(errors, change_times=(1.0,), terminated=False):
+    """A 0.5 s-sampled trajectory with these tracking errors (r = 0, y = -e)."""
+    import numpy as np
+
+    e = np.asarray(errors, dtype=float)
+    return type("T", (), dict(time=0.5 * np.arange(e.size), reference=np.zeros(e.size),
+                              position=-e, change_times=change_times,
+                              terminated=terminated))()  # fmt: skip
+
+
+def test_time_to_recover_by_hand():
+    import numpy as np
+
+    from baselines.evaluation import time_to_recover
+
+    zero = np.zeros(6)
+    # Samples at 0, 0.5, ..., 2.5 s; the change at 1 s; the band is 1 mm over zero.
+    assert time_to_recover(_steps([0, 0, 5e-3, 3e-3, 5e-4, 2e-4]), zero) == 1.0
+    assert time_to_recover(_steps([9e-3, 0, 5e-4, 0, 0, 0]), zero) == 0.0  # before
+    assert time_to_recover(_steps([0, 0, 0, 0, 0, 2e-3]), zero) is None  # ends out
+    assert time_to_recover(_steps([0] * 6, terminated=True), zero) is None
+    assert time_to_recover(_steps([0] * 6, change_times=()), zero) is None
+    # A second change at 2 s ends the segment: its last sample (1.5 s) is out.
+    assert time_to_recover(_steps([0, 0, 5e-3, 3e-3, 0, 0], (1.0, 2.0)), zero) is None
+    # 1.1 x the oracle's 10 mm plus 1 mm: 10.5 mm is inside, 13 mm outside.
+    oracle = np.array([0, 0, 1e-2, 1e-2, 0, 0])
+    assert time_to_recover(_steps([0, 0, 1.05e-2, 0, 0, 0]), oracle) == 0.0
+    assert time_to_recover(_steps([0, 0, 1.3e-2, 0, 0, 0]), oracle) == 0.5
+
+
+def test_benchmark_rows_carry_time_to_recover():
+    """The oracle is inside its own band; the fixed design on the paper's change is
+    not, for a while (its static gain on H' is 1.06: 2.4 mm off on a 40 mm step)."""
+    from baselines.benchmark import jobs
+
+    def row(controller):
+        job = jobs.Job("episode", controller, "paper", 0)
+        return jobs.row_as_dict(job, jobs.run_job(job))
+
+    assert row("oracle")["time_to_recover"] == 0.0
+    assert row("fixed")["time_to_recover"] > 20.0

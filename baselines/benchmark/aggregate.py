@@ -64,6 +64,7 @@ METRIC_COLUMNS: tuple[tuple[str, str, float], ...] = (
     ("cost_ratio", "cost / optimum", 1.0),
     ("regret_after_change", "regret after change", 1.0),
     ("detection_delay", "detect. [s]", 1.0),
+    ("time_to_recover", "recover [s]", 1.0),
 )
 #: The controller whose post-change cost is the regret's zero: the oracle MPC where
 #: it runs (it knows the plant), else the oracle pole placement (the rig).
@@ -382,6 +383,19 @@ def _name(rows: list[dict[str, Any]], c: str) -> str:
     return f"`{c}`" + ("" if follows_protocol(rows, c) else LEGACY_MARK)
 
 
+def _recovery(rows: list[dict[str, Any]], scenario: str, c: str) -> str:
+    """The median time to recover, an episode that never recovers counting as last."""
+    import numpy as np
+
+    sel = [r for r in episodes(rows, scenario, c) if "time_to_recover" in r]
+    if not sel:
+        return ""
+    vals = [math.inf if r["time_to_recover"] is None else r["time_to_recover"]
+            for r in sel]  # fmt: skip
+    med = float(np.median(vals))
+    return "never (median)" if math.isinf(med) else f"{med:.2f} s"
+
+
 def verdict_lines(rows: list[dict[str, Any]]) -> list[str]:
     """Where adaptation beats learning, by how much, and how fast each adapts.
 
@@ -389,8 +403,9 @@ def verdict_lines(rows: list[dict[str, Any]]) -> list[str]:
     (lowest IQM cost) self-tuning controller against the best agent group, with
     their IQMs [95 % CI], the ratio, the probability that the winner costs less on
     the same episode, the median regret after the change (against the reference of
-    :data:`REGRET_REFERENCES`) and the self-tuning controller's median detection
-    delay.
+    :data:`REGRET_REFERENCES`), the self-tuning controller's median detection
+    delay and both median times to recover
+    (:func:`baselines.evaluation.time_to_recover`).
     """
     lines = []
     for s, what in VERDICT_SCENARIOS.items():
@@ -422,6 +437,9 @@ def verdict_lines(rows: list[dict[str, Any]]) -> list[str]:
             )
         if math.isfinite(delay):
             line += f"; `{a}` detects the change in {delay:.2f} s"
+        ta, tg = (_recovery(rows, s, c) for c in (a, g))
+        if ta or tg:
+            line += f"; back in the oracle's band after {ta} and {tg}"
         lines.append(line + ".")
     return lines
 
@@ -598,7 +616,9 @@ _INTRO = (
     "before and after the plant change; MF: model-following error y_m - y (y_m = "
     "K_f B / T r on the true B, with the controller's T; pole-placement controllers "
     "only); reconv.: time after the change until the parameter error stays below 5 % "
-    "(estimating controllers); cost / optimum: the episode cost over the clairvoyant "
+    "(estimating controllers); recover: time after the change until the tracking "
+    "error stays within 1.1 x the oracle's plus 1 mm (every controller and agent); "
+    "cost / optimum: the episode cost over the clairvoyant "
     "optimum of the same episode (1.0 is the physical limit; none for the nonlinear "
     "`physical_v1` plant). '(k lost)', in both tables: k of the episodes ended early "
     "at the safety bound (their cost includes the termination cost)."

@@ -199,6 +199,7 @@ ROW_FIELDS = (
     "n_resets",
     "cost_after",
     "detection_delay",
+    "time_to_recover",
     "terminated",
     "n_steps",
     "wall_time",
@@ -481,6 +482,16 @@ def run_job(job: Job) -> JobResult:
     return JobResult(row, traj_out)
 
 
+@functools.lru_cache(maxsize=256)
+def _oracle_error(scenario: str, seed: int) -> np.ndarray:
+    """The oracle's tracking error ``|r - y|`` per sample of one episode (cached)."""
+    from baselines.evaluation import rollout
+
+    env = make_env(scenario)
+    traj = rollout(env, make_controller("oracle", env, scenario=scenario), seed=seed)
+    return np.abs(traj.reference - traj.position)
+
+
 def _new_row(job: Job) -> dict[str, Any]:
     row: dict[str, Any] = {k: None for k in ROW_FIELDS}
     row.update(
@@ -497,6 +508,11 @@ def _episode_row(job: Job, traj: Any, row: dict[str, Any]) -> dict[str, Any] | N
     for k in ROW_FIELDS:
         if k in m:
             row[k] = _clean(m[k])
+    if traj.change_times and job.scenario in SCENARIOS:
+        from baselines.evaluation import time_to_recover
+
+        band = _oracle_error(job.scenario, job.seed)
+        row["time_to_recover"] = _clean(time_to_recover(traj, band))
     if not job.keep_trajectory:
         return None
     return {
