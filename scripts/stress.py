@@ -50,7 +50,11 @@ class Args:
     controllers: list[str] = field(
         default_factory=lambda: list(stress.DEFAULT_CONTROLLERS)
     )
-    """Controllers (any of baselines.benchmark.stress.CONTROLLERS)."""
+    """Controllers (any of baselines.benchmark.stress.CONTROLLERS), or RL agents of
+    MODELS_DIR by group (ppo_eha_v0: all its training seeds) or seed
+    (ppo_eha_v0_seed0); an agent plays the families of its training plant."""
+    models_dir: str = str(Path(__file__).resolve().parents[1] / "models")
+    """Where the agents' checkpoints are (<group>/seed<k>/best_model.zip)."""
     backend: Literal["serial", "process", "ray"] = "process"
     """Where jobs run: serial, process (a local pool) or ray."""
     workers: int | None = None
@@ -75,9 +79,13 @@ def parse_args(argv: list[str] | None = None) -> Args:
         parser.error(f"--workers must be >= 1, got {args.workers}")
     if args.first_seed < 0:
         parser.error(f"--first-seed must be >= 0, got {args.first_seed}")
+    from baselines.benchmark.jobs import agent_group, discover_agents
+
+    agents = discover_agents(args.models_dir)
+    groups = sorted({agent_group(n) for n in agents} | set(agents))
     for name, given, known in (
         ("families", args.families, list(stress.FAMILIES)),
-        ("controllers", args.controllers, list(stress.CONTROLLERS)),
+        ("controllers", args.controllers, [*stress.CONTROLLERS, *groups]),
     ):
         bad = [x for x in given if x not in known]
         if bad or not given:
@@ -97,6 +105,16 @@ def parse_args(argv: list[str] | None = None) -> Args:
     except (ValueError, ImportError) as e:
         parser.error(f"--backend {args.backend}: {e}")
     return args
+
+
+def _players(name: str, models_dir: str) -> list[tuple[str, str | None]]:
+    """``(controller, checkpoint)``: a scripted controller, or an agent's seeds."""
+    if name in stress.CONTROLLERS:
+        return [(name, None)]
+    from baselines.benchmark.jobs import agent_group, discover_agents
+
+    found = discover_agents(models_dir).items()
+    return [(n, p) for n, p in found if name in (n, agent_group(n))]
 
 
 def _key(row: dict[str, Any]) -> tuple[str, str, int]:
@@ -135,7 +153,7 @@ def render_doc(summary: list[dict[str, Any]], prov: dict[str, Any], args: Args,
         f"{', '.join(args.controllers)}; {n_rows} episodes, {n_run} of them run by "
         f"this command in {wall:.0f} s on {prov['machine']} (backend "
         f"{args.backend}; the others were already in the log, --resume).  \n"
-        f"Commit {prov['commit']}, {prov['created']}.  \nVersions: {vers}.\n\n"
+        f"{prov['created']}.  \nVersions: {vers}.\n\n"
         + stress.render_table(summary)
         + ("\n" + stress.render_gap_table(summary) if rig else "")
     )
@@ -146,10 +164,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     out = cli.require_writable_dir(args.out)
     jobs = [
-        stress.StressJob(c, f, s)
+        stress.StressJob(name, f, s, path)
         for s in range(args.first_seed, args.first_seed + args.seeds)
         for f in args.families
         for c in args.controllers
+        for name, path in _players(c, args.models_dir)
+        if path is None or stress.agent_fits(path, f)
     ]
     log = out / "results.jsonl"
     done = cli.load_done(log, _key) if args.resume else {}

@@ -77,3 +77,23 @@ def test_run_stress_jobs_batches_on_every_backend():
         rows = list(stress.run_stress_jobs(jobs, backend, workers=2))
         key = lambda r: (r["family"], r["controller"], r["seed"])  # noqa: E731
         assert sorted(map(_strip, rows), key=key) == sorted(serial, key=key)
+
+
+def test_an_agents_batched_rows_are_its_serial_rows(monkeypatch):
+    """An RL agent on a family: one batched predict a step, the serial rows to the
+    bit (its layers run row by row); a rig agent plays only the rig families."""
+    pytest.importorskip("torch")
+    from pathlib import Path
+
+    models = Path(__file__).resolve().parents[1] / "models"
+    path = str(models / "ppo_eha_v0" / "seed0" / "best_model.zip")
+    rig = str(models / "ppo_eha_physical_v1" / "seed0" / "best_model.zip")
+    assert stress.agent_fits(path, "gain_b") and not stress.agent_fits(path, "rig")
+    assert stress.agent_fits(rig, "rig") and not stress.agent_fits(rig, "gain_b")
+    jobs = [stress.StressJob("ppo_eha_v0_seed0", "gain_b", s, path) for s in (0, 1)]
+    serial = [_strip(stress.run_stress_job(j)) for j in jobs]
+    _no_serial(monkeypatch)
+    batched = [_strip(r.row) for r in stress.run_stress_batch(tuple(jobs)).results]
+    assert batched == serial and not any(r["error"] for r in batched)
+    summary = stress.summarize(batched)  # the seeds of one agent pool
+    assert [(s["controller"], s["seeds"]) for s in summary] == [("ppo_eha_v0", 2)]

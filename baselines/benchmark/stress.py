@@ -79,6 +79,7 @@ import traceback
 import zlib
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -445,6 +446,8 @@ class StressJob:
     controller: str
     family: str
     seed: int
+    agent: str | None = None
+    """The checkpoint of an RL agent named ``controller`` (None: a scripted one)."""
 
     @property
     def key(self) -> tuple[str, str, int]:
@@ -459,6 +462,30 @@ def _as_float(x: float) -> float | None:
 def _check_controller(name: str) -> None:
     if name not in CONTROLLERS:
         raise ValueError(f"unknown controller {name!r}; expected one of {CONTROLLERS}")
+
+
+def _make(job: StressJob, env: Any, episode: Episode) -> Any:
+    """The job's controller on ``env``: a scripted one, or its agent's checkpoint."""
+    if job.agent is not None:
+        from baselines.benchmark.jobs import make_controller
+
+        return make_controller(job.controller, env, {job.controller: job.agent})
+    _check_controller(job.controller)
+    return _factory(job.controller)(env, design_model(episode))
+
+
+def agent_fits(path: str, family: str) -> bool:
+    """Whether an agent plays a family (its checkpoint's ``metadata.json``).
+
+    It does when it was trained on the rig for a rig family, on an ARX env for an
+    ARX family, and told of no change (the stress envs notify none).
+    """
+    import json
+
+    meta = json.loads((Path(path).parent / "metadata.json").read_text())
+    rig = meta.get("env_id") == _RIG
+    told = (meta.get("env_kwargs") or {}).get("notification", "none") != "none"
+    return rig == (family in RIG_FAMILIES) and not told
 
 
 def _episode_row(episode: Episode, traj: Any) -> dict[str, Any]:
@@ -503,10 +530,9 @@ def run_stress_job(job: StressJob) -> dict[str, Any]:
     t0 = time.perf_counter()
     row = _new_row(job)
     try:
-        _check_controller(job.controller)
         episode = draw_episode(job.family, job.seed)
         env = make_env(episode)
-        ctrl = _factory(job.controller)(env, design_model(episode))
+        ctrl = _make(job, env, episode)
         row.update(_episode_row(episode, rollout(env, ctrl, seed=job.seed)))
         row["error"] = None
     except Exception as e:  # reported in the row; the other jobs go on
@@ -539,12 +565,15 @@ def run_stress_batch(batch: tuple[StressJob, ...]) -> Any:
     t0 = time.perf_counter()
     try:
         first = batch[0]
-        _check_controller(first.controller)
         episodes = [draw_episode(j.family, j.seed) for j in batch]
         envs = [make_env(e) for e in episodes]
-        ctrl = _factory(first.controller)(envs[0], design_model(episodes[0]))
+        ctrl = _make(first, envs[0], episodes[0])
         trajs = None
-        if len(batch) > 1:
+        if first.agent is not None:  # one batched predict a step
+            from baselines.evaluation import rollouts
+
+            trajs = rollouts(envs, ctrl.exact_rows(), [j.seed for j in batch])
+        elif len(batch) > 1:
             trajs = scripted_rollouts(envs, ctrl, [j.seed for j in batch])
     except Exception:  # one by one: each failure in its own row
         trajs = None
@@ -623,8 +652,12 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """
     rows = [r for r in rows if not r.get("error")]
     groups: dict[tuple[str, str], list[tuple[dict[str, Any], float | None]]] = {}
-    for r, q in zip(rows, ratios(rows), strict=True):
-        groups.setdefault((r["family"], r["controller"]), []).append((r, q))
+    from baselines.benchmark.jobs import agent_group
+
+    for r, q in zip(rows, ratios(rows), strict=True):  # an agent's seeds pooled
+        groups.setdefault((r["family"], agent_group(r["controller"])), []).append(
+            (r, q)
+        )
     out = []
     for (family, ctrl), members in groups.items():
         qs = [(q, r["seed"]) for r, q in members if q is not None]
@@ -792,7 +825,9 @@ samples (0.5 s) from every step. The families in full are in the docstring of
 `baselines/benchmark/stress.py`. `oracle_delay<d>`: the oracle that uses each new
 plant's design only d samples after the change (`OracleController(delay=d)`): the
 oracle's pole placement when it learns of each change d samples late and then knows
-the new plant exactly.
+the new plant exactly. An RL agent's row (`ppo_eha_v0`: models/ppo_eha_v0/)
+pools its training seeds: its "seeds" are episodes x training seeds, its lost counts
+are episodes.
 """
 
 
