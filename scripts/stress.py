@@ -107,16 +107,6 @@ def parse_args(argv: list[str] | None = None) -> Args:
     return args
 
 
-def _players(name: str, models_dir: str) -> list[tuple[str, str | None]]:
-    """``(controller, checkpoint)``: a scripted controller, or an agent's seeds."""
-    if name in stress.CONTROLLERS:
-        return [(name, None)]
-    from baselines.benchmark.jobs import agent_group, discover_agents
-
-    found = discover_agents(models_dir).items()
-    return [(n, p) for n, p in found if name in (n, agent_group(n))]
-
-
 def _key(row: dict[str, Any]) -> tuple[str, str, int]:
     return (row["family"], row["controller"], int(row["seed"]))
 
@@ -163,14 +153,8 @@ def main(argv: list[str] | None = None) -> int:
     """Run the missing jobs, then write and print the summary."""
     args = parse_args(argv)
     out = cli.require_writable_dir(args.out)
-    jobs = [
-        stress.StressJob(name, f, s, path)
-        for s in range(args.first_seed, args.first_seed + args.seeds)
-        for f in args.families
-        for c in args.controllers
-        for name, path in _players(c, args.models_dir)
-        if path is None or stress.agent_fits(path, f)
-    ]
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    jobs = stress.build_jobs(args.controllers, args.families, seeds, args.models_dir)
     log = out / "results.jsonl"
     done = cli.load_done(log, _key) if args.resume else {}
     cli.rewrite_jsonl(log, done.values())

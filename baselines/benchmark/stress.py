@@ -52,22 +52,19 @@ entrained_air, seal_wear, load_mass, valve_wear, pump_flow_loss)
     (t = 10-40 s), each changed field moved linearly by a severity s in [0.5, 1]
     of the documented change: ``p0 + s (p1 - p0)`` (s = 1: the family of
     ``docs/PHYSICAL.md``). ``rig_pump_flow_loss`` always takes the full change
-    (s = 1): the pump's flow limit is a threshold the loop reaches only near
-    2.5 L/min (the identified model's step response moves 0 % at 19 L/min, 2.5 %
-    at 4.9 L/min, 39 % at 2.5 L/min).
+    (s = 1): the pump's flow limit is a threshold the loop reaches only near the
+    full change (docs/PHYSICAL.md).
 
 The fixed and self-tuning controllers on the rig start from its offline
 identification (:func:`baselines.benchmark.jobs.offline_model` of
 ``physical_v1``: the commissioned rig, seed 0); the oracle reads the reference ARX
 model of the parameters in force (``info["theta"]``).
 
-A job (:class:`StressJob`, picklable) runs one controller of
-:data:`baselines.benchmark.jobs.SCRIPTED_CONTROLLERS` on one episode and returns one
-row (:func:`run_stress_job`): the *post-change cost* (the env's per-step costs
-summed from the first change to the end, termination charge included), whether the
-episode was lost (terminated at the safety bound) and the plants drawn.
-:func:`summarize` pairs the rows with the oracle of the same desired polynomial and
-gives the table of ``docs/STRESS.md``.
+A job (:class:`StressJob`) runs one controller or agent on one episode and gives
+one row (:func:`run_stress_job`; :func:`run_stress_batch` a (family, controller)
+together): the *post-change cost*, whether the episode was lost and the plants
+drawn. :func:`summarize` pairs the rows with the oracle of the same desired
+polynomial and gives the table of ``docs/STRESS.md``.
 """
 
 from __future__ import annotations
@@ -91,6 +88,7 @@ __all__ = [
     "CONTROLLERS",
     "DEFAULT_CONTROLLERS",
     "EXTRA_CONTROLLERS",
+    "build_jobs",
     "ARX_FAMILIES",
     "FAMILIES",
     "RIG_FAMILIES",
@@ -475,17 +473,42 @@ def _make(job: StressJob, env: Any, episode: Episode) -> Any:
 
 
 def agent_fits(path: str, family: str) -> bool:
-    """Whether an agent plays a family (its checkpoint's ``metadata.json``).
-
-    It does when it was trained on the rig for a rig family, on an ARX env for an
-    ARX family, and told of no change (the stress envs notify none).
-    """
+    """Whether an agent was trained on the family's plant (rig or ARX), untold."""
     import json
 
     meta = json.loads((Path(path).parent / "metadata.json").read_text())
     rig = meta.get("env_id") == _RIG
     told = (meta.get("env_kwargs") or {}).get("notification", "none") != "none"
     return rig == (family in RIG_FAMILIES) and not told
+
+
+def build_jobs(
+    controllers: Sequence[str],
+    families: Sequence[str],
+    seeds: Iterable[int],
+    models_dir: str | Path = "models",
+) -> list[StressJob]:
+    """The jobs of a run: controllers x families x seeds, seed-major.
+
+    Scripted controllers (:data:`CONTROLLERS`) and agents of ``models_dir`` by
+    group or seed, each agent on the families it fits (:func:`agent_fits`).
+    """
+    from baselines.benchmark.jobs import agent_group, discover_agents
+
+    agents = discover_agents(models_dir)
+    players = {
+        c: [(c, None)] if c in CONTROLLERS
+        else [(n, p) for n, p in agents.items() if c in (n, agent_group(n))]
+        for c in controllers
+    }  # fmt: skip
+    return [
+        StressJob(name, f, s, path)
+        for s in seeds
+        for f in families
+        for c in controllers
+        for name, path in players[c]
+        if path is None or agent_fits(path, f)
+    ]
 
 
 def _episode_row(episode: Episode, traj: Any) -> dict[str, Any]:
@@ -864,8 +887,6 @@ def write_doc_section(path: str, section: str, text: str) -> None:
     The section lies between its markers: replaced where the page has them,
     appended where it has not (a new page: the section alone).
     """
-    from pathlib import Path
-
     from baselines.cli import atomic_write_text
 
     begin, end = _marker(section), _marker(section, end=True)
