@@ -148,7 +148,7 @@ def _reference_stc_actions(env: gym.Env, seed: int) -> tuple[list[float], list[i
 def test_fast_self_tuning_equals_reference_loop(env_id, seed):
     env = gym.make(env_id)
     ref, ref_resets = _reference_stc_actions(env, seed)
-    ctrl = SelfTuningController(env=env)
+    ctrl = SelfTuningController.paper(env=env)
     obs, _ = env.reset(seed=seed)
     got = []
     for k in range(1000):
@@ -169,7 +169,7 @@ def test_fast_self_tuning_equals_reference_loop(env_id, seed):
 
 
 def test_rls_state_stays_consistent_through_the_public_api():
-    ctrl = SelfTuningController()
+    ctrl = SelfTuningController.paper()
     env = gym.make("EHA-v0")
     obs, _ = env.reset(seed=0)
     for k in range(50):
@@ -219,9 +219,11 @@ def _lockstep(single_cls, batched_cls, env_id, seeds, restart=None, **kw):
     ],
 )
 def test_batched_equals_single_controllers_across_the_change(single_cls, batched_cls):
+    paper = {"supervisor": None} if batched_cls is BatchedSelfTuningController else {}
     worst, singles, batch = _lockstep(
-        single_cls, batched_cls, "EHA-Random-v0", [10, 11, 12, 13], restart=(300, 2, 99)
-    )
+        single_cls, batched_cls, "EHA-Random-v0", [10, 11, 12, 13],
+        restart=(300, 2, 99), **paper,
+    )  # fmt: skip
     assert worst <= 1e-12
     if batched_cls is BatchedSelfTuningController:
         single_events = sorted(
@@ -261,6 +263,7 @@ def test_batched_self_tuning_with_integral_action_and_tuned_law():
         [0, 1],
         integral=True,
         anti_windup=np.array([1.0, -0.5, 0.0, 0.0]),
+        supervisor=None,
     )
     assert worst <= 1e-12
     worst, *_ = _lockstep(
@@ -270,6 +273,7 @@ def test_batched_self_tuning_with_integral_action_and_tuned_law():
         [0],
         T=T_TWO,
         anti_windup=np.array(TUNED_ANTI_WINDUP),
+        supervisor=None,
     )
     assert worst <= 1e-12
 
@@ -296,7 +300,7 @@ def test_batched_detector_equals_single_detectors():
 
 
 def test_batched_predict_protocol_and_errors():
-    ctrl = BatchedSelfTuningController(3)
+    ctrl = BatchedSelfTuningController(3, supervisor=None)
     a, state = ctrl.predict(np.zeros((3, 9)), state="s")
     assert a.shape == (3, 1) and state == "s"
     with pytest.raises(ValueError, match=r"shape \(3, 9\)"):
@@ -319,9 +323,9 @@ def test_batched_self_tuning_on_the_native_vector_env():
     pytest.importorskip("eha_gym.vector_env")
     N = 3
     envs = gym.make_vec("EHA-v0", num_envs=N, vectorization_mode="vector_entry_point")
-    batch = BatchedSelfTuningController(N, env=envs)
+    batch = BatchedSelfTuningController(N, env=envs, supervisor=None)
     single_env = gym.make("EHA-v0")
-    single = SelfTuningController(env=single_env)
+    single = SelfTuningController.paper(env=single_env)
     obs, _ = envs.reset(seed=0)
     obs1, _ = single_env.reset(seed=0)
     start = np.ones(N, dtype=bool)

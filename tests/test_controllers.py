@@ -148,7 +148,7 @@ def test_actions_are_the_rst_law_of_the_observation():
 
 
 def test_failed_redesign_keeps_last_good_design_and_never_emits_nan():
-    ctrl = SelfTuningController()
+    ctrl = SelfTuningController.paper()
     good = ctrl.design
     # An estimate whose A and B share the root 0.5: the Sylvester matrix is singular.
     A = np.convolve([1.0, -0.5], [1.0, -1.2, 0.4])
@@ -223,8 +223,10 @@ def test_self_tuning_docstring_lists_exactly_the_constructor_parameters():
         r"^    (\*\*)?([a-z_][a-z0-9_]*(?:, [a-z_][a-z0-9_]*)*)(?: :|$)", section, re.M
     ):
         listed.update(m.group(2).split(", "))
+    from baselines.control.self_tuning import _LOOP
+
     params = set(inspect.signature(SelfTuningController.__init__).parameters)
-    assert listed == params - {"self"}
+    assert listed == (params | _LOOP) - {"self"}
     with pytest.raises(TypeError, match="min_design_samples"):
         SelfTuningController(min_design_samples=5)
 

@@ -162,7 +162,7 @@ def test_closed_loop_keeps_the_design_until_the_fresh_model_predicts_better():
 
 def test_off_by_default_and_presets_unchanged():
     for ctrl in (
-        SelfTuningController(),
+        SelfTuningController.paper(),
         SelfTuningController.robust(),
         SelfTuningController.rig(),
         SelfTuningController.spikes(),

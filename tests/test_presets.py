@@ -24,7 +24,8 @@ def test_a_preset_is_a_copy():
 
 def test_presets_build_their_settings_and_overrides_win():
     paper = SelfTuningController.preset("paper")
-    assert paper._kwargs == SelfTuningController()._kwargs
+    assert paper._kwargs == SelfTuningController(supervisor=None)._kwargs
+    assert paper._switching is None and SelfTuningController()._switching
     robust = SelfTuningController.preset("robust", forgetting=0.98)
     assert robust._kwargs["forgetting"] == 0.98
     assert robust._kwargs["reset_covariance"] == 100.0

@@ -357,7 +357,7 @@ def test_self_tuning_default_keeps_random_changes_stable():
 
 
 def test_nearly_common_factor_keeps_the_last_design_and_records_an_event():
-    ctrl = SelfTuningController()
+    ctrl = SelfTuningController.paper()
     good = ctrl.design
     # A has the root 0.5, B the root 0.5 + 1e-7: nearly not coprime.
     A = np.convolve([1.0, -0.5], [1.0, -1.2, 0.4])

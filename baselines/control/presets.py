@@ -31,7 +31,7 @@ _RIG_FAST: dict[str, Any] = {**_RIG, "covariance": 100.0, "forgetting": 0.98}
 #: name -> the controller's keyword arguments.
 PRESETS: dict[str, dict[str, Any]] = {
     # The paper's algorithm: the innovation detector, RLS with an error clip of 0.2.
-    "paper": {},
+    "paper": {"supervisor": None},
     # Faster re-identification after a change: a looser error clip and a reset to
     # 100 whose trace bound (600) lets it last.
     "robust": _ROBUST,
@@ -46,6 +46,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     # rig with a larger covariance and forgetting 0.98: the estimator tracks.
     "rig_fast": _RIG_FAST,
     "rig_fast_mm": {**_RIG_FAST, "multiple_models": True},
+    "x2": {**_RIG_FAST, "multiple_models": True, "detector_kwargs": {"size_h": 8.0}},
     # Rare large sensor outliers: the outlier gate, the robust-cusum detector, a
     # tight clip (3 x 50 um noise) loosened to 1.0 for 50 updates after a change.
     "spikes": {

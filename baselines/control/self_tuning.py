@@ -10,6 +10,7 @@ the covariance reset. :class:`BatchedSelfTuningController` runs N of them in one
 
 from __future__ import annotations
 
+import inspect
 import math
 from collections.abc import Callable
 from typing import Any
@@ -37,10 +38,12 @@ from baselines.control.policy import (
 from baselines.control.supervision import (
     MultipleModels,
     SafeAdaptation,
+    Supervisor,
     _admissible_set,
     _b1_gate_range,
     _check_b1_gate,
     _Supervisor,
+    _Switching,
 )
 from baselines.design.admissible import AdmissibleSet
 from baselines.design.pole_placement import PolePlacementDesign, design_pole_placement
@@ -50,19 +53,46 @@ from baselines.estimation.outliers import OutlierFilter, OutlierGate
 from baselines.estimation.robust_detection import BatchedRobustCusumDetector
 from eha_gym.core.models import ARXModel
 
-__all__ = ["BatchedSelfTuningController", "SelfTuningController"]
+__all__ = ["DEFAULT_SUPERVISOR", "BatchedSelfTuningController", "SelfTuningController"]
+
+#: The supervisor of ``SelfTuningController()``.
+DEFAULT_SUPERVISOR = Supervisor()
+
+
+def _resolve_supervisor(supervisor: Any, given: list[str]) -> Supervisor | None:
+    """The supervisor of the options: None for a single loop."""
+    if isinstance(supervisor, str) and supervisor == "auto":
+        return None if given else DEFAULT_SUPERVISOR
+    if supervisor is None or isinstance(supervisor, Supervisor):
+        if supervisor is not None and given:
+            raise ValueError(
+                f"options of a single loop {sorted(given)} given with a supervisor: "
+                "put them in the candidates (Supervisor(candidates=...)) or set "
+                "supervisor=None"
+            )
+        return supervisor
+    raise ValueError(
+        f"supervisor must be a Supervisor, None or 'auto', got {supervisor!r}"
+    )
 
 
 class SelfTuningController(_RSTPolicy):
-    """The paper's indirect self-tuning pole-placement controller.
+    """The indirect self-tuning pole-placement controller: the paper's, or supervised.
 
-    Every sample: read ``phi(k) = [-y(k-1), -y(k-2), -y(k-3), u(k-1), u(k-2), u(k-3)]``
-    and ``y(k)`` from the observation, update the RLS estimate (Eqs. 8-10), let the
-    change detector decide on a covariance reset, re-design ``F``, ``G`` and ``K_f``
-    from the estimate (Eqs. 12-14, the correct Sylvester system), and apply the RST
-    law. Estimation runs on scaled signals (``y / y_scale``, ``u / u_scale``) so that
-    P is well conditioned; :attr:`theta` is reported in physical units. The options'
-    measured effects are in docs/STRESS.md and docs/RELIABILITY.md.
+    One *loop* is the paper's algorithm. Every sample: read ``phi(k) = [-y(k-1),
+    -y(k-2), -y(k-3), u(k-1), u(k-2), u(k-3)]`` and ``y(k)`` from the observation,
+    update the RLS estimate (Eqs. 8-10), let the change detector decide on a
+    covariance reset, re-design ``F``, ``G`` and ``K_f`` from the estimate (Eqs.
+    12-14, the correct Sylvester system), and apply the RST law. Estimation runs on
+    scaled signals (``y / y_scale``, ``u / u_scale``) so that P is well
+    conditioned; :attr:`theta` is reported in physical units.
+
+    ``SelfTuningController()`` (no option of a loop given) runs
+    :data:`DEFAULT_SUPERVISOR`: complete loops as candidates, one of them in the
+    loop, chosen by each one's cost on the recorded data
+    (:class:`~baselines.control.supervision.Supervisor`). :meth:`paper` is the
+    paper's algorithm alone. The measured effects of the options and of the
+    supervisor are in docs/STRESS.md and docs/RELIABILITY.md.
 
     Parameters
     ----------
@@ -70,6 +100,11 @@ class SelfTuningController(_RSTPolicy):
         Initial estimate (default :func:`~baselines.control.policy.env_model` of
         ``env``: H on the ARX envs, as the paper initialises from its offline model;
         the env's offline identification on EHA-Physical-v1).
+    supervisor : Supervisor, None or "auto"
+        The supervisor over candidates, or None for one loop with the options
+        below. ``"auto"`` (default): :data:`DEFAULT_SUPERVISOR` when no option of a
+        loop is given, one loop otherwise. A supervisor with options of a loop is
+        a ValueError (the candidates carry their own).
     forgetting : float
         RLS forgetting factor lambda (default 0.99).
     covariance : float
@@ -160,7 +195,11 @@ class SelfTuningController(_RSTPolicy):
     Attributes
     ----------
     theta : ndarray, shape (6,)
-        Current estimate ``[a1, a2, a3, b1, b2, b3]`` in physical units.
+        Current estimate ``[a1, a2, a3, b1, b2, b3]`` in physical units (of the
+        active candidate under a supervisor, as every attribute of a loop).
+    candidates : list of SelfTuningController
+        The candidates of the supervisor (absent for one loop); :attr:`active` is
+        the one in the loop, :attr:`switches` its changes.
     reset_events : list of ResetEvent
         Covariance resets of this episode.
     design_events : list of DesignEvent
@@ -202,6 +241,11 @@ class SelfTuningController(_RSTPolicy):
         return cls(model, **{**preset(name), **kwargs})
 
     @classmethod
+    def paper(cls, model: ARXModel | None = None, **kwargs: Any) -> SelfTuningController:
+        """``preset("paper", ...)``: the paper's algorithm, one loop."""
+        return cls.preset("paper", model, **kwargs)
+
+    @classmethod
     def robust(
         cls, model: ARXModel | None = None, **kwargs: Any
     ) -> SelfTuningController:
@@ -221,6 +265,21 @@ class SelfTuningController(_RSTPolicy):
         return cls.preset("spikes", model, **kwargs)
 
     def __init__(
+        self,
+        model: ARXModel | None = None,
+        *,
+        supervisor: Supervisor | None | str = "auto",
+        **kwargs: Any,
+    ) -> None:
+        sup = _resolve_supervisor(supervisor, [k for k in kwargs if k in _LOOP])
+        self._switching: _Switching | None = None
+        if sup is None:
+            self._init_loop(model, **kwargs)
+        else:
+            super().__init__(**kwargs)
+            self._init_supervised(model, sup, kwargs)
+
+    def _init_loop(
         self,
         model: ARXModel | None = None,
         *,
@@ -313,6 +372,76 @@ class SelfTuningController(_RSTPolicy):
         # Known detectors get the innovation normalised here (P = None): the same z,
         # without a copy of P and a second phi' P phi.
         self._normalise_here = type(self.detector) in _NORMALISED_HERE
+
+    def _init_supervised(
+        self, model: ARXModel | None, sup: Supervisor, common: dict[str, Any]
+    ) -> None:
+        """The candidates and the switching logic of a supervised controller."""
+        from baselines.control.presets import preset
+
+        self.model = model if model is not None else env_model(common.get("env"))
+        self.candidates = [
+            SelfTuningController(
+                self.model,
+                **{
+                    **(preset(c) if isinstance(c, str) else c),
+                    **common,
+                    "supervisor": None,
+                },
+            )
+            for c in sup.candidates
+        ]
+        first = self.candidates[0]
+        self.dt = first.dt
+        self._kwargs = dict(common, supervisor=sup)
+        d = first._initial_design
+        cl = np.polyadd(np.convolve(d.A, d.F), np.convolve(d.B, d.G))
+        self._switching = _Switching(
+            sup, len(self.candidates), d.Kf * np.asarray(d.B), cl / cl[0]
+        )
+        self._follow(first)
+
+    def __getattr__(self, name: str) -> Any:
+        # A supervised controller reads what it does not hold from its active
+        # candidate (theta, rls, detector, history, reset_events, ...).
+        d = self.__dict__
+        if name.startswith("__") or d.get("_switching") is None:
+            raise AttributeError(name)
+        return getattr(d["candidates"][d["_switching"].active], name)
+
+    @property
+    def active(self) -> SelfTuningController | None:
+        """The candidate in the loop (None: a single loop)."""
+        sw = self._switching
+        return None if sw is None else self.candidates[sw.active]
+
+    @property
+    def switches(self) -> list[tuple[int, int]]:
+        """``(k, candidate)`` of each switch of this episode (none: a single loop)."""
+        sw = self._switching
+        return [] if sw is None else list(sw.switches)
+
+    def _follow(self, cand: SelfTuningController) -> None:
+        """Report the active candidate's law as this controller's."""
+        self._coeffs, self._A_aw = cand._coeffs, cand._A_aw
+        self._design = cand._design
+        self._design_builder = (lambda: cand.design) if cand._design is None else None
+
+    def _act_supervised(self, obs: list[float]) -> float:
+        sw = self._switching
+        assert sw is not None
+        r, y, u = self._parse(obs)
+        proposals = []
+        fired = False
+        for c in self.candidates:
+            n = len(c.detector.events)
+            proposals.append(c._act_one(obs))
+            c._k += 1
+            fired = fired or len(c.detector.events) > n
+        a = sw.choose(self._k, y[0], fired)
+        sw.record(r, y, [proposals[a], *u], [c._coeffs for c in self.candidates])
+        self._follow(self.candidates[a])
+        return proposals[a]
 
     def _build_parts(
         self,
@@ -448,6 +577,12 @@ class SelfTuningController(_RSTPolicy):
     def reset(self) -> None:
         """Start an episode from the initial model H with the initial covariance."""
         super().reset()
+        if self._switching is not None:
+            for c in self.candidates:
+                c.reset()
+            self._switching.reset()
+            self._follow(self.candidates[0])
+            return
         self.rls.reset(theta=self._theta0_scaled, covariance=self.covariance0)
         self.detector.reset()
         self._set_design(self._initial_design)
@@ -553,6 +688,8 @@ class SelfTuningController(_RSTPolicy):
         return build
 
     def _act_one(self, obs: list[float]) -> float:
+        if self._switching is not None:
+            return self._act_supervised(obs)
         r, y, u = self._parse(obs)
         ys, us = self.y_scale, self.u_scale
         rls = self.rls
@@ -605,6 +742,13 @@ class SelfTuningController(_RSTPolicy):
         self.history.record(rls.theta_list(), eps * ys, tr)
         return self._law(r, y, u)
 
+
+#: The options of a single loop (any of them given: no supervisor).
+_LOOP = frozenset(inspect.signature(SelfTuningController._init_loop).parameters) - {
+    "self",
+    "model",
+    "kwargs",
+}
 
 #: Options of the single self-tuning controller the batched kernel does not have,
 #: with the value that turns each off (the only one accepted here).
@@ -668,17 +812,26 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
     """
 
     def __init__(
-        self,
-        n_envs: int,
-        model: ARXModel | None = None,
-        *,
-        detector: str = "innovation",
-        detector_kwargs: dict[str, Any] | None = None,
-        rls_kwargs: dict[str, Any] | None = None,
-        forgetting: float = 0.99,
-        windup_guard: Any = "trace",
-        **kwargs: Any,
+        self, n_envs: int, model: ARXModel | None = None, **kwargs: Any
     ) -> None:
+        if "env" in kwargs:
+            kwargs["env"] = single_env(kwargs["env"])
+        proto = SelfTuningController(model, **kwargs)
+        self._rows: list[SelfTuningController] | None = None
+        if proto._switching is not None:
+            # The supervisor: one single controller per row.
+            super().__init__(n_envs, proto)
+            self._rows = [proto] + [
+                SelfTuningController(model, **kwargs) for _ in range(self.n_envs - 1)
+            ]
+            self.design_events: list[tuple[int, DesignEvent]] = []
+            return
+        detector = kwargs.pop("detector", "innovation")
+        detector_kwargs = kwargs.pop("detector_kwargs", None)
+        rls_kwargs = kwargs.pop("rls_kwargs", None)
+        forgetting = kwargs.pop("forgetting", 0.99)
+        windup_guard = kwargs.pop("windup_guard", "trace")
+        kwargs.pop("supervisor", None)
         if detector not in ("innovation", "robust-cusum", "none"):
             raise ValueError(
                 "BatchedSelfTuningController supports detector 'innovation', "
@@ -691,17 +844,6 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
                     f"{kwargs[name]!r} (only {off!r}); use SelfTuningController, "
                     "one per env"
                 )
-        if "env" in kwargs:
-            kwargs["env"] = single_env(kwargs["env"])
-        proto = SelfTuningController(
-            model,
-            detector=detector,
-            detector_kwargs=detector_kwargs,
-            rls_kwargs=rls_kwargs,
-            forgetting=forgetting,
-            windup_guard=windup_guard,
-            **kwargs,
-        )
         super().__init__(n_envs, proto)
         N = self.n_envs
         self.model = proto.model
@@ -754,11 +896,17 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
     @property
     def theta(self) -> FloatArray:
         """Current estimates ``[a1, a2, a3, b1, b2, b3]``, physical units, (N, 6)."""
+        if self._rows is not None:
+            return np.array([c.theta for c in self._rows])
         out = self.rls.theta
         out[:, 3:] /= self.b_factor
         return out
 
     def _reset_rows(self, rows: BoolArray) -> None:
+        if self._rows is not None:
+            for i in np.flatnonzero(rows).tolist():
+                self._rows[i].reset()
+            return
         self.rls.reset(mask=rows, theta=self.initial_estimate_scaled)
         if self.detector is not None:
             self.detector.reset(rows)
@@ -842,6 +990,12 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         clip[count & (left == 0)] = self._tight_clip
 
     def _act(self, obs: FloatArray) -> FloatArray:
+        if self._rows is not None:
+            out = np.empty(self.n_envs)
+            for i, c in enumerate(self._rows):
+                out[i] = c._act_one(obs[i].tolist())
+                c._k += 1
+            return out
         r, y, u = self._parse(obs)
         ys, us = self.y_scale, self.u_scale
         phi = np.empty((6, self.n_envs))

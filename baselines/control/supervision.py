@@ -303,3 +303,141 @@ class _Supervisor:
             self.switches.append(k)
             return True
         return False
+
+
+@dataclass(frozen=True)
+class Supervisor:
+    """Switching among complete self-tuning controllers by their unfalsified cost.
+
+    Every candidate (a complete :class:`SelfTuningController`: its own estimator,
+    detector and guards) runs on the recorded data; one, the *active* one, is in
+    the loop. Each candidate ``i`` is scored on the data through its *fictitious
+    reference* (Safonov and Tsao 1997): the reference ``r_i`` for which its law
+    ``F_i u = K_fi r_i - G_i y`` reproduces the recorded ``u`` and ``y``,
+
+    ``r_i(k) = r(k) + (u(k) - v_i(k)) / K_fi``,  ``v_i(k) = K_fi r(k) - G_i y(k) -
+    sum_{j>=1} f_ij u(k-j)``,
+
+    and the error of the recorded output against the desired closed loop driven
+    by it, ``e_i(k) = y(k) - M r_i(k)``, ``M = K_f0 B_0 / (A_0 F_0 + B_0 G_0)`` the
+    initial design's closed loop (a B-gain change leaves it unchanged). The
+    monitoring signal is ``J_i(k) = l J_i(k-1) + e_i(k)^2``; the supervisor
+    switches to the best candidate when ``(1 + hysteresis) J_best < J_active``
+    (scale-independent hysteresis, Hespanha, Liberzon and Morse 2003), at least
+    `dwell` samples after the previous switch. The active candidate's law is
+    applied; every candidate's estimator learns from the applied command.
+
+    Parameters
+    ----------
+    candidates : tuple of (str or dict)
+        Candidates: names of :data:`~baselines.control.presets.PRESETS` or keyword
+        arguments of :class:`SelfTuningController`. The first starts in the loop.
+    forgetting : float
+        ``l`` in (0, 1): the memory of the monitoring signal.
+    hysteresis : float
+        ``h >= 0``.
+    dwell : int
+        Samples between switches (>= 1).
+    """
+
+    candidates: tuple[Any, ...] = ("mm", "rig_fast_mm")
+    forgetting: float = 0.995
+    hysteresis: float = 1.0
+    dwell: int = 1
+    floor: float = 2e-9
+    hold: int = 40
+    hold_hysteresis: float = 10.0
+
+    def __post_init__(self) -> None:
+        if isinstance(self.candidates, (str, dict)) or not len(self.candidates):
+            raise ValueError(
+                "Supervisor needs a non-empty tuple of candidates (preset names or "
+                f"keyword dicts), got {self.candidates!r}"
+            )
+        for c in self.candidates:
+            if not isinstance(c, (str, dict)):
+                raise ValueError(
+                    "a candidate must be a preset name (str) or a dict of "
+                    f"SelfTuningController keyword arguments, got {c!r}"
+                )
+        if not (0.0 < self.forgetting < 1.0):
+            raise ValueError(f"forgetting must be in (0, 1), got {self.forgetting!r}")
+        _nonnegative("hysteresis", self.hysteresis)
+        if int(self.dwell) != self.dwell or self.dwell < 1:
+            raise ValueError(f"dwell must be an integer >= 1, got {self.dwell!r}")
+
+
+class _Switching:
+    """The monitoring signals of the candidates and the switching logic."""
+
+    def __init__(self, settings: Supervisor, n: int, num: Any, den: Any) -> None:
+        self.settings = settings
+        self.n = n
+        self.num = [float(v) for v in num]  # K_f0 B_0, num[0] = 0
+        self.den = [float(v) for v in den]  # monic
+        self.reset()
+
+    def reset(self) -> None:
+        """Start an episode: candidate 0 in the loop, no cost."""
+        self.active = 0
+        self.J = [0.0] * self.n
+        self._r: list[list[float]] | None = None  # r_i(k-1), r_i(k-2), ...
+        self._m: list[list[float]] = []  # ym_i(k-1), ym_i(k-2), ...
+        self._since = 0
+        self._held = 0
+        self.switches: list[tuple[int, int]] = []
+
+    def choose(self, k: int, y: float, fired: bool) -> int:
+        """Score the output ``y(k)``; return the candidate for ``u(k)``.
+
+        ``fired``: a candidate's detector fired at this sample; for `hold` samples
+        from then on the scores stand still and no switch is made.
+        """
+        nn, dd = self.num, self.den
+        if self._r is None:  # at rest: M(1) = 1
+            self._r = [[y] * (len(nn) - 1) for _ in range(self.n)]
+            self._m = [[y] * (len(dd) - 1) for _ in range(self.n)]
+        lam = self.settings.forgetting
+        for i in range(self.n):
+            ri, mi = self._r[i], self._m[i]
+            ym = sum(nn[j + 1] * ri[j] for j in range(len(ri))) - sum(
+                dd[j + 1] * mi[j] for j in range(len(mi))
+            )
+            mi.insert(0, ym)
+            mi.pop()
+            e = y - ym
+            self.J[i] = lam * self.J[i] + e * e
+        if fired:
+            self._held = self.settings.hold
+        h = self.settings.hysteresis
+        if self._held:
+            self._held -= 1
+            h = self.settings.hold_hysteresis
+        self._since += 1
+        J, a = self.J, self.active
+        best = min(range(self.n), key=J.__getitem__)
+        if (
+            best != a
+            and self._since >= self.settings.dwell
+            and (1.0 + h) * J[best] + self.settings.floor < J[a]
+        ):
+            self.active = best
+            self._since = 0
+            self.switches.append((k, best))
+        return self.active
+
+    def record(self, r: float, y: list[float], u: list[float], laws: list[Any]) -> None:
+        """Each candidate's fictitious reference ``r_i(k)`` from ``u(k) = u[0]``."""
+        assert self._r is not None
+        for i, (F, G, Kf) in enumerate(laws):
+            v = Kf * r
+            for j, g in enumerate(G):
+                v -= g * y[j]
+            for j in range(1, len(F)):
+                v -= F[j] * u[j]
+            ri = r + (u[0] - v) / Kf if Kf else math.inf
+            if not math.isfinite(ri):
+                ri = 1e3  # a law that cannot have produced the data: falsified
+            hist = self._r[i]
+            hist.insert(0, ri)
+            hist.pop()

@@ -66,6 +66,14 @@ class RobustCusumDetector:
         Samples collected into the window before any alarm.
     sigma_floor : float, default 1e-9
         Lower bound on the scale (units of eps), for noise-free data.
+    size_h : float or None, default None
+        Threshold of Page's one-sided CUSUM on the clipped size ``|z_c|``, which
+        sees a change of the innovations' size when their sign alternates (as
+        after a change of B's gain), where the two sums on ``z_c`` see none.
+        None: no size test.
+    size_nu : float, default 1.5
+        Drift of the size test per sample, units of z (``E|z| = 0.80`` for
+        Gaussian z). One sample moves the sum by at most ``clip - size_nu``.
     dt : float, default 0.05
         Sampling time [s], for the event times.
 
@@ -86,8 +94,9 @@ class RobustCusumDetector:
         g^+(k) &= \max(0, g^+(k-1) + z_c(k) - \nu), \quad
         g^-(k) = \max(0, g^-(k-1) - z_c(k) - \nu)
 
-    alarm when ``max(g+, g-) > h``; then both sums are zeroed and the hold-off
-    starts. Samples enter the window only when no alarm fires.
+    alarm when ``max(g+, g-) > h``. With `size_h`, also
+    ``g^s(k) = max(0, g^s(k-1) + |z_c(k)| - nu_s)``, alarm when ``g^s > size_h``.
+    After an alarm the sums are zeroed and the hold-off starts. Samples enter the window only when no alarm fires.
 
     References
     ----------
@@ -121,6 +130,8 @@ class RobustCusumDetector:
         holdoff: int = 50,
         warmup: int = 20,
         sigma_floor: float = 1e-9,
+        size_h: float | None = None,
+        size_nu: float = 1.5,
         dt: float = 0.05,
     ) -> None:
         self.window = _count(window, "window", 3)
@@ -132,6 +143,12 @@ class RobustCusumDetector:
         self.holdoff = _count(holdoff, "holdoff", 0)
         self.warmup = _count(warmup, "warmup", 1)
         self.sigma_floor = _positive(sigma_floor, "sigma_floor")
+        self.size_h = None if size_h is None else _positive(size_h, "size_h")
+        self.size_nu = float(size_nu)
+        if not (math.isfinite(self.size_nu) and 0.0 <= self.size_nu < self.clip):
+            raise ValueError(
+                f"size_nu must be in [0, clip={self.clip}), got {size_nu!r}"
+            )
         self.dt = _positive(dt, "dt")
         self.reset()
 
@@ -141,6 +158,7 @@ class RobustCusumDetector:
         self.recent: deque[float] = deque(maxlen=self.window)
         self.g_plus = 0.0
         self.g_minus = 0.0
+        self.g_size = 0.0
         self.last_alarm: int | None = None
         self.last_z: float | None = None
 
@@ -178,11 +196,15 @@ class RobustCusumDetector:
         self.g_plus = max(0.0, self.g_plus + zc - self.nu)
         self.g_minus = max(0.0, self.g_minus - zc - self.nu)
         stat = max(self.g_plus, self.g_minus)
-        if stat > self.h:
-            sign = "+" if self.g_plus > self.h else "-"
-            self.events.append(ResetEvent(int(k), k * self.dt, stat, f"cusum{sign}"))
+        reason = ("cusum+" if self.g_plus > self.h else "cusum-") if stat > self.h else ""
+        if self.size_h is not None:
+            self.g_size = max(0.0, self.g_size + abs(zc) - self.size_nu)
+            if not reason and self.g_size > self.size_h:
+                stat, reason = self.g_size, "cusum|z|"
+        if reason:
+            self.events.append(ResetEvent(int(k), k * self.dt, stat, reason))
             self.last_alarm = int(k)
-            self.g_plus = self.g_minus = 0.0
+            self.g_plus = self.g_minus = self.g_size = 0.0
             return True
         self.recent.append(e)
         return False
