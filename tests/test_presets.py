@@ -9,7 +9,7 @@ from baselines.control.self_tuning import SelfTuningController
 
 def test_unknown_preset_names_the_allowed_ones():
     with pytest.raises(
-        ValueError, match=r"unknown preset 'fast'; expected one of \['gated'"
+        ValueError, match=r"unknown preset 'fast'; expected one of \['mm'"
     ):
         preset("fast")
     with pytest.raises(ValueError, match="unknown preset 'fast'"):

@@ -85,3 +85,42 @@ def test_bad_sample_named():
         det.update(0, float("inf"), np.zeros(1), None)
     with pytest.raises(ValueError, match="phi' P phi"):
         det.update(0, 0.0, np.ones(1), -np.eye(1) * 2)
+
+
+def test_size_test_sees_a_sign_alternating_change_the_mean_sums_miss():
+    """Innovations 3x larger with alternating sign: only Page's size test fires."""
+    rng = np.random.default_rng(3)
+    z = rng.standard_normal(600)
+    z[300:] = 3.0 * np.abs(z[300:]) * np.where(np.arange(300) % 2, 1.0, -1.0)
+    plain = RobustCusumDetector()
+    sized = RobustCusumDetector(size_h=8.0)
+    fired_plain = [k for k, e in enumerate(z) if plain.update(k, e, np.zeros(1), None)]
+    fired_sized = [k for k, e in enumerate(z) if sized.update(k, e, np.zeros(1), None)]
+    assert not [k for k in fired_plain if k >= 300]
+    assert fired_sized and 300 <= fired_sized[0] <= 315
+    assert sized.events[0].reason == "cusum|z|"
+
+
+def test_size_test_ignores_isolated_spikes_and_white_noise():
+    """By hand: a spike adds at most clip - size_nu = 1.5 per sample, 4 samples < 8."""
+    rng = np.random.default_rng(4)
+    z = rng.standard_normal(20_000)
+    z[1000::500] = 40.0
+    z[1001::500] = -40.0
+    z[1002::500] = 40.0
+    z[1003::500] = -40.0
+    fired = {}
+    for size_h in (None, 8.0):
+        det = RobustCusumDetector(size_h=size_h)
+        fired[size_h] = [
+            k for k, e in enumerate(z) if det.update(k, e, np.zeros(1), None)
+        ]
+    # The size test adds no alarm to the mean sums' own (white noise, ARL ~7e4).
+    assert fired[8.0] == fired[None] and len(fired[None]) <= 4
+
+
+def test_size_test_settings_are_checked():
+    with pytest.raises(ValueError, match="size_h must be finite and > 0"):
+        RobustCusumDetector(size_h=0.0)
+    with pytest.raises(ValueError, match=r"size_nu must be in \[0, clip=3.0\)"):
+        RobustCusumDetector(size_h=8.0, size_nu=3.0)

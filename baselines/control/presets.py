@@ -4,12 +4,12 @@
 :class:`~baselines.control.self_tuning.SelfTuningController` it sets;
 ``SelfTuningController.preset(name, model, **overrides)`` builds one, and the stress
 suite runs each as ``self_tuning_<name>`` (``scripts/stress.py``). What each costs on
-which family is measured in docs/STRESS.md; no preset yet holds on the ARX families,
-the rig and sensor spikes at once.
+which family is measured in docs/STRESS.md. ``SelfTuningController()`` runs a
+supervisor over ``mm`` and ``rig_fast_mm``
+(:data:`~baselines.control.self_tuning.DEFAULT_SUPERVISOR`).
 
->>> sorted(PRESETS)  # doctest: +NORMALIZE_WHITESPACE
-['gated', 'mm', 'paper', 'rig', 'rig_fast', 'rig_fast_mm', 'rig_mm', 'robust',
- 'spikes']
+>>> sorted(PRESETS)
+['mm', 'paper', 'rig', 'rig_fast_mm', 'rig_mm', 'robust', 'spikes']
 >>> preset("rig")
 {'detector': 'robust-cusum'}
 """
@@ -26,27 +26,28 @@ _ROBUST: dict[str, Any] = {
     "rls_kwargs": {"error_clip": 1.0, "max_trace": 600.0},
 }
 _RIG: dict[str, Any] = {"detector": "robust-cusum"}
-_RIG_FAST: dict[str, Any] = {**_RIG, "covariance": 100.0, "forgetting": 0.98}
 
 #: name -> the controller's keyword arguments.
 PRESETS: dict[str, dict[str, Any]] = {
-    # The paper's algorithm: the innovation detector, RLS with an error clip of 0.2.
+    # The paper's algorithm alone: the innovation detector, RLS with an error clip
+    # of 0.2, no supervisor.
     "paper": {"supervisor": None},
     # Faster re-identification after a change: a looser error clip and a reset to
     # 100 whose trace bound (600) lets it last.
     "robust": _ROBUST,
-    # robust, using a candidate design only if its B(1) lies in 0.33..10 x H's.
-    "gated": {**_ROBUST, "b1_gate": (0.33, 10.0)},
     # robust, keeping the design in use after a change until the restarted
     # estimate predicts better (baselines.control.supervision.MultipleModels).
     "mm": {**_ROBUST, "multiple_models": True},
     # The rig with a noisy sensor: the MAD-scaled, clipped CUSUM detector.
     "rig": _RIG,
     "rig_mm": {**_RIG, "multiple_models": True},
-    # rig with a larger covariance and forgetting 0.98: the estimator tracks.
-    "rig_fast": _RIG_FAST,
-    "rig_fast_mm": {**_RIG_FAST, "multiple_models": True},
-    "x2": {**_RIG_FAST, "multiple_models": True, "detector_kwargs": {"size_h": 8.0}},
+    # rig_mm with a larger covariance and forgetting 0.98: the estimator tracks.
+    "rig_fast_mm": {
+        **_RIG,
+        "covariance": 100.0,
+        "forgetting": 0.98,
+        "multiple_models": True,
+    },
     # Rare large sensor outliers: the outlier gate, the robust-cusum detector, a
     # tight clip (3 x 50 um noise) loosened to 1.0 for 50 updates after a change.
     "spikes": {

@@ -221,6 +221,7 @@ class SelfTuningController(_RSTPolicy):
     DEFAULT_DETECTOR_KWARGS: dict[str, dict[str, Any]] = {
         "innovation": {"sigma_floor": 2e-3},
         "cusum": {"sigma_floor": 2e-3},
+        "robust-cusum": {"sigma_floor": 2e-3},
     }
     #: Estimator defaults: the robust update clips the normalised prediction error at
     #: 0.2 (scaled units: 2 mm), so that one sensor outlier moves the estimate by a
@@ -241,7 +242,9 @@ class SelfTuningController(_RSTPolicy):
         return cls(model, **{**preset(name), **kwargs})
 
     @classmethod
-    def paper(cls, model: ARXModel | None = None, **kwargs: Any) -> SelfTuningController:
+    def paper(
+        cls, model: ARXModel | None = None, **kwargs: Any
+    ) -> SelfTuningController:
         """``preset("paper", ...)``: the paper's algorithm, one loop."""
         return cls.preset("paper", model, **kwargs)
 
@@ -394,12 +397,13 @@ class SelfTuningController(_RSTPolicy):
         first = self.candidates[0]
         self.dt = first.dt
         self._kwargs = dict(common, supervisor=sup)
-        d = first._initial_design
+        d = first.initial_design
         cl = np.polyadd(np.convolve(d.A, d.F), np.convolve(d.B, d.G))
         self._switching = _Switching(
             sup, len(self.candidates), d.Kf * np.asarray(d.B), cl / cl[0]
         )
         self._follow(first)
+        self._events: list[ResetEvent] = []
 
     def __getattr__(self, name: str) -> Any:
         # A supervised controller reads what it does not hold from its active
@@ -423,23 +427,34 @@ class SelfTuningController(_RSTPolicy):
 
     def _follow(self, cand: SelfTuningController) -> None:
         """Report the active candidate's law as this controller's."""
-        self._coeffs, self._A_aw = cand._coeffs, cand._A_aw
-        self._design = cand._design
-        self._design_builder = (lambda: cand.design) if cand._design is None else None
+        self._coeffs, self._A_aw = cand.law, cand.observer
+        self._design = None
+        self._design_builder = lambda: cand.design
+
+    @property
+    def initial_design(self) -> PolePlacementDesign:
+        """The design every episode starts from (the initial model's)."""
+        return self._initial_design
+
+    def step(self, obs: list[float]) -> tuple[float, bool]:
+        """One sample on an observation list: the command [V], and a reset acted.
+
+        What :meth:`predict` does, without its checks and its scaling to [-1, 1].
+        """
+        n = len(self.reset_events)
+        u = self._act_one(obs)
+        self._k += 1
+        return u, len(self.reset_events) > n
 
     def _act_supervised(self, obs: list[float]) -> float:
         sw = self._switching
         assert sw is not None
         r, y, u = self._parse(obs)
-        proposals = []
-        fired = False
-        for c in self.candidates:
-            n = len(c.detector.events)
-            proposals.append(c._act_one(obs))
-            c._k += 1
-            fired = fired or len(c.detector.events) > n
-        a = sw.choose(self._k, y[0], fired)
-        sw.record(r, y, [proposals[a], *u], [c._coeffs for c in self.candidates])
+        proposals, fired = zip(*(c.step(obs) for c in self.candidates), strict=True)
+        a = sw.choose(self._k, y[0], fired[sw.active])
+        if fired[a]:  # a reset that acts on the loop
+            self._events.append(self.candidates[a].reset_events[-1])
+        sw.record(r, y, [proposals[a], *u], [c.law for c in self.candidates])
         self._follow(self.candidates[a])
         return proposals[a]
 
@@ -571,7 +586,12 @@ class SelfTuningController(_RSTPolicy):
 
     @property
     def reset_events(self) -> list[ResetEvent]:
-        """Covariance resets of this episode (time, statistic, reason)."""
+        """Covariance resets of this episode (time, statistic, reason).
+
+        Under a supervisor: the resets of the candidate in the loop at the time.
+        """
+        if self._switching is not None:
+            return list(self._events)
         return list(self.detector.events)
 
     def reset(self) -> None:
@@ -582,6 +602,7 @@ class SelfTuningController(_RSTPolicy):
                 c.reset()
             self._switching.reset()
             self._follow(self.candidates[0])
+            self._events = []
             return
         self.rls.reset(theta=self._theta0_scaled, covariance=self.covariance0)
         self.detector.reset()
@@ -993,8 +1014,7 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         if self._rows is not None:
             out = np.empty(self.n_envs)
             for i, c in enumerate(self._rows):
-                out[i] = c._act_one(obs[i].tolist())
-                c._k += 1
+                out[i] = c.step(obs[i].tolist())[0]
             return out
         r, y, u = self._parse(obs)
         ys, us = self.y_scale, self.u_scale

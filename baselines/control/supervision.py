@@ -5,7 +5,8 @@
   check of each candidate design;
 - :class:`MultipleModels`, :class:`MonitoringSignal`: the two-model supervisor that
   keeps the design in use after a detected change until the restarted estimate
-  predicts better.
+  predicts better;
+- :class:`Supervisor`: switching among complete loops by their unfalsified cost.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from baselines.control.policy import _nonnegative
 from baselines.design.admissible import AdmissibleSet, check_design, project_arx
 from eha_gym.core.models import ARXModel
 
-__all__ = ["MonitoringSignal", "MultipleModels", "SafeAdaptation"]
+__all__ = ["MonitoringSignal", "MultipleModels", "SafeAdaptation", "Supervisor"]
 
 
 def _admissible_set(
@@ -307,64 +308,89 @@ class _Supervisor:
 
 @dataclass(frozen=True)
 class Supervisor:
-    """Switching among complete self-tuning controllers by their unfalsified cost.
+    """Switching among complete self-tuning loops by their unfalsified cost.
 
-    Every candidate (a complete :class:`SelfTuningController`: its own estimator,
-    detector and guards) runs on the recorded data; one, the *active* one, is in
-    the loop. Each candidate ``i`` is scored on the data through its *fictitious
-    reference* (Safonov and Tsao 1997): the reference ``r_i`` for which its law
-    ``F_i u = K_fi r_i - G_i y`` reproduces the recorded ``u`` and ``y``,
+    Every candidate (a complete :class:`SelfTuningController` loop: its own
+    estimator, detector and guards) runs on the recorded data and learns from the
+    applied command; one, the *active* one, is in the loop. Each candidate ``i`` is
+    scored on the data through its *fictitious reference* (Safonov and Tsao 1997):
+    the reference for which its law ``F_i u = K_fi r_i - G_i y`` reproduces the
+    recorded ``u`` and ``y``,
 
     ``r_i(k) = r(k) + (u(k) - v_i(k)) / K_fi``,  ``v_i(k) = K_fi r(k) - G_i y(k) -
     sum_{j>=1} f_ij u(k-j)``,
 
-    and the error of the recorded output against the desired closed loop driven
-    by it, ``e_i(k) = y(k) - M r_i(k)``, ``M = K_f0 B_0 / (A_0 F_0 + B_0 G_0)`` the
-    initial design's closed loop (a B-gain change leaves it unchanged). The
-    monitoring signal is ``J_i(k) = l J_i(k-1) + e_i(k)^2``; the supervisor
-    switches to the best candidate when ``(1 + hysteresis) J_best < J_active``
-    (scale-independent hysteresis, Hespanha, Liberzon and Morse 2003), at least
-    `dwell` samples after the previous switch. The active candidate's law is
-    applied; every candidate's estimator learns from the applied command.
+    and the error of the recorded output against the desired closed loop driven by
+    it, ``e_i(k) = y(k) - M r_i(k)``, with ``M = K_f0 B_0 / (A_0 F_0 + B_0 G_0)`` the
+    initial design's closed loop (a change of B's gain leaves it unchanged). The
+    monitoring signal is ``J_i(k) = l J_i(k-1) + e_i(k)^2`` [m^2]. The supervisor
+    switches to the best candidate when
+
+    ``(1 + h) J_best(k) + floor < J_active(k)``
+
+    (scale-independent hysteresis, Hespanha, Liberzon and Morse 2003, with a floor
+    for noise-free data). For `hold` samples after the active candidate's detector
+    fires, ``h`` is `hold_hysteresis`: right after a change the fictitious
+    reference of a candidate that kept the old law absorbs the active one's new
+    commands and flatters it, so only a candidate far better (the active one
+    losing the loop) is switched to.
 
     Parameters
     ----------
     candidates : tuple of (str or dict)
-        Candidates: names of :data:`~baselines.control.presets.PRESETS` or keyword
-        arguments of :class:`SelfTuningController`. The first starts in the loop.
+        Names of :data:`~baselines.control.presets.PRESETS` or keyword arguments of
+        :class:`SelfTuningController` (a loop each). The first starts in the loop.
     forgetting : float
         ``l`` in (0, 1): the memory of the monitoring signal.
     hysteresis : float
         ``h >= 0``.
-    dwell : int
-        Samples between switches (>= 1).
+    floor : float
+        ``>= 0`` [m^2].
+    hold : int
+        Samples of the raised hysteresis after a detection (>= 0).
+    hold_hysteresis : float
+        ``h`` during the hold (``>= 0``).
+
+    Raises
+    ------
+    ValueError
+        For an empty or ill-typed candidate list or a setting out of range.
+
+    References
+    ----------
+    .. [1] M. G. Safonov and T.-C. Tsao, "The unfalsified control concept and
+       learning", IEEE TAC 42(6), 1997.
+    .. [2] J. P. Hespanha, D. Liberzon and A. S. Morse, "Hysteresis-based switching
+       algorithms for supervisory control of uncertain systems", Automatica 39,
+       2003.
     """
 
     candidates: tuple[Any, ...] = ("mm", "rig_fast_mm")
     forgetting: float = 0.995
     hysteresis: float = 1.0
-    dwell: int = 1
     floor: float = 2e-9
     hold: int = 40
     hold_hysteresis: float = 10.0
 
     def __post_init__(self) -> None:
-        if isinstance(self.candidates, (str, dict)) or not len(self.candidates):
+        c = self.candidates
+        if isinstance(c, (str, dict)) or not isinstance(c, (tuple, list)) or not c:
             raise ValueError(
                 "Supervisor needs a non-empty tuple of candidates (preset names or "
-                f"keyword dicts), got {self.candidates!r}"
+                f"dicts of SelfTuningController keyword arguments), got {c!r}"
             )
-        for c in self.candidates:
-            if not isinstance(c, (str, dict)):
+        for one in c:
+            if not isinstance(one, (str, dict)):
                 raise ValueError(
                     "a candidate must be a preset name (str) or a dict of "
-                    f"SelfTuningController keyword arguments, got {c!r}"
+                    f"SelfTuningController keyword arguments, got {one!r}"
                 )
         if not (0.0 < self.forgetting < 1.0):
             raise ValueError(f"forgetting must be in (0, 1), got {self.forgetting!r}")
-        _nonnegative("hysteresis", self.hysteresis)
-        if int(self.dwell) != self.dwell or self.dwell < 1:
-            raise ValueError(f"dwell must be an integer >= 1, got {self.dwell!r}")
+        for name in ("hysteresis", "floor", "hold_hysteresis"):
+            _nonnegative(name, getattr(self, name))
+        if int(self.hold) != self.hold or self.hold < 0:
+            raise ValueError(f"hold must be an integer >= 0, got {self.hold!r}")
 
 
 class _Switching:
@@ -383,7 +409,6 @@ class _Switching:
         self.J = [0.0] * self.n
         self._r: list[list[float]] | None = None  # r_i(k-1), r_i(k-2), ...
         self._m: list[list[float]] = []  # ym_i(k-1), ym_i(k-2), ...
-        self._since = 0
         self._held = 0
         self.switches: list[tuple[int, int]] = []
 
@@ -413,16 +438,10 @@ class _Switching:
         if self._held:
             self._held -= 1
             h = self.settings.hold_hysteresis
-        self._since += 1
         J, a = self.J, self.active
         best = min(range(self.n), key=J.__getitem__)
-        if (
-            best != a
-            and self._since >= self.settings.dwell
-            and (1.0 + h) * J[best] + self.settings.floor < J[a]
-        ):
+        if best != a and (1.0 + h) * J[best] + self.settings.floor < J[a]:
             self.active = best
-            self._since = 0
             self.switches.append((k, best))
         return self.active
 

@@ -96,7 +96,8 @@ class RobustCusumDetector:
 
     alarm when ``max(g+, g-) > h``. With `size_h`, also
     ``g^s(k) = max(0, g^s(k-1) + |z_c(k)| - nu_s)``, alarm when ``g^s > size_h``.
-    After an alarm the sums are zeroed and the hold-off starts. Samples enter the window only when no alarm fires.
+    After an alarm the sums are zeroed and the hold-off starts. Samples enter the
+    window only when no alarm fires.
 
     References
     ----------
@@ -196,7 +197,9 @@ class RobustCusumDetector:
         self.g_plus = max(0.0, self.g_plus + zc - self.nu)
         self.g_minus = max(0.0, self.g_minus - zc - self.nu)
         stat = max(self.g_plus, self.g_minus)
-        reason = ("cusum+" if self.g_plus > self.h else "cusum-") if stat > self.h else ""
+        reason = (
+            ("cusum+" if self.g_plus > self.h else "cusum-") if stat > self.h else ""
+        )
         if self.size_h is not None:
             self.g_size = max(0.0, self.g_size + abs(zc) - self.size_nu)
             if not reason and self.g_size > self.size_h:
