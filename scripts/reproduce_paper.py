@@ -59,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     env = gym.make("EHA-v0", model_set=args.model_set, measurement_noise_std=args.noise)
     t0 = time.perf_counter()
     fixed = rollout(env, FixedPolePlacementController(env=env), seed=args.seed)
-    stc = rollout(env, SelfTuningController(env=env), seed=args.seed)
+    stc = rollout(env, SelfTuningController.paper(env=env), seed=args.seed)
     pf.figures_estimates(stc, out, plt)
     pf.figure_tracking(fixed, stc, out, plt)
     rows = pf.table2(stc)

@@ -1,7 +1,7 @@
-"""Safe adaptation in the self-tuning controller (issue 13).
+"""Options of the self-tuning loop (issue 13).
 
-The projection, the design check, the excitation gate, the robust detector option,
-the batched controller's refusals and the model a controller takes from its env.
+The robust detector option, the batched controller's refusals and the model a
+controller takes from its env.
 Expected values come from independent computations (numpy roots of the closed loop,
 the design of :func:`design_pole_placement` on a hand-projected model, the applied
 commands read from the observation), never from the code under test.
@@ -23,9 +23,6 @@ from baselines.control.self_tuning import (
     BatchedSelfTuningController,
     SelfTuningController,
 )
-from baselines.control.supervision import SafeAdaptation
-from baselines.design.admissible import AdmissibleSet
-from baselines.design.pole_placement import design_pole_placement
 from baselines.estimation.robust_detection import RobustCusumDetector
 from eha_gym import ARXModel, paper_models
 from eha_gym.env import ObservationLayout
@@ -47,84 +44,9 @@ def test_make_detector_offers_the_robust_cusum():
         make_detector("robust")
 
 
-def test_projection_is_written_back_and_designed_on():
-    """B(1) outside [2, 3] x B_H(1): projected onto 2 B_H(1), the law is its design."""
-    b1 = float(np.sum(H.B))
-    ctrl = SelfTuningController(admissible=AdmissibleSet(b1_range=(2 * b1, 3 * b1)))
-    env = gym.make("EHA-v0")
-    obs, _ = env.reset(seed=0)
-    for _ in range(3):  # k = 0 does not update; k = 1, 2 do
-        obs, *_ = env.step(ctrl.predict(obs)[0])
-    th = ctrl.theta
-    assert np.sum(th[3:]) == pytest.approx(2 * b1, rel=1e-12)
-    assert ctrl.safety.n_projected >= 1
-    # The law in use is the design of the projected estimate (an independent design).
-    d = design_pole_placement(np.r_[1.0, th[:3]], np.r_[0.0, th[3:]], ctrl.T)
-    F, G, Kf = ctrl.law
-    np.testing.assert_allclose(F, d.F, rtol=1e-9, atol=1e-12)
-    np.testing.assert_allclose(G, d.G, rtol=1e-9, atol=1e-12)
-
-
-def test_admissible_true_is_the_set_around_the_initial_model():
-    m = ARXModel(A=H.A, B=-2.0 * np.asarray(H.B), dt=H.dt, name="m")
-    ctrl = SelfTuningController(m, admissible=True)
-    adm = ctrl.safety.admissible
-    b1 = -2.0 * float(np.sum(H.B))
-    assert adm is not None
-    assert adm.b1_range == pytest.approx((10 * b1, 0.1 * b1))
-    with pytest.raises(ValueError, match="admissible must be"):
-        SelfTuningController(admissible="yes")
-
-
 def _closed_loop_radius(A, B, F, G) -> float:
     char = np.polyadd(np.convolve(A, F), np.convolve(B, G))
     return float(np.max(np.abs(np.roots(char))))
-
-
-def test_design_check_rejects_a_design_that_destabilises_the_last_model():
-    """B's sign flipped: its design makes the loop on H unstable (numpy's roots)."""
-    flipped = np.r_[H.theta[:3], -H.theta[3:]]
-    d = design_pole_placement(np.r_[1.0, flipped[:3]], np.r_[0.0, flipped[3:]])
-    assert _closed_loop_radius(H.A, H.B, d.F, d.G) > 1.0  # the premise
-    ctrl = SelfTuningController(design_check=0.98)
-    law0 = ctrl.law
-    ctrl.rls.set_theta(_scaled(ctrl, flipped))
-    ctrl._redesign()
-    assert ctrl.law == law0  # the last good design kept
-    assert ctrl.design_events and "design check" in ctrl.design_events[-1].reason
-    assert ctrl.safety.n_rejected == 1
-    # H' is accepted from H: its design keeps H's loop inside 0.98 (premise checked).
-    d2 = design_pole_placement(H2.A, H2.B)
-    r2 = _closed_loop_radius(H.A, H.B, d2.F, d2.G)
-    safety = SafeAdaptation(None, 0.98, 1e8, H)
-    assert (safety.check(list(H2.theta), d2.F, d2.G) is None) == (r2 < 0.98)
-
-
-def test_safe_adaptation_rejects_bad_settings():
-    with pytest.raises(ValueError, match="design_check must be in"):
-        SelfTuningController(design_check=1.5)
-    with pytest.raises(ValueError, match="excitation_gate must be"):
-        SelfTuningController(excitation_gate=-1.0)
-
-
-def test_excitation_gate_freezes_the_estimate_exactly_when_u_is_still():
-    gate = 0.05
-    ctrl = SelfTuningController(excitation_gate=gate)
-    env = gym.make("EHA-v0", measurement_noise_std=5e-5)
-    obs, _ = env.reset(seed=1)
-    act = ctrl.layout.action
-    frozen = moved = 0
-    for k in range(400):
-        before = ctrl.theta
-        u = obs[act] * ctrl.u_max  # u(k-1) .. u(k-4), read from the observation
-        excited = np.max(np.abs(np.diff(u[:4]))) >= gate
-        obs, *_ = env.step(ctrl.predict(obs)[0])
-        if k > 0 and not excited:
-            np.testing.assert_array_equal(ctrl.theta, before)
-            frozen += 1
-        elif k > 0 and not np.array_equal(ctrl.theta, before):
-            moved += 1
-    assert frozen > 50 and moved > 50  # both regimes were exercised
 
 
 def test_robust_detector_in_the_loop_ignores_spikes_and_finds_the_change():
@@ -145,20 +67,16 @@ def test_robust_detector_in_the_loop_ignores_spikes_and_finds_the_change():
 
 
 def test_batched_refuses_the_single_only_options_by_name():
-    for name, value in (
-        ("admissible", True),
-        ("design_check", 0.98),
-        ("excitation_gate", 0.05),
-    ):
+    for name, value in (("multiple_models", True), ("outlier_gate", True)):
         with pytest.raises(ValueError, match=f"does not support {name}="):
             BatchedSelfTuningController(4, **{name: value})
     # robust-cusum runs batched (tests/test_batched.py); plain cusum does not.
     with pytest.raises(ValueError, match="got 'cusum'"):
         BatchedSelfTuningController(4, detector="cusum")
     # The SB3 batch path of a single controller with such an option says so too.
-    single = SelfTuningController(design_check=0.98)
+    single = SelfTuningController(multiple_models=True)
     obs = np.zeros((2, single.layout.size))
-    with pytest.raises(ValueError, match="design_check"):
+    with pytest.raises(ValueError, match="multiple_models"):
         single.predict(obs)
 
 
@@ -209,35 +127,3 @@ def test_physical_env_model_is_the_benchmarks_design_model():
     theta = offline_model("physical_v1").theta
     np.testing.assert_array_equal(ctrl.model.theta, theta)
     assert not np.allclose(ctrl.model.theta, H.theta, rtol=0.1)
-
-
-def test_els_estimator_is_extended_least_squares_on_the_loops_data():
-    """estimator="els": the estimate of an ExtendedLeastSquares fed the same data."""
-    from baselines.estimation.els import ExtendedLeastSquares
-
-    ctrl = SelfTuningController(estimator="els", detector="none")
-    env = gym.make("EHA-v0", measurement_noise_std=5e-5)
-    obs, _ = env.reset(seed=2)
-    ys, bf = ctrl.y_scale, ctrl.b_factor
-    th0 = np.r_[H.theta[:3], H.theta[3:] * bf, 0.0, 0.0, 0.0]
-    ref = ExtendedLeastSquares(3, 3, 3, th0, 10.0, 0.99, c_radius=0.9995)
-    pos, act = ctrl.layout.position, ctrl.layout.action
-    guarded = 0
-    for k in range(300):
-        y = obs[pos] * ctrl.layout.position_scale
-        u = obs[act] * ctrl.u_max
-        if k > 0:
-            ref.update(np.r_[-y[1:4] / ys, u[:3]], y[0] / ys)
-            tr = np.trace(ref.covariance)
-            if tr > 90.0:  # the documented "trace" guard: 9 x the initial 10
-                ref.covariance *= 90.0 / tr
-                guarded += 1
-        obs, *_ = env.step(ctrl.predict(obs)[0])
-    expected = np.r_[ref.theta[:3], ref.theta[3:6] / bf]
-    np.testing.assert_allclose(ctrl.theta, expected, rtol=0, atol=1e-12)
-    assert not np.allclose(ctrl.theta, H.theta, atol=1e-6)  # it did move
-    assert guarded > 0  # and the guard acted
-    with pytest.raises(ValueError, match="estimator must be"):
-        SelfTuningController(estimator="iv")
-    with pytest.raises(ValueError, match="does not support estimator="):
-        BatchedSelfTuningController(2, estimator="els")

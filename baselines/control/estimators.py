@@ -3,7 +3,6 @@
 - :class:`_ControllerRLS`, :class:`_BatchedControllerRLS`: recursive least squares
   stepped with the p = 6 kernels of :mod:`baselines.estimation.rls6` (one estimator,
   or N rows), returning what the controller needs next;
-- :class:`_ControllerELS`: extended least squares behind the same interface;
 - :class:`_History`: the per-sample records of an episode;
 - :func:`make_detector`: a change detector by name.
 """
@@ -299,75 +298,6 @@ class _BatchedControllerRLS(DeferredStateMixin, BatchedRecursiveLeastSquares):
             eps[keep] = 0.0
             xi[keep] = 0.0
         return eps, xi
-
-
-class _ControllerELS:
-    """Extended least squares behind the controller's estimator interface.
-
-    :class:`~baselines.estimation.els.ExtendedLeastSquares` with what the
-    controller uses of its RLS (``step``, ``theta_list``, ``set_theta``, ``reset``,
-    ``covariance``) and the "trace" guard.
-
-    C of order 3 (white sensor noise on y gives C = A), its projection radius
-    0.9995 (A has a root at 0.998 on the paper's plant); the design uses the
-    A and B part. The error clip is not applied (ELS has none).
-    """
-
-    def __init__(
-        self, theta0: np.ndarray, covariance: float, forgetting: float
-    ) -> None:
-        from baselines.estimation.els import ExtendedLeastSquares
-
-        self.els = ExtendedLeastSquares(
-            3,
-            3,
-            3,
-            np.r_[theta0, 0.0, 0.0, 0.0],
-            covariance,
-            forgetting,
-            c_radius=0.9995,
-        )
-        self.covariance0 = float(covariance)
-        self.max_trace = 9.0 * self.covariance0
-        self.error_clip = None
-
-    @property
-    def covariance(self) -> np.ndarray:
-        """The A-B block of P, shape (6, 6)."""
-        return self.els.covariance[:6, :6].copy()
-
-    def theta_list(self) -> list[float]:
-        """The A-B estimate (scaled units) as floats."""
-        return [float(v) for v in self.els.theta[:6]]
-
-    def set_theta(self, theta: list[float]) -> None:
-        """Replace the A-B estimate (C, P and the residuals kept)."""
-        self.els.theta[:6] = theta
-
-    def step(self, phi: list[float], y: float) -> tuple[float, float, float]:
-        """One ELS update: ``(eps, xi, trace(P))`` as `_ControllerRLS.step`."""
-        els = self.els
-        varphi = els.regressor(phi)
-        xi = float(varphi @ els.covariance @ varphi)
-        eps = els.update(phi, y)
-        tr = float(np.trace(els.covariance))
-        if tr > self.max_trace:
-            els.covariance *= self.max_trace / tr
-            tr = self.max_trace
-        return eps, xi, tr
-
-    def reset(
-        self, theta: np.ndarray | None = None, covariance: float | None = None
-    ) -> None:
-        """P back to ``covariance I`` (default the initial one); theta as given."""
-        p = self.els.theta.size
-        c = self.covariance0 if covariance is None else float(covariance)
-        self.els.covariance = c * np.eye(p)
-        if theta is not None:
-            self.els.theta[:6] = theta
-            self.els.theta[6:] = 0.0
-            self.els.residuals[:] = 0.0
-            self.els.psi_history[:] = 0.0
 
 
 #: Detectors the controller hands the normalised innovation (and P = None).

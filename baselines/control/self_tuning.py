@@ -20,7 +20,6 @@ import numpy as np
 from baselines.control.estimators import (
     _NORMALISED_HERE,
     _BatchedControllerRLS,
-    _ControllerELS,
     _ControllerRLS,
     _History,
     make_detector,
@@ -29,23 +28,19 @@ from baselines.control.policy import (
     DesignEvent,
     _BatchedRSTPolicy,
     _check_positive,
-    _nonnegative,
     _RSTPolicy,
     _settings_or_none,
     env_model,
     single_env,
 )
 from baselines.control.supervision import (
+    DEFAULT_SUPERVISOR,
     MultipleModels,
-    SafeAdaptation,
     Supervisor,
-    _admissible_set,
-    _b1_gate_range,
-    _check_b1_gate,
+    _resolve_supervisor,
     _Supervisor,
     _Switching,
 )
-from baselines.design.admissible import AdmissibleSet
 from baselines.design.pole_placement import PolePlacementDesign, design_pole_placement
 from baselines.design.sylvester import BoolArray, FloatArray, SylvesterDesigner
 from baselines.estimation.change_detection import BatchedInnovationDetector, ResetEvent
@@ -54,26 +49,6 @@ from baselines.estimation.robust_detection import BatchedRobustCusumDetector
 from eha_gym.core.models import ARXModel
 
 __all__ = ["DEFAULT_SUPERVISOR", "BatchedSelfTuningController", "SelfTuningController"]
-
-#: The supervisor of ``SelfTuningController()``.
-DEFAULT_SUPERVISOR = Supervisor()
-
-
-def _resolve_supervisor(supervisor: Any, given: list[str]) -> Supervisor | None:
-    """The supervisor of the options: None for a single loop."""
-    if isinstance(supervisor, str) and supervisor == "auto":
-        return None if given else DEFAULT_SUPERVISOR
-    if supervisor is None or isinstance(supervisor, Supervisor):
-        if supervisor is not None and given:
-            raise ValueError(
-                f"options of a single loop {sorted(given)} given with a supervisor: "
-                "put them in the candidates (Supervisor(candidates=...)) or set "
-                "supervisor=None"
-            )
-        return supervisor
-    raise ValueError(
-        f"supervisor must be a Supervisor, None or 'auto', got {supervisor!r}"
-    )
 
 
 class SelfTuningController(_RSTPolicy):
@@ -136,28 +111,6 @@ class SelfTuningController(_RSTPolicy):
     cond_max : float
         Largest accepted condition number of the re-design's Sylvester matrix
         (default 1e8); a re-design above it fails and the last good one is kept.
-    admissible : AdmissibleSet, bool or None
-        Projection of the estimate onto an admissible set before each re-design
-        (:func:`~baselines.design.admissible.project_arx`, written back into the
-        estimator). ``True``: the set around the initial model (its B(1) times
-        0.1..10, pole radius 1.3, zero radius 0.95). Default None (off: the paper
-        has none).
-    design_check : float or None
-        Closed-loop pole radius bound of the design check
-        (:class:`~baselines.control.supervision.SafeAdaptation`): a candidate that
-        fails it on the estimate or on the model of the last accepted design is
-        rejected and the last good design kept. Default None (off).
-    excitation_gate : float
-        Skip the estimator's update (and the detector) on samples where the
-        applied command barely moved: ``max |u(k-i) - u(k-i-1)|``, i = 1..3,
-        below this level [V]. Without excitation the data say nothing about B,
-        and forgetting lets the estimate drift. Default 0 (off).
-    estimator : {"rls", "els"}
-        ``"rls"`` (default, the paper's) or ``"els"``: extended least squares
-        (:class:`~baselines.estimation.els.ExtendedLeastSquares`, C of order 3,
-        the "trace" guard at 9 times the initial covariance, no error clip,
-        ``rls_kwargs`` not accepted), consistent where the equation error is
-        coloured (sensor noise).
     change_error_clip : float or None
         Error clip of the estimator's robust update (scaled units, as
         ``rls_kwargs["error_clip"]``) for the `change_clip_samples` updates after
@@ -168,13 +121,6 @@ class SelfTuningController(_RSTPolicy):
     change_clip_samples : int
         Updates the loose clip lasts after a detected change (default 50: the
         detectors' hold-off, 2.5 s at 20 Hz).
-    b1_gate : (float, float) or None
-        A candidate design is used only if its model's ``B(1) = sum(b)`` lies
-        within ``lo .. hi`` times the initial model's; otherwise the design in use
-        is kept (a :class:`~baselines.control.policy.DesignEvent` logs it) and the
-        estimate is left alone. Right after a covariance reset the estimate passes
-        through a B(1) near 0 or of the wrong sign, and the design on it drives the
-        valve to +-10 V. Default None (off).
     multiple_models : MultipleModels, bool or None
         After each detected change keep the design in use (the *held* model) until
         the restarted estimate predicts better by the monitoring signal of
@@ -204,16 +150,6 @@ class SelfTuningController(_RSTPolicy):
         Covariance resets of this episode.
     design_events : list of DesignEvent
         Re-designs that failed (the last good design was kept).
-    safety : SafeAdaptation
-        The projection and the design check in use, with their counters.
-
-    Notes
-    -----
-    With env= on a nonlinear plant (``EHA-Physical-v1``) and no `model`,
-    the initial model is the env's offline identification
-    (:func:`~baselines.identification.identify_offline_model`, seed 0, the env's
-    id and keyword arguments), not the paper's H, which starts the loop far from
-    the rig.
     """
 
     #: Detector defaults: the noise-level floor of 2e-3 (scaled units: 20 um), a wire
@@ -296,21 +232,13 @@ class SelfTuningController(_RSTPolicy):
         y_scale: float = 0.01,
         u_scale: float = 1.0,
         cond_max: float = 1e8,
-        admissible: AdmissibleSet | bool | None = None,
-        design_check: float | None = None,
-        excitation_gate: float = 0.0,
-        estimator: str = "rls",
         change_error_clip: float | None = None,
         change_clip_samples: int = 50,
-        b1_gate: tuple[float, float] | None = None,
         multiple_models: MultipleModels | bool | None = None,
         outlier_gate: OutlierGate | bool | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(**kwargs)
-        if estimator not in ("rls", "els"):
-            raise ValueError(f"estimator must be 'rls' or 'els', got {estimator!r}")
-        self.estimator = estimator
         self.model = model if model is not None else env_model(kwargs.get("env"))
         if self.model.na != 3 or self.model.nb != 3:
             raise ValueError(
@@ -324,7 +252,6 @@ class SelfTuningController(_RSTPolicy):
             covariance=covariance,
             reset_covariance=reset,
         )
-        self.excitation_gate = _nonnegative("excitation_gate", excitation_gate)
         # The settings, for the batched twin (predict on a batch).
         self._kwargs = dict(
             forgetting=forgetting,
@@ -344,16 +271,12 @@ class SelfTuningController(_RSTPolicy):
                 change_error_clip=change_error_clip,
                 change_clip_samples=change_clip_samples,
             )
-        # The safe-adaptation options only when on: the batched twin refuses them.
+        # The options the batched kernel lacks, only when on: it refuses them.
         safe: dict[str, Any] = {
-            "admissible": admissible,
-            "design_check": design_check,
-            "excitation_gate": excitation_gate,
-            "estimator": None if estimator == "rls" else estimator,
             "multiple_models": multiple_models or None,
             "outlier_gate": outlier_gate or None,
         }
-        self._kwargs.update({k: v for k, v in safe.items() if v not in (None, 0.0)})
+        self._kwargs.update({k: v for k, v in safe.items() if v is not None})
         self.y_scale, self.u_scale = float(y_scale), float(u_scale)
         self._b_factor = self.u_scale / self.y_scale  # b_scaled = b * u_scale / y_scale
         self.covariance0 = float(covariance)
@@ -362,10 +285,8 @@ class SelfTuningController(_RSTPolicy):
         self._build_parts(
             (detector, detector_kwargs),
             (forgetting, windup_guard, rls_kwargs),
-            (admissible, design_check),
         )
         self._set_change_clip(change_error_clip, change_clip_samples)
-        self._set_b1_gate(b1_gate)
         self._set_multiple_models(multiple_models)
         self._set_outlier_gate(outlier_gate)
         # The estimate of the latest re-design and its outcome (None: it failed, with
@@ -422,8 +343,7 @@ class SelfTuningController(_RSTPolicy):
     @property
     def switches(self) -> list[tuple[int, int]]:
         """``(k, candidate)`` of each switch of this episode (none: a single loop)."""
-        sw = self._switching
-        return [] if sw is None else list(sw.switches)
+        return [] if self._switching is None else list(self._switching.switches)
 
     def _follow(self, cand: SelfTuningController) -> None:
         """Report the active candidate's law as this controller's."""
@@ -462,29 +382,19 @@ class SelfTuningController(_RSTPolicy):
         self,
         detection: tuple[Any, dict[str, Any] | None],
         estimation: tuple[float, Any, dict[str, Any] | None],
-        safety: tuple[AdmissibleSet | bool | None, float | None],
     ) -> None:
-        """The detector, the estimator, the initial design, the designer, the guards."""
+        """The detector, the estimator, the initial design, the designer."""
         dt = self.dt = self.model.dt
         self.detector = self._build_detector(*detection, dt)
         self._theta0_scaled = self._to_scaled(self.model.theta)
         forgetting, windup_guard, rls_kwargs = estimation
-        if self.estimator == "els":
-            if rls_kwargs:
-                raise ValueError(
-                    f"rls_kwargs {rls_kwargs!r} given with estimator='els'"
-                )
-            self.rls: Any = _ControllerELS(
-                self._theta0_scaled, self.covariance0, forgetting
-            )
-        else:
-            self.rls = _ControllerRLS(
-                self._theta0_scaled,
-                self.covariance0,
-                forgetting,
-                windup_guard=windup_guard,
-                **{**self.DEFAULT_RLS_KWARGS, **(rls_kwargs or {})},
-            )
+        self.rls = _ControllerRLS(
+            self._theta0_scaled,
+            self.covariance0,
+            forgetting,
+            windup_guard=windup_guard,
+            **{**self.DEFAULT_RLS_KWARGS, **(rls_kwargs or {})},
+        )
         self._initial_design = design_pole_placement(
             self.model.A, self.model.B, self.T, integral=self.integral
         )
@@ -492,20 +402,6 @@ class SelfTuningController(_RSTPolicy):
         self.design_events: list[DesignEvent] = []
         self.history = _History(self._b_factor)
         self.designer = SylvesterDesigner(self.T, self.integral, self.cond_max)
-        admissible, design_check = safety
-        self.safety = SafeAdaptation(
-            _admissible_set(admissible, self.model),
-            design_check,
-            self.cond_max,
-            self.model,
-        )
-
-    def _set_b1_gate(self, gate: tuple[float, float] | None) -> None:
-        """Check and keep ``b1_gate`` (and the initial model's B(1) it scales)."""
-        self._b1_model = float(np.sum(self.model.B))
-        self.b1_gate = _b1_gate_range(gate, self._b1_model)
-        if self.b1_gate is not None:
-            self._kwargs["b1_gate"] = self.b1_gate
 
     def _set_multiple_models(self, mm: MultipleModels | bool | None) -> None:
         """Check and keep ``multiple_models`` (its supervisor, or None)."""
@@ -543,8 +439,8 @@ class SelfTuningController(_RSTPolicy):
         if not getattr(self.rls, "fast", False) or self.rls.error_clip is None:
             raise ValueError(
                 "change_error_clip needs the plain RLS estimator with an error clip "
-                "(rls_kwargs error_clip set, no other option); got estimator="
-                f"{self.estimator!r}, rls_kwargs={self._kwargs['rls_kwargs']!r}"
+                "(rls_kwargs error_clip set, no other option); got "
+                f"rls_kwargs={self._kwargs['rls_kwargs']!r}"
             )
         self._tight_clip = self.rls.error_clip
 
@@ -611,7 +507,6 @@ class SelfTuningController(_RSTPolicy):
         self.history = _History(self._b_factor)
         self._last_theta = None
         self._last_failure = None
-        self.safety.reset()
         if self.supervisor is not None:
             self.supervisor.reset()
             self._design_theta = list(self._theta0_scaled.tolist())
@@ -625,15 +520,6 @@ class SelfTuningController(_RSTPolicy):
         ts = self.rls.theta_list()
         bf = self._b_factor
         th = [ts[0], ts[1], ts[2], ts[3] / bf, ts[4] / bf, ts[5] / bf]
-        safety = self.safety
-        projected = (
-            safety.project(th)
-            if safety.admissible is not None and math.isfinite(sum(th))
-            else None
-        )
-        if projected is not None:
-            th = projected
-            self.rls.set_theta([*th[:3], th[3] * bf, th[4] * bf, th[5] * bf])
         if th == self._last_theta:
             # Same estimate, same outcome: nothing to re-do (a failure is logged again,
             # as a fresh attempt would).
@@ -650,13 +536,9 @@ class SelfTuningController(_RSTPolicy):
             B1 = 0.0 + th[3] + th[4] + th[5]
             if abs(B1) < 1e-6:
                 raise ValueError(f"estimated B(1) = {B1:.3g} is too close to 0")
-            if self.b1_gate is not None:
-                _check_b1_gate(B1, self.b1_gate, self._b1_model)
             fast = self.designer.solve(th) if self.designer.usable else None
             if fast is not None:
                 F, G, Kf = fast
-                if safety.design_radius is not None:
-                    self._check(th, F, G)
                 if self._set_law(F, G, Kf, self._design_builder_for(th, F, G, Kf)):
                     self._designed(th)
                     return
@@ -665,8 +547,6 @@ class SelfTuningController(_RSTPolicy):
             design = design_pole_placement(
                 A, B, self.T, integral=self.integral, cond_max=self.cond_max
             )
-            if fast is None:
-                self._check(th, design.F, design.G)
         except ValueError as e:  # NotCoprimeError is a ValueError
             self._last_failure = str(e)
             self.design_events.append(DesignEvent(self._k, self._k * self.dt, str(e)))
@@ -679,12 +559,6 @@ class SelfTuningController(_RSTPolicy):
         if self.supervisor is not None:
             bf = self._b_factor
             self._design_theta = [*th[:3], th[3] * bf, th[4] * bf, th[5] * bf]
-
-    def _check(self, th: list[float], F: Any, G: Any) -> None:
-        """The design check: ValueError (the candidate is not used) if it fails."""
-        reason = self.safety.check(th, F, G)
-        if reason is not None:
-            raise ValueError(reason)
 
     def _design_builder_for(
         self,
@@ -720,11 +594,8 @@ class SelfTuningController(_RSTPolicy):
                 self._k, y, u, rls.theta_list(), ys, us
             )
         phi = [-y[1] / ys, -y[2] / ys, -y[3] / ys, u[0] / us, u[1] / us, u[2] / us]
-        gate = self.excitation_gate
         if outlier:
             phi = []  # an outlier: no update, no detection
-        elif gate and max(abs(u[0] - u[1]), abs(u[1] - u[2]), abs(u[2] - u[3])) < gate:
-            phi = []  # not excited: no update, no detection, the design kept
         if self._k > 0 and any(phi):
             if self._normalise_here:
                 eps, xi, tr = rls.step(phi, y[0] / ys)
@@ -774,10 +645,6 @@ _LOOP = frozenset(inspect.signature(SelfTuningController._init_loop).parameters)
 #: Options of the single self-tuning controller the batched kernel does not have,
 #: with the value that turns each off (the only one accepted here).
 _SINGLE_ONLY: dict[str, Any] = {
-    "admissible": None,
-    "design_check": None,
-    "excitation_gate": 0.0,
-    "estimator": "rls",
     "multiple_models": None,
     "outlier_gate": None,
 }
@@ -792,19 +659,17 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         Number of envs N.
     model : ARXModel, optional
         Initial estimate (default H).
-    detector : {"innovation", "robust-cusum", "none"}
-        The change detector (default ``"innovation"``, the single controller's, with
-        its defaults ``SelfTuningController.DEFAULT_DETECTOR_KWARGS``;
-        ``"robust-cusum"``: one
-        :class:`~baselines.estimation.robust_detection.RobustCusumDetector` per
-        row (``BatchedRobustCusumDetector``).
     **kwargs
-        As :class:`~baselines.control.self_tuning.SelfTuningController`
-        (``forgetting``, ``covariance``, ``reset_covariance``, ``detector_kwargs``,
-        ``change_error_clip``, ``change_clip_samples`` (a clip per row),
-        ``b1_gate``,
-        ``windup_guard``, ``rls_kwargs``, ``y_scale``, ``u_scale``, ``cond_max``,
-        ``env``, ``T``, ``t1``, ``integral``, ``anti_windup``, ``u_max``, ``layout``).
+        As :class:`~baselines.control.self_tuning.SelfTuningController`. Under a
+        supervisor (the default) each row is one single controller. One loop
+        (``supervisor=None`` or an option of a loop) runs on columns: the detector
+        ``"innovation"``, ``"robust-cusum"`` (one
+        :class:`~baselines.estimation.robust_detection.RobustCusumDetector` per
+        row) or ``"none"``, with ``forgetting``, ``covariance``,
+        ``reset_covariance``, ``detector_kwargs``, ``change_error_clip``,
+        ``change_clip_samples`` (a clip per row), ``windup_guard``, ``rls_kwargs``,
+        ``y_scale``, ``u_scale``, ``cond_max``, ``env``, ``T``, ``t1``,
+        ``integral``, ``anti_windup``, ``u_max``, ``layout``.
 
     Attributes
     ----------
@@ -816,11 +681,9 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
     Raises
     ------
     ValueError
-        For any argument the single controller rejects, another detector
-        (``"cusum"``, a detector object), or one
-        of the single controller's safe-adaptation options (``admissible``,
-        ``design_check``, ``excitation_gate``, ``multiple_models``) switched on:
-        the batched kernel runs the paper's algorithm only.
+        For any argument the single controller rejects and, for one loop, another
+        detector (``"cusum"``, a detector object) or the single controller's
+        ``multiple_models`` or ``outlier_gate``: the kernel has neither.
 
     Notes
     -----
@@ -893,8 +756,6 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
             )
             self.detector = cls(N, dt=self.dt, **kw)
         # The B(1) gate of the single controller.
-        self.b1_gate = proto.b1_gate
-        self._b1_model = proto._b1_model
         # The loose error clip after a detected change (change_error_clip): the
         # clip of each row, and the updates its loose clip has left.
         self.change_error_clip = proto.change_error_clip
@@ -955,9 +816,6 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         self._last_theta[idx] = th
         B1 = ((0.0 + th[:, 3]) + th[:, 4]) + th[:, 5]
         usable = np.isfinite(th).all(axis=1) & (np.abs(B1) >= 1e-6)
-        if self.b1_gate is not None:
-            ratio = B1 / self._b1_model
-            usable &= (self.b1_gate[0] <= ratio) & (ratio <= self.b1_gate[1])
         pre = np.flatnonzero(usable)
         ok = np.zeros(idx.size, dtype=bool)
         if self.designer.usable and pre.size:
@@ -985,8 +843,6 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
             B1 = 0.0 + th[3] + th[4] + th[5]
             if abs(B1) < 1e-6:
                 raise ValueError(f"estimated B(1) = {B1:.3g} is too close to 0")
-            if self.b1_gate is not None:
-                _check_b1_gate(float(B1), self.b1_gate, self._b1_model)
             d = design_pole_placement(
                 np.r_[1.0, th[:3]],
                 np.r_[0.0, th[3:]],

@@ -1,8 +1,5 @@
 """The supervisory guards of the self-tuning controller.
 
-- the B(1) gate: a candidate design is used only near the initial model's B(1);
-- :class:`SafeAdaptation`: projection of the estimate onto an admissible set and a
-  check of each candidate design;
 - :class:`MultipleModels`, :class:`MonitoringSignal`: the two-model supervisor that
   keeps the design in use after a detected change until the restarted estimate
   predicts better;
@@ -15,139 +12,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 from baselines.control.policy import _nonnegative
-from baselines.design.admissible import AdmissibleSet, check_design, project_arx
-from eha_gym.core.models import ARXModel
 
-__all__ = ["MonitoringSignal", "MultipleModels", "SafeAdaptation", "Supervisor"]
-
-
-def _admissible_set(
-    admissible: AdmissibleSet | bool | None, model: ARXModel
-) -> AdmissibleSet | None:
-    """The admissible set of the option: None, as given, or around ``model``."""
-    if admissible is None or admissible is False:
-        return None
-    if isinstance(admissible, AdmissibleSet):
-        return admissible
-    if admissible is not True:
-        raise ValueError(
-            f"admissible must be an AdmissibleSet, True or None, got {admissible!r}"
-        )
-    b1 = float(np.sum(model.B))
-    if not (math.isfinite(b1) and b1 != 0.0):
-        raise ValueError(f"admissible=True needs a model with B(1) != 0, got {b1!r}")
-    lo, hi = sorted((0.1 * b1, 10.0 * b1))
-    return AdmissibleSet(b1_range=(lo, hi))
-
-
-def _b1_gate_range(
-    gate: tuple[float, float] | None, b1_model: float
-) -> tuple[float, float] | None:
-    """The option ``b1_gate`` checked: ``(lo, hi)`` or None (off).
-
-    ``b1_model`` is the initial model's B(1), which the range scales.
-    """
-    if gate is None:
-        return None
-    lo, hi = (float(v) for v in gate)
-    if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo < hi):
-        raise ValueError(f"b1_gate must be (lo, hi) with 0 < lo < hi, got {gate!r}")
-    if not (math.isfinite(b1_model) and b1_model != 0.0):
-        raise ValueError(
-            f"b1_gate needs an initial model with B(1) != 0, got {b1_model!r}"
-        )
-    return (lo, hi)
-
-
-def _check_b1_gate(B1: float, gate: tuple[float, float], b1_model: float) -> None:
-    """The B(1) gate: ValueError (the last design is kept) outside its range."""
-    lo, hi = gate
-    ratio = B1 / b1_model
-    if not lo <= ratio <= hi:
-        raise ValueError(
-            f"B(1) gate: estimated B(1) = {B1:.3g} is {ratio:.3g} times the "
-            f"initial model's, outside [{lo:g}, {hi:g}]"
-        )
-
-
-class SafeAdaptation:
-    """The safe-adaptation guards of :class:`SelfTuningController`.
-
-    Parameters
-    ----------
-    admissible : AdmissibleSet or None
-        Project every estimate onto this set before designing on it (and write the
-        projection back into the estimator); None: no projection.
-    design_radius : float or None
-        Accept a candidate design only if
-        :func:`~baselines.design.admissible.check_design` passes: Sylvester
-        condition at most `cond_max`, every closed-loop pole of modulus below
-        `design_radius` on the model it was made for and on the model of the last
-        accepted design; otherwise keep the last accepted design. None: no check.
-    cond_max : float
-        Sylvester condition bound of the check.
-    model : ARXModel
-        The model of the initial design (the first "last accepted" model).
-
-    Attributes
-    ----------
-    previous : tuple of ndarray
-        ``(A, B)`` of the last accepted design.
-    n_projected, n_rejected : int
-        Estimates projected and candidates rejected this episode.
-    """
-
-    def __init__(
-        self,
-        admissible: AdmissibleSet | None,
-        design_radius: float | None,
-        cond_max: float,
-        model: ARXModel,
-    ) -> None:
-        if design_radius is not None and not (0.0 < float(design_radius) <= 1.0):
-            raise ValueError(f"design_check must be in (0, 1], got {design_radius!r}")
-        self.admissible = admissible
-        self.design_radius = None if design_radius is None else float(design_radius)
-        self.cond_max = float(cond_max)
-        self.model = model
-        self.reset()
-
-    def reset(self) -> None:
-        """Start an episode: the initial model is the last accepted one."""
-        self.previous = (np.asarray(self.model.A), np.asarray(self.model.B))
-        self.n_projected = 0
-        self.n_rejected = 0
-
-    def project(self, th: list[float]) -> list[float] | None:
-        """The projection of ``th`` (physical units), or None if it is admissible."""
-        if self.admissible is None:
-            return None
-        out = project_arx(th, 3, self.admissible)
-        if not out.changed:
-            return None
-        self.n_projected += 1
-        return [float(v) for v in out.theta]
-
-    def check(self, th: list[float], F: Any, G: Any) -> str | None:
-        """None if the candidate ``(F, G)`` for ``th`` is accepted, else the reason."""
-        if self.design_radius is None:
-            return None
-        A, B = np.r_[1.0, th[:3]], np.r_[0.0, th[3:]]
-        res = check_design(
-            (A, B),
-            (F, G),
-            self.previous,
-            radius=self.design_radius,
-            cond_max=self.cond_max,
-        )
-        if not res.accepted:
-            self.n_rejected += 1
-            return "design check: " + "; ".join(res.reasons)
-        self.previous = (A, B)
-        return None
+__all__ = ["DEFAULT_SUPERVISOR", "MonitoringSignal", "MultipleModels", "Supervisor"]
 
 
 @dataclass(frozen=True)
@@ -391,6 +258,27 @@ class Supervisor:
             _nonnegative(name, getattr(self, name))
         if int(self.hold) != self.hold or self.hold < 0:
             raise ValueError(f"hold must be an integer >= 0, got {self.hold!r}")
+
+
+#: The supervisor of ``SelfTuningController()``.
+DEFAULT_SUPERVISOR = Supervisor()
+
+
+def _resolve_supervisor(supervisor: Any, given: list[str]) -> Supervisor | None:
+    """The supervisor of the options: None for a single loop."""
+    if isinstance(supervisor, str) and supervisor == "auto":
+        return None if given else DEFAULT_SUPERVISOR
+    if supervisor is None or isinstance(supervisor, Supervisor):
+        if supervisor is not None and given:
+            raise ValueError(
+                f"options of a single loop {sorted(given)} given with a supervisor: "
+                "put them in the candidates (Supervisor(candidates=...)) or set "
+                "supervisor=None"
+            )
+        return supervisor
+    raise ValueError(
+        f"supervisor must be a Supervisor, None or 'auto', got {supervisor!r}"
+    )
 
 
 class _Switching:
