@@ -117,7 +117,8 @@ def test_batched_default_equals_single_supervised_controllers():
     [
         ({"candidates": ()}, "non-empty tuple of candidates"),
         ({"candidates": "mm"}, "non-empty tuple of candidates"),
-        ({"candidates": ("mm", 3)}, "a candidate must be a preset name"),
+        ({"candidates": ("mm", 3)}, r"preset name, one of \['mm', 'paper'"),
+        ({"candidates": ("nope",)}, r"one of \[.*\]; got 'nope'"),
         ({"forgetting": 1.0}, "forgetting must be in"),
         ({"hysteresis": -1.0}, "hysteresis must be >= 0"),
         ({"hold": 1.5}, "hold must be an integer"),
@@ -130,7 +131,7 @@ def test_bad_supervisor_settings(kwargs, match):
 
 def test_bad_inputs_name_the_value_and_the_allowed_ones():
     with pytest.raises(ValueError, match=r"unknown preset 'nope'; expected one of"):
-        SelfTuningController(supervisor=Supervisor(candidates=("nope",)))
+        SelfTuningController.preset("nope")
     with pytest.raises(ValueError, match="supervisor must be a Supervisor, None"):
         SelfTuningController(supervisor="mm")
     with pytest.raises(ValueError, match=r"options of a single loop \['forgetting'\]"):

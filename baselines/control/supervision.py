@@ -246,11 +246,13 @@ class Supervisor:
                 "Supervisor needs a non-empty tuple of candidates (preset names or "
                 f"dicts of SelfTuningController keyword arguments), got {c!r}"
             )
+        from baselines.control.presets import PRESETS
+
         for one in c:
-            if not isinstance(one, (str, dict)):
+            if not isinstance(one, dict) and one not in PRESETS:
                 raise ValueError(
-                    "a candidate must be a preset name (str) or a dict of "
-                    f"SelfTuningController keyword arguments, got {one!r}"
+                    "a candidate must be a dict of SelfTuningController keyword "
+                    f"arguments or a preset name, one of {sorted(PRESETS)}; got {one!r}"
                 )
         if not (0.0 < self.forgetting < 1.0):
             raise ValueError(f"forgetting must be in (0, 1), got {self.forgetting!r}")
