@@ -9,7 +9,7 @@ supervisor over ``mm`` and ``rig_fast_mm``
 (:data:`~baselines.control.self_tuning.DEFAULT_SUPERVISOR`).
 
 >>> sorted(PRESETS)
-['mm', 'paper', 'rig', 'rig_fast_mm', 'rig_mm', 'robust', 'spikes']
+['mm', 'paper', 'rig', 'rig_fast', 'rig_fast_mm', 'rig_mm', 'robust', 'spikes']
 >>> preset("rig")
 {'detector': 'robust-cusum'}
 """
@@ -26,6 +26,7 @@ _ROBUST: dict[str, Any] = {
     "rls_kwargs": {"error_clip": 1.0, "max_trace": 600.0},
 }
 _RIG: dict[str, Any] = {"detector": "robust-cusum"}
+_RIG_FAST: dict[str, Any] = {**_RIG, "covariance": 100.0, "forgetting": 0.98}
 
 #: name -> the controller's keyword arguments.
 PRESETS: dict[str, dict[str, Any]] = {
@@ -41,13 +42,9 @@ PRESETS: dict[str, dict[str, Any]] = {
     # The rig with a noisy sensor: the MAD-scaled, clipped CUSUM detector.
     "rig": _RIG,
     "rig_mm": {**_RIG, "multiple_models": True},
-    # rig_mm with a larger covariance and forgetting 0.98: the estimator tracks.
-    "rig_fast_mm": {
-        **_RIG,
-        "covariance": 100.0,
-        "forgetting": 0.98,
-        "multiple_models": True,
-    },
+    # rig with a larger covariance and forgetting 0.98: the estimator tracks.
+    "rig_fast": _RIG_FAST,
+    "rig_fast_mm": {**_RIG_FAST, "multiple_models": True},
     # Rare large sensor outliers: the outlier gate, the robust-cusum detector, a
     # tight clip (3 x 50 um noise) loosened to 1.0 for 50 updates after a change.
     "spikes": {
