@@ -4,12 +4,12 @@
 :class:`~baselines.control.self_tuning.SelfTuningController` it sets;
 ``SelfTuningController.preset(name, model, **overrides)`` builds one, and the stress
 suite runs each as ``self_tuning_<name>`` (``scripts/stress.py``). What each costs on
-which family is measured in docs/STRESS.md; no preset yet holds on the ARX families,
-the rig and sensor spikes at once.
+which family is measured in docs/STRESS.md. ``SelfTuningController()`` runs a
+supervisor over ``mm`` and ``rig_fast_mm``
+(:data:`~baselines.control.self_tuning.DEFAULT_SUPERVISOR`).
 
->>> sorted(PRESETS)  # doctest: +NORMALIZE_WHITESPACE
-['gated', 'mm', 'paper', 'rig', 'rig_fast', 'rig_fast_mm', 'rig_mm', 'robust',
- 'spikes']
+>>> sorted(PRESETS)
+['mm', 'paper', 'rig', 'rig_fast', 'rig_fast_mm', 'rig_mm', 'robust', 'spikes']
 >>> preset("rig")
 {'detector': 'robust-cusum'}
 """
@@ -30,13 +30,12 @@ _RIG_FAST: dict[str, Any] = {**_RIG, "covariance": 100.0, "forgetting": 0.98}
 
 #: name -> the controller's keyword arguments.
 PRESETS: dict[str, dict[str, Any]] = {
-    # The paper's algorithm: the innovation detector, RLS with an error clip of 0.2.
-    "paper": {},
+    # The paper's algorithm alone: the innovation detector, RLS with an error clip
+    # of 0.2, no supervisor.
+    "paper": {"supervisor": None},
     # Faster re-identification after a change: a looser error clip and a reset to
     # 100 whose trace bound (600) lets it last.
     "robust": _ROBUST,
-    # robust, using a candidate design only if its B(1) lies in 0.33..10 x H's.
-    "gated": {**_ROBUST, "b1_gate": (0.33, 10.0)},
     # robust, keeping the design in use after a change until the restarted
     # estimate predicts better (baselines.control.supervision.MultipleModels).
     "mm": {**_ROBUST, "multiple_models": True},
