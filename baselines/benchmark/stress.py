@@ -402,18 +402,14 @@ def _self_tuning_preset(name: str) -> Callable[..., Any]:
 
 
 #: Controllers of the stress suite beyond the benchmark's: ``self_tuning_<name>`` for
-#: every preset of :data:`baselines.control.presets.PRESETS` but the paper's (which
-#: is ``self_tuning``), and ``oracle_delay<d>`` (d = 1, 2, 3, 5), the oracle that uses
-#: each new plant's design d samples after the change (``OracleController(delay=d)``):
+#: every preset of :data:`baselines.control.presets.PRESETS` (``self_tuning`` is the
+#: default, the supervisor), and ``oracle_delay<d>`` (d = 1, 2, 3, 5, 6), the oracle
+#: using each new plant's design d samples after the change (``OracleController``):
 #: what a controller that learns of the change that late, and then knows the new
 #: plant exactly, reaches.
 EXTRA_CONTROLLERS: dict[str, Callable[..., Any]] = {
-    **{f"oracle_delay{d}": _oracle_delayed(d) for d in (1, 2, 3, 5)},
-    **{
-        f"self_tuning_{name}": _self_tuning_preset(name)
-        for name in PRESETS
-        if name != "paper"
-    },
+    **{f"oracle_delay{d}": _oracle_delayed(d) for d in (1, 2, 3, 5, 6)},
+    **{f"self_tuning_{name}": _self_tuning_preset(name) for name in PRESETS},
 }
 
 
