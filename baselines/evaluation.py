@@ -30,6 +30,7 @@ __all__ = [
     "time_to_recover",
     "RECOVERY_MARGIN",
     "RECOVERY_RATIO",
+    "RECOVERY_HOLD",
     "summarize",
     "METRIC_NAMES",
 ]
@@ -604,6 +605,8 @@ def detection_delay(traj: Trajectory) -> float | None:
 RECOVERY_RATIO = 1.1
 #: The band's absolute part [m] (2.5 % of the paper's 40 mm reference step).
 RECOVERY_MARGIN = 1e-3
+#: The least time a loop must stay in the band, to the segment's end, to count [s].
+RECOVERY_HOLD = 1.0
 
 
 def time_to_recover(
@@ -618,8 +621,9 @@ def time_to_recover(
     episode, ``|r(k) - y_oracle(k)|`` (``oracle_error``, one entry per sample), plus
     ``margin``. The time is that of the first sample from which the true tracking
     error ``|r(k) - y(k)|`` stays within the band up to the next change (or the
-    episode's end). 0 when it never leaves the band; None without a change, for an
-    episode that ended early, or when the last sample of the segment is outside.
+    episode's end), for at least :data:`RECOVERY_HOLD`. 0 when it never leaves the
+    band; None without a change, for an episode that ended early, or when it is not
+    back in the band by :data:`RECOVERY_HOLD` before the segment's end.
     """
     if not traj.change_times or traj.terminated:
         return None
@@ -636,7 +640,8 @@ def time_to_recover(
         return 0.0
     if out[-1] == seg.size - 1:
         return None
-    return float(t[seg[out[-1] + 1]] - tc)
+    back = float(t[seg[out[-1] + 1]])
+    return back - tc if t[seg[-1]] + traj.dt - back >= RECOVERY_HOLD - 1e-9 else None
 
 
 def metrics(traj: Trajectory, optimum_cost: float | None = None) -> dict[str, Any]:

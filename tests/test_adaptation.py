@@ -52,7 +52,7 @@ def _steps(errors, change_times=(1.0,), terminated=False):
     import numpy as np
 
     e = np.asarray(errors, dtype=float)
-    return type("T", (), dict(time=0.5 * np.arange(e.size), reference=np.zeros(e.size),
+    return type("T", (), dict(time=0.5 * np.arange(e.size), dt=0.5, reference=np.zeros(e.size),
                               position=-e, change_times=change_times,
                               terminated=terminated))()  # fmt: skip
 
@@ -67,6 +67,8 @@ def test_time_to_recover_by_hand():
     assert time_to_recover(_steps([0, 0, 5e-3, 3e-3, 5e-4, 2e-4]), zero) == 1.0
     assert time_to_recover(_steps([9e-3, 0, 5e-4, 0, 0, 0]), zero) == 0.0  # before
     assert time_to_recover(_steps([0, 0, 0, 0, 0, 2e-3]), zero) is None  # ends out
+    # Back in the band at 2.5 s, 0.5 s before the end: less than RECOVERY_HOLD.
+    assert time_to_recover(_steps([0, 0, 0, 0, 5e-3, 0]), zero) is None
     assert time_to_recover(_steps([0] * 6, terminated=True), zero) is None
     assert time_to_recover(_steps([0] * 6, change_times=()), zero) is None
     # A second change at 2 s ends the segment: its last sample (1.5 s) is out.
