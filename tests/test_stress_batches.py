@@ -14,7 +14,8 @@ from baselines.evaluation import vector_twin
 
 #: Seeds of each kind of family: the ARX plants (the vector env), EHA-Random-v0 (its
 #: draws read from single envs, then the vector env), the noise family and the rig
-#: (single envs in lockstep). plant_unstable 6-11 loses some episodes early (masked
+#: (single envs in lockstep). plant_unstable 6-11 loses some episodes early under the
+#: fixed design (masked
 #: rows) and not others.
 CASES = [
     ("plant_unstable", range(6, 12)),
@@ -45,7 +46,7 @@ def test_batched_rows_are_the_serial_rows(family, seeds, controller, monkeypatch
         got = [r.row for r in stress.run_stress_batch(jobs).results]
     assert [_strip(r) for r in got] == serial
     assert all(r["error"] is None and r["wall_time"] > 0 for r in got)
-    if family == "plant_unstable" and controller != "oracle":
+    if family == "plant_unstable" and controller == "fixed":
         assert 0 < sum(r["lost"] for r in got) < len(got)  # masked rows on the way
 
 

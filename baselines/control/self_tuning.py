@@ -26,6 +26,7 @@ from baselines.control.estimators import (
 )
 from baselines.control.policy import (
     DesignEvent,
+    RowResets,
     _BatchedRSTPolicy,
     _check_positive,
     _RSTPolicy,
@@ -709,6 +710,7 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
                 SelfTuningController(model, **kwargs) for _ in range(self.n_envs - 1)
             ]
             self.design_events: list[tuple[int, DesignEvent]] = []
+            self.detector = RowResets(self._rows)
             return
         detector = kwargs.pop("detector", "innovation")
         detector_kwargs = kwargs.pop("detector_kwargs", None)
