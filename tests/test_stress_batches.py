@@ -15,8 +15,7 @@ from baselines.evaluation import vector_twin
 #: Seeds of each kind of family: the ARX plants (the vector env), EHA-Random-v0 (its
 #: draws read from single envs, then the vector env), the noise family and the rig
 #: (single envs in lockstep). plant_unstable 6-11 loses some episodes early under the
-#: fixed design (masked
-#: rows) and not others.
+#: fixed design (masked rows) and not others.
 CASES = [
     ("plant_unstable", range(6, 12)),
     ("random", range(3, 6)),
