@@ -22,7 +22,7 @@ Measures
     false alarms per hour with their exposure, delay to the paper's change.
 
 --parts picks some of them (e.g. --parts spikes); --doc docs/RELIABILITY.md also
-writes the spikes table into that page's section between its markers.
+writes the tables into that page's sections between their markers (spikes; the rest).
 
 Writes reliability.json and reliability.md into --out and prints the tables. The
 measurements live in baselines.benchmark.reliability.
@@ -43,6 +43,8 @@ from baselines import cli  # noqa: E402
 PARTS = ("detectors", "long_run", "faults", "validation", "spikes")
 SPIKES_BEGIN = "<!-- BEGIN reliability section: spikes -->"
 SPIKES_END = "<!-- END reliability section: spikes -->"
+RUN_MARKERS = ("<!-- BEGIN reliability section: run -->",
+               "<!-- END reliability section: run -->")  # fmt: skip
 
 
 @dataclass
@@ -68,7 +70,7 @@ class Args:
     parts: list[Literal[PARTS]] = field(default_factory=lambda: list(PARTS))
     """parts to run"""
     doc: str | None = None
-    """also write the spikes table into this page's spikes section"""
+    """also write the tables into this page's sections (spikes; the other parts)"""
     quick: bool = False
     """smoke run (seconds): 2 seeds, 20 s stationary episodes, 10,000 steps, 3
     episodes"""
@@ -81,8 +83,6 @@ def parse_args(argv: list[str] | None = None) -> Args:
         args.seeds, args.stationary_duration = 2, 20.0
         args.long_steps, args.long_episodes = 10_000, 3
         args.spike_seeds, args.spike_stationary_duration = 2, 20.0
-    if args.doc and "spikes" not in args.parts:
-        p.error("--doc writes the spikes table: add spikes to --parts")
     checks = (("seeds", 1), ("long_episodes", 1), ("long_steps", 2), ("spike_seeds", 1))
     for name, low in checks:
         if getattr(args, name) < low:
@@ -122,10 +122,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         f"{results['wall_s']:.0f} s\n\n"
     )
     md = header + rel.render(results)
-    if args.doc:
+    if args.doc:  # the spikes part into its section, the others into theirs
         page = Path(args.doc)
-        block = (header + rel.render_spikes(results["spikes"])).rstrip("\n")
-        text = cli.replace_between(page.read_text(), SPIKES_BEGIN, SPIKES_END, block)
+        text = page.read_text()
+        if "spikes" in results:
+            block = (header + rel.render_spikes(results["spikes"])).rstrip("\n")
+            text = cli.replace_between(text, SPIKES_BEGIN, SPIKES_END, block)
+        others = {k: v for k, v in results.items() if k != "spikes"}
+        if any(p in others for p in ("detectors", "long_run", "faults", "validation")):
+            block = (header + rel.render(others)).rstrip("\n")
+            text = cli.replace_between(text, *RUN_MARKERS, block)
         cli.atomic_write_text(page, text)
     cli.atomic_write_json(out / "reliability.json", results, indent=2, default=str)
     cli.atomic_write_text(out / "reliability.md", md)
