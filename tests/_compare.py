@@ -38,3 +38,15 @@ def assert_tree(
                 assert gi == wi, (where, gi, wi)
         return
     leaf(g, w, where)
+
+
+def assert_same_trajectory(a: Any, b: Any) -> None:
+    """Two :class:`baselines.evaluation.Trajectory` equal to the bit (arrays, flags)."""
+    import dataclasses
+
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+            assert np.array_equal(x, y, equal_nan=True), f.name
+        else:
+            assert x == y, f.name

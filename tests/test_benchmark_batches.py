@@ -6,7 +6,6 @@ does not batch; the rows must be equal to the bit.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -16,6 +15,7 @@ import pytest
 pytest.importorskip("stable_baselines3")
 
 import gymnasium as gym  # noqa: E402
+from _compare import assert_same_trajectory
 
 import eha_gym  # noqa: E402, F401
 from baselines.benchmark import jobs as bj  # noqa: E402
@@ -37,13 +37,7 @@ def _fresh_envs():
 
 
 def _same(a, b):
-    """Two trajectories equal to the bit (arrays, flags, times)."""
-    for f in dataclasses.fields(a):
-        x, y = getattr(a, f.name), getattr(b, f.name)
-        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
-            assert np.array_equal(x, y, equal_nan=True), f.name
-        else:
-            assert x == y, f.name
+    assert_same_trajectory(a, b)
 
 
 @pytest.mark.parametrize("name", [FEED_FORWARD, RECURRENT])

@@ -7,10 +7,9 @@ to fail if they fall back on the single path.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
+from _compare import assert_same_trajectory
 
 from baselines.benchmark import jobs as bj
 from baselines.evaluation import model_following_reference, rollout, seed_draws
@@ -21,13 +20,7 @@ def _strip(row: dict) -> dict:
 
 
 def _same(a, b):
-    """Two trajectories equal to the bit (arrays, flags, times)."""
-    for f in dataclasses.fields(a):
-        x, y = getattr(a, f.name), getattr(b, f.name)
-        if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
-            assert np.array_equal(x, y, equal_nan=True), f.name
-        else:
-            assert x == y, f.name
+    assert_same_trajectory(a, b)
 
 
 #: random: the vector env; random_parameters (the vector env has no notification),
