@@ -239,7 +239,7 @@ def test_batched_equals_single_controllers_across_the_change(single_cls, batched
 
 
 def test_batched_equals_single_with_the_robust_settings():
-    """SelfTuningController.robust()'s settings run in the batched kernel too."""
+    """SelfTuningController.preset('robust')'s settings run in the batched kernel too."""
     kw = preset("robust")
     worst, singles, batch = _lockstep(
         SelfTuningController, BatchedSelfTuningController, "EHA-Random-v0",

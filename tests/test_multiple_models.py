@@ -104,7 +104,7 @@ def test_controller_refuses_a_wrong_type():
 def _closed_loop(settings: MultipleModels):
     """The paper's episode under robust() with the option; per-step data."""
     env = gym.make("EHA-v0")
-    ctrl = SelfTuningController.robust(env=env, multiple_models=settings)
+    ctrl = SelfTuningController.preset("robust", env=env, multiple_models=settings)
     obs, _ = env.reset(seed=0)
     ctrl.reset()
     laws, ys, phis = [], [], []
@@ -163,9 +163,9 @@ def test_closed_loop_keeps_the_design_until_the_fresh_model_predicts_better():
 def test_off_by_default_and_presets_unchanged():
     for ctrl in (
         SelfTuningController.paper(),
-        SelfTuningController.robust(),
-        SelfTuningController.rig(),
-        SelfTuningController.spikes(),
+        SelfTuningController.preset("robust"),
+        SelfTuningController.preset("rig"),
+        SelfTuningController.preset("spikes"),
     ):
         assert ctrl.multiple_models is None and ctrl.supervisor is None
     assert SelfTuningController(multiple_models=True).multiple_models == (

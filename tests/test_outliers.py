@@ -116,7 +116,7 @@ def test_controller_refuses_a_wrong_type_and_batched_refuses_it_by_name():
 
 def _spike_run(gated: bool, times: tuple[float, ...]) -> tuple[np.ndarray, list[int]]:
     env = SensorSpikes(gym.make("EHA-v0"), probability=0.0, times=times)
-    ctl = SelfTuningController.spikes(env=env, outlier_gate=gated)
+    ctl = SelfTuningController.preset("spikes", env=env, outlier_gate=gated)
     traj = rollout(env, ctl, seed=0)
     return np.asarray(traj.position), ctl.replaced_samples
 
@@ -142,10 +142,10 @@ def test_closed_loop_with_a_spike_is_the_loop_without_it():
 def test_off_by_default_and_on_in_spikes():
     ctl = SelfTuningController()
     assert ctl.outlier_gate is None and ctl.replaced_samples == []
-    assert SelfTuningController.robust().outlier_gate is None
-    assert SelfTuningController.rig().outlier_gate is None
-    assert SelfTuningController.spikes().outlier_gate == OutlierGate()
-    assert SelfTuningController.spikes(outlier_gate=None).outlier_gate is None
+    assert SelfTuningController.preset("robust").outlier_gate is None
+    assert SelfTuningController.preset("rig").outlier_gate is None
+    assert SelfTuningController.preset("spikes").outlier_gate == OutlierGate()
+    assert SelfTuningController.preset("spikes", outlier_gate=None).outlier_gate is None
 
 
 def test_spike_figures_rows_name_every_preset():

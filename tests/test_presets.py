@@ -30,10 +30,10 @@ def test_presets_build_their_settings_and_overrides_win():
     assert robust._kwargs["forgetting"] == 0.98
     assert robust._kwargs["reset_covariance"] == 100.0
     assert (
-        SelfTuningController.robust()._kwargs
+        SelfTuningController.preset("robust")._kwargs
         == SelfTuningController.preset("robust")._kwargs
     )
-    assert SelfTuningController.spikes().outlier_gate is not None
+    assert SelfTuningController.preset("spikes").outlier_gate is not None
 
 
 def test_the_stress_suite_runs_every_preset_by_name():

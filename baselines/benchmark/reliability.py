@@ -128,10 +128,10 @@ def detector_figures(seeds: int, stationary_duration: float) -> dict[str, Any]:
 #: Self-tuning presets of :func:`spike_figures`: name -> factory of the controller.
 SPIKE_PRESETS: dict[str, str] = {
     "self_tuning": "SelfTuningController(env=env)",
-    "self_tuning_robust": "SelfTuningController.robust(env=env)",
-    "self_tuning_rig": "SelfTuningController.rig(env=env)",
-    "self_tuning_spikes": "SelfTuningController.spikes(env=env)",
-    "self_tuning_spikes_ungated": "SelfTuningController.spikes(env=env, "
+    "self_tuning_robust": "SelfTuningController.preset('robust', env=env)",
+    "self_tuning_rig": "SelfTuningController.preset('rig', env=env)",
+    "self_tuning_spikes": "SelfTuningController.preset('spikes', env=env)",
+    "self_tuning_spikes_ungated": "SelfTuningController.preset('spikes', env=env, "
     "outlier_gate=None)",
 }
 
@@ -139,16 +139,11 @@ SPIKE_PRESETS: dict[str, str] = {
 def _spike_preset(name: str, env: Any) -> Any:
     from baselines import SelfTuningController
 
-    factory: dict[str, Callable[..., Any]] = {
-        "self_tuning": SelfTuningController,
-        "self_tuning_robust": SelfTuningController.robust,
-        "self_tuning_rig": SelfTuningController.rig,
-        "self_tuning_spikes": SelfTuningController.spikes,
-        "self_tuning_spikes_ungated": lambda env: SelfTuningController.spikes(
-            env=env, outlier_gate=None
-        ),
-    }
-    return factory[name](env=env)
+    if name == "self_tuning":
+        return SelfTuningController(env=env)
+    base, _, ungated = name.removeprefix("self_tuning_").partition("_")
+    extra = {"outlier_gate": None} if ungated else {}
+    return SelfTuningController.preset(base, env=env, **extra)
 
 
 def _spiky_env(noise: float, duration: float | None) -> Any:

@@ -185,25 +185,6 @@ class SelfTuningController(_RSTPolicy):
         """``preset("paper", ...)``: the paper's algorithm, one loop."""
         return cls.preset("paper", model, **kwargs)
 
-    @classmethod
-    def robust(
-        cls, model: ARXModel | None = None, **kwargs: Any
-    ) -> SelfTuningController:
-        """``preset("robust", ...)``: faster re-identification after a change."""
-        return cls.preset("robust", model, **kwargs)
-
-    @classmethod
-    def rig(cls, model: ARXModel | None = None, **kwargs: Any) -> SelfTuningController:
-        """``preset("rig", ...)``: the robust-cusum detector, for the noisy rig."""
-        return cls.preset("rig", model, **kwargs)
-
-    @classmethod
-    def spikes(
-        cls, model: ARXModel | None = None, **kwargs: Any
-    ) -> SelfTuningController:
-        """``preset("spikes", ...)``: the outlier gate, for rare sensor outliers."""
-        return cls.preset("spikes", model, **kwargs)
-
     def __init__(
         self,
         model: ARXModel | None = None,
