@@ -145,7 +145,8 @@ def render_doc(summary: list[dict[str, Any]], prov: dict[str, Any], args: Args,
         f"{args.backend}; the others were already in the log, --resume).  \n"
         f"{prov['created']}.  \nVersions: {vers}.\n\n"
         + stress.render_table(summary)
-        + ("\n" + stress.render_gap_table(summary) if rig else "")
+        + "\n"
+        + (stress.render_gap_table if rig else stress.render_transient_table)(summary)
     )
 
 

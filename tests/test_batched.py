@@ -210,6 +210,15 @@ def _lockstep(single_cls, batched_cls, env_id, seeds, restart=None, **kw):
     return worst, singles, batch
 
 
+def test_batched_delayed_oracle_equals_single_ones_across_the_change():
+    worst, _, batch = _lockstep(
+        OracleController, BatchedOracleController, "EHA-Random-v0", [10, 11, 12],
+        restart=(300, 1, 99), delay=6,
+    )  # fmt: skip
+    assert batch.delay == 6
+    assert worst <= 1e-12
+
+
 @pytest.mark.parametrize(
     "single_cls,batched_cls",
     [

@@ -258,10 +258,10 @@ def test_delayed_oracle_switches_d_samples_after_the_change(delay):
         assert d == (fixed_law if k < 499 + delay else h_prime_law), k
 
 
-def test_delayed_oracle_refuses_bad_delays_and_batching():
+def test_delayed_oracle_refuses_bad_delays():
     with pytest.raises(ValueError, match="delay must be an integer >= 0, got -1"):
         OracleController(delay=-1)
     with pytest.raises(ValueError, match="delay must be an integer >= 0, got 1.5"):
         OracleController(delay=1.5)
-    with pytest.raises(ValueError, match="does not support delay=2"):
-        OracleController(delay=2)._make_batched(4)
+    with pytest.raises(ValueError, match="delay must be an integer >= 0, got -2"):
+        OracleController()._make_batched(4).__class__(4, delay=-2)

@@ -262,6 +262,43 @@ def test_summary_counts_by_hand() -> None:
     assert s["oracle"]["lost"] == 1 and s["oracle"]["lost_oracle_survives"] == 0
 
 
+class _Traj:
+    """A trajectory by hand: 10 samples 1 s apart, step k (cost k + 1) gives k + 1."""
+
+    def __init__(self, change_times: list[float]) -> None:
+        self.dt = 1.0
+        self.time = np.arange(10.0)
+        self.step_cost = np.arange(1.0, 10.0)
+        self.change_times = change_times
+
+
+def test_settled_cost_leaves_out_each_transient_by_hand() -> None:
+    # change at 3, skip 2: samples 5..9 remain, made by steps 4..8: 5 + ... + 9.
+    assert stress.settled_cost(_Traj([3.0]), skip=2) == 35.0
+    # changes at 3 and 6: samples 5, 8, 9 remain (steps 4, 7, 8).
+    assert stress.settled_cost(_Traj([3.0, 6.0]), skip=2) == 5.0 + 8.0 + 9.0
+    assert stress.settled_cost(_Traj([3.0]), skip=0) == sum(range(3, 10))
+    assert math.isnan(stress.settled_cost(_Traj([])))
+
+
+def test_transient_summary_by_hand() -> None:
+    def row(ctrl: str, seed: int, cost: float, settled: float) -> dict:
+        return {**_row(ctrl, seed, cost), "settled_cost": settled}
+
+    rows = [
+        row("oracle", 0, 100.0, 50.0), row("oracle", 1, 100.0, 50.0),
+        row("oracle_delay6", 0, 110.0, 50.0), row("oracle_delay6", 1, 200.0, 50.0),
+        row("self_tuning", 0, 121.0, 55.0), row("self_tuning", 1, 230.0, 65.0),
+    ]  # fmt: skip
+    s = {x["controller"]: x for x in stress.summarize(rows)}["self_tuning"]
+    # late ratios 121/110 = 1.1 and 230/200 = 1.15; settled 1.1 and 1.3.
+    assert s["late_within_1_2"] == 1.0
+    assert (s["worst_late_ratio"], s["worst_late_seed"]) == (pytest.approx(1.15), 1)
+    assert (s["worst_settled_ratio"], s["worst_settled_seed"]) == (1.3, 1)
+    table = stress.render_transient_table([s])
+    assert "| f | self_tuning | 1.3 (1) | 100% | 1.15 (1) | missed | met |" in table
+
+
 def _script(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     return subprocess.run(
@@ -320,7 +357,7 @@ def test_script_end_to_end(tmp_path: Path) -> None:
         json.loads(x) for x in (tmp_path / "results.jsonl").read_text().splitlines()
     ]
     assert sorted((r["controller"], r["seed"]) for r in rows) == sorted(
-        (c, s) for c in ("fixed", "self_tuning", "oracle") for s in (0, 1)
+        (c, s) for c in stress.DEFAULT_CONTROLLERS for s in (0, 1)
     )
     assert "| gain_b | oracle | 2 | 100% | 100% | 1 | 1 (0) | 0 | 0 | 0 |" in res.stdout
     section = (tmp_path / "summary.md").read_text()
@@ -334,6 +371,7 @@ def test_script_end_to_end(tmp_path: Path) -> None:
         "fixed",
         "self_tuning",
         "oracle",
+        "oracle_delay6",
     ]
     assert summary["provenance"]["versions"]["numpy"] == np.__version__
     for args, message in [

@@ -383,6 +383,28 @@ def post_change_cost(traj: Any) -> float:
     return float(window_metrics(traj, traj.change_times[0])["cost"])
 
 
+#: Samples after each change that the settled cost leaves out (1 s at 20 Hz).
+SETTLE_SAMPLES = 20
+
+
+def settled_cost(traj: Any, skip: int = SETTLE_SAMPLES) -> float:
+    """:func:`post_change_cost` without the ``skip`` samples from each change on.
+
+    What remains once each change's transient is over: the steps whose sample lies
+    at or after the first change, except those within ``skip`` samples of any
+    change (NaN as :func:`post_change_cost`).
+    """
+    if not traj.change_times:
+        return math.nan
+    t = traj.time
+    keep = t >= traj.change_times[0] - 1e-9
+    for tc in traj.change_times:
+        keep &= ~((t >= tc - 1e-9) & (t < tc + skip * traj.dt - 1e-9))
+    keep[0] = False  # y(0) is no step's result
+    steps = keep[1:]  # step k produced sample k+1
+    return float(np.sum(traj.step_cost[steps[: traj.step_cost.size]]))
+
+
 def _oracle_delayed(delay: int) -> Callable[..., Any]:
     def make(env: Any, design_model: Any = None) -> Any:
         from baselines.control.fixed import OracleController
@@ -430,7 +452,12 @@ def _controllers() -> tuple[str, ...]:
 CONTROLLERS: tuple[str, ...] = _controllers()
 
 #: The controllers of the default run (the ``_tuned`` ones on request: run time).
-DEFAULT_CONTROLLERS: tuple[str, ...] = ("fixed", "self_tuning", "oracle")
+DEFAULT_CONTROLLERS: tuple[str, ...] = (
+    "fixed",
+    "self_tuning",
+    "oracle",
+    "oracle_delay6",
+)
 
 
 @dataclass(frozen=True)
@@ -513,6 +540,7 @@ def _episode_row(episode: Episode, traj: Any) -> dict[str, Any]:
     assert traj.theta_true is not None
     return {
         "post_change_cost": _as_float(post_change_cost(traj)),
+        "settled_cost": _as_float(settled_cost(traj)),
         "cost": traj.cost,
         "lost": traj.terminated,
         "lost_at": float(traj.time[-1]) if traj.terminated else None,
@@ -635,20 +663,25 @@ def _partner(controller: str, base: str) -> str:
     return f"{base}_tuned" if controller.endswith("_tuned") else base
 
 
-def ratios(rows: Sequence[dict[str, Any]]) -> list[float | None]:
-    """Each row's post-change cost over that of the oracle with the same T.
+def ratios(
+    rows: Sequence[dict[str, Any]],
+    key: str = "post_change_cost",
+    reference: str = "oracle",
+) -> list[float | None]:
+    """Each row's ``key`` cost over that of the ``reference`` controller.
 
-    The partner is ``oracle`` (``oracle_tuned`` for ``*_tuned`` controllers) on the
-    same family and seed; None where it is missing or either cost is undefined.
+    The partner is ``reference`` (``oracle_tuned`` for ``*_tuned`` controllers when
+    it is ``oracle``) on the same family and seed; None where it is missing or
+    either cost is undefined.
     """
-    cost = {
-        (r["family"], r["controller"], r["seed"]): r.get("post_change_cost")
-        for r in rows
-    }
+    cost = {(r["family"], r["controller"], r["seed"]): r.get(key) for r in rows}
     out: list[float | None] = []
     for r in rows:
-        mine = r.get("post_change_cost")
-        ref = cost.get((r["family"], _partner(r["controller"], "oracle"), r["seed"]))
+        mine = r.get(key)
+        ref_name = (
+            _partner(r["controller"], "oracle") if reference == "oracle" else reference
+        )
+        ref = cost.get((r["family"], ref_name, r["seed"]))
         out.append(mine / ref if mine is not None and ref else None)
     return out
 
@@ -673,10 +706,13 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     groups: dict[tuple[str, str], list[tuple[dict[str, Any], float | None]]] = {}
     from baselines.benchmark.jobs import agent_group
 
-    for r, q in zip(rows, ratios(rows), strict=True):  # an agent's seeds pooled
-        groups.setdefault((r["family"], agent_group(r["controller"])), []).append(
-            (r, q)
-        )
+    settled = ratios(rows, "settled_cost")
+    late = ratios(rows, reference=TRANSIENT_REFERENCE)
+    extra: dict[tuple[str, str], list[tuple[float | None, float | None]]] = {}
+    for r, q, qs_, ql in zip(rows, ratios(rows), settled, late, strict=True):
+        key = (r["family"], agent_group(r["controller"]))  # an agent's seeds pooled
+        groups.setdefault(key, []).append((r, q))
+        extra.setdefault(key, []).append((qs_, ql))
     out = []
     for (family, ctrl), members in groups.items():
         qs = [(q, r["seed"]) for r, q in members if q is not None]
@@ -705,9 +741,34 @@ def summarize(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 "lost_oracle_survives": _lost_in(members, survivors["oracle"]),
                 "lost_fixed_survives": _lost_in(members, survivors["fixed"]),
                 **_against_fixed(family, ctrl, members, rows, qs),
+                **_transient(extra[(family, ctrl)], members),
             }
         )
     return out
+
+
+#: The reference of the transient target: the oracle six samples late (the samples
+#: an exact re-identification of the six parameters takes).
+TRANSIENT_REFERENCE = "oracle_delay6"
+
+
+def _transient(
+    pairs: list[tuple[float | None, float | None]],
+    members: list[tuple[dict[str, Any], float | None]],
+) -> dict[str, Any]:
+    """Settled ratio to the oracle, whole post-change ratio to the late oracle."""
+    seeds = [r["seed"] for r, _ in members]
+    st = [(q, s) for (q, _), s in zip(pairs, seeds, strict=True) if q is not None]
+    lt = [(q, s) for (_, q), s in zip(pairs, seeds, strict=True) if q is not None]
+    worst_st = max(st, key=lambda x: x[0], default=(None, None))
+    worst_lt = max(lt, key=lambda x: x[0], default=(None, None))
+    return {
+        "worst_settled_ratio": worst_st[0],
+        "worst_settled_seed": worst_st[1],
+        "late_within_1_2": _share([q for q, _ in lt], 1.2),
+        "worst_late_ratio": worst_lt[0],
+        "worst_late_seed": worst_lt[1],
+    }
 
 
 #: The target of the rig families (issue 13): at least this share of the gap
@@ -788,6 +849,40 @@ def render_table(summary: Sequence[dict[str, Any]]) -> str:
     return head + "\n".join(lines) + "\n"
 
 
+def render_transient_table(summary: Sequence[dict[str, Any]]) -> str:
+    """Settled cost against the oracle, the transient against the late oracle.
+
+    Targets: the settled cost at most 1.2x the oracle's on every episode; the whole
+    post-change cost at most 1.2x :data:`TRANSIENT_REFERENCE`'s on at least 95 % of
+    a family's episodes and at most 2x on every one. Rows without a late-oracle
+    partner (the oracles, or a run without ``oracle_delay6``) show "-".
+    """
+    head = (
+        "| family | controller | settled: worst (seed) | <= 1.2x late oracle "
+        "| worst vs late oracle (seed) | target: settled | target: transient |\n"
+        "|---|---|---|---|---|---|---|\n"
+    )
+    lines = []
+    for s in summary:
+        if s["controller"].startswith("oracle") or s["worst_late_ratio"] is None:
+            continue
+        st, lt, wl = (
+            s["worst_settled_ratio"],
+            s["late_within_1_2"],
+            s["worst_late_ratio"],
+        )
+        v_st = "-" if st is None else ("met" if st <= 1.2 else "missed")
+        v_lt = "met" if lt >= 0.95 and wl <= 2.0 else "missed"
+        lines.append(
+            f"| {s['family']} | {s['controller']} "
+            f"| {_fmt(st, '.4g')} ({_fmt(s['worst_settled_seed'], 'd')}) "
+            f"| {_fmt(lt, '.0%')} "
+            f"| {_fmt(wl, '.4g')} ({_fmt(s['worst_late_seed'], 'd')}) "
+            f"| {v_st} | {v_lt} |"
+        )
+    return head + "\n".join(lines) + "\n"
+
+
 def render_gap_table(summary: Sequence[dict[str, Any]]) -> str:
     """The summary against the fixed controller, with the target's verdict.
 
@@ -844,9 +939,13 @@ samples (0.5 s) from every step. The families in full are in the docstring of
 `baselines/benchmark/stress.py`. `oracle_delay<d>`: the oracle that uses each new
 plant's design only d samples after the change (`OracleController(delay=d)`): the
 oracle's pole placement when it learns of each change d samples late and then knows
-the new plant exactly. An RL agent's row (`ppo_eha_v0`: models/ppo_eha_v0/)
-pools its training seeds: its "seeds" are episodes x training seeds, its lost counts
-are episodes.
+the new plant exactly. Settled: the post-change cost without the 20 samples (1 s)
+from each change on, over the oracle's. Late oracle: `oracle_delay6`, the reference
+of the transient (six samples: what an exact re-identification of six parameters
+takes); targets: settled at most 1.2x on every episode, the whole post-change cost
+at most 1.2x the late oracle's on 95 % of a family's episodes and at most 2x on
+every one. An RL agent's row (`ppo_eha_v0`: models/ppo_eha_v0/) pools its training
+seeds: its "seeds" are episodes x training seeds, its lost counts are episodes.
 """
 
 

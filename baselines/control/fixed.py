@@ -158,14 +158,12 @@ class OracleController(_RSTPolicy):
         (A vector env of random scenarios draws a schedule per env: give those to
         :meth:`BatchedOracleController.set_schedules` directly.)
         """
-        if self.delay:
-            raise ValueError(
-                f"BatchedOracleController does not support delay={self.delay} "
-                "(only 0); use OracleController, one per env"
-            )
-
         return BatchedOracleController(
-            n_envs, schedules=self.schedule, env=self._env, **self._kwargs
+            n_envs,
+            schedules=self.schedule,
+            env=self._env,
+            delay=self.delay,
+            **self._kwargs,
         )
 
     def _act_one(self, obs: list[float]) -> float:
@@ -226,13 +224,13 @@ class BatchedOracleController(_BatchedRSTPolicy):
         new one (random scenarios): the native vector env does not expose its
         schedules.
     **kwargs
-        As :class:`~baselines.control.fixed.FixedPolePlacementController`
-        (``env``, ``T``, ``t1``, ``integral``, ``anti_windup``, ``u_max``, ``layout``).
+        As :class:`~baselines.control.fixed.OracleController` (``env``, ``delay``,
+        ``T``, ``t1``, ``integral``, ``anti_windup``, ``u_max``, ``layout``).
 
     Notes
     -----
-    At step k row i uses the design of the model that produces its sample k + 1, as
-    the single oracle does. Designs are cached by model coefficients.
+    At step k row i uses the design of the model that produces its sample
+    k + 1 - delay, as the single oracle does. Designs are cached by model coefficients.
     """
 
     def __init__(
@@ -251,6 +249,7 @@ class BatchedOracleController(_BatchedRSTPolicy):
             first = list(schedules)[0]
         proto = OracleController(schedule=first, **kwargs)
         super().__init__(n_envs, proto)
+        self.delay = proto.delay
         self._cache: dict[
             bytes, tuple[tuple[float, ...], tuple[float, ...], float]
         ] = {}
@@ -340,7 +339,7 @@ class BatchedOracleController(_BatchedRSTPolicy):
         self._load_entries(rows)
 
     def _act(self, obs: FloatArray) -> FloatArray:
-        nxt = self._k + 1
+        nxt = self._k + 1 - self.delay
         ar = np.arange(self.n_envs)
         width = self._changes.shape[1]
         while True:  # a loop: several changes may fall on one sample
