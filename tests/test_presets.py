@@ -39,3 +39,8 @@ def test_presets_build_their_settings_and_overrides_win():
 def test_the_stress_suite_runs_every_preset_by_name():
     names = {f"self_tuning_{p}" for p in PRESETS if p != "paper"}
     assert names <= set(EXTRA_CONTROLLERS)
+
+
+def test_a_detector_of_the_wrong_type_is_named() -> None:
+    with pytest.raises(ValueError, match=r"got 3 \(no update, reset, events\)"):
+        SelfTuningController(detector=3)

@@ -435,6 +435,13 @@ class SelfTuningController(_RSTPolicy):
             return make_detector(detector, dt=dt, **kw)
         if detector_kwargs:
             raise ValueError("detector_kwargs given with a detector object")
+        missing = [m for m in ("update", "reset", "events") if not hasattr(detector, m)]
+        if missing:
+            raise ValueError(
+                f"detector must be a name ('innovation', 'cusum', 'robust-cusum', "
+                f"'none') or an object with update, reset and events; got "
+                f"{detector!r} (no {', '.join(missing)})"
+            )
         return detector
 
     def _make_batched(self, n_envs: int) -> Any:
