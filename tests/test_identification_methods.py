@@ -9,8 +9,6 @@ biased, the consistent estimators are not).
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 from scipy import optimize, signal
@@ -21,14 +19,12 @@ from baselines.identification import (
     fit_iv,
     fit_model,
     fit_oe,
-    prbs,
-    residual_analysis,
-    select_order,
 )
 from baselines.identification.arx import check_fit_data
 from baselines.identification.instrumental import stable_denominator
 from baselines.identification.output_error import simulation_error_jacobian
 from eha_gym.core.arx_fit import arx_least_squares, fit_arx3
+from tests._signals import prbs
 
 # A second-order plant with a resonance (poles 0.75 +- 0.37j) and its theta.
 A2 = np.array([1.0, -1.5, 0.7])
@@ -230,81 +226,10 @@ def test_stable_denominator_reflects_only_unstable_roots():
     assert stable_denominator(stable) is stable
 
 
-# ------------------------------------------------- order tables and residuals
-
-
-@pytest.mark.parametrize("method", ["iv", "oe"])
-def test_order_table_of_iv_and_oe(method):
-    y, u = noisy_record(seed=9, n=4000, std=0.5)
-    table = select_order(y, u, orders=(1, 2, 3), method=method)
-    k0 = 3
-    for row in table:
-        assert row.fit.method == method and row.fit.start == k0
-        n = row.order
-        e = loop_simulation_error(row.fit.theta, y, u, n, n, 1, k0)
-        assert row.loss == pytest.approx(float(np.mean(e**2)), rel=1e-10)
-    # Noise variance 0.25: order 2 reaches it, order 1 does not. IV does not
-    # minimise the simulation error, so its order 3 may come out slightly lower
-    # (0.2583 against 0.2589 here, enough for FPE to pick 3); MDL's penalty wins.
-    losses = {r.order: r.loss for r in table}
-    assert abs(losses[2] - 0.25) < 0.02 and losses[1] > 10 * losses[2]
-    assert table.best_by("mdl").order == 2
-    if method == "oe":
-        assert table.best_by("fpe").order == 2
-
-
-def test_select_order_rejects_an_unknown_method():
+def test_fit_model_rejects_an_unknown_method():
     y, u = noisy_record(seed=9, n=300)
-    with pytest.raises(ValueError, match="method must be one of .*'lsq'"):
-        select_order(y, u, method="lsq")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="method must be one of"):
         fit_model(y, u, 2, 2, method="ls")  # type: ignore[arg-type]
-
-
-def test_residual_tests_see_the_noise_model_that_arx_lacks():
-    # White measurement noise: the OE (and IV) simulation error is that white noise,
-    # so both tests pass; the ARX residual A v - bias is coloured and fails.
-    y, u = noisy_record(seed=11, n=3000, std=0.5)
-    for method in ("iv", "oe"):
-        ra = fit_model(y, u, 2, 2, method=method).residual_analysis(u)
-        assert ra.whiteness_passed and ra.independence_passed, method
-    assert not fit_arx(y, u, 2, 2).residual_analysis(u).whiteness_passed
-
-
-def test_fit_residual_analysis_aligns_the_input():
-    y, u = noisy_record(seed=12, n=500)
-    fit = fit_arx(y, u, 2, 2)
-    a = fit.residual_analysis(u, max_lag=10)
-    b = residual_analysis(fit.residuals, u[fit.start :], max_lag=10)
-    assert a.portmanteau == b.portmanteau and a.cross_statistic == b.cross_statistic
-    with pytest.raises(ValueError, match="length start \\+ N = 500, got 498"):
-        fit.residual_analysis(u[2:])
-
-
-def test_plot_without_matplotlib_names_the_plot_extra(monkeypatch):
-    import sys
-
-    from gymnasium.error import DependencyNotInstalled
-
-    from baselines.identification import plot_residual_analysis
-
-    rng = np.random.default_rng(0)
-    ra = residual_analysis(rng.standard_normal(200), rng.standard_normal(200), 5)
-    monkeypatch.setitem(sys.modules, "matplotlib.figure", None)
-    with pytest.raises(DependencyNotInstalled, match=r"eha-gym\[plot\]"):
-        plot_residual_analysis(ra)
-
-
-def test_order_table_prints_huge_values_compactly():
-    from baselines.identification import format_table
-
-    y, u = noisy_record(seed=16, n=500)
-    row = select_order(y, u, orders=(2,))[0]
-    huge = dataclasses.replace(row, fit_percent=-2.2e101, loss=1.9e191)
-    text = format_table([huge])
-    assert "| % of fit | -2.2e+101 |" in text
-    assert "| Loss function | 1.9000e+191 |" in text  # %.4e is compact already
-    assert "| % of fit | " + f"{row.fit_percent:.2f} |" in format_table([row])
 
 
 def test_fits_share_one_public_signature():

@@ -54,11 +54,3 @@ def same_length(y: FloatArray, u: FloatArray, ny: str, nu: str) -> None:
         raise ValueError(
             f"{ny} and {nu} must have the same length, got {y.size} and {u.size}"
         )
-
-
-def make_rng(rng: np.random.Generator | int | None) -> np.random.Generator:
-    if isinstance(rng, np.random.Generator):
-        return rng
-    if rng is None or (isinstance(rng, Integral) and not isinstance(rng, bool)):
-        return np.random.default_rng(rng)
-    raise ValueError(f"rng must be a numpy Generator, an int seed or None, got {rng!r}")

@@ -20,23 +20,9 @@ from baselines.identification._validation import (
     as_signal,
     same_length,
 )
-from baselines.identification.residuals import ResidualAnalysis
-from baselines.identification.residuals import (
-    residual_analysis as _residual_analysis,
-)
 from eha_gym.core.arx_fit import arx_least_squares
 
 __all__ = ["ARXFit", "fit_arx", "fit_on_data"]
-
-
-def _criterion(func: Callable[[float, int, int], float]) -> Any:
-    """Read-only property ``func(self.loss, self.d, self.N)``, documented as func."""
-
-    def get(self: ARXFit) -> float:
-        return func(self.loss, self.d, self.N)
-
-    get.__doc__ = (func.__doc__ or "").split("\n\n")[0]
-    return property(get)
 
 
 @dataclass(frozen=True, eq=False)
@@ -79,9 +65,7 @@ class ARXFit:
 
     Notes
     -----
-    The arrays are read-only. The criteria properties (``fpe``, ``aic``,
-    ``aic_raw``, ``aicc``, ``bic``, ``mdl``) are the functions of
-    :mod:`baselines.identification.criteria` evaluated at ``(loss, d, N)``.
+    The arrays are read-only.
     """
 
     A: FloatArray
@@ -100,13 +84,10 @@ class ARXFit:
     start: int
     method: str = "arx"
 
-    # --- criteria at (loss, d, N), see baselines.identification.criteria -----
-    fpe = _criterion(criteria.fpe)
-    aic = _criterion(criteria.aic)
-    aic_raw = _criterion(criteria.aic_raw)
-    aicc = _criterion(criteria.aicc)
-    bic = _criterion(criteria.bic)
-    mdl = _criterion(criteria.mdl)
+    @property
+    def fpe(self) -> float:
+        """Akaike's final prediction error at ``(loss, d, N)``."""
+        return criteria.fpe(self.loss, self.d, self.N)
 
     @property
     def n_init(self) -> int:
@@ -253,37 +234,6 @@ class ARXFit:
         if not np.all(np.isfinite(yhat[k0:])):
             return -math.inf  # the model's simulation diverges (an unstable fit)
         return criteria.fit_percent(ya[k0:], yhat[k0:])
-
-    def residual_analysis(
-        self, u: ArrayLike, max_lag: int = 25, confidence: float = 0.99
-    ) -> ResidualAnalysis:
-        """Whiteness and independence tests of :attr:`residuals`.
-
-        Parameters
-        ----------
-        u : array_like, shape (start + N,)
-            The whole estimation input; ``u[start:]`` is aligned with the
-            residuals (residual ``k`` belongs to ``y(start + k)``).
-        max_lag, confidence
-            As :func:`~baselines.identification.residual_analysis`.
-
-        Returns
-        -------
-        ResidualAnalysis
-
-        Raises
-        ------
-        ValueError
-            If ``len(u) != start + N``, or as
-            :func:`~baselines.identification.residual_analysis`.
-        """
-        ua = as_signal(u, "u")
-        if ua.size != self.start + self.N:
-            raise ValueError(
-                f"u must be the estimation input of length start + N = "
-                f"{self.start + self.N}, got {ua.size}"
-            )
-        return _residual_analysis(self.residuals, ua[self.start :], max_lag, confidence)
 
     def poles(self) -> NDArray[np.complex128]:
         """Poles: the roots of ``z^na A(z^-1)`` (``np.roots(A)``), shape (na,)."""
@@ -471,8 +421,7 @@ def fit_arx(data: FitData) -> ARXFit:
         Input delay in samples, >= 0 (``B = [0]*nk + [b_1..b_nb]``).
     start : int, optional
         First sample used as a regression row; default and minimum
-        ``max(na, nb + nk - 1)``. :func:`select_order` passes a common value so
-        that all orders are fitted on the same rows.
+        ``max(na, nb + nk - 1)`` (a common value fits all orders on the same rows).
 
     Returns
     -------
@@ -507,8 +456,7 @@ def fit_arx(data: FitData) -> ARXFit:
     Examples
     --------
     >>> from scipy.signal import lfilter
-    >>> from baselines.identification import prbs
-    >>> u = prbs(500, np.random.default_rng(0))
+    >>> u = np.random.default_rng(0).choice([-1.0, 1.0], 500)
     >>> y = lfilter([0.0, 0.5], [1.0, -0.8], u)
     >>> np.round(fit_arx(y, u, na=1, nb=1).theta, 6)
     array([-0.8,  0.5])

@@ -158,12 +158,12 @@ def fit_iv(data: FitData, *, iterations: int = 3) -> ARXFit:
     Where least squares is biased by white measurement noise, IV is not:
 
     >>> from scipy.signal import lfilter
-    >>> from baselines.identification import fit_arx, prbs
+    >>> from baselines.identification import fit_arx
     >>> rng = np.random.default_rng(1)
-    >>> u = prbs(3000, rng)
+    >>> u = rng.choice([-1.0, 1.0], 3000)
     >>> y = lfilter([0.0, 0.5], [1.0, -0.8], u) + 0.5 * rng.standard_normal(3000)
     >>> np.round(fit_arx(y, u, 1, 1).theta, 2), np.round(fit_iv(y, u, 1, 1).theta, 2)
-    (array([-0.59,  0.5 ]), array([-0.8 ,  0.51]))
+    (array([-0.61,  0.5 ]), array([-0.8,  0.5]))
     """
     n_iter = as_int(iterations, "iterations", 1)
     ya, ua, k0 = data.y, data.u, data.start

@@ -46,7 +46,7 @@ from eha_gym.core.arx_fit import arx_regressor
 __all__ = ["METHODS", "fit_model", "fit_oe", "simulation_error_jacobian"]
 
 METHODS = ("arx", "iv", "oe")
-"""Names accepted by :func:`fit_model` (and ``select_order(method=...)``)."""
+"""Names accepted by :func:`fit_model`."""
 
 # A diverging trial simulation (a pole pushed outside the unit circle) returns this
 # residual instead of inf, so that least_squares rejects the step and shrinks it.
@@ -184,8 +184,7 @@ def fit_oe(
     Examples
     --------
     >>> from scipy.signal import lfilter
-    >>> from baselines.identification import prbs
-    >>> u = prbs(400, np.random.default_rng(0))
+    >>> u = np.random.default_rng(0).choice([-1.0, 1.0], 400)
     >>> y = lfilter([0.0, 1.0, 0.5], [1.0, -1.5, 0.7], u)
     >>> np.round(fit_oe(y, u, 2, 2).theta, 9)
     array([-1.5,  0.7,  1. ,  0.5])

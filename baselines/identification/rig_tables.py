@@ -77,7 +77,7 @@ def fits(
     u, y = experiment(params, amplitude, noise, seed)
     uv, yv = experiment(params, amplitude, noise, seed + 1)
     u0 = input_offset(y, u) if offset else 0.0
-    k0 = max(ORDERS)  # every order on the same rows (as select_order)
+    k0 = max(ORDERS)  # every order on the same rows
     out = []
     for n in ORDERS:
         f = fit_model(y, u - u0, n, n, 1, method=method, start=k0)
