@@ -95,7 +95,9 @@ def test_custom_poles_placed() -> None:
         np.sort_complex(np.array([0, 0, 0.7, 0.5 - 0.2j, 0.5 + 0.2j])),
         atol=1e-6,
     )
-    assert d.static_gain_on(A_H, B_PAPER) == pytest.approx(1.0, abs=1e-12)
+    B1 = B_PAPER.sum()
+    gain = d.Kf * B1 / (A_H.sum() * d.F.sum() + B1 * d.G.sum())
+    assert gain == pytest.approx(1.0, abs=1e-12)
 
 
 # --- the misprinted Eq. 14 ------------------------------------------------------
@@ -246,12 +248,12 @@ def test_integral_action() -> None:
     B1 = B_PAPER.sum()
     gain_int = d.Kf * B1 / (A_HP.sum() * d.F.sum() + B1 * d.G.sum())
     assert gain_int == pytest.approx(1.0, abs=1e-10)
-    assert d.static_gain_on(A_HP, B_PAPER) == pytest.approx(1.0, abs=1e-10)
     d0 = design_pole_placement(A_H, B_PAPER)
     gain0 = d0.Kf * B1 / (A_HP.sum() * d0.F.sum() + B1 * d0.G.sum())
     assert abs(gain0 - 1.0) > 0.01
-    assert d0.static_gain_on(A_HP, B_PAPER) == pytest.approx(gain0, rel=1e-12)
-    assert d0.static_gain_on(A_H, B_PAPER) == pytest.approx(1.0, abs=1e-10)
+    assert d0.Kf * B1 / (A_H.sum() * d0.F.sum() + B1 * d0.G.sum()) == pytest.approx(
+        1.0, abs=1e-10
+    )
 
 
 def test_integral_removes_steady_state_error_in_simulation() -> None:
@@ -329,17 +331,6 @@ def test_integral_design_with_zero_dc_gain_is_not_coprime() -> None:
         design_pole_placement(A_H, [0.0, 0.01, -0.01], integral=True)
 
 
-def test_degree_overrides() -> None:
-    # underdetermined but consistent: an exact (minimum-norm) solution is accepted
-    F, G = solve_diophantine(A_H, B_PAPER, T_PAPER, deg_F=3, deg_G=3)
-    assert F.shape == (4,) and G.shape == (4,)
-    res, scale = identity_residual(A_H, B_PAPER, F, G, T_PAPER)
-    assert np.max(np.abs(res)) <= 1e-9 * scale
-    # too few unknowns: generally no exact solution
-    with pytest.raises(ValueError, match=r"no exact solution with deg F = 1"):
-        solve_diophantine(A_H, B_PAPER, T_PAPER, deg_F=1, deg_G=2)
-
-
 def test_desired_polynomial() -> None:
     np.testing.assert_array_equal(desired_polynomial(), [1.0, -0.8])
     np.testing.assert_array_equal(desired_polynomial(-0.5), [1.0, -0.5])
@@ -357,9 +348,6 @@ def test_design_is_frozen_and_readonly() -> None:
         d.Kf = 1.0  # type: ignore[misc]
     with pytest.raises(ValueError, match=r"read-only"):
         d.F[1] = 0.0
-    num, den = d.reference_model()
-    np.testing.assert_allclose(num, d.Kf * B_PAPER)
-    np.testing.assert_array_equal(den, T_PAPER)
     assert 1e4 < d.condition_number < 1e5
 
 

@@ -117,40 +117,17 @@ def _check_diophantine(
     return A_, B_, T_
 
 
-def _exact_lstsq(
-    M: FloatArray, rhs: FloatArray, dF: int, dG: int, m: int, n: int
-) -> FloatArray:
-    """Least-squares solution of a non-square Sylvester system, if it is exact."""
-    x: FloatArray = np.asarray(np.linalg.lstsq(M, rhs, rcond=None)[0], np.float64)
-    resid = float(np.linalg.norm(M @ x - rhs))
-    scale = max(
-        1.0,
-        float(np.linalg.norm(rhs)),
-        float(np.linalg.norm(M)) * float(np.linalg.norm(x)),
-    )
-    if resid > 1e-9 * scale:
-        raise ValueError(
-            f"A F + B G = T has no exact solution with deg F = {dF}, "
-            f"deg G = {dG} (least-squares residual {resid:.3g}); "
-            f"use deg F >= deg B - 1 = {m - 1} and deg G >= deg A - 1 = {n - 1}"
-        )
-    return x
-
-
 def _solve_diophantine(
     A: npt.ArrayLike,
     B: npt.ArrayLike,
     T: npt.ArrayLike,
-    deg_F: int | None,
-    deg_G: int | None,
     cond_max: float,
 ) -> tuple[FloatArray, FloatArray, float]:
     """Solve ``A F + B G = T``; also return cond(M). See solve_diophantine."""
     A_, B_, T_ = _check_diophantine(A, B, T, cond_max)
     n, m = A_.size - 1, B_.size - 1
-    dF = m - 1 if deg_F is None else deg_F
-    dG = n - 1 if deg_G is None else deg_G
-    M = sylvester_matrix(A_, B_, dF, dG)  # validates dF, dG
+    dF, dG = m - 1, n - 1
+    M = sylvester_matrix(A_, B_, dF, dG)
     N = M.shape[0]
     deg_T = _degree(T_)
     if deg_T > N:
@@ -176,17 +153,14 @@ def _solve_diophantine(
             f"cond(Sylvester) = {cond:.3g} exceeds {cond_max:.3g}",
             cond,
         )
-    if M.shape[0] == M.shape[1]:
-        try:
-            x = np.linalg.solve(M, rhs)
-        except np.linalg.LinAlgError as e:
-            raise NotCoprimeError(
-                f"A and B are (nearly) not coprime: cond(Sylvester) = {cond:.3g}, "
-                f"solve failed ({e})",
-                cond,
-            ) from e
-    else:  # degrees overridden by the caller: accept only an exact solution
-        x = _exact_lstsq(M, rhs, dF, dG, m, n)
+    try:
+        x = np.linalg.solve(M, rhs)
+    except np.linalg.LinAlgError as e:
+        raise NotCoprimeError(
+            f"A and B are (nearly) not coprime: cond(Sylvester) = {cond:.3g}, "
+            f"solve failed ({e})",
+            cond,
+        ) from e
     F = np.concatenate(([1.0], x[:dF]))
     G = np.array(x[dF:], dtype=np.float64)
     return F, G, cond
@@ -197,8 +171,6 @@ def solve_diophantine(
     B: npt.ArrayLike,
     T: npt.ArrayLike,
     *,
-    deg_F: int | None = None,
-    deg_G: int | None = None,
     cond_max: float = 1e10,
 ) -> tuple[FloatArray, FloatArray]:
     """Solve the Diophantine equation ``A F + B G = T`` with F monic.
@@ -213,19 +185,15 @@ def solve_diophantine(
     T : array_like, shape (p + 1,)
         Desired closed-loop characteristic polynomial, monic, with
         ``p <= deg A + deg F``. Roots not given by T are placed at the origin.
-    deg_F : int, optional
-        Degree of F. Default ``m - 1`` (the minimum-degree solution).
-    deg_G : int, optional
-        Degree of G. Default ``n - 1``.
     cond_max : float, default 1e10
         Largest accepted 2-norm condition number of the Sylvester matrix.
 
     Returns
     -------
-    F : numpy.ndarray of float64, shape (deg_F + 1,)
-        ``[1, f1, ..., f_degF]``.
-    G : numpy.ndarray of float64, shape (deg_G + 1,)
-        ``[g0, g1, ..., g_degG]``.
+    F : numpy.ndarray of float64, shape (m,)
+        ``[1, f1, ..., f_{m-1}]`` (the minimum-degree solution).
+    G : numpy.ndarray of float64, shape (n,)
+        ``[g0, g1, ..., g_{n-1}]``.
 
     Raises
     ------
@@ -235,16 +203,15 @@ def solve_diophantine(
         ``.condition_number``.
     ValueError
         If A or T is not monic, B has no delay or is zero, a coefficient is not
-        finite, T's degree is too high, or (with overridden degrees that make
-        the system non-square) no exact solution exists.
+        finite, or T's degree is too high.
 
     Notes
     -----
     Writing ``F = 1 + f1 z^-1 + ...`` the equation becomes linear,
     ``M [f1..f_degF, g0..g_degG]' = T - A`` (coefficients of z^-1..z^-N), with
-    M the Sylvester matrix of :func:`baselines.design.polynomials.sylvester_matrix`.
-    With the default degrees M is square of size ``n + m - 1`` and is
-    singular exactly when A and B have a common root [2]_. For the paper's
+    M the Sylvester matrix of :func:`baselines.design.polynomials.sylvester_matrix`,
+    square of size ``n + m - 1`` and singular exactly when A and B have a common
+    root [2]_. For the paper's
     plant this is the 5x5 system of Eq. 14, with the ``b1`` entry of its third
     row that the paper drops (see docs/PAPER_NOTES.md).
 
@@ -266,7 +233,7 @@ def solve_diophantine(
     >>> np.round(G, 2)
     array([ 358.31, -327.38,   35.26])
     """
-    F, G, _ = _solve_diophantine(A, B, T, deg_F, deg_G, cond_max)
+    F, G, _ = _solve_diophantine(A, B, T, cond_max)
     return F, G
 
 
@@ -467,48 +434,6 @@ class PolePlacementDesign:
         """
         return poly_roots(self.closed_loop_characteristic(A_true, B_true))
 
-    def reference_model(self) -> tuple[FloatArray, FloatArray]:
-        """Designed closed-loop response ``y_m / r = K_f B / T``.
-
-        Returns
-        -------
-        numerator : numpy.ndarray of float64
-            ``K_f B``.
-        denominator : numpy.ndarray of float64
-            ``T``.
-        """
-        return self.Kf * np.asarray(self.B), np.array(self.T)
-
-    def static_gain_on(self, A_true: npt.ArrayLike, B_true: npt.ArrayLike) -> float:
-        """Return the static gain r -> y of the design applied to (A_true, B_true).
-
-        Parameters
-        ----------
-        A_true, B_true : array_like
-            Plant polynomials in z^-1.
-
-        Returns
-        -------
-        float
-            ``K_f B(1) / (A(1) F(1) + B(1) G(1))``; exactly 1 for any plant with
-            ``B(1) != 0`` when ``integral`` (F(1) = 0, K_f = G(1)).
-
-        Raises
-        ------
-        ValueError
-            If the closed loop has a pole at z = 1 (denominator zero).
-        """
-        A_ = as_poly(A_true, "A_true")
-        B_ = as_poly(B_true, "B_true")
-        B1 = eval_at_one(B_)
-        den = eval_at_one(A_) * eval_at_one(self.F) + B1 * eval_at_one(self.G)
-        if abs(den) < 1e-15 * max(1.0, abs(self.Kf * B1)):
-            raise ValueError(
-                f"closed loop has a pole at z = 1 (A(1)F(1) + B(1)G(1) = {den!r}): "
-                "no finite static gain"
-            )
-        return self.Kf * B1 / den
-
     def control_law_coefficients(self) -> RSTCoefficients:
         """Coefficients as plain floats, ready for :func:`rst_step`.
 
@@ -594,10 +519,10 @@ def design_pole_placement(
     _check_monic(A_, "A")
     if integral:
         A_int = np.convolve(A_, [1.0, -1.0])
-        F1, G, cond = _solve_diophantine(A_int, B_, T_, None, None, cond_max)
+        F1, G, cond = _solve_diophantine(A_int, B_, T_, cond_max)
         F = np.convolve([1.0, -1.0], F1)
     else:
-        F, G, cond = _solve_diophantine(A_, B_, T_, None, None, cond_max)
+        F, G, cond = _solve_diophantine(A_, B_, T_, cond_max)
     Kf = feedforward_gain(B_, T_)
     return PolePlacementDesign(
         A=A_, B=B_, T=T_, F=F, G=G, Kf=Kf, integral=integral, condition_number=cond
@@ -637,9 +562,7 @@ def anti_windup_polynomial(
     ``v(k) = K_f r(k) - G y(k) - sum_i f_i u(k-i)`` over the *applied*
     commands: the controller's memory never holds a value the plant did not
     receive, so v stays bounded whenever y does, even with the paper's unstable
-    F (roots 2.03 and 1.14 for H). In a quick square-wave test on H with
-    |u| <= 1..3 V, roots at 0, 0.5 or 0.8 gave RMS errors within 5 % of each
-    other, while the plain law (A_aw = F) diverged.
+    F (roots 2.03 and 1.14 for H; docs/DESIGN.md compares other roots).
 
     References
     ----------

@@ -78,10 +78,6 @@ VERBATIM_DOCSTRINGS: dict[str, str] = {
         "quote ends without a blank line`` and ``Definition list ends without a "
         "blank line``"
     ),
-    "baselines.design.pole_placement.anti_windup_polynomial": (
-        "``|u| <= 1..3 V`` in the Notes reads as a substitution: ``Undefined "
-        "substitution referenced: u``"
-    ),
     "baselines.design.pole_placement": (
         "a References section that the text never cites: ``Citation [R...] is not "
         "referenced``, three times"
