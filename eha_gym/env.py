@@ -136,139 +136,22 @@ def env_spaces(config: EnvConfig) -> tuple[spaces.Box, spaces.Box]:
 
 
 class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
-    r"""Position control of an electro-hydraulic actuator whose dynamics change.
+    """Position control of an electro-hydraulic actuator whose dynamics change.
 
-    ## Description
+    The agent sets the valve command ``a`` in [-1, 1] (``u = a u_max`` volts) every
+    ``Ts = 0.05`` s and must make the rod follow a reference. The plant is the
+    paper's third-order ARX model, H until the change and H' after it
+    (``plant="arx"``), or the nonlinear rig of :mod:`eha_gym.core.hydraulics`
+    (``plant="physical"``, ``EHA-Physical-v1``). The observation holds the
+    reference, the measured and commanded histories, an optional preview and an
+    optional change notification (``env.observation_layout``); ``info["cost"]``
+    is the task's cost of the step (:mod:`eha_gym.core.task`). An unknown keyword
+    raises :class:`~eha_gym.core.config.UnknownKeywordError`; the validated
+    arguments are ``env.config`` (an :class:`~eha_gym.core.config.EnvConfig`).
 
-    The plant is the rod position of a valve-controlled hydraulic cylinder, sampled
-    every ``Ts = 0.05`` s. In ``EHA-v0`` (Ghazali et al., 2011) it is the third-order
-    ARX model identified from the rig,
-
-    .. math::
-
-        y(k) = -a_1 y(k-1) - a_2 y(k-2) - a_3 y(k-3)
-               + b_1 u(k-1) + b_2 u(k-2) + b_3 u(k-3),
-
-    with parameters H until t = 25 s and H' from then on (only A changes). The agent
-    sets the valve voltage and must make the rod follow a reference, here a 10-50 mm
-    square wave with a 5 s period. The default reading of the paper's models is
-    ``"sign-consistent"`` (a3 < 0 in both; see the README for why); ``model_set=
-    "printed"`` takes Eqs. 15 and 16 literally.
-
-    ## Action Space
-
-    ``Box(-1, 1, (1,), float32)``: the valve command as a fraction of ``u_max``
-    (``u = a u_max`` volts, ``u_max = 10`` V). Out-of-range actions are clipped (the
-    valve saturates) and ``info["saturated"]`` is True; a NaN, an infinity, a non-real
-    dtype or a shape other than ``(1,)`` raises ``ValueError``.
-
-    ## Observation Space
-
-    ``Box(-10, 10, (1 + 2h + p,), float64)`` with history length ``h`` (default 4) and
-    preview length ``p`` (default 0). Positions are scaled by 0.1 m. The dtype is
-    float64 (``observation_dtype="float32"`` is available): float32 would quantise a
-    50 mm position to ~3e-9 m, more than the model-following floor of a controller
-    that knows the plant, and would act as sensor noise on a noise-free plant.
-
-    | Index           | Observation                               | Unit  | Scale     |
-    |-----------------|-------------------------------------------|-------|-----------|
-    | 0               | reference r(k)                            | m     | 1 / 0.1 m |
-    | 1 .. h          | measured position y(k), ..., y(k-h+1)     | m     | 1 / 0.1 m |
-    | h+1 .. 2h       | applied action a(k-1), ..., a(k-h)        | -     | 1         |
-    | 2h+1 .. 2h+p    | reference preview r(k+1), ..., r(k+p)     | m     | 1 / 0.1 m |
-    | 2h+p+1 ..       | change notification (``notification``)    | -     | see below |
-
-    Histories before the episode are zeros (the plant starts at rest). With h >= 4,
-    the paper's fixed pole-placement law ``F u = K_f r - G y`` is a linear function of
-    the observation, and the regressor ``phi(k)`` of the recursive estimator can be
-    read from it. Entries are clipped into [-10, 10] (1 m), beyond the safety bound.
-
-    The change notification (NS-Gym's levels; ``notification`` keyword) is absent by
-    default (``"none"``); ``"flag"`` appends one entry, 1.0 on the first sample of a
-    new model in force (``info["theta"]`` differs from the previous sample's), else
-    0; ``"parameters"`` appends the ``na + nb`` true parameters of the model in
-    force, ``a_i`` as they are and ``b_j / 0.01`` (an agent observing them is the
-    learned counterpart of the oracle controller).
-
-    ## Rewards
-
-    The task's cost of step k (the benchmark's metric, in ``info["cost"]``) is the
-    quadratic cost of :class:`RewardWeights` on the true (noise-free) position,
-    ``c_k = ((r(k+1) - y(k+1)) / 0.01 m)^2 + 0.01 a_k^2 + 0.01 (a_k - a_{k-1})^2``:
-    a 10 mm error costs 1 per step. On termination ``info["cost"]`` adds ``(steps
-    left) * error_weight * (position_limit / error_scale)^2``, the cost of sitting
-    at the safety bound for the rest of the episode, so an episode's summed
-    ``info["cost"]`` is comparable whether or not it ends early.
-
-    The reward is, by default (``reward="scaled"``), on the scale that standard
-    algorithms learn from with their defaults:
-    ``reward = -(min(c_k, 100) + 100 min(steps left, 100)) / 10`` (the second term
-    only on termination; :func:`~eha_gym.core.task.scaled_reward`): a step's reward
-    lies in [-10, 0] (-0.1 for a 10 mm error), a termination costs at most 1000,
-    what staying at the cap for SB3's default horizon ``1 / (1 - 0.99)`` would, so
-    ending early never pays under that discount. The cap (a 100 mm error) lies
-    beyond the 40 mm reference steps, so a loop that tracks has the same optimum as
-    under the documented cost. ``reward="cost"`` returns ``-info["cost"]`` (the
-    first release's reward).
-
-    ## Starting State
-
-    At rest: position 0, all past positions and commands 0. The reference, the model
-    schedule (for random scenarios) and the measurement noise are drawn from
-    generators seeded by ``reset(seed=...)``.
-
-    ## Episode End
-
-    Truncation after ``duration / Ts`` steps (1000: 50 s). Termination when the true
-    position leaves ``[-position_limit, position_limit]`` (default 0.3 m, twice the
-    rig's stroke; ``info["termination_reason"] = "position_limit"``) or becomes
-    non-finite (``"non_finite"``).
-
-    ## Arguments
-
-    - ``model_set``: ``"sign-consistent"`` (default) or ``"printed"``.
-    - ``schedule``: a :class:`~eha_gym.core.models.ModelSchedule`, a list of ``(time,
-      ARXModel)`` pairs, an ``ARXModel`` (no change), or a callable ``rng ->
-      ModelSchedule`` drawn every episode (e.g. :class:`RandomChangeSampler`).
-    - ``change_time``: time of the H -> H' change [s]; default the middle of the
-      episode, ``duration / 2`` (25 s of the default 50 s); None: no change.
-    - ``reference`` and ``reference_kwargs``: a name from
-      :data:`eha_gym.core.references.REFERENCES`, a Reference, or an array [m].
-    - ``measurement_noise_std``: std of white Gaussian sensor noise [m] (default 0).
-    - ``u_max``: valve voltage limit [V] (default 10).
-    - ``history_length``, ``preview_length``: observation layout (defaults 4, 0).
-    - ``reward_weights``: :class:`RewardWeights` or a dict of its fields.
-    - ``position_limit``: safety bound [m]; ``duration``: episode length [s].
-    - ``observation_dtype``: ``np.float64`` (default) or ``np.float32``.
-    - ``plant``: ``"arx"`` (default) or ``"physical"``, the nonlinear rig of
-      :mod:`eha_gym.core.hydraulics` (``EHA-Physical-v1``). With ``"physical"``,
-      ``info`` adds the chamber pressures, velocity and spool position,
-      ``info["theta"]`` is the reference ARX model of the parameters in force, and
-      the rod starts at rest at mid-stroke.
-    - ``reward``: ``"scaled"`` (default) or ``"cost"`` (above).
-    - ``notification``: ``"none"`` (default), ``"flag"`` or ``"parameters"``: what
-      the observation tells of a change (above).
-    - With ``plant="physical"`` (``EHA-Physical-v1``), ``schedule`` takes
-      ``HydraulicParams`` and ``(time, params[, ramp])`` entries (drifts), the
-      position sensor's faults apply to the measurement, and an end-stop impact or
-      an overpressure ends the episode (``termination_reason`` ``"end_stop_impact"``
-      or ``"overpressure"``). ``substeps`` (rig only): the plant's resolution, ROS2
-      sub-steps per sample, each error-controlled (default 8; 400 a reference).
-
-    ``reset(options=...)`` accepts ``schedule``, ``change_time``, ``reference`` and
-    ``reference_kwargs`` for one episode. An unknown keyword raises
-    :class:`~eha_gym.core.config.UnknownKeywordError` (a TypeError) that lists the
-    allowed ones. The validated arguments, with their defaults and the resolved
-    schedule and reference, are ``env.config`` (an
-    :class:`~eha_gym.core.config.EnvConfig`).
-
-    ## Version History
-
-    - v0: initial release. Since 0.2: the default reward is ``"scaled"`` (the
-      documented cost moved to ``info["cost"]``; ``reward="cost"`` gives the old
-      reward), and the ``notification`` keyword.
-    - EHA-Physical-v1: the rig of :mod:`eha_gym.core.hydraulics`; EHA-Physical-v0
-      (a spring and a slow amplifier the rig lacks) is retired.
+    The spaces, the reward, the episode end, every keyword and the version history
+    are on the env pages of the documentation (``docs/site/envs/eha-v0.md``,
+    ``eha-random-v0.md``, ``eha-physical-v1.md``).
 
     Examples
     --------

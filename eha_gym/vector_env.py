@@ -162,8 +162,9 @@ def _final_info(info: dict[str, Any], idx: np.ndarray) -> dict[str, Any]:
 class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     r"""``num_envs`` independent copies of :class:`~eha_gym.env.EHAEnv`, batched.
 
-    Everything the single env's docstring specifies (action, observation, reward,
-    termination, truncation, ``info``) holds per env; this class only batches it.
+    Everything the single env's page specifies (``docs/site/envs/eha-v0.md``: action,
+    observation, reward, termination, truncation, ``info``) holds per env; this class
+    only batches it.
 
     ## Spaces
 

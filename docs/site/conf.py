@@ -68,11 +68,6 @@ html_static_path: list[str] = []
 #: excluded or suppressed. ``tests/test_docs.py`` checks that every entry still names
 #: a documented object; remove an entry once its docstring is fixed.
 VERBATIM_DOCSTRINGS: dict[str, str] = {
-    "eha_gym.env.EHAEnv": (
-        "Markdown headings and a Markdown table, Gymnasium's env-docstring style: "
-        "``Line block ends without a blank line`` and ``Undefined substitution "
-        "referenced``"
-    ),
     "baselines.estimation.rls.RecursiveLeastSquares": (
         "a backslash line continuation in the type of ``windup_guard``: ``Block "
         "quote ends without a blank line`` and ``Definition list ends without a "
