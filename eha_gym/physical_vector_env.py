@@ -194,7 +194,8 @@ class HydraulicVectorEnv(EHAVectorEnv):
         ``ym`` is the reset's measurement noise of envs ``idx``.
         """
         y0 = self._x[idx, 0]
-        measured = self._reset_measured(idx, y0, ym)
+        # The sensor's reading at reset (the step counts are not reset yet).
+        measured = self._reading(y0 + ym, self._gkey[self._pset[idx], 0], 0, idx)
         super()._reset_state(idx, measured, first_change)
         w = self._hist_row
         scaled = np.clip(y0 * (1.0 / POSITION_SCALE), -OBS_BOUND, OBS_BOUND)
@@ -212,26 +213,16 @@ class HydraulicVectorEnv(EHAVectorEnv):
             return self._gkey[0].take(k)
         return self._gkey[self._pset, k]
 
-    def _reading(self, noisy: np.ndarray, key: np.ndarray, k: Any) -> np.ndarray:
-        """:meth:`HydraulicPlant.measure` of every env: ``noisy = y + noise``."""
+    def _reading(
+        self, noisy: np.ndarray, key: np.ndarray, k: Any, rows: Any = slice(None)
+    ) -> np.ndarray:
+        """:meth:`HydraulicPlant.measure` of the envs ``rows``, of ``noisy = y + n``."""
         gain, bias, drift, q = self._sensor_tab[key].T
-        x = self._x
+        x = self._x[rows]
         y_f = x[:, 6] + (noisy - x[:, 0])
         ym = gain * y_f + bias + drift * k * self.dt
         with np.errstate(all="ignore"):  # q = 0: not rounded
             rounded = q * np.floor(ym / np.where(q > 0.0, q, 1.0) + 0.5)
-        return np.where(q > 0.0, rounded, ym)
-
-    def _reset_measured(
-        self, idx: np.ndarray, y0: np.ndarray, noise: np.ndarray
-    ) -> np.ndarray:
-        """The sensor's reading at reset of envs ``idx``: of ``y0 + noise``."""
-        key = self._gkey[self._pset[idx], 0]  # (the step counts are not reset yet)
-        x = self._x[idx]
-        gain, bias, drift, q = self._sensor_tab[key].T
-        y_f = x[:, 6] + ((y0 + noise) - x[:, 0])
-        ym = gain * y_f + bias + drift * 0 * self.dt
-        rounded = q * np.floor(ym / np.where(q > 0.0, q, 1.0) + 0.5)
         return np.where(q > 0.0, rounded, ym)
 
     # ------------------------------------------------------------------ step

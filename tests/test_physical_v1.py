@@ -693,23 +693,6 @@ def test_the_balanced_load_extends_and_retracts_at_one_speed() -> None:
         assert lo < ext / -ret < hi
 
 
-def test_sensor_reading_of_a_batch_is_the_plant_measurement() -> None:
-    """The batch sensor (for vector envs) reads the filtered state as measure()."""
-    from eha_gym.core.hydraulics import sensor_reading
-
-    p = replace(NOM, sensor_bias=1e-3, sensor_gain=1.02, sensor_drift=2e-5)
-    q = replace(p, sensor_resolution=1e-4)
-    plants = [settle(pp, 1.0, 7) for pp in (p, q)]
-    x = np.stack([pl.state for pl in plants])
-    got = sensor_reading([p, q], x, noise=[2e-5, -3e-5], t=0.35)
-    want = [
-        pl.measure(pl.state[0] + n, 7)
-        for pl, n in zip(plants, [2e-5, -3e-5], strict=True)
-    ]
-    np.testing.assert_allclose(got, want, rtol=0, atol=1e-15)
-    assert got[1] == pytest.approx(round(got[1] / 1e-4) * 1e-4, abs=1e-15)
-
-
 def test_a_reset_env_repeats_a_fresh_env_after_its_plant_failed() -> None:
     # The env keeps its plant across resets of the same schedule: after an episode
     # that ends by an end-stop impact, a seeded reset must give the episode a

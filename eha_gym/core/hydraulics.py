@@ -83,7 +83,6 @@ __all__ = [
     "initial_state",
     "oil_volumes",
     "reference_arx",
-    "sensor_reading",
     "step_batch",
     "step_rows",
 ]
@@ -196,46 +195,6 @@ def initial_state(params: HydraulicParams, position: float = 0.075) -> FloatArra
         pa, pb = float(sol[0]), float(sol[1])
     ma, mb = oil_volumes(p, pos, pa, pb)
     return np.array([pos, v, ma, mb, 0.0, 0.0, pos])
-
-
-def sensor_reading(
-    params: HydraulicParams | Sequence[HydraulicParams],
-    x: ArrayLike,
-    noise: ArrayLike = 0.0,
-    t: ArrayLike = 0.0,
-) -> FloatArray:
-    """The position sensor's reading of state(s) ``x``, m (batches of states).
-
-    ``Q(gain (y_f + noise) + bias + drift t)`` with ``y_f = x[..., 6]`` the filtered
-    position, ``Q`` the rounding to ``sensor_resolution``: what
-    :meth:`HydraulicPlant.measure` returns for the plant's own state.
-
-    Parameters
-    ----------
-    params : HydraulicParams or sequence of HydraulicParams (one per row)
-    x : array_like, shape (..., 7)
-    noise : array_like
-        White measurement noise added at the converter, m (broadcast).
-    t : array_like
-        Time since reset, s (for the drift; broadcast).
-
-    Examples
-    --------
-    >>> p = HydraulicParams(sensor_bias=1e-3)
-    >>> round(float(sensor_reading(p, initial_state(p, 0.05))), 12)
-    0.051
-    """
-    xa = rig.as_state(x, NX)
-    if isinstance(params, HydraulicParams):
-        sn = _sensor(params)
-    else:
-        sn = rig.stack_rows(
-            _Sensor, [_sensor(p) for p in rig.param_list(params, HydraulicParams)]
-        )
-    ym = sn.gain * (xa[..., 6] + np.asarray(noise)) + sn.bias + sn.drift * np.asarray(t)
-    q = sn.resolution
-    rounded = q * np.floor(ym / np.where(q > 0.0, q, 1.0) + 0.5)
-    return np.asarray(np.where(q > 0.0, rounded, ym), dtype=np.float64)
 
 
 # --------------------------------------------------------------------------- plant
