@@ -339,6 +339,11 @@ def test_desired_polynomial() -> None:
         desired_polynomial(1.2)
     with pytest.raises(ValueError, match=r"strictly inside the unit circle"):
         desired_polynomial(poles=[1.1])
+    with pytest.raises(ValueError, match=r"complex-conjugate pairs"):
+        desired_polynomial(poles=[0.5 + 0.5j])
+    c = desired_polynomial(poles=[0.6 + 0.3j, 0.6 - 0.3j])
+    assert c.dtype == np.float64
+    np.testing.assert_allclose(c, [1, -1.2, 0.45], atol=1e-15)
 
 
 def test_design_is_frozen_and_readonly() -> None:

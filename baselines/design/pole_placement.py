@@ -31,16 +31,7 @@ from typing import Any, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from baselines.design.polynomials import (
-    as_poly,
-    eval_at_one,
-    poly_add,
-    poly_from_roots,
-    poly_mul,
-    poly_roots,
-    sylvester_matrix,
-    trim_trailing,
-)
+from baselines.design.polynomials import as_poly, sylvester_matrix, trim_trailing
 
 __all__ = [
     "DEFAULT_T1",
@@ -92,6 +83,14 @@ def _check_monic(p: FloatArray, name: str) -> None:
 
 def _degree(p: FloatArray) -> int:
     return int(trim_trailing(p).size - 1)
+
+
+def _roots(p: FloatArray) -> npt.NDArray[np.complex128]:
+    """z-plane roots of ``p`` in z^-1 (leading zeros, a delay, stripped first)."""
+    nz = np.flatnonzero(p)
+    if nz.size == 0:
+        raise ValueError(f"p must not be identically zero, got {p.tolist()}")
+    return np.asarray(np.roots(p[nz[0] :]), dtype=np.complex128)
 
 
 def _check_diophantine(
@@ -269,13 +268,13 @@ def feedforward_gain(B: npt.ArrayLike, T: npt.ArrayLike) -> float:
     """
     B_ = as_poly(B, "B")
     T_ = as_poly(T, "T")
-    B1 = eval_at_one(B_)
+    B1 = float(np.sum(B_))
     if abs(B1) < _B1_MIN:
         raise ValueError(
             f"B(1) = {float(B1)!r} is too close to zero (|B(1)| < {_B1_MIN:g}): "
             "no finite feedforward gain T(1)/B(1)"
         )
-    return eval_at_one(T_) / B1
+    return float(np.sum(T_)) / B1
 
 
 def desired_polynomial(
@@ -315,7 +314,19 @@ def desired_polynomial(
             raise ValueError(
                 f"poles must be strictly inside the unit circle, got {p.tolist()}"
             )
-        return poly_from_roots(p)
+        if p.ndim != 1:
+            raise ValueError(f"roots must be 1-D, got shape {p.shape}")
+        if p.size == 0:
+            return np.ones(1)
+        c = np.poly(p)
+        if np.iscomplexobj(c):
+            if np.max(np.abs(c.imag)) > 1e-9 * max(1.0, float(np.max(np.abs(c)))):
+                raise ValueError(
+                    "roots must come in complex-conjugate pairs for real "
+                    f"coefficients, got {p.tolist()}"
+                )
+            c = c.real
+        return np.asarray(c, dtype=np.float64)
     t1f = float(t1)
     if not (np.isfinite(t1f) and abs(t1f) < 1.0):
         raise ValueError(
@@ -414,7 +425,11 @@ class PolePlacementDesign:
         """
         A_ = self.A if A_true is None else as_poly(A_true, "A_true")
         B_ = self.B if B_true is None else as_poly(B_true, "B_true")
-        return poly_add(poly_mul(A_, self.F), poly_mul(B_, self.G))
+        AF, BG = np.convolve(A_, self.F), np.convolve(B_, self.G)
+        out = np.zeros(max(AF.size, BG.size))
+        out[: AF.size] += AF
+        out[: BG.size] += BG
+        return out
 
     def closed_loop_poles(
         self, A_true: npt.ArrayLike | None = None, B_true: npt.ArrayLike | None = None
@@ -432,7 +447,7 @@ class PolePlacementDesign:
             Multiple roots at the origin are computed only to about
             ``eps^(1/k)`` accuracy; compare polynomial coefficients instead.
         """
-        return poly_roots(self.closed_loop_characteristic(A_true, B_true))
+        return _roots(self.closed_loop_characteristic(A_true, B_true))
 
     def control_law_coefficients(self) -> RSTCoefficients:
         """Coefficients as plain floats, ready for :func:`rst_step`.
@@ -588,7 +603,7 @@ def anti_windup_polynomial(
             f"A_aw must have F's degree {nF - 1} (length {nF}), got length {P.size}"
         )
     if P.size > 1:
-        r = np.abs(poly_roots(P))
+        r = np.abs(_roots(P))
         if r.size and np.max(r) >= 1.0:
             raise ValueError(
                 f"A_aw must be stable (all roots inside the unit circle), got root "

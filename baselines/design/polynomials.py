@@ -3,30 +3,18 @@
 Convention (project-wide): a polynomial is a 1-D float64 array ``p`` whose entry
 ``p[i]`` is the coefficient of ``z^-i``, so ``p(z^-1) = p[0] + p[1] z^-1 + ...``.
 ``A = [1, a1, a2, a3]`` is monic; ``B = [0, b1, b2, b3]`` carries the plant's
-one-sample delay. Products are convolutions, so ``A F + B G`` is literally
-``poly_add(np.convolve(A, F), np.convolve(B, G))``.
+one-sample delay. Products are convolutions (``np.convolve``), the value at z = 1 is
+the coefficient sum.
 
 Nothing here depends on anything but numpy.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 import numpy.typing as npt
 
-__all__ = [
-    "as_poly",
-    "eval_at_one",
-    "poly_add",
-    "poly_from_roots",
-    "poly_mul",
-    "poly_roots",
-    "poly_sub",
-    "sylvester_matrix",
-    "trim_trailing",
-]
+__all__ = ["as_poly", "sylvester_matrix", "trim_trailing"]
 
 PolyLike = npt.ArrayLike
 FloatArray = npt.NDArray[np.float64]
@@ -79,55 +67,6 @@ def as_poly(p: PolyLike, name: str = "p") -> FloatArray:
     return arr
 
 
-def poly_mul(a: PolyLike, b: PolyLike) -> FloatArray:
-    """Product of two polynomials in z^-1.
-
-    Parameters
-    ----------
-    a, b : array_like, shapes (n + 1,) and (m + 1,)
-        Coefficients in ascending powers of z^-1.
-
-    Returns
-    -------
-    numpy.ndarray of float64, shape (n + m + 1,)
-        ``np.convolve(a, b)``.
-
-    Examples
-    --------
-    >>> poly_mul([1, -1], [1, 1])
-    array([ 1.,  0., -1.])
-    """
-    return np.convolve(as_poly(a, "a"), as_poly(b, "b"))
-
-
-def poly_add(a: PolyLike, b: PolyLike) -> FloatArray:
-    """Sum of two polynomials in z^-1, the shorter zero-padded at the end.
-
-    ``a``, ``b`` as for :func:`poly_mul`; returns float64 of shape
-    ``(max(n, m) + 1,)``.
-
-    Examples
-    --------
-    >>> poly_add([1, -0.5], [0, 0, 0.25])
-    array([ 1.  , -0.5 ,  0.25])
-    """
-    a_ = as_poly(a, "a")
-    b_ = as_poly(b, "b")
-    out = np.zeros(max(a_.size, b_.size))
-    out[: a_.size] += a_
-    out[: b_.size] += b_
-    return out
-
-
-def poly_sub(a: PolyLike, b: PolyLike) -> FloatArray:
-    """Difference ``a - b`` of two polynomials in z^-1 (as :func:`poly_add`).
-
-    >>> poly_sub([1, -0.5], [1])
-    array([ 0. , -0.5])
-    """
-    return poly_add(a, -as_poly(b, "b"))
-
-
 def trim_trailing(p: PolyLike, tol: float = 0.0) -> FloatArray:
     """Drop trailing coefficients (highest powers of z^-1) with ``|p_i| <= tol``.
 
@@ -161,103 +100,6 @@ def trim_trailing(p: PolyLike, tol: float = 0.0) -> FloatArray:
     if nz.size == 0:
         return arr[:1] * 0.0
     return arr[: nz[-1] + 1].copy()
-
-
-def eval_at_one(p: PolyLike) -> float:
-    """Value of ``p(z^-1)`` at z = 1 (a float), the DC value: the coefficient sum.
-
-    Examples
-    --------
-    >>> round(eval_at_one([0, 0.01176, -0.01463, 0.00589]), 10)
-    0.00302
-    """
-    return float(np.sum(as_poly(p, "p")))
-
-
-def poly_roots(p: PolyLike) -> npt.NDArray[np.complex128]:
-    """Roots in the z-plane of a polynomial in z^-1.
-
-    For ``p = [p0, ..., pn]`` these are the roots of
-    ``z^n p(z^-1) = p0 z^n + p1 z^(n-1) + ... + pn``: the poles when ``p`` is a
-    denominator such as A, the finite zeros when it is a numerator such as B.
-
-    Parameters
-    ----------
-    p : array_like, shape (n + 1,)
-        Coefficients in ascending powers of z^-1.
-
-    Returns
-    -------
-    numpy.ndarray of complex128, shape (k,)
-        Leading zero coefficients (a delay, as in ``B = [0, b1, b2, b3]``) are
-        stripped first, so only finite roots are returned (k = 2 for that B).
-        Trailing zero coefficients give roots at z = 0.
-
-    Raises
-    ------
-    ValueError
-        If ``p`` is invalid or identically zero.
-
-    Notes
-    -----
-    The coefficient array in ascending powers of z^-1 is the same array as the
-    one of ``z^n p(z^-1)`` in descending powers of z, which is what
-    :func:`numpy.roots` expects.
-
-    Examples
-    --------
-    >>> poly_roots([1, -0.8, 0.0])
-    array([0.8+0.j, 0. +0.j])
-    """
-    arr = as_poly(p, "p")
-    nz = np.flatnonzero(arr)
-    if nz.size == 0:
-        raise ValueError(f"p must not be identically zero, got {arr.tolist()}")
-    return np.asarray(np.roots(arr[nz[0] :]), dtype=np.complex128)
-
-
-def poly_from_roots(roots: Sequence[complex] | npt.ArrayLike) -> FloatArray:
-    """Monic polynomial in z^-1 whose z-plane roots are ``roots``.
-
-    Parameters
-    ----------
-    roots : array_like of complex, shape (n,)
-        z-plane roots. Complex roots must come in conjugate pairs.
-
-    Returns
-    -------
-    numpy.ndarray of float64, shape (n + 1,)
-        ``[1, c1, ..., cn]`` with ``prod_i (1 - r_i z^-1) = 1 + c1 z^-1 + ...``.
-        An empty ``roots`` gives ``[1.0]``.
-
-    Raises
-    ------
-    ValueError
-        If a root is not finite, or the roots are not closed under conjugation
-        (the coefficients would be complex).
-
-    Examples
-    --------
-    >>> poly_from_roots([0.8])
-    array([ 1. , -0.8])
-    """
-    r = np.atleast_1d(np.asarray(roots, dtype=np.complex128))
-    if r.ndim != 1:
-        raise ValueError(f"roots must be 1-D, got shape {r.shape}")
-    if not np.all(np.isfinite(r)):
-        raise ValueError(f"roots must be finite, got {r.tolist()}")
-    if r.size == 0:
-        return np.ones(1)
-    c = np.poly(r)
-    scale = max(1.0, float(np.max(np.abs(c))))
-    if np.iscomplexobj(c):
-        if np.max(np.abs(c.imag)) > 1e-9 * scale:
-            raise ValueError(
-                "roots must come in complex-conjugate pairs for real coefficients, "
-                f"got {r.tolist()}"
-            )
-        c = c.real
-    return np.asarray(c, dtype=np.float64)
 
 
 def sylvester_matrix(A: PolyLike, B: PolyLike, deg_F: int, deg_G: int) -> FloatArray:
