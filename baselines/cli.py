@@ -1,9 +1,9 @@
 """What every command-line script shares: arguments, provenance, safe writes, progress.
 
 A script declares its options as a dataclass, one field per option, each field followed
-by its help text as an attribute docstring (the cleanrl style); :func:`parse` reads
-the command line into an instance with tyro, and :meth:`Parser.error` reports the
-script's own checks.
+by its help text as an attribute docstring (the cleanrl style); :meth:`Parser.parse`
+reads the command line into an instance with tyro, and :meth:`Parser.error` reports
+the script's own checks.
 
 Results come with :func:`provenance` (command line, git commit, package versions, time,
 machine) and are written with :func:`atomic_write_text` / :func:`atomic_write_json`
@@ -36,11 +36,9 @@ __all__ = [
     "atomic_write_json",
     "atomic_write_text",
     "Parser",
-    "build_parser",
     "git_commit",
     "json_object_arg",
     "load_done",
-    "parse",
     "progress",
     "provenance",
     "replace_between",
@@ -76,13 +74,21 @@ class Parser:
     after the field. ``Literal[...]`` types give choices, ``list[T]`` several
     values, ``tyro.conf.UseAppendAction[list[T]]`` a repeatable option.
     :meth:`error` reports a script's own checks as argparse does.
+
+    >>> from dataclasses import dataclass
+    >>> @dataclass
+    ... class Args:
+    ...     seeds: int = 5
+    ...     quick: bool = False
+    >>> Parser(Args).parse(["--seeds", "3", "--quick"])
+    Args(seeds=3, quick=True)
     """
 
     def __init__(
         self, cls: type[Any], *, prog: str | None = None, description: str | None = None
     ) -> None:
         if not dataclasses.is_dataclass(cls):
-            raise TypeError(f"build_parser needs a dataclass, got {cls!r}")
+            raise TypeError(f"Parser needs a dataclass, got {cls!r}")
         self.cls, self.prog, self.description = cls, prog, description
 
     def parse(self, argv: Sequence[str] | None = None) -> Any:
@@ -103,30 +109,6 @@ class Parser:
         prog = self.prog or Path(sys.argv[0]).name
         print(f"{prog}: error: {message}", file=sys.stderr)
         raise SystemExit(2)
-
-
-def build_parser(
-    cls: type[Any], *, prog: str | None = None, description: str | None = None
-) -> Parser:
-    """The :class:`Parser` of the dataclass ``cls`` (TypeError for anything else)."""
-    return Parser(cls, prog=prog, description=description)
-
-
-def parse(
-    cls: type[T], argv: Sequence[str] | None = None, parser: Parser | None = None
-) -> T:
-    """Parse ``argv`` into an instance of dataclass ``cls`` (see :class:`Parser`).
-
-    >>> from dataclasses import dataclass
-    >>> @dataclass
-    ... class Args:
-    ...     seeds: int = 5
-    ...     quick: bool = False
-    >>> parse(Args, ["--seeds", "3", "--quick"])
-    Args(seeds=3, quick=True)
-    """
-    result: T = (parser or Parser(cls)).parse(argv)
-    return result
 
 
 def json_object_arg(text: str | None, what: str) -> dict[str, Any]:

@@ -54,8 +54,8 @@ class Args:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = cli.build_parser(Args, prog="calibrate_physical.py", description=__doc__)
-    args = cli.parse(Args, argv, parser)
+    parser = cli.Parser(Args, prog="calibrate_physical.py", description=__doc__)
+    args = parser.parse(argv)
     if args.noise < 0 or args.amplitude <= 0 or not args.pairs:
         parser.error(
             f"--noise must be >= 0, --amplitude > 0 and --pairs non-empty, got "

@@ -77,8 +77,8 @@ class Args:
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
-    p = cli.build_parser(Args, prog="reliability.py", description=__doc__)
-    args = cli.parse(Args, argv, p)
+    p = cli.Parser(Args, prog="reliability.py", description=__doc__)
+    args = p.parse(argv)
     if args.quick:
         args.seeds, args.stationary_duration = 2, 20.0
         args.long_steps, args.long_episodes = 10_000, 3

@@ -22,7 +22,7 @@ from typing import Literal
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from scripts._common import provenance, require_writable_dir  # noqa: E402
+from baselines.cli import provenance, require_writable_dir  # noqa: E402
 
 
 @dataclass

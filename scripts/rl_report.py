@@ -42,8 +42,8 @@ class Args:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = cli.build_parser(Args, prog="rl_report.py", description=__doc__)
-    args = cli.parse(Args, argv, p)
+    p = cli.Parser(Args, prog="rl_report.py", description=__doc__)
+    args = p.parse(argv)
     if args.reps < 1:
         p.error(f"--reps must be >= 1, got {args.reps}")
     from baselines.rl.curves import (

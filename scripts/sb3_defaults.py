@@ -63,8 +63,8 @@ def evaluate(env_id: str, policy: object, seeds: range) -> list[float]:
 
 def main(argv: list[str] | None = None) -> int:
     """Train SB3's default model, evaluate it and the fixed controller, write JSON."""
-    parser = cli.build_parser(Args, prog="sb3_defaults.py", description=__doc__)
-    args = cli.parse(Args, argv, parser)
+    parser = cli.Parser(Args, prog="sb3_defaults.py", description=__doc__)
+    args = parser.parse(argv)
     if args.timesteps < 1 or args.eval_seeds < 1:
         parser.error(
             f"--timesteps and --eval-seeds must be >= 1, got {args.timesteps} and "

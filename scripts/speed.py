@@ -57,8 +57,8 @@ class Args(SpeedConfig):
 
 
 def parse_args(argv: list[str] | None = None) -> Args:
-    p = cli.build_parser(Args, prog="speed.py", description=__doc__)
-    args = cli.parse(Args, argv, p)
+    p = cli.Parser(Args, prog="speed.py", description=__doc__)
+    args = p.parse(argv)
     if args.repeats < 1:
         p.error(f"--repeats must be >= 1, got {args.repeats}")
     for name in ("n_envs", "single_steps", "vector_steps", "ppo_timesteps", "ppo_n_envs",

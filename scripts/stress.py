@@ -71,8 +71,8 @@ class Args:
 
 def parse_args(argv: list[str] | None = None) -> Args:
     """Parse and check the command line (bad values exit with a message)."""
-    parser = cli.build_parser(Args, description=__doc__)
-    args = cli.parse(Args, argv, parser)
+    parser = cli.Parser(Args, description=__doc__)
+    args = parser.parse(argv)
     if args.seeds < 1:
         parser.error(f"--seeds must be >= 1, got {args.seeds}")
     if args.workers is not None and args.workers < 1:

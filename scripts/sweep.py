@@ -95,8 +95,8 @@ def _check_ray(p: Any, args: Args) -> None:
 
 def parse_args(argv: list[str] | None = None) -> tuple[Args, SweepSpec]:
     """Parse and check the command line (errors exit with a message, before any work)."""
-    p = cli.build_parser(Args, prog="sweep.py", description=__doc__)
-    args = cli.parse(Args, argv, p)
+    p = cli.Parser(Args, prog="sweep.py", description=__doc__)
+    args = p.parse(argv)
     if args.quick:
         args.algos, args.scenarios, args.seeds = ["ppo"], ["paper"], 1
         args.timesteps, args.test_episodes, args.val_episodes = QUICK_TIMESTEPS, 2, 2

@@ -68,8 +68,8 @@ class Args:
 
 def main(argv: list[str] | None = None) -> int:
     """Parse the command line, train, and write the checkpoint directory."""
-    parser = cli.build_parser(Args, prog="train.py", description=__doc__)
-    args = cli.parse(Args, argv, parser)
+    parser = cli.Parser(Args, prog="train.py", description=__doc__)
+    args = parser.parse(argv)
     from baselines.rl.training import TrainConfig, make_eval_env, train
 
     out = args.out or f"runs/{args.env}__{args.algo}__{args.seed}__{int(time.time())}"

@@ -39,14 +39,11 @@ class Demo:
 
 
 def test_parse_fills_every_type():
-    a = cli.parse(
-        Demo,
-        [
-            "--seeds", "3", "--scale", "2.5", "--names", "x", "y", "z",
-            "--workers", "2", "--backend", "process", "--agent", "p1",
-            "--agent", "p2", "--quick", "--no-progress",
-        ],
-    )  # fmt: skip
+    a = cli.Parser(Demo).parse([
+        "--seeds", "3", "--scale", "2.5", "--names", "x", "y", "z",
+        "--workers", "2", "--backend", "process", "--agent", "p1",
+        "--agent", "p2", "--quick", "--no-progress",
+    ])  # fmt: skip
     assert a == Demo(
         out="results",
         seeds=3,
@@ -58,12 +55,12 @@ def test_parse_fills_every_type():
         quick=True,
         progress=False,
     )
-    assert cli.parse(Demo, []) == Demo()
+    assert cli.Parser(Demo).parse([]) == Demo()
 
 
 def test_help_gives_every_option_its_text(capsys):
     with pytest.raises(SystemExit):
-        cli.parse(Demo, ["--help"])
+        cli.Parser(Demo).parse(["--help"])
     text = " ".join(capsys.readouterr().out.replace("│", " ").split())
     for phrase in (
         "output folder (default: results)",
@@ -81,22 +78,22 @@ def test_help_gives_every_option_its_text(capsys):
 
 def test_bad_choice_and_bad_type_name_the_value(capsys):
     with pytest.raises(SystemExit):
-        cli.parse(Demo, ["--backend", "gpu"])
+        cli.Parser(Demo).parse(["--backend", "gpu"])
     err = capsys.readouterr().err
     assert "gpu" in err and "serial" in err and "process" in err
     with pytest.raises(SystemExit):
-        cli.parse(Demo, ["--seeds", "many"])
+        cli.Parser(Demo).parse(["--seeds", "many"])
     assert "many" in capsys.readouterr().err
 
 
 def test_parser_error_names_the_script(capsys):
-    parser = cli.build_parser(Demo, prog="demo.py")
+    parser = cli.Parser(Demo, prog="demo.py")
     with pytest.raises(SystemExit) as exit_:
         parser.error("--seeds must be >= 1, got 0")
     assert exit_.value.code == 2
     assert capsys.readouterr().err == "demo.py: error: --seeds must be >= 1, got 0\n"
     with pytest.raises(TypeError, match="needs a dataclass"):
-        cli.build_parser(dict)
+        cli.Parser(dict)
 
 
 def test_json_object_arg(tmp_path):
@@ -201,4 +198,4 @@ class DemoChild(Demo):
 
 
 def test_inherited_fields_parse():
-    assert cli.parse(DemoChild, ["--extra", "2", "--seeds", "1"]).extra == 2
+    assert cli.Parser(DemoChild).parse(["--extra", "2", "--seeds", "1"]).extra == 2
