@@ -1,28 +1,18 @@
-"""ARX, IV and OE fits against independent references.
+"""ARX and IV fits against independent references.
 
 References used: explicit-loop regressors solved by np.linalg.lstsq / np.linalg.solve,
-an explicit Python recursion for the simulation error minimised by
-scipy.optimize.minimize (a different optimiser from the code's least_squares), and the
-true parameters of simulated plants (noise-free: exact; with measurement noise: LS is
-biased, the consistent estimators are not).
+and the true parameters of simulated plants (noise-free: exact; with measurement
+noise: LS is biased, IV is not).
 """
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy import optimize, signal
+from scipy import signal
 
-from baselines.identification import (
-    METHODS,
-    fit_arx,
-    fit_iv,
-    fit_model,
-    fit_oe,
-)
-from baselines.identification.arx import check_fit_data
+from baselines.identification import METHODS, fit_arx, fit_iv, fit_model
 from baselines.identification.instrumental import stable_denominator
-from baselines.identification.output_error import simulation_error_jacobian
 from eha_gym.core.arx_fit import arx_least_squares, fit_arx3
 from tests._signals import prbs
 
@@ -42,19 +32,6 @@ def loop_regressor(y, u, na, nb, nk, start, intercept=False):
             row.append(1.0)
         rows.append(row)
     return np.array(rows)
-
-
-def loop_simulation_error(theta, y, u, na, nb, nk, start):
-    """y(k) - y_s(k) by the difference equation, y_s = y before ``start``."""
-    ys = list(y[:start])
-    for k in range(start, len(y)):
-        v = -sum(theta[i - 1] * ys[k - i] for i in range(1, na + 1))
-        v += sum(
-            theta[na + j] * (u[k - nk - j] if k - nk - j >= 0 else 0.0)
-            for j in range(nb)
-        )
-        ys.append(v)
-    return np.asarray(y[start:]) - np.asarray(ys[start:])
 
 
 def random_stable_system(rng, n):
@@ -132,16 +109,14 @@ TOL = 0.05  # on every parameter; LS misses it by 4 to 10 times (see below)
 
 
 @pytest.mark.parametrize("colour", [0.0, 0.8])
-def test_iv_and_oe_are_consistent_where_least_squares_is_biased(colour):
+def test_iv_is_consistent_where_least_squares_is_biased(colour):
     y, u = noisy_record(seed=3, colour=colour)
     err = {
         m: np.abs(fit_model(y, u, 2, 2, 1, method=m).theta - THETA2) for m in METHODS
     }
-    # Measured max errors, white / AR(1) noise: LS 0.478 / 0.204, IV 0.015 / 0.009,
-    # OE 0.001 / 0.015.
+    # Measured max errors, white / AR(1) noise: LS 0.478 / 0.204, IV 0.015 / 0.009.
     assert err["arx"].max() > 4 * TOL, err["arx"]
     assert err["iv"].max() < TOL, err["iv"]
-    assert err["oe"].max() < TOL, err["oe"]
 
 
 def test_least_squares_bias_matches_its_asymptotic_value():
@@ -174,51 +149,6 @@ def test_one_iv_step_equals_explicit_instrumental_solve():
     np.testing.assert_allclose(fit_iv(y, u, 2, 2, iterations=1).theta, ref, rtol=1e-9)
 
 
-def test_oe_equals_an_independent_minimisation_of_the_simulation_error():
-    y, u = noisy_record(seed=7, n=400, std=0.5)
-    fit = fit_oe(y, u, 2, 2, 1)
-
-    def V(theta):
-        return float(np.mean(loop_simulation_error(theta, y, u, 2, 2, 1, 2) ** 2))
-
-    ref = optimize.minimize(
-        V,
-        fit_arx(y, u, 2, 2).theta,
-        method="Nelder-Mead",
-        options={"xatol": 1e-10, "fatol": 1e-14, "maxiter": 20000, "maxfev": 40000},
-    )
-    np.testing.assert_allclose(fit.theta, ref.x, atol=1e-5)
-    assert fit.loss == pytest.approx(V(fit.theta), rel=1e-10)
-    np.testing.assert_allclose(
-        fit.residuals, loop_simulation_error(fit.theta, y, u, 2, 2, 1, 2), atol=1e-12
-    )
-
-
-def test_oe_jacobian_equals_central_differences():
-    y, u = noisy_record(seed=13, n=300)
-    fit = fit_arx(y, u, 2, 2)
-    data = check_fit_data(y, u, 2, 2, 1, 2)
-    J = simulation_error_jacobian(np.array(fit.theta), data)
-    h = 1e-6
-    ref = np.column_stack(
-        [
-            (
-                loop_simulation_error(fit.theta + h * e, y, u, 2, 2, 1, 2)
-                - loop_simulation_error(fit.theta - h * e, y, u, 2, 2, 1, 2)
-            )
-            / (2 * h)
-            for e in np.eye(4)
-        ]
-    )
-    np.testing.assert_allclose(J, ref, rtol=1e-5, atol=1e-6)
-
-
-def test_oe_rejects_a_start_of_other_orders():
-    y, u = noisy_record(seed=8, n=300)
-    with pytest.raises(ValueError, match="initial must have na, nb, nk = 2, 2, 1"):
-        fit_oe(y, u, 2, 2, 1, initial=fit_arx(y, u, 3, 3))
-
-
 def test_stable_denominator_reflects_only_unstable_roots():
     A = np.real(np.poly([1.25, 0.5]))
     np.testing.assert_allclose(np.sort(np.roots(stable_denominator(A))), [0.5, 0.8])
@@ -235,12 +165,11 @@ def test_fit_model_rejects_an_unknown_method():
 def test_fits_share_one_public_signature():
     import inspect
 
-    from baselines.identification import fit_arx, fit_iv, fit_oe
+    from baselines.identification import fit_arx, fit_iv
 
     shared = ["y", "u", "na", "nb", "nk", "start"]
     assert list(inspect.signature(fit_arx).parameters) == shared
     assert list(inspect.signature(fit_iv).parameters) == [*shared, "iterations"]
-    assert list(inspect.signature(fit_oe).parameters)[:7] == [*shared, "initial"]
     assert "data" not in fit_iv.__annotations__  # the kernel's is not shown
     assert fit_iv.__annotations__["iterations"] == "int"
     with pytest.raises(TypeError, match="iterationz"):

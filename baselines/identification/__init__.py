@@ -1,4 +1,4 @@
-"""Offline identification: ARX, IV and OE fits, the experiment on an env.
+"""Offline identification: ARX and IV fits, the experiment on an env.
 
 Everything here is pure numpy/scipy. Polynomials follow the project
 convention: 1-D float arrays of coefficients in ascending powers of ``z^-1``, ``A``
@@ -25,8 +25,7 @@ References
 
 The package is split by concern: :mod:`~baselines.identification.criteria`,
 :mod:`~baselines.identification.arx` (the least-squares fit and the result of
-every fit), :mod:`~baselines.identification.instrumental` (IV),
-:mod:`~baselines.identification.output_error` (OE and :func:`fit_model`) and
+every fit), :mod:`~baselines.identification.instrumental` (IV and :func:`fit_model`) and
 :mod:`~baselines.identification.experiments` (experiments on an env). Everything
 public is re-exported here.
 """
@@ -39,8 +38,7 @@ from baselines.identification.experiments import (
     identify_offline_model,
     run_identification_experiment,
 )
-from baselines.identification.instrumental import fit_iv
-from baselines.identification.output_error import METHODS, fit_model, fit_oe
+from baselines.identification.instrumental import METHODS, fit_iv, fit_model
 
 __all__ = [
     "METHODS",
@@ -48,7 +46,6 @@ __all__ = [
     "fit_arx",
     "fit_iv",
     "fit_model",
-    "fit_oe",
     "fit_percent",
     "fpe",
     "identify_offline_model",

@@ -56,12 +56,11 @@ class ARXFit:
         Orders and input delay.
     start : int
         Index of the first regression row in the estimation data.
-    method : {"arx", "iv", "oe"}
-        Estimator: least squares (:func:`fit_arx`), instrumental variables
-        (:func:`~baselines.identification.fit_iv`) or output error
-        (:func:`~baselines.identification.fit_oe`). For ``"iv"`` and ``"oe"`` the
-        ``residuals`` and ``loss`` are those of the simulation error ``y - y_s``
-        (the only error these models define: they carry no noise model).
+    method : {"arx", "iv"}
+        Estimator: least squares (:func:`fit_arx`) or instrumental variables
+        (:func:`~baselines.identification.fit_iv`). For ``"iv"`` the ``residuals``
+        and ``loss`` are those of the simulation error ``y - y_s`` (the only error
+        the IV model defines: it carries no noise model).
 
     Notes
     -----
@@ -324,7 +323,7 @@ def make_fit(
         ``covariance / sigma^2`` (e.g. ``(Phi' Phi)^-1`` for least squares), or
         that of the column-scaled problem when ``scale`` is given.
     method : str
-        ``"arx"``, ``"iv"`` or ``"oe"``.
+        ``"arx"`` or ``"iv"``.
     scale : ndarray, shape (d,), optional
         Column scaling: ``covariance = sigma^2 inv_gram / (scale scale')``.
 

@@ -7,7 +7,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.identification.output_error import METHODS, fit_model
+from baselines.identification.instrumental import METHODS, fit_model
 from eha_gym.core.models import ARXModel
 
 __all__ = ["identify_offline_model", "run_identification_experiment"]
@@ -67,7 +67,7 @@ def identify_offline_model(
     *,
     seed: int = 0,
     order: int = 3,
-    method: Literal["arx", "iv", "oe"] = "iv",
+    method: Literal["arx", "iv"] = "iv",
     amplitude: float = 2.0,
     **env_kwargs: Any,
 ) -> ARXModel:
@@ -87,7 +87,7 @@ def identify_offline_model(
         Seed of the experiment (:func:`run_identification_experiment`).
     order : int, default 3
         ``na = nb = order``, delay 1.
-    method : {"arx", "iv", "oe"}, default "iv"
+    method : {"arx", "iv"}, default "iv"
         Estimator (:func:`~baselines.identification.fit_model`).
     amplitude : float, default 2.0
         Excitation amplitude of the experiment, V (at 0.7 V and 50 um noise the

@@ -1,15 +1,13 @@
-"""Instrumental-variable (IV) estimate of an ARX-structure model.
+"""Instrumental-variable (IV) estimate of an ARX-structure model; :func:`fit_model`.
 
 Least squares on ``A y = B u + e`` is consistent only when ``e`` is white: a
 measurement noise ``v`` on ``y`` enters as the coloured equation error ``A v``,
 which is correlated with the regressors ``-y(k-i)``, and the estimate is biased
-(on the retired EHA-Physical-v0 the order-3 ARX fit on the measured position put the
-third pole at 0.016, the fit on the noise-free position at 0.146; IV: 0.137). IV
-replaces the regressor in the normal equations by instruments that are correlated
-with the noise-free signals but not with the noise: here the regressor built from
-the noise-free output ``x = (B/A) u`` of an auxiliary model (Soderstrom & Stoica
-[1]_, Sec. 8.2, the "IV with an auxiliary ARX model"; iterated it is the
-instrument step of IV4 without the prefilter).
+(docs/DESIGN.md gives the rig's numbers). IV replaces the regressor in the normal
+equations by instruments that are correlated with the noise-free signals but not
+with the noise: here the regressor built from the noise-free output ``x = (B/A) u``
+of an auxiliary model (Soderstrom & Stoica [1]_, Sec. 8.2, the "IV with an auxiliary
+ARX model"; iterated it is the instrument step of IV4 without the prefilter).
 
 References
 ----------
@@ -20,14 +18,20 @@ References
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import signal
 
 from baselines.identification._validation import FloatArray, as_int
-from baselines.identification.arx import ARXFit, FitData, fit_on_data, make_fit
+from baselines.identification.arx import ARXFit, FitData, fit_arx, fit_on_data, make_fit
 from eha_gym.core.arx_fit import arx_least_squares, arx_regressor
 
-__all__ = ["fit_iv", "simulation_error", "stable_denominator"]
+__all__ = ["METHODS", "fit_iv", "fit_model", "simulation_error", "stable_denominator"]
+
+METHODS = ("arx", "iv")
+"""Names accepted by :func:`fit_model`."""
 
 
 def stable_denominator(A: FloatArray) -> FloatArray:
@@ -175,3 +179,29 @@ def fit_iv(data: FitData, *, iterations: int = 3) -> ARXFit:
     inv_gram = ZtPhi_inv @ (Z.T @ Z) @ ZtPhi_inv.T
     eps = simulation_error(theta, ya, ua, data.na, data.nk, k0)
     return make_fit(data, np.asarray(theta, dtype=np.float64), eps, inv_gram, "iv")
+
+
+def fit_model(
+    y: ArrayLike,
+    u: ArrayLike,
+    na: int,
+    nb: int,
+    nk: int = 1,
+    *,
+    method: Literal["arx", "iv"] = "arx",
+    start: int | None = None,
+) -> ARXFit:
+    """Fit by the named method: :func:`~baselines.identification.fit_arx` or IV.
+
+    ``y, u, na, nb, nk`` and ``start`` (the first regression row) as for the fits.
+
+    Raises
+    ------
+    ValueError
+        If ``method`` is unknown, or the fit fails.
+    """
+    if method == "arx":
+        return fit_arx(y, u, na, nb, nk, start=start)
+    if method == "iv":
+        return fit_iv(y, u, na, nb, nk, start=start)
+    raise ValueError(f"method must be one of {METHODS}, got {method!r}")

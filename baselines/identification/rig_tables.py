@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from baselines.identification.experiments import run_identification_experiment
-from baselines.identification.output_error import fit_model
+from baselines.identification.instrumental import fit_model
 from eha_gym.core.arx_fit import arx_least_squares
 
 __all__ = [

@@ -10,62 +10,10 @@ State (``NX = 7``, index: meaning, unit)::
     5  z    output of the valve's hysteresis (play operator), normalised  -
     6  y_f  position signal after the anti-aliasing filter                m
 
-Equations (gauge pressures; ``P0`` atmospheric; ``o_PA = max(s - lap, 0)``,
-``o_AT = max(-s - lap, 0)`` and likewise for B; ``r(x) = x (x^2 + delta^2)^(-1/4)``)::
-
-    c = clip((u - u_null) / u_rated, -1, 1)            command at the spool
-    z = clip(z, c - w/2, c + w/2)                      hysteresis of width w
-    s' = clip((z - s) / tau_v, -R, R)                  spool lag, rate limit R
-    q_PA = k K_v o_PA r(P_s - p_a),  q_AT = K_v o_AT r(p_a - P_t)   nominal edge flows
-    k = min(1, Q_pump' / (q_PA+ + q_PB+))              the pump's limit on P's total
-    m_a' = u_PA q_PA - u_AT q_AT + G_n (d_PA (P_s - p_a) - d_AT (p_a - P_t))
-           - d_ab (C_i (p_a - p_b) + Q_r)              mass continuity (below)
-    m_b' = likewise with o_PB = o_AT, o_BT = o_PA, + d_ab (C_i (p_a - p_b) + Q_r)
-    Q_r = G_r (max(p_a - p_b - P_r, 0) - max(p_b - p_a - P_r, 0))  cross-port relief
-    p = max(P(ln(m / V)), P_vap) - P0                  chamber pressure (below)
-    M v' = p_a A_a - p_b A_b - M g - F_ext - B v - F_f(v) + F_stop(y, v),  y' = v
-
-The oil is mineral oil of bulk modulus ``beta`` (hoses included) carrying a volume
-fraction ``x0`` of free air at ``P0`` (isothermal): ``1/beta_eff(P) = 1/beta +
-x0 P0 / P^2``. The density relative to ``P0`` is ``exp(Phi(P))`` with
-``Phi(P) = (P - P0)/beta + x0 P0 (1/P0 - 1/P)``, so a chamber of volume ``V`` holding
-``m`` has ``Phi(P) = ln(m / V)``: a quadratic in ``P`` solved in closed form. Because
-the state is the oil itself, the oil balance is kept exactly: no clamp creates or
-destroys oil. At low pressure the air expands (gaseous cavitation) and the pressure
-approaches zero absolute without reaching it; the vapour-pressure floor ``P_vap``
-only acts for air-free oil, where the chamber then holds vapour while the oil
-volume ``m`` is still tracked. The rod side may exceed the supply pressure
-(intensification); the cross-port relief valves bound the pressure difference.
-
-Mass continuity (as Simscape's isothermal-liquid domain, mass flow the through
-variable): ``d(rho V)/dt`` is the sum of mass flows, each its volume flow times the
-density of its upstream side, ``d = rho_up / rho(P0)`` (``exp(Phi)`` of the supply
-or tank pressure, ``m / V`` of a chamber). An orifice passes ``Cd A sqrt(2 rho_up
-dp)``; its rating (``K_v``) is for air-free oil, ``rho_N = e^x0 rho(P0)``, so an
-edge passes ``u = sqrt(e^x0 d)`` times its nominal flow ``K_v o r(dp)`` (``u ~ 1``
-for oil under pressure, whatever the air at atmospheric). Entrained air then
-changes the stiffness (``beta_eff``) and the dynamics, not the steady speed. The
-pump delivers ``Q_pump`` at the supply's density in all, shared by the P-edges
-(``Q_pump'``: that flow as nominal flow).
-
-Friction (Stribeck curve; Jelali & Kroll 2003, sec. 3.5)::
-
-    F_f(v) = (F_c + (F_s - F_c) exp(-(v/v_s)^2)) tanh(v / v_eps)
-
-End stops: a spring-damper contact ``F_stop = max(k_s d - c_s d', 0)`` for a
-penetration ``d`` beyond either stop.
-
-Numerics: the mechanical-hydraulic part ``(y, v, m_a, m_b)`` is integrated with the
-L-stable ROS2 Rosenbrock method (Verwer et al. 1999) with the analytic Jacobian
-(``y`` eliminated, a 3x3 solve in closed form), a fixed number of sub-steps per
-control period, each error-controlled: ROS2's embedded first-order estimate
-``h (k1 + k2) / 2`` against :data:`TOL_Y`, :data:`TOL_V`, :data:`TOL_P` halves the
-step where the rod enters or leaves an end stop's contact or the hydraulic mode
-(55 Hz at mid-stroke, ``omega_h h = 2.2-2.8`` at 8 sub-steps) is excited, and
-doubles it back on the grid of halves, so every sub-step ends where it would; the
-spool's rate-limited lag and the position filter are advanced exactly over each
-step. ``substeps`` (of :func:`step_batch` and the plant) sets the grid: 400 is a
-reference (steps 20 times shorter, the same tolerances).
+The equations (valve, chambers by mass continuity, relief valves, rod with Stribeck
+friction and end stops, sensor filter) and the numerics (ROS2 with the analytic
+Jacobian on a grid of ``substeps`` error-controlled sub-steps against :data:`TOL_Y`,
+:data:`TOL_V`, :data:`TOL_P`) are those of docs/PHYSICAL.md ("Model", "Numerics").
 
 Code: every function of the physics is a plain Python function of floats and
 NamedTuples of floats, as Gymnasium's phys2d writes its physics, decorated with
