@@ -85,23 +85,12 @@ def _check_vector_args(
             f"max_episode_steps must be an integer >= 1 or None, "
             f"got {max_episode_steps!r}"
         )
-    bad_mode = ValueError(
-        f"autoreset_mode must be 'next_step' or 'same_step', got {autoreset_mode!r}"
-    )
-    try:
-        mode = (
-            autoreset_mode
-            if isinstance(autoreset_mode, AutoresetMode)
-            else AutoresetMode(
-                {"next_step": "NextStep", "same_step": "SameStep"}.get(
-                    str(autoreset_mode), autoreset_mode
-                )
-            )
+    mode = AutoresetMode.NEXT_STEP
+    if autoreset_mode not in ("next_step", mode.value, mode):
+        raise ValueError(
+            f"autoreset_mode must be 'next_step', got {autoreset_mode!r} (other modes: "
+            "gym.make_vec(..., vectorization_mode='sync'))"
         )
-    except ValueError as e:
-        raise bad_mode from e
-    if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
-        raise bad_mode
     if render_mode is not None:
         raise ValueError(
             f"EHAVectorEnv does not render; got render_mode={render_mode!r} "
@@ -140,25 +129,6 @@ _POSITION_LIMIT = np.array("position_limit", dtype=object)
 _NON_FINITE = np.array("non_finite", dtype=object)
 
 
-def _final_info(info: dict[str, Any], idx: np.ndarray) -> dict[str, Any]:
-    """The info of envs ``idx`` (the rest zeroed and masked off), for same-step."""
-    final_info = {}
-    N = info["_time"].shape[0]
-    for key, value in info.items():
-        if key.startswith("_"):
-            continue
-        if value.dtype == object:
-            arr = value
-        else:
-            arr = np.zeros_like(value)
-            arr[idx] = value[idx]
-        final_info[key] = arr
-        mask = np.zeros(N, dtype=np.bool_)
-        mask[idx] = info[f"_{key}"][idx]
-        final_info[f"_{key}"] = mask
-    return final_info
-
-
 class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray]):
     r"""``num_envs`` independent copies of :class:`~eha_gym.env.EHAEnv`, batched.
 
@@ -174,13 +144,11 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
 
     ## Autoreset
 
-    ``autoreset_mode="next_step"`` (default, Gymnasium's ``AutoresetMode.NEXT_STEP``):
-    the step after an env's episode ends ignores that env's action and returns its
-    reset observation and reset ``info``, with reward 0 and ``terminated = truncated =
-    False``. ``"same_step"`` (``AutoresetMode.SAME_STEP``): a finished env is reset in
-    the step that ends it; the returned observation is the reset one and the last one
-    is in ``info["final_obs"]`` (an object array, ``None`` for the others) with that
-    step's info in ``info["final_info"]``, each with its ``"_key"`` mask.
+    ``autoreset_mode="next_step"`` (Gymnasium's ``AutoresetMode.NEXT_STEP``, the only
+    mode; ``gym.make_vec(..., vectorization_mode="sync")`` gives the others): the
+    step after an env's episode ends ignores that env's action and returns its reset
+    observation and reset ``info``, with reward 0 and ``terminated = truncated =
+    False``.
 
     ## Seeding
 
@@ -213,7 +181,7 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
         A time limit on top of the episode's own ``duration``, with the semantics of
         ``gymnasium.wrappers.TimeLimit``. ``None`` (the default, and what
         ``gym.make_vec`` passes for the registered ids): only ``duration``.
-    autoreset_mode : {"next_step", "same_step"} or AutoresetMode
+    autoreset_mode : "next_step" or AutoresetMode.NEXT_STEP
         See Autoreset above.
     render_mode : None
         Rendering is not supported by the vector env (use the single env).
@@ -538,11 +506,7 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
         # The envs a next-step autoreset resets in this step (their outputs are
         # overwritten) never count as terminated: the terminated indices
         # (_term_idx) are then final, and the next step's autoreset reuses them.
-        skip = (
-            self._prev_done
-            if self._prev_any_done and self.autoreset_mode == AutoresetMode.NEXT_STEP
-            else None
-        )
+        skip = self._prev_done if self._prev_any_done else None
         u = a * self.u_max
         y = self._plant_output(w, u)
         rk = self._ref_index()
@@ -566,9 +530,7 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
         out = _StepResult(
             reward, terminated, truncated, reason, any_term or any_trunc, any_trunc
         )
-        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
-            return self._end_next_step(rk, r, out)
-        return self._end_same_step(rk, r, out)
+        return self._end_next_step(rk, r, out)
 
     def _next_row(self) -> int:
         """The streams' next row (see ``_init_streams``), carried back when needed."""
@@ -748,38 +710,6 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
         else:
             self._prev_any_done = False
         info = self._info(r, reason, terminated)
-        return self._observe(rk), reward, terminated, truncated, info
-
-    def _end_same_step(
-        self, rk: np.ndarray, r: np.ndarray, out: _StepResult
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Same-step autoreset: reset the envs that end now; the last step in info."""
-        reward, terminated, truncated, reason, any_done = out[:5]
-        info = self._info(r, reason, terminated)
-        obs = self._observe(rk)
-        if not any_done:
-            return obs, reward, terminated, truncated, info
-        done = terminated | truncated
-        idx = np.flatnonzero(done)
-        final_obs = np.full(self.num_envs, None, dtype=object)
-        for i in idx.tolist():
-            final_obs[i] = obs[i].copy()
-        final_info = _final_info(info, idx)
-        # Reset into fresh arrays: this step's belong to final_info.
-        if self._cost is not None:  # the reset envs report no cost, as single envs
-            self._cost = self._cost.copy()
-            self._cost[idx] = 0.0
-            self._cost_mask = ~done
-        self._position, self._measured = self._position.copy(), self._measured.copy()
-        self._voltage, self._saturated = self._voltage.copy(), self._saturated.copy()
-        config = self._config
-        self._reset_envs(idx, config.default_schedule, config.default_reference)
-        rk = self._ref_index()
-        info = self._info(self._reference_now(rk), None)
-        info["final_obs"] = final_obs
-        info["_final_obs"] = done.copy()
-        info["final_info"] = final_info
-        info["_final_info"] = done
         return self._observe(rk), reward, terminated, truncated, info
 
     def _observe(self, rk: np.ndarray) -> np.ndarray:

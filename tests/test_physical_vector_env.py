@@ -81,13 +81,11 @@ def _v1_pair(mode, **kwargs):
 
 
 def _reasons_of(info, mode):
-    if mode == AutoresetMode.SAME_STEP:
-        info = info.get("final_info", {})
     return [r for r in info.get("termination_reason", []) if r is not None]
 
 
 @pytest.mark.parametrize("schedule", ["step", "drift"])
-@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP])
 def test_v1_matches_sync_vector_env_of_single_envs(mode, schedule):
     kwargs = dict(duration=1.0, position_limit=0.1, schedule=V1_SCHEDULES[schedule])
     vec, sync = _v1_pair(mode, **kwargs)

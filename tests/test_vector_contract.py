@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
-MODES = [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP]
+MODES = [AutoresetMode.NEXT_STEP]
 N = 16
 
 
@@ -31,9 +31,7 @@ def _make(mode, **kwargs):
 
 
 def _reason(info, mode):
-    """The step's termination_reason array (same-step: in final_info), or None."""
-    if mode == AutoresetMode.SAME_STEP:
-        info = info.get("final_info", {})
+    """The step's termination_reason array, or None."""
     return info.get("termination_reason")
 
 

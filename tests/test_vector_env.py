@@ -115,7 +115,7 @@ def test_next_step_matches_sync_vector_env_of_single_envs(name):
     assert ends >= 2 * N  # several autoresets per env were exercised
 
 
-@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP])
 def test_long_episodes_and_in_bound_actions_match_sync_vector_env(mode):
     """Episodes of 150 steps (the history streams wrap every 64) and actions within
     the bounds (the vector env's no-clip path), with a preview."""
@@ -129,7 +129,7 @@ def test_long_episodes_and_in_bound_actions_match_sync_vector_env(mode):
     assert ends >= N  # every env ended at least once (truncated at 150 steps)
 
 
-@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP])
 def test_several_changes_per_episode_match_sync_vector_env(mode):
     """Three changes per episode, two on one sample. Actions within +-0.2 and a
     0.1 m bound give both truncations (episodes that reach the third change) and
@@ -140,13 +140,6 @@ def test_several_changes_per_episode_match_sync_vector_env(mode):
         "EHA-v0", kwargs, mode, steps=400, action_bound=0.2
     )
     assert ends >= 2 * N
-
-
-@pytest.mark.parametrize("name", sorted(CONFIGS))
-def test_same_step_matches_sync_vector_env_final_obs_and_info(name):
-    env_id, kwargs = CONFIGS[name]
-    ends, _, _ = _compare_with_sync(env_id, kwargs, AutoresetMode.SAME_STEP, 150)
-    assert ends >= N
 
 
 def test_manual_single_envs_terminations_truncations_and_rewards():
@@ -254,6 +247,8 @@ def test_bad_actions_and_arguments_raise():
         EHAVectorEnv(num_envs=0)
     with pytest.raises(ValueError, match="autoreset_mode"):
         EHAVectorEnv(num_envs=2, autoreset_mode="sometimes")
+    with pytest.raises(ValueError, match="vectorization_mode='sync'"):
+        EHAVectorEnv(num_envs=2, autoreset_mode=AutoresetMode.SAME_STEP)
     with pytest.raises(ValueError, match="u_max must be positive"):
         EHAVectorEnv(num_envs=2, u_max=-1.0)
     with pytest.raises(ValueError, match="ARX plants only, got plant='physical'"):
@@ -342,7 +337,7 @@ def test_batched_arx_output_at_other_orders_equals_a_float_loop(na, nb):
         assert got[i] == want, (i, got[i], want)
 
 
-@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP])
 def test_non_finite_outputs_terminate_like_the_single_env(mode):
     """A plant that overflows to infinity in one sample (a1 = -1e308) ends the
     episode with reason "non_finite", a finite reward and finite observations, the
@@ -358,13 +353,11 @@ def test_non_finite_outputs_terminate_like_the_single_env(mode):
     vec.reset(seed=0)
     vec.step(np.ones((N, 1), np.float32))
     obs, reward, terminated, _, info = vec.step(np.ones((N, 1), np.float32))
-    if mode == AutoresetMode.SAME_STEP:  # reset already: the last info is final
-        info = info["final_info"]
     assert terminated.all() and list(info["termination_reason"]) == ["non_finite"] * N
     assert np.isfinite(reward).all() and np.isfinite(obs).all()
 
 
-@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP])
 def test_diverging_plants_nan_inf_and_far_beyond_the_bound_match_sync(mode):
     """y(k+1) = 1e308 y(k) + u(k) - 1e308 u(k-1), summed left to right: NaN (inf -
     inf), +-inf and finite outputs far beyond cost_position's 30 m, all within 30
