@@ -18,16 +18,14 @@ def run_identification_experiment(
     *,
     seed: int = 0,
     amplitude: float = 0.7,
-    hold: int = 2,
-    feedback_gain: float = 30.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Run the paper's identification experiment (Figure 5) on an eha_gym env.
 
-    ``u(k) = amplitude e(k) - feedback_gain (y_m(k) - y_m(0))`` with ``e`` a random
-    binary sequence held ``hold`` samples (``np.random.default_rng(seed)``) and
-    ``y_m`` the measured position: the weak proportional feedback keeps a
-    near-integrating rod inside its stroke (the paper's "regulator in the EHA
-    system"). One full episode of the env (50 s at 50 ms by default).
+    ``u(k) = amplitude e(k) - 30 (y_m(k) - y_m(0))`` with ``e`` a random binary
+    sequence held 2 samples (``np.random.default_rng(seed)``) and ``y_m`` the
+    measured position: the weak proportional feedback keeps a near-integrating rod
+    inside its stroke (the paper's "regulator in the EHA system"). One full episode
+    of the env (50 s at 50 ms by default).
 
     Returns
     -------
@@ -40,17 +38,12 @@ def run_identification_experiment(
     base = env.unwrapped
     obs, info = env.reset(seed=seed)
     n = int(base.max_steps)
-    levels = rng.choice(np.array([-1.0, 1.0]), size=n // max(hold, 1) + 1)
-    e = np.repeat(levels, max(hold, 1))[:n]
+    e = np.repeat(rng.choice(np.array([-1.0, 1.0]), size=n // 2 + 1), 2)[:n]
     y0 = info["measured_position"]
     us, ys = [], []
     y = y0
     for k in range(n):
-        u = float(
-            np.clip(
-                amplitude * e[k] - feedback_gain * (y - y0), -base.u_max, base.u_max
-            )
-        )
+        u = float(np.clip(amplitude * e[k] - 30.0 * (y - y0), -base.u_max, base.u_max))
         ys.append(y)
         obs, _, terminated, truncated, info = env.step(np.array([u / base.u_max]))
         us.append(info["valve_voltage"])
@@ -75,9 +68,7 @@ def identify_offline_model(
 
     The fit is on the position's deviation from its start, ``y - y(0)`` (a model
     without an intercept cannot carry the 75 mm offset), by instrumental variables:
-    under the sensor's white noise least squares is biased (at 50 um on
-    EHA-Physical-v1 its third pole lies at -0.33 to -0.39 over seeds 0-9, IV's at
-    0.05-0.21, the noise-free 0.124; ``docs/PHYSICAL.md``).
+    under the sensor's white noise least squares is biased (docs/DESIGN.md).
 
     Parameters
     ----------
@@ -90,9 +81,7 @@ def identify_offline_model(
     method : {"arx", "iv"}, default "iv"
         Estimator (:func:`~baselines.identification.fit_model`).
     amplitude : float, default 2.0
-        Excitation amplitude of the experiment, V (at 0.7 V and 50 um noise the
-        valve's and the filter's poles merge into a complex pair on 4 of seeds
-        0-9).
+        Excitation amplitude of the experiment, V (docs/PHYSICAL.md).
     **env_kwargs
         Passed to ``gym.make``.
 

@@ -11,8 +11,8 @@ Three modules: the parameters (:mod:`eha_gym.core.hydraulic_params`), the physic
 (:mod:`eha_gym.core.hydraulic_physics`: the state, the equations and the integrator,
 as pure functions on floats that numba compiles where it is installed), and this
 one, the sampled plant (:class:`HydraulicPlant`: schedules and drifts of the
-parameters, the position sensor, the episode's end) with the initial state, the
-identification experiment and the reference ARX model.
+parameters, the position sensor, the episode's end) with the initial state and the
+reference ARX model of the identification experiment.
 
 Episode end (:class:`PlantFailure`): an impact on a stop faster than
 ``max_impact_velocity`` (an uncushioned cylinder's limit) or a chamber pressure
@@ -79,7 +79,6 @@ __all__ = [
     "Severity",
     "chamber_pressures",
     "default_schedule",
-    "identification_experiment",
     "initial_state",
     "oil_volumes",
     "reference_arx",
@@ -456,52 +455,36 @@ class HydraulicPlant(rig.RigPlant):
 # ------------------------------------------------------------------ identification
 
 
-def identification_experiment(
-    params: HydraulicParams,
-    *,
-    dt: float = 0.05,
-    n_samples: int = 1000,
-    amplitude: float = 2.0,
-    hold: int = 2,
-    feedback_gain: float = 30.0,
-    position: float = 0.075,
-    substeps: int = DEFAULT_SUBSTEPS,
-    seed: int = 0,
-) -> tuple[FloatArray, FloatArray]:
-    """The paper's offline identification experiment on the v1 rig (50 s at 50 ms).
-
-    ``u(k) = amplitude e(k) - feedback_gain (y(k) - position)``, ``e`` a random
-    +-1 sequence switching with probability 1/2 every ``hold`` samples, seeded by
-    ``seed``; the weak position feedback keeps the integrating rod inside the
-    stroke (the paper's "regulator in the EHA system"); ``substeps`` as
-    :class:`HydraulicPlant`'s.
-
-    Returns
-    -------
-    u : ndarray, shape (N,)
-        Valve voltage over ``[k dt, (k+1) dt)``, V.
-    y : ndarray, shape (N,)
-        Measured rod position (:meth:`HydraulicPlant.measure`, no noise) at ``k dt``, m.
-    """
-    plant = HydraulicPlant(params, dt=dt, substeps=substeps, initial_position=position)
-    prbs = (n_samples, amplitude, hold, seed)
-    u_max = params.rated_voltage
-    return rig.identification_loop(
-        plant, prbs, position, feedback_gain, u_max, measure=plant.measure
-    )
-
-
 @lru_cache(maxsize=64)
 def _reference_arx_cached(params: HydraulicParams, dt: float) -> tuple[float, ...]:
-    u, y = identification_experiment(params, dt=dt)
+    """:func:`~eha_gym.core.arx_fit.fit_arx3` of the paper's identification experiment.
+
+    1000 samples of ``u(k) = clip(2 e(k) - 30 (y_m(k) - 0.075), +-rated_voltage)``,
+    ``e`` a random +-1 sequence switching with probability 1/2 every 2 samples
+    (``default_rng(0)``), ``y_m`` the plant's noise-free sensor reading: the weak
+    position feedback keeps the integrating rod inside the stroke (the paper's
+    "regulator in the EHA system"; docs/PHYSICAL.md).
+    """
+    n, hold, position, u_max = 1000, 2, 0.075, params.rated_voltage
+    plant = HydraulicPlant(params, dt=dt, initial_position=position)
+    rng = np.random.default_rng(0)
+    e = np.repeat(np.where(rng.random(n // hold) < 0.5, -1.0, 1.0), hold)
+    y = np.empty(n)
+    u = np.empty(n)
+    y[0] = plant.measure(plant.reset(), 0)
+    for k in range(n):
+        u[k] = min(max(2.0 * e[k] - 30.0 * (y[k] - position), -u_max), u_max)
+        yk1 = plant.step(u[k])
+        if k + 1 < n:
+            y[k + 1] = plant.measure(yk1, k + 1)
     return tuple(float(t) for t in fit_arx3(u, y))
 
 
 def reference_arx(params: HydraulicParams, dt: float = 0.05) -> FloatArray:
     """Third-order ARX ``[a1, a2, a3, b1, b2, b3]`` identified from ``params``.
 
-    :func:`eha_gym.core.arx_fit.fit_arx3` on :func:`identification_experiment`
-    (cached per ``(params, dt)``; ~0.3 s the first time).
+    :func:`eha_gym.core.arx_fit.fit_arx3` on the paper's identification experiment
+    (cached per ``(params, dt)``).
     """
     rig.check_substeps(dt, 1)
     return np.array(_reference_arx_cached(params, float(dt)))

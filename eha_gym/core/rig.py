@@ -1,9 +1,9 @@
-"""Checks, schedules and the identification loop of the rig plant (not its physics).
+"""Checks and schedules of the rig plant (not its physics).
 
 The physics of ``EHA-Physical-v1`` is :mod:`eha_gym.core.hydraulic_physics`; this
 module holds what the plant and the batch functions around it use besides: the
-argument checks, the cylinder's geometry, the timing and state of the sampled plant,
-the identification experiment loop and the reference-model schedule.
+argument checks, the cylinder's geometry, the timing and state of the sampled plant
+and the reference-model schedule.
 """
 
 from __future__ import annotations
@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import fields
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -27,7 +27,6 @@ __all__ = [
     "check_position",
     "check_substeps",
     "coerce_real_fields",
-    "identification_loop",
     "reference_schedule",
     "stack_rows",
     "timed_pairs",
@@ -203,59 +202,6 @@ def timed_pairs(
 def stack_rows(cls: Callable[..., Any], rows: Iterable[Sequence[Any]]) -> Any:
     """``cls`` of float arrays, one per field, stacked from equal-length ``rows``."""
     return cls(*(np.array(col, dtype=np.float64) for col in zip(*rows, strict=True)))
-
-
-class _Plant(Protocol):
-    def reset(self, rng: np.random.Generator | None = None) -> float: ...
-
-    def step(self, u: float) -> float: ...
-
-
-def identification_loop(
-    plant: _Plant,
-    prbs: tuple[int, float, int, int],
-    position: float,
-    feedback_gain: float,
-    u_max: float,
-    measure: Callable[[float, int], float] | None = None,
-) -> tuple[FloatArray, FloatArray]:
-    """The identification experiment of both rig models on a built ``plant``.
-
-    ``u(k) = clip(amplitude e(k) - feedback_gain (y(k) - position), +-u_max)`` with
-    ``e`` a random +-1 sequence switching with probability 1/2 every ``hold``
-    samples (``np.random.default_rng(seed)``), ``prbs = (n_samples, amplitude,
-    hold, seed)``; ``position`` in m, ``feedback_gain`` in V/m, ``u_max`` in V.
-
-    ``measure(y, k)``, if given, is the position sensor: the loop feeds back and
-    records ``measure(y(k), k)`` instead of the true position.
-
-    Returns
-    -------
-    (u, y) : two ndarrays of shape (n_samples,)
-        The command held over ``[k dt, (k+1) dt)`` (V) and the (measured) position
-        at ``k dt`` (m).
-    """
-    n_samples, amplitude, hold, seed = prbs
-    if n_samples < 4:
-        raise ValueError(f"n_samples must be >= 4, got {n_samples!r}")
-    if hold < 1:
-        raise ValueError(f"hold must be >= 1, got {hold!r}")
-    rng = np.random.default_rng(seed)
-    n_switch = -(-n_samples // hold)
-    e = np.repeat(np.where(rng.random(n_switch) < 0.5, -1.0, 1.0), hold)[:n_samples]
-    y = np.empty(n_samples)
-    u = np.empty(n_samples)
-    y[0] = plant.reset(rng)
-    if measure is not None:
-        y[0] = measure(y[0], 0)
-    for k in range(n_samples):
-        u[k] = min(
-            max(amplitude * e[k] - feedback_gain * (y[k] - position), -u_max), u_max
-        )
-        yk1 = plant.step(u[k])
-        if k + 1 < n_samples:
-            y[k + 1] = yk1 if measure is None else measure(yk1, k + 1)
-    return u, y
 
 
 def reference_schedule(
