@@ -17,11 +17,20 @@ from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
 from baselines.identification.experiments import run_identification_experiment
 from baselines.identification.instrumental import fit_model
 from eha_gym.core.arx_fit import arx_least_squares
+from eha_gym.core.hydraulics import (
+    FAULT_SEVERITIES,
+    SCENARIO_FAMILIES,
+    HydraulicParams,
+    HydraulicPlant,
+    model_change,
+    reference_arx,
+)
 
 __all__ = [
     "family_lines",
@@ -40,10 +49,6 @@ ORDERS = (1, 2, 3, 4, 5)
 
 def experiment(params: Any, amplitude: float, noise: float, seed: int) -> Any:
     """(u, y - y(0)) of the identification experiment on EHA-Physical-v1."""
-    import gymnasium as gym
-
-    import eha_gym  # noqa: F401
-
     env = gym.make("EHA-Physical-v1", schedule=params, measurement_noise_std=noise)
     u, y = run_identification_experiment(env, seed=seed, amplitude=amplitude)
     return u, y - y[0]
@@ -110,8 +115,6 @@ def fmt_fit(value: float) -> str:
 
 def table1_lines(amplitude: float, noise: float, seed: int) -> list[str]:
     """Table 1 of the nominal rig: loss, validation fit and FPE by order."""
-    from eha_gym.core.hydraulics import HydraulicParams
-
     nominal = HydraulicParams()
     u0, iv = fits(nominal, amplitude, noise, seed, "iv")
     _, ls = fits(nominal, amplitude, noise, seed, "arx")
@@ -137,8 +140,6 @@ def table1_lines(amplitude: float, noise: float, seed: int) -> list[str]:
 
 def poles_lines(amplitude: float, noise: float) -> list[str]:
     """The order-3 poles of seeds 0-9 against H's and the rig's elements."""
-    from eha_gym.core.hydraulics import HydraulicParams, reference_arx
-
     p = HydraulicParams()
     by_hand = (
         1.0,
@@ -177,8 +178,6 @@ def poles_lines(amplitude: float, noise: float) -> list[str]:
 
 def speed_ratio(params: Any, u: float) -> float:
     """Steady extension over retraction speed at ``+-u`` volts (0.8 s from rest)."""
-    from eha_gym.core.hydraulics import HydraulicPlant
-
     speeds = []
     for sign in (1.0, -1.0):
         plant = HydraulicPlant(params, initial_position=0.075 - 0.05 * sign)
@@ -197,8 +196,6 @@ def sweep_lines(
     pairs: Sequence[int],
 ) -> list[str]:
     """Validation fits of orders 2-5 against load (kg), supply (bar), seed pair."""
-    from eha_gym.core.hydraulics import HydraulicParams
-
     cases = [(s, "arx", True) for s in pairs] + [(s, "iv", True) for s in pairs]
     cases.append((pairs[0], "arx", False))
     name = {"arx": "least squares", "iv": "IV"}
@@ -243,9 +240,6 @@ def sweep_lines(
 
 def sensor_lines() -> list[str]:
     """The true and the measured position under the paper's fixed controller."""
-    import gymnasium as gym
-
-    import eha_gym  # noqa: F401
     from baselines.control.fixed import FixedPolePlacementController
 
     lines = [
@@ -281,53 +275,38 @@ def sensor_lines() -> list[str]:
     return lines
 
 
+def _change(params: HydraulicParams) -> float:
+    """The identified model's change from the nominal rig's (``model_change``), %."""
+    return 100 * model_change(reference_arx(HydraulicParams()), reference_arx(params))
+
+
 def family_lines() -> list[str]:
     """The identified model's change under each change family (noise-free)."""
-    from eha_gym.core.hydraulics import (
-        SCENARIO_FAMILIES,
-        HydraulicParams,
-        model_change,
-        reference_arx,
-    )
-
     nominal = HydraulicParams()
-    th0 = reference_arx(nominal)
-    lines = ["| family | change | step response | identified poles |"]
-    lines += [
+    poles0 = fmt_poles(poles_and_gain(reference_arx(nominal))[0])
+    lines = [
+        "| family | change | step response | identified poles |",
         "|---|---|---:|---|",
-        f"| (nominal) | | | {fmt_poles(poles_and_gain(th0)[0])} |",
     ]
+    lines.append(f"| (nominal) | | | {poles0} |")
     for name, (what, make) in SCENARIO_FAMILIES.items():
-        th = reference_arx(make(nominal))
-        change = 100 * model_change(th0, th)
-        lines.append(
-            f"| `{name}` | {what} | {change:.1f} % | "
-            f"{fmt_poles(poles_and_gain(th)[0])} |"
-        )
+        params = make(nominal)
+        poles = fmt_poles(poles_and_gain(reference_arx(params))[0])
+        lines.append(f"| `{name}` | {what} | {_change(params):.1f} % | {poles} |")
     return lines
 
 
 def severity_lines() -> list[str]:
     """The identified model's change at both ends of each severity range."""
-    from eha_gym.core.hydraulics import (
-        FAULT_SEVERITIES,
-        HydraulicParams,
-        model_change,
-        reference_arx,
-    )
-
     nominal = HydraulicParams()
-    th0 = reference_arx(nominal)
     lines = ["| family | range | severity | model change at its two ends |"]
     lines.append("|---|---|---|---:|")
     for name, ranges in FAULT_SEVERITIES.items():
         for sev in ranges:
-            ends = [
-                100 * model_change(th0, reference_arx(replace(nominal, **end)))
-                for end in (sev.mild, sev.severe)
-            ]
+            mild, severe = (
+                _change(replace(nominal, **e)) for e in (sev.mild, sev.severe)
+            )
             lines.append(
-                f"| `{name}` | {sev.label} | {sev.what} | "
-                f"{ends[0]:.1f} - {ends[1]:.1f} % |"
+                f"| `{name}` | {sev.label} | {sev.what} | {mild:.1f} - {severe:.1f} % |"
             )
     return lines
