@@ -10,7 +10,6 @@ existing module (see the reason); they pass once it is fixed.
 from __future__ import annotations
 
 import math
-import time
 
 import gymnasium as gym
 import numpy as np
@@ -564,54 +563,16 @@ def test_scripted_controllers_under_each_default_fault(fault, controller):
 
 
 # =============================================================== long runs
-def _random_action_run(env_id: str, n_steps: int, seed: int) -> dict[str, int]:
-    env = gym.make(env_id)
-    rng = np.random.default_rng(seed)
-    actions = rng.uniform(-1.2, 1.2, size=(n_steps, 1)).astype(np.float32)
-    obs, info = env.reset(seed=seed)
-    resets = terminations = bad = 0
-    for a in actions:
-        obs, r, term, trunc, info = env.step(a)
-        if not (np.all(np.isfinite(obs)) and math.isfinite(r)):
-            bad += 1
-        if not math.isfinite(info["position"]):
-            bad += 1
-        if term or trunc:
-            terminations += term
-            resets += 1
-            obs, info = env.reset()
-    return {
-        "steps": n_steps,
-        "resets": resets,
-        "terminations": terminations,
-        "bad": bad,
-    }
-
-
-def _stc_episodes(n: int) -> dict[str, int]:
-    env = gym.make("EHA-Random-v0")
-    ctrl = SelfTuningController(env=env)
-    terms = bad = 0
-    for seed in range(n):
-        traj = rollout(env, ctrl, seed=seed)
-        terms += traj.terminated
-        arrays = (traj.position, traj.voltage, traj.reward, traj.theta_hat)
-        bad += sum(int(not np.all(np.isfinite(x))) for x in arrays)
-    return {"episodes": n, "terminations": terms, "bad": bad}
-
-
 def _long_run(n_steps: int, n_episodes: int) -> None:
-    t0 = time.perf_counter()
-    for env_id in ("EHA-v0", "EHA-Random-v0"):  # n_steps in all, half on each
-        res = _random_action_run(env_id, n_steps // 2, seed=0)
-        print(f"\n{env_id}: {res}")
-        assert res["bad"] == 0 and res["resets"] > 0
-    t1 = time.perf_counter()
-    res = _stc_episodes(n_episodes)
-    t2 = time.perf_counter()
-    print(f"\nself-tuning on EHA-Random-v0: {res}")
-    print(f"random actions {t1 - t0:.1f} s, self-tuning episodes {t2 - t1:.1f} s")
-    assert res["bad"] == 0
+    """The long runs of scripts/reliability.py: no non-finite value anywhere."""
+    from baselines.benchmark.reliability import long_run_figures
+
+    res = long_run_figures(n_steps, n_episodes)
+    print(f"\n{res}")
+    for env_id in ("EHA-v0", "EHA-Random-v0"):
+        run = res[f"random_actions_{env_id}"]
+        assert run["non_finite"] == 0 and run["resets"] > 0
+    assert res["self_tuning_EHA-Random-v0"]["non_finite"] == 0
 
 
 def test_long_run_short_version():
