@@ -49,6 +49,12 @@ def identity_residual(A, B, F, G, T) -> tuple[np.ndarray, float]:
     return res, scale
 
 
+def closed_loop(d, A=A_H, B=B_PAPER):
+    """A F + B G of the design ``d`` on the plant (A, B), and its z-plane roots."""
+    char, _ = identity_residual(A, B, d.F, d.G, [0.0])
+    return char, np.roots(char)
+
+
 # --- the paper's values ------------------------------------------------------
 
 
@@ -77,11 +83,10 @@ def test_identity_for_paper_models(A: np.ndarray) -> None:
 
 def test_closed_loop_poles_are_roots_of_T() -> None:
     d = design_pole_placement(A_H, B_PAPER)
-    char = d.closed_loop_characteristic()
+    char, poles = closed_loop(d)
     # one pole at 0.8, the other four at the origin: compare coefficients,
     # not the (ill-conditioned) multiple root at 0
     np.testing.assert_allclose(char, [1, -0.8, 0, 0, 0, 0], atol=1e-9)
-    poles = d.closed_loop_poles()
     assert poles.size == 5
     assert np.min(np.abs(poles - 0.8)) < 1e-6
     assert np.sort(np.abs(poles))[-2] < 1e-3  # the other four near the origin
@@ -91,7 +96,7 @@ def test_custom_poles_placed() -> None:
     T = desired_polynomial(poles=[0.7, 0.5 + 0.2j, 0.5 - 0.2j])
     d = design_pole_placement(A_H, B_PAPER, T)
     np.testing.assert_allclose(
-        np.sort_complex(d.closed_loop_poles()),
+        np.sort_complex(closed_loop(d)[1]),
         np.sort_complex(np.array([0, 0, 0.7, 0.5 - 0.2j, 0.5 + 0.2j])),
         atol=1e-6,
     )
@@ -261,7 +266,7 @@ def test_integral_removes_steady_state_error_in_simulation() -> None:
     F, G, Kf = d.control_law_coefficients()
     y, u, v = simulate(A_HP, B_PAPER, F, G, Kf, np.full(400, 0.02))
     # H' under H's integral design: stable (checked by the poles) and y -> r
-    assert np.max(np.abs(d.closed_loop_poles(A_HP, B_PAPER))) < 1.0
+    assert np.max(np.abs(closed_loop(d, A_HP)[1])) < 1.0
     assert y[-1] == pytest.approx(0.02, rel=1e-6)
 
 
@@ -271,7 +276,6 @@ def test_integral_removes_steady_state_error_in_simulation() -> None:
 def test_fixed_design_on_H_prime() -> None:
     d = design_pole_placement(A_H, B_PAPER)
     char = np.convolve(A_HP, d.F) + np.convolve(B_PAPER, d.G)
-    np.testing.assert_allclose(d.closed_loop_characteristic(A_HP, B_PAPER), char)
     poles = np.roots(char)
     mods = np.sort(np.abs(poles))[::-1]
     # docs/PAPER_NOTES.md: 0.84, 0.647 +-, 0.363 +-

@@ -408,47 +408,6 @@ class PolePlacementDesign:
         object.__setattr__(self, "condition_number", float(self.condition_number))
         _check_monic(self.F, "F")
 
-    def closed_loop_characteristic(
-        self, A_true: npt.ArrayLike | None = None, B_true: npt.ArrayLike | None = None
-    ) -> FloatArray:
-        """Closed-loop characteristic polynomial ``A F + B G``.
-
-        Parameters
-        ----------
-        A_true, B_true : array_like, optional
-            Plant the controller is applied to; defaults to the design model
-            (then the result equals T, zero-padded).
-
-        Returns
-        -------
-        numpy.ndarray of float64, shape (max(deg A + deg F, deg B + deg G) + 1,)
-        """
-        A_ = self.A if A_true is None else as_poly(A_true, "A_true")
-        B_ = self.B if B_true is None else as_poly(B_true, "B_true")
-        AF, BG = np.convolve(A_, self.F), np.convolve(B_, self.G)
-        out = np.zeros(max(AF.size, BG.size))
-        out[: AF.size] += AF
-        out[: BG.size] += BG
-        return out
-
-    def closed_loop_poles(
-        self, A_true: npt.ArrayLike | None = None, B_true: npt.ArrayLike | None = None
-    ) -> npt.NDArray[np.complex128]:
-        """z-plane roots of :meth:`closed_loop_characteristic`.
-
-        Parameters
-        ----------
-        A_true, B_true : array_like, optional
-            Plant the controller is applied to; defaults to the design model.
-
-        Returns
-        -------
-        numpy.ndarray of complex128
-            Multiple roots at the origin are computed only to about
-            ``eps^(1/k)`` accuracy; compare polynomial coefficients instead.
-        """
-        return _roots(self.closed_loop_characteristic(A_true, B_true))
-
     def control_law_coefficients(self) -> RSTCoefficients:
         """Coefficients as plain floats, ready for :func:`rst_step`.
 
