@@ -237,8 +237,8 @@ class ModelSchedule:
     >>> s = paper_schedule()
     >>> [t for t, _ in s.entries]
     [0.0, 25.0]
-    >>> s.model_at(24.95).name, s.model_at(25.0).name
-    ('H (sign-consistent)', "H' (sign-consistent)")
+    >>> [m.name for _, m in s.entries]
+    ['H (sign-consistent)', "H' (sign-consistent)"]
     """
 
     entries: tuple[tuple[float, ARXModel], ...]
@@ -317,16 +317,6 @@ class ModelSchedule:
     def change_samples(self) -> tuple[int, ...]:
         """Sample indices of the changes (first ``k`` with ``k dt >= t``)."""
         return self._changes
-
-    def model_at(self, t: float) -> ARXModel:
-        """The model in force at time ``t`` [s]."""
-        current = self.entries[0][1]
-        for ti, m in self.entries:
-            if t + 1e-12 >= ti:
-                current = m
-            else:
-                break
-        return current
 
     def index_at_samples(self, n: int) -> np.ndarray:
         """For samples ``k = 0..n-1``, the index of the schedule entry in force."""

@@ -28,7 +28,6 @@ __all__ = [
     "check_substeps",
     "coerce_real_fields",
     "reference_schedule",
-    "stack_rows",
     "timed_pairs",
 ]
 
@@ -197,11 +196,6 @@ def timed_pairs(
         if not isinstance(x, kind):
             raise ValueError(f"schedule entry at t={t:g} is not {name}: {x!r}")
     return pairs
-
-
-def stack_rows(cls: Callable[..., Any], rows: Iterable[Sequence[Any]]) -> Any:
-    """``cls`` of float arrays, one per field, stacked from equal-length ``rows``."""
-    return cls(*(np.array(col, dtype=np.float64) for col in zip(*rows, strict=True)))
 
 
 def reference_schedule(
