@@ -403,7 +403,7 @@ def _old_step_solve(self, A, B, reference, y_past, u_past, a_prev, x0):
     """The MPC's step before the condensed cache: solve_tracking_qp every step."""
     return solve_tracking_qp(
         A, B, reference, u_max=self.u_max, **asdict(self.weights), y_past=y_past,
-        u_past=u_past, a_prev=a_prev, solver=self.solver, initial_guess=x0,
+        u_past=u_past, a_prev=a_prev, initial_guess=x0,
     )  # fmt: skip
 
 
@@ -479,25 +479,18 @@ def test_oracle_mpc_cost_is_above_the_clairvoyant_optimum(preview, monkeypatch):
     assert run_controller(env, mpc)[0] == pytest.approx(cost, rel=1e-12)
 
 
-def test_oracle_mpc_with_explicit_polynomials_and_evaluate_policy():
+def test_oracle_mpc_under_evaluate_policy():
     sb3_eval = pytest.importorskip("stable_baselines3.common.evaluation")
     env = gym.make("EHA-v0", preview_length=10, reward="cost")
-    env.reset(seed=0)
-    mpc_env = OracleMPCController(env=env)
-    A, B = env.unwrapped.plant_polynomials()
-    mpc_poly = OracleMPCController(
-        (A, B), observation_layout=env.unwrapped.observation_layout, max_steps=1000
-    )
-    cost_env, _ = run_controller(env, mpc_env)
+    cost_env, _ = run_controller(env, OracleMPCController(env=env))
     # SB3's loop: DummyVecEnv, batched observations, episode_start flags; its
     # float32 reward buffer limits the agreement to ~1e-6 (Monitor rounds to 1e-6)
-    mean, _ = sb3_eval.evaluate_policy(mpc_poly, env, n_eval_episodes=1, warn=False)
+    mpc = OracleMPCController(env=env)
+    mean, _ = sb3_eval.evaluate_policy(mpc, env, n_eval_episodes=1, warn=False)
     assert -mean == pytest.approx(cost_env, rel=1e-5)
 
 
 def test_oracle_mpc_input_errors():
-    with pytest.raises(ValueError, match="give schedule_polynomials"):
-        OracleMPCController()
     env = gym.make("EHA-v0")
     with pytest.raises(ValueError, match="horizon must be a positive integer"):
         OracleMPCController(env=env, horizon=0)

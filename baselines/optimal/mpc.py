@@ -14,8 +14,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from baselines.optimal.bound import env_polynomials
 from baselines.optimal.condensed import CondensedQP
-from baselines.optimal.qp import Solver, TrackingQPSolution, solve_tracking_qp
-from eha_gym.core.config import as_reward_weights
+from baselines.optimal.qp import TrackingQPSolution, solve_tracking_qp
 
 __all__ = ["OracleMPCController"]
 
@@ -31,39 +30,19 @@ class OracleMPCController:
 
     Parameters
     ----------
-    schedule_polynomials : tuple of ndarray, optional
-        ``(A, B)`` of shapes ``(N+1, na+1)``, ``(N+1, nb+1)``: row ``k`` is the model
-        producing ``y(k)`` (as ``env.plant_polynomials()``). If omitted, ``env`` is
-        required and the polynomials are read from it at the first ``predict`` of
-        each episode (after the env's reset), so per-episode random schedules are
-        followed.
-    env : gymnasium.Env, optional
-        The eha_gym env being controlled (wrapped or not); supplies, unless given
-        explicitly, the polynomials, ``u_max``, the reward weights, the observation
-        layout and the episode length.
+    env : gymnasium.Env
+        The eha_gym env being controlled (wrapped or not): its polynomials (read at
+        the first ``predict`` of each episode, after the env's reset, so random
+        schedules are followed), ``u_max``, reward weights, observation layout and
+        episode length.
     horizon : int, optional
         Prediction horizon (steps); default ``max(preview_length, 10)``. Near the end
-        of an episode of known length the horizon is cut at the last step.
-    u_max : float, optional
-        Command at ``|a| = 1`` (V); default ``env.u_max``, else 10.
-    reward_weights : RewardWeights or mapping, optional
-        Cost weights (``error_scale``, ``error_weight``, ``action_weight``,
-        ``action_rate_weight``); default ``env.reward_weights``, else the env's
-        defaults.
-    observation_layout : ObservationLayout, optional
-        Where reference, positions, actions and preview sit in the observation;
-        default ``env.observation_layout``. Required without ``env``.
-    max_steps : int, optional
-        Episode length; default ``env.max_steps``, else unknown (horizon never cut).
-    solver : {"auto", "clarabel", "dense"}, default "auto"
-        Passed to :func:`solve_tracking_qp` (``"auto"`` is the condensed active-set
-        solver for horizons up to ``DENSE_MAX_HORIZON``).
+        of the episode the horizon is cut at the last step.
 
     Raises
     ------
     ValueError
-        If neither ``schedule_polynomials`` nor ``env`` is given, or without an
-        observation layout, or for a non-positive horizon.
+        For a non-positive horizon.
 
     Notes
     -----
@@ -91,36 +70,9 @@ class OracleMPCController:
     ((1,), dtype('float32'))
     """
 
-    def __init__(
-        self,
-        schedule_polynomials: tuple[ArrayLike, ArrayLike] | None = None,
-        *,
-        env: Any = None,
-        horizon: int | None = None,
-        u_max: float | None = None,
-        reward_weights: Any = None,
-        observation_layout: Any = None,
-        max_steps: int | None = None,
-        solver: Solver = "auto",
-    ) -> None:
-        self.env = None if env is None else getattr(env, "unwrapped", env)
-        if schedule_polynomials is None and self.env is None:
-            raise ValueError("give schedule_polynomials=(A, B) or env")
-        self._fixed: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
-        if schedule_polynomials is not None:
-            A, B = (np.asarray(P, dtype=np.float64) for P in schedule_polynomials)
-            if A.ndim != 2 or B.ndim != 2 or A.shape[0] != B.shape[0]:
-                raise ValueError(
-                    "schedule_polynomials must be (A, B) of shapes (N+1, na+1) and "
-                    f"(N+1, nb+1), got {A.shape} and {B.shape}"
-                )
-            self._fixed = (A, B)
-        layout = observation_layout
-        if layout is None and self.env is not None:
-            layout = self.env.observation_layout
-        if layout is None:
-            raise ValueError("give observation_layout (or env)")
-        self.layout = layout
+    def __init__(self, env: Any, *, horizon: int | None = None) -> None:
+        self.env = getattr(env, "unwrapped", env)
+        self.layout = layout = self.env.observation_layout
         self._position_scale = float(layout.position_scale)
         self.preview_length = layout.preview.stop - layout.preview.start
         self.history_length = layout.position.stop - layout.position.start
@@ -129,17 +81,10 @@ class OracleMPCController:
         if int(horizon) != horizon or horizon < 1:
             raise ValueError(f"horizon must be a positive integer, got {horizon!r}")
         self.horizon = int(horizon)
-        if u_max is None:
-            u_max = self.env.u_max if self.env is not None else 10.0
-        self.u_max = float(u_max)
-        if reward_weights is None and self.env is not None:
-            reward_weights = self.env.reward_weights
-        #: The cost weights (the env's, or its defaults).
-        self.weights = as_reward_weights(reward_weights)
-        if max_steps is None and self.env is not None:
-            max_steps = self.env.max_steps
-        self.max_steps = None if max_steps is None else int(max_steps)
-        self.solver: Solver = solver
+        self.u_max = float(self.env.u_max)
+        #: The env's cost weights.
+        self.weights = self.env.reward_weights
+        self.max_steps = int(self.env.max_steps)
         self.reset()
 
     def reset(self) -> None:
@@ -155,16 +100,8 @@ class OracleMPCController:
 
     def _start_episode(self) -> None:
         self.reset()
-        if self._fixed is not None:
-            self._models = self._fixed
-        else:
-            self._models = env_polynomials(self.env)
-        A, B = self._models
-        y0, u0 = (
-            self.env.initial_history()
-            if self.env is not None
-            else (np.zeros(A.shape[1] - 1), np.zeros(max(B.shape[1] - 2, 0)))
-        )
+        self._models = env_polynomials(self.env)
+        y0, u0 = self.env.initial_history()
         # records, most recent first: y(-1), y(-2), ... and a(-1), a(-2), ...
         self._y_rec = [float(v) for v in np.asarray(y0)[1:]]
         self._a_rec = [float(v) / self.u_max for v in np.asarray(u0)]
@@ -209,7 +146,7 @@ class OracleMPCController:
             obs, A_full.shape[1] - 1, B_full.shape[1] - 1
         )
         H = self.horizon
-        if self.max_steps is not None and k < self.max_steps:
+        if k < self.max_steps:
             H = min(H, self.max_steps - k)
         rows = np.minimum(np.arange(k + 1, k + 1 + H), A_full.shape[0] - 1)
         sol = self._solve(
@@ -241,24 +178,16 @@ class OracleMPCController:
         a_prev: float,
         initial_guess: NDArray[np.float64] | None,
     ) -> TrackingQPSolution:
-        """One step's QP (:class:`CondensedQP` per model window, else the QP call).
-
-        ``"auto"`` and ``"dense"`` condense each distinct window of rows once; other
-        solvers, or rows the dense solver does not take, call
-        :func:`solve_tracking_qp`.
-        """
-        qp: CondensedQP | None = None
-        if self.solver in ("auto", "dense"):
-            key = (A.tobytes(), B.tobytes(), A.shape, B.shape)
-            if key not in self._condensed:
-                self._condensed[key] = CondensedQP.build(A, B, self.u_max, self.weights)
-            qp = self._condensed[key]
+        """One step's QP: :class:`CondensedQP` per window of rows, else the QP call."""
+        key = (A.tobytes(), B.tobytes(), A.shape, B.shape)
+        if key not in self._condensed:
+            self._condensed[key] = CondensedQP.build(A, B, self.u_max, self.weights)
+        qp = self._condensed[key]
         if qp is not None:
             return qp.solve(reference, y_past, u_past, a_prev, initial_guess)
         return solve_tracking_qp(
             A, B, reference, u_max=self.u_max, **asdict(self.weights), y_past=y_past,
-            u_past=u_past, a_prev=a_prev, solver=self.solver,
-            initial_guess=initial_guess,
+            u_past=u_past, a_prev=a_prev, initial_guess=initial_guess,
         )  # fmt: skip
 
     def _check_observation(self, observation: ArrayLike) -> tuple[NDArray[Any], bool]:
