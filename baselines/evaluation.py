@@ -233,7 +233,6 @@ def rollout(
     seed: int | None = None,
     options: dict[str, Any] | None = None,
     deterministic: bool = True,
-    T: np.ndarray | None = None,
 ) -> Trajectory:
     """Run ``policy`` for one episode of ``env`` and record everything.
 
@@ -250,9 +249,9 @@ def rollout(
         ``env.reset`` options.
     deterministic : bool
         Passed to ``predict``.
-    T : array_like, optional
-        Desired polynomial for ``y_m`` (default the policy's ``T``; without either,
-        ``y_m`` is None and the model-following metrics are NaN).
+
+    The model-following output ``y_m`` uses the policy's desired polynomial ``T``
+    (without one, ``y_m`` is None and the model-following metrics are NaN).
     """
     obs, info = env.reset(seed=seed, options=options)
     if hasattr(policy, "reset"):
@@ -289,7 +288,7 @@ def rollout(
         k,
         base.change_times,
         base.dt,
-        T if T is not None else getattr(policy, "T", None),
+        getattr(policy, "T", None),
         resets,
         terminated=bool(terminated),
         termination_reason=reason,

@@ -370,8 +370,6 @@ def test_clairvoyant_optimum_rejects_non_arx_and_bad_kwargs():
 
     with pytest.raises(ValueError, match="needs an ARX plant"):
         clairvoyant_optimum(PhysicsEnv())
-    with pytest.raises(TypeError, match=r"\['u_max'\]"):
-        clairvoyant_optimum(gym.make("EHA-v0"), u_max=5.0)
 
 
 # ------------------------------------------------------------------------- the MPC

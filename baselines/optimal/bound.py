@@ -18,11 +18,9 @@ from eha_gym.core.config import as_reward_weights
 
 __all__ = ["clairvoyant_optimum", "env_polynomials"]
 
+
 #: Keywords of :func:`solve_tracking_qp` that :func:`clairvoyant_optimum` passes on;
 #: the plant, reference, weights and initial state always come from the env.
-_SOLVER_KEYWORDS = frozenset({"tol", "solver", "initial_guess"})
-
-
 def env_polynomials(env: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """``env.plant_polynomials()`` as float64 arrays (ValueError: no ARX plant)."""
     try:
@@ -45,7 +43,6 @@ def clairvoyant_optimum(
     *,
     seed: int | None = None,
     options: dict[str, Any] | None = None,
-    **qp_kwargs: Any,
 ) -> TrackingQPSolution:
     """Lowest possible cost of one episode of an eha_gym env (the clairvoyant bound).
 
@@ -61,9 +58,6 @@ def clairvoyant_optimum(
         Seed of the episode (as in ``env.reset(seed=seed)``).
     options : dict, optional
         Reset options of the episode.
-    **qp_kwargs
-        Solver options of :func:`solve_tracking_qp`: ``tol``, ``solver``,
-        ``initial_guess``.
 
     Returns
     -------
@@ -75,8 +69,6 @@ def clairvoyant_optimum(
     ------
     ValueError
         If the env's plant is not ARX or its attributes are malformed.
-    TypeError
-        If ``qp_kwargs`` holds anything other than the solver options.
     RuntimeError
         If the solver fails, or the optimal trajectory leaves ``position_limit``
         (the episode would terminate, and the bound would not apply).
@@ -100,21 +92,13 @@ def clairvoyant_optimum(
     >>> opt.actions.shape, opt.cost > 0
     ((1000,), True)
     """
-    bad = set(qp_kwargs) - _SOLVER_KEYWORDS
-    if bad:
-        raise TypeError(
-            f"clairvoyant_optimum() got keyword(s) {sorted(bad)} it does not pass on; "
-            f"the plant, reference and weights come from the env, only "
-            f"{sorted(_SOLVER_KEYWORDS)} are accepted"
-        )
     e = copy.deepcopy(getattr(env, "unwrapped", env))
     e.reset(seed=seed, options=options)
     A, B, ref = _episode_rows(e)
     y_past, u_past = e.initial_history()
     w = as_reward_weights(e.reward_weights)
     sol = solve_tracking_qp(A, B, ref, u_max=float(e.u_max), **asdict(w),
-                            y_past=y_past, u_past=u_past, a_prev=0.0,
-                            **qp_kwargs)  # fmt: skip
+                            y_past=y_past, u_past=u_past, a_prev=0.0)  # fmt: skip
     _check_within_limit(sol, getattr(e, "position_limit", None))
     return sol
 
