@@ -138,7 +138,6 @@ def test_fit_arx_recovers_noise_free_model_exactly(model):
     assert f.N == 1000 - max(na, nb) and f.start == max(na, nb)
     assert np.max(np.abs(f.residuals)) < 1e-9 * np.max(np.abs(y))
     assert f.fit_percent(y, u) == pytest.approx(100.0, abs=1e-6)
-    assert f.fit_percent(y, u, kind="prediction") == pytest.approx(100.0, abs=1e-6)
 
 
 @pytest.mark.parametrize("nk", [0, 2, 3])
@@ -208,7 +207,7 @@ def test_fit_arx_noisy_estimates_within_standard_errors_and_se_matches_monte_car
     assert np.all(bias < 4 * spread / math.sqrt(100)), bias
 
 
-def test_simulate_and_predict_against_explicit_recursions():
+def test_simulate_against_explicit_recursions():
     A, B = A_H, B_H
     rng = np.random.default_rng(9)
     u = prbs(300, rng)
@@ -220,32 +219,13 @@ def test_simulate_and_predict_against_explicit_recursions():
     np.testing.assert_allclose(f.simulate(u, y0=y_true[:3]), y_true, atol=1e-8)
     assert np.max(np.abs(f.simulate(u) - y_true)) > 0.1
     assert f.fit_percent(y_true, u) == pytest.approx(100.0, abs=1e-6)
-    assert f.fit_percent(y_true, u, initial="zero") < 99.0
-    # One-step prediction equals phi(k)' theta from the loop regressor.
-    yn = y_true + 0.01 * rng.standard_normal(300)
-    pred = f.predict(yn, u)
-    np.testing.assert_allclose(
-        pred[3:], _loop_regressor(yn, u, 3, 3, 1, 3) @ f.theta, atol=1e-12
-    )
     with pytest.raises(ValueError, match="y0 must not be longer than u"):
         f.simulate(u[:2], y0=u[:3])
-    with pytest.raises(ValueError, match="kind must be 'simulation' or 'prediction'"):
-        f.fit_percent(yn, u, kind="sim")  # type: ignore[arg-type]
-    with pytest.raises(ValueError, match="initial must be 'data' or 'zero'"):
-        f.fit_percent(yn, u, initial="est")  # type: ignore[arg-type]
 
 
-def test_poles_and_zeros_of_H():
+def test_fit_is_read_only():
     u = prbs(500, np.random.default_rng(0))
     f = fit_arx(signal.lfilter(B_H, A_H, u), u, 3, 3)
-    # Values from docs/PAPER_NOTES.md (sign-consistent H).
-    np.testing.assert_allclose(
-        np.sort(f.poles().real), [0.1249, 0.7185, 0.9976], atol=1e-4
-    )
-    np.testing.assert_allclose(np.abs(f.poles().imag), 0.0, atol=1e-6)
-    z = f.zeros()
-    assert z.shape == (2,)
-    np.testing.assert_allclose(np.abs(z), 0.708, atol=1e-3)
     assert isinstance(f, ARXFit)
     with pytest.raises(ValueError, match="read-only"):
         f.theta[0] = 1.0

@@ -7,10 +7,10 @@ import inspect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from scipy import signal
 
 from baselines.identification import criteria
@@ -143,107 +143,33 @@ class ARXFit:
             out[m:] = signal.lfilter(self.B, self.A, ua[m:], zi=zi)[0]
         return out
 
-    def predict(self, y: ArrayLike, u: ArrayLike) -> FloatArray:
-        r"""One-step-ahead prediction ``yhat(k) = phi(k)' theta``.
+    def fit_percent(self, y: ArrayLike, u: ArrayLike) -> float:
+        """Fit in percent of the simulated model on ``(y, u)`` (MATLAB's ``compare``).
 
-        Parameters
-        ----------
-        y : array_like, shape (N,)
-            Measured output.
-        u : array_like, shape (N,)
-            Input, same length.
-
-        Returns
-        -------
-        ndarray, shape (N,)
-            ``yhat = (1 - A) y + B u``, with signals taken as zero before ``k = 0``:
-            entries ``k >= n_init`` are exact one-step predictions, the first
-            ``n_init`` use zero pre-sample values.
+        The first ``n_init`` samples of ``y`` are the simulation's initial conditions
+        (:meth:`simulate`); the fit (:func:`~baselines.identification.fit_percent`) is
+        over samples ``n_init..N-1``, as the paper's Table 1. ``-inf`` where the
+        simulation diverges.
 
         Raises
         ------
         ValueError
-            If lengths differ or a value is not finite.
-
-        Notes
-        -----
-        .. math:: \hat y(k) = -\sum_{i=1}^{n_a} a_i y(k-i)
-                  + \sum_{j=1}^{n_b} b_j u(k - n_k - j + 1)
+            If the data are invalid or too short, or ``y`` is constant over the
+            compared samples.
         """
         ya = as_signal(y, "y")
         ua = as_signal(u, "u")
         same_length(ya, ua, "y", "u")
-        ar = np.concatenate(([0.0], -self.A[1:]))
-        return np.asarray(
-            signal.lfilter(ar, [1.0], ya) + signal.lfilter(self.B, [1.0], ua),
-            dtype=np.float64,
-        )
-
-    def fit_percent(
-        self,
-        y: ArrayLike,
-        u: ArrayLike,
-        kind: Literal["simulation", "prediction"] = "simulation",
-        initial: Literal["data", "zero"] = "data",
-    ) -> float:
-        """Fit in percent of the model on data ``(y, u)``.
-
-        Parameters
-        ----------
-        y, u : array_like, shape (N,)
-            Output and input (estimation or validation data).
-        kind : {"simulation", "prediction"}
-            Compare ``y`` with :meth:`simulate` (default, as the paper's Table 1 and
-            MATLAB's ``compare``) or with the one-step :meth:`predict`.
-        initial : {"data", "zero"}
-            ``"data"`` (default): the first ``n_init`` samples of ``y`` serve as
-            initial conditions and the fit is computed on samples
-            ``n_init..N-1``. ``"zero"``: zero initial conditions, fit on all
-            samples.
-
-        Returns
-        -------
-        float
-            ``100 (1 - ||y - yhat|| / ||y - mean(y)||)`` over the samples above
-            (see :func:`fit_percent`); ``-inf`` where the simulation diverges.
-
-        Raises
-        ------
-        ValueError
-            If ``kind`` or ``initial`` is unknown, the data are invalid or too
-            short, or ``y`` is constant over the compared samples.
-        """
-        if kind not in ("simulation", "prediction"):
-            raise ValueError(f"kind must be 'simulation' or 'prediction', got {kind!r}")
-        if initial not in ("data", "zero"):
-            raise ValueError(f"initial must be 'data' or 'zero', got {initial!r}")
-        ya = as_signal(y, "y")
-        ua = as_signal(u, "u")
-        same_length(ya, ua, "y", "u")
-        k0 = self.n_init if initial == "data" else 0
+        k0 = self.n_init
         if ya.size - k0 < 2:
             raise ValueError(
                 f"need at least {k0 + 2} samples for the fit, got {ya.size}"
             )
-        if kind == "prediction":
-            yhat = self.predict(ya, ua)
-        else:
-            with np.errstate(over="ignore", invalid="ignore"):
-                yhat = self.simulate(ua, ya[:k0] if initial == "data" else None)
+        with np.errstate(over="ignore", invalid="ignore"):
+            yhat = self.simulate(ua, ya[:k0])
         if not np.all(np.isfinite(yhat[k0:])):
             return -math.inf  # the model's simulation diverges (an unstable fit)
         return criteria.fit_percent(ya[k0:], yhat[k0:])
-
-    def poles(self) -> NDArray[np.complex128]:
-        """Poles: the roots of ``z^na A(z^-1)`` (``np.roots(A)``), shape (na,)."""
-        return np.roots(self.A).astype(np.complex128)
-
-    def zeros(self) -> NDArray[np.complex128]:
-        """Finite zeros: the roots of ``B`` read in descending powers of ``z``.
-
-        The ``nk`` delay samples are zeros at infinity and are not listed.
-        """
-        return np.roots(self.B).astype(np.complex128)
 
 
 class FitData(NamedTuple):
