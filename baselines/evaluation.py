@@ -112,16 +112,10 @@ def model_following_reference(
     for k in range(n):
         b, kf = bs[k], gains[k]
         acc = 0.0
-        if k >= nb and k >= nt:  # (the terms of the first samples are guarded)
-            for j in range(nb):
-                acc += kf * b[j] * r[k - 1 - j]
-            for i in range(1, nt):
-                acc -= t[i] * ym[k - i]
-        else:
-            for j in range(min(nb, k)):
-                acc += kf * b[j] * r[k - 1 - j]
-            for i in range(1, min(nt - 1, k) + 1):
-                acc -= t[i] * ym[k - i]
+        for j in range(min(nb, k)):
+            acc += kf * b[j] * r[k - 1 - j]
+        for i in range(1, min(nt - 1, k) + 1):
+            acc -= t[i] * ym[k - i]
         ym[k] = acc
     return np.array(ym)
 

@@ -413,8 +413,6 @@ def test_rst_step_plain_equals_difference_equation() -> None:
     assert (u, v) == (2.0, 10.0)
     u, v = rst_step((1.0,), (1.0,), 10.0, -1.0, [0.0], [], [], u_max=2.0)
     assert (u, v) == (-2.0, -10.0)
-    u, v = rst_step((1.0,), (1.0,), 10.0, -1.0, [0.0], [], [], u_max=2.0, u_min=0.0)
-    assert (u, v) == (0.0, -10.0)
 
 
 def test_rst_step_anti_windup_equals_difference_equation() -> None:

@@ -585,7 +585,6 @@ def rst_step(
     v_hist: Columns,
     *,
     u_max: float | None = None,
-    u_min: float | None = None,
     A_aw: Sequence[float] | None = None,
 ) -> tuple[Any, Any]:
     """One sample of the RST law, plain or in anti-windup form.
@@ -611,9 +610,7 @@ def rst_step(
     v_hist : sequence, length >= nF
         ``[v(k-1), v(k-2), ...]``: past controller outputs before saturation.
     u_max : float, optional
-        Upper saturation limit [V]; None for none.
-    u_min : float, optional
-        Lower saturation limit; default ``-u_max`` (None if u_max is None).
+        Saturation limit, ``|u| <= u_max`` [V]; None for none.
     A_aw : sequence of float, length nF + 1, optional
         Monic, stable anti-windup polynomial (see :func:`anti_windup_polynomial`;
         not re-validated here, for speed).
@@ -647,7 +644,7 @@ def rst_step(
     else:
         for i in range(1, len(F)):
             acc = acc + ((A_aw[i] - F[i]) * u_hist[i - 1] - A_aw[i] * v_hist[i - 1])
-    lo = -u_max if u_min is None and u_max is not None else u_min
+    lo = None if u_max is None else -u_max
     return _saturate(acc, lo, u_max), (
         acc if isinstance(acc, np.ndarray) else float(acc)
     )
