@@ -81,9 +81,8 @@ def check_algo(algo: str) -> str:
 def default_timesteps(algo: str, env_id: str = "EHA-v0") -> int:
     """Training budget (env steps): :data:`MATCHED_TIMESTEPS` for every algorithm.
 
-    Measured on a 2-core CPU (one core per run): PPO ~1,500-2,800 steps/s,
-    RecurrentPPO ~135, SAC ~160-190, TD3 ~110-280, so a run takes 2-60 min.
-    ``env_id`` is accepted for the callers that pass it (the budget is one).
+    ``env_id`` is accepted for the callers that pass it (the budget is one); the
+    training speeds are in ``models/README.md``.
 
     >>> default_timesteps("td3"), default_timesteps("ppo", "EHA-Random-v0")
     (300000, 300000)
@@ -171,28 +170,9 @@ def default_hyperparameters(algo: str, env_id: str = "EHA-v0") -> dict[str, Any]
 
     Notes
     -----
-    Starting points are rl-zoo3's tuned values for Pendulum-v1 (continuous control
-    of a lagged second-order plant with a quadratic cost, like this one): PPO
-    ``n_steps=1024, n_envs=4, gae_lambda=0.95, n_epochs=10, lr=1e-3,
-    clip_range=0.2``; SAC ``lr=1e-3``, TD3 Gaussian noise of std 0.1 and
-    ``learning_starts=1000``; RecurrentPPO on PendulumNoVel-v1 as PPO. Changes,
-    all documented in ``models/README.md``:
-
-    - ``gamma = 0.97`` (:data:`DEFAULT_GAMMA`) instead of 0.9: see its comment.
-    - Networks ``[64, 64]`` (LSTM of 32 units + ``[64]`` for RecurrentPPO): the
-      fixed pole-placement law is a linear function of the observation, so a small
-      network suffices, and each checkpoint stays well under 1 MB.
-    - PPO: 8 envs x 512 steps (4096 samples, four 1000-step episodes per update),
-      minibatches of 256; ``log_std_init = -1`` (std 0.37, i.e. 3.7 V): std 1 drives
-      the near-integrating plant to the safety bound in ~20 steps, which teaches
-      little; no gSDE (it made no difference on this plant in our trials and
-      complicates the deterministic evaluation).
-    - SAC/TD3: ``buffer_size = 100_000`` (all of a ~30k-step run), batches of 256,
-      ``learning_starts = 1000`` (one episode of random actions). SAC explores with
-      gSDE, ``log_std_init = -3`` (rl-zoo3's choice for its tuned continuous-control
-      envs): over 20k steps on EHA-v0 it reached a validation cost of 1239 against
-      3246 for ``gamma = 0.95, lr = 3e-4`` and 2209 for gSDE with ``gamma = 0.95``
-      (8162 for the plain Pendulum values at 30k steps).
+    Starting points are rl-zoo3's tuned values for Pendulum-v1 (PPO, SAC, TD3) and
+    PendulumNoVel-v1 (RecurrentPPO); the project's changes and the trials behind them
+    are in ``models/README.md`` ("Hyperparameters").
 
     Examples
     --------
