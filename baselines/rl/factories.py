@@ -17,8 +17,6 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import (
-    DummyVecEnv,
-    SubprocVecEnv,
     VecEnv,
     VecNormalize,
 )
@@ -106,10 +104,9 @@ def make_env(
     env_id: str = "EHA-v0",
     seed: int = 0,
     n_envs: int = 1,
-    normalize: bool | Mapping[str, Any] = True,
+    normalize: bool = True,
     *,
     gamma: float = DEFAULT_GAMMA,
-    vec_env_cls: type[DummyVecEnv] | type[SubprocVecEnv] | None = None,
     **env_kwargs: Any,
 ) -> VecEnv:
     """Build a training VecEnv: ``make_vec_env`` and ``VecNormalize``.
@@ -128,14 +125,11 @@ def make_env(
     n_envs : int
         Number of copies (a ``DummyVecEnv``: processes would cost more than they
         save, docs/SPEED.md).
-    normalize : bool or mapping
+    normalize : bool
         True: ``VecNormalize(norm_obs=True, norm_reward=False, clip_obs=10)``;
-        a mapping: ``VecNormalize`` arguments over those defaults (e.g.
-        ``{"norm_reward": True}``; its ``gamma`` defaults to ``gamma``); False: none.
+        False: none.
     gamma : float
-        Discount factor of the learner (for ``VecNormalize``'s reward statistics).
-    vec_env_cls : type, optional
-        ``DummyVecEnv`` (default) or ``SubprocVecEnv``.
+        Discount factor of the learner (``VecNormalize``'s ``gamma``).
     **env_kwargs
         Passed to ``gym.make`` (e.g. ``history_length=6``).
 
@@ -157,27 +151,12 @@ def make_env(
         n_envs=n_envs,
         seed=seed,
         env_kwargs=env_kwargs,
-        vec_env_cls=vec_env_cls,
     )
-    return _normalized(venv, normalize, gamma)
-
-
-def _normalized(
-    venv: VecEnv, normalize: bool | Mapping[str, Any], gamma: float
-) -> VecEnv:
-    if normalize is False:
+    if not normalize:
         return venv
-    kwargs: dict[str, Any] = {
-        "norm_obs": True,
-        "norm_reward": False,
-        "clip_obs": 10.0,
-        "gamma": float(gamma),
-    }
-    if isinstance(normalize, Mapping):
-        kwargs.update(normalize)
-    elif normalize is not True:
-        raise ValueError(f"normalize must be a bool or a mapping, got {normalize!r}")
-    return VecNormalize(venv, **kwargs)
+    return VecNormalize(
+        venv, norm_obs=True, norm_reward=False, clip_obs=10.0, gamma=float(gamma)
+    )
 
 
 def make_model(
