@@ -1,20 +1,6 @@
-"""The native vector env of the physical rig (``EHA-Physical-v1``).
+"""HydraulicVectorEnv: the native vector env of the physical rig (``EHA-Physical-v1``).
 
-:class:`HydraulicVectorEnv` is the native vector version of
-:class:`eha_gym.env.EHAEnv` with ``plant="physical"``: every rig is advanced by
-:func:`eha_gym.core.hydraulics.step_rows`, a loop over the rows calling the
-function the single env's plant calls
-(:func:`eha_gym.core.hydraulic_physics.step`), so env ``i``'s plant is its single
-env's bit for bit; everything else (actions, reference, reward through
-:mod:`eha_gym.core.task`, termination, truncation, noise, autoreset, seeding, info)
-is that of :class:`~eha_gym.vector_env.EHAVectorEnv`, so env ``i`` is the single env
-auto-reset the Gymnasium way (without noise; the noise is drawn as EHAVectorEnv's).
-
-The loop is compiled where numba is installed (``pip install eha-gym[fast]``, see
-:mod:`eha_gym.core.jit`); without numba (or with ``EHA_GYM_NUMBA=0``) it runs as
-Python, on floats.
-
-``gym.make_vec("EHA-Physical-v1", num_envs=N)`` builds it.
+The rig's loop is compiled where numba is installed (:mod:`eha_gym.core.jit`).
 """
 
 from __future__ import annotations
@@ -34,16 +20,16 @@ __all__ = ["HydraulicVectorEnv"]
 class HydraulicVectorEnv(EHAVectorEnv):
     r"""``num_envs`` independent copies of ``EHA-Physical-v1``, batched.
 
-    What :class:`~eha_gym.vector_env.EHAVectorEnv` specifies (spaces, autoreset
-    modes, seeding, batched info) holds; the plant of every env is the rig of
+    What :class:`~eha_gym.vector_env.EHAVectorEnv` specifies (spaces, autoreset,
+    seeding, batched info) holds; the plant of every env is the rig of
     :mod:`eha_gym.core.hydraulics`, starting at the single plant's initial state,
     and ``info["theta"]`` is the reference ARX model of the parameters in force,
     as in the single env. Every rig is advanced by
     :func:`~eha_gym.core.hydraulics.step_rows`, the period of the single env's
     :class:`~eha_gym.core.hydraulics.HydraulicPlant` row by row, with the
     coefficients the single plant has in force at each sample (a step or a drift
-    of any parameter, blended as the plant blends them).
-    Besides:
+    of any parameter, blended as the plant blends them), so env ``i``'s plant is its
+    single env's bit for bit. Besides:
 
     - the plant's own episode ends: an end-stop impact faster than
       ``max_impact_velocity`` or a chamber above ``pressure_rating`` terminates the

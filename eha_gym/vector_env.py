@@ -1,20 +1,11 @@
 """EHAVectorEnv: N electro-hydraulic actuator plants stepped as one batch.
 
-The native vector version of :class:`eha_gym.env.EHAEnv`, in the shape of Gymnasium's
-``CartPoleVectorEnv``: next-step autoreset, ``batch_space``'d spaces, per-env step
-counters. There is no copy of the physics or of the task here: every plant is advanced
-by :func:`eha_gym.core.dynamics.arx_output` and every reward is
+There is no copy of the physics or of the task here: every plant is advanced by
+:func:`eha_gym.core.dynamics.arx_output` and every reward is
 :func:`eha_gym.core.task.stage_cost`, on arrays with a batch axis, the functions the
 single env calls on floats; the settings are the single env's
-:class:`~eha_gym.core.config.EnvConfig`. Each env's schedule and reference live in
-the tables of :class:`~eha_gym.vector_tables.EpisodeTables` (this class's base);
-this module steps them.
-
-``gym.make_vec("EHA-v0", num_envs=N, vectorization_mode="vector_entry_point")`` builds
-it. Where an episode draws nothing (a fixed schedule, a deterministic reference, no
-noise: ``EHA-v0``), env ``i`` behaves exactly (bit for bit) like ``gym.make("EHA-v0",
-...)`` auto-reset the Gymnasium way; drawn episodes come from the vector env's own
-generator, from the single env's distributions.
+:class:`~eha_gym.core.config.EnvConfig`, each env's schedule and reference live in the
+tables of :class:`~eha_gym.vector_tables.EpisodeTables` (this class's base).
 """
 
 from __future__ import annotations
