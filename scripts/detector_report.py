@@ -6,11 +6,10 @@ every detector sees the same innovations of a RecursiveLeastSquares run on the d
 
 from __future__ import annotations
 
-import argparse
 import platform
-import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import gymnasium as gym
@@ -18,6 +17,7 @@ import numpy as np
 import scipy
 
 import eha_gym  # noqa: F401  (registers the envs)
+from baselines import cli
 from baselines.control.fixed import FixedPolePlacementController
 from baselines.estimation.change_detection import InnovationDetector
 from baselines.estimation.rls import RecursiveLeastSquares
@@ -33,7 +33,7 @@ def innovations(
     seed: int,
     noise: float,
     spikes: float,
-    args: argparse.Namespace,
+    args: Args,
     stationary: bool = False,
 ):
     """Closed-loop run, then RLS innovations ``(k, eps, phi, P)`` per sample."""
@@ -88,73 +88,32 @@ def summarise(rows):
     return false, hours, false / hours, d, missed
 
 
-def commit() -> str:
-    try:
-        cmd = ["git", "rev-parse", "--short", "HEAD"]
-        return subprocess.run(
-            cmd, capture_output=True, text=True, check=True
-        ).stdout.strip()
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
+@dataclass
+class Args:
+    """Command-line arguments of the detector report."""
 
-
-def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument(
-        "--seeds", type=int, default=100, help="number of seeds (0..N-1), default 100"
-    )
-    ap.add_argument(
-        "--noise",
-        type=float,
-        default=5e-5,
-        help="sensor noise std [m], default 5e-5 (50 um)",
-    )
-    ap.add_argument(
-        "--spike-probability",
-        type=float,
-        default=0.01,
-        help="per-sample spike probability of the spikes scenario, default 0.01",
-    )
-    ap.add_argument(
-        "--spike-amplitude",
-        type=float,
-        default=0.01,
-        help="spike size [m], default 0.01 (SensorSpikes' default)",
-    )
-    ap.add_argument(
-        "--p0",
-        type=float,
-        default=1.0,
-        help="RLS initial covariance (scalar), default 1.0",
-    )
-    ap.add_argument(
-        "--forgetting",
-        type=float,
-        default=0.99,
-        help="RLS forgetting factor, default 0.99",
-    )
-    ap.add_argument(
-        "--error-clip",
-        type=float,
-        default=3.0,
-        help="RLS error_clip in units of --noise (0: off), default 3",
-    )
-    ap.add_argument(
-        "--stationary-seconds",
-        type=float,
-        default=120.0,
-        help="length [s] of the extra no-change run per seed (false alarms only), default 120",
-    )
-    ap.add_argument(
-        "--out",
-        default="detector_results/DETECTORS.md",
-        help="markdown file to write; the published one: --out docs/DETECTORS.md",
-    )
-    return ap.parse_args(argv)
+    seeds: int = 100
+    """number of seeds (0..N-1)"""
+    noise: float = 5e-5
+    """sensor noise std [m] (50 um)"""
+    spike_probability: float = 0.01
+    """per-sample spike probability of the spikes scenario"""
+    spike_amplitude: float = 0.01
+    """spike size [m] (SensorSpikes' default)"""
+    p0: float = 1.0
+    """RLS initial covariance (scalar)"""
+    forgetting: float = 0.99
+    """RLS forgetting factor"""
+    error_clip: float = 3.0
+    """RLS error_clip in units of --noise (0: off)"""
+    stationary_seconds: float = 120.0
+    """length [s] of the extra no-change run per seed (false alarms only)"""
+    out: str = "detector_results/DETECTORS.md"
+    """markdown file to write; the published one: --out docs/DETECTORS.md"""
 
 
 def main(argv: list[str] | None = None) -> None:
-    args = parse_args(argv)
+    args = cli.Parser(Args, prog="detector_report.py", description=__doc__).parse(argv)
     t0 = time.time()
     lines = [
         "| scenario | detector | false alarms | exposure [h] | false alarms / h | delay median / p90 / max [samples] | missed |",
@@ -187,12 +146,11 @@ def main(argv: list[str] | None = None) -> None:
         f"- innovations: RecursiveLeastSquares from H, P0 = {args.p0:g} I, forgetting {args.forgetting:g}, error_clip {args.error_clip:g} x noise, on measured position and applied voltage",
         f"- spikes: SensorSpikes(probability={args.spike_probability:g}, amplitude={args.spike_amplitude:g} m)",
         f"- false alarms: alarms before the change, plus all alarms of a {args.stationary_seconds:g} s no-change run (change_time=None) per seed; exposure: that time over all seeds; delay: first alarm at or after the change (EHA-v0 runs), in 50 ms samples",
-        f"- commit {commit()}; python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, gymnasium {gym.__version__}; {time.time() - t0:.0f} s",
+        f"- commit {cli.git_commit()}; python {platform.python_version()}, numpy {np.__version__}, scipy {scipy.__version__}, gymnasium {gym.__version__}; {time.time() - t0:.0f} s",
         "",
     ]
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    with open(args.out, "w", encoding="utf-8") as fh:
-        fh.write("\n".join(head + lines) + "\n")
+    cli.atomic_write_text(args.out, "\n".join(head + lines) + "\n")
     print("\n".join(lines))
 
 
