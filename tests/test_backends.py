@@ -98,17 +98,8 @@ def test_failed_job_is_retried_once_and_reported(tmp_path, backend, request):
     if backend == "ray":
         request.getfixturevalue("ray_cluster")
     jobs = _flaky_jobs(tmp_path, backend)
-    seen = []
-    out = dict(
-        run(
-            jobs,
-            flaky,
-            backend=backend,
-            workers=2,
-            progress=lambda j, r: seen.append(j),
-        )
-    )
-    assert set(out) == set(jobs) and sorted(seen) == sorted(jobs)
+    out = dict(run(jobs, flaky, backend=backend, workers=2))
+    assert set(out) == set(jobs)
     calls = {j[0]: len(Path(j[1]).read_text()) for j in jobs}
     assert calls == {"a": 1, "b": 2, "c": 1, "d": 2, "e": 1}
     failure = out[jobs[1]]

@@ -273,7 +273,6 @@ def run(
     workers: int | None = None,
     address: str | None = None,
     retries: int = 1,
-    progress: Callable[[Any, Any], None] | None = None,
 ) -> Iterator[tuple[Any, Any]]:
     """Run ``fn(job)`` for every job on a backend, yielding as each one finishes.
 
@@ -294,9 +293,6 @@ def run(
         Ray cluster address (``ray`` only; default a local cluster).
     retries : int
         Extra attempts of a failed job (>= 0).
-    progress : callable, optional
-        Called as ``progress(job, result)`` when a job is final (before it is
-        yielded).
 
     Yields
     ------
@@ -322,10 +318,7 @@ def run(
     if retries < 0:
         raise ValueError(f"retries must be >= 0, got {retries}")
     impl = {"serial": _run_serial, "process": _run_process, "ray": _run_ray}[backend]
-    for job, result in impl(list(jobs), _Spec(fn, workers, address, retries)):
-        if progress is not None:
-            progress(job, result)
-        yield job, result
+    yield from impl(list(jobs), _Spec(fn, workers, address, retries))
 
 
 def _run_serial(jobs: list[Any], spec: _Spec) -> Iterator[tuple[Any, Any]]:
