@@ -128,8 +128,7 @@ def oil_volumes(
 ) -> tuple[float, float]:
     """Oil ``(m_a, m_b)`` (m^3 at atmospheric pressure) at gauge pressures ``pa, pb``.
 
-    The inverse of the pressure law: ``m = V exp(Phi(P))`` with ``Phi`` of the
-    module docstring.
+    The inverse of the pressure law: ``m = V exp(Phi(P))`` (docs/PHYSICAL.md, "Model").
     """
     c = coefficients(params)
 
@@ -163,19 +162,8 @@ def initial_state(params: HydraulicParams, position: float = 0.075) -> FloatArra
        -A_b v = G_n (P_s - 2 p_b + P_t) + C_i (p_a - p_b)
         p_a A_a - p_b A_b = M g + F_ext + B v + F_f(v)
 
-    Defaults (the 100 kg load balances 982 N): ``p_a = p_b = 20.0 bar``,
-    ``v = +0.3 um/s``; with 20 kg: 15.7 and 22.3 bar, ``v = +0.39 mm/s``.
-
-    Parameters
-    ----------
-    params : HydraulicParams
-    position : float
-        Rod position, m, in ``[0, stroke]``.
-
-    Returns
-    -------
-    ndarray, shape (7,)
-        ``[y, v, m_a, m_b, 0, 0, y]``.
+    Returns ``[y, v, m_a, m_b, 0, 0, y]`` at the rod position ``y`` [m] in
+    ``[0, stroke]``; the values for the defaults are in docs/PHYSICAL.md ("Model").
     """
     pos = rig.check_position(position, params.stroke)
     p = params
