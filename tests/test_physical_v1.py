@@ -579,7 +579,7 @@ def test_four_change_families_move_the_identified_model_by_ten_percent() -> None
 
 
 def test_step_batch_names_a_command_that_does_not_broadcast() -> None:
-    """step_batch's checks: rig.batch_inputs and rig.param_list, and one set of
+    """step_batch's checks of the batch and the commands, and one set of
     parameters for all rows or one per row."""
     from eha_gym.core.hydraulics import HydraulicParams, initial_state, step_batch
 

@@ -8,9 +8,8 @@ Every default has a physical counterpart and a stated range (:data:`RANGES`,
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, fields
-
-from eha_gym.core import rig
 
 __all__ = ["P0", "RANGES", "HydraulicParams"]
 
@@ -67,7 +66,7 @@ RANGES: dict[str, tuple[float, float]] = {
 
 
 @dataclass(frozen=True)
-class HydraulicParams(rig.Cylinder):
+class HydraulicParams:
     """Parameters of the v1 rig (SI units; ranges in :data:`RANGES`).
 
     Each default's source and stated range is in the parameter table of
@@ -179,8 +178,24 @@ class HydraulicParams(rig.Cylinder):
     """Time constant of the first-order anti-aliasing filter in front of the
     position sampling, s (0: none)."""
 
+    @property
+    def piston_area(self) -> float:
+        """Cap-side piston area A_a = pi D^2 / 4, m^2."""
+        return math.pi * self.bore_diameter**2 / 4.0
+
+    @property
+    def annulus_area(self) -> float:
+        """Rod-side annulus area A_b = pi (D^2 - d^2) / 4, m^2."""
+        return math.pi * (self.bore_diameter**2 - self.rod_diameter**2) / 4.0
+
     def __post_init__(self) -> None:
-        rig.coerce_real_fields(self, finite=True)
+        for f in fields(self):  # every field a float (not a bool), finite
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"{f.name} must be a real number, got {value!r}")
+            if not math.isfinite(value):
+                raise ValueError(f"{f.name} must be finite, got {value!r}")
+            object.__setattr__(self, f.name, float(value))
         signed = {"load_force", "null_shift", "lap", "sensor_bias", "sensor_drift"}
         zero_ok = {
             "air_fraction",
@@ -207,7 +222,16 @@ class HydraulicParams(rig.Cylinder):
         self._check_relations()
 
     def _check_relations(self) -> None:
-        rig.check_cylinder(self)
+        if self.rod_diameter >= self.bore_diameter:
+            raise ValueError(
+                "rod_diameter must be smaller than bore_diameter "
+                f"({self.bore_diameter:g} m), got {self.rod_diameter:g}"
+            )
+        if self.tank_pressure >= self.supply_pressure:
+            raise ValueError(
+                "tank_pressure must be below supply_pressure "
+                f"({self.supply_pressure:g} Pa), got {self.tank_pressure:g}"
+            )
         if not -0.5 <= self.lap <= 0.5:
             raise ValueError(
                 f"lap must lie in [-0.5, 0.5] (normalised spool travel), got {self.lap}"

@@ -54,9 +54,9 @@ from functools import lru_cache
 from typing import Any, NamedTuple
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
-from eha_gym.core import jit, rig
+from eha_gym.core import jit
 from eha_gym.core.hydraulic_params import P0, HydraulicParams
 from eha_gym.core.jit import njit
 
@@ -83,6 +83,7 @@ __all__ = [
     "solve3",
     "spool_step",
     "step",
+    "check_substeps",
     "step_batch",
     "step_rows",
     "substep",
@@ -122,6 +123,63 @@ GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 
 
 # --------------------------------------------------------------------------- constants
+
+
+FloatArray = NDArray[np.float64]
+
+
+def _as_state(x: ArrayLike, nx: int, name: str = "x") -> FloatArray:
+    """``x`` as a finite float array of shape ``(..., nx)``; ValueError otherwise."""
+    arr = np.asarray(x, dtype=np.float64)
+    if arr.ndim < 1 or arr.shape[-1] != nx:
+        raise ValueError(f"{name} must have shape (..., {nx}), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr!r}")
+    return arr
+
+
+def _batch_inputs(x: ArrayLike, u: ArrayLike, nx: int) -> tuple[FloatArray, FloatArray]:
+    """A batch of states ``x`` (..., nx) and commands ``u`` broadcast to ``x[..., 0]``.
+
+    Raises
+    ------
+    ValueError
+        If ``x`` or ``u`` is not finite, or ``u`` does not broadcast to the batch.
+    """
+    xa = _as_state(x, nx)
+    ua = np.asarray(u, dtype=np.float64)
+    if not np.all(np.isfinite(ua)):
+        raise ValueError(f"u must be finite, got {ua!r}")
+    try:
+        ua = np.broadcast_to(ua, xa.shape[:-1])
+    except ValueError as e:
+        raise ValueError(
+            f"u of shape {ua.shape} does not broadcast to the batch {xa.shape[:-1]}"
+        ) from e
+    return xa, ua
+
+
+def _param_list(params: Any, kind: type) -> list[Any]:
+    """``[params]`` if a ``kind``, else ``list(params)`` (non-empty, all ``kind``)."""
+    if isinstance(params, kind):
+        return [params]
+    plist = list(params)
+    if not plist or not all(isinstance(p, kind) for p in plist):
+        raise ValueError(
+            f"params must be a {kind.__name__} or a non-empty sequence of them, "
+            f"got {params!r}"
+        )
+    return plist
+
+
+def check_substeps(dt: float, substeps: int) -> None:
+    """Check a control period ``dt`` (s, finite > 0) and a sub-step count (int >= 1)."""
+    if not (math.isfinite(dt) and dt > 0.0):
+        raise ValueError(f"dt must be a finite positive number, got {dt!r}")
+    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)):
+        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+    if substeps < 1:
+        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
 
 
 class Coefficients(NamedTuple):
@@ -181,7 +239,11 @@ def coefficients(p: HydraulicParams) -> Coefficients:
     """The :class:`Coefficients` of ``p`` (cached per parameter set)."""
     ex = math.exp(p.air_fraction)
     return Coefficients(
-        *p.geometry(),
+        p.piston_area,
+        p.annulus_area,
+        p.stroke,
+        p.dead_volume_a,
+        p.dead_volume_b,
         ib=1.0 / p.bulk_modulus,
         xp=p.air_fraction * P0,
         k0=P0 / p.bulk_modulus - p.air_fraction,
@@ -808,11 +870,11 @@ def step_batch(
     >>> bool(x1[0, 0] > 0.075 > x1[1, 0])
     True
     """
-    rig.check_substeps(dt, substeps)
-    xa, ua = rig.batch_inputs(x, u, NX)
+    check_substeps(dt, substeps)
+    xa, ua = _batch_inputs(x, u, NX)
     lead = xa.shape[:-1]
     N = math.prod(lead)
-    plist = rig.param_list(params, HydraulicParams)
+    plist = _param_list(params, HydraulicParams)
     if len(plist) not in (1, N):
         raise ValueError(
             f"params must be one set or {N} (one per row), got {len(plist)}"
@@ -832,7 +894,7 @@ def chamber_pressures(params: HydraulicParams, x: ArrayLike) -> np.ndarray:
         If ``x`` is not finite or not of shape (..., 7).
     """
     c = coefficients(params)
-    xa = rig.as_state(x, NX)
+    xa = _as_state(x, NX)
     flat = xa.reshape(-1, NX).tolist()
     out = np.empty((len(flat), 2))
     for j, xj in enumerate(flat):

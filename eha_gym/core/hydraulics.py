@@ -47,10 +47,9 @@ from functools import lru_cache
 from typing import Any, NamedTuple
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from eha_gym.core import hydraulic_physics as physics
-from eha_gym.core import rig
 from eha_gym.core.arx_fit import fit_arx3
 from eha_gym.core.hydraulic_params import P0, RANGES, HydraulicParams
 from eha_gym.core.hydraulic_physics import (
@@ -65,7 +64,9 @@ from eha_gym.core.hydraulic_physics import (
     step_rows,
     valve,
 )
-from eha_gym.core.rig import FloatArray
+from eha_gym.core.models import ARXModel, ModelSchedule
+
+FloatArray = NDArray[np.float64]
 
 __all__ = [
     "ACCURACY",
@@ -165,7 +166,11 @@ def initial_state(params: HydraulicParams, position: float = 0.075) -> FloatArra
     Returns ``[y, v, m_a, m_b, 0, 0, y]`` at the rod position ``y`` [m] in
     ``[0, stroke]``; the values for the defaults are in docs/PHYSICAL.md ("Model").
     """
-    pos = rig.check_position(position, params.stroke)
+    pos = float(position)
+    if not (math.isfinite(pos) and 0.0 <= pos <= params.stroke):
+        raise ValueError(
+            f"position must lie in [0, stroke={params.stroke:g}] m, got {position!r}"
+        )
     p = params
     Aa, Ab, Gn, Ci = p.piston_area, p.annulus_area, p.null_leakage, p.internal_leakage
     ssum = p.supply_pressure + p.tank_pressure
@@ -246,7 +251,7 @@ def normalise_schedule(
     return out
 
 
-class HydraulicPlant(rig.RigPlant):
+class HydraulicPlant:
     """The v1 rig as a sampled plant: valve voltage in, rod position out.
 
     Parameters
@@ -284,7 +289,10 @@ class HydraulicPlant(rig.RigPlant):
         substeps: int = DEFAULT_SUBSTEPS,
         initial_position: float = 0.075,
     ) -> None:
-        self._init_timing(dt, substeps)
+        physics.check_substeps(dt, substeps)
+        self.dt = float(dt)
+        self.substeps = int(substeps)
+        self._h = self.dt / self.substeps
         self._schedule = normalise_schedule(schedule)
         p0 = self._schedule[0][1]
         self.position_limits: tuple[float, float] = (0.0, p0.stroke)
@@ -314,6 +322,30 @@ class HydraulicPlant(rig.RigPlant):
             before = self._consts[i - 1]
             cv = tuple(blend(t0, t1, w) for t0, t1 in zip(before, cv, strict=True))
         return i, cv
+
+    @property
+    def time(self) -> float:
+        """Current sample time ``k dt``, s."""
+        return self._k * self.dt
+
+    @property
+    def state(self) -> FloatArray:
+        """Current state, shape (NX,) (a copy)."""
+        return np.array(self._state, dtype=np.float64)
+
+    def _command(self, u: float) -> float:
+        """``u`` as a finite float (V), the sample counter advanced."""
+        uf = float(u)
+        if not math.isfinite(uf):
+            raise ValueError(f"u must be a finite valve voltage, got {u!r}")
+        self._k += 1
+        return uf
+
+    def _accept(self, st: tuple[float, ...], uf: float) -> None:
+        """Take ``st`` as the new state; FloatingPointError if it is not finite."""
+        if not math.isfinite(st[0] + st[1] + st[2] + st[3]):
+            raise FloatingPointError(f"non-finite plant state {st} after u={uf!r}")
+        self._state = st
 
     @property
     def params(self) -> HydraulicParams:
@@ -474,7 +506,7 @@ def reference_arx(params: HydraulicParams, dt: float = 0.05) -> FloatArray:
     :func:`eha_gym.core.arx_fit.fit_arx3` on the paper's identification experiment
     (cached per ``(params, dt)``).
     """
-    rig.check_substeps(dt, 1)
+    physics.check_substeps(dt, 1)
     return np.array(_reference_arx_cached(params, float(dt)))
 
 
@@ -527,8 +559,12 @@ def env_schedule(
             entries = [entries[0], (t, entries[1][1], 0.0)]
     else:
         entries = normalise_schedule(schedule)
-    models = rig.reference_schedule(
-        entries, reference_arx, dt, "identified ARX of the v1 rig"
+    label = "identified ARX of the v1 rig at t={:g} s"
+    models = ModelSchedule(
+        tuple(
+            (t, ARXModel.from_theta(reference_arx(p, dt), dt=dt, name=label.format(t)))
+            for t, p, *_ in entries
+        )
     )
     return entries, models
 

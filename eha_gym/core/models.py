@@ -21,7 +21,6 @@ from typing import Any
 
 import numpy as np
 
-from eha_gym.core.rig import timed_pairs
 from eha_gym.core.task import entry_at, sample_index
 
 __all__ = [
@@ -250,14 +249,16 @@ class ModelSchedule:
     _times: tuple[float, ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        entries = tuple(
-            timed_pairs(
-                self.entries,
-                ARXModel,
-                "a sequence of (time, ARXModel) pairs",
-                "an ARXModel",
-            )
-        )
+        try:
+            entries = tuple((float(t), m) for t, m in self.entries)
+        except (TypeError, ValueError) as e:
+            raise ValueError(
+                "schedule must be a sequence of (time, ARXModel) pairs, got "
+                f"{self.entries!r}"
+            ) from e
+        for t, m in entries:
+            if not isinstance(m, ARXModel):
+                raise ValueError(f"schedule entry at t={t:g} is not an ARXModel: {m!r}")
         if not entries:
             raise ValueError("schedule must contain at least one (time, model) pair")
         for t, _ in entries:
