@@ -168,7 +168,7 @@ def test_paper_poles_both_readings():
         1.044, abs=1e-3
     )
     # B's zeros: a complex pair of modulus 0.708 (minimum phase).
-    np.testing.assert_allclose(np.abs(H.zeros()), [0.708, 0.708], atol=1e-3)
+    np.testing.assert_allclose(np.abs(np.roots(H.B[1:])), [0.708, 0.708], atol=1e-3)
 
 
 def _run(env, seed, actions):

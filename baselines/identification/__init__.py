@@ -23,11 +23,7 @@ References
    :mod:`~baselines.identification.rig_tables`; Figure 5: the 50 s identification
    experiment).
 
-The package is split by concern: :mod:`~baselines.identification.criteria`,
-:mod:`~baselines.identification.arx` (the least-squares fit and the result of
-every fit), :mod:`~baselines.identification.instrumental` (IV and :func:`fit_model`) and
-:mod:`~baselines.identification.experiments` (experiments on an env). Everything
-public is re-exported here.
+Everything public is re-exported here.
 """
 
 from __future__ import annotations

@@ -3,9 +3,7 @@
 A single-rod cylinder (40 mm bore, 25 mm rod, 150 mm stroke; Ghazali et al. 2011,
 Section V) driven by an NG6 proportional valve from a fixed-displacement pump, after
 Merritt (1967) and Jelali & Kroll (2003). Every default has a physical counterpart
-and a stated range (:class:`HydraulicParams`, :data:`RANGES`, ``docs/PHYSICAL.md``);
-there is no calibration spring and no slow amplifier (the retired
-``EHA-Physical-v0`` had both: its poles came from them, not from the rig).
+and a stated range (:class:`HydraulicParams`, :data:`RANGES`, ``docs/PHYSICAL.md``).
 
 Three modules: the parameters (:mod:`eha_gym.core.hydraulic_params`), the physics
 (:mod:`eha_gym.core.hydraulic_physics`: the state, the equations and the integrator,

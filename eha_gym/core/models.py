@@ -170,11 +170,6 @@ class ARXModel:
         """Poles in the z-plane (roots of ``z^na A(z^-1)``)."""
         return np.roots(self.A) if self.na > 0 else np.zeros(0, dtype=complex)
 
-    def zeros(self) -> np.ndarray:
-        """Finite zeros in the z-plane (roots of ``B`` with its delay removed)."""
-        b = np.trim_zeros(self.B, "f")
-        return np.roots(b) if b.size > 1 else np.zeros(0, dtype=complex)
-
     def with_gain(self, scale: float) -> ARXModel:
         """The same model with ``B`` scaled by ``scale`` (a flow-gain change)."""
         return ARXModel(self.A, self.B * float(scale), self.dt, self.name)
