@@ -15,16 +15,11 @@ friction and end stops, sensor filter) and the numerics (ROS2 with the analytic
 Jacobian on a grid of ``substeps`` error-controlled sub-steps against :data:`TOL_Y`,
 :data:`TOL_V`, :data:`TOL_P`) are those of docs/PHYSICAL.md ("Model", "Numerics").
 
-Code: every function of the physics is a plain Python function of floats and
-NamedTuples of floats, as Gymnasium's phys2d writes its physics, decorated with
-:func:`eha_gym.core.jit.njit`: where numba is installed (``pip install
-eha-gym[fast]``) numba compiles these functions as they are written and caches the
-machine code on disk; otherwise (or with ``EHA_GYM_NUMBA=0`` at import) they run as
-Python. Both call the C library's ``exp``, ``log``, ``tanh`` and ``pow`` on doubles
-with no fast-math, so the two give the same bits (tested). :func:`step` is one plant's
-period (the single env calls it); :func:`rows` is the loop over the rows of a batch
-calling it (the vector env and :func:`step_batch`), each row with the constants of
-its row of a table.
+Code: plain functions of floats and NamedTuples of floats, decorated with
+:func:`eha_gym.core.jit.njit` (compiled where numba is installed, the same bits either
+way: docs/DESIGN.md, "numba as written"). :func:`step` is one plant's period (the
+single env calls it); :func:`rows` is the loop over the rows of a batch calling it (the
+vector env and :func:`step_batch`), each row with the constants of its row of a table.
 
 References
 ----------
@@ -139,13 +134,7 @@ def _as_state(x: ArrayLike, nx: int, name: str = "x") -> FloatArray:
 
 
 def _batch_inputs(x: ArrayLike, u: ArrayLike, nx: int) -> tuple[FloatArray, FloatArray]:
-    """A batch of states ``x`` (..., nx) and commands ``u`` broadcast to ``x[..., 0]``.
-
-    Raises
-    ------
-    ValueError
-        If ``x`` or ``u`` is not finite, or ``u`` does not broadcast to the batch.
-    """
+    """States ``x`` (..., nx) and commands ``u`` broadcast to ``x[..., 0]``, checked."""
     xa = _as_state(x, nx)
     ua = np.asarray(u, dtype=np.float64)
     if not np.all(np.isfinite(ua)):
