@@ -112,16 +112,10 @@ def model_following_reference(
     for k in range(n):
         b, kf = bs[k], gains[k]
         acc = 0.0
-        if k >= nb and k >= nt:  # (the terms of the first samples are guarded)
-            for j in range(nb):
-                acc += kf * b[j] * r[k - 1 - j]
-            for i in range(1, nt):
-                acc -= t[i] * ym[k - i]
-        else:
-            for j in range(min(nb, k)):
-                acc += kf * b[j] * r[k - 1 - j]
-            for i in range(1, min(nt - 1, k) + 1):
-                acc -= t[i] * ym[k - i]
+        for j in range(min(nb, k)):
+            acc += kf * b[j] * r[k - 1 - j]
+        for i in range(1, min(nt - 1, k) + 1):
+            acc -= t[i] * ym[k - i]
         ym[k] = acc
     return np.array(ym)
 
@@ -233,7 +227,6 @@ def rollout(
     seed: int | None = None,
     options: dict[str, Any] | None = None,
     deterministic: bool = True,
-    T: np.ndarray | None = None,
 ) -> Trajectory:
     """Run ``policy`` for one episode of ``env`` and record everything.
 
@@ -250,9 +243,9 @@ def rollout(
         ``env.reset`` options.
     deterministic : bool
         Passed to ``predict``.
-    T : array_like, optional
-        Desired polynomial for ``y_m`` (default the policy's ``T``; without either,
-        ``y_m`` is None and the model-following metrics are NaN).
+
+    The model-following output ``y_m`` uses the policy's desired polynomial ``T``
+    (without one, ``y_m`` is None and the model-following metrics are NaN).
     """
     obs, info = env.reset(seed=seed, options=options)
     if hasattr(policy, "reset"):
@@ -289,7 +282,7 @@ def rollout(
         k,
         base.change_times,
         base.dt,
-        T if T is not None else getattr(policy, "T", None),
+        getattr(policy, "T", None),
         resets,
         terminated=bool(terminated),
         termination_reason=reason,

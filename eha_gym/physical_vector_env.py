@@ -1,20 +1,6 @@
-"""The native vector env of the physical rig (``EHA-Physical-v1``).
+"""HydraulicVectorEnv: the native vector env of the physical rig (``EHA-Physical-v1``).
 
-:class:`HydraulicVectorEnv` is the native vector version of
-:class:`eha_gym.env.EHAEnv` with ``plant="physical"``: every rig is advanced by
-:func:`eha_gym.core.hydraulics.step_rows`, a loop over the rows calling the
-function the single env's plant calls
-(:func:`eha_gym.core.hydraulic_physics.step`), so env ``i``'s plant is its single
-env's bit for bit; everything else (actions, reference, reward through
-:mod:`eha_gym.core.task`, termination, truncation, noise, autoreset, seeding, info)
-is that of :class:`~eha_gym.vector_env.EHAVectorEnv`, so env ``i`` is the single env
-auto-reset the Gymnasium way (without noise; the noise is drawn as EHAVectorEnv's).
-
-The loop is compiled where numba is installed (``pip install eha-gym[fast]``, see
-:mod:`eha_gym.core.jit`); without numba (or with ``EHA_GYM_NUMBA=0``) it runs as
-Python, on floats.
-
-``gym.make_vec("EHA-Physical-v1", num_envs=N)`` builds it.
+The rig's loop is compiled where numba is installed (:mod:`eha_gym.core.jit`).
 """
 
 from __future__ import annotations
@@ -34,16 +20,16 @@ __all__ = ["HydraulicVectorEnv"]
 class HydraulicVectorEnv(EHAVectorEnv):
     r"""``num_envs`` independent copies of ``EHA-Physical-v1``, batched.
 
-    What :class:`~eha_gym.vector_env.EHAVectorEnv` specifies (spaces, autoreset
-    modes, seeding, batched info) holds; the plant of every env is the rig of
+    What :class:`~eha_gym.vector_env.EHAVectorEnv` specifies (spaces, autoreset,
+    seeding, batched info) holds; the plant of every env is the rig of
     :mod:`eha_gym.core.hydraulics`, starting at the single plant's initial state,
     and ``info["theta"]`` is the reference ARX model of the parameters in force,
     as in the single env. Every rig is advanced by
     :func:`~eha_gym.core.hydraulics.step_rows`, the period of the single env's
     :class:`~eha_gym.core.hydraulics.HydraulicPlant` row by row, with the
     coefficients the single plant has in force at each sample (a step or a drift
-    of any parameter, blended as the plant blends them).
-    Besides:
+    of any parameter, blended as the plant blends them), so env ``i``'s plant is its
+    single env's bit for bit. Besides:
 
     - the plant's own episode ends: an end-stop impact faster than
       ``max_impact_velocity`` or a chamber above ``pressure_rating`` terminates the
@@ -194,7 +180,8 @@ class HydraulicVectorEnv(EHAVectorEnv):
         ``ym`` is the reset's measurement noise of envs ``idx``.
         """
         y0 = self._x[idx, 0]
-        measured = self._reset_measured(idx, y0, ym)
+        # The sensor's reading at reset (the step counts are not reset yet).
+        measured = self._reading(y0 + ym, self._gkey[self._pset[idx], 0], 0, idx)
         super()._reset_state(idx, measured, first_change)
         w = self._hist_row
         scaled = np.clip(y0 * (1.0 / POSITION_SCALE), -OBS_BOUND, OBS_BOUND)
@@ -212,26 +199,16 @@ class HydraulicVectorEnv(EHAVectorEnv):
             return self._gkey[0].take(k)
         return self._gkey[self._pset, k]
 
-    def _reading(self, noisy: np.ndarray, key: np.ndarray, k: Any) -> np.ndarray:
-        """:meth:`HydraulicPlant.measure` of every env: ``noisy = y + noise``."""
+    def _reading(
+        self, noisy: np.ndarray, key: np.ndarray, k: Any, rows: Any = slice(None)
+    ) -> np.ndarray:
+        """:meth:`HydraulicPlant.measure` of the envs ``rows``, of ``noisy = y + n``."""
         gain, bias, drift, q = self._sensor_tab[key].T
-        x = self._x
+        x = self._x[rows]
         y_f = x[:, 6] + (noisy - x[:, 0])
         ym = gain * y_f + bias + drift * k * self.dt
         with np.errstate(all="ignore"):  # q = 0: not rounded
             rounded = q * np.floor(ym / np.where(q > 0.0, q, 1.0) + 0.5)
-        return np.where(q > 0.0, rounded, ym)
-
-    def _reset_measured(
-        self, idx: np.ndarray, y0: np.ndarray, noise: np.ndarray
-    ) -> np.ndarray:
-        """The sensor's reading at reset of envs ``idx``: of ``y0 + noise``."""
-        key = self._gkey[self._pset[idx], 0]  # (the step counts are not reset yet)
-        x = self._x[idx]
-        gain, bias, drift, q = self._sensor_tab[key].T
-        y_f = x[:, 6] + ((y0 + noise) - x[:, 0])
-        ym = gain * y_f + bias + drift * 0 * self.dt
-        rounded = q * np.floor(ym / np.where(q > 0.0, q, 1.0) + 0.5)
         return np.where(q > 0.0, rounded, ym)
 
     # ------------------------------------------------------------------ step

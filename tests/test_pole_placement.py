@@ -49,6 +49,12 @@ def identity_residual(A, B, F, G, T) -> tuple[np.ndarray, float]:
     return res, scale
 
 
+def closed_loop(d, A=A_H, B=B_PAPER):
+    """A F + B G of the design ``d`` on the plant (A, B), and its z-plane roots."""
+    char, _ = identity_residual(A, B, d.F, d.G, [0.0])
+    return char, np.roots(char)
+
+
 # --- the paper's values ------------------------------------------------------
 
 
@@ -77,11 +83,10 @@ def test_identity_for_paper_models(A: np.ndarray) -> None:
 
 def test_closed_loop_poles_are_roots_of_T() -> None:
     d = design_pole_placement(A_H, B_PAPER)
-    char = d.closed_loop_characteristic()
+    char, poles = closed_loop(d)
     # one pole at 0.8, the other four at the origin: compare coefficients,
     # not the (ill-conditioned) multiple root at 0
     np.testing.assert_allclose(char, [1, -0.8, 0, 0, 0, 0], atol=1e-9)
-    poles = d.closed_loop_poles()
     assert poles.size == 5
     assert np.min(np.abs(poles - 0.8)) < 1e-6
     assert np.sort(np.abs(poles))[-2] < 1e-3  # the other four near the origin
@@ -91,11 +96,13 @@ def test_custom_poles_placed() -> None:
     T = desired_polynomial(poles=[0.7, 0.5 + 0.2j, 0.5 - 0.2j])
     d = design_pole_placement(A_H, B_PAPER, T)
     np.testing.assert_allclose(
-        np.sort_complex(d.closed_loop_poles()),
+        np.sort_complex(closed_loop(d)[1]),
         np.sort_complex(np.array([0, 0, 0.7, 0.5 - 0.2j, 0.5 + 0.2j])),
         atol=1e-6,
     )
-    assert d.static_gain_on(A_H, B_PAPER) == pytest.approx(1.0, abs=1e-12)
+    B1 = B_PAPER.sum()
+    gain = d.Kf * B1 / (A_H.sum() * d.F.sum() + B1 * d.G.sum())
+    assert gain == pytest.approx(1.0, abs=1e-12)
 
 
 # --- the misprinted Eq. 14 ------------------------------------------------------
@@ -246,12 +253,12 @@ def test_integral_action() -> None:
     B1 = B_PAPER.sum()
     gain_int = d.Kf * B1 / (A_HP.sum() * d.F.sum() + B1 * d.G.sum())
     assert gain_int == pytest.approx(1.0, abs=1e-10)
-    assert d.static_gain_on(A_HP, B_PAPER) == pytest.approx(1.0, abs=1e-10)
     d0 = design_pole_placement(A_H, B_PAPER)
     gain0 = d0.Kf * B1 / (A_HP.sum() * d0.F.sum() + B1 * d0.G.sum())
     assert abs(gain0 - 1.0) > 0.01
-    assert d0.static_gain_on(A_HP, B_PAPER) == pytest.approx(gain0, rel=1e-12)
-    assert d0.static_gain_on(A_H, B_PAPER) == pytest.approx(1.0, abs=1e-10)
+    assert d0.Kf * B1 / (A_H.sum() * d0.F.sum() + B1 * d0.G.sum()) == pytest.approx(
+        1.0, abs=1e-10
+    )
 
 
 def test_integral_removes_steady_state_error_in_simulation() -> None:
@@ -259,7 +266,7 @@ def test_integral_removes_steady_state_error_in_simulation() -> None:
     F, G, Kf = d.control_law_coefficients()
     y, u, v = simulate(A_HP, B_PAPER, F, G, Kf, np.full(400, 0.02))
     # H' under H's integral design: stable (checked by the poles) and y -> r
-    assert np.max(np.abs(d.closed_loop_poles(A_HP, B_PAPER))) < 1.0
+    assert np.max(np.abs(closed_loop(d, A_HP)[1])) < 1.0
     assert y[-1] == pytest.approx(0.02, rel=1e-6)
 
 
@@ -269,7 +276,6 @@ def test_integral_removes_steady_state_error_in_simulation() -> None:
 def test_fixed_design_on_H_prime() -> None:
     d = design_pole_placement(A_H, B_PAPER)
     char = np.convolve(A_HP, d.F) + np.convolve(B_PAPER, d.G)
-    np.testing.assert_allclose(d.closed_loop_characteristic(A_HP, B_PAPER), char)
     poles = np.roots(char)
     mods = np.sort(np.abs(poles))[::-1]
     # docs/PAPER_NOTES.md: 0.84, 0.647 +-, 0.363 +-
@@ -329,17 +335,6 @@ def test_integral_design_with_zero_dc_gain_is_not_coprime() -> None:
         design_pole_placement(A_H, [0.0, 0.01, -0.01], integral=True)
 
 
-def test_degree_overrides() -> None:
-    # underdetermined but consistent: an exact (minimum-norm) solution is accepted
-    F, G = solve_diophantine(A_H, B_PAPER, T_PAPER, deg_F=3, deg_G=3)
-    assert F.shape == (4,) and G.shape == (4,)
-    res, scale = identity_residual(A_H, B_PAPER, F, G, T_PAPER)
-    assert np.max(np.abs(res)) <= 1e-9 * scale
-    # too few unknowns: generally no exact solution
-    with pytest.raises(ValueError, match=r"no exact solution with deg F = 1"):
-        solve_diophantine(A_H, B_PAPER, T_PAPER, deg_F=1, deg_G=2)
-
-
 def test_desired_polynomial() -> None:
     np.testing.assert_array_equal(desired_polynomial(), [1.0, -0.8])
     np.testing.assert_array_equal(desired_polynomial(-0.5), [1.0, -0.5])
@@ -348,6 +343,11 @@ def test_desired_polynomial() -> None:
         desired_polynomial(1.2)
     with pytest.raises(ValueError, match=r"strictly inside the unit circle"):
         desired_polynomial(poles=[1.1])
+    with pytest.raises(ValueError, match=r"complex-conjugate pairs"):
+        desired_polynomial(poles=[0.5 + 0.5j])
+    c = desired_polynomial(poles=[0.6 + 0.3j, 0.6 - 0.3j])
+    assert c.dtype == np.float64
+    np.testing.assert_allclose(c, [1, -1.2, 0.45], atol=1e-15)
 
 
 def test_design_is_frozen_and_readonly() -> None:
@@ -357,9 +357,6 @@ def test_design_is_frozen_and_readonly() -> None:
         d.Kf = 1.0  # type: ignore[misc]
     with pytest.raises(ValueError, match=r"read-only"):
         d.F[1] = 0.0
-    num, den = d.reference_model()
-    np.testing.assert_allclose(num, d.Kf * B_PAPER)
-    np.testing.assert_array_equal(den, T_PAPER)
     assert 1e4 < d.condition_number < 1e5
 
 
@@ -416,8 +413,6 @@ def test_rst_step_plain_equals_difference_equation() -> None:
     assert (u, v) == (2.0, 10.0)
     u, v = rst_step((1.0,), (1.0,), 10.0, -1.0, [0.0], [], [], u_max=2.0)
     assert (u, v) == (-2.0, -10.0)
-    u, v = rst_step((1.0,), (1.0,), 10.0, -1.0, [0.0], [], [], u_max=2.0, u_min=0.0)
-    assert (u, v) == (0.0, -10.0)
 
 
 def test_rst_step_anti_windup_equals_difference_equation() -> None:

@@ -7,10 +7,10 @@ import inspect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Literal, NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 from scipy import signal
 
 from baselines.identification import criteria
@@ -20,23 +20,9 @@ from baselines.identification._validation import (
     as_signal,
     same_length,
 )
-from baselines.identification.residuals import ResidualAnalysis
-from baselines.identification.residuals import (
-    residual_analysis as _residual_analysis,
-)
 from eha_gym.core.arx_fit import arx_least_squares
 
 __all__ = ["ARXFit", "fit_arx", "fit_on_data"]
-
-
-def _criterion(func: Callable[[float, int, int], float]) -> Any:
-    """Read-only property ``func(self.loss, self.d, self.N)``, documented as func."""
-
-    def get(self: ARXFit) -> float:
-        return func(self.loss, self.d, self.N)
-
-    get.__doc__ = (func.__doc__ or "").split("\n\n")[0]
-    return property(get)
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,18 +56,15 @@ class ARXFit:
         Orders and input delay.
     start : int
         Index of the first regression row in the estimation data.
-    method : {"arx", "iv", "oe"}
-        Estimator: least squares (:func:`fit_arx`), instrumental variables
-        (:func:`~baselines.identification.fit_iv`) or output error
-        (:func:`~baselines.identification.fit_oe`). For ``"iv"`` and ``"oe"`` the
-        ``residuals`` and ``loss`` are those of the simulation error ``y - y_s``
-        (the only error these models define: they carry no noise model).
+    method : {"arx", "iv"}
+        Estimator: least squares (:func:`fit_arx`) or instrumental variables
+        (:func:`~baselines.identification.fit_iv`). For ``"iv"`` the ``residuals``
+        and ``loss`` are those of the simulation error ``y - y_s`` (the only error
+        the IV model defines: it carries no noise model).
 
     Notes
     -----
-    The arrays are read-only. The criteria properties (``fpe``, ``aic``,
-    ``aic_raw``, ``aicc``, ``bic``, ``mdl``) are the functions of
-    :mod:`baselines.identification.criteria` evaluated at ``(loss, d, N)``.
+    The arrays are read-only.
     """
 
     A: FloatArray
@@ -100,13 +83,10 @@ class ARXFit:
     start: int
     method: str = "arx"
 
-    # --- criteria at (loss, d, N), see baselines.identification.criteria -----
-    fpe = _criterion(criteria.fpe)
-    aic = _criterion(criteria.aic)
-    aic_raw = _criterion(criteria.aic_raw)
-    aicc = _criterion(criteria.aicc)
-    bic = _criterion(criteria.bic)
-    mdl = _criterion(criteria.mdl)
+    @property
+    def fpe(self) -> float:
+        """Akaike's final prediction error at ``(loss, d, N)``."""
+        return criteria.fpe(self.loss, self.d, self.N)
 
     @property
     def n_init(self) -> int:
@@ -163,138 +143,33 @@ class ARXFit:
             out[m:] = signal.lfilter(self.B, self.A, ua[m:], zi=zi)[0]
         return out
 
-    def predict(self, y: ArrayLike, u: ArrayLike) -> FloatArray:
-        r"""One-step-ahead prediction ``yhat(k) = phi(k)' theta``.
+    def fit_percent(self, y: ArrayLike, u: ArrayLike) -> float:
+        """Fit in percent of the simulated model on ``(y, u)`` (MATLAB's ``compare``).
 
-        Parameters
-        ----------
-        y : array_like, shape (N,)
-            Measured output.
-        u : array_like, shape (N,)
-            Input, same length.
-
-        Returns
-        -------
-        ndarray, shape (N,)
-            ``yhat = (1 - A) y + B u``, with signals taken as zero before ``k = 0``:
-            entries ``k >= n_init`` are exact one-step predictions, the first
-            ``n_init`` use zero pre-sample values.
+        The first ``n_init`` samples of ``y`` are the simulation's initial conditions
+        (:meth:`simulate`); the fit (:func:`~baselines.identification.fit_percent`) is
+        over samples ``n_init..N-1``, as the paper's Table 1. ``-inf`` where the
+        simulation diverges.
 
         Raises
         ------
         ValueError
-            If lengths differ or a value is not finite.
-
-        Notes
-        -----
-        .. math:: \hat y(k) = -\sum_{i=1}^{n_a} a_i y(k-i)
-                  + \sum_{j=1}^{n_b} b_j u(k - n_k - j + 1)
+            If the data are invalid or too short, or ``y`` is constant over the
+            compared samples.
         """
         ya = as_signal(y, "y")
         ua = as_signal(u, "u")
         same_length(ya, ua, "y", "u")
-        ar = np.concatenate(([0.0], -self.A[1:]))
-        return np.asarray(
-            signal.lfilter(ar, [1.0], ya) + signal.lfilter(self.B, [1.0], ua),
-            dtype=np.float64,
-        )
-
-    def fit_percent(
-        self,
-        y: ArrayLike,
-        u: ArrayLike,
-        kind: Literal["simulation", "prediction"] = "simulation",
-        initial: Literal["data", "zero"] = "data",
-    ) -> float:
-        """Fit in percent of the model on data ``(y, u)``.
-
-        Parameters
-        ----------
-        y, u : array_like, shape (N,)
-            Output and input (estimation or validation data).
-        kind : {"simulation", "prediction"}
-            Compare ``y`` with :meth:`simulate` (default, as the paper's Table 1 and
-            MATLAB's ``compare``) or with the one-step :meth:`predict`.
-        initial : {"data", "zero"}
-            ``"data"`` (default): the first ``n_init`` samples of ``y`` serve as
-            initial conditions and the fit is computed on samples
-            ``n_init..N-1``. ``"zero"``: zero initial conditions, fit on all
-            samples.
-
-        Returns
-        -------
-        float
-            ``100 (1 - ||y - yhat|| / ||y - mean(y)||)`` over the samples above
-            (see :func:`fit_percent`); ``-inf`` where the simulation diverges.
-
-        Raises
-        ------
-        ValueError
-            If ``kind`` or ``initial`` is unknown, the data are invalid or too
-            short, or ``y`` is constant over the compared samples.
-        """
-        if kind not in ("simulation", "prediction"):
-            raise ValueError(f"kind must be 'simulation' or 'prediction', got {kind!r}")
-        if initial not in ("data", "zero"):
-            raise ValueError(f"initial must be 'data' or 'zero', got {initial!r}")
-        ya = as_signal(y, "y")
-        ua = as_signal(u, "u")
-        same_length(ya, ua, "y", "u")
-        k0 = self.n_init if initial == "data" else 0
+        k0 = self.n_init
         if ya.size - k0 < 2:
             raise ValueError(
                 f"need at least {k0 + 2} samples for the fit, got {ya.size}"
             )
-        if kind == "prediction":
-            yhat = self.predict(ya, ua)
-        else:
-            with np.errstate(over="ignore", invalid="ignore"):
-                yhat = self.simulate(ua, ya[:k0] if initial == "data" else None)
+        with np.errstate(over="ignore", invalid="ignore"):
+            yhat = self.simulate(ua, ya[:k0])
         if not np.all(np.isfinite(yhat[k0:])):
             return -math.inf  # the model's simulation diverges (an unstable fit)
         return criteria.fit_percent(ya[k0:], yhat[k0:])
-
-    def residual_analysis(
-        self, u: ArrayLike, max_lag: int = 25, confidence: float = 0.99
-    ) -> ResidualAnalysis:
-        """Whiteness and independence tests of :attr:`residuals`.
-
-        Parameters
-        ----------
-        u : array_like, shape (start + N,)
-            The whole estimation input; ``u[start:]`` is aligned with the
-            residuals (residual ``k`` belongs to ``y(start + k)``).
-        max_lag, confidence
-            As :func:`~baselines.identification.residual_analysis`.
-
-        Returns
-        -------
-        ResidualAnalysis
-
-        Raises
-        ------
-        ValueError
-            If ``len(u) != start + N``, or as
-            :func:`~baselines.identification.residual_analysis`.
-        """
-        ua = as_signal(u, "u")
-        if ua.size != self.start + self.N:
-            raise ValueError(
-                f"u must be the estimation input of length start + N = "
-                f"{self.start + self.N}, got {ua.size}"
-            )
-        return _residual_analysis(self.residuals, ua[self.start :], max_lag, confidence)
-
-    def poles(self) -> NDArray[np.complex128]:
-        """Poles: the roots of ``z^na A(z^-1)`` (``np.roots(A)``), shape (na,)."""
-        return np.roots(self.A).astype(np.complex128)
-
-    def zeros(self) -> NDArray[np.complex128]:
-        """Finite zeros: the roots of ``B`` read in descending powers of ``z``.
-
-        The ``nk`` delay samples are zeros at infinity and are not listed.
-        """
-        return np.roots(self.B).astype(np.complex128)
 
 
 class FitData(NamedTuple):
@@ -374,7 +249,7 @@ def make_fit(
         ``covariance / sigma^2`` (e.g. ``(Phi' Phi)^-1`` for least squares), or
         that of the column-scaled problem when ``scale`` is given.
     method : str
-        ``"arx"``, ``"iv"`` or ``"oe"``.
+        ``"arx"`` or ``"iv"``.
     scale : ndarray, shape (d,), optional
         Column scaling: ``covariance = sigma^2 inv_gram / (scale scale')``.
 
@@ -471,8 +346,7 @@ def fit_arx(data: FitData) -> ARXFit:
         Input delay in samples, >= 0 (``B = [0]*nk + [b_1..b_nb]``).
     start : int, optional
         First sample used as a regression row; default and minimum
-        ``max(na, nb + nk - 1)``. :func:`select_order` passes a common value so
-        that all orders are fitted on the same rows.
+        ``max(na, nb + nk - 1)`` (a common value fits all orders on the same rows).
 
     Returns
     -------
@@ -507,8 +381,7 @@ def fit_arx(data: FitData) -> ARXFit:
     Examples
     --------
     >>> from scipy.signal import lfilter
-    >>> from baselines.identification import prbs
-    >>> u = prbs(500, np.random.default_rng(0))
+    >>> u = np.random.default_rng(0).choice([-1.0, 1.0], 500)
     >>> y = lfilter([0.0, 0.5], [1.0, -0.8], u)
     >>> np.round(fit_arx(y, u, na=1, nb=1).theta, 6)
     array([-0.8,  0.5])

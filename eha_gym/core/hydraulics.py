@@ -3,16 +3,14 @@
 A single-rod cylinder (40 mm bore, 25 mm rod, 150 mm stroke; Ghazali et al. 2011,
 Section V) driven by an NG6 proportional valve from a fixed-displacement pump, after
 Merritt (1967) and Jelali & Kroll (2003). Every default has a physical counterpart
-and a stated range (:class:`HydraulicParams`, :data:`RANGES`, ``docs/PHYSICAL.md``);
-there is no calibration spring and no slow amplifier (the retired
-``EHA-Physical-v0`` had both: its poles came from them, not from the rig).
+and a stated range (:class:`HydraulicParams`, :data:`RANGES`, ``docs/PHYSICAL.md``).
 
 Three modules: the parameters (:mod:`eha_gym.core.hydraulic_params`), the physics
 (:mod:`eha_gym.core.hydraulic_physics`: the state, the equations and the integrator,
 as pure functions on floats that numba compiles where it is installed), and this
 one, the sampled plant (:class:`HydraulicPlant`: schedules and drifts of the
-parameters, the position sensor, the episode's end) with the initial state, the
-identification experiment and the reference ARX model.
+parameters, the position sensor, the episode's end) with the initial state and the
+reference ARX model of the identification experiment.
 
 Episode end (:class:`PlantFailure`): an impact on a stop faster than
 ``max_impact_velocity`` (an uncushioned cylinder's limit) or a chamber pressure
@@ -47,10 +45,9 @@ from functools import lru_cache
 from typing import Any, NamedTuple
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from eha_gym.core import hydraulic_physics as physics
-from eha_gym.core import rig
 from eha_gym.core.arx_fit import fit_arx3
 from eha_gym.core.hydraulic_params import P0, RANGES, HydraulicParams
 from eha_gym.core.hydraulic_physics import (
@@ -65,7 +62,9 @@ from eha_gym.core.hydraulic_physics import (
     step_rows,
     valve,
 )
-from eha_gym.core.rig import FloatArray
+from eha_gym.core.models import ARXModel, ModelSchedule
+
+FloatArray = NDArray[np.float64]
 
 __all__ = [
     "ACCURACY",
@@ -79,11 +78,9 @@ __all__ = [
     "Severity",
     "chamber_pressures",
     "default_schedule",
-    "identification_experiment",
     "initial_state",
     "oil_volumes",
     "reference_arx",
-    "sensor_reading",
     "step_batch",
     "step_rows",
 ]
@@ -130,8 +127,7 @@ def oil_volumes(
 ) -> tuple[float, float]:
     """Oil ``(m_a, m_b)`` (m^3 at atmospheric pressure) at gauge pressures ``pa, pb``.
 
-    The inverse of the pressure law: ``m = V exp(Phi(P))`` with ``Phi`` of the
-    module docstring.
+    The inverse of the pressure law: ``m = V exp(Phi(P))`` (docs/PHYSICAL.md, "Model").
     """
     c = coefficients(params)
 
@@ -165,21 +161,14 @@ def initial_state(params: HydraulicParams, position: float = 0.075) -> FloatArra
        -A_b v = G_n (P_s - 2 p_b + P_t) + C_i (p_a - p_b)
         p_a A_a - p_b A_b = M g + F_ext + B v + F_f(v)
 
-    Defaults (the 100 kg load balances 982 N): ``p_a = p_b = 20.0 bar``,
-    ``v = +0.3 um/s``; with 20 kg: 15.7 and 22.3 bar, ``v = +0.39 mm/s``.
-
-    Parameters
-    ----------
-    params : HydraulicParams
-    position : float
-        Rod position, m, in ``[0, stroke]``.
-
-    Returns
-    -------
-    ndarray, shape (7,)
-        ``[y, v, m_a, m_b, 0, 0, y]``.
+    Returns ``[y, v, m_a, m_b, 0, 0, y]`` at the rod position ``y`` [m] in
+    ``[0, stroke]``; the values for the defaults are in docs/PHYSICAL.md ("Model").
     """
-    pos = rig.check_position(position, params.stroke)
+    pos = float(position)
+    if not (math.isfinite(pos) and 0.0 <= pos <= params.stroke):
+        raise ValueError(
+            f"position must lie in [0, stroke={params.stroke:g}] m, got {position!r}"
+        )
     p = params
     Aa, Ab, Gn, Ci = p.piston_area, p.annulus_area, p.null_leakage, p.internal_leakage
     ssum = p.supply_pressure + p.tank_pressure
@@ -196,46 +185,6 @@ def initial_state(params: HydraulicParams, position: float = 0.075) -> FloatArra
         pa, pb = float(sol[0]), float(sol[1])
     ma, mb = oil_volumes(p, pos, pa, pb)
     return np.array([pos, v, ma, mb, 0.0, 0.0, pos])
-
-
-def sensor_reading(
-    params: HydraulicParams | Sequence[HydraulicParams],
-    x: ArrayLike,
-    noise: ArrayLike = 0.0,
-    t: ArrayLike = 0.0,
-) -> FloatArray:
-    """The position sensor's reading of state(s) ``x``, m (batches of states).
-
-    ``Q(gain (y_f + noise) + bias + drift t)`` with ``y_f = x[..., 6]`` the filtered
-    position, ``Q`` the rounding to ``sensor_resolution``: what
-    :meth:`HydraulicPlant.measure` returns for the plant's own state.
-
-    Parameters
-    ----------
-    params : HydraulicParams or sequence of HydraulicParams (one per row)
-    x : array_like, shape (..., 7)
-    noise : array_like
-        White measurement noise added at the converter, m (broadcast).
-    t : array_like
-        Time since reset, s (for the drift; broadcast).
-
-    Examples
-    --------
-    >>> p = HydraulicParams(sensor_bias=1e-3)
-    >>> round(float(sensor_reading(p, initial_state(p, 0.05))), 12)
-    0.051
-    """
-    xa = rig.as_state(x, NX)
-    if isinstance(params, HydraulicParams):
-        sn = _sensor(params)
-    else:
-        sn = rig.stack_rows(
-            _Sensor, [_sensor(p) for p in rig.param_list(params, HydraulicParams)]
-        )
-    ym = sn.gain * (xa[..., 6] + np.asarray(noise)) + sn.bias + sn.drift * np.asarray(t)
-    q = sn.resolution
-    rounded = q * np.floor(ym / np.where(q > 0.0, q, 1.0) + 0.5)
-    return np.asarray(np.where(q > 0.0, rounded, ym), dtype=np.float64)
 
 
 # --------------------------------------------------------------------------- plant
@@ -300,7 +249,7 @@ def normalise_schedule(
     return out
 
 
-class HydraulicPlant(rig.RigPlant):
+class HydraulicPlant:
     """The v1 rig as a sampled plant: valve voltage in, rod position out.
 
     Parameters
@@ -338,7 +287,10 @@ class HydraulicPlant(rig.RigPlant):
         substeps: int = DEFAULT_SUBSTEPS,
         initial_position: float = 0.075,
     ) -> None:
-        self._init_timing(dt, substeps)
+        physics.check_substeps(dt, substeps)
+        self.dt = float(dt)
+        self.substeps = int(substeps)
+        self._h = self.dt / self.substeps
         self._schedule = normalise_schedule(schedule)
         p0 = self._schedule[0][1]
         self.position_limits: tuple[float, float] = (0.0, p0.stroke)
@@ -368,6 +320,30 @@ class HydraulicPlant(rig.RigPlant):
             before = self._consts[i - 1]
             cv = tuple(blend(t0, t1, w) for t0, t1 in zip(before, cv, strict=True))
         return i, cv
+
+    @property
+    def time(self) -> float:
+        """Current sample time ``k dt``, s."""
+        return self._k * self.dt
+
+    @property
+    def state(self) -> FloatArray:
+        """Current state, shape (NX,) (a copy)."""
+        return np.array(self._state, dtype=np.float64)
+
+    def _command(self, u: float) -> float:
+        """``u`` as a finite float (V), the sample counter advanced."""
+        uf = float(u)
+        if not math.isfinite(uf):
+            raise ValueError(f"u must be a finite valve voltage, got {u!r}")
+        self._k += 1
+        return uf
+
+    def _accept(self, st: tuple[float, ...], uf: float) -> None:
+        """Take ``st`` as the new state; FloatingPointError if it is not finite."""
+        if not math.isfinite(st[0] + st[1] + st[2] + st[3]):
+            raise FloatingPointError(f"non-finite plant state {st} after u={uf!r}")
+        self._state = st
 
     @property
     def params(self) -> HydraulicParams:
@@ -497,54 +473,38 @@ class HydraulicPlant(rig.RigPlant):
 # ------------------------------------------------------------------ identification
 
 
-def identification_experiment(
-    params: HydraulicParams,
-    *,
-    dt: float = 0.05,
-    n_samples: int = 1000,
-    amplitude: float = 2.0,
-    hold: int = 2,
-    feedback_gain: float = 30.0,
-    position: float = 0.075,
-    substeps: int = DEFAULT_SUBSTEPS,
-    seed: int = 0,
-) -> tuple[FloatArray, FloatArray]:
-    """The paper's offline identification experiment on the v1 rig (50 s at 50 ms).
-
-    ``u(k) = amplitude e(k) - feedback_gain (y(k) - position)``, ``e`` a random
-    +-1 sequence switching with probability 1/2 every ``hold`` samples, seeded by
-    ``seed``; the weak position feedback keeps the integrating rod inside the
-    stroke (the paper's "regulator in the EHA system"); ``substeps`` as
-    :class:`HydraulicPlant`'s.
-
-    Returns
-    -------
-    u : ndarray, shape (N,)
-        Valve voltage over ``[k dt, (k+1) dt)``, V.
-    y : ndarray, shape (N,)
-        Measured rod position (:meth:`HydraulicPlant.measure`, no noise) at ``k dt``, m.
-    """
-    plant = HydraulicPlant(params, dt=dt, substeps=substeps, initial_position=position)
-    prbs = (n_samples, amplitude, hold, seed)
-    u_max = params.rated_voltage
-    return rig.identification_loop(
-        plant, prbs, position, feedback_gain, u_max, measure=plant.measure
-    )
-
-
 @lru_cache(maxsize=64)
 def _reference_arx_cached(params: HydraulicParams, dt: float) -> tuple[float, ...]:
-    u, y = identification_experiment(params, dt=dt)
+    """:func:`~eha_gym.core.arx_fit.fit_arx3` of the paper's identification experiment.
+
+    1000 samples of ``u(k) = clip(2 e(k) - 30 (y_m(k) - 0.075), +-rated_voltage)``,
+    ``e`` a random +-1 sequence switching with probability 1/2 every 2 samples
+    (``default_rng(0)``), ``y_m`` the plant's noise-free sensor reading: the weak
+    position feedback keeps the integrating rod inside the stroke (the paper's
+    "regulator in the EHA system"; docs/PHYSICAL.md).
+    """
+    n, hold, position, u_max = 1000, 2, 0.075, params.rated_voltage
+    plant = HydraulicPlant(params, dt=dt, initial_position=position)
+    rng = np.random.default_rng(0)
+    e = np.repeat(np.where(rng.random(n // hold) < 0.5, -1.0, 1.0), hold)
+    y = np.empty(n)
+    u = np.empty(n)
+    y[0] = plant.measure(plant.reset(), 0)
+    for k in range(n):
+        u[k] = min(max(2.0 * e[k] - 30.0 * (y[k] - position), -u_max), u_max)
+        yk1 = plant.step(u[k])
+        if k + 1 < n:
+            y[k + 1] = plant.measure(yk1, k + 1)
     return tuple(float(t) for t in fit_arx3(u, y))
 
 
 def reference_arx(params: HydraulicParams, dt: float = 0.05) -> FloatArray:
     """Third-order ARX ``[a1, a2, a3, b1, b2, b3]`` identified from ``params``.
 
-    :func:`eha_gym.core.arx_fit.fit_arx3` on :func:`identification_experiment`
-    (cached per ``(params, dt)``; ~0.3 s the first time).
+    :func:`eha_gym.core.arx_fit.fit_arx3` on the paper's identification experiment
+    (cached per ``(params, dt)``).
     """
-    rig.check_substeps(dt, 1)
+    physics.check_substeps(dt, 1)
     return np.array(_reference_arx_cached(params, float(dt)))
 
 
@@ -597,8 +557,12 @@ def env_schedule(
             entries = [entries[0], (t, entries[1][1], 0.0)]
     else:
         entries = normalise_schedule(schedule)
-    models = rig.reference_schedule(
-        entries, reference_arx, dt, "identified ARX of the v1 rig"
+    label = "identified ARX of the v1 rig at t={:g} s"
+    models = ModelSchedule(
+        tuple(
+            (t, ARXModel.from_theta(reference_arx(p, dt), dt=dt, name=label.format(t)))
+            for t, p, *_ in entries
+        )
     )
     return entries, models
 

@@ -21,7 +21,6 @@ from typing import Any
 
 import numpy as np
 
-from eha_gym.core.rig import timed_pairs
 from eha_gym.core.task import entry_at, sample_index
 
 __all__ = [
@@ -171,11 +170,6 @@ class ARXModel:
         """Poles in the z-plane (roots of ``z^na A(z^-1)``)."""
         return np.roots(self.A) if self.na > 0 else np.zeros(0, dtype=complex)
 
-    def zeros(self) -> np.ndarray:
-        """Finite zeros in the z-plane (roots of ``B`` with its delay removed)."""
-        b = np.trim_zeros(self.B, "f")
-        return np.roots(b) if b.size > 1 else np.zeros(0, dtype=complex)
-
     def with_gain(self, scale: float) -> ARXModel:
         """The same model with ``B`` scaled by ``scale`` (a flow-gain change)."""
         return ARXModel(self.A, self.B * float(scale), self.dt, self.name)
@@ -237,8 +231,8 @@ class ModelSchedule:
     >>> s = paper_schedule()
     >>> [t for t, _ in s.entries]
     [0.0, 25.0]
-    >>> s.model_at(24.95).name, s.model_at(25.0).name
-    ('H (sign-consistent)', "H' (sign-consistent)")
+    >>> [m.name for _, m in s.entries]
+    ['H (sign-consistent)', "H' (sign-consistent)"]
     """
 
     entries: tuple[tuple[float, ARXModel], ...]
@@ -250,14 +244,16 @@ class ModelSchedule:
     _times: tuple[float, ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        entries = tuple(
-            timed_pairs(
-                self.entries,
-                ARXModel,
-                "a sequence of (time, ARXModel) pairs",
-                "an ARXModel",
-            )
-        )
+        try:
+            entries = tuple((float(t), m) for t, m in self.entries)
+        except (TypeError, ValueError) as e:
+            raise ValueError(
+                "schedule must be a sequence of (time, ARXModel) pairs, got "
+                f"{self.entries!r}"
+            ) from e
+        for t, m in entries:
+            if not isinstance(m, ARXModel):
+                raise ValueError(f"schedule entry at t={t:g} is not an ARXModel: {m!r}")
         if not entries:
             raise ValueError("schedule must contain at least one (time, model) pair")
         for t, _ in entries:
@@ -317,16 +313,6 @@ class ModelSchedule:
     def change_samples(self) -> tuple[int, ...]:
         """Sample indices of the changes (first ``k`` with ``k dt >= t``)."""
         return self._changes
-
-    def model_at(self, t: float) -> ARXModel:
-        """The model in force at time ``t`` [s]."""
-        current = self.entries[0][1]
-        for ti, m in self.entries:
-            if t + 1e-12 >= ti:
-                current = m
-            else:
-                break
-        return current
 
     def index_at_samples(self, n: int) -> np.ndarray:
         """For samples ``k = 0..n-1``, the index of the schedule entry in force."""
