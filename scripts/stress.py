@@ -32,6 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from baselines import cli  # noqa: E402
 from baselines.benchmark import stress  # noqa: E402
+from baselines.benchmark import stress_summary as report  # noqa: E402
 
 
 @dataclass
@@ -91,7 +92,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
         if bad or not given:
             what = f"unknown {bad}" if bad else "names nothing"
             parser.error(f"--{name}: {what}; expected some of {known}")
-    if args.doc and stress.doc_section(args.families) is None:
+    if args.doc and report.doc_section(args.families) is None:
         parser.error(
             "--doc: run the ARX families and the rig families (RIG_FAMILIES) "
             f"separately, one section each; got {args.families}"
@@ -111,18 +112,15 @@ def _key(row: dict[str, Any]) -> tuple[str, str, int]:
     return (row["family"], row["controller"], int(row["seed"]))
 
 
-NOTES = stress.NOTES
-
-
 def _common_notes() -> str:
     """NOTES without its sentences on the ARX families' reference steps."""
-    return NOTES.split(" The default reference")[0] + "\n"
+    return report.NOTES.split(" The default reference")[0] + "\n"
 
 
 def render_doc(summary: list[dict[str, Any]], prov: dict[str, Any], args: Args,
                wall: float, n_rows: int, n_run: int) -> str:  # fmt: skip
     """The Markdown section: families, definitions, provenance and the table."""
-    rig = stress.doc_section(args.families) == "rig"
+    rig = report.doc_section(args.families) == "rig"
     fams = "\n".join(
         f"| `{n}` | {stress.FAMILIES[n].description} |" for n in args.families
     )
@@ -136,7 +134,7 @@ def render_doc(summary: list[dict[str, Any]], prov: dict[str, Any], args: Args,
     return (
         head
         + f"| family | episode drawn from the seed |\n|---|---|\n{fams}\n\n"
-        + (f"{_common_notes()}\n{stress.RIG_NOTES}\n" if rig else f"{NOTES}\n")
+        + (f"{_common_notes()}\n{report.RIG_NOTES}\n" if rig else f"{report.NOTES}\n")
         + f"Command: `{prov['command']}`  \n"
         f"Seeds {args.first_seed}-{args.first_seed + args.seeds - 1} of every "
         "family; controllers "
@@ -144,9 +142,9 @@ def render_doc(summary: list[dict[str, Any]], prov: dict[str, Any], args: Args,
         f"this command in {wall:.0f} s on {prov['machine']} (backend "
         f"{args.backend}; the others were already in the log, --resume).  \n"
         f"{prov['created']}.  \nVersions: {vers}.\n\n"
-        + stress.render_table(summary)
+        + report.render_table(summary)
         + "\n"
-        + (stress.render_gap_table if rig else stress.render_transient_table)(summary)
+        + (report.render_gap_table if rig else report.render_transient_table)(summary)
     )
 
 
@@ -179,7 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     errors = [r for r in chosen if r.get("error")]
     for r in errors:
         print(f"error in {_key(r)}: {r['error']}", file=sys.stderr)
-    summary = stress.summarize(chosen)
+    summary = report.summarize(chosen)
     doc = render_doc(summary, prov, args, wall, len(chosen), len(todo))
     cli.atomic_write_text(out / "summary.md", doc)
     cli.atomic_write_json(
@@ -188,8 +186,8 @@ def main(argv: list[str] | None = None) -> int:
         indent=2,
     )
     if args.doc:
-        stress.write_doc_section(
-            args.doc, stress.doc_section(args.families) or "arx", doc
+        report.write_doc_section(
+            args.doc, report.doc_section(args.families) or "arx", doc
         )
     print(doc)
     return 1 if errors else 0

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 import eha_gym  # noqa: F401
-from baselines.benchmark import stress
+from baselines.benchmark import stress, stress_summary
 from baselines.benchmark.jobs import SCRIPTED_CONTROLLERS
 from baselines.control.presets import preset
 from eha_gym.core.models import paper_models, paper_schedule
@@ -220,7 +220,7 @@ def test_post_change_cost_equals_the_env_rewards(
 def test_ratios_pair_with_the_oracle_of_the_same_seed_and_T() -> None:
     rows = [stress.run_stress_job(stress.StressJob(c, f, s))
             for f in ("gain_b", "noise") for s in (0, 1) for c in ("fixed", "oracle")]  # fmt: skip
-    qs = stress.ratios(rows)
+    qs = stress_summary.ratios(rows)
     for r, q in zip(rows, qs, strict=True):
         if r["controller"] == "oracle":
             assert q == 1.0
@@ -228,7 +228,9 @@ def test_ratios_pair_with_the_oracle_of_the_same_seed_and_T() -> None:
             (o,) = [x for x in rows if x["controller"] == "oracle"
                     and (x["family"], x["seed"]) == (r["family"], r["seed"])]  # fmt: skip
             assert q == r["post_change_cost"] / o["post_change_cost"]
-    summary = {(s["family"], s["controller"]): s for s in stress.summarize(rows)}
+    summary = {
+        (s["family"], s["controller"]): s for s in stress_summary.summarize(rows)
+    }
     assert summary[("gain_b", "oracle")]["median_ratio"] == 1.0
     assert summary[("gain_b", "oracle")]["within_1_1"] == 1.0
 
@@ -246,7 +248,7 @@ def test_summary_counts_by_hand() -> None:
         _row("self_tuning", 2, 400.0, True),
         _row("oracle_tuned", 0, 10.0), _row("fixed_tuned", 0, 11.5),
     ]  # fmt: skip
-    s = {x["controller"]: x for x in stress.summarize(rows)}
+    s = {x["controller"]: x for x in stress_summary.summarize(rows)}
     stc = s["self_tuning"]  # ratios 1.15, 1.0, 8.0
     assert (stc["within_1_1"], stc["within_1_2"]) == (1 / 3, 2 / 3)
     assert (stc["median_ratio"], stc["worst_ratio"], stc["worst_seed"]) == (
@@ -290,12 +292,12 @@ def test_transient_summary_by_hand() -> None:
         row("oracle_delay6", 0, 110.0, 50.0), row("oracle_delay6", 1, 200.0, 50.0),
         row("self_tuning", 0, 121.0, 55.0), row("self_tuning", 1, 230.0, 65.0),
     ]  # fmt: skip
-    s = {x["controller"]: x for x in stress.summarize(rows)}["self_tuning"]
+    s = {x["controller"]: x for x in stress_summary.summarize(rows)}["self_tuning"]
     # late ratios 121/110 = 1.1 and 230/200 = 1.15; settled 1.1 and 1.3.
     assert s["late_within_1_2"] == 1.0
     assert (s["worst_late_ratio"], s["worst_late_seed"]) == (pytest.approx(1.15), 1)
     assert (s["worst_settled_ratio"], s["worst_settled_seed"]) == (1.3, 1)
-    table = stress.render_transient_table([s])
+    table = stress_summary.render_transient_table([s])
     assert "| f | self_tuning | 1.3 (1) | 100% | 1.15 (1) | missed | met |" in table
 
 
@@ -395,7 +397,7 @@ def test_self_tuning_robust_is_a_stress_controller_paired_with_the_oracle():
         {"family": "gain_b", "controller": c, "seed": 0, "post_change_cost": v}
         for c, v in (("self_tuning_robust", 3.0), ("oracle", 2.0))
     ]
-    assert stress.ratios(rows) == [1.5, 1.0]
+    assert stress_summary.ratios(rows) == [1.5, 1.0]
 
 
 # ------------------------------------------------------------------ rig families
@@ -527,7 +529,7 @@ def test_gap_closed_and_against_fixed_by_hand() -> None:
         _row("fixed", 0, 120.0), _row("fixed", 1, 260.0),
         _row("self_tuning", 0, 110.0), _row("self_tuning", 1, 265.0),
     ]  # fmt: skip
-    s = {x["controller"]: x for x in stress.summarize(rows)}
+    s = {x["controller"]: x for x in stress_summary.summarize(rows)}
     stc = s["self_tuning"]  # ratios 1.1, 1.325 (mean 1.2125); fixed 1.2, 1.3 (1.25)
     assert stc["mean_ratio"] == pytest.approx(1.2125)
     assert stc["gap_closed"] == pytest.approx((1.25 - 1.2125) / 0.25)
@@ -535,7 +537,7 @@ def test_gap_closed_and_against_fixed_by_hand() -> None:
     assert (stc["worst_vs_fixed_seed"], stc["worse_than_fixed"]) == (1, 1)
     assert s["oracle"]["gap_closed"] == pytest.approx(1.0)
     assert s["fixed"]["gap_closed"] == pytest.approx(0.0)
-    table = stress.render_gap_table(stress.summarize(rows))
+    table = stress_summary.render_gap_table(stress_summary.summarize(rows))
     assert (
         "| f | self_tuning | 1.212 | 15% | 0.9679 | 1 | 1.019 (1) | missed |" in table
     )
@@ -543,17 +545,17 @@ def test_gap_closed_and_against_fixed_by_hand() -> None:
     # the oracle no better than fixed (mean ratio 0.95): no gap; only vs fixed counts
     rows = [_row("oracle", 0, 100.0), _row("fixed", 0, 95.0),
             _row("self_tuning", 0, 95.5)]  # fmt: skip
-    stc = {x["controller"]: x for x in stress.summarize(rows)}["self_tuning"]
+    stc = {x["controller"]: x for x in stress_summary.summarize(rows)}["self_tuning"]
     assert stc["gap_closed"] is None and stc["worse_than_fixed"] == 0
     assert "| f | self_tuning | 0.955 | - | 1.005 | 0 | 1.005 (0) | met | met |" in (
-        stress.render_gap_table(stress.summarize(rows))
+        stress_summary.render_gap_table(stress_summary.summarize(rows))
     )
 
 
 def test_doc_sections_replace_their_own(tmp_path: Path) -> None:
     from scripts.stress import parse_args
 
-    write_doc = stress.write_doc_section
+    write_doc = stress_summary.write_doc_section
     page = tmp_path / "S.md"
     write_doc(str(page), "arx", "A1\n")
     write_doc(str(page), "rig", "R1\n")

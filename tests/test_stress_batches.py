@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import pytest
 
-from baselines.benchmark import stress
+from baselines.benchmark import stress, stress_summary
 from baselines.evaluation import vector_twin
 
 #: Seeds of each kind of family: the ARX plants (the vector env), EHA-Random-v0 (its
@@ -95,5 +95,5 @@ def test_an_agents_batched_rows_are_its_serial_rows(monkeypatch):
     _no_serial(monkeypatch)
     batched = [_strip(r.row) for r in stress.run_stress_batch(tuple(jobs)).results]
     assert batched == serial and not any(r["error"] for r in batched)
-    summary = stress.summarize(batched)  # the seeds of one agent pool
+    summary = stress_summary.summarize(batched)  # the seeds of one agent pool
     assert [(s["controller"], s["seeds"]) for s in summary] == [("ppo_eha_v0", 2)]
