@@ -506,16 +506,3 @@ class _BatchedRSTPolicy:
         u = self._act(obs)
         self._k += 1
         return (u / self.u_max)[:, None], state
-
-
-class RowResets:
-    """The covariance resets of per-row controllers as a batched detector's events."""
-
-    def __init__(self, rows: list[Any]) -> None:
-        self._rows = rows
-
-    @property
-    def events(self) -> list[tuple[int, int, float, Any, str]]:
-        """``(row, k, time, statistic, reason)`` of every row's resets this episode."""
-        return [(i, e.k, e.time, e.statistic, e.reason)
-                for i, c in enumerate(self._rows) for e in c.reset_events]  # fmt: skip

@@ -16,6 +16,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from baselines.control.estimators import (
     _NORMALISED_HERE,
@@ -26,7 +27,6 @@ from baselines.control.estimators import (
 )
 from baselines.control.policy import (
     DesignEvent,
-    RowResets,
     _BatchedRSTPolicy,
     _check_positive,
     _RSTPolicy,
@@ -38,6 +38,8 @@ from baselines.control.supervision import (
     DEFAULT_SUPERVISOR,
     MultipleModels,
     Supervisor,
+    _BatchedSupervisor,
+    _BatchedSwitching,
     _resolve_supervisor,
     _Supervisor,
     _Switching,
@@ -50,6 +52,8 @@ from baselines.estimation.robust_detection import BatchedRobustCusumDetector
 from eha_gym.core.models import ARXModel
 
 __all__ = ["DEFAULT_SUPERVISOR", "BatchedSelfTuningController", "SelfTuningController"]
+
+IntArray = NDArray[np.int_]
 
 
 class SelfTuningController(_RSTPolicy):
@@ -253,7 +257,8 @@ class SelfTuningController(_RSTPolicy):
                 change_error_clip=change_error_clip,
                 change_clip_samples=change_clip_samples,
             )
-        # The options the batched kernel lacks, only when on: it refuses them.
+        # The options off by default, only when on (the batched kernel refuses the
+        # outlier gate).
         safe: dict[str, Any] = {
             "multiple_models": multiple_models or None,
             "outlier_gate": outlier_gate or None,
@@ -626,10 +631,7 @@ _LOOP = frozenset(inspect.signature(SelfTuningController._init_loop).parameters)
 
 #: Options of the single self-tuning controller the batched kernel does not have,
 #: with the value that turns each off (the only one accepted here).
-_SINGLE_ONLY: dict[str, Any] = {
-    "multiple_models": None,
-    "outlier_gate": None,
-}
+_SINGLE_ONLY: dict[str, Any] = {"outlier_gate": None}
 
 
 class BatchedSelfTuningController(_BatchedRSTPolicy):
@@ -642,39 +644,53 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
     model : ARXModel, optional
         Initial estimate (default H).
     **kwargs
-        As :class:`~baselines.control.self_tuning.SelfTuningController`. Under a
-        supervisor (the default) each row is one single controller. One loop
-        (``supervisor=None`` or an option of a loop) runs on columns: the detector
-        ``"innovation"``, ``"robust-cusum"`` (one
+        As :class:`~baselines.control.self_tuning.SelfTuningController`. One loop
+        runs on columns: the detector ``"innovation"``, ``"robust-cusum"`` (one
         :class:`~baselines.estimation.robust_detection.RobustCusumDetector` per
         row) or ``"none"``, with ``forgetting``, ``covariance``,
         ``reset_covariance``, ``detector_kwargs``, ``change_error_clip``,
-        ``change_clip_samples`` (a clip per row), ``windup_guard``, ``rls_kwargs``,
-        ``y_scale``, ``u_scale``, ``cond_max``, ``env``, ``T``, ``t1``,
-        ``integral``, ``anti_windup``, ``u_max``, ``layout``.
+        ``change_clip_samples`` (a clip per row), ``multiple_models`` (a held
+        model per row), ``windup_guard``, ``rls_kwargs``, ``y_scale``,
+        ``u_scale``, ``cond_max``, ``env``, ``T``, ``t1``, ``integral``,
+        ``anti_windup``, ``u_max``, ``layout``. Under a supervisor (the default)
+        each candidate is such a batched loop and the switching runs per row.
 
     Attributes
     ----------
     theta : ndarray, shape (N, 6)
-        Current estimates in physical units.
+        Current estimates in physical units (of each row's active candidate under
+        a supervisor).
     design_events : list of (int, DesignEvent)
-        Failed re-designs (row, event); the row kept its last good design.
+        Failed re-designs (row, event); the row kept its last good design. Under a
+        supervisor: those of each row's active candidate.
+    candidates : list of BatchedSelfTuningController
+        The candidates of the supervisor (absent for one loop); :attr:`active` is
+        each row's candidate in the loop, :attr:`switches` its changes.
+    detector : object
+        Its ``events``: ``(row, k, time, statistic, reason)`` of the covariance
+        resets of each row's episode (under a supervisor: those of the candidate
+        in the loop at the time, as the single controller's ``reset_events``).
 
     Raises
     ------
     ValueError
         For any argument the single controller rejects and, for one loop, another
         detector (``"cusum"``, a detector object) or the single controller's
-        ``multiple_models`` or ``outlier_gate``: the kernel has neither.
+        ``outlier_gate``: the kernel has none.
 
     Notes
     -----
-    Per call: the regressors of all rows, a masked RLS step (rows with ``k > 0``
-    and a non-zero regressor, as the single controller), the detector on the
-    normalised innovation, covariance resets of the rows that fire, a re-design of
-    the rows whose estimate moved (one :class:`SylvesterDesigner` stack), then the
-    law. A failed re-design goes through :func:`design_pole_placement` for its
-    message.
+    Per call of one loop: the regressors of all rows, a masked RLS step (rows with
+    ``k > 0`` and a non-zero regressor, as the single controller), the detector on
+    the normalised innovation, covariance resets of the rows that fire, the held
+    models' monitoring and trust test (``multiple_models``), a re-design of the rows
+    whose design follows an estimate that moved (one :class:`SylvesterDesigner`
+    stack), then the law. A failed re-design goes through
+    :func:`design_pole_placement` for its message. Under a supervisor every
+    candidate takes that call on the same observations, then each row's costs,
+    hysteresis and active candidate are updated and the active candidate's command
+    is applied. Every row gets the single controller's operations in the same
+    order.
     """
 
     def __init__(
@@ -683,15 +699,10 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         if "env" in kwargs:
             kwargs["env"] = single_env(kwargs["env"])
         proto = SelfTuningController(model, **kwargs)
-        self._rows: list[SelfTuningController] | None = None
+        super().__init__(n_envs, proto)
+        self._switching: _BatchedSwitching | None = None
         if proto._switching is not None:
-            # The supervisor: one single controller per row.
-            super().__init__(n_envs, proto)
-            self._rows = [proto] + [
-                SelfTuningController(model, **kwargs) for _ in range(self.n_envs - 1)
-            ]
-            self.design_events: list[tuple[int, DesignEvent]] = []
-            self.detector = RowResets(self._rows)
+            self._init_supervised(proto)
             return
         detector = kwargs.pop("detector", "innovation")
         detector_kwargs = kwargs.pop("detector_kwargs", None)
@@ -711,7 +722,6 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
                     f"{kwargs[name]!r} (only {off!r}); use SelfTuningController, "
                     "one per env"
                 )
-        super().__init__(n_envs, proto)
         N = self.n_envs
         self.model = proto.model
         self.y_scale, self.u_scale = proto.y_scale, proto.u_scale
@@ -727,8 +737,7 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
             windup_guard=windup_guard,
             **{**SelfTuningController.DEFAULT_RLS_KWARGS, **(rls_kwargs or {})},
         )
-        self.detector: BatchedInnovationDetector | BatchedRobustCusumDetector | None
-        self.detector = None
+        self.detector: Any = None
         if detector != "none":
             kw = dict(SelfTuningController.DEFAULT_DETECTOR_KWARGS.get(detector, {}))
             kw.update(detector_kwargs or {})
@@ -738,7 +747,6 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
                 else BatchedRobustCusumDetector
             )
             self.detector = cls(N, dt=self.dt, **kw)
-        # The B(1) gate of the single controller.
         # The loose error clip after a detected change (change_error_clip): the
         # clip of each row, and the updates its loose clip has left.
         self.change_error_clip = proto.change_error_clip
@@ -747,6 +755,15 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         self._loose_left = np.zeros(N, dtype=np.int64)
         if self.change_error_clip is not None:
             self.rls.error_clip = np.full(N, self._tight_clip)
+        # multiple_models: a held model per row, and the estimate (scaled
+        # columns) of each row's design in use.
+        self.multiple_models = proto.multiple_models
+        self.supervisor: _BatchedSupervisor | None = None
+        if self.multiple_models is not None:
+            self.supervisor = _BatchedSupervisor(self.multiple_models, N)
+            self._design_theta = np.repeat(
+                self.initial_estimate_scaled[:, None], N, axis=1
+            )
         self.designer = SylvesterDesigner(
             self.T, self.integral, proto.cond_max, n_rows=N
         )
@@ -756,21 +773,66 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         # Rows whose latest re-design failed, and why (consulted only where failed).
         self._failed = np.zeros(N, dtype=bool)
         self._fail_reason: dict[int, str] = {}
-        self.design_events: list[tuple[int, DesignEvent]] = []
+        self._design_events: list[tuple[int, DesignEvent]] = []
+
+    def _init_supervised(self, proto: SelfTuningController) -> None:
+        """The candidates as batched loops, and the switching of each row."""
+        N = self.n_envs
+        self.model, self.dt = proto.model, proto.dt
+        self.candidates = [
+            BatchedSelfTuningController(N, c.model, **c._kwargs, supervisor=None)
+            for c in proto.candidates
+        ]
+        sw = proto._switching
+        assert sw is not None
+        self._switching = _BatchedSwitching(sw.settings, sw.n, N, sw.num, sw.den)
+        self.detector = _ActedResets()
+
+    @property
+    def active(self) -> IntArray | None:
+        """Each row's candidate in the loop, shape (N,) (None: one loop)."""
+        sw = self._switching
+        return None if sw is None else sw.active.copy()
+
+    @property
+    def switches(self) -> list[list[tuple[int, int]]]:
+        """Per row: ``(k, candidate)`` of each switch this episode (one loop: none)."""
+        sw = self._switching
+        if sw is None:
+            return [[] for _ in range(self.n_envs)]
+        return [list(s) for s in sw.switches]
+
+    @property
+    def design_events(self) -> list[tuple[int, DesignEvent]]:
+        """Failed re-designs ``(row, event)`` (of each row's active candidate)."""
+        sw = self._switching
+        if sw is None:
+            return self._design_events
+        act = sw.active
+        return [
+            (i, e)
+            for c, cand in enumerate(self.candidates)
+            for i, e in cand.design_events
+            if act[i] == c
+        ]
 
     @property
     def theta(self) -> FloatArray:
         """Current estimates ``[a1, a2, a3, b1, b2, b3]``, physical units, (N, 6)."""
-        if self._rows is not None:
-            return np.array([c.theta for c in self._rows])
+        sw = self._switching
+        if sw is not None:
+            every = np.stack([c.theta for c in self.candidates])
+            return every[sw.active, np.arange(self.n_envs)]
         out = self.rls.theta
         out[:, 3:] /= self.b_factor
         return out
 
     def _reset_rows(self, rows: BoolArray) -> None:
-        if self._rows is not None:
-            for i in np.flatnonzero(rows).tolist():
-                self._rows[i].reset()
+        if self._switching is not None:
+            for c in self.candidates:
+                c.reset(rows)
+            self._switching.reset(rows)
+            self.detector.reset(rows)
             return
         self.rls.reset(mask=rows, theta=self.initial_estimate_scaled)
         if self.detector is not None:
@@ -778,11 +840,14 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         if self.change_error_clip is not None:
             self._loose_left[rows] = 0
             self.rls.error_clip[rows] = self._tight_clip
+        if self.supervisor is not None:
+            self.supervisor.reset(rows)
+            self._design_theta[:, rows] = self.initial_estimate_scaled[:, None]
         self._set_rows(rows, *self._law0)
         self._last_theta[rows] = np.nan
         self.designer.forget(rows)
         self._failed[rows] = False
-        self.design_events = [e for e in self.design_events if not rows[e[0]]]
+        self._design_events = [e for e in self._design_events if not rows[e[0]]]
 
     def _redesign(self, rows: BoolArray) -> None:
         idx = np.flatnonzero(rows)
@@ -809,14 +874,22 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
                 Kf = Kf[okp]
             self._set_rows(idx[pre[okp]], F, G, Kf)
         self._failed[idx[ok]] = False
+        self._designed(idx[ok], th[ok])
         for j in np.flatnonzero(~ok).tolist():
             self._general(int(idx[j]), th[j])
+
+    def _designed(self, idx: Any, th: FloatArray) -> None:
+        """Keep the estimates (physical units, (m, 6)) of the designs of rows idx."""
+        if self.supervisor is not None:
+            cols = th.T.copy()
+            cols[3:] *= self.b_factor
+            self._design_theta[:, idx] = cols
 
     def _log_failure(self, i: int, reason: str) -> None:
         k = int(self._k[i])
         self._failed[i] = True
         self._fail_reason[i] = reason
-        self.design_events.append((i, DesignEvent(k, k * self.dt, reason)))
+        self._design_events.append((i, DesignEvent(k, k * self.dt, reason)))
 
     def _general(self, i: int, th: FloatArray) -> None:
         """The single controller's general path for row i (messages, rare cases)."""
@@ -839,6 +912,7 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         self._failed[i] = False
         F, G, Kf = d.control_law_coefficients()
         self._set_rows(i, F, G, Kf)
+        self._designed([i], th[None, :])
 
     def _update_clips(self, fire: BoolArray, rows: BoolArray) -> None:
         """The single controller's clip switch, per row (``change_error_clip``)."""
@@ -850,11 +924,12 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         clip[count & (left == 0)] = self._tight_clip
 
     def _act(self, obs: FloatArray) -> FloatArray:
-        if self._rows is not None:
-            out = np.empty(self.n_envs)
-            for i, c in enumerate(self._rows):
-                out[i] = c.step(obs[i].tolist())[0]
-            return out
+        if self._switching is not None:
+            return self._act_supervised(obs)
+        return self._step(obs)[0]
+
+    def _step(self, obs: FloatArray) -> tuple[FloatArray, BoolArray]:
+        """One sample of one loop: the commands [V], the rows whose detector fired."""
         r, y, u = self._parse(obs)
         ys, us = self.y_scale, self.u_scale
         phi = np.empty((6, self.n_envs))
@@ -862,8 +937,10 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         np.divide(y[1:4], -ys, out=phi[:3])
         np.divide(u[0:3], us, out=phi[3:])
         rows = (self._k > 0) & phi.any(axis=0)
+        fire = np.zeros(self.n_envs, dtype=bool)
         if rows.any():
-            eps, xi = self.rls.step(phi, y[0] / ys, rows)
+            y0 = y[0] / ys
+            eps, xi = self.rls.step(phi, y0, rows)
             if self.detector is not None:
                 if not (np.isfinite(xi[rows]).all() and (xi[rows] > -1.0).all()):
                     raise ValueError(f"phi' P phi must be finite and > -1, got {xi}")
@@ -872,8 +949,61 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
                     self.rls.reset(mask=fire, covariance=self.reset_covariance)
                 if self.change_error_clip is not None:
                     self._update_clips(fire, rows)
-            self._redesign(rows)
-        return self._law(r, y, u)
+            redo = rows
+            sup = self.supervisor
+            if sup is not None:
+                if fire.any():
+                    sup.start(fire, self._design_theta)
+                held = rows & sup.active
+                redo = rows & ~held
+                if held.any():
+                    took = sup.update(self._k, held & ~fire, phi, y0, eps)
+                    rest = held & ~took
+                    trusted = sup.trusts(rest, self.rls.estimate_columns())
+                    redo = redo | took | trusted
+            if redo.any():
+                self._redesign(redo)
+        return self._law(r, y, u), fire
+
+    def _last_event(self, i: int) -> tuple[int, int, float, Any, str]:
+        """The latest covariance reset of row ``i`` (as the detector logs it)."""
+        return next(e for e in reversed(self.detector.events) if e[0] == i)
+
+    def _act_supervised(self, obs: FloatArray) -> FloatArray:
+        sw = self._switching
+        assert sw is not None
+        r, y, u = self._parse(obs)
+        cols = np.arange(self.n_envs)
+        steps = []
+        for c in self.candidates:
+            steps.append(c._step(obs))
+            c._k += 1
+        proposals = np.stack([s[0] for s in steps])
+        fired = np.stack([s[1] for s in steps])
+        a = sw.choose(self._k, y[0], fired[sw.active, cols])
+        acted = fired[a, cols]
+        for i in np.flatnonzero(acted).tolist():
+            self.detector.events.append(self.candidates[a[i]]._last_event(i))
+        u_k = proposals[a, cols]
+        sw.record(
+            r,
+            y,
+            np.vstack([u_k[None, :], u]),
+            [(c._F, c._G, c._Kf) for c in self.candidates],
+        )
+        return u_k
+
+
+class _ActedResets:
+    """The covariance resets that acted on the loop, as a batched detector logs them."""
+
+    def __init__(self) -> None:
+        #: (row, k, time, statistic, reason) of every row's episode.
+        self.events: list[tuple[int, int, float, Any, str]] = []
+
+    def reset(self, rows: BoolArray) -> None:
+        """Forget the events of ``rows``."""
+        self.events = [e for e in self.events if not rows[e[0]]]
 
 
 def _pick(col: Any, keep: BoolArray) -> Any:

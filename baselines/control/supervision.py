@@ -12,6 +12,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from baselines.control.policy import _nonnegative
 
 __all__ = ["DEFAULT_SUPERVISOR", "MonitoringSignal", "MultipleModels", "Supervisor"]
@@ -350,3 +352,170 @@ class _Switching:
             hist = self._r[i]
             hist.insert(0, ri)
             hist.pop()
+
+
+class _BatchedSupervisor:
+    """:class:`_Supervisor` for N rows (columns): one held model per row.
+
+    Each row decides as the single supervisor on its samples, with its operations
+    in the same order (bitwise the same numbers). ``theta``: (6, N) columns.
+    """
+
+    def __init__(self, settings: MultipleModels, n: int) -> None:
+        self.settings = settings
+        self.threshold = 1.0 + settings.hysteresis
+        self._a, self._b = float(settings.a), float(settings.b)
+        self._l = float(settings.forgetting)
+        self.active = np.zeros(n, dtype=bool)
+        self.theta = np.zeros((6, n))
+        self.n = np.zeros(n, dtype=np.int64)
+        # (S, J) of the held and of the fresh model, per row.
+        self._sums = np.zeros((2, n))
+        self._values = np.zeros((2, n))
+        self.switches: list[list[int]] = [[] for _ in range(n)]
+
+    def reset(self, rows: Any) -> None:
+        """Start the episode of ``rows`` (a boolean mask): no change pending."""
+        self.active[rows] = False
+        self.n[rows] = 0
+        for i in np.flatnonzero(rows).tolist():
+            self.switches[i] = []
+
+    def start(self, rows: Any, theta_held: Any) -> None:
+        """A detected change in ``rows``: hold their columns of ``theta_held``."""
+        self.active[rows] = True
+        self.theta[:, rows] = theta_held[:, rows]
+        self.n[rows] = 0
+        self._sums[:, rows] = 0.0
+        self._values[:, rows] = 0.0
+
+    def trusts(self, rows: Any, theta: Any) -> Any:
+        """Where a row of ``rows`` has its candidate's B(1) within ``b1_ratio``."""
+        out = np.zeros(len(self.active), dtype=bool)
+        rng = self.settings.b1_ratio
+        if rng is None:
+            return out
+        idx = np.flatnonzero(rows)
+        th, ts = self.theta[:, idx], theta[:, idx]
+        held = th[3] + th[4] + th[5]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = (ts[3] + ts[4] + ts[5]) / held
+        out[idx] = (held != 0.0) & (rng[0] <= ratio) & (ratio <= rng[1])
+        return out
+
+    def update(self, k: Any, rows: Any, phi: Any, y: Any, eps_fresh: Any) -> Any:
+        """Score one sample of ``rows`` (scaled units); True where the fresh takes over.
+
+        ``k``, ``y``, ``eps_fresh``: shape (N,); ``phi``: (6, N) columns.
+        """
+        idx = np.flatnonzero(rows)
+        th, p = self.theta[:, idx], phi[:, idx]
+        pred = p[0] * th[0]
+        for j in range(1, 6):
+            pred = pred + p[j] * th[j]
+        e = np.stack([y[idx] - pred, eps_fresh[idx]])
+        e2 = e * e
+        s = self._l * self._sums[:, idx] + e2
+        j = self._a * e2 + self._b * s
+        self._sums[:, idx] = s
+        self._values[:, idx] = j
+        self.n[idx] += 1
+        took = (self.n[idx] >= self.settings.min_samples) & (
+            self.threshold * j[1] < j[0]
+        )
+        out = np.zeros(len(self.active), dtype=bool)
+        out[idx[took]] = True
+        self.active[out] = False
+        for i in idx[took].tolist():
+            self.switches[i].append(int(k[i]))
+        return out
+
+
+class _BatchedSwitching:
+    """:class:`_Switching` for N rows: each row's costs, active candidate, switches.
+
+    Each row decides as the single switching logic on its samples, with its
+    operations in the same order (bitwise the same numbers).
+    """
+
+    def __init__(self, settings: Supervisor, n: int, rows: int, num: Any, den: Any):
+        self.settings = settings
+        self.n = n
+        self.num = [float(v) for v in num]
+        self.den = [float(v) for v in den]
+        self.active = np.zeros(rows, dtype=int)
+        self.J = np.zeros((n, rows))
+        self._r = np.zeros((n, len(self.num) - 1, rows))  # r_i(k-1), r_i(k-2), ...
+        self._m = np.zeros((n, len(self.den) - 1, rows))  # ym_i(k-1), ...
+        self._fresh = np.ones(rows, dtype=bool)  # histories still to fill (at rest)
+        self._held = np.zeros(rows, dtype=np.int64)
+        self.switches: list[list[tuple[int, int]]] = [[] for _ in range(rows)]
+
+    def reset(self, rows: Any) -> None:
+        """Start the episode of ``rows`` (a boolean mask): candidate 0, no cost."""
+        self.active[rows] = 0
+        self.J[:, rows] = 0.0
+        self._fresh[rows] = True
+        self._held[rows] = 0
+        for i in np.flatnonzero(rows).tolist():
+            self.switches[i] = []
+
+    def choose(self, k: Any, y: Any, fired: Any) -> Any:
+        """Score the outputs ``y(k)`` (N,); return the candidate of each row for u(k).
+
+        ``fired``: where the active candidate's detector fired at this sample.
+        """
+        if self._fresh.any():  # at rest: M(1) = 1
+            f = self._fresh
+            self._r[:, :, f] = y[f]
+            self._m[:, :, f] = y[f]
+            f[:] = False
+        nn, dd = self.num, self.den
+        lam = self.settings.forgetting
+        for i in range(self.n):
+            ri, mi = self._r[i], self._m[i]
+            a: Any = 0
+            for j in range(len(ri)):
+                a = a + nn[j + 1] * ri[j]
+            b: Any = 0
+            for j in range(len(mi)):
+                b = b + dd[j + 1] * mi[j]
+            ym = a - b
+            mi[1:] = mi[:-1]
+            mi[0] = ym
+            e = y - ym
+            self.J[i] = lam * self.J[i] + e * e
+        s = self.settings
+        self._held[fired] = s.hold
+        holding = self._held > 0
+        self._held[holding] -= 1
+        h = np.where(holding, s.hold_hysteresis, s.hysteresis)
+        J, act = self.J, self.active
+        best = np.zeros(len(act), dtype=int)
+        for i in range(1, self.n):
+            best[J[i] < J[best, np.arange(len(act))]] = i
+        cols = np.arange(len(act))
+        go = (best != act) & ((1.0 + h) * J[best, cols] + s.floor < J[act, cols])
+        for i in np.flatnonzero(go).tolist():
+            self.switches[i].append((int(k[i]), int(best[i])))
+        act[go] = best[go]
+        return act
+
+    def record(self, r: Any, y: Any, u: Any, laws: list[Any]) -> None:
+        """Each candidate's fictitious reference from ``u[0] = u(k)`` (columns).
+
+        ``y``, ``u``: column stacks ``[y(k), y(k-1), ...]``, ``[u(k), u(k-1), ...]``;
+        ``laws``: ``(F, G, K_f)`` of each candidate, coefficient columns.
+        """
+        for i, (F, G, Kf) in enumerate(laws):
+            v = Kf * r
+            for j in range(len(G)):
+                v = v - G[j] * y[j]
+            for j in range(1, len(F)):
+                v = v - F[j] * u[j]
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                ri = r + (u[0] - v) / Kf
+            ri[~np.isfinite(ri)] = 1e3  # falsified (K_f = 0 included)
+            hist = self._r[i]
+            hist[1:] = hist[:-1]
+            hist[0] = ri
