@@ -214,11 +214,12 @@ class RobustCusumDetector:
 
 
 class BatchedRobustCusumDetector:
-    """:class:`RobustCusumDetector` for N independent rows.
+    """:class:`RobustCusumDetector` for N independent rows, vectorised.
 
-    One single detector per row, updated on the selected rows only, so a row
-    decides exactly as the single detector on its samples (the median of a short
-    window gains nothing from vectorising). The interface of
+    Each row decides as the single detector on its samples, with its operations
+    in the same order (bitwise the same numbers): the window of each row is a ring
+    of its last accepted ``|e|`` (a median does not depend on the order), the
+    sums, the hold-off and the warm-up are columns. The interface of
     :class:`~baselines.estimation.change_detection.BatchedInnovationDetector`:
     ``update(k, e, rows)`` with the *normalised* innovation, ``reset(mask)``, and
     :attr:`events` as tuples ``(row, k, time, statistic, reason)``.
@@ -236,22 +237,41 @@ class BatchedRobustCusumDetector:
         if n != n_envs or n < 1:
             raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
         self.n_envs = n
-        self.rows = [RobustCusumDetector(**settings) for _ in range(n)]
-
-    @property
-    def events(self) -> list[tuple[int, int, float, float | None, str]]:
-        """``(row, k, time, statistic, reason)`` of every alarm since a row's reset."""
-        return [
-            (i, e.k, e.time, e.statistic, e.reason)
-            for i, det in enumerate(self.rows)
-            for e in det.events
-        ]
+        self.config = RobustCusumDetector(**settings)
+        self._ring = np.zeros((n, self.config.window))  # |e| of accepted samples
+        self._len = np.zeros(n, dtype=np.int64)
+        self._pos = np.zeros(n, dtype=np.int64)
+        self._g = np.zeros((3, n))  # g+, g-, g_size
+        self._alarmed = np.zeros(n, dtype=bool)
+        self._last_alarm = np.zeros(n, dtype=np.int64)
+        #: (row, k, time, statistic, reason) of every alarm since the row's reset.
+        self.events: list[tuple[int, int, float, float, str]] = []
 
     def reset(self, mask: ArrayLike | None = None) -> None:
         """Forget the state of the rows in ``mask`` (default all) and their events."""
         sel = np.ones(self.n_envs, bool) if mask is None else np.asarray(mask, bool)
-        for i in np.flatnonzero(sel).tolist():
-            self.rows[i].reset()
+        self._len[sel] = 0
+        self._pos[sel] = 0
+        self._g[:, sel] = 0.0
+        self._alarmed[sel] = False
+        self.events = [e for e in self.events if not sel[e[0]]]
+
+    def _scale(self, idx: NDArray[np.intp]) -> NDArray[np.float64]:
+        """The scale of the rows ``idx`` (each window holds >= 1 sample)."""
+        out = np.empty(idx.size)
+        lengths = self._len[idx]
+        for n in np.unique(lengths).tolist():
+            sel = lengths == n
+            out[sel] = np.median(self._ring[idx[sel], :n], axis=1)
+        cfg = self.config
+        return np.maximum(MAD_TO_SIGMA * out, cfg.sigma_floor)
+
+    def _accept(self, idx: NDArray[np.intp], e: NDArray[np.float64]) -> None:
+        """Put ``|e|`` of the rows ``idx`` into their windows."""
+        pos = self._pos[idx]
+        self._ring[idx, pos] = np.abs(e)
+        self._pos[idx] = (pos + 1) % self.config.window
+        self._len[idx] = np.minimum(self._len[idx] + 1, self.config.window)
 
     def update(
         self, k: NDArray[np.int64], e: NDArray[np.float64], rows: NDArray[np.bool_]
@@ -263,7 +283,47 @@ class BatchedRobustCusumDetector:
         row (as the single detector).
         """
         fire = np.zeros(self.n_envs, dtype=bool)
-        empty = np.zeros(0)
-        for i in np.flatnonzero(rows).tolist():
-            fire[i] = self.rows[i].update(int(k[i]), float(e[i]), empty, None)
+        bad = rows & ~np.isfinite(e)
+        if bad.any():
+            raise ValueError(f"eps must be finite, got {e[bad].tolist()}")
+        cfg = self.config
+        live = rows & ~(self._alarmed & (k - self._last_alarm <= cfg.holdoff))
+        warming = live & (self._len < cfg.warmup)
+        if warming.any():
+            w = np.flatnonzero(warming)
+            self._accept(w, e[w])
+        idx = np.flatnonzero(live & ~warming)
+        if not idx.size:
+            return fire
+        z = e[idx] / self._scale(idx)
+        zc = np.minimum(cfg.clip, np.maximum(-cfg.clip, z))
+        g = self._g[:, idx]
+        gp = np.maximum(0.0, g[0] + zc - cfg.nu)
+        gm = np.maximum(0.0, g[1] - zc - cfg.nu)
+        stat = np.maximum(gp, gm)
+        alarm = stat > cfg.h
+        size = np.zeros(idx.size, dtype=bool)
+        if cfg.size_h is not None:
+            g[2] = np.maximum(0.0, g[2] + np.abs(zc) - cfg.size_nu)
+            size = ~alarm & (g[2] > cfg.size_h)
+        g[0], g[1] = gp, gm
+        hit = alarm | size
+        size_stat = g[2].copy()
+        g[:, hit] = 0.0
+        self._g[:, idx] = g
+        if hit.any():
+            f = idx[hit]
+            fire[f] = True
+            self._alarmed[f] = True
+            self._last_alarm[f] = k[f]
+            for j in np.flatnonzero(hit).tolist():
+                ki = int(k[idx[j]])
+                if alarm[j]:
+                    st = float(stat[j])
+                    why = "cusum+" if gp[j] > cfg.h else "cusum-"
+                else:
+                    st, why = float(size_stat[j]), "cusum|z|"
+                self.events.append((int(idx[j]), ki, ki * cfg.dt, st, why))
+        quiet = idx[~hit]
+        self._accept(quiet, e[quiet])
         return fire
