@@ -14,7 +14,6 @@ import eha_gym  # noqa: F401
 from baselines.benchmark.stress import EXTRA_CONTROLLERS
 from baselines.control.presets import preset
 from baselines.control.self_tuning import (
-    BatchedSelfTuningController,
     SelfTuningController,
 )
 from baselines.control.supervision import MonitoringSignal, MultipleModels, _Supervisor
@@ -183,12 +182,12 @@ def test_stress_controller_is_robust_with_the_option():
     env.close()
 
 
-def test_batched_refuses_multiple_models_by_name():
-    with pytest.raises(ValueError, match="does not support multiple_models="):
-        BatchedSelfTuningController(3, multiple_models=True)
+def test_batched_runs_multiple_models():
+    """The batched twin has the option (its equality: tests/test_batched_supervisor)."""
     single = SelfTuningController(multiple_models=True)
-    with pytest.raises(ValueError, match="multiple_models"):
-        single.predict(np.zeros((2, single.layout.size)))
+    a, _ = single.predict(np.zeros((2, single.layout.size)))
+    assert a.shape == (2, 1)
+    assert single._batched[2].multiple_models == MultipleModels()
 
 
 class _FireOnce:

@@ -1,7 +1,7 @@
 """The default SelfTuningController: a supervisor over complete loops.
 
 References: the RST identity ``F u + G y = K_f r`` (by hand), the closed loop
-``A F + B G`` computed with numpy, single controllers against the batched twin.
+``A F + B G`` computed with numpy, the batched twin in tests/test_batched_supervisor.py.
 """
 
 import gymnasium as gym
@@ -10,11 +10,7 @@ import pytest
 
 import eha_gym  # noqa: F401
 from baselines import rollout
-from baselines.control.self_tuning import (
-    DEFAULT_SUPERVISOR,
-    BatchedSelfTuningController,
-    SelfTuningController,
-)
+from baselines.control.self_tuning import DEFAULT_SUPERVISOR, SelfTuningController
 from baselines.control.supervision import Supervisor, _Switching
 
 
@@ -94,22 +90,6 @@ def test_supervisor_runs_the_paper_episode_near_the_oracle():
     ratio = window_metrics(sup, 25.0)["cost"] / window_metrics(oracle, 25.0)["cost"]
     assert not sup.terminated and ratio < 1.05
     assert [round(t, 2) for t in sup.reset_times] == [25.0]
-
-
-def test_batched_default_equals_single_supervised_controllers():
-    envs = [gym.make("EHA-Random-v0").unwrapped for _ in range(3)]
-    singles = [SelfTuningController(env=e) for e in envs]
-    batch = BatchedSelfTuningController(3, env=envs[0])
-    obs = [e.reset(seed=s)[0] for e, s in zip(envs, (5, 6, 7), strict=True)]
-    start = np.ones(3, dtype=bool)
-    for _ in range(700):
-        got, _ = batch.predict(np.array(obs), episode_start=start)
-        for i, (e, c) in enumerate(zip(envs, singles, strict=True)):
-            a, _ = c.predict(obs[i], episode_start=np.array([start[i]]))
-            assert a[0] == got[i, 0]
-            obs[i] = e.step(a)[0]
-        start[:] = False
-    np.testing.assert_array_equal(batch.theta, [c.theta for c in singles])
 
 
 @pytest.mark.parametrize(
