@@ -645,9 +645,9 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         Initial estimate (default H).
     **kwargs
         As :class:`~baselines.control.self_tuning.SelfTuningController`. One loop
-        runs on columns: the detector ``"innovation"``, ``"robust-cusum"`` (one
-        :class:`~baselines.estimation.robust_detection.RobustCusumDetector` per
-        row) or ``"none"``, with ``forgetting``, ``covariance``,
+        runs on columns: the detector ``"innovation"``, ``"robust-cusum"``
+        (:class:`~baselines.estimation.robust_detection.BatchedRobustCusumDetector`)
+        or ``"none"``, with ``forgetting``, ``covariance``,
         ``reset_covariance``, ``detector_kwargs``, ``change_error_clip``,
         ``change_clip_samples`` (a clip per row), ``multiple_models`` (a held
         model per row), ``windup_guard``, ``rls_kwargs``, ``y_scale``,
@@ -823,7 +823,7 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         if sw is not None:
             every = np.stack([c.theta for c in self.candidates])
             return every[sw.active, np.arange(self.n_envs)]
-        out = self.rls.theta
+        out = self.rls.estimate_columns().T.copy()
         out[:, 3:] /= self.b_factor
         return out
 
