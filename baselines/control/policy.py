@@ -380,6 +380,11 @@ class _BatchedRSTPolicy:
         self._Kf = np.empty(N)
         self._v_hist = np.zeros((self._nF - 1, N))
 
+    @property
+    def law(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The laws in use: ``(F, G, K_f)``, columns: shapes (nF, N), (nG, N), (N,)."""
+        return self._F, self._G, self._Kf
+
     def _set_rows(
         self, rows: Any, F: Sequence[Any], G: Sequence[Any], Kf: ArrayLike
     ) -> None:

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from baselines.control.batched_design import _BatchedRedesign
 from baselines.control.estimators import (
     _NORMALISED_HERE,
     _BatchedControllerRLS,
@@ -43,6 +44,8 @@ from baselines.control.supervision import (
     _resolve_supervisor,
     _Supervisor,
     _Switching,
+    candidate_settings,
+    closed_loop_spec,
 )
 from baselines.design.pole_placement import PolePlacementDesign, design_pole_placement
 from baselines.design.sylvester import BoolArray, FloatArray, SylvesterDesigner
@@ -288,28 +291,16 @@ class SelfTuningController(_RSTPolicy):
         self, model: ARXModel | None, sup: Supervisor, common: dict[str, Any]
     ) -> None:
         """The candidates and the switching logic of a supervised controller."""
-        from baselines.control.presets import preset
-
         self.model = model if model is not None else env_model(common.get("env"))
         self.candidates = [
-            SelfTuningController(
-                self.model,
-                **{
-                    **(preset(c) if isinstance(c, str) else c),
-                    **common,
-                    "supervisor": None,
-                },
-            )
+            SelfTuningController(self.model, **candidate_settings(c, common))
             for c in sup.candidates
         ]
         first = self.candidates[0]
         self.dt = first.dt
         self._kwargs = dict(common, supervisor=sup)
-        d = first.initial_design
-        cl = np.polyadd(np.convolve(d.A, d.F), np.convolve(d.B, d.G))
-        self._switching = _Switching(
-            sup, len(self.candidates), d.Kf * np.asarray(d.B), cl / cl[0]
-        )
+        spec = closed_loop_spec(first.initial_design)
+        self._switching = _Switching(sup, len(self.candidates), *spec)
         self._follow(first)
         self._events: list[ResetEvent] = []
 
@@ -634,7 +625,7 @@ _LOOP = frozenset(inspect.signature(SelfTuningController._init_loop).parameters)
 _SINGLE_ONLY: dict[str, Any] = {"outlier_gate": None}
 
 
-class BatchedSelfTuningController(_BatchedRSTPolicy):
+class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
     """N copies of :class:`~baselines.control.self_tuning.SelfTuningController`.
 
     Parameters
@@ -698,11 +689,14 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
     ) -> None:
         if "env" in kwargs:
             kwargs["env"] = single_env(kwargs["env"])
+        sup = _resolve_supervisor(
+            kwargs.get("supervisor", "auto"), [k for k in kwargs if k in _LOOP]
+        )
         proto = SelfTuningController(model, **kwargs)
         super().__init__(n_envs, proto)
         self._switching: _BatchedSwitching | None = None
-        if proto._switching is not None:
-            self._init_supervised(proto)
+        if sup is not None:
+            self._init_supervised(proto, sup, kwargs)
             return
         detector = kwargs.pop("detector", "innovation")
         detector_kwargs = kwargs.pop("detector_kwargs", None)
@@ -764,29 +758,25 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
             self._design_theta = np.repeat(
                 self.initial_estimate_scaled[:, None], N, axis=1
             )
-        self.designer = SylvesterDesigner(
-            self.T, self.integral, proto.cond_max, n_rows=N
-        )
+        self._init_redesign(proto.cond_max)
         self._law0 = proto.law
         self._set_rows(slice(None), *self._law0)
-        self._last_theta = np.full((N, 6), np.nan)
-        # Rows whose latest re-design failed, and why (consulted only where failed).
-        self._failed = np.zeros(N, dtype=bool)
-        self._fail_reason: dict[int, str] = {}
-        self._design_events: list[tuple[int, DesignEvent]] = []
 
-    def _init_supervised(self, proto: SelfTuningController) -> None:
+    def _init_supervised(
+        self, proto: SelfTuningController, sup: Supervisor, kwargs: dict[str, Any]
+    ) -> None:
         """The candidates as batched loops, and the switching of each row."""
-        N = self.n_envs
         self.model, self.dt = proto.model, proto.dt
+        common = {k: v for k, v in kwargs.items() if k != "supervisor"}
         self.candidates = [
-            BatchedSelfTuningController(N, c.model, **c._kwargs, supervisor=None)
-            for c in proto.candidates
+            BatchedSelfTuningController(
+                self.n_envs, self.model, **candidate_settings(c, common)
+            )
+            for c in sup.candidates
         ]
-        sw = proto._switching
-        assert sw is not None
-        self._switching = _BatchedSwitching(sw.settings, sw.n, N, sw.num, sw.den)
-        self.detector = _ActedResets()
+        spec = closed_loop_spec(proto.candidates[0].initial_design)
+        self._switching = _BatchedSwitching(sup, self.candidates, *spec)
+        self.detector = self._switching  # its events: the resets that acted
 
     @property
     def active(self) -> IntArray | None:
@@ -806,33 +796,20 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
     def design_events(self) -> list[tuple[int, DesignEvent]]:
         """Failed re-designs ``(row, event)`` (of each row's active candidate)."""
         sw = self._switching
-        if sw is None:
-            return self._design_events
-        act = sw.active
-        return [
-            (i, e)
-            for c, cand in enumerate(self.candidates)
-            for i, e in cand.design_events
-            if act[i] == c
-        ]
+        return self._design_events if sw is None else sw.design_events()
 
     @property
     def theta(self) -> FloatArray:
         """Current estimates ``[a1, a2, a3, b1, b2, b3]``, physical units, (N, 6)."""
-        sw = self._switching
-        if sw is not None:
-            every = np.stack([c.theta for c in self.candidates])
-            return every[sw.active, np.arange(self.n_envs)]
+        if self._switching is not None:
+            return self._switching.theta()
         out = self.rls.estimate_columns().T.copy()
         out[:, 3:] /= self.b_factor
         return out
 
     def _reset_rows(self, rows: BoolArray) -> None:
         if self._switching is not None:
-            for c in self.candidates:
-                c.reset(rows)
             self._switching.reset(rows)
-            self.detector.reset(rows)
             return
         self.rls.reset(mask=rows, theta=self.initial_estimate_scaled)
         if self.detector is not None:
@@ -844,75 +821,7 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
             self.supervisor.reset(rows)
             self._design_theta[:, rows] = self.initial_estimate_scaled[:, None]
         self._set_rows(rows, *self._law0)
-        self._last_theta[rows] = np.nan
-        self.designer.forget(rows)
-        self._failed[rows] = False
-        self._design_events = [e for e in self._design_events if not rows[e[0]]]
-
-    def _redesign(self, rows: BoolArray) -> None:
-        idx = np.flatnonzero(rows)
-        th = self.rls.estimate_columns(idx).T.copy()
-        th[:, 3:] /= self.b_factor
-        same = (th == self._last_theta[idx]).all(axis=1)
-        if same.any():
-            # Same estimate, same outcome; a failure is logged again (see the single).
-            for i in idx[same & self._failed[idx]].tolist():
-                self._log_failure(i, self._fail_reason[i])
-            idx, th = idx[~same], th[~same]
-        if not idx.size:
-            return
-        self._last_theta[idx] = th
-        B1 = ((0.0 + th[:, 3]) + th[:, 4]) + th[:, 5]
-        usable = np.isfinite(th).all(axis=1) & (np.abs(B1) >= 1e-6)
-        pre = np.flatnonzero(usable)
-        ok = np.zeros(idx.size, dtype=bool)
-        if self.designer.usable and pre.size:
-            okp, F, G, Kf = self.designer.solve_rows(idx[pre], th[pre])
-            ok[pre] = okp
-            if not okp.all():
-                F, G = [_pick(f, okp) for f in F], [_pick(g, okp) for g in G]
-                Kf = Kf[okp]
-            self._set_rows(idx[pre[okp]], F, G, Kf)
-        self._failed[idx[ok]] = False
-        self._designed(idx[ok], th[ok])
-        for j in np.flatnonzero(~ok).tolist():
-            self._general(int(idx[j]), th[j])
-
-    def _designed(self, idx: Any, th: FloatArray) -> None:
-        """Keep the estimates (physical units, (m, 6)) of the designs of rows idx."""
-        if self.supervisor is not None:
-            cols = th.T.copy()
-            cols[3:] *= self.b_factor
-            self._design_theta[:, idx] = cols
-
-    def _log_failure(self, i: int, reason: str) -> None:
-        k = int(self._k[i])
-        self._failed[i] = True
-        self._fail_reason[i] = reason
-        self._design_events.append((i, DesignEvent(k, k * self.dt, reason)))
-
-    def _general(self, i: int, th: FloatArray) -> None:
-        """The single controller's general path for row i (messages, rare cases)."""
-        try:
-            if not np.all(np.isfinite(th)):
-                raise ValueError(f"non-finite estimate {th.tolist()}")
-            B1 = 0.0 + th[3] + th[4] + th[5]
-            if abs(B1) < 1e-6:
-                raise ValueError(f"estimated B(1) = {B1:.3g} is too close to 0")
-            d = design_pole_placement(
-                np.r_[1.0, th[:3]],
-                np.r_[0.0, th[3:]],
-                self.T,
-                integral=self.integral,
-                cond_max=self.designer.cond_max,
-            )
-        except ValueError as e:
-            self._log_failure(i, str(e))
-            return
-        self._failed[i] = False
-        F, G, Kf = d.control_law_coefficients()
-        self._set_rows(i, F, G, Kf)
-        self._designed([i], th[None, :])
+        self._forget_designs(rows)
 
     def _update_clips(self, fire: BoolArray, rows: BoolArray) -> None:
         """The single controller's clip switch, per row (``change_error_clip``)."""
@@ -924,9 +833,22 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         clip[count & (left == 0)] = self._tight_clip
 
     def _act(self, obs: FloatArray) -> FloatArray:
+        return self._sample(obs)[0]
+
+    def step(self, obs: FloatArray) -> tuple[FloatArray, BoolArray]:
+        """One sample on observations (N, n_obs): the commands [V], where a reset acted.
+
+        What :meth:`predict` does, without its checks and its scaling to [-1, 1]
+        (the single controller's :meth:`SelfTuningController.step`, on rows).
+        """
+        out = self._sample(obs)
+        self._k += 1
+        return out
+
+    def _sample(self, obs: FloatArray) -> tuple[FloatArray, BoolArray]:
         if self._switching is not None:
-            return self._act_supervised(obs)
-        return self._step(obs)[0]
+            return self._switching.step(obs, self._k, *self._parse(obs))
+        return self._step(obs)
 
     def _step(self, obs: FloatArray) -> tuple[FloatArray, BoolArray]:
         """One sample of one loop: the commands [V], the rows whose detector fired."""
@@ -964,48 +886,3 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
             if redo.any():
                 self._redesign(redo)
         return self._law(r, y, u), fire
-
-    def _last_event(self, i: int) -> tuple[int, int, float, Any, str]:
-        """The latest covariance reset of row ``i`` (as the detector logs it)."""
-        return next(e for e in reversed(self.detector.events) if e[0] == i)
-
-    def _act_supervised(self, obs: FloatArray) -> FloatArray:
-        sw = self._switching
-        assert sw is not None
-        r, y, u = self._parse(obs)
-        cols = np.arange(self.n_envs)
-        steps = []
-        for c in self.candidates:
-            steps.append(c._step(obs))
-            c._k += 1
-        proposals = np.stack([s[0] for s in steps])
-        fired = np.stack([s[1] for s in steps])
-        a = sw.choose(self._k, y[0], fired[sw.active, cols])
-        acted = fired[a, cols]
-        for i in np.flatnonzero(acted).tolist():
-            self.detector.events.append(self.candidates[a[i]]._last_event(i))
-        u_k = proposals[a, cols]
-        sw.record(
-            r,
-            y,
-            np.vstack([u_k[None, :], u]),
-            [(c._F, c._G, c._Kf) for c in self.candidates],
-        )
-        return u_k
-
-
-class _ActedResets:
-    """The covariance resets that acted on the loop, as a batched detector logs them."""
-
-    def __init__(self) -> None:
-        #: (row, k, time, statistic, reason) of every row's episode.
-        self.events: list[tuple[int, int, float, Any, str]] = []
-
-    def reset(self, rows: BoolArray) -> None:
-        """Forget the events of ``rows``."""
-        self.events = [e for e in self.events if not rows[e[0]]]
-
-
-def _pick(col: Any, keep: BoolArray) -> Any:
-    """``col[keep]`` for a column, ``col`` for a float (F's leading 1)."""
-    return col[keep] if isinstance(col, np.ndarray) else col

@@ -285,6 +285,20 @@ def _resolve_supervisor(supervisor: Any, given: list[str]) -> Supervisor | None:
     )
 
 
+def candidate_settings(candidate: Any, common: dict[str, Any]) -> dict[str, Any]:
+    """The keyword arguments of one candidate loop: its own over ``common``'s."""
+    from baselines.control.presets import preset
+
+    own = preset(candidate) if isinstance(candidate, str) else candidate
+    return {**own, **common, "supervisor": None}
+
+
+def closed_loop_spec(design: Any) -> tuple[Any, Any]:
+    """``(K_f0 B_0, A_0 F_0 + B_0 G_0)`` of a design, the latter monic: M's num, den."""
+    cl = np.polyadd(np.convolve(design.A, design.F), np.convolve(design.B, design.G))
+    return design.Kf * np.asarray(design.B), cl / cl[0]
+
+
 class _Switching:
     """The monitoring signals of the candidates and the switching logic."""
 
@@ -369,9 +383,8 @@ class _BatchedSupervisor:
         self.active = np.zeros(n, dtype=bool)
         self.theta = np.zeros((6, n))
         self.n = np.zeros(n, dtype=np.int64)
-        # (S, J) of the held and of the fresh model, per row.
+        # S of the held and of the fresh model's monitoring signal, per row.
         self._sums = np.zeros((2, n))
-        self._values = np.zeros((2, n))
         self.switches: list[list[int]] = [[] for _ in range(n)]
 
     def reset(self, rows: Any) -> None:
@@ -387,7 +400,6 @@ class _BatchedSupervisor:
         self.theta[:, rows] = theta_held[:, rows]
         self.n[rows] = 0
         self._sums[:, rows] = 0.0
-        self._values[:, rows] = 0.0
 
     def trusts(self, rows: Any, theta: Any) -> Any:
         """Where a row of ``rows`` has its candidate's B(1) within ``b1_ratio``."""
@@ -418,7 +430,6 @@ class _BatchedSupervisor:
         s = self._l * self._sums[:, idx] + e2
         j = self._a * e2 + self._b * s
         self._sums[:, idx] = s
-        self._values[:, idx] = j
         self.n[idx] += 1
         took = (self.n[idx] >= self.settings.min_samples) & (
             self.threshold * j[1] < j[0]
@@ -432,15 +443,19 @@ class _BatchedSupervisor:
 
 
 class _BatchedSwitching:
-    """:class:`_Switching` for N rows: each row's costs, active candidate, switches.
+    """:class:`_Switching` for N rows, with its candidates: batched loops.
 
     Each row decides as the single switching logic on its samples, with its
-    operations in the same order (bitwise the same numbers).
+    operations in the same order (bitwise the same numbers): each row's costs,
+    hysteresis, active candidate and switches, and the covariance resets that acted
+    on its loop (:attr:`events`, ``(row, k, time, statistic, reason)``).
     """
 
-    def __init__(self, settings: Supervisor, n: int, rows: int, num: Any, den: Any):
+    def __init__(self, settings: Supervisor, candidates: list[Any], num: Any, den: Any):
         self.settings = settings
-        self.n = n
+        self.candidates = candidates
+        self.n = n = len(candidates)
+        rows = candidates[0].n_envs
         self.num = [float(v) for v in num]
         self.den = [float(v) for v in den]
         self.active = np.zeros(rows, dtype=int)
@@ -449,16 +464,56 @@ class _BatchedSwitching:
         self._m = np.zeros((n, len(self.den) - 1, rows))  # ym_i(k-1), ...
         self._fresh = np.ones(rows, dtype=bool)  # histories still to fill (at rest)
         self._held = np.zeros(rows, dtype=np.int64)
+        self._cols = np.arange(rows)
         self.switches: list[list[tuple[int, int]]] = [[] for _ in range(rows)]
+        self.events: list[tuple[int, int, float, Any, str]] = []
 
     def reset(self, rows: Any) -> None:
         """Start the episode of ``rows`` (a boolean mask): candidate 0, no cost."""
+        for c in self.candidates:
+            c.reset(rows)
         self.active[rows] = 0
         self.J[:, rows] = 0.0
         self._fresh[rows] = True
         self._held[rows] = 0
         for i in np.flatnonzero(rows).tolist():
             self.switches[i] = []
+        self.events = [e for e in self.events if not rows[e[0]]]
+
+    def step(self, obs: Any, k: Any, r: Any, y: Any, u: Any) -> tuple[Any, Any]:
+        """One sample: every candidate's, then the choice; ``(u(k), reset acted)``.
+
+        ``obs``: the observations (N, n_obs); ``k``: each row's sample; ``r``,
+        ``y``, ``u``: their columns (the controller's parse).
+        """
+        cols = self._cols
+        steps = [c.step(obs) for c in self.candidates]
+        proposals = np.stack([s[0] for s in steps])
+        fired = np.stack([s[1] for s in steps])
+        a = self.choose(k, y[0], fired[self.active, cols])
+        acted = fired[a, cols]
+        for i in np.flatnonzero(acted).tolist():  # a reset that acts on the loop
+            events = self.candidates[a[i]].detector.events
+            self.events.append(next(e for e in reversed(events) if e[0] == i))
+        u_k = proposals[a, cols]
+        laws = [c.law for c in self.candidates]
+        self.record(r, y, np.vstack([u_k[None, :], u]), laws)
+        return u_k, acted
+
+    def theta(self) -> Any:
+        """Each row's active candidate's estimate, (N, 6)."""
+        every = np.stack([c.theta for c in self.candidates])
+        return every[self.active, self._cols]
+
+    def design_events(self) -> list[Any]:
+        """The failed re-designs ``(row, event)`` of each row's active candidate."""
+        act = self.active
+        return [
+            (i, e)
+            for c, cand in enumerate(self.candidates)
+            for i, e in cand.design_events
+            if act[i] == c
+        ]
 
     def choose(self, k: Any, y: Any, fired: Any) -> Any:
         """Score the outputs ``y(k)`` (N,); return the candidate of each row for u(k).
