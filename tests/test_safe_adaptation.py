@@ -67,16 +67,17 @@ def test_robust_detector_in_the_loop_ignores_spikes_and_finds_the_change():
 
 
 def test_batched_refuses_the_single_only_options_by_name():
-    for name, value in (("multiple_models", True), ("outlier_gate", True)):
-        with pytest.raises(ValueError, match=f"does not support {name}="):
-            BatchedSelfTuningController(4, **{name: value})
+    # multiple_models runs batched (tests/test_batched_supervisor.py); the outlier
+    # gate does not.
+    with pytest.raises(ValueError, match="does not support outlier_gate="):
+        BatchedSelfTuningController(4, outlier_gate=True)
     # robust-cusum runs batched (tests/test_batched.py); plain cusum does not.
     with pytest.raises(ValueError, match="got 'cusum'"):
         BatchedSelfTuningController(4, detector="cusum")
     # The SB3 batch path of a single controller with such an option says so too.
-    single = SelfTuningController(multiple_models=True)
+    single = SelfTuningController(outlier_gate=True)
     obs = np.zeros((2, single.layout.size))
-    with pytest.raises(ValueError, match="multiple_models"):
+    with pytest.raises(ValueError, match="outlier_gate"):
         single.predict(obs)
 
 
