@@ -16,7 +16,9 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
+from baselines.control.batched_design import _BatchedRedesign
 from baselines.control.estimators import (
     _NORMALISED_HERE,
     _BatchedControllerRLS,
@@ -26,7 +28,6 @@ from baselines.control.estimators import (
 )
 from baselines.control.policy import (
     DesignEvent,
-    RowResets,
     _BatchedRSTPolicy,
     _check_positive,
     _RSTPolicy,
@@ -38,9 +39,13 @@ from baselines.control.supervision import (
     DEFAULT_SUPERVISOR,
     MultipleModels,
     Supervisor,
+    _BatchedSupervisor,
+    _BatchedSwitching,
     _resolve_supervisor,
     _Supervisor,
     _Switching,
+    candidate_settings,
+    closed_loop_spec,
 )
 from baselines.design.pole_placement import PolePlacementDesign, design_pole_placement
 from baselines.design.sylvester import BoolArray, FloatArray, SylvesterDesigner
@@ -50,6 +55,8 @@ from baselines.estimation.robust_detection import BatchedRobustCusumDetector
 from eha_gym.core.models import ARXModel
 
 __all__ = ["DEFAULT_SUPERVISOR", "BatchedSelfTuningController", "SelfTuningController"]
+
+IntArray = NDArray[np.int_]
 
 
 class SelfTuningController(_RSTPolicy):
@@ -253,7 +260,8 @@ class SelfTuningController(_RSTPolicy):
                 change_error_clip=change_error_clip,
                 change_clip_samples=change_clip_samples,
             )
-        # The options the batched kernel lacks, only when on: it refuses them.
+        # The options off by default, only when on (the batched kernel refuses the
+        # outlier gate).
         safe: dict[str, Any] = {
             "multiple_models": multiple_models or None,
             "outlier_gate": outlier_gate or None,
@@ -283,28 +291,16 @@ class SelfTuningController(_RSTPolicy):
         self, model: ARXModel | None, sup: Supervisor, common: dict[str, Any]
     ) -> None:
         """The candidates and the switching logic of a supervised controller."""
-        from baselines.control.presets import preset
-
         self.model = model if model is not None else env_model(common.get("env"))
         self.candidates = [
-            SelfTuningController(
-                self.model,
-                **{
-                    **(preset(c) if isinstance(c, str) else c),
-                    **common,
-                    "supervisor": None,
-                },
-            )
+            SelfTuningController(self.model, **candidate_settings(c, common))
             for c in sup.candidates
         ]
         first = self.candidates[0]
         self.dt = first.dt
         self._kwargs = dict(common, supervisor=sup)
-        d = first.initial_design
-        cl = np.polyadd(np.convolve(d.A, d.F), np.convolve(d.B, d.G))
-        self._switching = _Switching(
-            sup, len(self.candidates), d.Kf * np.asarray(d.B), cl / cl[0]
-        )
+        spec = closed_loop_spec(first.initial_design)
+        self._switching = _Switching(sup, len(self.candidates), *spec)
         self._follow(first)
         self._events: list[ResetEvent] = []
 
@@ -633,13 +629,10 @@ _LOOP = frozenset(inspect.signature(SelfTuningController._init_loop).parameters)
 
 #: Options of the single self-tuning controller the batched kernel does not have,
 #: with the value that turns each off (the only one accepted here).
-_SINGLE_ONLY: dict[str, Any] = {
-    "multiple_models": None,
-    "outlier_gate": None,
-}
+_SINGLE_ONLY: dict[str, Any] = {"outlier_gate": None}
 
 
-class BatchedSelfTuningController(_BatchedRSTPolicy):
+class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
     """N copies of :class:`~baselines.control.self_tuning.SelfTuningController`.
 
     Parameters
@@ -649,39 +642,53 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
     model : ARXModel, optional
         Initial estimate (default H).
     **kwargs
-        As :class:`~baselines.control.self_tuning.SelfTuningController`. Under a
-        supervisor (the default) each row is one single controller. One loop
-        (``supervisor=None`` or an option of a loop) runs on columns: the detector
-        ``"innovation"``, ``"robust-cusum"`` (one
-        :class:`~baselines.estimation.robust_detection.RobustCusumDetector` per
-        row) or ``"none"``, with ``forgetting``, ``covariance``,
+        As :class:`~baselines.control.self_tuning.SelfTuningController`. One loop
+        runs on columns: the detector ``"innovation"``, ``"robust-cusum"``
+        (:class:`~baselines.estimation.robust_detection.BatchedRobustCusumDetector`)
+        or ``"none"``, with ``forgetting``, ``covariance``,
         ``reset_covariance``, ``detector_kwargs``, ``change_error_clip``,
-        ``change_clip_samples`` (a clip per row), ``windup_guard``, ``rls_kwargs``,
-        ``y_scale``, ``u_scale``, ``cond_max``, ``env``, ``T``, ``t1``,
-        ``integral``, ``anti_windup``, ``u_max``, ``layout``.
+        ``change_clip_samples`` (a clip per row), ``multiple_models`` (a held
+        model per row), ``windup_guard``, ``rls_kwargs``, ``y_scale``,
+        ``u_scale``, ``cond_max``, ``env``, ``T``, ``t1``, ``integral``,
+        ``anti_windup``, ``u_max``, ``layout``. Under a supervisor (the default)
+        each candidate is such a batched loop and the switching runs per row.
 
     Attributes
     ----------
     theta : ndarray, shape (N, 6)
-        Current estimates in physical units.
+        Current estimates in physical units (of each row's active candidate under
+        a supervisor).
     design_events : list of (int, DesignEvent)
-        Failed re-designs (row, event); the row kept its last good design.
+        Failed re-designs (row, event); the row kept its last good design. Under a
+        supervisor: those of each row's active candidate.
+    candidates : list of BatchedSelfTuningController
+        The candidates of the supervisor (absent for one loop); :attr:`active` is
+        each row's candidate in the loop, :attr:`switches` its changes.
+    detector : object
+        Its ``events``: ``(row, k, time, statistic, reason)`` of the covariance
+        resets of each row's episode (under a supervisor: those of the candidate
+        in the loop at the time, as the single controller's ``reset_events``).
 
     Raises
     ------
     ValueError
         For any argument the single controller rejects and, for one loop, another
         detector (``"cusum"``, a detector object) or the single controller's
-        ``multiple_models`` or ``outlier_gate``: the kernel has neither.
+        ``outlier_gate``: the kernel has none.
 
     Notes
     -----
-    Per call: the regressors of all rows, a masked RLS step (rows with ``k > 0``
-    and a non-zero regressor, as the single controller), the detector on the
-    normalised innovation, covariance resets of the rows that fire, a re-design of
-    the rows whose estimate moved (one :class:`SylvesterDesigner` stack), then the
-    law. A failed re-design goes through :func:`design_pole_placement` for its
-    message.
+    Per call of one loop: the regressors of all rows, a masked RLS step (rows with
+    ``k > 0`` and a non-zero regressor, as the single controller), the detector on
+    the normalised innovation, covariance resets of the rows that fire, the held
+    models' monitoring and trust test (``multiple_models``), a re-design of the rows
+    whose design follows an estimate that moved (one :class:`SylvesterDesigner`
+    stack), then the law. A failed re-design goes through
+    :func:`design_pole_placement` for its message. Under a supervisor every
+    candidate takes that call on the same observations, then each row's costs,
+    hysteresis and active candidate are updated and the active candidate's command
+    is applied. Every row gets the single controller's operations in the same
+    order.
     """
 
     def __init__(
@@ -689,16 +696,14 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
     ) -> None:
         if "env" in kwargs:
             kwargs["env"] = single_env(kwargs["env"])
+        sup = _resolve_supervisor(
+            kwargs.get("supervisor", "auto"), [k for k in kwargs if k in _LOOP]
+        )
         proto = SelfTuningController(model, **kwargs)
-        self._rows: list[SelfTuningController] | None = None
-        if proto._switching is not None:
-            # The supervisor: one single controller per row.
-            super().__init__(n_envs, proto)
-            self._rows = [proto] + [
-                SelfTuningController(model, **kwargs) for _ in range(self.n_envs - 1)
-            ]
-            self.design_events: list[tuple[int, DesignEvent]] = []
-            self.detector = RowResets(self._rows)
+        super().__init__(n_envs, proto)
+        self._switching: _BatchedSwitching | None = None
+        if sup is not None:
+            self._init_supervised(proto, sup, kwargs)
             return
         detector = kwargs.pop("detector", "innovation")
         detector_kwargs = kwargs.pop("detector_kwargs", None)
@@ -718,7 +723,6 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
                     f"{kwargs[name]!r} (only {off!r}); use SelfTuningController, "
                     "one per env"
                 )
-        super().__init__(n_envs, proto)
         N = self.n_envs
         self.model = proto.model
         self.y_scale, self.u_scale = proto.y_scale, proto.u_scale
@@ -734,8 +738,7 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
             windup_guard=windup_guard,
             **{**SelfTuningController.DEFAULT_RLS_KWARGS, **(rls_kwargs or {})},
         )
-        self.detector: BatchedInnovationDetector | BatchedRobustCusumDetector | None
-        self.detector = None
+        self.detector: Any = None
         if detector != "none":
             kw = dict(SelfTuningController.DEFAULT_DETECTOR_KWARGS.get(detector, {}))
             kw.update(detector_kwargs or {})
@@ -745,7 +748,6 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
                 else BatchedRobustCusumDetector
             )
             self.detector = cls(N, dt=self.dt, **kw)
-        # The B(1) gate of the single controller.
         # The loose error clip after a detected change (change_error_clip): the
         # clip of each row, and the updates its loose clip has left.
         self.change_error_clip = proto.change_error_clip
@@ -754,30 +756,67 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         self._loose_left = np.zeros(N, dtype=np.int64)
         if self.change_error_clip is not None:
             self.rls.error_clip = np.full(N, self._tight_clip)
-        self.designer = SylvesterDesigner(
-            self.T, self.integral, proto.cond_max, n_rows=N
-        )
+        # multiple_models: a held model per row, and the estimate (scaled
+        # columns) of each row's design in use.
+        self.multiple_models = proto.multiple_models
+        self.supervisor: _BatchedSupervisor | None = None
+        if self.multiple_models is not None:
+            self.supervisor = _BatchedSupervisor(self.multiple_models, N)
+            self._design_theta = np.repeat(
+                self.initial_estimate_scaled[:, None], N, axis=1
+            )
+        self._init_redesign(proto.cond_max)
         self._law0 = proto.law
         self._set_rows(slice(None), *self._law0)
-        self._last_theta = np.full((N, 6), np.nan)
-        # Rows whose latest re-design failed, and why (consulted only where failed).
-        self._failed = np.zeros(N, dtype=bool)
-        self._fail_reason: dict[int, str] = {}
-        self.design_events: list[tuple[int, DesignEvent]] = []
+
+    def _init_supervised(
+        self, proto: SelfTuningController, sup: Supervisor, kwargs: dict[str, Any]
+    ) -> None:
+        """The candidates as batched loops, and the switching of each row."""
+        self.model, self.dt = proto.model, proto.dt
+        common = {k: v for k, v in kwargs.items() if k != "supervisor"}
+        self.candidates = [
+            BatchedSelfTuningController(
+                self.n_envs, self.model, **candidate_settings(c, common)
+            )
+            for c in sup.candidates
+        ]
+        spec = closed_loop_spec(proto.candidates[0].initial_design)
+        self._switching = _BatchedSwitching(sup, self.candidates, *spec)
+        self.detector = self._switching  # its events: the resets that acted
+
+    @property
+    def active(self) -> IntArray | None:
+        """Each row's candidate in the loop, shape (N,) (None: one loop)."""
+        sw = self._switching
+        return None if sw is None else sw.active.copy()
+
+    @property
+    def switches(self) -> list[list[tuple[int, int]]]:
+        """Per row: ``(k, candidate)`` of each switch this episode (one loop: none)."""
+        sw = self._switching
+        if sw is None:
+            return [[] for _ in range(self.n_envs)]
+        return [list(s) for s in sw.switches]
+
+    @property
+    def design_events(self) -> list[tuple[int, DesignEvent]]:
+        """Failed re-designs ``(row, event)`` (of each row's active candidate)."""
+        sw = self._switching
+        return self._design_events if sw is None else sw.design_events()
 
     @property
     def theta(self) -> FloatArray:
         """Current estimates ``[a1, a2, a3, b1, b2, b3]``, physical units, (N, 6)."""
-        if self._rows is not None:
-            return np.array([c.theta for c in self._rows])
-        out = self.rls.theta
+        if self._switching is not None:
+            return self._switching.theta()
+        out = self.rls.estimate_columns().T.copy()
         out[:, 3:] /= self.b_factor
         return out
 
     def _reset_rows(self, rows: BoolArray) -> None:
-        if self._rows is not None:
-            for i in np.flatnonzero(rows).tolist():
-                self._rows[i].reset()
+        if self._switching is not None:
+            self._switching.reset(rows)
             return
         self.rls.reset(mask=rows, theta=self.initial_estimate_scaled)
         if self.detector is not None:
@@ -785,67 +824,11 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         if self.change_error_clip is not None:
             self._loose_left[rows] = 0
             self.rls.error_clip[rows] = self._tight_clip
+        if self.supervisor is not None:
+            self.supervisor.reset(rows)
+            self._design_theta[:, rows] = self.initial_estimate_scaled[:, None]
         self._set_rows(rows, *self._law0)
-        self._last_theta[rows] = np.nan
-        self.designer.forget(rows)
-        self._failed[rows] = False
-        self.design_events = [e for e in self.design_events if not rows[e[0]]]
-
-    def _redesign(self, rows: BoolArray) -> None:
-        idx = np.flatnonzero(rows)
-        th = self.rls.estimate_columns(idx).T.copy()
-        th[:, 3:] /= self.b_factor
-        same = (th == self._last_theta[idx]).all(axis=1)
-        if same.any():
-            # Same estimate, same outcome; a failure is logged again (see the single).
-            for i in idx[same & self._failed[idx]].tolist():
-                self._log_failure(i, self._fail_reason[i])
-            idx, th = idx[~same], th[~same]
-        if not idx.size:
-            return
-        self._last_theta[idx] = th
-        B1 = ((0.0 + th[:, 3]) + th[:, 4]) + th[:, 5]
-        usable = np.isfinite(th).all(axis=1) & (np.abs(B1) >= 1e-6)
-        pre = np.flatnonzero(usable)
-        ok = np.zeros(idx.size, dtype=bool)
-        if self.designer.usable and pre.size:
-            okp, F, G, Kf = self.designer.solve_rows(idx[pre], th[pre])
-            ok[pre] = okp
-            if not okp.all():
-                F, G = [_pick(f, okp) for f in F], [_pick(g, okp) for g in G]
-                Kf = Kf[okp]
-            self._set_rows(idx[pre[okp]], F, G, Kf)
-        self._failed[idx[ok]] = False
-        for j in np.flatnonzero(~ok).tolist():
-            self._general(int(idx[j]), th[j])
-
-    def _log_failure(self, i: int, reason: str) -> None:
-        k = int(self._k[i])
-        self._failed[i] = True
-        self._fail_reason[i] = reason
-        self.design_events.append((i, DesignEvent(k, k * self.dt, reason)))
-
-    def _general(self, i: int, th: FloatArray) -> None:
-        """The single controller's general path for row i (messages, rare cases)."""
-        try:
-            if not np.all(np.isfinite(th)):
-                raise ValueError(f"non-finite estimate {th.tolist()}")
-            B1 = 0.0 + th[3] + th[4] + th[5]
-            if abs(B1) < 1e-6:
-                raise ValueError(f"estimated B(1) = {B1:.3g} is too close to 0")
-            d = design_pole_placement(
-                np.r_[1.0, th[:3]],
-                np.r_[0.0, th[3:]],
-                self.T,
-                integral=self.integral,
-                cond_max=self.designer.cond_max,
-            )
-        except ValueError as e:
-            self._log_failure(i, str(e))
-            return
-        self._failed[i] = False
-        F, G, Kf = d.control_law_coefficients()
-        self._set_rows(i, F, G, Kf)
+        self._forget_designs(rows)
 
     def _update_clips(self, fire: BoolArray, rows: BoolArray) -> None:
         """The single controller's clip switch, per row (``change_error_clip``)."""
@@ -857,11 +840,25 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         clip[count & (left == 0)] = self._tight_clip
 
     def _act(self, obs: FloatArray) -> FloatArray:
-        if self._rows is not None:
-            out = np.empty(self.n_envs)
-            for i, c in enumerate(self._rows):
-                out[i] = c.step(obs[i].tolist())[0]
-            return out
+        return self._sample(obs)[0]
+
+    def step(self, obs: FloatArray) -> tuple[FloatArray, BoolArray]:
+        """One sample on observations (N, n_obs): the commands [V], where a reset acted.
+
+        What :meth:`predict` does, without its checks and its scaling to [-1, 1]
+        (the single controller's :meth:`SelfTuningController.step`, on rows).
+        """
+        out = self._sample(obs)
+        self._k += 1
+        return out
+
+    def _sample(self, obs: FloatArray) -> tuple[FloatArray, BoolArray]:
+        if self._switching is not None:
+            return self._switching.step(obs, self._k, *self._parse(obs))
+        return self._step(obs)
+
+    def _step(self, obs: FloatArray) -> tuple[FloatArray, BoolArray]:
+        """One sample of one loop: the commands [V], the rows whose detector fired."""
         r, y, u = self._parse(obs)
         ys, us = self.y_scale, self.u_scale
         phi = np.empty((6, self.n_envs))
@@ -869,8 +866,10 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
         np.divide(y[1:4], -ys, out=phi[:3])
         np.divide(u[0:3], us, out=phi[3:])
         rows = (self._k > 0) & phi.any(axis=0)
+        fire = np.zeros(self.n_envs, dtype=bool)
         if rows.any():
-            eps, xi = self.rls.step(phi, y[0] / ys, rows)
+            y0 = y[0] / ys
+            eps, xi = self.rls.step(phi, y0, rows)
             if self.detector is not None:
                 if not (np.isfinite(xi[rows]).all() and (xi[rows] > -1.0).all()):
                     raise ValueError(f"phi' P phi must be finite and > -1, got {xi}")
@@ -879,10 +878,18 @@ class BatchedSelfTuningController(_BatchedRSTPolicy):
                     self.rls.reset(mask=fire, covariance=self.reset_covariance)
                 if self.change_error_clip is not None:
                     self._update_clips(fire, rows)
-            self._redesign(rows)
-        return self._law(r, y, u)
-
-
-def _pick(col: Any, keep: BoolArray) -> Any:
-    """``col[keep]`` for a column, ``col`` for a float (F's leading 1)."""
-    return col[keep] if isinstance(col, np.ndarray) else col
+            redo = rows
+            sup = self.supervisor
+            if sup is not None:
+                if fire.any():
+                    sup.start(fire, self._design_theta)
+                held = rows & sup.active
+                redo = rows & ~held
+                if held.any():
+                    took = sup.update(self._k, held & ~fire, phi, y0, eps)
+                    rest = held & ~took
+                    trusted = sup.trusts(rest, self.rls.estimate_columns())
+                    redo = redo | took | trusted
+            if redo.any():
+                self._redesign(redo)
+        return self._law(r, y, u), fire
