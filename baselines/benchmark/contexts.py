@@ -520,18 +520,22 @@ def _benchmark_rows(rows: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+_Cells = dict[tuple[str, str], list[dict[str, Any]]]
+
+
 def _matrix(
-    by_set: dict[str, list[dict[str, Any]]], sets: Sequence[str], group: str, key: str
+    by_cell: _Cells, sets: Sequence[str], group: str, key: str
 ) -> tuple[np.ndarray, list[tuple[str, int]]]:
     """Training seeds x episodes of ``group`` over ``sets``, side by side.
 
-    Each set's matrix is :func:`baselines.benchmark.aggregate.score_matrix`'s.
+    Each set's matrix is :func:`baselines.benchmark.aggregate.score_matrix`'s, of
+    the rows of ``by_cell[(set, group)]``.
     """
     from baselines.benchmark.aggregate import score_matrix
 
     parts, cols = [], []
     for s in sets:
-        m, seeds = score_matrix(by_set.get(s, []), s, group, key)
+        m, seeds = score_matrix(by_cell.get((s, group), []), s, group, key)
         if m:
             parts.append(np.asarray(m, dtype=float))
             cols += [(s, e) for e in seeds]
@@ -540,9 +544,7 @@ def _matrix(
     return np.hstack(parts), cols
 
 
-def _interval(
-    by_set: dict[str, list[dict[str, Any]]], sets: Sequence[str], group: str, key: str
-) -> Any:
+def _interval(by_cell: _Cells, sets: Sequence[str], group: str, key: str) -> Any:
     """IQM [95 % CI] of ``key`` over ``sets`` (None without rows).
 
     An agent's training seeds are its runs within each episode, a scripted
@@ -550,19 +552,18 @@ def _interval(
     """
     from baselines.common.intervals import iqm_interval
 
-    x, _ = _matrix(by_set, sets, group, key)
+    x, _ = _matrix(by_cell, sets, group, key)
     if x.size == 0:
         return None
     return iqm_interval(x if group not in CONTROLLERS else x.T)
 
 
-def _poi(by_set: dict[str, list[dict[str, Any]]], sets: Sequence[str], x: str,
-         y: str) -> float:  # fmt: skip
+def _poi(by_cell: _Cells, sets: Sequence[str], x: str, y: str) -> float:
     """P(x's post-change cost < y's on the same episode), runs x runs."""
     from baselines.common.intervals import probability_of_improvement
 
-    mx, cx = _matrix(by_set, sets, x, "post_change_cost")
-    my, cy = _matrix(by_set, sets, y, "post_change_cost")
+    mx, cx = _matrix(by_cell, sets, x, "post_change_cost")
+    my, cy = _matrix(by_cell, sets, y, "post_change_cost")
     both = sorted(set(cx) & set(cy))
     ix, iy = [cx.index(c) for c in both], [cy.index(c) for c in both]
     return probability_of_improvement(mx[:, ix], my[:, iy])
@@ -590,15 +591,15 @@ def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     from baselines.benchmark.jobs import agent_group
 
     brows = _benchmark_rows(rows)
-    by_set: dict[str, list[dict[str, Any]]] = {}
+    by_cell: _Cells = {}
     for r in brows:
-        by_set.setdefault(r["context"], []).append(r)
-    sets = [s for s in CONTEXT_SETS if s in by_set]
+        by_cell.setdefault((r["context"], agent_group(r["controller"])), []).append(r)
+    sets = [s for s in CONTEXT_SETS if any(k[0] == s for k in by_cell)]
     groups = _groups(brows)
     cells = []
     for s in sets:
         for g in groups:
-            mine = [r for r in by_set[s] if agent_group(r["controller"]) == g]
+            mine = by_cell.get((s, g), [])
             if not mine:
                 continue
             cells.append(
@@ -607,8 +608,8 @@ def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
                     "controller": g,
                     "episodes": len(mine),
                     "lost": sum(bool(r["lost"]) for r in mine),
-                    "cost": _interval(by_set, [s], g, "post_change_cost"),
-                    "ratio": _interval(by_set, [s], g, "ratio"),
+                    "cost": _interval(by_cell, [s], g, "post_change_cost"),
+                    "ratio": _interval(by_cell, [s], g, "ratio"),
                 }
             )
     cost = {(c["context"], c["controller"]): c["cost"] for c in cells}
@@ -626,10 +627,11 @@ def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
                 "context": s,
                 "self_tuning": best_a,
                 "agent": best_g,
-                "p_self_tuning_better": _poi(by_set, [s], best_a, best_g),
+                "p_self_tuning_better": _poi(by_cell, [s], best_a, best_g),
             }
         )
     extra = [s for s in sets if CONTEXT_SETS[s].kind == "extrapolation"]
+    ratio = {(c["context"], c["controller"]): c["ratio"] for c in cells}
     gaps = []
     if "interpolation" in sets and extra:
         for g in groups:
@@ -638,9 +640,9 @@ def summarize(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
             gaps.append(
                 {
                     "controller": g,
-                    "interpolation": _interval(by_set, ["interpolation"], g, "ratio"),
-                    "extrapolation": _interval(by_set, extra, g, "ratio"),
-                    "per_set": {s: _interval(by_set, [s], g, "ratio") for s in extra},
+                    "interpolation": ratio.get(("interpolation", g)),
+                    "extrapolation": _interval(by_cell, extra, g, "ratio"),
+                    "per_set": {s: ratio.get((s, g)) for s in extra},
                 }
             )
     return {"cells": cells, "verdicts": verdicts, "gaps": gaps}
@@ -671,6 +673,41 @@ def sets_table(names: Sequence[str]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _lost(cell: dict[str, Any]) -> str:
+    return f"{cell['lost']} of {cell['episodes']} episodes"
+
+
+def _value(v: Any) -> str:
+    return "-" if v is None else f"{v.value:.4g}"
+
+
+def _gap(gp: dict[str, Any]) -> str:
+    i, e = gp["interpolation"], gp["extrapolation"]
+    return "-" if i is None or e is None else f"{e.value / i.value:.3g}x"
+
+
+def _gap_line(gaps: list[dict[str, Any]]) -> str:
+    """The agents' gap against the self-tuning controllers' (one line)."""
+    agents = [g for g in gaps if g["controller"] not in CONTROLLERS]
+    stc = [g for g in gaps if g["controller"] in _SELF_TUNING]
+    parts = []
+    for what, gs in (("agents", agents), ("self-tuning controllers", stc)):
+        if gs:
+            cells = ", ".join(
+                f"`{g['controller']}` {_value(g['interpolation'])} -> "
+                f"{_value(g['extrapolation'])} ({_gap(g)})"
+                for g in gs
+            )
+            parts.append(f"the {what}' {cells}")
+        else:
+            parts.append(f"no {what}")
+    return (
+        "Gap, IQM ratio to the oracle on interpolation -> extrapolation (pooled): "
+        + "; ".join(parts)
+        + ".\n"
+    )
+
+
 def render_tables(summary: dict[str, Any]) -> str:
     """The result tables and verdict lines of ``docs/CONTEXTS.md``."""
     out = [
@@ -684,24 +721,40 @@ def render_tables(summary: dict[str, Any]) -> str:
             f"| `{c['context']}` | `{c['controller']}` | {c['episodes']} | {c['lost']} "
             f"| {_ci(c['cost'])} | {_ci(c['ratio'])} |"
         )
-    cost = {(c["context"], c["controller"]): c["cost"] for c in summary["cells"]}
+    cells = {(c["context"], c["controller"]): c for c in summary["cells"]}
+    cost = {k: c["cost"] for k, c in cells.items()}
     out += ["", "## Adaptation against learning, per set\n"]
+    wins: dict[str, list[str]] = {"adaptation": [], "learning": []}
+    lines = []
     for v in summary["verdicts"]:
         s, a, g = v["context"], v["self_tuning"], v["agent"]
         ia, ig = cost[(s, a)], cost[(s, g)]
         win = "adaptation" if ia.value <= ig.value else "learning"
-        out.append(
+        wins[win].append(f"`{s}`")
+        lines.append(
             f"- **{s}**: {win} wins: best self-tuning `{a}` {_ci(ia)}, best agent "
             f"`{g}` {_ci(ig)} ({ig.value / ia.value:.3g}x the self-tuning's IQM); "
             f"`{a}` costs less than `{g}` on the same episode with probability "
-            f"{v['p_self_tuning_better']:.2f}."
+            f"{v['p_self_tuning_better']:.2f}; lost: `{a}` {_lost(cells[(s, a)])}, "
+            f"`{g}` {_lost(cells[(s, g)])}."
         )
+    if lines:
+        out.append(
+            f"Adaptation wins {len(wins['adaptation'])} of the {len(lines)} sets"
+            + (f" ({', '.join(wins['adaptation'])})" if wins["adaptation"] else "")
+            + f", learning {len(wins['learning'])}"
+            + (f" ({', '.join(wins['learning'])})" if wins["learning"] else "")
+            + ".\n"
+        )
+    out += lines
     if summary["gaps"]:
         extra = list(summary["gaps"][0]["per_set"])
         out += [
             "",
             "## Generalisation gap: IQM ratio to the oracle, interpolation against "
             "extrapolation\n",
+            "Per extrapolation set, the IQM ratio alone (its interval is in the "
+            "first table).\n",
             "| controller | interpolation | extrapolation (pooled) | gap | "
             + " | ".join(f"`{s}`" for s in extra)
             + " |",
@@ -709,12 +762,12 @@ def render_tables(summary: dict[str, Any]) -> str:
         ]
         for gp in summary["gaps"]:
             i, e = gp["interpolation"], gp["extrapolation"]
-            gap = "-" if i is None or e is None else f"{e.value / i.value:.3g}x"
             out.append(
-                f"| `{gp['controller']}` | {_ci(i)} | {_ci(e)} | {gap} | "
-                + " | ".join(_ci(gp["per_set"][s]) for s in extra)
+                f"| `{gp['controller']}` | {_ci(i)} | {_ci(e)} | {_gap(gp)} | "
+                + " | ".join(_value(gp["per_set"][s]) for s in extra)
                 + " |"
             )
+        out += ["", _gap_line(summary["gaps"])]
     return "\n".join(out) + "\n"
 
 
@@ -750,9 +803,11 @@ supervisor), `self_tuning_paper` `SelfTuningController.paper()`, `fixed` the fix
 pole placement on H, `oracle_mpc` the oracle MPC without preview. The verdict per
 set compares the self-tuning controller and the agent group of lowest IQM
 post-change cost; the probability is that of a lower post-change cost on the same
-episode (runs x runs pairs, `probability_of_improvement`). Gap: the IQM ratio on
-the extrapolation sets pooled over that on `interpolation` (1: no loss off the
-training range).
+episode (runs x runs pairs, `probability_of_improvement`). The IQM leaves out the
+worst quarter of the episodes, so it does not see a share of lost episodes below a
+quarter: read the lost counts beside it (each verdict line gives both). Gap: the
+IQM ratio on the extrapolation sets pooled over that on `interpolation` (1: no
+loss off the training range).
 """
 
 
@@ -765,10 +820,10 @@ def render_page(rows: Sequence[dict[str, Any]], run: dict[str, Any]) -> str:
     ``workers``, ``backend``.
     """
     summary = summarize(rows)
-    sets = [s for s in CONTEXT_SETS if s == "train" or any(
-        r["context"] == s for r in rows)]  # fmt: skip
+    have = {c["context"] for c in summary["cells"]}
+    sets = [s for s in CONTEXT_SETS if s == "train" or s in have]
     vers = ", ".join(f"{k} {v}" for k, v in run["versions"].items() if v)
-    n_ctrl = len(_groups(_benchmark_rows(rows)))
+    n_ctrl = len({c["controller"] for c in summary["cells"]})
     return (
         "# Context sets: generalisation to changes not trained on\n\n"
         "Generated by `scripts/contexts.py --doc docs/CONTEXTS.md` from the rows in "
