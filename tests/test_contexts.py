@@ -67,6 +67,15 @@ def test_draws_lie_inside_or_outside_the_training_ranges(name):
     assert {c.axis for c in contexts.CONTEXT_SETS.values()} == {None, *_RANGES}
 
 
+def test_train_and_interpolation_are_the_samplers_ranges():
+    for name in ("train", "interpolation"):
+        ctx = contexts.CONTEXT_SETS[name]
+        assert ctx.alpha_range == _RANGES["alpha"]
+        assert ctx.gain_range == _RANGES["gain"]
+        assert ctx.change_time_range == _RANGES["change_time"]
+    assert contexts.CONTEXT_SETS["train"].seeds.start == TRAIN_SEED_OFFSET
+
+
 def test_rows_read_the_context_back_and_batches_give_the_single_rows():
     jobs = contexts.build_jobs(["oracle", "self_tuning_paper"], ["alpha_low"], 2)
     batch = tuple(j for j in jobs if j.controller == "oracle")
@@ -123,3 +132,17 @@ def test_script_writes_the_page_from_its_rows(tmp_path):
     assert len(rows) == 4 and run["seeds"] == 2
     assert doc.read_text() == contexts.render_page(rows, run)
     assert "| `late` | `fixed` | 2 |" in doc.read_text()
+
+
+def test_the_page_is_what_the_committed_rows_give():
+    data = ROOT / "docs" / "contexts"
+    rows = contexts.read_rows(data / "results.csv.gz")
+    run = json.loads((data / "run.json").read_text())
+    page = (ROOT / "docs" / "CONTEXTS.md").read_text()
+    assert page == contexts.render_page(rows, run)
+    assert contexts.TABLES_BEGIN in page and contexts.TABLES_END in page
+    # Every evaluated set, every scripted controller and every agent group.
+    for name in contexts.EVALUATED_SETS:
+        assert f"| `{name}` | `self_tuning` |" in page
+    for group in contexts.agent_groups(ROOT / "models"):
+        assert f"| `interpolation` | `{group}` |" in page
