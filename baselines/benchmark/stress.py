@@ -611,16 +611,18 @@ def run_stress_jobs(
     backend: str = "process",
     workers: int | None = None,
     address: str | None = None,
+    run_batch: Callable[[tuple[StressJob, ...]], Any] = run_stress_batch,
 ) -> Iterator[dict[str, Any]]:
     """Yield the rows of ``jobs`` as their batches finish.
 
-    The jobs run in batches (:func:`batch_stress_jobs`, :func:`run_stress_batch`) on
-    a backend of :func:`baselines.common.backends.run` (a batch with an error row
-    is retried once; one that raised twice gives its jobs rows with its ``error``).
+    The jobs run in batches (:func:`batch_stress_jobs`, ``run_batch``: a module that
+    adds families wraps :func:`run_stress_batch`, so workers import it) on a backend
+    of :func:`baselines.common.backends.run` (a batch with an error row is retried
+    once; one that raised twice gives its jobs rows with its ``error``).
     """
     from baselines.common.backends import JobFailure, run
 
-    stream = run(batch_stress_jobs(jobs), run_stress_batch, backend, workers, address,
+    stream = run(batch_stress_jobs(jobs), run_batch, backend, workers, address,
                  retries=1)  # fmt: skip
     for batch, res in stream:
         if isinstance(res, JobFailure):
