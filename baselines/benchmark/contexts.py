@@ -59,7 +59,8 @@ class ContextSet:
 
 def _set(block: int, what: str, axis: str, bounds: tuple[float, float]) -> ContextSet:
     """An extrapolation set: ``axis`` in ``bounds``, seeds 20000 + 1000 block on."""
-    sampler = RandomChangeSampler(**{f"{axis}_range": bounds})
+    ranges: dict[str, Any] = {f"{axis}_range": bounds}
+    sampler = RandomChangeSampler(**ranges)
     seeds = range(20_000 + 1_000 * block, 21_000 + 1_000 * block)
     return ContextSet("extrapolation", axis, sampler, seeds, what)
 
@@ -97,11 +98,13 @@ DEFAULT_CONTROLLERS = tuple(
     "self_tuning self_tuning_paper fixed oracle oracle_mpc".split()
 )
 
+
+def _family(c: ContextSet) -> stress.Family:
+    return stress.Family(c.description, lambda rng: (c.sampler, 0.0), AGENT_ENV)
+
+
 # The sets as stress families: EHA-Random-v0 drawing from the set's sampler.
-stress.FAMILIES.update(
-    {n: stress.Family(c.description, lambda rng, s=c.sampler: (s, 0.0), AGENT_ENV)
-     for n, c in CONTEXT_SETS.items()}
-)  # fmt: skip
+stress.FAMILIES.update({n: _family(c) for n, c in CONTEXT_SETS.items()})
 
 
 def agent_groups(models_dir: str | Path = "models") -> list[str]:
@@ -180,11 +183,11 @@ def _tables(rows: Sequence[dict[str, Any]]) -> str:
         by.setdefault((r["family"], agent_group(r["controller"])), []).append(row)
     sets = [s for s in CONTEXT_SETS if any(k[0] == s for k in by)]
     groups = list(dict.fromkeys(g for _, g in by))
-    cells = {}  # (set, group) -> episodes, lost, cost and ratio intervals
+    cells: dict[tuple[str, str], tuple[int, int, Any, Any]] = {}  # n, lost, cost, ratio
     for k in ((s, g) for s in sets for g in groups if (s, g) in by):
-        v, keys = by[k], ("post_change_cost", "ratio")
-        lost = sum(bool(r["lost"]) for r in v)
-        cells[k] = (len(v), lost, *(_iqm(v, *k, key) for key in keys))
+        v = by[k]
+        cost, ratio = (_iqm(v, *k, key) for key in ("post_change_cost", "ratio"))
+        cells[k] = (len(v), sum(bool(r["lost"]) for r in v), cost, ratio)
     out = [
         "## Post-change cost per set\n",
         "| set | controller | episodes | lost | post-change cost, IQM [95 % CI] "
@@ -198,11 +201,11 @@ def _tables(rows: Sequence[dict[str, Any]]) -> str:
     wins: dict[str, list[str]] = {"adaptation": [], "learning": []}
     lines = []
     for s in sets:
-        a = [g for g in groups if g.startswith("self_tuning") and (s, g) in cells]
-        b = [g for g in groups if g not in stress.CONTROLLERS and (s, g) in cells]
-        if not a or not b:
+        st = [g for g in groups if g.startswith("self_tuning") and (s, g) in cells]
+        ag = [g for g in groups if g not in stress.CONTROLLERS and (s, g) in cells]
+        if not st or not ag:
             continue
-        a, b = (min(x, key=lambda g: cells[(s, g)][2].value) for x in (a, b))
+        a, b = (min(x, key=lambda g: cells[(s, g)][2].value) for x in (st, ag))
         (na, la, ia, _), (nb, lb, ib, _) = cells[(s, a)], cells[(s, b)]
         win = "adaptation" if ia.value <= ib.value else "learning"
         wins[win].append(f"`{s}`")
