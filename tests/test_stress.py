@@ -534,7 +534,9 @@ def test_gap_closed_and_against_fixed_by_hand() -> None:
     assert stc["mean_ratio"] == pytest.approx(1.2125)
     assert stc["gap_closed"] == pytest.approx((1.25 - 1.2125) / 0.25)
     assert stc["mean_vs_fixed"] == pytest.approx((110 / 120 + 265 / 260) / 2)
+    # seed 1: 265 > 1.01 x max(260, 200); seed 0: 110 < 1.01 x 120.
     assert (stc["worst_vs_fixed_seed"], stc["worse_than_fixed"]) == (1, 1)
+    assert stc["fixed_gap"] == pytest.approx(1 - 1 / 1.25)  # 20 % of fixed
     assert s["oracle"]["gap_closed"] == pytest.approx(1.0)
     assert s["fixed"]["gap_closed"] == pytest.approx(0.0)
     table = stress_summary.render_gap_table(stress_summary.summarize(rows))
@@ -542,7 +544,8 @@ def test_gap_closed_and_against_fixed_by_hand() -> None:
         "| f | self_tuning | 1.212 | 15% | 0.9679 | 1 | 1.019 (1) | missed |" in table
     )
     assert "| f | fixed | 1.25 | 0% | 1 | 0 | 1 (0) |  |  |" in table
-    # the oracle no better than fixed (mean ratio 0.95): no gap; only vs fixed counts
+    # the oracle no better than fixed (mean ratio 0.95): no gap; 95.5 is within
+    # 1.01 x max(95, 100) even though above 1.01 x fixed.
     rows = [_row("oracle", 0, 100.0), _row("fixed", 0, 95.0),
             _row("self_tuning", 0, 95.5)]  # fmt: skip
     stc = {x["controller"]: x for x in stress_summary.summarize(rows)}["self_tuning"]
@@ -550,6 +553,12 @@ def test_gap_closed_and_against_fixed_by_hand() -> None:
     assert "| f | self_tuning | 0.955 | - | 1.005 | 0 | 1.005 (0) | met | met |" in (
         stress_summary.render_gap_table(stress_summary.summarize(rows))
     )
+    # a gap of 1 % of the fixed cost is below the 2 % that asks for 50 % closed
+    rows = [_row("oracle", 0, 99.0), _row("fixed", 0, 100.0),
+            _row("self_tuning", 0, 100.0)]  # fmt: skip
+    stc = {x["controller"]: x for x in stress_summary.summarize(rows)}["self_tuning"]
+    assert stc["gap_closed"] == pytest.approx(0.0)
+    assert "| met | met |" in stress_summary.render_gap_table([stc])
 
 
 def test_doc_sections_replace_their_own(tmp_path: Path) -> None:
