@@ -27,7 +27,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from importlib import metadata
 from pathlib import Path
-from typing import IO, Any, NoReturn, TypeVar
+from typing import IO, Any, Literal, NoReturn, TypeVar
 
 __all__ = [
     "PACKAGES",
@@ -67,6 +67,20 @@ _ROOT = Path(__file__).resolve().parents[1]
 
 
 # ------------------------------------------------------------------ arguments
+@dataclasses.dataclass
+class BackendOptions:
+    """Options of a script whose jobs run on a backend (``Parser.check_backend``)."""
+
+    backend: Literal["serial", "process", "ray"] = "process"
+    """Where jobs run: serial, process (a local pool) or ray."""
+    workers: int | None = None
+    """Jobs at once for process/ray (default: all cores)."""
+    address: str | None = None
+    """Ray cluster address for --backend ray (default: a local cluster)."""
+    resume: bool = False
+    """Keep the finished rows of OUT/results.jsonl and run only the missing jobs."""
+
+
 class Parser:
     """The command line of a dataclass of options, parsed by tyro (as cleanrl does).
 
@@ -103,6 +117,21 @@ class Parser:
             # One flag per bool: --x for a default False, --no-x for a default True.
             config=(tyro.conf.FlagCreatePairsOff,),
         )
+
+    def check_backend(self, args: Any) -> None:
+        """Exit with a message if ``args``' backend, workers and address don't fit.
+
+        ``--address`` needs ``--backend ray``; Ray asked for without its extra, or a
+        bad worker count, is named (:func:`baselines.common.backends.check_backend`).
+        """
+        from baselines.common.backends import check_backend
+
+        if args.address is not None and args.backend != "ray":
+            self.error(f"--address needs --backend ray, got --backend {args.backend}")
+        try:  # before any work
+            check_backend(args.backend, args.workers, args.address)
+        except (ValueError, ImportError) as e:
+            self.error(f"--backend {args.backend}: {e}")
 
     def error(self, message: str) -> NoReturn:
         """Print ``prog: error: message`` to stderr and exit with status 2."""

@@ -19,7 +19,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -29,7 +29,7 @@ from baselines.benchmark.jobs import agent_group, discover_agents  # noqa: E402
 
 
 @dataclass
-class Args:
+class Args(cli.BackendOptions):
     """Command-line arguments of the context-set run."""
 
     out: str = "contexts_results"
@@ -45,14 +45,6 @@ class Args:
     EHA-Random-v0 group without notification)."""
     models_dir: str = str(Path(__file__).resolve().parents[1] / "models")
     """Where the agents' checkpoints are (<group>/seed<k>/best_model.zip)."""
-    backend: Literal["serial", "process", "ray"] = "process"
-    """Where jobs run: serial, process (a local pool) or ray."""
-    workers: int | None = None
-    """Jobs at once for process/ray (default: all cores)."""
-    address: str | None = None
-    """Ray cluster address for --backend ray (default: a local cluster)."""
-    resume: bool = False
-    """Keep the finished rows of OUT/results.jsonl and run only the missing jobs."""
     doc: str | None = None
     """Also write the generated sections of this page (e.g. docs/CONTEXTS.md), with
     its rows and run record in its folder's contexts/."""
@@ -82,14 +74,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
     most = min(len(contexts.CONTEXT_SETS[s].seeds) for s in args.sets)
     if not 1 <= args.seeds <= most:
         parser.error(f"--seeds must lie in [1, {most}], got {args.seeds}")
-    if args.address is not None and args.backend != "ray":
-        parser.error(f"--address needs --backend ray, got --backend {args.backend}")
-    from baselines.common.backends import check_backend
-
-    try:  # before any work: Ray asked for without the extra
-        check_backend(args.backend, args.workers, args.address)
-    except (ValueError, ImportError) as e:
-        parser.error(f"--backend {args.backend}: {e}")
+    parser.check_backend(args)
     return args
 
 

@@ -26,7 +26,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -36,7 +36,7 @@ from baselines.benchmark import stress_summary as report  # noqa: E402
 
 
 @dataclass
-class Args:
+class Args(cli.BackendOptions):
     """Command-line arguments of the stress suite."""
 
     out: str = "stress_results"
@@ -56,14 +56,6 @@ class Args:
     (ppo_eha_v0_seed0); an agent plays the families of its training plant."""
     models_dir: str = str(Path(__file__).resolve().parents[1] / "models")
     """Where the agents' checkpoints are (<group>/seed<k>/best_model.zip)."""
-    backend: Literal["serial", "process", "ray"] = "process"
-    """Where jobs run: serial, process (a local pool) or ray."""
-    workers: int | None = None
-    """Jobs at once for process/ray (default: all cores)."""
-    address: str | None = None
-    """Ray cluster address for --backend ray (default: a local cluster)."""
-    resume: bool = False
-    """Keep the finished rows of OUT/results.jsonl and run only the missing jobs."""
     doc: str | None = None
     """Also write the Markdown summary to this file (e.g. docs/STRESS.md)."""
     no_progress: bool = False
@@ -97,14 +89,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
             "--doc: run the ARX families and the rig families (RIG_FAMILIES) "
             f"separately, one section each; got {args.families}"
         )
-    if args.address is not None and args.backend != "ray":
-        parser.error(f"--address needs --backend ray, got --backend {args.backend}")
-    from baselines.common.backends import check_backend
-
-    try:  # before any work: Ray asked for without the extra
-        check_backend(args.backend, args.workers, args.address)
-    except (ValueError, ImportError) as e:
-        parser.error(f"--backend {args.backend}: {e}")
+    parser.check_backend(args)
     return args
 
 
