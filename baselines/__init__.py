@@ -18,7 +18,6 @@ from baselines.estimation.change_detection import (
     CusumDetector,
     InnovationDetector,
     NoReset,
-    ScheduledReset,
 )
 from baselines.estimation.rls import RecursiveLeastSquares
 from baselines.evaluation import Trajectory, metrics, rollout
@@ -27,7 +26,6 @@ __all__ = [
     "CusumDetector",
     "InnovationDetector",
     "NoReset",
-    "ScheduledReset",
     "FixedPolePlacementController",
     "OracleController",
     "SelfTuningController",

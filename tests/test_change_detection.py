@@ -1,4 +1,4 @@
-"""Tests of baselines.estimation.change_detection: schedules, false-alarm rates against Gaussian
+"""Tests of baselines.estimation.change_detection: false-alarm rates against Gaussian
 tail and CUSUM run-length formulas, detection delays, hold-off, warm-up, logging."""
 
 from __future__ import annotations
@@ -15,7 +15,6 @@ from baselines.estimation.change_detection import (
     InnovationDetector,
     NoReset,
     ResetEvent,
-    ScheduledReset,
 )
 
 PHI0 = np.zeros(1)
@@ -32,41 +31,8 @@ def noise_then_shift(seed: int, n: int, k_change: int, shift: float) -> np.ndarr
 
 
 # ---------------------------------------------------------------------------------
-# ScheduledReset, NoReset, events
+# NoReset, events
 # ---------------------------------------------------------------------------------
-
-
-def test_scheduled_reset_fires_exactly_at_the_given_samples() -> None:
-    det = ScheduledReset(samples=[500, 120, 500])
-    fired = run(det, np.zeros(1000))
-    assert fired == [120, 500]
-    assert det.events == [
-        ResetEvent(120, 120 * 0.05, None, "scheduled"),
-        ResetEvent(500, 25.0, None, "scheduled"),
-    ]
-    assert run(det, np.zeros(1000)) == []  # each fires once ...
-    det.reset()  # ... until reset() re-arms them and clears the log
-    assert det.events == []
-    assert run(det, np.zeros(1000)) == [120, 500]
-
-
-def test_scheduled_reset_from_times() -> None:
-    det = ScheduledReset(times=[25.0, 10.0], dt=0.05)
-    assert det.samples == (200, 500)  # the paper's change at 25 s is sample 500
-    assert run(det, np.zeros(600)) == [200, 500]
-    assert det.events[1].time == pytest.approx(25.0)
-    det = ScheduledReset(times=[1.0], dt=0.1)
-    assert det.samples == (10,)
-    with pytest.raises(ValueError, match="on the sampling grid .* got 25.01"):
-        ScheduledReset(times=[25.01])
-    with pytest.raises(ValueError, match="exactly one of samples and times"):
-        ScheduledReset()
-    with pytest.raises(ValueError, match="exactly one of samples and times"):
-        ScheduledReset(samples=[1], times=[1.0])
-    with pytest.raises(ValueError, match="samples must be an integer >= 0, got -3"):
-        ScheduledReset(samples=[-3])
-    with pytest.raises(ValueError, match="dt must be a positive finite number"):
-        ScheduledReset(samples=[1], dt=0.0)
 
 
 def test_no_reset_never_fires() -> None:
@@ -76,8 +42,7 @@ def test_no_reset_never_fires() -> None:
 
 
 def test_all_detectors_satisfy_the_protocol() -> None:
-    for det in (NoReset(), ScheduledReset(samples=[1]), InnovationDetector(),
-                CusumDetector()):  # fmt: skip
+    for det in (NoReset(), InnovationDetector(), CusumDetector()):
         assert isinstance(det, ChangeDetector)
     event = ResetEvent(3, 0.15, 4.2, "x")
     with pytest.raises(AttributeError):

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
@@ -37,7 +36,6 @@ __all__ = [
     "InnovationDetector",
     "NoReset",
     "ResetEvent",
-    "ScheduledReset",
 ]
 
 #: Default sampling time of the project's plant, seconds.
@@ -88,8 +86,7 @@ class ResetEvent:
         ``k * dt``, seconds.
     statistic : float or None
         Value of the test statistic that fired (``|z|`` for a threshold alarm, the
-        count for an n-of-m alarm, the CUSUM sum for CUSUM); None for a scheduled
-        reset.
+        count for an n-of-m alarm, the CUSUM sum for CUSUM), or None.
     reason : str
         Human-readable cause, e.g. ``"|z| > 4"`` or ``"cusum+ > 10"``.
     """
@@ -194,82 +191,6 @@ class NoReset:
 
     def reset(self) -> None:
         """Clear the (always empty) event log."""
-        self.events = []
-
-
-class ScheduledReset:
-    """Reset at given samples: the paper's simulation, which resets at the known change.
-
-    Parameters
-    ----------
-    samples : iterable of int, optional
-        Sample indices at which to fire (each fires once per `reset` cycle).
-    times : iterable of float, optional
-        Alternatively, times in seconds; each must lie on the grid ``k * dt``
-        (within 1e-6 of a sample). Give exactly one of `samples` and `times`.
-    dt : float, default 0.05
-        Sampling time, seconds.
-
-    Raises
-    ------
-    ValueError
-        If both or neither of `samples` and `times` are given, a sample is negative or
-        not an integer, or a time is off the sampling grid.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> det = ScheduledReset(times=[25.0])
-    >>> det.samples
-    (500,)
-    >>> [k for k in range(1000) if det.update(k, 0.0, np.zeros(6), None)]
-    [500]
-    >>> det.events[0].time
-    25.0
-    """
-
-    def __init__(
-        self,
-        samples: Iterable[int] | None = None,
-        times: Iterable[float] | None = None,
-        dt: float = DEFAULT_DT,
-    ) -> None:
-        self.dt = _check_dt(dt)
-        if (samples is None) == (times is None):
-            raise ValueError("give exactly one of samples and times")
-        if samples is not None:
-            ks = [_check_count(s, "samples") for s in samples]
-        else:
-            assert times is not None
-            ks = []
-            for t in times:
-                x = float(t) / self.dt
-                if not (math.isfinite(x) and x >= 0.0 and abs(x - round(x)) < 1e-6):
-                    raise ValueError(
-                        f"times must be >= 0 and on the sampling grid k * dt "
-                        f"(dt={self.dt}), got {t!r}"
-                    )
-                ks.append(round(x))
-        self.samples: tuple[int, ...] = tuple(sorted(set(ks)))
-        self._pending = set(self.samples)
-        self.events: list[ResetEvent] = []
-
-    def update(self, k: int, eps: float, phi: ArrayLike, P: ArrayLike | None) -> bool:
-        """Return True if k is a scheduled sample not yet fired.
-
-        ``k`` is the sample index; ``eps``, ``phi`` and ``P`` are ignored (the
-        arguments of :meth:`InnovationDetector.update`).
-        """
-        k = int(k)
-        if k in self._pending:
-            self._pending.discard(k)
-            self.events.append(ResetEvent(k, k * self.dt, None, "scheduled"))
-            return True
-        return False
-
-    def reset(self) -> None:
-        """Re-arm every scheduled sample and clear the event log."""
-        self._pending = set(self.samples)
         self.events = []
 
 
