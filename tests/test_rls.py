@@ -233,8 +233,6 @@ def test_freeze_keeps_covariance_and_forgetting_unchanged() -> None:
         5.0,
         0.95,
         windup_guard="freeze",
-        forgetting_final=0.99,
-        forgetting_rate=0.9,
     )
     for _ in range(5000):
         eps = rls.update(np.zeros(6), 2.0)
@@ -387,12 +385,6 @@ def test_non_finite_inputs_raise_and_leave_state_unchanged() -> None:
         ({"theta0": [0.0, np.inf]}, "theta0 must be finite"),
         ({"dead_zone": -1.0}, "dead_zone must be finite and >= 0, got -1.0"),
         ({"error_clip": 0.0}, "error_clip must be finite and > 0, got 0.0"),
-        ({"forgetting_final": 1.2}, r"forgetting_final must be in \(0, 1\], got 1.2"),
-        ({"forgetting_rate": 0.9}, "forgetting_rate=0.9 needs forgetting_final"),
-        (
-            {"forgetting_final": 0.99, "forgetting_rate": 1.0},
-            r"forgetting_rate must be in \[0, 1\), got 1.0",
-        ),
     ],
 )
 def test_constructor_validation(kwargs: dict[str, object], match: str) -> None:
@@ -403,38 +395,8 @@ def test_constructor_validation(kwargs: dict[str, object], match: str) -> None:
 
 
 # ---------------------------------------------------------------------------------
-# Variable forgetting, reset, predict
+# Reset, predict
 # ---------------------------------------------------------------------------------
-
-
-def test_variable_forgetting_follows_its_recursion_and_reset_restores_it() -> None:
-    lam0, lam_f, rho = 0.9, 0.995, 0.95
-    rls = RecursiveLeastSquares(
-        np.zeros(2),
-        1.0,
-        lam0,
-        windup_guard="none",
-        forgetting_final=lam_f,
-        forgetting_rate=rho,
-    )
-    assert rls.forgetting == lam0
-    P = np.eye(2)
-    for k in range(1, 60):
-        rls.update(np.zeros(2), 0.0)
-        # Closed form of lambda(k) = rho lambda(k-1) + (1 - rho) lambda_f.
-        lam_k = lam_f + (lam0 - lam_f) * rho**k
-        assert rls.forgetting == pytest.approx(lam_k, rel=1e-13)
-        P = P / lam_k  # and that lambda(k) is the one used at update k
-        np.testing.assert_allclose(rls.covariance, P, rtol=1e-12)
-    rls.reset()
-    assert rls.forgetting == lam0
-    np.testing.assert_array_equal(rls.covariance, np.eye(2))
-    rls.reset(forgetting=0.97)
-    assert rls.forgetting == 0.97
-    # Default rate when only the final value is given.
-    rls = RecursiveLeastSquares(np.zeros(2), 1.0, 0.9, forgetting_final=0.99)
-    rls.update(np.ones(2), 0.0)
-    assert rls.forgetting == pytest.approx(0.99 * 0.9 + 0.01 * 0.99)
 
 
 def test_reset_restores_covariance_and_keeps_theta() -> None:
@@ -478,7 +440,6 @@ BATCH_CONFIGS = [
     {"windup_guard": "directional"},
     {"windup_guard": ("directional", "trace"), "max_trace": 30.0},
     {"dead_zone": 0.05, "error_clip": 1.0},
-    {"forgetting_final": 0.995, "forgetting_rate": 0.97},
 ]
 
 

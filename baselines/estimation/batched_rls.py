@@ -46,9 +46,8 @@ class BatchedRecursiveLeastSquares(_Estimator):
         As for `RecursiveLeastSquares`; with None each row's bound is
         ``DEFAULT_TRACE_MULTIPLE * trace(P0[n])``.
     **settings
-        ``windup_guard``, ``min_excitation``, ``dead_zone``, ``error_clip``,
-        ``forgetting_final``, ``forgetting_rate``: as for `RecursiveLeastSquares`
-        (:meth:`RLSSettings.from_args`), shared by all rows.
+        ``windup_guard``, ``min_excitation``, ``dead_zone``, ``error_clip``: as for
+        `RecursiveLeastSquares` (:meth:`RLSSettings.from_args`), shared by all rows.
 
     Raises
     ------
@@ -187,7 +186,7 @@ class BatchedRecursiveLeastSquares(_Estimator):
                 "windup guard or reset the covariance"
             )
         self._n_updates += 1
-        self._P, self._lambda = _general_update(
+        self._P = _general_update(
             self.settings, theta, P, self._lambda, self._max_trace, eps, Pphi, xi
         )
         return eps
@@ -197,7 +196,6 @@ class BatchedRecursiveLeastSquares(_Estimator):
         mask: ArrayLike | None = None,
         theta: ArrayLike | None = None,
         covariance: float | ArrayLike | None = None,
-        forgetting: float | ArrayLike | None = None,
     ) -> None:
         """Covariance resetting of selected rows.
 
@@ -209,8 +207,6 @@ class BatchedRecursiveLeastSquares(_Estimator):
             New estimates (rows outside `mask` are ignored); default keep.
         covariance : float or array_like, shape (p, p) or (N, p, p), optional
             Covariance to restart from; default each row's P0.
-        forgetting : float or array_like, shape (N,), optional
-            Forgetting factor to restart from; default each row's initial value.
 
         Raises
         ------
@@ -243,15 +239,9 @@ class BatchedRecursiveLeastSquares(_Estimator):
             if covariance is None
             else self._check_batch_covariance(covariance, "covariance")
         )
-        new_lam = (
-            self._lambda0
-            if forgetting is None
-            else self._check_batch_forgetting(forgetting, "forgetting")
-        )
         if new_theta is not None:
             self._theta[sel] = new_theta[sel]
         self._P[sel] = new_P[sel]
-        self._lambda[sel] = new_lam[sel]
 
     # ------------------------------------------------------------------- internals
     def _check_phi(self, phi: ArrayLike) -> NDArray[np.float64]:

@@ -124,22 +124,6 @@ def _check_positive(value: float, name: str, allow_zero: bool = False) -> float:
     return v
 
 
-def _check_variable_forgetting(
-    forgetting_final: float | None, forgetting_rate: float | None
-) -> tuple[float | None, float]:
-    if forgetting_final is None:
-        if forgetting_rate is not None:
-            raise ValueError(
-                f"forgetting_rate={forgetting_rate!r} needs forgetting_final as well"
-            )
-        return None, 0.0
-    lam_f = _check_forgetting(forgetting_final, "forgetting_final")
-    rho = 0.99 if forgetting_rate is None else float(forgetting_rate)
-    if not (math.isfinite(rho) and 0.0 <= rho < 1.0):
-        raise ValueError(f"forgetting_rate must be in [0, 1), got {forgetting_rate!r}")
-    return lam_f, rho
-
-
 def clip_normalised_error(eps: Any, xi: Any, clip: float) -> Any:
     """The robust update's error: ``eps / s`` clipped at ``+-clip``, times ``s``.
 
@@ -169,10 +153,6 @@ class RLSSettings:
         Zone on the raw prediction error, units of y (0: off).
     error_clip : float or None
         Clip of the normalised error (None: off).
-    forgetting_final : float or None
-        Final forgetting factor of the time-varying lambda (None: constant).
-    forgetting_rate : float
-        Its rate ``rho``.
     """
 
     trace: bool
@@ -181,8 +161,6 @@ class RLSSettings:
     min_excitation: float
     dead_zone: float
     error_clip: float | None
-    forgetting_final: float | None
-    forgetting_rate: float
 
     @classmethod
     def from_args(
@@ -191,12 +169,9 @@ class RLSSettings:
         min_excitation: float = DEFAULT_MIN_EXCITATION,
         dead_zone: float = 0.0,
         error_clip: float | None = None,
-        forgetting_final: float | None = None,
-        forgetting_rate: float | None = None,
     ) -> RLSSettings:
         """Validate the constructor arguments (ValueError naming the bad value)."""
         trace, freeze, directional = _parse_guard(windup_guard)
-        lam_f, rho = _check_variable_forgetting(forgetting_final, forgetting_rate)
         return cls(
             trace,
             freeze,
@@ -204,33 +179,16 @@ class RLSSettings:
             _check_positive(min_excitation, "min_excitation", allow_zero=True),
             _check_positive(dead_zone, "dead_zone", allow_zero=True),
             None if error_clip is None else _check_positive(error_clip, "error_clip"),
-            lam_f,
-            rho,
         )
 
     @property
     def plain(self) -> bool:
         """True for the configuration of the p = 6 kernels (:func:`rls_step6`).
 
-        Any guards but "trace" off, no dead zone, constant forgetting (the robust
-        clip is part of the kernels).
+        Any guards but "trace" off, no dead zone (the robust clip is part of the
+        kernels).
         """
-        return not (
-            self.freeze
-            or self.directional
-            or self.dead_zone > 0.0
-            or self.forgetting_final is not None
-        )
-
-
-def _advance_forgetting(
-    s: RLSSettings, lam: NDArray[np.float64], rows: NDArray[np.bool_]
-) -> NDArray[np.float64]:
-    """Forgetting factors after a forgetting step of ``rows`` (Ljung's recursion)."""
-    if s.forgetting_final is None:
-        return lam
-    nxt = s.forgetting_rate * lam + (1.0 - s.forgetting_rate) * s.forgetting_final
-    return np.where(rows, nxt, lam)
+        return not (self.freeze or self.directional or self.dead_zone > 0.0)
 
 
 def _bound_trace(
@@ -257,12 +215,12 @@ def _general_update(
     eps: _F64,
     Pphi: _F64,
     xi: _F64,
-) -> tuple[_F64, _F64]:
+) -> _F64:
     """Eqs. 9-10 with every guard for N rows, after Eq. 8 (``eps``, ``P phi``, ``xi``).
 
     The one implementation of the update behind both estimators (the single one is
-    its N = 1 case). ``theta`` (N, p) is updated in place; returns the new
-    ``(P, lambda)`` (P may be a new array).
+    its N = 1 case). ``theta`` (N, p) is updated in place; returns the new P
+    (may be a new array).
     """
     active = np.ones(len(eps), dtype=bool)
     if s.dead_zone > 0.0:  # on the raw error
@@ -274,16 +232,14 @@ def _general_update(
         theta += Pphi * np.where(active, e_used / (1.0 + xi), 0.0)[:, None]
         upd = active & (xi > 0.0) & (xi >= s.min_excitation)
         if upd.any():
-            lam = _advance_forgetting(s, lam, upd)
             xs = np.where(upd, xi, 1.0)
             c_dir = (lam * (1.0 + xs) - 1.0) / (lam * xs * (1.0 + xs))
             c_dir = np.where(upd, c_dir, 0.0)
             P -= c_dir[:, None, None] * (Pphi[:, :, None] * Pphi[:, None, :])
             _bound_trace(s, P, upd, max_trace)
-        return P, lam
+        return P
     frozen = active & (xi < s.min_excitation) if s.freeze else np.zeros_like(active)
     forget = active & ~frozen
-    lam = _advance_forgetting(s, lam, forget)
     den = lam + xi
     coef = np.where(forget, e_used / den, np.where(frozen, e_used / (1.0 + xi), 0.0))
     theta += Pphi * coef[:, None]  # Eq. 10 with K = P(k) phi
@@ -298,7 +254,7 @@ def _general_update(
         else:
             P[forget] = P_new[forget]
         _bound_trace(s, P, forget, max_trace)
-    return P, lam
+    return P
 
 
 class _Estimator:
@@ -332,7 +288,7 @@ class _Estimator:
 
     @property
     def forgetting(self) -> Any:
-        """Forgetting factor(s) of the latest forgetting step: float or (N,) copy."""
+        """Forgetting factor(s) lambda: float or (N,) copy."""
         lam = self._lambda
         return lam.copy() if isinstance(lam, np.ndarray) else lam
 
@@ -372,8 +328,7 @@ class RecursiveLeastSquares(_Estimator):
         Also the value `reset` restores.
     forgetting : float, default 1.0
         Forgetting factor lambda in (0, 1]. 1 means no forgetting (ordinary recursive
-        least squares); the memory is about ``1 / (1 - lambda)`` samples. With
-        `forgetting_final` it is the initial value of a time-varying lambda.
+        least squares); the memory is about ``1 / (1 - lambda)`` samples.
     windup_guard : {"trace", "none", "freeze", "directional"} or sequence of str, \
 default "trace"
         Protection against covariance windup (see Notes). "trace" may be combined with
@@ -396,14 +351,6 @@ default "trace"
         Robust update: clip the normalised error at ``+-error_clip`` (units of ``y``)
         before it enters the parameter update, so that one outlier moves theta by a
         bounded amount. The returned prediction error is never clipped.
-    forgetting_final : float, optional
-        If given, lambda varies as ``lambda(k) = rho lambda(k-1) + (1 - rho)
-        forgetting_final`` (Ljung), starting from ``lambda(0) = forgetting``; e.g.
-        ``forgetting=0.95, forgetting_final=0.99``: forget fast right after a reset,
-        then settle. `reset` restores ``lambda(0)``.
-    forgetting_rate : float, optional
-        ``rho`` in [0, 1) of the recursion above; default 0.99 when `forgetting_final`
-        is given. Giving it without `forgetting_final` is an error.
 
     Raises
     ------
@@ -458,12 +405,10 @@ default "trace"
       ``lambda = 1`` it is ordinary RLS.
 
     `dead_zone` skips the update entirely (P, lambda and theta unchanged), so it also
-    stops windup while the error stays inside the zone. The time-varying lambda
-    advances only on samples where a forgetting step is applied (not on samples
-    skipped by the dead zone or frozen).
+    stops windup while the error stays inside the zone.
 
     Covariance resetting (the paper's response to a plant change) is `reset`: P back
-    to P0 and lambda to its initial value, theta kept. A detector from
+    to P0, theta kept. A detector from
     :mod:`baselines.estimation.change_detection` decides when.
 
     References
@@ -471,7 +416,7 @@ default "trace"
     .. [1] K. J. Astrom and B. Wittenmark, *Adaptive Control*, 2nd ed., Addison-Wesley,
        1995, ch. 2 and sec. 11.2 (estimator windup, covariance resetting).
     .. [2] L. Ljung, *System Identification: Theory for the User*, 2nd ed., Prentice
-       Hall, 1999, ch. 11 (recursive least squares, variable forgetting).
+       Hall, 1999, ch. 11 (recursive least squares).
     .. [3] R. Kulhavy and M. Karny, "Tracking of slowly varying parameters by
        directional forgetting", Proc. 9th IFAC World Congress, 1984.
     .. [4] R. Ghazali et al., "Self-tuning control of an electro-hydraulic actuator
@@ -592,7 +537,7 @@ default "trace"
         self._n_updates += 1
         self._n_since_reset += 1
 
-        P3, lam = _general_update(
+        P3 = _general_update(
             self.settings,
             theta[None],
             P[None],
@@ -603,27 +548,23 @@ default "trace"
             np.array([xi]),
         )
         P[:] = P3[0]  # (P3 is a view of P, or a new array)
-        self._lambda = float(lam[0])
         return eps
 
     def reset(
         self,
         theta: ArrayLike | None = None,
         covariance: float | ArrayLike | None = None,
-        forgetting: float | None = None,
     ) -> None:
-        """Covariance resetting: restore P and lambda, optionally set theta.
+        """Covariance resetting: restore P, optionally set theta.
 
         Parameters
         ----------
         theta : array_like, shape (p,), optional
             New estimate; by default the current estimate is kept (the paper resets
-            only P and lambda).
+            only P).
         covariance : float or array_like, shape (p, p), optional
             Covariance to restart from (validated like the constructor's); default P0.
             It does not replace P0 for later resets.
-        forgetting : float, optional
-            Forgetting factor to restart from; default the initial ``forgetting``.
 
         Raises
         ------
@@ -635,11 +576,9 @@ default "trace"
         if new_theta is not None and new_theta.shape != (p,):
             raise ValueError(f"theta must have shape ({p},), got {new_theta.shape}")
         new_P = self._P0 if covariance is None else _check_covariance(covariance, p)
-        new_lam = self._lambda0 if forgetting is None else _check_forgetting(forgetting)
         if new_theta is not None:
             self._theta[:] = new_theta
         self._P[:] = new_P
-        self._lambda = new_lam
         self._n_since_reset = 0
 
     # ------------------------------------------------------------------- internals
