@@ -169,7 +169,7 @@ def test_diophantine_identity_on_random_coprime_models(model, t_roots):
     p=st.integers(1, 6),
     n=st.integers(1, 400),
     forgetting=st.floats(0.9, 1.0),
-    guard=st.sampled_from(["trace", "none", "freeze", "directional"]),
+    guard=st.sampled_from(["trace", "none"]),
     scale=st.sampled_from([1e-3, 1.0, 1e3]),
     rank=st.sampled_from(["full", "one", "zero-tail"]),
 )
@@ -177,10 +177,8 @@ def test_rls_stays_symmetric_positive_definite_on_random_data(
     seed, p, n, forgetting, guard, scale, rank
 ):
     rng = np.random.default_rng(seed)
-    if guard in ("none", "freeze") and forgetting < 1.0 and rank != "full":
-        # Documented limits: with no guard P winds up under poor excitation, and
-        # "freeze" only stops a vanishing regressor (a rank-one one winds up the
-        # other directions: hypothesis found it, p=3, n=290, lambda=0.9375).
+    if guard == "none" and forgetting < 1.0 and rank != "full":
+        # Documented limit: with no guard P winds up under poor excitation.
         forgetting = 1.0
     rls = RecursiveLeastSquares(
         rng.standard_normal(p), 10.0, forgetting, windup_guard=guard

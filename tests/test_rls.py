@@ -42,7 +42,7 @@ def prbs(rng: np.random.Generator, n: int, hold: int = 3) -> np.ndarray:
 # ---------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("guard", ["none", "trace", "directional"])
+@pytest.mark.parametrize("guard", ["none", "trace"])
 def test_lambda_one_equals_regularised_batch_solution(guard: str) -> None:
     rng = np.random.default_rng(1)
     p, N = 6, 80
@@ -129,7 +129,7 @@ def test_recovers_arx_h_from_noise_free_data(lam: float, P0: float) -> None:
     np.testing.assert_allclose(rls.theta, THETA_H, atol=1e-6)
 
 
-@pytest.mark.parametrize("guard", ["none", "trace", "freeze", "directional"])
+@pytest.mark.parametrize("guard", ["none", "trace"])
 def test_covariance_stays_exactly_symmetric_and_pd(guard: str) -> None:
     rng = np.random.default_rng(5)
     rls = RecursiveLeastSquares(np.zeros(6), 100.0, 0.98, windup_guard=guard)
@@ -180,10 +180,9 @@ def test_trace_guard_bounds_windup_for_zero_and_constant_regressors() -> None:
     assert np.trace(rls.covariance) == pytest.approx(100.0, rel=1e-12)
 
 
-def test_constant_regressor_winds_up_without_guard_not_with_directional() -> None:
+def test_constant_regressor_winds_up_without_guard() -> None:
     phi = np.full(6, 0.7)
     plain = RecursiveLeastSquares(np.zeros(6), 10.0, 0.98, windup_guard="none")
-    direc = RecursiveLeastSquares(np.zeros(6), 10.0, 0.98, windup_guard="directional")
     for _ in range(500):
         plain.update(phi, 0.3)
     # P0 = 10 I is isotropic, so the 5 directions orthogonal to phi evolve alone:
@@ -195,67 +194,11 @@ def test_constant_regressor_winds_up_without_guard_not_with_directional() -> Non
     with pytest.raises(ValueError, match="no longer positive definite.*windup"):
         for _ in range(4500):
             plain.update(phi, 0.3)
-    for _ in range(5000):
-        direc.update(phi, 0.3)
-    # ... while directional forgetting leaves them alone and drives the excited one to
-    # the fixed point xi* = (1 - lam) / lam of xi -> xi / (lam (1 + xi)).
-    P = direc.covariance
-    assert np.trace(P) <= 60.0
-    assert phi @ P @ phi == pytest.approx(0.02 / 0.98, rel=1e-9)
-    u = np.ones(6) / np.sqrt(6)
-    v = np.array([1.0, -1.0, 0, 0, 0, 0]) / np.sqrt(2)  # orthogonal to phi
-    assert v @ P @ v == pytest.approx(10.0, rel=1e-9)
-    assert u @ direc.theta * np.sqrt(6) * 0.7 == pytest.approx(0.3, rel=1e-9)
 
 
-def test_directional_information_update() -> None:
-    # Information-matrix form (Kulhavy & Karny): R_new = R + r phi phi',
-    # r = lam - (1 - lam) / xi.  Checked through explicit inverses.
-    rng = np.random.default_rng(6)
-    P0 = random_spd(rng, 6, 2.0)
-    lam = 0.95
-    rls = RecursiveLeastSquares(np.zeros(6), P0, lam, windup_guard="directional")
-    for scale in (1.0, 0.05):  # xi above and below (1 - lam) / lam
-        P_old = rls.covariance
-        phi = scale * rng.standard_normal(6)
-        xi = phi @ P_old @ phi
-        r = lam - (1 - lam) / xi
-        rls.update(phi, 1.0)
-        R_expected = np.linalg.inv(P_old) + r * np.outer(phi, phi)
-        np.testing.assert_allclose(
-            np.linalg.inv(rls.covariance), R_expected, rtol=1e-9, atol=1e-9
-        )
-
-
-def test_freeze_keeps_covariance_and_forgetting_unchanged() -> None:
-    rls = RecursiveLeastSquares(
-        np.ones(6),
-        5.0,
-        0.95,
-        windup_guard="freeze",
-    )
-    for _ in range(5000):
-        eps = rls.update(np.zeros(6), 2.0)
-        assert eps == 2.0
-    np.testing.assert_array_equal(rls.covariance, 5.0 * np.eye(6))
-    np.testing.assert_array_equal(rls.theta, np.ones(6))
-    assert rls.forgetting == 0.95
-    # Tiny but non-zero excitation (xi = 5 * 6e-16 < 1e-6) is also frozen.
-    rls.update(np.full(6, 1e-8), 0.0)
-    np.testing.assert_array_equal(rls.covariance, 5.0 * np.eye(6))
-    # An informative sample goes through.
-    rls.update(np.ones(6), 0.0)
-    assert np.trace(rls.covariance) < 30.0
-
-
-def test_guard_combinations_and_errors() -> None:
-    RecursiveLeastSquares(np.zeros(2), 1.0, 0.9, windup_guard=("directional", "trace"))
+def test_guard_errors() -> None:
     with pytest.raises(ValueError, match="windup_guard must be one of .* got 'clip'"):
         RecursiveLeastSquares(np.zeros(2), 1.0, windup_guard="clip")
-    with pytest.raises(ValueError, match="'freeze' and 'directional' are exclusive"):
-        RecursiveLeastSquares(np.zeros(2), 1.0, windup_guard=("freeze", "directional"))
-    with pytest.raises(ValueError, match="'none' cannot be combined"):
-        RecursiveLeastSquares(np.zeros(2), 1.0, windup_guard=("none", "trace"))
 
 
 # ---------------------------------------------------------------------------------
@@ -436,9 +379,6 @@ def test_properties_are_copies_and_predict() -> None:
 BATCH_CONFIGS = [
     {"windup_guard": "none"},
     {"windup_guard": "trace", "max_trace": 30.0},
-    {"windup_guard": "freeze", "min_excitation": 1e-3},
-    {"windup_guard": "directional"},
-    {"windup_guard": ("directional", "trace"), "max_trace": 30.0},
     {"dead_zone": 0.05, "error_clip": 1.0},
 ]
 

@@ -46,8 +46,8 @@ class BatchedRecursiveLeastSquares(_Estimator):
         As for `RecursiveLeastSquares`; with None each row's bound is
         ``DEFAULT_TRACE_MULTIPLE * trace(P0[n])``.
     **settings
-        ``windup_guard``, ``min_excitation``, ``dead_zone``, ``error_clip``: as for
-        `RecursiveLeastSquares` (:meth:`RLSSettings.from_args`), shared by all rows.
+        ``windup_guard``, ``dead_zone``, ``error_clip``: as for `RecursiveLeastSquares`
+        (:meth:`RLSSettings.from_args`), shared by all rows.
 
     Raises
     ------
@@ -57,8 +57,8 @@ class BatchedRecursiveLeastSquares(_Estimator):
     Notes
     -----
     Same equations as `RecursiveLeastSquares` (Eqs. 8-10 and the guards), applied row by
-    row with ``einsum``/broadcasting and boolean masks for the rows a guard or the dead
-    zone skips. A step costs a few (N, p, p) array operations.
+    row with ``einsum``/broadcasting and boolean masks for the rows the dead zone
+    skips. A step costs a few (N, p, p) array operations.
 
     Examples
     --------

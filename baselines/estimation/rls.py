@@ -12,7 +12,6 @@ tens of thousands of updates per second.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, NoReturn
 
@@ -21,7 +20,6 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "clip_normalised_error",
-    "DEFAULT_MIN_EXCITATION",
     "DEFAULT_TRACE_MULTIPLE",
     "RLSSettings",
     "WINDUP_GUARDS",
@@ -30,15 +28,11 @@ __all__ = [
 
 
 #: The accepted names of windup guards.
-WINDUP_GUARDS: tuple[str, ...] = ("none", "trace", "freeze", "directional")
+WINDUP_GUARDS: tuple[str, ...] = ("none", "trace")
 
 #: Default ``max_trace`` as a multiple of ``trace(P0)``: P is never allowed to be more
 #: uncertain, in trace, than right after a reset to P0.
 DEFAULT_TRACE_MULTIPLE: float = 1.0
-
-#: Default threshold on ``phi' P phi`` (dimensionless) below which a sample carries no
-#: new information ("freeze") or no directional forgetting is applied ("directional").
-DEFAULT_MIN_EXCITATION: float = 1e-6
 
 _SYMMETRY_RTOL = 1e-10
 _F64 = NDArray[np.float64]
@@ -49,24 +43,13 @@ _F64 = NDArray[np.float64]
 # --------------------------------------------------------------------------------------
 
 
-def _parse_guard(windup_guard: str | Sequence[str]) -> tuple[bool, bool, bool]:
-    """Return the flags ``(trace, freeze, directional)`` for a guard specification."""
-    names = (windup_guard,) if isinstance(windup_guard, str) else tuple(windup_guard)
-    if not names:
-        raise ValueError("windup_guard must name at least one guard, got an empty list")
-    for name in names:
-        if name not in WINDUP_GUARDS:
-            raise ValueError(
-                f"windup_guard must be one of {WINDUP_GUARDS} (or a combination of "
-                f"'trace' with 'freeze' or 'directional'), got {name!r}"
-            )
-    if "none" in names and len(names) > 1:
-        raise ValueError(f"windup_guard 'none' cannot be combined, got {names!r}")
-    if "freeze" in names and "directional" in names:
+def _parse_guard(windup_guard: str) -> bool:
+    """Whether the "trace" guard is on, for a guard name."""
+    if windup_guard not in WINDUP_GUARDS:
         raise ValueError(
-            f"windup_guard 'freeze' and 'directional' are exclusive, got {names!r}"
+            f"windup_guard must be one of {WINDUP_GUARDS}, got {windup_guard!r}"
         )
-    return "trace" in names, "freeze" in names, "directional" in names
+    return windup_guard == "trace"
 
 
 def _check_forgetting(value: float, name: str = "forgetting") -> float:
@@ -145,10 +128,8 @@ class RLSSettings:
 
     Attributes
     ----------
-    trace, freeze, directional : bool
-        The windup guards in use.
-    min_excitation : float
-        Threshold on ``phi' P phi`` of "freeze" and "directional".
+    trace : bool
+        Whether the "trace" windup guard is on.
     dead_zone : float
         Zone on the raw prediction error, units of y (0: off).
     error_clip : float or None
@@ -156,27 +137,19 @@ class RLSSettings:
     """
 
     trace: bool
-    freeze: bool
-    directional: bool
-    min_excitation: float
     dead_zone: float
     error_clip: float | None
 
     @classmethod
     def from_args(
         cls,
-        windup_guard: str | Sequence[str] = "trace",
-        min_excitation: float = DEFAULT_MIN_EXCITATION,
+        windup_guard: str = "trace",
         dead_zone: float = 0.0,
         error_clip: float | None = None,
     ) -> RLSSettings:
         """Validate the constructor arguments (ValueError naming the bad value)."""
-        trace, freeze, directional = _parse_guard(windup_guard)
         return cls(
-            trace,
-            freeze,
-            directional,
-            _check_positive(min_excitation, "min_excitation", allow_zero=True),
+            _parse_guard(windup_guard),
             _check_positive(dead_zone, "dead_zone", allow_zero=True),
             None if error_clip is None else _check_positive(error_clip, "error_clip"),
         )
@@ -185,10 +158,9 @@ class RLSSettings:
     def plain(self) -> bool:
         """True for the configuration of the p = 6 kernels (:func:`rls_step6`).
 
-        Any guards but "trace" off, no dead zone (the robust clip is part of the
-        kernels).
+        No dead zone (the trace guard and the robust clip are part of the kernels).
         """
-        return not (self.freeze or self.directional or self.dead_zone > 0.0)
+        return not self.dead_zone > 0.0
 
 
 def _bound_trace(
@@ -216,7 +188,7 @@ def _general_update(
     Pphi: _F64,
     xi: _F64,
 ) -> _F64:
-    """Eqs. 9-10 with every guard for N rows, after Eq. 8 (``eps``, ``P phi``, ``xi``).
+    """Eqs. 9-10 with the guards for N rows, after Eq. 8 (``eps``, ``P phi``, ``xi``).
 
     The one implementation of the update behind both estimators (the single one is
     its N = 1 case). ``theta`` (N, p) is updated in place; returns the new P
@@ -228,32 +200,20 @@ def _general_update(
     e_used = (
         eps if s.error_clip is None else clip_normalised_error(eps, xi, s.error_clip)
     )
-    if s.directional:
-        theta += Pphi * np.where(active, e_used / (1.0 + xi), 0.0)[:, None]
-        upd = active & (xi > 0.0) & (xi >= s.min_excitation)
-        if upd.any():
-            xs = np.where(upd, xi, 1.0)
-            c_dir = (lam * (1.0 + xs) - 1.0) / (lam * xs * (1.0 + xs))
-            c_dir = np.where(upd, c_dir, 0.0)
-            P -= c_dir[:, None, None] * (Pphi[:, :, None] * Pphi[:, None, :])
-            _bound_trace(s, P, upd, max_trace)
-        return P
-    frozen = active & (xi < s.min_excitation) if s.freeze else np.zeros_like(active)
-    forget = active & ~frozen
     den = lam + xi
-    coef = np.where(forget, e_used / den, np.where(frozen, e_used / (1.0 + xi), 0.0))
+    coef = np.where(active, e_used / den, 0.0)
     theta += Pphi * coef[:, None]  # Eq. 10 with K = P(k) phi
-    if forget.any():
+    if active.any():
         # Eq. 9. g g' is exactly symmetric (g_i g_j == g_j g_i in IEEE arithmetic),
         # so P stays exactly symmetric without a symmetrisation pass.
         g = Pphi / np.sqrt(den)[:, None]
         P_new = P - g[:, :, None] * g[:, None, :]
         P_new *= (1.0 / lam)[:, None, None]
-        if forget.all():
+        if active.all():
             P = P_new
         else:
-            P[forget] = P_new[forget]
-        _bound_trace(s, P, forget, max_trace)
+            P[active] = P_new[active]
+        _bound_trace(s, P, active, max_trace)
     return P
 
 
@@ -329,19 +289,13 @@ class RecursiveLeastSquares(_Estimator):
     forgetting : float, default 1.0
         Forgetting factor lambda in (0, 1]. 1 means no forgetting (ordinary recursive
         least squares); the memory is about ``1 / (1 - lambda)`` samples.
-    windup_guard : {"trace", "none", "freeze", "directional"} or sequence of str, \
-default "trace"
-        Protection against covariance windup (see Notes). "trace" may be combined with
-        "freeze" or "directional", e.g. ``("directional", "trace")``.
+    windup_guard : {"trace", "none"}, default "trace"
+        Protection against covariance windup (see Notes).
     max_trace : float, optional
         Upper bound on ``trace(P)`` for the "trace" guard. Default
         ``DEFAULT_TRACE_MULTIPLE * trace(P0) = trace(P0)``: P never becomes more
         uncertain than right after a reset. Fixed at construction (``reset`` with
         another covariance does not change it).
-    min_excitation : float, default 1e-6
-        Threshold on the dimensionless ``xi = phi' P phi``: below it the "freeze" guard
-        skips the covariance and forgetting step, and "directional" skips its
-        covariance step.
     dead_zone : float, default 0.0 (off)
         Skip the whole update when the raw prediction error ``|eps| <= dead_zone``
         (units of ``y``; choose about 2-3 noise standard deviations). 0 disables it.
@@ -375,10 +329,10 @@ default "trace"
     (Eq. 10 written with the gain ``K = P(k) phi = P(k-1) phi / (lambda + xi)``). The
     covariance step is the symmetric form: the rank-one term is built as ``g g'`` with
     ``g = P phi / sqrt(lambda + xi)``, and since ``g_i g_j == g_j g_i`` exactly in
-    IEEE arithmetic, every step (rank-one update, division by lambda, trace scaling,
-    the directional step) maps an exactly symmetric P to an exactly symmetric P: P0 is
-    symmetrised once at construction and P stays bitwise symmetric, so no
-    symmetrisation pass is spent per sample. Everything is float64.
+    IEEE arithmetic, every step (rank-one update, division by lambda, trace scaling)
+    maps an exactly symmetric P to an exactly symmetric P: P0 is symmetrised once at
+    construction and P stays bitwise symmetric, so no symmetrisation pass is spent per
+    sample. Everything is float64.
 
     With ``lambda < 1`` and a regressor that stops exciting some direction, P grows as
     ``lambda^-t`` there (windup). Guards:
@@ -391,20 +345,8 @@ default "trace"
       changes the estimator while P is below its reset level (the usual, excited
       regime), and it bounds the damage of a quiet loop: the gain after a long quiet
       stretch is at most that right after a covariance reset.
-    * "freeze": if ``xi < min_excitation`` the sample carries no information: skip the
-      covariance and forgetting step (P and lambda unchanged) and update theta with the
-      unforgetting gain ``P phi / (1 + xi)``. Protects against a vanishing regressor
-      only (a constant non-zero regressor still winds up the other directions).
-    * "directional" (Kulhavy & Karny 1984): forget only along the excited direction,
-      ``theta += P phi eps / (1 + xi)`` and, if ``xi >= min_excitation``,
-      ``P -= P phi phi' P / (1/r + xi)`` with ``r = lambda - (1 - lambda) / xi``
-      (implemented as ``P -= c (P phi)(P phi)'``,
-      ``c = (lambda (1 + xi) - 1) / (lambda xi (1 + xi))``, which has no singularity at
-      ``r = 0``). Equivalently the information matrix gains ``r phi phi'``; it stays
-      positive definite because ``1 + r xi = lambda (1 + xi) > 0``. With
-      ``lambda = 1`` it is ordinary RLS.
 
-    `dead_zone` skips the update entirely (P, lambda and theta unchanged), so it also
+    `dead_zone` skips the update entirely (P and theta unchanged), so it also
     stops windup while the error stays inside the zone.
 
     Covariance resetting (the paper's response to a plant change) is `reset`: P back
@@ -417,9 +359,7 @@ default "trace"
        1995, ch. 2 and sec. 11.2 (estimator windup, covariance resetting).
     .. [2] L. Ljung, *System Identification: Theory for the User*, 2nd ed., Prentice
        Hall, 1999, ch. 11 (recursive least squares).
-    .. [3] R. Kulhavy and M. Karny, "Tracking of slowly varying parameters by
-       directional forgetting", Proc. 9th IFAC World Congress, 1984.
-    .. [4] R. Ghazali et al., "Self-tuning control of an electro-hydraulic actuator
+    .. [3] R. Ghazali et al., "Self-tuning control of an electro-hydraulic actuator
        system", 2011, Eqs. 8-10.
 
     Examples
