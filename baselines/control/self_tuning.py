@@ -141,7 +141,7 @@ class SelfTuningController(_RSTPolicy):
         (:class:`~baselines.estimation.outliers.OutlierGate`; ``True``: its
         defaults): a single-sample outlier is replaced by the prediction, an error
         that persists to the next sample is the plant's and goes back into the
-        history. Default None (off); :meth:`spikes` has it.
+        history. Default None (off); the ``"spikes"`` preset has it.
     **kwargs
         As :class:`~baselines.control.fixed.FixedPolePlacementController` (``env``,
         ``T``, ``t1``, ``integral``, ``anti_windup``, ``u_max``, ``layout``).

@@ -68,11 +68,6 @@ html_static_path: list[str] = []
 #: excluded or suppressed. ``tests/test_docs.py`` checks that every entry still names
 #: a documented object; remove an entry once its docstring is fixed.
 VERBATIM_DOCSTRINGS: dict[str, str] = {
-    "baselines.estimation.rls.RecursiveLeastSquares": (
-        "a backslash line continuation in the type of ``windup_guard``: ``Block "
-        "quote ends without a blank line`` and ``Definition list ends without a "
-        "blank line``"
-    ),
     "baselines.design.pole_placement": (
         "a References section that the text never cites: ``Citation [R...] is not "
         "referenced``, three times"
