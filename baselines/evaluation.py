@@ -637,7 +637,7 @@ def time_to_recover(
     return back - tc if t[seg[-1]] + traj.dt - back >= RECOVERY_HOLD - 1e-9 else None
 
 
-def metrics(traj: Trajectory, optimum_cost: float | None = None) -> dict[str, Any]:
+def metrics(traj: Trajectory) -> dict[str, Any]:
     """All metrics of a trajectory.
 
     Returns a flat dict: ``<name>`` over the whole episode, ``<name>_before`` and
@@ -645,8 +645,8 @@ def metrics(traj: Trajectory, optimum_cost: float | None = None) -> dict[str, An
     (when there is a change), ``reconvergence_time`` (first change, seconds; None
     when it never settles or there is no estimate), ``final_param_error``,
     ``detection_delay`` (:func:`detection_delay`),
-    ``cost`` and, when ``optimum_cost`` is given, ``cost_ratio``. ``terminated`` and
-    ``n_steps`` say whether the episode ended early.
+    ``cost``. ``terminated`` and ``n_steps`` say whether the episode ended early
+    (the benchmark's ``cost_ratio`` is :mod:`baselines.benchmark.aggregate`'s).
     """
     out: dict[str, Any] = dict(window_metrics(traj))
     if traj.change_times:
@@ -663,9 +663,6 @@ def metrics(traj: Trajectory, optimum_cost: float | None = None) -> dict[str, An
     out["detection_delay"] = detection_delay(traj)
     out["terminated"] = traj.terminated
     out["n_steps"] = traj.n_steps
-    if optimum_cost is not None:
-        out["optimum_cost"] = float(optimum_cost)
-        out["cost_ratio"] = traj.cost / optimum_cost if optimum_cost > 0 else math.nan
     return out
 
 
