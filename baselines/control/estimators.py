@@ -286,7 +286,7 @@ class _BatchedControllerRLS(DeferredStateMixin, BatchedRecursiveLeastSquares):
 
     def _general_step(self, phi: _F64, y: _F64, rows: _Bool) -> tuple[_F64, _F64]:
         """`step` by `update` (any configuration); unselected rows restored."""
-        theta0, P0, lam0 = self._theta.copy(), self._P.copy(), self._lambda.copy()
+        theta0, P0 = self._theta.copy(), self._P.copy()
         Pphi = np.matmul(P0, phi[:, :, None])[:, :, 0]
         xi = np.einsum("ni,ni->n", phi, Pphi)
         eps = self.update(phi, y)
@@ -294,7 +294,6 @@ class _BatchedControllerRLS(DeferredStateMixin, BatchedRecursiveLeastSquares):
         if keep.any():
             self._theta[keep] = theta0[keep]
             self._P[keep] = P0[keep]
-            self._lambda[keep] = lam0[keep]
             eps[keep] = 0.0
             xi[keep] = 0.0
         return eps, xi
