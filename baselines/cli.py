@@ -308,6 +308,24 @@ def load_done(
     return done
 
 
+def pending(
+    log: str | os.PathLike[str],
+    jobs: Sequence[Any],
+    key: Callable[[dict[str, Any]], tuple[Any, ...]],
+    resume: bool,
+) -> tuple[dict[tuple[Any, ...], dict[str, Any]], list[Any]]:
+    """The finished rows of ``log`` and the ``jobs`` still to run (by ``job.key``).
+
+    With ``resume`` the log keeps its finished rows (:func:`load_done`), else it
+    starts empty; the count goes to stderr.
+    """
+    done = load_done(log, key) if resume else {}
+    rewrite_jsonl(log, done.values())
+    todo = [j for j in jobs if j.key not in done]
+    print(f"{len(jobs)} jobs ({len(jobs) - len(todo)} already done)", file=sys.stderr)
+    return done, todo
+
+
 def rewrite_jsonl(
     path: str | os.PathLike[str], rows: Iterable[Mapping[str, Any]]
 ) -> None:

@@ -91,10 +91,7 @@ def main(argv: list[str] | None = None) -> int:
         seeds = contexts.CONTEXT_SETS[s].seeds[: args.seeds]
         jobs += stress.build_jobs(args.controllers or [], [s], seeds, args.models_dir)
     log = out / "results.jsonl"
-    done = cli.load_done(log, _key) if args.resume else {}
-    cli.rewrite_jsonl(log, done.values())
-    todo = [j for j in jobs if j.key not in done]
-    print(f"{len(jobs)} jobs ({len(jobs) - len(todo)} already done)", file=sys.stderr)
+    done, todo = cli.pending(log, jobs, _key, args.resume)
     prov = cli.provenance()  # before the run: the code that produced the rows
     t0, cpu0 = time.perf_counter(), sum(os.times()[:4])  # this process and its pool
     rows = dict(done)
