@@ -50,3 +50,50 @@ def assert_same_trajectory(a: Any, b: Any) -> None:
             assert np.array_equal(x, y, equal_nan=True), f.name
         else:
             assert x == y, f.name
+
+
+def lockstep(
+    envs: list[Any],
+    seeds: list[int],
+    singles: list[Any],
+    batch: Any,
+    *,
+    steps: int = 1000,
+    restart: tuple[int, int, int] | None = None,
+    renew: bool = False,
+    on_restart: Callable[[int, np.ndarray], None] | None = None,
+    exact: bool = False,
+) -> float:
+    """Step single controllers on their envs; feed the batch the same observations.
+
+    ``restart = (k, row, seed)`` starts a new episode in that row only at sample k;
+    with ``renew`` a row whose episode ends starts another (seed ``100 + k``);
+    ``on_restart(row, starts)`` follows each new episode (e.g. to hand the batch its
+    schedule). ``exact`` asserts equal actions at every sample. Returns the largest
+    difference between a single action and its row's.
+    """
+    obs = [e.reset(seed=s)[0] for e, s in zip(envs, seeds, strict=True)]
+    start = np.ones(len(envs), dtype=bool)
+    worst = 0.0
+    for k in range(steps):
+        if restart is not None and k == restart[0]:
+            obs[restart[1]] = envs[restart[1]].reset(seed=restart[2])[0]
+            start[restart[1]] = True
+            if on_restart is not None:
+                on_restart(restart[1], start.copy())
+        starts = start.copy()
+        got, _ = batch.predict(np.array(obs), episode_start=starts)
+        assert got.shape == (len(envs), 1)
+        start[:] = False
+        for i, (e, c) in enumerate(zip(envs, singles, strict=True)):
+            a, _ = c.predict(obs[i], episode_start=np.array([starts[i]]))
+            if exact:
+                assert a[0] == got[i, 0], (
+                    f"row {i}, sample {k}: {got[i, 0]!r} != {a[0]!r}"
+                )
+            worst = max(worst, abs(float(a[0]) - float(got[i, 0])))
+            obs[i], _, term, trunc, _ = e.step(a)
+            if renew and (term or trunc):
+                obs[i] = e.reset(seed=100 + k)[0]
+                start[i] = True
+    return worst

@@ -11,6 +11,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from _compare import lockstep
 
 import eha_gym  # noqa: F401
 from baselines.control.fixed import (
@@ -188,25 +189,18 @@ def _lockstep(single_cls, batched_cls, env_id, seeds, restart=None, **kw):
     envs = [gym.make(env_id).unwrapped for _ in seeds]
     singles = [single_cls(env=e, **kw) for e in envs]
     batch = batched_cls(len(seeds), env=envs[0], **kw)
-    obs = [e.reset(seed=s)[0] for e, s in zip(envs, seeds, strict=True)]
+    on_restart = None
     if batched_cls is BatchedOracleController:
+        for e, s in zip(envs, seeds, strict=True):
+            e.reset(seed=s)
         batch.set_schedules([e.schedule for e in envs])
-    start = np.ones(len(seeds), dtype=bool)
-    worst = 0.0
-    for k in range(1000):
-        if restart is not None and k == restart[0]:  # a new episode in one row only
-            i, seed = restart[1], restart[2]
-            obs[i] = envs[i].reset(seed=seed)[0]
-            start[i] = True
-            if batched_cls is BatchedOracleController:
-                batch.set_schedules(envs[i].schedule, mask=start.copy())
-        got, _ = batch.predict(np.array(obs), episode_start=start)
-        assert got.shape == (len(seeds), 1)
-        for i, (e, c) in enumerate(zip(envs, singles, strict=True)):
-            a, _ = c.predict(obs[i], episode_start=np.array([start[i]]))
-            worst = max(worst, abs(float(a[0]) - float(got[i, 0])))
-            obs[i] = e.step(a)[0]
-        start[:] = False
+
+        def on_restart(i, starts):
+            batch.set_schedules(envs[i].schedule, mask=starts)
+
+    worst = lockstep(
+        envs, seeds, singles, batch, restart=restart, on_restart=on_restart
+    )
     return worst, singles, batch
 
 
@@ -355,23 +349,7 @@ def _lockstep_spiky(seeds, restart, **kw):
     envs = [SensorSpikes(gym.make("EHA-v0", measurement_noise_std=5e-5)) for _ in seeds]
     singles = [SelfTuningController(env=e, **kw) for e in envs]
     batch = BatchedSelfTuningController(len(seeds), env=envs[0], **kw)
-    obs = [e.reset(seed=s)[0] for e, s in zip(envs, seeds, strict=True)]
-    start = np.ones(len(seeds), dtype=bool)
-    worst = 0.0
-    for k in range(1000):
-        if k == restart[0]:
-            obs[restart[1]] = envs[restart[1]].reset(seed=restart[2])[0]
-            start[restart[1]] = True
-        starts = start.copy()
-        got, _ = batch.predict(np.array(obs), episode_start=starts)
-        start[:] = False
-        for i, (e, c) in enumerate(zip(envs, singles, strict=True)):
-            a, _ = c.predict(obs[i], episode_start=np.array([starts[i]]))
-            worst = max(worst, abs(float(a[0]) - float(got[i, 0])))
-            obs[i], _, term, trunc, _ = e.step(a)
-            if term or trunc:  # a lost episode: the row starts another
-                obs[i] = e.reset(seed=100 + k)[0]
-                start[i] = True
+    worst = lockstep(envs, seeds, singles, batch, restart=restart, renew=True)
     return worst, singles, batch
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from _compare import lockstep
 
 import eha_gym  # noqa: F401
 from baselines.benchmark.stress import draw_episode, make_env
@@ -35,22 +36,8 @@ def _lockstep(envs, seeds, restart=None, steps=1000, **kw):
     """
     singles = [SelfTuningController(env=e, **kw) for e in envs]
     batch = BatchedSelfTuningController(len(envs), env=envs[0], **kw)
-    obs = [e.reset(seed=s)[0] for e, s in zip(envs, seeds, strict=True)]
-    start = np.ones(len(envs), dtype=bool)
-    for k in range(steps):
-        if restart is not None and k == restart[0]:
-            obs[restart[1]] = envs[restart[1]].reset(seed=restart[2])[0]
-            start[restart[1]] = True
-        starts = start.copy()
-        got, _ = batch.predict(np.array(obs), episode_start=starts)
-        start[:] = False
-        for i, (e, c) in enumerate(zip(envs, singles, strict=True)):
-            a, _ = c.predict(obs[i], episode_start=np.array([starts[i]]))
-            assert a[0] == got[i, 0], f"row {i}, sample {k}: {got[i, 0]!r} != {a[0]!r}"
-            obs[i], _, term, trunc, _ = e.step(a)
-            if term or trunc:
-                obs[i] = e.reset(seed=100 + k)[0]
-                start[i] = True
+    lockstep(envs, seeds, singles, batch, steps=steps, restart=restart, renew=True,
+             exact=True)  # fmt: skip
     _assert_same_state(singles, batch)
     return singles, batch
 
