@@ -143,7 +143,7 @@ def test_single_controller_predicts_a_batch_through_the_vectorised_twin():
 
 
 @pytest.mark.parametrize(
-    "kw", [{}, {"size_h": 8.0, "sigma_floor": 2e-3}, {"window": 7, "warmup": 3}]
+    "kw", [{}, {"sigma_floor": 2e-3}, {"window": 7, "warmup": 3}]
 )
 def test_batched_robust_cusum_equals_single_detectors(kw):
     """Outliers, mean shifts, alternating-sign changes, a reset of two rows."""

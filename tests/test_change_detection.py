@@ -63,7 +63,6 @@ def test_innovation_normalisation_uses_phi_P_phi() -> None:
     s = 0.2 * math.sqrt(1 + xi)
     det = InnovationDetector(sigma=0.2, warmup=0, window=0)
     assert not det.update(0, 3.99 * s, phi, P)
-    assert det.last_z == pytest.approx(3.99)
     assert det.update(1, -4.01 * s, phi, P)
     assert det.events[0].statistic == pytest.approx(4.01)
     assert det.events[0].reason == "|z| > 4"

@@ -93,7 +93,7 @@ def test_closed_loop_poles_are_roots_of_T() -> None:
 
 
 def test_custom_poles_placed() -> None:
-    T = desired_polynomial(poles=[0.7, 0.5 + 0.2j, 0.5 - 0.2j])
+    T = np.poly([0.7, 0.5 + 0.2j, 0.5 - 0.2j]).real
     d = design_pole_placement(A_H, B_PAPER, T)
     np.testing.assert_allclose(
         np.sort_complex(closed_loop(d)[1]),
@@ -338,16 +338,8 @@ def test_integral_design_with_zero_dc_gain_is_not_coprime() -> None:
 def test_desired_polynomial() -> None:
     np.testing.assert_array_equal(desired_polynomial(), [1.0, -0.8])
     np.testing.assert_array_equal(desired_polynomial(-0.5), [1.0, -0.5])
-    np.testing.assert_allclose(desired_polynomial(poles=[0.5, 0.5]), [1, -1, 0.25])
     with pytest.raises(ValueError, match=r"\|t1\| < 1.*got 1.2"):
         desired_polynomial(1.2)
-    with pytest.raises(ValueError, match=r"strictly inside the unit circle"):
-        desired_polynomial(poles=[1.1])
-    with pytest.raises(ValueError, match=r"complex-conjugate pairs"):
-        desired_polynomial(poles=[0.5 + 0.5j])
-    c = desired_polynomial(poles=[0.6 + 0.3j, 0.6 - 0.3j])
-    assert c.dtype == np.float64
-    np.testing.assert_allclose(c, [1, -1.2, 0.45], atol=1e-15)
 
 
 def test_design_is_frozen_and_readonly() -> None:

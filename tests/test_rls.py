@@ -305,8 +305,6 @@ def test_non_finite_inputs_raise_and_leave_state_unchanged() -> None:
         ValueError, match=r"phi must have shape \(6,\), got shape \(5,\)"
     ):
         rls.update(phi[:5], 0.0)
-    with pytest.raises(ValueError, match="phi must be finite"):
-        rls.predict(bad)
     np.testing.assert_array_equal(rls.theta, theta)
     np.testing.assert_array_equal(rls.covariance, P)
     assert rls.n_updates == n
@@ -348,12 +346,11 @@ def test_reset_restores_covariance_and_keeps_theta() -> None:
     rls.reset()
     np.testing.assert_array_equal(rls.covariance, 100.0 * np.eye(6))
     np.testing.assert_array_equal(rls.theta, theta)
-    assert rls.n_since_reset == 0 and rls.n_updates == 300
+    assert rls.n_updates == 300
     P1 = random_spd(rng, 6)
     rls.reset(theta=np.arange(6.0), covariance=P1)
     np.testing.assert_array_equal(rls.theta, np.arange(6.0))
     np.testing.assert_allclose(rls.covariance, P1, rtol=1e-15)
-    np.testing.assert_array_equal(rls.initial_covariance, 100.0 * np.eye(6))
     with pytest.raises(ValueError, match="covariance must be positive definite"):
         rls.reset(covariance=-np.eye(6))
     with pytest.raises(ValueError, match=r"theta must have shape \(6,\)"):
@@ -361,13 +358,11 @@ def test_reset_restores_covariance_and_keeps_theta() -> None:
     np.testing.assert_array_equal(rls.theta, np.arange(6.0))  # unchanged by failures
 
 
-def test_properties_are_copies_and_predict() -> None:
+def test_properties_are_copies() -> None:
     rls = RecursiveLeastSquares([1.0, 2.0], 1.0)
     rls.theta[0] = 99.0
     rls.covariance[0, 0] = 99.0
     assert rls.theta[0] == 1.0 and rls.covariance[0, 0] == 1.0
-    assert rls.predict([3.0, -1.0]) == 1.0
-    assert rls.n_params == 2
     assert rls.update([3.0, -1.0], 4.0) == 3.0  # eps = y - phi' theta (Eq. 8)
 
 
@@ -447,10 +442,6 @@ def test_batched_reset_subset_and_validation() -> None:
         BatchedRecursiveLeastSquares(np.zeros((2, 2)), 1.0, [0.9, 1.1])
     with pytest.raises(ValueError, match=r"covariance\[0\] must be positive definite"):
         BatchedRecursiveLeastSquares(np.zeros((2, 2)), -np.ones((2, 2, 2)) * np.eye(2))
-    np.testing.assert_allclose(
-        batch.predict(np.array([[1.0, 0], [0, 1], [1, 1]])),
-        [batch.theta[0, 0], batch.theta[1, 1], batch.theta[2].sum()],
-    )
 
 
 def test_batched_reports_a_wound_up_row() -> None:

@@ -176,7 +176,6 @@ class _ControllerRLS(DeferredStateMixin, RecursiveLeastSquares):
             self._raise_not_pd(xi)
         self._floats = (P_new, th_new)
         self._n_updates += 1
-        self._n_since_reset += 1
         return eps, xi, tr
 
 

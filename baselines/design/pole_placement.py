@@ -277,56 +277,28 @@ def feedforward_gain(B: npt.ArrayLike, T: npt.ArrayLike) -> float:
     return float(np.sum(T_)) / B1
 
 
-def desired_polynomial(
-    t1: float = DEFAULT_T1, *, poles: Sequence[complex] | npt.ArrayLike | None = None
-) -> FloatArray:
-    """Desired closed-loop polynomial T.
+def desired_polynomial(t1: float = DEFAULT_T1) -> FloatArray:
+    """Desired closed-loop polynomial ``T = 1 + t1 z^-1``.
 
     Parameters
     ----------
     t1 : float, default -0.8
-        Coefficient of ``T = 1 + t1 z^-1`` (the paper's choice: one pole at 0.8,
-        the rest at the origin). Ignored when ``poles`` is given.
-    poles : array_like of complex, optional
-        z-plane poles (conjugate pairs for complex ones); then
-        ``T = prod (1 - p_i z^-1)``.
+        The paper's choice: one pole at 0.8, the rest at the origin.
 
     Returns
     -------
-    numpy.ndarray of float64, shape (len(poles) + 1,) or (2,)
+    numpy.ndarray of float64, shape (2,)
 
     Raises
     ------
     ValueError
-        If ``t1`` is not finite or ``|t1| >= 1``, or a pole is not strictly
-        inside the unit circle.
+        If ``t1`` is not finite or ``|t1| >= 1``.
 
     Examples
     --------
     >>> desired_polynomial()
     array([ 1. , -0.8])
-    >>> desired_polynomial(poles=[0.5, 0.5])
-    array([ 1.  , -1.  ,  0.25])
     """
-    if poles is not None:
-        p = np.atleast_1d(np.asarray(poles, dtype=np.complex128))
-        if not np.all(np.isfinite(p)) or np.any(np.abs(p) >= 1.0):
-            raise ValueError(
-                f"poles must be strictly inside the unit circle, got {p.tolist()}"
-            )
-        if p.ndim != 1:
-            raise ValueError(f"roots must be 1-D, got shape {p.shape}")
-        if p.size == 0:
-            return np.ones(1)
-        c = np.poly(p)
-        if np.iscomplexobj(c):
-            if np.max(np.abs(c.imag)) > 1e-9 * max(1.0, float(np.max(np.abs(c)))):
-                raise ValueError(
-                    "roots must come in complex-conjugate pairs for real "
-                    f"coefficients, got {p.tolist()}"
-                )
-            c = c.real
-        return np.asarray(c, dtype=np.float64)
     t1f = float(t1)
     if not (np.isfinite(t1f) and abs(t1f) < 1.0):
         raise ValueError(

@@ -100,9 +100,8 @@ class BatchedRecursiveLeastSquares(_Estimator):
             raise ValueError(f"theta0 must be finite, got {theta}")
         self._N, self._p = N, p
         self._theta = np.array(theta, dtype=np.float64)
-        self._theta0 = self._theta.copy()
         self._P0 = self._check_batch_covariance(covariance, "covariance")
-        self._lambda0 = self._check_batch_forgetting(forgetting, "forgetting")
+        self._lambda = self._check_batch_forgetting(forgetting, "forgetting")
         self.settings = RLSSettings.from_args(**settings)
         if max_trace is None:
             self._max_trace = DEFAULT_TRACE_MULTIPLE * np.trace(
@@ -111,7 +110,6 @@ class BatchedRecursiveLeastSquares(_Estimator):
         else:
             self._max_trace = np.full(N, _check_positive(max_trace, "max_trace"))
         self._P = self._P0.copy()
-        self._lambda = self._lambda0.copy()
         self._n_updates = 0
 
     # ------------------------------------------------------------------ properties
@@ -121,31 +119,6 @@ class BatchedRecursiveLeastSquares(_Estimator):
         return self._N
 
     # --------------------------------------------------------------------- methods
-    def predict(self, phi: ArrayLike) -> NDArray[np.float64]:
-        """One-step predictions ``phi[n]' theta[n]``, shape (N,).
-
-        Parameters
-        ----------
-        phi : array_like, shape (N, p)
-            Regressors.
-
-        Returns
-        -------
-        ndarray, shape (N,)
-            Predicted outputs.
-
-        Raises
-        ------
-        ValueError
-            If `phi` has the wrong shape or is not finite.
-        """
-        phi_arr = self._check_phi(phi)
-        out = np.einsum("ni,ni->n", phi_arr, self._theta)
-        if not np.all(np.isfinite(out)):
-            bad = np.flatnonzero(~np.isfinite(out))
-            raise ValueError(f"phi must be finite; rows {bad.tolist()} are not")
-        return out
-
     def update(self, phi: ArrayLike, y: ArrayLike) -> NDArray[np.float64]:
         """Process one sample per row and return the a-priori prediction errors.
 

@@ -41,7 +41,7 @@ __all__ = [
 #: Default sampling time of the project's plant, seconds.
 DEFAULT_DT = 0.05
 #: 1 / Phi^-1(3/4): ``1.4826 median |e|`` estimates sigma for Gaussian e.
-_MAD_TO_SIGMA = 1.482602218505602
+MAD_TO_SIGMA = 1.482602218505602
 #: "Never": a sample index far in the past (the batched hold-off).
 _NEVER = 1 << 60
 
@@ -53,7 +53,7 @@ def robust_sigma2(warm: Any, sigma_floor: float) -> Any:
     MAD about 0) is insensitive to the large errors of an estimator still
     converging. A list or 1-D array gives a float, a 2-D array one value per row.
     """
-    s = _MAD_TO_SIGMA * np.median(np.abs(np.asarray(warm)), axis=-1)
+    s = MAD_TO_SIGMA * np.median(np.abs(np.asarray(warm)), axis=-1)
     if np.ndim(s) == 0:
         return max(float(s), sigma_floor) ** 2
     return np.maximum(s, sigma_floor) ** 2
@@ -146,13 +146,6 @@ def normalised_error(eps: float, phi: ArrayLike, P: ArrayLike | None) -> float:
     return e
 
 
-def _check_dt(dt: float) -> float:
-    v = float(dt)
-    if not (math.isfinite(v) and v > 0.0):
-        raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
-    return v
-
-
 def _check_count(value: int, name: str, minimum: int = 0) -> int:
     if isinstance(value, bool) or int(value) != value or int(value) < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
@@ -182,7 +175,7 @@ class NoReset:
     """
 
     def __init__(self, dt: float = DEFAULT_DT) -> None:
-        self.dt = _check_dt(dt)
+        self.dt = _check_pos(dt, "dt")
         self.events: list[ResetEvent] = []
 
     def update(self, k: int, eps: float, phi: ArrayLike, P: ArrayLike | None) -> bool:
@@ -208,7 +201,7 @@ class _NormalisedInnovation:
         sigma_clip: float = 3.0,
         dt: float = DEFAULT_DT,
     ) -> None:
-        self.dt = _check_dt(dt)
+        self.dt = _check_pos(dt, "dt")
         self.sigma_fixed = None if sigma is None else _check_pos(sigma, "sigma")
         self.sigma_floor = _check_pos(sigma_floor, "sigma_floor")
         a = float(sigma_smoothing)
@@ -227,7 +220,6 @@ class _NormalisedInnovation:
         self._n = 0
         self._last_alarm: int | None = None
         self._warm: list[float] = []
-        self._last_z: float | None = None
         self._pending_e = 0.0
         self._sigma2: float | None = (
             None if self.sigma_fixed is None else self.sigma_fixed**2
@@ -242,18 +234,12 @@ class _NormalisedInnovation:
         """Noise standard deviation in use (units of eps); None during warm-up."""
         return None if self._sigma2 is None else math.sqrt(self._sigma2)
 
-    @property
-    def last_z(self) -> float | None:
-        """Normalised innovation of the latest sample (None before the first one)."""
-        return self._last_z
-
     def _prepare(
         self, k: int, eps: float, phi: ArrayLike, P: ArrayLike | None
     ) -> float | None:
         """Return z for sample k, or None when no alarm may be raised at k."""
         e = normalised_error(eps, phi, P)
         self._n += 1
-        self._last_z = None
         if self._sigma2 is None:
             self._warm.append(e)
             if len(self._warm) >= self.warmup:
@@ -262,7 +248,6 @@ class _NormalisedInnovation:
             return None
         s = max(math.sqrt(self._sigma2), self.sigma_floor)
         z = e / s
-        self._last_z = z
         if self._n <= self.warmup:
             return None
         if self._last_alarm is not None and k - self._last_alarm <= self.holdoff:

@@ -33,10 +33,9 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-__all__ = ["OutlierGate", "OutlierFilter"]
+from baselines.estimation.change_detection import MAD_TO_SIGMA
 
-#: 1 / Phi^-1(3/4): the median absolute value of N(0, s^2) samples is s / 1.4826.
-MAD_TO_SIGMA = 1.482602218505602
+__all__ = ["OutlierGate", "OutlierFilter"]
 
 
 @dataclass(frozen=True)

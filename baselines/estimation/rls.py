@@ -5,8 +5,7 @@
 :class:`~baselines.estimation.batched_rls.BatchedRecursiveLeastSquares` runs N
 independent estimators in lock-step with the same numbers as N separate estimators.
 
-Both are plain numpy: no framework imports, so they run inside a 50 ms control loop at
-tens of thousands of updates per second.
+Both are plain numpy, with no framework imports.
 """
 
 from __future__ import annotations
@@ -242,11 +241,6 @@ class _Estimator:
         return self._P.copy()
 
     @property
-    def initial_covariance(self) -> NDArray[np.float64]:
-        """P0, the covariance `reset` restores, shape (p, p) or (N, p, p) (a copy)."""
-        return self._P0.copy()
-
-    @property
     def forgetting(self) -> Any:
         """Forgetting factor(s) lambda: float or (N,) copy."""
         lam = self._lambda
@@ -257,11 +251,6 @@ class _Estimator:
         """Bound(s) on ``trace(P)`` of the "trace" guard: float or (N,) copy."""
         mt = self._max_trace
         return mt.copy() if isinstance(mt, np.ndarray) else mt
-
-    @property
-    def n_params(self) -> int:
-        """Number of parameters p."""
-        return int(self._theta.shape[-1])
 
     @property
     def n_updates(self) -> int:
@@ -340,11 +329,8 @@ class RecursiveLeastSquares(_Estimator):
     * "none": the plain algorithm above.
     * "trace" (default): after the covariance step, if ``trace(P) > max_trace``, scale P
       by ``max_trace / trace(P)``. Scaling keeps P positive definite (clipping elements
-      would not); it bounds windup for any regressor, vanishing or constant, at the cost
-      of a trace and a comparison per sample. It is on by default because it never
-      changes the estimator while P is below its reset level (the usual, excited
-      regime), and it bounds the damage of a quiet loop: the gain after a long quiet
-      stretch is at most that right after a covariance reset.
+      would not) and bounds windup for any regressor; it never changes the estimator
+      while P is below its reset level.
 
     `dead_zone` skips the update entirely (P and theta unchanged), so it also
     stops windup while the error stays inside the zone.
@@ -389,50 +375,16 @@ class RecursiveLeastSquares(_Estimator):
         self._theta = _check_theta(theta0)
         p = self._theta.size
         self._P0 = _check_covariance(covariance, p)
-        self._lambda0 = _check_forgetting(forgetting)
+        self._lambda = _check_forgetting(forgetting)
         self.settings = RLSSettings.from_args(**settings)
         self._max_trace = (
             DEFAULT_TRACE_MULTIPLE * float(np.trace(self._P0))
             if max_trace is None
             else _check_positive(max_trace, "max_trace")
         )
-        self._theta0 = self._theta.copy()
         self._P = self._P0.copy()
-        self._lambda = self._lambda0
         self._shape = (p,)
         self._n_updates = 0
-        self._n_since_reset = 0
-
-    # ------------------------------------------------------------------ properties
-    @property
-    def n_since_reset(self) -> int:
-        """Number of `update` calls since construction or the latest `reset`."""
-        return self._n_since_reset
-
-    # --------------------------------------------------------------------- methods
-    def predict(self, phi: ArrayLike) -> float:
-        """One-step prediction ``phi' theta``.
-
-        Parameters
-        ----------
-        phi : array_like, shape (p,)
-            Regressor.
-
-        Returns
-        -------
-        float
-            The predicted output, in the units of ``y``.
-
-        Raises
-        ------
-        ValueError
-            If `phi` has the wrong shape or is not finite.
-        """
-        phi_arr = self._check_phi(phi)
-        out = float(phi_arr @ self._theta)
-        if not math.isfinite(out):
-            raise ValueError(f"phi must be finite, got {phi_arr}")
-        return out
 
     def update(self, phi: ArrayLike, y: float) -> float:
         """Process one sample and return the a-priori prediction error.
@@ -475,7 +427,6 @@ class RecursiveLeastSquares(_Estimator):
         if not xi >= 0.0:
             self._raise_not_pd(xi)
         self._n_updates += 1
-        self._n_since_reset += 1
 
         P3 = _general_update(
             self.settings,
@@ -519,16 +470,6 @@ class RecursiveLeastSquares(_Estimator):
         if new_theta is not None:
             self._theta[:] = new_theta
         self._P[:] = new_P
-        self._n_since_reset = 0
-
-    # ------------------------------------------------------------------- internals
-    def _check_phi(self, phi: ArrayLike) -> NDArray[np.float64]:
-        phi_arr = np.asarray(phi, dtype=np.float64)
-        if phi_arr.shape != self._shape:
-            raise ValueError(
-                f"phi must have shape {self._shape}, got shape {phi_arr.shape}"
-            )
-        return phi_arr
 
     @staticmethod
     def _raise_non_finite(phi: NDArray[np.float64], y: float) -> NoReturn:

@@ -14,27 +14,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines.estimation.change_detection import ResetEvent, normalised_error
+from baselines.estimation.change_detection import (
+    MAD_TO_SIGMA,
+    ResetEvent,
+    _check_count,
+    _check_pos,
+    normalised_error,
+)
 
 __all__ = ["MAD_TO_SIGMA", "BatchedRobustCusumDetector", "RobustCusumDetector"]
-
-#: ``1 / Phi^-1(3/4)``: 1.4826 times the median absolute deviation estimates the
-#: standard deviation of Gaussian data.
-MAD_TO_SIGMA: float = 1.482602218505602
-
-
-def _positive(value: float, name: str) -> float:
-    v = float(value)
-    if not (math.isfinite(v) and v > 0.0):
-        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
-    return v
-
-
-def _count(value: int, name: str, minimum: int) -> int:
-    n = int(value)
-    if n != value or n < minimum:
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return n
 
 
 class RobustCusumDetector:
@@ -66,14 +54,6 @@ class RobustCusumDetector:
         Samples collected into the window before any alarm.
     sigma_floor : float, default 1e-9
         Lower bound on the scale (units of eps), for noise-free data.
-    size_h : float or None, default None
-        Threshold of Page's one-sided CUSUM on the clipped size ``|z_c|``, which
-        sees a change of the innovations' size when their sign alternates (as
-        after a change of B's gain), where the two sums on ``z_c`` see none.
-        None: no size test.
-    size_nu : float, default 1.5
-        Drift of the size test per sample, units of z (``E|z| = 0.80`` for
-        Gaussian z). One sample moves the sum by at most ``clip - size_nu``.
     dt : float, default 0.05
         Sampling time [s], for the event times.
 
@@ -94,10 +74,8 @@ class RobustCusumDetector:
         g^+(k) &= \max(0, g^+(k-1) + z_c(k) - \nu), \quad
         g^-(k) = \max(0, g^-(k-1) - z_c(k) - \nu)
 
-    alarm when ``max(g+, g-) > h``. With `size_h`, also
-    ``g^s(k) = max(0, g^s(k-1) + |z_c(k)| - nu_s)``, alarm when ``g^s > size_h``.
-    After an alarm the sums are zeroed and the hold-off starts. Samples enter the
-    window only when no alarm fires.
+    alarm when ``max(g+, g-) > h``. After an alarm the sums are zeroed and the
+    hold-off starts. Samples enter the window only when no alarm fires.
 
     References
     ----------
@@ -131,26 +109,18 @@ class RobustCusumDetector:
         holdoff: int = 50,
         warmup: int = 20,
         sigma_floor: float = 1e-9,
-        size_h: float | None = None,
-        size_nu: float = 1.5,
         dt: float = 0.05,
     ) -> None:
-        self.window = _count(window, "window", 3)
-        self.clip = _positive(clip, "clip")
+        self.window = _check_count(window, "window", 3)
+        self.clip = _check_pos(clip, "clip")
         self.nu = float(nu)
         if not (math.isfinite(self.nu) and 0.0 <= self.nu < self.clip):
             raise ValueError(f"nu must be in [0, clip={self.clip}), got {nu!r}")
-        self.h = _positive(h, "h")
-        self.holdoff = _count(holdoff, "holdoff", 0)
-        self.warmup = _count(warmup, "warmup", 1)
-        self.sigma_floor = _positive(sigma_floor, "sigma_floor")
-        self.size_h = None if size_h is None else _positive(size_h, "size_h")
-        self.size_nu = float(size_nu)
-        if not (math.isfinite(self.size_nu) and 0.0 <= self.size_nu < self.clip):
-            raise ValueError(
-                f"size_nu must be in [0, clip={self.clip}), got {size_nu!r}"
-            )
-        self.dt = _positive(dt, "dt")
+        self.h = _check_pos(h, "h")
+        self.holdoff = _check_count(holdoff, "holdoff")
+        self.warmup = _check_count(warmup, "warmup", 1)
+        self.sigma_floor = _check_pos(sigma_floor, "sigma_floor")
+        self.dt = _check_pos(dt, "dt")
         self.reset()
 
     def reset(self) -> None:
@@ -159,9 +129,7 @@ class RobustCusumDetector:
         self.recent: deque[float] = deque(maxlen=self.window)
         self.g_plus = 0.0
         self.g_minus = 0.0
-        self.g_size = 0.0
         self.last_alarm: int | None = None
-        self.last_z: float | None = None
 
     @property
     def scale(self) -> float | None:
@@ -183,31 +151,21 @@ class RobustCusumDetector:
         """
         e = normalised_error(eps, phi, P)
         if self.last_alarm is not None and k - self.last_alarm <= self.holdoff:
-            self.last_z = None
             return False
         if len(self.recent) < self.warmup:
             self.recent.append(e)
-            self.last_z = None
             return False
         scale = self.scale
         assert scale is not None  # the window holds >= warmup >= 1 samples
-        z = e / scale
-        self.last_z = z
-        zc = min(self.clip, max(-self.clip, z))
+        zc = min(self.clip, max(-self.clip, e / scale))
         self.g_plus = max(0.0, self.g_plus + zc - self.nu)
         self.g_minus = max(0.0, self.g_minus - zc - self.nu)
         stat = max(self.g_plus, self.g_minus)
-        reason = (
-            ("cusum+" if self.g_plus > self.h else "cusum-") if stat > self.h else ""
-        )
-        if self.size_h is not None:
-            self.g_size = max(0.0, self.g_size + abs(zc) - self.size_nu)
-            if not reason and self.g_size > self.size_h:
-                stat, reason = self.g_size, "cusum|z|"
-        if reason:
+        if stat > self.h:
+            reason = "cusum+" if self.g_plus > self.h else "cusum-"
             self.events.append(ResetEvent(int(k), k * self.dt, stat, reason))
             self.last_alarm = int(k)
-            self.g_plus = self.g_minus = self.g_size = 0.0
+            self.g_plus = self.g_minus = 0.0
             return True
         self.recent.append(e)
         return False
@@ -233,15 +191,12 @@ class BatchedRobustCusumDetector:
     """
 
     def __init__(self, n_envs: int, **settings: Any) -> None:
-        n = int(n_envs)
-        if n != n_envs or n < 1:
-            raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
-        self.n_envs = n
+        self.n_envs = n = _check_count(n_envs, "n_envs", 1)
         self.config = RobustCusumDetector(**settings)
         self._ring = np.zeros((n, self.config.window))  # |e| of accepted samples
         self._len = np.zeros(n, dtype=np.int64)
         self._pos = np.zeros(n, dtype=np.int64)
-        self._g = np.zeros((3, n))  # g+, g-, g_size
+        self._g = np.zeros((2, n))  # g+, g-
         self._alarmed = np.zeros(n, dtype=bool)
         self._last_alarm = np.zeros(n, dtype=np.int64)
         #: (row, k, time, statistic, reason) of every alarm since the row's reset.
@@ -301,14 +256,8 @@ class BatchedRobustCusumDetector:
         gp = np.maximum(0.0, g[0] + zc - cfg.nu)
         gm = np.maximum(0.0, g[1] - zc - cfg.nu)
         stat = np.maximum(gp, gm)
-        alarm = stat > cfg.h
-        size = np.zeros(idx.size, dtype=bool)
-        if cfg.size_h is not None:
-            g[2] = np.maximum(0.0, g[2] + np.abs(zc) - cfg.size_nu)
-            size = ~alarm & (g[2] > cfg.size_h)
+        hit = stat > cfg.h
         g[0], g[1] = gp, gm
-        hit = alarm | size
-        size_stat = g[2].copy()
         g[:, hit] = 0.0
         self._g[:, idx] = g
         if hit.any():
@@ -318,12 +267,8 @@ class BatchedRobustCusumDetector:
             self._last_alarm[f] = k[f]
             for j in np.flatnonzero(hit).tolist():
                 ki = int(k[idx[j]])
-                if alarm[j]:
-                    st = float(stat[j])
-                    why = "cusum+" if gp[j] > cfg.h else "cusum-"
-                else:
-                    st, why = float(size_stat[j]), "cusum|z|"
-                self.events.append((int(idx[j]), ki, ki * cfg.dt, st, why))
+                why = "cusum+" if gp[j] > cfg.h else "cusum-"
+                self.events.append((int(idx[j]), ki, ki * cfg.dt, float(stat[j]), why))
         quiet = idx[~hit]
         self._accept(quiet, e[quiet])
         return fire
