@@ -45,16 +45,11 @@ def test_as_poly_rejects(bad: object, match: str) -> None:
 def test_trim_trailing() -> None:
     np.testing.assert_array_equal(poly.trim_trailing([1, -0.8, 0, 0]), [1, -0.8])
     np.testing.assert_array_equal(
-        poly.trim_trailing([1, -0.8, 1e-14], tol=1e-12), [1, -0.8]
-    )
-    np.testing.assert_array_equal(
         poly.trim_trailing([1, -0.8, 1e-14]), [1, -0.8, 1e-14]
     )
     # leading zeros (a delay) are kept
     np.testing.assert_array_equal(poly.trim_trailing([0, 0.5, 0]), [0, 0.5])
     np.testing.assert_array_equal(poly.trim_trailing([0, 0]), [0.0])
-    with pytest.raises(ValueError, match=r"tol must be finite and >= 0, got -1"):
-        poly.trim_trailing([1, 0], tol=-1)
 
 
 # --- Sylvester matrix --------------------------------------------------------

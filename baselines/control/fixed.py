@@ -23,7 +23,7 @@ from baselines.control.policy import (
     env_model,
     single_env,
 )
-from baselines.design.pole_placement import PolePlacementDesign, design_pole_placement
+from baselines.design.pole_placement import design_pole_placement
 from baselines.design.sylvester import BoolArray, FloatArray
 from eha_gym.core.models import ARXModel, ModelSchedule, paper_schedule
 
@@ -125,7 +125,6 @@ class OracleController(_RSTPolicy):
         self._kwargs = kwargs
         self._env = single_env(env)
         self._fixed_schedule = schedule
-        self._cache: dict[int, PolePlacementDesign] = {}
         self._load_schedule()
 
     def _load_schedule(self) -> None:
@@ -135,8 +134,6 @@ class OracleController(_RSTPolicy):
         elif self._fixed_schedule is not None:
             sched = self._fixed_schedule
         else:
-            from eha_gym.core.models import paper_schedule
-
             sched = paper_schedule()
         self.schedule = sched
         self._designs = [

@@ -67,15 +67,13 @@ def as_poly(p: PolyLike, name: str = "p") -> FloatArray:
     return arr
 
 
-def trim_trailing(p: PolyLike, tol: float = 0.0) -> FloatArray:
-    """Drop trailing coefficients (highest powers of z^-1) with ``|p_i| <= tol``.
+def trim_trailing(p: PolyLike) -> FloatArray:
+    """Drop trailing zero coefficients (highest powers of z^-1).
 
     Parameters
     ----------
     p : array_like, shape (n + 1,)
         Coefficients in ascending powers of z^-1.
-    tol : float, default 0.0
-        Absolute threshold; a coefficient is dropped when ``|p_i| <= tol``.
 
     Returns
     -------
@@ -83,20 +81,13 @@ def trim_trailing(p: PolyLike, tol: float = 0.0) -> FloatArray:
         At least one coefficient is always kept (``[0.0]`` for the zero
         polynomial).
 
-    Raises
-    ------
-    ValueError
-        If ``tol`` is negative or not finite.
-
     Examples
     --------
     >>> trim_trailing([1, -0.8, 0, 0])
     array([ 1. , -0.8])
     """
     arr = as_poly(p, "p")
-    if not (np.isfinite(tol) and tol >= 0.0):
-        raise ValueError(f"tol must be finite and >= 0, got {float(tol)!r}")
-    nz = np.flatnonzero(np.abs(arr) > tol)
+    nz = np.flatnonzero(arr)
     if nz.size == 0:
         return arr[:1] * 0.0
     return arr[: nz[-1] + 1].copy()

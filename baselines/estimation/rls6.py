@@ -162,11 +162,6 @@ class DeferredStateMixin:
         self._flush()
         return super().covariance  # type: ignore[misc]
 
-    def predict(self, *args: Any, **kwargs: Any) -> Any:
-        """One-step prediction(s) (see the estimator's ``predict``)."""
-        self._flush()
-        return super().predict(*args, **kwargs)  # type: ignore[misc]
-
     def update(self, *args: Any, **kwargs: Any) -> Any:
         """Process one sample (see the estimator's ``update``)."""
         self._flush()
