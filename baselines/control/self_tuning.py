@@ -71,11 +71,9 @@ class SelfTuningController(_RSTPolicy):
     conditioned; :attr:`theta` is reported in physical units.
 
     ``SelfTuningController()`` (no option of a loop given) runs
-    :data:`DEFAULT_SUPERVISOR`: complete loops as candidates, one of them in the
-    loop, chosen by each one's cost on the recorded data
-    (:class:`~baselines.control.supervision.Supervisor`). :meth:`paper` is the
-    paper's algorithm alone. The measured effects of the options and of the
-    supervisor are in docs/STRESS.md and docs/RELIABILITY.md.
+    :data:`DEFAULT_SUPERVISOR` over complete loops
+    (:class:`~baselines.control.supervision.Supervisor`); :meth:`paper` is the
+    paper's algorithm alone. Measured effects: docs/STRESS.md, docs/RELIABILITY.md.
 
     Parameters
     ----------
@@ -100,10 +98,7 @@ class SelfTuningController(_RSTPolicy):
     detector : str or object
         ``"innovation"`` (default), ``"cusum"``, ``"robust-cusum"``, ``"none"``, or
         a detector object with ``update(k, eps, phi, P) -> bool``, ``reset()`` and
-        ``events``. ``"robust-cusum"`` (with ``rls_kwargs={"error_clip": 3 *
-        noise / y_scale}``) ignores sensor spikes; it tests a shift of the
-        innovations' mean, so changes whose innovations alternate in sign (a gain
-        change of B) can go unseen.
+        ``events``.
     detector_kwargs : dict, optional
         Arguments of the named detector.
     windup_guard : str
@@ -111,37 +106,28 @@ class SelfTuningController(_RSTPolicy):
     rls_kwargs : dict, optional
         Further arguments of the estimator
         (:class:`~baselines.estimation.rls.RecursiveLeastSquares`), merged over
-        :attr:`DEFAULT_RLS_KWARGS`. Its units are the scaled ones it estimates in:
-        ``y / y_scale``, so ``dead_zone=5e-3`` is a 50 um zone on the raw prediction
-        error at the default ``y_scale`` of 1 cm.
+        :attr:`DEFAULT_RLS_KWARGS`, in scaled units (``y / y_scale``).
     y_scale, u_scale : float
         Scaling of position [m] and voltage [V] for estimation.
     cond_max : float
         Largest accepted condition number of the re-design's Sylvester matrix
         (default 1e8); a re-design above it fails and the last good one is kept.
     change_error_clip : float or None
-        Error clip of the estimator's robust update (scaled units, as
-        ``rls_kwargs["error_clip"]``) for the `change_clip_samples` updates after
-        each detected change; its own clip (``rls_kwargs``) on the others. A tight
-        clip keeps sensor spikes out of the estimate while the plant holds; a
-        change confirmed by the detector then re-identifies at the loose clip.
-        Needs the plain RLS with an error clip. Default None (off).
-    change_clip_samples : int
-        Updates the loose clip lasts after a detected change (default 50: the
-        detectors' hold-off, 2.5 s at 20 Hz).
-    multiple_models : MultipleModels, bool or None
-        After each detected change keep the design in use (the *held* model) until
-        the restarted estimate predicts better by the monitoring signal of
-        :class:`~baselines.control.supervision.MultipleModels` (``True``: its
-        defaults); a candidate near the held model's B(1) is used before that.
+        Error clip of the estimator's robust update (scaled units) for the
+        `change_clip_samples` updates after each detected change; its own clip
+        (``rls_kwargs``) on the others. Needs the plain RLS with an error clip.
         Default None (off).
+    change_clip_samples : int
+        Updates the loose clip lasts after a detected change (default 50).
+    multiple_models : MultipleModels, bool or None
+        After each detected change keep the design in use until the restarted
+        estimate predicts better
+        (:class:`~baselines.control.supervision.MultipleModels`; ``True``: its
+        defaults). Default None (off).
     outlier_gate : OutlierGate, bool or None
-        Validate each reading against the estimate's one-step prediction before
-        the estimator, the detector and the law see it
+        Replace single-sample outliers by the estimate's prediction
         (:class:`~baselines.estimation.outliers.OutlierGate`; ``True``: its
-        defaults): a single-sample outlier is replaced by the prediction, an error
-        that persists to the next sample is the plant's and goes back into the
-        history. Default None (off); the ``"spikes"`` preset has it.
+        defaults). Default None (off).
     **kwargs
         As :class:`~baselines.control.fixed.FixedPolePlacementController` (``env``,
         ``T``, ``t1``, ``integral``, ``anti_windup``, ``u_max``, ``layout``).
@@ -160,16 +146,13 @@ class SelfTuningController(_RSTPolicy):
         Re-designs that failed (the last good design was kept).
     """
 
-    #: Detector defaults: the noise-level floor of 2e-3 (scaled units: 20 um), a wire
-    #: sensor's resolution.
+    #: Detector defaults: the noise-level floor (scaled units: 20 um).
     DEFAULT_DETECTOR_KWARGS: dict[str, dict[str, Any]] = {
         "innovation": {"sigma_floor": 2e-3},
         "cusum": {"sigma_floor": 2e-3},
         "robust-cusum": {"sigma_floor": 2e-3},
     }
-    #: Estimator defaults: the robust update clips the normalised prediction error at
-    #: 0.2 (scaled units: 2 mm), so that one sensor outlier moves the estimate by a
-    #: bounded amount.
+    #: Estimator defaults: the robust update's clip (scaled units: 2 mm).
     DEFAULT_RLS_KWARGS: dict[str, Any] = {"error_clip": 0.2}
 
     @classmethod
@@ -678,17 +661,9 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
 
     Notes
     -----
-    Per call of one loop: the regressors of all rows, a masked RLS step (rows with
-    ``k > 0`` and a non-zero regressor, as the single controller), the detector on
-    the normalised innovation, covariance resets of the rows that fire, the held
-    models' monitoring and trust test (``multiple_models``), a re-design of the rows
-    whose design follows an estimate that moved (one :class:`SylvesterDesigner`
-    stack), then the law. A failed re-design goes through
-    :func:`design_pole_placement` for its message. Under a supervisor every
-    candidate takes that call on the same observations, then each row's costs,
-    hysteresis and active candidate are updated and the active candidate's command
-    is applied. Every row gets the single controller's operations in the same
-    order.
+    Every row gets the single controller's operations in the same order (one
+    masked RLS step, detector, re-design stack and law per call; under a
+    supervisor, every candidate's call, then each row's switching).
     """
 
     def __init__(

@@ -33,13 +33,9 @@ class MultipleModels:
 
     from the first sample after the reset (``k0``). The fresh model takes over when
     ``(1 + hysteresis) J_fresh(k) < J_held(k)``, at least `min_samples` updates
-    after the reset; from then on the design follows the estimate every sample, as
-    without the option, until the next detected change. Until then a candidate
-    (the fresh estimate of the sample) is designed on only if its ``B(1)`` lies
-    within `b1_ratio` times the held model's (a trust region around the model in
-    use, not a prior on the plant: the switch releases it); otherwise the design
-    in use is kept. Right after a reset the estimate passes through a ``B(1)``
-    near 0 or of the wrong sign, and the design on it drives the valve to +-10 V.
+    after the reset; from then on the design follows the estimate every sample
+    until the next detected change. Until then the fresh estimate is designed on
+    only if its ``B(1)`` lies within `b1_ratio` times the held model's.
 
     Parameters
     ----------
@@ -58,9 +54,7 @@ class MultipleModels:
 
     Notes
     -----
-    The defaults were chosen on the stress suite (``self_tuning_mm``, with
-    :meth:`~baselines.control.self_tuning.SelfTuningController.robust`;
-    docs/STRESS.md).
+    The defaults were chosen on the stress suite (docs/STRESS.md).
     """
 
     a: float = 1.0
@@ -199,10 +193,7 @@ class Supervisor:
 
     (scale-independent hysteresis, Hespanha, Liberzon and Morse 2003, with a floor
     for noise-free data). For `hold` samples after the active candidate's detector
-    fires, ``h`` is `hold_hysteresis`: right after a change the fictitious
-    reference of a candidate that kept the old law absorbs the active one's new
-    commands and flatters it, so only a candidate far better (the active one
-    losing the loop) is switched to.
+    fires, ``h`` is `hold_hysteresis`.
 
     Parameters
     ----------

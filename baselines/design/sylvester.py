@@ -23,21 +23,18 @@ Acceptance, in three tiers:
    .. math:: \operatorname{cond}(M) \le \frac{\sigma_1^{ref} + \delta}
              {\sigma_n^{ref} - \delta} \le \frac{\text{cond\_max}}{1 + 10^{-3}}
 
-   accepts without further work. Between plant changes the estimate hardly moves.
+   accepts without further work.
 2. Otherwise the inverse (``M X = I``) bounds ``cond_2(M) <= ||M||_F ||M^-1||_F`` (at
-   most n times too large: it accepts the paper's estimates, cond ~1e4, against 1e8)
-   and gives the next reference (``sigma_1 <= ||M||_F``, ``sigma_n >= 1 /
-   ||M^-1||_F``).
+   most n times too large) and gives the next reference (``sigma_1 <= ||M||_F``,
+   ``sigma_n >= 1 / ||M^-1||_F``).
 3. Only where that bound cannot accept is ``cond(M)`` computed exactly as
    ``design_pole_placement`` computes it (SVD), and decides.
 
 Every tier accepts only matrices with ``cond_2(M) <= cond_max``, and the exact test
-decides wherever the bounds cannot, so the outcome is that of the general path. The
-solution always comes from the single right-hand side solve (``dgesv``; numpy's
-``np.linalg.solve`` for stacks, bitwise equal to it for 5x5 on this machine, ~1e-16
-apart for the 6x6 of integral action). Wherever the general path must decide
-(rejection, singular or non-finite solve) the row comes back not ok: the caller then
-calls ``design_pole_placement``, which raises with its usual message.
+decides wherever the bounds cannot, so the outcome is that of the general path.
+Wherever the general path must decide (rejection, singular or non-finite solve) the
+row comes back not ok: the caller then calls ``design_pole_placement``, which raises
+with its usual message.
 """
 
 from __future__ import annotations

@@ -542,13 +542,9 @@ class BatchedInnovationDetector:
     Takes the *normalised* innovation ``e = eps / sqrt(1 + phi' P phi)`` (the single
     detector's ``eps`` with ``P=None``) and decides with the same rule, its pieces
     shared with the single detector (:func:`robust_sigma2`, :func:`learn_sigma2`,
-    :meth:`InnovationDetector.reason`): a robust start over the first `warmup`
-    samples, then ``z = e / max(sigma, sigma_floor)``, an alarm when ``|z| >
-    threshold`` or when `window_count` of the last `window` samples exceed
-    `window_level`, a hold-off after an alarm (no alarm, no statistics, no learning),
-    and the EWMA of the clipped ``e^2`` on the other samples. Simplifications: a known
-    ``sigma`` is not supported (always estimated), and the alarms are logged as tuples
-    ``(row, k, time, statistic, reason)`` in :attr:`events` (no ResetEvent objects).
+    :meth:`InnovationDetector.reason`). A known ``sigma`` is not supported, and the
+    alarms are logged as tuples ``(row, k, time, statistic, reason)`` in
+    :attr:`events`.
 
     Raises
     ------

@@ -1,11 +1,8 @@
 """Measurement validation for the self-tuning controller: single-sample outliers.
 
-A sensor spike (:class:`eha_gym.faults.SensorSpikes`: 1 % of samples off by
-+-10 mm) enters a least-squares estimator twice: as the target of the update at its
-sample and, for the next three samples, inside the regressor (``y(k-1..k-3)``). An
-error clip (``rls_kwargs["error_clip"]``) bounds the first and cannot see the
-second; after a detected change, when the clip must be loose to re-identify, one
-spike moves the estimate far enough to lose the loop (docs/RELIABILITY.md,
+A sensor spike (:class:`eha_gym.faults.SensorSpikes`) enters a least-squares
+estimator as the target of its sample's update and, for the next three samples,
+inside the regressor; an error clip bounds only the first (docs/RELIABILITY.md,
 "Spikes"). :class:`OutlierGate` removes the sample before the estimator sees it.
 
 At every sample the one-step prediction of the current estimate,
@@ -21,10 +18,8 @@ that follow, skips the estimator's update and the detector, and the control law
 sees ``y_hat(k)`` too. At most `max_run` samples in a row are replaced: a real
 change of the plant keeps the error large, and the next sample passes (the
 detector then sees it); the gate is then off for `window` samples, while the
-scale learns the new errors (without the pause, at ``max_run=1`` every other
-sample after a change was replaced and the law ran on the old model's
-predictions: 92 of 100 episodes of the paper's change lost). The gate starts
-once `min_samples` errors are in its window.
+scale learns the new errors. The gate starts once `min_samples` errors are in its
+window.
 """
 
 from __future__ import annotations
@@ -48,9 +43,7 @@ class OutlierGate:
         Robust standard deviations (> 0) beyond which an error marks an outlier.
     floor : float
         Smallest threshold, scaled units (``y / y_scale``: the default 0.2 is 2 mm
-        at the default ``y_scale`` of 0.01 m), >= 0. Below it no sample is an
-        outlier: a noise-free loop, whose errors are tiny, is not gated, and
-        neither are the millimetre transients of a model not yet re-identified.
+        at the default ``y_scale`` of 0.01 m), >= 0.
     window : int
         Accepted errors the robust scale is the median of (>= 3).
     max_run : int
@@ -60,12 +53,8 @@ class OutlierGate:
 
     Notes
     -----
-    The defaults were chosen with ``scripts/reliability.py --parts spikes`` (50 um
-    noise: errors of ~0.005 scaled; a spike's ~1.0), seeds 0-99, with
-    :meth:`~baselines.control.self_tuning.SelfTuningController.spikes`: floor
-    0.05 and no putting back: 8 of 100 change episodes lost (a transient after
-    the change taken for a spike, its prediction then in the regressor); floor
-    0.2 with the putting back: none of 200.
+    The defaults were chosen with ``scripts/reliability.py --parts spikes``
+    (docs/RELIABILITY.md).
     """
 
     threshold: float = 8.0

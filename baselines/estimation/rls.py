@@ -286,10 +286,8 @@ class RecursiveLeastSquares(_Estimator):
         uncertain than right after a reset. Fixed at construction (``reset`` with
         another covariance does not change it).
     dead_zone : float, default 0.0 (off)
-        Skip the whole update when the raw prediction error ``|eps| <= dead_zone``
-        (units of ``y``; choose about 2-3 noise standard deviations). 0 disables it.
-        (Not normalised by ``sqrt(1 + phi' P phi)``, which is ~41 in the controller's
-        loop and would widen the zone by that factor.)
+        Skip the whole update when the raw (not normalised) prediction error
+        ``|eps| <= dead_zone`` (units of ``y``). 0 disables it.
     error_clip : float, optional (off)
         Robust update: clip the normalised error at ``+-error_clip`` (units of ``y``)
         before it enters the parameter update, so that one outlier moves theta by a
@@ -316,12 +314,9 @@ class RecursiveLeastSquares(_Estimator):
              {\lambda + \varphi^T P_{old} \varphi}\,\varepsilon           &(10)
 
     (Eq. 10 written with the gain ``K = P(k) phi = P(k-1) phi / (lambda + xi)``). The
-    covariance step is the symmetric form: the rank-one term is built as ``g g'`` with
-    ``g = P phi / sqrt(lambda + xi)``, and since ``g_i g_j == g_j g_i`` exactly in
-    IEEE arithmetic, every step (rank-one update, division by lambda, trace scaling)
-    maps an exactly symmetric P to an exactly symmetric P: P0 is symmetrised once at
-    construction and P stays bitwise symmetric, so no symmetrisation pass is spent per
-    sample. Everything is float64.
+    rank-one term is built as ``g g'`` with ``g = P phi / sqrt(lambda + xi)``; since
+    ``g_i g_j == g_j g_i`` exactly in IEEE arithmetic, P (symmetrised once at
+    construction) stays bitwise symmetric. Everything is float64.
 
     With ``lambda < 1`` and a regressor that stops exciting some direction, P grows as
     ``lambda^-t`` there (windup). Guards:
