@@ -337,12 +337,9 @@ class PolePlacementDesign:
 
     Parameters
     ----------
-    A : array_like, shape (n + 1,)
-        Design model denominator (monic).
-    B : array_like, shape (m + 1,)
-        Design model numerator with its delay.
-    T : array_like, shape (p + 1,)
-        Desired closed-loop polynomial (monic).
+    A, B, T : array_like
+        Design model (A monic, B with its delay) and desired closed-loop
+        polynomial (monic).
     F : array_like
         Monic controller denominator; ``F = (1 - z^-1) F1`` when ``integral``.
     G : array_like

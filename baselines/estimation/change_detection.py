@@ -444,7 +444,7 @@ class CusumDetector(_NormalisedInnovation):
         average run length between false alarms is about 470 samples (23 s at 20 Hz)
         with ``h = 5`` but about 7e4 samples (~1 h) with ``h = 10``; the delay for a
         shift of delta noise standard deviations is about
-        ``(h + 1.166) / (delta - nu)`` samples (7.4 for delta = 2 with h = 10).
+        ``(h + 1.166) / (delta - nu)`` samples.
     sigma, sigma_floor, holdoff, warmup, sigma_smoothing, sigma_clip, dt
         As for `InnovationDetector` (same defaults: estimated sigma, floor 1e-6,
         hold-off 50, warm-up 20, 0.01, 3.0, 0.05 s).
@@ -473,16 +473,6 @@ class CusumDetector(_NormalisedInnovation):
     .. [3] D. Siegmund, *Sequential Analysis*, Springer, 1985 (run-length
        approximation ``ARL0 ~ (exp(2 nu b) - 1 - 2 nu b) / (2 nu^2)``,
        ``b = h + 1.166``).
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> rng = np.random.default_rng(0)
-    >>> det = CusumDetector(sigma=1.0)
-    >>> eps = np.concatenate([rng.standard_normal(300), 2.0 + rng.standard_normal(50)])
-    >>> fired = [k for k, e in enumerate(eps) if det.update(k, e, np.zeros(1), None)]
-    >>> 300 <= fired[0] <= 315
-    True
     """
 
     def __init__(
@@ -642,8 +632,19 @@ class BatchedInnovationDetector:
                 cfg.sigma_clip,
                 cfg.sigma_floor,
             )
-        if fire.any():
-            self._log(np.flatnonzero(fire), k, np.where(thr, az, 0.0), thr)
+        if fire.any():  # hold-off from now, window cleared, events
+            f = np.flatnonzero(fire)
+            n_high = self._n_high[f].tolist()
+            self._last_alarm[f] = k[f]
+            self._clear_window(f)
+            for i, nh in zip(f.tolist(), n_high, strict=True):
+                ki = int(k[i])
+                st, why = (
+                    (float(az[i]), cfg.reason(None))
+                    if thr[i]
+                    else (float(nh), cfg.reason(nh))
+                )
+                self.events.append((i, ki, ki * cfg.dt, st, why))
         return fire
 
     def _warm_up(self, w: NDArray[np.intp], e: NDArray[np.float64]) -> None:
@@ -671,23 +672,3 @@ class BatchedInnovationDetector:
         self._len[r] = np.minimum(self._len[r] + 1, W)
         win[r] = self._n_high[r] >= self.config.window_count
         return win
-
-    def _log(
-        self,
-        f: NDArray[np.intp],
-        k: NDArray[np.int64],
-        stat: NDArray[np.float64],
-        thr: NDArray[np.bool_],
-    ) -> None:
-        """Alarms of the rows ``f``: hold-off from now, window cleared, events."""
-        n_high = self._n_high[f].tolist()
-        self._last_alarm[f] = k[f]
-        self._clear_window(f)
-        for i, nh in zip(f.tolist(), n_high, strict=True):
-            ki = int(k[i])
-            st, why = (
-                (float(stat[i]), self.config.reason(None))
-                if thr[i]
-                else (float(nh), self.config.reason(nh))
-            )
-            self.events.append((i, ki, ki * self.config.dt, st, why))

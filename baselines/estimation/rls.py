@@ -219,13 +219,12 @@ def _general_update(
 class _Estimator:
     """The read-only state both estimators expose (single: no leading N axis).
 
-    Subclasses set ``_theta`` (p,) or (N, p), ``_P`` and ``_P0`` (p, p) or
-    (N, p, p), ``_lambda`` and ``_max_trace`` (float or (N,)), ``_n_updates``.
+    Subclasses set ``_theta`` (p,) or (N, p), ``_P`` (p, p) or (N, p, p),
+    ``_lambda`` and ``_max_trace`` (float or (N,)), ``_n_updates``.
     """
 
     _theta: NDArray[np.float64]
     _P: NDArray[np.float64]
-    _P0: NDArray[np.float64]
     _lambda: Any
     _max_trace: Any
     _n_updates: int
