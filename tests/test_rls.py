@@ -3,8 +3,6 @@ forms, scipy simulation), never against the estimator's own output."""
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import pytest
 from scipy.signal import lfilter
@@ -241,46 +239,6 @@ def test_error_clip_bounds_the_effect_of_one_outlier() -> None:
     np.testing.assert_allclose(robust.covariance, plain.covariance, rtol=1e-12)
 
 
-@pytest.mark.parametrize("batched", [False, True])
-def test_dead_zone_acts_on_the_raw_error_in_units_of_y(batched: bool) -> None:
-    """The zone is ``|eps| <= dead_zone``, not the error normalised by sqrt(1 + xi).
-
-    With P0 = 10 I and phi = [2, 0, 0], xi = 40 and sqrt(1 + xi) = 6.4: an error of
-    1.2 dead zones is outside the zone (an update), though its normalised value, 0.19
-    dead zones, would be inside (the old rule skipped it).
-    """
-    zone = 0.5
-
-    def make(**kw: float) -> Any:
-        if batched:
-            return BatchedRecursiveLeastSquares(np.zeros(3), 10.0, 0.9, n_envs=1, **kw)
-        return RecursiveLeastSquares(np.zeros(3), 10.0, 0.9, **kw)
-
-    def step(est: Any, y: float, quiet: bool = False) -> None:
-        x = np.zeros(3) if quiet else phi
-        if batched:
-            est.update(x[None], np.array([y]))
-        else:
-            est.update(x, y)
-
-    rls, ref = make(dead_zone=zone), make()
-    phi = np.array([2.0, 0.0, 0.0])
-    step(rls, 0.999 * zone)  # inside: no update at all
-    np.testing.assert_array_equal(rls.theta.reshape(-1), np.zeros(3))
-    np.testing.assert_array_equal(rls.covariance.reshape(3, 3), 10.0 * np.eye(3))
-    assert rls.n_updates == 1
-    step(rls, 1.2 * zone)  # outside, by the raw error (normalised: 0.19 zones)
-    step(ref, 1.2 * zone)
-    # theta = P0 phi eps / (lambda + xi) = 10 * 2 * 0.6 / 40.9, by hand.
-    assert rls.theta.reshape(-1)[0] == pytest.approx(12.0 / 40.9, rel=1e-14)
-    np.testing.assert_array_equal(rls.theta, ref.theta)
-    np.testing.assert_array_equal(rls.covariance, ref.covariance)
-    # The dead zone also stops windup while the loop is quiet.
-    for _ in range(100):
-        step(rls, 0.0, quiet=True)
-    np.testing.assert_array_equal(rls.covariance, ref.covariance)
-
-
 # ---------------------------------------------------------------------------------
 # Validation
 # ---------------------------------------------------------------------------------
@@ -324,7 +282,6 @@ def test_non_finite_inputs_raise_and_leave_state_unchanged() -> None:
         ({"covariance": [[1.0, 2.0], [2.0, 1.0]]}, "covariance must be positive def"),
         ({"covariance": [[1.0, np.nan], [np.nan, 1.0]]}, "covariance must be finite"),
         ({"theta0": [0.0, np.inf]}, "theta0 must be finite"),
-        ({"dead_zone": -1.0}, "dead_zone must be finite and >= 0, got -1.0"),
         ({"error_clip": 0.0}, "error_clip must be finite and > 0, got 0.0"),
     ],
 )
@@ -374,7 +331,7 @@ def test_properties_are_copies() -> None:
 BATCH_CONFIGS = [
     {"windup_guard": "none"},
     {"windup_guard": "trace", "max_trace": 30.0},
-    {"dead_zone": 0.05, "error_clip": 1.0},
+    {"error_clip": 1.0},
 ]
 
 

@@ -99,15 +99,12 @@ class _ControllerRLS(DeferredStateMixin, RecursiveLeastSquares):
     (P before the update, for the detector's normalisation) and ``trace(P)`` after it
     (for the history). Between steps the state lives in those floats; every inherited
     method and property first writes it back into the arrays the base class works
-    on, so the object behaves as a plain :class:`RecursiveLeastSquares`. Only the
-    plain algorithm, with or without the trace guard and the robust clip, for p = 6,
-    takes the fast step; any other configuration runs `update` and computes the two
-    extras separately.
+    on, so the object behaves as a plain :class:`RecursiveLeastSquares`. For p = 6
+    only (the controller's estimate).
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self.fast = self._theta.size == 6 and self.settings.plain
         self.step_bound = self._max_trace if self.settings.trace else math.inf
         self.error_clip = self.settings.error_clip
         # (P's upper triangle, theta) as floats while they are ahead of the arrays.
@@ -156,11 +153,6 @@ class _ControllerRLS(DeferredStateMixin, RecursiveLeastSquares):
         ValueError
             As `update` (the state is unchanged then).
         """
-        if not self.fast:
-            P_prior = self.covariance
-            phi_arr = np.array(phi)
-            eps = self.update(phi_arr, y)
-            return eps, float(phi_arr @ P_prior @ phi_arr), float(self._P.trace())
         floats = self._floats
         if floats is None:
             floats = (self._P[_IU6].tolist(), self._theta.tolist())
@@ -187,14 +179,11 @@ class _BatchedControllerRLS(DeferredStateMixin, BatchedRecursiveLeastSquares):
     triangle as a (21, N) array, theta as (6, N). Between steps the state lives in
     those columns; every inherited method and property first writes it back into the
     arrays the base class works on. It returns ``phi' P phi`` (P before), for the
-    detector. The plain algorithm with or without the trace guard and the robust
-    clip takes the kernels; any other configuration runs `update` and restores the
-    unselected rows.
+    detector. For p = 6 only (the controller's estimates).
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
-        self.fast = self._p == 6 and self.settings.plain
         trace = self.settings.trace
         self._bound = self._max_trace if trace else np.full(self._N, np.inf)
         # A float, or one clip per row (the controller's change_error_clip).
@@ -221,7 +210,7 @@ class _BatchedControllerRLS(DeferredStateMixin, BatchedRecursiveLeastSquares):
 
     def estimate_columns(self, idx: NDArray[np.intp] | None = None) -> _F64:
         """The estimates of rows ``idx`` (default all) as columns, shape (6, m)."""
-        tc = self._columns()[1] if self.fast else self._theta.T
+        tc = self._columns()[1]
         return tc.copy() if idx is None else tc[:, idx]
 
     def step(self, phi: _F64, y: _F64, rows: _Bool) -> tuple[_F64, _F64]:
@@ -246,8 +235,6 @@ class _BatchedControllerRLS(DeferredStateMixin, BatchedRecursiveLeastSquares):
         ValueError
             As :meth:`BatchedRecursiveLeastSquares.update` (nothing changed then).
         """
-        if not self.fast:
-            return self._general_step(phi.T, y, rows)
         Pc, tc = self._columns()
         idx = np.flatnonzero(rows)
         full = idx.size == self._N
@@ -282,20 +269,6 @@ class _BatchedControllerRLS(DeferredStateMixin, BatchedRecursiveLeastSquares):
         eps_all, xi_all = np.zeros(self._N), np.zeros(self._N)
         eps_all[idx], xi_all[idx] = eps, xi
         return eps_all, xi_all
-
-    def _general_step(self, phi: _F64, y: _F64, rows: _Bool) -> tuple[_F64, _F64]:
-        """`step` by `update` (any configuration); unselected rows restored."""
-        theta0, P0 = self._theta.copy(), self._P.copy()
-        Pphi = np.matmul(P0, phi[:, :, None])[:, :, 0]
-        xi = np.einsum("ni,ni->n", phi, Pphi)
-        eps = self.update(phi, y)
-        keep = ~rows
-        if keep.any():
-            self._theta[keep] = theta0[keep]
-            self._P[keep] = P0[keep]
-            eps[keep] = 0.0
-            xi[keep] = 0.0
-        return eps, xi
 
 
 #: Detectors the controller hands the normalised innovation (and P = None).

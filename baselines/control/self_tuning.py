@@ -115,7 +115,7 @@ class SelfTuningController(_RSTPolicy):
     change_error_clip : float or None
         Error clip of the estimator's robust update (scaled units) for the
         `change_clip_samples` updates after each detected change; its own clip
-        (``rls_kwargs``) on the others. Needs the plain RLS with an error clip.
+        (``rls_kwargs``) on the others. Needs an error clip in ``rls_kwargs``.
         Default None (off).
     change_clip_samples : int
         Updates the loose clip lasts after a detected change (default 50).
@@ -397,10 +397,9 @@ class SelfTuningController(_RSTPolicy):
         if clip is None:
             return
         _check_positive(change_error_clip=float(clip))
-        if not getattr(self.rls, "fast", False) or self.rls.error_clip is None:
+        if self.rls.error_clip is None:
             raise ValueError(
-                "change_error_clip needs the plain RLS estimator with an error clip "
-                "(rls_kwargs error_clip set, no other option); got "
+                "change_error_clip needs rls_kwargs with an error_clip; got "
                 f"rls_kwargs={self._kwargs['rls_kwargs']!r}"
             )
         self._tight_clip = self.rls.error_clip

@@ -97,12 +97,10 @@ def _check_covariance(
     return arr
 
 
-def _check_positive(value: float, name: str, allow_zero: bool = False) -> float:
+def _check_positive(value: float, name: str) -> float:
     v = float(value)
-    ok = v >= 0.0 if allow_zero else v > 0.0
-    if not (math.isfinite(v) and ok):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"{name} must be finite and {bound}, got {value!r}")
+    if not (math.isfinite(v) and v > 0.0):
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
     return v
 
 
@@ -129,52 +127,22 @@ class RLSSettings:
     ----------
     trace : bool
         Whether the "trace" windup guard is on.
-    dead_zone : float
-        Zone on the raw prediction error, units of y (0: off).
     error_clip : float or None
         Clip of the normalised error (None: off).
     """
 
     trace: bool
-    dead_zone: float
     error_clip: float | None
 
     @classmethod
     def from_args(
-        cls,
-        windup_guard: str = "trace",
-        dead_zone: float = 0.0,
-        error_clip: float | None = None,
+        cls, windup_guard: str = "trace", error_clip: float | None = None
     ) -> RLSSettings:
         """Validate the constructor arguments (ValueError naming the bad value)."""
         return cls(
             _parse_guard(windup_guard),
-            _check_positive(dead_zone, "dead_zone", allow_zero=True),
             None if error_clip is None else _check_positive(error_clip, "error_clip"),
         )
-
-    @property
-    def plain(self) -> bool:
-        """True for the configuration of the p = 6 kernels (:func:`rls_step6`).
-
-        No dead zone (the trace guard and the robust clip are part of the kernels).
-        """
-        return not self.dead_zone > 0.0
-
-
-def _bound_trace(
-    s: RLSSettings,
-    P: NDArray[np.float64],
-    rows: NDArray[np.bool_],
-    max_trace: NDArray[np.float64],
-) -> None:
-    """The "trace" guard on ``rows`` of P (N, p, p), in place: scale, never clip."""
-    if s.trace:
-        tr = np.trace(P, axis1=1, axis2=2)
-        over = rows & (tr > max_trace)
-        if over.any():
-            scale = np.where(over, max_trace / np.where(over, tr, 1.0), 1.0)
-            P *= scale[:, None, None]
 
 
 def _general_update(
@@ -190,29 +158,24 @@ def _general_update(
     """Eqs. 9-10 with the guards for N rows, after Eq. 8 (``eps``, ``P phi``, ``xi``).
 
     The one implementation of the update behind both estimators (the single one is
-    its N = 1 case). ``theta`` (N, p) is updated in place; returns the new P
-    (may be a new array).
+    its N = 1 case). ``theta`` (N, p) is updated in place; returns the new P.
     """
-    active = np.ones(len(eps), dtype=bool)
-    if s.dead_zone > 0.0:  # on the raw error
-        active = np.abs(eps) > s.dead_zone
     e_used = (
         eps if s.error_clip is None else clip_normalised_error(eps, xi, s.error_clip)
     )
     den = lam + xi
-    coef = np.where(active, e_used / den, 0.0)
-    theta += Pphi * coef[:, None]  # Eq. 10 with K = P(k) phi
-    if active.any():
-        # Eq. 9. g g' is exactly symmetric (g_i g_j == g_j g_i in IEEE arithmetic),
-        # so P stays exactly symmetric without a symmetrisation pass.
-        g = Pphi / np.sqrt(den)[:, None]
-        P_new = P - g[:, :, None] * g[:, None, :]
-        P_new *= (1.0 / lam)[:, None, None]
-        if active.all():
-            P = P_new
-        else:
-            P[active] = P_new[active]
-        _bound_trace(s, P, active, max_trace)
+    theta += Pphi * (e_used / den)[:, None]  # Eq. 10 with K = P(k) phi
+    # Eq. 9. g g' is exactly symmetric (g_i g_j == g_j g_i in IEEE arithmetic),
+    # so P stays exactly symmetric without a symmetrisation pass.
+    g = Pphi / np.sqrt(den)[:, None]
+    P = P - g[:, :, None] * g[:, None, :]
+    P *= (1.0 / lam)[:, None, None]
+    if s.trace:  # the "trace" guard: scale, never clip
+        tr = np.trace(P, axis1=1, axis2=2)
+        over = tr > max_trace
+        if over.any():
+            scale = np.where(over, max_trace / np.where(over, tr, 1.0), 1.0)
+            P *= scale[:, None, None]
     return P
 
 
@@ -284,9 +247,6 @@ class RecursiveLeastSquares(_Estimator):
         ``DEFAULT_TRACE_MULTIPLE * trace(P0) = trace(P0)``: P never becomes more
         uncertain than right after a reset. Fixed at construction (``reset`` with
         another covariance does not change it).
-    dead_zone : float, default 0.0 (off)
-        Skip the whole update when the raw (not normalised) prediction error
-        ``|eps| <= dead_zone`` (units of ``y``). 0 disables it.
     error_clip : float, optional (off)
         Robust update: clip the normalised error at ``+-error_clip`` (units of ``y``)
         before it enters the parameter update, so that one outlier moves theta by a
@@ -297,7 +257,7 @@ class RecursiveLeastSquares(_Estimator):
     ValueError
         If an argument is out of range: non-finite or empty `theta0`, a covariance that
         is not a positive scalar or a symmetric positive definite (p, p) matrix, a
-        forgetting factor outside (0, 1], an unknown guard, a negative `dead_zone`...
+        forgetting factor outside (0, 1], an unknown guard, a non-positive clip...
 
     Notes
     -----
@@ -325,9 +285,6 @@ class RecursiveLeastSquares(_Estimator):
       by ``max_trace / trace(P)``. Scaling keeps P positive definite (clipping elements
       would not) and bounds windup for any regressor; it never changes the estimator
       while P is below its reset level.
-
-    `dead_zone` skips the update entirely (P and theta unchanged), so it also
-    stops windup while the error stays inside the zone.
 
     Covariance resetting (the paper's response to a plant change) is `reset`: P back
     to P0, theta kept. A detector from
@@ -422,7 +379,7 @@ class RecursiveLeastSquares(_Estimator):
             self._raise_not_pd(xi)
         self._n_updates += 1
 
-        P3 = _general_update(
+        P[:] = _general_update(
             self.settings,
             theta[None],
             P[None],
@@ -431,8 +388,7 @@ class RecursiveLeastSquares(_Estimator):
             np.array([eps]),
             Pphi[None],
             np.array([xi]),
-        )
-        P[:] = P3[0]  # (P3 is a view of P, or a new array)
+        )[0]
         return eps
 
     def reset(

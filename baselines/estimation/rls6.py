@@ -47,9 +47,8 @@ def rls_step6(
 ) -> tuple[Any, Any, list[Any] | None, list[Any] | None, Any]:
     """One RLS step (Eqs. 8-10, robust clip, "trace" guard) for p = 6.
 
-    The operations of :meth:`RecursiveLeastSquares.update` in its plain
-    configuration (:attr:`RLSSettings.plain`) on the 21 floats of P's upper
-    triangle (:data:`UPPER6`), or on (n,) arrays of n estimators in lock-step.
+    The operations of :meth:`RecursiveLeastSquares.update` on the 21 floats of P's
+    upper triangle (:data:`UPPER6`), or on (n,) arrays of n estimators in lock-step.
     Unrolled: on floats six-element numpy calls cost more than the arithmetic.
 
     Parameters
