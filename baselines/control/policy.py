@@ -32,6 +32,7 @@ from baselines.design.pole_placement import (
     rst_step,
 )
 from baselines.design.sylvester import BoolArray, FloatArray
+from baselines.estimation.change_detection import _check_count
 from eha_gym.core.models import ARXModel, paper_models
 from eha_gym.env import ObservationLayout
 
@@ -212,10 +213,6 @@ class _RSTPolicy:
             self._design_builder = None
         return self._design
 
-    @design.setter
-    def design(self, design: PolePlacementDesign) -> None:
-        self._set_design(design)
-
     def _set_design(self, design: PolePlacementDesign) -> None:
         self._design = design
         self._design_builder = None
@@ -345,12 +342,6 @@ class _RSTPolicy:
         return (np.array([[a]]) if batched else np.array([a])), state
 
 
-def _check_n_envs(n_envs: int) -> int:
-    if isinstance(n_envs, bool) or int(n_envs) != n_envs or int(n_envs) < 1:
-        raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
-    return int(n_envs)
-
-
 class _BatchedRSTPolicy:
     """Shared machinery: observation parsing, the RST law on columns, ``predict``.
 
@@ -361,7 +352,7 @@ class _BatchedRSTPolicy:
     """
 
     def __init__(self, n_envs: int, proto: Any) -> None:
-        self.n_envs = _check_n_envs(n_envs)
+        self.n_envs = _check_count(n_envs, "n_envs", 1)
         self.layout: ObservationLayout = proto.layout
         self.u_max: float = proto.u_max
         self.T: FloatArray = proto.T

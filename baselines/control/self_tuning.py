@@ -146,12 +146,9 @@ class SelfTuningController(_RSTPolicy):
         Re-designs that failed (the last good design was kept).
     """
 
-    #: Detector defaults: the noise-level floor (scaled units: 20 um).
-    DEFAULT_DETECTOR_KWARGS: dict[str, dict[str, Any]] = {
-        "innovation": {"sigma_floor": 2e-3},
-        "cusum": {"sigma_floor": 2e-3},
-        "robust-cusum": {"sigma_floor": 2e-3},
-    }
+    #: Defaults of the named detectors (not "none"): the noise-level floor (scaled
+    #: units: 20 um).
+    DEFAULT_DETECTOR_KWARGS: dict[str, Any] = {"sigma_floor": 2e-3}
     #: Estimator defaults: the robust update's clip (scaled units: 2 mm).
     DEFAULT_RLS_KWARGS: dict[str, Any] = {"error_clip": 0.2}
 
@@ -408,7 +405,7 @@ class SelfTuningController(_RSTPolicy):
         self, detector: Any, detector_kwargs: dict[str, Any] | None, dt: float
     ) -> Any:
         if isinstance(detector, str):
-            kw = dict(self.DEFAULT_DETECTOR_KWARGS.get(detector, {}))
+            kw = {} if detector == "none" else dict(self.DEFAULT_DETECTOR_KWARGS)
             kw.update(detector_kwargs or {})
             return make_detector(detector, dt=dt, **kw)
         if detector_kwargs:
@@ -609,10 +606,6 @@ _LOOP = frozenset(inspect.signature(SelfTuningController._init_loop).parameters)
     "kwargs",
 }
 
-#: Options of the single self-tuning controller the batched kernel does not have,
-#: with the value that turns each off (the only one accepted here).
-_SINGLE_ONLY: dict[str, Any] = {"outlier_gate": None}
-
 
 class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
     """N copies of :class:`~baselines.control.self_tuning.SelfTuningController`.
@@ -690,13 +683,12 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
                 "BatchedSelfTuningController supports detector 'innovation', "
                 f"'robust-cusum' or 'none', got {detector!r}"
             )
-        for name, off in _SINGLE_ONLY.items():
-            if kwargs.get(name, off) not in (off, False):
-                raise ValueError(
-                    f"BatchedSelfTuningController does not support {name}="
-                    f"{kwargs[name]!r} (only {off!r}); use SelfTuningController, "
-                    "one per env"
-                )
+        if kwargs.get("outlier_gate") not in (None, False):
+            raise ValueError(
+                "BatchedSelfTuningController does not support outlier_gate="
+                f"{kwargs['outlier_gate']!r} (only None); use SelfTuningController, "
+                "one per env"
+            )
         N = self.n_envs
         self.model = proto.model
         self.y_scale, self.u_scale = proto.y_scale, proto.u_scale
@@ -714,7 +706,7 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
         )
         self.detector: Any = None
         if detector != "none":
-            kw = dict(SelfTuningController.DEFAULT_DETECTOR_KWARGS.get(detector, {}))
+            kw = dict(SelfTuningController.DEFAULT_DETECTOR_KWARGS)
             kw.update(detector_kwargs or {})
             cls = (
                 BatchedInnovationDetector

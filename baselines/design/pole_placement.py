@@ -214,9 +214,6 @@ def solve_diophantine(
     plant this is the 5x5 system of Eq. 14, with the ``b1`` entry of its third
     row that the paper drops (see docs/PAPER_NOTES.md).
 
-    The solution is checked only through cond(M): the caller may verify it
-    with ``np.convolve(A, F) + np.convolve(B, G) == T`` (zero-padded).
-
     References
     ----------
     .. [1] Ghazali et al. (2011), Eqs. 12-14.
@@ -434,10 +431,9 @@ def design_pole_placement(
 
     With integral action: solve ``(A (1 - z^-1)) F1 + B G = T`` with
     deg F1 = m - 1 and deg G = n (6x6 here), then ``F = (1 - z^-1) F1``. Since
-    F(1) = 0, ``B(1) G(1) = T(1)``, so ``K_f = T(1)/B(1) = G(1)`` and the static
-    gain is one on any plant the loop stabilises (no steady-state error under
-    model error or a constant load disturbance). The extra closed-loop pole is
-    placed at the origin unless T specifies it.
+    F(1) = 0, ``K_f = T(1)/B(1) = G(1)`` and the static gain is one on any plant
+    the loop stabilises. The extra closed-loop pole is placed at the origin unless
+    T specifies it.
 
     References
     ----------
@@ -498,14 +494,10 @@ def anti_windup_polynomial(
     -----
     The law ``A_aw v = K_f r - G y + (A_aw - F) u``, ``u = sat(v)`` equals
     ``F u = K_f r - G y`` when nothing saturates, for any monic A_aw [1]_.
-    A&W advise taking the observer polynomial. The paper's T = 1 - 0.8 z^-1
-    is the reference model's denominator, so the observer poles (the other
-    deg A + deg F - deg T closed-loop poles) are all at the origin: the default
-    is that deadbeat observer. It reduces the law to
-    ``v(k) = K_f r(k) - G y(k) - sum_i f_i u(k-i)`` over the *applied*
-    commands: the controller's memory never holds a value the plant did not
-    receive, so v stays bounded whenever y does, even with the paper's unstable
-    F (roots 2.03 and 1.14 for H; docs/DESIGN.md compares other roots).
+    The default, the deadbeat observer (the paper's observer poles are all at the
+    origin), reduces the law to ``v(k) = K_f r(k) - G y(k) - sum_i f_i u(k-i)``
+    over the *applied* commands, so v stays bounded whenever y does (docs/DESIGN.md
+    compares other roots).
 
     References
     ----------
@@ -593,11 +585,9 @@ def rst_step(
 
     Notes
     -----
-    Plain form (``A_aw`` None): ``F v = K_f r - G y``, ``u = sat(v)`` (it winds up:
-    the anti-windup form with ``A_aw = F``). Anti-windup form (Astrom and
-    Wittenmark, *Computer-Controlled Systems*, 3rd ed., Sec. 9.4): ``A_aw v = K_f r -
-    G y + (A_aw - F) u``, ``u = sat(v)``. Both are ``F u = K_f r - G y`` while nothing
-    saturates.
+    Plain form (``A_aw`` None): ``F v = K_f r - G y``, ``u = sat(v)`` (the
+    anti-windup form with ``A_aw = F``); anti-windup form: see
+    :func:`anti_windup_polynomial`.
 
     Examples
     --------

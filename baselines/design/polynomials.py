@@ -132,9 +132,8 @@ def sylvester_matrix(A: PolyLike, B: PolyLike, deg_F: int, deg_G: int) -> FloatA
          [a3, a2, 0,  b3, b2],
          [0,  a3, 0,  0,  b3]]
 
-    The third row is ``[a2, a1, b3, b2, b1]``; the paper's Eq. 14 prints 0 in
-    place of b1, which is a misprint (its solution does not satisfy
-    ``A F + B G = T``).
+    The paper's Eq. 14 prints 0 in place of the third row's b1, a misprint
+    (docs/PAPER_NOTES.md).
 
     References
     ----------

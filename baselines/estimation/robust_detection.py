@@ -31,22 +31,16 @@ class RobustCusumDetector:
     Parameters
     ----------
     window : int, default 100
-        Number of past accepted samples (5 s at 20 Hz) whose median absolute value
-        gives the noise scale. A median ignores up to half the window being
-        outliers, so isolated spikes do not inflate the scale.
+        Number of past accepted samples whose median absolute value gives the
+        noise scale.
     clip : float, default 3.0
-        Each normalised innovation enters the sums clipped to ``[-clip, clip]``: one
-        sample moves a sum by at most ``clip - nu``, so at least
-        ``ceil(h / (clip - nu))`` consecutive large samples (5 with the defaults)
-        are needed before an alarm (persistence): a spike, which disturbs the
-        innovation for about ``na + 1 = 4`` samples with alternating signs, cannot
-        trigger it alone.
+        Each normalised innovation enters the sums clipped to ``[-clip, clip]``, so
+        at least ``ceil(h / (clip - nu))`` consecutive large samples are needed
+        before an alarm.
     nu : float, default 0.5
         CUSUM drift per sample, units of z.
     h : float, default 10.0
-        Alarm threshold on either sum. For Gaussian z the average run length of the
-        unclipped two-sided test is about 7e4 samples (~1 h at 20 Hz); clipping only
-        lengthens it.
+        Alarm threshold on either sum.
     holdoff : int, default 50
         After an alarm at k0, samples ``k0 + 1 .. k0 + holdoff`` raise no alarm and do
         not enter the scale window.
