@@ -335,17 +335,18 @@ BATCH_CONFIGS = [
 ]
 
 
+@pytest.mark.parametrize("lam", [0.95, 1.0])
 @pytest.mark.parametrize("config", BATCH_CONFIGS)
-def test_batched_equals_separate_estimators(config: dict[str, object]) -> None:
+def test_batched_equals_separate_estimators(
+    config: dict[str, object], lam: float
+) -> None:
     rng = np.random.default_rng(8)
     N, p, T = 5, 6, 400
-    theta0 = rng.standard_normal((N, p))
-    P0 = np.stack([random_spd(rng, p, 2.0) for _ in range(N)])
-    lam = rng.uniform(0.9, 1.0, N)
-    lam[0] = 1.0
-    batch = BatchedRecursiveLeastSquares(theta0, P0, lam, **config)  # type: ignore[arg-type]
+    theta0 = rng.standard_normal(p)
+    P0 = random_spd(rng, p, 2.0)
+    batch = BatchedRecursiveLeastSquares(theta0, P0, lam, n_envs=N, **config)  # type: ignore[arg-type]
     singles = [
-        RecursiveLeastSquares(theta0[n], P0[n], lam[n], **config)  # type: ignore[arg-type]
+        RecursiveLeastSquares(theta0, P0, lam, **config)  # type: ignore[arg-type]
         for n in range(N)
     ]
     # Quiet stretches (phi = 0 or tiny) in some rows exercise the guards and skips.
@@ -393,12 +394,10 @@ def test_batched_reset_subset_and_validation() -> None:
     with pytest.raises(ValueError, match=r"phi must have shape \(3, 2\)"):
         batch.update(np.ones((2, 2)), np.zeros(3))
     np.testing.assert_array_equal(batch.covariance, P)
-    with pytest.raises(ValueError, match="n_envs must be given"):
-        BatchedRecursiveLeastSquares(np.zeros(2), 1.0)
-    with pytest.raises(ValueError, match=r"forgetting\[1\] must be in \(0, 1\]"):
-        BatchedRecursiveLeastSquares(np.zeros((2, 2)), 1.0, [0.9, 1.1])
-    with pytest.raises(ValueError, match=r"covariance\[0\] must be positive definite"):
-        BatchedRecursiveLeastSquares(np.zeros((2, 2)), -np.ones((2, 2, 2)) * np.eye(2))
+    with pytest.raises(ValueError, match=r"forgetting must be in \(0, 1\]"):
+        BatchedRecursiveLeastSquares(np.zeros(2), 1.0, 1.1, n_envs=2)
+    with pytest.raises(ValueError, match="covariance must be positive definite"):
+        BatchedRecursiveLeastSquares(np.zeros(2), -np.eye(2), n_envs=2)
 
 
 def test_batched_reports_a_wound_up_row() -> None:

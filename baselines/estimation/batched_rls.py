@@ -13,7 +13,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from baselines.estimation.rls import (
-    DEFAULT_TRACE_MULTIPLE,
     RLSSettings,
     _check_covariance,
     _check_forgetting,
@@ -34,20 +33,19 @@ class BatchedRecursiveLeastSquares(_Estimator):
 
     Parameters
     ----------
-    theta0 : array_like, shape (N, p) or (p,)
-        Initial estimates. A 1-D `theta0` is broadcast to `n_envs` rows.
-    covariance : float or array_like, shape (p, p) or (N, p, p)
-        Initial covariance(s) P0 (scalar c: ``c I``), each symmetric positive definite.
-    forgetting : float or array_like, shape (N,), default 1.0
-        Initial forgetting factor(s) in (0, 1].
-    n_envs : int, optional
-        Number of estimators; required when `theta0` is 1-D, checked otherwise.
+    theta0 : array_like, shape (p,)
+        Initial estimate of every row.
+    covariance : float or array_like, shape (p, p)
+        Initial covariance P0 of every row (scalar c: ``c I``).
+    forgetting : float, default 1.0
+        Forgetting factor in (0, 1].
+    n_envs : int
+        Number of estimators N.
     max_trace : float, optional
-        As for `RecursiveLeastSquares`; with None each row's bound is
-        ``DEFAULT_TRACE_MULTIPLE * trace(P0[n])``.
+        As for `RecursiveLeastSquares` (default ``trace(P0)``).
     **settings
-        ``windup_guard``, ``dead_zone``, ``error_clip``: as for `RecursiveLeastSquares`
-        (:meth:`RLSSettings.from_args`), shared by all rows.
+        ``windup_guard``, ``error_clip``: as for `RecursiveLeastSquares`
+        (:meth:`RLSSettings.from_args`).
 
     Raises
     ------
@@ -57,8 +55,7 @@ class BatchedRecursiveLeastSquares(_Estimator):
     Notes
     -----
     Same equations as `RecursiveLeastSquares` (Eqs. 8-10 and the guards), applied row by
-    row with ``einsum``/broadcasting and boolean masks for the rows the dead zone
-    skips. A step costs a few (N, p, p) array operations.
+    row with ``einsum``/broadcasting. A step costs a few (N, p, p) array operations.
 
     Examples
     --------
@@ -76,37 +73,23 @@ class BatchedRecursiveLeastSquares(_Estimator):
         self,
         theta0: ArrayLike,
         covariance: float | ArrayLike,
-        forgetting: float | ArrayLike = 1.0,
+        forgetting: float = 1.0,
         *,
-        n_envs: int | None = None,
+        n_envs: int,
         max_trace: float | None = None,
         **settings: Any,
     ) -> None:
-        theta = np.array(theta0, dtype=np.float64)
-        if theta.ndim == 1:
-            if n_envs is None:
-                raise ValueError("n_envs must be given when theta0 is 1-D")
-            theta = np.broadcast_to(_check_theta(theta), (int(n_envs), theta.size))
-        elif theta.ndim != 2 or theta.size == 0:
-            raise ValueError(
-                f"theta0 must have shape (N, p) or (p,), got shape {theta.shape}"
-            )
-        N, p = theta.shape
-        if n_envs is not None and int(n_envs) != N:
-            raise ValueError(f"n_envs={n_envs!r} does not match theta0 rows {N}")
+        theta = _check_theta(theta0)
+        N, p = int(n_envs), theta.size
         if N < 1:
             raise ValueError(f"n_envs must be >= 1, got {N}")
-        if not np.all(np.isfinite(theta)):
-            raise ValueError(f"theta0 must be finite, got {theta}")
         self._N, self._p = N, p
-        self._theta = np.array(theta, dtype=np.float64)
-        self._P0 = self._check_batch_covariance(covariance, "covariance")
-        self._lambda = self._check_batch_forgetting(forgetting, "forgetting")
+        self._theta = np.tile(theta, (N, 1))
+        self._P0 = self._broadcast_covariance(covariance)
+        self._lambda = np.full(N, _check_forgetting(forgetting))
         self.settings = RLSSettings.from_args(**settings)
         if max_trace is None:
-            self._max_trace = DEFAULT_TRACE_MULTIPLE * np.trace(
-                self._P0, axis1=1, axis2=2
-            )
+            self._max_trace = np.trace(self._P0, axis1=1, axis2=2)
         else:
             self._max_trace = np.full(N, _check_positive(max_trace, "max_trace"))
         self._P = self._P0.copy()
@@ -176,10 +159,10 @@ class BatchedRecursiveLeastSquares(_Estimator):
         ----------
         mask : array_like of bool, shape (N,), optional
             Rows to reset; default all.
-        theta : array_like, shape (p,) or (N, p), optional
-            New estimates (rows outside `mask` are ignored); default keep.
-        covariance : float or array_like, shape (p, p) or (N, p, p), optional
-            Covariance to restart from; default each row's P0.
+        theta : array_like, shape (p,), optional
+            New estimate; default keep.
+        covariance : float or array_like, shape (p, p), optional
+            Covariance to restart from; default P0.
 
         Raises
         ------
@@ -197,23 +180,14 @@ class BatchedRecursiveLeastSquares(_Estimator):
                     f"mask must be a boolean array of shape ({N},), got dtype "
                     f"{sel.dtype} and shape {sel.shape}"
                 )
-        new_theta = None
-        if theta is not None:
-            t = np.array(theta, dtype=np.float64)
-            if t.shape not in ((p,), (N, p)):
-                raise ValueError(
-                    f"theta must have shape ({p},) or ({N}, {p}), got shape {t.shape}"
-                )
-            if not np.all(np.isfinite(t)):
-                raise ValueError(f"theta must be finite, got {t}")
-            new_theta = np.broadcast_to(t, (N, p))
+        new_theta = None if theta is None else _check_theta(theta, "theta")
+        if new_theta is not None and new_theta.shape != (p,):
+            raise ValueError(f"theta must have shape ({p},), got {new_theta.shape}")
         new_P = (
-            self._P0
-            if covariance is None
-            else self._check_batch_covariance(covariance, "covariance")
+            self._P0 if covariance is None else self._broadcast_covariance(covariance)
         )
         if new_theta is not None:
-            self._theta[sel] = new_theta[sel]
+            self._theta[sel] = new_theta
         self._P[sel] = new_P[sel]
 
     # ------------------------------------------------------------------- internals
@@ -241,32 +215,9 @@ class BatchedRecursiveLeastSquares(_Estimator):
             "prediction error is not finite (overflow: scale the signals to O(1))"
         )
 
-    def _check_batch_covariance(
-        self, covariance: float | ArrayLike, name: str
+    def _broadcast_covariance(
+        self, covariance: float | ArrayLike
     ) -> NDArray[np.float64]:
+        """A valid covariance (scalar or (p, p)) for every row, shape (N, p, p)."""
         N, p = self._N, self._p
-        arr = np.array(covariance, dtype=np.float64)
-        if arr.ndim == 3:
-            if arr.shape != (N, p, p):
-                raise ValueError(
-                    f"{name} must be a scalar, ({p}, {p}) or ({N}, {p}, {p}), got "
-                    f"shape {arr.shape}"
-                )
-            return np.stack(
-                [_check_covariance(arr[n], p, f"{name}[{n}]") for n in range(N)]
-            )
-        return np.broadcast_to(_check_covariance(arr, p, name), (N, p, p)).copy()
-
-    def _check_batch_forgetting(
-        self, forgetting: float | ArrayLike, name: str
-    ) -> NDArray[np.float64]:
-        arr = np.array(forgetting, dtype=np.float64)
-        if arr.ndim == 0:
-            return np.full(self._N, _check_forgetting(float(arr), name))
-        if arr.shape != (self._N,):
-            raise ValueError(
-                f"{name} must be a scalar or shape ({self._N},), got shape {arr.shape}"
-            )
-        for n, v in enumerate(arr):
-            _check_forgetting(float(v), f"{name}[{n}]")
-        return arr
+        return np.broadcast_to(_check_covariance(covariance, p), (N, p, p)).copy()

@@ -19,7 +19,6 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "clip_normalised_error",
-    "DEFAULT_TRACE_MULTIPLE",
     "RLSSettings",
     "WINDUP_GUARDS",
     "RecursiveLeastSquares",
@@ -28,10 +27,6 @@ __all__ = [
 
 #: The accepted names of windup guards.
 WINDUP_GUARDS: tuple[str, ...] = ("none", "trace")
-
-#: Default ``max_trace`` as a multiple of ``trace(P0)``: P is never allowed to be more
-#: uncertain, in trace, than right after a reset to P0.
-DEFAULT_TRACE_MULTIPLE: float = 1.0
 
 _SYMMETRY_RTOL = 1e-10
 _F64 = NDArray[np.float64]
@@ -243,10 +238,9 @@ class RecursiveLeastSquares(_Estimator):
     windup_guard : {"trace", "none"}, default "trace"
         Protection against covariance windup (see Notes).
     max_trace : float, optional
-        Upper bound on ``trace(P)`` for the "trace" guard. Default
-        ``DEFAULT_TRACE_MULTIPLE * trace(P0) = trace(P0)``: P never becomes more
-        uncertain than right after a reset. Fixed at construction (``reset`` with
-        another covariance does not change it).
+        Upper bound on ``trace(P)`` for the "trace" guard. Default ``trace(P0)``: P
+        never becomes more uncertain than right after a reset. Fixed at construction
+        (``reset`` with another covariance does not change it).
     error_clip : float, optional (off)
         Robust update: clip the normalised error at ``+-error_clip`` (units of ``y``)
         before it enters the parameter update, so that one outlier moves theta by a
@@ -329,7 +323,7 @@ class RecursiveLeastSquares(_Estimator):
         self._lambda = _check_forgetting(forgetting)
         self.settings = RLSSettings.from_args(**settings)
         self._max_trace = (
-            DEFAULT_TRACE_MULTIPLE * float(np.trace(self._P0))
+            float(np.trace(self._P0))
             if max_trace is None
             else _check_positive(max_trace, "max_trace")
         )
