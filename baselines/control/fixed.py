@@ -98,10 +98,8 @@ class OracleController(_RSTPolicy):
         A fixed schedule instead of an env (default: the paper's).
     delay : int
         Samples (>= 0) after each change before the oracle uses the new model's
-        design (default 0). With ``delay=d`` it is the best a controller that
-        learns of a change ``d`` samples late and then knows the new plant
-        exactly could do: a bound on what any detection-based adaptive controller
-        reaches (``oracle_delay1``, ``oracle_delay5`` of the stress suite).
+        design (default 0): a controller that learns of a change ``d`` samples late
+        and then knows the new plant exactly.
     **kwargs
         As :class:`FixedPolePlacementController`.
 
@@ -150,11 +148,7 @@ class OracleController(_RSTPolicy):
         self._load_schedule()
 
     def _make_batched(self, n_envs: int) -> Any:
-        """The batched oracle, every row on the schedule this oracle holds now.
-
-        (A vector env of random scenarios draws a schedule per env: give those to
-        :meth:`BatchedOracleController.set_schedules` directly.)
-        """
+        """The batched oracle, every row on the schedule this oracle holds now."""
         return BatchedOracleController(
             n_envs,
             schedules=self.schedule,
@@ -222,7 +216,7 @@ class BatchedOracleController(_BatchedRSTPolicy):
         schedules.
     **kwargs
         As :class:`~baselines.control.fixed.OracleController` (``env``, ``delay``,
-        ``T``, ``t1``, ``integral``, ``anti_windup``, ``u_max``, ``layout``).
+        ``T``, ``t1``, ``integral``, ``anti_windup``, ``u_max``).
 
     Notes
     -----

@@ -75,15 +75,6 @@ def single_env(env: Any) -> Any:
     )
 
 
-def _layout_from(
-    env: Any, layout: ObservationLayout | None
-) -> tuple[ObservationLayout, float]:
-    base = single_env(env)
-    if base is not None:
-        return base.observation_layout, float(base.u_max)
-    return (layout or ObservationLayout(4, 0)), 10.0
-
-
 _ENV_MODELS: dict[tuple[str, str], ARXModel] = {}
 
 
@@ -148,14 +139,17 @@ class _RSTPolicy:
         self,
         *,
         env: Any = None,
-        layout: ObservationLayout | None = None,
         u_max: float | None = None,
         T: Any = None,
         t1: float = DEFAULT_T1,
         integral: bool = False,
         anti_windup: Any = None,
     ) -> None:
-        self.layout, env_u_max = _layout_from(env, layout)
+        base = single_env(env)
+        if base is None:  # the defaults: history 4, no preview, 10 V
+            self.layout, env_u_max = ObservationLayout(4, 0), 10.0
+        else:
+            self.layout, env_u_max = base.observation_layout, float(base.u_max)
         self.u_max = float(u_max) if u_max is not None else env_u_max
         if not (math.isfinite(self.u_max) and self.u_max > 0):
             raise ValueError(f"u_max must be positive and finite, got {u_max!r}")

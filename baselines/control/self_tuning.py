@@ -130,7 +130,7 @@ class SelfTuningController(_RSTPolicy):
         defaults). Default None (off).
     **kwargs
         As :class:`~baselines.control.fixed.FixedPolePlacementController` (``env``,
-        ``T``, ``t1``, ``integral``, ``anti_windup``, ``u_max``, ``layout``).
+        ``T``, ``t1``, ``integral``, ``anti_windup``, ``u_max``).
 
     Attributes
     ----------
@@ -625,7 +625,7 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
         ``change_clip_samples`` (a clip per row), ``multiple_models`` (a held
         model per row), ``windup_guard``, ``rls_kwargs``, ``y_scale``,
         ``u_scale``, ``cond_max``, ``env``, ``T``, ``t1``, ``integral``,
-        ``anti_windup``, ``u_max``, ``layout``. Under a supervisor (the default)
+        ``anti_windup``, ``u_max``. Under a supervisor (the default)
         each candidate is such a batched loop and the switching runs per row.
 
     Attributes

@@ -285,19 +285,16 @@ class InnovationDetector(_NormalisedInnovation):
     Parameters
     ----------
     threshold : float, default 4.0
-        Alarm when ``|z| > threshold``. For Gaussian innovations
-        ``P(|z| > 4) = 6.3e-5`` per sample (one false alarm per ~16,000 samples,
-        ~13 minutes at 20 Hz).
+        Alarm when ``|z| > threshold`` (``P(|z| > 4) = 6.3e-5`` per sample for
+        Gaussian innovations).
     sigma : float, optional
         Known noise standard deviation (units of eps). Default: estimated online.
     sigma_floor : float, default 1e-6
-        Lower bound on the sigma used (units of eps). Needed on a noise-free plant,
-        where eps tends to 0 and any rounding would otherwise look like a change; set
-        it near the sensor resolution (in the units the estimator sees).
+        Lower bound on the sigma used (units of eps), for a noise-free plant; set it
+        near the sensor resolution.
     holdoff : int, default 50
         After an alarm at sample k0, no alarm (and no statistics, no sigma learning)
-        for samples ``k0 + 1 .. k0 + holdoff`` (2.5 s at 20 Hz): the estimator is
-        re-converging after the reset.
+        for samples ``k0 + 1 .. k0 + holdoff``.
     warmup : int, default 20
         No alarm during the first `warmup` calls after construction or `reset`; when
         sigma is estimated, these samples give its initial value
@@ -305,8 +302,7 @@ class InnovationDetector(_NormalisedInnovation):
     window : int, default 10
         Length m of the n-of-m rule; 0 disables the rule.
     window_count : int, default 3
-        n: alarm when at least n of the last m samples have ``|z| > window_level``
-        (about ``C(10, 3) 0.0027^3 = 2.4e-6`` per sample for Gaussian innovations).
+        n: alarm when at least n of the last m samples have ``|z| > window_level``.
     window_level : float, default 3.0
         Level of the n-of-m rule.
     **common
@@ -315,9 +311,8 @@ class InnovationDetector(_NormalisedInnovation):
     sigma_smoothing : float, default 0.01
         EWMA weight of the sigma estimate (time constant ~100 samples).
     sigma_clip : float, default 3.0
-        Squared normalised errors enter the EWMA clipped at ``(sigma_clip sigma)^2``,
-        so an outlier or the start of a change barely moves sigma; alarm samples and
-        hold-off samples are excluded.
+        Squared normalised errors enter the EWMA clipped at ``(sigma_clip sigma)^2``;
+        alarm samples and hold-off samples are excluded.
     dt : float, default 0.05
         Sampling time, seconds (for the event times).
 
@@ -440,11 +435,8 @@ class CusumDetector(_NormalisedInnovation):
         Drift (allowance) per sample, in units of z: about half the smallest mean shift
         (in noise standard deviations) to detect quickly.
     h : float, default 10.0
-        Alarm threshold on either sum. For Gaussian z and ``nu = 0.5`` the two-sided
-        average run length between false alarms is about 470 samples (23 s at 20 Hz)
-        with ``h = 5`` but about 7e4 samples (~1 h) with ``h = 10``; the delay for a
-        shift of delta noise standard deviations is about
-        ``(h + 1.166) / (delta - nu)`` samples.
+        Alarm threshold on either sum. The delay for a shift of delta noise standard
+        deviations is about ``(h + 1.166) / (delta - nu)`` samples [3]_.
     sigma, sigma_floor, holdoff, warmup, sigma_smoothing, sigma_clip, dt
         As for `InnovationDetector` (same defaults: estimated sigma, floor 1e-6,
         hold-off 50, warm-up 20, 0.01, 3.0, 0.05 s).

@@ -276,9 +276,7 @@ class RecursiveLeastSquares(_Estimator):
 
     * "none": the plain algorithm above.
     * "trace" (default): after the covariance step, if ``trace(P) > max_trace``, scale P
-      by ``max_trace / trace(P)``. Scaling keeps P positive definite (clipping elements
-      would not) and bounds windup for any regressor; it never changes the estimator
-      while P is below its reset level.
+      by ``max_trace / trace(P)`` (which keeps P positive definite).
 
     Covariance resetting (the paper's response to a plant change) is `reset`: P back
     to P0, theta kept. A detector from
