@@ -130,28 +130,11 @@ class _ControllerRLS(DeferredStateMixin, RecursiveLeastSquares):
         self._theta[:] = theta
 
     def step(self, phi: list[float], y: float) -> tuple[float, float, float]:
-        """Process one sample; return ``(eps, xi, trace(P))``.
+        """Process one sample (``phi`` not validated); return ``(eps, xi, trace)``.
 
-        Parameters
-        ----------
-        phi : list of float, length p
-            Regressor (not validated: the caller builds it).
-        y : float
-            Measurement.
-
-        Returns
-        -------
-        eps : float
-            A-priori prediction error (Eq. 8).
-        xi : float
-            ``phi' P phi`` with P before the update.
-        trace : float
-            ``trace(P)`` after the update.
-
-        Raises
-        ------
-        ValueError
-            As `update` (the state is unchanged then).
+        ``eps``: Eq. 8's a-priori error; ``xi``: ``phi' P phi`` with P before the
+        update; ``trace``: ``trace(P)`` after it. ValueError as `update` (the state
+        is unchanged then).
         """
         floats = self._floats
         if floats is None:
@@ -216,24 +199,10 @@ class _BatchedControllerRLS(DeferredStateMixin, BatchedRecursiveLeastSquares):
     def step(self, phi: _F64, y: _F64, rows: _Bool) -> tuple[_F64, _F64]:
         """Process one sample of the selected rows; return ``(eps, xi)`` over all rows.
 
-        Parameters
-        ----------
-        phi : ndarray, shape (6, N)
-            Regressors, as columns.
-        y : ndarray, shape (N,)
-            Measurements.
-        rows : ndarray of bool, shape (N,)
-            Rows to update (0 is returned for the others).
-
-        Returns
-        -------
-        eps, xi : ndarray, shape (N,)
-            A-priori errors and ``phi' P phi`` (P before the update).
-
-        Raises
-        ------
-        ValueError
-            As :meth:`BatchedRecursiveLeastSquares.update` (nothing changed then).
+        ``phi``: regressors as columns (6, N); ``y``: measurements (N,); ``rows``: the
+        rows to update (0 is returned for the others). ``eps``, ``xi``: a-priori
+        errors and ``phi' P phi`` (P before the update). ValueError as
+        :meth:`BatchedRecursiveLeastSquares.update` (nothing changed then).
         """
         Pc, tc = self._columns()
         idx = np.flatnonzero(rows)

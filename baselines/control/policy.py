@@ -1,16 +1,11 @@
 """The policy protocol of the scripted controllers: stable-baselines3's ``predict``.
 
 :class:`_RSTPolicy` (one env) and :class:`_BatchedRSTPolicy` (N envs, a leading
-env axis) read only the observation (see :class:`eha_gym.env.EHAEnv`: the
-reference ``r(k)``, the measured positions ``y(k)..y(k-h+1)`` and the applied
-actions ``a(k-1)..a(k-h)``) and return the action ``u/u_max`` as float64 (the
-valve command is computed in float64). The control law is the RST law of Eq. 11,
-
-``F(z^-1) u(k) = K_f r(k) - G(z^-1) y(k)``,
-
-evaluated with the *applied* (saturated) past commands, optionally in the
-anti-windup form ``A_aw v = K_f r - G y + (A_aw - F) u``, ``u = sat(v)``. The
-controllers are :mod:`baselines.control.fixed` (fixed and oracle) and
+env axis) read only the observation (:class:`eha_gym.env.EHAEnv`) and return the
+action ``u/u_max`` as float64. The law is the RST law of Eq. 11
+(:func:`~baselines.design.pole_placement.rst_step`) on the *applied* (saturated)
+past commands, optionally in anti-windup form. The controllers are
+:mod:`baselines.control.fixed` (fixed and oracle) and
 :mod:`baselines.control.self_tuning`.
 """
 

@@ -28,7 +28,7 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-from baselines.estimation.change_detection import MAD_TO_SIGMA
+from baselines.estimation.change_detection import MAD_TO_SIGMA, _check_count
 
 __all__ = ["OutlierGate", "OutlierFilter"]
 
@@ -71,9 +71,7 @@ class OutlierGate:
         if not (math.isfinite(self.floor) and self.floor >= 0.0):
             raise ValueError(f"floor must be a finite number >= 0, got {self.floor!r}")
         for name, low in (("window", 3), ("max_run", 1), ("min_samples", 1)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or int(value) != value or value < low:
-                raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+            _check_count(getattr(self, name), name, low)
         if self.min_samples > self.window:
             raise ValueError(
                 f"min_samples must be <= window ({self.window}), "
