@@ -233,32 +233,43 @@ class SelfTuningController(_RSTPolicy):
             y_scale=y_scale,
             u_scale=u_scale,
             cond_max=cond_max,
+            change_error_clip=change_error_clip,
+            change_clip_samples=change_clip_samples,
+            multiple_models=multiple_models,
+            outlier_gate=outlier_gate,
             **kwargs,
         )
-        if change_error_clip is not None:
-            self._kwargs.update(
-                change_error_clip=change_error_clip,
-                change_clip_samples=change_clip_samples,
-            )
-        # The options off by default, only when on (the batched kernel refuses the
-        # outlier gate).
-        safe: dict[str, Any] = {
-            "multiple_models": multiple_models or None,
-            "outlier_gate": outlier_gate or None,
-        }
-        self._kwargs.update({k: v for k, v in safe.items() if v is not None})
         self.y_scale, self.u_scale = float(y_scale), float(u_scale)
         self._b_factor = self.u_scale / self.y_scale  # b_scaled = b * u_scale / y_scale
         self.covariance0 = float(covariance)
         self.reset_covariance = float(reset)
         self.cond_max = float(cond_max)
-        self._build_parts(
-            (detector, detector_kwargs),
-            (forgetting, windup_guard, rls_kwargs),
+        dt = self.dt = self.model.dt
+        self.detector = self._build_detector(detector, detector_kwargs, dt)
+        self._theta0_scaled = self._to_scaled(self.model.theta)
+        self.rls = _ControllerRLS(
+            self._theta0_scaled,
+            self.covariance0,
+            forgetting,
+            windup_guard=windup_guard,
+            **{**self.DEFAULT_RLS_KWARGS, **(rls_kwargs or {})},
         )
+        self._initial_design = design_pole_placement(
+            self.model.A, self.model.B, self.T, integral=self.integral
+        )
+        self._set_design(self._initial_design)
+        self.design_events: list[DesignEvent] = []
+        self.history = _History(self._b_factor)
+        self.designer = SylvesterDesigner(self.T, self.integral, self.cond_max)
         self._set_change_clip(change_error_clip, change_clip_samples)
-        self._set_multiple_models(multiple_models)
-        self._set_outlier_gate(outlier_gate)
+        mm = _settings_or_none("multiple_models", multiple_models, MultipleModels)
+        self.multiple_models = mm
+        self.supervisor = None if mm is None else _Supervisor(mm)
+        # The estimate (scaled) of the design in use: the held model at a reset.
+        self._design_theta = list(self._theta0_scaled.tolist())
+        gate = _settings_or_none("outlier_gate", outlier_gate, OutlierGate)
+        self.outlier_gate = gate
+        self._outliers = None if gate is None else OutlierFilter(gate)
         # The estimate of the latest re-design and its outcome (None: it failed, with
         # that reason), to skip the work when the estimate has not moved.
         self._last_theta: list[float] | None = None
@@ -335,47 +346,6 @@ class SelfTuningController(_RSTPolicy):
         sw.record(r, y, [proposals[a], *u], [c.law for c in self.candidates])
         self._follow(self.candidates[a])
         return proposals[a]
-
-    def _build_parts(
-        self,
-        detection: tuple[Any, dict[str, Any] | None],
-        estimation: tuple[float, Any, dict[str, Any] | None],
-    ) -> None:
-        """The detector, the estimator, the initial design, the designer."""
-        dt = self.dt = self.model.dt
-        self.detector = self._build_detector(*detection, dt)
-        self._theta0_scaled = self._to_scaled(self.model.theta)
-        forgetting, windup_guard, rls_kwargs = estimation
-        self.rls = _ControllerRLS(
-            self._theta0_scaled,
-            self.covariance0,
-            forgetting,
-            windup_guard=windup_guard,
-            **{**self.DEFAULT_RLS_KWARGS, **(rls_kwargs or {})},
-        )
-        self._initial_design = design_pole_placement(
-            self.model.A, self.model.B, self.T, integral=self.integral
-        )
-        self._set_design(self._initial_design)
-        self.design_events: list[DesignEvent] = []
-        self.history = _History(self._b_factor)
-        self.designer = SylvesterDesigner(self.T, self.integral, self.cond_max)
-
-    def _set_multiple_models(self, mm: MultipleModels | bool | None) -> None:
-        """Check and keep ``multiple_models`` (its supervisor, or None)."""
-        self.multiple_models = _settings_or_none("multiple_models", mm, MultipleModels)
-        self.supervisor = (
-            None if self.multiple_models is None else _Supervisor(self.multiple_models)
-        )
-        # The estimate (scaled) of the design in use: the held model at a reset.
-        self._design_theta = list(self._theta0_scaled.tolist())
-
-    def _set_outlier_gate(self, gate: OutlierGate | bool | None) -> None:
-        """Check and keep ``outlier_gate`` (its filter, or None)."""
-        self.outlier_gate = _settings_or_none("outlier_gate", gate, OutlierGate)
-        self._outliers = (
-            None if self.outlier_gate is None else OutlierFilter(self.outlier_gate)
-        )
 
     @property
     def replaced_samples(self) -> list[int]:
