@@ -212,8 +212,8 @@ class _RSTPolicy:
             A_aw: tuple[float, ...] = (1.0,) + (0.0,) * (nF - 1)
         else:
             A_aw = tuple(anti_windup_polynomial(design, self._aw_spec))
-            # A_aw depends on the design only through deg F: reused by _set_law.
-            self._aw_cache[nF] = A_aw
+        # A_aw depends on the design only through deg F: reused by _set_law.
+        self._aw_cache[nF] = A_aw
         self._set_coefficients(tuple(F), tuple(G), float(Kf), A_aw)
 
     def _set_coefficients(
@@ -236,14 +236,9 @@ class _RSTPolicy:
         builder: Callable[[], PolePlacementDesign],
     ) -> bool:
         """Use ``(F, G, Kf)`` without building its design; False if A_aw is unknown."""
-        nF = len(F)
-        if self._aw_spec is None:
-            A_aw: tuple[float, ...] = (1.0,) + (0.0,) * (nF - 1)
-        else:
-            cached = self._aw_cache.get(nF)
-            if cached is None:
-                return False
-            A_aw = cached
+        A_aw = self._aw_cache.get(len(F))
+        if A_aw is None:
+            return False
         self._design = None
         self._design_builder = builder
         self._set_coefficients(F, G, Kf, A_aw)

@@ -79,22 +79,19 @@ class SelfTuningController(_RSTPolicy):
     ----------
     model : ARXModel, optional
         Initial estimate (default :func:`~baselines.control.policy.env_model` of
-        ``env``: H on the ARX envs, as the paper initialises from its offline model;
-        the env's offline identification on EHA-Physical-v1).
+        ``env``).
     supervisor : Supervisor, None or "auto"
         The supervisor over candidates, or None for one loop with the options
         below. ``"auto"`` (default): :data:`DEFAULT_SUPERVISOR` when no option of a
-        loop is given, one loop otherwise. A supervisor with options of a loop is
-        a ValueError (the candidates carry their own).
+        loop is given, one loop otherwise (a supervisor with them: ValueError).
     forgetting : float
         RLS forgetting factor lambda (default 0.99).
     covariance : float
         Initial covariance ``P0 = covariance * I`` in scaled units.
     reset_covariance : float, optional
         Covariance restored on a detected change (scaled units; default =
-        covariance). The "trace" guard's bound stays ``trace(P0)``: set
-        ``rls_kwargs={"max_trace": ...}`` to let a larger reset last beyond its
-        first update.
+        covariance). The "trace" guard's bound stays ``trace(P0)``
+        (``rls_kwargs={"max_trace": ...}`` sets it).
     detector : str or object
         ``"innovation"`` (default), ``"cusum"``, ``"robust-cusum"``, ``"none"``, or
         a detector object with ``update(k, eps, phi, P) -> bool``, ``reset()`` and
@@ -240,7 +237,8 @@ class SelfTuningController(_RSTPolicy):
             **kwargs,
         )
         self.y_scale, self.u_scale = float(y_scale), float(u_scale)
-        self._b_factor = self.u_scale / self.y_scale  # b_scaled = b * u_scale / y_scale
+        #: ``u_scale / y_scale``: ``b_scaled = b * b_factor`` (a's are unscaled).
+        self.b_factor = self.u_scale / self.y_scale
         self.covariance0 = float(covariance)
         self.reset_covariance = float(reset)
         self.cond_max = float(cond_max)
@@ -259,7 +257,7 @@ class SelfTuningController(_RSTPolicy):
         )
         self._set_design(self._initial_design)
         self.design_events: list[DesignEvent] = []
-        self.history = _History(self._b_factor)
+        self.history = _History(self.b_factor)
         self.designer = SylvesterDesigner(self.T, self.integral, self.cond_max)
         self._set_change_clip(change_error_clip, change_clip_samples)
         mm = _settings_or_none("multiple_models", multiple_models, MultipleModels)
@@ -393,25 +391,20 @@ class SelfTuningController(_RSTPolicy):
         return BatchedSelfTuningController(n_envs, self.model, **self._kwargs)
 
     @property
-    def b_factor(self) -> float:
-        """``u_scale / y_scale``: ``b_scaled = b * b_factor`` (a's are unscaled)."""
-        return self._b_factor
-
-    @property
     def initial_estimate_scaled(self) -> np.ndarray:
         """The estimate every episode starts from, scaled units, shape (6,)."""
         return self._theta0_scaled.copy()
 
     def _to_scaled(self, theta: np.ndarray) -> np.ndarray:
         out = np.array(theta, dtype=np.float64)
-        out[3:] *= self._b_factor
+        out[3:] *= self.b_factor
         return out
 
     @property
     def theta(self) -> np.ndarray:
         """Current estimate ``[a1, a2, a3, b1, b2, b3]`` in physical units."""
         out = np.array(self.rls.theta_list())
-        out[3:] /= self._b_factor
+        out[3:] /= self.b_factor
         return out
 
     @property
@@ -438,7 +431,7 @@ class SelfTuningController(_RSTPolicy):
         self.detector.reset()
         self._set_design(self._initial_design)
         self.design_events = []
-        self.history = _History(self._b_factor)
+        self.history = _History(self.b_factor)
         self._last_theta = None
         self._last_failure = None
         if self.supervisor is not None:
@@ -452,7 +445,7 @@ class SelfTuningController(_RSTPolicy):
 
     def _redesign(self) -> None:
         ts = self.rls.theta_list()
-        bf = self._b_factor
+        bf = self.b_factor
         th = [ts[0], ts[1], ts[2], ts[3] / bf, ts[4] / bf, ts[5] / bf]
         if th == self._last_theta:
             # Same estimate, same outcome: nothing to re-do (a failure is logged again,
@@ -491,7 +484,7 @@ class SelfTuningController(_RSTPolicy):
     def _designed(self, th: list[float]) -> None:
         """Keep the estimate (physical units) of the design now in use."""
         if self.supervisor is not None:
-            bf = self._b_factor
+            bf = self.b_factor
             self._design_theta = [*th[:3], th[3] * bf, th[4] * bf, th[5] * bf]
 
     def _design_builder_for(

@@ -98,16 +98,14 @@ class MonitoringSignal:
         self.reset()
 
     def reset(self) -> None:
-        """Forget the past: ``S = 0``, ``J = 0``."""
+        """Forget the past: ``S = 0``."""
         self.sum = 0.0
-        self.value = 0.0
 
     def update(self, e: float) -> float:
         """Add the error ``e`` of one sample; return ``J(k)``."""
         e2 = e * e
         self.sum = self.forgetting * self.sum + e2
-        self.value = self.a * e2 + self.b * self.sum
-        return self.value
+        return self.a * e2 + self.b * self.sum
 
 
 class _Supervisor:
@@ -173,27 +171,24 @@ class _Supervisor:
 class Supervisor:
     """Switching among complete self-tuning loops by their unfalsified cost.
 
-    Every candidate (a complete :class:`SelfTuningController` loop: its own
-    estimator, detector and guards) runs on the recorded data and learns from the
-    applied command; one, the *active* one, is in the loop. Each candidate ``i`` is
-    scored on the data through its *fictitious reference* (Safonov and Tsao 1997):
-    the reference for which its law ``F_i u = K_fi r_i - G_i y`` reproduces the
-    recorded ``u`` and ``y``,
+    Every candidate (a complete :class:`SelfTuningController` loop) runs on the
+    recorded data; the *active* one is in the loop. Each candidate ``i`` is scored
+    through its *fictitious reference* [1]_, the reference for which its law
+    ``F_i u = K_fi r_i - G_i y`` reproduces the recorded ``u`` and ``y``,
 
     ``r_i(k) = r(k) + (u(k) - v_i(k)) / K_fi``,  ``v_i(k) = K_fi r(k) - G_i y(k) -
     sum_{j>=1} f_ij u(k-j)``,
 
     and the error of the recorded output against the desired closed loop driven by
     it, ``e_i(k) = y(k) - M r_i(k)``, with ``M = K_f0 B_0 / (A_0 F_0 + B_0 G_0)`` the
-    initial design's closed loop (a change of B's gain leaves it unchanged). The
-    monitoring signal is ``J_i(k) = l J_i(k-1) + e_i(k)^2`` [m^2]. The supervisor
-    switches to the best candidate when
+    initial design's closed loop. The monitoring signal is ``J_i(k) = l J_i(k-1) +
+    e_i(k)^2`` [m^2]. The supervisor switches to the best candidate when
 
     ``(1 + h) J_best(k) + floor < J_active(k)``
 
-    (scale-independent hysteresis, Hespanha, Liberzon and Morse 2003, with a floor
-    for noise-free data). For `hold` samples after the active candidate's detector
-    fires, ``h`` is `hold_hysteresis`.
+    (scale-independent hysteresis [2]_, with a floor for noise-free data). For
+    `hold` samples after the active candidate's detector fires, ``h`` is
+    `hold_hysteresis`.
 
     Parameters
     ----------
