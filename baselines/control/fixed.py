@@ -44,9 +44,8 @@ class FixedPolePlacementController(_RSTPolicy):
     Parameters
     ----------
     model : ARXModel, optional
-        Design model (default: :func:`env_model` of `env`: the paper's H,
-        sign-consistent reading, on the ARX envs and without an env; the env's
-        offline identification on EHA-Physical-v1).
+        Design model (default: :func:`env_model` of `env`: the paper's H on the ARX
+        envs and without an env).
     env : gymnasium.Env, optional
         Read the observation layout and ``u_max`` from it (else the defaults:
         history 4, no preview, 10 V).

@@ -63,12 +63,8 @@ class NotCoprimeError(ValueError):
     message : str
         Human-readable description, including the condition number.
     condition_number : float
-        2-norm condition number of the Sylvester matrix (``inf`` if singular).
-
-    Attributes
-    ----------
-    condition_number : float
-        As passed.
+        2-norm condition number of the Sylvester matrix (``inf`` if singular), kept
+        as the attribute of that name.
     """
 
     def __init__(self, message: str, condition_number: float) -> None:
