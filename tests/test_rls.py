@@ -3,8 +3,6 @@ forms, scipy simulation), never against the estimator's own output."""
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 import pytest
 from scipy.signal import lfilter
@@ -241,46 +239,6 @@ def test_error_clip_bounds_the_effect_of_one_outlier() -> None:
     np.testing.assert_allclose(robust.covariance, plain.covariance, rtol=1e-12)
 
 
-@pytest.mark.parametrize("batched", [False, True])
-def test_dead_zone_acts_on_the_raw_error_in_units_of_y(batched: bool) -> None:
-    """The zone is ``|eps| <= dead_zone``, not the error normalised by sqrt(1 + xi).
-
-    With P0 = 10 I and phi = [2, 0, 0], xi = 40 and sqrt(1 + xi) = 6.4: an error of
-    1.2 dead zones is outside the zone (an update), though its normalised value, 0.19
-    dead zones, would be inside (the old rule skipped it).
-    """
-    zone = 0.5
-
-    def make(**kw: float) -> Any:
-        if batched:
-            return BatchedRecursiveLeastSquares(np.zeros(3), 10.0, 0.9, n_envs=1, **kw)
-        return RecursiveLeastSquares(np.zeros(3), 10.0, 0.9, **kw)
-
-    def step(est: Any, y: float, quiet: bool = False) -> None:
-        x = np.zeros(3) if quiet else phi
-        if batched:
-            est.update(x[None], np.array([y]))
-        else:
-            est.update(x, y)
-
-    rls, ref = make(dead_zone=zone), make()
-    phi = np.array([2.0, 0.0, 0.0])
-    step(rls, 0.999 * zone)  # inside: no update at all
-    np.testing.assert_array_equal(rls.theta.reshape(-1), np.zeros(3))
-    np.testing.assert_array_equal(rls.covariance.reshape(3, 3), 10.0 * np.eye(3))
-    assert rls.n_updates == 1
-    step(rls, 1.2 * zone)  # outside, by the raw error (normalised: 0.19 zones)
-    step(ref, 1.2 * zone)
-    # theta = P0 phi eps / (lambda + xi) = 10 * 2 * 0.6 / 40.9, by hand.
-    assert rls.theta.reshape(-1)[0] == pytest.approx(12.0 / 40.9, rel=1e-14)
-    np.testing.assert_array_equal(rls.theta, ref.theta)
-    np.testing.assert_array_equal(rls.covariance, ref.covariance)
-    # The dead zone also stops windup while the loop is quiet.
-    for _ in range(100):
-        step(rls, 0.0, quiet=True)
-    np.testing.assert_array_equal(rls.covariance, ref.covariance)
-
-
 # ---------------------------------------------------------------------------------
 # Validation
 # ---------------------------------------------------------------------------------
@@ -305,8 +263,6 @@ def test_non_finite_inputs_raise_and_leave_state_unchanged() -> None:
         ValueError, match=r"phi must have shape \(6,\), got shape \(5,\)"
     ):
         rls.update(phi[:5], 0.0)
-    with pytest.raises(ValueError, match="phi must be finite"):
-        rls.predict(bad)
     np.testing.assert_array_equal(rls.theta, theta)
     np.testing.assert_array_equal(rls.covariance, P)
     assert rls.n_updates == n
@@ -326,7 +282,6 @@ def test_non_finite_inputs_raise_and_leave_state_unchanged() -> None:
         ({"covariance": [[1.0, 2.0], [2.0, 1.0]]}, "covariance must be positive def"),
         ({"covariance": [[1.0, np.nan], [np.nan, 1.0]]}, "covariance must be finite"),
         ({"theta0": [0.0, np.inf]}, "theta0 must be finite"),
-        ({"dead_zone": -1.0}, "dead_zone must be finite and >= 0, got -1.0"),
         ({"error_clip": 0.0}, "error_clip must be finite and > 0, got 0.0"),
     ],
 )
@@ -348,12 +303,11 @@ def test_reset_restores_covariance_and_keeps_theta() -> None:
     rls.reset()
     np.testing.assert_array_equal(rls.covariance, 100.0 * np.eye(6))
     np.testing.assert_array_equal(rls.theta, theta)
-    assert rls.n_since_reset == 0 and rls.n_updates == 300
+    assert rls.n_updates == 300
     P1 = random_spd(rng, 6)
     rls.reset(theta=np.arange(6.0), covariance=P1)
     np.testing.assert_array_equal(rls.theta, np.arange(6.0))
     np.testing.assert_allclose(rls.covariance, P1, rtol=1e-15)
-    np.testing.assert_array_equal(rls.initial_covariance, 100.0 * np.eye(6))
     with pytest.raises(ValueError, match="covariance must be positive definite"):
         rls.reset(covariance=-np.eye(6))
     with pytest.raises(ValueError, match=r"theta must have shape \(6,\)"):
@@ -361,13 +315,11 @@ def test_reset_restores_covariance_and_keeps_theta() -> None:
     np.testing.assert_array_equal(rls.theta, np.arange(6.0))  # unchanged by failures
 
 
-def test_properties_are_copies_and_predict() -> None:
+def test_properties_are_copies() -> None:
     rls = RecursiveLeastSquares([1.0, 2.0], 1.0)
     rls.theta[0] = 99.0
     rls.covariance[0, 0] = 99.0
     assert rls.theta[0] == 1.0 and rls.covariance[0, 0] == 1.0
-    assert rls.predict([3.0, -1.0]) == 1.0
-    assert rls.n_params == 2
     assert rls.update([3.0, -1.0], 4.0) == 3.0  # eps = y - phi' theta (Eq. 8)
 
 
@@ -379,21 +331,22 @@ def test_properties_are_copies_and_predict() -> None:
 BATCH_CONFIGS = [
     {"windup_guard": "none"},
     {"windup_guard": "trace", "max_trace": 30.0},
-    {"dead_zone": 0.05, "error_clip": 1.0},
+    {"error_clip": 1.0},
 ]
 
 
+@pytest.mark.parametrize("lam", [0.95, 1.0])
 @pytest.mark.parametrize("config", BATCH_CONFIGS)
-def test_batched_equals_separate_estimators(config: dict[str, object]) -> None:
+def test_batched_equals_separate_estimators(
+    config: dict[str, object], lam: float
+) -> None:
     rng = np.random.default_rng(8)
     N, p, T = 5, 6, 400
-    theta0 = rng.standard_normal((N, p))
-    P0 = np.stack([random_spd(rng, p, 2.0) for _ in range(N)])
-    lam = rng.uniform(0.9, 1.0, N)
-    lam[0] = 1.0
-    batch = BatchedRecursiveLeastSquares(theta0, P0, lam, **config)  # type: ignore[arg-type]
+    theta0 = rng.standard_normal(p)
+    P0 = random_spd(rng, p, 2.0)
+    batch = BatchedRecursiveLeastSquares(theta0, P0, lam, n_envs=N, **config)  # type: ignore[arg-type]
     singles = [
-        RecursiveLeastSquares(theta0[n], P0[n], lam[n], **config)  # type: ignore[arg-type]
+        RecursiveLeastSquares(theta0, P0, lam, **config)  # type: ignore[arg-type]
         for n in range(N)
     ]
     # Quiet stretches (phi = 0 or tiny) in some rows exercise the guards and skips.
@@ -441,16 +394,10 @@ def test_batched_reset_subset_and_validation() -> None:
     with pytest.raises(ValueError, match=r"phi must have shape \(3, 2\)"):
         batch.update(np.ones((2, 2)), np.zeros(3))
     np.testing.assert_array_equal(batch.covariance, P)
-    with pytest.raises(ValueError, match="n_envs must be given"):
-        BatchedRecursiveLeastSquares(np.zeros(2), 1.0)
-    with pytest.raises(ValueError, match=r"forgetting\[1\] must be in \(0, 1\]"):
-        BatchedRecursiveLeastSquares(np.zeros((2, 2)), 1.0, [0.9, 1.1])
-    with pytest.raises(ValueError, match=r"covariance\[0\] must be positive definite"):
-        BatchedRecursiveLeastSquares(np.zeros((2, 2)), -np.ones((2, 2, 2)) * np.eye(2))
-    np.testing.assert_allclose(
-        batch.predict(np.array([[1.0, 0], [0, 1], [1, 1]])),
-        [batch.theta[0, 0], batch.theta[1, 1], batch.theta[2].sum()],
-    )
+    with pytest.raises(ValueError, match=r"forgetting must be in \(0, 1\]"):
+        BatchedRecursiveLeastSquares(np.zeros(2), 1.0, 1.1, n_envs=2)
+    with pytest.raises(ValueError, match="covariance must be positive definite"):
+        BatchedRecursiveLeastSquares(np.zeros(2), -np.eye(2), n_envs=2)
 
 
 def test_batched_reports_a_wound_up_row() -> None:

@@ -23,7 +23,7 @@ from baselines.control.policy import (
     env_model,
     single_env,
 )
-from baselines.design.pole_placement import PolePlacementDesign, design_pole_placement
+from baselines.design.pole_placement import design_pole_placement
 from baselines.design.sylvester import BoolArray, FloatArray
 from eha_gym.core.models import ARXModel, ModelSchedule, paper_schedule
 
@@ -44,9 +44,8 @@ class FixedPolePlacementController(_RSTPolicy):
     Parameters
     ----------
     model : ARXModel, optional
-        Design model (default: :func:`env_model` of `env`: the paper's H,
-        sign-consistent reading, on the ARX envs and without an env; the env's
-        offline identification on EHA-Physical-v1).
+        Design model (default: :func:`env_model` of `env`: the paper's H on the ARX
+        envs and without an env).
     env : gymnasium.Env, optional
         Read the observation layout and ``u_max`` from it (else the defaults:
         history 4, no preview, 10 V).
@@ -98,10 +97,8 @@ class OracleController(_RSTPolicy):
         A fixed schedule instead of an env (default: the paper's).
     delay : int
         Samples (>= 0) after each change before the oracle uses the new model's
-        design (default 0). With ``delay=d`` it is the best a controller that
-        learns of a change ``d`` samples late and then knows the new plant
-        exactly could do: a bound on what any detection-based adaptive controller
-        reaches (``oracle_delay1``, ``oracle_delay5`` of the stress suite).
+        design (default 0): a controller that learns of a change ``d`` samples late
+        and then knows the new plant exactly.
     **kwargs
         As :class:`FixedPolePlacementController`.
 
@@ -125,7 +122,6 @@ class OracleController(_RSTPolicy):
         self._kwargs = kwargs
         self._env = single_env(env)
         self._fixed_schedule = schedule
-        self._cache: dict[int, PolePlacementDesign] = {}
         self._load_schedule()
 
     def _load_schedule(self) -> None:
@@ -135,8 +131,6 @@ class OracleController(_RSTPolicy):
         elif self._fixed_schedule is not None:
             sched = self._fixed_schedule
         else:
-            from eha_gym.core.models import paper_schedule
-
             sched = paper_schedule()
         self.schedule = sched
         self._designs = [
@@ -153,11 +147,7 @@ class OracleController(_RSTPolicy):
         self._load_schedule()
 
     def _make_batched(self, n_envs: int) -> Any:
-        """The batched oracle, every row on the schedule this oracle holds now.
-
-        (A vector env of random scenarios draws a schedule per env: give those to
-        :meth:`BatchedOracleController.set_schedules` directly.)
-        """
+        """The batched oracle, every row on the schedule this oracle holds now."""
         return BatchedOracleController(
             n_envs,
             schedules=self.schedule,
@@ -225,7 +215,7 @@ class BatchedOracleController(_BatchedRSTPolicy):
         schedules.
     **kwargs
         As :class:`~baselines.control.fixed.OracleController` (``env``, ``delay``,
-        ``T``, ``t1``, ``integral``, ``anti_windup``, ``u_max``, ``layout``).
+        ``T``, ``t1``, ``integral``, ``anti_windup``, ``u_max``).
 
     Notes
     -----

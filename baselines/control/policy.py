@@ -1,16 +1,11 @@
 """The policy protocol of the scripted controllers: stable-baselines3's ``predict``.
 
 :class:`_RSTPolicy` (one env) and :class:`_BatchedRSTPolicy` (N envs, a leading
-env axis) read only the observation (see :class:`eha_gym.env.EHAEnv`: the
-reference ``r(k)``, the measured positions ``y(k)..y(k-h+1)`` and the applied
-actions ``a(k-1)..a(k-h)``) and return the action ``u/u_max`` as float64 (the
-valve command is computed in float64). The control law is the RST law of Eq. 11,
-
-``F(z^-1) u(k) = K_f r(k) - G(z^-1) y(k)``,
-
-evaluated with the *applied* (saturated) past commands, optionally in the
-anti-windup form ``A_aw v = K_f r - G y + (A_aw - F) u``, ``u = sat(v)``. The
-controllers are :mod:`baselines.control.fixed` (fixed and oracle) and
+env axis) read only the observation (:class:`eha_gym.env.EHAEnv`) and return the
+action ``u/u_max`` as float64. The law is the RST law of Eq. 11
+(:func:`~baselines.design.pole_placement.rst_step`) on the *applied* (saturated)
+past commands, optionally in anti-windup form. The controllers are
+:mod:`baselines.control.fixed` (fixed and oracle) and
 :mod:`baselines.control.self_tuning`.
 """
 
@@ -32,6 +27,7 @@ from baselines.design.pole_placement import (
     rst_step,
 )
 from baselines.design.sylvester import BoolArray, FloatArray
+from baselines.estimation.change_detection import _check_count
 from eha_gym.core.models import ARXModel, paper_models
 from eha_gym.env import ObservationLayout
 
@@ -72,15 +68,6 @@ def single_env(env: Any) -> Any:
     raise ValueError(
         f"env must be an eha_gym env, vector env or VecEnv of them, got {env!r}"
     )
-
-
-def _layout_from(
-    env: Any, layout: ObservationLayout | None
-) -> tuple[ObservationLayout, float]:
-    base = single_env(env)
-    if base is not None:
-        return base.observation_layout, float(base.u_max)
-    return (layout or ObservationLayout(4, 0)), 10.0
 
 
 _ENV_MODELS: dict[tuple[str, str], ARXModel] = {}
@@ -147,14 +134,17 @@ class _RSTPolicy:
         self,
         *,
         env: Any = None,
-        layout: ObservationLayout | None = None,
         u_max: float | None = None,
         T: Any = None,
         t1: float = DEFAULT_T1,
         integral: bool = False,
         anti_windup: Any = None,
     ) -> None:
-        self.layout, env_u_max = _layout_from(env, layout)
+        base = single_env(env)
+        if base is None:  # the defaults: history 4, no preview, 10 V
+            self.layout, env_u_max = ObservationLayout(4, 0), 10.0
+        else:
+            self.layout, env_u_max = base.observation_layout, float(base.u_max)
         self.u_max = float(u_max) if u_max is not None else env_u_max
         if not (math.isfinite(self.u_max) and self.u_max > 0):
             raise ValueError(f"u_max must be positive and finite, got {u_max!r}")
@@ -212,10 +202,6 @@ class _RSTPolicy:
             self._design_builder = None
         return self._design
 
-    @design.setter
-    def design(self, design: PolePlacementDesign) -> None:
-        self._set_design(design)
-
     def _set_design(self, design: PolePlacementDesign) -> None:
         self._design = design
         self._design_builder = None
@@ -226,8 +212,8 @@ class _RSTPolicy:
             A_aw: tuple[float, ...] = (1.0,) + (0.0,) * (nF - 1)
         else:
             A_aw = tuple(anti_windup_polynomial(design, self._aw_spec))
-            # A_aw depends on the design only through deg F: reused by _set_law.
-            self._aw_cache[nF] = A_aw
+        # A_aw depends on the design only through deg F: reused by _set_law.
+        self._aw_cache[nF] = A_aw
         self._set_coefficients(tuple(F), tuple(G), float(Kf), A_aw)
 
     def _set_coefficients(
@@ -250,14 +236,9 @@ class _RSTPolicy:
         builder: Callable[[], PolePlacementDesign],
     ) -> bool:
         """Use ``(F, G, Kf)`` without building its design; False if A_aw is unknown."""
-        nF = len(F)
-        if self._aw_spec is None:
-            A_aw: tuple[float, ...] = (1.0,) + (0.0,) * (nF - 1)
-        else:
-            cached = self._aw_cache.get(nF)
-            if cached is None:
-                return False
-            A_aw = cached
+        A_aw = self._aw_cache.get(len(F))
+        if A_aw is None:
+            return False
         self._design = None
         self._design_builder = builder
         self._set_coefficients(F, G, Kf, A_aw)
@@ -345,12 +326,6 @@ class _RSTPolicy:
         return (np.array([[a]]) if batched else np.array([a])), state
 
 
-def _check_n_envs(n_envs: int) -> int:
-    if isinstance(n_envs, bool) or int(n_envs) != n_envs or int(n_envs) < 1:
-        raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
-    return int(n_envs)
-
-
 class _BatchedRSTPolicy:
     """Shared machinery: observation parsing, the RST law on columns, ``predict``.
 
@@ -361,7 +336,7 @@ class _BatchedRSTPolicy:
     """
 
     def __init__(self, n_envs: int, proto: Any) -> None:
-        self.n_envs = _check_n_envs(n_envs)
+        self.n_envs = _check_count(n_envs, "n_envs", 1)
         self.layout: ObservationLayout = proto.layout
         self.u_max: float = proto.u_max
         self.T: FloatArray = proto.T

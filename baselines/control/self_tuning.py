@@ -71,39 +71,31 @@ class SelfTuningController(_RSTPolicy):
     conditioned; :attr:`theta` is reported in physical units.
 
     ``SelfTuningController()`` (no option of a loop given) runs
-    :data:`DEFAULT_SUPERVISOR`: complete loops as candidates, one of them in the
-    loop, chosen by each one's cost on the recorded data
-    (:class:`~baselines.control.supervision.Supervisor`). :meth:`paper` is the
-    paper's algorithm alone. The measured effects of the options and of the
-    supervisor are in docs/STRESS.md and docs/RELIABILITY.md.
+    :data:`DEFAULT_SUPERVISOR` over complete loops
+    (:class:`~baselines.control.supervision.Supervisor`); :meth:`paper` is the
+    paper's algorithm alone. Measured effects: docs/STRESS.md, docs/RELIABILITY.md.
 
     Parameters
     ----------
     model : ARXModel, optional
         Initial estimate (default :func:`~baselines.control.policy.env_model` of
-        ``env``: H on the ARX envs, as the paper initialises from its offline model;
-        the env's offline identification on EHA-Physical-v1).
+        ``env``).
     supervisor : Supervisor, None or "auto"
         The supervisor over candidates, or None for one loop with the options
         below. ``"auto"`` (default): :data:`DEFAULT_SUPERVISOR` when no option of a
-        loop is given, one loop otherwise. A supervisor with options of a loop is
-        a ValueError (the candidates carry their own).
+        loop is given, one loop otherwise (a supervisor with them: ValueError).
     forgetting : float
         RLS forgetting factor lambda (default 0.99).
     covariance : float
         Initial covariance ``P0 = covariance * I`` in scaled units.
     reset_covariance : float, optional
         Covariance restored on a detected change (scaled units; default =
-        covariance). The "trace" guard's bound stays ``trace(P0)``: set
-        ``rls_kwargs={"max_trace": ...}`` to let a larger reset last beyond its
-        first update.
+        covariance). The "trace" guard's bound stays ``trace(P0)``
+        (``rls_kwargs={"max_trace": ...}`` sets it).
     detector : str or object
         ``"innovation"`` (default), ``"cusum"``, ``"robust-cusum"``, ``"none"``, or
         a detector object with ``update(k, eps, phi, P) -> bool``, ``reset()`` and
-        ``events``. ``"robust-cusum"`` (with ``rls_kwargs={"error_clip": 3 *
-        noise / y_scale}``) ignores sensor spikes; it tests a shift of the
-        innovations' mean, so changes whose innovations alternate in sign (a gain
-        change of B) can go unseen.
+        ``events``.
     detector_kwargs : dict, optional
         Arguments of the named detector.
     windup_guard : str
@@ -111,40 +103,31 @@ class SelfTuningController(_RSTPolicy):
     rls_kwargs : dict, optional
         Further arguments of the estimator
         (:class:`~baselines.estimation.rls.RecursiveLeastSquares`), merged over
-        :attr:`DEFAULT_RLS_KWARGS`. Its units are the scaled ones it estimates in:
-        ``y / y_scale``, so ``dead_zone=5e-3`` is a 50 um zone on the raw prediction
-        error at the default ``y_scale`` of 1 cm.
+        :attr:`DEFAULT_RLS_KWARGS`, in scaled units (``y / y_scale``).
     y_scale, u_scale : float
         Scaling of position [m] and voltage [V] for estimation.
     cond_max : float
         Largest accepted condition number of the re-design's Sylvester matrix
         (default 1e8); a re-design above it fails and the last good one is kept.
     change_error_clip : float or None
-        Error clip of the estimator's robust update (scaled units, as
-        ``rls_kwargs["error_clip"]``) for the `change_clip_samples` updates after
-        each detected change; its own clip (``rls_kwargs``) on the others. A tight
-        clip keeps sensor spikes out of the estimate while the plant holds; a
-        change confirmed by the detector then re-identifies at the loose clip.
-        Needs the plain RLS with an error clip. Default None (off).
-    change_clip_samples : int
-        Updates the loose clip lasts after a detected change (default 50: the
-        detectors' hold-off, 2.5 s at 20 Hz).
-    multiple_models : MultipleModels, bool or None
-        After each detected change keep the design in use (the *held* model) until
-        the restarted estimate predicts better by the monitoring signal of
-        :class:`~baselines.control.supervision.MultipleModels` (``True``: its
-        defaults); a candidate near the held model's B(1) is used before that.
+        Error clip of the estimator's robust update (scaled units) for the
+        `change_clip_samples` updates after each detected change; its own clip
+        (``rls_kwargs``) on the others. Needs an error clip in ``rls_kwargs``.
         Default None (off).
+    change_clip_samples : int
+        Updates the loose clip lasts after a detected change (default 50).
+    multiple_models : MultipleModels, bool or None
+        After each detected change keep the design in use until the restarted
+        estimate predicts better
+        (:class:`~baselines.control.supervision.MultipleModels`; ``True``: its
+        defaults). Default None (off).
     outlier_gate : OutlierGate, bool or None
-        Validate each reading against the estimate's one-step prediction before
-        the estimator, the detector and the law see it
+        Replace single-sample outliers by the estimate's prediction
         (:class:`~baselines.estimation.outliers.OutlierGate`; ``True``: its
-        defaults): a single-sample outlier is replaced by the prediction, an error
-        that persists to the next sample is the plant's and goes back into the
-        history. Default None (off); the ``"spikes"`` preset has it.
+        defaults). Default None (off).
     **kwargs
         As :class:`~baselines.control.fixed.FixedPolePlacementController` (``env``,
-        ``T``, ``t1``, ``integral``, ``anti_windup``, ``u_max``, ``layout``).
+        ``T``, ``t1``, ``integral``, ``anti_windup``, ``u_max``).
 
     Attributes
     ----------
@@ -160,16 +143,10 @@ class SelfTuningController(_RSTPolicy):
         Re-designs that failed (the last good design was kept).
     """
 
-    #: Detector defaults: the noise-level floor of 2e-3 (scaled units: 20 um), a wire
-    #: sensor's resolution.
-    DEFAULT_DETECTOR_KWARGS: dict[str, dict[str, Any]] = {
-        "innovation": {"sigma_floor": 2e-3},
-        "cusum": {"sigma_floor": 2e-3},
-        "robust-cusum": {"sigma_floor": 2e-3},
-    }
-    #: Estimator defaults: the robust update clips the normalised prediction error at
-    #: 0.2 (scaled units: 2 mm), so that one sensor outlier moves the estimate by a
-    #: bounded amount.
+    #: Defaults of the named detectors (not "none"): the noise-level floor (scaled
+    #: units: 20 um).
+    DEFAULT_DETECTOR_KWARGS: dict[str, Any] = {"sigma_floor": 2e-3}
+    #: Estimator defaults: the robust update's clip (scaled units: 2 mm).
     DEFAULT_RLS_KWARGS: dict[str, Any] = {"error_clip": 0.2}
 
     @classmethod
@@ -253,32 +230,44 @@ class SelfTuningController(_RSTPolicy):
             y_scale=y_scale,
             u_scale=u_scale,
             cond_max=cond_max,
+            change_error_clip=change_error_clip,
+            change_clip_samples=change_clip_samples,
+            multiple_models=multiple_models,
+            outlier_gate=outlier_gate,
             **kwargs,
         )
-        if change_error_clip is not None:
-            self._kwargs.update(
-                change_error_clip=change_error_clip,
-                change_clip_samples=change_clip_samples,
-            )
-        # The options off by default, only when on (the batched kernel refuses the
-        # outlier gate).
-        safe: dict[str, Any] = {
-            "multiple_models": multiple_models or None,
-            "outlier_gate": outlier_gate or None,
-        }
-        self._kwargs.update({k: v for k, v in safe.items() if v is not None})
         self.y_scale, self.u_scale = float(y_scale), float(u_scale)
-        self._b_factor = self.u_scale / self.y_scale  # b_scaled = b * u_scale / y_scale
+        #: ``u_scale / y_scale``: ``b_scaled = b * b_factor`` (a's are unscaled).
+        self.b_factor = self.u_scale / self.y_scale
         self.covariance0 = float(covariance)
         self.reset_covariance = float(reset)
         self.cond_max = float(cond_max)
-        self._build_parts(
-            (detector, detector_kwargs),
-            (forgetting, windup_guard, rls_kwargs),
+        dt = self.dt = self.model.dt
+        self.detector = self._build_detector(detector, detector_kwargs, dt)
+        self._theta0_scaled = self._to_scaled(self.model.theta)
+        self.rls = _ControllerRLS(
+            self._theta0_scaled,
+            self.covariance0,
+            forgetting,
+            windup_guard=windup_guard,
+            **{**self.DEFAULT_RLS_KWARGS, **(rls_kwargs or {})},
         )
+        self._initial_design = design_pole_placement(
+            self.model.A, self.model.B, self.T, integral=self.integral
+        )
+        self._set_design(self._initial_design)
+        self.design_events: list[DesignEvent] = []
+        self.history = _History(self.b_factor)
+        self.designer = SylvesterDesigner(self.T, self.integral, self.cond_max)
         self._set_change_clip(change_error_clip, change_clip_samples)
-        self._set_multiple_models(multiple_models)
-        self._set_outlier_gate(outlier_gate)
+        mm = _settings_or_none("multiple_models", multiple_models, MultipleModels)
+        self.multiple_models = mm
+        self.supervisor = None if mm is None else _Supervisor(mm)
+        # The estimate (scaled) of the design in use: the held model at a reset.
+        self._design_theta = list(self._theta0_scaled.tolist())
+        gate = _settings_or_none("outlier_gate", outlier_gate, OutlierGate)
+        self.outlier_gate = gate
+        self._outliers = None if gate is None else OutlierFilter(gate)
         # The estimate of the latest re-design and its outcome (None: it failed, with
         # that reason), to skip the work when the estimate has not moved.
         self._last_theta: list[float] | None = None
@@ -356,47 +345,6 @@ class SelfTuningController(_RSTPolicy):
         self._follow(self.candidates[a])
         return proposals[a]
 
-    def _build_parts(
-        self,
-        detection: tuple[Any, dict[str, Any] | None],
-        estimation: tuple[float, Any, dict[str, Any] | None],
-    ) -> None:
-        """The detector, the estimator, the initial design, the designer."""
-        dt = self.dt = self.model.dt
-        self.detector = self._build_detector(*detection, dt)
-        self._theta0_scaled = self._to_scaled(self.model.theta)
-        forgetting, windup_guard, rls_kwargs = estimation
-        self.rls = _ControllerRLS(
-            self._theta0_scaled,
-            self.covariance0,
-            forgetting,
-            windup_guard=windup_guard,
-            **{**self.DEFAULT_RLS_KWARGS, **(rls_kwargs or {})},
-        )
-        self._initial_design = design_pole_placement(
-            self.model.A, self.model.B, self.T, integral=self.integral
-        )
-        self._set_design(self._initial_design)
-        self.design_events: list[DesignEvent] = []
-        self.history = _History(self._b_factor)
-        self.designer = SylvesterDesigner(self.T, self.integral, self.cond_max)
-
-    def _set_multiple_models(self, mm: MultipleModels | bool | None) -> None:
-        """Check and keep ``multiple_models`` (its supervisor, or None)."""
-        self.multiple_models = _settings_or_none("multiple_models", mm, MultipleModels)
-        self.supervisor = (
-            None if self.multiple_models is None else _Supervisor(self.multiple_models)
-        )
-        # The estimate (scaled) of the design in use: the held model at a reset.
-        self._design_theta = list(self._theta0_scaled.tolist())
-
-    def _set_outlier_gate(self, gate: OutlierGate | bool | None) -> None:
-        """Check and keep ``outlier_gate`` (its filter, or None)."""
-        self.outlier_gate = _settings_or_none("outlier_gate", gate, OutlierGate)
-        self._outliers = (
-            None if self.outlier_gate is None else OutlierFilter(self.outlier_gate)
-        )
-
     @property
     def replaced_samples(self) -> list[int]:
         """Samples ``k`` the outlier gate replaced this episode (none without it)."""
@@ -414,10 +362,9 @@ class SelfTuningController(_RSTPolicy):
         if clip is None:
             return
         _check_positive(change_error_clip=float(clip))
-        if not getattr(self.rls, "fast", False) or self.rls.error_clip is None:
+        if self.rls.error_clip is None:
             raise ValueError(
-                "change_error_clip needs the plain RLS estimator with an error clip "
-                "(rls_kwargs error_clip set, no other option); got "
+                "change_error_clip needs rls_kwargs with an error_clip; got "
                 f"rls_kwargs={self._kwargs['rls_kwargs']!r}"
             )
         self._tight_clip = self.rls.error_clip
@@ -426,7 +373,7 @@ class SelfTuningController(_RSTPolicy):
         self, detector: Any, detector_kwargs: dict[str, Any] | None, dt: float
     ) -> Any:
         if isinstance(detector, str):
-            kw = dict(self.DEFAULT_DETECTOR_KWARGS.get(detector, {}))
+            kw = {} if detector == "none" else dict(self.DEFAULT_DETECTOR_KWARGS)
             kw.update(detector_kwargs or {})
             return make_detector(detector, dt=dt, **kw)
         if detector_kwargs:
@@ -444,25 +391,20 @@ class SelfTuningController(_RSTPolicy):
         return BatchedSelfTuningController(n_envs, self.model, **self._kwargs)
 
     @property
-    def b_factor(self) -> float:
-        """``u_scale / y_scale``: ``b_scaled = b * b_factor`` (a's are unscaled)."""
-        return self._b_factor
-
-    @property
     def initial_estimate_scaled(self) -> np.ndarray:
         """The estimate every episode starts from, scaled units, shape (6,)."""
         return self._theta0_scaled.copy()
 
     def _to_scaled(self, theta: np.ndarray) -> np.ndarray:
         out = np.array(theta, dtype=np.float64)
-        out[3:] *= self._b_factor
+        out[3:] *= self.b_factor
         return out
 
     @property
     def theta(self) -> np.ndarray:
         """Current estimate ``[a1, a2, a3, b1, b2, b3]`` in physical units."""
         out = np.array(self.rls.theta_list())
-        out[3:] /= self._b_factor
+        out[3:] /= self.b_factor
         return out
 
     @property
@@ -489,7 +431,7 @@ class SelfTuningController(_RSTPolicy):
         self.detector.reset()
         self._set_design(self._initial_design)
         self.design_events = []
-        self.history = _History(self._b_factor)
+        self.history = _History(self.b_factor)
         self._last_theta = None
         self._last_failure = None
         if self.supervisor is not None:
@@ -503,7 +445,7 @@ class SelfTuningController(_RSTPolicy):
 
     def _redesign(self) -> None:
         ts = self.rls.theta_list()
-        bf = self._b_factor
+        bf = self.b_factor
         th = [ts[0], ts[1], ts[2], ts[3] / bf, ts[4] / bf, ts[5] / bf]
         if th == self._last_theta:
             # Same estimate, same outcome: nothing to re-do (a failure is logged again,
@@ -542,7 +484,7 @@ class SelfTuningController(_RSTPolicy):
     def _designed(self, th: list[float]) -> None:
         """Keep the estimate (physical units) of the design now in use."""
         if self.supervisor is not None:
-            bf = self._b_factor
+            bf = self.b_factor
             self._design_theta = [*th[:3], th[3] * bf, th[4] * bf, th[5] * bf]
 
     def _design_builder_for(
@@ -627,10 +569,6 @@ _LOOP = frozenset(inspect.signature(SelfTuningController._init_loop).parameters)
     "kwargs",
 }
 
-#: Options of the single self-tuning controller the batched kernel does not have,
-#: with the value that turns each off (the only one accepted here).
-_SINGLE_ONLY: dict[str, Any] = {"outlier_gate": None}
-
 
 class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
     """N copies of :class:`~baselines.control.self_tuning.SelfTuningController`.
@@ -650,7 +588,7 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
         ``change_clip_samples`` (a clip per row), ``multiple_models`` (a held
         model per row), ``windup_guard``, ``rls_kwargs``, ``y_scale``,
         ``u_scale``, ``cond_max``, ``env``, ``T``, ``t1``, ``integral``,
-        ``anti_windup``, ``u_max``, ``layout``. Under a supervisor (the default)
+        ``anti_windup``, ``u_max``. Under a supervisor (the default)
         each candidate is such a batched loop and the switching runs per row.
 
     Attributes
@@ -678,17 +616,9 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
 
     Notes
     -----
-    Per call of one loop: the regressors of all rows, a masked RLS step (rows with
-    ``k > 0`` and a non-zero regressor, as the single controller), the detector on
-    the normalised innovation, covariance resets of the rows that fire, the held
-    models' monitoring and trust test (``multiple_models``), a re-design of the rows
-    whose design follows an estimate that moved (one :class:`SylvesterDesigner`
-    stack), then the law. A failed re-design goes through
-    :func:`design_pole_placement` for its message. Under a supervisor every
-    candidate takes that call on the same observations, then each row's costs,
-    hysteresis and active candidate are updated and the active candidate's command
-    is applied. Every row gets the single controller's operations in the same
-    order.
+    Every row gets the single controller's operations in the same order (one
+    masked RLS step, detector, re-design stack and law per call; under a
+    supervisor, every candidate's call, then each row's switching).
     """
 
     def __init__(
@@ -716,13 +646,12 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
                 "BatchedSelfTuningController supports detector 'innovation', "
                 f"'robust-cusum' or 'none', got {detector!r}"
             )
-        for name, off in _SINGLE_ONLY.items():
-            if kwargs.get(name, off) not in (off, False):
-                raise ValueError(
-                    f"BatchedSelfTuningController does not support {name}="
-                    f"{kwargs[name]!r} (only {off!r}); use SelfTuningController, "
-                    "one per env"
-                )
+        if kwargs.get("outlier_gate") not in (None, False):
+            raise ValueError(
+                "BatchedSelfTuningController does not support outlier_gate="
+                f"{kwargs['outlier_gate']!r} (only None); use SelfTuningController, "
+                "one per env"
+            )
         N = self.n_envs
         self.model = proto.model
         self.y_scale, self.u_scale = proto.y_scale, proto.u_scale
@@ -740,7 +669,7 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
         )
         self.detector: Any = None
         if detector != "none":
-            kw = dict(SelfTuningController.DEFAULT_DETECTOR_KWARGS.get(detector, {}))
+            kw = dict(SelfTuningController.DEFAULT_DETECTOR_KWARGS)
             kw.update(detector_kwargs or {})
             cls = (
                 BatchedInnovationDetector

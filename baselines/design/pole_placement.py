@@ -63,12 +63,8 @@ class NotCoprimeError(ValueError):
     message : str
         Human-readable description, including the condition number.
     condition_number : float
-        2-norm condition number of the Sylvester matrix (``inf`` if singular).
-
-    Attributes
-    ----------
-    condition_number : float
-        As passed.
+        2-norm condition number of the Sylvester matrix (``inf`` if singular), kept
+        as the attribute of that name.
     """
 
     def __init__(self, message: str, condition_number: float) -> None:
@@ -214,9 +210,6 @@ def solve_diophantine(
     plant this is the 5x5 system of Eq. 14, with the ``b1`` entry of its third
     row that the paper drops (see docs/PAPER_NOTES.md).
 
-    The solution is checked only through cond(M): the caller may verify it
-    with ``np.convolve(A, F) + np.convolve(B, G) == T`` (zero-padded).
-
     References
     ----------
     .. [1] Ghazali et al. (2011), Eqs. 12-14.
@@ -277,56 +270,28 @@ def feedforward_gain(B: npt.ArrayLike, T: npt.ArrayLike) -> float:
     return float(np.sum(T_)) / B1
 
 
-def desired_polynomial(
-    t1: float = DEFAULT_T1, *, poles: Sequence[complex] | npt.ArrayLike | None = None
-) -> FloatArray:
-    """Desired closed-loop polynomial T.
+def desired_polynomial(t1: float = DEFAULT_T1) -> FloatArray:
+    """Desired closed-loop polynomial ``T = 1 + t1 z^-1``.
 
     Parameters
     ----------
     t1 : float, default -0.8
-        Coefficient of ``T = 1 + t1 z^-1`` (the paper's choice: one pole at 0.8,
-        the rest at the origin). Ignored when ``poles`` is given.
-    poles : array_like of complex, optional
-        z-plane poles (conjugate pairs for complex ones); then
-        ``T = prod (1 - p_i z^-1)``.
+        The paper's choice: one pole at 0.8, the rest at the origin.
 
     Returns
     -------
-    numpy.ndarray of float64, shape (len(poles) + 1,) or (2,)
+    numpy.ndarray of float64, shape (2,)
 
     Raises
     ------
     ValueError
-        If ``t1`` is not finite or ``|t1| >= 1``, or a pole is not strictly
-        inside the unit circle.
+        If ``t1`` is not finite or ``|t1| >= 1``.
 
     Examples
     --------
     >>> desired_polynomial()
     array([ 1. , -0.8])
-    >>> desired_polynomial(poles=[0.5, 0.5])
-    array([ 1.  , -1.  ,  0.25])
     """
-    if poles is not None:
-        p = np.atleast_1d(np.asarray(poles, dtype=np.complex128))
-        if not np.all(np.isfinite(p)) or np.any(np.abs(p) >= 1.0):
-            raise ValueError(
-                f"poles must be strictly inside the unit circle, got {p.tolist()}"
-            )
-        if p.ndim != 1:
-            raise ValueError(f"roots must be 1-D, got shape {p.shape}")
-        if p.size == 0:
-            return np.ones(1)
-        c = np.poly(p)
-        if np.iscomplexobj(c):
-            if np.max(np.abs(c.imag)) > 1e-9 * max(1.0, float(np.max(np.abs(c)))):
-                raise ValueError(
-                    "roots must come in complex-conjugate pairs for real "
-                    f"coefficients, got {p.tolist()}"
-                )
-            c = c.real
-        return np.asarray(c, dtype=np.float64)
     t1f = float(t1)
     if not (np.isfinite(t1f) and abs(t1f) < 1.0):
         raise ValueError(
@@ -365,12 +330,9 @@ class PolePlacementDesign:
 
     Parameters
     ----------
-    A : array_like, shape (n + 1,)
-        Design model denominator (monic).
-    B : array_like, shape (m + 1,)
-        Design model numerator with its delay.
-    T : array_like, shape (p + 1,)
-        Desired closed-loop polynomial (monic).
+    A, B, T : array_like
+        Design model (A monic, B with its delay) and desired closed-loop
+        polynomial (monic).
     F : array_like
         Monic controller denominator; ``F = (1 - z^-1) F1`` when ``integral``.
     G : array_like
@@ -465,10 +427,9 @@ def design_pole_placement(
 
     With integral action: solve ``(A (1 - z^-1)) F1 + B G = T`` with
     deg F1 = m - 1 and deg G = n (6x6 here), then ``F = (1 - z^-1) F1``. Since
-    F(1) = 0, ``B(1) G(1) = T(1)``, so ``K_f = T(1)/B(1) = G(1)`` and the static
-    gain is one on any plant the loop stabilises (no steady-state error under
-    model error or a constant load disturbance). The extra closed-loop pole is
-    placed at the origin unless T specifies it.
+    F(1) = 0, ``K_f = T(1)/B(1) = G(1)`` and the static gain is one on any plant
+    the loop stabilises. The extra closed-loop pole is placed at the origin unless
+    T specifies it.
 
     References
     ----------
@@ -529,14 +490,10 @@ def anti_windup_polynomial(
     -----
     The law ``A_aw v = K_f r - G y + (A_aw - F) u``, ``u = sat(v)`` equals
     ``F u = K_f r - G y`` when nothing saturates, for any monic A_aw [1]_.
-    A&W advise taking the observer polynomial. The paper's T = 1 - 0.8 z^-1
-    is the reference model's denominator, so the observer poles (the other
-    deg A + deg F - deg T closed-loop poles) are all at the origin: the default
-    is that deadbeat observer. It reduces the law to
-    ``v(k) = K_f r(k) - G y(k) - sum_i f_i u(k-i)`` over the *applied*
-    commands: the controller's memory never holds a value the plant did not
-    receive, so v stays bounded whenever y does, even with the paper's unstable
-    F (roots 2.03 and 1.14 for H; docs/DESIGN.md compares other roots).
+    The default, the deadbeat observer (the paper's observer poles are all at the
+    origin), reduces the law to ``v(k) = K_f r(k) - G y(k) - sum_i f_i u(k-i)``
+    over the *applied* commands, so v stays bounded whenever y does (docs/DESIGN.md
+    compares other roots).
 
     References
     ----------
@@ -624,11 +581,9 @@ def rst_step(
 
     Notes
     -----
-    Plain form (``A_aw`` None): ``F v = K_f r - G y``, ``u = sat(v)`` (it winds up:
-    the anti-windup form with ``A_aw = F``). Anti-windup form (Astrom and
-    Wittenmark, *Computer-Controlled Systems*, 3rd ed., Sec. 9.4): ``A_aw v = K_f r -
-    G y + (A_aw - F) u``, ``u = sat(v)``. Both are ``F u = K_f r - G y`` while nothing
-    saturates.
+    Plain form (``A_aw`` None): ``F v = K_f r - G y``, ``u = sat(v)`` (the
+    anti-windup form with ``A_aw = F``); anti-windup form: see
+    :func:`anti_windup_polynomial`.
 
     Examples
     --------

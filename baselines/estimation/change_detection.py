@@ -41,7 +41,7 @@ __all__ = [
 #: Default sampling time of the project's plant, seconds.
 DEFAULT_DT = 0.05
 #: 1 / Phi^-1(3/4): ``1.4826 median |e|`` estimates sigma for Gaussian e.
-_MAD_TO_SIGMA = 1.482602218505602
+MAD_TO_SIGMA = 1.482602218505602
 #: "Never": a sample index far in the past (the batched hold-off).
 _NEVER = 1 << 60
 
@@ -53,7 +53,7 @@ def robust_sigma2(warm: Any, sigma_floor: float) -> Any:
     MAD about 0) is insensitive to the large errors of an estimator still
     converging. A list or 1-D array gives a float, a 2-D array one value per row.
     """
-    s = _MAD_TO_SIGMA * np.median(np.abs(np.asarray(warm)), axis=-1)
+    s = MAD_TO_SIGMA * np.median(np.abs(np.asarray(warm)), axis=-1)
     if np.ndim(s) == 0:
         return max(float(s), sigma_floor) ** 2
     return np.maximum(s, sigma_floor) ** 2
@@ -146,13 +146,6 @@ def normalised_error(eps: float, phi: ArrayLike, P: ArrayLike | None) -> float:
     return e
 
 
-def _check_dt(dt: float) -> float:
-    v = float(dt)
-    if not (math.isfinite(v) and v > 0.0):
-        raise ValueError(f"dt must be a positive finite number of seconds, got {dt!r}")
-    return v
-
-
 def _check_count(value: int, name: str, minimum: int = 0) -> int:
     if isinstance(value, bool) or int(value) != value or int(value) < minimum:
         raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
@@ -182,7 +175,7 @@ class NoReset:
     """
 
     def __init__(self, dt: float = DEFAULT_DT) -> None:
-        self.dt = _check_dt(dt)
+        self.dt = _check_pos(dt, "dt")
         self.events: list[ResetEvent] = []
 
     def update(self, k: int, eps: float, phi: ArrayLike, P: ArrayLike | None) -> bool:
@@ -208,7 +201,7 @@ class _NormalisedInnovation:
         sigma_clip: float = 3.0,
         dt: float = DEFAULT_DT,
     ) -> None:
-        self.dt = _check_dt(dt)
+        self.dt = _check_pos(dt, "dt")
         self.sigma_fixed = None if sigma is None else _check_pos(sigma, "sigma")
         self.sigma_floor = _check_pos(sigma_floor, "sigma_floor")
         a = float(sigma_smoothing)
@@ -227,7 +220,6 @@ class _NormalisedInnovation:
         self._n = 0
         self._last_alarm: int | None = None
         self._warm: list[float] = []
-        self._last_z: float | None = None
         self._pending_e = 0.0
         self._sigma2: float | None = (
             None if self.sigma_fixed is None else self.sigma_fixed**2
@@ -242,18 +234,12 @@ class _NormalisedInnovation:
         """Noise standard deviation in use (units of eps); None during warm-up."""
         return None if self._sigma2 is None else math.sqrt(self._sigma2)
 
-    @property
-    def last_z(self) -> float | None:
-        """Normalised innovation of the latest sample (None before the first one)."""
-        return self._last_z
-
     def _prepare(
         self, k: int, eps: float, phi: ArrayLike, P: ArrayLike | None
     ) -> float | None:
         """Return z for sample k, or None when no alarm may be raised at k."""
         e = normalised_error(eps, phi, P)
         self._n += 1
-        self._last_z = None
         if self._sigma2 is None:
             self._warm.append(e)
             if len(self._warm) >= self.warmup:
@@ -262,7 +248,6 @@ class _NormalisedInnovation:
             return None
         s = max(math.sqrt(self._sigma2), self.sigma_floor)
         z = e / s
-        self._last_z = z
         if self._n <= self.warmup:
             return None
         if self._last_alarm is not None and k - self._last_alarm <= self.holdoff:
@@ -300,19 +285,16 @@ class InnovationDetector(_NormalisedInnovation):
     Parameters
     ----------
     threshold : float, default 4.0
-        Alarm when ``|z| > threshold``. For Gaussian innovations
-        ``P(|z| > 4) = 6.3e-5`` per sample (one false alarm per ~16,000 samples,
-        ~13 minutes at 20 Hz).
+        Alarm when ``|z| > threshold`` (``P(|z| > 4) = 6.3e-5`` per sample for
+        Gaussian innovations).
     sigma : float, optional
         Known noise standard deviation (units of eps). Default: estimated online.
     sigma_floor : float, default 1e-6
-        Lower bound on the sigma used (units of eps). Needed on a noise-free plant,
-        where eps tends to 0 and any rounding would otherwise look like a change; set
-        it near the sensor resolution (in the units the estimator sees).
+        Lower bound on the sigma used (units of eps), for a noise-free plant; set it
+        near the sensor resolution.
     holdoff : int, default 50
         After an alarm at sample k0, no alarm (and no statistics, no sigma learning)
-        for samples ``k0 + 1 .. k0 + holdoff`` (2.5 s at 20 Hz): the estimator is
-        re-converging after the reset.
+        for samples ``k0 + 1 .. k0 + holdoff``.
     warmup : int, default 20
         No alarm during the first `warmup` calls after construction or `reset`; when
         sigma is estimated, these samples give its initial value
@@ -320,8 +302,7 @@ class InnovationDetector(_NormalisedInnovation):
     window : int, default 10
         Length m of the n-of-m rule; 0 disables the rule.
     window_count : int, default 3
-        n: alarm when at least n of the last m samples have ``|z| > window_level``
-        (about ``C(10, 3) 0.0027^3 = 2.4e-6`` per sample for Gaussian innovations).
+        n: alarm when at least n of the last m samples have ``|z| > window_level``.
     window_level : float, default 3.0
         Level of the n-of-m rule.
     **common
@@ -330,9 +311,8 @@ class InnovationDetector(_NormalisedInnovation):
     sigma_smoothing : float, default 0.01
         EWMA weight of the sigma estimate (time constant ~100 samples).
     sigma_clip : float, default 3.0
-        Squared normalised errors enter the EWMA clipped at ``(sigma_clip sigma)^2``,
-        so an outlier or the start of a change barely moves sigma; alarm samples and
-        hold-off samples are excluded.
+        Squared normalised errors enter the EWMA clipped at ``(sigma_clip sigma)^2``;
+        alarm samples and hold-off samples are excluded.
     dt : float, default 0.05
         Sampling time, seconds (for the event times).
 
@@ -455,11 +435,8 @@ class CusumDetector(_NormalisedInnovation):
         Drift (allowance) per sample, in units of z: about half the smallest mean shift
         (in noise standard deviations) to detect quickly.
     h : float, default 10.0
-        Alarm threshold on either sum. For Gaussian z and ``nu = 0.5`` the two-sided
-        average run length between false alarms is about 470 samples (23 s at 20 Hz)
-        with ``h = 5`` but about 7e4 samples (~1 h) with ``h = 10``; the delay for a
-        shift of delta noise standard deviations is about
-        ``(h + 1.166) / (delta - nu)`` samples (7.4 for delta = 2 with h = 10).
+        Alarm threshold on either sum. The delay for a shift of delta noise standard
+        deviations is about ``(h + 1.166) / (delta - nu)`` samples [3]_.
     sigma, sigma_floor, holdoff, warmup, sigma_smoothing, sigma_clip, dt
         As for `InnovationDetector` (same defaults: estimated sigma, floor 1e-6,
         hold-off 50, warm-up 20, 0.01, 3.0, 0.05 s).
@@ -488,16 +465,6 @@ class CusumDetector(_NormalisedInnovation):
     .. [3] D. Siegmund, *Sequential Analysis*, Springer, 1985 (run-length
        approximation ``ARL0 ~ (exp(2 nu b) - 1 - 2 nu b) / (2 nu^2)``,
        ``b = h + 1.166``).
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> rng = np.random.default_rng(0)
-    >>> det = CusumDetector(sigma=1.0)
-    >>> eps = np.concatenate([rng.standard_normal(300), 2.0 + rng.standard_normal(50)])
-    >>> fired = [k for k, e in enumerate(eps) if det.update(k, e, np.zeros(1), None)]
-    >>> 300 <= fired[0] <= 315
-    True
     """
 
     def __init__(
@@ -557,13 +524,9 @@ class BatchedInnovationDetector:
     Takes the *normalised* innovation ``e = eps / sqrt(1 + phi' P phi)`` (the single
     detector's ``eps`` with ``P=None``) and decides with the same rule, its pieces
     shared with the single detector (:func:`robust_sigma2`, :func:`learn_sigma2`,
-    :meth:`InnovationDetector.reason`): a robust start over the first `warmup`
-    samples, then ``z = e / max(sigma, sigma_floor)``, an alarm when ``|z| >
-    threshold`` or when `window_count` of the last `window` samples exceed
-    `window_level`, a hold-off after an alarm (no alarm, no statistics, no learning),
-    and the EWMA of the clipped ``e^2`` on the other samples. Simplifications: a known
-    ``sigma`` is not supported (always estimated), and the alarms are logged as tuples
-    ``(row, k, time, statistic, reason)`` in :attr:`events` (no ResetEvent objects).
+    :meth:`InnovationDetector.reason`). A known ``sigma`` is not supported, and the
+    alarms are logged as tuples ``(row, k, time, statistic, reason)`` in
+    :attr:`events`.
 
     Raises
     ------
@@ -661,8 +624,19 @@ class BatchedInnovationDetector:
                 cfg.sigma_clip,
                 cfg.sigma_floor,
             )
-        if fire.any():
-            self._log(np.flatnonzero(fire), k, np.where(thr, az, 0.0), thr)
+        if fire.any():  # hold-off from now, window cleared, events
+            f = np.flatnonzero(fire)
+            n_high = self._n_high[f].tolist()
+            self._last_alarm[f] = k[f]
+            self._clear_window(f)
+            for i, nh in zip(f.tolist(), n_high, strict=True):
+                ki = int(k[i])
+                st, why = (
+                    (float(az[i]), cfg.reason(None))
+                    if thr[i]
+                    else (float(nh), cfg.reason(nh))
+                )
+                self.events.append((i, ki, ki * cfg.dt, st, why))
         return fire
 
     def _warm_up(self, w: NDArray[np.intp], e: NDArray[np.float64]) -> None:
@@ -690,23 +664,3 @@ class BatchedInnovationDetector:
         self._len[r] = np.minimum(self._len[r] + 1, W)
         win[r] = self._n_high[r] >= self.config.window_count
         return win
-
-    def _log(
-        self,
-        f: NDArray[np.intp],
-        k: NDArray[np.int64],
-        stat: NDArray[np.float64],
-        thr: NDArray[np.bool_],
-    ) -> None:
-        """Alarms of the rows ``f``: hold-off from now, window cleared, events."""
-        n_high = self._n_high[f].tolist()
-        self._last_alarm[f] = k[f]
-        self._clear_window(f)
-        for i, nh in zip(f.tolist(), n_high, strict=True):
-            ki = int(k[i])
-            st, why = (
-                (float(stat[i]), self.config.reason(None))
-                if thr[i]
-                else (float(nh), self.config.reason(nh))
-            )
-            self.events.append((i, ki, ki * self.config.dt, st, why))

@@ -5,8 +5,7 @@
 :class:`~baselines.estimation.batched_rls.BatchedRecursiveLeastSquares` runs N
 independent estimators in lock-step with the same numbers as N separate estimators.
 
-Both are plain numpy: no framework imports, so they run inside a 50 ms control loop at
-tens of thousands of updates per second.
+Both are plain numpy, with no framework imports.
 """
 
 from __future__ import annotations
@@ -20,7 +19,6 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "clip_normalised_error",
-    "DEFAULT_TRACE_MULTIPLE",
     "RLSSettings",
     "WINDUP_GUARDS",
     "RecursiveLeastSquares",
@@ -29,10 +27,6 @@ __all__ = [
 
 #: The accepted names of windup guards.
 WINDUP_GUARDS: tuple[str, ...] = ("none", "trace")
-
-#: Default ``max_trace`` as a multiple of ``trace(P0)``: P is never allowed to be more
-#: uncertain, in trace, than right after a reset to P0.
-DEFAULT_TRACE_MULTIPLE: float = 1.0
 
 _SYMMETRY_RTOL = 1e-10
 _F64 = NDArray[np.float64]
@@ -98,12 +92,10 @@ def _check_covariance(
     return arr
 
 
-def _check_positive(value: float, name: str, allow_zero: bool = False) -> float:
+def _check_positive(value: float, name: str) -> float:
     v = float(value)
-    ok = v >= 0.0 if allow_zero else v > 0.0
-    if not (math.isfinite(v) and ok):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"{name} must be finite and {bound}, got {value!r}")
+    if not (math.isfinite(v) and v > 0.0):
+        raise ValueError(f"{name} must be finite and > 0, got {value!r}")
     return v
 
 
@@ -130,52 +122,22 @@ class RLSSettings:
     ----------
     trace : bool
         Whether the "trace" windup guard is on.
-    dead_zone : float
-        Zone on the raw prediction error, units of y (0: off).
     error_clip : float or None
         Clip of the normalised error (None: off).
     """
 
     trace: bool
-    dead_zone: float
     error_clip: float | None
 
     @classmethod
     def from_args(
-        cls,
-        windup_guard: str = "trace",
-        dead_zone: float = 0.0,
-        error_clip: float | None = None,
+        cls, windup_guard: str = "trace", error_clip: float | None = None
     ) -> RLSSettings:
         """Validate the constructor arguments (ValueError naming the bad value)."""
         return cls(
             _parse_guard(windup_guard),
-            _check_positive(dead_zone, "dead_zone", allow_zero=True),
             None if error_clip is None else _check_positive(error_clip, "error_clip"),
         )
-
-    @property
-    def plain(self) -> bool:
-        """True for the configuration of the p = 6 kernels (:func:`rls_step6`).
-
-        No dead zone (the trace guard and the robust clip are part of the kernels).
-        """
-        return not self.dead_zone > 0.0
-
-
-def _bound_trace(
-    s: RLSSettings,
-    P: NDArray[np.float64],
-    rows: NDArray[np.bool_],
-    max_trace: NDArray[np.float64],
-) -> None:
-    """The "trace" guard on ``rows`` of P (N, p, p), in place: scale, never clip."""
-    if s.trace:
-        tr = np.trace(P, axis1=1, axis2=2)
-        over = rows & (tr > max_trace)
-        if over.any():
-            scale = np.where(over, max_trace / np.where(over, tr, 1.0), 1.0)
-            P *= scale[:, None, None]
 
 
 def _general_update(
@@ -191,42 +153,36 @@ def _general_update(
     """Eqs. 9-10 with the guards for N rows, after Eq. 8 (``eps``, ``P phi``, ``xi``).
 
     The one implementation of the update behind both estimators (the single one is
-    its N = 1 case). ``theta`` (N, p) is updated in place; returns the new P
-    (may be a new array).
+    its N = 1 case). ``theta`` (N, p) is updated in place; returns the new P.
     """
-    active = np.ones(len(eps), dtype=bool)
-    if s.dead_zone > 0.0:  # on the raw error
-        active = np.abs(eps) > s.dead_zone
     e_used = (
         eps if s.error_clip is None else clip_normalised_error(eps, xi, s.error_clip)
     )
     den = lam + xi
-    coef = np.where(active, e_used / den, 0.0)
-    theta += Pphi * coef[:, None]  # Eq. 10 with K = P(k) phi
-    if active.any():
-        # Eq. 9. g g' is exactly symmetric (g_i g_j == g_j g_i in IEEE arithmetic),
-        # so P stays exactly symmetric without a symmetrisation pass.
-        g = Pphi / np.sqrt(den)[:, None]
-        P_new = P - g[:, :, None] * g[:, None, :]
-        P_new *= (1.0 / lam)[:, None, None]
-        if active.all():
-            P = P_new
-        else:
-            P[active] = P_new[active]
-        _bound_trace(s, P, active, max_trace)
+    theta += Pphi * (e_used / den)[:, None]  # Eq. 10 with K = P(k) phi
+    # Eq. 9. g g' is exactly symmetric (g_i g_j == g_j g_i in IEEE arithmetic),
+    # so P stays exactly symmetric without a symmetrisation pass.
+    g = Pphi / np.sqrt(den)[:, None]
+    P = P - g[:, :, None] * g[:, None, :]
+    P *= (1.0 / lam)[:, None, None]
+    if s.trace:  # the "trace" guard: scale, never clip
+        tr = np.trace(P, axis1=1, axis2=2)
+        over = tr > max_trace
+        if over.any():
+            scale = np.where(over, max_trace / np.where(over, tr, 1.0), 1.0)
+            P *= scale[:, None, None]
     return P
 
 
 class _Estimator:
     """The read-only state both estimators expose (single: no leading N axis).
 
-    Subclasses set ``_theta`` (p,) or (N, p), ``_P`` and ``_P0`` (p, p) or
-    (N, p, p), ``_lambda`` and ``_max_trace`` (float or (N,)), ``_n_updates``.
+    Subclasses set ``_theta`` (p,) or (N, p), ``_P`` (p, p) or (N, p, p),
+    ``_lambda`` and ``_max_trace`` (float or (N,)), ``_n_updates``.
     """
 
     _theta: NDArray[np.float64]
     _P: NDArray[np.float64]
-    _P0: NDArray[np.float64]
     _lambda: Any
     _max_trace: Any
     _n_updates: int
@@ -242,11 +198,6 @@ class _Estimator:
         return self._P.copy()
 
     @property
-    def initial_covariance(self) -> NDArray[np.float64]:
-        """P0, the covariance `reset` restores, shape (p, p) or (N, p, p) (a copy)."""
-        return self._P0.copy()
-
-    @property
     def forgetting(self) -> Any:
         """Forgetting factor(s) lambda: float or (N,) copy."""
         lam = self._lambda
@@ -257,11 +208,6 @@ class _Estimator:
         """Bound(s) on ``trace(P)`` of the "trace" guard: float or (N,) copy."""
         mt = self._max_trace
         return mt.copy() if isinstance(mt, np.ndarray) else mt
-
-    @property
-    def n_params(self) -> int:
-        """Number of parameters p."""
-        return int(self._theta.shape[-1])
 
     @property
     def n_updates(self) -> int:
@@ -292,15 +238,9 @@ class RecursiveLeastSquares(_Estimator):
     windup_guard : {"trace", "none"}, default "trace"
         Protection against covariance windup (see Notes).
     max_trace : float, optional
-        Upper bound on ``trace(P)`` for the "trace" guard. Default
-        ``DEFAULT_TRACE_MULTIPLE * trace(P0) = trace(P0)``: P never becomes more
-        uncertain than right after a reset. Fixed at construction (``reset`` with
-        another covariance does not change it).
-    dead_zone : float, default 0.0 (off)
-        Skip the whole update when the raw prediction error ``|eps| <= dead_zone``
-        (units of ``y``; choose about 2-3 noise standard deviations). 0 disables it.
-        (Not normalised by ``sqrt(1 + phi' P phi)``, which is ~41 in the controller's
-        loop and would widen the zone by that factor.)
+        Upper bound on ``trace(P)`` for the "trace" guard. Default ``trace(P0)``: P
+        never becomes more uncertain than right after a reset. Fixed at construction
+        (``reset`` with another covariance does not change it).
     error_clip : float, optional (off)
         Robust update: clip the normalised error at ``+-error_clip`` (units of ``y``)
         before it enters the parameter update, so that one outlier moves theta by a
@@ -311,7 +251,7 @@ class RecursiveLeastSquares(_Estimator):
     ValueError
         If an argument is out of range: non-finite or empty `theta0`, a covariance that
         is not a positive scalar or a symmetric positive definite (p, p) matrix, a
-        forgetting factor outside (0, 1], an unknown guard, a negative `dead_zone`...
+        forgetting factor outside (0, 1], an unknown guard, a non-positive clip...
 
     Notes
     -----
@@ -327,27 +267,16 @@ class RecursiveLeastSquares(_Estimator):
              {\lambda + \varphi^T P_{old} \varphi}\,\varepsilon           &(10)
 
     (Eq. 10 written with the gain ``K = P(k) phi = P(k-1) phi / (lambda + xi)``). The
-    covariance step is the symmetric form: the rank-one term is built as ``g g'`` with
-    ``g = P phi / sqrt(lambda + xi)``, and since ``g_i g_j == g_j g_i`` exactly in
-    IEEE arithmetic, every step (rank-one update, division by lambda, trace scaling)
-    maps an exactly symmetric P to an exactly symmetric P: P0 is symmetrised once at
-    construction and P stays bitwise symmetric, so no symmetrisation pass is spent per
-    sample. Everything is float64.
+    rank-one term is built as ``g g'`` with ``g = P phi / sqrt(lambda + xi)``; since
+    ``g_i g_j == g_j g_i`` exactly in IEEE arithmetic, P (symmetrised once at
+    construction) stays bitwise symmetric. Everything is float64.
 
     With ``lambda < 1`` and a regressor that stops exciting some direction, P grows as
     ``lambda^-t`` there (windup). Guards:
 
     * "none": the plain algorithm above.
     * "trace" (default): after the covariance step, if ``trace(P) > max_trace``, scale P
-      by ``max_trace / trace(P)``. Scaling keeps P positive definite (clipping elements
-      would not); it bounds windup for any regressor, vanishing or constant, at the cost
-      of a trace and a comparison per sample. It is on by default because it never
-      changes the estimator while P is below its reset level (the usual, excited
-      regime), and it bounds the damage of a quiet loop: the gain after a long quiet
-      stretch is at most that right after a covariance reset.
-
-    `dead_zone` skips the update entirely (P and theta unchanged), so it also
-    stops windup while the error stays inside the zone.
+      by ``max_trace / trace(P)`` (which keeps P positive definite).
 
     Covariance resetting (the paper's response to a plant change) is `reset`: P back
     to P0, theta kept. A detector from
@@ -389,50 +318,16 @@ class RecursiveLeastSquares(_Estimator):
         self._theta = _check_theta(theta0)
         p = self._theta.size
         self._P0 = _check_covariance(covariance, p)
-        self._lambda0 = _check_forgetting(forgetting)
+        self._lambda = _check_forgetting(forgetting)
         self.settings = RLSSettings.from_args(**settings)
         self._max_trace = (
-            DEFAULT_TRACE_MULTIPLE * float(np.trace(self._P0))
+            float(np.trace(self._P0))
             if max_trace is None
             else _check_positive(max_trace, "max_trace")
         )
-        self._theta0 = self._theta.copy()
         self._P = self._P0.copy()
-        self._lambda = self._lambda0
         self._shape = (p,)
         self._n_updates = 0
-        self._n_since_reset = 0
-
-    # ------------------------------------------------------------------ properties
-    @property
-    def n_since_reset(self) -> int:
-        """Number of `update` calls since construction or the latest `reset`."""
-        return self._n_since_reset
-
-    # --------------------------------------------------------------------- methods
-    def predict(self, phi: ArrayLike) -> float:
-        """One-step prediction ``phi' theta``.
-
-        Parameters
-        ----------
-        phi : array_like, shape (p,)
-            Regressor.
-
-        Returns
-        -------
-        float
-            The predicted output, in the units of ``y``.
-
-        Raises
-        ------
-        ValueError
-            If `phi` has the wrong shape or is not finite.
-        """
-        phi_arr = self._check_phi(phi)
-        out = float(phi_arr @ self._theta)
-        if not math.isfinite(out):
-            raise ValueError(f"phi must be finite, got {phi_arr}")
-        return out
 
     def update(self, phi: ArrayLike, y: float) -> float:
         """Process one sample and return the a-priori prediction error.
@@ -475,9 +370,8 @@ class RecursiveLeastSquares(_Estimator):
         if not xi >= 0.0:
             self._raise_not_pd(xi)
         self._n_updates += 1
-        self._n_since_reset += 1
 
-        P3 = _general_update(
+        P[:] = _general_update(
             self.settings,
             theta[None],
             P[None],
@@ -486,8 +380,7 @@ class RecursiveLeastSquares(_Estimator):
             np.array([eps]),
             Pphi[None],
             np.array([xi]),
-        )
-        P[:] = P3[0]  # (P3 is a view of P, or a new array)
+        )[0]
         return eps
 
     def reset(
@@ -519,16 +412,6 @@ class RecursiveLeastSquares(_Estimator):
         if new_theta is not None:
             self._theta[:] = new_theta
         self._P[:] = new_P
-        self._n_since_reset = 0
-
-    # ------------------------------------------------------------------- internals
-    def _check_phi(self, phi: ArrayLike) -> NDArray[np.float64]:
-        phi_arr = np.asarray(phi, dtype=np.float64)
-        if phi_arr.shape != self._shape:
-            raise ValueError(
-                f"phi must have shape {self._shape}, got shape {phi_arr.shape}"
-            )
-        return phi_arr
 
     @staticmethod
     def _raise_non_finite(phi: NDArray[np.float64], y: float) -> NoReturn:
