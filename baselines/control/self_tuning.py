@@ -95,7 +95,9 @@ class SelfTuningController(_RSTPolicy):
     detector : str or object
         ``"innovation"`` (default), ``"cusum"``, ``"robust-cusum"``, ``"none"``, or
         a detector object with ``update(k, eps, phi, P) -> bool``, ``reset()`` and
-        ``events``.
+        ``events``. ``"robust-cusum"`` ignores sensor spikes but tests a shift of the
+        innovations' mean, so a change whose innovations alternate in sign (a gain
+        change of B) can go unseen.
     detector_kwargs : dict, optional
         Arguments of the named detector.
     windup_guard : str
