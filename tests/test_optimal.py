@@ -23,6 +23,8 @@ from baselines.optimal import (
     clairvoyant_optimum,
     solve_tracking_qp,
 )
+from baselines.optimal.condensed import CondensedQP
+from eha_gym.core.task import RewardWeights
 
 A_H = np.array([1.0, -1.841, 0.9311, -0.08952])
 A_H2 = np.array([1.0, -1.952, 0.9821, -0.10952])
@@ -33,6 +35,19 @@ W0 = {"action_weight": 0.0, "action_rate_weight": 0.0}
 
 
 # ----------------------------------------------------------------------------- helpers
+def solve(A, B, r, solver, *, u_max=10.0, y_past=None, u_past=None, a_prev=0.0, **w):
+    """solve_tracking_qp ("clarabel") or the MPC's CondensedQP ("dense")."""
+    if solver == "clarabel":
+        return solve_tracking_qp(A, B, r, u_max=u_max, y_past=y_past, u_past=u_past,
+                                 a_prev=a_prev, **w)  # fmt: skip
+    H, na, nb = len(r), len(A) - 1, len(B) - 1
+    qp = CondensedQP.build(np.tile(A, (H, 1)), np.tile(B, (H, 1)), u_max,
+                           dataclasses.replace(RewardWeights(), **w))  # fmt: skip
+    yp = np.zeros(na) if y_past is None else np.asarray(y_past)
+    up = np.zeros(max(nb - 1, 0)) if u_past is None else np.asarray(u_past)
+    return qp.solve(np.asarray(r, dtype=float), yp, up, a_prev)
+
+
 def simulate(A_seq, B_seq, a, u_max, y_past, u_past):
     """Plain ARX loop: y(k0+j+1) from rows j of A_seq, B_seq (written for the test)."""
     H = len(a)
@@ -130,16 +145,10 @@ def test_matches_lbfgsb_on_stable_plant(solver):
         bounds=[(-1, 1)] * H,
         options={"ftol": 1e-16, "gtol": 1e-13, "maxiter": 10_000},
     )
-    sol = solve_tracking_qp(
-        A_STABLE,
-        B_P,
-        r,
-        u_max=u_max,
-        y_past=y_past,
-        u_past=u_past,
+    sol = solve(
+        A_STABLE, B_P, r, solver, u_max=u_max, y_past=y_past, u_past=u_past,
         a_prev=a_prev,
-        solver=solver,
-    )
+    )  # fmt: skip
     assert np.any(np.abs(ref.x) > 1 - 1e-9), "case must exercise the bounds"
     direct = cost_of(
         sol.actions,
@@ -157,12 +166,12 @@ def test_matches_lbfgsb_on_stable_plant(solver):
 def test_one_step_delay_plant_solved_by_hand(solver):
     # y(k+1) = b u(k), b u_max = 0.1 m: a = r / 0.1 where |r| <= 0.1, else sign(r)
     r = np.array([0.05, -0.03, 0.2, -0.15, 0.1])
-    sol = solve_tracking_qp([1.0], [0.0, 0.01], r, u_max=10.0, solver=solver, **W0)
+    sol = solve([1.0], [0.0, 0.01], r, solver, u_max=10.0, **W0)
     np.testing.assert_allclose(sol.actions, [0.5, -0.3, 1.0, -1.0, 1.0], atol=1e-7)
     np.testing.assert_allclose(sol.positions, [0.05, -0.03, 0.1, -0.1, 0.1], atol=1e-9)
     # errors 0, 0, 0.1, -0.05, 0 m -> (10)^2 + (5)^2
     assert sol.cost == pytest.approx(125.0, rel=1e-7)
-    trackable = solve_tracking_qp([1.0], [0.0, 0.01], r[:2], solver=solver, **W0)
+    trackable = solve([1.0], [0.0, 0.01], r[:2], solver, **W0)
     assert trackable.cost == pytest.approx(0.0, abs=1e-10)
     np.testing.assert_allclose(trackable.positions, r[:2], atol=1e-9)
 
@@ -180,7 +189,7 @@ def test_no_grid_point_beats_the_qp(H, n):
     costs = (
         (((r - Y) / 0.01) ** 2).sum(1) + 0.01 * (pts**2).sum(1) + 0.01 * (da**2).sum(1)
     )
-    sol = solve_tracking_qp(A_H, B_P, r, u_max=u_max, solver="clarabel")
+    sol = solve_tracking_qp(A_H, B_P, r, u_max=u_max)
     assert np.any(np.abs(sol.actions) == 1.0), "case must exercise the bounds"
     assert sol.cost <= costs.min() + 1e-9
     # the grid point nearest the optimum is within h/2 per axis (and on the active
@@ -200,9 +209,6 @@ def test_long_horizon_paper_schedule(u_max):
     r = square_reference(N + 1)[1:]
     sol = solve_tracking_qp(A_seq, B_seq, r, u_max=u_max)
     assert isinstance(sol, TrackingQPSolution)
-    # "auto" takes the sparse path for a long horizon (a condensed 1000 x 1000 QP is
-    # what would be slow); its speed is measured by the benchmarks, not here
-    assert N > DENSE_MAX_HORIZON
     assert sol.solver == "clarabel" and sol.status == "Solved"
     a, y = np.asarray(sol.actions), np.asarray(sol.positions)
     assert a.shape == y.shape == (N,)
@@ -264,7 +270,7 @@ def test_solvers_agree_on_short_horizons(A):
             u_past=rng.uniform(-1, 1, 2),
             a_prev=float(rng.uniform(-1, 1)),
         )
-        sols = [solve_tracking_qp(A, B_P, r, solver=s, **kw) for s in SOLVERS]
+        sols = [solve(A, B_P, r, s, **kw) for s in SOLVERS]
         costs = [s.cost for s in sols]
         assert max(costs) - min(costs) <= 1e-6 * max(costs)
         np.testing.assert_allclose(sols[1].actions, sols[0].actions, atol=1e-4)
@@ -282,8 +288,6 @@ def test_input_errors_name_the_bad_value():
         solve_tracking_qp(A_H, B_P, r, u_past=[0.0])
     with pytest.raises(ValueError, match=r"A_seq must have shape \(H, n\+1\)"):
         solve_tracking_qp(np.tile(A_H, (3, 1)), B_P, r)
-    with pytest.raises(ValueError, match="solver must be"):
-        solve_tracking_qp(A_H, B_P, r, solver="cvxpy")  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="action_weight must be finite and >= 0"):
         solve_tracking_qp(A_H, B_P, r, action_weight=-1.0)
     with pytest.raises(ValueError, match="reference must be finite"):
@@ -401,7 +405,7 @@ def _old_step_solve(self, A, B, reference, y_past, u_past, a_prev, x0):
     """The MPC's step before the condensed cache: solve_tracking_qp every step."""
     return solve_tracking_qp(
         A, B, reference, u_max=self.u_max, **asdict(self.weights), y_past=y_past,
-        u_past=u_past, a_prev=a_prev, initial_guess=x0,
+        u_past=u_past, a_prev=a_prev,
     )  # fmt: skip
 
 
@@ -414,10 +418,7 @@ def _qp_case(rng, rows, big):
     return A, B, ref, rng.normal(0, 1e-3, 3), rng.normal(0, 1.0, 2), rng.uniform(-1, 1)
 
 
-def test_condensed_qp_matches_the_dense_solver():
-    from baselines.optimal.condensed import CondensedQP
-    from eha_gym.core.task import RewardWeights
-
+def test_condensed_qp_matches_solve_tracking_qp():
     rng = np.random.default_rng(7)
     w = RewardWeights()
     statuses = set()
@@ -426,8 +427,7 @@ def test_condensed_qp_matches_the_dense_solver():
         x0 = None if case % 3 == 0 else rng.uniform(-1, 1, 10)
         qp = CondensedQP.build(A, B, 10.0, w)
         new = qp.solve(ref, yp, up, ap, x0)
-        old = solve_tracking_qp(A, B, ref, y_past=yp, u_past=up, a_prev=ap,
-                                solver="dense", initial_guess=x0)  # fmt: skip
+        old = solve_tracking_qp(A, B, ref, y_past=yp, u_past=up, a_prev=ap)
         statuses.add(new.status)
         np.testing.assert_allclose(new.actions, old.actions, rtol=0, atol=1e-9)
         assert new.objective == pytest.approx(old.objective, rel=1e-9, abs=1e-12)
@@ -439,7 +439,7 @@ def test_condensed_qp_matches_the_dense_solver():
     A, B, ref, yp, up, ap = _qp_case(rng, 4, big=False)
     qp = CondensedQP.build(A, B, 10.0, w)
     bad = dataclasses.replace(qp, gain=qp.gain * (1 + 1e-6))
-    old = solve_tracking_qp(A, B, ref, y_past=yp, u_past=up, a_prev=ap, solver="dense")
+    old = solve_tracking_qp(A, B, ref, y_past=yp, u_past=up, a_prev=ap)
     got = bad.solve(ref, yp, up, ap)
     assert got.status == "closed-form"
     assert np.max(np.abs(got.actions - old.actions)) > 1e-9

@@ -11,12 +11,9 @@ The cost is the env's (:func:`eha_gym.core.task.stage_cost`), weights included.
 """
 
 from baselines.optimal.bound import clairvoyant_optimum
+from baselines.optimal.condensed import DENSE_MAX_HORIZON
 from baselines.optimal.mpc import OracleMPCController
-from baselines.optimal.qp import (
-    DENSE_MAX_HORIZON,
-    TrackingQPSolution,
-    solve_tracking_qp,
-)
+from baselines.optimal.qp import TrackingQPSolution, solve_tracking_qp
 
 __all__ = [
     "DENSE_MAX_HORIZON",

@@ -187,7 +187,7 @@ class OracleMPCController:
             return qp.solve(reference, y_past, u_past, a_prev, initial_guess)
         return solve_tracking_qp(
             A, B, reference, u_max=self.u_max, **asdict(self.weights), y_past=y_past,
-            u_past=u_past, a_prev=a_prev, initial_guess=initial_guess,
+            u_past=u_past, a_prev=a_prev,
         )  # fmt: skip
 
     def _check_observation(self, observation: ArrayLike) -> tuple[NDArray[Any], bool]:

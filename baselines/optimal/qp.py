@@ -77,7 +77,7 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -87,18 +87,11 @@ from numpy.typing import ArrayLike, NDArray
 from eha_gym.core.dynamics import arx_output
 from eha_gym.core.task import RewardWeights, stage_cost
 
-__all__ = ["DENSE_MAX_HORIZON", "Solver", "TrackingQPSolution", "solve_tracking_qp"]
+__all__ = ["TrackingQPSolution", "solve_tracking_qp"]
 
 #: The env's default weights: the defaults of :func:`solve_tracking_qp`.
 _W0 = RewardWeights()
 
-Solver = Literal["auto", "clarabel", "dense"]
-
-#: Longest horizon for which ``solver="auto"`` uses the condensed (dense) solver.
-#: The condensed command-to-position matrix grows like the plant's largest pole to
-#: the power of the horizon (1.22**40 ~ 3e3 for the paper's H'), so it stays well
-#: conditioned here and is much faster than a sparse solver for MPC-sized problems.
-DENSE_MAX_HORIZON = 40
 #: Largest accepted relative gap of the replay's cost to the solver's objective.
 _CONSISTENCY_RTOL = 1e-6
 
@@ -125,10 +118,11 @@ class TrackingQPSolution:
         The cost evaluated at the solver's own (unrounded) actions and positions, for
         comparison with ``cost``.
     status : str
-        Solver status (``"Solved"`` for Clarabel, ``"solved"`` for the dense
-        active-set solver).
+        Solver status (``"Solved"`` for Clarabel; ``"closed-form"`` or ``"solved"``
+        for :class:`~baselines.optimal.condensed.CondensedQP`).
     solver : str
-        Which solver produced the solution: ``"clarabel"`` or ``"dense"``.
+        Which solver produced the solution: ``"clarabel"`` (:func:`solve_tracking_qp`)
+        or ``"dense"`` (:class:`~baselines.optimal.condensed.CondensedQP`).
     solve_time : float
         Wall-clock time of the whole call (s).
     primal_residual : float
@@ -389,15 +383,6 @@ def _banded_lower(coeffs: NDArray[np.float64], shift: int) -> sp.csc_matrix:
     return sp.csc_matrix((vals, (rows, cols)), shape=(H, H))
 
 
-def _banded_lower_dense(coeffs: NDArray[np.float64], shift: int) -> NDArray[np.float64]:
-    """Dense version of :func:`_banded_lower`."""
-    H = coeffs.shape[0]
-    rows, cols, vals = _band_indices(coeffs, shift)
-    M = np.zeros((H, H))
-    M[rows, cols] = vals
-    return M
-
-
 @dataclass(frozen=True)
 class _Past:
     """The known past of a horizon: ``y(k0), y(k0-1), ..`` [m], ``u(k0-1), ..`` [V]."""
@@ -418,33 +403,6 @@ class _Problem(NamedTuple):
     w: RewardWeights
 
 
-@dataclass(frozen=True)
-class _QPData:
-    """Scaled QP: variables a (H,) and z = y / error_scale (H,)."""
-
-    T_A: sp.csc_matrix  # z coefficients of the recursion, (H, H), unit diagonal
-    T_B: sp.csc_matrix  # a coefficients (already times u_max / error_scale)
-    c: NDArray[np.float64]  # right-hand side, scaled: T_A z - T_B a = c
-    rho: NDArray[np.float64]  # reference / error_scale
-    we: float
-    wa: float
-    wr: float
-    a_prev: float
-
-
-def _qp_data(
-    p: _Problem,
-) -> _QPData:
-    A, B, r, past, u_max, w = p
-    # Row j: y_j + sum_i A[j,i] y_{j-i} - sum_l B[j,l] u_max a_{j+1-l} = past_j
-    T_A = _banded_lower(A, 0)
-    s = w.error_scale
-    T_B = _banded_lower(B, 1) * (u_max / s)
-    c = _past_terms(A, B, past.y, past.u) / s
-    we, wa, wr = w.error_weight, w.action_weight, w.action_rate_weight
-    return _QPData(T_A, T_B.tocsc(), c, r / s, we, wa, wr, past.a_prev)
-
-
 def _effort_diagonals(
     H: int, wa: float, wr: float
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -452,19 +410,6 @@ def _effort_diagonals(
     main = np.full(H, wa + 2.0 * wr)
     main[-1] = wa + wr
     return main, np.full(max(H - 1, 0), -wr)
-
-
-def _condensed_hessian(
-    Phi: NDArray[np.float64], we: float, wa: float, wr: float
-) -> NDArray[np.float64]:
-    """Hessian of the condensed cost: 2 we Phi'Phi + 2 (wa |a|^2 + wr |Da|^2)."""
-    main, off = _effort_diagonals(H := Phi.shape[1], wa, wr)
-    Q = (2.0 * we) * (Phi.T @ Phi)
-    Q[np.diag_indices(H)] += 2.0 * main
-    k = np.arange(H - 1)
-    Q[k, k + 1] += 2.0 * off
-    Q[k + 1, k] += 2.0 * off
-    return Q
 
 
 def _effort_hessian(H: int, wa: float, wr: float) -> sp.csc_matrix:
@@ -537,20 +482,29 @@ def _polish(
 
 
 def _solve_sparse(
-    d: _QPData, tol: float
+    p: _Problem, tol: float
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], str, float]:
-    """Solve the sparse QP in (a, z) by Clarabel. Returns a, z, status, residual."""
-    H = d.rho.shape[0]
-    R = _effort_hessian(H, d.wa, d.wr)
-    P = sp.block_diag([2.0 * R, sp.identity(H) * (2.0 * d.we)], format="csc")
-    q = np.concatenate([np.zeros(H), -2.0 * d.we * d.rho])
-    q[0] -= 2.0 * d.wr * d.a_prev
-    Aeq = sp.hstack([-d.T_B, d.T_A], format="csc")
+    """Solve the sparse QP in (a, z = y / error_scale) by Clarabel.
+
+    Returns a, z, status and the primal residual.
+    """
+    A, B, r, past, u_max, w = p
+    H = r.shape[0]
+    s, we, wr = w.error_scale, w.error_weight, w.action_rate_weight
+    # Row j: y_j + sum_i A[j,i] y_{j-i} - sum_l B[j,l] u_max a_{j+1-l} = past_j
+    T_A = _banded_lower(A, 0)
+    T_B = (_banded_lower(B, 1) * (u_max / s)).tocsc()
+    c = _past_terms(A, B, past.y, past.u) / s
+    R = _effort_hessian(H, w.action_weight, wr)
+    P = sp.block_diag([2.0 * R, sp.identity(H) * (2.0 * we)], format="csc")
+    q = np.concatenate([np.zeros(H), -2.0 * we * (r / s)])
+    q[0] -= 2.0 * wr * past.a_prev
+    Aeq = sp.hstack([-T_B, T_A], format="csc")
     Ibox = sp.hstack([sp.identity(H), sp.csc_matrix((H, H))], format="csc")
     import clarabel
 
     Acl = sp.vstack([Aeq, Ibox, -Ibox], format="csc")
-    bcl = np.concatenate([d.c, np.ones(H), np.ones(H)])
+    bcl = np.concatenate([c, np.ones(H), np.ones(H)])
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     settings.tol_gap_abs = tol
@@ -568,96 +522,8 @@ def _solve_sparse(
             f"(primal residual {sol.r_prim:.3g}, dual residual {sol.r_dual:.3g})"
         )
     x = np.asarray(sol.x, dtype=np.float64)
-    x = _polish(P, q, Aeq, d.c, x, H)
+    x = _polish(P, q, Aeq, c, x, H)
     return x[:H], x[H:], status, float(sol.r_prim)
-
-
-def _box_qp_active_set(
-    Q: NDArray[np.float64],
-    f: NDArray[np.float64],
-    x0: NDArray[np.float64] | None,
-    max_iter: int,
-) -> tuple[NDArray[np.float64], int]:
-    """Minimise 1/2 x'Qx + f'x over [-1, 1]^n (Q positive definite), primal active set.
-
-    Each iteration either moves to the minimiser on the current face (possibly stopped
-    by a blocking bound, which joins the working set) or, at a face minimiser, drops
-    the bound with the most negative multiplier. With Q positive definite this ends
-    in finitely many steps at the unique KKT point.
-    """
-    n = f.shape[0]
-    x = np.zeros(n) if x0 is None else np.clip(np.asarray(x0, float), -1.0, 1.0)
-    lo = x <= -1.0
-    hi = x >= 1.0
-    x[lo] = -1.0
-    x[hi] = 1.0
-    stationary = False
-    gscale = max(1.0, float(np.max(np.abs(f))), float(np.max(np.abs(Q))))
-    for it in range(max_iter):
-        g = Q @ x + f
-        if stationary:
-            # multipliers: at -1 need g >= 0, at +1 need g <= 0
-            viol = np.where(lo, -g, np.where(hi, g, 0.0))
-            worst = int(np.argmax(viol))
-            if viol[worst] <= 1e-11 * gscale:
-                return x, it
-            lo[worst] = hi[worst] = False
-            stationary = False
-            continue
-        free = ~(lo | hi)
-        if not free.any():
-            stationary = True
-            continue
-        idx = np.flatnonzero(free)
-        p = np.zeros(n)
-        # np.linalg.solve: scipy.linalg's small-matrix paths cost ~1 ms per call here
-        p[idx] = np.linalg.solve(Q[np.ix_(idx, idx)], -g[idx])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(
-                p > 0, (1.0 - x) / p, np.where(p < 0, (-1.0 - x) / p, np.inf)
-            )
-        ratio[~free] = np.inf
-        block = int(np.argmin(ratio))
-        alpha = float(ratio[block])
-        if alpha >= 1.0:
-            x = x + p
-            stationary = True
-        else:
-            x = x + max(alpha, 0.0) * p
-            if p[block] > 0:
-                hi[block] = True
-                x[block] = 1.0
-            else:
-                lo[block] = True
-                x[block] = -1.0
-        np.clip(x, -1.0, 1.0, out=x)
-    raise RuntimeError(
-        f"dense active-set solver did not converge in {max_iter} iterations "
-        "(status 'max_iter')"
-    )
-
-
-def _solve_dense(
-    p: _Problem,
-    x0: NDArray[np.float64] | None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], str, float]:
-    """Condensed QP: z = Phi a + z_free, then a box QP in a alone."""
-    A, B, r, past, u_max, w = p
-    H = r.shape[0]
-    we, wa, wr = w.error_weight, w.action_weight, w.action_rate_weight
-    error_scale = w.error_scale
-    TA = _banded_lower_dense(A, 0)
-    rhs = np.empty((H, H + 1))
-    rhs[:, :H] = _banded_lower_dense(B, 1) * (u_max / error_scale)
-    rhs[:, H] = _past_terms(A, B, past.y, past.u) / error_scale
-    sol = np.linalg.solve(TA, rhs)
-    Phi, zfree = sol[:, :H], sol[:, H]
-    Q = _condensed_hessian(Phi, we, wa, wr)
-    f = (2.0 * we) * (Phi.T @ (zfree - r / error_scale))
-    f[0] -= 2.0 * wr * past.a_prev
-    np.linalg.cholesky(Q)  # raises LinAlgError if not positive definite
-    a, _ = _box_qp_active_set(Q, f, x0, max_iter=20 * H + 50)
-    return a, Phi @ a + zfree, "solved", 0.0
 
 
 # --------------------------------------------------------------------------------------
@@ -679,8 +545,6 @@ def solve_tracking_qp(
     u_past: ArrayLike | None = None,
     a_prev: float = 0.0,
     tol: float = 1e-9,
-    solver: Solver = "auto",
-    initial_guess: ArrayLike | None = None,
 ) -> TrackingQPSolution:
     r"""Minimise the env's tracking cost over a horizon, knowing plant and reference.
 
@@ -705,12 +569,6 @@ def solve_tracking_qp(
         ``a_{k0-1}`` for the first action-rate term.
     tol : float, default 1e-9
         Solver tolerance (scaled units).
-    solver : {"auto", "clarabel", "dense"}, default "auto"
-        Interior point on the sparse problem, or the condensed exact active set;
-        ``"auto"``: ``"dense"`` for ``H <= DENSE_MAX_HORIZON`` (Clarabel if the
-        condensed Hessian is singular), else ``"clarabel"``.
-    initial_guess : array_like, shape (H,), optional
-        Warm start for the dense solver (ignored by Clarabel).
 
     Returns
     -------
@@ -728,15 +586,18 @@ def solve_tracking_qp(
     A, B, r, yp, up = _check_inputs(A_seq, B_seq, reference, y_past, u_past)
     w = _check_weights(u_max, error_scale, error_weight, action_weight,
                        action_rate_weight)  # fmt: skip
-    x0 = _check_settings(a_prev, tol, solver, initial_guess, r.shape[0])
+    if not np.isfinite(a_prev):
+        raise ValueError(f"a_prev must be finite, got {a_prev!r}")
+    if not (np.isfinite(tol) and tol > 0):
+        raise ValueError(f"tol must be finite and > 0, got {tol!r}")
     p = _Problem(A, B, r, _Past(yp, up, float(a_prev)), float(u_max), w)
-    a, z, status, pres, chosen = _solve(p, solver, tol, x0)
+    a, z, status, pres = _solve_sparse(p, tol)
     rep = _replay(p, a, z)
     for arr in (rep.actions, rep.voltages, rep.positions):
         arr.setflags(write=False)
     return TrackingQPSolution(
         rep.actions, rep.voltages, rep.positions, rep.cost, rep.objective, status,
-        chosen, time.perf_counter() - t0, pres,
+        "clarabel", time.perf_counter() - t0, pres,
         _equation_residual(A, B, rep.voltages, rep.positions, yp, up), rep.mode,
     )  # fmt: skip
 
@@ -758,56 +619,6 @@ def _check_weights(
         if not (np.isfinite(val) and val >= 0):
             raise ValueError(f"{name} must be finite and >= 0, got {val!r}")
     return RewardWeights(float(error_scale), *weights)
-
-
-def _check_settings(
-    a_prev: float, tol: float, solver: str, initial_guess: ArrayLike | None, H: int
-) -> NDArray[np.float64] | None:
-    """Validate the solver settings; returns the initial guess (or None)."""
-    if not np.isfinite(a_prev):
-        raise ValueError(f"a_prev must be finite, got {a_prev!r}")
-    if not (np.isfinite(tol) and tol > 0):
-        raise ValueError(f"tol must be finite and > 0, got {tol!r}")
-    if solver not in ("auto", "clarabel", "dense"):
-        raise ValueError(
-            f"solver must be 'auto', 'clarabel' or 'dense', got {solver!r}"
-        )
-    if initial_guess is None:
-        return None
-    x0 = np.asarray(initial_guess, dtype=np.float64)
-    if x0.shape != (H,) or not np.all(np.isfinite(x0)):
-        raise ValueError(
-            f"initial_guess must be finite with shape ({H},), got shape {x0.shape}"
-        )
-    return x0
-
-
-def _solve(
-    p: _Problem,
-    solver: str,
-    tol: float,
-    x0: NDArray[np.float64] | None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], str, float, str]:
-    """The solver's ``(a, z, status, primal residual, solver used)``."""
-    A, B, r, past, u_max, w = p
-    chosen = solver
-    if solver == "auto":
-        chosen = "dense" if r.shape[0] <= DENSE_MAX_HORIZON else "clarabel"
-    if chosen == "dense":
-        try:
-            a, z, status, pres = _solve_dense(p, x0)
-            return a, z, status, pres, chosen
-        except np.linalg.LinAlgError:
-            if solver == "dense":
-                raise ValueError(
-                    "solver='dense' needs a positive definite condensed Hessian "
-                    "(b1 != 0 and error_weight > 0, or action_weight > 0); "
-                    "use 'clarabel'"
-                ) from None
-            chosen = "clarabel"
-    d = _qp_data(p)
-    a, z, status, pres = _solve_sparse(d, tol)
-    return a, z, status, pres, chosen
 
 
 @dataclass(frozen=True)
