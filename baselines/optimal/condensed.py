@@ -16,7 +16,6 @@ it lies in the box, so the actions agree with :func:`solve_tracking_qp`'s to rou
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,9 +25,7 @@ from baselines.optimal.qp import (
     TrackingQPSolution,
     _band_indices,
     _effort_diagonals,
-    _equation_residual,
     _is_stable,
-    _Past,
     _past_terms,
     _Problem,
     _replay,
@@ -189,7 +186,6 @@ class CondensedQP:
         solution's ``status`` is ``"closed-form"`` where the unconstrained optimum
         lies in the box, else ``"solved"`` (the active-set solver).
         """
-        t0 = time.perf_counter()
         A, B, w = self.A, self.B, self.w
         s, we, wr = w.error_scale, w.error_weight, w.action_rate_weight
         zfree = np.linalg.solve(self.TA, _past_terms(A, B, y_past, u_past) / s)
@@ -201,10 +197,5 @@ class CondensedQP:
             a = _box_qp_active_set(self.Q, f, initial_guess)
             status = "solved"
         z = self.Phi @ a + zfree
-        p = _Problem(A, B, reference, _Past(y_past, u_past, a_prev), self.u_max, w)
-        rep = _replay(p, a, z, stable=self.stable)
-        res = _equation_residual(A, B, rep.voltages, rep.positions, y_past, u_past)
-        return TrackingQPSolution(
-            rep.actions, rep.voltages, rep.positions, rep.cost, rep.objective, status,
-            "dense", time.perf_counter() - t0, 0.0, res, rep.mode,
-        )  # fmt: skip
+        p = _Problem(A, B, reference, y_past, u_past, a_prev, self.u_max, w)
+        return _replay(p, a, z, status, "dense", stable=self.stable)

@@ -96,7 +96,6 @@ class OracleMPCController:
         self._condensed: dict[tuple[Any, ...], CondensedQP | None] = {}
         self._y_rec: list[float] = []
         self._a_rec: list[float] = []
-        self.last_solution: TrackingQPSolution | None = None
 
     def _start_episode(self) -> None:
         self.reset()
@@ -158,7 +157,6 @@ class OracleMPCController:
             a_prev,
             self._warm_start(H),
         )
-        self.last_solution = sol
         self._plan = np.asarray(sol.actions)
         a = float(sol.actions[0])
         self._a_rec.insert(0, a)

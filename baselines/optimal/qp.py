@@ -52,7 +52,7 @@ action is re-derived in turn so that the simulated position hits the solver's
 optimal position, ``a_j = (y*_j - free_j) / (b_1(j) u_max)``, then rounded and
 clipped (``replay="deadbeat"``); this is a stable correction when B is minimum phase
 (the paper's B is) and changes the actions by ~1e-7. Either way the returned
-(actions, positions) satisfy the ARX recursion to rounding (``equation_residual``)
+(actions, positions) satisfy the ARX recursion to rounding
 and ``cost`` is computed directly from them: it is the exact cost of a feasible
 action sequence, an upper bound on the true optimum, and it must agree with the
 solver's objective within 1e-6 relative.
@@ -74,7 +74,6 @@ References
 
 from __future__ import annotations
 
-import time
 import warnings
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -123,14 +122,6 @@ class TrackingQPSolution:
     solver : str
         Which solver produced the solution: ``"clarabel"`` (:func:`solve_tracking_qp`)
         or ``"dense"`` (:class:`~baselines.optimal.condensed.CondensedQP`).
-    solve_time : float
-        Wall-clock time of the whole call (s).
-    primal_residual : float
-        The solver's primal residual (infinity norm, scaled units; 0 for the dense
-        solver, whose iterates satisfy the box exactly).
-    equation_residual : float
-        Largest ``|y(k+1) - (-sum a_i y(k+1-i) + sum b_j u(k+1-j))|`` over the horizon
-        for the returned actions and positions (m): how exactly they obey the plant.
     replay : str
         How ``positions`` were obtained from the solver's solution: ``"open-loop"``
         (forward simulation of the rounded actions) or ``"deadbeat"`` (actions
@@ -146,9 +137,6 @@ class TrackingQPSolution:
     objective: float
     status: str
     solver: str
-    solve_time: float
-    primal_residual: float
-    equation_residual: float
     replay: str
 
 
@@ -302,29 +290,6 @@ def _is_stable(A: NDArray[np.float64]) -> bool:
     return True
 
 
-def _equation_residual(
-    A: NDArray[np.float64],
-    B: NDArray[np.float64],
-    voltages: NDArray[np.float64],
-    positions: NDArray[np.float64],
-    y_past: NDArray[np.float64],
-    u_past: NDArray[np.float64],
-) -> float:
-    """Largest one-step ARX equation error of a (voltages, positions) pair (m)."""
-    H = positions.shape[0]
-    na = A.shape[1] - 1
-    nb = B.shape[1] - 1
-    yext = np.concatenate([y_past[::-1], positions])
-    uext = np.concatenate([u_past[::-1], voltages])
-    j = np.arange(H)
-    lhs = positions.copy()
-    for i in range(1, na + 1):
-        lhs += A[:, i] * yext[na + j - i]
-    for l in range(1, nb + 1):
-        lhs -= B[:, l] * uext[nb - 1 + j + 1 - l]
-    return float(np.max(np.abs(lhs)))
-
-
 def _tracking_cost(
     actions: NDArray[np.float64],
     positions: NDArray[np.float64],
@@ -383,22 +348,18 @@ def _banded_lower(coeffs: NDArray[np.float64], shift: int) -> sp.csc_matrix:
     return sp.csc_matrix((vals, (rows, cols)), shape=(H, H))
 
 
-@dataclass(frozen=True)
-class _Past:
-    """The known past of a horizon: ``y(k0), y(k0-1), ..`` [m], ``u(k0-1), ..`` [V]."""
-
-    y: NDArray[np.float64]
-    u: NDArray[np.float64]
-    a_prev: float
-
-
 class _Problem(NamedTuple):
-    """A tracking problem: model rows, reference [m], past, u_max [V], weights."""
+    """A tracking problem: model rows, reference [m], past, u_max [V], weights.
+
+    The past is ``y(k0), y(k0-1), ..`` [m], ``u(k0-1), ..`` [V] and ``a(k0-1)``.
+    """
 
     A: NDArray[np.float64]
     B: NDArray[np.float64]
     r: NDArray[np.float64]
-    past: _Past
+    y_past: NDArray[np.float64]
+    u_past: NDArray[np.float64]
+    a_prev: float
     u_max: float
     w: RewardWeights
 
@@ -483,22 +444,19 @@ def _polish(
 
 def _solve_sparse(
     p: _Problem, tol: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64], str, float]:
-    """Solve the sparse QP in (a, z = y / error_scale) by Clarabel.
-
-    Returns a, z, status and the primal residual.
-    """
-    A, B, r, past, u_max, w = p
+) -> tuple[NDArray[np.float64], NDArray[np.float64], str]:
+    """Solve the sparse QP in (a, z = y / error_scale) by Clarabel: a, z, status."""
+    A, B, r, y_past, u_past, a_prev, u_max, w = p
     H = r.shape[0]
     s, we, wr = w.error_scale, w.error_weight, w.action_rate_weight
     # Row j: y_j + sum_i A[j,i] y_{j-i} - sum_l B[j,l] u_max a_{j+1-l} = past_j
     T_A = _banded_lower(A, 0)
     T_B = (_banded_lower(B, 1) * (u_max / s)).tocsc()
-    c = _past_terms(A, B, past.y, past.u) / s
+    c = _past_terms(A, B, y_past, u_past) / s
     R = _effort_hessian(H, w.action_weight, wr)
     P = sp.block_diag([2.0 * R, sp.identity(H) * (2.0 * we)], format="csc")
     q = np.concatenate([np.zeros(H), -2.0 * we * (r / s)])
-    q[0] -= 2.0 * wr * past.a_prev
+    q[0] -= 2.0 * wr * a_prev
     Aeq = sp.hstack([-T_B, T_A], format="csc")
     Ibox = sp.hstack([sp.identity(H), sp.csc_matrix((H, H))], format="csc")
     import clarabel
@@ -523,7 +481,7 @@ def _solve_sparse(
         )
     x = np.asarray(sol.x, dtype=np.float64)
     x = _polish(P, q, Aeq, c, x, H)
-    return x[:H], x[H:], status, float(sol.r_prim)
+    return x[:H], x[H:], status
 
 
 # --------------------------------------------------------------------------------------
@@ -582,7 +540,6 @@ def solve_tracking_qp(
     RuntimeError
         If the solver fails (naming its status), or the replay's cost disagrees.
     """
-    t0 = time.perf_counter()
     A, B, r, yp, up = _check_inputs(A_seq, B_seq, reference, y_past, u_past)
     w = _check_weights(u_max, error_scale, error_weight, action_weight,
                        action_rate_weight)  # fmt: skip
@@ -590,16 +547,9 @@ def solve_tracking_qp(
         raise ValueError(f"a_prev must be finite, got {a_prev!r}")
     if not (np.isfinite(tol) and tol > 0):
         raise ValueError(f"tol must be finite and > 0, got {tol!r}")
-    p = _Problem(A, B, r, _Past(yp, up, float(a_prev)), float(u_max), w)
-    a, z, status, pres = _solve_sparse(p, tol)
-    rep = _replay(p, a, z)
-    for arr in (rep.actions, rep.voltages, rep.positions):
-        arr.setflags(write=False)
-    return TrackingQPSolution(
-        rep.actions, rep.voltages, rep.positions, rep.cost, rep.objective, status,
-        "clarabel", time.perf_counter() - t0, pres,
-        _equation_residual(A, B, rep.voltages, rep.positions, yp, up), rep.mode,
-    )  # fmt: skip
+    p = _Problem(A, B, r, yp, up, float(a_prev), float(u_max), w)
+    a, z, status = _solve_sparse(p, tol)
+    return _replay(p, a, z, status, "clarabel")
 
 
 def _check_weights(
@@ -621,27 +571,22 @@ def _check_weights(
     return RewardWeights(float(error_scale), *weights)
 
 
-@dataclass(frozen=True)
-class _Replay:
-    actions: NDArray[np.float64]
-    positions: NDArray[np.float64]
-    voltages: NDArray[np.float64]
-    cost: float
-    objective: float
-    mode: str
-
-
 def _replay(
     p: _Problem,
     a: NDArray[np.float64],
     z: NDArray[np.float64],
+    status: str,
+    solver: str,
     stable: bool | None = None,
-) -> _Replay:
-    """The solver's optimum replayed through the plant (``stable``: of ``p.A``)."""
-    A, B, r, past, u_max, w = p
+) -> TrackingQPSolution:
+    """The solution of a solver's optimum, replayed through the plant.
+
+    ``stable`` (of ``p.A``) is computed where not given.
+    """
+    A, B, r, y_past, u_past, a_prev, u_max, w = p
     # The solver's objective evaluated directly at its (a, z): 1/2 x'Px + q'x + const
     # loses ~|const| * eps to cancellation, which is large next to a small optimum.
-    obj = _tracking_cost(a, z * w.error_scale, r, past.a_prev, w)
+    obj = _tracking_cost(a, z * w.error_scale, r, a_prev, w)
     a = np.clip(a, -1.0, 1.0)
     a = a.astype(np.float32).astype(np.float64)  # the env casts actions to float32
     modes = ["open-loop", "deadbeat"]
@@ -654,10 +599,12 @@ def _replay(
     for mode in modes:
         targets = None if mode == "open-loop" else z * w.error_scale
         with np.errstate(all="ignore"):  # a diverging replay is detected just below
-            y, acts, volts = _simulate(A, B, a, u_max, past.y, past.u, targets=targets)
-            cost = _tracking_cost(acts, y, r, past.a_prev, w)
+            y, acts, volts = _simulate(A, B, a, u_max, y_past, u_past, targets=targets)
+            cost = _tracking_cost(acts, y, r, a_prev, w)
         if np.isfinite(cost) and abs(cost - obj) <= gap_tol:
-            return _Replay(acts, y, volts, cost, obj, mode)
+            for arr in (acts, volts, y):
+                arr.setflags(write=False)
+            return TrackingQPSolution(acts, volts, y, cost, obj, status, solver, mode)
         found.append(f"{mode}: {cost:.10g}")
     raise RuntimeError(
         f"no replay of the solver's optimum (objective {obj:.10g}) reproduces its "
