@@ -70,12 +70,8 @@ __all__ = [
 _FAULT_STREAM = 0xFA17
 
 
-def _finite(name: str, value: Any, *, nonneg: bool = False) -> float:
-    return check_number(name, value, nonneg=nonneg)
-
-
 def _probability(name: str, value: Any) -> float:
-    p = _finite(name, value)
+    p = check_number(name, value)
     if not 0.0 <= p <= 1.0:
         raise ValueError(f"{name} must be in [0, 1], got {value!r}")
     return p
@@ -148,12 +144,9 @@ class _FaultBase(gym.Wrapper[np.ndarray, np.ndarray, np.ndarray, np.ndarray]):
         """What reset returns for the env's first sample (unchanged by default)."""
         return obs, info
 
-    def _time(self, k: int) -> float:
-        return k * self._dt
-
     def _set_time(self, time: float) -> None:
         """The fault's time [s] and its first sample ``k0`` (``sample_index``)."""
-        self.time = _finite("time", time, nonneg=True)
+        self.time = check_number("time", time, nonneg=True)
         self.k0 = sample_index(self.time, self._dt)
 
 
@@ -263,10 +256,6 @@ class SensorDropout(MeasurementFault):
         super().__init__(env)
         self.windows = _windows(windows)
         self.probability = _probability("probability", probability)
-        self.n_dropped = 0
-
-    def _start_episode(self) -> None:
-        self.n_dropped = 0
 
     def _in_window(self, t: float) -> bool:
         if self.windows is None:
@@ -281,8 +270,7 @@ class SensorDropout(MeasurementFault):
         # One draw per sample, inside or outside the windows, so the dropout pattern
         # of a window does not depend on the windows before it.
         u = float(self.fault_rng.random())
-        dropped = self._in_window(self._time(k)) and u < self.probability
-        self.n_dropped += dropped
+        dropped = self._in_window(k * self._dt) and u < self.probability
         self._entries = {"dropout": dropped}
         return self._last if dropped else clean
 
@@ -353,14 +341,10 @@ class SensorSpikes(MeasurementFault):
     ) -> None:
         super().__init__(env)
         self.probability = _probability("probability", probability)
-        self.amplitude = _finite("amplitude", amplitude, nonneg=True)
+        self.amplitude = check_number("amplitude", amplitude, nonneg=True)
         self.spike_samples = frozenset(
-            int(round(_finite("times", t, nonneg=True) / self._dt)) for t in times
+            int(round(check_number("times", t, nonneg=True) / self._dt)) for t in times
         )
-        self.n_spikes = 0
-
-    def _start_episode(self) -> None:
-        self.n_spikes = 0
 
     def reading(self, k: int, clean: float) -> float:
         """``clean`` plus a spike on the samples that spike."""
@@ -371,7 +355,6 @@ class SensorSpikes(MeasurementFault):
                 spike = self.amplitude
             elif u < self.probability:
                 spike = self.amplitude if sign < 0.5 else -self.amplitude
-        self.n_spikes += spike != 0.0
         self._entries = {"spike": spike}
         return clean + spike
 
@@ -396,7 +379,7 @@ class MeasurementOffset(MeasurementFault):
         time: float = 30.0,
     ) -> None:
         super().__init__(env)
-        self.offset = _finite("offset", offset)
+        self.offset = check_number("offset", offset)
         self._set_time(time)
 
     def reading(self, k: int, clean: float) -> float:
@@ -456,7 +439,7 @@ class ValveDeadZone(_ValveFault):
         self, env: gym.Env[np.ndarray, np.ndarray], threshold: float = 0.3
     ) -> None:
         super().__init__(env)
-        self.threshold = _finite("threshold", threshold, nonneg=True)
+        self.threshold = check_number("threshold", threshold, nonneg=True)
         self._a_threshold = self.threshold / self._u_max
 
     def transform(self, a: float) -> tuple[float, bool]:
@@ -487,7 +470,7 @@ class ValveLimit(_ValveFault):
     ) -> None:
         super().__init__(env)
         u_max = self._u_max
-        self.limit = _finite("limit", limit)
+        self.limit = check_number("limit", limit)
         if not 0.0 < self.limit <= u_max:
             raise ValueError(f"limit must be in (0, u_max={u_max:g}] V, got {limit!r}")
         self._a_limit = self.limit / u_max

@@ -426,7 +426,7 @@ def test_dropout_window_with_probability_one_holds_the_last_reading():
             assert obs[1 : 1 + min(k - 18, 4)] * 0.1 == pytest.approx(held)
         else:
             assert info["measured_position"] == info["clean_measured_position"]
-    assert env.n_dropped == 20
+    assert sum(info["dropout"] for _, info in steps) == 20
 
 
 def test_dropout_probability_is_seeded_and_leaves_the_episode_alone():
@@ -464,14 +464,13 @@ def test_spikes_at_given_times_and_at_a_seeded_rate():
         d = info["measured_position"] - info["clean_measured_position"]
         assert d == pytest.approx(0.01 if k == 20 else 0.0, abs=1e-15)
         assert info["spike"] == (0.01 if k == 20 else 0.0)  # the spike added [m]
-    assert env.n_spikes == 1
+    assert sum(info["spike"] != 0.0 for _, info in steps) == 1
     env = SensorSpikes(gym.make("EHA-v0"), probability=0.1, amplitude=0.01)
     steps = _step_all(env, SMALL)
     d = np.array(
         [i["measured_position"] - i["clean_measured_position"] for _, i in steps]
     )
     np.testing.assert_allclose([i["spike"] for _, i in steps], d, rtol=0, atol=1e-15)
-    assert env.n_spikes == np.count_nonzero(d)
     assert set(np.round(d / 0.01, 9)) <= {-1.0, 0.0, 1.0}
     assert 60 <= np.count_nonzero(d) <= 140  # binomial(1000, 0.1): sd 9.5
     assert np.count_nonzero(d > 0) > 20 and np.count_nonzero(d < 0) > 20

@@ -2,12 +2,9 @@
 
 from __future__ import annotations
 
-import functools
-import inspect
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -22,7 +19,7 @@ from baselines.identification._validation import (
 )
 from eha_gym.core.arx_fit import arx_least_squares
 
-__all__ = ["ARXFit", "fit_arx", "fit_on_data"]
+__all__ = ["ARXFit", "fit_arx"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -276,62 +273,15 @@ def make_fit(
     return ARXFit(A, B, theta, residuals, N, d, V, sigma2, cov, se, *orders, method)
 
 
-def fit_on_data(kernel: Callable[..., ARXFit]) -> Callable[..., ARXFit]:
-    """The public fit ``f(y, u, na, nb, nk=1, *, start=None, **options)`` of a kernel.
-
-    Every fit of the ARX structure (least squares, IV, output error) takes the same
-    data, orders, delay and first row; they are declared here once. The public
-    function validates them (:func:`check_fit_data`), passes the :class:`FitData` to
-    ``kernel`` with the keyword options, and has the kernel's name, docstring and
-    options in its signature.
-
-    Parameters
-    ----------
-    kernel : callable
-        ``kernel(data: FitData, *, option=default, ...) -> ARXFit``.
-
-    Returns
-    -------
-    callable
-
-    Examples
-    --------
-    >>> @fit_on_data
-    ... def fit_mean(data, *, shift=0.0):
-    ...     return float(data.y[data.start :].mean()) + shift
-    >>> list(inspect.signature(fit_mean).parameters)
-    ['y', 'u', 'na', 'nb', 'nk', 'start', 'shift']
-    >>> fit_mean([1.0, 2.0, 3.0, 4.0, 5.0, 6.0], [0.0, 1.0] * 3, 1, 1, start=2, shift=1)
-    5.5
-    """
-    options = list(inspect.signature(kernel).parameters.values())[1:]
-
-    def fit(
-        y: ArrayLike,
-        u: ArrayLike,
-        na: int,
-        nb: int,
-        nk: int = 1,
-        *,
-        start: int | None = None,
-        **kwargs: Any,
-    ) -> ARXFit:
-        return kernel(check_fit_data(y, u, na, nb, nk, start), **kwargs)
-
-    shared = list(inspect.signature(fit).parameters.values())[:-1]
-    functools.update_wrapper(fit, kernel)
-    returns = inspect.signature(kernel).return_annotation
-    params = [*shared, *options]
-    fit.__signature__ = inspect.Signature(  # type: ignore[attr-defined]
-        params, return_annotation=returns
-    )
-    # update_wrapper copied the kernel's annotations (``data``): the public ones.
-    fit.__annotations__ = {p.name: p.annotation for p in params} | {"return": returns}
-    return fit
-
-
-@fit_on_data
-def fit_arx(data: FitData) -> ARXFit:
+def fit_arx(
+    y: ArrayLike,
+    u: ArrayLike,
+    na: int,
+    nb: int,
+    nk: int = 1,
+    *,
+    start: int | None = None,
+) -> ARXFit:
     r"""Least-squares estimate of an ARX model ``A(z^-1) y = B(z^-1) u + e``.
 
     Parameters
@@ -386,6 +336,7 @@ def fit_arx(data: FitData) -> ARXFit:
     >>> np.round(fit_arx(y, u, na=1, nb=1).theta, 6)
     array([-0.8,  0.5])
     """
+    data = check_fit_data(y, u, na, nb, nk, start)
     ls = arx_least_squares(data.y, data.u, data.na, data.nb, data.nk, data.start)
     if ls.rank < data.na + data.nb:
         raise ValueError(

@@ -25,7 +25,13 @@ from numpy.typing import ArrayLike
 from scipy import signal
 
 from baselines.identification._validation import FloatArray, as_int
-from baselines.identification.arx import ARXFit, FitData, fit_arx, fit_on_data, make_fit
+from baselines.identification.arx import (
+    ARXFit,
+    FitData,
+    check_fit_data,
+    fit_arx,
+    make_fit,
+)
 from eha_gym.core.arx_fit import arx_least_squares, arx_regressor
 
 __all__ = ["METHODS", "fit_iv", "fit_model", "simulation_error", "stable_denominator"]
@@ -112,8 +118,16 @@ def _iv_step(
     return np.asarray(np.linalg.solve(ZtPhi, ZtY) / scale, dtype=np.float64), Z
 
 
-@fit_on_data
-def fit_iv(data: FitData, *, iterations: int = 3) -> ARXFit:
+def fit_iv(
+    y: ArrayLike,
+    u: ArrayLike,
+    na: int,
+    nb: int,
+    nk: int = 1,
+    *,
+    start: int | None = None,
+    iterations: int = 3,
+) -> ARXFit:
     r"""Instrumental-variable estimate with instruments from a noise-free simulation.
 
     Parameters
@@ -169,6 +183,7 @@ def fit_iv(data: FitData, *, iterations: int = 3) -> ARXFit:
     >>> np.round(fit_arx(y, u, 1, 1).theta, 2), np.round(fit_iv(y, u, 1, 1).theta, 2)
     (array([-0.61,  0.5 ]), array([-0.8,  0.5]))
     """
+    data = check_fit_data(y, u, na, nb, nk, start)
     n_iter = as_int(iterations, "iterations", 1)
     ya, ua, k0 = data.y, data.u, data.start
     ls = arx_least_squares(ya, ua, data.na, data.nb, data.nk, k0)
