@@ -135,6 +135,11 @@ def env_spaces(config: EnvConfig) -> tuple[spaces.Box, spaces.Box]:
     return action, observation
 
 
+def _setting(name: str, doc: str) -> property:
+    """A read-only property of the env: its ``config.<name>``."""
+    return property(lambda self: getattr(self._config, name), doc=doc)
+
+
 class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
     """Position control of an electro-hydraulic actuator whose dynamics change.
 
@@ -220,50 +225,21 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         """The validated arguments, their defaults and what they resolve to."""
         return self._config
 
-    @property
-    def dt(self) -> float:
-        """Sampling time [s]."""
-        return self._config.dt
-
-    @property
-    def max_steps(self) -> int:
-        """Steps per episode (``duration / dt``)."""
-        return self._max_steps
-
-    @property
-    def u_max(self) -> float:
-        """Valve voltage at ``|a| = 1`` [V]."""
-        return self._u_max
-
-    @property
-    def position_limit(self) -> float:
-        """Safety bound of the true position [m]."""
-        return self._limit
-
-    @property
-    def measurement_noise_std(self) -> float:
-        """Std of the sensor noise [m]."""
-        return self._config.measurement_noise_std
-
-    @property
-    def reward_weights(self) -> RewardWeights:
-        """Weights of the per-step cost."""
-        return self._w
-
-    @property
-    def model_set(self) -> str:
-        """Reading of the paper's models."""
-        return self._config.model_set
-
-    @property
-    def plant(self) -> str:
-        """``"arx"`` or ``"physical"``."""
-        return self._config.plant
-
-    @property
-    def observation_layout(self) -> ObservationLayout:
-        """Where each quantity sits in the observation."""
-        return self._layout
+    dt = _setting("dt", "Sampling time [s].")
+    max_steps = _setting("max_steps", "Steps per episode (``duration / dt``).")
+    u_max = _setting("u_max", "Valve voltage at ``|a| = 1`` [V].")
+    position_limit = _setting(
+        "position_limit", "Safety bound of the true position [m]."
+    )
+    measurement_noise_std = _setting(
+        "measurement_noise_std", "Std of the sensor noise [m]."
+    )
+    reward_weights = _setting("reward_weights", "Weights of the per-step cost.")
+    model_set = _setting("model_set", "Reading of the paper's models.")
+    plant = _setting("plant", '``"arx"`` or ``"physical"``.')
+    observation_layout = _setting(
+        "observation_layout", "Where each quantity sits in the observation."
+    )
 
     def episode_spec(self, options: dict[str, Any] | None = None) -> tuple[Any, Any]:
         """The schedule spec and reference of an episode: ``config.episode_spec``."""
@@ -514,10 +490,7 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         self._log.append((y, ym, u, reward, cost))
         if self.render_mode == "human":
             self.render()
-        obs = buf[self._obs_index[k]]
-        if self._notice is not None:
-            obs = np.concatenate((obs, self._notice[k]))
-        return obs, reward, terminated, truncated, info
+        return self._obs(), reward, terminated, truncated, info
 
     def _raise_reset_needed(self) -> None:
         if self._k < 0:

@@ -87,8 +87,6 @@ class ARXPlant:
         Models and their start times.
     """
 
-    position_limits = (-np.inf, np.inf)
-
     def __init__(self, schedule: ModelSchedule) -> None:
         self.schedule = schedule
         self.dt = schedule.dt

@@ -293,7 +293,6 @@ class HydraulicPlant:
         self._h = self.dt / self.substeps
         self._schedule = normalise_schedule(schedule)
         p0 = self._schedule[0][1]
-        self.position_limits: tuple[float, float] = (0.0, p0.stroke)
         self.initial_position = float(initial_position)
         self._x0 = tuple(float(e) for e in initial_state(p0, initial_position))
         self._consts = [
@@ -330,20 +329,6 @@ class HydraulicPlant:
     def state(self) -> FloatArray:
         """Current state, shape (NX,) (a copy)."""
         return np.array(self._state, dtype=np.float64)
-
-    def _command(self, u: float) -> float:
-        """``u`` as a finite float (V), the sample counter advanced."""
-        uf = float(u)
-        if not math.isfinite(uf):
-            raise ValueError(f"u must be a finite valve voltage, got {u!r}")
-        self._k += 1
-        return uf
-
-    def _accept(self, st: tuple[float, ...], uf: float) -> None:
-        """Take ``st`` as the new state; FloatingPointError if it is not finite."""
-        if not math.isfinite(st[0] + st[1] + st[2] + st[3]):
-            raise FloatingPointError(f"non-finite plant state {st} after u={uf!r}")
-        self._state = st
 
     @property
     def params(self) -> HydraulicParams:
@@ -391,14 +376,19 @@ class HydraulicPlant:
 
     def step(self, u: float) -> float:
         """Apply ``u`` volts for one period; return the true position y(k+1), m."""
-        uf = self._command(u)
+        uf = float(u)
+        if not math.isfinite(uf):
+            raise ValueError(f"u must be a finite valve voltage, got {u!r}")
+        self._k += 1
         if len(self._schedule) > 1:
             self._index, self._cv = self._at(self._k * self.dt)
         c, vl, _ = self._cv
         st, impact, peak, pa, pb = physics.step(
             c, vl, self._state, uf, self.substeps, self._h
         )
-        self._accept(st, uf)
+        if not math.isfinite(st[0] + st[1] + st[2] + st[3]):
+            raise FloatingPointError(f"non-finite plant state {st} after u={uf!r}")
+        self._state = st
         self._pressures = (pa, pb)  # (those of the new state, a failure's too)
         self._check_failure(impact, peak)
         return st[0]

@@ -237,11 +237,15 @@ class ModelSchedule:
 
     entries: tuple[tuple[float, ARXModel], ...]
     # Derived from entries in __post_init__ (not arguments).
-    _models: tuple[ARXModel, ...] = field(init=False, repr=False)
-    _na: int = field(init=False, repr=False)
-    _nb: int = field(init=False, repr=False)
+    #: The models in order.
+    models: tuple[ARXModel, ...] = field(init=False, repr=False)
+    #: Largest ``A`` order in the schedule.
+    na: int = field(init=False, repr=False)
+    #: Largest ``B`` order in the schedule.
+    nb: int = field(init=False, repr=False)
+    #: Times of the changes (every entry after the first) [s].
+    change_times: tuple[float, ...] = field(init=False, repr=False)
     _changes: tuple[int, ...] = field(init=False, repr=False)
-    _times: tuple[float, ...] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         try:
@@ -276,11 +280,11 @@ class ModelSchedule:
         models = tuple(m for _, m in entries)
         dt = entries[0][1].dt
         derived = {
-            "_models": models,
-            "_na": max(m.na for m in models),
-            "_nb": max(m.nb for m in models),
+            "models": models,
+            "na": max(m.na for m in models),
+            "nb": max(m.nb for m in models),
+            "change_times": tuple(t for t, _ in entries[1:]),
             "_changes": tuple(sample_index(t, dt) for t, _ in entries[1:]),
-            "_times": tuple(t for t, _ in entries[1:]),
         }
         for key, value in derived.items():
             object.__setattr__(self, key, value)
@@ -289,26 +293,6 @@ class ModelSchedule:
     def dt(self) -> float:
         """Sampling time shared by the models [s]."""
         return self.entries[0][1].dt
-
-    @property
-    def models(self) -> tuple[ARXModel, ...]:
-        """The models in order."""
-        return self._models
-
-    @property
-    def change_times(self) -> tuple[float, ...]:
-        """Times of the changes (every entry after the first) [s]."""
-        return self._times
-
-    @property
-    def na(self) -> int:
-        """Largest ``A`` order in the schedule."""
-        return self._na
-
-    @property
-    def nb(self) -> int:
-        """Largest ``B`` order in the schedule."""
-        return self._nb
 
     def change_samples(self) -> tuple[int, ...]:
         """Sample indices of the changes (first ``k`` with ``k dt >= t``)."""
