@@ -223,19 +223,6 @@ class HydraulicVectorEnv(EHAVectorEnv):
         new, impact, peak, press = hyd.step_rows(
             self._constants(), key, self._x, u, self._substeps, self._h
         )
-        return self._take_step(w, u, key, new, impact, peak, press)
-
-    def _take_step(
-        self,
-        w: int,
-        u: np.ndarray,
-        key: np.ndarray,
-        new: np.ndarray,
-        impact: np.ndarray,
-        peak: np.ndarray,
-        press: np.ndarray,
-    ) -> np.ndarray:
-        """The kernel's results taken as the plants' step: state, failures, y(k)."""
         N = self.num_envs
         x = self._x
         pa, pb = press[:, 0], press[:, 1]

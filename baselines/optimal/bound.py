@@ -19,8 +19,6 @@ from eha_gym.core.config import as_reward_weights
 __all__ = ["clairvoyant_optimum", "env_polynomials"]
 
 
-#: Keywords of :func:`solve_tracking_qp` that :func:`clairvoyant_optimum` passes on;
-#: the plant, reference, weights and initial state always come from the env.
 def env_polynomials(env: Any) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """``env.plant_polynomials()`` as float64 arrays (ValueError: no ARX plant)."""
     try:

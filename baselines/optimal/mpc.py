@@ -134,9 +134,9 @@ class OracleMPCController:
             ``state``, unchanged.
         """
         obs, batched = self._check_observation(observation)
-        if episode_start is not None and bool(np.any(episode_start)):
-            self._start_episode()
-        elif self._models is None:
+        if self._models is None or (
+            episode_start is not None and bool(np.any(episode_start))
+        ):
             self._start_episode()
         assert self._models is not None
         A_full, B_full = self._models

@@ -91,6 +91,8 @@ __all__ = ["TrackingQPSolution", "solve_tracking_qp"]
 #: The env's default weights: the defaults of :func:`solve_tracking_qp`.
 _W0 = RewardWeights()
 
+#: Clarabel's tolerances (gaps and feasibility, scaled units).
+_TOL = 1e-9
 #: Largest accepted relative gap of the replay's cost to the solver's objective.
 _CONSISTENCY_RTOL = 1e-6
 
@@ -386,7 +388,6 @@ def _polish(
     c: NDArray[np.float64],
     x: NDArray[np.float64],
     H: int,
-    max_rounds: int = 20,
 ) -> NDArray[np.float64]:
     """Refine a solver's solution by an active-set step on its active bounds.
 
@@ -395,7 +396,8 @@ def _polish(
     then frees bounds whose multiplier has the wrong sign and fixes actions that
     leave the box, until the KKT conditions hold. Interior-point solutions sit
     ~sqrt(tol) inside a bound whose multiplier is ~0; this puts them on it. Returns
-    ``x`` unchanged when the refinement does not settle or does not improve on it.
+    ``x`` unchanged when the refinement does not settle (in 20 rounds) or does not
+    improve on it.
     """
     n = x.shape[0]
     a = x[:H]
@@ -408,7 +410,7 @@ def _polish(
     def objective(v: NDArray[np.float64]) -> float:
         return float(0.5 * v @ (Pcsr @ v) + q @ v)
 
-    for _ in range(max_rounds):
+    for _ in range(20):
         fixed = np.zeros(n, dtype=bool)
         fixed[:H] = hi | lo
         xs = np.zeros(n)
@@ -442,9 +444,7 @@ def _polish(
     return x
 
 
-def _solve_sparse(
-    p: _Problem, tol: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64], str]:
+def _solve_sparse(p: _Problem) -> tuple[NDArray[np.float64], NDArray[np.float64], str]:
     """Solve the sparse QP in (a, z = y / error_scale) by Clarabel: a, z, status."""
     A, B, r, y_past, u_past, a_prev, u_max, w = p
     H = r.shape[0]
@@ -465,9 +465,9 @@ def _solve_sparse(
     bcl = np.concatenate([c, np.ones(H), np.ones(H)])
     settings = clarabel.DefaultSettings()
     settings.verbose = False
-    settings.tol_gap_abs = tol
-    settings.tol_gap_rel = tol
-    settings.tol_feas = tol
+    settings.tol_gap_abs = _TOL
+    settings.tol_gap_rel = _TOL
+    settings.tol_feas = _TOL
     settings.max_iter = 500
     cones = [clarabel.ZeroConeT(H), clarabel.NonnegativeConeT(2 * H)]
     sol = clarabel.DefaultSolver(
@@ -502,7 +502,6 @@ def solve_tracking_qp(
     y_past: ArrayLike | None = None,
     u_past: ArrayLike | None = None,
     a_prev: float = 0.0,
-    tol: float = 1e-9,
 ) -> TrackingQPSolution:
     r"""Minimise the env's tracking cost over a horizon, knowing plant and reference.
 
@@ -525,8 +524,6 @@ def solve_tracking_qp(
         values); zeros if omitted.
     a_prev : float, default 0.0
         ``a_{k0-1}`` for the first action-rate term.
-    tol : float, default 1e-9
-        Solver tolerance (scaled units).
 
     Returns
     -------
@@ -545,10 +542,8 @@ def solve_tracking_qp(
                        action_rate_weight)  # fmt: skip
     if not np.isfinite(a_prev):
         raise ValueError(f"a_prev must be finite, got {a_prev!r}")
-    if not (np.isfinite(tol) and tol > 0):
-        raise ValueError(f"tol must be finite and > 0, got {tol!r}")
     p = _Problem(A, B, r, yp, up, float(a_prev), float(u_max), w)
-    a, z, status = _solve_sparse(p, tol)
+    a, z, status = _solve_sparse(p)
     return _replay(p, a, z, status, "clarabel")
 
 

@@ -50,16 +50,6 @@ def _check_positive(name: str, value: Any) -> float:
     return v
 
 
-def _check_fields(
-    ref: Any, *, finite: tuple[str, ...] = (), positive: tuple[str, ...] = ()
-) -> None:
-    """Check that ``ref``'s fields ``finite`` are finite and ``positive`` are > 0."""
-    for name in finite:
-        _check_finite(name, getattr(ref, name))
-    for name in positive:
-        _check_positive(name, getattr(ref, name))
-
-
 class Reference(ABC):
     """Base class: a reference signal sampled at ``dt``."""
 
@@ -70,7 +60,10 @@ class Reference(ABC):
     _positive_fields: ClassVar[tuple[str, ...]] = ()
 
     def __post_init__(self) -> None:
-        _check_fields(self, finite=self._finite_fields, positive=self._positive_fields)
+        for name in self._finite_fields:
+            _check_finite(name, getattr(self, name))
+        for name in self._positive_fields:
+            _check_positive(name, getattr(self, name))
 
     @abstractmethod
     def _sample(self, n: int, dt: float, rng: np.random.Generator) -> np.ndarray: ...
