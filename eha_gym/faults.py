@@ -428,11 +428,8 @@ class ValveDeadZone(_ValveFault):
 
     Notes
     -----
-    ``u_applied = 0`` if ``|sat(u)| < threshold`` else ``sat(u)``. The wrapper
-    changes the action before the env steps, so the plant, the observation's action
-    history, ``info["valve_voltage"]`` and the reward's action terms all see the
-    applied voltage (the env records what it receives). ``info["commanded_voltage"]``
-    is what the agent asked for.
+    ``u_applied = 0`` if ``|sat(u)| < threshold`` else ``sat(u)`` (what the env
+    records: see the module docstring).
     """
 
     def __init__(

@@ -238,16 +238,8 @@ def _simulate(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Run the ARX recursion; optionally re-derive each action to hit ``targets``.
 
-    Each output is computed by :func:`eha_gym.core.dynamics.arx_output`, the env's own
-    plant function, with the same arguments the env passes, so a replay of the
-    returned voltages through the env reproduces the returned positions bit for bit
-    (even through an open-loop unstable segment, where any other summation order
-    would diverge).
-
-    With ``targets`` given, step ``j``'s action is re-derived from the position the
-    solver planned, ``a_j = (targets[j] - free_j) / (b_1(j) u_max)`` (then rounded to
-    float32 and clipped to [-1, 1]): a deadbeat correction that keeps the
-    replay on the optimal trajectory.
+    Through :func:`eha_gym.core.dynamics.arx_output` with the env's arguments; the
+    deadbeat re-derivation with ``targets``: see the module's Notes.
 
     Returns positions (m), actions and voltages (V), each of shape (H,).
     """

@@ -412,9 +412,7 @@ class EnvConfig:
         if self.plant == "physical":
             from eha_gym.core.hydraulics import DEFAULT_SUBSTEPS, env_schedule
 
-            entries, models = env_schedule(
-                schedule, self._change_time(change_time), self.duration
-            )
+            entries, models = env_schedule(schedule, self._change_time(change_time))
             n = DEFAULT_SUBSTEPS if self.substeps is None else self.substeps
             return PhysicalSchedule(tuple(entries), models, n)
         if schedule is None:

@@ -70,7 +70,7 @@ class HydraulicParams:
     """Parameters of the v1 rig (SI units; ranges in :data:`RANGES`).
 
     Each default's source and stated range is in the parameter table of
-    ``docs/PHYSICAL.md``.
+    ``docs/PHYSICAL.md`` (the defaults' sources and their measured effects).
 
     Raises
     ------
@@ -96,44 +96,31 @@ class HydraulicParams:
     stroke: float = 0.150
     """Stroke L, m (paper); the stops are at 0 and L."""
     dead_volume_a: float = 8.0e-5
-    """Cap-side volume at y = 0 (valve manifold, ~0.6 m of 1/2-inch hose at
-    1.27e-4 m^3/m, cylinder port), m^3."""
+    """Cap-side volume at y = 0 (manifold, hose, cylinder port), m^3."""
     dead_volume_b: float = 8.0e-5
     """Rod-side volume at y = L, m^3 (as the cap side)."""
     bulk_modulus: float = 1.0e9
-    """Bulk modulus of oil and hose walls, air excluded, Pa. Mineral oil ISO VG 46:
-    1.4-1.8e9; hoses lower the effective value (Merritt sec. 2.6; Jelali & Kroll:
-    0.7-1.4e9)."""
+    """Bulk modulus of oil and hose walls, air excluded, Pa."""
     air_fraction: float = 0.005
-    """Free (entrained) air, volume fraction at atmospheric pressure, -. A bled
-    system: 0.1-1 %; a badly bled or foaming one: up to 10 %."""
+    """Free (entrained) air, volume fraction at atmospheric pressure, -."""
     vapour_pressure: float = 2.0e3
     """Absolute pressure floor (vapour / air release pressure of mineral oil), Pa."""
     mass: float = 100.0
-    """Moving mass (piston, rod, the load on top of the rod), kg. The paper gives
-    none; a 40 mm piston with a 25 mm rod weighs ~2.5 kg, the rest is the load.
-    100 kg is the load whose weight balances the area ratio at 40 bar,
-    ``M g = (A_a - A_b) P_s / 2``: extension and retraction then have equal gains
-    and a zero-lap valve holds the rod at null. A lighter load makes the rig
-    asymmetric (retraction 20 % slower at 20 kg) and the open-loop fit of a linear
-    model collapses (``docs/PHYSICAL.md``)."""
+    """Moving mass (piston, rod, the load on top of the rod), kg: the load whose
+    weight balances the area ratio at 40 bar, ``M g = (A_a - A_b) P_s / 2``."""
     gravity: float = 9.81
     """Gravity along the rod (vertical rig, load on top: Fig. 1), m/s^2."""
     viscous_friction: float = 1500.0
-    """Viscous friction B, N s/m (Jelali & Kroll: 10^2-10^4 for small cylinders;
-    seal friction of a 40 mm piston rises ~1-3 kN per m/s). It must exceed the
-    Stribeck curve's steepest negative slope (1.3 kN s/m here), or the hydraulic
-    mode self-excites at low speed (stick-slip)."""
+    """Viscous friction B, N s/m; above the Stribeck curve's steepest negative slope
+    (1.3 kN s/m here), else the rod sticks and slips at low speed."""
     coulomb_friction: float = 60.0
-    """Coulomb (sliding) friction F_c, N (seal makers: 30-150 N for a 40 mm
-    piston + 25 mm rod seal at 40 bar)."""
+    """Coulomb (sliding) friction F_c, N."""
     static_friction: float = 75.0
     """Breakaway (static) friction F_s >= F_c, N (typically 1.2-2 F_c)."""
     stribeck_velocity: float = 1.0e-2
     """Stribeck velocity v_s, m/s (1-20 mm/s for hydraulic seals)."""
     friction_velocity: float = 2.0e-4
-    """Velocity v_eps of the tanh regularisation of the friction sign, m/s: below
-    breakaway the rod creeps at < v_eps (the stick phase)."""
+    """Velocity v_eps of the tanh regularisation of the friction sign, m/s."""
     load_force: float = 0.0
     """External force on the rod, positive pushing it in, N (disturbance)."""
     supply_pressure: float = 4.0e6
@@ -141,36 +128,26 @@ class HydraulicParams:
     tank_pressure: float = 0.0
     """Return-line pressure P_t, Pa gauge."""
     pump_flow: float = 6.0e-4
-    """Fixed-displacement pump delivery, m^3/s (36 L/min, above the valve's
-    full-open demand of ~28 L/min: no limit nominally). The P-edges together
-    cannot pass more."""
+    """Fixed-displacement pump delivery, m^3/s: the most the P-edges together pass."""
     rated_flow: float = 2.667e-4
-    """Flow of one fully open edge at ``rated_pressure_drop``, m^3/s: 16 L/min at
-    10 bar (NG6 proportional valve flow classes 8/16/32 L/min at 10 bar per edge,
-    i.e. 30 L/min at 35 bar per edge)."""
+    """Flow of one fully open edge at ``rated_pressure_drop``, m^3/s (16 L/min)."""
     rated_pressure_drop: float = 1.0e6
     """Pressure drop per edge at which ``rated_flow`` is rated, Pa."""
     pressure_smoothing: float = 5.0e4
     """Pressure scale delta of the regularised square root (laminar below), Pa."""
     null_leakage: float = 5.0e-13
-    """Laminar leakage conductance of each metering edge at null, m^3/(s Pa):
-    0.3 L/min P->T at 100 bar (data sheets: 0.1-0.6 L/min for NG6 zero-lap)."""
+    """Laminar leakage conductance of each metering edge at null, m^3/(s Pa)."""
     lap: float = 0.0
-    """Spool lap, normalised travel: > 0 overlap (dead band ``lap u_rated`` V),
-    < 0 underlap. Zero-lap servo spool by default."""
+    """Spool lap, normalised travel: > 0 overlap (dead band ``lap u_rated`` V)."""
     null_shift: float = 0.0
     """Valve null shift, V: the command at which the spool is centred."""
     hysteresis: float = 0.002
-    """Hysteresis width, fraction of full command (data sheets: < 0.1-0.5 % with
-    spool position feedback; a valve without it is worse, up to a few %)."""
+    """Hysteresis width, fraction of full command."""
     valve_time_constant: float = 0.05
-    """First-order time constant of the spool's response, s: a direct-operated
-    proportional valve without spool-position feedback (spring-centred spool,
-    current-controlled solenoid), 0-95 % in 150 ms, the slow end of such valves'
-    50-150 ms step response (with spool-position feedback: 10-30 ms, tau 3-15 ms)."""
+    """First-order time constant of the spool's response, s (a proportional valve
+    without spool-position feedback)."""
     spool_rate_limit: float = 100.0
-    """Maximum spool speed, full strokes per second, 1/s (solenoid force limit);
-    nominally above what the lag asks (2 / tau = 40 1/s)."""
+    """Maximum spool speed, full strokes per second, 1/s (solenoid force limit)."""
     rated_voltage: float = 10.0
     """Command for full spool stroke, V (+-10 V card input)."""
     internal_leakage: float = 1.0e-13
@@ -178,18 +155,15 @@ class HydraulicParams:
     relief_pressure: float = 8.0e6
     """Cracking pressure difference of the cross-port relief valves, Pa."""
     relief_conductance: float = 3.0e-10
-    """Relief flow per Pa above cracking, m^3/(s Pa) (20 L/min at 11 bar
-    override)."""
+    """Relief flow per Pa above cracking, m^3/(s Pa)."""
     stop_stiffness: float = 2.0e7
     """Contact stiffness of the end stops (cylinder head and mounting), N/m."""
     stop_damping: float = 1.0e4
     """Contact damping of the end stops, N s/m."""
     max_impact_velocity: float = 0.2
-    """Largest speed at which the piston may hit a stop, m/s (catalogues of
-    cylinders without end cushioning: 0.1-0.3 m/s); faster ends the episode."""
+    """Fastest allowed impact of the piston on a stop, m/s; faster ends the episode."""
     pressure_rating: float = 1.6e7
-    """Nominal pressure of the cylinder, Pa (ISO 6020/2: 160 bar); above it the
-    episode ends."""
+    """Nominal pressure of the cylinder, Pa; above it the episode ends."""
     sensor_bias: float = 0.0
     """Position sensor offset, m."""
     sensor_drift: float = 0.0
@@ -200,10 +174,7 @@ class HydraulicParams:
     """Position sensor quantisation step, m (0: none; 12 bits over 0.2 m: 5e-5)."""
     sensor_time_constant: float = 0.022
     """Time constant of the first-order analogue anti-aliasing filter in front of
-    the position sampling, s (0: none): a corner at 7.2 Hz (bench practice for
-    20 Hz sampling: none, or a corner at 5-10 Hz, tau 16-32 ms). Inside that range
-    0.022 s keeps the filter's identified pole apart from the valve's (at 0.032 s
-    the two merge into a complex pair on 4 of seeds 0-9 at 50 um noise)."""
+    the position sampling, s (0: none)."""
 
     @property
     def piston_area(self) -> float:

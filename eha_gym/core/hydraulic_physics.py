@@ -95,16 +95,13 @@ NX = 7
 
 DEFAULT_SUBSTEPS = 8
 """ROS2 sub-steps per 50 ms control period (6.25 ms), each error-controlled
-(:func:`period`). Against 400 sub-steps, +-10 V episodes that hit and leave the
-stops are within 0.1 mm and 1 bar at the samples (tested)."""
+(:func:`period`); their accuracy: docs/PHYSICAL.md ("Numerics")."""
 
 MAX_DEPTH = 8
 """Deepest halving of a sub-step by the error control (``h / 256``)."""
 
 TOL_Y = 3e-5
-"""Local error tolerance of the rod position per step, m (with :data:`TOL_V` and
-:data:`TOL_P`: +-10 V episodes within 0.051 mm and 0.85 bar of 400 sub-steps; with
-``TOL_P`` twice as loose, 0.082 mm and 1.93 bar, too close to 0.1 mm and 2 bar)."""
+"""Local error tolerance of the rod position per step, m."""
 
 TOL_V = 3e-2
 """Local error tolerance of the rod velocity per step, m/s."""

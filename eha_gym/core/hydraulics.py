@@ -510,7 +510,7 @@ def default_schedule() -> list[tuple[float, HydraulicParams, float]]:
 
 
 def env_schedule(
-    schedule: Any, change_time: Any, duration: float, dt: float = 0.05
+    schedule: Any, change_time: float | None, dt: float = 0.05
 ) -> tuple[list[Any], Any]:
     """The env's physical schedule for ``EHA-Physical-v1`` and its reference models.
 
@@ -520,9 +520,8 @@ def env_schedule(
         None: :func:`default_schedule` (its change at ``change_time``; none if
         ``change_time`` is None).
     change_time : float or None
-        Time of the default change, s (only with ``schedule=None``).
-    duration : float
-        Episode length, s (the change must fall inside).
+        Time of the default change, s (only with ``schedule=None``; checked to lie
+        inside the episode by :class:`~eha_gym.core.config.EnvConfig`).
     dt : float
         Sampling period, s.
 
@@ -538,13 +537,7 @@ def env_schedule(
         if change_time is None:
             entries = entries[:1]
         else:
-            t = float(change_time)
-            if not (math.isfinite(t) and 0.0 < t < duration):
-                raise ValueError(
-                    f"change time {change_time!r} s lies outside the episode "
-                    f"(0, {duration}) s"
-                )
-            entries = [entries[0], (t, entries[1][1], 0.0)]
+            entries = [entries[0], (float(change_time), entries[1][1], 0.0)]
     else:
         entries = normalise_schedule(schedule)
     label = "identified ARX of the v1 rig at t={:g} s"
