@@ -87,7 +87,7 @@ def _check_vector_args(
             f"EHAVectorEnv does not render; got render_mode={render_mode!r} "
             "(render a single EHAEnv instead)"
         )
-    plant = env_kwargs.get("plant", "arx")
+    plant = env_kwargs["plant"]
     if plant == plant_ok:
         return mode
     if plant_ok != "arx":
@@ -95,12 +95,10 @@ def _check_vector_args(
             f"this vector env steps plant={plant_ok!r}, got plant={plant!r} "
             "(use EHAVectorEnv for ARX plants)"
         )
-    if plant != "arx":
-        raise ValueError(
-            f"EHAVectorEnv steps ARX plants only, got plant={plant!r} (use "
-            "gym.make_vec(..., vectorization_mode='sync') for other plants)"
-        )
-    return mode
+    raise ValueError(
+        f"EHAVectorEnv steps ARX plants only, got plant={plant!r} (use "
+        "gym.make_vec(..., vectorization_mode='sync') for other plants)"
+    )
 
 
 class _StepResult(NamedTuple):
@@ -192,14 +190,6 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
         schedule whose orders differ from the first one's.
     UnknownKeywordError
         (a TypeError) for a keyword the single env does not know.
-
-    Notes
-    -----
-    State is kept as arrays over envs (histories as time-major streams read in place,
-    the coefficients in force, per-episode reference and noise tables), so a step is a
-    fixed number of numpy calls whatever ``N`` (docs/SPEED.md); only the envs being
-    reset with a callable schedule or a random reference loop in Python (one draw
-    each).
 
     Examples
     --------

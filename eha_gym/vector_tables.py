@@ -270,11 +270,6 @@ class EpisodeTables:
         """``_coef`` changed: what is derived from it is found again when needed."""
         self._theta_info = self._arx_coef = None
 
-    def _shared_coefficients(self) -> bool:
-        """Whether every env's coefficients are env 0's, bit for bit."""
-        bits = self._coef.view(np.int64)
-        return bool(_count(bits == bits[:, :1]) == bits.size)
-
     def _arx_coefficients(self) -> tuple[Any, Any]:
         """The ``(a, b)`` arguments of :func:`arx_output` for the coefficients now.
 
@@ -284,7 +279,8 @@ class EpisodeTables:
         every write of ``_coef`` (once per change or reset of an env past one).
         """
         coef, na = self._coef, self.na
-        if self._shared_coefficients():
+        bits = coef.view(np.int64)
+        if _count(bits == bits[:, :1]) == bits.size:
             first = coef[:, 0].tolist()
             return first[:na], first[na:]
         return coef[:na], coef[na:]

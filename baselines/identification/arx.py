@@ -185,24 +185,9 @@ def check_fit_data(
 ) -> FitData:
     """Validate the data, orders and first row of an ARX-structure fit.
 
-    Parameters
-    ----------
-    y, u : array_like, shape (N_data,)
-        Output and input.
-    na, nb, nk : int
-        ``na >= 0``, ``nb >= 1``, ``nk >= 0``.
-    start : int or None
-        First regression row; default and minimum ``max(na, nb + nk - 1)``.
-
-    Returns
-    -------
-    FitData
-
-    Raises
-    ------
-    ValueError
-        If the lengths differ, a value is not finite, an order is out of range,
-        ``start`` is too small, or there are no more rows than parameters.
+    ``na >= 0``, ``nb >= 1``, ``nk >= 0``; ``start`` defaults to (and must be at
+    least) ``max(na, nb + nk - 1)``, and there must be more rows than parameters.
+    ValueError otherwise, naming the bad value.
     """
     ya = as_signal(y, "y")
     ua = as_signal(u, "u")
@@ -234,27 +219,9 @@ def make_fit(
 ) -> ARXFit:
     """Assemble a read-only :class:`ARXFit` from an estimate.
 
-    Parameters
-    ----------
-    data : FitData
-        Orders and first row of the fit.
-    theta : ndarray, shape (d,)
-        ``[a_1..a_na, b_1..b_nb]``.
-    residuals : ndarray, shape (N,)
-        The errors the loss is computed from.
-    inv_gram : ndarray, shape (d, d)
-        ``covariance / sigma^2`` (e.g. ``(Phi' Phi)^-1`` for least squares), or
-        that of the column-scaled problem when ``scale`` is given.
-    method : str
-        ``"arx"`` or ``"iv"``.
-    scale : ndarray, shape (d,), optional
-        Column scaling: ``covariance = sigma^2 inv_gram / (scale scale')``.
-
-    Returns
-    -------
-    ARXFit
-        With ``loss = mean(residuals^2)``, ``sigma^2 = loss N / (N - d)`` and
-        ``covariance = sigma^2 inv_gram`` (symmetrised).
+    ``loss = mean(residuals^2)``, ``sigma^2 = loss N / (N - d)`` and ``covariance =
+    sigma^2 inv_gram`` (symmetrised; divided by ``scale scale'`` where ``inv_gram`` is
+    that of the column-scaled problem).
     """
     N, d = residuals.size, theta.size
     V = float(np.mean(residuals**2))

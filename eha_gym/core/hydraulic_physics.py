@@ -120,19 +120,19 @@ GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 FloatArray = NDArray[np.float64]
 
 
-def _as_state(x: ArrayLike, nx: int, name: str = "x") -> FloatArray:
-    """``x`` as a finite float array of shape ``(..., nx)``; ValueError otherwise."""
+def _as_state(x: ArrayLike) -> FloatArray:
+    """``x`` as a finite float array of shape ``(..., NX)``; ValueError otherwise."""
     arr = np.asarray(x, dtype=np.float64)
-    if arr.ndim < 1 or arr.shape[-1] != nx:
-        raise ValueError(f"{name} must have shape (..., {nx}), got {arr.shape}")
+    if arr.ndim < 1 or arr.shape[-1] != NX:
+        raise ValueError(f"x must have shape (..., {NX}), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {arr!r}")
+        raise ValueError(f"x must be finite, got {arr!r}")
     return arr
 
 
-def _batch_inputs(x: ArrayLike, u: ArrayLike, nx: int) -> tuple[FloatArray, FloatArray]:
-    """States ``x`` (..., nx) and commands ``u`` broadcast to ``x[..., 0]``, checked."""
-    xa = _as_state(x, nx)
+def _batch_inputs(x: ArrayLike, u: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """States ``x`` (..., NX) and commands ``u`` broadcast to ``x[..., 0]``, checked."""
+    xa = _as_state(x)
     ua = np.asarray(u, dtype=np.float64)
     if not np.all(np.isfinite(ua)):
         raise ValueError(f"u must be finite, got {ua!r}")
@@ -145,14 +145,14 @@ def _batch_inputs(x: ArrayLike, u: ArrayLike, nx: int) -> tuple[FloatArray, Floa
     return xa, ua
 
 
-def _param_list(params: Any, kind: type) -> list[Any]:
-    """``[params]`` if a ``kind``, else ``list(params)`` (non-empty, all ``kind``)."""
-    if isinstance(params, kind):
+def _param_list(params: Any) -> list[HydraulicParams]:
+    """``[params]`` or ``list(params)`` (non-empty, all HydraulicParams)."""
+    if isinstance(params, HydraulicParams):
         return [params]
     plist = list(params)
-    if not plist or not all(isinstance(p, kind) for p in plist):
+    if not plist or not all(isinstance(p, HydraulicParams) for p in plist):
         raise ValueError(
-            f"params must be a {kind.__name__} or a non-empty sequence of them, "
+            "params must be a HydraulicParams or a non-empty sequence of them, "
             f"got {params!r}"
         )
     return plist
@@ -857,10 +857,10 @@ def step_batch(
     True
     """
     check_substeps(dt, substeps)
-    xa, ua = _batch_inputs(x, u, NX)
+    xa, ua = _batch_inputs(x, u)
     lead = xa.shape[:-1]
     N = math.prod(lead)
-    plist = _param_list(params, HydraulicParams)
+    plist = _param_list(params)
     if len(plist) not in (1, N):
         raise ValueError(
             f"params must be one set or {N} (one per row), got {len(plist)}"
@@ -880,7 +880,7 @@ def chamber_pressures(params: HydraulicParams, x: ArrayLike) -> np.ndarray:
         If ``x`` is not finite or not of shape (..., 7).
     """
     c = coefficients(params)
-    xa = _as_state(x, NX)
+    xa = _as_state(x)
     flat = xa.reshape(-1, NX).tolist()
     out = np.empty((len(flat), 2))
     for j, xj in enumerate(flat):

@@ -293,7 +293,6 @@ class HydraulicPlant:
         self._h = self.dt / self.substeps
         self._schedule = normalise_schedule(schedule)
         p0 = self._schedule[0][1]
-        self.initial_position = float(initial_position)
         self._x0 = tuple(float(e) for e in initial_state(p0, initial_position))
         self._consts = [
             (coefficients(p), valve(p), _sensor(p)) for _, p, _ in self._schedule
