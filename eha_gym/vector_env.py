@@ -33,17 +33,6 @@ __all__ = ["EHAVectorEnv"]
 
 #: Rows of the history streams beyond the history itself (see EHAVectorEnv.__init__).
 _SPARE_ROWS = 16
-#: Info keys present for every env on every reset and step.
-_INFO_KEYS = (
-    "time",
-    "reference",
-    "position",
-    "measured_position",
-    "valve_voltage",
-    "saturated",
-    "theta",
-)
-_MASK_KEYS = tuple(f"_{key}" for key in _INFO_KEYS)
 #: Number of True entries of a bool array: 3x faster than .any()/.all() for small N.
 _count = np.count_nonzero
 #: The smallest and largest entry of an array (NaN if it has one), without the
@@ -736,8 +725,8 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
             "saturated": self._saturated,
             "theta": theta,
         }
-        for key in _MASK_KEYS:
-            info[key] = true.copy()
+        for key in tuple(info):  # reported by every env
+            info["_" + key] = true.copy()
         m = self._cost_mask
         # A step's cost; a reset has none, as in the single env (nor has an env
         # reset by this step: Gymnasium leaves out a key that no env reports).

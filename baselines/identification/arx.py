@@ -134,10 +134,7 @@ class ARXFit:
         out = np.empty_like(ua)
         out[:m] = y0a
         if m < ua.size:
-            zi = signal.lfiltic(
-                self.B, self.A, y0a[::-1][: self.na], ua[:m][::-1][: self.B.size - 1]
-            )
-            out[m:] = signal.lfilter(self.B, self.A, ua[m:], zi=zi)[0]
+            out[m:] = continue_simulation(self.A, self.B, ua, y0a)
         return out
 
     def fit_percent(self, y: ArrayLike, u: ArrayLike) -> float:
@@ -167,6 +164,15 @@ class ARXFit:
         if not np.all(np.isfinite(yhat[k0:])):
             return -math.inf  # the model's simulation diverges (an unstable fit)
         return criteria.fit_percent(ya[k0:], yhat[k0:])
+
+
+def continue_simulation(
+    A: FloatArray, B: FloatArray, u: FloatArray, y0: FloatArray
+) -> FloatArray:
+    """``y_s(k)`` of ``A y_s = B u`` for ``k >= len(y0)``, from the data's past."""
+    m = y0.size
+    zi = signal.lfiltic(B, A, y0[::-1][: A.size - 1], u[:m][::-1][: B.size - 1])
+    return np.asarray(signal.lfilter(B, A, u[m:], zi=zi)[0], dtype=np.float64)
 
 
 class FitData(NamedTuple):

@@ -29,6 +29,7 @@ from baselines.identification.arx import (
     ARXFit,
     FitData,
     check_fit_data,
+    continue_simulation,
     fit_arx,
     make_fit,
 )
@@ -89,14 +90,10 @@ def simulation_error(
     Returns
     -------
     ndarray, shape (N - start,)
-        ``y(k) - y_s(k)`` with
-        :math:`y_s(k) = -\sum_i a_i y_s(k-i) + \sum_j b_j u(k - n_k - j + 1)`.
     """
     A = np.concatenate(([1.0], theta[:na]))
     B = np.concatenate((np.zeros(nk), theta[na:]))
-    zi = signal.lfiltic(B, A, y[:start][::-1][:na], u[:start][::-1][: B.size - 1])
-    ys = signal.lfilter(B, A, u[start:], zi=zi)[0]
-    return np.asarray(y[start:] - ys, dtype=np.float64)
+    return np.asarray(y[start:] - continue_simulation(A, B, u, y[:start]))
 
 
 def _iv_step(
@@ -166,10 +163,7 @@ def fit_iv(
 
     ``z`` depends on ``u`` only, so for an open-loop ``u`` independent of the
     noise the estimate is consistent for any noise colour (Soderstrom and Stoica,
-    Sec. 8.2; in the closed
-    loop of the identification experiment the noise reaches ``u`` through the
-    30 V/m feedback: 1.5 mV against the 0.7 V excitation). Columns are scaled to
-    unit norm before the solve.
+    Sec. 8.2). Columns are scaled to unit norm before the solve.
 
     Examples
     --------

@@ -92,30 +92,20 @@ def clairvoyant_optimum(
     """
     e = copy.deepcopy(getattr(env, "unwrapped", env))
     e.reset(seed=seed, options=options)
-    A, B, ref = _episode_rows(e)
-    y_past, u_past = e.initial_history()
-    w = as_reward_weights(e.reward_weights)
-    sol = solve_tracking_qp(A, B, ref, u_max=float(e.u_max), **asdict(w),
-                            y_past=y_past, u_past=u_past, a_prev=0.0)  # fmt: skip
-    _check_within_limit(sol, getattr(e, "position_limit", None))
-    return sol
-
-
-def _episode_rows(env: Any) -> tuple[NDArray[np.float64], ...]:
-    """``A[1:N+1]``, ``B[1:N+1]``, ``reference_array[1:N+1]`` of a reset env."""
-    A, B = env_polynomials(env)
-    N = int(env.max_steps)
-    ref = np.asarray(env.reference_array, dtype=np.float64)
+    A, B = env_polynomials(e)
+    N = int(e.max_steps)
+    ref = np.asarray(e.reference_array, dtype=np.float64)
     if A.shape[0] < N + 1 or B.shape[0] < N + 1 or ref.shape[0] < N + 1:
         raise ValueError(
             f"env must provide N + 1 = {N + 1} model rows and reference samples, got "
             f"A {A.shape}, B {B.shape}, reference_array {ref.shape}"
         )
-    return A[1 : N + 1], B[1 : N + 1], ref[1 : N + 1]
-
-
-def _check_within_limit(sol: TrackingQPSolution, limit: float | None) -> None:
-    """RuntimeError if the optimal trajectory leaves the env's safety bound."""
+    y_past, u_past = e.initial_history()
+    w = as_reward_weights(e.reward_weights)
+    sol = solve_tracking_qp(A[1 : N + 1], B[1 : N + 1], ref[1 : N + 1],
+                            u_max=float(e.u_max), **asdict(w), y_past=y_past,
+                            u_past=u_past, a_prev=0.0)  # fmt: skip
+    limit = getattr(e, "position_limit", None)
     peak = float(np.max(np.abs(sol.positions)))
     if limit is not None and peak > float(limit):
         raise RuntimeError(
@@ -123,3 +113,4 @@ def _check_within_limit(sol: TrackingQPSolution, limit: float | None) -> None:
             f"position_limit {limit} m: the episode would terminate and the bound "
             "does not apply"
         )
+    return sol

@@ -103,8 +103,7 @@ def arx_least_squares(
         Append a column of ones (the estimate then ends with the offset ``c0``).
     column_scaling : bool, default True
         Divide each column by its norm before ``np.linalg.lstsq`` and scale the
-        solution back (b_i ~ 1e-2 against a_i ~ 1 on this plant: the condition
-        number of the physical plant's regressor falls from 1.0e4 to 1.4e3).
+        solution back (``b_i ~ 1e-2`` against ``a_i ~ 1`` on this plant).
 
     Returns
     -------
