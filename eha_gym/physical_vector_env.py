@@ -220,8 +220,11 @@ class HydraulicVectorEnv(EHAVectorEnv):
         or an overpressure ends the episode with that reason.
         """
         key = self._key = self._records_now()
+        tab = self._const_tab
+        if tab is None:  # the records' constants, one row each (table's)
+            tab = self._const_tab = np.ascontiguousarray(self._const_rows, np.float64)
         new, impact, peak, press = hyd.step_rows(
-            self._constants(), key, self._x, u, self._substeps, self._h
+            tab, key, self._x, u, self._substeps, self._h
         )
         N = self.num_envs
         x = self._x
@@ -250,12 +253,6 @@ class HydraulicVectorEnv(EHAVectorEnv):
         self._plant_hist[w, 1] = u
         self._plant_hist[w, 0] = y
         return y
-
-    def _constants(self) -> np.ndarray:
-        """The records' constants, one row each (``hydraulic_physics.table``'s)."""
-        if self._const_tab is None:
-            self._const_tab = np.ascontiguousarray(self._const_rows, dtype=np.float64)
-        return self._const_tab
 
     def _measure(self, y: np.ndarray, k: np.ndarray) -> np.ndarray:
         """The sensor's reading of ``y + noise(k)`` (fresh)."""

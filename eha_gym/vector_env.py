@@ -164,12 +164,8 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
     render_mode : None
         Rendering is not supported by the vector env (use the single env).
     **env_kwargs
-        The keyword arguments of :class:`~eha_gym.env.EHAEnv` (``model_set``,
-        ``schedule``, ``change_time``, ``reference``, ``reference_kwargs``,
-        ``measurement_noise_std``, ``u_max``, ``history_length``, ``preview_length``,
-        ``reward_weights``, ``position_limit``, ``duration``, ``observation_dtype``),
-        validated and resolved by the single env's
-        :class:`~eha_gym.core.config.EnvConfig` (``self.config``).
+        The keyword arguments of :class:`~eha_gym.env.EHAEnv`, validated and resolved
+        by the single env's :class:`~eha_gym.core.config.EnvConfig` (``self.config``).
 
     Raises
     ------

@@ -49,19 +49,6 @@ def _banded_lower_dense(coeffs: NDArray[np.float64], shift: int) -> NDArray[np.f
     return M
 
 
-def _condensed_hessian(
-    Phi: NDArray[np.float64], we: float, wa: float, wr: float
-) -> NDArray[np.float64]:
-    """Hessian of the condensed cost: 2 we Phi'Phi + 2 (wa |a|^2 + wr |Da|^2)."""
-    main, off = _effort_diagonals(H := Phi.shape[1], wa, wr)
-    Q = (2.0 * we) * (Phi.T @ Phi)
-    Q[np.diag_indices(H)] += 2.0 * main
-    k = np.arange(H - 1)
-    Q[k, k + 1] += 2.0 * off
-    Q[k + 1, k] += 2.0 * off
-    return Q
-
-
 def _box_qp_active_set(
     Q: NDArray[np.float64],
     f: NDArray[np.float64],
@@ -162,7 +149,13 @@ class CondensedQP:
         we, wa, wr = w.error_weight, w.action_weight, w.action_rate_weight
         TA = _banded_lower_dense(A, 0)
         Phi = np.linalg.solve(TA, _banded_lower_dense(B, 1) * (u_max / w.error_scale))
-        Q = _condensed_hessian(Phi, we, wa, wr)
+        # The condensed cost's Hessian: 2 we Phi'Phi + 2 (wa |a|^2 + wr |Da|^2).
+        main, off = _effort_diagonals(H, wa, wr)
+        Q = (2.0 * we) * (Phi.T @ Phi)
+        Q[np.diag_indices(H)] += 2.0 * main
+        k = np.arange(H - 1)
+        Q[k, k + 1] += 2.0 * off
+        Q[k + 1, k] += 2.0 * off
         try:
             np.linalg.cholesky(Q)
         except np.linalg.LinAlgError:

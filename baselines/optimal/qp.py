@@ -367,12 +367,6 @@ def _effort_diagonals(
     return main, np.full(max(H - 1, 0), -wr)
 
 
-def _effort_hessian(H: int, wa: float, wr: float) -> sp.csc_matrix:
-    """Hessian (x 1/2) of wa |a|^2 + wr |D a|^2: tridiagonal."""
-    main, off = _effort_diagonals(H, wa, wr)
-    return sp.diags([off, main, off], [-1, 0, 1], shape=(H, H), format="csc")
-
-
 def _polish(
     P: sp.csc_matrix,
     q: NDArray[np.float64],
@@ -445,7 +439,8 @@ def _solve_sparse(p: _Problem) -> tuple[NDArray[np.float64], NDArray[np.float64]
     T_A = _banded_lower(A, 0)
     T_B = (_banded_lower(B, 1) * (u_max / s)).tocsc()
     c = _past_terms(A, B, y_past, u_past) / s
-    R = _effort_hessian(H, w.action_weight, wr)
+    main, off = _effort_diagonals(H, w.action_weight, wr)  # R: Hessian / 2 of effort
+    R = sp.diags([off, main, off], [-1, 0, 1], shape=(H, H), format="csc")
     P = sp.block_diag([2.0 * R, sp.identity(H) * (2.0 * we)], format="csc")
     q = np.concatenate([np.zeros(H), -2.0 * we * (r / s)])
     q[0] -= 2.0 * wr * a_prev

@@ -260,8 +260,7 @@ class HydraulicPlant:
         Control period, s.
     substeps : int
         The plant's resolution: ROS2 sub-steps per period, each error-controlled
-        (:func:`~eha_gym.core.hydraulic_physics.period`); 400 is a reference
-        (tested: the default is within 0.1 mm and 2 bar of it at the stops).
+        (:func:`~eha_gym.core.hydraulic_physics.period`); 400 is a reference.
     initial_position : float
         Position of the quasi-steady start (:func:`initial_state`), m.
 
