@@ -19,9 +19,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
 
 from baselines.optimal.qp import (
+    FloatArray,
     TrackingQPSolution,
     _band_indices,
     _effort_diagonals,
@@ -40,7 +40,7 @@ __all__ = ["DENSE_MAX_HORIZON", "CondensedQP"]
 DENSE_MAX_HORIZON = 40
 
 
-def _banded_lower_dense(coeffs: NDArray[np.float64], shift: int) -> NDArray[np.float64]:
+def _banded_lower_dense(coeffs: FloatArray, shift: int) -> FloatArray:
     """Dense banded lower-triangular matrix (see ``qp._band_indices``)."""
     H = coeffs.shape[0]
     rows, cols, vals = _band_indices(coeffs, shift)
@@ -50,10 +50,10 @@ def _banded_lower_dense(coeffs: NDArray[np.float64], shift: int) -> NDArray[np.f
 
 
 def _box_qp_active_set(
-    Q: NDArray[np.float64],
-    f: NDArray[np.float64],
-    x0: NDArray[np.float64] | None,
-) -> NDArray[np.float64]:
+    Q: FloatArray,
+    f: FloatArray,
+    x0: FloatArray | None,
+) -> FloatArray:
     """Minimise 1/2 x'Qx + f'x over [-1, 1]^n (Q positive definite), primal active set.
 
     Each iteration either moves to the minimiser on the current face (possibly stopped
@@ -122,19 +122,19 @@ class CondensedQP:
     warm start. Attributes are read-only arrays.
     """
 
-    A: NDArray[np.float64]
-    B: NDArray[np.float64]
+    A: FloatArray
+    B: FloatArray
     u_max: float
     w: RewardWeights
-    TA: NDArray[np.float64]  # unit lower triangular: TA z = (u_max/s) TB a + c/s
-    Phi: NDArray[np.float64]
-    Q: NDArray[np.float64]
-    gain: NDArray[np.float64]  # -Q^-1: the unconstrained optimum is gain @ f
+    TA: FloatArray  # unit lower triangular: TA z = (u_max/s) TB a + c/s
+    Phi: FloatArray
+    Q: FloatArray
+    gain: FloatArray  # -Q^-1: the unconstrained optimum is gain @ f
     stable: bool
 
     @classmethod
     def build(
-        cls, A: NDArray[np.float64], B: NDArray[np.float64], u_max: float,
+        cls, A: FloatArray, B: FloatArray, u_max: float,
         w: RewardWeights,
     ) -> CondensedQP | None:  # fmt: skip
         """The condensed QP of rows ``A``, ``B`` (as ``solve_tracking_qp``'s).
@@ -167,11 +167,11 @@ class CondensedQP:
 
     def solve(
         self,
-        reference: NDArray[np.float64],
-        y_past: NDArray[np.float64],
-        u_past: NDArray[np.float64],
+        reference: FloatArray,
+        y_past: FloatArray,
+        u_past: FloatArray,
         a_prev: float,
-        initial_guess: NDArray[np.float64] | None = None,
+        initial_guess: FloatArray | None = None,
     ) -> TrackingQPSolution:
         """``solve_tracking_qp`` of these rows for one step (float32 actions).
 

@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from baselines.optimal.bound import env_polynomials
 from baselines.optimal.condensed import CondensedQP
-from baselines.optimal.qp import TrackingQPSolution, solve_tracking_qp
+from baselines.optimal.qp import FloatArray, TrackingQPSolution, solve_tracking_qp
 
 __all__ = ["OracleMPCController"]
 
@@ -90,8 +90,8 @@ class OracleMPCController:
     def reset(self) -> None:
         """Forget the episode: the next ``predict`` is step 0 of a new one."""
         self._k = 0
-        self._models: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
-        self._plan: NDArray[np.float64] | None = None
+        self._models: tuple[FloatArray, FloatArray] | None = None
+        self._plan: FloatArray | None = None
         #: model rows -> their condensed QP (None: not for the dense solver)
         self._condensed: dict[tuple[Any, ...], CondensedQP | None] = {}
         self._y_rec: list[float] = []
@@ -168,13 +168,13 @@ class OracleMPCController:
 
     def _solve(
         self,
-        A: NDArray[np.float64],
-        B: NDArray[np.float64],
-        reference: NDArray[np.float64],
-        y_past: NDArray[np.float64],
-        u_past: NDArray[np.float64],
+        A: FloatArray,
+        B: FloatArray,
+        reference: FloatArray,
+        y_past: FloatArray,
+        u_past: FloatArray,
         a_prev: float,
-        initial_guess: NDArray[np.float64] | None,
+        initial_guess: FloatArray | None,
     ) -> TrackingQPSolution:
         """One step's QP: :class:`CondensedQP` per window of rows, else the QP call."""
         key = (A.tobytes(), B.tobytes(), A.shape, B.shape)
@@ -208,7 +208,7 @@ class OracleMPCController:
 
     def _past(
         self, obs: NDArray[Any], na: int, nb: int
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    ) -> tuple[FloatArray, FloatArray, float]:
         """``y(k), y(k-1), ..`` [m], ``u(k-1), ..`` [V] and ``a(k-1)`` of the state.
 
         From the observation, completed by the controller's own records where its
@@ -225,7 +225,7 @@ class OracleMPCController:
         a_prev = float(a_past[0]) if a_past else 0.0
         return np.array(y_past), np.array(u_past), a_prev
 
-    def _horizon_reference(self, obs: NDArray[Any], H: int) -> NDArray[np.float64]:
+    def _horizon_reference(self, obs: NDArray[Any], H: int) -> FloatArray:
         """``r(k+1) .. r(k+H)``: the preview, then held at its last value."""
         ps = self._position_scale
         preview = obs[self.layout.preview] * ps
@@ -235,7 +235,7 @@ class OracleMPCController:
         ref[:m] = preview[:m]
         return ref
 
-    def _warm_start(self, H: int) -> NDArray[np.float64] | None:
+    def _warm_start(self, H: int) -> FloatArray | None:
         """The previous plan shifted by one step (its last action held), or None."""
         if self._plan is None or self._plan.size <= 1:
             return None

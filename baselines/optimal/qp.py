@@ -88,6 +88,8 @@ from eha_gym.core.task import RewardWeights, stage_cost
 
 __all__ = ["TrackingQPSolution", "solve_tracking_qp"]
 
+FloatArray = NDArray[np.float64]
+
 #: The env's default weights: the defaults of :func:`solve_tracking_qp`.
 _W0 = RewardWeights()
 
@@ -132,9 +134,9 @@ class TrackingQPSolution:
         :func:`solve_tracking_qp`).
     """
 
-    actions: NDArray[np.float64]
-    voltages: NDArray[np.float64]
-    positions: NDArray[np.float64]
+    actions: FloatArray
+    voltages: FloatArray
+    positions: FloatArray
     cost: float
     objective: float
     status: str
@@ -147,7 +149,7 @@ class TrackingQPSolution:
 # --------------------------------------------------------------------------------------
 
 
-def _as_model_rows(P: ArrayLike, H: int, name: str) -> NDArray[np.float64]:
+def _as_model_rows(P: ArrayLike, H: int, name: str) -> FloatArray:
     arr = np.asarray(P, dtype=np.float64)
     if arr.ndim == 1:
         arr = np.broadcast_to(arr, (H, arr.shape[0]))
@@ -167,13 +169,7 @@ def _check_inputs(
     reference: ArrayLike,
     y_past: ArrayLike | None,
     u_past: ArrayLike | None,
-) -> tuple[
-    NDArray[np.float64],
-    NDArray[np.float64],
-    NDArray[np.float64],
-    NDArray[np.float64],
-    NDArray[np.float64],
-]:
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     r = np.asarray(reference, dtype=np.float64)
     if r.ndim != 1 or r.shape[0] < 1:
         raise ValueError(
@@ -228,14 +224,14 @@ def _check_inputs(
 
 
 def _simulate(
-    A: NDArray[np.float64],
-    B: NDArray[np.float64],
-    actions: NDArray[np.float64],
+    A: FloatArray,
+    B: FloatArray,
+    actions: FloatArray,
     u_max: float,
-    y_past: NDArray[np.float64],
-    u_past: NDArray[np.float64],
-    targets: NDArray[np.float64] | None = None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    y_past: FloatArray,
+    u_past: FloatArray,
+    targets: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Run the ARX recursion; optionally re-derive each action to hit ``targets``.
 
     Through :func:`eha_gym.core.dynamics.arx_output` with the env's arguments; the
@@ -272,7 +268,7 @@ def _simulate(
     )
 
 
-def _is_stable(A: NDArray[np.float64]) -> bool:
+def _is_stable(A: FloatArray) -> bool:
     """Tell whether every distinct A row has all its roots inside the unit circle.
 
     That is, whether each model of the schedule is stable on its own.
@@ -285,9 +281,9 @@ def _is_stable(A: NDArray[np.float64]) -> bool:
 
 
 def _tracking_cost(
-    actions: NDArray[np.float64],
-    positions: NDArray[np.float64],
-    reference: NDArray[np.float64],
+    actions: FloatArray,
+    positions: FloatArray,
+    reference: FloatArray,
     a_prev: float,
     w: RewardWeights,
 ) -> float:
@@ -302,11 +298,11 @@ def _tracking_cost(
 
 
 def _past_terms(
-    A: NDArray[np.float64],
-    B: NDArray[np.float64],
-    y_past: NDArray[np.float64],
-    u_past: NDArray[np.float64],
-) -> NDArray[np.float64]:
+    A: FloatArray,
+    B: FloatArray,
+    y_past: FloatArray,
+    u_past: FloatArray,
+) -> FloatArray:
     """Contribution of the known past to each y_j (m), shape (H,)."""
     H = A.shape[0]
     na = A.shape[1] - 1
@@ -324,8 +320,8 @@ def _past_terms(
 
 
 def _band_indices(
-    coeffs: NDArray[np.float64], shift: int
-) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]:
+    coeffs: FloatArray, shift: int
+) -> tuple[NDArray[np.intp], NDArray[np.intp], FloatArray]:
     """Entries of the (H, H) matrix M with M[j, j - i + shift] = coeffs[j, i]."""
     H, n1 = coeffs.shape
     j = np.repeat(np.arange(H), n1)
@@ -335,7 +331,7 @@ def _band_indices(
     return j[keep], col[keep], coeffs.ravel()[keep]
 
 
-def _banded_lower(coeffs: NDArray[np.float64], shift: int) -> sp.csc_matrix:
+def _banded_lower(coeffs: FloatArray, shift: int) -> sp.csc_matrix:
     """Sparse banded lower-triangular matrix (see :func:`_band_indices`)."""
     H = coeffs.shape[0]
     rows, cols, vals = _band_indices(coeffs, shift)
@@ -348,19 +344,17 @@ class _Problem(NamedTuple):
     The past is ``y(k0), y(k0-1), ..`` [m], ``u(k0-1), ..`` [V] and ``a(k0-1)``.
     """
 
-    A: NDArray[np.float64]
-    B: NDArray[np.float64]
-    r: NDArray[np.float64]
-    y_past: NDArray[np.float64]
-    u_past: NDArray[np.float64]
+    A: FloatArray
+    B: FloatArray
+    r: FloatArray
+    y_past: FloatArray
+    u_past: FloatArray
     a_prev: float
     u_max: float
     w: RewardWeights
 
 
-def _effort_diagonals(
-    H: int, wa: float, wr: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _effort_diagonals(H: int, wa: float, wr: float) -> tuple[FloatArray, FloatArray]:
     """Return the main and off diagonals of the Hessian / 2 of wa |a|^2 + wr |Da|^2."""
     main = np.full(H, wa + 2.0 * wr)
     main[-1] = wa + wr
@@ -369,12 +363,12 @@ def _effort_diagonals(
 
 def _polish(
     P: sp.csc_matrix,
-    q: NDArray[np.float64],
+    q: FloatArray,
     Aeq: sp.csc_matrix,
-    c: NDArray[np.float64],
-    x: NDArray[np.float64],
+    c: FloatArray,
+    x: FloatArray,
     H: int,
-) -> NDArray[np.float64]:
+) -> FloatArray:
     """Refine a solver's solution by an active-set step on its active bounds.
 
     Guesses the active bounds from ``x`` (actions within 1e-3 of +-1), fixes them,
@@ -393,7 +387,7 @@ def _polish(
     AeqT = Aeq.T.tocsr()
     gtol = 1e-9 * max(1.0, float(np.max(np.abs(q))))
 
-    def objective(v: NDArray[np.float64]) -> float:
+    def objective(v: FloatArray) -> float:
         return float(0.5 * v @ (Pcsr @ v) + q @ v)
 
     for _ in range(20):
@@ -430,7 +424,7 @@ def _polish(
     return x
 
 
-def _solve_sparse(p: _Problem) -> tuple[NDArray[np.float64], NDArray[np.float64], str]:
+def _solve_sparse(p: _Problem) -> tuple[FloatArray, FloatArray, str]:
     """Solve the sparse QP in (a, z = y / error_scale) by Clarabel: a, z, status."""
     A, B, r, y_past, u_past, a_prev, u_max, w = p
     H = r.shape[0]
@@ -555,8 +549,8 @@ def _check_weights(
 
 def _replay(
     p: _Problem,
-    a: NDArray[np.float64],
-    z: NDArray[np.float64],
+    a: FloatArray,
+    z: FloatArray,
     status: str,
     solver: str,
     stable: bool | None = None,
