@@ -154,10 +154,8 @@ class MeasurementFault(_FaultBase):
     r"""Base class of the sensor faults: replaces the measured position.
 
     Subclasses implement :meth:`reading`, which maps the fault-free reading of
-    sample ``k`` to the faulty one. The wrapper keeps the history of faulty readings
-    and writes it into the observation's position block (scaled by the layout's
-    ``position_scale`` and clipped into the observation space), so the observation,
-    ``info["measured_position"]`` and a controller reading the history agree.
+    sample ``k`` to the faulty one; the wrapper writes the history of faulty
+    readings into the observation (see the module docstring and Notes).
 
     Parameters
     ----------

@@ -158,12 +158,10 @@ class HydraulicVectorEnv(EHAVectorEnv):
         return len(self._const_rows) - 1
 
     def _reset_schedules(self, idx: np.ndarray, schedule: Any) -> int | None:
-        """The reference ARX tables (``info["theta"]``) and the parameter sets."""
-        if not isinstance(schedule, PhysicalSchedule):
-            raise TypeError(
-                f"a physical env's schedule resolves to a PhysicalSchedule, got "
-                f"{schedule!r}"
-            )
+        """The reference ARX tables (``info["theta"]``) and the parameter sets.
+
+        ``schedule``: a PhysicalSchedule (what ``EnvConfig`` resolves one to).
+        """
         i = self._register(schedule)
         self._pset[idx] = i
         self._x[idx] = self._x0[i]
