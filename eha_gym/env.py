@@ -402,25 +402,18 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         return info
 
     def _action_value(self, action: Any) -> float:
-        if (
-            type(action) is np.ndarray
-            and action.shape == (1,)
-            and action.dtype.kind == "f"
-        ):
-            a = float(action[0])
-        else:
-            arr = np.asarray(action)
-            if arr.dtype.kind not in "fiu":
-                raise ValueError(
-                    "action must be real numbers (dtype float or int), "
-                    f"got dtype {arr.dtype}: "
-                    f"{action!r}"
-                )
-            if arr.shape != (1,):
-                raise ValueError(
-                    f"action must have shape (1,), got shape {arr.shape}: {action!r}"
-                )
-            a = float(arr[0])
+        """The action as a float (step's fast path takes a finite float array)."""
+        arr = np.asarray(action)
+        if arr.dtype.kind not in "fiu":
+            raise ValueError(
+                "action must be real numbers (dtype float or int), "
+                f"got dtype {arr.dtype}: {action!r}"
+            )
+        if arr.shape != (1,):
+            raise ValueError(
+                f"action must have shape (1,), got shape {arr.shape}: {action!r}"
+            )
+        a = float(arr[0])
         if not math.isfinite(a):
             raise ValueError(f"action must be finite, got {a!r}")
         return a

@@ -61,8 +61,7 @@ class HydraulicVectorEnv(EHAVectorEnv):
     -----
     The state rows of the envs whose state became non-finite are kept, and those
     envs terminate with ``"non_finite"``, as the single plant's FloatingPointError
-    does. A step is one call of ``step_rows``, each row with the constants of its
-    record (an entry of its schedule, or a sample inside a drift).
+    does.
 
     Examples
     --------

@@ -601,11 +601,8 @@ _W, _F = "wear/drift", "gross failure"
 #: Every family of :data:`SCENARIO_FAMILIES`: a realistic wear/drift range and a
 #: gross-failure range (fluid-power practice: leakage x3-x30 is wear, x100 and
 #: up failure; pump flow down 10-30 % wear, over 50 % failure; supply down
-#: 10-25 %; air 0.5-2 % a badly bled system, over 5 % a failure). At wear
-#: severities several barely move the identified model (air, seal, mass, pump:
-#: ``docs/PHYSICAL.md``): a result of the rig, not of the model; the pump matters
-#: only once it delivers less than the identification's valve demand (~4.5 L/min
-#: at +-2 V).
+#: 10-25 %; air 0.5-2 % a badly bled system, over 5 % a failure). What each moves
+#: the identified model by: ``docs/PHYSICAL.md``.
 FAULT_SEVERITIES: dict[str, tuple[Severity, Severity]] = {
     "supply_pressure_drop": (
         Severity(_W, "supply 10-25 % down (36-30 bar)", {"supply_pressure": 3.6e6},
