@@ -61,8 +61,7 @@ class HydraulicVectorEnv(EHAVectorEnv):
     -----
     The state rows of the envs whose state became non-finite are kept, and those
     envs terminate with ``"non_finite"``, as the single plant's FloatingPointError
-    does. A step is one call of ``step_rows``, each row with the constants of its
-    record (an entry of its schedule, or a sample inside a drift).
+    does.
 
     Examples
     --------
@@ -158,12 +157,10 @@ class HydraulicVectorEnv(EHAVectorEnv):
         return len(self._const_rows) - 1
 
     def _reset_schedules(self, idx: np.ndarray, schedule: Any) -> int | None:
-        """The reference ARX tables (``info["theta"]``) and the parameter sets."""
-        if not isinstance(schedule, PhysicalSchedule):
-            raise TypeError(
-                f"a physical env's schedule resolves to a PhysicalSchedule, got "
-                f"{schedule!r}"
-            )
+        """The reference ARX tables (``info["theta"]``) and the parameter sets.
+
+        ``schedule``: a PhysicalSchedule (what ``EnvConfig`` resolves one to).
+        """
         i = self._register(schedule)
         self._pset[idx] = i
         self._x[idx] = self._x0[i]
@@ -220,22 +217,12 @@ class HydraulicVectorEnv(EHAVectorEnv):
         or an overpressure ends the episode with that reason.
         """
         key = self._key = self._records_now()
+        tab = self._const_tab
+        if tab is None:  # the records' constants, one row each (table's)
+            tab = self._const_tab = np.ascontiguousarray(self._const_rows, np.float64)
         new, impact, peak, press = hyd.step_rows(
-            self._constants(), key, self._x, u, self._substeps, self._h
+            tab, key, self._x, u, self._substeps, self._h
         )
-        return self._take_step(w, u, key, new, impact, peak, press)
-
-    def _take_step(
-        self,
-        w: int,
-        u: np.ndarray,
-        key: np.ndarray,
-        new: np.ndarray,
-        impact: np.ndarray,
-        peak: np.ndarray,
-        press: np.ndarray,
-    ) -> np.ndarray:
-        """The kernel's results taken as the plants' step: state, failures, y(k)."""
         N = self.num_envs
         x = self._x
         pa, pb = press[:, 0], press[:, 1]
@@ -263,12 +250,6 @@ class HydraulicVectorEnv(EHAVectorEnv):
         self._plant_hist[w, 1] = u
         self._plant_hist[w, 0] = y
         return y
-
-    def _constants(self) -> np.ndarray:
-        """The records' constants, one row each (``hydraulic_physics.table``'s)."""
-        if self._const_tab is None:
-            self._const_tab = np.ascontiguousarray(self._const_rows, dtype=np.float64)
-        return self._const_tab
 
     def _measure(self, y: np.ndarray, k: np.ndarray) -> np.ndarray:
         """The sensor's reading of ``y + noise(k)`` (fresh)."""

@@ -33,17 +33,6 @@ __all__ = ["EHAVectorEnv"]
 
 #: Rows of the history streams beyond the history itself (see EHAVectorEnv.__init__).
 _SPARE_ROWS = 16
-#: Info keys present for every env on every reset and step.
-_INFO_KEYS = (
-    "time",
-    "reference",
-    "position",
-    "measured_position",
-    "valve_voltage",
-    "saturated",
-    "theta",
-)
-_MASK_KEYS = tuple(f"_{key}" for key in _INFO_KEYS)
 #: Number of True entries of a bool array: 3x faster than .any()/.all() for small N.
 _count = np.count_nonzero
 #: The smallest and largest entry of an array (NaN if it has one), without the
@@ -87,7 +76,7 @@ def _check_vector_args(
             f"EHAVectorEnv does not render; got render_mode={render_mode!r} "
             "(render a single EHAEnv instead)"
         )
-    plant = env_kwargs.get("plant", "arx")
+    plant = env_kwargs["plant"]
     if plant == plant_ok:
         return mode
     if plant_ok != "arx":
@@ -95,12 +84,10 @@ def _check_vector_args(
             f"this vector env steps plant={plant_ok!r}, got plant={plant!r} "
             "(use EHAVectorEnv for ARX plants)"
         )
-    if plant != "arx":
-        raise ValueError(
-            f"EHAVectorEnv steps ARX plants only, got plant={plant!r} (use "
-            "gym.make_vec(..., vectorization_mode='sync') for other plants)"
-        )
-    return mode
+    raise ValueError(
+        f"EHAVectorEnv steps ARX plants only, got plant={plant!r} (use "
+        "gym.make_vec(..., vectorization_mode='sync') for other plants)"
+    )
 
 
 class _StepResult(NamedTuple):
@@ -177,12 +164,8 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
     render_mode : None
         Rendering is not supported by the vector env (use the single env).
     **env_kwargs
-        The keyword arguments of :class:`~eha_gym.env.EHAEnv` (``model_set``,
-        ``schedule``, ``change_time``, ``reference``, ``reference_kwargs``,
-        ``measurement_noise_std``, ``u_max``, ``history_length``, ``preview_length``,
-        ``reward_weights``, ``position_limit``, ``duration``, ``observation_dtype``),
-        validated and resolved by the single env's
-        :class:`~eha_gym.core.config.EnvConfig` (``self.config``).
+        The keyword arguments of :class:`~eha_gym.env.EHAEnv`, validated and resolved
+        by the single env's :class:`~eha_gym.core.config.EnvConfig` (``self.config``).
 
     Raises
     ------
@@ -192,14 +175,6 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
         schedule whose orders differ from the first one's.
     UnknownKeywordError
         (a TypeError) for a keyword the single env does not know.
-
-    Notes
-    -----
-    State is kept as arrays over envs (histories as time-major streams read in place,
-    the coefficients in force, per-episode reference and noise tables), so a step is a
-    fixed number of numpy calls whatever ``N`` (docs/SPEED.md); only the envs being
-    reset with a callable schedule or a random reference loop in Python (one draw
-    each).
 
     Examples
     --------
@@ -746,8 +721,8 @@ class EHAVectorEnv(EpisodeTables, VectorEnv[np.ndarray, np.ndarray, np.ndarray])
             "saturated": self._saturated,
             "theta": theta,
         }
-        for key in _MASK_KEYS:
-            info[key] = true.copy()
+        for key in tuple(info):  # reported by every env
+            info["_" + key] = true.copy()
         m = self._cost_mask
         # A step's cost; a reset has none, as in the single env (nor has an env
         # reset by this step: Gymnasium leaves out a key that no env reports).

@@ -2,12 +2,9 @@
 
 from __future__ import annotations
 
-import functools
-import inspect
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -22,7 +19,7 @@ from baselines.identification._validation import (
 )
 from eha_gym.core.arx_fit import arx_least_squares
 
-__all__ = ["ARXFit", "fit_arx", "fit_on_data"]
+__all__ = ["ARXFit", "fit_arx"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -137,10 +134,7 @@ class ARXFit:
         out = np.empty_like(ua)
         out[:m] = y0a
         if m < ua.size:
-            zi = signal.lfiltic(
-                self.B, self.A, y0a[::-1][: self.na], ua[:m][::-1][: self.B.size - 1]
-            )
-            out[m:] = signal.lfilter(self.B, self.A, ua[m:], zi=zi)[0]
+            out[m:] = continue_simulation(self.A, self.B, ua, y0a)
         return out
 
     def fit_percent(self, y: ArrayLike, u: ArrayLike) -> float:
@@ -172,6 +166,15 @@ class ARXFit:
         return criteria.fit_percent(ya[k0:], yhat[k0:])
 
 
+def continue_simulation(
+    A: FloatArray, B: FloatArray, u: FloatArray, y0: FloatArray
+) -> FloatArray:
+    """``y_s(k)`` of ``A y_s = B u`` for ``k >= len(y0)``, from the data's past."""
+    m = y0.size
+    zi = signal.lfiltic(B, A, y0[::-1][: A.size - 1], u[:m][::-1][: B.size - 1])
+    return np.asarray(signal.lfilter(B, A, u[m:], zi=zi)[0], dtype=np.float64)
+
+
 class FitData(NamedTuple):
     """Validated data and orders of a fit (see :func:`check_fit_data`)."""
 
@@ -188,24 +191,9 @@ def check_fit_data(
 ) -> FitData:
     """Validate the data, orders and first row of an ARX-structure fit.
 
-    Parameters
-    ----------
-    y, u : array_like, shape (N_data,)
-        Output and input.
-    na, nb, nk : int
-        ``na >= 0``, ``nb >= 1``, ``nk >= 0``.
-    start : int or None
-        First regression row; default and minimum ``max(na, nb + nk - 1)``.
-
-    Returns
-    -------
-    FitData
-
-    Raises
-    ------
-    ValueError
-        If the lengths differ, a value is not finite, an order is out of range,
-        ``start`` is too small, or there are no more rows than parameters.
+    ``na >= 0``, ``nb >= 1``, ``nk >= 0``; ``start`` defaults to (and must be at
+    least) ``max(na, nb + nk - 1)``, and there must be more rows than parameters.
+    ValueError otherwise, naming the bad value.
     """
     ya = as_signal(y, "y")
     ua = as_signal(u, "u")
@@ -237,27 +225,9 @@ def make_fit(
 ) -> ARXFit:
     """Assemble a read-only :class:`ARXFit` from an estimate.
 
-    Parameters
-    ----------
-    data : FitData
-        Orders and first row of the fit.
-    theta : ndarray, shape (d,)
-        ``[a_1..a_na, b_1..b_nb]``.
-    residuals : ndarray, shape (N,)
-        The errors the loss is computed from.
-    inv_gram : ndarray, shape (d, d)
-        ``covariance / sigma^2`` (e.g. ``(Phi' Phi)^-1`` for least squares), or
-        that of the column-scaled problem when ``scale`` is given.
-    method : str
-        ``"arx"`` or ``"iv"``.
-    scale : ndarray, shape (d,), optional
-        Column scaling: ``covariance = sigma^2 inv_gram / (scale scale')``.
-
-    Returns
-    -------
-    ARXFit
-        With ``loss = mean(residuals^2)``, ``sigma^2 = loss N / (N - d)`` and
-        ``covariance = sigma^2 inv_gram`` (symmetrised).
+    ``loss = mean(residuals^2)``, ``sigma^2 = loss N / (N - d)`` and ``covariance =
+    sigma^2 inv_gram`` (symmetrised; divided by ``scale scale'`` where ``inv_gram`` is
+    that of the column-scaled problem).
     """
     N, d = residuals.size, theta.size
     V = float(np.mean(residuals**2))
@@ -276,62 +246,15 @@ def make_fit(
     return ARXFit(A, B, theta, residuals, N, d, V, sigma2, cov, se, *orders, method)
 
 
-def fit_on_data(kernel: Callable[..., ARXFit]) -> Callable[..., ARXFit]:
-    """The public fit ``f(y, u, na, nb, nk=1, *, start=None, **options)`` of a kernel.
-
-    Every fit of the ARX structure (least squares, IV, output error) takes the same
-    data, orders, delay and first row; they are declared here once. The public
-    function validates them (:func:`check_fit_data`), passes the :class:`FitData` to
-    ``kernel`` with the keyword options, and has the kernel's name, docstring and
-    options in its signature.
-
-    Parameters
-    ----------
-    kernel : callable
-        ``kernel(data: FitData, *, option=default, ...) -> ARXFit``.
-
-    Returns
-    -------
-    callable
-
-    Examples
-    --------
-    >>> @fit_on_data
-    ... def fit_mean(data, *, shift=0.0):
-    ...     return float(data.y[data.start :].mean()) + shift
-    >>> list(inspect.signature(fit_mean).parameters)
-    ['y', 'u', 'na', 'nb', 'nk', 'start', 'shift']
-    >>> fit_mean([1.0, 2.0, 3.0, 4.0, 5.0, 6.0], [0.0, 1.0] * 3, 1, 1, start=2, shift=1)
-    5.5
-    """
-    options = list(inspect.signature(kernel).parameters.values())[1:]
-
-    def fit(
-        y: ArrayLike,
-        u: ArrayLike,
-        na: int,
-        nb: int,
-        nk: int = 1,
-        *,
-        start: int | None = None,
-        **kwargs: Any,
-    ) -> ARXFit:
-        return kernel(check_fit_data(y, u, na, nb, nk, start), **kwargs)
-
-    shared = list(inspect.signature(fit).parameters.values())[:-1]
-    functools.update_wrapper(fit, kernel)
-    returns = inspect.signature(kernel).return_annotation
-    params = [*shared, *options]
-    fit.__signature__ = inspect.Signature(  # type: ignore[attr-defined]
-        params, return_annotation=returns
-    )
-    # update_wrapper copied the kernel's annotations (``data``): the public ones.
-    fit.__annotations__ = {p.name: p.annotation for p in params} | {"return": returns}
-    return fit
-
-
-@fit_on_data
-def fit_arx(data: FitData) -> ARXFit:
+def fit_arx(
+    y: ArrayLike,
+    u: ArrayLike,
+    na: int,
+    nb: int,
+    nk: int = 1,
+    *,
+    start: int | None = None,
+) -> ARXFit:
     r"""Least-squares estimate of an ARX model ``A(z^-1) y = B(z^-1) u + e``.
 
     Parameters
@@ -386,6 +309,7 @@ def fit_arx(data: FitData) -> ARXFit:
     >>> np.round(fit_arx(y, u, na=1, nb=1).theta, 6)
     array([-0.8,  0.5])
     """
+    data = check_fit_data(y, u, na, nb, nk, start)
     ls = arx_least_squares(data.y, data.u, data.na, data.nb, data.nk, data.start)
     if ls.rank < data.na + data.nb:
         raise ValueError(

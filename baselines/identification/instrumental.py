@@ -25,7 +25,14 @@ from numpy.typing import ArrayLike
 from scipy import signal
 
 from baselines.identification._validation import FloatArray, as_int
-from baselines.identification.arx import ARXFit, FitData, fit_arx, fit_on_data, make_fit
+from baselines.identification.arx import (
+    ARXFit,
+    FitData,
+    check_fit_data,
+    continue_simulation,
+    fit_arx,
+    make_fit,
+)
 from eha_gym.core.arx_fit import arx_least_squares, arx_regressor
 
 __all__ = ["METHODS", "fit_iv", "fit_model", "simulation_error", "stable_denominator"]
@@ -83,14 +90,10 @@ def simulation_error(
     Returns
     -------
     ndarray, shape (N - start,)
-        ``y(k) - y_s(k)`` with
-        :math:`y_s(k) = -\sum_i a_i y_s(k-i) + \sum_j b_j u(k - n_k - j + 1)`.
     """
     A = np.concatenate(([1.0], theta[:na]))
     B = np.concatenate((np.zeros(nk), theta[na:]))
-    zi = signal.lfiltic(B, A, y[:start][::-1][:na], u[:start][::-1][: B.size - 1])
-    ys = signal.lfilter(B, A, u[start:], zi=zi)[0]
-    return np.asarray(y[start:] - ys, dtype=np.float64)
+    return np.asarray(y[start:] - continue_simulation(A, B, u, y[:start]))
 
 
 def _iv_step(
@@ -112,8 +115,16 @@ def _iv_step(
     return np.asarray(np.linalg.solve(ZtPhi, ZtY) / scale, dtype=np.float64), Z
 
 
-@fit_on_data
-def fit_iv(data: FitData, *, iterations: int = 3) -> ARXFit:
+def fit_iv(
+    y: ArrayLike,
+    u: ArrayLike,
+    na: int,
+    nb: int,
+    nk: int = 1,
+    *,
+    start: int | None = None,
+    iterations: int = 3,
+) -> ARXFit:
     r"""Instrumental-variable estimate with instruments from a noise-free simulation.
 
     Parameters
@@ -152,10 +163,7 @@ def fit_iv(data: FitData, *, iterations: int = 3) -> ARXFit:
 
     ``z`` depends on ``u`` only, so for an open-loop ``u`` independent of the
     noise the estimate is consistent for any noise colour (Soderstrom and Stoica,
-    Sec. 8.2; in the closed
-    loop of the identification experiment the noise reaches ``u`` through the
-    30 V/m feedback: 1.5 mV against the 0.7 V excitation). Columns are scaled to
-    unit norm before the solve.
+    Sec. 8.2). Columns are scaled to unit norm before the solve.
 
     Examples
     --------
@@ -169,6 +177,7 @@ def fit_iv(data: FitData, *, iterations: int = 3) -> ARXFit:
     >>> np.round(fit_arx(y, u, 1, 1).theta, 2), np.round(fit_iv(y, u, 1, 1).theta, 2)
     (array([-0.61,  0.5 ]), array([-0.8,  0.5]))
     """
+    data = check_fit_data(y, u, na, nb, nk, start)
     n_iter = as_int(iterations, "iterations", 1)
     ya, ua, k0 = data.y, data.u, data.start
     ls = arx_least_squares(ya, ua, data.na, data.nb, data.nk, k0)

@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from baselines.optimal.bound import env_polynomials
 from baselines.optimal.condensed import CondensedQP
-from baselines.optimal.qp import TrackingQPSolution, solve_tracking_qp
+from baselines.optimal.qp import FloatArray, TrackingQPSolution, solve_tracking_qp
 
 __all__ = ["OracleMPCController"]
 
@@ -90,13 +90,12 @@ class OracleMPCController:
     def reset(self) -> None:
         """Forget the episode: the next ``predict`` is step 0 of a new one."""
         self._k = 0
-        self._models: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
-        self._plan: NDArray[np.float64] | None = None
+        self._models: tuple[FloatArray, FloatArray] | None = None
+        self._plan: FloatArray | None = None
         #: model rows -> their condensed QP (None: not for the dense solver)
         self._condensed: dict[tuple[Any, ...], CondensedQP | None] = {}
         self._y_rec: list[float] = []
         self._a_rec: list[float] = []
-        self.last_solution: TrackingQPSolution | None = None
 
     def _start_episode(self) -> None:
         self.reset()
@@ -135,9 +134,9 @@ class OracleMPCController:
             ``state``, unchanged.
         """
         obs, batched = self._check_observation(observation)
-        if episode_start is not None and bool(np.any(episode_start)):
-            self._start_episode()
-        elif self._models is None:
+        if self._models is None or (
+            episode_start is not None and bool(np.any(episode_start))
+        ):
             self._start_episode()
         assert self._models is not None
         A_full, B_full = self._models
@@ -158,7 +157,6 @@ class OracleMPCController:
             a_prev,
             self._warm_start(H),
         )
-        self.last_solution = sol
         self._plan = np.asarray(sol.actions)
         a = float(sol.actions[0])
         self._a_rec.insert(0, a)
@@ -170,13 +168,13 @@ class OracleMPCController:
 
     def _solve(
         self,
-        A: NDArray[np.float64],
-        B: NDArray[np.float64],
-        reference: NDArray[np.float64],
-        y_past: NDArray[np.float64],
-        u_past: NDArray[np.float64],
+        A: FloatArray,
+        B: FloatArray,
+        reference: FloatArray,
+        y_past: FloatArray,
+        u_past: FloatArray,
         a_prev: float,
-        initial_guess: NDArray[np.float64] | None,
+        initial_guess: FloatArray | None,
     ) -> TrackingQPSolution:
         """One step's QP: :class:`CondensedQP` per window of rows, else the QP call."""
         key = (A.tobytes(), B.tobytes(), A.shape, B.shape)
@@ -187,7 +185,7 @@ class OracleMPCController:
             return qp.solve(reference, y_past, u_past, a_prev, initial_guess)
         return solve_tracking_qp(
             A, B, reference, u_max=self.u_max, **asdict(self.weights), y_past=y_past,
-            u_past=u_past, a_prev=a_prev, initial_guess=initial_guess,
+            u_past=u_past, a_prev=a_prev,
         )  # fmt: skip
 
     def _check_observation(self, observation: ArrayLike) -> tuple[NDArray[Any], bool]:
@@ -210,7 +208,7 @@ class OracleMPCController:
 
     def _past(
         self, obs: NDArray[Any], na: int, nb: int
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], float]:
+    ) -> tuple[FloatArray, FloatArray, float]:
         """``y(k), y(k-1), ..`` [m], ``u(k-1), ..`` [V] and ``a(k-1)`` of the state.
 
         From the observation, completed by the controller's own records where its
@@ -227,7 +225,7 @@ class OracleMPCController:
         a_prev = float(a_past[0]) if a_past else 0.0
         return np.array(y_past), np.array(u_past), a_prev
 
-    def _horizon_reference(self, obs: NDArray[Any], H: int) -> NDArray[np.float64]:
+    def _horizon_reference(self, obs: NDArray[Any], H: int) -> FloatArray:
         """``r(k+1) .. r(k+H)``: the preview, then held at its last value."""
         ps = self._position_scale
         preview = obs[self.layout.preview] * ps
@@ -237,7 +235,7 @@ class OracleMPCController:
         ref[:m] = preview[:m]
         return ref
 
-    def _warm_start(self, H: int) -> NDArray[np.float64] | None:
+    def _warm_start(self, H: int) -> FloatArray | None:
         """The previous plan shifted by one step (its last action held), or None."""
         if self._plan is None or self._plan.size <= 1:
             return None

@@ -52,7 +52,7 @@ action is re-derived in turn so that the simulated position hits the solver's
 optimal position, ``a_j = (y*_j - free_j) / (b_1(j) u_max)``, then rounded and
 clipped (``replay="deadbeat"``); this is a stable correction when B is minimum phase
 (the paper's B is) and changes the actions by ~1e-7. Either way the returned
-(actions, positions) satisfy the ARX recursion to rounding (``equation_residual``)
+(actions, positions) satisfy the ARX recursion to rounding
 and ``cost`` is computed directly from them: it is the exact cost of a feasible
 action sequence, an upper bound on the true optimum, and it must agree with the
 solver's objective within 1e-6 relative.
@@ -74,10 +74,9 @@ References
 
 from __future__ import annotations
 
-import time
 import warnings
 from dataclasses import dataclass
-from typing import Literal, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -87,18 +86,15 @@ from numpy.typing import ArrayLike, NDArray
 from eha_gym.core.dynamics import arx_output
 from eha_gym.core.task import RewardWeights, stage_cost
 
-__all__ = ["DENSE_MAX_HORIZON", "Solver", "TrackingQPSolution", "solve_tracking_qp"]
+__all__ = ["TrackingQPSolution", "solve_tracking_qp"]
+
+FloatArray = NDArray[np.float64]
 
 #: The env's default weights: the defaults of :func:`solve_tracking_qp`.
 _W0 = RewardWeights()
 
-Solver = Literal["auto", "clarabel", "dense"]
-
-#: Longest horizon for which ``solver="auto"`` uses the condensed (dense) solver.
-#: The condensed command-to-position matrix grows like the plant's largest pole to
-#: the power of the horizon (1.22**40 ~ 3e3 for the paper's H'), so it stays well
-#: conditioned here and is much faster than a sparse solver for MPC-sized problems.
-DENSE_MAX_HORIZON = 40
+#: Clarabel's tolerances (gaps and feasibility, scaled units).
+_TOL = 1e-9
 #: Largest accepted relative gap of the replay's cost to the solver's objective.
 _CONSISTENCY_RTOL = 1e-6
 
@@ -125,18 +121,11 @@ class TrackingQPSolution:
         The cost evaluated at the solver's own (unrounded) actions and positions, for
         comparison with ``cost``.
     status : str
-        Solver status (``"Solved"`` for Clarabel, ``"solved"`` for the dense
-        active-set solver).
+        Solver status (``"Solved"`` for Clarabel; ``"closed-form"`` or ``"solved"``
+        for :class:`~baselines.optimal.condensed.CondensedQP`).
     solver : str
-        Which solver produced the solution: ``"clarabel"`` or ``"dense"``.
-    solve_time : float
-        Wall-clock time of the whole call (s).
-    primal_residual : float
-        The solver's primal residual (infinity norm, scaled units; 0 for the dense
-        solver, whose iterates satisfy the box exactly).
-    equation_residual : float
-        Largest ``|y(k+1) - (-sum a_i y(k+1-i) + sum b_j u(k+1-j))|`` over the horizon
-        for the returned actions and positions (m): how exactly they obey the plant.
+        Which solver produced the solution: ``"clarabel"`` (:func:`solve_tracking_qp`)
+        or ``"dense"`` (:class:`~baselines.optimal.condensed.CondensedQP`).
     replay : str
         How ``positions`` were obtained from the solver's solution: ``"open-loop"``
         (forward simulation of the rounded actions) or ``"deadbeat"`` (actions
@@ -145,16 +134,13 @@ class TrackingQPSolution:
         :func:`solve_tracking_qp`).
     """
 
-    actions: NDArray[np.float64]
-    voltages: NDArray[np.float64]
-    positions: NDArray[np.float64]
+    actions: FloatArray
+    voltages: FloatArray
+    positions: FloatArray
     cost: float
     objective: float
     status: str
     solver: str
-    solve_time: float
-    primal_residual: float
-    equation_residual: float
     replay: str
 
 
@@ -163,7 +149,7 @@ class TrackingQPSolution:
 # --------------------------------------------------------------------------------------
 
 
-def _as_model_rows(P: ArrayLike, H: int, name: str) -> NDArray[np.float64]:
+def _as_model_rows(P: ArrayLike, H: int, name: str) -> FloatArray:
     arr = np.asarray(P, dtype=np.float64)
     if arr.ndim == 1:
         arr = np.broadcast_to(arr, (H, arr.shape[0]))
@@ -183,13 +169,7 @@ def _check_inputs(
     reference: ArrayLike,
     y_past: ArrayLike | None,
     u_past: ArrayLike | None,
-) -> tuple[
-    NDArray[np.float64],
-    NDArray[np.float64],
-    NDArray[np.float64],
-    NDArray[np.float64],
-    NDArray[np.float64],
-]:
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
     r = np.asarray(reference, dtype=np.float64)
     if r.ndim != 1 or r.shape[0] < 1:
         raise ValueError(
@@ -244,26 +224,18 @@ def _check_inputs(
 
 
 def _simulate(
-    A: NDArray[np.float64],
-    B: NDArray[np.float64],
-    actions: NDArray[np.float64],
+    A: FloatArray,
+    B: FloatArray,
+    actions: FloatArray,
     u_max: float,
-    y_past: NDArray[np.float64],
-    u_past: NDArray[np.float64],
-    targets: NDArray[np.float64] | None = None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    y_past: FloatArray,
+    u_past: FloatArray,
+    targets: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Run the ARX recursion; optionally re-derive each action to hit ``targets``.
 
-    Each output is computed by :func:`eha_gym.core.dynamics.arx_output`, the env's own
-    plant function, with the same arguments the env passes, so a replay of the
-    returned voltages through the env reproduces the returned positions bit for bit
-    (even through an open-loop unstable segment, where any other summation order
-    would diverge).
-
-    With ``targets`` given, step ``j``'s action is re-derived from the position the
-    solver planned, ``a_j = (targets[j] - free_j) / (b_1(j) u_max)`` (then rounded to
-    float32 and clipped to [-1, 1]): a deadbeat correction that keeps the
-    replay on the optimal trajectory.
+    Through :func:`eha_gym.core.dynamics.arx_output` with the env's arguments; the
+    deadbeat re-derivation with ``targets``: see the module's Notes.
 
     Returns positions (m), actions and voltages (V), each of shape (H,).
     """
@@ -296,7 +268,7 @@ def _simulate(
     )
 
 
-def _is_stable(A: NDArray[np.float64]) -> bool:
+def _is_stable(A: FloatArray) -> bool:
     """Tell whether every distinct A row has all its roots inside the unit circle.
 
     That is, whether each model of the schedule is stable on its own.
@@ -308,33 +280,10 @@ def _is_stable(A: NDArray[np.float64]) -> bool:
     return True
 
 
-def _equation_residual(
-    A: NDArray[np.float64],
-    B: NDArray[np.float64],
-    voltages: NDArray[np.float64],
-    positions: NDArray[np.float64],
-    y_past: NDArray[np.float64],
-    u_past: NDArray[np.float64],
-) -> float:
-    """Largest one-step ARX equation error of a (voltages, positions) pair (m)."""
-    H = positions.shape[0]
-    na = A.shape[1] - 1
-    nb = B.shape[1] - 1
-    yext = np.concatenate([y_past[::-1], positions])
-    uext = np.concatenate([u_past[::-1], voltages])
-    j = np.arange(H)
-    lhs = positions.copy()
-    for i in range(1, na + 1):
-        lhs += A[:, i] * yext[na + j - i]
-    for l in range(1, nb + 1):
-        lhs -= B[:, l] * uext[nb - 1 + j + 1 - l]
-    return float(np.max(np.abs(lhs)))
-
-
 def _tracking_cost(
-    actions: NDArray[np.float64],
-    positions: NDArray[np.float64],
-    reference: NDArray[np.float64],
+    actions: FloatArray,
+    positions: FloatArray,
+    reference: FloatArray,
     a_prev: float,
     w: RewardWeights,
 ) -> float:
@@ -349,11 +298,11 @@ def _tracking_cost(
 
 
 def _past_terms(
-    A: NDArray[np.float64],
-    B: NDArray[np.float64],
-    y_past: NDArray[np.float64],
-    u_past: NDArray[np.float64],
-) -> NDArray[np.float64]:
+    A: FloatArray,
+    B: FloatArray,
+    y_past: FloatArray,
+    u_past: FloatArray,
+) -> FloatArray:
     """Contribution of the known past to each y_j (m), shape (H,)."""
     H = A.shape[0]
     na = A.shape[1] - 1
@@ -371,8 +320,8 @@ def _past_terms(
 
 
 def _band_indices(
-    coeffs: NDArray[np.float64], shift: int
-) -> tuple[NDArray[np.intp], NDArray[np.intp], NDArray[np.float64]]:
+    coeffs: FloatArray, shift: int
+) -> tuple[NDArray[np.intp], NDArray[np.intp], FloatArray]:
     """Entries of the (H, H) matrix M with M[j, j - i + shift] = coeffs[j, i]."""
     H, n1 = coeffs.shape
     j = np.repeat(np.arange(H), n1)
@@ -382,106 +331,44 @@ def _band_indices(
     return j[keep], col[keep], coeffs.ravel()[keep]
 
 
-def _banded_lower(coeffs: NDArray[np.float64], shift: int) -> sp.csc_matrix:
+def _banded_lower(coeffs: FloatArray, shift: int) -> sp.csc_matrix:
     """Sparse banded lower-triangular matrix (see :func:`_band_indices`)."""
     H = coeffs.shape[0]
     rows, cols, vals = _band_indices(coeffs, shift)
     return sp.csc_matrix((vals, (rows, cols)), shape=(H, H))
 
 
-def _banded_lower_dense(coeffs: NDArray[np.float64], shift: int) -> NDArray[np.float64]:
-    """Dense version of :func:`_banded_lower`."""
-    H = coeffs.shape[0]
-    rows, cols, vals = _band_indices(coeffs, shift)
-    M = np.zeros((H, H))
-    M[rows, cols] = vals
-    return M
-
-
-@dataclass(frozen=True)
-class _Past:
-    """The known past of a horizon: ``y(k0), y(k0-1), ..`` [m], ``u(k0-1), ..`` [V]."""
-
-    y: NDArray[np.float64]
-    u: NDArray[np.float64]
-    a_prev: float
-
-
 class _Problem(NamedTuple):
-    """A tracking problem: model rows, reference [m], past, u_max [V], weights."""
+    """A tracking problem: model rows, reference [m], past, u_max [V], weights.
 
-    A: NDArray[np.float64]
-    B: NDArray[np.float64]
-    r: NDArray[np.float64]
-    past: _Past
+    The past is ``y(k0), y(k0-1), ..`` [m], ``u(k0-1), ..`` [V] and ``a(k0-1)``.
+    """
+
+    A: FloatArray
+    B: FloatArray
+    r: FloatArray
+    y_past: FloatArray
+    u_past: FloatArray
+    a_prev: float
     u_max: float
     w: RewardWeights
 
 
-@dataclass(frozen=True)
-class _QPData:
-    """Scaled QP: variables a (H,) and z = y / error_scale (H,)."""
-
-    T_A: sp.csc_matrix  # z coefficients of the recursion, (H, H), unit diagonal
-    T_B: sp.csc_matrix  # a coefficients (already times u_max / error_scale)
-    c: NDArray[np.float64]  # right-hand side, scaled: T_A z - T_B a = c
-    rho: NDArray[np.float64]  # reference / error_scale
-    we: float
-    wa: float
-    wr: float
-    a_prev: float
-
-
-def _qp_data(
-    p: _Problem,
-) -> _QPData:
-    A, B, r, past, u_max, w = p
-    # Row j: y_j + sum_i A[j,i] y_{j-i} - sum_l B[j,l] u_max a_{j+1-l} = past_j
-    T_A = _banded_lower(A, 0)
-    s = w.error_scale
-    T_B = _banded_lower(B, 1) * (u_max / s)
-    c = _past_terms(A, B, past.y, past.u) / s
-    we, wa, wr = w.error_weight, w.action_weight, w.action_rate_weight
-    return _QPData(T_A, T_B.tocsc(), c, r / s, we, wa, wr, past.a_prev)
-
-
-def _effort_diagonals(
-    H: int, wa: float, wr: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _effort_diagonals(H: int, wa: float, wr: float) -> tuple[FloatArray, FloatArray]:
     """Return the main and off diagonals of the Hessian / 2 of wa |a|^2 + wr |Da|^2."""
     main = np.full(H, wa + 2.0 * wr)
     main[-1] = wa + wr
     return main, np.full(max(H - 1, 0), -wr)
 
 
-def _condensed_hessian(
-    Phi: NDArray[np.float64], we: float, wa: float, wr: float
-) -> NDArray[np.float64]:
-    """Hessian of the condensed cost: 2 we Phi'Phi + 2 (wa |a|^2 + wr |Da|^2)."""
-    main, off = _effort_diagonals(H := Phi.shape[1], wa, wr)
-    Q = (2.0 * we) * (Phi.T @ Phi)
-    Q[np.diag_indices(H)] += 2.0 * main
-    k = np.arange(H - 1)
-    Q[k, k + 1] += 2.0 * off
-    Q[k + 1, k] += 2.0 * off
-    return Q
-
-
-def _effort_hessian(H: int, wa: float, wr: float) -> sp.csc_matrix:
-    """Hessian (x 1/2) of wa |a|^2 + wr |D a|^2: tridiagonal."""
-    main, off = _effort_diagonals(H, wa, wr)
-    return sp.diags([off, main, off], [-1, 0, 1], shape=(H, H), format="csc")
-
-
 def _polish(
     P: sp.csc_matrix,
-    q: NDArray[np.float64],
+    q: FloatArray,
     Aeq: sp.csc_matrix,
-    c: NDArray[np.float64],
-    x: NDArray[np.float64],
+    c: FloatArray,
+    x: FloatArray,
     H: int,
-    max_rounds: int = 20,
-) -> NDArray[np.float64]:
+) -> FloatArray:
     """Refine a solver's solution by an active-set step on its active bounds.
 
     Guesses the active bounds from ``x`` (actions within 1e-3 of +-1), fixes them,
@@ -489,7 +376,8 @@ def _polish(
     then frees bounds whose multiplier has the wrong sign and fixes actions that
     leave the box, until the KKT conditions hold. Interior-point solutions sit
     ~sqrt(tol) inside a bound whose multiplier is ~0; this puts them on it. Returns
-    ``x`` unchanged when the refinement does not settle or does not improve on it.
+    ``x`` unchanged when the refinement does not settle (in 20 rounds) or does not
+    improve on it.
     """
     n = x.shape[0]
     a = x[:H]
@@ -499,10 +387,10 @@ def _polish(
     AeqT = Aeq.T.tocsr()
     gtol = 1e-9 * max(1.0, float(np.max(np.abs(q))))
 
-    def objective(v: NDArray[np.float64]) -> float:
+    def objective(v: FloatArray) -> float:
         return float(0.5 * v @ (Pcsr @ v) + q @ v)
 
-    for _ in range(max_rounds):
+    for _ in range(20):
         fixed = np.zeros(n, dtype=bool)
         fixed[:H] = hi | lo
         xs = np.zeros(n)
@@ -536,26 +424,31 @@ def _polish(
     return x
 
 
-def _solve_sparse(
-    d: _QPData, tol: float
-) -> tuple[NDArray[np.float64], NDArray[np.float64], str, float]:
-    """Solve the sparse QP in (a, z) by Clarabel. Returns a, z, status, residual."""
-    H = d.rho.shape[0]
-    R = _effort_hessian(H, d.wa, d.wr)
-    P = sp.block_diag([2.0 * R, sp.identity(H) * (2.0 * d.we)], format="csc")
-    q = np.concatenate([np.zeros(H), -2.0 * d.we * d.rho])
-    q[0] -= 2.0 * d.wr * d.a_prev
-    Aeq = sp.hstack([-d.T_B, d.T_A], format="csc")
+def _solve_sparse(p: _Problem) -> tuple[FloatArray, FloatArray, str]:
+    """Solve the sparse QP in (a, z = y / error_scale) by Clarabel: a, z, status."""
+    A, B, r, y_past, u_past, a_prev, u_max, w = p
+    H = r.shape[0]
+    s, we, wr = w.error_scale, w.error_weight, w.action_rate_weight
+    # Row j: y_j + sum_i A[j,i] y_{j-i} - sum_l B[j,l] u_max a_{j+1-l} = past_j
+    T_A = _banded_lower(A, 0)
+    T_B = (_banded_lower(B, 1) * (u_max / s)).tocsc()
+    c = _past_terms(A, B, y_past, u_past) / s
+    main, off = _effort_diagonals(H, w.action_weight, wr)  # R: Hessian / 2 of effort
+    R = sp.diags([off, main, off], [-1, 0, 1], shape=(H, H), format="csc")
+    P = sp.block_diag([2.0 * R, sp.identity(H) * (2.0 * we)], format="csc")
+    q = np.concatenate([np.zeros(H), -2.0 * we * (r / s)])
+    q[0] -= 2.0 * wr * a_prev
+    Aeq = sp.hstack([-T_B, T_A], format="csc")
     Ibox = sp.hstack([sp.identity(H), sp.csc_matrix((H, H))], format="csc")
     import clarabel
 
     Acl = sp.vstack([Aeq, Ibox, -Ibox], format="csc")
-    bcl = np.concatenate([d.c, np.ones(H), np.ones(H)])
+    bcl = np.concatenate([c, np.ones(H), np.ones(H)])
     settings = clarabel.DefaultSettings()
     settings.verbose = False
-    settings.tol_gap_abs = tol
-    settings.tol_gap_rel = tol
-    settings.tol_feas = tol
+    settings.tol_gap_abs = _TOL
+    settings.tol_gap_rel = _TOL
+    settings.tol_feas = _TOL
     settings.max_iter = 500
     cones = [clarabel.ZeroConeT(H), clarabel.NonnegativeConeT(2 * H)]
     sol = clarabel.DefaultSolver(
@@ -568,96 +461,8 @@ def _solve_sparse(
             f"(primal residual {sol.r_prim:.3g}, dual residual {sol.r_dual:.3g})"
         )
     x = np.asarray(sol.x, dtype=np.float64)
-    x = _polish(P, q, Aeq, d.c, x, H)
-    return x[:H], x[H:], status, float(sol.r_prim)
-
-
-def _box_qp_active_set(
-    Q: NDArray[np.float64],
-    f: NDArray[np.float64],
-    x0: NDArray[np.float64] | None,
-    max_iter: int,
-) -> tuple[NDArray[np.float64], int]:
-    """Minimise 1/2 x'Qx + f'x over [-1, 1]^n (Q positive definite), primal active set.
-
-    Each iteration either moves to the minimiser on the current face (possibly stopped
-    by a blocking bound, which joins the working set) or, at a face minimiser, drops
-    the bound with the most negative multiplier. With Q positive definite this ends
-    in finitely many steps at the unique KKT point.
-    """
-    n = f.shape[0]
-    x = np.zeros(n) if x0 is None else np.clip(np.asarray(x0, float), -1.0, 1.0)
-    lo = x <= -1.0
-    hi = x >= 1.0
-    x[lo] = -1.0
-    x[hi] = 1.0
-    stationary = False
-    gscale = max(1.0, float(np.max(np.abs(f))), float(np.max(np.abs(Q))))
-    for it in range(max_iter):
-        g = Q @ x + f
-        if stationary:
-            # multipliers: at -1 need g >= 0, at +1 need g <= 0
-            viol = np.where(lo, -g, np.where(hi, g, 0.0))
-            worst = int(np.argmax(viol))
-            if viol[worst] <= 1e-11 * gscale:
-                return x, it
-            lo[worst] = hi[worst] = False
-            stationary = False
-            continue
-        free = ~(lo | hi)
-        if not free.any():
-            stationary = True
-            continue
-        idx = np.flatnonzero(free)
-        p = np.zeros(n)
-        # np.linalg.solve: scipy.linalg's small-matrix paths cost ~1 ms per call here
-        p[idx] = np.linalg.solve(Q[np.ix_(idx, idx)], -g[idx])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = np.where(
-                p > 0, (1.0 - x) / p, np.where(p < 0, (-1.0 - x) / p, np.inf)
-            )
-        ratio[~free] = np.inf
-        block = int(np.argmin(ratio))
-        alpha = float(ratio[block])
-        if alpha >= 1.0:
-            x = x + p
-            stationary = True
-        else:
-            x = x + max(alpha, 0.0) * p
-            if p[block] > 0:
-                hi[block] = True
-                x[block] = 1.0
-            else:
-                lo[block] = True
-                x[block] = -1.0
-        np.clip(x, -1.0, 1.0, out=x)
-    raise RuntimeError(
-        f"dense active-set solver did not converge in {max_iter} iterations "
-        "(status 'max_iter')"
-    )
-
-
-def _solve_dense(
-    p: _Problem,
-    x0: NDArray[np.float64] | None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], str, float]:
-    """Condensed QP: z = Phi a + z_free, then a box QP in a alone."""
-    A, B, r, past, u_max, w = p
-    H = r.shape[0]
-    we, wa, wr = w.error_weight, w.action_weight, w.action_rate_weight
-    error_scale = w.error_scale
-    TA = _banded_lower_dense(A, 0)
-    rhs = np.empty((H, H + 1))
-    rhs[:, :H] = _banded_lower_dense(B, 1) * (u_max / error_scale)
-    rhs[:, H] = _past_terms(A, B, past.y, past.u) / error_scale
-    sol = np.linalg.solve(TA, rhs)
-    Phi, zfree = sol[:, :H], sol[:, H]
-    Q = _condensed_hessian(Phi, we, wa, wr)
-    f = (2.0 * we) * (Phi.T @ (zfree - r / error_scale))
-    f[0] -= 2.0 * wr * past.a_prev
-    np.linalg.cholesky(Q)  # raises LinAlgError if not positive definite
-    a, _ = _box_qp_active_set(Q, f, x0, max_iter=20 * H + 50)
-    return a, Phi @ a + zfree, "solved", 0.0
+    x = _polish(P, q, Aeq, c, x, H)
+    return x[:H], x[H:], status
 
 
 # --------------------------------------------------------------------------------------
@@ -678,9 +483,6 @@ def solve_tracking_qp(
     y_past: ArrayLike | None = None,
     u_past: ArrayLike | None = None,
     a_prev: float = 0.0,
-    tol: float = 1e-9,
-    solver: Solver = "auto",
-    initial_guess: ArrayLike | None = None,
 ) -> TrackingQPSolution:
     r"""Minimise the env's tracking cost over a horizon, knowing plant and reference.
 
@@ -703,14 +505,6 @@ def solve_tracking_qp(
         values); zeros if omitted.
     a_prev : float, default 0.0
         ``a_{k0-1}`` for the first action-rate term.
-    tol : float, default 1e-9
-        Solver tolerance (scaled units).
-    solver : {"auto", "clarabel", "dense"}, default "auto"
-        Interior point on the sparse problem, or the condensed exact active set;
-        ``"auto"``: ``"dense"`` for ``H <= DENSE_MAX_HORIZON`` (Clarabel if the
-        condensed Hessian is singular), else ``"clarabel"``.
-    initial_guess : array_like, shape (H,), optional
-        Warm start for the dense solver (ignored by Clarabel).
 
     Returns
     -------
@@ -724,21 +518,14 @@ def solve_tracking_qp(
     RuntimeError
         If the solver fails (naming its status), or the replay's cost disagrees.
     """
-    t0 = time.perf_counter()
     A, B, r, yp, up = _check_inputs(A_seq, B_seq, reference, y_past, u_past)
     w = _check_weights(u_max, error_scale, error_weight, action_weight,
                        action_rate_weight)  # fmt: skip
-    x0 = _check_settings(a_prev, tol, solver, initial_guess, r.shape[0])
-    p = _Problem(A, B, r, _Past(yp, up, float(a_prev)), float(u_max), w)
-    a, z, status, pres, chosen = _solve(p, solver, tol, x0)
-    rep = _replay(p, a, z)
-    for arr in (rep.actions, rep.voltages, rep.positions):
-        arr.setflags(write=False)
-    return TrackingQPSolution(
-        rep.actions, rep.voltages, rep.positions, rep.cost, rep.objective, status,
-        chosen, time.perf_counter() - t0, pres,
-        _equation_residual(A, B, rep.voltages, rep.positions, yp, up), rep.mode,
-    )  # fmt: skip
+    if not np.isfinite(a_prev):
+        raise ValueError(f"a_prev must be finite, got {a_prev!r}")
+    p = _Problem(A, B, r, yp, up, float(a_prev), float(u_max), w)
+    a, z, status = _solve_sparse(p)
+    return _replay(p, a, z, status, "clarabel")
 
 
 def _check_weights(
@@ -760,77 +547,22 @@ def _check_weights(
     return RewardWeights(float(error_scale), *weights)
 
 
-def _check_settings(
-    a_prev: float, tol: float, solver: str, initial_guess: ArrayLike | None, H: int
-) -> NDArray[np.float64] | None:
-    """Validate the solver settings; returns the initial guess (or None)."""
-    if not np.isfinite(a_prev):
-        raise ValueError(f"a_prev must be finite, got {a_prev!r}")
-    if not (np.isfinite(tol) and tol > 0):
-        raise ValueError(f"tol must be finite and > 0, got {tol!r}")
-    if solver not in ("auto", "clarabel", "dense"):
-        raise ValueError(
-            f"solver must be 'auto', 'clarabel' or 'dense', got {solver!r}"
-        )
-    if initial_guess is None:
-        return None
-    x0 = np.asarray(initial_guess, dtype=np.float64)
-    if x0.shape != (H,) or not np.all(np.isfinite(x0)):
-        raise ValueError(
-            f"initial_guess must be finite with shape ({H},), got shape {x0.shape}"
-        )
-    return x0
-
-
-def _solve(
-    p: _Problem,
-    solver: str,
-    tol: float,
-    x0: NDArray[np.float64] | None,
-) -> tuple[NDArray[np.float64], NDArray[np.float64], str, float, str]:
-    """The solver's ``(a, z, status, primal residual, solver used)``."""
-    A, B, r, past, u_max, w = p
-    chosen = solver
-    if solver == "auto":
-        chosen = "dense" if r.shape[0] <= DENSE_MAX_HORIZON else "clarabel"
-    if chosen == "dense":
-        try:
-            a, z, status, pres = _solve_dense(p, x0)
-            return a, z, status, pres, chosen
-        except np.linalg.LinAlgError:
-            if solver == "dense":
-                raise ValueError(
-                    "solver='dense' needs a positive definite condensed Hessian "
-                    "(b1 != 0 and error_weight > 0, or action_weight > 0); "
-                    "use 'clarabel'"
-                ) from None
-            chosen = "clarabel"
-    d = _qp_data(p)
-    a, z, status, pres = _solve_sparse(d, tol)
-    return a, z, status, pres, chosen
-
-
-@dataclass(frozen=True)
-class _Replay:
-    actions: NDArray[np.float64]
-    positions: NDArray[np.float64]
-    voltages: NDArray[np.float64]
-    cost: float
-    objective: float
-    mode: str
-
-
 def _replay(
     p: _Problem,
-    a: NDArray[np.float64],
-    z: NDArray[np.float64],
+    a: FloatArray,
+    z: FloatArray,
+    status: str,
+    solver: str,
     stable: bool | None = None,
-) -> _Replay:
-    """The solver's optimum replayed through the plant (``stable``: of ``p.A``)."""
-    A, B, r, past, u_max, w = p
+) -> TrackingQPSolution:
+    """The solution of a solver's optimum, replayed through the plant.
+
+    ``stable`` (of ``p.A``) is computed where not given.
+    """
+    A, B, r, y_past, u_past, a_prev, u_max, w = p
     # The solver's objective evaluated directly at its (a, z): 1/2 x'Px + q'x + const
     # loses ~|const| * eps to cancellation, which is large next to a small optimum.
-    obj = _tracking_cost(a, z * w.error_scale, r, past.a_prev, w)
+    obj = _tracking_cost(a, z * w.error_scale, r, a_prev, w)
     a = np.clip(a, -1.0, 1.0)
     a = a.astype(np.float32).astype(np.float64)  # the env casts actions to float32
     modes = ["open-loop", "deadbeat"]
@@ -843,10 +575,12 @@ def _replay(
     for mode in modes:
         targets = None if mode == "open-loop" else z * w.error_scale
         with np.errstate(all="ignore"):  # a diverging replay is detected just below
-            y, acts, volts = _simulate(A, B, a, u_max, past.y, past.u, targets=targets)
-            cost = _tracking_cost(acts, y, r, past.a_prev, w)
+            y, acts, volts = _simulate(A, B, a, u_max, y_past, u_past, targets=targets)
+            cost = _tracking_cost(acts, y, r, a_prev, w)
         if np.isfinite(cost) and abs(cost - obj) <= gap_tol:
-            return _Replay(acts, y, volts, cost, obj, mode)
+            for arr in (acts, volts, y):
+                arr.setflags(write=False)
+            return TrackingQPSolution(acts, volts, y, cost, obj, status, solver, mode)
         found.append(f"{mode}: {cost:.10g}")
     raise RuntimeError(
         f"no replay of the solver's optimum (objective {obj:.10g}) reproduces its "

@@ -260,8 +260,7 @@ class HydraulicPlant:
         Control period, s.
     substeps : int
         The plant's resolution: ROS2 sub-steps per period, each error-controlled
-        (:func:`~eha_gym.core.hydraulic_physics.period`); 400 is a reference
-        (tested: the default is within 0.1 mm and 2 bar of it at the stops).
+        (:func:`~eha_gym.core.hydraulic_physics.period`); 400 is a reference.
     initial_position : float
         Position of the quasi-steady start (:func:`initial_state`), m.
 
@@ -293,8 +292,6 @@ class HydraulicPlant:
         self._h = self.dt / self.substeps
         self._schedule = normalise_schedule(schedule)
         p0 = self._schedule[0][1]
-        self.position_limits: tuple[float, float] = (0.0, p0.stroke)
-        self.initial_position = float(initial_position)
         self._x0 = tuple(float(e) for e in initial_state(p0, initial_position))
         self._consts = [
             (coefficients(p), valve(p), _sensor(p)) for _, p, _ in self._schedule
@@ -330,20 +327,6 @@ class HydraulicPlant:
     def state(self) -> FloatArray:
         """Current state, shape (NX,) (a copy)."""
         return np.array(self._state, dtype=np.float64)
-
-    def _command(self, u: float) -> float:
-        """``u`` as a finite float (V), the sample counter advanced."""
-        uf = float(u)
-        if not math.isfinite(uf):
-            raise ValueError(f"u must be a finite valve voltage, got {u!r}")
-        self._k += 1
-        return uf
-
-    def _accept(self, st: tuple[float, ...], uf: float) -> None:
-        """Take ``st`` as the new state; FloatingPointError if it is not finite."""
-        if not math.isfinite(st[0] + st[1] + st[2] + st[3]):
-            raise FloatingPointError(f"non-finite plant state {st} after u={uf!r}")
-        self._state = st
 
     @property
     def params(self) -> HydraulicParams:
@@ -391,14 +374,19 @@ class HydraulicPlant:
 
     def step(self, u: float) -> float:
         """Apply ``u`` volts for one period; return the true position y(k+1), m."""
-        uf = self._command(u)
+        uf = float(u)
+        if not math.isfinite(uf):
+            raise ValueError(f"u must be a finite valve voltage, got {u!r}")
+        self._k += 1
         if len(self._schedule) > 1:
             self._index, self._cv = self._at(self._k * self.dt)
         c, vl, _ = self._cv
         st, impact, peak, pa, pb = physics.step(
             c, vl, self._state, uf, self.substeps, self._h
         )
-        self._accept(st, uf)
+        if not math.isfinite(st[0] + st[1] + st[2] + st[3]):
+            raise FloatingPointError(f"non-finite plant state {st} after u={uf!r}")
+        self._state = st
         self._pressures = (pa, pb)  # (those of the new state, a failure's too)
         self._check_failure(impact, peak)
         return st[0]
@@ -520,7 +508,7 @@ def default_schedule() -> list[tuple[float, HydraulicParams, float]]:
 
 
 def env_schedule(
-    schedule: Any, change_time: Any, duration: float, dt: float = 0.05
+    schedule: Any, change_time: float | None, dt: float = 0.05
 ) -> tuple[list[Any], Any]:
     """The env's physical schedule for ``EHA-Physical-v1`` and its reference models.
 
@@ -530,9 +518,8 @@ def env_schedule(
         None: :func:`default_schedule` (its change at ``change_time``; none if
         ``change_time`` is None).
     change_time : float or None
-        Time of the default change, s (only with ``schedule=None``).
-    duration : float
-        Episode length, s (the change must fall inside).
+        Time of the default change, s (only with ``schedule=None``; checked to lie
+        inside the episode by :class:`~eha_gym.core.config.EnvConfig`).
     dt : float
         Sampling period, s.
 
@@ -548,13 +535,7 @@ def env_schedule(
         if change_time is None:
             entries = entries[:1]
         else:
-            t = float(change_time)
-            if not (math.isfinite(t) and 0.0 < t < duration):
-                raise ValueError(
-                    f"change time {change_time!r} s lies outside the episode "
-                    f"(0, {duration}) s"
-                )
-            entries = [entries[0], (t, entries[1][1], 0.0)]
+            entries = [entries[0], (float(change_time), entries[1][1], 0.0)]
     else:
         entries = normalise_schedule(schedule)
     label = "identified ARX of the v1 rig at t={:g} s"
@@ -620,11 +601,8 @@ _W, _F = "wear/drift", "gross failure"
 #: Every family of :data:`SCENARIO_FAMILIES`: a realistic wear/drift range and a
 #: gross-failure range (fluid-power practice: leakage x3-x30 is wear, x100 and
 #: up failure; pump flow down 10-30 % wear, over 50 % failure; supply down
-#: 10-25 %; air 0.5-2 % a badly bled system, over 5 % a failure). At wear
-#: severities several barely move the identified model (air, seal, mass, pump:
-#: ``docs/PHYSICAL.md``): a result of the rig, not of the model; the pump matters
-#: only once it delivers less than the identification's valve demand (~4.5 L/min
-#: at +-2 V).
+#: 10-25 %; air 0.5-2 % a badly bled system, over 5 % a failure). What each moves
+#: the identified model by: ``docs/PHYSICAL.md``.
 FAULT_SEVERITIES: dict[str, tuple[Severity, Severity]] = {
     "supply_pressure_drop": (
         Severity(_W, "supply 10-25 % down (36-30 bar)", {"supply_pressure": 3.6e6},
