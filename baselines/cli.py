@@ -133,6 +133,15 @@ class Parser:
         except (ValueError, ImportError) as e:
             self.error(f"--backend {args.backend}: {e}")
 
+    def check_names(
+        self, flag: str, given: Sequence[str], known: Sequence[str]
+    ) -> None:
+        """Exit naming the values of ``--flag`` not in ``known`` (or none given)."""
+        bad = [x for x in given if x not in known]
+        if bad or not given:
+            what = f"unknown {bad}" if bad else "names nothing"
+            self.error(f"--{flag}: {what}; expected some of {known}")
+
     def error(self, message: str) -> NoReturn:
         """Print ``prog: error: message`` to stderr and exit with status 2."""
         prog = self.prog or Path(sys.argv[0]).name
@@ -251,7 +260,9 @@ def require_writable_dir(path: str | os.PathLike[str]) -> Path:
 
 
 @contextmanager
-def _atomic(path: Path) -> Iterator[IO[str]]:
+def atomic_open(path: str | os.PathLike[str]) -> Iterator[IO[str]]:
+    """A text file for writing that replaces ``path`` only when closed cleanly."""
+    path = Path(path)
     tmp = path.with_name(f".{path.name}.tmp")
     try:
         with tmp.open("w", newline="") as f:
@@ -267,20 +278,13 @@ def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
 
     A crash leaves either the old file or the new one, never half of one.
     """
-    with _atomic(Path(path)) as f:
+    with atomic_open(path) as f:
         f.write(text)
 
 
 def atomic_write_json(path: str | os.PathLike[str], obj: Any, **kwargs: Any) -> None:
     """:func:`atomic_write_text` of ``json.dumps(obj, **kwargs)`` plus a newline."""
     atomic_write_text(path, json.dumps(obj, **kwargs) + "\n")
-
-
-@contextmanager
-def atomic_open(path: str | os.PathLike[str]) -> Iterator[IO[str]]:
-    """A text file for writing that replaces ``path`` only when closed cleanly."""
-    with _atomic(Path(path)) as f:
-        yield f
 
 
 def load_done(

@@ -19,13 +19,11 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from baselines import cli  # noqa: E402
 from baselines.benchmark import contexts, stress, stress_summary  # noqa: E402
-from baselines.benchmark.jobs import agent_group, discover_agents  # noqa: E402
 
 
 @dataclass
@@ -61,25 +59,14 @@ def parse_args(argv: list[str] | None = None) -> Args:
     if args.controllers is None:
         groups = contexts.agent_groups(args.models_dir)
         args.controllers = [*contexts.DEFAULT_CONTROLLERS, *groups]
-    agents = discover_agents(args.models_dir)
-    for name, given, known in (
-        ("sets", args.sets, list(contexts.CONTEXT_SETS)),
-        ("controllers", args.controllers,
-         [*stress.CONTROLLERS, *sorted({agent_group(n) for n in agents} | set(agents))]),
-    ):  # fmt: skip
-        bad = [x for x in given if x not in known]
-        if bad or not given:
-            what = f"unknown {bad}" if bad else "names nothing"
-            parser.error(f"--{name}: {what}; expected some of {known}")
+    parser.check_names("sets", args.sets, list(contexts.CONTEXT_SETS))
+    known = stress.known_controllers(args.models_dir)
+    parser.check_names("controllers", args.controllers, known)
     most = min(len(contexts.CONTEXT_SETS[s].seeds) for s in args.sets)
     if not 1 <= args.seeds <= most:
         parser.error(f"--seeds must lie in [1, {most}], got {args.seeds}")
     parser.check_backend(args)
     return args
-
-
-def _key(row: dict[str, Any]) -> tuple[str, str, int]:
-    return (row["family"], row["controller"], int(row["seed"]))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -90,24 +77,10 @@ def main(argv: list[str] | None = None) -> int:
     for s in args.sets:  # each set its own seeds
         seeds = contexts.CONTEXT_SETS[s].seeds[: args.seeds]
         jobs += stress.build_jobs(args.controllers or [], [s], seeds, args.models_dir)
-    log = out / "results.jsonl"
-    done, todo = cli.pending(log, jobs, _key, args.resume)
     prov = cli.provenance()  # before the run: the code that produced the rows
     t0, cpu0 = time.perf_counter(), sum(os.times()[:4])  # this process and its pool
-    rows = dict(done)
-    with (
-        log.open("a") as f,
-        cli.progress(len(todo), enabled=not args.no_progress) as bar,
-    ):
-        for row in stress.run_stress_jobs(todo, args.backend, args.workers,
-                                          args.address, contexts.run_context_batch):  # fmt: skip
-            cli.append_jsonl(f, row)
-            rows[_key(row)] = row
-            bar.update(1)
-    chosen = [rows[j.key] for j in jobs if j.key in rows]
-    errors = [r for r in chosen if r.get("error")]
-    for r in errors:
-        print(f"error in {_key(r)}: {r['error']}", file=sys.stderr)
+    chosen, n_run = stress.run_logged(jobs, out / "results.jsonl", args,
+                                      not args.no_progress, contexts.run_context_batch)  # fmt: skip
     ok = [r for r in chosen if not r.get("error")]
     run = {
         **{k: prov[k] for k in ("command", "commit", "created", "machine", "versions")},
@@ -116,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
         "wall_s": time.perf_counter() - t0,
         "workers": 1 if args.backend == "serial" else args.workers or os.cpu_count(),
         "backend": args.backend,
-        "resumed_rows": len(jobs) - len(todo),
+        "resumed_rows": len(jobs) - n_run,
     }
     sections = contexts.render_sections(ok, run)
     page = "\n".join(sections.values())
@@ -129,7 +102,7 @@ def main(argv: list[str] | None = None) -> int:
         for name, text in sections.items():
             stress_summary.write_doc_section(args.doc, name, text)
     print(page)
-    return 1 if errors else 0
+    return 1 if any(r.get("error") for r in chosen) else 0
 
 
 if __name__ == "__main__":

@@ -72,18 +72,9 @@ def parse_args(argv: list[str] | None = None) -> Args:
         parser.error(f"--workers must be >= 1, got {args.workers}")
     if args.first_seed < 0:
         parser.error(f"--first-seed must be >= 0, got {args.first_seed}")
-    from baselines.benchmark.jobs import agent_group, discover_agents
-
-    agents = discover_agents(args.models_dir)
-    groups = sorted({agent_group(n) for n in agents} | set(agents))
-    for name, given, known in (
-        ("families", args.families, list(stress.FAMILIES)),
-        ("controllers", args.controllers, [*stress.CONTROLLERS, *groups]),
-    ):
-        bad = [x for x in given if x not in known]
-        if bad or not given:
-            what = f"unknown {bad}" if bad else "names nothing"
-            parser.error(f"--{name}: {what}; expected some of {known}")
+    parser.check_names("families", args.families, list(stress.FAMILIES))
+    known = stress.known_controllers(args.models_dir)
+    parser.check_names("controllers", args.controllers, known)
     if args.doc and report.doc_section(args.families) is None:
         parser.error(
             "--doc: run the ARX families and the rig families (RIG_FAMILIES) "
@@ -91,10 +82,6 @@ def parse_args(argv: list[str] | None = None) -> Args:
         )
     parser.check_backend(args)
     return args
-
-
-def _key(row: dict[str, Any]) -> tuple[str, str, int]:
-    return (row["family"], row["controller"], int(row["seed"]))
 
 
 def _common_notes() -> str:
@@ -139,28 +126,14 @@ def main(argv: list[str] | None = None) -> int:
     out = cli.require_writable_dir(args.out)
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     jobs = stress.build_jobs(args.controllers, args.families, seeds, args.models_dir)
-    log = out / "results.jsonl"
-    done, todo = cli.pending(log, jobs, _key, args.resume)
     prov = cli.provenance()  # before the run: the code that produced the rows
     t0 = time.perf_counter()
-    rows = dict(done)
-    with (
-        log.open("a") as f,
-        cli.progress(len(todo), enabled=not args.no_progress) as bar,
-    ):
-        for row in stress.run_stress_jobs(
-            todo, args.backend, args.workers, args.address
-        ):
-            cli.append_jsonl(f, row)
-            rows[_key(row)] = row
-            bar.update(1)
+    chosen, n_run = stress.run_logged(
+        jobs, out / "results.jsonl", args, not args.no_progress
+    )
     wall = time.perf_counter() - t0
-    chosen = [rows[j.key] for j in jobs if j.key in rows]
-    errors = [r for r in chosen if r.get("error")]
-    for r in errors:
-        print(f"error in {_key(r)}: {r['error']}", file=sys.stderr)
     summary = report.summarize(chosen)
-    doc = render_doc(summary, prov, args, wall, len(chosen), len(todo))
+    doc = render_doc(summary, prov, args, wall, len(chosen), n_run)
     cli.atomic_write_text(out / "summary.md", doc)
     cli.atomic_write_json(
         out / "summary.json",
@@ -172,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
             args.doc, report.doc_section(args.families) or "arx", doc
         )
     print(doc)
-    return 1 if errors else 0
+    return 1 if any(r.get("error") for r in chosen) else 0
 
 
 if __name__ == "__main__":

@@ -97,11 +97,14 @@ __all__ = [
     "batch_stress_jobs",
     "design_model",
     "draw_episode",
+    "known_controllers",
     "make_env",
     "post_change_cost",
     "run_stress_batch",
     "run_stress_job",
+    "run_logged",
     "run_stress_jobs",
+    "row_key",
 ]
 
 _DT = 0.05
@@ -496,6 +499,14 @@ def agent_fits(path: str, family: str) -> bool:
     return rig == (family in RIG_FAMILIES) and not told
 
 
+def known_controllers(models_dir: str | Path) -> list[str]:
+    """:data:`CONTROLLERS` and the agents of ``models_dir`` by group or seed."""
+    from baselines.benchmark.jobs import agent_group, discover_agents
+
+    agents = discover_agents(models_dir)
+    return [*CONTROLLERS, *sorted({agent_group(n) for n in agents} | set(agents))]
+
+
 def build_jobs(
     controllers: Sequence[str],
     families: Sequence[str],
@@ -649,3 +660,41 @@ def run_stress_jobs(
                 yield {**_new_row(job), "error": str(res)}
             continue
         yield from (r.row for r in res.results)
+
+
+def row_key(row: dict[str, Any]) -> tuple[str, str, int]:
+    """A row's identity, the :attr:`StressJob.key` of its job."""
+    return (row["family"], row["controller"], int(row["seed"]))
+
+
+def run_logged(
+    jobs: Sequence[StressJob],
+    log: Path,
+    options: Any,
+    show_progress: bool,
+    run_batch: Callable[[tuple[StressJob, ...]], Any] = run_stress_batch,
+) -> tuple[list[dict[str, Any]], int]:
+    """Run the jobs without a row in the log ``log``, appending each row as it comes.
+
+    ``options`` is a script's :class:`baselines.cli.BackendOptions` (``resume``
+    keeps the finished rows of ``log``, :func:`baselines.cli.pending`). Returns the
+    row of every job that has one, in the order of ``jobs`` (the errors also go to
+    stderr), and how many jobs ran.
+    """
+    import sys
+
+    from baselines import cli
+
+    done, todo = cli.pending(log, jobs, row_key, options.resume)
+    rows = dict(done)
+    with log.open("a") as f, cli.progress(len(todo), enabled=show_progress) as bar:
+        for row in run_stress_jobs(todo, options.backend, options.workers,
+                                   options.address, run_batch):  # fmt: skip
+            cli.append_jsonl(f, row)
+            rows[row_key(row)] = row
+            bar.update(1)
+    chosen = [rows[j.key] for j in jobs if j.key in rows]
+    for r in chosen:
+        if r.get("error"):
+            print(f"error in {row_key(r)}: {r['error']}", file=sys.stderr)
+    return chosen, len(todo)

@@ -5,30 +5,16 @@ yields ``(job, result)`` as each job finishes. It decides *where* a job runs, ne
 *what* it returns: the benchmark (:func:`baselines.benchmark.jobs.run_jobs`) and the
 training sweeps (``scripts/sweep.py``) write the same rows whatever the backend.
 
-Backends
---------
-``serial``
-    One job after the other in this process (for debugging and tests).
-``process``
-    A local :class:`~concurrent.futures.ProcessPoolExecutor` with the ``spawn``
-    start method (no forked torch or BLAS state), ``os.cpu_count()`` workers by
-    default.
-``ray``
-    Ray core tasks of ``num_cpus=1`` each, gathered with ``ray.wait`` as they
-    finish. With ``address`` the jobs go to an existing cluster (``ray start
-    --head`` / ``ray start --address=...``, see ``docs/CLUSTER.md``); without it a
-    local cluster of ``os.cpu_count()`` CPUs is started for the call and shut down
-    after. Ray is optional (``pip install 'eha-gym[ray]'``); importing this module
-    never imports it.
+``serial`` runs the jobs one after the other in this process; ``process`` on a
+local :class:`~concurrent.futures.ProcessPoolExecutor` (``spawn`` start method: no
+forked torch or BLAS state); ``ray`` as Ray tasks of ``num_cpus=1`` each, on the
+cluster at ``address`` or on a local one started for the call (``docs/CLUSTER.md``).
+Ray is optional (``pip install 'eha-gym[ray]'``); importing this module never
+imports it.
 
-Failures
---------
 A job *fails* when ``fn`` raises (or its worker dies) or when it returns a row with
-a non-empty ``"error"`` (a dict, or an object whose ``row`` attribute is one, such as
-:class:`baselines.benchmark.jobs.JobResult`). A failed job is run again up to
-``retries`` times (default once); if it still fails, the last failing result is
-yielded, or a :class:`JobFailure` (the job, its traceback and the number of attempts)
-if it raised. The other jobs go on either way.
+a non-empty ``"error"`` (see :func:`error_of`); it is then run again up to
+``retries`` times, and the other jobs go on either way.
 
 Examples
 --------
@@ -211,24 +197,20 @@ def _format_exception(e: BaseException) -> str:
     return f"{type(e).__name__}: {e}\n{tb}"
 
 
-def _retry_or_final(
-    job: Any, result: Any, attempt: int, retries: int
-) -> tuple[bool, Any]:
-    """``(retry, result)``: whether to run ``job`` again after this attempt."""
+def _retry(job: Any, result: Any, attempt: int, retries: int) -> bool:
+    """Whether to run ``job`` again after this attempt gave ``result``."""
     err = error_of(result)
-    if err is None:
-        return False, result
-    if attempt <= retries:
-        first = err.strip().splitlines()[0] if err.strip() else err
-        _log.warning(
-            "job %r failed (attempt %d of %d), retrying: %s",
-            job,
-            attempt,
-            retries + 1,
-            first[:300],
-        )
-        return True, result
-    return False, result
+    if err is None or attempt > retries:
+        return False
+    first = err.strip().splitlines()[0] if err.strip() else err
+    _log.warning(
+        "job %r failed (attempt %d of %d), retrying: %s",
+        job,
+        attempt,
+        retries + 1,
+        first[:300],
+    )
+    return True
 
 
 def check_backend(
@@ -254,16 +236,6 @@ def check_backend(
         )
     if backend == "ray":
         require_ray()
-
-
-@dataclass(frozen=True)
-class _Spec:
-    """What every backend needs besides the jobs."""
-
-    fn: Callable[[Any], Any]
-    workers: int | None
-    address: str | None
-    retries: int
 
 
 def run(
@@ -317,12 +289,18 @@ def run(
     check_backend(backend, workers, address)
     if retries < 0:
         raise ValueError(f"retries must be >= 0, got {retries}")
-    impl = {"serial": _run_serial, "process": _run_process, "ray": _run_ray}[backend]
-    yield from impl(list(jobs), _Spec(fn, workers, address, retries))
+    jobs = list(jobs)
+    if backend == "serial":
+        yield from _run_serial(jobs, fn, retries)
+    elif backend == "process":
+        yield from _run_process(jobs, fn, workers, retries)
+    else:
+        yield from _run_ray(jobs, fn, workers, address, retries)
 
 
-def _run_serial(jobs: list[Any], spec: _Spec) -> Iterator[tuple[Any, Any]]:
-    fn, retries = spec.fn, spec.retries
+def _run_serial(
+    jobs: list[Any], fn: Callable[[Any], Any], retries: int
+) -> Iterator[tuple[Any, Any]]:
     for job in jobs:
         attempt = 1
         while True:
@@ -330,19 +308,18 @@ def _run_serial(jobs: list[Any], spec: _Spec) -> Iterator[tuple[Any, Any]]:
                 result = fn(job)
             except Exception as e:  # reported, the other jobs go on
                 result = JobFailure(job, _format_exception(e), attempt)
-            again, result = _retry_or_final(job, result, attempt, retries)
-            if not again:
+            if not _retry(job, result, attempt, retries):
                 break
             attempt += 1
         yield job, result
 
 
-def _run_process(jobs: list[Any], spec: _Spec) -> Iterator[tuple[Any, Any]]:
+def _run_process(
+    jobs: list[Any], fn: Callable[[Any], Any], workers: int | None, retries: int
+) -> Iterator[tuple[Any, Any]]:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
-
-    fn, workers, retries = spec.fn, spec.workers, spec.retries
 
     if not jobs:
         return
@@ -381,8 +358,7 @@ def _run_process(jobs: list[Any], spec: _Spec) -> Iterator[tuple[Any, Any]]:
                     result = fut.result()
                 except Exception as e:  # raised in fn, or the worker died
                     result = JobFailure(job, _format_exception(e), attempt)
-                again, result = _retry_or_final(job, result, attempt, retries)
-                if again:
+                if _retry(job, result, attempt, retries):
                     submit(job, attempt + 1)
                 else:
                     yield job, result
@@ -393,11 +369,9 @@ def _run_process(jobs: list[Any], spec: _Spec) -> Iterator[tuple[Any, Any]]:
 def _exit_with_parent(parent: int, period: float = 1.0) -> None:
     """Pool-worker initializer: exit within ``period`` s once ``parent`` is gone.
 
-    A driver killed by a signal (``kill``, a CI timeout) runs no ``finally``, and its
-    spawned workers used to go on with their jobs as orphans: a sweep's training
-    runs kept both cores busy for minutes after the kill (measured). A daemon thread
-    polls the parent's pid instead (POSIX re-parents an orphan, so ``getppid``
-    changes; portable, unlike ``prctl(PR_SET_PDEATHSIG)``).
+    A driver killed by a signal runs no ``finally``; its workers would go on as
+    orphans. A daemon thread polls the parent's pid (POSIX re-parents an orphan, so
+    ``getppid`` changes; portable, unlike ``prctl(PR_SET_PDEATHSIG)``).
     """
     import threading
 
@@ -414,8 +388,13 @@ def _call(fn: Callable[[Any], Any], job: Any) -> Any:
     return fn(job)
 
 
-def _run_ray(jobs: list[Any], spec: _Spec) -> Iterator[tuple[Any, Any]]:
-    fn, workers, address, retries = spec.fn, spec.workers, spec.address, spec.retries
+def _run_ray(
+    jobs: list[Any],
+    fn: Callable[[Any], Any],
+    workers: int | None,
+    address: str | None,
+    retries: int,
+) -> Iterator[tuple[Any, Any]]:
     ray = require_ray()
     started = init_ray(address)
     inflight: dict[Any, tuple[Any, int]] = {}
@@ -439,7 +418,7 @@ def _run_ray(jobs: list[Any], spec: _Spec) -> Iterator[tuple[Any, Any]]:
                 result = ray.get(ref)
             except Exception as e:  # RayTaskError (with the remote traceback), crash
                 result = JobFailure(job, _format_exception(e), attempt)
-            again, result = _retry_or_final(job, result, attempt, retries)
+            again = _retry(job, result, attempt, retries)
             if again:
                 queue.appendleft((job, attempt + 1))
             fill()

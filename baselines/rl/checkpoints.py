@@ -10,7 +10,6 @@ buffer: ``PPO.load`` opens it), the observation normalisation twice, as
 from __future__ import annotations
 
 import json
-import os
 import pickle
 import platform
 import zipfile
@@ -26,6 +25,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
 
 import eha_gym
+from baselines.cli import atomic_write_json
 from baselines.rl.agent import Agent, ObservationStatistics
 from baselines.rl.episodes import protocol_status
 from baselines.rl.factories import algo_class, algo_of
@@ -40,7 +40,6 @@ __all__ = [
     "save_agent",
     "model_card",
     "versions",
-    "write_json",
     "write_vecnormalize",
     "agents_table",
     "AGENTS_TABLE_MARKERS",
@@ -70,13 +69,6 @@ def versions() -> dict[str, str]:
         "gymnasium": gym.__version__,
         "numpy": np.__version__,
     }
-
-
-def write_json(path: Path, data: Mapping[str, Any]) -> None:
-    """Write ``data`` as indented JSON through a temporary file (never half-written)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    os.replace(tmp, path)
 
 
 def _statistics(
@@ -148,7 +140,7 @@ def save_agent(
         normalize=stats is not None,
         versions=versions(),
     )
-    write_json(directory / METADATA_NAME, meta)
+    atomic_write_json(directory / METADATA_NAME, meta, indent=2)
     return path
 
 

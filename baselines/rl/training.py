@@ -39,10 +39,10 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecEnv
 
-from baselines.cli import git_commit
+from baselines.cli import atomic_write_json, git_commit
 from baselines.evaluation import rollout
 from baselines.rl.agent import Agent
-from baselines.rl.checkpoints import METADATA_NAME, save_agent, write_json
+from baselines.rl.checkpoints import METADATA_NAME, save_agent
 from baselines.rl.episodes import Episode, validation_episodes
 from baselines.rl.factories import (
     build_algo_kwargs,
@@ -481,7 +481,7 @@ def train(
     # The final metadata beside the best model (whose files stay as saved).
     saved = json.loads((out / METADATA_NAME).read_text())
     saved.update(final_meta)
-    write_json(out / METADATA_NAME, saved)
+    atomic_write_json(out / METADATA_NAME, saved, indent=2)
     env.close()
     eval_env.close()
     return TrainResult(out, saved)
