@@ -202,10 +202,10 @@ def git_commit(root: str | os.PathLike[str] | None = None) -> str | None:
     return sha + ("-dirty" if dirty else "")
 
 
-def versions(packages: Sequence[str] = PACKAGES) -> dict[str, str | None]:
-    """Python's version and the installed version of each package (None if absent)."""
+def versions() -> dict[str, str | None]:
+    """Python's version and that of each of :data:`PACKAGES` (None if absent)."""
     out: dict[str, str | None] = {"python": platform.python_version()}
-    for name in packages:
+    for name in PACKAGES:
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:

@@ -124,7 +124,7 @@ class _Recorder:
     """The preallocated arrays of ``n`` episodes of at most ``max_steps`` steps.
 
     Row ``i`` is episode ``i``. Single envs write their row entry by entry (``sample``,
-    ``step``), a vector env every row at once (``sample_all``, ``step_all``).
+    ``step``), a vector env every row at once (``sample`` of a slice, ``step_all``).
     """
 
     def __init__(self, n: int, max_steps: int, theta_size: int, has_hat: bool) -> None:
@@ -141,8 +141,8 @@ class _Recorder:
         self.cost = np.zeros((n, max_steps))
         self.sat = np.zeros((n, max_steps), dtype=bool)
 
-    def sample(self, i: int, k: int, info: dict[str, Any]) -> None:
-        """Sample ``k`` of row ``i``, from the info of the reset or of step k - 1."""
+    def sample(self, i: int | slice, k: int, info: dict[str, Any]) -> None:
+        """Sample ``k`` of row(s) ``i``, from the reset's or step k - 1's info."""
         self.time[i, k] = info["time"]
         self.ref[i, k] = info["reference"]
         self.pos[i, k] = info["position"]
@@ -159,15 +159,6 @@ class _Recorder:
         self.rew[i, k] = float(reward)
         self.cost[i, k] = info["cost"]
         self.sat[i, k] = info["saturated"]
-
-    def sample_all(self, k: int, info: dict[str, Any]) -> None:
-        """Sample ``k`` of every row from a vector env's batched info."""
-        self.time[:, k] = info["time"]
-        self.ref[:, k] = info["reference"]
-        self.pos[:, k] = info["position"]
-        self.meas[:, k] = info["measured_position"]
-        if self.th_true is not None:
-            self.th_true[:, k] = info["theta"]
 
     def step_all(
         self, k: int, actions: np.ndarray, rewards: np.ndarray, info: dict[str, Any]
@@ -367,7 +358,7 @@ def rollouts(
             actions = np.asarray(actions, dtype=np.float64).reshape(n, 1)
             obs, reward, term, trunc, info = envs.step(actions)
             rec.step_all(k, actions, reward, info)
-            rec.sample_all(k + 1, info)
+            rec.sample(slice(None), k + 1, info)
             ended = live & (term | trunc | (k + 1 >= steps))
             for i in np.flatnonzero(ended & term).tolist():
                 terminated[i] = True
@@ -420,7 +411,7 @@ def _start(
         first, info = envs.reset(seed=int(seeds[0]))
         steps = np.full(n, int(envs.max_steps))
         rec = _Recorder(n, int(steps[0]), _theta_size(info), has_hat)
-        rec.sample_all(0, info)
+        rec.sample(slice(None), 0, info)
         return first.copy(), rec, steps, [envs] * n
     starts = [env.reset(seed=seed) for env, seed in zip(envs, seeds, strict=True)]
     base = [env.unwrapped for env in envs]
@@ -602,21 +593,17 @@ RECOVERY_MARGIN = 1e-3
 RECOVERY_HOLD = 1.0
 
 
-def time_to_recover(
-    traj: Trajectory,
-    oracle_error: np.ndarray,
-    ratio: float = RECOVERY_RATIO,
-    margin: float = RECOVERY_MARGIN,
-) -> float | None:
+def time_to_recover(traj: Trajectory, oracle_error: np.ndarray) -> float | None:
     """Seconds from the first change until the loop tracks within the oracle's band.
 
-    The band at sample k is ``ratio`` times the oracle's tracking error on the same
-    episode, ``|r(k) - y_oracle(k)|`` (``oracle_error``, one entry per sample), plus
-    ``margin``. The time is that of the first sample from which the true tracking
-    error ``|r(k) - y(k)|`` stays within the band up to the next change (or the
-    episode's end), for at least :data:`RECOVERY_HOLD`. 0 when it never leaves the
-    band; None without a change, for an episode that ended early, or when it is not
-    back in the band by :data:`RECOVERY_HOLD` before the segment's end.
+    The band at sample k is :data:`RECOVERY_RATIO` times the oracle's tracking error
+    on the same episode, ``|r(k) - y_oracle(k)|`` (``oracle_error``, one entry per
+    sample), plus :data:`RECOVERY_MARGIN`. The time is that of the first sample from
+    which the true tracking error ``|r(k) - y(k)|`` stays within the band up to the
+    next change (or the episode's end), for at least :data:`RECOVERY_HOLD`. 0 when
+    it never leaves the band; None without a change, for an episode that ended
+    early, or when it is not back in the band by :data:`RECOVERY_HOLD` before the
+    segment's end.
     """
     if not traj.change_times or traj.terminated:
         return None
@@ -628,7 +615,8 @@ def time_to_recover(
     seg = np.flatnonzero((t >= tc - 1e-9) & (t < end - 1e-9))
     if seg.size == 0:
         return None
-    out = np.flatnonzero(e[seg] > ratio * np.asarray(oracle_error)[seg] + margin)
+    band = RECOVERY_RATIO * np.asarray(oracle_error)[seg] + RECOVERY_MARGIN
+    out = np.flatnonzero(e[seg] > band)
     if out.size == 0:
         return 0.0
     if out[-1] == seg.size - 1:

@@ -74,8 +74,6 @@ def test_bad_scores_are_named():
         stratified_bootstrap([1.0, 2.0], reps=0)
     with pytest.raises(ValueError, match="same tasks, got 2 and 3"):
         probability_of_improvement(np.ones((2, 2)), np.ones((2, 3)))
-    with pytest.raises(ValueError, match="confidence must lie in"):
-        iqm_interval([1.0, 2.0], confidence=95)
 
 
 def test_agrees_with_rliable():

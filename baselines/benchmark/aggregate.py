@@ -237,7 +237,6 @@ def metrics_table(
     rows: list[dict[str, Any]],
     scenarios: Sequence[str],
     controllers: Sequence[str],
-    columns: Sequence[tuple[str, str, float]] = METRIC_COLUMNS,
 ) -> tuple[str, list[str]]:
     """Markdown table (scenario, controller) x metrics, mean ± std over seeds.
 
@@ -250,8 +249,8 @@ def metrics_table(
     dropped : list of str
         Headers of the columns left out because they are 0 in every row.
     """
-    dropped = [head for key, head, _ in columns if _all_zero(rows, key)]
-    kept = [c for c in columns if c[1] not in dropped]
+    dropped = [head for key, head, _ in METRIC_COLUMNS if _all_zero(rows, key)]
+    kept = [c for c in METRIC_COLUMNS if c[1] not in dropped]
     lines = [
         "| scenario | controller | " + " | ".join(c[1] for c in kept) + " | n |",
         "|" + "---|" * (len(kept) + 3),

@@ -377,12 +377,15 @@ def check_agent(name: str, path: str, scenario: str = "paper") -> None:
         ) from e
 
 
+#: The (scenario, seed) whose episodes keep their arrays for the figures.
+TRAJECTORY_OF = ("paper", 0)
+
+
 def plan_jobs(
     scenarios: Iterable[str],
     controllers: Iterable[str],
     seeds: int,
     agents: dict[str, str] | None = None,
-    trajectory_of: tuple[str, int] = ("paper", 0),
     agent_seeds: int | None = None,
 ) -> list[Job]:
     """Every job of a benchmark run, in the order of its results files.
@@ -391,8 +394,8 @@ def plan_jobs(
     each scenario and seed, skipping the pairs :func:`applicable` rules out. RL
     agents (the keys of ``agents``) run on the first ``agent_seeds`` episodes
     (default ``seeds``): an agent group of several training seeds already gives
-    seeds x episodes samples. The episodes of ``trajectory_of`` (scenario, seed) keep
-    their arrays for the figures (of an agent group, its first training seed only).
+    seeds x episodes samples. The episodes of :data:`TRAJECTORY_OF` keep their arrays
+    for the figures (of an agent group, its first training seed only).
     """
     scenarios, controllers = list(scenarios), list(controllers)
     agents = agents or {}
@@ -415,7 +418,7 @@ def plan_jobs(
             n = n_agent if c in agents else seeds
             drawn = first_seed[agent_group(c)] == c
             for seed in range(n):
-                keep = drawn and (s, seed) == tuple(trajectory_of)
+                keep = drawn and (s, seed) == TRAJECTORY_OF
                 jobs.append(Job("episode", c, s, seed, agents.get(c), keep))
     return jobs
 
@@ -698,19 +701,14 @@ def run_jobs(
     ``address``, default a local one); see :mod:`baselines.common.backends`. A job
     whose worker died on both attempts gets a row with the error.
     """
-    from baselines.common.backends import JobFailure, run
+    from baselines.common.backends import run_batches
 
-    batches = batch_jobs(jobs)
-    stream = run(
-        batches, run_batch, backend=backend, workers=workers, address=address,
-        retries=1,
-    )  # fmt: skip
-    for batch, res in stream:
-        if isinstance(res, JobFailure):  # the worker raised or died: no row came back
-            for job in batch:
-                yield job, JobResult({**_new_row(job), "error": str(res)})
-            continue
-        yield from zip(batch, res.results, strict=True)
+    def failed(job: Job, error: str) -> JobResult:
+        return JobResult({**_new_row(job), "error": error})
+
+    yield from run_batches(
+        batch_jobs(jobs), run_batch, failed, backend, workers, address
+    )
 
 
 def row_as_dict(job: Job, res: JobResult) -> dict[str, Any]:

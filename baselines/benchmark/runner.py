@@ -158,11 +158,8 @@ def run_benchmark(
         Passed on; every row finished before it is in ``log``.
     """
     done = load_rows(log) if resume else {}
-    if resume:
-        # A line cut by a crash must not swallow the next row appended after it.
-        rewrite_jsonl(log, done.values())
-    elif log.exists():
-        log.unlink()
+    # A line cut by a crash must not swallow the next row appended after it.
+    rewrite_jsonl(log, done.values())
     todo = [
         j for j in jobs if j.key not in done or (j.keep_trajectory and trajectories)
     ]

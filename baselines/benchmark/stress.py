@@ -650,16 +650,15 @@ def run_stress_jobs(
     of :func:`baselines.common.backends.run` (a batch with an error row is retried
     once; one that raised twice gives its jobs rows with its ``error``).
     """
-    from baselines.common.backends import JobFailure, run
+    from baselines.benchmark.jobs import JobResult
+    from baselines.common.backends import run_batches
 
-    stream = run(batch_stress_jobs(jobs), run_batch, backend, workers, address,
-                 retries=1)  # fmt: skip
-    for batch, res in stream:
-        if isinstance(res, JobFailure):
-            for job in batch:
-                yield {**_new_row(job), "error": str(res)}
-            continue
-        yield from (r.row for r in res.results)
+    def failed(job: StressJob, error: str) -> Any:
+        return JobResult({**_new_row(job), "error": error})
+
+    batches = batch_stress_jobs(jobs)
+    for _, res in run_batches(batches, run_batch, failed, backend, workers, address):
+        yield res.row
 
 
 def row_key(row: dict[str, Any]) -> tuple[str, str, int]:

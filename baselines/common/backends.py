@@ -49,6 +49,7 @@ __all__ = [
     "ray_available",
     "require_ray",
     "run",
+    "run_batches",
 ]
 
 #: The backends :func:`run` accepts.
@@ -296,6 +297,26 @@ def run(
         yield from _run_process(jobs, fn, workers, retries)
     else:
         yield from _run_ray(jobs, fn, workers, address, retries)
+
+
+def run_batches(
+    batches: Iterable[tuple[Any, ...]],
+    fn: Callable[[tuple[Any, ...]], Any],
+    failed: Callable[[Any, str], Any],
+    backend: str = "process",
+    workers: int | None = None,
+    address: str | None = None,
+) -> Iterator[tuple[Any, Any]]:
+    """:func:`run` of batches of jobs (one retry), yielding ``(job, result)`` per job.
+
+    ``fn(batch).results`` are the results of the batch's jobs, in its order; the
+    jobs of a batch that raised on both attempts get ``failed(job, error text)``.
+    """
+    for batch, res in run(batches, fn, backend, workers, address, retries=1):
+        if isinstance(res, JobFailure):  # the worker raised or died: no row came back
+            yield from ((job, failed(job, str(res))) for job in batch)
+        else:
+            yield from zip(batch, res.results, strict=True)
 
 
 def _run_serial(

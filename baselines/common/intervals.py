@@ -3,12 +3,9 @@
 RL results are reported as the interquartile mean (IQM) over runs x episodes with
 95 % stratified-bootstrap confidence intervals, not as the mean of one run (Agarwal et
 al., 2021, "Deep RL at the edge of the statistical precipice"; the ``rliable``
-package). The three statistics are written here with numpy and scipy, because
-``rliable`` 1.2.0 does not import with today's ``arch``/``pandas`` without pins that
-would add ~2 minutes to every install; ``tests/test_intervals.py`` checks them
-against independent computations (sorting by hand, ``scipy.stats.mannwhitneyu``,
-an explicit resampling loop) and against values recorded from ``rliable`` 1.2.0
-(installable with ``pip install rliable==1.2.0 "arch<8" "pandas<3"``).
+package), here with numpy and scipy (``rliable`` 1.2.0 needs old ``arch`` and
+``pandas`` pins); ``tests/test_intervals.py`` checks them against independent
+computations and against values recorded from ``rliable`` 1.2.0.
 
 Scores are costs here: lower is better. A score matrix has shape ``(runs, tasks)``
 (e.g. training seeds x evaluation episodes, or seeds x 1 with the episodes
@@ -37,6 +34,9 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+#: Percent of the bootstrap distribution left out on each side of a 95 % interval
+#: (as computed, 2.5 plus round-off: the published intervals' percentiles).
+_TAIL = 50.0 * (1.0 - 0.95)
 
 
 def _scores(scores: ArrayLike, name: str = "scores") -> FloatArray:
@@ -134,10 +134,8 @@ class Interval:
         return f"{self.value:.4g} [{self.low:.4g}, {self.high:.4g}]"
 
 
-def iqm_interval(
-    scores: ArrayLike, *, confidence: float = 0.95, reps: int = 2000, seed: int = 0
-) -> Interval:
-    """IQM with its stratified-bootstrap percentile interval.
+def iqm_interval(scores: ArrayLike, *, reps: int = 2000, seed: int = 0) -> Interval:
+    """IQM with its 95 % stratified-bootstrap percentile interval.
 
     Examples
     --------
@@ -146,13 +144,10 @@ def iqm_interval(
     >>> ci.low < ci.value < ci.high and abs(ci.value - 10.0) < 0.3
     True
     """
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must lie in (0, 1), got {confidence!r}")
     x = _scores(scores)
     resamples = stratified_bootstrap(x, reps=reps, seed=seed).reshape(reps, -1)
     boot = stats.trim_mean(resamples, 0.25, axis=1)
-    tail = 50.0 * (1.0 - confidence)
-    low, high = np.percentile(boot, [tail, 100.0 - tail])
+    low, high = np.percentile(boot, [_TAIL, 100.0 - _TAIL])
     return Interval(iqm(x), float(low), float(high))
 
 
@@ -193,14 +188,13 @@ def performance_profile(
     costs: ArrayLike,
     taus: ArrayLike,
     *,
-    confidence: float = 0.95,
     reps: int = 2000,
     seed: int = 0,
 ) -> Profile:
     """Fraction of runs x tasks whose cost is at most ``tau``, for each ``tau``.
 
     The cost form of rliable's ``create_performance_profile`` (there: the fraction
-    of scores above tau), with the band of its stratified bootstrap: percentile
+    of scores above tau), with the band of its stratified bootstrap: 95 % percentile
     intervals of the fraction over resamples of the runs within each task.
 
     Examples
@@ -209,8 +203,6 @@ def performance_profile(
     >>> p.fraction.tolist()
     [0.0, 0.5, 1.0]
     """
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must lie in (0, 1), got {confidence!r}")
     x = _scores(costs, "costs")
     t = np.asarray(taus, dtype=np.float64).reshape(-1)
     if t.size == 0 or not np.all(np.isfinite(t)):
@@ -218,6 +210,5 @@ def performance_profile(
     fraction = (x.reshape(-1)[:, None] <= t[None, :]).mean(axis=0)
     boot = stratified_bootstrap(x, reps=reps, seed=seed).reshape(reps, -1)
     per_rep = (boot[:, :, None] <= t[None, None, :]).mean(axis=1)
-    tail = 50.0 * (1.0 - confidence)
-    low, high = np.percentile(per_rep, [tail, 100.0 - tail], axis=0)
+    low, high = np.percentile(per_rep, [_TAIL, 100.0 - _TAIL], axis=0)
     return Profile(t, fraction, low, high)
