@@ -113,12 +113,6 @@ def test_failed_job_is_retried_once_and_reported(tmp_path, backend, request):
     )
 
 
-def test_retries_zero_runs_once(tmp_path):
-    jobs = _flaky_jobs(tmp_path, "r0")
-    out = dict(run(jobs, flaky, backend="serial", retries=0))
-    assert len(Path(jobs[1][1]).read_text()) == 1 and out[jobs[1]].attempts == 1
-
-
 def test_benchmark_error_row_names_the_job():
     job = Job("episode", "fixed", "mars", 3)
     ((j, res),) = list(run_jobs([job], backend="serial"))
@@ -151,7 +145,6 @@ def test_benchmark_job_that_raises_gets_an_error_row(monkeypatch):
     [
         ({"backend": "dask"}, "unknown backend 'dask'"),
         ({"backend": "process", "workers": 0}, "workers must be >= 1, got 0"),
-        ({"backend": "serial", "retries": -1}, "retries must be >= 0, got -1"),
         ({"backend": "serial", "address": "auto"}, "only used by the ray backend"),
     ],
 )

@@ -13,8 +13,8 @@ Ray is optional (``pip install 'eha-gym[ray]'``); importing this module never
 imports it.
 
 A job *fails* when ``fn`` raises (or its worker dies) or when it returns a row with
-a non-empty ``"error"`` (see :func:`error_of`); it is then run again up to
-``retries`` times, and the other jobs go on either way.
+a non-empty ``"error"`` (see :func:`error_of`); it is then run once more, and the
+other jobs go on either way.
 
 Examples
 --------
@@ -54,6 +54,9 @@ __all__ = [
 
 #: The backends :func:`run` accepts.
 BACKENDS = ("serial", "process", "ray")
+
+#: Extra attempts of a failed job.
+RETRIES = 1
 
 #: Message of the error raised when the ray backend is asked for without Ray.
 RAY_EXTRA_MESSAGE = "the ray backend needs the 'ray' extra: pip install 'eha-gym[ray]'"
@@ -198,17 +201,17 @@ def _format_exception(e: BaseException) -> str:
     return f"{type(e).__name__}: {e}\n{tb}"
 
 
-def _retry(job: Any, result: Any, attempt: int, retries: int) -> bool:
+def _retry(job: Any, result: Any, attempt: int) -> bool:
     """Whether to run ``job`` again after this attempt gave ``result``."""
     err = error_of(result)
-    if err is None or attempt > retries:
+    if err is None or attempt > RETRIES:
         return False
     first = err.strip().splitlines()[0] if err.strip() else err
     _log.warning(
         "job %r failed (attempt %d of %d), retrying: %s",
         job,
         attempt,
-        retries + 1,
+        RETRIES + 1,
         first[:300],
     )
     return True
@@ -245,7 +248,6 @@ def run(
     backend: str = "process",
     workers: int | None = None,
     address: str | None = None,
-    retries: int = 1,
 ) -> Iterator[tuple[Any, Any]]:
     """Run ``fn(job)`` for every job on a backend, yielding as each one finishes.
 
@@ -264,21 +266,20 @@ def run(
         as the cluster's CPUs take). Ignored by ``serial``.
     address : str, optional
         Ray cluster address (``ray`` only; default a local cluster).
-    retries : int
-        Extra attempts of a failed job (>= 0).
 
     Yields
     ------
     job : object
         A job of ``jobs`` (each exactly once, in finishing order).
     result : object
-        ``fn(job)``'s last result, or a :class:`JobFailure` if it raised every time.
+        ``fn(job)``'s last result (of at most ``1 +`` :data:`RETRIES` attempts), or a
+        :class:`JobFailure` if it raised every time.
 
     Raises
     ------
     ValueError
-        If ``backend`` is unknown, ``workers < 1``, ``retries < 0``, or ``address``
-        is given to another backend than ``ray``.
+        If ``backend`` is unknown, ``workers < 1``, or ``address`` is given to
+        another backend than ``ray``.
     MissingExtraError
         If ``backend="ray"`` and Ray is not installed.
 
@@ -288,15 +289,13 @@ def run(
     started and, if this call started a local Ray cluster, shuts it down.
     """
     check_backend(backend, workers, address)
-    if retries < 0:
-        raise ValueError(f"retries must be >= 0, got {retries}")
     jobs = list(jobs)
     if backend == "serial":
-        yield from _run_serial(jobs, fn, retries)
+        yield from _run_serial(jobs, fn)
     elif backend == "process":
-        yield from _run_process(jobs, fn, workers, retries)
+        yield from _run_process(jobs, fn, workers)
     else:
-        yield from _run_ray(jobs, fn, workers, address, retries)
+        yield from _run_ray(jobs, fn, workers, address)
 
 
 def run_batches(
@@ -307,36 +306,32 @@ def run_batches(
     workers: int | None = None,
     address: str | None = None,
 ) -> Iterator[tuple[Any, Any]]:
-    """:func:`run` of batches of jobs (one retry), yielding ``(job, result)`` per job.
+    """:func:`run` of batches of jobs, yielding ``(job, result)`` per job.
 
     ``fn(batch).results`` are the results of the batch's jobs, in its order; the
     jobs of a batch that raised on both attempts get ``failed(job, error text)``.
     """
-    for batch, res in run(batches, fn, backend, workers, address, retries=1):
+    for batch, res in run(batches, fn, backend, workers, address):
         if isinstance(res, JobFailure):  # the worker raised or died: no row came back
             yield from ((job, failed(job, str(res))) for job in batch)
         else:
             yield from zip(batch, res.results, strict=True)
 
 
-def _run_serial(
-    jobs: list[Any], fn: Callable[[Any], Any], retries: int
-) -> Iterator[tuple[Any, Any]]:
+def _run_serial(jobs: list[Any], fn: Callable[[Any], Any]) -> Iterator[tuple[Any, Any]]:
     for job in jobs:
-        attempt = 1
-        while True:
+        for attempt in range(1, RETRIES + 2):
             try:
                 result = fn(job)
             except Exception as e:  # reported, the other jobs go on
                 result = JobFailure(job, _format_exception(e), attempt)
-            if not _retry(job, result, attempt, retries):
+            if not _retry(job, result, attempt):
                 break
-            attempt += 1
         yield job, result
 
 
 def _run_process(
-    jobs: list[Any], fn: Callable[[Any], Any], workers: int | None, retries: int
+    jobs: list[Any], fn: Callable[[Any], Any], workers: int | None
 ) -> Iterator[tuple[Any, Any]]:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -379,7 +374,7 @@ def _run_process(
                     result = fut.result()
                 except Exception as e:  # raised in fn, or the worker died
                     result = JobFailure(job, _format_exception(e), attempt)
-                if _retry(job, result, attempt, retries):
+                if _retry(job, result, attempt):
                     submit(job, attempt + 1)
                 else:
                     yield job, result
@@ -410,11 +405,7 @@ def _call(fn: Callable[[Any], Any], job: Any) -> Any:
 
 
 def _run_ray(
-    jobs: list[Any],
-    fn: Callable[[Any], Any],
-    workers: int | None,
-    address: str | None,
-    retries: int,
+    jobs: list[Any], fn: Callable[[Any], Any], workers: int | None, address: str | None
 ) -> Iterator[tuple[Any, Any]]:
     ray = require_ray()
     started = init_ray(address)
@@ -439,7 +430,7 @@ def _run_ray(
                 result = ray.get(ref)
             except Exception as e:  # RayTaskError (with the remote traceback), crash
                 result = JobFailure(job, _format_exception(e), attempt)
-            again = _retry(job, result, attempt, retries)
+            again = _retry(job, result, attempt)
             if again:
                 queue.appendleft((job, attempt + 1))
             fill()

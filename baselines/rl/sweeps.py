@@ -562,7 +562,7 @@ def run_sweep(
     out : Path
         The sweep's folder.
     backend, workers, address
-        As :func:`baselines.common.backends.run` (``retries=1``).
+        As :func:`baselines.common.backends.run`.
     resume : bool
         Keep the finished rows of the log and run only the missing jobs.
     echo : callable, optional
@@ -585,7 +585,7 @@ def run_sweep(
     results = dict(done)
     with log.open("a") as f:
         stream = run(todo, run_train_job, backend=backend, workers=workers,
-                     address=address, retries=1)  # fmt: skip
+                     address=address)  # fmt: skip
         for i, (job, res) in enumerate(stream, 1):
             row = failure_row(job, str(res)) if isinstance(res, JobFailure) else res
             cli.append_jsonl(f, row)
