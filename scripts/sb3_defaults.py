@@ -9,7 +9,7 @@ deterministic policy's episode cost (summed ``info["cost"]``) on the evaluation 
 next to the fixed pole-placement controller's on the same episodes. Writes
 OUT/result.json (costs, budget, wall time, provenance) and prints one line. Issue 14's
 check: on EHA-v0 with 200k steps the default PPO must cost less than the fixed
-controller (it cost 13,313 against 712 with the first release's reward).
+controller.
 """
 
 from __future__ import annotations

@@ -88,6 +88,15 @@ def _plt() -> Any:
     return require_matplotlib()  # DependencyNotInstalled names the plot extra
 
 
+def _bounded(rows: list[dict[str, Any]], scenarios: Sequence[str]) -> list[str]:
+    """The scenarios with a cost ratio (a clairvoyant bound) in ``rows``."""
+    return [
+        s
+        for s in scenarios
+        if any(r["scenario"] == s and r.get("cost_ratio") for r in rows)
+    ]
+
+
 def _change_time(trajectories: dict[str, dict[str, Any]]) -> float:
     first = next(iter(trajectories.values()))
     return float(first["change_times"][0]) if first["change_times"] else 25.0
@@ -300,11 +309,7 @@ def cost_ratio_figure(
     the reason, under the panels.
     """
     plt = _plt()
-    shown = [
-        s
-        for s in scenarios
-        if any(r["scenario"] == s and r.get("cost_ratio") for r in rows)
-    ]
+    shown = _bounded(rows, scenarios)
     absent = [s for s in scenarios if s not in shown]
     ranked = _rank(rows, shown, controllers)
     ncol = min(len(shown), 5) or 1
@@ -385,11 +390,7 @@ def profile_figure(
         if r["kind"] == "episode" and agent_train_seed(r["controller"]) is not None
     }
     agents = trained & set(controllers)
-    shown = [
-        s
-        for s in scenarios
-        if any(r["scenario"] == s and r.get("cost_ratio") for r in rows)
-    ]
+    shown = _bounded(rows, scenarios)
     curves = [c for c in controllers if c in RL_REFERENCES or c in agents]
     if not agents or not shown:
         return None

@@ -31,6 +31,7 @@ from baselines.common.scenarios import (
     MPC_PREVIEW,
     NONLINEAR_SCENARIOS,
     SCENARIOS,
+    check_scenario,
     make_env,
 )
 
@@ -327,10 +328,7 @@ def resolve_scenarios(scenarios: Iterable[str], *, faults: bool = False) -> list
     if faults:
         out += [s for s in FAULT_SCENARIOS if s not in out]
     for s in out:
-        if s not in SCENARIOS:
-            raise ValueError(
-                f"unknown scenario {s!r}; expected one of {sorted(SCENARIOS)}"
-            )
+        check_scenario(s)
     return out
 
 

@@ -54,15 +54,24 @@ def _make(env_id: str = "EHA-v0", **kwargs: Any) -> Any:
     return gym.make(env_id, **kwargs)
 
 
+def _stationary(duration: float) -> dict[str, Any]:
+    """``gym.make`` keywords of an EHA-v0 episode of ``duration`` s without a change."""
+    steps = int(round(duration / 0.05))
+    return {"change_time": None, "duration": duration, "max_episode_steps": steps}
+
+
+def _first_detection(traj: Any) -> float | None:
+    """Seconds from the paper's change to the first covariance reset at or after it."""
+    after = [t - CHANGE_TIME for t in traj.reset_times if t >= CHANGE_TIME - 1e-9]
+    return after[0] if after else None
+
+
 def _false_alarms(detector: str, seeds: int, duration: float) -> dict[str, Any]:
     from baselines import SelfTuningController, rollout
 
     alarms = []
     for s in range(seeds):
-        env = _make(
-            change_time=None, measurement_noise_std=NOISE, duration=duration,
-            max_episode_steps=int(round(duration / 0.05)),
-        )  # fmt: skip
+        env = _make(measurement_noise_std=NOISE, **_stationary(duration))
         traj = rollout(env, SelfTuningController(env=env, detector=detector), seed=s)
         alarms.append(len(traj.reset_times))
     total = seeds * duration
@@ -83,10 +92,9 @@ def _delays(detector: str, seeds: int, noise: float) -> dict[str, Any]:
     for s in runs:
         env = _make(measurement_noise_std=noise)
         traj = rollout(env, SelfTuningController(env=env, detector=detector), seed=s)
-        after = [t - CHANGE_TIME for t in traj.reset_times if t >= CHANGE_TIME - 1e-9]
         early += sum(t < CHANGE_TIME - 1e-9 for t in traj.reset_times)
-        if after:
-            delays.append(after[0])
+        if (delay := _first_detection(traj)) is not None:
+            delays.append(delay)
         else:
             missed += 1
     return {
@@ -146,26 +154,20 @@ def _spike_preset(name: str, env: Any) -> Any:
     return SelfTuningController.preset(base, env=env, **extra)
 
 
-def _spiky_env(noise: float, duration: float | None) -> Any:
+def _spiky_env(duration: float | None) -> Any:
     from eha_gym.faults import SensorSpikes
 
-    kw: dict[str, Any] = {}
-    if duration is not None:
-        kw = {
-            "change_time": None,
-            "duration": duration,
-            "max_episode_steps": int(round(duration / 0.05)),
-        }
-    return SensorSpikes(_make(measurement_noise_std=noise, **kw))
+    kw = {} if duration is None else _stationary(duration)
+    return SensorSpikes(_make(measurement_noise_std=NOISE, **kw))
 
 
 def spike_figures(
-    seeds: int, stationary_duration: float, noise: float = NOISE, first_seed: int = 0
+    seeds: int, stationary_duration: float, first_seed: int = 0
 ) -> list[dict[str, Any]]:
     """The self-tuning presets of :data:`SPIKE_PRESETS` under the spikes fault.
 
     Per preset and seed two episodes with :class:`~eha_gym.faults.SensorSpikes`
-    (its defaults: 1 % of samples, +-10 mm) and white sensor noise of ``noise``:
+    (its defaults: 1 % of samples, +-10 mm) and white sensor noise of :data:`NOISE`:
     EHA-v0 with the paper's change at 25 s (lost or not; the delay of the first
     covariance reset at or after the change, or missed), and EHA-v0 without a
     change for ``stationary_duration`` s (lost or not; every reset is a false
@@ -181,17 +183,14 @@ def spike_figures(
         delays: list[float] = []
         exposure = 0.0
         for s in range(first_seed, first_seed + seeds):
-            env = _spiky_env(noise, None)
+            env = _spiky_env(None)
             traj = rollout(env, _spike_preset(name, env), seed=s)
             lost_change += traj.terminated
-            after = [
-                t - CHANGE_TIME for t in traj.reset_times if t >= CHANGE_TIME - 1e-9
-            ]
-            if after:
-                delays.append(after[0])
+            if (delay := _first_detection(traj)) is not None:
+                delays.append(delay)
             else:
                 missed += 1
-            env = _spiky_env(noise, stationary_duration)
+            env = _spiky_env(stationary_duration)
             traj = rollout(env, _spike_preset(name, env), seed=s)
             lost_stat += traj.terminated
             alarms += len(traj.reset_times)
@@ -211,13 +210,13 @@ def spike_figures(
     return rows
 
 
-def render_spikes(rows: list[dict[str, Any]], noise: float = NOISE) -> str:
+def render_spikes(rows: list[dict[str, Any]]) -> str:
     """The Markdown table of :func:`spike_figures`'s rows."""
     presets = "; ".join(f"`{k}`: `{v}`" for k, v in SPIKE_PRESETS.items())
     return (
-        f"### Spikes with {noise * 1e6:.0f} um sensor noise (self-tuning presets)\n"
+        f"### Spikes with {NOISE * 1e6:.0f} um sensor noise (self-tuning presets)\n"
         f"SensorSpikes() (1 % of samples, +-10 mm) on EHA-v0 with "
-        f"measurement_noise_std={noise:g}; {presets}. Lost: terminated at the safety "
+        f"measurement_noise_std={NOISE:g}; {presets}. Lost: terminated at the safety "
         "bound, in the episode with the paper's change at 25 s and in the no-change "
         "episode. False alarms: covariance resets in the no-change episodes "
         "(exposure: their time). Delay: first reset at or after the change.\n\n"

@@ -15,6 +15,7 @@ __all__ = [
     "NOISE_STD",
     "NONLINEAR_SCENARIOS",
     "SCENARIOS",
+    "check_scenario",
     "make_env",
 ]
 
@@ -58,17 +59,22 @@ NONLINEAR_SCENARIOS = frozenset({"physical_v1"})
 MPC_PREVIEW = 10
 
 
+def check_scenario(scenario: str) -> tuple[str, dict[str, Any]]:
+    """The env id and keyword arguments of a scenario; ValueError naming the known."""
+    if scenario not in SCENARIOS:
+        raise ValueError(
+            f"unknown scenario {scenario!r}; expected one of {sorted(SCENARIOS)}"
+        )
+    return SCENARIOS[scenario]
+
+
 def make_env(scenario: str, *, mpc: bool = False) -> Any:
     """The env of a scenario (with a reference preview for the oracle MPC)."""
     import gymnasium as gym
 
     import eha_gym  # noqa: F401
 
-    if scenario not in SCENARIOS:
-        raise ValueError(
-            f"unknown scenario {scenario!r}; expected one of {sorted(SCENARIOS)}"
-        )
-    env_id, kwargs = SCENARIOS[scenario]
+    env_id, kwargs = check_scenario(scenario)
     kwargs = dict(kwargs)
     if mpc:
         kwargs["preview_length"] = MPC_PREVIEW

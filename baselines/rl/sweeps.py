@@ -93,16 +93,13 @@ class SweepSpec:
 
     def check(self) -> None:
         """Raise ValueError naming the first bad value (before any work)."""
-        from baselines.common.scenarios import SCENARIOS
+        from baselines.common.scenarios import check_scenario
         from baselines.rl.hyperparameters import check_algo
 
         for a in self.algos:
             check_algo(a)
         for s in self.scenarios:
-            if s not in SCENARIOS:
-                raise ValueError(
-                    f"unknown scenario {s!r}; expected one of {sorted(SCENARIOS)}"
-                )
+            check_scenario(s)
         for name in ("seeds", "timesteps", "test_episodes", "val_episodes"):
             if getattr(self, name) is not None and getattr(self, name) < 1:
                 flag = name.replace("_", "-")
@@ -139,15 +136,10 @@ def scenario_test_episodes(scenario: str) -> list[Episode]:
     ValueError
         Naming an unknown scenario and listing the known ones.
     """
-    from baselines.common.scenarios import SCENARIOS
+    from baselines.common.scenarios import check_scenario
     from baselines.rl.episodes import held_out_episodes
 
-    if scenario not in SCENARIOS:
-        raise ValueError(
-            f"unknown scenario {scenario!r}; expected one of {sorted(SCENARIOS)}"
-        )
-    env_id, kwargs = SCENARIOS[scenario]
-    return held_out_episodes(env_id, kwargs)
+    return held_out_episodes(*check_scenario(scenario))
 
 
 @dataclass(frozen=True)
@@ -273,15 +265,9 @@ def _empty_row(job: TrainJob) -> dict[str, Any]:
             "best_timesteps", "trained_timesteps", "train_wall_time",
             "wall_time")  # fmt: skip
     row |= dict.fromkeys(keys) | {"checkpoint": job.checkpoint}
-    return row | _episodes(job) | {"error": None}
-
-
-def _episodes(job: TrainJob) -> dict[str, Any]:
-    """The row's record of its test episodes (seeds, and the episodes in full)."""
-    return {
-        "eval_seeds": [e.seed for e in job.test_episodes],
-        "eval_episodes": [e.as_dict() for e in job.test_episodes],
-    }
+    row["eval_seeds"] = [e.seed for e in job.test_episodes]
+    row["eval_episodes"] = [e.as_dict() for e in job.test_episodes]  # in full
+    return row | {"error": None}
 
 
 def run_train_job(job: TrainJob) -> dict[str, Any]:
@@ -303,7 +289,7 @@ def failure_row(job: TrainJob, error: str) -> dict[str, Any]:
     """A row for a job whose worker raised or died (no result came back)."""
     fields = {f.name: getattr(job, f.name) for f in dataclasses.fields(job)}
     fields.pop("test_episodes")
-    return _empty_row(job) | fields | _episodes(job) | {"error": error}
+    return _empty_row(job) | fields | {"error": error}
 
 
 # ----------------------------------------------------------------- summarising
