@@ -73,22 +73,17 @@ def main(argv: list[str] | None = None) -> int:
     from baselines.rl.training import TrainConfig, make_eval_env, train
 
     out = args.out or f"runs/{args.env}__{args.algo}__{args.seed}__{int(time.time())}"
+    same = ("algo", "timesteps", "seed", "n_envs", "eval_freq", "eval_episodes",
+            "torch_threads", "verbose")  # fmt: skip
     try:
         config = TrainConfig(
-            algo=args.algo,
             env_id=args.env,
             out=out,
-            timesteps=args.timesteps,
-            seed=args.seed,
             env_kwargs=cli.json_object_arg(args.env_kwargs, "env-kwargs"),
             hyperparameters=cli.json_object_arg(args.hparams, "hparams"),
-            n_envs=args.n_envs,
-            eval_freq=args.eval_freq,
-            eval_episodes=args.eval_episodes,
             tensorboard_log=args.tensorboard,
             progress_bar=args.progress,
-            torch_threads=args.torch_threads,
-            verbose=args.verbose,
+            **{k: getattr(args, k) for k in same},
         )
         config.check()
         make_eval_env(config).close()
