@@ -400,7 +400,7 @@ def test_unknown_algo_in_factories() -> None:
     with pytest.raises(ValueError, match=r"'a3c'.*ppo.*sac.*td3.*recurrent_ppo"):
         make_model("a3c", venv)
     with pytest.raises(ValueError, match="'a3c'"):
-        default_hyperparameters("a3c", "EHA-v0")
+        default_hyperparameters("a3c")
     with pytest.raises(ValueError, match=r"unknown hyperparameter.*'n_step'"):
         make_model("ppo", venv, hyperparameters={"n_step": 64})
     with pytest.raises(ValueError, match="'swish'"):
@@ -421,10 +421,9 @@ def test_make_env_unknown_id_and_normalisation() -> None:
 
 @pytest.mark.parametrize("algo", ALGOS)
 def test_default_hyperparameters_are_json_and_build(algo: str) -> None:
-    for env_id in ("EHA-v0", "EHA-Random-v0"):
-        hp = default_hyperparameters(algo, env_id)
-        assert json.loads(json.dumps(hp)) == hp
-        assert 0.95 <= hp["gamma"] <= 0.98
+    hp = default_hyperparameters(algo)
+    assert json.loads(json.dumps(hp)) == hp
+    assert 0.95 <= hp["gamma"] <= 0.98
     hp = default_hyperparameters(algo)
     hp["gamma"] = 0.5  # a fresh dict every call
     assert default_hyperparameters(algo)["gamma"] != 0.5

@@ -63,12 +63,12 @@ def _as_rl_zoo3_would(entry: dict) -> tuple[dict, dict]:
 def test_zoo_entries_give_the_project_defaults(algo: str, env_id: str) -> None:
     entry = yaml.safe_load(_shipped(algo))[env_id]
     kwargs, env = _as_rl_zoo3_would(entry)
-    defaults = default_hyperparameters(algo, env_id)
+    defaults = default_hyperparameters(algo)
     expected = build_algo_kwargs(algo, defaults, gym.spaces.Box(-1.0, 1.0, (1,)))
     noise = expected.pop("action_noise", None)
     assert kwargs == expected
     assert env["n_envs"] == defaults["n_envs"]
-    assert env["n_timesteps"] == default_timesteps(algo, env_id)
+    assert env["n_timesteps"] == default_timesteps(algo)
     # VecNormalize of make_env: observations only (rl-zoo3 adds gamma itself).
     assert env["normalize"] == {"norm_obs": True, "norm_reward": False}
     # The env's own reward: no wrapper.

@@ -72,15 +72,8 @@ class MissingExtraError(ImportError):
 class JobFailure:
     """A job whose function raised on every attempt.
 
-    Attributes
-    ----------
-    job : object
-        The job, with all its parameters.
-    error : str
-        ``"ExceptionType: message"`` and the traceback of the last attempt (the
-        remote traceback for Ray tasks).
-    attempts : int
-        How many times the job was run.
+    ``error`` is ``"ExceptionType: message"`` and the traceback of the last attempt
+    (the remote one for Ray tasks); ``attempts`` how many times the job ran.
     """
 
     job: Any
@@ -93,17 +86,10 @@ class JobFailure:
 
 
 def error_of(result: Any) -> str | None:
-    """Return the error text of a result, or None if the job succeeded.
+    """The error text of a result, or None if the job succeeded.
 
-    Parameters
-    ----------
-    result : object
-        A :class:`JobFailure`, a row (dict) or an object with a ``row`` dict.
-
-    Returns
-    -------
-    str or None
-        The failure's text, the row's non-empty ``"error"``, or None.
+    ``result`` is a :class:`JobFailure` (its text), a row (dict) or an object with a
+    ``row`` dict (the row's non-empty ``"error"``).
     """
     if isinstance(result, JobFailure):
         return str(result)
@@ -124,14 +110,7 @@ def ray_available() -> bool:
 
 
 def require_ray() -> ModuleType:
-    """Import and return :mod:`ray`.
-
-    Raises
-    ------
-    MissingExtraError
-        If Ray is not installed; the message names the ``ray`` extra
-        (:data:`RAY_EXTRA_MESSAGE`).
-    """
+    """Import and return :mod:`ray`; :class:`MissingExtraError` naming the extra."""
     try:
         return importlib.import_module("ray")
     except ImportError as e:
@@ -165,20 +144,12 @@ def init_ray(address: str | None = None, num_cpus: int | None = None) -> bool:
     Returns
     -------
     bool
-        True if this call initialised Ray (the caller shuts it down), False if Ray
-        was already initialised in this process.
-
-    Raises
-    ------
-    MissingExtraError
-        If Ray is not installed.
+        True if this call initialised Ray (the caller shuts it down).
 
     Notes
     -----
-    The dashboard is off and worker output is not forwarded to the driver. Workers
-    get the driver's import path through ``PYTHONPATH`` (its folders must exist on
-    every node: install the project at the same path on each, see
-    ``docs/CLUSTER.md``).
+    No dashboard, no worker output on the driver; workers get the driver's import
+    path through ``PYTHONPATH`` (the same folders on every node, ``docs/CLUSTER.md``).
     """
     ray = require_ray()
     if ray.is_initialized():
@@ -222,13 +193,9 @@ def check_backend(
 ) -> None:
     """Check a backend choice before any work (what :func:`run` checks first).
 
-    Raises
-    ------
-    ValueError
-        If ``backend`` is not one of :data:`BACKENDS`, ``workers < 1``, or
-        ``address`` is given to another backend than ``ray``.
-    MissingExtraError
-        If ``backend="ray"`` and Ray is not installed (the message names the extra).
+    ValueError for a backend not in :data:`BACKENDS`, ``workers < 1`` or an
+    ``address`` given to another backend than ``ray``; :class:`MissingExtraError`
+    for ``ray`` without Ray.
     """
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; expected one of {BACKENDS}")
@@ -277,11 +244,8 @@ def run(
 
     Raises
     ------
-    ValueError
-        If ``backend`` is unknown, ``workers < 1``, or ``address`` is given to
-        another backend than ``ray``.
-    MissingExtraError
-        If ``backend="ray"`` and Ray is not installed.
+    ValueError, MissingExtraError
+        As :func:`check_backend`.
 
     Notes
     -----

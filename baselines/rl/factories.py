@@ -204,7 +204,7 @@ def make_model(
     """
     cls = algo_class(algo)
     if hyperparameters is None:
-        hyperparameters = default_hyperparameters(algo, _env_id_of(env) or "EHA-v0")
+        hyperparameters = default_hyperparameters(algo)
     kwargs = build_algo_kwargs(algo, hyperparameters, env.action_space)
     policy = kwargs.pop(
         "policy", "MlpLstmPolicy" if algo == "recurrent_ppo" else "MlpPolicy"
@@ -266,11 +266,3 @@ def build_algo_kwargs(
             f"accepted: {sorted(accepted)}"
         )
     return kwargs
-
-
-def _env_id_of(env: VecEnv) -> str | None:
-    try:
-        spec = env.get_attr("spec", [0])[0]
-    except Exception:  # noqa: BLE001 - any VecEnv without the attribute
-        return None
-    return getattr(spec, "id", None)

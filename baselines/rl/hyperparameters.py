@@ -78,13 +78,12 @@ def check_algo(algo: str) -> str:
     return algo
 
 
-def default_timesteps(algo: str, env_id: str = "EHA-v0") -> int:
+def default_timesteps(algo: str) -> int:
     """Training budget (env steps): :data:`MATCHED_TIMESTEPS` for every algorithm.
 
-    ``env_id`` is accepted for the callers that pass it (the budget is one); the
-    training speeds are in ``models/README.md``.
+    The training speeds are in ``models/README.md``.
 
-    >>> default_timesteps("td3"), default_timesteps("ppo", "EHA-Random-v0")
+    >>> default_timesteps("td3"), default_timesteps("ppo")
     (300000, 300000)
     """
     check_algo(algo)
@@ -142,8 +141,8 @@ def _table(algo: str) -> dict[str, Any]:
     return _off_policy(action_noise_std=0.1, policy_kwargs=relu)  # td3
 
 
-def default_hyperparameters(algo: str, env_id: str = "EHA-v0") -> dict[str, Any]:
-    """Return the project's hyperparameters for ``algo`` on ``env_id``.
+def default_hyperparameters(algo: str) -> dict[str, Any]:
+    """Return the project's hyperparameters for ``algo`` (on every env id).
 
     All values are JSON-serialisable (``policy_kwargs["activation_fn"]`` is a name
     from ``"tanh"``, ``"relu"``, ``"elu"``, ``"gelu"``; TD3's exploration noise is
@@ -155,8 +154,6 @@ def default_hyperparameters(algo: str, env_id: str = "EHA-v0") -> dict[str, Any]
     ----------
     algo : str
         One of :data:`ALGOS`.
-    env_id : str
-        ``"EHA-v0"`` or ``"EHA-Random-v0"`` (both get the same values today).
 
     Returns
     -------

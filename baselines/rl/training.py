@@ -135,7 +135,7 @@ class TrainConfig:
 
     def resolved_timesteps(self) -> int:
         """The budget: ``timesteps`` or the algorithm's default."""
-        return self.timesteps or default_timesteps(self.algo, self.env_id)
+        return self.timesteps or default_timesteps(self.algo)
 
     def resolved_eval_freq(self) -> int:
         """The evaluation period: ``eval_freq`` or ``timesteps / 15`` (>= 1000)."""
@@ -144,7 +144,7 @@ class TrainConfig:
     def resolved_hyperparameters(self) -> dict[str, Any]:
         """The complete hyperparameters: defaults, overrides, then ``n_envs``."""
         hp = merge_hyperparameters(
-            default_hyperparameters(self.algo, self.env_id), self.hyperparameters
+            default_hyperparameters(self.algo), self.hyperparameters
         )
         if self.n_envs is not None:
             hp["n_envs"] = self.n_envs

@@ -60,15 +60,13 @@ def _policy_kwargs_expr(policy_kwargs: dict[str, Any]) -> str:
     return f"dict({', '.join(parts)})"
 
 
-def zoo_hyperparameters(algo: str, env_id: str = "EHA-v0") -> dict[str, Any]:
-    """The rl-zoo3 entry of ``algo`` on ``env_id`` (YAML-serialisable).
+def zoo_hyperparameters(algo: str) -> dict[str, Any]:
+    """The rl-zoo3 entry of ``algo`` on an env id (YAML-serialisable).
 
     Parameters
     ----------
     algo : str
         One of :data:`~baselines.rl.hyperparameters.ALGOS`.
-    env_id : str
-        The env id.
 
     Returns
     -------
@@ -83,11 +81,11 @@ def zoo_hyperparameters(algo: str, env_id: str = "EHA-v0") -> dict[str, Any]:
     >>> zoo["noise_type"], zoo["noise_std"], zoo["policy_kwargs"]
     ('normal', 0.1, 'dict(net_arch=[64, 64], activation_fn=nn.ReLU)')
     """
-    hp = default_hyperparameters(check_algo(algo), env_id)
+    hp = default_hyperparameters(check_algo(algo))
     policy_kwargs = hp.pop("policy_kwargs")
     noise_std = hp.pop("action_noise_std", None)
     out: dict[str, Any] = {
-        "n_timesteps": default_timesteps(algo, env_id),
+        "n_timesteps": default_timesteps(algo),
         "normalize": {"norm_obs": True, "norm_reward": False},
     }
     out |= hp
@@ -106,7 +104,7 @@ def zoo_yaml(algo: str) -> str:
         "envs.\n# Generated from baselines.rl.default_hyperparameters by "
         "baselines.rl.zoo.write_zoo_files(); do not edit.\n"
     )
-    entries = {env_id: zoo_hyperparameters(algo, env_id) for env_id in ZOO_ENV_IDS}
+    entries = {env_id: zoo_hyperparameters(algo) for env_id in ZOO_ENV_IDS}
     return header + yaml.safe_dump(entries, sort_keys=False, default_flow_style=False)
 
 
