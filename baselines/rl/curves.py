@@ -42,7 +42,6 @@ __all__ = [
 class RunRecord:
     """One training run, from its ``metadata.json``."""
 
-    path: Path
     algo: str
     env_id: str
     """The training env id, with its env keywords where it has any."""
@@ -51,7 +50,6 @@ class RunRecord:
     """Env steps of each validation."""
     cost: tuple[float, ...]
     """Mean validation cost at each of them."""
-    best_cost: float
     wall_time_s: float
     variant: str = ""
     """Short hash of the run's hyperparameters (runs of one group share it)."""
@@ -75,13 +73,11 @@ class RunRecord:
             else ""
         )
         return cls(
-            metadata.parent,
             m["algo"],
             env,
             int(m["seed"]),
             tuple(int(e["timesteps"]) for e in ev),
             tuple(float(e["mean_cost"]) for e in ev),
-            float(m["best_eval_cost_mean"]),
             float(m.get("wall_time_s") or np.nan),
             _variant(m.get("hyperparameters") or {}),
         )

@@ -134,10 +134,6 @@ def _levels(env_id: str, env_kwargs: Mapping[str, Any] | None) -> dict[str, floa
     return {"low": float(rk.get("low", 0.01)), "high": float(rk.get("high", 0.05))}
 
 
-def _pairs(d: dict[str, Any]) -> tuple[tuple[str, Any], ...]:
-    return tuple(d.items())
-
-
 def validation_episodes(
     env_id: str, n: int, env_kwargs: Mapping[str, Any] | None = None
 ) -> list[Episode]:
@@ -164,9 +160,9 @@ def validation_episodes(
             period = float(VALIDATION_PERIODS[rng.integers(len(VALIDATION_PERIODS))])
             start_high = bool(rng.integers(2))
             kw = levels | {"period": period, "start_high": start_high}
-            out.append(Episode(s, "square", _pairs(kw)))
+            out.append(Episode(s, "square", tuple(kw.items())))
         else:
-            out.append(Episode(s, "random_steps", _pairs(levels | _HOLD)))
+            out.append(Episode(s, "random_steps", tuple((levels | _HOLD).items())))
     return out
 
 
@@ -182,10 +178,12 @@ def held_out_episodes(
         return [Episode(s) for s in RANDOM_TEST_SEEDS]
     levels = _levels(env_id, env_kwargs)
     squares = [
-        Episode(0, "square", _pairs(levels | {"period": p})) for p in TEST_PERIODS
+        Episode(0, "square", tuple((levels | {"period": p}).items()))
+        for p in TEST_PERIODS
     ]
     steps = [
-        Episode(s, "random_steps", _pairs(levels | _HOLD)) for s in STEP_TEST_SEEDS
+        Episode(s, "random_steps", tuple((levels | _HOLD).items()))
+        for s in STEP_TEST_SEEDS
     ]
     return [Episode(0), *squares, *steps]
 
