@@ -148,16 +148,13 @@ def _mpc(env: Any, design_model: Any = None) -> Any:
     return OracleMPCController(env=env, horizon=MPC_PREVIEW)
 
 
-def _fixed_tuned(env: Any, design_model: Any = None) -> Any:
-    return _fixed(env, design_model, **_tuned_kwargs())
+def _tuned(factory: Callable[..., Any]) -> Callable[..., Any]:
+    """``factory`` with baselines.control.tuning's T and anti-windup."""
 
+    def make(env: Any, design_model: Any = None) -> Any:
+        return factory(env, design_model, **_tuned_kwargs())
 
-def _stc_tuned(env: Any, design_model: Any = None) -> Any:
-    return _stc(env, design_model, **_tuned_kwargs())
-
-
-def _oracle_tuned(env: Any, design_model: Any = None) -> Any:
-    return _oracle(env, **_tuned_kwargs())
+    return make
 
 
 PREVIEW_CONTROLLERS = frozenset({"oracle_mpc_preview"})
@@ -171,9 +168,9 @@ SCRIPTED_CONTROLLERS: dict[str, Callable[..., Any]] = {
     "fixed": _fixed,
     "self_tuning": _stc,
     "oracle": _oracle,
-    "fixed_tuned": _fixed_tuned,
-    "self_tuning_tuned": _stc_tuned,
-    "oracle_tuned": _oracle_tuned,
+    "fixed_tuned": _tuned(_fixed),
+    "self_tuning_tuned": _tuned(_stc),
+    "oracle_tuned": _tuned(_oracle),
     "oracle_mpc": _mpc,
     "oracle_mpc_preview": _mpc,
 }
