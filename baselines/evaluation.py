@@ -98,8 +98,7 @@ def model_following_reference(
 
     ``K_f = T(1) / B(1)`` uses the B in force at each sample, so ``y_m`` has unit static
     gain. Implemented as the recursion ``T(q^-1) y_m(k) = K_f(k) B_k(q^-1) r(k)``, on
-    Python floats (numpy's float64 operations, in the same order, at a fifth of the
-    time of numpy scalars).
+    Python floats (numpy's float64 operations, in the same order).
     """
     r = np.asarray(reference, dtype=np.float64).tolist()
     n = len(r)
@@ -295,8 +294,7 @@ def rollouts(
     ``i`` of a vector env), under the policy's row ``i``. An episode that ended is
     masked: its row sees its first observation with ``episode_start`` set (a row
     of its own: the others are not touched), its actions are dropped and its env
-    is not stepped. Policy forward passes are the cost of an agent's episode
-    (~90 %): five episodes together take about the time of two.
+    is not stepped.
 
     Parameters
     ----------

@@ -47,10 +47,8 @@ __all__ = [
     "write_results",
 ]
 
-#: Relative spread below which a std is round-off (prints as 0). Identical costs of
-#: 5 seeds give a numpy std up to ~2 ulp of the mean (1.1e-16 for 0.806 V measured,
-#: 1.5e-11 for a cost ratio of 1.08e5); the smallest real spread of the default run
-#: is 2.6e-9 of the mean (oracle_mpc_preview's cost ratio on `random`).
+#: Relative spread below which a std is round-off (prints as 0): identical costs
+#: summed in another order give a numpy std of a few ulp of the mean.
 ROUNDOFF = 1e-12
 
 #: Columns of the metrics table: (row key, header, scale to the header's unit).

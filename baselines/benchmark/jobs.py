@@ -84,17 +84,13 @@ def scenario_notification(scenario: str) -> str:
     return str(SCENARIOS[scenario][1].get("notification", "none"))
 
 
+@functools.cache
 def agent_notification(path: str | Path) -> str:
     """The notification level an agent was trained with (its ``metadata.json``).
 
     ``"none"`` when the checkpoint has no metadata beside it or it names none.
     Read once per checkpoint (``plan_jobs`` asks for every scenario).
     """
-    return _notification_of(str(path))
-
-
-@functools.cache
-def _notification_of(path: str) -> str:
     meta = Path(path).with_name("metadata.json")
     if not meta.is_file():
         return "none"
@@ -287,9 +283,8 @@ def make_controller(
 def _load_agent(path: str) -> Any:
     """A checkpoint, loaded once per worker process.
 
-    Loading costs ~1.5 s, about four episodes of the agent; a worker runs many
-    episodes of each agent. The agent is stateless (a recurrent policy's state
-    travels through ``predict``), so sharing it between episodes is safe.
+    The agent is stateless (a recurrent policy's state travels through
+    ``predict``), so sharing it between episodes is safe.
     """
     from baselines.rl import load_agent
 
@@ -531,7 +526,7 @@ def batch_jobs(jobs: Iterable[Job]) -> list[tuple[Job, ...]]:
     The episodes of one agent (a checkpoint), on every scenario, form one batch:
     they step together, one batched forward pass a step
     (:func:`baselines.evaluation.rollouts`), and the checkpoint is loaded once for
-    them all (~1.5 s, about three batched episodes' worth). The episodes of a
+    them all. The episodes of a
     scripted controller on a scenario form one batch (its batched twin steps them
     together), and so do the bounds of a scenario.
     """

@@ -77,9 +77,7 @@ class TimeLeft:
     A kind (:func:`job_kind`) has the mean ``wall_time`` of its finished rows; the
     work left is the sum, over the jobs not finished, of their kind's mean (a kind
     not seen yet: the mean of every finished job), and the time left that work
-    over the parallelism seen so far (finished work / elapsed time). A plain rate
-    (jobs a second) swings by 100x on the benchmark, whose jobs range from 0.01 s
-    (a fixed controller on a linear plant) to 2 s (the MPC).
+    over the parallelism seen so far (finished work / elapsed time).
 
     Parameters
     ----------

@@ -162,22 +162,21 @@ def _against_fixed(
 ) -> dict[str, Any]:
     """Mean ratio, share of the fixed-oracle gap closed, cost against fixed's."""
     fixed_name = _partner(ctrl, "fixed")
-    fixed = {
-        r["seed"]: r.get("post_change_cost")
-        for r in rows
-        if (r["family"], r["controller"]) == (family, fixed_name)
-    }
+
+    def cost(name: str) -> dict[int, float | None]:  # seed -> post-change cost
+        return {
+            r["seed"]: r.get("post_change_cost")
+            for r in rows
+            if (r["family"], r["controller"]) == (family, name)
+        }
+
+    fixed, oracle = cost(fixed_name), cost(_partner(ctrl, "oracle"))
     fixed_q = {
         r["seed"]: q
         for r, q in zip(rows, ratios(rows), strict=True)
         if (r["family"], r["controller"]) == (family, fixed_name) and q is not None
     }
     paired = [(q, fixed_q[seed], seed) for q, seed in qs if seed in fixed_q]
-    oracle = {
-        r["seed"]: r.get("post_change_cost")
-        for r in rows
-        if (r["family"], r["controller"]) == (family, _partner(ctrl, "oracle"))
-    }
     vs = [
         (r["post_change_cost"] / fixed[r["seed"]], r["seed"])
         for r, _ in members
@@ -308,7 +307,6 @@ def render_gap_table(summary: Sequence[dict[str, Any]]) -> str:
     return head + "\n".join(lines) + "\n"
 
 
-#: The rig section's notes of ``docs/STRESS.md`` (``scripts/stress.py --doc``).
 #: The definitions under the stress tables (scripts/stress.py's --doc sections).
 NOTES = """\
 Post-change cost: the env's per-step costs (info["cost"]) summed over the steps
@@ -332,7 +330,7 @@ every one. An RL agent's row (`ppo_eha_v0`: models/ppo_eha_v0/) pools its traini
 seeds: its "seeds" are episodes x training seeds, its lost counts are episodes.
 """
 
-
+#: The rig section's notes of ``docs/STRESS.md`` (``scripts/stress.py --doc``).
 RIG_NOTES = """\
 The rig families run on `EHA-Physical-v1` (the nonlinear rig of
 `eha_gym.core.hydraulics`, 50 um sensor noise, the 55-95 mm square wave). The

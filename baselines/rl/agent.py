@@ -319,9 +319,8 @@ def _rowwise_layers(policy: Any) -> None:
     closed loop that is chaotic (a bang-bang agent on the paper's open-loop unstable
     H') turns that into another episode. Each row here goes through the layer alone,
     as in a single ``predict``, so a batch of episodes gives the single episodes'
-    actions exactly; the layers cost little beside SB3's per-call work (a batch of
-    five predicts in ~1.3x the time of one). A batch of one calls the layer as
-    before. Applied once, in place (the agent evaluates; it does not train).
+    actions exactly. A batch of one calls the layer as before. Applied once, in
+    place (the agent evaluates; it does not train).
     """
     import torch
     from torch.nn.functional import linear as linear_

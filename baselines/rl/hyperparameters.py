@@ -41,8 +41,7 @@ ALGO_LABELS = {
 #: (pole 0.718 per 0.05 s sample) on top of a near-integrator (pole 0.9976), so the
 #: consequences of an action play out over ~10-20 samples; gamma = 0.97 gives a
 #: horizon 1 / (1 - gamma) of ~33 samples (1.7 s), a third of the 5 s reference
-#: period. 0.9 (rl-zoo3's Pendulum value, horizon 10) is too short to see the lag
-#: settle, 0.99 (horizon 100) spans several reference steps and slows learning.
+#: period (the trials: models/README.md, "Hyperparameters").
 DEFAULT_GAMMA = 0.97
 #: Training env ``i`` of run seed ``s`` gets ``TRAIN_SEED_OFFSET + 1000 s + i``.
 TRAIN_SEED_OFFSET = 100_000
@@ -55,13 +54,10 @@ VALIDATION_SEEDS = tuple(range(50_000, 50_100))
 TEST_SEEDS = (0, 1, 2, 3, 4)
 
 #: The one training budget [env steps] at which the algorithms are compared: every
-#: algorithm, every training env. 300k is the shipped PPO's budget, the largest of
-#: the shipped checkpoints (RecurrentPPO had 150k, SAC and TD3 30k or 100k), so no
-#: algorithm gets less than it had; SAC and TD3 on EHA-v0 were still improving at
-#: 30k steps (median seeds 2.65x and 1.06x PPO's) and matched PPO at 100k.
+#: algorithm, every training env (the largest budget of the shipped checkpoints).
 MATCHED_TIMESTEPS = 300_000
 #: Training seeds per (algorithm, training scenario) of a sweep: 10 for the cheap,
-#: high-variance on-policy learners, 5 for the off-policy ones (~10x slower per step).
+#: high-variance on-policy learners, 5 for the slower off-policy ones.
 SWEEP_SEEDS = {"ppo": 10, "recurrent_ppo": 10, "sac": 5, "td3": 5}
 
 
