@@ -81,18 +81,6 @@ class Args:
     benchmark reads as one agent of several training seeds)"""
 
 
-def _check_ray(p: Any, args: Args) -> None:
-    if args.address is not None and args.backend != "ray":
-        p.error(f"--address needs --backend ray, got --backend {args.backend}")
-    if args.backend == "ray":
-        from baselines.common.backends import MissingExtraError, require_ray
-
-        try:
-            require_ray()
-        except MissingExtraError as e:
-            p.error(str(e))
-
-
 def parse_args(argv: list[str] | None = None) -> tuple[Args, SweepSpec]:
     """Parse and check the command line (errors exit with a message, before any work)."""
     p = cli.Parser(Args, prog="sweep.py", description=__doc__)
@@ -115,7 +103,7 @@ def parse_args(argv: list[str] | None = None) -> tuple[Args, SweepSpec]:
         spec.check()
     except ValueError as e:
         p.error(str(e))
-    _check_ray(p, args)
+    p.check_backend(args)
     return args, spec
 
 
