@@ -8,7 +8,7 @@ episode_start, deterministic)`` for one episode and returns a :class:`Trajectory
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -75,10 +75,8 @@ class Trajectory:
     change_times: tuple[float, ...]
     dt: float
     terminated: bool
-    termination_reason: str | None
     seed: int | None = None
     reset_times: tuple[float, ...] = ()
-    extras: dict[str, Any] = field(default_factory=dict)
 
     @property
     def cost(self) -> float:
@@ -249,7 +247,6 @@ def rollout(
     episode_start = np.ones((1,), dtype=bool)
     k = 0
     terminated = truncated = False
-    reason = None
     while not (terminated or truncated) and k < max_steps:
         action, state = policy.predict(
             obs, state=state, episode_start=episode_start, deterministic=deterministic
@@ -262,7 +259,6 @@ def rollout(
         rec.step(0, k, action, reward, info)
         k += 1
         rec.sample(0, k, info)
-        reason = info.get("termination_reason")
     if hat is not None:  # the estimate after the last step (k <= max_steps)
         hat[k] = policy.theta
     base = env.unwrapped
@@ -275,7 +271,6 @@ def rollout(
         getattr(policy, "T", None),
         resets,
         terminated=bool(terminated),
-        termination_reason=reason,
         seed=seed,
     )
 
@@ -342,7 +337,6 @@ def rollouts(
     live = steps > 0
     length = np.zeros(n, dtype=np.int64)
     terminated = np.zeros(n, dtype=bool)
-    reason: list[str | None] = [None] * n
     resets: list[tuple[float, ...]] = [()] * n
     state = None
     episode_start = np.ones((n,), dtype=bool)
@@ -358,9 +352,7 @@ def rollouts(
             rec.step_all(k, actions, reward, info)
             rec.sample(slice(None), k + 1, info)
             ended = live & (term | trunc | (k + 1 >= steps))
-            for i in np.flatnonzero(ended & term).tolist():
-                terminated[i] = True
-                reason[i] = info["termination_reason"][i]
+            terminated |= ended & term
         else:
             ended = np.zeros(n, dtype=bool)
             for i in np.flatnonzero(live).tolist():
@@ -370,7 +362,6 @@ def rollouts(
                 obs[i] = o
                 rec.step(i, k, action, reward, inf)
                 rec.sample(i, k + 1, inf)
-                reason[i] = inf.get("termination_reason")
                 terminated[i] = term_i
                 ended[i] = term_i or trunc_i or k + 1 >= steps[i]
         k += 1
@@ -393,7 +384,6 @@ def rollouts(
             T,
             resets[i],
             terminated=bool(terminated[i]),
-            termination_reason=reason[i],
             seed=seeds[i],
         )  # fmt: skip
         for i in range(n)
