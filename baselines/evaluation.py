@@ -214,9 +214,8 @@ def rollout(
     *,
     seed: int | None = None,
     options: dict[str, Any] | None = None,
-    deterministic: bool = True,
 ) -> Trajectory:
-    """Run ``policy`` for one episode of ``env`` and record everything.
+    """Run ``policy`` (deterministic) for one episode of ``env``, record everything.
 
     Parameters
     ----------
@@ -229,8 +228,6 @@ def rollout(
         Seed of ``env.reset``.
     options : dict, optional
         ``env.reset`` options.
-    deterministic : bool
-        Passed to ``predict``.
 
     The model-following output ``y_m`` uses the policy's desired polynomial ``T``
     (without one, ``y_m`` is None and the model-following metrics are NaN).
@@ -249,7 +246,7 @@ def rollout(
     terminated = truncated = False
     while not (terminated or truncated) and k < max_steps:
         action, state = policy.predict(
-            obs, state=state, episode_start=episode_start, deterministic=deterministic
+            obs, state=state, episode_start=episode_start, deterministic=True
         )
         episode_start = np.zeros((1,), dtype=bool)
         action = np.asarray(action).reshape(env.action_space.shape)
@@ -281,7 +278,6 @@ def rollouts(
     seeds: list[int],
     *,
     schedules: list[Any] | None = None,
-    deterministic: bool = True,
 ) -> list[Trajectory]:
     """Episodes in lockstep, one batched ``predict`` a step.
 
@@ -342,7 +338,7 @@ def rollouts(
     episode_start = np.ones((n,), dtype=bool)
     while live.any():
         actions, state = policy.predict(
-            obs, state=state, episode_start=episode_start, deterministic=deterministic
+            obs, state=state, episode_start=episode_start, deterministic=True
         )
         if rec.th_hat is not None:  # (the ended rows keep their last estimate)
             rec.th_hat[live, k] = policy.theta[live]
@@ -504,8 +500,12 @@ def param_error(traj: Trajectory) -> np.ndarray | None:
     return d / np.linalg.norm(traj.theta_true, axis=1)
 
 
-def reconvergence_time(traj: Trajectory, threshold: float = 0.05) -> list[float | None]:
-    """For each change: time after it from which param_error stays below ``threshold``.
+#: The parameter error below which an estimate has reconverged.
+RECONVERGENCE_THRESHOLD = 0.05
+
+
+def reconvergence_time(traj: Trajectory) -> list[float | None]:
+    """For each change: time after it from which param_error stays below 5 %.
 
     Measured until the next change (or the end). None when it never settles.
     """
@@ -520,7 +520,7 @@ def reconvergence_time(traj: Trajectory, threshold: float = 0.05) -> list[float 
         if idx.size == 0:
             out.append(None)
             continue
-        bad = np.flatnonzero(~(pe[idx] < threshold))
+        bad = np.flatnonzero(~(pe[idx] < RECONVERGENCE_THRESHOLD))
         if bad.size == 0:
             out.append(0.0)
         elif bad[-1] == idx.size - 1:

@@ -413,9 +413,9 @@ PARTS: tuple[Callable[[SpeedConfig, Results], None], ...] = (
 )
 
 
-def run_all(cfg: SpeedConfig, echo: bool = True) -> Results:
+def run_all(cfg: SpeedConfig) -> Results:
     """Every part of :data:`PARTS` with the sizes of ``cfg``."""
-    res = Results(echo=echo)
+    res = Results()
     for part in PARTS:
         part(cfg, res)
     return res

@@ -57,10 +57,10 @@ def _scores(scores: ArrayLike, name: str = "scores") -> FloatArray:
 ROUNDOFF = 1e-12
 
 
-def distinct_tasks(scores: ArrayLike, *, rtol: float = ROUNDOFF) -> FloatArray:
+def distinct_tasks(scores: ArrayLike) -> FloatArray:
     """``scores`` with each repeated task (column) kept once: the (runs, tasks) form.
 
-    A column equal to an earlier one for every run (to ``rtol``) is the same
+    A column equal to an earlier one for every run (to :data:`ROUNDOFF`) is the same
     episode measured again (a deterministic env gives one episode for every seed),
     not another task: counting it would narrow the interval for nothing. The
     first of each set of equal columns is kept, in order.
@@ -75,7 +75,8 @@ def distinct_tasks(scores: ArrayLike, *, rtol: float = ROUNDOFF) -> FloatArray:
     x = _scores(scores)
     kept: list[int] = []
     for j in range(x.shape[1]):
-        if not any(np.allclose(x[:, j], x[:, k], rtol=rtol, atol=0.0) for k in kept):
+        same = (np.allclose(x[:, j], x[:, k], rtol=ROUNDOFF, atol=0.0) for k in kept)
+        if not any(same):
             kept.append(j)
     return x[:, kept]
 

@@ -220,7 +220,7 @@ def _sniff_algo(zip_path: Path) -> str | None:
     return None
 
 
-def _load_model(zip_path: Path, metadata: dict[str, Any], device: str) -> Any:
+def _load_model(zip_path: Path, metadata: dict[str, Any]) -> Any:
     if not zipfile.is_zipfile(zip_path):
         raise ValueError(
             f"{str(zip_path)!r} is not a valid checkpoint: not a zip file (corrupt or "
@@ -241,7 +241,7 @@ def _load_model(zip_path: Path, metadata: dict[str, Any], device: str) -> Any:
     }
     try:
         return algo_class(algo).load(
-            zip_path, device=device, custom_objects=custom_objects
+            zip_path, device="cpu", custom_objects=custom_objects
         )
     except Exception as e:  # noqa: BLE001 - SB3 raises many types for a bad zip
         raise ValueError(
@@ -273,8 +273,6 @@ def load_agent(
     path: str | Path,
     env: gym.Env | VecEnv | None = None,
     *,
-    name: str | None = None,
-    device: str = "cpu",
     unnormalized: bool = False,
 ) -> Agent:
     """Load a checkpoint written by :func:`save_agent` (or training).
@@ -287,11 +285,6 @@ def load_agent(
         (the other files are looked up beside it).
     env : gymnasium.Env or VecEnv, optional
         If given, its observation and action spaces must match the checkpoint's.
-    name : str, optional
-        Display name of the agent (default: algorithm and directory, e.g.
-        ``"PPO (ppo_eha_v0)"``).
-    device : str
-        Torch device.
     unnormalized : bool
         Accept a checkpoint without statistics whose metadata does not say
         ``"normalize": false`` (a model trained on raw observations).
@@ -343,9 +336,9 @@ def load_agent(
             f"no checkpoint in directory {str(p)!r}: {CHECKPOINT_NAME} is missing" + fix
         )
     metadata = _read_metadata(directory)
-    model = _load_model(zip_path, metadata, device)
+    model = _load_model(zip_path, metadata)
     statistics = _load_statistics(directory, metadata, unnormalized)
-    label = name or f"{ALGO_LABELS[algo_of(model)]} ({directory.name})"
+    label = f"{ALGO_LABELS[algo_of(model)]} ({directory.name})"
     agent = Agent(model, statistics, name=label, metadata=metadata, path=zip_path)
     if env is not None:
         agent.check_env(env)

@@ -167,7 +167,6 @@ def make_model(
     tensorboard_log: str | None = None,
     *,
     verbose: int = 0,
-    device: str = "cpu",
 ) -> BaseAlgorithm:
     """Build an untrained SB3 model of ``algo`` on ``env``.
 
@@ -188,8 +187,6 @@ def make_model(
         TensorBoard log directory (needs the ``tensorboard`` package).
     verbose : int
         SB3's verbosity.
-    device : str
-        Torch device (default CPU: the networks are tiny).
 
     Returns
     -------
@@ -215,7 +212,7 @@ def make_model(
         seed=seed,
         tensorboard_log=tensorboard_log,
         verbose=verbose,
-        device=device,
+        device="cpu",  # the networks are tiny
         **kwargs,
     )
 
