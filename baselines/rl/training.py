@@ -37,7 +37,6 @@ import numpy as np
 import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.vec_env import VecEnv
 
 from baselines.cli import atomic_write_json, git_commit
 from baselines.evaluation import rollout
@@ -70,7 +69,6 @@ __all__ = [
     "SeedEvalCallback",
     "TrainConfig",
     "TrainResult",
-    "build_run",
     "make_eval_env",
     "train",
     "train_command",
@@ -372,33 +370,6 @@ def _metadata(
     } | extra
 
 
-def build_run(
-    config: TrainConfig, hyperparameters: dict[str, Any] | None = None
-) -> tuple[VecEnv, BaseAlgorithm]:
-    """The training VecEnv and the untrained model of ``config`` (torch threads set).
-
-    ``hyperparameters`` defaults to ``config.resolved_hyperparameters()``.
-    """
-    hp = hyperparameters or config.resolved_hyperparameters()
-    torch.set_num_threads(config.torch_threads)
-    env = make_env(
-        config.env_id,
-        seed=TRAIN_SEED_OFFSET + 1000 * config.seed,
-        n_envs=int(hp.get("n_envs", 1)),
-        gamma=float(hp.get("gamma", DEFAULT_GAMMA)),
-        **config.env_kwargs,
-    )
-    model = make_model(
-        config.algo,
-        env,
-        seed=config.seed,
-        hyperparameters=hp,
-        tensorboard_log=config.tensorboard_log,
-        verbose=config.verbose,
-    )
-    return env, model
-
-
 def _git() -> dict[str, Any]:
     """``{"commit": sha, "dirty": bool}`` of the repository (None outside git)."""
     commit = git_commit()
@@ -445,7 +416,22 @@ def train(
     hp = config.resolved_hyperparameters()
     out = Path(config.out)
     out.mkdir(parents=True, exist_ok=True)
-    env, model = build_run(config, hp)
+    torch.set_num_threads(config.torch_threads)
+    env = make_env(
+        config.env_id,
+        seed=TRAIN_SEED_OFFSET + 1000 * config.seed,
+        n_envs=int(hp.get("n_envs", 1)),
+        gamma=float(hp.get("gamma", DEFAULT_GAMMA)),
+        **config.env_kwargs,
+    )
+    model = make_model(
+        config.algo,
+        env,
+        seed=config.seed,
+        hyperparameters=hp,
+        tensorboard_log=config.tensorboard_log,
+        verbose=config.verbose,
+    )
     started = time.perf_counter()
     extra = {"command": command or train_command(config), "git": _git()}
 
