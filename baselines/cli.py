@@ -133,6 +133,12 @@ class Parser:
         except (ValueError, ImportError) as e:
             self.error(f"--backend {args.backend}: {e}")
 
+    def check_at_least(self, args: Any, low: int, *names: str) -> None:
+        """Exit naming the first option of ``names`` below ``low`` (None: not given)."""
+        for name in names:
+            if (value := getattr(args, name)) is not None and value < low:
+                self.error(f"--{name.replace('_', '-')} must be >= {low}, got {value}")
+
     def check_names(
         self, flag: str, given: Sequence[str], known: Sequence[str]
     ) -> None:

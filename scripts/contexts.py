@@ -54,8 +54,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
     """Parse and check the command line (bad values exit with a message)."""
     parser = cli.Parser(Args, description=__doc__)
     args = parser.parse(argv)
-    if args.workers is not None and args.workers < 1:
-        parser.error(f"--workers must be >= 1, got {args.workers}")
+    parser.check_at_least(args, 1, "workers")
     if args.controllers is None:
         groups = contexts.agent_groups(args.models_dir)
         args.controllers = [*contexts.DEFAULT_CONTROLLERS, *groups]

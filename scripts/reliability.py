@@ -83,11 +83,9 @@ def parse_args(argv: list[str] | None = None) -> Args:
         args.seeds, args.stationary_duration = 2, 20.0
         args.long_steps, args.long_episodes = 10_000, 3
         args.spike_seeds, args.spike_stationary_duration = 2, 20.0
-    checks = (("seeds", 1), ("long_episodes", 1), ("long_steps", 2), ("spike_seeds", 1))
-    for name, low in checks:
-        if getattr(args, name) < low:
-            flag = "--" + name.replace("_", "-")
-            p.error(f"{flag} must be >= {low}, got {getattr(args, name)}")
+    p.check_at_least(args, 1, "seeds", "long_episodes")
+    p.check_at_least(args, 2, "long_steps")
+    p.check_at_least(args, 1, "spike_seeds")
     for name in ("stationary_duration", "spike_stationary_duration"):
         if not getattr(args, name) > 0:
             flag = "--" + name.replace("_", "-")

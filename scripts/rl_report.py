@@ -44,8 +44,7 @@ class Args:
 def main(argv: list[str] | None = None) -> int:
     p = cli.Parser(Args, prog="rl_report.py", description=__doc__)
     args = p.parse(argv)
-    if args.reps < 1:
-        p.error(f"--reps must be >= 1, got {args.reps}")
+    p.check_at_least(args, 1, "reps")
     from baselines.rl.curves import (
         curves,
         final_table,

@@ -59,14 +59,8 @@ class Args(SpeedConfig):
 def parse_args(argv: list[str] | None = None) -> Args:
     p = cli.Parser(Args, prog="speed.py", description=__doc__)
     args = p.parse(argv)
-    if args.repeats < 1:
-        p.error(f"--repeats must be >= 1, got {args.repeats}")
-    for name in ("n_envs", "single_steps", "vector_steps", "ppo_timesteps", "ppo_n_envs",
-                 "physical_n_envs", "physical_steps"):  # fmt: skip
-        if getattr(args, name) < 1:
-            p.error(
-                f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}"
-            )
+    p.check_at_least(args, 1, "repeats", "n_envs", "single_steps", "vector_steps",
+                     "ppo_timesteps", "ppo_n_envs", "physical_n_envs", "physical_steps")  # fmt: skip
     if args.quick:
         args.repeats = min(args.repeats, 3)
         args.n_envs = min(args.n_envs, 1024)

@@ -66,12 +66,8 @@ def parse_args(argv: list[str] | None = None) -> Args:
     """Parse and check the command line (bad values exit with a message)."""
     parser = cli.Parser(Args, description=__doc__)
     args = parser.parse(argv)
-    if args.seeds < 1:
-        parser.error(f"--seeds must be >= 1, got {args.seeds}")
-    if args.workers is not None and args.workers < 1:
-        parser.error(f"--workers must be >= 1, got {args.workers}")
-    if args.first_seed < 0:
-        parser.error(f"--first-seed must be >= 0, got {args.first_seed}")
+    parser.check_at_least(args, 1, "seeds", "workers")
+    parser.check_at_least(args, 0, "first_seed")
     parser.check_names("families", args.families, list(stress.FAMILIES))
     known = stress.known_controllers(args.models_dir)
     parser.check_names("controllers", args.controllers, known)

@@ -94,9 +94,7 @@ def parse_args(argv: list[str] | None = None) -> Args:
     """The checked arguments (SystemExit naming a bad value)."""
     p = cli.Parser(Args, prog="benchmark.py", description=__doc__)
     args = p.parse(argv)
-    for flag in ("seeds", "agent_seeds", "workers"):  # counts: at least one
-        if (value := getattr(args, flag)) is not None and value < 1:
-            p.error(f"--{flag.replace('_', '-')} must be >= 1, got {value}")
+    p.check_at_least(args, 1, "seeds", "agent_seeds", "workers")
     if not args.scenarios:
         from baselines.common.scenarios import SCENARIOS
 
