@@ -45,15 +45,11 @@ _AGENT_FAMILIES = (
     ("sac", "SAC agents"),
     ("td3", "TD3 agents"),
 )
+_POLE_PLACEMENT = ("fixed", "self_tuning", "oracle")
 _SCRIPTED_FAMILIES = {
-    "fixed": "pole placement, paper's T",
-    "self_tuning": "pole placement, paper's T",
-    "oracle": "pole placement, paper's T",
-    "fixed_tuned": "pole placement, tuned T",
-    "self_tuning_tuned": "pole placement, tuned T",
-    "oracle_tuned": "pole placement, tuned T",
-    "oracle_mpc": "oracle MPC",
-    "oracle_mpc_preview": "oracle MPC",
+    **dict.fromkeys(_POLE_PLACEMENT, "pole placement, paper's T"),
+    **dict.fromkeys((f"{c}_tuned" for c in _POLE_PLACEMENT), "pole placement, tuned T"),
+    **dict.fromkeys(("oracle_mpc", "oracle_mpc_preview"), "oracle MPC"),
 }
 
 #: Seconds shown before and after the (first) change in ``tracking.png``.
