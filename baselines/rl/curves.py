@@ -129,7 +129,6 @@ def find_runs(folders: Iterable[str | Path]) -> list[RunRecord]:
 class Curve:
     """The aggregate learning curve of one (algorithm, training env)."""
 
-    algo: str
     env_id: str
     label: str
     seeds: tuple[int, ...]
@@ -156,7 +155,7 @@ def curves(runs: Sequence[RunRecord], *, reps: int = 2000) -> list[Curve]:
         points = tuple(iqm_interval(mat[:, j], reps=reps) for j in range(len(steps)))
         seeds = tuple(r.seed for r in members)
         label = _label(algo, variant, [k for k in groups if k[0] == env_id])
-        out.append(Curve(algo, env_id, label, seeds, np.asarray(steps), points))
+        out.append(Curve(env_id, label, seeds, np.asarray(steps), points))
     return out
 
 
