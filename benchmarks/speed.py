@@ -136,9 +136,8 @@ def unwritten_observation_env(num_envs: int) -> Any:
     """EHA-v0's native vector env whose observation is allocated but not written.
 
     Everything else of the step as it is: what the step would cost if its (N, 9)
-    float64 observation (590 kB a step at N = 8192, CartPole's is 131 kB) were
-    free. A floor for the random-action ratio, not an env (its observations are
-    garbage).
+    float64 observation were free. A floor for the random-action ratio, not an env
+    (its observations are garbage).
     """
     from eha_gym.vector_env import EHAVectorEnv
 

@@ -190,7 +190,6 @@ def performance_profile(
     taus: ArrayLike,
     *,
     reps: int = 2000,
-    seed: int = 0,
 ) -> Profile:
     """Fraction of runs x tasks whose cost is at most ``tau``, for each ``tau``.
 
@@ -209,7 +208,7 @@ def performance_profile(
     if t.size == 0 or not np.all(np.isfinite(t)):
         raise ValueError(f"taus must be a non-empty finite array, got {t[:3]} ...")
     fraction = (x.reshape(-1)[:, None] <= t[None, :]).mean(axis=0)
-    boot = stratified_bootstrap(x, reps=reps, seed=seed).reshape(reps, -1)
+    boot = stratified_bootstrap(x, reps=reps, seed=0).reshape(reps, -1)
     per_rep = (boot[:, :, None] <= t[None, None, :]).mean(axis=1)
     low, high = np.percentile(per_rep, [_TAIL, 100.0 - _TAIL], axis=0)
     return Profile(t, fraction, low, high)
