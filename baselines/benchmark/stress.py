@@ -474,18 +474,16 @@ def _as_float(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def _check_controller(name: str) -> None:
-    if name not in CONTROLLERS:
-        raise ValueError(f"unknown controller {name!r}; expected one of {CONTROLLERS}")
-
-
 def _make(job: StressJob, env: Any, episode: Episode) -> Any:
     """The job's controller on ``env``: a scripted one, or its agent's checkpoint."""
     if job.agent is not None:
         from baselines.benchmark.jobs import make_controller
 
         return make_controller(job.controller, env, {job.controller: job.agent})
-    _check_controller(job.controller)
+    if job.controller not in CONTROLLERS:
+        raise ValueError(
+            f"unknown controller {job.controller!r}; expected one of {CONTROLLERS}"
+        )
     return _factory(job.controller)(env, design_model(episode))
 
 

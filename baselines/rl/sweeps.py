@@ -196,12 +196,11 @@ def build_jobs(spec: SweepSpec, out: Path) -> list[TrainJob]:
 def evaluate(
     checkpoint: str | Path,
     scenario: str,
-    episodes: list[Episode] | tuple[Episode | int, ...],
+    episodes: list[Episode] | tuple[Episode, ...],
 ) -> list[float]:
     """Cost (summed ``info["cost"]``) of a checkpoint on episodes of ``scenario``.
 
-    ``episodes`` are :class:`~baselines.rl.episodes.Episode` (a plain int: that
-    seed with the env's own reference), e.g. :func:`scenario_test_episodes`.
+    ``episodes``: e.g. :func:`scenario_test_episodes`.
     """
     from baselines.common.scenarios import make_env
     from baselines.evaluation import rollout
@@ -209,9 +208,9 @@ def evaluate(
 
     env = make_env(scenario)
     agent = load_agent(checkpoint, env=env)
-    eps = [e if isinstance(e, Episode) else Episode(int(e)) for e in episodes]
     costs = [
-        float(rollout(env, agent, seed=e.seed, options=e.options).cost) for e in eps
+        float(rollout(env, agent, seed=e.seed, options=e.options).cost)
+        for e in episodes
     ]
     env.close()
     return costs
