@@ -8,7 +8,7 @@ episode_start, deterministic)`` for one episode and returns a :class:`Trajectory
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -75,10 +75,8 @@ class Trajectory:
     change_times: tuple[float, ...]
     dt: float
     terminated: bool
-    termination_reason: str | None
     seed: int | None = None
     reset_times: tuple[float, ...] = ()
-    extras: dict[str, Any] = field(default_factory=dict)
 
     @property
     def cost(self) -> float:
@@ -98,8 +96,7 @@ def model_following_reference(
 
     ``K_f = T(1) / B(1)`` uses the B in force at each sample, so ``y_m`` has unit static
     gain. Implemented as the recursion ``T(q^-1) y_m(k) = K_f(k) B_k(q^-1) r(k)``, on
-    Python floats (numpy's float64 operations, in the same order, at a fifth of the
-    time of numpy scalars).
+    Python floats (numpy's float64 operations, in the same order).
     """
     r = np.asarray(reference, dtype=np.float64).tolist()
     n = len(r)
@@ -124,7 +121,7 @@ class _Recorder:
     """The preallocated arrays of ``n`` episodes of at most ``max_steps`` steps.
 
     Row ``i`` is episode ``i``. Single envs write their row entry by entry (``sample``,
-    ``step``), a vector env every row at once (``sample_all``, ``step_all``).
+    ``step``), a vector env every row at once (``sample`` of a slice, ``step_all``).
     """
 
     def __init__(self, n: int, max_steps: int, theta_size: int, has_hat: bool) -> None:
@@ -141,8 +138,8 @@ class _Recorder:
         self.cost = np.zeros((n, max_steps))
         self.sat = np.zeros((n, max_steps), dtype=bool)
 
-    def sample(self, i: int, k: int, info: dict[str, Any]) -> None:
-        """Sample ``k`` of row ``i``, from the info of the reset or of step k - 1."""
+    def sample(self, i: int | slice, k: int, info: dict[str, Any]) -> None:
+        """Sample ``k`` of row(s) ``i``, from the reset's or step k - 1's info."""
         self.time[i, k] = info["time"]
         self.ref[i, k] = info["reference"]
         self.pos[i, k] = info["position"]
@@ -159,15 +156,6 @@ class _Recorder:
         self.rew[i, k] = float(reward)
         self.cost[i, k] = info["cost"]
         self.sat[i, k] = info["saturated"]
-
-    def sample_all(self, k: int, info: dict[str, Any]) -> None:
-        """Sample ``k`` of every row from a vector env's batched info."""
-        self.time[:, k] = info["time"]
-        self.ref[:, k] = info["reference"]
-        self.pos[:, k] = info["position"]
-        self.meas[:, k] = info["measured_position"]
-        if self.th_true is not None:
-            self.th_true[:, k] = info["theta"]
 
     def step_all(
         self, k: int, actions: np.ndarray, rewards: np.ndarray, info: dict[str, Any]
@@ -226,9 +214,8 @@ def rollout(
     *,
     seed: int | None = None,
     options: dict[str, Any] | None = None,
-    deterministic: bool = True,
 ) -> Trajectory:
-    """Run ``policy`` for one episode of ``env`` and record everything.
+    """Run ``policy`` (deterministic) for one episode of ``env``, record everything.
 
     Parameters
     ----------
@@ -241,8 +228,6 @@ def rollout(
         Seed of ``env.reset``.
     options : dict, optional
         ``env.reset`` options.
-    deterministic : bool
-        Passed to ``predict``.
 
     The model-following output ``y_m`` uses the policy's desired polynomial ``T``
     (without one, ``y_m`` is None and the model-following metrics are NaN).
@@ -259,10 +244,9 @@ def rollout(
     episode_start = np.ones((1,), dtype=bool)
     k = 0
     terminated = truncated = False
-    reason = None
     while not (terminated or truncated) and k < max_steps:
         action, state = policy.predict(
-            obs, state=state, episode_start=episode_start, deterministic=deterministic
+            obs, state=state, episode_start=episode_start, deterministic=True
         )
         episode_start = np.zeros((1,), dtype=bool)
         action = np.asarray(action).reshape(env.action_space.shape)
@@ -272,7 +256,6 @@ def rollout(
         rec.step(0, k, action, reward, info)
         k += 1
         rec.sample(0, k, info)
-        reason = info.get("termination_reason")
     if hat is not None:  # the estimate after the last step (k <= max_steps)
         hat[k] = policy.theta
     base = env.unwrapped
@@ -285,7 +268,6 @@ def rollout(
         getattr(policy, "T", None),
         resets,
         terminated=bool(terminated),
-        termination_reason=reason,
         seed=seed,
     )
 
@@ -296,7 +278,6 @@ def rollouts(
     seeds: list[int],
     *,
     schedules: list[Any] | None = None,
-    deterministic: bool = True,
 ) -> list[Trajectory]:
     """Episodes in lockstep, one batched ``predict`` a step.
 
@@ -304,8 +285,7 @@ def rollouts(
     ``i`` of a vector env), under the policy's row ``i``. An episode that ended is
     masked: its row sees its first observation with ``episode_start`` set (a row
     of its own: the others are not touched), its actions are dropped and its env
-    is not stepped. Policy forward passes are the cost of an agent's episode
-    (~90 %): five episodes together take about the time of two.
+    is not stepped.
 
     Parameters
     ----------
@@ -353,13 +333,12 @@ def rollouts(
     live = steps > 0
     length = np.zeros(n, dtype=np.int64)
     terminated = np.zeros(n, dtype=bool)
-    reason: list[str | None] = [None] * n
     resets: list[tuple[float, ...]] = [()] * n
     state = None
     episode_start = np.ones((n,), dtype=bool)
     while live.any():
         actions, state = policy.predict(
-            obs, state=state, episode_start=episode_start, deterministic=deterministic
+            obs, state=state, episode_start=episode_start, deterministic=True
         )
         if rec.th_hat is not None:  # (the ended rows keep their last estimate)
             rec.th_hat[live, k] = policy.theta[live]
@@ -367,11 +346,9 @@ def rollouts(
             actions = np.asarray(actions, dtype=np.float64).reshape(n, 1)
             obs, reward, term, trunc, info = envs.step(actions)
             rec.step_all(k, actions, reward, info)
-            rec.sample_all(k + 1, info)
+            rec.sample(slice(None), k + 1, info)
             ended = live & (term | trunc | (k + 1 >= steps))
-            for i in np.flatnonzero(ended & term).tolist():
-                terminated[i] = True
-                reason[i] = info["termination_reason"][i]
+            terminated |= ended & term
         else:
             ended = np.zeros(n, dtype=bool)
             for i in np.flatnonzero(live).tolist():
@@ -381,7 +358,6 @@ def rollouts(
                 obs[i] = o
                 rec.step(i, k, action, reward, inf)
                 rec.sample(i, k + 1, inf)
-                reason[i] = inf.get("termination_reason")
                 terminated[i] = term_i
                 ended[i] = term_i or trunc_i or k + 1 >= steps[i]
         k += 1
@@ -404,7 +380,6 @@ def rollouts(
             T,
             resets[i],
             terminated=bool(terminated[i]),
-            termination_reason=reason[i],
             seed=seeds[i],
         )  # fmt: skip
         for i in range(n)
@@ -420,7 +395,7 @@ def _start(
         first, info = envs.reset(seed=int(seeds[0]))
         steps = np.full(n, int(envs.max_steps))
         rec = _Recorder(n, int(steps[0]), _theta_size(info), has_hat)
-        rec.sample_all(0, info)
+        rec.sample(slice(None), 0, info)
         return first.copy(), rec, steps, [envs] * n
     starts = [env.reset(seed=seed) for env, seed in zip(envs, seeds, strict=True)]
     base = [env.unwrapped for env in envs]
@@ -525,8 +500,12 @@ def param_error(traj: Trajectory) -> np.ndarray | None:
     return d / np.linalg.norm(traj.theta_true, axis=1)
 
 
-def reconvergence_time(traj: Trajectory, threshold: float = 0.05) -> list[float | None]:
-    """For each change: time after it from which param_error stays below ``threshold``.
+#: The parameter error below which an estimate has reconverged.
+RECONVERGENCE_THRESHOLD = 0.05
+
+
+def reconvergence_time(traj: Trajectory) -> list[float | None]:
+    """For each change: time after it from which param_error stays below 5 %.
 
     Measured until the next change (or the end). None when it never settles.
     """
@@ -541,7 +520,7 @@ def reconvergence_time(traj: Trajectory, threshold: float = 0.05) -> list[float 
         if idx.size == 0:
             out.append(None)
             continue
-        bad = np.flatnonzero(~(pe[idx] < threshold))
+        bad = np.flatnonzero(~(pe[idx] < RECONVERGENCE_THRESHOLD))
         if bad.size == 0:
             out.append(0.0)
         elif bad[-1] == idx.size - 1:
@@ -602,21 +581,17 @@ RECOVERY_MARGIN = 1e-3
 RECOVERY_HOLD = 1.0
 
 
-def time_to_recover(
-    traj: Trajectory,
-    oracle_error: np.ndarray,
-    ratio: float = RECOVERY_RATIO,
-    margin: float = RECOVERY_MARGIN,
-) -> float | None:
+def time_to_recover(traj: Trajectory, oracle_error: np.ndarray) -> float | None:
     """Seconds from the first change until the loop tracks within the oracle's band.
 
-    The band at sample k is ``ratio`` times the oracle's tracking error on the same
-    episode, ``|r(k) - y_oracle(k)|`` (``oracle_error``, one entry per sample), plus
-    ``margin``. The time is that of the first sample from which the true tracking
-    error ``|r(k) - y(k)|`` stays within the band up to the next change (or the
-    episode's end), for at least :data:`RECOVERY_HOLD`. 0 when it never leaves the
-    band; None without a change, for an episode that ended early, or when it is not
-    back in the band by :data:`RECOVERY_HOLD` before the segment's end.
+    The band at sample k is :data:`RECOVERY_RATIO` times the oracle's tracking error
+    on the same episode, ``|r(k) - y_oracle(k)|`` (``oracle_error``, one entry per
+    sample), plus :data:`RECOVERY_MARGIN`. The time is that of the first sample from
+    which the true tracking error ``|r(k) - y(k)|`` stays within the band up to the
+    next change (or the episode's end), for at least :data:`RECOVERY_HOLD`. 0 when
+    it never leaves the band; None without a change, for an episode that ended
+    early, or when it is not back in the band by :data:`RECOVERY_HOLD` before the
+    segment's end.
     """
     if not traj.change_times or traj.terminated:
         return None
@@ -628,7 +603,8 @@ def time_to_recover(
     seg = np.flatnonzero((t >= tc - 1e-9) & (t < end - 1e-9))
     if seg.size == 0:
         return None
-    out = np.flatnonzero(e[seg] > ratio * np.asarray(oracle_error)[seg] + margin)
+    band = RECOVERY_RATIO * np.asarray(oracle_error)[seg] + RECOVERY_MARGIN
+    out = np.flatnonzero(e[seg] > band)
     if out.size == 0:
         return 0.0
     if out[-1] == seg.size - 1:

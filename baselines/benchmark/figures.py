@@ -45,15 +45,11 @@ _AGENT_FAMILIES = (
     ("sac", "SAC agents"),
     ("td3", "TD3 agents"),
 )
+_POLE_PLACEMENT = ("fixed", "self_tuning", "oracle")
 _SCRIPTED_FAMILIES = {
-    "fixed": "pole placement, paper's T",
-    "self_tuning": "pole placement, paper's T",
-    "oracle": "pole placement, paper's T",
-    "fixed_tuned": "pole placement, tuned T",
-    "self_tuning_tuned": "pole placement, tuned T",
-    "oracle_tuned": "pole placement, tuned T",
-    "oracle_mpc": "oracle MPC",
-    "oracle_mpc_preview": "oracle MPC",
+    **dict.fromkeys(_POLE_PLACEMENT, "pole placement, paper's T"),
+    **dict.fromkeys((f"{c}_tuned" for c in _POLE_PLACEMENT), "pole placement, tuned T"),
+    **dict.fromkeys(("oracle_mpc", "oracle_mpc_preview"), "oracle MPC"),
 }
 
 #: Seconds shown before and after the (first) change in ``tracking.png``.
@@ -86,6 +82,15 @@ def _plt() -> Any:
     from eha_gym.rendering import require_matplotlib
 
     return require_matplotlib()  # DependencyNotInstalled names the plot extra
+
+
+def _bounded(rows: list[dict[str, Any]], scenarios: Sequence[str]) -> list[str]:
+    """The scenarios with a cost ratio (a clairvoyant bound) in ``rows``."""
+    return [
+        s
+        for s in scenarios
+        if any(r["scenario"] == s and r.get("cost_ratio") for r in rows)
+    ]
 
 
 def _change_time(trajectories: dict[str, dict[str, Any]]) -> float:
@@ -300,11 +305,7 @@ def cost_ratio_figure(
     the reason, under the panels.
     """
     plt = _plt()
-    shown = [
-        s
-        for s in scenarios
-        if any(r["scenario"] == s and r.get("cost_ratio") for r in rows)
-    ]
+    shown = _bounded(rows, scenarios)
     absent = [s for s in scenarios if s not in shown]
     ranked = _rank(rows, shown, controllers)
     ncol = min(len(shown), 5) or 1
@@ -385,11 +386,7 @@ def profile_figure(
         if r["kind"] == "episode" and agent_train_seed(r["controller"]) is not None
     }
     agents = trained & set(controllers)
-    shown = [
-        s
-        for s in scenarios
-        if any(r["scenario"] == s and r.get("cost_ratio") for r in rows)
-    ]
+    shown = _bounded(rows, scenarios)
     curves = [c for c in controllers if c in RL_REFERENCES or c in agents]
     if not agents or not shown:
         return None

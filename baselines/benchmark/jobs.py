@@ -31,6 +31,7 @@ from baselines.common.scenarios import (
     MPC_PREVIEW,
     NONLINEAR_SCENARIOS,
     SCENARIOS,
+    check_scenario,
     make_env,
 )
 
@@ -83,17 +84,13 @@ def scenario_notification(scenario: str) -> str:
     return str(SCENARIOS[scenario][1].get("notification", "none"))
 
 
+@functools.cache
 def agent_notification(path: str | Path) -> str:
     """The notification level an agent was trained with (its ``metadata.json``).
 
     ``"none"`` when the checkpoint has no metadata beside it or it names none.
     Read once per checkpoint (``plan_jobs`` asks for every scenario).
     """
-    return _notification_of(str(path))
-
-
-@functools.cache
-def _notification_of(path: str) -> str:
     meta = Path(path).with_name("metadata.json")
     if not meta.is_file():
         return "none"
@@ -147,16 +144,13 @@ def _mpc(env: Any, design_model: Any = None) -> Any:
     return OracleMPCController(env=env, horizon=MPC_PREVIEW)
 
 
-def _fixed_tuned(env: Any, design_model: Any = None) -> Any:
-    return _fixed(env, design_model, **_tuned_kwargs())
+def _tuned(factory: Callable[..., Any]) -> Callable[..., Any]:
+    """``factory`` with baselines.control.tuning's T and anti-windup."""
 
+    def make(env: Any, design_model: Any = None) -> Any:
+        return factory(env, design_model, **_tuned_kwargs())
 
-def _stc_tuned(env: Any, design_model: Any = None) -> Any:
-    return _stc(env, design_model, **_tuned_kwargs())
-
-
-def _oracle_tuned(env: Any, design_model: Any = None) -> Any:
-    return _oracle(env, **_tuned_kwargs())
+    return make
 
 
 PREVIEW_CONTROLLERS = frozenset({"oracle_mpc_preview"})
@@ -170,9 +164,9 @@ SCRIPTED_CONTROLLERS: dict[str, Callable[..., Any]] = {
     "fixed": _fixed,
     "self_tuning": _stc,
     "oracle": _oracle,
-    "fixed_tuned": _fixed_tuned,
-    "self_tuning_tuned": _stc_tuned,
-    "oracle_tuned": _oracle_tuned,
+    "fixed_tuned": _tuned(_fixed),
+    "self_tuning_tuned": _tuned(_stc),
+    "oracle_tuned": _tuned(_oracle),
     "oracle_mpc": _mpc,
     "oracle_mpc_preview": _mpc,
 }
@@ -289,9 +283,8 @@ def make_controller(
 def _load_agent(path: str) -> Any:
     """A checkpoint, loaded once per worker process.
 
-    Loading costs ~1.5 s, about four episodes of the agent; a worker runs many
-    episodes of each agent. The agent is stateless (a recurrent policy's state
-    travels through ``predict``), so sharing it between episodes is safe.
+    The agent is stateless (a recurrent policy's state travels through
+    ``predict``), so sharing it between episodes is safe.
     """
     from baselines.rl import load_agent
 
@@ -327,10 +320,7 @@ def resolve_scenarios(scenarios: Iterable[str], *, faults: bool = False) -> list
     if faults:
         out += [s for s in FAULT_SCENARIOS if s not in out]
     for s in out:
-        if s not in SCENARIOS:
-            raise ValueError(
-                f"unknown scenario {s!r}; expected one of {sorted(SCENARIOS)}"
-            )
+        check_scenario(s)
     return out
 
 
@@ -377,12 +367,15 @@ def check_agent(name: str, path: str, scenario: str = "paper") -> None:
         ) from e
 
 
+#: The (scenario, seed) whose episodes keep their arrays for the figures.
+TRAJECTORY_OF = ("paper", 0)
+
+
 def plan_jobs(
     scenarios: Iterable[str],
     controllers: Iterable[str],
     seeds: int,
     agents: dict[str, str] | None = None,
-    trajectory_of: tuple[str, int] = ("paper", 0),
     agent_seeds: int | None = None,
 ) -> list[Job]:
     """Every job of a benchmark run, in the order of its results files.
@@ -391,8 +384,8 @@ def plan_jobs(
     each scenario and seed, skipping the pairs :func:`applicable` rules out. RL
     agents (the keys of ``agents``) run on the first ``agent_seeds`` episodes
     (default ``seeds``): an agent group of several training seeds already gives
-    seeds x episodes samples. The episodes of ``trajectory_of`` (scenario, seed) keep
-    their arrays for the figures (of an agent group, its first training seed only).
+    seeds x episodes samples. The episodes of :data:`TRAJECTORY_OF` keep their arrays
+    for the figures (of an agent group, its first training seed only).
     """
     scenarios, controllers = list(scenarios), list(controllers)
     agents = agents or {}
@@ -415,7 +408,7 @@ def plan_jobs(
             n = n_agent if c in agents else seeds
             drawn = first_seed[agent_group(c)] == c
             for seed in range(n):
-                keep = drawn and (s, seed) == tuple(trajectory_of)
+                keep = drawn and (s, seed) == TRAJECTORY_OF
                 jobs.append(Job("episode", c, s, seed, agents.get(c), keep))
     return jobs
 
@@ -533,7 +526,7 @@ def batch_jobs(jobs: Iterable[Job]) -> list[tuple[Job, ...]]:
     The episodes of one agent (a checkpoint), on every scenario, form one batch:
     they step together, one batched forward pass a step
     (:func:`baselines.evaluation.rollouts`), and the checkpoint is loaded once for
-    them all (~1.5 s, about three batched episodes' worth). The episodes of a
+    them all. The episodes of a
     scripted controller on a scenario form one batch (its batched twin steps them
     together), and so do the bounds of a scenario.
     """
@@ -698,19 +691,14 @@ def run_jobs(
     ``address``, default a local one); see :mod:`baselines.common.backends`. A job
     whose worker died on both attempts gets a row with the error.
     """
-    from baselines.common.backends import JobFailure, run
+    from baselines.common.backends import run_batches
 
-    batches = batch_jobs(jobs)
-    stream = run(
-        batches, run_batch, backend=backend, workers=workers, address=address,
-        retries=1,
-    )  # fmt: skip
-    for batch, res in stream:
-        if isinstance(res, JobFailure):  # the worker raised or died: no row came back
-            for job in batch:
-                yield job, JobResult({**_new_row(job), "error": str(res)})
-            continue
-        yield from zip(batch, res.results, strict=True)
+    def failed(job: Job, error: str) -> JobResult:
+        return JobResult({**_new_row(job), "error": error})
+
+    yield from run_batches(
+        batch_jobs(jobs), run_batch, failed, backend, workers, address
+    )
 
 
 def row_as_dict(job: Job, res: JobResult) -> dict[str, Any]:

@@ -97,11 +97,14 @@ __all__ = [
     "batch_stress_jobs",
     "design_model",
     "draw_episode",
+    "known_controllers",
     "make_env",
     "post_change_cost",
     "run_stress_batch",
     "run_stress_job",
+    "run_logged",
     "run_stress_jobs",
+    "row_key",
 ]
 
 _DT = 0.05
@@ -471,18 +474,16 @@ def _as_float(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def _check_controller(name: str) -> None:
-    if name not in CONTROLLERS:
-        raise ValueError(f"unknown controller {name!r}; expected one of {CONTROLLERS}")
-
-
 def _make(job: StressJob, env: Any, episode: Episode) -> Any:
     """The job's controller on ``env``: a scripted one, or its agent's checkpoint."""
     if job.agent is not None:
         from baselines.benchmark.jobs import make_controller
 
         return make_controller(job.controller, env, {job.controller: job.agent})
-    _check_controller(job.controller)
+    if job.controller not in CONTROLLERS:
+        raise ValueError(
+            f"unknown controller {job.controller!r}; expected one of {CONTROLLERS}"
+        )
     return _factory(job.controller)(env, design_model(episode))
 
 
@@ -494,6 +495,14 @@ def agent_fits(path: str, family: str) -> bool:
     rig = meta.get("env_id") == _RIG
     told = (meta.get("env_kwargs") or {}).get("notification", "none") != "none"
     return rig == (family in RIG_FAMILIES) and not told
+
+
+def known_controllers(models_dir: str | Path) -> list[str]:
+    """:data:`CONTROLLERS` and the agents of ``models_dir`` by group or seed."""
+    from baselines.benchmark.jobs import agent_group, discover_agents
+
+    agents = discover_agents(models_dir)
+    return [*CONTROLLERS, *sorted({agent_group(n) for n in agents} | set(agents))]
 
 
 def build_jobs(
@@ -639,13 +648,50 @@ def run_stress_jobs(
     of :func:`baselines.common.backends.run` (a batch with an error row is retried
     once; one that raised twice gives its jobs rows with its ``error``).
     """
-    from baselines.common.backends import JobFailure, run
+    from baselines.benchmark.jobs import JobResult
+    from baselines.common.backends import run_batches
 
-    stream = run(batch_stress_jobs(jobs), run_batch, backend, workers, address,
-                 retries=1)  # fmt: skip
-    for batch, res in stream:
-        if isinstance(res, JobFailure):
-            for job in batch:
-                yield {**_new_row(job), "error": str(res)}
-            continue
-        yield from (r.row for r in res.results)
+    def failed(job: StressJob, error: str) -> Any:
+        return JobResult({**_new_row(job), "error": error})
+
+    batches = batch_stress_jobs(jobs)
+    for _, res in run_batches(batches, run_batch, failed, backend, workers, address):
+        yield res.row
+
+
+def row_key(row: dict[str, Any]) -> tuple[str, str, int]:
+    """A row's identity, the :attr:`StressJob.key` of its job."""
+    return (row["family"], row["controller"], int(row["seed"]))
+
+
+def run_logged(
+    jobs: Sequence[StressJob],
+    log: Path,
+    options: Any,
+    show_progress: bool,
+    run_batch: Callable[[tuple[StressJob, ...]], Any] = run_stress_batch,
+) -> tuple[list[dict[str, Any]], int]:
+    """Run the jobs without a row in the log ``log``, appending each row as it comes.
+
+    ``options`` is a script's :class:`baselines.cli.BackendOptions` (``resume``
+    keeps the finished rows of ``log``, :func:`baselines.cli.pending`). Returns the
+    row of every job that has one, in the order of ``jobs`` (the errors also go to
+    stderr), and how many jobs ran.
+    """
+    import sys
+
+    from baselines import cli
+
+    done, todo = cli.pending(log, jobs, row_key, options.resume)
+    rows = dict(done)
+    with log.open("a") as f, cli.progress(len(todo), enabled=show_progress) as bar:
+        for row in run_stress_jobs(todo, options.backend, options.workers,
+                                   options.address, run_batch):  # fmt: skip
+            cli.append_jsonl(f, row)
+            rows[row_key(row)] = row
+            bar.update(1)
+    chosen = [rows[j.key] for j in jobs if j.key in rows]
+    for r in chosen:
+        if r.get("error"):
+            print(f"error in {row_key(r)}: {r['error']}", file=sys.stderr)
+    return chosen, len(todo)

@@ -5,30 +5,16 @@ yields ``(job, result)`` as each job finishes. It decides *where* a job runs, ne
 *what* it returns: the benchmark (:func:`baselines.benchmark.jobs.run_jobs`) and the
 training sweeps (``scripts/sweep.py``) write the same rows whatever the backend.
 
-Backends
---------
-``serial``
-    One job after the other in this process (for debugging and tests).
-``process``
-    A local :class:`~concurrent.futures.ProcessPoolExecutor` with the ``spawn``
-    start method (no forked torch or BLAS state), ``os.cpu_count()`` workers by
-    default.
-``ray``
-    Ray core tasks of ``num_cpus=1`` each, gathered with ``ray.wait`` as they
-    finish. With ``address`` the jobs go to an existing cluster (``ray start
-    --head`` / ``ray start --address=...``, see ``docs/CLUSTER.md``); without it a
-    local cluster of ``os.cpu_count()`` CPUs is started for the call and shut down
-    after. Ray is optional (``pip install 'eha-gym[ray]'``); importing this module
-    never imports it.
+``serial`` runs the jobs one after the other in this process; ``process`` on a
+local :class:`~concurrent.futures.ProcessPoolExecutor` (``spawn`` start method: no
+forked torch or BLAS state); ``ray`` as Ray tasks of ``num_cpus=1`` each, on the
+cluster at ``address`` or on a local one started for the call (``docs/CLUSTER.md``).
+Ray is optional (``pip install 'eha-gym[ray]'``); importing this module never
+imports it.
 
-Failures
---------
 A job *fails* when ``fn`` raises (or its worker dies) or when it returns a row with
-a non-empty ``"error"`` (a dict, or an object whose ``row`` attribute is one, such as
-:class:`baselines.benchmark.jobs.JobResult`). A failed job is run again up to
-``retries`` times (default once); if it still fails, the last failing result is
-yielded, or a :class:`JobFailure` (the job, its traceback and the number of attempts)
-if it raised. The other jobs go on either way.
+a non-empty ``"error"`` (see :func:`error_of`); it is then run once more, and the
+other jobs go on either way.
 
 Examples
 --------
@@ -63,10 +49,14 @@ __all__ = [
     "ray_available",
     "require_ray",
     "run",
+    "run_batches",
 ]
 
 #: The backends :func:`run` accepts.
 BACKENDS = ("serial", "process", "ray")
+
+#: Extra attempts of a failed job.
+RETRIES = 1
 
 #: Message of the error raised when the ray backend is asked for without Ray.
 RAY_EXTRA_MESSAGE = "the ray backend needs the 'ray' extra: pip install 'eha-gym[ray]'"
@@ -82,15 +72,8 @@ class MissingExtraError(ImportError):
 class JobFailure:
     """A job whose function raised on every attempt.
 
-    Attributes
-    ----------
-    job : object
-        The job, with all its parameters.
-    error : str
-        ``"ExceptionType: message"`` and the traceback of the last attempt (the
-        remote traceback for Ray tasks).
-    attempts : int
-        How many times the job was run.
+    ``error`` is ``"ExceptionType: message"`` and the traceback of the last attempt
+    (the remote one for Ray tasks); ``attempts`` how many times the job ran.
     """
 
     job: Any
@@ -103,17 +86,10 @@ class JobFailure:
 
 
 def error_of(result: Any) -> str | None:
-    """Return the error text of a result, or None if the job succeeded.
+    """The error text of a result, or None if the job succeeded.
 
-    Parameters
-    ----------
-    result : object
-        A :class:`JobFailure`, a row (dict) or an object with a ``row`` dict.
-
-    Returns
-    -------
-    str or None
-        The failure's text, the row's non-empty ``"error"``, or None.
+    ``result`` is a :class:`JobFailure` (its text), a row (dict) or an object with a
+    ``row`` dict (the row's non-empty ``"error"``).
     """
     if isinstance(result, JobFailure):
         return str(result)
@@ -134,14 +110,7 @@ def ray_available() -> bool:
 
 
 def require_ray() -> ModuleType:
-    """Import and return :mod:`ray`.
-
-    Raises
-    ------
-    MissingExtraError
-        If Ray is not installed; the message names the ``ray`` extra
-        (:data:`RAY_EXTRA_MESSAGE`).
-    """
+    """Import and return :mod:`ray`; :class:`MissingExtraError` naming the extra."""
     try:
         return importlib.import_module("ray")
     except ImportError as e:
@@ -175,20 +144,12 @@ def init_ray(address: str | None = None, num_cpus: int | None = None) -> bool:
     Returns
     -------
     bool
-        True if this call initialised Ray (the caller shuts it down), False if Ray
-        was already initialised in this process.
-
-    Raises
-    ------
-    MissingExtraError
-        If Ray is not installed.
+        True if this call initialised Ray (the caller shuts it down).
 
     Notes
     -----
-    The dashboard is off and worker output is not forwarded to the driver. Workers
-    get the driver's import path through ``PYTHONPATH`` (its folders must exist on
-    every node: install the project at the same path on each, see
-    ``docs/CLUSTER.md``).
+    No dashboard, no worker output on the driver; workers get the driver's import
+    path through ``PYTHONPATH`` (the same folders on every node, ``docs/CLUSTER.md``).
     """
     ray = require_ray()
     if ray.is_initialized():
@@ -211,24 +172,20 @@ def _format_exception(e: BaseException) -> str:
     return f"{type(e).__name__}: {e}\n{tb}"
 
 
-def _retry_or_final(
-    job: Any, result: Any, attempt: int, retries: int
-) -> tuple[bool, Any]:
-    """``(retry, result)``: whether to run ``job`` again after this attempt."""
+def _retry(job: Any, result: Any, attempt: int) -> bool:
+    """Whether to run ``job`` again after this attempt gave ``result``."""
     err = error_of(result)
-    if err is None:
-        return False, result
-    if attempt <= retries:
-        first = err.strip().splitlines()[0] if err.strip() else err
-        _log.warning(
-            "job %r failed (attempt %d of %d), retrying: %s",
-            job,
-            attempt,
-            retries + 1,
-            first[:300],
-        )
-        return True, result
-    return False, result
+    if err is None or attempt > RETRIES:
+        return False
+    first = err.strip().splitlines()[0] if err.strip() else err
+    _log.warning(
+        "job %r failed (attempt %d of %d), retrying: %s",
+        job,
+        attempt,
+        RETRIES + 1,
+        first[:300],
+    )
+    return True
 
 
 def check_backend(
@@ -236,13 +193,9 @@ def check_backend(
 ) -> None:
     """Check a backend choice before any work (what :func:`run` checks first).
 
-    Raises
-    ------
-    ValueError
-        If ``backend`` is not one of :data:`BACKENDS`, ``workers < 1``, or
-        ``address`` is given to another backend than ``ray``.
-    MissingExtraError
-        If ``backend="ray"`` and Ray is not installed (the message names the extra).
+    ValueError for a backend not in :data:`BACKENDS`, ``workers < 1`` or an
+    ``address`` given to another backend than ``ray``; :class:`MissingExtraError`
+    for ``ray`` without Ray.
     """
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; expected one of {BACKENDS}")
@@ -256,23 +209,12 @@ def check_backend(
         require_ray()
 
 
-@dataclass(frozen=True)
-class _Spec:
-    """What every backend needs besides the jobs."""
-
-    fn: Callable[[Any], Any]
-    workers: int | None
-    address: str | None
-    retries: int
-
-
 def run(
     jobs: Iterable[Any],
     fn: Callable[[Any], Any],
     backend: str = "process",
     workers: int | None = None,
     address: str | None = None,
-    retries: int = 1,
 ) -> Iterator[tuple[Any, Any]]:
     """Run ``fn(job)`` for every job on a backend, yielding as each one finishes.
 
@@ -291,23 +233,19 @@ def run(
         as the cluster's CPUs take). Ignored by ``serial``.
     address : str, optional
         Ray cluster address (``ray`` only; default a local cluster).
-    retries : int
-        Extra attempts of a failed job (>= 0).
 
     Yields
     ------
     job : object
         A job of ``jobs`` (each exactly once, in finishing order).
     result : object
-        ``fn(job)``'s last result, or a :class:`JobFailure` if it raised every time.
+        ``fn(job)``'s last result (of at most ``1 +`` :data:`RETRIES` attempts), or a
+        :class:`JobFailure` if it raised every time.
 
     Raises
     ------
-    ValueError
-        If ``backend`` is unknown, ``workers < 1``, ``retries < 0``, or ``address``
-        is given to another backend than ``ray``.
-    MissingExtraError
-        If ``backend="ray"`` and Ray is not installed.
+    ValueError, MissingExtraError
+        As :func:`check_backend`.
 
     Notes
     -----
@@ -315,34 +253,53 @@ def run(
     started and, if this call started a local Ray cluster, shuts it down.
     """
     check_backend(backend, workers, address)
-    if retries < 0:
-        raise ValueError(f"retries must be >= 0, got {retries}")
-    impl = {"serial": _run_serial, "process": _run_process, "ray": _run_ray}[backend]
-    yield from impl(list(jobs), _Spec(fn, workers, address, retries))
+    jobs = list(jobs)
+    if backend == "serial":
+        yield from _run_serial(jobs, fn)
+    elif backend == "process":
+        yield from _run_process(jobs, fn, workers)
+    else:
+        yield from _run_ray(jobs, fn, workers, address)
 
 
-def _run_serial(jobs: list[Any], spec: _Spec) -> Iterator[tuple[Any, Any]]:
-    fn, retries = spec.fn, spec.retries
+def run_batches(
+    batches: Iterable[tuple[Any, ...]],
+    fn: Callable[[tuple[Any, ...]], Any],
+    failed: Callable[[Any, str], Any],
+    backend: str = "process",
+    workers: int | None = None,
+    address: str | None = None,
+) -> Iterator[tuple[Any, Any]]:
+    """:func:`run` of batches of jobs, yielding ``(job, result)`` per job.
+
+    ``fn(batch).results`` are the results of the batch's jobs, in its order; the
+    jobs of a batch that raised on both attempts get ``failed(job, error text)``.
+    """
+    for batch, res in run(batches, fn, backend, workers, address):
+        if isinstance(res, JobFailure):  # the worker raised or died: no row came back
+            yield from ((job, failed(job, str(res))) for job in batch)
+        else:
+            yield from zip(batch, res.results, strict=True)
+
+
+def _run_serial(jobs: list[Any], fn: Callable[[Any], Any]) -> Iterator[tuple[Any, Any]]:
     for job in jobs:
-        attempt = 1
-        while True:
+        for attempt in range(1, RETRIES + 2):
             try:
                 result = fn(job)
             except Exception as e:  # reported, the other jobs go on
                 result = JobFailure(job, _format_exception(e), attempt)
-            again, result = _retry_or_final(job, result, attempt, retries)
-            if not again:
+            if not _retry(job, result, attempt):
                 break
-            attempt += 1
         yield job, result
 
 
-def _run_process(jobs: list[Any], spec: _Spec) -> Iterator[tuple[Any, Any]]:
+def _run_process(
+    jobs: list[Any], fn: Callable[[Any], Any], workers: int | None
+) -> Iterator[tuple[Any, Any]]:
     import multiprocessing as mp
     from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
     from concurrent.futures.process import BrokenProcessPool
-
-    fn, workers, retries = spec.fn, spec.workers, spec.retries
 
     if not jobs:
         return
@@ -381,8 +338,7 @@ def _run_process(jobs: list[Any], spec: _Spec) -> Iterator[tuple[Any, Any]]:
                     result = fut.result()
                 except Exception as e:  # raised in fn, or the worker died
                     result = JobFailure(job, _format_exception(e), attempt)
-                again, result = _retry_or_final(job, result, attempt, retries)
-                if again:
+                if _retry(job, result, attempt):
                     submit(job, attempt + 1)
                 else:
                     yield job, result
@@ -393,11 +349,9 @@ def _run_process(jobs: list[Any], spec: _Spec) -> Iterator[tuple[Any, Any]]:
 def _exit_with_parent(parent: int, period: float = 1.0) -> None:
     """Pool-worker initializer: exit within ``period`` s once ``parent`` is gone.
 
-    A driver killed by a signal (``kill``, a CI timeout) runs no ``finally``, and its
-    spawned workers used to go on with their jobs as orphans: a sweep's training
-    runs kept both cores busy for minutes after the kill (measured). A daemon thread
-    polls the parent's pid instead (POSIX re-parents an orphan, so ``getppid``
-    changes; portable, unlike ``prctl(PR_SET_PDEATHSIG)``).
+    A driver killed by a signal runs no ``finally``; its workers would go on as
+    orphans. A daemon thread polls the parent's pid (POSIX re-parents an orphan, so
+    ``getppid`` changes; portable, unlike ``prctl(PR_SET_PDEATHSIG)``).
     """
     import threading
 
@@ -414,8 +368,9 @@ def _call(fn: Callable[[Any], Any], job: Any) -> Any:
     return fn(job)
 
 
-def _run_ray(jobs: list[Any], spec: _Spec) -> Iterator[tuple[Any, Any]]:
-    fn, workers, address, retries = spec.fn, spec.workers, spec.address, spec.retries
+def _run_ray(
+    jobs: list[Any], fn: Callable[[Any], Any], workers: int | None, address: str | None
+) -> Iterator[tuple[Any, Any]]:
     ray = require_ray()
     started = init_ray(address)
     inflight: dict[Any, tuple[Any, int]] = {}
@@ -439,7 +394,7 @@ def _run_ray(jobs: list[Any], spec: _Spec) -> Iterator[tuple[Any, Any]]:
                 result = ray.get(ref)
             except Exception as e:  # RayTaskError (with the remote traceback), crash
                 result = JobFailure(job, _format_exception(e), attempt)
-            again, result = _retry_or_final(job, result, attempt, retries)
+            again = _retry(job, result, attempt)
             if again:
                 queue.appendleft((job, attempt + 1))
             fill()

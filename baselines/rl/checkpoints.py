@@ -10,7 +10,6 @@ buffer: ``PPO.load`` opens it), the observation normalisation twice, as
 from __future__ import annotations
 
 import json
-import os
 import pickle
 import platform
 import zipfile
@@ -26,6 +25,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
 
 import eha_gym
+from baselines.cli import atomic_write_json
 from baselines.rl.agent import Agent, ObservationStatistics
 from baselines.rl.episodes import protocol_status
 from baselines.rl.factories import algo_class, algo_of
@@ -40,7 +40,6 @@ __all__ = [
     "save_agent",
     "model_card",
     "versions",
-    "write_json",
     "write_vecnormalize",
     "agents_table",
     "AGENTS_TABLE_MARKERS",
@@ -70,13 +69,6 @@ def versions() -> dict[str, str]:
         "gymnasium": gym.__version__,
         "numpy": np.__version__,
     }
-
-
-def write_json(path: Path, data: Mapping[str, Any]) -> None:
-    """Write ``data`` as indented JSON through a temporary file (never half-written)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(data, indent=2) + "\n")
-    os.replace(tmp, path)
 
 
 def _statistics(
@@ -148,7 +140,7 @@ def save_agent(
         normalize=stats is not None,
         versions=versions(),
     )
-    write_json(directory / METADATA_NAME, meta)
+    atomic_write_json(directory / METADATA_NAME, meta, indent=2)
     return path
 
 
@@ -228,7 +220,7 @@ def _sniff_algo(zip_path: Path) -> str | None:
     return None
 
 
-def _load_model(zip_path: Path, metadata: dict[str, Any], device: str) -> Any:
+def _load_model(zip_path: Path, metadata: dict[str, Any]) -> Any:
     if not zipfile.is_zipfile(zip_path):
         raise ValueError(
             f"{str(zip_path)!r} is not a valid checkpoint: not a zip file (corrupt or "
@@ -249,7 +241,7 @@ def _load_model(zip_path: Path, metadata: dict[str, Any], device: str) -> Any:
     }
     try:
         return algo_class(algo).load(
-            zip_path, device=device, custom_objects=custom_objects
+            zip_path, device="cpu", custom_objects=custom_objects
         )
     except Exception as e:  # noqa: BLE001 - SB3 raises many types for a bad zip
         raise ValueError(
@@ -281,8 +273,6 @@ def load_agent(
     path: str | Path,
     env: gym.Env | VecEnv | None = None,
     *,
-    name: str | None = None,
-    device: str = "cpu",
     unnormalized: bool = False,
 ) -> Agent:
     """Load a checkpoint written by :func:`save_agent` (or training).
@@ -295,11 +285,6 @@ def load_agent(
         (the other files are looked up beside it).
     env : gymnasium.Env or VecEnv, optional
         If given, its observation and action spaces must match the checkpoint's.
-    name : str, optional
-        Display name of the agent (default: algorithm and directory, e.g.
-        ``"PPO (ppo_eha_v0)"``).
-    device : str
-        Torch device.
     unnormalized : bool
         Accept a checkpoint without statistics whose metadata does not say
         ``"normalize": false`` (a model trained on raw observations).
@@ -351,9 +336,9 @@ def load_agent(
             f"no checkpoint in directory {str(p)!r}: {CHECKPOINT_NAME} is missing" + fix
         )
     metadata = _read_metadata(directory)
-    model = _load_model(zip_path, metadata, device)
+    model = _load_model(zip_path, metadata)
     statistics = _load_statistics(directory, metadata, unnormalized)
-    label = name or f"{ALGO_LABELS[algo_of(model)]} ({directory.name})"
+    label = f"{ALGO_LABELS[algo_of(model)]} ({directory.name})"
     agent = Agent(model, statistics, name=label, metadata=metadata, path=zip_path)
     if env is not None:
         agent.check_env(env)

@@ -42,7 +42,6 @@ __all__ = [
 class RunRecord:
     """One training run, from its ``metadata.json``."""
 
-    path: Path
     algo: str
     env_id: str
     """The training env id, with its env keywords where it has any."""
@@ -51,7 +50,6 @@ class RunRecord:
     """Env steps of each validation."""
     cost: tuple[float, ...]
     """Mean validation cost at each of them."""
-    best_cost: float
     wall_time_s: float
     variant: str = ""
     """Short hash of the run's hyperparameters (runs of one group share it)."""
@@ -75,13 +73,11 @@ class RunRecord:
             else ""
         )
         return cls(
-            metadata.parent,
             m["algo"],
             env,
             int(m["seed"]),
             tuple(int(e["timesteps"]) for e in ev),
             tuple(float(e["mean_cost"]) for e in ev),
-            float(m["best_eval_cost_mean"]),
             float(m.get("wall_time_s") or np.nan),
             _variant(m.get("hyperparameters") or {}),
         )
@@ -133,7 +129,6 @@ def find_runs(folders: Iterable[str | Path]) -> list[RunRecord]:
 class Curve:
     """The aggregate learning curve of one (algorithm, training env)."""
 
-    algo: str
     env_id: str
     label: str
     seeds: tuple[int, ...]
@@ -160,7 +155,7 @@ def curves(runs: Sequence[RunRecord], *, reps: int = 2000) -> list[Curve]:
         points = tuple(iqm_interval(mat[:, j], reps=reps) for j in range(len(steps)))
         seeds = tuple(r.seed for r in members)
         label = _label(algo, variant, [k for k in groups if k[0] == env_id])
-        out.append(Curve(algo, env_id, label, seeds, np.asarray(steps), points))
+        out.append(Curve(env_id, label, seeds, np.asarray(steps), points))
     return out
 
 

@@ -167,7 +167,6 @@ def make_model(
     tensorboard_log: str | None = None,
     *,
     verbose: int = 0,
-    device: str = "cpu",
 ) -> BaseAlgorithm:
     """Build an untrained SB3 model of ``algo`` on ``env``.
 
@@ -188,8 +187,6 @@ def make_model(
         TensorBoard log directory (needs the ``tensorboard`` package).
     verbose : int
         SB3's verbosity.
-    device : str
-        Torch device (default CPU: the networks are tiny).
 
     Returns
     -------
@@ -204,7 +201,7 @@ def make_model(
     """
     cls = algo_class(algo)
     if hyperparameters is None:
-        hyperparameters = default_hyperparameters(algo, _env_id_of(env) or "EHA-v0")
+        hyperparameters = default_hyperparameters(algo)
     kwargs = build_algo_kwargs(algo, hyperparameters, env.action_space)
     policy = kwargs.pop(
         "policy", "MlpLstmPolicy" if algo == "recurrent_ppo" else "MlpPolicy"
@@ -215,7 +212,7 @@ def make_model(
         seed=seed,
         tensorboard_log=tensorboard_log,
         verbose=verbose,
-        device=device,
+        device="cpu",  # the networks are tiny
         **kwargs,
     )
 
@@ -266,11 +263,3 @@ def build_algo_kwargs(
             f"accepted: {sorted(accepted)}"
         )
     return kwargs
-
-
-def _env_id_of(env: VecEnv) -> str | None:
-    try:
-        spec = env.get_attr("spec", [0])[0]
-    except Exception:  # noqa: BLE001 - any VecEnv without the attribute
-        return None
-    return getattr(spec, "id", None)

@@ -41,8 +41,7 @@ ALGO_LABELS = {
 #: (pole 0.718 per 0.05 s sample) on top of a near-integrator (pole 0.9976), so the
 #: consequences of an action play out over ~10-20 samples; gamma = 0.97 gives a
 #: horizon 1 / (1 - gamma) of ~33 samples (1.7 s), a third of the 5 s reference
-#: period. 0.9 (rl-zoo3's Pendulum value, horizon 10) is too short to see the lag
-#: settle, 0.99 (horizon 100) spans several reference steps and slows learning.
+#: period (the trials: models/README.md, "Hyperparameters").
 DEFAULT_GAMMA = 0.97
 #: Training env ``i`` of run seed ``s`` gets ``TRAIN_SEED_OFFSET + 1000 s + i``.
 TRAIN_SEED_OFFSET = 100_000
@@ -55,13 +54,10 @@ VALIDATION_SEEDS = tuple(range(50_000, 50_100))
 TEST_SEEDS = (0, 1, 2, 3, 4)
 
 #: The one training budget [env steps] at which the algorithms are compared: every
-#: algorithm, every training env. 300k is the shipped PPO's budget, the largest of
-#: the shipped checkpoints (RecurrentPPO had 150k, SAC and TD3 30k or 100k), so no
-#: algorithm gets less than it had; SAC and TD3 on EHA-v0 were still improving at
-#: 30k steps (median seeds 2.65x and 1.06x PPO's) and matched PPO at 100k.
+#: algorithm, every training env (the largest budget of the shipped checkpoints).
 MATCHED_TIMESTEPS = 300_000
 #: Training seeds per (algorithm, training scenario) of a sweep: 10 for the cheap,
-#: high-variance on-policy learners, 5 for the off-policy ones (~10x slower per step).
+#: high-variance on-policy learners, 5 for the slower off-policy ones.
 SWEEP_SEEDS = {"ppo": 10, "recurrent_ppo": 10, "sac": 5, "td3": 5}
 
 
@@ -78,13 +74,12 @@ def check_algo(algo: str) -> str:
     return algo
 
 
-def default_timesteps(algo: str, env_id: str = "EHA-v0") -> int:
+def default_timesteps(algo: str) -> int:
     """Training budget (env steps): :data:`MATCHED_TIMESTEPS` for every algorithm.
 
-    ``env_id`` is accepted for the callers that pass it (the budget is one); the
-    training speeds are in ``models/README.md``.
+    The training speeds are in ``models/README.md``.
 
-    >>> default_timesteps("td3"), default_timesteps("ppo", "EHA-Random-v0")
+    >>> default_timesteps("td3"), default_timesteps("ppo")
     (300000, 300000)
     """
     check_algo(algo)
@@ -142,8 +137,8 @@ def _table(algo: str) -> dict[str, Any]:
     return _off_policy(action_noise_std=0.1, policy_kwargs=relu)  # td3
 
 
-def default_hyperparameters(algo: str, env_id: str = "EHA-v0") -> dict[str, Any]:
-    """Return the project's hyperparameters for ``algo`` on ``env_id``.
+def default_hyperparameters(algo: str) -> dict[str, Any]:
+    """Return the project's hyperparameters for ``algo`` (on every env id).
 
     All values are JSON-serialisable (``policy_kwargs["activation_fn"]`` is a name
     from ``"tanh"``, ``"relu"``, ``"elu"``, ``"gelu"``; TD3's exploration noise is
@@ -155,8 +150,6 @@ def default_hyperparameters(algo: str, env_id: str = "EHA-v0") -> dict[str, Any]
     ----------
     algo : str
         One of :data:`ALGOS`.
-    env_id : str
-        ``"EHA-v0"`` or ``"EHA-Random-v0"`` (both get the same values today).
 
     Returns
     -------

@@ -93,16 +93,13 @@ class SweepSpec:
 
     def check(self) -> None:
         """Raise ValueError naming the first bad value (before any work)."""
-        from baselines.common.scenarios import SCENARIOS
+        from baselines.common.scenarios import check_scenario
         from baselines.rl.hyperparameters import check_algo
 
         for a in self.algos:
             check_algo(a)
         for s in self.scenarios:
-            if s not in SCENARIOS:
-                raise ValueError(
-                    f"unknown scenario {s!r}; expected one of {sorted(SCENARIOS)}"
-                )
+            check_scenario(s)
         for name in ("seeds", "timesteps", "test_episodes", "val_episodes"):
             if getattr(self, name) is not None and getattr(self, name) < 1:
                 flag = name.replace("_", "-")
@@ -139,15 +136,10 @@ def scenario_test_episodes(scenario: str) -> list[Episode]:
     ValueError
         Naming an unknown scenario and listing the known ones.
     """
-    from baselines.common.scenarios import SCENARIOS
+    from baselines.common.scenarios import check_scenario
     from baselines.rl.episodes import held_out_episodes
 
-    if scenario not in SCENARIOS:
-        raise ValueError(
-            f"unknown scenario {scenario!r}; expected one of {sorted(SCENARIOS)}"
-        )
-    env_id, kwargs = SCENARIOS[scenario]
-    return held_out_episodes(env_id, kwargs)
+    return held_out_episodes(*check_scenario(scenario))
 
 
 @dataclass(frozen=True)
@@ -204,12 +196,11 @@ def build_jobs(spec: SweepSpec, out: Path) -> list[TrainJob]:
 def evaluate(
     checkpoint: str | Path,
     scenario: str,
-    episodes: list[Episode] | tuple[Episode | int, ...],
+    episodes: list[Episode] | tuple[Episode, ...],
 ) -> list[float]:
     """Cost (summed ``info["cost"]``) of a checkpoint on episodes of ``scenario``.
 
-    ``episodes`` are :class:`~baselines.rl.episodes.Episode` (a plain int: that
-    seed with the env's own reference), e.g. :func:`scenario_test_episodes`.
+    ``episodes``: e.g. :func:`scenario_test_episodes`.
     """
     from baselines.common.scenarios import make_env
     from baselines.evaluation import rollout
@@ -217,9 +208,9 @@ def evaluate(
 
     env = make_env(scenario)
     agent = load_agent(checkpoint, env=env)
-    eps = [e if isinstance(e, Episode) else Episode(int(e)) for e in episodes]
     costs = [
-        float(rollout(env, agent, seed=e.seed, options=e.options).cost) for e in eps
+        float(rollout(env, agent, seed=e.seed, options=e.options).cost)
+        for e in episodes
     ]
     env.close()
     return costs
@@ -273,15 +264,9 @@ def _empty_row(job: TrainJob) -> dict[str, Any]:
             "best_timesteps", "trained_timesteps", "train_wall_time",
             "wall_time")  # fmt: skip
     row |= dict.fromkeys(keys) | {"checkpoint": job.checkpoint}
-    return row | _episodes(job) | {"error": None}
-
-
-def _episodes(job: TrainJob) -> dict[str, Any]:
-    """The row's record of its test episodes (seeds, and the episodes in full)."""
-    return {
-        "eval_seeds": [e.seed for e in job.test_episodes],
-        "eval_episodes": [e.as_dict() for e in job.test_episodes],
-    }
+    row["eval_seeds"] = [e.seed for e in job.test_episodes]
+    row["eval_episodes"] = [e.as_dict() for e in job.test_episodes]  # in full
+    return row | {"error": None}
 
 
 def run_train_job(job: TrainJob) -> dict[str, Any]:
@@ -303,7 +288,7 @@ def failure_row(job: TrainJob, error: str) -> dict[str, Any]:
     """A row for a job whose worker raised or died (no result came back)."""
     fields = {f.name: getattr(job, f.name) for f in dataclasses.fields(job)}
     fields.pop("test_episodes")
-    return _empty_row(job) | fields | _episodes(job) | {"error": error}
+    return _empty_row(job) | fields | {"error": error}
 
 
 # ----------------------------------------------------------------- summarising
@@ -562,7 +547,7 @@ def run_sweep(
     out : Path
         The sweep's folder.
     backend, workers, address
-        As :func:`baselines.common.backends.run` (``retries=1``).
+        As :func:`baselines.common.backends.run`.
     resume : bool
         Keep the finished rows of the log and run only the missing jobs.
     echo : callable, optional
@@ -585,7 +570,7 @@ def run_sweep(
     results = dict(done)
     with log.open("a") as f:
         stream = run(todo, run_train_job, backend=backend, workers=workers,
-                     address=address, retries=1)  # fmt: skip
+                     address=address)  # fmt: skip
         for i, (job, res) in enumerate(stream, 1):
             row = failure_row(job, str(res)) if isinstance(res, JobFailure) else res
             cli.append_jsonl(f, row)
