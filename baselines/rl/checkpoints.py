@@ -263,9 +263,9 @@ def _load_statistics(
     raise FileNotFoundError(
         f"checkpoint {str(directory)!r} has neither {OBS_STATISTICS_NAME} nor "
         f"{VECNORMALIZE_NAME}: without the observation statistics of training the "
-        "policy acts on wrongly scaled inputs (the first shipped PPO cost 4,679 "
-        "instead of 416). Put the statistics saved with the model beside it, or pass "
-        "unnormalized=True for a model trained on raw observations."
+        "policy acts on wrongly scaled inputs. Put the statistics saved with the "
+        "model beside it, or pass unnormalized=True for a model trained on raw "
+        "observations."
     )
 
 
