@@ -396,12 +396,12 @@ def _recovery(rows: list[dict[str, Any]], scenario: str, c: str) -> str:
 def verdict_lines(rows: list[dict[str, Any]]) -> list[str]:
     """Where adaptation beats learning, by how much, and how fast each adapts.
 
-    One line per scenario of :data:`VERDICT_SCENARIOS` present in ``rows``: the best
+    A bullet per scenario of :data:`VERDICT_SCENARIOS` present in ``rows``: the best
     (lowest IQM cost) self-tuning controller against the best agent group, with
-    their IQMs [95 % CI], the ratio, the probability that the winner costs less on
-    the same episode, the median regret after the change (against the reference of
-    :data:`REGRET_REFERENCES`), the self-tuning controller's median detection
-    delay and both median times to recover
+    their IQMs [95 % CI], the ratio and the probability that the winner costs less on
+    the same episode; under it, a second-level bullet with the median regret after
+    the change (against the reference of :data:`REGRET_REFERENCES`), the self-tuning
+    controller's median detection delay and both median times to recover
     (:func:`baselines.evaluation.time_to_recover`).
     """
     lines = []
@@ -427,17 +427,20 @@ def verdict_lines(rows: list[dict[str, Any]]) -> list[str]:
             f"[{il.low:.4g}, {il.high:.4g}] ({il.value / iw.value:.2f}x; it costs less "
             f"on the same episode with probability {_poi(rows, s, win, lose):.2f})"
         )
+        how = []  # how each adapts: a second-level bullet
         if math.isfinite(ra) and math.isfinite(rg):
-            line += (
-                f"; regret after the change against `{ref}`, median: `{a}` {ra:.4g}, "
+            how.append(
+                f"regret after the change against `{ref}`, median: `{a}` {ra:.4g}, "
                 f"{_name(rows, g)} {rg:.4g}"
             )
         if math.isfinite(delay):
-            line += f"; `{a}` detects the change in {delay:.2f} s"
+            how.append(f"`{a}` detects the change in {delay:.2f} s")
         ta, tg = (_recovery(rows, s, c) for c in (a, g))
         if ta or tg:
-            line += f"; back in the oracle's band after {ta} and {tg}"
+            how.append(f"back in the oracle's band after {ta} and {tg}")
         lines.append(line + ".")
+        if how:
+            lines.append("  - " + "; ".join(how) + ".")
     return lines
 
 
