@@ -45,3 +45,18 @@ def test_readme_headline_is_what_the_benchmark_writes_from_the_shipped_rows():
     block = text[start : text.index(aggregate.README_END)]
     assert block == "\n" + aggregate.headline_markdown(rows) + "\n"
     assert aggregate.replace_block(text, aggregate.headline_markdown(rows)) == text
+
+
+def test_the_pages_a_newcomer_reads_stay_short():
+    # The README a five-minute read without a line too long to follow; the speed
+    # page and the changelog current figures and short entries, not history.
+    limits = {"README.md": 12_000, "docs/SPEED.md": 10_000, "CHANGELOG.md": 20_000}
+    for name, most in limits.items():
+        text = (README.parent / name).read_text(encoding="utf-8")
+        assert len(text) <= most, f"{name} has {len(text)} characters (at most {most})"
+    long = [
+        (i, len(line))
+        for i, line in enumerate(README.read_text().splitlines(), 1)
+        if len(line) > 400
+    ]
+    assert not long, f"README.md lines over 400 characters (line, length): {long}"
