@@ -135,8 +135,8 @@ def env_spaces(config: EnvConfig) -> tuple[spaces.Box, spaces.Box]:
     return action, observation
 
 
-def _setting(name: str, doc: str) -> property:
-    """A read-only property of the env: its ``config.<name>``."""
+def _setting(name: str, doc: str) -> Any:
+    """A read-only property of the env: its ``config.<name>`` (typed where used)."""
     return property(lambda self: getattr(self._config, name), doc=doc)
 
 
@@ -225,19 +225,21 @@ class EHAEnv(gym.Env[np.ndarray, np.ndarray]):
         """The validated arguments, their defaults and what they resolve to."""
         return self._config
 
-    dt = _setting("dt", "Sampling time [s].")
-    max_steps = _setting("max_steps", "Steps per episode (``duration / dt``).")
-    u_max = _setting("u_max", "Valve voltage at ``|a| = 1`` [V].")
-    position_limit = _setting(
+    dt: float = _setting("dt", "Sampling time [s].")
+    max_steps: int = _setting("max_steps", "Steps per episode (``duration / dt``).")
+    u_max: float = _setting("u_max", "Valve voltage at ``|a| = 1`` [V].")
+    position_limit: float = _setting(
         "position_limit", "Safety bound of the true position [m]."
     )
-    measurement_noise_std = _setting(
+    measurement_noise_std: float = _setting(
         "measurement_noise_std", "Std of the sensor noise [m]."
     )
-    reward_weights = _setting("reward_weights", "Weights of the per-step cost.")
-    model_set = _setting("model_set", "Reading of the paper's models.")
-    plant = _setting("plant", '``"arx"`` or ``"physical"``.')
-    observation_layout = _setting(
+    reward_weights: RewardWeights = _setting(
+        "reward_weights", "Weights of the per-step cost."
+    )
+    model_set: str = _setting("model_set", "Reading of the paper's models.")
+    plant: str = _setting("plant", '``"arx"`` or ``"physical"``.')
+    observation_layout: ObservationLayout = _setting(
         "observation_layout", "Where each quantity sits in the observation."
     )
 
