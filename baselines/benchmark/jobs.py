@@ -281,14 +281,16 @@ def make_controller(
 
 @functools.lru_cache(maxsize=64)
 def _load_agent(path: str) -> Any:
-    """A checkpoint, loaded once per worker process.
+    """A checkpoint, loaded once per worker process, its rows exact.
 
     The agent is stateless (a recurrent policy's state travels through
-    ``predict``), so sharing it between episodes is safe.
+    ``predict``), so sharing it between episodes is safe; with
+    :meth:`~baselines.rl.Agent.exact_rows` an episode's row is the same whether it
+    runs alone or in a batch.
     """
     from baselines.rl import load_agent
 
-    return load_agent(path)
+    return load_agent(path).exact_rows()
 
 
 def agent_name(path: str | Path) -> str:
@@ -610,7 +612,7 @@ def run_batch(batch: tuple[Job, ...]) -> BatchResult:
 
 def _run_together(batch: list[Job]) -> list[JobResult] | None:
     """The episodes of ``batch`` stepped together; None where they cannot be."""
-    from baselines.evaluation import rollouts
+    from baselines.evaluation import rollouts, vector_twin
 
     first = batch[0]
     if first.kind != "episode":
@@ -619,11 +621,15 @@ def _run_together(batch: list[Job]) -> list[JobResult] | None:
     seeds = [j.seed for j in batch]
     if first.agent_path is not None:
         agents = {first.controller: first.agent_path}
-        policy = make_controller(first.controller, envs[0], agents).exact_rows()
+        policy = make_controller(first.controller, envs[0], agents)
         for env in envs[1:]:
             policy.check_env(env)
         _limit_threads()
-        trajs = rollouts(envs, policy, seeds)
+        vector = vector_twin(envs, seeds)
+        if vector is None:
+            trajs = rollouts(envs, policy, seeds)
+        else:
+            trajs = rollouts(vector[0], policy, seeds, schedules=vector[1])
     else:
         if first.controller in PREVIEW_CONTROLLERS:
             return None

@@ -312,18 +312,34 @@ class Agent:
 
 
 def _rowwise_layers(policy: Any) -> None:
-    """Make a policy's Linear and LSTM layers compute a batch row by row.
+    """Make a policy's Linear and LSTM layers compute each row of a batch alone.
 
     Torch's matrix products round differently for a batch of one (a matrix-vector
     kernel) than for a batch (a matrix-matrix one), in the last bit of float32, and a
     closed loop that is chaotic (a bang-bang agent on the paper's open-loop unstable
-    H') turns that into another episode. Each row here goes through the layer alone,
-    as in a single ``predict``, so a batch of episodes gives the single episodes'
-    actions exactly. A batch of one calls the layer as before. Applied once, in
-    place (the agent evaluates; it does not train).
+    H') turns that into another episode. Here row ``i`` of a batch gets the action of
+    observation ``i`` alone, to the bit:
+
+    - a Linear layer of several outputs runs one batched product of 1-row matrices
+      (``baddbmm``: the matrix-vector product of each row, as ``F.linear`` of a
+      batch of one); a layer of one output (the action heads) runs row by row, and a
+      batch of one calls the layer as before;
+    - a one-layer LSTM steps its cell in torch's own operations (the gate products as
+      above, then the gates' sigmoid and tanh), for every batch size, a batch of one
+      included: the single episodes' actions are those of this cell, not of the
+      fused CPU kernel (oneDNN), whose rounding depends on the batch.
+
+    Applied once, in place (the agent evaluates; it does not train).
     """
     import torch
     from torch.nn.functional import linear as linear_
+
+    def rows_product(x: Any, weight: Any, bias: Any) -> Any:
+        """``F.linear`` of each row of ``x`` (B, K) alone, in one call."""
+        n = x.shape[0]
+        return torch.baddbmm(
+            bias.expand(n, 1, -1), x.unsqueeze(1), weight.t().expand(n, -1, -1)
+        ).squeeze(1)
 
     def linear(layer: Any) -> Any:
         forward = layer.forward
@@ -332,29 +348,37 @@ def _rowwise_layers(policy: Any) -> None:
             if x.dim() != 2 or x.shape[0] <= 1:
                 return forward(x)
             w, b = layer.weight, layer.bias  # Linear.forward is linear(x, w, b)
+            if layer.out_features > 1 and b is not None:
+                return rows_product(x, w, b)
             return torch.cat([linear_(r[None].clone(), w, b) for r in x])
 
         return rows
 
     def lstm(layer: Any) -> Any:
         forward = layer.forward
+        w_ih, w_hh = layer.weight_ih_l0, layer.weight_hh_l0
+        b_ih, b_hh = layer.bias_ih_l0, layer.bias_hh_l0
 
-        def rows(x: Any, hx: Any = None) -> Any:
-            if layer.batch_first or x.dim() != 3 or x.shape[1] <= 1 or hx is None:
+        def cell(x: Any, hx: Any = None) -> Any:
+            if x.dim() != 3 or hx is None:
                 return forward(x, hx)
-            outs = [
-                forward(x[:, i : i + 1].clone(),
-                        tuple(h[:, i : i + 1].clone() for h in hx))
-                for i in range(x.shape[1])
-            ]  # fmt: skip
-            return torch.cat([o for o, _ in outs], dim=1), tuple(
-                torch.cat([st[j] for _, st in outs], dim=1) for j in range(len(hx))
-            )
+            h, c = hx[0][0], hx[1][0]
+            out = []
+            for x_t in x:  # (time, batch, features): one step at a time
+                gates = rows_product(h, w_hh, b_hh) + rows_product(x_t, w_ih, b_ih)
+                i, f, g, o = gates.chunk(4, 1)
+                c = f.sigmoid() * c + i.sigmoid() * g.tanh()
+                h = o.sigmoid() * c.tanh()
+                out.append(h)
+            return torch.stack(out), (h[None], c[None])
 
-        return rows
+        return cell
 
     for module in policy.modules():
         if isinstance(module, torch.nn.Linear):
             module.forward = linear(module)
         elif isinstance(module, torch.nn.LSTM):
+            simple = module.num_layers == 1 and module.bias and not module.proj_size
+            if not simple or module.batch_first or module.bidirectional:
+                raise ValueError(f"exact rows need a one-layer LSTM, got {module}")
             module.forward = lstm(module)
