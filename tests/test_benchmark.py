@@ -136,6 +136,32 @@ def test_corrupt_checkpoint_is_named(tmp_path):
     assert str(bad) in proc.stderr
 
 
+def test_a_damaged_checkpoint_fails_its_check_without_torch(tmp_path):
+    """A flipped byte (a member's checksum) or a missing member is named."""
+    import zipfile
+
+    from baselines.benchmark.jobs import check_agent
+
+    good = ROOT / "models" / "ppo_eha_v0" / "seed0" / "best_model.zip"
+    if not good.is_file():  # pragma: no cover
+        pytest.skip("no committed checkpoint")
+    with zipfile.ZipFile(good) as z:
+        info = z.getinfo("policy.pth")
+        members = {n: z.read(n) for n in z.namelist()}
+    flipped = bytearray(good.read_bytes())
+    flipped[info.header_offset + 30 + len(info.filename) + 100] ^= 0xFF  # its data
+    (tmp_path / "flipped.zip").write_bytes(bytes(flipped))
+    with zipfile.ZipFile(tmp_path / "partial.zip", "w") as z:
+        for name, data in members.items():
+            if name != "policy.pth":
+                z.writestr(name, data)
+    with pytest.raises(ValueError, match=r"flipped\.zip.*'policy\.pth' is corrupt"):
+        check_agent("a", str(tmp_path / "flipped.zip"))
+    with pytest.raises(ValueError, match=r"partial\.zip.*no \['policy\.pth'\]"):
+        check_agent("a", str(tmp_path / "partial.zip"))
+    check_agent("a", str(good))  # the shipped one passes
+
+
 def test_unwritable_output_folder(tmp_path):
     blocker = tmp_path / "file"
     blocker.write_text("x")

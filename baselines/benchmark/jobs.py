@@ -347,26 +347,44 @@ def resolve_controllers(
     return out
 
 
-def check_agent(name: str, path: str, scenario: str = "paper") -> None:
-    """Load a checkpoint once, so that a broken one fails before any job runs.
+def check_agent(name: str, path: str) -> None:
+    """Check a checkpoint's files, so that a broken one fails before any job runs.
+
+    Without loading it (no torch in the main process): the RL extra is installed,
+    the zip is whole (its members' checksums) and holds SB3's ``data`` and
+    ``policy.pth``, and the observation statistics beside it are readable. A
+    checkpoint that passes and still cannot load fails in its jobs' rows.
 
     Raises
     ------
     ImportError
         Naming the ``rl`` extra when stable-baselines3 is missing.
     ValueError
-        Naming the checkpoint that cannot be loaded.
+        Naming the checkpoint and what is wrong with it.
     """
-    try:
-        make_controller(name, make_env(scenario), {name: path})
-    except ImportError as e:
+    import importlib.util
+    import zipfile
+
+    if importlib.util.find_spec("stable_baselines3") is None:
         raise ImportError(
-            f"agent {name!r} needs the RL extra: pip install 'eha-gym[rl]' ({e})"
-        ) from e
-    except Exception as e:
+            f"agent {name!r} needs the RL extra: pip install 'eha-gym[rl]'"
+        )
+    try:
+        with zipfile.ZipFile(path) as z:
+            broken = z.testzip()
+            missing = sorted({"data", "policy.pth"} - set(z.namelist()))
+        stats = Path(path).parent / "obs_statistics.npz"
+        if stats.is_file():
+            with np.load(stats, allow_pickle=False) as f:
+                if f["mean"].shape != f["var"].shape:
+                    raise ValueError(f"{stats.name}: mean and var differ in shape")
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile) as e:
         raise ValueError(
             f"cannot load checkpoint {path!r} for agent {name!r}: {e}"
         ) from e
+    if broken or missing:
+        what = f"member {broken!r} is corrupt" if broken else f"no {missing}"
+        raise ValueError(f"cannot load checkpoint {path!r} for agent {name!r}: {what}")
 
 
 #: The (scenario, seed) whose episodes keep their arrays for the figures.

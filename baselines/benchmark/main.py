@@ -136,12 +136,9 @@ def build_jobs(args: Args) -> tuple[list[Any], list[str], list[str]]:
                 raise ValueError(f"checkpoint {path!r} does not exist")
             agents[bj.agent_name(path)] = path
         controllers = bj.resolve_controllers(args.controllers, agents)
-        checked: set[str] = set()
-        for c in controllers:  # fail early, here, on a checkpoint that cannot load:
-            fits = [s for s in scenarios if c in agents and bj.agent_fits(agents[c], s)]
-            if fits and bj.agent_group(c) not in checked:  # one seed of each agent
-                bj.check_agent(c, agents[c], fits[0])  # (its seeds: one export)
-                checked.add(bj.agent_group(c))
+        for c in controllers:  # fail early, here, on a broken checkpoint
+            if c in agents and any(bj.agent_fits(agents[c], s) for s in scenarios):
+                bj.check_agent(c, agents[c])
     except (ValueError, ImportError) as e:
         raise SystemExit(f"error: {e}") from e
     jobs = bj.plan_jobs(
