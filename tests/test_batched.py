@@ -20,6 +20,7 @@ from baselines.control.fixed import (
     FixedPolePlacementController,
     OracleController,
 )
+from baselines.control.parts import RLS, Cusum, Guards, RobustCusum
 from baselines.control.presets import preset
 from baselines.control.self_tuning import (
     BatchedSelfTuningController,
@@ -314,8 +315,8 @@ def test_batched_predict_protocol_and_errors():
         ctrl.predict(obs)
     with pytest.raises(ValueError, match=r"episode_start must have shape \(3,\)"):
         ctrl.predict(np.zeros((3, 9)), episode_start=np.ones(2, bool))
-    with pytest.raises(ValueError, match="'innovation', 'robust-cusum' or 'none'"):
-        BatchedSelfTuningController(2, detector="cusum")
+    with pytest.raises(ValueError, match=r"Innovation, RobustCusum or None; got det"):
+        BatchedSelfTuningController(2, detector=Cusum())
     with pytest.raises(ValueError, match="n_envs must be an integer >= 1"):
         BatchedFixedPolePlacementController(0)
     with pytest.raises(ValueError, match="got 1 schedules for 2 selected rows"):
@@ -356,10 +357,10 @@ def _lockstep_spiky(seeds, restart, **kw):
 @pytest.mark.parametrize(
     "settings",
     [
-        {"detector": "robust-cusum"},
+        {"detector": RobustCusum()},
         preset("rig"),
         # (the batched kernel has no outlier gate: it refuses it by name)
-        {k: v for k, v in preset("spikes").items() if k != "outlier_gate"},
+        {**preset("spikes"), "guards": Guards()},
     ],
     ids=["robust-cusum", "rig", "spikes-without-outlier-gate"],
 )
@@ -380,7 +381,7 @@ def test_batched_equals_single_with_robust_cusum_and_the_change_clip(settings):
     np.testing.assert_allclose(
         batch.theta, [c.theta for c in singles], rtol=0, atol=1e-12
     )
-    if "change_error_clip" in settings:
+    if settings.get("estimator", RLS()).change_error_clip is not None:
         clips = [c.rls.error_clip for c in singles]
         np.testing.assert_array_equal(batch.rls.error_clip, clips)
         np.testing.assert_array_equal(
@@ -388,6 +389,12 @@ def test_batched_equals_single_with_robust_cusum_and_the_change_clip(settings):
         )
 
 
-def test_batched_rejects_an_unknown_detector():
-    with pytest.raises(ValueError, match="'innovation', 'robust-cusum' or 'none'"):
+def test_batched_rejects_a_detector_it_has_not_by_name():
+    with pytest.raises(
+        ValueError,
+        match=r"runs the detector Innovation, RobustCusum or None; got "
+        r"detector=Cusum\(nu=0.5",
+    ):
+        BatchedSelfTuningController(2, detector=Cusum())
+    with pytest.raises(ValueError, match="detector must be one of Innovation, Cusum"):
         BatchedSelfTuningController(2, detector="cusum")

@@ -220,13 +220,12 @@ def test_self_tuning_docstring_lists_exactly_the_constructor_parameters():
     section = doc.split("Parameters\n    ----------\n")[1].split("\n    Attributes")[0]
     listed = set()
     for m in re.finditer(
-        r"^    (\*\*)?([a-z_][a-z0-9_]*(?:, [a-z_][a-z0-9_]*)*)(?: :|$)", section, re.M
+        r"^    (\*\*)?([A-Za-z_]\w*(?:, [A-Za-z_]\w*)*)(?: :|$)", section, re.M
     ):
         listed.update(m.group(2).split(", "))
-    from baselines.control.self_tuning import _LOOP
-
     params = set(inspect.signature(SelfTuningController.__init__).parameters)
-    assert listed == (params | _LOOP) - {"self"}
+    assert listed == params - {"self"}
+    assert len(params - {"self"}) <= 12
     with pytest.raises(TypeError, match="min_design_samples"):
         SelfTuningController(min_design_samples=5)
 

@@ -12,6 +12,7 @@ import pytest
 
 import eha_gym  # noqa: F401
 from baselines.benchmark.stress import EXTRA_CONTROLLERS
+from baselines.control.parts import Guards, Innovation
 from baselines.control.presets import preset
 from baselines.control.self_tuning import (
     SelfTuningController,
@@ -96,14 +97,18 @@ def test_bad_settings_are_refused(kwargs, match):
 
 
 def test_controller_refuses_a_wrong_type():
-    with pytest.raises(ValueError, match="multiple_models must be"):
-        SelfTuningController(multiple_models=(1.0, 1.0))  # type: ignore[arg-type]
+    with pytest.raises(
+        ValueError, match=r"multiple_models must be one of MultipleModels, None; got \("
+    ):
+        Guards(multiple_models=(1.0, 1.0))  # type: ignore[arg-type]
 
 
 def _closed_loop(settings: MultipleModels):
     """The paper's episode under robust() with the option; per-step data."""
     env = gym.make("EHA-v0")
-    ctrl = SelfTuningController.preset("robust", env=env, multiple_models=settings)
+    ctrl = SelfTuningController.preset(
+        "robust", env=env, guards=Guards(multiple_models=settings)
+    )
     obs, _ = env.reset(seed=0)
     ctrl.reset()
     laws, ys, phis = [], [], []
@@ -167,9 +172,8 @@ def test_off_by_default_and_presets_unchanged():
         SelfTuningController.preset("spikes"),
     ):
         assert ctrl.multiple_models is None and ctrl.supervisor is None
-    assert SelfTuningController(multiple_models=True).multiple_models == (
-        MultipleModels()
-    )
+    mm = Guards(multiple_models=MultipleModels())
+    assert SelfTuningController(guards=mm).multiple_models == MultipleModels()
 
 
 def test_stress_controller_is_robust_with_the_option():
@@ -178,13 +182,13 @@ def test_stress_controller_is_robust_with_the_option():
     env = gym.make("EHA-v0")
     ctrl = EXTRA_CONTROLLERS["self_tuning_mm"](env, paper_models()[0])
     assert ctrl.multiple_models == MultipleModels()
-    assert ctrl.reset_covariance == preset("robust")["reset_covariance"]
+    assert ctrl.reset_covariance == preset("robust")["estimator"].reset_covariance
     env.close()
 
 
 def test_batched_runs_multiple_models():
     """The batched twin has the option (its equality: tests/test_batched_supervisor)."""
-    single = SelfTuningController(multiple_models=True)
+    single = SelfTuningController(guards=Guards(multiple_models=MultipleModels()))
     a, _ = single.predict(np.zeros((2, single.layout.size)))
     assert a.shape == (2, 1)
     assert single._batched[2].multiple_models == MultipleModels()
@@ -205,11 +209,20 @@ class _FireOnce:
         return self.calls == 1
 
 
+class _FireOncePart(Innovation):
+    """A detector part whose detector is :class:`_FireOnce`."""
+
+    def build(self, dt):
+        return _FireOnce()
+
+
 def test_held_model_is_the_one_of_the_design_in_use():
     """Held: the estimate last designed on (here B = H's halved), not H."""
     H = paper_models()[0]
     ctrl = SelfTuningController(
-        H, detector=_FireOnce(), multiple_models=MultipleModels(b1_ratio=None)
+        H,
+        detector=_FireOncePart(),
+        guards=Guards(multiple_models=MultipleModels(b1_ratio=None)),
     )
     ctrl.reset()
     bf = ctrl.b_factor

@@ -12,6 +12,7 @@ import pytest
 
 import eha_gym  # noqa: F401
 from baselines import SelfTuningController, rollout
+from baselines.control.parts import Guards
 from baselines.control.self_tuning import BatchedSelfTuningController
 from baselines.estimation.outliers import OutlierFilter, OutlierGate
 from eha_gym.faults import SensorSpikes
@@ -108,15 +109,18 @@ def test_bad_settings_are_refused(kwargs, match):
 
 
 def test_controller_refuses_a_wrong_type_and_batched_refuses_it_by_name():
-    with pytest.raises(ValueError, match="outlier_gate must be an OutlierGate"):
-        SelfTuningController(outlier_gate=3)
-    with pytest.raises(ValueError, match="does not support outlier_gate="):
-        BatchedSelfTuningController(2, outlier_gate=True)
+    with pytest.raises(
+        ValueError, match="outlier_gate must be one of OutlierGate, None; got 3"
+    ):
+        Guards(outlier_gate=3)
+    with pytest.raises(ValueError, match=r"does not support outlier_gate=OutlierGate"):
+        BatchedSelfTuningController(2, guards=Guards(outlier_gate=OutlierGate()))
 
 
 def _spike_run(gated: bool, times: tuple[float, ...]) -> tuple[np.ndarray, list[int]]:
     env = SensorSpikes(gym.make("EHA-v0"), probability=0.0, times=times)
-    ctl = SelfTuningController.preset("spikes", env=env, outlier_gate=gated)
+    guards = Guards(outlier_gate=OutlierGate() if gated else None)
+    ctl = SelfTuningController.preset("spikes", env=env, guards=guards)
     traj = rollout(env, ctl, seed=0)
     return np.asarray(traj.position), ctl.replaced_samples
 
@@ -145,7 +149,8 @@ def test_off_by_default_and_on_in_spikes():
     assert SelfTuningController.preset("robust").outlier_gate is None
     assert SelfTuningController.preset("rig").outlier_gate is None
     assert SelfTuningController.preset("spikes").outlier_gate == OutlierGate()
-    assert SelfTuningController.preset("spikes", outlier_gate=None).outlier_gate is None
+    ungated = SelfTuningController.preset("spikes", guards=Guards())
+    assert ungated.outlier_gate is None
 
 
 def test_spike_figures_rows_name_every_preset():

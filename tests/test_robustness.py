@@ -22,6 +22,7 @@ from baselines import (
     SelfTuningController,
     rollout,
 )
+from baselines.control.parts import RLS
 from baselines.estimation.rls import RecursiveLeastSquares
 from eha_gym import ARXModel, paper_models
 from eha_gym.faults import (
@@ -314,14 +315,14 @@ def test_self_tuning_long_quiet_episode_does_not_burst():
     assert np.max(np.abs(traj.position[-2000:] - 0.03)) < 1e-4
 
 
-def _stc_after_spike(rls_kwargs, amplitude=1.0):
+def _stc_after_spike(estimator, amplitude=1.0):
     env = SensorSpikes(
         gym.make("EHA-v0", change_time=None),
         probability=0.0,
         amplitude=amplitude,
         times=(20.0,),
     )
-    ctrl = SelfTuningController(env=env, rls_kwargs=rls_kwargs)
+    ctrl = SelfTuningController(env=env, estimator=estimator)
     traj = rollout(env, ctrl, seed=0)
     th = traj.theta_hat
     k = 400  # the spike's sample; it is in phi for the next 3 samples
@@ -330,7 +331,7 @@ def _stc_after_spike(rls_kwargs, amplitude=1.0):
 
 
 def test_self_tuning_with_error_clip_survives_a_huge_outlier():
-    traj, jump = _stc_after_spike({"error_clip": 0.05})
+    traj, jump = _stc_after_spike(RLS(error_clip=0.05))
     assert not traj.terminated and np.all(np.isfinite(traj.theta_hat))
     assert np.all(np.isfinite(traj.voltage))
     # 1 m spike (clipped to the observation's 1 m): the a-coefficients (~1) move by
@@ -342,8 +343,8 @@ def test_self_tuning_with_error_clip_survives_a_huge_outlier():
 def test_self_tuning_default_bounds_the_change_of_a_huge_outlier():
     # The default clip (0.2, scaled) trades outlier rejection for re-convergence
     # speed: the jump is bounded well below the unclipped one (measured 0.70 vs 3.6).
-    traj, jump = _stc_after_spike(None)
-    _, unclipped = _stc_after_spike({"error_clip": None})
+    traj, jump = _stc_after_spike(RLS())
+    _, unclipped = _stc_after_spike(RLS(error_clip=None))
     assert np.all(np.isfinite(traj.theta_hat))
     assert jump < 1.0 and unclipped > 3 * jump
 

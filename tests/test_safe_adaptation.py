@@ -16,13 +16,14 @@ import numpy as np
 import pytest
 
 import eha_gym  # noqa: F401
-from baselines.control.estimators import make_detector
 from baselines.control.fixed import FixedPolePlacementController
+from baselines.control.parts import RLS, Cusum, Guards, RobustCusum
 from baselines.control.policy import env_model
 from baselines.control.self_tuning import (
     BatchedSelfTuningController,
     SelfTuningController,
 )
+from baselines.estimation.outliers import OutlierGate
 from baselines.estimation.robust_detection import RobustCusumDetector
 from eha_gym import ARXModel, paper_models
 from eha_gym.env import ObservationLayout
@@ -36,12 +37,13 @@ def _scaled(ctrl: SelfTuningController, theta: np.ndarray) -> list[float]:
     return out.tolist()
 
 
-def test_make_detector_offers_the_robust_cusum():
-    det = make_detector("robust-cusum", dt=0.1, h=7.0)
+def test_the_robust_cusum_part_builds_its_detector():
+    det = RobustCusum(h=7.0).build(0.1)
     assert isinstance(det, RobustCusumDetector)
-    assert det.dt == 0.1 and det.h == 7.0
-    with pytest.raises(ValueError, match="unknown detector 'robust'"):
-        make_detector("robust")
+    assert det.dt == 0.1 and det.h == 7.0 and det.sigma_floor == 2e-3
+    assert RobustCusum().build(0.1) is not RobustCusum().build(0.1)
+    with pytest.raises(ValueError, match="h must be"):
+        RobustCusum(h=-1.0)
 
 
 def _closed_loop_radius(A, B, F, G) -> float:
@@ -53,9 +55,7 @@ def test_robust_detector_in_the_loop_ignores_spikes_and_finds_the_change():
     from eha_gym.faults import SensorSpikes
 
     env = SensorSpikes(gym.make("EHA-v0", measurement_noise_std=5e-5))
-    ctrl = SelfTuningController(
-        detector="robust-cusum", rls_kwargs={"error_clip": 0.015}
-    )
+    ctrl = SelfTuningController(estimator=RLS(error_clip=0.015), detector=RobustCusum())
     obs, _ = env.reset(seed=3)
     for _ in range(540):  # the change at 25 s is sample 500
         obs, _, term, trunc, _ = env.step(ctrl.predict(obs)[0])
@@ -69,13 +69,14 @@ def test_robust_detector_in_the_loop_ignores_spikes_and_finds_the_change():
 def test_batched_refuses_the_single_only_options_by_name():
     # multiple_models runs batched (tests/test_batched_supervisor.py); the outlier
     # gate does not.
+    gated = Guards(outlier_gate=OutlierGate())
     with pytest.raises(ValueError, match="does not support outlier_gate="):
-        BatchedSelfTuningController(4, outlier_gate=True)
+        BatchedSelfTuningController(4, guards=gated)
     # robust-cusum runs batched (tests/test_batched.py); plain cusum does not.
-    with pytest.raises(ValueError, match="got 'cusum'"):
-        BatchedSelfTuningController(4, detector="cusum")
+    with pytest.raises(ValueError, match=r"got detector=Cusum\("):
+        BatchedSelfTuningController(4, detector=Cusum())
     # The SB3 batch path of a single controller with such an option says so too.
-    single = SelfTuningController(outlier_gate=True)
+    single = SelfTuningController(guards=gated)
     obs = np.zeros((2, single.layout.size))
     with pytest.raises(ValueError, match="outlier_gate"):
         single.predict(obs)

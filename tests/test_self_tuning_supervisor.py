@@ -10,6 +10,7 @@ import pytest
 
 import eha_gym  # noqa: F401
 from baselines import rollout
+from baselines.control.parts import RLS, Guards
 from baselines.control.self_tuning import DEFAULT_SUPERVISOR, SelfTuningController
 from baselines.control.supervision import Supervisor, _Switching
 
@@ -19,8 +20,9 @@ def test_default_is_the_supervisor_and_paper_is_one_loop():
     assert [type(c) for c in ctrl.candidates] == [SelfTuningController] * 2
     assert ctrl.active is ctrl.candidates[0]
     assert SelfTuningController.paper().active is None
-    # Any option of a loop means one loop (no supervisor).
-    assert SelfTuningController(forgetting=0.98).active is None
+    # Any part of a loop means one loop (no supervisor).
+    assert SelfTuningController(estimator=RLS(forgetting=0.98)).active is None
+    assert SelfTuningController(detector=None).active is None
     assert SelfTuningController(supervisor=None).active is None
     assert SelfTuningController(supervisor=DEFAULT_SUPERVISOR).active is not None
 
@@ -48,7 +50,7 @@ def test_fictitious_reference_of_the_law_in_the_loop_is_the_reference():
     r = 0.03
     u = Kf * r - sum(g * v for g, v in zip(G, y[:3], strict=True))
     u -= F[1] * u_past[0] + F[2] * u_past[1]
-    sw = _Switching(Supervisor(), 2, [0.0, 0.5, 0.5], [1.0, 0.0])
+    sw = _Switching(DEFAULT_SUPERVISOR, 2, [0.0, 0.5, 0.5], [1.0, 0.0])
     sw.choose(0, y[0], False)
     other = (1.0, 0.0, 0.0), (1.0, 0.0, 0.0), 2.0
     sw.record(r, y, [u, *u_past], [(F, G, Kf), other])
@@ -67,7 +69,9 @@ def test_spec_is_the_initial_design_closed_loop_with_unit_gain():
 
 
 def test_switching_needs_the_hysteresis_margin():
-    s = Supervisor(hysteresis=1.0, floor=0.0, hold=0, forgetting=0.5)
+    s = Supervisor(
+        ("paper", "robust"), hysteresis=1.0, floor=0.0, hold=0, forgetting=0.5
+    )
     sw = _Switching(s, 2, [0.0, 1.0], [1.0])  # M = z^-1: ym(k) = r_i(k-1)
     law_a, law_b = ((1.0,), (0.0,), 1.0), ((1.0,), (0.0,), 1.0)
     sw.choose(0, 0.0, False)
@@ -95,10 +99,18 @@ def test_supervisor_runs_the_paper_episode_near_the_oracle():
 @pytest.mark.parametrize(
     "kwargs,match",
     [
-        ({"candidates": ()}, "non-empty tuple of candidates"),
+        ({"candidates": ()}, r"non-empty tuple of candidates .*, got \(\)"),
         ({"candidates": "mm"}, "non-empty tuple of candidates"),
-        ({"candidates": ("mm", 3)}, r"preset name, one of \['mm', 'paper'"),
-        ({"candidates": ("nope",)}, r"one of \[.*\]; got 'nope'"),
+        ({"candidates": ("mm", 3)}, r"preset name or a dict of a loop's parts .*got 3"),
+        ({"candidates": ("nope",)}, r"unknown preset 'nope'; expected one of \['mm'"),
+        (
+            {"candidates": ({"estimator": Guards()},)},
+            r"estimator must be one of RLS; got Guards\(",
+        ),
+        (
+            {"candidates": ({"forgetting": 0.9},)},
+            r"unknown parts \['forgetting'\]; a loop has \['detector', 'estimator'",
+        ),
         ({"forgetting": 1.0}, "forgetting must be in"),
         ({"hysteresis": -1.0}, "hysteresis must be >= 0"),
         ({"hold": 1.5}, "hold must be an integer"),
@@ -106,13 +118,23 @@ def test_supervisor_runs_the_paper_episode_near_the_oracle():
 )
 def test_bad_supervisor_settings(kwargs, match):
     with pytest.raises(ValueError, match=match):
-        Supervisor(**kwargs)
+        Supervisor(**{"candidates": ("mm",), **kwargs})
 
 
 def test_bad_inputs_name_the_value_and_the_allowed_ones():
     with pytest.raises(ValueError, match=r"unknown preset 'nope'; expected one of"):
         SelfTuningController.preset("nope")
-    with pytest.raises(ValueError, match="supervisor must be a Supervisor, None"):
+    with pytest.raises(
+        ValueError, match="supervisor must be one of Supervisor, None; got 'mm'"
+    ):
         SelfTuningController(supervisor="mm")
-    with pytest.raises(ValueError, match=r"options of a single loop \['forgetting'\]"):
-        SelfTuningController(supervisor=DEFAULT_SUPERVISOR, forgetting=0.9)
+    with pytest.raises(ValueError, match=r"parts of a single loop \['estimator'\]"):
+        SelfTuningController(supervisor=DEFAULT_SUPERVISOR, estimator=RLS())
+    with pytest.raises(
+        ValueError,
+        match=r"detector must be one of Innovation, Cusum, RobustCusum, None; "
+        r"got 'innovation'",
+    ):
+        SelfTuningController(detector="innovation")
+    with pytest.raises(ValueError, match=r"estimator must be one of RLS; got Guards"):
+        SelfTuningController(estimator=Guards())

@@ -505,10 +505,11 @@ def test_rig_controllers_start_from_the_commissioned_rig() -> None:
 
 
 def test_self_tuning_rig_is_the_robust_cusum_preset() -> None:
+    from baselines.control.parts import RobustCusum
     from baselines.control.self_tuning import SelfTuningController
     from baselines.estimation.robust_detection import RobustCusumDetector
 
-    assert preset("rig") == {"detector": "robust-cusum"}
+    assert preset("rig") == {"detector": RobustCusum()}
     ep = stress.draw_episode("rig_entrained_air", 0)
     env = stress.make_env(ep)
     ctrl = stress.EXTRA_CONTROLLERS["self_tuning_rig"](env, stress.design_model(ep))
@@ -591,7 +592,7 @@ def test_rig_fast_controllers_settings() -> None:
         ctrl = stress.EXTRA_CONTROLLERS[name](env, stress.design_model(ep))
         assert isinstance(ctrl.detector, RobustCusumDetector)
         assert ctrl.covariance0 == 100.0 and ctrl.reset_covariance == 100.0
-        assert ctrl._kwargs["forgetting"] == 0.98
+        assert ctrl._settings["estimator"].forgetting == 0.98
         assert (ctrl.multiple_models is not None) == mm
         np.testing.assert_array_equal(ctrl.model.A, stress.design_model(ep).A)
         # (the estimator's initial covariance: 100 I)

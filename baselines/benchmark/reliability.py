@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from baselines.control.parts import Cusum, Guards, Innovation
+
 __all__ = [
     "DETECTORS",
     "NOISE",
@@ -40,8 +42,9 @@ __all__ = [
 
 #: Sensor noise of the detector measurements [m] (the benchmark's `noise` scenario).
 NOISE = 5e-5
-#: Change detectors of :class:`baselines.control.self_tuning.SelfTuningController`.
-DETECTORS = ("innovation", "cusum")
+#: Change detectors of :class:`baselines.control.self_tuning.SelfTuningController`:
+#: name -> its part (:mod:`baselines.control.parts`).
+DETECTORS = {"innovation": Innovation(), "cusum": Cusum()}
 #: Time of the paper's plant change [s].
 CHANGE_TIME = 25.0
 
@@ -66,7 +69,7 @@ def _first_detection(traj: Any) -> float | None:
     return after[0] if after else None
 
 
-def _false_alarms(detector: str, seeds: int, duration: float) -> dict[str, Any]:
+def _false_alarms(detector: Any, seeds: int, duration: float) -> dict[str, Any]:
     from baselines import SelfTuningController, rollout
 
     alarms = []
@@ -84,7 +87,7 @@ def _false_alarms(detector: str, seeds: int, duration: float) -> dict[str, Any]:
     }
 
 
-def _delays(detector: str, seeds: int, noise: float) -> dict[str, Any]:
+def _delays(detector: Any, seeds: int, noise: float) -> dict[str, Any]:
     from baselines import SelfTuningController, rollout
 
     delays, missed, early = [], 0, 0
@@ -125,11 +128,11 @@ def detector_figures(seeds: int, stationary_duration: float) -> dict[str, Any]:
         paper's change, misses and alarms before it.
     """
     out: dict[str, Any] = {}
-    for det in DETECTORS:
+    for name, det in DETECTORS.items():
         row = _false_alarms(det, seeds, stationary_duration)
         row["delay_noisy"] = _delays(det, seeds, NOISE)
         row["delay_noise_free"] = _delays(det, seeds, 0.0)
-        out[det] = row
+        out[name] = row
     return out
 
 
@@ -140,7 +143,7 @@ SPIKE_PRESETS: dict[str, str] = {
     "self_tuning_rig": "SelfTuningController.preset('rig', env=env)",
     "self_tuning_spikes": "SelfTuningController.preset('spikes', env=env)",
     "self_tuning_spikes_ungated": "SelfTuningController.preset('spikes', env=env, "
-    "outlier_gate=None)",
+    "guards=Guards())",
 }
 
 
@@ -150,7 +153,7 @@ def _spike_preset(name: str, env: Any) -> Any:
     if name == "self_tuning":
         return SelfTuningController(env=env)
     base, _, ungated = name.removeprefix("self_tuning_").partition("_")
-    extra = {"outlier_gate": None} if ungated else {}
+    extra = {"guards": Guards()} if ungated else {}
     return SelfTuningController.preset(base, env=env, **extra)
 
 

@@ -3,54 +3,27 @@
 - :class:`_ControllerRLS`, :class:`_BatchedControllerRLS`: recursive least squares
   stepped with the p = 6 kernels of :mod:`baselines.estimation.rls6` (one estimator,
   or N rows), returning what the controller needs next;
-- :class:`_History`: the per-sample records of an episode;
-- :func:`make_detector`: a change detector by name.
+- :class:`_History`: the per-sample records of an episode.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from baselines.estimation.batched_rls import BatchedRecursiveLeastSquares
-from baselines.estimation.change_detection import (
-    CusumDetector,
-    InnovationDetector,
-    NoReset,
-)
+from baselines.estimation.change_detection import CusumDetector, InnovationDetector
 from baselines.estimation.rls import RecursiveLeastSquares
 from baselines.estimation.rls6 import _IL6, _IU6, DeferredStateMixin, rls_step6
 from baselines.estimation.robust_detection import RobustCusumDetector
 
-__all__ = ["make_detector"]
+__all__: list[str] = []
 
 _F64 = NDArray[np.float64]
 _Bool = NDArray[np.bool_]
-
-
-def make_detector(name: str = "innovation", dt: float = 0.05, **kwargs: Any) -> Any:
-    """A change detector by name.
-
-    ``"innovation"`` (:class:`InnovationDetector`), ``"cusum"``
-    (:class:`CusumDetector`), ``"robust-cusum"``
-    (:class:`~baselines.estimation.robust_detection.RobustCusumDetector`) or
-    ``"none"``; ``kwargs`` go to its constructor.
-    """
-    factories: dict[str, Callable[..., Any]] = {
-        "innovation": InnovationDetector,
-        "cusum": CusumDetector,
-        "robust-cusum": RobustCusumDetector,
-        "none": NoReset,
-    }
-    if name not in factories:
-        raise ValueError(
-            f"unknown detector {name!r}; expected one of {sorted(factories)}"
-        )
-    return factories[name](dt=dt, **kwargs)
 
 
 class _History:

@@ -4,15 +4,16 @@
 covariance resetting estimates ``theta``; every sample the pole-placement controller
 is re-designed from the estimate (indirect self-tuning, certainty equivalence). It is
 not told when the plant changes: a change detector on the prediction error triggers
-the covariance reset. :class:`BatchedSelfTuningController` runs N of them in one
-``predict`` call.
+the covariance reset. Its parts (estimator, detector, guards) are the settings
+objects of :mod:`baselines.control.parts`. :class:`BatchedSelfTuningController`
+runs N of them in one ``predict`` call.
 """
 
 from __future__ import annotations
 
-import inspect
 import math
 from collections.abc import Callable
+from dataclasses import asdict
 from typing import Any
 
 import numpy as np
@@ -24,39 +25,51 @@ from baselines.control.estimators import (
     _BatchedControllerRLS,
     _ControllerRLS,
     _History,
-    make_detector,
+)
+from baselines.control.parts import (
+    Innovation,
+    RobustCusum,
+    _check_part,
+    _Default,
+    _loop_parts,
 )
 from baselines.control.policy import (
     DesignEvent,
     _BatchedRSTPolicy,
-    _check_positive,
     _RSTPolicy,
-    _settings_or_none,
     env_model,
     single_env,
 )
+from baselines.control.presets import DEFAULT_SUPERVISOR, preset
 from baselines.control.supervision import (
-    DEFAULT_SUPERVISOR,
-    MultipleModels,
     Supervisor,
     _BatchedSupervisor,
     _BatchedSwitching,
-    _resolve_supervisor,
     _Supervisor,
     _Switching,
-    candidate_settings,
     closed_loop_spec,
 )
-from baselines.design.pole_placement import PolePlacementDesign, design_pole_placement
+from baselines.design.pole_placement import (
+    DEFAULT_T1,
+    PolePlacementDesign,
+    design_pole_placement,
+)
 from baselines.design.sylvester import BoolArray, FloatArray, SylvesterDesigner
-from baselines.estimation.change_detection import BatchedInnovationDetector, ResetEvent
-from baselines.estimation.outliers import OutlierFilter, OutlierGate
+from baselines.estimation.change_detection import (
+    BatchedInnovationDetector,
+    NoReset,
+    ResetEvent,
+)
+from baselines.estimation.outliers import OutlierFilter
 from baselines.estimation.robust_detection import BatchedRobustCusumDetector
 from eha_gym.core.models import ARXModel
 
 __all__ = ["DEFAULT_SUPERVISOR", "BatchedSelfTuningController", "SelfTuningController"]
 
 IntArray = NDArray[np.int_]
+
+#: An argument left out: its documented default applies.
+_DEFAULT: Any = _Default()
 
 
 class SelfTuningController(_RSTPolicy):
@@ -70,66 +83,35 @@ class SelfTuningController(_RSTPolicy):
     scaled signals (``y / y_scale``, ``u / u_scale``) so that P is well
     conditioned; :attr:`theta` is reported in physical units.
 
-    ``SelfTuningController()`` (no option of a loop given) runs
+    A loop is built from three parts (:mod:`baselines.control.parts`); with the
+    defaults it is the paper's (:meth:`paper`). ``SelfTuningController()`` runs
     :data:`DEFAULT_SUPERVISOR` over complete loops
-    (:class:`~baselines.control.supervision.Supervisor`); :meth:`paper` is the
-    paper's algorithm alone. Measured effects: docs/STRESS.md, docs/RELIABILITY.md.
+    (:class:`~baselines.control.supervision.Supervisor`); any part given without
+    `supervisor` makes one loop of them. The presets are named parts
+    (:data:`~baselines.control.presets.PRESETS`, :meth:`preset`); what they do on
+    which plant is measured in docs/STRESS.md and docs/RELIABILITY.md.
 
     Parameters
     ----------
     model : ARXModel, optional
         Initial estimate (default :func:`~baselines.control.policy.env_model` of
         ``env``).
-    supervisor : Supervisor, None or "auto"
-        The supervisor over candidates, or None for one loop with the options
-        below. ``"auto"`` (default): :data:`DEFAULT_SUPERVISOR` when no option of a
-        loop is given, one loop otherwise (a supervisor with them: ValueError).
-    forgetting : float
-        RLS forgetting factor lambda (default 0.99).
-    covariance : float
-        Initial covariance ``P0 = covariance * I`` in scaled units.
-    reset_covariance : float, optional
-        Covariance restored on a detected change (scaled units; default =
-        covariance). The "trace" guard's bound stays ``trace(P0)``
-        (``rls_kwargs={"max_trace": ...}`` sets it).
-    detector : str or object
-        ``"innovation"`` (default), ``"cusum"``, ``"robust-cusum"``, ``"none"``, or
-        a detector object with ``update(k, eps, phi, P) -> bool``, ``reset()`` and
-        ``events``. ``"robust-cusum"`` ignores sensor spikes but tests a shift of the
-        innovations' mean, so a change whose innovations alternate in sign (a gain
-        change of B) can go unseen.
-    detector_kwargs : dict, optional
-        Arguments of the named detector.
-    windup_guard : str
-        RLS guard (default ``"trace"``: trace(P) never exceeds its reset level).
-    rls_kwargs : dict, optional
-        Further arguments of the estimator
-        (:class:`~baselines.estimation.rls.RecursiveLeastSquares`), merged over
-        :attr:`DEFAULT_RLS_KWARGS`, in scaled units (``y / y_scale``).
-    y_scale, u_scale : float
-        Scaling of position [m] and voltage [V] for estimation.
-    cond_max : float
-        Largest accepted condition number of the re-design's Sylvester matrix
-        (default 1e8); a re-design above it fails and the last good one is kept.
-    change_error_clip : float or None
-        Error clip of the estimator's robust update (scaled units) for the
-        `change_clip_samples` updates after each detected change; its own clip
-        (``rls_kwargs``) on the others. Needs an error clip in ``rls_kwargs``.
-        Default None (off).
-    change_clip_samples : int
-        Updates the loose clip lasts after a detected change (default 50).
-    multiple_models : MultipleModels, bool or None
-        After each detected change keep the design in use until the restarted
-        estimate predicts better
-        (:class:`~baselines.control.supervision.MultipleModels`; ``True``: its
-        defaults). Default None (off).
-    outlier_gate : OutlierGate, bool or None
-        Replace single-sample outliers by the estimate's prediction
-        (:class:`~baselines.estimation.outliers.OutlierGate`; ``True``: its
-        defaults). Default None (off).
-    **kwargs
-        As :class:`~baselines.control.fixed.FixedPolePlacementController` (``env``,
-        ``T``, ``t1``, ``integral``, ``anti_windup``, ``u_max``).
+    estimator : RLS, optional
+        The estimator (default ``RLS()``: forgetting 0.99, P0 = 10 I, error clip
+        0.2).
+    detector : Innovation, Cusum, RobustCusum or None, optional
+        The change detector that triggers the covariance reset (default
+        ``Innovation()``); None: no detector, no reset. The controller builds its
+        detector with the part's ``build(dt)``.
+    guards : Guards, optional
+        The re-design's condition limit, the multiple models and the outlier gate
+        (default ``Guards()``: limit 1e8, neither guard).
+    supervisor : Supervisor or None, optional
+        The supervisor over candidate loops, or None for one loop of the parts
+        above. Default: :data:`DEFAULT_SUPERVISOR` when no part is given, one loop
+        otherwise (parts with a supervisor: ValueError).
+    env, T, t1, integral, anti_windup, u_max
+        As :class:`~baselines.control.fixed.FixedPolePlacementController`.
 
     Attributes
     ----------
@@ -143,26 +125,24 @@ class SelfTuningController(_RSTPolicy):
         Covariance resets of this episode.
     design_events : list of DesignEvent
         Re-designs that failed (the last good design was kept).
-    """
 
-    #: Defaults of the named detectors (not "none"): the noise-level floor (scaled
-    #: units: 20 um).
-    DEFAULT_DETECTOR_KWARGS: dict[str, Any] = {"sigma_floor": 2e-3}
-    #: Estimator defaults: the robust update's clip (scaled units: 2 mm).
-    DEFAULT_RLS_KWARGS: dict[str, Any] = {"error_clip": 0.2}
+    Raises
+    ------
+    ValueError
+        For a part of the wrong type or a supervisor with parts, naming the value
+        and what is allowed.
+    """
 
     @classmethod
     def preset(
         cls, name: str, model: ARXModel | None = None, **kwargs: Any
     ) -> SelfTuningController:
-        """The controller of :data:`~baselines.control.presets.PRESETS` ``name``.
+        """The loop of :data:`~baselines.control.presets.PRESETS` ``name``.
 
-        ``kwargs`` override the preset's settings (a keyword replaces a setting
-        whole: ``rls_kwargs`` too). ValueError for an unknown name, listing them.
+        ``kwargs`` are the constructor's; a part given replaces the preset's whole.
+        ValueError for an unknown name, listing them.
         """
-        from baselines.control.presets import preset
-
-        return cls(model, **{**preset(name), **kwargs})
+        return cls(model, **{"supervisor": None, **preset(name), **kwargs})
 
     @classmethod
     def paper(
@@ -175,84 +155,72 @@ class SelfTuningController(_RSTPolicy):
         self,
         model: ARXModel | None = None,
         *,
-        supervisor: Supervisor | None | str = "auto",
-        **kwargs: Any,
+        estimator: Any = _DEFAULT,
+        detector: Any = _DEFAULT,
+        guards: Any = _DEFAULT,
+        supervisor: Any = _DEFAULT,
+        env: Any = None,
+        T: Any = None,
+        t1: float = DEFAULT_T1,
+        integral: bool = False,
+        anti_windup: Any = None,
+        u_max: float | None = None,
     ) -> None:
-        sup = _resolve_supervisor(supervisor, [k for k in kwargs if k in _LOOP])
+        given = {
+            name: part
+            for name, part in (
+                ("estimator", estimator),
+                ("detector", detector),
+                ("guards", guards),
+            )
+            if part is not _DEFAULT
+        }
+        if supervisor is _DEFAULT:
+            supervisor = None if given else DEFAULT_SUPERVISOR
+        _check_part("supervisor", supervisor, (Supervisor, None))
+        if supervisor is not None and given:
+            raise ValueError(
+                f"parts of a single loop {sorted(given)} given with a supervisor: "
+                "put them in its candidates (Supervisor(candidates=...)) or set "
+                "supervisor=None"
+            )
+        rst = dict(
+            env=env, T=T, t1=t1, integral=integral, anti_windup=anti_windup, u_max=u_max
+        )
+        super().__init__(**rst)
+        self.model = model if model is not None else env_model(env)
         self._switching: _Switching | None = None
-        if sup is None:
-            self._init_loop(model, **kwargs)
+        if supervisor is None:
+            self._init_loop(_loop_parts(given), rst)
         else:
-            super().__init__(**kwargs)
-            self._init_supervised(model, sup, kwargs)
+            self._init_supervised(supervisor, rst)
 
-    def _init_loop(
-        self,
-        model: ARXModel | None = None,
-        *,
-        forgetting: float = 0.99,
-        covariance: float = 10.0,
-        reset_covariance: float | None = None,
-        detector: Any = "innovation",
-        detector_kwargs: dict[str, Any] | None = None,
-        windup_guard: Any = "trace",
-        rls_kwargs: dict[str, Any] | None = None,
-        y_scale: float = 0.01,
-        u_scale: float = 1.0,
-        cond_max: float = 1e8,
-        change_error_clip: float | None = None,
-        change_clip_samples: int = 50,
-        multiple_models: MultipleModels | bool | None = None,
-        outlier_gate: OutlierGate | bool | None = None,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(**kwargs)
-        self.model = model if model is not None else env_model(kwargs.get("env"))
+    def _init_loop(self, parts: dict[str, Any], rst: dict[str, Any]) -> None:
+        """One loop of the parts."""
         if self.model.na != 3 or self.model.nb != 3:
             raise ValueError(
                 "SelfTuningController estimates a 3rd-order ARX; got "
                 f"na={self.model.na}, nb={self.model.nb}"
             )
-        reset = covariance if reset_covariance is None else reset_covariance
-        _check_positive(
-            y_scale=y_scale,
-            u_scale=u_scale,
-            covariance=covariance,
-            reset_covariance=reset,
-        )
         # The settings, for the batched twin (predict on a batch).
-        self._kwargs = dict(
-            forgetting=forgetting,
-            covariance=covariance,
-            reset_covariance=reset_covariance,
-            detector=detector,
-            detector_kwargs=detector_kwargs,
-            windup_guard=windup_guard,
-            rls_kwargs=rls_kwargs,
-            y_scale=y_scale,
-            u_scale=u_scale,
-            cond_max=cond_max,
-            change_error_clip=change_error_clip,
-            change_clip_samples=change_clip_samples,
-            multiple_models=multiple_models,
-            outlier_gate=outlier_gate,
-            **kwargs,
-        )
-        self.y_scale, self.u_scale = float(y_scale), float(u_scale)
+        self._settings = dict(parts, supervisor=None, **rst)
+        est, guards = parts["estimator"], parts["guards"]
+        self.y_scale, self.u_scale = float(est.y_scale), float(est.u_scale)
         #: ``u_scale / y_scale``: ``b_scaled = b * b_factor`` (a's are unscaled).
         self.b_factor = self.u_scale / self.y_scale
-        self.covariance0 = float(covariance)
-        self.reset_covariance = float(reset)
-        self.cond_max = float(cond_max)
+        self.covariance0 = float(est.covariance)
+        self.reset_covariance = float(est.reset_level)
+        self.cond_max = float(guards.cond_max)
         dt = self.dt = self.model.dt
-        self.detector = self._build_detector(detector, detector_kwargs, dt)
+        part = parts["detector"]
+        self.detector = NoReset(dt=dt) if part is None else part.build(dt)
         self._theta0_scaled = self._to_scaled(self.model.theta)
         self.rls = _ControllerRLS(
             self._theta0_scaled,
             self.covariance0,
-            forgetting,
-            windup_guard=windup_guard,
-            **{**self.DEFAULT_RLS_KWARGS, **(rls_kwargs or {})},
+            est.forgetting,
+            max_trace=6.0 * max(self.covariance0, self.reset_covariance),
+            error_clip=est.error_clip,
         )
         self._initial_design = design_pole_placement(
             self.model.A, self.model.B, self.T, integral=self.integral
@@ -261,14 +229,16 @@ class SelfTuningController(_RSTPolicy):
         self.design_events: list[DesignEvent] = []
         self.history = _History(self.b_factor)
         self.designer = SylvesterDesigner(self.T, self.integral, self.cond_max)
-        self._set_change_clip(change_error_clip, change_clip_samples)
-        mm = _settings_or_none("multiple_models", multiple_models, MultipleModels)
-        self.multiple_models = mm
+        # The loose clip after a detected change, and the updates it has left.
+        self.change_error_clip = est.change_error_clip
+        self.change_clip_samples = est.change_clip_samples
+        self._tight_clip = self.rls.error_clip
+        self._loose_left = 0
+        mm = self.multiple_models = guards.multiple_models
         self.supervisor = None if mm is None else _Supervisor(mm)
         # The estimate (scaled) of the design in use: the held model at a reset.
         self._design_theta = list(self._theta0_scaled.tolist())
-        gate = _settings_or_none("outlier_gate", outlier_gate, OutlierGate)
-        self.outlier_gate = gate
+        gate = self.outlier_gate = guards.outlier_gate
         self._outliers = None if gate is None else OutlierFilter(gate)
         # The estimate of the latest re-design and its outcome (None: it failed, with
         # that reason), to skip the work when the estimate has not moved.
@@ -278,18 +248,15 @@ class SelfTuningController(_RSTPolicy):
         # without a copy of P and a second phi' P phi.
         self._normalise_here = type(self.detector) in _NORMALISED_HERE
 
-    def _init_supervised(
-        self, model: ARXModel | None, sup: Supervisor, common: dict[str, Any]
-    ) -> None:
+    def _init_supervised(self, sup: Supervisor, rst: dict[str, Any]) -> None:
         """The candidates and the switching logic of a supervised controller."""
-        self.model = model if model is not None else env_model(common.get("env"))
         self.candidates = [
-            SelfTuningController(self.model, **candidate_settings(c, common))
-            for c in sup.candidates
+            SelfTuningController(self.model, **parts, supervisor=None, **rst)
+            for parts in sup.loops()
         ]
         first = self.candidates[0]
         self.dt = first.dt
-        self._kwargs = dict(common, supervisor=sup)
+        self._settings = dict(supervisor=sup, **rst)
         spec = closed_loop_spec(first.initial_design)
         self._switching = _Switching(sup, len(self.candidates), *spec)
         self._follow(first)
@@ -352,45 +319,8 @@ class SelfTuningController(_RSTPolicy):
         """Samples ``k`` the outlier gate replaced this episode (none without it)."""
         return [] if self._outliers is None else list(self._outliers.replaced)
 
-    def _set_change_clip(self, clip: float | None, samples: int) -> None:
-        """Check and keep the loose clip after a change (``change_error_clip``)."""
-        self.change_error_clip = None if clip is None else float(clip)
-        if int(samples) != samples or samples < 1:
-            raise ValueError(
-                f"change_clip_samples must be an integer >= 1, got {samples!r}"
-            )
-        self.change_clip_samples = int(samples)
-        self._loose_left = 0
-        if clip is None:
-            return
-        _check_positive(change_error_clip=float(clip))
-        if self.rls.error_clip is None:
-            raise ValueError(
-                "change_error_clip needs rls_kwargs with an error_clip; got "
-                f"rls_kwargs={self._kwargs['rls_kwargs']!r}"
-            )
-        self._tight_clip = self.rls.error_clip
-
-    def _build_detector(
-        self, detector: Any, detector_kwargs: dict[str, Any] | None, dt: float
-    ) -> Any:
-        if isinstance(detector, str):
-            kw = {} if detector == "none" else dict(self.DEFAULT_DETECTOR_KWARGS)
-            kw.update(detector_kwargs or {})
-            return make_detector(detector, dt=dt, **kw)
-        if detector_kwargs:
-            raise ValueError("detector_kwargs given with a detector object")
-        missing = [m for m in ("update", "reset", "events") if not hasattr(detector, m)]
-        if missing:
-            raise ValueError(
-                f"detector must be a name ('innovation', 'cusum', 'robust-cusum', "
-                f"'none') or an object with update, reset and events; got "
-                f"{detector!r} (no {', '.join(missing)})"
-            )
-        return detector
-
     def _make_batched(self, n_envs: int) -> Any:
-        return BatchedSelfTuningController(n_envs, self.model, **self._kwargs)
+        return BatchedSelfTuningController(n_envs, self.model, **self._settings)
 
     @property
     def initial_estimate_scaled(self) -> np.ndarray:
@@ -564,14 +494,6 @@ class SelfTuningController(_RSTPolicy):
         return self._law(r, y, u)
 
 
-#: The options of a single loop (any of them given: no supervisor).
-_LOOP = frozenset(inspect.signature(SelfTuningController._init_loop).parameters) - {
-    "self",
-    "model",
-    "kwargs",
-}
-
-
 class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
     """N copies of :class:`~baselines.control.self_tuning.SelfTuningController`.
 
@@ -582,16 +504,13 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
     model : ARXModel, optional
         Initial estimate (default H).
     **kwargs
-        As :class:`~baselines.control.self_tuning.SelfTuningController`. One loop
-        runs on columns: the detector ``"innovation"``, ``"robust-cusum"``
+        As :class:`~baselines.control.self_tuning.SelfTuningController`: the same
+        parts, the same default (the supervisor; each candidate is then a batched
+        loop and the switching runs per row). One loop runs on columns with the
+        detector ``Innovation``, ``RobustCusum``
         (:class:`~baselines.estimation.robust_detection.BatchedRobustCusumDetector`)
-        or ``"none"``, with ``forgetting``, ``covariance``,
-        ``reset_covariance``, ``detector_kwargs``, ``change_error_clip``,
-        ``change_clip_samples`` (a clip per row), ``multiple_models`` (a held
-        model per row), ``windup_guard``, ``rls_kwargs``, ``y_scale``,
-        ``u_scale``, ``cond_max``, ``env``, ``T``, ``t1``, ``integral``,
-        ``anti_windup``, ``u_max``. Under a supervisor (the default)
-        each candidate is such a batched loop and the switching runs per row.
+        or None, the change clip per row and the multiple models' held model per
+        row.
 
     Attributes
     ----------
@@ -612,9 +531,9 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
     Raises
     ------
     ValueError
-        For any argument the single controller rejects and, for one loop, another
-        detector (``"cusum"``, a detector object) or the single controller's
-        ``outlier_gate``: the kernel has none.
+        For any argument the single controller rejects and, for one loop, the
+        parts the kernel has not (the detector ``Cusum`` or another, the guards'
+        ``outlier_gate``), naming the part.
 
     Notes
     -----
@@ -628,31 +547,24 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
     ) -> None:
         if "env" in kwargs:
             kwargs["env"] = single_env(kwargs["env"])
-        sup = _resolve_supervisor(
-            kwargs.get("supervisor", "auto"), [k for k in kwargs if k in _LOOP]
-        )
         proto = SelfTuningController(model, **kwargs)
         super().__init__(n_envs, proto)
         self._switching: _BatchedSwitching | None = None
-        if sup is not None:
-            self._init_supervised(proto, sup, kwargs)
+        if proto._switching is not None:
+            self._init_supervised(proto)
             return
-        detector = kwargs.pop("detector", "innovation")
-        detector_kwargs = kwargs.pop("detector_kwargs", None)
-        rls_kwargs = kwargs.pop("rls_kwargs", None)
-        forgetting = kwargs.pop("forgetting", 0.99)
-        windup_guard = kwargs.pop("windup_guard", "trace")
-        kwargs.pop("supervisor", None)
-        if detector not in ("innovation", "robust-cusum", "none"):
+        parts = proto._settings
+        est, detector = parts["estimator"], parts["detector"]
+        if detector is not None and type(detector) not in (Innovation, RobustCusum):
             raise ValueError(
-                "BatchedSelfTuningController supports detector 'innovation', "
-                f"'robust-cusum' or 'none', got {detector!r}"
+                "BatchedSelfTuningController runs the detector Innovation, "
+                f"RobustCusum or None; got detector={detector!r}"
             )
-        if kwargs.get("outlier_gate") not in (None, False):
+        gate = parts["guards"].outlier_gate
+        if gate is not None:
             raise ValueError(
-                "BatchedSelfTuningController does not support outlier_gate="
-                f"{kwargs['outlier_gate']!r} (only None); use SelfTuningController, "
-                "one per env"
+                f"BatchedSelfTuningController does not support outlier_gate={gate!r} "
+                "(only None) in guards; use SelfTuningController, one per env"
             )
         N = self.n_envs
         self.model = proto.model
@@ -664,21 +576,19 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
         self.rls = _BatchedControllerRLS(
             self.initial_estimate_scaled,
             proto.covariance0,
-            forgetting,
+            est.forgetting,
             n_envs=N,
-            windup_guard=windup_guard,
-            **{**SelfTuningController.DEFAULT_RLS_KWARGS, **(rls_kwargs or {})},
+            max_trace=proto.rls.max_trace,
+            error_clip=est.error_clip,
         )
         self.detector: Any = None
-        if detector != "none":
-            kw = dict(SelfTuningController.DEFAULT_DETECTOR_KWARGS)
-            kw.update(detector_kwargs or {})
+        if detector is not None:
             cls = (
                 BatchedInnovationDetector
-                if detector == "innovation"
+                if type(detector) is Innovation
                 else BatchedRobustCusumDetector
             )
-            self.detector = cls(N, dt=self.dt, **kw)
+            self.detector = cls(N, dt=self.dt, **asdict(detector))
         # The loose error clip after a detected change (change_error_clip): the
         # clip of each row, and the updates its loose clip has left.
         self.change_error_clip = proto.change_error_clip
@@ -700,18 +610,14 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
         self._law0 = proto.law
         self._set_rows(slice(None), *self._law0)
 
-    def _init_supervised(
-        self, proto: SelfTuningController, sup: Supervisor, kwargs: dict[str, Any]
-    ) -> None:
+    def _init_supervised(self, proto: SelfTuningController) -> None:
         """The candidates as batched loops, and the switching of each row."""
         self.model, self.dt = proto.model, proto.dt
-        common = {k: v for k, v in kwargs.items() if k != "supervisor"}
         self.candidates = [
-            BatchedSelfTuningController(
-                self.n_envs, self.model, **candidate_settings(c, common)
-            )
-            for c in sup.candidates
+            BatchedSelfTuningController(self.n_envs, self.model, **c._settings)
+            for c in proto.candidates
         ]
+        sup = proto._settings["supervisor"]
         spec = closed_loop_spec(proto.candidates[0].initial_design)
         self._switching = _BatchedSwitching(sup, self.candidates, *spec)
         self.detector = self._switching  # its events: the resets that acted

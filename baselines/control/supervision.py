@@ -16,7 +16,7 @@ import numpy as np
 
 from baselines.control.policy import _nonnegative
 
-__all__ = ["DEFAULT_SUPERVISOR", "MonitoringSignal", "MultipleModels", "Supervisor"]
+__all__ = ["MonitoringSignal", "MultipleModels", "Supervisor"]
 
 
 @dataclass(frozen=True)
@@ -193,8 +193,10 @@ class Supervisor:
     Parameters
     ----------
     candidates : tuple of (str or dict)
-        Names of :data:`~baselines.control.presets.PRESETS` or keyword arguments of
-        :class:`SelfTuningController` (a loop each). The first starts in the loop.
+        Names of :data:`~baselines.control.presets.PRESETS` or dicts of a loop's
+        parts (``estimator``, ``detector``, ``guards``:
+        :mod:`baselines.control.parts`; those left out are the defaults), a loop
+        each. The first starts in the loop.
     forgetting : float
         ``l`` in (0, 1): the memory of the monitoring signal.
     hysteresis : float
@@ -209,7 +211,8 @@ class Supervisor:
     Raises
     ------
     ValueError
-        For an empty or ill-typed candidate list or a setting out of range.
+        For an empty or ill-typed candidate list, an unknown preset name, a part
+        of the wrong type or a setting out of range, naming it and the allowed.
 
     References
     ----------
@@ -220,7 +223,7 @@ class Supervisor:
        2003.
     """
 
-    candidates: tuple[Any, ...] = ("mm", "rig_fast_mm")
+    candidates: tuple[Any, ...]
     forgetting: float = 0.995
     hysteresis: float = 1.0
     floor: float = 2e-9
@@ -232,16 +235,15 @@ class Supervisor:
         if isinstance(c, (str, dict)) or not isinstance(c, (tuple, list)) or not c:
             raise ValueError(
                 "Supervisor needs a non-empty tuple of candidates (preset names or "
-                f"dicts of SelfTuningController keyword arguments), got {c!r}"
+                f"dicts of a loop's parts), got {c!r}"
             )
-        from baselines.control.presets import PRESETS
-
         for one in c:
-            if not isinstance(one, dict) and one not in PRESETS:
+            if not isinstance(one, (str, dict)):
                 raise ValueError(
-                    "a candidate must be a dict of SelfTuningController keyword "
-                    f"arguments or a preset name, one of {sorted(PRESETS)}; got {one!r}"
+                    "a candidate must be a preset name or a dict of a loop's parts "
+                    f"(estimator, detector, guards); got {one!r}"
                 )
+        self.loops()
         if not (0.0 < self.forgetting < 1.0):
             raise ValueError(f"forgetting must be in (0, 1), got {self.forgetting!r}")
         for name in ("hysteresis", "floor", "hold_hysteresis"):
@@ -249,34 +251,14 @@ class Supervisor:
         if int(self.hold) != self.hold or self.hold < 0:
             raise ValueError(f"hold must be an integer >= 0, got {self.hold!r}")
 
+    def loops(self) -> list[dict[str, Any]]:
+        """The parts of each candidate loop, checked (those left out: defaults)."""
+        from baselines.control.parts import _loop_parts
+        from baselines.control.presets import preset
 
-#: The supervisor of ``SelfTuningController()``.
-DEFAULT_SUPERVISOR = Supervisor()
-
-
-def _resolve_supervisor(supervisor: Any, given: list[str]) -> Supervisor | None:
-    """The supervisor of the options: None for a single loop."""
-    if isinstance(supervisor, str) and supervisor == "auto":
-        return None if given else DEFAULT_SUPERVISOR
-    if supervisor is None or isinstance(supervisor, Supervisor):
-        if supervisor is not None and given:
-            raise ValueError(
-                f"options of a single loop {sorted(given)} given with a supervisor: "
-                "put them in the candidates (Supervisor(candidates=...)) or set "
-                "supervisor=None"
-            )
-        return supervisor
-    raise ValueError(
-        f"supervisor must be a Supervisor, None or 'auto', got {supervisor!r}"
-    )
-
-
-def candidate_settings(candidate: Any, common: dict[str, Any]) -> dict[str, Any]:
-    """The keyword arguments of one candidate loop: its own over ``common``'s."""
-    from baselines.control.presets import preset
-
-    own = preset(candidate) if isinstance(candidate, str) else candidate
-    return {**own, **common, "supervisor": None}
+        return [
+            _loop_parts(preset(c) if isinstance(c, str) else c) for c in self.candidates
+        ]
 
 
 def closed_loop_spec(design: Any) -> tuple[Any, Any]:

@@ -1,0 +1,289 @@
+"""The parts of the self-tuning controller: its estimator, detector and guards.
+
+:class:`~baselines.control.self_tuning.SelfTuningController` is built from parts,
+each a small frozen settings object checked when it is made:
+
+- ``estimator``: :class:`RLS`, the recursive least squares of the loop;
+- ``detector``: :class:`Innovation`, :class:`Cusum` or :class:`RobustCusum`, the
+  change detector that triggers the covariance reset (None: no detector);
+- ``guards``: :class:`Guards`, the re-design's condition limit and the optional
+  supervisory guards.
+
+A part holds settings only: the controller builds its stateful estimator and
+detector from them, so one part serves any number of controllers, candidates and
+rows. Settings in estimation units are scaled: ``y / y_scale``, ``u / u_scale``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+from baselines.control.supervision import MultipleModels
+from baselines.estimation.change_detection import CusumDetector, InnovationDetector
+from baselines.estimation.outliers import OutlierGate
+from baselines.estimation.robust_detection import RobustCusumDetector
+
+__all__ = ["DETECTORS", "RLS", "Cusum", "Guards", "Innovation", "RobustCusum"]
+
+
+def _positive(name: str, value: float | None, *, optional: bool = False) -> None:
+    if value is None and optional:
+        return
+    if value is None or not (math.isfinite(value) and value > 0):
+        allowed = "a positive finite number or None" if optional else "positive"
+        raise ValueError(f"{name} must be {allowed}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class RLS:
+    """The estimator: recursive least squares with forgetting and covariance reset.
+
+    The estimate is updated by the robust RLS of
+    :class:`~baselines.estimation.rls.RecursiveLeastSquares` on scaled signals
+    (``y / y_scale``, ``u / u_scale``, so that P is well conditioned) with the trace
+    guard: ``trace(P)`` never exceeds the larger of the initial and the reset
+    covariance's trace (``6 * max(covariance, reset_covariance)``).
+
+    Parameters
+    ----------
+    forgetting : float
+        Forgetting factor lambda in (0, 1].
+    covariance : float
+        Initial covariance ``P0 = covariance * I`` (scaled units, > 0).
+    reset_covariance : float or None
+        Covariance restored on a detected change (> 0); None: `covariance`.
+    error_clip : float or None
+        The robust update clips the normalised prediction error at ``+-error_clip``
+        (scaled units; 0.2 is 2 mm); None: no clip.
+    change_error_clip : float or None
+        The clip for the `change_clip_samples` updates after each detected change
+        (needs `error_clip`); None: `error_clip` throughout.
+    change_clip_samples : int
+        Updates the change clip lasts (>= 1).
+    y_scale, u_scale : float
+        Scaling of position [m] and voltage [V] for estimation (> 0).
+
+    Raises
+    ------
+    ValueError
+        For a setting out of range, naming it and its allowed values.
+    """
+
+    forgetting: float = 0.99
+    covariance: float = 10.0
+    reset_covariance: float | None = None
+    error_clip: float | None = 0.2
+    change_error_clip: float | None = None
+    change_clip_samples: int = 50
+    y_scale: float = 0.01
+    u_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        lam = self.forgetting
+        if not (math.isfinite(lam) and 0.0 < lam <= 1.0):
+            raise ValueError(f"forgetting must be in (0, 1], got {lam!r}")
+        _positive("covariance", self.covariance)
+        _positive("reset_covariance", self.reset_covariance, optional=True)
+        _positive("error_clip", self.error_clip, optional=True)
+        _positive("change_error_clip", self.change_error_clip, optional=True)
+        if self.change_error_clip is not None and self.error_clip is None:
+            raise ValueError(
+                f"change_error_clip={self.change_error_clip!r} needs an error_clip "
+                "(a positive number), got error_clip=None"
+            )
+        n = self.change_clip_samples
+        if isinstance(n, bool) or int(n) != n or n < 1:
+            raise ValueError(f"change_clip_samples must be an integer >= 1, got {n!r}")
+        _positive("y_scale", self.y_scale)
+        _positive("u_scale", self.u_scale)
+
+    @property
+    def reset_level(self) -> float:
+        """The covariance restored on a detected change (scaled units)."""
+        return (
+            self.covariance if self.reset_covariance is None else self.reset_covariance
+        )
+
+
+@dataclass(frozen=True)
+class Innovation:
+    """The paper's detector: a threshold test on the normalised innovation.
+
+    :class:`~baselines.estimation.change_detection.InnovationDetector` with these
+    settings (the same meaning; `sigma_floor` in scaled units, 2e-3 is 20 um): an
+    alarm when ``|z| > threshold`` or when `window_count` of the last `window`
+    samples exceed `window_level`.
+
+    Parameters
+    ----------
+    threshold, sigma_floor, holdoff, warmup, window, window_count, window_level,
+    sigma_smoothing, sigma_clip
+        As :class:`~baselines.estimation.change_detection.InnovationDetector`.
+
+    Raises
+    ------
+    ValueError
+        For a setting the detector rejects, with its message.
+    """
+
+    threshold: float = 4.0
+    sigma_floor: float = 2e-3
+    holdoff: int = 50
+    warmup: int = 20
+    window: int = 10
+    window_count: int = 3
+    window_level: float = 3.0
+    sigma_smoothing: float = 0.01
+    sigma_clip: float = 3.0
+
+    def __post_init__(self) -> None:
+        self.build(1.0)
+
+    def build(self, dt: float) -> Any:
+        """A fresh detector of these settings for sampling time ``dt`` [s]."""
+        return InnovationDetector(dt=dt, **asdict(self))
+
+
+@dataclass(frozen=True)
+class Cusum:
+    """A two-sided CUSUM test on the normalised innovation (single loops only).
+
+    :class:`~baselines.estimation.change_detection.CusumDetector` with these
+    settings (`sigma_floor` in scaled units).
+
+    Parameters
+    ----------
+    nu, h, sigma_floor, holdoff, warmup, sigma_smoothing, sigma_clip
+        As :class:`~baselines.estimation.change_detection.CusumDetector`.
+
+    Raises
+    ------
+    ValueError
+        For a setting the detector rejects, with its message.
+    """
+
+    nu: float = 0.5
+    h: float = 10.0
+    sigma_floor: float = 2e-3
+    holdoff: int = 50
+    warmup: int = 20
+    sigma_smoothing: float = 0.01
+    sigma_clip: float = 3.0
+
+    def __post_init__(self) -> None:
+        self.build(1.0)
+
+    def build(self, dt: float) -> Any:
+        """A fresh detector of these settings for sampling time ``dt`` [s]."""
+        return CusumDetector(dt=dt, **asdict(self))
+
+
+@dataclass(frozen=True)
+class RobustCusum:
+    """A CUSUM on Huber-clipped, MAD-normalised innovations: it ignores spikes.
+
+    :class:`~baselines.estimation.robust_detection.RobustCusumDetector` with these
+    settings (`sigma_floor` in scaled units). It tests a shift of the innovations'
+    mean, so a change whose innovations alternate in sign (a gain change of B) can
+    go unseen.
+
+    Parameters
+    ----------
+    window, clip, nu, h, holdoff, warmup, sigma_floor
+        As :class:`~baselines.estimation.robust_detection.RobustCusumDetector`.
+
+    Raises
+    ------
+    ValueError
+        For a setting the detector rejects, with its message.
+    """
+
+    window: int = 100
+    clip: float = 3.0
+    nu: float = 0.5
+    h: float = 10.0
+    holdoff: int = 50
+    warmup: int = 20
+    sigma_floor: float = 2e-3
+
+    def __post_init__(self) -> None:
+        self.build(1.0)
+
+    def build(self, dt: float) -> Any:
+        """A fresh detector of these settings for sampling time ``dt`` [s]."""
+        return RobustCusumDetector(dt=dt, **asdict(self))
+
+
+#: The detector parts (or None: no detector).
+DETECTORS = (Innovation, Cusum, RobustCusum)
+
+
+@dataclass(frozen=True)
+class Guards:
+    """The loop's guards: the re-design's condition limit and two optional guards.
+
+    Parameters
+    ----------
+    cond_max : float
+        Largest accepted condition number of the re-design's Sylvester matrix
+        (> 0); a re-design above it fails and the last good design is kept.
+    multiple_models : MultipleModels or None
+        After each detected change keep the design in use until the restarted
+        estimate predicts better
+        (:class:`~baselines.control.supervision.MultipleModels`); None: off.
+    outlier_gate : OutlierGate or None
+        Replace single-sample outliers by the estimate's prediction
+        (:class:`~baselines.estimation.outliers.OutlierGate`; single loops only);
+        None: off.
+
+    Raises
+    ------
+    ValueError
+        For a setting out of range or of the wrong type, naming it and the allowed.
+    """
+
+    cond_max: float = 1e8
+    multiple_models: MultipleModels | None = None
+    outlier_gate: OutlierGate | None = None
+
+    def __post_init__(self) -> None:
+        _positive("cond_max", self.cond_max)
+        _check_part("multiple_models", self.multiple_models, (MultipleModels, None))
+        _check_part("outlier_gate", self.outlier_gate, (OutlierGate, None))
+
+
+def _check_part(name: str, value: Any, allowed: tuple[Any, ...]) -> None:
+    """ValueError naming ``value`` and the ``allowed`` types (None: None allowed)."""
+    types = tuple(t for t in allowed if t is not None)
+    if isinstance(value, types) or (value is None and None in allowed):
+        return
+    names = [t.__name__ if t is not None else "None" for t in allowed]
+    raise ValueError(f"{name} must be one of {', '.join(names)}; got {value!r}")
+
+
+#: The parts of one loop: name -> the allowed (None: None allowed).
+_PARTS: dict[str, tuple[Any, ...]] = {
+    "estimator": (RLS,),
+    "detector": (*DETECTORS, None),
+    "guards": (Guards,),
+}
+
+
+def _loop_parts(parts: dict[str, Any]) -> dict[str, Any]:
+    """The parts of one loop, checked, with the defaults of those left out."""
+    unknown = sorted(set(parts) - set(_PARTS))
+    if unknown:
+        raise ValueError(f"unknown parts {unknown}; a loop has {sorted(_PARTS)}")
+    out = {"estimator": RLS(), "detector": Innovation(), "guards": Guards(), **parts}
+    for name, value in out.items():
+        _check_part(name, value, _PARTS[name])
+    return out
+
+
+class _Default:
+    """Marks an argument left out: its documented default applies."""
+
+    def __repr__(self) -> str:
+        return "<default>"
