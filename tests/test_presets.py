@@ -86,10 +86,13 @@ def test_a_part_of_the_wrong_type_is_named_with_the_allowed(kwargs, match):
     ("make", "match"),
     [
         (lambda: RLS(forgetting=0.0), r"forgetting must be in \(0, 1\], got 0.0"),
-        (lambda: RLS(covariance=-1.0), "covariance must be positive, got -1.0"),
+        (
+            lambda: RLS(covariance=-1.0),
+            "covariance must be positive and finite, got -1.0",
+        ),
         (
             lambda: RLS(reset_covariance=0.0),
-            "reset_covariance must be a positive finite number or None, got 0.0",
+            "reset_covariance must be positive and finite, or None, got 0.0",
         ),
         (
             lambda: RLS(error_clip=None, change_error_clip=1.0),
@@ -99,10 +102,10 @@ def test_a_part_of_the_wrong_type_is_named_with_the_allowed(kwargs, match):
             lambda: RLS(change_clip_samples=0),
             "change_clip_samples must be an integer >= 1, got 0",
         ),
-        (lambda: RLS(y_scale=0.0), "y_scale must be positive, got 0.0"),
+        (lambda: RLS(y_scale=0.0), "y_scale must be positive and finite, got 0.0"),
         (lambda: Innovation(threshold=-1.0), "threshold"),
         (lambda: RobustCusum(window=2), "window"),
-        (lambda: Guards(cond_max=0.0), "cond_max must be positive, got 0.0"),
+        (lambda: Guards(cond_max=0.0), "cond_max must be positive and finite, got 0.0"),
         (
             lambda: Guards(multiple_models=True),
             "multiple_models must be one of MultipleModels, None; got True",
@@ -116,3 +119,14 @@ def test_a_part_of_the_wrong_type_is_named_with_the_allowed(kwargs, match):
 def test_bad_part_settings_name_the_value_and_the_allowed(make, match):
     with pytest.raises(ValueError, match=match):
         make()
+
+
+def test_one_part_serves_many_controllers_each_with_its_own_detector():
+    part = RobustCusum(h=7.0)
+    a = SelfTuningController(detector=part)
+    b = SelfTuningController(detector=part)
+    assert a.detector is not b.detector and a.detector.h == b.detector.h == 7.0
+    none = SelfTuningController(detector=None)
+    assert (
+        none.active is None and none.detector.update(0, 1e9, [0.0] * 6, None) is False
+    )

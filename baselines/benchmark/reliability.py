@@ -153,7 +153,7 @@ def _spike_preset(name: str, env: Any) -> Any:
     if name == "self_tuning":
         return SelfTuningController(env=env)
     base, _, ungated = name.removeprefix("self_tuning_").partition("_")
-    extra = {"guards": Guards()} if ungated else {}
+    extra: dict[str, Any] = {"guards": Guards()} if ungated else {}
     return SelfTuningController.preset(base, env=env, **extra)
 
 

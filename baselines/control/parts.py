@@ -32,7 +32,7 @@ def _positive(name: str, value: float | None, *, optional: bool = False) -> None
     if value is None and optional:
         return
     if value is None or not (math.isfinite(value) and value > 0):
-        allowed = "a positive finite number or None" if optional else "positive"
+        allowed = "positive and finite, or None" if optional else "positive and finite"
         raise ValueError(f"{name} must be {allowed}, got {value!r}")
 
 

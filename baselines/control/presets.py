@@ -12,9 +12,9 @@ docs/STRESS.md. ``SelfTuningController()`` runs a supervisor over ``mm`` and
 
 >>> sorted(PRESETS)
 ['mm', 'paper', 'rig', 'rig_fast', 'rig_fast_mm', 'rig_mm', 'robust', 'spikes']
->>> preset("rig")
-{'detector': RobustCusum(window=100, clip=3.0, nu=0.5, h=10.0, holdoff=50, warmup=20, sigma_floor=0.002)}
-"""  # noqa: E501
+>>> preset("rig") == {"detector": RobustCusum()}
+True
+"""
 
 from __future__ import annotations
 

@@ -27,6 +27,9 @@ from baselines.control.estimators import (
     _History,
 )
 from baselines.control.parts import (
+    RLS,
+    Cusum,
+    Guards,
     Innovation,
     RobustCusum,
     _check_part,
@@ -155,10 +158,10 @@ class SelfTuningController(_RSTPolicy):
         self,
         model: ARXModel | None = None,
         *,
-        estimator: Any = _DEFAULT,
-        detector: Any = _DEFAULT,
-        guards: Any = _DEFAULT,
-        supervisor: Any = _DEFAULT,
+        estimator: RLS = _DEFAULT,
+        detector: Innovation | Cusum | RobustCusum | None = _DEFAULT,
+        guards: Guards = _DEFAULT,
+        supervisor: Supervisor | None = _DEFAULT,
         env: Any = None,
         T: Any = None,
         t1: float = DEFAULT_T1,
@@ -203,7 +206,7 @@ class SelfTuningController(_RSTPolicy):
                 f"na={self.model.na}, nb={self.model.nb}"
             )
         # The settings, for the batched twin (predict on a batch).
-        self._settings = dict(parts, supervisor=None, **rst)
+        self._settings: dict[str, Any] = dict(parts, supervisor=None, **rst)
         est, guards = parts["estimator"], parts["guards"]
         self.y_scale, self.u_scale = float(est.y_scale), float(est.u_scale)
         #: ``u_scale / y_scale``: ``b_scaled = b * b_factor`` (a's are unscaled).
