@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -32,9 +32,6 @@ from eha_gym.core.models import ARXModel, paper_models
 from eha_gym.env import ObservationLayout
 
 __all__ = ["DesignEvent", "env_model", "single_env"]
-
-
-_T = TypeVar("_T")
 
 
 @dataclass(frozen=True)
@@ -99,32 +96,11 @@ def env_model(env: Any) -> ARXModel:
     return _ENV_MODELS[key]
 
 
-def _check_positive(**values: float) -> None:
-    """ValueError naming the first value that is not positive and finite."""
-    for name, value in values.items():
-        if not (math.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be positive and finite, got {value!r}")
-
-
 def _nonnegative(name: str, value: float) -> float:
     """``float(value)``; ValueError naming it unless it is finite and >= 0."""
     if not (math.isfinite(value) and value >= 0):
         raise ValueError(f"{name} must be >= 0 and finite, got {value!r}")
     return float(value)
-
-
-def _settings_or_none(name: str, value: Any, kind: type[_T]) -> _T | None:
-    """An option given as settings, ``True`` (the defaults) or None/False (off)."""
-    if value is True:
-        return kind()
-    if value is None or value is False:
-        return None
-    if not isinstance(value, kind):
-        article = "an" if kind.__name__[0] in "AEIOU" else "a"
-        raise ValueError(
-            f"{name} must be {article} {kind.__name__}, True or None, got {value!r}"
-        )
-    return value
 
 
 class _RSTPolicy:
