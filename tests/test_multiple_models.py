@@ -12,12 +12,12 @@ import pytest
 
 import eha_gym  # noqa: F401
 from baselines.benchmark.stress import EXTRA_CONTROLLERS
-from baselines.control.parts import Guards, Innovation
+from baselines.control.parts import Guards, Innovation, MultipleModels
 from baselines.control.presets import preset
 from baselines.control.self_tuning import (
     SelfTuningController,
 )
-from baselines.control.supervision import MonitoringSignal, MultipleModels, _Supervisor
+from baselines.control.supervision import MonitoringSignal, _Supervisor
 from eha_gym.core.models import paper_models
 
 

@@ -5,10 +5,10 @@ import dataclasses
 import pytest
 
 from baselines.benchmark.stress import EXTRA_CONTROLLERS
-from baselines.control.parts import RLS, Guards, Innovation, RobustCusum
-from baselines.control.presets import DEFAULT_SUPERVISOR, PRESETS, preset
+from baselines.control.parts import RLS, Guards, Innovation, MultipleModels, RobustCusum
+from baselines.control.presets import PRESETS, preset
 from baselines.control.self_tuning import SelfTuningController
-from baselines.control.supervision import MultipleModels
+from baselines.control.supervision import DEFAULT_SUPERVISOR
 
 
 def test_unknown_preset_names_the_allowed_ones():

@@ -7,7 +7,7 @@ each a small frozen settings object checked when it is made:
 - ``detector``: :class:`Innovation`, :class:`Cusum` or :class:`RobustCusum`, the
   change detector that triggers the covariance reset (None: no detector);
 - ``guards``: :class:`Guards`, the re-design's condition limit and the optional
-  supervisory guards.
+  guards (:class:`MultipleModels`, the outlier gate).
 
 A part holds settings only: the controller builds its stateful estimator and
 detector from them, so one part serves any number of controllers, candidates and
@@ -20,12 +20,20 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
-from baselines.control.supervision import MultipleModels
+from baselines.control.policy import _nonnegative
 from baselines.estimation.change_detection import CusumDetector, InnovationDetector
 from baselines.estimation.outliers import OutlierGate
 from baselines.estimation.robust_detection import RobustCusumDetector
 
-__all__ = ["DETECTORS", "RLS", "Cusum", "Guards", "Innovation", "RobustCusum"]
+__all__ = [
+    "DETECTORS",
+    "RLS",
+    "Cusum",
+    "Guards",
+    "Innovation",
+    "MultipleModels",
+    "RobustCusum",
+]
 
 
 def _positive(name: str, value: float | None, *, optional: bool = False) -> None:
@@ -221,6 +229,71 @@ DETECTORS = (Innovation, Cusum, RobustCusum)
 
 
 @dataclass(frozen=True)
+class MultipleModels:
+    """Settings of the two-model supervisor of the self-tuning controller (a guard).
+
+    After a detected change the controller has two models: the *held* one, the
+    estimate its design in use was made from (frozen at the covariance reset), and
+    the *fresh* one, the estimator restarted by the reset. Each is scored by
+    Narendra and Balakrishnan's monitoring signal on its a-priori prediction error
+    ``e_i(k)`` (scaled units: ``y / y_scale``),
+
+    ``J_i(k) = a e_i(k)^2 + b sum_{j=k0}^{k} l^(k-j) e_i(j)^2``,
+
+    from the first sample after the reset (``k0``). The fresh model takes over when
+    ``(1 + hysteresis) J_fresh(k) < J_held(k)``, at least `min_samples` updates
+    after the reset; from then on the design follows the estimate every sample
+    until the next detected change. Until then the fresh estimate is designed on
+    only if its ``B(1)`` lies within `b1_ratio` times the held model's.
+
+    Parameters
+    ----------
+    a, b : float
+        Weights of the instantaneous and of the accumulated squared error (>= 0,
+        not both 0).
+    forgetting : float
+        ``l`` in [0, 1]: the memory of the accumulated term.
+    hysteresis : float
+        ``h >= 0``: the fresh model must score below ``J_held / (1 + h)``.
+    min_samples : int
+        Updates after the reset before the switch is allowed (>= 1).
+    b1_ratio : (float, float) or None
+        ``(lo, hi)``, ``0 < lo < hi``: the candidates used before the switch. None:
+        the design in use is kept until the switch.
+
+    Notes
+    -----
+    The defaults were chosen on the stress suite (docs/STRESS.md).
+    """
+
+    a: float = 1.0
+    b: float = 1.0
+    forgetting: float = 0.9
+    hysteresis: float = 2.0
+    min_samples: int = 3
+    b1_ratio: tuple[float, float] | None = (0.33, 3.0)
+
+    def __post_init__(self) -> None:
+        for name in ("a", "b"):
+            _nonnegative(name, getattr(self, name))
+        if self.a == 0.0 and self.b == 0.0:
+            raise ValueError("MultipleModels needs a > 0 or b > 0, got a = b = 0")
+        if not (0.0 <= self.forgetting <= 1.0):
+            raise ValueError(f"forgetting must be in [0, 1], got {self.forgetting!r}")
+        _nonnegative("hysteresis", self.hysteresis)
+        if int(self.min_samples) != self.min_samples or self.min_samples < 1:
+            raise ValueError(
+                f"min_samples must be an integer >= 1, got {self.min_samples!r}"
+            )
+        if self.b1_ratio is not None:
+            lo, hi = (float(v) for v in self.b1_ratio)
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo < hi):
+                raise ValueError(
+                    f"b1_ratio must be (lo, hi) with 0 < lo < hi, got {self.b1_ratio!r}"
+                )
+
+
+@dataclass(frozen=True)
 class Guards:
     """The loop's guards: the re-design's condition limit and two optional guards.
 
@@ -232,7 +305,7 @@ class Guards:
     multiple_models : MultipleModels or None
         After each detected change keep the design in use until the restarted
         estimate predicts better
-        (:class:`~baselines.control.supervision.MultipleModels`); None: off.
+        (:class:`MultipleModels`); None: off.
     outlier_gate : OutlierGate or None
         Replace single-sample outliers by the estimate's prediction
         (:class:`~baselines.estimation.outliers.OutlierGate`; single loops only);

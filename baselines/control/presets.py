@@ -8,7 +8,7 @@ builds one, a :class:`~baselines.control.supervision.Supervisor` takes names as
 candidates, and the stress suite runs each as ``self_tuning_<name>``
 (``scripts/stress.py``). What each costs on which family is measured in
 docs/STRESS.md. ``SelfTuningController()`` runs a supervisor over ``mm`` and
-``rig_fast_mm`` (:data:`DEFAULT_SUPERVISOR`).
+``rig_fast_mm`` (:data:`~baselines.control.supervision.DEFAULT_SUPERVISOR`).
 
 >>> sorted(PRESETS)
 ['mm', 'paper', 'rig', 'rig_fast', 'rig_fast_mm', 'rig_mm', 'robust', 'spikes']
@@ -20,11 +20,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from baselines.control.parts import RLS, Guards, Innovation, RobustCusum
-from baselines.control.supervision import MultipleModels, Supervisor
+from baselines.control.parts import RLS, Guards, Innovation, MultipleModels, RobustCusum
 from baselines.estimation.outliers import OutlierGate
 
-__all__ = ["DEFAULT_SUPERVISOR", "PRESETS", "preset"]
+__all__ = ["PRESETS", "preset"]
 
 _ROBUST = RLS(reset_covariance=100.0, error_clip=1.0)
 _RIG_FAST = RLS(covariance=100.0, forgetting=0.98)
@@ -39,7 +38,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     # 100 (the trace guard's bound follows it).
     "robust": {"estimator": _ROBUST},
     # robust, keeping the design in use after a change until the restarted
-    # estimate predicts better (baselines.control.supervision.MultipleModels).
+    # estimate predicts better (baselines.control.parts.MultipleModels).
     "mm": {"estimator": _ROBUST, "guards": _MM},
     # The rig with a noisy sensor: the MAD-scaled, clipped CUSUM detector.
     "rig": {"detector": RobustCusum()},
@@ -67,7 +66,3 @@ def preset(name: str) -> dict[str, Any]:
     if not isinstance(name, str) or name not in PRESETS:
         raise ValueError(f"unknown preset {name!r}; expected one of {sorted(PRESETS)}")
     return dict(PRESETS[name])
-
-
-#: The supervisor of ``SelfTuningController()``: over ``mm`` and ``rig_fast_mm``.
-DEFAULT_SUPERVISOR = Supervisor(candidates=("mm", "rig_fast_mm"))

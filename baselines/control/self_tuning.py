@@ -43,8 +43,9 @@ from baselines.control.policy import (
     env_model,
     single_env,
 )
-from baselines.control.presets import DEFAULT_SUPERVISOR, preset
+from baselines.control.presets import preset
 from baselines.control.supervision import (
+    DEFAULT_SUPERVISOR,
     Supervisor,
     _BatchedSupervisor,
     _BatchedSwitching,

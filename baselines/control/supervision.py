@@ -1,9 +1,10 @@
 """The supervisory guards of the self-tuning controller.
 
-- :class:`MultipleModels`, :class:`MonitoringSignal`: the two-model supervisor that
-  keeps the design in use after a detected change until the restarted estimate
-  predicts better;
-- :class:`Supervisor`: switching among complete loops by their unfalsified cost.
+- :class:`MonitoringSignal` and the two-model supervisor of
+  :class:`~baselines.control.parts.MultipleModels`, which keeps the design in use
+  after a detected change until the restarted estimate predicts better;
+- :class:`Supervisor`: switching among complete loops by their unfalsified cost;
+  :data:`DEFAULT_SUPERVISOR`, the one of ``SelfTuningController()``.
 """
 
 from __future__ import annotations
@@ -14,74 +15,11 @@ from typing import Any
 
 import numpy as np
 
+from baselines.control.parts import MultipleModels, _loop_parts
 from baselines.control.policy import _nonnegative
+from baselines.control.presets import preset
 
-__all__ = ["MonitoringSignal", "MultipleModels", "Supervisor"]
-
-
-@dataclass(frozen=True)
-class MultipleModels:
-    """Settings of the two-model supervisor of :class:`SelfTuningController`.
-
-    After a detected change the controller has two models: the *held* one, the
-    estimate its design in use was made from (frozen at the covariance reset), and
-    the *fresh* one, the estimator restarted by the reset. Each is scored by
-    Narendra and Balakrishnan's monitoring signal on its a-priori prediction error
-    ``e_i(k)`` (scaled units: ``y / y_scale``),
-
-    ``J_i(k) = a e_i(k)^2 + b sum_{j=k0}^{k} l^(k-j) e_i(j)^2``,
-
-    from the first sample after the reset (``k0``). The fresh model takes over when
-    ``(1 + hysteresis) J_fresh(k) < J_held(k)``, at least `min_samples` updates
-    after the reset; from then on the design follows the estimate every sample
-    until the next detected change. Until then the fresh estimate is designed on
-    only if its ``B(1)`` lies within `b1_ratio` times the held model's.
-
-    Parameters
-    ----------
-    a, b : float
-        Weights of the instantaneous and of the accumulated squared error (>= 0,
-        not both 0).
-    forgetting : float
-        ``l`` in [0, 1]: the memory of the accumulated term.
-    hysteresis : float
-        ``h >= 0``: the fresh model must score below ``J_held / (1 + h)``.
-    min_samples : int
-        Updates after the reset before the switch is allowed (>= 1).
-    b1_ratio : (float, float) or None
-        ``(lo, hi)``, ``0 < lo < hi``: the candidates used before the switch. None:
-        the design in use is kept until the switch.
-
-    Notes
-    -----
-    The defaults were chosen on the stress suite (docs/STRESS.md).
-    """
-
-    a: float = 1.0
-    b: float = 1.0
-    forgetting: float = 0.9
-    hysteresis: float = 2.0
-    min_samples: int = 3
-    b1_ratio: tuple[float, float] | None = (0.33, 3.0)
-
-    def __post_init__(self) -> None:
-        for name in ("a", "b"):
-            _nonnegative(name, getattr(self, name))
-        if self.a == 0.0 and self.b == 0.0:
-            raise ValueError("MultipleModels needs a > 0 or b > 0, got a = b = 0")
-        if not (0.0 <= self.forgetting <= 1.0):
-            raise ValueError(f"forgetting must be in [0, 1], got {self.forgetting!r}")
-        _nonnegative("hysteresis", self.hysteresis)
-        if int(self.min_samples) != self.min_samples or self.min_samples < 1:
-            raise ValueError(
-                f"min_samples must be an integer >= 1, got {self.min_samples!r}"
-            )
-        if self.b1_ratio is not None:
-            lo, hi = (float(v) for v in self.b1_ratio)
-            if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo < hi):
-                raise ValueError(
-                    f"b1_ratio must be (lo, hi) with 0 < lo < hi, got {self.b1_ratio!r}"
-                )
+__all__ = ["DEFAULT_SUPERVISOR", "MonitoringSignal", "Supervisor"]
 
 
 class MonitoringSignal:
@@ -90,7 +28,7 @@ class MonitoringSignal:
     Parameters
     ----------
     a, b, forgetting : float
-        As :class:`MultipleModels`.
+        As :class:`~baselines.control.parts.MultipleModels`.
     """
 
     def __init__(self, a: float, b: float, forgetting: float) -> None:
@@ -253,12 +191,13 @@ class Supervisor:
 
     def loops(self) -> list[dict[str, Any]]:
         """The parts of each candidate loop, checked (those left out: defaults)."""
-        from baselines.control.parts import _loop_parts
-        from baselines.control.presets import preset
-
         return [
             _loop_parts(preset(c) if isinstance(c, str) else c) for c in self.candidates
         ]
+
+
+#: The supervisor of ``SelfTuningController()``: over ``mm`` and ``rig_fast_mm``.
+DEFAULT_SUPERVISOR = Supervisor(candidates=("mm", "rig_fast_mm"))
 
 
 def closed_loop_spec(design: Any) -> tuple[Any, Any]:
