@@ -353,10 +353,3 @@ def _loop_parts(parts: dict[str, Any]) -> dict[str, Any]:
     for name, value in out.items():
         _check_part(name, value, _PARTS[name])
     return out
-
-
-class _Default:
-    """Marks an argument left out: its documented default applies."""
-
-    def __repr__(self) -> str:
-        return "<default>"

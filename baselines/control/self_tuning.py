@@ -33,7 +33,6 @@ from baselines.control.parts import (
     Innovation,
     RobustCusum,
     _check_part,
-    _Default,
     _loop_parts,
 )
 from baselines.control.policy import (
@@ -71,6 +70,14 @@ from eha_gym.core.models import ARXModel
 __all__ = ["DEFAULT_SUPERVISOR", "BatchedSelfTuningController", "SelfTuningController"]
 
 IntArray = NDArray[np.int_]
+
+
+class _Default:
+    """Marks an argument left out: its documented default applies."""
+
+    def __repr__(self) -> str:
+        return "<default>"
+
 
 #: An argument left out: its documented default applies.
 _DEFAULT: Any = _Default()
