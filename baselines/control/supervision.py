@@ -1,9 +1,10 @@
 """The supervisory guards of the self-tuning controller.
 
-- :class:`MultipleModels`, :class:`MonitoringSignal`: the two-model supervisor that
-  keeps the design in use after a detected change until the restarted estimate
-  predicts better;
-- :class:`Supervisor`: switching among complete loops by their unfalsified cost.
+- :class:`MonitoringSignal` and the two-model supervisor of
+  :class:`~baselines.control.parts.MultipleModels`, which keeps the design in use
+  after a detected change until the restarted estimate predicts better;
+- :class:`Supervisor`: switching among complete loops by their unfalsified cost;
+  :data:`DEFAULT_SUPERVISOR`, the one of ``SelfTuningController()``.
 """
 
 from __future__ import annotations
@@ -14,74 +15,11 @@ from typing import Any
 
 import numpy as np
 
+from baselines.control.parts import MultipleModels, _loop_parts
 from baselines.control.policy import _nonnegative
+from baselines.control.presets import preset
 
-__all__ = ["DEFAULT_SUPERVISOR", "MonitoringSignal", "MultipleModels", "Supervisor"]
-
-
-@dataclass(frozen=True)
-class MultipleModels:
-    """Settings of the two-model supervisor of :class:`SelfTuningController`.
-
-    After a detected change the controller has two models: the *held* one, the
-    estimate its design in use was made from (frozen at the covariance reset), and
-    the *fresh* one, the estimator restarted by the reset. Each is scored by
-    Narendra and Balakrishnan's monitoring signal on its a-priori prediction error
-    ``e_i(k)`` (scaled units: ``y / y_scale``),
-
-    ``J_i(k) = a e_i(k)^2 + b sum_{j=k0}^{k} l^(k-j) e_i(j)^2``,
-
-    from the first sample after the reset (``k0``). The fresh model takes over when
-    ``(1 + hysteresis) J_fresh(k) < J_held(k)``, at least `min_samples` updates
-    after the reset; from then on the design follows the estimate every sample
-    until the next detected change. Until then the fresh estimate is designed on
-    only if its ``B(1)`` lies within `b1_ratio` times the held model's.
-
-    Parameters
-    ----------
-    a, b : float
-        Weights of the instantaneous and of the accumulated squared error (>= 0,
-        not both 0).
-    forgetting : float
-        ``l`` in [0, 1]: the memory of the accumulated term.
-    hysteresis : float
-        ``h >= 0``: the fresh model must score below ``J_held / (1 + h)``.
-    min_samples : int
-        Updates after the reset before the switch is allowed (>= 1).
-    b1_ratio : (float, float) or None
-        ``(lo, hi)``, ``0 < lo < hi``: the candidates used before the switch. None:
-        the design in use is kept until the switch.
-
-    Notes
-    -----
-    The defaults were chosen on the stress suite (docs/STRESS.md).
-    """
-
-    a: float = 1.0
-    b: float = 1.0
-    forgetting: float = 0.9
-    hysteresis: float = 2.0
-    min_samples: int = 3
-    b1_ratio: tuple[float, float] | None = (0.33, 3.0)
-
-    def __post_init__(self) -> None:
-        for name in ("a", "b"):
-            _nonnegative(name, getattr(self, name))
-        if self.a == 0.0 and self.b == 0.0:
-            raise ValueError("MultipleModels needs a > 0 or b > 0, got a = b = 0")
-        if not (0.0 <= self.forgetting <= 1.0):
-            raise ValueError(f"forgetting must be in [0, 1], got {self.forgetting!r}")
-        _nonnegative("hysteresis", self.hysteresis)
-        if int(self.min_samples) != self.min_samples or self.min_samples < 1:
-            raise ValueError(
-                f"min_samples must be an integer >= 1, got {self.min_samples!r}"
-            )
-        if self.b1_ratio is not None:
-            lo, hi = (float(v) for v in self.b1_ratio)
-            if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 < lo < hi):
-                raise ValueError(
-                    f"b1_ratio must be (lo, hi) with 0 < lo < hi, got {self.b1_ratio!r}"
-                )
+__all__ = ["DEFAULT_SUPERVISOR", "MonitoringSignal", "Supervisor"]
 
 
 class MonitoringSignal:
@@ -90,7 +28,7 @@ class MonitoringSignal:
     Parameters
     ----------
     a, b, forgetting : float
-        As :class:`MultipleModels`.
+        As :class:`~baselines.control.parts.MultipleModels`.
     """
 
     def __init__(self, a: float, b: float, forgetting: float) -> None:
@@ -193,8 +131,10 @@ class Supervisor:
     Parameters
     ----------
     candidates : tuple of (str or dict)
-        Names of :data:`~baselines.control.presets.PRESETS` or keyword arguments of
-        :class:`SelfTuningController` (a loop each). The first starts in the loop.
+        Names of :data:`~baselines.control.presets.PRESETS` or dicts of a loop's
+        parts (``estimator``, ``detector``, ``guards``:
+        :mod:`baselines.control.parts`; those left out are the defaults), a loop
+        each. The first starts in the loop.
     forgetting : float
         ``l`` in (0, 1): the memory of the monitoring signal.
     hysteresis : float
@@ -209,7 +149,8 @@ class Supervisor:
     Raises
     ------
     ValueError
-        For an empty or ill-typed candidate list or a setting out of range.
+        For an empty or ill-typed candidate list, an unknown preset name, a part
+        of the wrong type or a setting out of range, naming it and the allowed.
 
     References
     ----------
@@ -220,7 +161,7 @@ class Supervisor:
        2003.
     """
 
-    candidates: tuple[Any, ...] = ("mm", "rig_fast_mm")
+    candidates: tuple[Any, ...]
     forgetting: float = 0.995
     hysteresis: float = 1.0
     floor: float = 2e-9
@@ -232,16 +173,15 @@ class Supervisor:
         if isinstance(c, (str, dict)) or not isinstance(c, (tuple, list)) or not c:
             raise ValueError(
                 "Supervisor needs a non-empty tuple of candidates (preset names or "
-                f"dicts of SelfTuningController keyword arguments), got {c!r}"
+                f"dicts of a loop's parts), got {c!r}"
             )
-        from baselines.control.presets import PRESETS
-
         for one in c:
-            if not isinstance(one, dict) and one not in PRESETS:
+            if not isinstance(one, (str, dict)):
                 raise ValueError(
-                    "a candidate must be a dict of SelfTuningController keyword "
-                    f"arguments or a preset name, one of {sorted(PRESETS)}; got {one!r}"
+                    "a candidate must be a preset name or a dict of a loop's parts "
+                    f"(estimator, detector, guards); got {one!r}"
                 )
+        self.loops()
         if not (0.0 < self.forgetting < 1.0):
             raise ValueError(f"forgetting must be in (0, 1), got {self.forgetting!r}")
         for name in ("hysteresis", "floor", "hold_hysteresis"):
@@ -249,34 +189,15 @@ class Supervisor:
         if int(self.hold) != self.hold or self.hold < 0:
             raise ValueError(f"hold must be an integer >= 0, got {self.hold!r}")
 
-
-#: The supervisor of ``SelfTuningController()``.
-DEFAULT_SUPERVISOR = Supervisor()
-
-
-def _resolve_supervisor(supervisor: Any, given: list[str]) -> Supervisor | None:
-    """The supervisor of the options: None for a single loop."""
-    if isinstance(supervisor, str) and supervisor == "auto":
-        return None if given else DEFAULT_SUPERVISOR
-    if supervisor is None or isinstance(supervisor, Supervisor):
-        if supervisor is not None and given:
-            raise ValueError(
-                f"options of a single loop {sorted(given)} given with a supervisor: "
-                "put them in the candidates (Supervisor(candidates=...)) or set "
-                "supervisor=None"
-            )
-        return supervisor
-    raise ValueError(
-        f"supervisor must be a Supervisor, None or 'auto', got {supervisor!r}"
-    )
+    def loops(self) -> list[dict[str, Any]]:
+        """The parts of each candidate loop, checked (those left out: defaults)."""
+        return [
+            _loop_parts(preset(c) if isinstance(c, str) else c) for c in self.candidates
+        ]
 
 
-def candidate_settings(candidate: Any, common: dict[str, Any]) -> dict[str, Any]:
-    """The keyword arguments of one candidate loop: its own over ``common``'s."""
-    from baselines.control.presets import preset
-
-    own = preset(candidate) if isinstance(candidate, str) else candidate
-    return {**own, **common, "supervisor": None}
+#: The supervisor of ``SelfTuningController()``: over ``mm`` and ``rig_fast_mm``.
+DEFAULT_SUPERVISOR = Supervisor(candidates=("mm", "rig_fast_mm"))
 
 
 def closed_loop_spec(design: Any) -> tuple[Any, Any]:
