@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from baselines.estimation.batched_rls import BatchedRecursiveLeastSquares
 from baselines.estimation.change_detection import CusumDetector, InnovationDetector
+from baselines.estimation.reidentify import replay6
 from baselines.estimation.rls import RecursiveLeastSquares
 from baselines.estimation.rls6 import _IL6, _IU6, DeferredStateMixin, rls_step6
 from baselines.estimation.robust_detection import RobustCusumDetector
@@ -101,6 +102,20 @@ class _ControllerRLS(DeferredStateMixin, RecursiveLeastSquares):
         """Replace the estimate (P, lambda and the counters unchanged)."""
         self._flush()
         self._theta[:] = theta
+
+    def restart(
+        self,
+        covariance: float,
+        theta: list[float],
+        samples: list[tuple[list[float], float]],
+    ) -> None:
+        """Restart from ``(theta, covariance * I)``, re-processing ``samples``.
+
+        ``samples``: ``(phi, y)``, oldest first; plain RLS, no clip, no guard
+        (:func:`~baselines.estimation.reidentify.replay6`; ValueError as it).
+        """
+        th, P = replay6(theta, covariance, self._lambda, samples)
+        self._floats = (P, th)
 
     def step(self, phi: list[float], y: float) -> tuple[float, float, float]:
         """Process one sample (``phi`` not validated); return ``(eps, xi, trace)``.

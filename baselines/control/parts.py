@@ -72,6 +72,12 @@ class RLS:
         Updates the change clip lasts (>= 1).
     y_scale, u_scale : float
         Scaling of position [m] and voltage [V] for estimation (> 0).
+    reidentify : int or None
+        Keep the last `reidentify` samples (>= 1); on a detected change restart the
+        estimate from the reset covariance on those from the detector's estimated
+        change time (its ``onset``) on, with plain RLS from the estimate before them
+        (:mod:`baselines.estimation.reidentify`), instead of resetting the covariance
+        only. None: off.
 
     Raises
     ------
@@ -87,6 +93,7 @@ class RLS:
     change_clip_samples: int = 50
     y_scale: float = 0.01
     u_scale: float = 1.0
+    reidentify: int | None = None
 
     def __post_init__(self) -> None:
         lam = self.forgetting
@@ -106,6 +113,9 @@ class RLS:
             raise ValueError(f"change_clip_samples must be an integer >= 1, got {n!r}")
         _positive("y_scale", self.y_scale)
         _positive("u_scale", self.u_scale)
+        n = self.reidentify
+        if n is not None and (isinstance(n, bool) or int(n) != n or n < 1):
+            raise ValueError(f"reidentify must be an integer >= 1 or None, got {n!r}")
 
     @property
     def reset_level(self) -> float:

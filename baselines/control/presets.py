@@ -10,8 +10,9 @@ candidates, and the stress suite runs each as ``self_tuning_<name>``
 docs/STRESS.md. ``SelfTuningController()`` runs a supervisor over ``mm`` and
 ``rig_fast_mm`` (:data:`~baselines.control.supervision.DEFAULT_SUPERVISOR`).
 
->>> sorted(PRESETS)
-['mm', 'paper', 'rig', 'rig_fast', 'rig_fast_mm', 'rig_mm', 'robust', 'spikes']
+>>> sorted(PRESETS)  # doctest: +NORMALIZE_WHITESPACE
+['mm', 'mm_reid', 'paper', 'rig', 'rig_fast', 'rig_fast_mm', 'rig_mm', 'robust',
+ 'spikes']
 >>> preset("rig") == {"detector": RobustCusum()}
 True
 """
@@ -46,6 +47,12 @@ PRESETS: dict[str, dict[str, Any]] = {
     # rig with a larger covariance and forgetting 0.98: the estimator tracks.
     "rig_fast": {"estimator": _RIG_FAST, "detector": RobustCusum()},
     "rig_fast_mm": {"estimator": _RIG_FAST, "detector": RobustCusum(), "guards": _MM},
+    # mm re-identifying after a change from the last 30 samples, from a reset to
+    # 1000.
+    "mm_reid": {
+        "estimator": RLS(reset_covariance=1000.0, error_clip=1.0, reidentify=30),
+        "guards": _MM,
+    },
     # Rare large sensor outliers: the outlier gate, the robust-cusum detector, a
     # tight clip (3 x 50 um noise) loosened to 1.0 for 50 updates after a change.
     "spikes": {

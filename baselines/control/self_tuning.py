@@ -64,6 +64,7 @@ from baselines.estimation.change_detection import (
     ResetEvent,
 )
 from baselines.estimation.outliers import OutlierFilter
+from baselines.estimation.reidentify import SampleBuffer
 from baselines.estimation.robust_detection import BatchedRobustCusumDetector
 from eha_gym.core.models import ARXModel
 
@@ -251,6 +252,8 @@ class SelfTuningController(_RSTPolicy):
         self._design_theta = list(self._theta0_scaled.tolist())
         gate = self.outlier_gate = guards.outlier_gate
         self._outliers = None if gate is None else OutlierFilter(gate)
+        n = est.reidentify
+        self._buffer = None if n is None else SampleBuffer(n)
         # The estimate of the latest re-design and its outcome (None: it failed, with
         # that reason), to skip the work when the estimate has not moved.
         self._last_theta: list[float] | None = None
@@ -385,6 +388,8 @@ class SelfTuningController(_RSTPolicy):
             self.rls.error_clip = self._tight_clip
         if self._outliers is not None:
             self._outliers.reset()
+        if self._buffer is not None:
+            self._buffer.clear()
 
     def _redesign(self) -> None:
         ts = self.rls.theta_list()
@@ -467,6 +472,8 @@ class SelfTuningController(_RSTPolicy):
         if outlier:
             phi = []  # an outlier: no update, no detection
         if self._k > 0 and any(phi):
+            if self._buffer is not None:
+                self._buffer.append(self._k, phi, y[0] / ys, rls.theta_list())
             if self._normalise_here:
                 eps, xi, tr = rls.step(phi, y[0] / ys)
                 # The detector's own normalisation (its _prepare), from the RLS's xi.
@@ -481,7 +488,12 @@ class SelfTuningController(_RSTPolicy):
                 fire = self.detector.update(self._k, eps, np.array(phi), P_prior)
             sup = self.supervisor
             if fire:
-                rls.reset(covariance=self.reset_covariance)
+                if self._buffer is None:
+                    rls.reset(covariance=self.reset_covariance)
+                else:  # the samples from the estimated change time on
+                    onset = getattr(self.detector, "onset", None)
+                    since = self._buffer.since(self._k if onset is None else onset)
+                    rls.restart(self.reset_covariance, *since)
                 tr = float(np.trace(rls.covariance))
                 if self.change_error_clip is not None:
                     rls.error_clip = self.change_error_clip
@@ -544,7 +556,7 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
     ValueError
         For any argument the single controller rejects and, for one loop, the
         parts the kernel has not (the detector ``Cusum`` or another, the guards'
-        ``outlier_gate``), naming the part.
+        ``outlier_gate``, the estimator's ``reidentify``), naming the part.
 
     Notes
     -----
@@ -570,6 +582,12 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
             raise ValueError(
                 "BatchedSelfTuningController runs the detector Innovation, "
                 f"RobustCusum or None; got detector={detector!r}"
+            )
+        if est.reidentify is not None:
+            raise ValueError(
+                f"BatchedSelfTuningController does not support reidentify="
+                f"{est.reidentify!r} (only None) in estimator; use "
+                "SelfTuningController, one per env"
             )
         gate = parts["guards"].outlier_gate
         if gate is not None:

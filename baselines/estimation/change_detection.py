@@ -217,6 +217,8 @@ class _NormalisedInnovation:
 
     def _reset_state(self) -> None:
         self.events: list[ResetEvent] = []
+        #: The first sample of the change the latest alarm found (None: no alarm).
+        self.onset: int | None = None
         self._n = 0
         self._last_alarm: int | None = None
         self._warm: list[float] = []
@@ -413,6 +415,7 @@ class InnovationDetector(_NormalisedInnovation):
             return False
         az = abs(z)
         if az > self.threshold:
+            self.onset = int(k)
             return self._alarm(k, az, self.reason(None))
         if self.window:
             high = az > self.window_level
@@ -421,6 +424,7 @@ class InnovationDetector(_NormalisedInnovation):
             self._recent.append(high)
             self._n_high += high
             if self._n_high >= self.window_count:
+                self.onset = int(k) - len(self._recent) + 1 + self._recent.index(True)
                 return self._alarm(k, float(self._n_high), self.reason(self._n_high))
         self._learn_sigma()
         return False
@@ -487,20 +491,30 @@ class CusumDetector(_NormalisedInnovation):
     def _reset_statistics(self) -> None:
         self.g_plus = 0.0
         self.g_minus = 0.0
+        # The samples after which each sum last started from zero.
+        self._zero: list[int] = [-1, -1]
 
     def update(self, k: int, eps: float, phi: ArrayLike, P: ArrayLike | None) -> bool:
         """Process sample k; True when either sum exceeds ``h`` (reset now).
 
         Arguments, return value and errors as :meth:`InnovationDetector.update`.
+        :attr:`onset` is the sample after the alarming sum's last zero.
         """
         z = self._prepare(k, eps, phi, P)
         if z is None:
             return False
+        zero = self._zero
+        if self.g_plus == 0.0:
+            zero[0] = int(k) - 1
+        if self.g_minus == 0.0:
+            zero[1] = int(k) - 1
         self.g_plus = max(0.0, self.g_plus + z - self.nu)
         self.g_minus = max(0.0, self.g_minus - z - self.nu)
         if self.g_plus > self.h:
+            self.onset = zero[0] + 1
             return self._alarm(k, self.g_plus, f"cusum+ > {self.h:g}")
         if self.g_minus > self.h:
+            self.onset = zero[1] + 1
             return self._alarm(k, self.g_minus, f"cusum- > {self.h:g}")
         self._learn_sigma()
         return False

@@ -124,6 +124,11 @@ class RobustCusumDetector:
         self.g_plus = 0.0
         self.g_minus = 0.0
         self.last_alarm: int | None = None
+        #: The first sample of the change the latest alarm found: the sample after
+        #: the alarming sum's last zero (None: no alarm).
+        self.onset: int | None = None
+        # The samples after which each sum last started from zero.
+        self._zero = [-1, -1]
 
     @property
     def scale(self) -> float | None:
@@ -152,11 +157,17 @@ class RobustCusumDetector:
         scale = self.scale
         assert scale is not None  # the window holds >= warmup >= 1 samples
         zc = min(self.clip, max(-self.clip, e / scale))
+        zero = self._zero
+        if self.g_plus == 0.0:
+            zero[0] = int(k) - 1
+        if self.g_minus == 0.0:
+            zero[1] = int(k) - 1
         self.g_plus = max(0.0, self.g_plus + zc - self.nu)
         self.g_minus = max(0.0, self.g_minus - zc - self.nu)
         stat = max(self.g_plus, self.g_minus)
         if stat > self.h:
             reason = "cusum+" if self.g_plus > self.h else "cusum-"
+            self.onset = zero[0 if reason == "cusum+" else 1] + 1
             self.events.append(ResetEvent(int(k), k * self.dt, stat, reason))
             self.last_alarm = int(k)
             self.g_plus = self.g_minus = 0.0
