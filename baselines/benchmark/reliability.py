@@ -136,25 +136,35 @@ def detector_figures(seeds: int, stationary_duration: float) -> dict[str, Any]:
     return out
 
 
-#: Self-tuning presets of :func:`spike_figures`: name -> factory of the controller.
-SPIKE_PRESETS: dict[str, str] = {
-    "self_tuning": "SelfTuningController(env=env)",
-    "self_tuning_robust": "SelfTuningController.preset('robust', env=env)",
-    "self_tuning_rig": "SelfTuningController.preset('rig', env=env)",
-    "self_tuning_spikes": "SelfTuningController.preset('spikes', env=env)",
-    "self_tuning_spikes_ungated": "SelfTuningController.preset('spikes', env=env, "
-    "guards=Guards())",
+#: Self-tuning presets of :func:`spike_figures`: row name -> (the preset, None for
+#: the default, and the parts that replace the preset's).
+SPIKE_PRESETS: dict[str, tuple[str | None, dict[str, Any]]] = {
+    "self_tuning": (None, {}),
+    "self_tuning_robust": ("robust", {}),
+    "self_tuning_mm": ("mm", {}),
+    "self_tuning_mm_reid": ("mm_reid", {}),
+    "self_tuning_rig": ("rig", {}),
+    "self_tuning_spikes": ("spikes", {}),
+    "self_tuning_spikes_ungated": ("spikes", {"guards": Guards()}),
 }
 
 
 def _spike_preset(name: str, env: Any) -> Any:
     from baselines import SelfTuningController
 
-    if name == "self_tuning":
+    preset, parts = SPIKE_PRESETS[name]
+    if preset is None:
         return SelfTuningController(env=env)
-    base, _, ungated = name.removeprefix("self_tuning_").partition("_")
-    extra: dict[str, Any] = {"guards": Guards()} if ungated else {}
-    return SelfTuningController.preset(base, env=env, **extra)
+    return SelfTuningController.preset(preset, env=env, **parts)
+
+
+def _spike_call(name: str) -> str:
+    """The call that builds row ``name``'s controller (its parts are default ones)."""
+    preset, parts = SPIKE_PRESETS[name]
+    if preset is None:
+        return "SelfTuningController(env=env)"
+    extra = "".join(f", {k}={type(v).__name__}()" for k, v in parts.items())
+    return f"SelfTuningController.preset({preset!r}, env=env{extra})"
 
 
 def _spiky_env(duration: float | None) -> Any:
@@ -215,7 +225,7 @@ def spike_figures(
 
 def render_spikes(rows: list[dict[str, Any]]) -> str:
     """The Markdown table of :func:`spike_figures`'s rows."""
-    presets = "; ".join(f"`{k}`: `{v}`" for k, v in SPIKE_PRESETS.items())
+    presets = "; ".join(f"`{k}`: `{_spike_call(k)}`" for k in SPIKE_PRESETS)
     return (
         f"### Spikes with {NOISE * 1e6:.0f} um sensor noise (self-tuning presets)\n"
         f"SensorSpikes() (1 % of samples, +-10 mm) on EHA-v0 with "
