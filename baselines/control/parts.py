@@ -17,8 +17,9 @@ rows. Settings in estimation units are scaled: ``y / y_scale``, ``u / u_scale``.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 from baselines.control.policy import _nonnegative
 from baselines.estimation.change_detection import CusumDetector, InnovationDetector
@@ -125,8 +126,21 @@ class RLS:
         )
 
 
+class _DetectorPart:
+    """A detector part: its settings, checked when made, build fresh detectors."""
+
+    _detector: ClassVar[Callable[..., Any]]
+
+    def __post_init__(self) -> None:
+        self.build(1.0)  # the detector's own checks of the settings
+
+    def build(self, dt: float) -> Any:
+        """A fresh detector of these settings for sampling time ``dt`` [s]."""
+        return self._detector(dt=dt, **asdict(self))
+
+
 @dataclass(frozen=True)
-class Innovation:
+class Innovation(_DetectorPart):
     """The paper's detector: a threshold test on the normalised innovation.
 
     :class:`~baselines.estimation.change_detection.InnovationDetector` with these
@@ -156,16 +170,11 @@ class Innovation:
     sigma_smoothing: float = 0.01
     sigma_clip: float = 3.0
 
-    def __post_init__(self) -> None:
-        self.build(1.0)
-
-    def build(self, dt: float) -> Any:
-        """A fresh detector of these settings for sampling time ``dt`` [s]."""
-        return InnovationDetector(dt=dt, **asdict(self))
+    _detector = InnovationDetector
 
 
 @dataclass(frozen=True)
-class Cusum:
+class Cusum(_DetectorPart):
     """A two-sided CUSUM test on the normalised innovation (single loops only).
 
     :class:`~baselines.estimation.change_detection.CusumDetector` with these
@@ -190,16 +199,11 @@ class Cusum:
     sigma_smoothing: float = 0.01
     sigma_clip: float = 3.0
 
-    def __post_init__(self) -> None:
-        self.build(1.0)
-
-    def build(self, dt: float) -> Any:
-        """A fresh detector of these settings for sampling time ``dt`` [s]."""
-        return CusumDetector(dt=dt, **asdict(self))
+    _detector = CusumDetector
 
 
 @dataclass(frozen=True)
-class RobustCusum:
+class RobustCusum(_DetectorPart):
     """A CUSUM on Huber-clipped, MAD-normalised innovations: it ignores spikes.
 
     :class:`~baselines.estimation.robust_detection.RobustCusumDetector` with these
@@ -226,12 +230,7 @@ class RobustCusum:
     warmup: int = 20
     sigma_floor: float = 2e-3
 
-    def __post_init__(self) -> None:
-        self.build(1.0)
-
-    def build(self, dt: float) -> Any:
-        """A fresh detector of these settings for sampling time ``dt`` [s]."""
-        return RobustCusumDetector(dt=dt, **asdict(self))
+    _detector = RobustCusumDetector
 
 
 #: The detector parts (or None: no detector).
