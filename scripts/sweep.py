@@ -73,7 +73,8 @@ class Args:
     address: str | None = None
     """Ray cluster address for --backend ray (default: a local Ray cluster)"""
     resume: bool = False
-    """keep the rows in OUT/sweep.jsonl and run only the missing jobs"""
+    """keep the rows in OUT/sweep.jsonl and run only the missing jobs (an interrupted
+    run continues from its last evaluation)"""
     quick: bool = False
     """smoke run: PPO, paper scenario, 1 seed, 2048 steps, 2 test episodes"""
     export: str | None = None

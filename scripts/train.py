@@ -10,8 +10,11 @@ OUT/obs_statistics.npz and OUT/vecnormalize.pkl (observation statistics at that
 moment), OUT/metadata.json (algorithm, env, hyperparameters, budget, wall time,
 versions, the validation episodes in full, evaluation history and the exact
 command), and OUT/final/ (the model of the last step, in the same files). Load the
-result with baselines.rl.load_agent(OUT) or baselines.rl.load_agent(OUT/final). The training itself is baselines.rl.training.train;
-this script only maps a command line onto its TrainConfig.
+result with baselines.rl.load_agent(OUT) or baselines.rl.load_agent(OUT/final).
+While it trains, OUT/resume/ holds the state of the last evaluation: the same
+command with --resume (and the same --out) continues an interrupted run from it.
+The training itself is baselines.rl.training.train; this script only maps a
+command line onto its TrainConfig.
 """
 
 from __future__ import annotations
@@ -64,6 +67,9 @@ class Args:
     """torch CPU threads (1 is fastest for these tiny networks)"""
     verbose: int = 0
     """SB3 verbosity (0: quiet, 1: training statistics)"""
+    resume: bool = False
+    """continue an interrupted run of the same arguments in OUT from its last
+    evaluation (OUT/resume/); without it, the run starts afresh"""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -95,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
         config,
         command="python scripts/train.py " + shlex.join(argv_used),
         log=None if quiet else lambda line: print(line, flush=True),
+        resume=args.resume,
     )
     m = result.metadata
     print(

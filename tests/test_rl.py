@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -70,6 +71,7 @@ METADATA_SCHEMA: dict[str, type | tuple[type, ...]] = {
     "hyperparameters": dict,
     "reward": str,
     "wall_time_s": (int, float),
+    "resumed_at": list,
     "command": str,
     "git": dict,
     "created": str,
@@ -693,6 +695,59 @@ def test_train_library_function(tmp_path: Path) -> None:
     assert [e["timesteps"] for e in meta["evaluations"]] == [128, 256]
     assert len(lines) == 2 and "eval cost" in lines[0]
     assert result.best_cost == min(e["mean_cost"] for e in meta["evaluations"])
+
+
+class _Interrupt(Exception):
+    pass
+
+
+@pytest.mark.parametrize("algo", ["ppo", "td3"])
+def test_an_interrupted_training_continues_from_its_last_evaluation(
+    tmp_path: Path, algo: str
+) -> None:
+    from stable_baselines3 import PPO, TD3
+
+    from baselines.rl.training import RESUME_DIR, TrainConfig, train
+
+    config = TrainConfig(algo=algo, out=tmp_path / "run", timesteps=384, seed=3,
+                         env_kwargs=TINY_ENV, hyperparameters=TINY_HPARAMS[algo],
+                         eval_freq=128, eval_episodes=1)  # fmt: skip
+    lines: list[str] = []
+
+    def stop_at_the_second(line: str) -> None:
+        lines.append(line)
+        if len(lines) == 2:
+            raise _Interrupt
+
+    with pytest.raises(_Interrupt):
+        train(config, log=stop_at_the_second)
+    state_dir = tmp_path / "run" / RESUME_DIR
+    state = json.loads((state_dir / "state.json").read_text())
+    assert state["num_timesteps"] == 256
+    # The saved model carries its step count, and TD3 its transitions: 255, as SB3
+    # stores a step's transition after calling the callback on it.
+    saved = {"ppo": PPO, "td3": TD3}[algo].load(state_dir / "model.zip")
+    assert saved.num_timesteps == 256
+    if algo == "td3":
+        saved.load_replay_buffer(state_dir / "replay_buffer.pkl")
+        assert saved.replay_buffer.size() == 255
+
+    meta = train(config, resume=True).metadata
+    assert meta["resumed_at"] == [256]
+    assert meta["evaluations"][:2] == state["history"]
+    assert [e["timesteps"] for e in meta["evaluations"]][:2] == [128, 256]
+    assert meta["trained_timesteps"] >= 384
+    assert meta["best_eval_cost_mean"] == min(
+        e["mean_cost"] for e in meta["evaluations"]
+    )
+    assert not state_dir.exists()  # removed when the run is done
+
+    # Another config does not continue this run's state: it starts afresh.
+    with pytest.raises(_Interrupt):
+        lines.clear()
+        train(config, log=stop_at_the_second)
+    other = dataclasses.replace(config, seed=4)
+    assert train(other, resume=True).metadata["resumed_at"] == []
 
 
 @pytest.mark.parametrize(

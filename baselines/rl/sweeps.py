@@ -19,6 +19,7 @@ Importing this module does not import torch (the jobs do, in their workers).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import math
@@ -216,7 +217,7 @@ def evaluate(
     return costs
 
 
-def _train_and_evaluate(job: TrainJob) -> dict[str, Any]:
+def _train_and_evaluate(job: TrainJob, resume: bool) -> dict[str, Any]:
     import numpy as np
 
     from baselines.common.scenarios import SCENARIOS
@@ -236,8 +237,9 @@ def _train_and_evaluate(job: TrainJob) -> dict[str, Any]:
         eval_freq=job.eval_freq,
         eval_episodes=job.val_episodes,
     )
-    with (ckpt / "train.log").open("w") as f:
-        meta = train(config, log=lambda line: print(line, file=f, flush=True)).metadata
+    with (ckpt / "train.log").open("a" if resume else "w") as f:
+        log = functools.partial(print, file=f, flush=True)
+        meta = train(config, log=log, resume=resume).metadata
     costs = evaluate(ckpt, job.scenario, job.test_episodes)
     final = evaluate(ckpt / FINAL_DIR, job.scenario, job.test_episodes)
     return {
@@ -269,15 +271,17 @@ def _empty_row(job: TrainJob) -> dict[str, Any]:
     return row | {"error": None}
 
 
-def run_train_job(job: TrainJob) -> dict[str, Any]:
+def run_train_job(job: TrainJob, resume: bool = False) -> dict[str, Any]:
     """Train one run, evaluate it; never raises (an error row instead).
 
-    The evaluation log of the training goes to ``CHECKPOINT/train.log``.
+    The evaluation log of the training goes to ``CHECKPOINT/train.log``. With
+    ``resume``, an interrupted run continues from its last evaluation
+    (:func:`baselines.rl.training.train`).
     """
     t0 = time.perf_counter()
     row = _empty_row(job)
     try:
-        row.update(_train_and_evaluate(job))
+        row.update(_train_and_evaluate(job, resume))
     except Exception as e:  # reported in the row, the other jobs go on
         row["error"] = f"{type(e).__name__}: {e}\n{traceback.format_exc(limit=8)}"
     row["wall_time"] = time.perf_counter() - t0
@@ -538,7 +542,8 @@ def run_sweep(
     """Run ``jobs`` (skipping the finished ones of ``OUT/sweep.jsonl`` if ``resume``).
 
     Each finished job's row is appended to ``OUT/sweep.jsonl`` at once, so an
-    interrupted sweep (``KeyboardInterrupt`` propagates) resumes where it stopped.
+    interrupted sweep (``KeyboardInterrupt`` propagates) resumes where it stopped,
+    its interrupted runs from their last evaluation.
 
     Parameters
     ----------
@@ -549,7 +554,8 @@ def run_sweep(
     backend, workers, address
         As :func:`baselines.common.backends.run`.
     resume : bool
-        Keep the finished rows of the log and run only the missing jobs.
+        Keep the finished rows of the log and run only the missing jobs; continue
+        an interrupted run from its last evaluation.
     echo : callable, optional
         Receives one progress line per finished job (and one at the start).
 
@@ -569,7 +575,8 @@ def run_sweep(
     say(f"{len(jobs)} jobs ({len(jobs) - len(todo)} already done), backend {backend}")
     results = dict(done)
     with log.open("a") as f:
-        stream = run(todo, run_train_job, backend=backend, workers=workers,
+        job_fn = functools.partial(run_train_job, resume=resume)
+        stream = run(todo, job_fn, backend=backend, workers=workers,
                      address=address)  # fmt: skip
         for i, (job, res) in enumerate(stream, 1):
             row = failure_row(job, str(res)) if isinstance(res, JobFailure) else res

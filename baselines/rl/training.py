@@ -26,6 +26,7 @@ from __future__ import annotations
 import datetime as _dt
 import json
 import shlex
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -37,6 +38,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from baselines.cli import atomic_write_json, git_commit
 from baselines.evaluation import rollout
@@ -44,6 +46,7 @@ from baselines.rl.agent import Agent
 from baselines.rl.checkpoints import METADATA_NAME, save_agent
 from baselines.rl.episodes import Episode, validation_episodes
 from baselines.rl.factories import (
+    algo_class,
     build_algo_kwargs,
     check_env_id,
     make_env,
@@ -61,11 +64,15 @@ from baselines.rl.hyperparameters import (
 
 #: Sub-folder of a run's checkpoint folder holding the model of the last step.
 FINAL_DIR = "final"
+#: Sub-folder of a run's checkpoint folder holding the state of its last evaluation,
+#: from which ``train(..., resume=True)`` continues an interrupted run.
+RESUME_DIR = "resume"
 #: The env's action space, for checking hyperparameters without an env.
 _ACTION_SPACE = gym.spaces.Box(-1.0, 1.0, (1,))
 
 __all__ = [
     "FINAL_DIR",
+    "RESUME_DIR",
     "SeedEvalCallback",
     "TrainConfig",
     "TrainResult",
@@ -260,6 +267,8 @@ class SeedEvalCallback(BaseCallback):
         Called with the model and its VecNormalize (or None) on every new best.
     log : callable, optional
         Receives one line per evaluation.
+    on_evaluation : callable, optional
+        Called with the model after every evaluation (after ``on_best``).
     """
 
     def __init__(
@@ -269,12 +278,13 @@ class SeedEvalCallback(BaseCallback):
         eval_freq: int,
         on_best: Callable[[BaseAlgorithm, Any], None],
         log: Callable[[str], None] | None = None,
+        on_evaluation: Callable[[BaseAlgorithm], None] | None = None,
     ) -> None:
         super().__init__()
         self.episodes = list(episodes)
         self.seeds = [e.seed for e in self.episodes]
         self.eval_env, self.eval_freq = eval_env, eval_freq
-        self.on_best, self.log = on_best, log
+        self.on_best, self.log, self.on_evaluation = on_best, log, on_evaluation
         self.history: list[dict[str, Any]] = []
         self.best: dict[str, Any] = {}
         self.last = 0
@@ -300,10 +310,12 @@ class SeedEvalCallback(BaseCallback):
         if improved:
             self.best = {"timesteps": n, "mean_cost": mean, "std_cost": std}
             self.on_best(self.model, vecnorm)
+        self.last = n
+        if self.on_evaluation is not None:
+            self.on_evaluation(self.model)
         if self.log is not None:
             mark = " (best)" if improved else ""
             self.log(f"[{n:>8d} steps] eval cost {mean:10.2f} +- {std:8.2f}{mark}")
-        self.last = n
 
     def _on_step(self) -> bool:
         if self.num_timesteps - self.last >= self.eval_freq:
@@ -378,11 +390,78 @@ def _git() -> dict[str, Any]:
     return {"commit": commit.removesuffix("-dirty"), "dirty": commit.endswith("-dirty")}
 
 
+def _fingerprint(config: TrainConfig, hp: dict[str, Any]) -> dict[str, Any]:
+    """What a resumed run must share with the interrupted one (JSON values)."""
+    return json.loads(json.dumps({
+        "algo": config.algo, "env_id": config.env_id, "env_kwargs": config.env_kwargs,
+        "timesteps": config.resolved_timesteps(), "seed": config.seed,
+        "hyperparameters": hp, "eval_freq": config.resolved_eval_freq(),
+        "validation_episodes": [e.as_dict() for e in config.validation_episodes()],
+    }, default=str))  # fmt: skip
+
+
+def _save_state(model: BaseAlgorithm, out: Path, state: dict[str, Any]) -> None:
+    """Write ``OUT/resume/``: the model, its replay buffer, statistics and ``state``."""
+    tmp = out / (RESUME_DIR + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    model.save(tmp / "model.zip")
+    if getattr(model, "replay_buffer", None) is not None:
+        model.save_replay_buffer(tmp / "replay_buffer.pkl")
+    vecnorm = model.get_vec_normalize_env()
+    if vecnorm is not None:
+        vecnorm.save(str(tmp / "vecnormalize.pkl"))
+    atomic_write_json(tmp / "state.json", state, indent=1)
+    shutil.rmtree(out / RESUME_DIR, ignore_errors=True)
+    tmp.rename(out / RESUME_DIR)
+
+
+def _saved_state(out: Path, fingerprint: dict[str, Any]) -> dict[str, Any] | None:
+    """The state of ``OUT/resume/`` if it continues this run, else None.
+
+    The state must have the same fingerprint, and its best evaluation must be the
+    one of the saved best model (an interruption between the two writes loses it).
+    """
+    try:
+        state = json.loads((out / RESUME_DIR / "state.json").read_text())
+        saved = json.loads((out / METADATA_NAME).read_text())
+    except (OSError, ValueError):
+        return None
+    if state.get("fingerprint") != fingerprint:
+        return None
+    if saved.get("best_timesteps") != state["best"].get("timesteps"):
+        return None
+    return state
+
+
+def _continue(config: TrainConfig, env: VecEnv, state: dict[str, Any]) -> BaseAlgorithm:
+    """The model of ``OUT/resume/`` on ``env``, its statistics and replay buffer.
+
+    The random generators are seeded with ``seed + steps done`` (the continued run
+    is reproducible, but not the uninterrupted one).
+    """
+    folder = Path(config.out) / RESUME_DIR
+    if isinstance(env, VecNormalize):
+        env = VecNormalize.load(str(folder / "vecnormalize.pkl"), env.venv)
+    model = algo_class(config.algo).load(
+        folder / "model.zip",
+        env=env,
+        device="cpu",
+        tensorboard_log=config.tensorboard_log,
+        verbose=config.verbose,
+    )
+    if (folder / "replay_buffer.pkl").exists():
+        model.load_replay_buffer(folder / "replay_buffer.pkl")
+    model.set_random_seed(config.seed + int(state["num_timesteps"]))
+    return model
+
+
 def train(
     config: TrainConfig,
     *,
     command: str | None = None,
     log: Callable[[str], None] | None = None,
+    resume: bool = False,
 ) -> TrainResult:
     """Train ``config``; write the selected and the final checkpoint and the metadata.
 
@@ -390,7 +469,9 @@ def train(
     ``obs_statistics.npz``, ``vecnormalize.pkl``: the model of the lowest mean
     validation cost) and ``metadata.json``; ``OUT/final/`` the model of the last
     step in the same files (:func:`~baselines.rl.checkpoints.load_agent` reads
-    both folders; its ``metadata.json`` says ``"checkpoint": "final"``).
+    both folders; its ``metadata.json`` says ``"checkpoint": "final"``). While it
+    trains, ``OUT/resume/`` holds the state of the last evaluation (the model with
+    its optimiser, replay buffer and statistics); it is removed at the end.
 
     Parameters
     ----------
@@ -400,6 +481,10 @@ def train(
         Recorded as the metadata's ``command`` (default :func:`train_command`).
     log : callable, optional
         Receives one line per evaluation (e.g. ``print``).
+    resume : bool
+        Continue an interrupted run of the same config from ``OUT/resume/`` (its
+        evaluations so far are kept; the metadata's ``resumed_at`` lists the steps
+        it continued from). Without a matching state the run starts afresh.
 
     Returns
     -------
@@ -424,16 +509,25 @@ def train(
         gamma=float(hp.get("gamma", DEFAULT_GAMMA)),
         **config.env_kwargs,
     )
-    model = make_model(
-        config.algo,
-        env,
-        seed=config.seed,
-        hyperparameters=hp,
-        tensorboard_log=config.tensorboard_log,
-        verbose=config.verbose,
-    )
-    started = time.perf_counter()
+    fingerprint = _fingerprint(config, hp)
+    state = _saved_state(out, fingerprint) if resume else None
+    if state is None:
+        shutil.rmtree(out / RESUME_DIR, ignore_errors=True)
+        model = make_model(
+            config.algo,
+            env,
+            seed=config.seed,
+            hyperparameters=hp,
+            tensorboard_log=config.tensorboard_log,
+            verbose=config.verbose,
+        )
+    else:
+        model = _continue(config, env, state)
+        env = model.get_env()
+    resumed_at = [] if state is None else state["resumed_at"] + [state["num_timesteps"]]
+    started = time.perf_counter() - (0.0 if state is None else state["wall_time_s"])
     extra = {"command": command or train_command(config), "git": _git()}
+    extra["resumed_at"] = resumed_at
 
     def stamp(status: str) -> dict[str, Any]:
         return {
@@ -446,15 +540,30 @@ def train(
         meta = _metadata(config, hp, callback, m, extra) | stamp("training")
         save_agent(m, vecnorm, out, meta)
 
+    def on_evaluation(m: BaseAlgorithm) -> None:
+        _save_state(m, out, {
+            "fingerprint": fingerprint, "num_timesteps": int(m.num_timesteps),
+            "history": callback.history, "best": callback.best,
+            "resumed_at": resumed_at,
+            "wall_time_s": round(time.perf_counter() - started, 2),
+        })  # fmt: skip
+
     callback = SeedEvalCallback(
         eval_env,
         config.validation_episodes(),
         config.resolved_eval_freq(),
         on_best,
         log,
+        on_evaluation,
     )
+    if state is not None:
+        callback.history, callback.best = state["history"], state["best"]
+        callback.last = int(state["num_timesteps"])
     model.learn(
-        config.resolved_timesteps(), callback=callback, progress_bar=config.progress_bar
+        config.resolved_timesteps() - model.num_timesteps,
+        callback=callback,
+        progress_bar=config.progress_bar,
+        reset_num_timesteps=state is None,
     )
     # The model of the last step (after the last update, which follows the last
     # periodic evaluation), whatever its validation cost: the final checkpoint,
@@ -468,6 +577,7 @@ def train(
     saved = json.loads((out / METADATA_NAME).read_text())
     saved.update(final_meta)
     atomic_write_json(out / METADATA_NAME, saved, indent=2)
+    shutil.rmtree(out / RESUME_DIR, ignore_errors=True)
     env.close()
     eval_env.close()
     return TrainResult(out, saved)
