@@ -38,6 +38,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from baselines.cli import atomic_write_json, git_commit
@@ -406,7 +407,7 @@ def _save_state(model: BaseAlgorithm, out: Path, state: dict[str, Any]) -> None:
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     model.save(tmp / "model.zip")
-    if getattr(model, "replay_buffer", None) is not None:
+    if isinstance(model, OffPolicyAlgorithm):
         model.save_replay_buffer(tmp / "replay_buffer.pkl")
     vecnorm = model.get_vec_normalize_env()
     if vecnorm is not None:
@@ -450,7 +451,7 @@ def _continue(config: TrainConfig, env: VecEnv, state: dict[str, Any]) -> BaseAl
         tensorboard_log=config.tensorboard_log,
         verbose=config.verbose,
     )
-    if (folder / "replay_buffer.pkl").exists():
+    if isinstance(model, OffPolicyAlgorithm):
         model.load_replay_buffer(folder / "replay_buffer.pkl")
     model.set_random_seed(config.seed + int(state["num_timesteps"]))
     return model
@@ -522,8 +523,7 @@ def train(
             verbose=config.verbose,
         )
     else:
-        model = _continue(config, env, state)
-        env = model.get_env()
+        model = _continue(config, env, state)  # on env's envs: closed with it
     resumed_at = [] if state is None else state["resumed_at"] + [state["num_timesteps"]]
     started = time.perf_counter() - (0.0 if state is None else state["wall_time_s"])
     extra = {"command": command or train_command(config), "git": _git()}
