@@ -22,6 +22,11 @@ from baselines.control.self_tuning import (
     BatchedSelfTuningController,
     SelfTuningController,
 )
+from baselines.control.supervision import Supervisor
+from baselines.estimation.change_detection import (
+    BatchedInnovationDetector,
+    InnovationDetector,
+)
 from baselines.estimation.robust_detection import (
     BatchedRobustCusumDetector,
     RobustCusumDetector,
@@ -109,7 +114,7 @@ def test_physical_plant_episodes():
     assert _n_switches(singles) >= 1
 
 
-@pytest.mark.parametrize("name", ["mm", "rig_fast_mm"])
+@pytest.mark.parametrize("name", ["mm", "rig_fast_mm", "mm_reid"])
 def test_one_loop_with_multiple_models_equals_single(name):
     """The candidates alone: held model, trust test and switch back on columns."""
     envs = [gym.make("EHA-Random-v0").unwrapped for _ in range(4)]
@@ -142,9 +147,7 @@ def test_single_controller_predicts_a_batch_through_the_vectorised_twin():
     assert twin.active.tolist() == [0, 0, 0] and twin.switches == [[], [], []]
 
 
-@pytest.mark.parametrize(
-    "kw", [{}, {"sigma_floor": 2e-3}, {"window": 7, "warmup": 3}]
-)
+@pytest.mark.parametrize("kw", [{}, {"sigma_floor": 2e-3}, {"window": 7, "warmup": 3}])
 def test_batched_robust_cusum_equals_single_detectors(kw):
     """Outliers, mean shifts, alternating-sign changes, a reset of two rows."""
     rng = np.random.default_rng(2)
@@ -186,3 +189,36 @@ def test_batched_robust_cusum_bad_input():
         BatchedRobustCusumDetector(0)
     with pytest.raises(ValueError, match="window must be an integer >= 3"):
         BatchedRobustCusumDetector(2, window=2)
+
+
+def test_batched_innovation_onsets_equal_single_detectors():
+    """The estimated change time of every alarm, threshold and n-of-m window alike."""
+    rng = np.random.default_rng(3)
+    N, n = 16, 1500
+    e = rng.standard_normal((n, N)) * rng.uniform(0.1, 2.0, N)
+    for i in range(N):
+        e[200 + 60 * i :, i] *= 3.2  # the window's changes (3 of 10 above 3 sigma)
+        e[900 + 30 * i :, i] *= 3.0
+        e[rng.integers(0, n, 10), i] += 50.0  # the threshold's
+    batch = BatchedInnovationDetector(N)
+    singles = [InnovationDetector() for _ in range(N)]
+    got, want = [], []
+    for k in range(n):
+        rows = rng.random(N) < 0.9
+        fired = batch.update(np.full(N, k), e[k], rows)
+        got += [(i, k, int(batch.onset[i])) for i in np.flatnonzero(fired)]
+        for i in range(N):
+            if rows[i] and singles[i].update(k, e[k, i], np.zeros(0), None):
+                want.append((i, k, singles[i].onset))
+    assert got == want
+    assert sum(k != onset for _, k, onset in got) >= 8  # window alarms among them
+
+
+def test_supervisor_over_a_re_identifying_member_equals_single():
+    """mm_reid (buffer replays from the onset) beside rig_fast_mm, noisy episodes."""
+    episodes = [draw_episode("noise", s) for s in (1004, 1005, 1006, 1007)]
+    envs = [make_env(e) for e in episodes]
+    sup = Supervisor(candidates=("mm_reid", "rig_fast_mm"))
+    singles, _ = _lockstep(envs, [e.seed for e in episodes], supervisor=sup)
+    onsets = [c.candidates[0].detector.onset for c in singles]
+    assert all(o is not None for o in onsets), onsets

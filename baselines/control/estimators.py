@@ -184,6 +184,19 @@ class _BatchedControllerRLS(DeferredStateMixin, BatchedRecursiveLeastSquares):
         tc = self._columns()[1]
         return tc.copy() if idx is None else tc[:, idx]
 
+    def restart(
+        self,
+        row: int,
+        covariance: float,
+        theta: list[float],
+        samples: list[tuple[list[float], float]],
+    ) -> None:
+        """:meth:`_ControllerRLS.restart` of one row."""
+        th, P = replay6(theta, covariance, float(self._lambda[row]), samples)
+        Pc, tc = self._columns()
+        Pc[:, row] = P
+        tc[:, row] = th
+
     def step(self, phi: _F64, y: _F64, rows: _Bool) -> tuple[_F64, _F64]:
         """Process one sample of the selected rows; return ``(eps, xi)`` over all rows.
 

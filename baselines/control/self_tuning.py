@@ -64,7 +64,7 @@ from baselines.estimation.change_detection import (
     ResetEvent,
 )
 from baselines.estimation.outliers import OutlierFilter
-from baselines.estimation.reidentify import SampleBuffer
+from baselines.estimation.reidentify import BatchedSampleBuffer, SampleBuffer
 from baselines.estimation.robust_detection import BatchedRobustCusumDetector
 from eha_gym.core.models import ARXModel
 
@@ -556,7 +556,8 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
     ValueError
         For any argument the single controller rejects and, for one loop, the
         parts the kernel has not (the detector ``Cusum`` or another, the guards'
-        ``outlier_gate``, the estimator's ``reidentify``), naming the part.
+        ``outlier_gate``, the estimator's ``reidentify`` with a detector other than
+        ``Innovation``), naming the part.
 
     Notes
     -----
@@ -583,11 +584,11 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
                 "BatchedSelfTuningController runs the detector Innovation, "
                 f"RobustCusum or None; got detector={detector!r}"
             )
-        if est.reidentify is not None:
+        if est.reidentify is not None and type(detector) is not Innovation:
             raise ValueError(
-                f"BatchedSelfTuningController does not support reidentify="
-                f"{est.reidentify!r} (only None) in estimator; use "
-                "SelfTuningController, one per env"
+                f"BatchedSelfTuningController re-identifies (reidentify="
+                f"{est.reidentify!r}) with the detector Innovation only; got "
+                f"detector={detector!r}: use SelfTuningController, one per env"
             )
         gate = parts["guards"].outlier_gate
         if gate is not None:
@@ -610,6 +611,9 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
             max_trace=proto.rls.max_trace,
             error_clip=est.error_clip,
         )
+        self._buffer = None
+        if est.reidentify is not None:
+            self._buffer = BatchedSampleBuffer(N, est.reidentify)
         self.detector: Any = None
         if detector is not None:
             cls = (
@@ -685,6 +689,8 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
             self._switching.reset(rows)
             return
         self.rls.reset(mask=rows, theta=self.initial_estimate_scaled)
+        if self._buffer is not None:
+            self._buffer.clear(rows)
         if self.detector is not None:
             self.detector.reset(rows)
         if self.change_error_clip is not None:
@@ -735,13 +741,20 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
         fire = np.zeros(self.n_envs, dtype=bool)
         if rows.any():
             y0 = y[0] / ys
+            buffer = self._buffer
+            if buffer is not None:
+                buffer.append(rows, self._k, phi, y0, self.rls.estimate_columns())
             eps, xi = self.rls.step(phi, y0, rows)
             if self.detector is not None:
                 if not (np.isfinite(xi[rows]).all() and (xi[rows] > -1.0).all()):
                     raise ValueError(f"phi' P phi must be finite and > -1, got {xi}")
                 fire = self.detector.update(self._k, eps / np.sqrt(1.0 + xi), rows)
-                if fire.any():
+                if fire.any() and buffer is None:
                     self.rls.reset(mask=fire, covariance=self.reset_covariance)
+                elif fire.any():  # the samples from the estimated change time on
+                    for i in np.flatnonzero(fire).tolist():
+                        since = buffer.since(i, int(self.detector.onset[i]))
+                        self.rls.restart(i, self.reset_covariance, *since)
                 if self.change_error_clip is not None:
                     self._update_clips(fire, rows)
             redo = rows

@@ -567,6 +567,8 @@ class BatchedInnovationDetector:
         self._sigma2 = np.full(N, np.nan)
         #: (row, k, time, statistic, reason) of every alarm since the row's reset.
         self.events: list[tuple[int, int, float, float, str]] = []
+        #: Each row's estimated change time at its last alarm (as the single's).
+        self.onset = np.zeros(N, dtype=np.int64)
         self.reset()
 
     def reset(self, mask: ArrayLike | None = None) -> None:
@@ -640,6 +642,12 @@ class BatchedInnovationDetector:
             )
         if fire.any():  # hold-off from now, window cleared, events
             f = np.flatnonzero(fire)
+            self.onset[f] = k[f]
+            for i in np.flatnonzero(win).tolist():  # the window's first high sample
+                n = int(self._len[i])
+                order = (self._pos[i] - n + np.arange(n)) % max(cfg.window, 1)
+                first = int(np.argmax(self._recent[i, order]))
+                self.onset[i] = int(k[i]) - n + 1 + first
             n_high = self._n_high[f].tolist()
             self._last_alarm[f] = k[f]
             self._clear_window(f)

@@ -18,10 +18,13 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from typing import Any
+
+import numpy as np
 
 from baselines.estimation.rls6 import rls_step6
 
-__all__ = ["SampleBuffer", "replay6"]
+__all__ = ["BatchedSampleBuffer", "SampleBuffer", "replay6"]
 
 
 class SampleBuffer:
@@ -61,6 +64,56 @@ class SampleBuffer:
         if not kept:
             raise ValueError(f"no sample kept from k0={k0!r} on")
         return kept[0][3], [(phi, y) for _, phi, y, _ in kept]
+
+
+class BatchedSampleBuffer:
+    """:class:`SampleBuffer` for N rows: the last `length` samples of each row.
+
+    Parameters
+    ----------
+    n_envs : int
+        Number of rows N.
+    length : int
+        Samples kept per row (>= 1).
+    """
+
+    def __init__(self, n_envs: int, length: int) -> None:
+        self.length = L = SampleBuffer(length).length
+        self._k = np.zeros((n_envs, L), dtype=np.int64)
+        self._phi = np.zeros((n_envs, L, 6))
+        self._y = np.zeros((n_envs, L))
+        self._theta = np.zeros((n_envs, L, 6))
+        self._len = np.zeros(n_envs, dtype=np.int64)
+        self._pos = np.zeros(n_envs, dtype=np.int64)  # where the next sample goes
+
+    def clear(self, rows: Any) -> None:
+        """Forget every sample of ``rows`` (a boolean mask)."""
+        self._len[rows] = 0
+        self._pos[rows] = 0
+
+    def append(self, rows: Any, k: Any, phi: Any, y: Any, theta: Any) -> None:
+        """Keep sample ``k`` of ``rows``: ``phi``, ``theta`` (6, N), ``y`` (N,)."""
+        idx = np.flatnonzero(rows)
+        pos = self._pos[idx]
+        self._k[idx, pos] = k[idx]
+        self._phi[idx, pos] = phi[:, idx].T
+        self._y[idx, pos] = y[idx]
+        self._theta[idx, pos] = theta[:, idx].T
+        self._pos[idx] = (pos + 1) % self.length
+        self._len[idx] = np.minimum(self._len[idx] + 1, self.length)
+
+    def since(
+        self, row: int, k0: int
+    ) -> tuple[list[float], list[tuple[list[float], float]]]:
+        """:meth:`SampleBuffer.since` of one row."""
+        n = int(self._len[row])
+        order = (self._pos[row] - n + np.arange(n)) % self.length  # oldest first
+        kept = order[self._k[row, order] >= k0]
+        if not kept.size:
+            raise ValueError(f"no sample kept from k0={k0!r} on")
+        phi, y = self._phi[row], self._y[row]
+        samples = [(phi[j].tolist(), float(y[j])) for j in kept.tolist()]
+        return self._theta[row, kept[0]].tolist(), samples
 
 
 def replay6(
