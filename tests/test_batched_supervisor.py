@@ -1,7 +1,8 @@
 """The default SelfTuningController batched: rows equal to single controllers, to the bit.
 
 Every comparison steps N single-episode ``SelfTuningController()`` (the supervisor
-over ``mm`` and ``rig_fast_mm``) on their own envs and feeds the batched twin the
+over ``triggered_reid`` and ``triggered``, or one that switches more often, over
+``mm`` and ``rig_fast_mm``) on their own envs and feeds the batched twin the
 same observations: each row's commands, covariance resets, supervisor switches,
 held-model switches, estimates and failed re-designs must be equal to the single
 controller's exactly (the batched rows run the single controller's floating-point
@@ -70,6 +71,10 @@ def _assert_same_state(singles, batch):
     assert sorted((i, e.k, e.reason) for i, e in batch.design_events) == want_design
 
 
+#: A supervisor that switches often on noisy episodes (both ways).
+SWITCHING = Supervisor(candidates=("mm", "rig_fast_mm"))
+
+
 def _n_switches(singles):
     return sum(len(c.switches) for c in singles)
 
@@ -90,7 +95,7 @@ def test_noisy_episodes_where_the_supervisor_switches():
     """The stress suite's noise family (50 um sensor noise): both ways switched."""
     episodes = [draw_episode("noise", s) for s in (1004, 1005, 1006, 1007)]
     envs = [make_env(e) for e in episodes]
-    singles, _ = _lockstep(envs, [e.seed for e in episodes])
+    singles, _ = _lockstep(envs, [e.seed for e in episodes], supervisor=SWITCHING)
     assert _n_switches(singles) >= 5, [c.switches for c in singles]
     assert {k for c in singles for _, k in c.switches} == {0, 1}
 
@@ -103,15 +108,17 @@ def test_stress_arx_families_where_the_supervisor_switches():
         for n, f in enumerate(("at_step", "two_changes", "three_changes", "random"))
     ]
     episodes = [draw_episode(f, s) for f, s in fams]
-    singles, _ = _lockstep([make_env(e) for e in episodes], [e.seed for e in episodes])
+    envs = [make_env(e) for e in episodes]
+    singles, _ = _lockstep(envs, [e.seed for e in episodes], supervisor=SWITCHING)
     assert _n_switches(singles) >= 4
 
 
 def test_physical_plant_episodes():
     """EHA-Physical-v1 seeds 0 and 1 (the nonlinear rig; seed 1 switches at 561)."""
     envs = [gym.make("EHA-Physical-v1").unwrapped for _ in range(2)]
-    singles, _ = _lockstep(envs, [0, 1])
+    singles, _ = _lockstep(envs, [0, 1], supervisor=SWITCHING)
     assert _n_switches(singles) >= 1
+    _lockstep(envs, [0, 1])  # the default
 
 
 @pytest.mark.parametrize("name", ["mm", "rig_fast_mm", "mm_reid"])

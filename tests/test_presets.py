@@ -2,6 +2,7 @@
 
 import dataclasses
 
+import numpy as np
 import pytest
 
 from baselines.benchmark.stress import EXTRA_CONTROLLERS
@@ -49,12 +50,29 @@ def test_the_trace_bound_is_the_larger_initial_or_reset_trace():
     assert SelfTuningController(estimator=small_reset).rls.max_trace == 60.0
 
 
-def test_the_default_supervisor_runs_mm_and_rig_fast_mm():
-    assert DEFAULT_SUPERVISOR.candidates == ("mm", "rig_fast_mm")
-    mm, rig_fast_mm = DEFAULT_SUPERVISOR.loops()
-    assert mm["guards"].multiple_models == MultipleModels()
-    assert isinstance(mm["detector"], Innovation)
-    assert rig_fast_mm["estimator"] == RLS(covariance=100.0, forgetting=0.98)
+def test_the_default_supervisor_runs_the_triggered_loops():
+    assert DEFAULT_SUPERVISOR.candidates == ("triggered_reid", "triggered")
+    reid, triggered = DEFAULT_SUPERVISOR.loops()
+    for loop in (reid, triggered):
+        assert loop["guards"].multiple_models == MultipleModels()
+        assert isinstance(loop["detector"], Innovation)
+        assert loop["estimator"].forgetting == 1.0
+    assert reid["estimator"].reidentify == 30
+    assert triggered["estimator"].reidentify is None
+
+
+def test_a_triggered_loop_holds_its_initial_model_until_a_detected_change():
+    """P0 = 1e-12 I, no forgetting: no change detected, the estimate stays put."""
+    import gymnasium as gym
+
+    from baselines import rollout
+
+    env = gym.make("EHA-v0", change_time=None)
+    ctrl = SelfTuningController.preset("triggered", env=env)
+    start = ctrl.theta.copy()
+    traj = rollout(env, ctrl, seed=0)
+    assert len(traj.reset_times) == 0
+    np.testing.assert_allclose(ctrl.theta, start, rtol=0, atol=1e-9)
 
 
 def test_the_stress_suite_runs_every_preset_by_name():

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from baselines.benchmark.stress import draw_episode, make_env
-from baselines.control.parts import RLS, Cusum, Innovation
+from baselines.control.parts import RLS, Cusum, Innovation, RobustCusum
 from baselines.control.presets import PRESETS
 from baselines.control.self_tuning import (
     BatchedSelfTuningController,
@@ -156,6 +156,7 @@ def test_reidentify_is_checked():
         RLS(reidentify=0)
 
 
-def test_batched_refuses_reidentify():
-    with pytest.raises(ValueError, match="reidentify=30"):
-        BatchedSelfTuningController(2, **PRESETS["mm_reid"], supervisor=None)
+def test_batched_re_identifies_with_the_innovation_detector_only():
+    parts = PRESETS["mm_reid"] | {"detector": RobustCusum()}
+    with pytest.raises(ValueError, match=r"reidentify=30\) with the detector Innovat"):
+        BatchedSelfTuningController(2, **parts, supervisor=None)

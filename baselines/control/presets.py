@@ -7,18 +7,19 @@ controller's default). ``SelfTuningController.preset(name, model, **overrides)``
 builds one, a :class:`~baselines.control.supervision.Supervisor` takes names as
 candidates, and the stress suite runs each as ``self_tuning_<name>``
 (``scripts/stress.py``). What each costs on which family is measured in
-docs/STRESS.md. ``SelfTuningController()`` runs a supervisor over ``mm`` and
-``rig_fast_mm`` (:data:`~baselines.control.supervision.DEFAULT_SUPERVISOR`).
+docs/STRESS.md. ``SelfTuningController()`` runs a supervisor over ``triggered_reid``
+and ``triggered`` (:data:`~baselines.control.supervision.DEFAULT_SUPERVISOR`).
 
 >>> sorted(PRESETS)  # doctest: +NORMALIZE_WHITESPACE
 ['mm', 'mm_reid', 'paper', 'rig', 'rig_fast', 'rig_fast_mm', 'rig_mm', 'robust',
- 'spikes']
+ 'spikes', 'triggered', 'triggered_reid']
 >>> preset("rig") == {"detector": RobustCusum()}
 True
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 from baselines.control.parts import RLS, Guards, Innovation, MultipleModels, RobustCusum
@@ -29,6 +30,11 @@ __all__ = ["PRESETS", "preset"]
 _ROBUST = RLS(reset_covariance=100.0, error_clip=1.0)
 _RIG_FAST = RLS(covariance=100.0, forgetting=0.98)
 _MM = Guards(multiple_models=MultipleModels())
+# P0 = 1e-12 I and no forgetting: the estimate holds the initial model until a
+# detected change resets the covariance.
+_TRIGGERED = RLS(
+    covariance=1e-12, forgetting=1.0, reset_covariance=100.0, error_clip=1.0
+)
 
 #: name -> the parts of the loop (a part left out: the controller's default).
 PRESETS: dict[str, dict[str, Any]] = {
@@ -51,6 +57,17 @@ PRESETS: dict[str, dict[str, Any]] = {
     # 1000.
     "mm_reid": {
         "estimator": RLS(reset_covariance=1000.0, error_clip=1.0, reidentify=30),
+        "guards": _MM,
+    },
+    # Adaptation on demand: the initial (commissioning) model is trusted until the
+    # detector fires; then the covariance is reset to 100 and the new plant
+    # identified without forgetting; multiple models keep the design in use until
+    # the new estimate predicts better.
+    "triggered": {"estimator": _TRIGGERED, "guards": _MM},
+    # triggered, re-identifying after a change from the last 30 samples, from a
+    # reset to 1000.
+    "triggered_reid": {
+        "estimator": replace(_TRIGGERED, reset_covariance=1000.0, reidentify=30),
         "guards": _MM,
     },
     # Rare large sensor outliers: the outlier gate, the robust-cusum detector, a

@@ -196,8 +196,10 @@ class Supervisor:
         ]
 
 
-#: The supervisor of ``SelfTuningController()``: over ``mm`` and ``rig_fast_mm``.
-DEFAULT_SUPERVISOR = Supervisor(candidates=("mm", "rig_fast_mm"))
+#: The supervisor of ``SelfTuningController()``: over ``triggered_reid`` and
+#: ``triggered`` (adaptation on a detected change, with and without re-identification
+#: from a buffer).
+DEFAULT_SUPERVISOR = Supervisor(candidates=("triggered_reid", "triggered"))
 
 
 def closed_loop_spec(design: Any) -> tuple[Any, Any]:
