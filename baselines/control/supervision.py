@@ -230,8 +230,8 @@ class _Switching:
     def choose(self, k: int, y: float, fired: bool) -> int:
         """Score the output ``y(k)``; return the candidate for ``u(k)``.
 
-        ``fired``: a candidate's detector fired at this sample; for `hold` samples
-        from then on the scores stand still and no switch is made.
+        ``fired``: the active candidate's detector fired at this sample; for `hold`
+        samples from then on a switch needs the margin of `hold_hysteresis`.
         """
         nn, dd = self.num, self.den
         if self._r is None:  # at rest: M(1) = 1
