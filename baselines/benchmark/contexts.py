@@ -289,8 +289,9 @@ def render_sections(
     results = (
         f"Command: `{run['command']}`  \nThe first {run['seeds']} seeds of every "
         f"evaluated set, {len(groups)} controllers and agent groups, {len(rows)} "
-        "episodes (every training seed of an agent plays every episode); CPU time "
-        f"{run['cpu_s'] / 60:.1f} min (the run's processes summed; "
+        "episodes (every training seed of an agent plays every episode), "
+        f"{len(rows) - run.get('resumed_rows', 0)} of them run by this command in CPU "
+        f"time {run['cpu_s'] / 60:.1f} min (the run's processes summed; "
         f"{run['wall_s'] / 60:.1f} min wall with {run['workers']} {run['backend']} "
         f"workers on {run['machine']}).  \n{run['created']}.  \nVersions: {vers}.\n\n"
     )
