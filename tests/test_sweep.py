@@ -72,6 +72,16 @@ def test_sweep_resumes_without_recomputing_serial(tmp_path, capsys):
     assert sorted(r["seed"] for r in rows) == [0, 1]
 
 
+def test_a_resumed_sweep_only_appends_to_the_log(tmp_path, capsys):
+    """A second sweep on the folder (an export, say) keeps the first one's rows."""
+    assert _sweep(tmp_path / "sw", "serial")[0] == 0
+    log = tmp_path / "sw" / "sweep.jsonl"
+    with log.open("a") as first:  # the log as a running sweep holds it
+        assert _sweep(tmp_path / "sw", "serial", "--resume")[0] == 0
+        first.write('{"row": "appended by the first sweep"}\n')
+    assert log.read_text().endswith('{"row": "appended by the first sweep"}\n')
+
+
 def test_ray_sweep_checkpoints_load_in_the_benchmark(tmp_path, capsys):
     ray = pytest.importorskip("ray")
     started = backends.init_ray(num_cpus=2)  # a local cluster of 2 CPUs
