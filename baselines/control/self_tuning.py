@@ -107,7 +107,8 @@ class SelfTuningController(_RSTPolicy):
     ----------
     model : ARXModel, optional
         Initial estimate (default :func:`~baselines.control.policy.env_model` of
-        ``env``).
+        ``env``). The default supervisor's loops hold it until their detector
+        fires: give the model of the plant in use (its identification).
     estimator : RLS, optional
         The estimator (default ``RLS()``: forgetting 0.99, P0 = 10 I, error clip
         0.2).
