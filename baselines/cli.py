@@ -342,9 +342,14 @@ def rewrite_jsonl(
     """Replace the log at ``path`` with ``rows``, one JSON object a line (atomically).
 
     Done before appending on resume: a line cut by a crash must not swallow the first
-    row appended after it.
+    row appended after it. A log that already holds exactly ``rows`` is left as it
+    is, so that a second run on the same log (an export beside a running sweep)
+    does not cut off the first one's appends.
     """
-    atomic_write_text(path, "".join(json.dumps(r, default=str) + "\n" for r in rows))
+    text = "".join(json.dumps(r, default=str) + "\n" for r in rows)
+    p = Path(path)
+    if not (p.exists() and p.read_text() == text):
+        atomic_write_text(path, text)
 
 
 def append_jsonl(f: IO[str], row: Mapping[str, Any]) -> None:

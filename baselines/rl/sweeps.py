@@ -569,11 +569,7 @@ def run_sweep(
     say = echo or (lambda _line: None)
     log = out / "sweep.jsonl"
     done = cli.load_done(log, row_key) if resume else {}
-    cut = log.exists() and not log.read_bytes().endswith(b"\n")
-    if log.exists() and (not resume or cut):
-        # A fresh sweep empties the log; a line cut by a crash must not swallow the
-        # next row. Otherwise the log is only appended to, so that a second sweep on
-        # the same folder (another algorithm, an export) loses no row of the first.
+    if log.exists():  # a line cut by a crash must not swallow the next row
         cli.rewrite_jsonl(log, done.values())
     todo = [j for j in jobs if j.key not in done]
     say(f"{len(jobs)} jobs ({len(jobs) - len(todo)} already done), backend {backend}")
