@@ -744,7 +744,9 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
             y0 = y[0] / ys
             buffer = self._buffer
             if buffer is not None:
-                buffer.append(rows, self._k, phi, y0, self.rls.estimate_columns())
+                idx = np.flatnonzero(rows)
+                theta = self.rls.estimate_columns(idx)  # before the update
+                buffer.append(idx, self._k, phi, y0, theta)
             eps, xi = self.rls.step(phi, y0, rows)
             if self.detector is not None:
                 if not (np.isfinite(xi[rows]).all() and (xi[rows] > -1.0).all()):
@@ -754,8 +756,8 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
                     self.rls.reset(mask=fire, covariance=self.reset_covariance)
                 elif fire.any():  # the samples from the estimated change time on
                     for i in np.flatnonzero(fire).tolist():
-                        since = buffer.since(i, int(self.detector.onset[i]))
-                        self.rls.restart(i, self.reset_covariance, *since)
+                        theta0, samples = buffer.since(i, int(self.detector.onset[i]))
+                        self.rls.restart(i, self.reset_covariance, theta0, samples)
                 if self.change_error_clip is not None:
                     self._update_clips(fire, rows)
             redo = rows

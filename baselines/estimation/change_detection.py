@@ -645,7 +645,7 @@ class BatchedInnovationDetector:
             self.onset[f] = k[f]
             for i in np.flatnonzero(win).tolist():  # the window's first high sample
                 n = int(self._len[i])
-                order = (self._pos[i] - n + np.arange(n)) % max(cfg.window, 1)
+                order = (self._pos[i] - n + np.arange(n)) % cfg.window
                 first = int(np.argmax(self._recent[i, order]))
                 self.onset[i] = int(k[i]) - n + 1 + first
             n_high = self._n_high[f].tolist()

@@ -91,14 +91,17 @@ class BatchedSampleBuffer:
         self._len[rows] = 0
         self._pos[rows] = 0
 
-    def append(self, rows: Any, k: Any, phi: Any, y: Any, theta: Any) -> None:
-        """Keep sample ``k`` of ``rows``: ``phi``, ``theta`` (6, N), ``y`` (N,)."""
-        idx = np.flatnonzero(rows)
+    def append(self, idx: Any, k: Any, phi: Any, y: Any, theta: Any) -> None:
+        """Keep sample ``k`` of rows ``idx``.
+
+        ``k``, ``y``: (N,); ``phi``: (6, N) columns; ``theta``: the estimates of the
+        rows ``idx`` only, (6, len(idx)).
+        """
         pos = self._pos[idx]
         self._k[idx, pos] = k[idx]
         self._phi[idx, pos] = phi[:, idx].T
         self._y[idx, pos] = y[idx]
-        self._theta[idx, pos] = theta[:, idx].T
+        self._theta[idx, pos] = theta.T
         self._pos[idx] = (pos + 1) % self.length
         self._len[idx] = np.minimum(self._len[idx] + 1, self.length)
 
