@@ -541,6 +541,8 @@ def train(
         save_agent(m, vecnorm, out, meta)
 
     def on_evaluation(m: BaseAlgorithm) -> None:
+        if m.num_timesteps >= config.resolved_timesteps():
+            return  # the budget is spent: nothing to continue
         _save_state(m, out, {
             "fingerprint": fingerprint, "num_timesteps": int(m.num_timesteps),
             "history": callback.history, "best": callback.best,
