@@ -59,8 +59,12 @@ def _assert_same_state(singles, batch):
     assert batch.switches == [c.switches for c in singles]
     np.testing.assert_array_equal(batch.active, [c._switching.active for c in singles])
     for j, cand in enumerate(batch.candidates):
-        held = [c.candidates[j].supervisor.switches for c in singles]
-        assert cand.supervisor.switches == held, f"candidate {j}"
+        if cand.supervisor is not None:
+            held = [c.candidates[j].supervisor.switches for c in singles]
+            assert cand.supervisor.switches == held, f"candidate {j}"
+        if cand._gate is not None:
+            replaced = [c.candidates[j].replaced_samples for c in singles]
+            assert cand._gate.replaced == replaced, f"candidate {j}"
         np.testing.assert_array_equal(
             cand.theta, [c.candidates[j].theta for c in singles]
         )
@@ -229,3 +233,15 @@ def test_supervisor_over_a_re_identifying_member_equals_single():
     singles, _ = _lockstep(envs, [e.seed for e in episodes], supervisor=sup)
     onsets = [c.candidates[0].detector.onset for c in singles]
     assert all(o is not None for o in onsets), onsets
+
+
+def test_supervisor_with_a_gated_member_on_spiky_episodes_equals_single():
+    """spikes (outlier gate, robust CUSUM) beside the triggered loops, with spikes."""
+    from baselines.benchmark.reliability import _spiky_env
+
+    envs = [_spiky_env(None) for _ in range(4)]
+    sup = Supervisor(candidates=("triggered_reid", "triggered", "spikes"))
+    singles, _ = _lockstep(envs, [3, 4, 5, 6], supervisor=sup)
+    replaced = [c.candidates[2].replaced_samples for c in singles]
+    assert sum(map(len, replaced)) >= 20, replaced  # the gate acted in every row
+    assert all(replaced), replaced

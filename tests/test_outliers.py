@@ -13,6 +13,7 @@ import pytest
 import eha_gym  # noqa: F401
 from baselines import SelfTuningController, rollout
 from baselines.control.parts import Guards
+from baselines.control.presets import preset
 from baselines.control.self_tuning import BatchedSelfTuningController
 from baselines.estimation.outliers import OutlierFilter, OutlierGate
 from eha_gym.faults import SensorSpikes
@@ -108,13 +109,34 @@ def test_bad_settings_are_refused(kwargs, match):
         OutlierGate(**kwargs)
 
 
-def test_controller_refuses_a_wrong_type_and_batched_refuses_it_by_name():
+def test_controller_refuses_a_wrong_type():
     with pytest.raises(
         ValueError, match="outlier_gate must be one of OutlierGate, None; got 3"
     ):
         Guards(outlier_gate=3)
-    with pytest.raises(ValueError, match=r"does not support outlier_gate=OutlierGate"):
-        BatchedSelfTuningController(2, guards=Guards(outlier_gate=OutlierGate()))
+
+
+def test_batched_gate_replaces_the_single_gates_samples():
+    """spikes batched on spiky noisy episodes: each row's commands and replaced
+    samples equal the single controller's, a row reset mid-run included."""
+    from baselines.benchmark.reliability import _spiky_env
+
+    envs = [_spiky_env(None) for _ in range(3)]
+    singles = [SelfTuningController.preset("spikes", env=e) for e in envs]
+    batch = BatchedSelfTuningController(3, env=envs[0], **preset("spikes"))
+    obs = [e.reset(seed=s)[0] for e, s in zip(envs, (7, 8, 9), strict=True)]
+    start = np.ones(3, dtype=bool)
+    for k in range(700):
+        if k == 400:  # a new episode in row 1 only
+            obs[1], start[1] = envs[1].reset(seed=10)[0], True
+        got, _ = batch.predict(np.array(obs), episode_start=start)
+        for i, (e, c) in enumerate(zip(envs, singles, strict=True)):
+            a, _ = c.predict(obs[i], episode_start=np.array([start[i]]))
+            assert a[0] == got[i, 0], (k, i)
+            obs[i] = e.step(a)[0]
+        start[:] = False
+    assert batch._gate.replaced == [c.replaced_samples for c in singles]
+    assert all(len(c.replaced_samples) >= 2 for c in singles)
 
 
 def _spike_run(gated: bool, times: tuple[float, ...]) -> tuple[np.ndarray, list[int]]:

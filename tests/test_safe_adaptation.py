@@ -17,13 +17,12 @@ import pytest
 
 import eha_gym  # noqa: F401
 from baselines.control.fixed import FixedPolePlacementController
-from baselines.control.parts import RLS, Cusum, Guards, RobustCusum
+from baselines.control.parts import RLS, Cusum, RobustCusum
 from baselines.control.policy import env_model
 from baselines.control.self_tuning import (
     BatchedSelfTuningController,
     SelfTuningController,
 )
-from baselines.estimation.outliers import OutlierGate
 from baselines.estimation.robust_detection import RobustCusumDetector
 from eha_gym import ARXModel, paper_models
 from eha_gym.env import ObservationLayout
@@ -66,19 +65,16 @@ def test_robust_detector_in_the_loop_ignores_spikes_and_finds_the_change():
     assert times[0] < 26.0  # found within a second
 
 
-def test_batched_refuses_the_single_only_options_by_name():
-    # multiple_models runs batched (tests/test_batched_supervisor.py); the outlier
-    # gate does not.
-    gated = Guards(outlier_gate=OutlierGate())
-    with pytest.raises(ValueError, match="does not support outlier_gate="):
-        BatchedSelfTuningController(4, guards=gated)
-    # robust-cusum runs batched (tests/test_batched.py); plain cusum does not.
+def test_batched_refuses_plain_cusum_by_name():
+    # multiple_models and the outlier gate run batched
+    # (tests/test_batched_supervisor.py, tests/test_outliers.py); robust-cusum too
+    # (tests/test_batched.py); plain cusum does not.
     with pytest.raises(ValueError, match=r"got detector=Cusum\("):
         BatchedSelfTuningController(4, detector=Cusum())
     # The SB3 batch path of a single controller with such an option says so too.
-    single = SelfTuningController(guards=gated)
+    single = SelfTuningController(detector=Cusum())
     obs = np.zeros((2, single.layout.size))
-    with pytest.raises(ValueError, match="outlier_gate"):
+    with pytest.raises(ValueError, match="detector=Cusum"):
         single.predict(obs)
 
 

@@ -317,8 +317,7 @@ class Guards:
         (:class:`MultipleModels`); None: off.
     outlier_gate : OutlierGate or None
         Replace single-sample outliers by the estimate's prediction
-        (:class:`~baselines.estimation.outliers.OutlierGate`; single loops only);
-        None: off.
+        (:class:`~baselines.estimation.outliers.OutlierGate`); None: off.
 
     Raises
     ------

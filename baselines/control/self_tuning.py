@@ -63,7 +63,7 @@ from baselines.estimation.change_detection import (
     NoReset,
     ResetEvent,
 )
-from baselines.estimation.outliers import OutlierFilter
+from baselines.estimation.outliers import BatchedOutlierFilter, OutlierFilter
 from baselines.estimation.reidentify import BatchedSampleBuffer, SampleBuffer
 from baselines.estimation.robust_detection import BatchedRobustCusumDetector
 from eha_gym.core.models import ARXModel
@@ -533,8 +533,8 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
         loop and the switching runs per row). One loop runs on columns with the
         detector ``Innovation``, ``RobustCusum``
         (:class:`~baselines.estimation.robust_detection.BatchedRobustCusumDetector`)
-        or None, the change clip per row and the multiple models' held model per
-        row.
+        or None, the outlier gate, the change clip and the multiple models' held
+        model per row.
 
     Attributes
     ----------
@@ -556,9 +556,9 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
     ------
     ValueError
         For any argument the single controller rejects and, for one loop, the
-        parts the kernel has not (the detector ``Cusum`` or another, the guards'
-        ``outlier_gate``, the estimator's ``reidentify`` with a detector other than
-        ``Innovation``), naming the part.
+        parts the kernel has not (the detector ``Cusum`` or another, the
+        estimator's ``reidentify`` with a detector other than ``Innovation``),
+        naming the part.
 
     Notes
     -----
@@ -591,13 +591,9 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
                 f"{est.reidentify!r}) with the detector Innovation only; got "
                 f"detector={detector!r}: use SelfTuningController, one per env"
             )
-        gate = parts["guards"].outlier_gate
-        if gate is not None:
-            raise ValueError(
-                f"BatchedSelfTuningController does not support outlier_gate={gate!r} "
-                "(only None) in guards; use SelfTuningController, one per env"
-            )
         N = self.n_envs
+        gate = parts["guards"].outlier_gate
+        self._gate = None if gate is None else BatchedOutlierFilter(gate, N)
         self.model = proto.model
         self.y_scale, self.u_scale = proto.y_scale, proto.u_scale
         self.b_factor = proto.b_factor
@@ -692,6 +688,8 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
         self.rls.reset(mask=rows, theta=self.initial_estimate_scaled)
         if self._buffer is not None:
             self._buffer.clear(rows)
+        if self._gate is not None:
+            self._gate.reset(rows)
         if self.detector is not None:
             self.detector.reset(rows)
         if self.change_error_clip is not None:
@@ -734,11 +732,17 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
         """One sample of one loop: the commands [V], the rows whose detector fired."""
         r, y, u = self._parse(obs)
         ys, us = self.y_scale, self.u_scale
+        outlier = None
+        if self._gate is not None:  # y(k) of some rows replaced by its prediction
+            theta = self.rls.estimate_columns()
+            y, outlier = self._gate.validate(self._k, y, u, theta, ys, us)
         phi = np.empty((6, self.n_envs))
         # -y / ys: the single controller computes (-y) / ys; x / -c == -x / c exactly.
         np.divide(y[1:4], -ys, out=phi[:3])
         np.divide(u[0:3], us, out=phi[3:])
         rows = (self._k > 0) & phi.any(axis=0)
+        if outlier is not None:
+            rows &= ~outlier  # an outlier: no update, no detection
         fire = np.zeros(self.n_envs, dtype=bool)
         if rows.any():
             y0 = y[0] / ys

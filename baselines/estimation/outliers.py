@@ -27,10 +27,13 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 
 from baselines.estimation.change_detection import MAD_TO_SIGMA, _check_count
 
-__all__ = ["OutlierGate", "OutlierFilter"]
+__all__ = ["BatchedOutlierFilter", "OutlierFilter", "OutlierGate"]
 
 
 @dataclass(frozen=True)
@@ -177,3 +180,111 @@ class OutlierFilter:
                 self._errors.append(err)
         self._past = out
         return out, replaced
+
+
+class BatchedOutlierFilter:
+    """N copies of :class:`OutlierFilter`, one per row: the same operations per row.
+
+    Parameters
+    ----------
+    gate : OutlierGate
+    n : int
+        Rows.
+    """
+
+    def __init__(self, gate: OutlierGate, n: int) -> None:
+        self.gate = gate
+        self.n = n
+        self._past: np.ndarray | None = None  # validated outputs (n_hist, n)
+        self._errors = np.full((gate.window, n), np.nan)  # accepted errors (a ring)
+        self._next = np.zeros(n, dtype=np.int64)  # the ring's next slot
+        self._count = np.zeros(n, dtype=np.int64)
+        self._run = np.zeros(n, dtype=np.int64)
+        self._hold = np.zeros(n, dtype=np.int64)
+        self._started = np.zeros(n, dtype=bool)
+        #: Per row, the sample indices ``k`` of the replaced samples this episode.
+        self.replaced: list[list[int]] = [[] for _ in range(n)]
+
+    def reset(self, rows: Any) -> None:
+        """Start the episode of ``rows`` (a boolean mask)."""
+        self._errors[:, rows] = np.nan
+        for name in ("_next", "_count", "_run", "_hold"):
+            getattr(self, name)[rows] = 0
+        self._started[rows] = False
+        for i in np.flatnonzero(rows).tolist():
+            self.replaced[i] = []
+
+    def threshold(self) -> np.ndarray:
+        """Each row's error bound now (scaled units; ``inf`` before `min_samples`)."""
+        g = self.gate
+        ordered = np.sort(self._errors, axis=0)  # (the empty slots, NaN, last)
+        n = np.maximum(self._count, 1)
+        cols = np.arange(self.n)
+        upper = ordered[n // 2, cols]
+        lower = ordered[np.maximum(n // 2 - 1, 0), cols]
+        mid = np.where(n % 2 == 1, upper, 0.5 * (lower + upper))
+        out = np.maximum(g.threshold * MAD_TO_SIGMA * mid, g.floor)
+        return np.where(self._count < g.min_samples, np.inf, out)
+
+    def validate(
+        self, k: Any, y: Any, u: Any, theta: Any, y_scale: float, u_scale: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The outputs (n_hist, n) to use, and the rows whose ``y(k)`` was replaced.
+
+        As :meth:`OutlierFilter.validate` per row: ``k`` (n,) the rows' samples,
+        ``y`` and ``u`` the observation's columns, ``theta`` (6, n) the scaled
+        estimates.
+        """
+        g = self.gate
+        y = np.asarray(y, dtype=float)
+        if self._past is None:
+            self._past = y.copy()
+        fresh = (np.asarray(k) == 0) | ~self._started
+        out = np.vstack([y[:1], self._past[:-1]])
+        out[:, fresh] = y[:, fresh]
+        self._started |= True
+        th = theta
+        uu = (th[3] * u[0] / u_scale, th[4] * u[1] / u_scale, th[5] * u[2] / u_scale)
+
+        def predicted(h1: Any, h2: Any, h3: Any) -> Any:
+            return -th[0] * h1 - th[1] * h2 - th[2] * h3 + uu[0] + uu[1] + uu[2]
+
+        now = y[0] / y_scale
+        scaled = out / y_scale
+        pred = predicted(scaled[1], scaled[2], scaled[3])
+        err = np.abs(now - pred)
+        live = ~fresh
+        run = live & (self._run > 0)
+        if run.any():  # y(k-1) replaced: put it back where the reading explains y(k)
+            y1 = y[1] / y_scale
+            err_raw = np.abs(now - predicted(y1, scaled[2], scaled[3]))
+            back = run & (err_raw < err)
+            if back.any():
+                out[1, back] = y[1, back]
+                for i in np.flatnonzero(back).tolist():
+                    self.replaced[i].pop()
+                self._hold[back] = g.window
+                self._run[back] = 0
+                err = np.where(back, err_raw, err)
+        large = ~(err <= self.threshold())  # (NaN: large)
+        replace = live & large & (self._run < g.max_run) & (self._hold == 0)
+        if replace.any():
+            out[0, replace] = pred[replace] * y_scale
+            self._run[replace] += 1
+            ks = np.broadcast_to(np.asarray(k), (self.n,))
+            for i in np.flatnonzero(replace).tolist():
+                self.replaced[i].append(int(ks[i]))
+        keep = live & ~replace
+        persist = keep & large & (self._run > 0)
+        self._hold[persist] = g.window
+        count_down = keep & ~persist & (self._hold > 0)
+        self._hold[count_down] -= 1
+        self._run[keep] = 0
+        add = keep & np.isfinite(err)
+        if add.any():
+            idx = np.flatnonzero(add)
+            self._errors[self._next[idx], idx] = err[idx]
+            self._next[idx] = (self._next[idx] + 1) % g.window
+            self._count[idx] = np.minimum(self._count[idx] + 1, g.window)
+        self._past = out
+        return out, replace
