@@ -1,7 +1,7 @@
 """The default SelfTuningController batched: rows equal to single controllers, to the bit.
 
 Every comparison steps N single-episode ``SelfTuningController()`` (the supervisor
-over ``triggered_reid`` and ``triggered``, or one that switches more often, over
+over ``triggered_reid``, ``triggered`` and ``spikes``, or one that switches more often, over
 ``mm`` and ``rig_fast_mm``) on their own envs and feeds the batched twin the
 same observations: each row's commands, covariance resets, supervisor switches,
 held-model switches, estimates and failed re-designs must be equal to the single
@@ -154,7 +154,7 @@ def test_single_controller_predicts_a_batch_through_the_vectorised_twin():
     a, _ = ctrl.predict(np.zeros((3, ctrl.layout.size)))
     assert a.shape == (3, 1)
     twin = ctrl._batched[3]
-    assert [type(c) for c in twin.candidates] == [BatchedSelfTuningController] * 2
+    assert [type(c) for c in twin.candidates] == [BatchedSelfTuningController] * 3
     assert twin.active.tolist() == [0, 0, 0] and twin.switches == [[], [], []]
 
 

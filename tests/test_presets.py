@@ -10,6 +10,7 @@ from baselines.control.parts import RLS, Guards, Innovation, MultipleModels, Rob
 from baselines.control.presets import PRESETS, preset
 from baselines.control.self_tuning import SelfTuningController
 from baselines.control.supervision import DEFAULT_SUPERVISOR
+from baselines.estimation.outliers import OutlierGate
 
 
 def test_unknown_preset_names_the_allowed_ones():
@@ -50,9 +51,11 @@ def test_the_trace_bound_is_the_larger_initial_or_reset_trace():
     assert SelfTuningController(estimator=small_reset).rls.max_trace == 60.0
 
 
-def test_the_default_supervisor_runs_the_triggered_loops():
-    assert DEFAULT_SUPERVISOR.candidates == ("triggered_reid", "triggered")
-    reid, triggered = DEFAULT_SUPERVISOR.loops()
+def test_the_default_supervisor_runs_the_triggered_loops_and_spikes():
+    assert DEFAULT_SUPERVISOR.candidates == ("triggered_reid", "triggered", "spikes")
+    reid, triggered, spikes = DEFAULT_SUPERVISOR.loops()
+    assert spikes["guards"].outlier_gate == OutlierGate()
+    assert isinstance(spikes["detector"], RobustCusum)
     for loop in (reid, triggered):
         assert loop["guards"].multiple_models == MultipleModels()
         assert isinstance(loop["detector"], Innovation)

@@ -17,7 +17,7 @@ from baselines.control.supervision import Supervisor, _Switching
 
 def test_default_is_the_supervisor_and_paper_is_one_loop():
     ctrl = SelfTuningController()
-    assert [type(c) for c in ctrl.candidates] == [SelfTuningController] * 2
+    assert [type(c) for c in ctrl.candidates] == [SelfTuningController] * 3
     assert ctrl.active is ctrl.candidates[0]
     assert SelfTuningController.paper().active is None
     # Any part of a loop means one loop (no supervisor).

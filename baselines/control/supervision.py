@@ -198,8 +198,9 @@ class Supervisor:
 
 #: The supervisor of ``SelfTuningController()``: over ``triggered_reid`` and
 #: ``triggered`` (adaptation on a detected change, with and without re-identification
-#: from a buffer).
-DEFAULT_SUPERVISOR = Supervisor(candidates=("triggered_reid", "triggered"))
+#: from a buffer) and ``spikes`` (the outlier gate and the robust CUSUM, for a sensor
+#: that throws spikes).
+DEFAULT_SUPERVISOR = Supervisor(candidates=("triggered_reid", "triggered", "spikes"))
 
 
 def closed_loop_spec(design: Any) -> tuple[Any, Any]:
