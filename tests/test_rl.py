@@ -459,8 +459,6 @@ def test_training_env_passes_the_env_reward_through() -> None:
 
 
 # ------------------------------------------------------------ shipped models
-#: Shipped runs whose validation episodes come near the safety bound.
-NEAR_UNSTABLE = {"td3_eha_random_v0/seed4"}
 #: One folder per training seed: models/<algo>_<env>/seed<k>/.
 SHIPPED = sorted(p for p in MODELS.glob("*_eha_*/seed*") if p.is_dir())
 
@@ -503,10 +501,8 @@ def test_shipped_checkpoint_reproduces_validation_cost(directory: Path) -> None:
     ]
     episodes = [Episode.from_dict(e) for e in recorded]
     costs = [rollout(env, agent, seed=e.seed, options=e.options).cost for e in episodes]
-    # A near-unstable policy amplifies the last bits of torch's arithmetic: its
-    # cost moves by percents between CPUs (measured 0.1-7.8 %).
-    rel = 0.1 if f"{directory.parent.name}/{directory.name}" in NEAR_UNSTABLE else 1e-6
-    assert float(np.mean(costs)) == pytest.approx(meta["best_eval_cost_mean"], rel=rel)
+    # Torch's last bits differ between CPUs: a relative 1e-6.
+    assert float(np.mean(costs)) == pytest.approx(meta["best_eval_cost_mean"], rel=1e-6)
 
 
 # ------------------------------------------------------- layout and statistics
