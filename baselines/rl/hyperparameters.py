@@ -109,7 +109,7 @@ def _on_policy(
 
 
 def _off_policy(**extra: Any) -> dict[str, Any]:
-    """SAC/TD3 values: one env, a replay buffer of a whole run, ``[64, 64]`` ReLU."""
+    """SAC/TD3 values: one env, a replay buffer of 100k steps, ``[64, 64]`` ReLU."""
     return {
         "n_envs": 1,
         "policy": "MlpPolicy",
