@@ -7,8 +7,9 @@ controller's default). ``SelfTuningController.preset(name, model, **overrides)``
 builds one, a :class:`~baselines.control.supervision.Supervisor` takes names as
 candidates, and the stress suite runs each as ``self_tuning_<name>``
 (``scripts/stress.py``). What each costs on which family is measured in
-docs/STRESS.md. ``SelfTuningController()`` runs a supervisor over ``triggered_reid``,
-``triggered`` and ``spikes`` (:data:`~baselines.control.supervision.DEFAULT_SUPERVISOR`).
+docs/STRESS.md. ``SelfTuningController()`` runs a supervisor over
+``triggered_reid``, ``triggered`` and ``spikes``
+(:data:`~baselines.control.supervision.DEFAULT_SUPERVISOR`).
 
 >>> sorted(PRESETS)  # doctest: +NORMALIZE_WHITESPACE
 ['mm', 'mm_reid', 'paper', 'rig', 'rig_fast', 'rig_fast_mm', 'rig_mm', 'robust',
