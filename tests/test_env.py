@@ -313,23 +313,7 @@ def test_render_rgb_array():
 
 
 # ---------------------------------------------------------------- bad input
-@pytest.mark.parametrize(
-    "action, match",
-    [
-        (np.array([np.nan], np.float32), "finite.*nan"),
-        (np.array([np.inf], np.float32), "finite.*inf"),
-        (np.zeros(2, np.float32), r"shape \(1,\).*\(2,\)"),
-        (np.zeros((1, 1), np.float32), r"shape \(1,\).*\(1, 1\)"),
-        (np.array(["a"]), "dtype"),
-    ],
-)
-def test_bad_actions_raise_naming_the_value(action, match):
-    env = gym.make("EHA-v0")
-    env.reset(seed=0)
-    with pytest.raises(ValueError, match=match):
-        env.step(action)
-
-
+# (bad actions: tests/test_robustness.py::test_bad_actions_are_rejected)
 @pytest.mark.parametrize(
     "kwargs, match",
     [
