@@ -34,13 +34,14 @@ import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, get_args
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from baselines import cli  # noqa: E402
 
-PARTS = ("detectors", "long_run", "faults", "validation", "spikes")
+Part = Literal["detectors", "long_run", "faults", "validation", "spikes"]
+PARTS = get_args(Part)
 SPIKES_BEGIN = "<!-- BEGIN reliability section: spikes -->"
 SPIKES_END = "<!-- END reliability section: spikes -->"
 RUN_MARKERS = ("<!-- BEGIN reliability section: run -->",
@@ -67,7 +68,7 @@ class Args:
     """first seed of the spikes measurement (unseen seeds: e.g. 100)"""
     spike_stationary_duration: float = 120.0
     """length of each no-change episode of the spikes measurement [s]"""
-    parts: list[Literal[PARTS]] = field(default_factory=lambda: list(PARTS))
+    parts: list[Part] = field(default_factory=lambda: list(PARTS))
     """parts to run"""
     doc: str | None = None
     """also write the tables into this page's sections (spikes; the other parts)"""

@@ -28,14 +28,14 @@ if str(_ROOT) not in sys.path:
 from baselines import cli  # noqa: E402
 
 #: SB3's algorithms with a default that runs on the env's Box action space.
-ALGOS = ("ppo", "sac", "td3", "a2c")
+Algo = Literal["ppo", "sac", "td3", "a2c"]
 
 
 @dataclass
 class Args:
     """Arguments of the SB3-defaults check."""
 
-    algo: Literal[ALGOS] = "ppo"
+    algo: Algo = "ppo"
     """SB3 algorithm, every hyperparameter at SB3's default"""
     env: str = "EHA-v0"
     """environment id (gym.make(env) with no keyword and no wrapper)"""

@@ -22,14 +22,14 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from baselines import cli  # noqa: E402
-from baselines.common.backends import BACKENDS  # noqa: E402
+from baselines.common.backends import Backend  # noqa: E402
 from baselines.rl.hyperparameters import MATCHED_TIMESTEPS  # noqa: E402
 from baselines.rl.sweeps import SweepSpec  # noqa: E402
 
@@ -66,7 +66,7 @@ class Args:
     """validation episodes per periodic evaluation during training (model selection)"""
     eval_freq: int | None = None
     """validation every this many env steps (default: timesteps / 15, at least 1000)"""
-    backend: Literal[BACKENDS] = "process"
+    backend: Backend = "process"
     """serial, process (local pool over all cores) or ray (see docs/CLUSTER.md)"""
     workers: int | None = None
     """jobs at once (default: all cores, or all the Ray cluster's CPUs)"""

@@ -24,21 +24,20 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
 
 _ROOT = Path(__file__).resolve().parents[1]
 if str(_ROOT) not in sys.path:
     sys.path.insert(0, str(_ROOT))
 
 from baselines import cli  # noqa: E402
-from baselines.rl.hyperparameters import ALGOS  # noqa: E402  (no torch)
+from baselines.rl.hyperparameters import Algo  # noqa: E402  (no torch)
 
 
 @dataclass
 class Args:
     """Arguments of the training script (one docstring per field, as cleanrl)."""
 
-    algo: Literal[ALGOS] = "ppo"
+    algo: Algo = "ppo"
     """algorithm"""
     env: str = "EHA-v0"
     """environment id (EHA-v0: the paper's scenario; EHA-Random-v0: random change)"""

@@ -36,11 +36,12 @@ from collections import deque
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from types import ModuleType
-from typing import Any
+from typing import Any, Literal, get_args
 
 __all__ = [
     "BACKENDS",
     "RAY_EXTRA_MESSAGE",
+    "Backend",
     "JobFailure",
     "MissingExtraError",
     "check_backend",
@@ -52,8 +53,10 @@ __all__ = [
     "run_batches",
 ]
 
+#: A backend name, as a type (the CLIs' choices).
+Backend = Literal["serial", "process", "ray"]
 #: The backends :func:`run` accepts.
-BACKENDS = ("serial", "process", "ray")
+BACKENDS: tuple[str, ...] = get_args(Backend)
 
 #: Extra attempts of a failed job.
 RETRIES = 1

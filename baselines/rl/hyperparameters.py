@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import copy
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, Literal, get_args
 
 __all__ = [
     "ALGOS",
@@ -20,14 +20,17 @@ __all__ = [
     "TEST_SEEDS",
     "TRAIN_SEED_OFFSET",
     "VALIDATION_SEEDS",
+    "Algo",
     "check_algo",
     "default_hyperparameters",
     "default_timesteps",
     "merge_hyperparameters",
 ]
 
+#: An algorithm name, as a type (the training CLI's choices).
+Algo = Literal["ppo", "sac", "td3", "recurrent_ppo"]
 #: The algorithms :func:`baselines.rl.make_model` builds.
-ALGOS = ("ppo", "sac", "td3", "recurrent_ppo")
+ALGOS: tuple[str, ...] = get_args(Algo)
 #: Display names of the algorithms.
 ALGO_LABELS = {
     "ppo": "PPO",
