@@ -301,7 +301,7 @@ def _ppo_rate(
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecEnvWrapper
 
-    class Timed(VecEnvWrapper):  # type: ignore[misc]
+    class Timed(VecEnvWrapper):
         seconds = 0.0
 
         def reset(self) -> Any:

@@ -58,7 +58,7 @@ def _new_figure(plt: Any, change_times: Sequence[float], duration: float, u_max:
     title = "EHA position loop" + ("  (red: plant change)" if change_times else "")
     ax_y.set_title(title, loc="left", fontsize=10)
     fig.tight_layout()
-    fig._eha_lines = lines  # type: ignore[attr-defined]
+    fig._eha_lines = lines
     return fig
 
 
