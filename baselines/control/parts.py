@@ -114,9 +114,9 @@ class RLS:
             raise ValueError(f"change_clip_samples must be an integer >= 1, got {n!r}")
         _positive("y_scale", self.y_scale)
         _positive("u_scale", self.u_scale)
-        n = self.reidentify
-        if n is not None and (isinstance(n, bool) or int(n) != n or n < 1):
-            raise ValueError(f"reidentify must be an integer >= 1 or None, got {n!r}")
+        r = self.reidentify
+        if r is not None and (isinstance(r, bool) or int(r) != r or r < 1):
+            raise ValueError(f"reidentify must be an integer >= 1 or None, got {r!r}")
 
     @property
     def reset_level(self) -> float:
@@ -130,6 +130,7 @@ class _DetectorPart:
     """A detector part: its settings, checked when made, build fresh detectors."""
 
     _detector: ClassVar[Callable[..., Any]]
+    __dataclass_fields__: ClassVar[dict[str, Any]]  # the subclasses are dataclasses
 
     def __post_init__(self) -> None:
         self.build(1.0)  # the detector's own checks of the settings

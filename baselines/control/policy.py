@@ -140,9 +140,9 @@ class _RSTPolicy:
         self._act = self.layout.action
         self._size = self.layout.size
         self._design: PolePlacementDesign | None = None
-        # A design known only by its law coefficients (the self-tuning fast path):
-        # built as a PolePlacementDesign when `design` is read.
-        self._design_builder: Callable[[], PolePlacementDesign] | None = None
+        # A design known only by its law coefficients (the self-tuning fast path), or
+        # a supervised controller's active candidate's: called when `design` is read.
+        self._design_builder: Callable[[], PolePlacementDesign | None] | None = None
         self._coeffs: tuple[tuple[float, ...], tuple[float, ...], float] = (
             (1.0,),
             (0.0,),

@@ -759,6 +759,7 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
                 if fire.any() and buffer is None:
                     self.rls.reset(mask=fire, covariance=self.reset_covariance)
                 elif fire.any():  # the samples from the estimated change time on
+                    assert buffer is not None  # (the branch above takes buffer None)
                     for i in np.flatnonzero(fire).tolist():
                         theta0, samples = buffer.since(i, int(self.detector.onset[i]))
                         self.rls.restart(i, self.reset_covariance, theta0, samples)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
@@ -45,6 +45,7 @@ H_POLES = (0.9976, 0.7185, 0.1249)  # the paper's H (Table 2, a3 = -0.08952)
 H_GAIN = 0.245  # m/s per V: B(1) / ((1 - 0.7185)(1 - 0.1249)) / 50 ms
 PAPER_FIT = {2: 79.36, 3: 84.63, 4: 84.15, 5: 83.90}  # Table 1, % of fit
 ORDERS = (1, 2, 3, 4, 5)
+_Method = Literal["arx", "iv"]  # fit_model's methods
 
 
 def experiment(params: Any, amplitude: float, noise: float, seed: int) -> Any:
@@ -71,7 +72,7 @@ def fits(
     amplitude: float,
     noise: float,
     seed: int,
-    method: str,
+    method: _Method,
     offset: bool = True,
 ) -> tuple[float, list[Any]]:
     """Input offset and ``(order, fit, validation fit %)`` of orders 1-5.
@@ -158,6 +159,7 @@ def poles_lines(amplitude: float, noise: float) -> list[str]:
         f"| `reference_arx` (noise-free, least squares) | {fmt_poles(ref_poles)} | "
         f"{ref_gain:.4f} |"
     )
+    method: _Method
     for method, name in (("iv", "IV"), ("arx", "least squares")):
         found = []
         for seed in range(10):
@@ -196,6 +198,7 @@ def sweep_lines(
     pairs: Sequence[int],
 ) -> list[str]:
     """Validation fits of orders 2-5 against load (kg), supply (bar), seed pair."""
+    cases: list[tuple[int, _Method, bool]]
     cases = [(s, "arx", True) for s in pairs] + [(s, "iv", True) for s in pairs]
     cases.append((pairs[0], "arx", False))
     name = {"arx": "least squares", "iv": "IV"}
@@ -208,6 +211,7 @@ def sweep_lines(
         f"{amplitude:g} V | u0 (V) | " + " | ".join(head) + " |",
         "|---:|---:|---:|---:|" + "---|" * len(cases),
     ]
+    met: dict[_Method, list[int]]
     met = {"arx": [0, 0, 0], "iv": [0, 0, 0]}  # cells, order 3 >= 70 %, and 4, 5
     for m in masses:
         for ps in supplies:
