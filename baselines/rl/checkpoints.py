@@ -15,13 +15,14 @@ import platform
 import zipfile
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import gymnasium as gym
 import numpy as np
 import torch
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv, VecNormalize
 
 import eha_gym
@@ -167,8 +168,9 @@ def write_vecnormalize(
         clip_obs=statistics.clip_obs,
         epsilon=statistics.epsilon,
     )
-    vn.obs_rms.mean, vn.obs_rms.var = statistics.mean.copy(), statistics.var.copy()
-    vn.obs_rms.count = statistics.count
+    rms = cast(RunningMeanStd, vn.obs_rms)  # one array of observations (not a dict)
+    rms.mean, rms.var = statistics.mean.copy(), statistics.var.copy()
+    rms.count = statistics.count
     vn.save(str(path))
     return Path(path)
 

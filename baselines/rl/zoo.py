@@ -21,13 +21,16 @@ of the (monitored, raw) episode return, so its runs are not bit-identical to
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 from baselines.rl.hyperparameters import (
     check_algo,
     default_hyperparameters,
     default_timesteps,
 )
+
+if TYPE_CHECKING:
+    from eha_gym.env import EHAEnv
 
 __all__ = [
     "HYPERPARAMS_DIR",
@@ -163,8 +166,9 @@ def export_for_enjoy(agent: str | Path, folder: str | Path) -> list[str]:
         shutil.copyfile(agent / "vecnormalize.pkl", run / env_id / "vecnormalize.pkl")
     config = {"normalize": f"dict(norm_obs={normalize}, norm_reward=False)"}
     (run / env_id / "config.yml").write_text(yaml.safe_dump(config))
+    env = cast("EHAEnv", gym.make(env_id, **meta.get("env_kwargs", {})).unwrapped)
     return [
         "--algo", algo, "--env", env_id, "-f", str(folder), "--exp-id", "1",
         "--load-best", "--deterministic", "--no-render", "--gym-packages", "eha_gym",
-        "-n", str(gym.make(env_id, **meta.get("env_kwargs", {})).unwrapped.max_steps),
+        "-n", str(env.max_steps),
     ]  # fmt: skip
