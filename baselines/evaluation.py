@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -371,11 +371,13 @@ def rollouts(
         obs[~live] = first[~live]  # finite, and ignored from now on
         episode_start = ~live
     T = getattr(policy, "T", None)
+    # What each row played: a vector env's `schedules` (given: checked above).
+    played = cast(list[Any], schedules) if vector else base
     return [
         rec.trajectory(
             i,
             int(length[i]),
-            schedules[i].change_times if vector else base[i].change_times,
+            played[i].change_times,
             base[i].dt,
             T,
             resets[i],

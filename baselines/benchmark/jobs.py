@@ -637,6 +637,7 @@ def _run_together(batch: list[Job]) -> list[JobResult] | None:
         return None
     envs = [make_env(j.scenario) for j in batch]
     seeds = [j.seed for j in batch]
+    trajs: list[Any] | None  # None: the controller has no batched twin
     if first.agent_path is not None:
         agents = {first.controller: first.agent_path}
         policy = make_controller(first.controller, envs[0], agents)

@@ -89,7 +89,7 @@ class TimeLeft:
 
     def __init__(self, jobs: Sequence[Job], clock: Any = time.perf_counter) -> None:
         self._left = Counter(job_kind(j) for j in jobs)
-        self._sum: Counter[str] = Counter()
+        self._sum: dict[str, float] = {}  # seconds (typeshed: a Counter holds int)
         self._n: Counter[str] = Counter()
         self._clock = clock
         self._t0 = clock()
@@ -98,7 +98,7 @@ class TimeLeft:
         """A job finished after ``seconds`` of work (its row's ``wall_time``)."""
         k = job_kind(job)
         self._left[k] -= 1
-        self._sum[k] += seconds
+        self._sum[k] = self._sum.get(k, 0) + seconds
         self._n[k] += 1
 
     def seconds_left(self) -> float | None:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import statistics
 from collections.abc import Iterable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from baselines.benchmark.stress import RIG_FAMILIES
 
@@ -182,9 +182,11 @@ def _against_fixed(
         for r, _ in members
         if r.get("post_change_cost") is not None and fixed.get(r["seed"])
     ]
+    # (the cast: the rows kept have a fixed cost, not None)
     worse = sum(
         r["post_change_cost"]
-        > TARGET_VS_FIXED * max(fixed[r["seed"]], oracle.get(r["seed"]) or 0.0)
+        > TARGET_VS_FIXED
+        * max(cast(float, fixed[r["seed"]]), oracle.get(r["seed"]) or 0.0)
         for r, _ in members
         if r.get("post_change_cost") is not None and fixed.get(r["seed"])
     )

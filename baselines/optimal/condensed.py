@@ -17,6 +17,7 @@ it lies in the box, so the actions agree with :func:`solve_tracking_qp`'s to rou
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 
@@ -148,7 +149,11 @@ class CondensedQP:
             return None
         we, wa, wr = w.error_weight, w.action_weight, w.action_rate_weight
         TA = _banded_lower_dense(A, 0)
-        Phi = np.linalg.solve(TA, _banded_lower_dense(B, 1) * (u_max / w.error_scale))
+        # (cast: numpy's stubs type solve and inv of float64 arrays as `floating`)
+        Phi = cast(
+            FloatArray,
+            np.linalg.solve(TA, _banded_lower_dense(B, 1) * (u_max / w.error_scale)),
+        )
         # The condensed cost's Hessian: 2 we Phi'Phi + 2 (wa |a|^2 + wr |Da|^2).
         main, off = _effort_diagonals(H, wa, wr)
         Q = (2.0 * we) * (Phi.T @ Phi)
@@ -160,7 +165,8 @@ class CondensedQP:
             np.linalg.cholesky(Q)
         except np.linalg.LinAlgError:
             return None
-        out = cls(A, B, float(u_max), w, TA, Phi, Q, -np.linalg.inv(Q), _is_stable(A))
+        gain = cast(FloatArray, -np.linalg.inv(Q))
+        out = cls(A, B, float(u_max), w, TA, Phi, Q, gain, _is_stable(A))
         for arr in (A, B, TA, Phi, Q, out.gain):
             arr.setflags(write=False)
         return out
