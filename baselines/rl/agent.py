@@ -246,9 +246,9 @@ class Agent:
             policy = self.model.policy
             _rowwise_layers(policy)
             # SB3's predict sets evaluation mode on every call (a walk over the
-            # modules); set it once and keep it (an instance attribute over the method).
+            # modules); set it once and keep it.
             policy.set_training_mode(False)
-            vars(policy)["set_training_mode"] = lambda mode: None
+            policy.set_training_mode = lambda mode: None  # type: ignore[method-assign]
             self._rowwise = True
         return self
 
@@ -374,12 +374,12 @@ def _rowwise_layers(policy: Any) -> None:
 
         return cell
 
-    # Each layer's forward: an instance attribute over the class's method.
+    # Each layer's forward replaced on the instance (mypy: method-assign, on purpose).
     for module in policy.modules():
         if isinstance(module, torch.nn.Linear):
-            vars(module)["forward"] = linear(module)
+            module.forward = linear(module)  # type: ignore[method-assign]
         elif isinstance(module, torch.nn.LSTM):
             simple = module.num_layers == 1 and module.bias and not module.proj_size
             if not simple or module.batch_first or module.bidirectional:
                 raise ValueError(f"exact rows need a one-layer LSTM, got {module}")
-            vars(module)["forward"] = lstm(module)
+            module.forward = lstm(module)  # type: ignore[method-assign]
