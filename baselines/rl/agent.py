@@ -248,7 +248,7 @@ class Agent:
             # SB3's predict sets evaluation mode on every call (a walk over the
             # modules); set it once and keep it.
             policy.set_training_mode(False)
-            policy.set_training_mode = lambda mode: None
+            policy.set_training_mode = lambda mode: None  # type: ignore[method-assign]
             self._rowwise = True
         return self
 
@@ -374,11 +374,12 @@ def _rowwise_layers(policy: Any) -> None:
 
         return cell
 
+    # Each layer's forward replaced on the instance (mypy: method-assign, on purpose).
     for module in policy.modules():
         if isinstance(module, torch.nn.Linear):
-            module.forward = linear(module)
+            module.forward = linear(module)  # type: ignore[method-assign]
         elif isinstance(module, torch.nn.LSTM):
             simple = module.num_layers == 1 and module.bias and not module.proj_size
             if not simple or module.batch_first or module.bidirectional:
                 raise ValueError(f"exact rows need a one-layer LSTM, got {module}")
-            module.forward = lstm(module)
+            module.forward = lstm(module)  # type: ignore[method-assign]
