@@ -390,7 +390,7 @@ def _recovery(rows: list[dict[str, Any]], scenario: str, c: str) -> str:
     vals = [math.inf if r["time_to_recover"] is None else r["time_to_recover"]
             for r in sel]  # fmt: skip
     med = float(np.median(vals))
-    return "never (median)" if math.isinf(med) else f"{med:.2f} s"
+    return "never" if math.isinf(med) else f"after {med:.2f} s"
 
 
 def verdict_lines(rows: list[dict[str, Any]]) -> list[str]:
@@ -437,7 +437,10 @@ def verdict_lines(rows: list[dict[str, Any]]) -> list[str]:
             how.append(f"`{a}` detects the change in {delay:.2f} s")
         ta, tg = (_recovery(rows, s, c) for c in (a, g))
         if ta or tg:
-            how.append(f"back in the oracle's band after {ta} and {tg}")
+            how.append(
+                f"back in the oracle's band, median: `{a}` {ta or '-'}, "
+                f"{_name(rows, g)} {tg or '-'}"
+            )
         lines.append(line + ".")
         if how:
             lines.append("  - " + "; ".join(how) + ".")
