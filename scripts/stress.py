@@ -86,8 +86,8 @@ def _common_notes() -> str:
 
 
 def render_doc(summary: list[dict[str, Any]], prov: dict[str, Any], args: Args,
-               wall: float, n_rows: int, n_run: int) -> str:  # fmt: skip
-    """The Markdown section: families, definitions, provenance and the table."""
+               wall: float, rows: list[dict[str, Any]], n_run: int) -> str:  # fmt: skip
+    """The Markdown section: families, definitions, provenance and the tables."""
     rig = report.doc_section(args.families) == "rig"
     fams = "\n".join(
         f"| `{n}` | {stress.FAMILIES[n].description} |" for n in args.families
@@ -106,14 +106,23 @@ def render_doc(summary: list[dict[str, Any]], prov: dict[str, Any], args: Args,
         + f"Command: `{prov['command']}`  \n"
         f"Seeds {args.first_seed}-{args.first_seed + args.seeds - 1} of every "
         "family; controllers "
-        f"{', '.join(args.controllers)}; {n_rows} episodes, {n_run} of them run by "
+        f"{', '.join(args.controllers)}; {len(rows)} episodes, {n_run} of them run by "
         f"this command in {wall:.0f} s on {prov['machine']} (backend "
         f"{args.backend}; the others were already in the log, --resume).  \n"
         f"{prov['created']}.  \nVersions: {vers}.\n\n"
         + report.render_table(summary)
         + "\n"
         + (report.render_gap_table if rig else report.render_transient_table)(summary)
+        + _agent_section(rows)
     )
+
+
+def _agent_section(rows: list[dict[str, Any]]) -> str:
+    """The default against the agents, per family (none without an agent)."""
+    table = report.render_agent_table(rows)
+    if not table:
+        return ""
+    return f"\nThe default against the agents: {report.AGENT_NOTES}\n\n{table}"
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -129,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     wall = time.perf_counter() - t0
     summary = report.summarize(chosen)
-    doc = render_doc(summary, prov, args, wall, len(chosen), n_run)
+    doc = render_doc(summary, prov, args, wall, chosen, n_run)
     cli.atomic_write_text(out / "summary.md", doc)
     cli.atomic_write_json(
         out / "summary.json",

@@ -301,6 +301,33 @@ def test_transient_summary_by_hand() -> None:
     assert "| f | self_tuning | 1.3 (1) | 100% | 1.15 (1) | missed | met |" in table
 
 
+def test_agent_table_by_hand() -> None:
+    rows = [_row("oracle", s, 100.0) for s in range(4)]
+    for s, cost in enumerate([110.0, 120.0, 100.0, 300.0]):  # ratios 1.1 1.2 1.0 3.0
+        rows.append(_row("self_tuning", s, cost, lost=s == 3))
+    for s, cost in enumerate([90.0, 130.0, 100.0, 50.0]):  # 0.9 1.3 1.0 0.5
+        rows.append(_row("ag_x_seed0", s, cost))
+    table = stress_summary.render_agent_table(rows)
+    # IQMs: the middle two of four, (1.1 + 1.2) / 2 and (0.9 + 1.0) / 2; P(agent
+    # costs less) per episode: 1, 0, a tie (1/2), 1.
+    line = next(x for x in table.splitlines() if x.startswith("| f | ag_x |"))
+    cells = [c.strip() for c in line.split("|")[1:-1]]
+    assert cells[2] == "4" and cells[4] == "1" and cells[6] == "0"
+    assert cells[3].startswith("1.15 [") and cells[5].startswith("0.95 [")
+    assert cells[7] == f"{(1 + 0 + 0.5 + 1) / 4:.2f}"
+    # A second training seed (ratios 1.0): its seeds are the runs of each episode,
+    # P per episode the mean over the two runs: 1, 1/2, 1/2, 1.
+    rows += [_row("ag_x_seed1", s, 100.0) for s in range(4)]
+    line = next(
+        x
+        for x in stress_summary.render_agent_table(rows).splitlines()
+        if x.startswith("| f | ag_x |")
+    )
+    cells = [c.strip() for c in line.split("|")[1:-1]]
+    assert cells[5].startswith("1 [") and cells[7] == f"{3 / 4:.2f}"
+    assert stress_summary.render_agent_table(rows[:8]) == ""  # no agent
+
+
 def _script(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     return subprocess.run(

@@ -18,8 +18,11 @@ __all__ = [
     "NOTES",
     "RIG_NOTES",
     "TRANSIENT_REFERENCE",
+    "AGENT_NOTES",
+    "AGENT_OPPONENT",
     "doc_section",
     "ratios",
+    "render_agent_table",
     "render_gap_table",
     "render_table",
     "render_transient_table",
@@ -269,6 +272,86 @@ def render_transient_table(summary: Sequence[dict[str, Any]]) -> str:
             f"| {v_st} | {v_lt} |"
         )
     return head + "\n".join(lines) + "\n"
+
+
+#: The controller the agents are set against in :func:`render_agent_table`.
+AGENT_OPPONENT = "self_tuning"
+#: What :func:`render_agent_table`'s columns are (docs/STRESS.md).
+AGENT_NOTES = (
+    f"each row sets `{AGENT_OPPONENT}` against an agent on the same episodes of a "
+    "family: the post-change cost over the oracle's as an IQM with its 95 % "
+    "stratified-bootstrap interval (an agent's training seeds pooled), the episodes "
+    "lost, and the probability that the agent costs less on the same episode. The "
+    "IQM leaves out the worst quarter of the episodes: read the lost counts beside it."
+)
+
+
+def _by_seed(by: dict[str, dict[int, float]], seeds: list[int]) -> Any:
+    """The ratios of each controller name (a row) on ``seeds`` (the columns)."""
+    import numpy as np
+
+    return np.array([[one[s] for s in seeds] for one in by.values()])
+
+
+def render_agent_table(rows: Sequence[dict[str, Any]]) -> str:
+    """Per family, :data:`AGENT_OPPONENT` against each agent on the same episodes.
+
+    The post-change cost over the oracle's: IQM with its 95 % stratified-bootstrap
+    interval (:func:`baselines.common.intervals.iqm_interval`; the episodes are the
+    runs of one task, and an agent with several training seeds has the seeds as the
+    runs of each episode), the episodes lost, and the probability that the agent
+    costs less than :data:`AGENT_OPPONENT` on the same episode
+    (:func:`~baselines.common.intervals.probability_of_improvement`, the episodes as
+    tasks). The episodes are those both have a ratio for. "" when ``rows`` has no
+    agent or no :data:`AGENT_OPPONENT`.
+    """
+    from baselines.benchmark.jobs import agent_group, agent_train_seed
+    from baselines.common.intervals import iqm_interval, probability_of_improvement
+
+    rows = [r for r in rows if not r.get("error")]
+    ratio: dict[tuple[str, str], dict[str, dict[int, float]]] = {}
+    for r, q in zip(rows, ratios(rows), strict=True):
+        if q is not None:
+            group = ratio.setdefault((r["family"], agent_group(r["controller"])), {})
+            group.setdefault(r["controller"], {})[r["seed"]] = q
+    lost = {(r["family"], r["controller"], r["seed"]): bool(r["lost"]) for r in rows}
+    agents = sorted(
+        {
+            group
+            for (_, group), by in ratio.items()
+            if agent_train_seed(next(iter(by))) is not None
+        }
+    )
+    lines = []
+    for family in dict.fromkeys(f for f, _ in ratio):
+        mine = ratio.get((family, AGENT_OPPONENT))
+        for agent in agents:
+            theirs = ratio.get((family, agent))
+            if not mine or not theirs:
+                continue
+            every = [set(one) for one in [*mine.values(), *theirs.values()]]
+            seeds = sorted(set.intersection(*every))
+            a, g = _by_seed(mine, seeds), _by_seed(theirs, seeds)
+            ia = iqm_interval(a.T)  # one task, the episodes its runs
+            ig = iqm_interval(g.T if len(g) == 1 else g)
+            p = probability_of_improvement(g, a)
+            n_lost = [
+                sum(lost[(family, c, s)] for c in by for s in seeds)
+                for by in (mine, theirs)
+            ]
+            lines.append(
+                f"| {family} | {agent} | {len(seeds)} | {ia} | {n_lost[0]} | {ig} "
+                f"| {n_lost[1]} | {p:.2f} |"
+            )
+    if not lines:
+        return ""
+    return (
+        f"| family | agent | episodes | `{AGENT_OPPONENT}`: IQM ratio [95 % CI] "
+        f"| `{AGENT_OPPONENT}`: lost | agent: IQM ratio [95 % CI] | agent: lost "
+        "| P(agent costs less) |\n|---|---|---|---|---|---|---|---|\n"
+        + "\n".join(lines)
+        + "\n"
+    )
 
 
 def render_gap_table(summary: Sequence[dict[str, Any]]) -> str:
