@@ -15,11 +15,11 @@ from typing import Any, cast
 from baselines.benchmark.stress import RIG_FAMILIES
 
 __all__ = [
+    "AGENT_NOTES",
+    "AGENT_OPPONENT",
     "NOTES",
     "RIG_NOTES",
     "TRANSIENT_REFERENCE",
-    "AGENT_NOTES",
-    "AGENT_OPPONENT",
     "doc_section",
     "ratios",
     "render_agent_table",
@@ -281,7 +281,8 @@ AGENT_NOTES = (
     f"each row sets `{AGENT_OPPONENT}` against an agent on the same episodes of a "
     "family: the post-change cost over the oracle's as an IQM with its 95 % "
     "stratified-bootstrap interval (an agent's training seeds pooled), the episodes "
-    "lost, and the probability that the agent costs less on the same episode. The "
+    "lost (an agent's: over its training seeds), and the probability that the agent "
+    "costs less on the same episode. The "
     "IQM leaves out the worst quarter of the episodes: read the lost counts beside it."
 )
 
