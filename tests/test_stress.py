@@ -326,6 +326,8 @@ def test_agent_table_by_hand() -> None:
     cells = [c.strip() for c in line.split("|")[1:-1]]
     assert cells[5].startswith("1 [") and cells[7] == f"{3 / 4:.2f}"
     assert stress_summary.render_agent_table(rows[:8]) == ""  # no agent
+    apart = [_row("oracle", 9, 100.0), _row("ag_y_seed0", 9, 90.0)]
+    assert "ag_y" not in stress_summary.render_agent_table(rows + apart)  # no episode
 
 
 def _script(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:

@@ -303,8 +303,8 @@ def render_agent_table(rows: Sequence[dict[str, Any]]) -> str:
     runs of each episode), the episodes lost, and the probability that the agent
     costs less than :data:`AGENT_OPPONENT` on the same episode
     (:func:`~baselines.common.intervals.probability_of_improvement`, the episodes as
-    tasks). The episodes are those both have a ratio for. "" when ``rows`` has no
-    agent or no :data:`AGENT_OPPONENT`.
+    tasks). The episodes are those both have a ratio for (a pair with none in
+    common has no row). "" when ``rows`` has no agent or no :data:`AGENT_OPPONENT`.
     """
     from baselines.benchmark.jobs import agent_group, agent_train_seed
     from baselines.common.intervals import iqm_interval, probability_of_improvement
@@ -332,6 +332,8 @@ def render_agent_table(rows: Sequence[dict[str, Any]]) -> str:
                 continue
             every = [set(one) for one in [*mine.values(), *theirs.values()]]
             seeds = sorted(set.intersection(*every))
+            if not seeds:  # no episode in common: nothing to compare
+                continue
             a, g = _by_seed(mine, seeds), _by_seed(theirs, seeds)
             ia = iqm_interval(a.T)  # one task, the episodes its runs
             ig = iqm_interval(g.T if len(g) == 1 else g)
