@@ -117,6 +117,17 @@ class _ControllerRLS(DeferredStateMixin, RecursiveLeastSquares):
         th, P = replay6(theta, covariance, self._lambda, samples)
         self._floats = (P, th)
 
+    def snapshot(self) -> tuple[list[float], list[float]]:
+        """The state (P's upper triangle, theta) as floats, for :meth:`restore`."""
+        floats = self._floats
+        if floats is None:
+            return (self._P[_IU6].tolist(), self._theta.tolist())
+        return floats
+
+    def restore(self, state: tuple[list[float], list[float]]) -> None:
+        """Go back to the state ``state`` of :meth:`snapshot`."""
+        self._floats = state
+
     def step(self, phi: list[float], y: float) -> tuple[float, float, float]:
         """Process one sample (``phi`` not validated); return ``(eps, xi, trace)``.
 
@@ -196,6 +207,11 @@ class _BatchedControllerRLS(DeferredStateMixin, BatchedRecursiveLeastSquares):
         Pc, tc = self._columns()
         Pc[:, row] = P
         tc[:, row] = th
+
+    def snapshot(self) -> tuple[_F64, _F64]:
+        """Copies of the state columns: P's upper triangle (21, N), theta (6, N)."""
+        Pc, tc = self._columns()
+        return Pc.copy(), tc.copy()
 
     def step(self, phi: _F64, y: _F64, rows: _Bool) -> tuple[_F64, _F64]:
         """Process one sample of the selected rows; return ``(eps, xi)`` over all rows.

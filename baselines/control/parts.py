@@ -152,7 +152,7 @@ class Innovation(_DetectorPart):
     Parameters
     ----------
     threshold, sigma_floor, holdoff, warmup, window, window_count, window_level,
-    sigma_smoothing, sigma_clip
+    outlier_lookahead, sigma_smoothing, sigma_clip
         As :class:`~baselines.estimation.change_detection.InnovationDetector`.
 
     Raises
@@ -168,6 +168,7 @@ class Innovation(_DetectorPart):
     window: int = 10
     window_count: int = 3
     window_level: float = 3.0
+    outlier_lookahead: int = 0
     sigma_smoothing: float = 0.01
     sigma_clip: float = 3.0
 

@@ -36,6 +36,9 @@ _MM = Guards(multiple_models=MultipleModels())
 _TRIGGERED = RLS(
     covariance=1e-12, forgetting=1.0, reset_covariance=100.0, error_clip=1.0
 )
+# The innovation detector that withdraws a sensor outlier's alarm (two samples of
+# look-ahead).
+_SCREENED = Innovation(outlier_lookahead=2)
 
 #: name -> the parts of the loop (a part left out: the controller's default).
 PRESETS: dict[str, dict[str, Any]] = {
@@ -63,12 +66,14 @@ PRESETS: dict[str, dict[str, Any]] = {
     # Adaptation on demand: the initial (commissioning) model is trusted until the
     # detector fires; then the covariance is reset to 100 and the new plant
     # identified without forgetting; multiple models keep the design in use until
-    # the new estimate predicts better.
-    "triggered": {"estimator": _TRIGGERED, "guards": _MM},
+    # the new estimate predicts better. The detector takes an alarm back when the
+    # next samples show a sensor outlier.
+    "triggered": {"estimator": _TRIGGERED, "detector": _SCREENED, "guards": _MM},
     # triggered, re-identifying after a change from the last 30 samples, from a
     # reset to 1000.
     "triggered_reid": {
         "estimator": replace(_TRIGGERED, reset_covariance=1000.0, reidentify=30),
+        "detector": _SCREENED,
         "guards": _MM,
     },
     # Rare large sensor outliers: the outlier gate, the robust-cusum detector, a

@@ -11,6 +11,7 @@ runs N of them in one ``predict`` call.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable
 from dataclasses import asdict
@@ -59,12 +60,15 @@ from baselines.design.pole_placement import (
 )
 from baselines.design.sylvester import BoolArray, FloatArray, SylvesterDesigner
 from baselines.estimation.change_detection import (
+    GROSS_OUTLIER,
     BatchedInnovationDetector,
+    InnovationDetector,
     NoReset,
     ResetEvent,
 )
 from baselines.estimation.outliers import BatchedOutlierFilter, OutlierFilter
 from baselines.estimation.reidentify import BatchedSampleBuffer, SampleBuffer
+from baselines.estimation.rls6 import rls_step6
 from baselines.estimation.robust_detection import BatchedRobustCusumDetector
 from eha_gym.core.models import ARXModel
 
@@ -262,6 +266,17 @@ class SelfTuningController(_RSTPolicy):
         # Known detectors get the innovation normalised here (P = None): the same z,
         # without a copy of P and a second phi' P phi.
         self._normalise_here = type(self.detector) in _NORMALISED_HERE
+        # An innovation detector that withdraws outliers' alarms: the loop's state
+        # of before a tentative alarm, restored if it is withdrawn.
+        det = self.detector
+        self._screen: InnovationDetector | None = None
+        if isinstance(det, InnovationDetector) and det.outlier_lookahead > 0:
+            self._screen = det
+        self._screens = self._screen is not None
+        self._tentative: dict[str, Any] | None = None
+        #: The reset withdrawn at this sample, or None; and if it was an outlier's.
+        self.withdrawn: ResetEvent | None = None
+        self.saw_outlier = False
 
     def _init_supervised(self, sup: Supervisor, rst: dict[str, Any]) -> None:
         """The candidates and the switching logic of a supervised controller."""
@@ -276,6 +291,10 @@ class SelfTuningController(_RSTPolicy):
         self._switching = _Switching(sup, len(self.candidates), *spec)
         self._follow(first)
         self._events: list[ResetEvent] = []
+        # The candidate that gates outliers (the first, if several), or None.
+        self._gated = next(
+            (i for i, c in enumerate(self.candidates) if c._outliers is not None), None
+        )
 
     def __getattr__(self, name: str) -> Any:
         # A supervised controller reads what it does not hold from its active
@@ -322,6 +341,14 @@ class SelfTuningController(_RSTPolicy):
         assert sw is not None
         r, y, u = self._parse(obs)
         proposals, fired = zip(*(c.step(obs) for c in self.candidates), strict=True)
+        for i, c in enumerate(self.candidates):  # a reset taken back
+            if c.withdrawn is None:
+                continue
+            if c.withdrawn in self._events:
+                self._events.remove(c.withdrawn)
+                sw.release()
+            if c.saw_outlier and i == sw.active and self._gated is not None:
+                sw.hand_over(self._k, self._gated)  # the sensor throws outliers
         a = sw.choose(self._k, y[0], fired[sw.active])
         if fired[a]:  # a reset that acts on the loop
             self._events.append(self.candidates[a].reset_events[-1])
@@ -376,6 +403,8 @@ class SelfTuningController(_RSTPolicy):
             return
         self.rls.reset(theta=self._theta0_scaled, covariance=self.covariance0)
         self.detector.reset()
+        self._tentative = None
+        self.withdrawn = None
         self._set_design(self._initial_design)
         self.design_events = []
         self.history = _History(self.b_factor)
@@ -391,6 +420,40 @@ class SelfTuningController(_RSTPolicy):
             self._outliers.reset()
         if self._buffer is not None:
             self._buffer.clear()
+
+    def _loop_state(self, rls_state: tuple[list[float], list[float]]) -> dict[str, Any]:
+        """What a withdrawn alarm restores: the loop before it (RLS: ``rls_state``)."""
+        return {
+            "rls": rls_state,
+            "supervisor": copy.deepcopy(self.supervisor),
+            "design": (self._design, self._design_builder, self._coeffs, self._A_aw,
+                       list(self._design_theta), self._last_theta, self._last_failure),
+            "clip": (self.rls.error_clip, self._loose_left),
+            "event": self.detector.events[-1],
+        }  # fmt: skip
+
+    def _confirm(self, phi: list[float], y: float) -> None:
+        """Sample k against the tentative alarm's model; the loop back if withdrawn."""
+        t = self._tentative
+        assert t is not None
+        Pu, th = t["rls"]
+        eps, xi, *_ = rls_step6(Pu, th, phi, y, 1.0, math.inf)
+        assert self._screen is not None
+        verdict = self._screen.confirm(self._k, eps / math.sqrt(1.0 + xi))
+        if verdict == "pending":
+            return
+        self._tentative = None
+        self.saw_outlier = (
+            verdict == "outliers" and self._screen.outlier_size >= GROSS_OUTLIER
+        )
+        if verdict == "outliers":
+            self.rls.restore(t["rls"])
+            self.supervisor = t["supervisor"]
+            (self._design, self._design_builder, self._coeffs, self._A_aw,
+             self._design_theta, self._last_theta,
+             self._last_failure) = t["design"]  # fmt: skip
+            self.rls.error_clip, self._loose_left = t["clip"]
+            self.withdrawn = t["event"]
 
     def _redesign(self) -> None:
         ts = self.rls.theta_list()
@@ -472,17 +535,27 @@ class SelfTuningController(_RSTPolicy):
         phi = [-y[1] / ys, -y[2] / ys, -y[3] / ys, u[0] / us, u[1] / us, u[2] / us]
         if outlier:
             phi = []  # an outlier: no update, no detection
+        self.withdrawn = None
+        self.saw_outlier = False
         if self._k > 0 and any(phi):
             if self._buffer is not None:
                 self._buffer.append(self._k, phi, y[0] / ys, rls.theta_list())
+            if self._screens:
+                if self._tentative is not None:
+                    self._confirm(phi, y[0] / ys)
+                before = rls.snapshot()
             if self._normalise_here:
                 eps, xi, tr = rls.step(phi, y[0] / ys)
                 # The detector's own normalisation (its _prepare), from the RLS's xi.
                 if not (math.isfinite(xi) and xi > -1.0):
                     raise ValueError(f"phi' P phi must be finite and > -1, got {xi!r}")
-                fire = self.detector.update(
-                    self._k, eps / math.sqrt(1.0 + xi), phi, None
-                )
+                e = eps / math.sqrt(1.0 + xi)
+                if self._screen is not None:
+                    fire = self._screen.update(self._k, e, phi, None, before[1][:3])
+                    if fire and self._screen.pending:
+                        self._tentative = self._loop_state(before)
+                else:
+                    fire = self.detector.update(self._k, e, phi, None)
             else:
                 P_prior = rls.covariance
                 eps, _, tr = rls.step(phi, y[0] / ys)
@@ -619,6 +692,13 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
                 else BatchedRobustCusumDetector
             )
             self.detector = cls(N, dt=self.dt, **asdict(detector))
+        # Withdrawn outliers' alarms (as the single's): the loop of before each
+        # tentative alarm, by row, and this sample's withdrawn events.
+        self._screens = bool(getattr(detector, "outlier_lookahead", 0))
+        self._saved: dict[str, Any] = {}
+        #: Row -> the reset withdrawn at this sample; the rows where an outlier's.
+        self.withdrawn: dict[int, Any] = {}
+        self.saw_outlier = np.zeros(N, dtype=bool)
         # The loose error clip after a detected change (change_error_clip): the
         # clip of each row, and the updates its loose clip has left.
         self.change_error_clip = proto.change_error_clip
@@ -713,6 +793,69 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
     def _act(self, obs: FloatArray) -> FloatArray:
         return self._sample(obs)[0]
 
+    def _loop_arrays(self) -> dict[str, Any]:
+        """The per-row state a withdrawn alarm restores (rows: the last axis)."""
+        out = {"F": self._F, "G": self._G, "Kf": self._Kf,
+               "last_theta": self._last_theta.T, "failed": self._failed,
+               "loose": self._loose_left}  # fmt: skip
+        if isinstance(self.rls.error_clip, np.ndarray):
+            out["clip"] = self.rls.error_clip
+        sup = self.supervisor
+        if sup is not None:
+            out.update(design_theta=self._design_theta, active=sup.active,
+                       theta=sup.theta, n=sup.n, sums=sup._sums)  # fmt: skip
+        return out
+
+    def _save_rows(self, rows: BoolArray, before: Any) -> None:
+        """Keep the loop of before this sample's tentative alarms in ``rows``."""
+        st = self._saved
+        if not st:
+            st.update({k: v.copy() for k, v in self._loop_arrays().items()})
+            st["Pc"], st["tc"] = (c.copy() for c in before)
+            st["switches"] = [[] for _ in range(self.n_envs)]
+            st["reason"] = {}
+        for k, v in self._loop_arrays().items():
+            st[k][..., rows] = v[..., rows]
+        st["Pc"][:, rows] = before[0][:, rows]
+        st["tc"][:, rows] = before[1][:, rows]
+        for i in np.flatnonzero(rows).tolist():
+            if self.supervisor is not None:
+                st["switches"][i] = list(self.supervisor.switches[i])
+            st["reason"][i] = self._fail_reason.get(i)
+
+    def _confirm(self, phi: FloatArray, y0: FloatArray, rows: BoolArray) -> None:
+        """The single's ``_confirm`` on the tentative rows in ``rows``."""
+        st = self._saved
+        idx = np.flatnonzero(rows & self.detector.pending)
+        eps, xi, *_ = rls_step6(
+            list(st["Pc"][:, idx]), list(st["tc"][:, idx]), list(phi[:, idx]),
+            y0[idx], 1.0, math.inf,
+        )  # fmt: skip
+        e_old = np.zeros(self.n_envs)
+        e_old[idx] = eps / np.sqrt(1.0 + xi)
+        events = list(self.detector.events)
+        verdict = self.detector.confirm(self._k, e_old, rows)
+        size = self.detector.outlier_size[idx]
+        self.saw_outlier[idx] = (verdict[idx] == 2) & (size >= GROSS_OUTLIER)
+        back = verdict == 2
+        if not back.any():
+            return
+        Pc, tc = self.rls._columns()
+        Pc[:, back] = st["Pc"][:, back]
+        tc[:, back] = st["tc"][:, back]
+        for k, v in self._loop_arrays().items():
+            v[..., back] = st[k][..., back]
+        gone = [e for e in events if e not in self.detector.events]
+        for i in np.flatnonzero(back).tolist():
+            if self.supervisor is not None:
+                self.supervisor.switches[i] = list(st["switches"][i])
+            reason = st["reason"].get(i)
+            if reason is None:
+                self._fail_reason.pop(i, None)
+            else:
+                self._fail_reason[i] = reason
+            self.withdrawn[i] = next(e for e in gone if e[0] == i)
+
     def step(self, obs: FloatArray) -> tuple[FloatArray, BoolArray]:
         """One sample on observations (N, n_obs): the commands [V], where a reset acted.
 
@@ -744,6 +887,9 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
         if outlier is not None:
             rows &= ~outlier  # an outlier: no update, no detection
         fire = np.zeros(self.n_envs, dtype=bool)
+        if self._screens:
+            self.withdrawn = {}
+            self.saw_outlier[:] = False
         if rows.any():
             y0 = y[0] / ys
             buffer = self._buffer
@@ -751,11 +897,22 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
                 idx = np.flatnonzero(rows)
                 theta = self.rls.estimate_columns(idx)  # before the update
                 buffer.append(idx, self._k, phi, y0, theta)
+            if self._screens:
+                if (rows & self.detector.pending).any():
+                    self._confirm(phi, y0, rows)
+                before = self.rls.snapshot()
             eps, xi = self.rls.step(phi, y0, rows)
             if self.detector is not None:
                 if not (np.isfinite(xi[rows]).all() and (xi[rows] > -1.0).all()):
                     raise ValueError(f"phi' P phi must be finite and > -1, got {xi}")
-                fire = self.detector.update(self._k, eps / np.sqrt(1.0 + xi), rows)
+                e = eps / np.sqrt(1.0 + xi)
+                if self._screens:
+                    fire = self.detector.update(self._k, e, rows, before[1][:3])
+                    new = fire & self.detector.pending
+                    if new.any():
+                        self._save_rows(new, before)
+                else:
+                    fire = self.detector.update(self._k, e, rows)
                 if fire.any() and buffer is None:
                     self.rls.reset(mask=fire, covariance=self.reset_covariance)
                 elif fire.any():  # the samples from the estimated change time on

@@ -128,6 +128,14 @@ class Supervisor:
     `hold` samples after the active candidate's detector fires, ``h`` is
     `hold_hysteresis`.
 
+    A candidate whose detector withdraws an alarm (a sensor outlier's, see
+    :class:`~baselines.estimation.change_detection.InnovationDetector`'s
+    ``outlier_lookahead``) takes that reset back: it ends the hold and does not
+    count as a reset of the loop. When the active candidate withdraws a gross
+    outlier's (:data:`~baselines.estimation.change_detection.GROSS_OUTLIER`), the
+    sensor throws outliers: the first candidate with an outlier gate takes the loop
+    for the rest of the episode.
+
     Parameters
     ----------
     candidates : tuple of (str or dict)
@@ -198,8 +206,9 @@ class Supervisor:
 
 #: The supervisor of ``SelfTuningController()``: over ``triggered_reid`` and
 #: ``triggered`` (adaptation on a detected change, with and without re-identification
-#: from a buffer) and ``spikes`` (the outlier gate and the robust CUSUM, for a sensor
-#: that throws spikes).
+#: from a buffer; their detectors withdraw sensor outliers' alarms) and ``spikes``
+#: (the outlier gate and the robust CUSUM, for a sensor that throws spikes: it takes
+#: the loop at the first gross outlier).
 DEFAULT_SUPERVISOR = Supervisor(candidates=("triggered_reid", "triggered", "spikes"))
 
 
@@ -226,7 +235,20 @@ class _Switching:
         self._r: list[list[float]] | None = None  # r_i(k-1), r_i(k-2), ...
         self._m: list[list[float]] = []  # ym_i(k-1), ym_i(k-2), ...
         self._held = 0
+        self.locked = False  # a candidate handed the loop for good (hand_over)
         self.switches: list[tuple[int, int]] = []
+
+    def release(self) -> None:
+        """End the hold: the reset that armed it was withdrawn."""
+        self._held = 0
+
+    def hand_over(self, k: int, i: int) -> None:
+        """Put candidate ``i`` in the loop from sample ``k`` to the episode's end."""
+        self._held = 0
+        self.locked = True
+        if i != self.active:
+            self.active = i
+            self.switches.append((k, i))
 
     def choose(self, k: int, y: float, fired: bool) -> int:
         """Score the output ``y(k)``; return the candidate for ``u(k)``.
@@ -255,6 +277,8 @@ class _Switching:
             self._held -= 1
             h = self.settings.hold_hysteresis
         J, a = self.J, self.active
+        if self.locked:
+            return a
         best = min(range(self.n), key=J.__getitem__)
         if best != a and (1.0 + h) * J[best] + self.settings.floor < J[a]:
             self.active = best
@@ -374,6 +398,11 @@ class _BatchedSwitching:
         self._m = np.zeros((n, len(self.den) - 1, rows))  # ym_i(k-1), ...
         self._fresh = np.ones(rows, dtype=bool)  # histories still to fill (at rest)
         self._held = np.zeros(rows, dtype=np.int64)
+        self._locked = np.zeros(rows, dtype=bool)
+        # The candidate that gates outliers (the first, if several), or None.
+        self._gated = next(
+            (i for i, c in enumerate(candidates) if c._gate is not None), None
+        )
         self._cols = np.arange(rows)
         self.switches: list[list[tuple[int, int]]] = [[] for _ in range(rows)]
         self.events: list[tuple[int, int, float, Any, str]] = []
@@ -386,6 +415,7 @@ class _BatchedSwitching:
         self.J[:, rows] = 0.0
         self._fresh[rows] = True
         self._held[rows] = 0
+        self._locked[rows] = False
         for i in np.flatnonzero(rows).tolist():
             self.switches[i] = []
         self.events = [e for e in self.events if not rows[e[0]]]
@@ -400,6 +430,18 @@ class _BatchedSwitching:
         steps = [c.step(obs) for c in self.candidates]
         proposals = np.stack([s[0] for s in steps])
         fired = np.stack([s[1] for s in steps])
+        for ci, c in enumerate(self.candidates):  # resets taken back (as the single)
+            for i, event in getattr(c, "withdrawn", {}).items():
+                if event in self.events:
+                    self.events.remove(event)
+                    self._held[i] = 0
+                g = self._gated
+                if c.saw_outlier[i] and self.active[i] == ci and g is not None:
+                    self._held[i] = 0  # the sensor throws outliers: hand over
+                    self._locked[i] = True
+                    if g != ci:
+                        self.active[i] = g
+                        self.switches[i].append((int(k[i]), g))
         a = self.choose(k, y[0], fired[self.active, cols])
         acted = fired[a, cols]
         for i in np.flatnonzero(acted).tolist():  # a reset that acts on the loop
@@ -461,6 +503,7 @@ class _BatchedSwitching:
             best[J[i] < J[best, np.arange(len(act))]] = i
         cols = np.arange(len(act))
         go = (best != act) & ((1.0 + h) * J[best, cols] + s.floor < J[act, cols])
+        go &= ~self._locked
         for i in np.flatnonzero(go).tolist():
             self.switches[i].append((int(k[i]), int(best[i])))
         act[go] = best[go]

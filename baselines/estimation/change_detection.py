@@ -30,6 +30,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "GROSS_OUTLIER",
     "BatchedInnovationDetector",
     "ChangeDetector",
     "CusumDetector",
@@ -240,7 +241,7 @@ class _NormalisedInnovation:
         self, k: int, eps: float, phi: ArrayLike, P: ArrayLike | None
     ) -> float | None:
         """Return z for sample k, or None when no alarm may be raised at k."""
-        e = normalised_error(eps, phi, P)
+        e = self._last_e = normalised_error(eps, phi, P)
         self._n += 1
         if self._sigma2 is None:
             self._warm.append(e)
@@ -281,6 +282,23 @@ class _NormalisedInnovation:
         self._reset_state()
 
 
+#: Gross outlier: a withdrawn alarm's outlier of at least this many sigma (a
+#: supervisor takes one as the sensor's; :mod:`baselines.control.supervision`).
+GROSS_OUTLIER = 20.0
+
+
+@dataclass
+class _Tentative:
+    """A threshold alarm under test (:meth:`InnovationDetector.confirm`)."""
+
+    saved: tuple[Any, ...]  # (window, its count, last alarm, onset) of before it
+    a: list[float]  # the A coefficients of the model of before it
+    h_all: list[float]  # footprints o(k-1), ...: its samples taken as outliers
+    h_none: list[float]  # ... taken as the plant's
+    run: int = 1  # its exceeding samples so far
+    explained: bool = False  # the outliers explained the sample after them
+
+
 class InnovationDetector(_NormalisedInnovation):
     r"""Threshold test on the normalised innovation, with an n-of-m rule.
 
@@ -307,6 +325,10 @@ class InnovationDetector(_NormalisedInnovation):
         n: alarm when at least n of the last m samples have ``|z| > window_level``.
     window_level : float, default 3.0
         Level of the n-of-m rule.
+    outlier_lookahead : int, default 0
+        L: samples of look-ahead to withdraw a threshold alarm that was a sensor
+        outlier (0: off; see Notes). ``update`` then needs ``a``, and the caller
+        passes the errors of the model before the alarm to :meth:`confirm`.
     **common
         Keyword-only ``sigma_smoothing``, ``sigma_clip``, ``dt`` (shared with
         `CusumDetector`):
@@ -336,6 +358,23 @@ class InnovationDetector(_NormalisedInnovation):
     ``e^2 = eps^2 / (1 + xi)`` over non-alarm samples, never below ``sigma_floor^2``.
     After an alarm the window is cleared.
 
+    Withdrawing an outlier's alarm (``outlier_lookahead = L > 0``): an additive
+    outlier ``o`` on the measured y(j) enters the equation errors of samples
+    ``j .. j + n`` as ``A(q) o`` (``a = (a_1 .. a_n)``, the model's A
+    coefficients). Every error is screened of the footprints of the samples taken
+    as outliers, ``c(k) = e(k) - sum_i a_i o(k - i)``. A threshold alarm at j is
+    tentative (:attr:`pending`): :meth:`confirm` takes the next samples' errors
+    under the model of before the alarm and tests two hypotheses on the samples
+    since j, outliers (``o = c``, their footprints removed) or the plant's. When
+    the outliers explain two samples in a row within the threshold, the alarm is
+    withdrawn: its event is removed and the statistics of before it are back. It
+    is kept when the plant's hypothesis explains a sample better, when the
+    outliers fail after explaining one, or when neither explains any of the L
+    samples after the last exceeding one (a run of up to L exceeding samples may
+    be outliers, e.g. two spikes in a row). After a change of the plant the old
+    model's errors keep exceeding; after a spike, the outliers explain the next
+    samples.
+
     References
     ----------
     .. [1] M. Basseville and I. V. Nikiforov, *Detection of Abrupt Changes: Theory and
@@ -363,9 +402,11 @@ class InnovationDetector(_NormalisedInnovation):
         window: int = 10,
         window_count: int = 3,
         window_level: float = 3.0,
+        outlier_lookahead: int = 0,
         **common: float,
     ) -> None:
         self.threshold = _check_pos(threshold, "threshold")
+        self.outlier_lookahead = _check_count(outlier_lookahead, "outlier_lookahead")
         self.window = _check_count(window, "window")
         self.window_count = _check_count(window_count, "window_count", 1)
         if self.window and self.window_count > self.window:
@@ -385,7 +426,80 @@ class InnovationDetector(_NormalisedInnovation):
         self._recent: deque[bool] = deque(maxlen=max(self.window, 1))
         self._n_high = 0
 
-    def update(self, k: int, eps: float, phi: ArrayLike, P: ArrayLike | None) -> bool:
+    def _reset_state(self) -> None:
+        super()._reset_state()
+        self._o: list[float] = []  # o(k-1), o(k-2), ...: outliers' footprints (0: none)
+        self._tent: _Tentative | None = None
+        #: The largest ``|o| / sigma`` of the latest withdrawn alarm's outliers.
+        self.outlier_size = 0.0
+
+    def _warm_outliers(self, errors: list[float], a: list[float]) -> list[float]:
+        """The footprints after the warm-up ``errors`` (its exceedances: outliers)."""
+        assert self._sigma2 is not None
+        bound = self.threshold * max(math.sqrt(self._sigma2), self.sigma_floor)
+        o = [0.0] * len(a)
+        for e in errors:
+            c = e
+            for ai, oi in zip(a, o, strict=True):
+                c -= ai * oi
+            o = [c if abs(c) > bound else 0.0, *o[:-1]]
+        return o
+
+    @property
+    def pending(self) -> bool:
+        """Whether the latest alarm is tentative: :meth:`confirm` still to decide."""
+        return self._tent is not None
+
+    def confirm(self, k: int, e_old: float) -> str:
+        """The tentative alarm on sample k: ``"outliers"``, ``"kept"`` or ``"pending"``.
+
+        ``"outliers"``: the alarm is withdrawn (see Notes).
+
+        ``e_old``: sample k's normalised error under the model of before the alarm
+        (see Notes); call it before :meth:`update` of sample k.
+        """
+        t = self._tent
+        if t is None:
+            raise ValueError(f"no tentative alarm to confirm at sample {k}")
+        assert self._sigma2 is not None  # (an alarm needs sigma)
+        bound = self.threshold * max(math.sqrt(self._sigma2), self.sigma_floor)
+        c_all, c_none = e_old, e_old
+        for ai, oa, on in zip(t.a, t.h_all, t.h_none, strict=True):
+            c_all -= ai * oa
+            c_none -= ai * on
+        ok_all, ok_none = abs(c_all) <= bound, abs(c_none) <= bound
+        plant = ok_none and (not ok_all or abs(c_none) < abs(c_all))
+        if plant or (t.explained and not ok_all):  # the plant's, or no footprint
+            self._tent = None
+            return "kept"
+        if ok_all and not t.explained:  # withdrawn if they explain the next too
+            t.explained = True
+            t.h_all = [0.0, *t.h_all[:-1]]
+            t.h_none = [0.0, *t.h_none[:-1]]
+            return "pending"
+        if ok_all:  # outliers: the alarm is withdrawn
+            self.outlier_size = max(abs(v) for v in t.h_all) / (bound / self.threshold)
+            self._recent, self._n_high, self._last_alarm, self.onset = t.saved
+            self.events.pop()
+            self._o = t.h_all  # sample k's footprints
+            self._tent = None
+            return "outliers"
+        if t.run < self.outlier_lookahead:
+            t.h_all = [c_all, *t.h_all[:-1]]
+            t.h_none = [0.0, *t.h_none[:-1]]
+            t.run += 1
+            return "pending"
+        self._tent = None
+        return "kept"
+
+    def update(
+        self,
+        k: int,
+        eps: float,
+        phi: ArrayLike,
+        P: ArrayLike | None,
+        a: list[float] | None = None,
+    ) -> bool:
         """Process sample k; True when a change is detected (reset now).
 
         Parameters
@@ -405,12 +519,42 @@ class InnovationDetector(_NormalisedInnovation):
         bool
             True if the detector fires at k (a `ResetEvent` is appended to `events`).
 
+        a : list of float, optional
+            The model's A coefficients ``a_1 .. a_n`` used for the prediction
+            (needed when `outlier_lookahead` > 0, ignored otherwise).
+
         Raises
         ------
         ValueError
-            If `eps` or ``phi' P phi`` is not finite.
+            If `eps` or ``phi' P phi`` is not finite, or `a` is missing while
+            `outlier_lookahead` > 0.
         """
+        warming = self._warm if self._sigma2 is None else None
         z = self._prepare(k, eps, phi, P)
+        if self.outlier_lookahead:
+            if a is None:
+                raise ValueError(
+                    f"InnovationDetector(outlier_lookahead={self.outlier_lookahead})"
+                    ".update needs the model's A coefficients a, got a=None"
+                )
+            if warming is not None:
+                if self._sigma2 is not None:  # sigma is new: the warm-up's outliers
+                    self._o = self._warm_outliers(warming, a)
+                return False
+            o = self._o or [0.0] * len(a)
+            c = self._last_e
+            for ai, oi in zip(a, o, strict=True):
+                c -= ai * oi
+            self._o = [0.0, *o[:-1]]
+            if z is None:
+                return False
+            assert self._sigma2 is not None
+            z = c / max(math.sqrt(self._sigma2), self.sigma_floor)
+            self._pending_e = c
+            if abs(z) > self.threshold:  # tentative: confirm() decides
+                saved = (deque(self._recent, self._recent.maxlen), self._n_high,
+                         self._last_alarm, self.onset)  # fmt: skip
+                self._tent = _Tentative(saved, list(a), [c, *self._o[1:]], self._o)
         if z is None:
             return False
         az = abs(z)
@@ -569,7 +713,30 @@ class BatchedInnovationDetector:
         self.events: list[tuple[int, int, float, float, str]] = []
         #: Each row's estimated change time at its last alarm (as the single's).
         self.onset = np.zeros(N, dtype=np.int64)
+        # The outlier screen (as the single's): footprints o(k-1), o(k-2), o(k-3);
+        # the tentative alarms: their hypotheses, A coefficients and the window,
+        # last alarm and onset of before them.
+        self._o = np.zeros((N, 3))
+        self._tent = np.zeros(N, dtype=bool)
+        self._t_run = np.zeros(N, dtype=np.int64)
+        self._t_expl = np.zeros(N, dtype=bool)
+        self._t_all = np.zeros((N, 3))
+        self._t_none = np.zeros((N, 3))
+        self._t_a = np.zeros((3, N))
+        #: Each row's largest ``|o| / sigma`` of its latest withdrawn alarm.
+        self.outlier_size = np.zeros(N)
+        self._t_saved = tuple(v.copy() for v in self._stats())
         self.reset()
+
+    def _stats(self) -> tuple[Any, ...]:
+        """The window, its count, last alarm and onset (a tentative alarm's saved)."""
+        return (self._recent, self._pos, self._len, self._n_high, self._last_alarm,
+                self.onset)  # fmt: skip
+
+    @property
+    def pending(self) -> NDArray[np.bool_]:
+        """The rows whose latest alarm is tentative (as the single's)."""
+        return self._tent
 
     def reset(self, mask: ArrayLike | None = None) -> None:
         """Forget the state of the rows in ``mask`` (default all) and their events."""
@@ -579,6 +746,8 @@ class BatchedInnovationDetector:
         self._last_alarm[rows] = -_NEVER
         self._sigma2[rows] = np.nan
         self._clear_window(rows)
+        self._o[rows] = 0.0
+        self._tent[rows] = False
         if mask is None:
             self.events = []
         else:
@@ -591,7 +760,11 @@ class BatchedInnovationDetector:
         self._n_high[rows] = 0
 
     def update(
-        self, k: NDArray[np.int64], e: NDArray[np.float64], rows: NDArray[np.bool_]
+        self,
+        k: NDArray[np.int64],
+        e: NDArray[np.float64],
+        rows: NDArray[np.bool_],
+        a: NDArray[np.float64] | None = None,
     ) -> NDArray[np.bool_]:
         """Process one sample of the rows in ``rows``; True where a change is detected.
 
@@ -603,6 +776,8 @@ class BatchedInnovationDetector:
             Normalised innovation ``eps / sqrt(1 + phi' P phi)`` (units of eps).
         rows : ndarray of bool, shape (N,)
             Rows that take a sample now (the others are left untouched).
+        a : ndarray, shape (3, N), optional
+            Each row's A coefficients (needed when ``outlier_lookahead`` > 0).
 
         Returns
         -------
@@ -616,11 +791,26 @@ class BatchedInnovationDetector:
         """
         if not np.isfinite(e[rows]).all():
             raise ValueError(f"eps must be finite, got {e[rows & ~np.isfinite(e)]}")
+        cfg = self.config
+        L = cfg.outlier_lookahead
+        if L and a is None:
+            raise ValueError(
+                f"BatchedInnovationDetector(outlier_lookahead={L}).update needs the "
+                "A coefficients a, shape (3, N); got a=None"
+            )
         self._n[rows] += 1
         warming = rows & np.isnan(self._sigma2)
         if warming.any():
-            self._warm_up(np.flatnonzero(warming), e)
-        cfg = self.config
+            self._warm_up(np.flatnonzero(warming), e, a)
+        if a is not None and L:  # screened of the outliers' footprints
+            known = rows & ~warming
+            o = self._o
+            c = e - a[0] * o[:, 0]
+            c -= a[1] * o[:, 1]
+            c -= a[2] * o[:, 2]
+            o[known, 1:] = o[known, :-1]
+            o[known, 0] = 0.0
+            e = np.where(known, c, e)
         live = rows & ~warming & (self._n > cfg.warmup)
         live &= (k - self._last_alarm) > cfg.holdoff
         if not live.any():
@@ -640,6 +830,17 @@ class BatchedInnovationDetector:
                 cfg.sigma_clip,
                 cfg.sigma_floor,
             )
+        if a is not None and L and thr.any():  # tentative: confirm() decides
+            t = np.flatnonzero(thr)
+            for saved, now in zip(self._t_saved, self._stats(), strict=True):
+                saved[t] = now[t]
+            self._tent[t] = True
+            self._t_run[t] = 1
+            self._t_expl[t] = False
+            self._t_none[t] = self._o[t]
+            self._t_all[t] = self._o[t]
+            self._t_all[t, 0] = e[t]
+            self._t_a[:, t] = a[:, t]
         if fire.any():  # hold-off from now, window cleared, events
             f = np.flatnonzero(fire)
             self.onset[f] = k[f]
@@ -661,8 +862,12 @@ class BatchedInnovationDetector:
                 self.events.append((i, ki, ki * cfg.dt, st, why))
         return fire
 
-    def _warm_up(self, w: NDArray[np.intp], e: NDArray[np.float64]) -> None:
-        """Collect e of the warming rows ``w``; at `warmup` samples, sigma."""
+    def _warm_up(self, w: NDArray[np.intp], e: NDArray[np.float64], a: Any) -> None:
+        """Collect e of the warming rows ``w``; at `warmup` samples, sigma.
+
+        With the outlier screen, also the footprints of the warm-up's outliers (as
+        :meth:`InnovationDetector._warm_outliers`).
+        """
         self._warm[w, self._n_warm[w]] = e[w]
         self._n_warm[w] += 1
         done = w[self._n_warm[w] >= self.config.warmup]
@@ -670,6 +875,70 @@ class BatchedInnovationDetector:
             floor = self.config.sigma_floor
             self._sigma2[done] = robust_sigma2(self._warm[done], floor)
             self._n_warm[done] = 0
+            if self.config.outlier_lookahead:
+                bound = self.config.threshold * np.maximum(
+                    np.sqrt(self._sigma2[done]), floor
+                )
+                o = np.zeros((done.size, 3))
+                ad = a[:, done]
+                for j in range(self.config.warmup):
+                    c = self._warm[done, j] - ad[0] * o[:, 0]
+                    c -= ad[1] * o[:, 1]
+                    c -= ad[2] * o[:, 2]
+                    o[:, 1:] = o[:, :-1]
+                    o[:, 0] = np.where(np.abs(c) > bound, c, 0.0)
+                self._o[done] = o
+
+    def confirm(
+        self, k: NDArray[np.int64], e_old: NDArray[np.float64], rows: Any
+    ) -> NDArray[np.int64]:
+        """:meth:`InnovationDetector.confirm` of the tentative rows in ``rows``.
+
+        Returns each row's verdict: 0 pending (and rows not in ``rows``), 1 kept,
+        2 outliers (withdrawn).
+        """
+        rows = rows & self._tent
+        verdict = np.zeros(self.n_envs, dtype=np.int64)
+        if not rows.any():
+            return verdict
+        cfg = self.config
+        bound = cfg.threshold * np.maximum(np.sqrt(self._sigma2), cfg.sigma_floor)
+        a, ha, hn = self._t_a, self._t_all, self._t_none
+        c_all = e_old - a[0] * ha[:, 0]
+        c_none = e_old - a[0] * hn[:, 0]
+        for j in (1, 2):
+            c_all -= a[j] * ha[:, j]
+            c_none -= a[j] * hn[:, j]
+        ok_all, ok_none = np.abs(c_all) <= bound, np.abs(c_none) <= bound
+        expl = self._t_expl
+        plant = ok_none & (~ok_all | (np.abs(c_none) < np.abs(c_all)))
+        kept = rows & (plant | (expl & ~ok_all))
+        explains = rows & ~kept & ok_all & ~expl
+        out = rows & ~kept & ok_all & expl
+        more = rows & ~kept & ~ok_all & (self._t_run < cfg.outlier_lookahead)
+        kept |= rows & ~kept & ~ok_all & ~more
+        shift = explains | more
+        ha[shift, 1:] = ha[shift, :-1]
+        hn[shift, 1:] = hn[shift, :-1]
+        ha[shift, 0] = np.where(more[shift], c_all[shift], 0.0)
+        hn[shift, 0] = 0.0
+        expl[explains] = True
+        self._t_run[more] += 1
+        if out.any():  # withdrawn: the state of before the alarm, the event gone
+            w = np.flatnonzero(out)
+            scale = bound[w] / cfg.threshold
+            self.outlier_size[w] = np.abs(ha[w]).max(axis=1) / scale
+            for saved, now in zip(self._t_saved, self._stats(), strict=True):
+                now[w] = saved[w]
+            self._o[w] = ha[w]
+            for i in w.tolist():
+                j = next(j for j in range(len(self.events) - 1, -1, -1)
+                         if self.events[j][0] == i)  # fmt: skip
+                del self.events[j]
+            verdict[out] = 2
+        verdict[kept] = 1
+        self._tent[kept | out] = False
+        return verdict
 
     def _window(self, r: NDArray[np.intp], az: NDArray[np.float64]) -> Any:
         """The n-of-m rule on the rows ``r``; True where it fires (shape (N,))."""

@@ -62,7 +62,7 @@ class OutlierGate:
 
     threshold: float = 8.0
     floor: float = 0.2
-    window: int = 25
+    window: int = 15
     max_run: int = 1
     min_samples: int = 10
 
