@@ -29,10 +29,8 @@ from baselines.control.self_tuning import (
 from baselines.design.pole_placement import NotCoprimeError, design_pole_placement
 from baselines.design.polynomials import sylvester_matrix
 from baselines.design.sylvester import SylvesterDesigner
-from baselines.estimation.change_detection import (
-    BatchedInnovationDetector,
-    InnovationDetector,
-)
+from baselines.estimation.batched_detection import BatchedInnovationDetector
+from baselines.estimation.change_detection import InnovationDetector
 from baselines.estimation.rls import RecursiveLeastSquares
 from eha_gym import paper_models
 

@@ -24,10 +24,8 @@ from baselines.control.self_tuning import (
     SelfTuningController,
 )
 from baselines.control.supervision import Supervisor
-from baselines.estimation.change_detection import (
-    BatchedInnovationDetector,
-    InnovationDetector,
-)
+from baselines.estimation.batched_detection import BatchedInnovationDetector
+from baselines.estimation.change_detection import InnovationDetector
 from baselines.estimation.robust_detection import (
     BatchedRobustCusumDetector,
     RobustCusumDetector,

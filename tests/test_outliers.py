@@ -101,7 +101,7 @@ def test_a_persistent_error_is_put_back_and_pauses_the_gate():
         ({"floor": -1.0}, "floor must be a finite number >= 0, got -1.0"),
         ({"window": 2}, "window must be an integer >= 3, got 2"),
         ({"max_run": 0}, "max_run must be an integer >= 1, got 0"),
-        ({"min_samples": 30}, r"min_samples must be <= window \(25\), got 30"),
+        ({"min_samples": 30}, r"min_samples must be <= window \(15\), got 30"),
     ],
 )
 def test_bad_settings_are_refused(kwargs, match):

@@ -15,10 +15,8 @@ from baselines import SelfTuningController, rollout
 from baselines.control.parts import Innovation
 from baselines.control.presets import preset
 from baselines.control.supervision import Supervisor
-from baselines.estimation.change_detection import (
-    BatchedInnovationDetector,
-    InnovationDetector,
-)
+from baselines.estimation.batched_detection import BatchedInnovationDetector
+from baselines.estimation.change_detection import InnovationDetector
 
 A = [-1.5, 0.7, -0.1]  # a_1, a_2, a_3 of the model
 SIGMA = 0.01

@@ -213,6 +213,11 @@ class _BatchedControllerRLS(DeferredStateMixin, BatchedRecursiveLeastSquares):
         Pc, tc = self._columns()
         return Pc.copy(), tc.copy()
 
+    def restore(self, state: tuple[_F64, _F64], rows: _Bool) -> None:
+        """Put the columns ``rows`` of ``state`` (a :meth:`snapshot`) back."""
+        for now, was in zip(self._columns(), state, strict=True):
+            now[:, rows] = was[:, rows]
+
     def step(self, phi: _F64, y: _F64, rows: _Bool) -> tuple[_F64, _F64]:
         """Process one sample of the selected rows; return ``(eps, xi)`` over all rows.
 

@@ -11,7 +11,6 @@ runs N of them in one ``predict`` call.
 
 from __future__ import annotations
 
-import copy
 import math
 from collections.abc import Callable
 from dataclasses import asdict
@@ -53,22 +52,21 @@ from baselines.control.supervision import (
     _Switching,
     closed_loop_spec,
 )
+from baselines.control.withdrawal import _BatchedWithdrawal, _Withdrawal
 from baselines.design.pole_placement import (
     DEFAULT_T1,
     PolePlacementDesign,
     design_pole_placement,
 )
 from baselines.design.sylvester import BoolArray, FloatArray, SylvesterDesigner
+from baselines.estimation.batched_detection import BatchedInnovationDetector
 from baselines.estimation.change_detection import (
-    GROSS_OUTLIER,
-    BatchedInnovationDetector,
     InnovationDetector,
     NoReset,
     ResetEvent,
 )
 from baselines.estimation.outliers import BatchedOutlierFilter, OutlierFilter
 from baselines.estimation.reidentify import BatchedSampleBuffer, SampleBuffer
-from baselines.estimation.rls6 import rls_step6
 from baselines.estimation.robust_detection import BatchedRobustCusumDetector
 from eha_gym.core.models import ARXModel
 
@@ -88,7 +86,7 @@ class _Default:
 _DEFAULT: Any = _Default()
 
 
-class SelfTuningController(_RSTPolicy):
+class SelfTuningController(_Withdrawal, _RSTPolicy):
     """The indirect self-tuning pole-placement controller: the paper's, or supervised.
 
     One *loop* is the paper's algorithm. Every sample: read ``phi(k) = [-y(k-1),
@@ -293,7 +291,8 @@ class SelfTuningController(_RSTPolicy):
         self._events: list[ResetEvent] = []
         # The candidate that gates outliers (the first, if several), or None.
         self._gated = next(
-            (i for i, c in enumerate(self.candidates) if c._outliers is not None), None
+            (i for i, c in enumerate(self.candidates) if c.outlier_gate is not None),
+            None,
         )
 
     def __getattr__(self, name: str) -> Any:
@@ -420,40 +419,6 @@ class SelfTuningController(_RSTPolicy):
             self._outliers.reset()
         if self._buffer is not None:
             self._buffer.clear()
-
-    def _loop_state(self, rls_state: tuple[list[float], list[float]]) -> dict[str, Any]:
-        """What a withdrawn alarm restores: the loop before it (RLS: ``rls_state``)."""
-        return {
-            "rls": rls_state,
-            "supervisor": copy.deepcopy(self.supervisor),
-            "design": (self._design, self._design_builder, self._coeffs, self._A_aw,
-                       list(self._design_theta), self._last_theta, self._last_failure),
-            "clip": (self.rls.error_clip, self._loose_left),
-            "event": self.detector.events[-1],
-        }  # fmt: skip
-
-    def _confirm(self, phi: list[float], y: float) -> None:
-        """Sample k against the tentative alarm's model; the loop back if withdrawn."""
-        t = self._tentative
-        assert t is not None
-        Pu, th = t["rls"]
-        eps, xi, *_ = rls_step6(Pu, th, phi, y, 1.0, math.inf)
-        assert self._screen is not None
-        verdict = self._screen.confirm(self._k, eps / math.sqrt(1.0 + xi))
-        if verdict == "pending":
-            return
-        self._tentative = None
-        self.saw_outlier = (
-            verdict == "outliers" and self._screen.outlier_size >= GROSS_OUTLIER
-        )
-        if verdict == "outliers":
-            self.rls.restore(t["rls"])
-            self.supervisor = t["supervisor"]
-            (self._design, self._design_builder, self._coeffs, self._A_aw,
-             self._design_theta, self._last_theta,
-             self._last_failure) = t["design"]  # fmt: skip
-            self.rls.error_clip, self._loose_left = t["clip"]
-            self.withdrawn = t["event"]
 
     def _redesign(self) -> None:
         ts = self.rls.theta_list()
@@ -591,7 +556,9 @@ class SelfTuningController(_RSTPolicy):
         return self._law(r, y, u)
 
 
-class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
+class BatchedSelfTuningController(
+    _BatchedWithdrawal, _BatchedRedesign, _BatchedRSTPolicy
+):
     """N copies of :class:`~baselines.control.self_tuning.SelfTuningController`.
 
     Parameters
@@ -665,7 +632,7 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
                 f"detector={detector!r}: use SelfTuningController, one per env"
             )
         N = self.n_envs
-        gate = parts["guards"].outlier_gate
+        gate = self.outlier_gate = parts["guards"].outlier_gate
         self._gate = None if gate is None else BatchedOutlierFilter(gate, N)
         self.model = proto.model
         self.y_scale, self.u_scale = proto.y_scale, proto.u_scale
@@ -792,69 +759,6 @@ class BatchedSelfTuningController(_BatchedRedesign, _BatchedRSTPolicy):
 
     def _act(self, obs: FloatArray) -> FloatArray:
         return self._sample(obs)[0]
-
-    def _loop_arrays(self) -> dict[str, Any]:
-        """The per-row state a withdrawn alarm restores (rows: the last axis)."""
-        out = {"F": self._F, "G": self._G, "Kf": self._Kf,
-               "last_theta": self._last_theta.T, "failed": self._failed,
-               "loose": self._loose_left}  # fmt: skip
-        if isinstance(self.rls.error_clip, np.ndarray):
-            out["clip"] = self.rls.error_clip
-        sup = self.supervisor
-        if sup is not None:
-            out.update(design_theta=self._design_theta, active=sup.active,
-                       theta=sup.theta, n=sup.n, sums=sup._sums)  # fmt: skip
-        return out
-
-    def _save_rows(self, rows: BoolArray, before: Any) -> None:
-        """Keep the loop of before this sample's tentative alarms in ``rows``."""
-        st = self._saved
-        if not st:
-            st.update({k: v.copy() for k, v in self._loop_arrays().items()})
-            st["Pc"], st["tc"] = (c.copy() for c in before)
-            st["switches"] = [[] for _ in range(self.n_envs)]
-            st["reason"] = {}
-        for k, v in self._loop_arrays().items():
-            st[k][..., rows] = v[..., rows]
-        st["Pc"][:, rows] = before[0][:, rows]
-        st["tc"][:, rows] = before[1][:, rows]
-        for i in np.flatnonzero(rows).tolist():
-            if self.supervisor is not None:
-                st["switches"][i] = list(self.supervisor.switches[i])
-            st["reason"][i] = self._fail_reason.get(i)
-
-    def _confirm(self, phi: FloatArray, y0: FloatArray, rows: BoolArray) -> None:
-        """The single's ``_confirm`` on the tentative rows in ``rows``."""
-        st = self._saved
-        idx = np.flatnonzero(rows & self.detector.pending)
-        eps, xi, *_ = rls_step6(
-            list(st["Pc"][:, idx]), list(st["tc"][:, idx]), list(phi[:, idx]),
-            y0[idx], 1.0, math.inf,
-        )  # fmt: skip
-        e_old = np.zeros(self.n_envs)
-        e_old[idx] = eps / np.sqrt(1.0 + xi)
-        events = list(self.detector.events)
-        verdict = self.detector.confirm(self._k, e_old, rows)
-        size = self.detector.outlier_size[idx]
-        self.saw_outlier[idx] = (verdict[idx] == 2) & (size >= GROSS_OUTLIER)
-        back = verdict == 2
-        if not back.any():
-            return
-        Pc, tc = self.rls._columns()
-        Pc[:, back] = st["Pc"][:, back]
-        tc[:, back] = st["tc"][:, back]
-        for k, v in self._loop_arrays().items():
-            v[..., back] = st[k][..., back]
-        gone = [e for e in events if e not in self.detector.events]
-        for i in np.flatnonzero(back).tolist():
-            if self.supervisor is not None:
-                self.supervisor.switches[i] = list(st["switches"][i])
-            reason = st["reason"].get(i)
-            if reason is None:
-                self._fail_reason.pop(i, None)
-            else:
-                self._fail_reason[i] = reason
-            self.withdrawn[i] = next(e for e in gone if e[0] == i)
 
     def step(self, obs: FloatArray) -> tuple[FloatArray, BoolArray]:
         """One sample on observations (N, n_obs): the commands [V], where a reset acted.

@@ -321,6 +321,11 @@ class _BatchedSupervisor:
         self._sums = np.zeros((2, n))
         self.switches: list[list[int]] = [[] for _ in range(n)]
 
+    @property
+    def sums(self) -> Any:
+        """S of the held and of the fresh model's monitoring signal, (2, N)."""
+        return self._sums
+
     def reset(self, rows: Any) -> None:
         """Start the episode of ``rows`` (a boolean mask): no change pending."""
         self.active[rows] = False
@@ -401,7 +406,7 @@ class _BatchedSwitching:
         self._locked = np.zeros(rows, dtype=bool)
         # The candidate that gates outliers (the first, if several), or None.
         self._gated = next(
-            (i for i, c in enumerate(candidates) if c._gate is not None), None
+            (i for i, c in enumerate(candidates) if c.outlier_gate is not None), None
         )
         self._cols = np.arange(rows)
         self.switches: list[list[tuple[int, int]]] = [[] for _ in range(rows)]

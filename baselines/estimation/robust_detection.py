@@ -183,7 +183,7 @@ class BatchedRobustCusumDetector:
     in the same order (bitwise the same numbers): the window of each row is a ring
     of its last accepted ``|e|`` (a median does not depend on the order), the
     sums, the hold-off and the warm-up are columns. The interface of
-    :class:`~baselines.estimation.change_detection.BatchedInnovationDetector`:
+    :class:`~baselines.estimation.batched_detection.BatchedInnovationDetector`:
     ``update(k, e, rows)`` with the *normalised* innovation, ``reset(mask)``, and
     :attr:`events` as tuples ``(row, k, time, statistic, reason)``.
 
