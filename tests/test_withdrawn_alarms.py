@@ -124,15 +124,15 @@ def test_batched_detector_decides_as_the_single() -> None:
     np.testing.assert_array_equal(batch.outlier_size, [d.outlier_size for d in singles])
 
 
-def _spike_episode() -> object:
-    """20 s of EHA-v0 without a change, 50 um noise, +10 mm spikes at 8 and 12 s."""
+def _spike_episode(times: tuple[float, ...] = (8.0, 12.0)) -> object:
+    """20 s of EHA-v0 without a change, 50 um noise, +10 mm spikes at ``times``."""
     import gymnasium as gym
 
     from eha_gym.faults import SensorSpikes
 
     base = gym.make("EHA-v0", measurement_noise_std=5e-5, change_time=None,
                     duration=20.0, max_episode_steps=400)  # fmt: skip
-    return SensorSpikes(base, probability=0.0, times=[8.0, 12.0])
+    return SensorSpikes(base, probability=0.0, times=list(times))
 
 
 def test_the_default_takes_a_spike_reset_back_and_hands_over() -> None:
@@ -140,10 +140,14 @@ def test_the_default_takes_a_spike_reset_back_and_hands_over() -> None:
     ctrl = SelfTuningController(env=env)
     traj = rollout(env, ctrl, seed=0)
     assert traj.reset_times == ()  # both spikes' alarms were withdrawn
-    # A gross outlier withdrawn in the loop in use hands the loop to the gated
-    # candidate (spikes) for good: at the latest after the spike at 12 s.
-    k, to = ctrl.switches[-1]
-    assert to == 2 and ctrl._switching.locked and 160 <= k <= 243
+    # A gross outlier withdrawn in a held loop hands the loop to the gated
+    # candidate (spikes) for good; without spikes it is not handed over.
+    assert ctrl._switching.locked and ctrl.active is ctrl.candidates[2]
+    assert all(to == 2 for k, to in ctrl.switches if k >= 160)
+    calm = _spike_episode(times=())
+    quiet = SelfTuningController(env=calm)
+    rollout(calm, quiet, seed=0)
+    assert not quiet._switching.locked
     # The same loops without the look-ahead reset on the first spike.
     loops = [dict(preset(n)) for n in ("triggered_reid", "triggered")]
     for p in loops:

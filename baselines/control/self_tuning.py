@@ -340,13 +340,13 @@ class SelfTuningController(_Withdrawal, _RSTPolicy):
         assert sw is not None
         r, y, u = self._parse(obs)
         proposals, fired = zip(*(c.step(obs) for c in self.candidates), strict=True)
-        for i, c in enumerate(self.candidates):  # a reset taken back
+        for c in self.candidates:  # a reset taken back
             if c.withdrawn is None:
                 continue
             if c.withdrawn in self._events:
                 self._events.remove(c.withdrawn)
                 sw.release()
-            if c.saw_outlier and i == sw.active and self._gated is not None:
+            if c.saw_outlier and self._gated is not None:
                 sw.hand_over(self._k, self._gated)  # the sensor throws outliers
         a = sw.choose(self._k, y[0], fired[sw.active])
         if fired[a]:  # a reset that acts on the loop

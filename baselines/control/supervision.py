@@ -131,10 +131,10 @@ class Supervisor:
     A candidate whose detector withdraws an alarm (a sensor outlier's, see
     :class:`~baselines.estimation.change_detection.InnovationDetector`'s
     ``outlier_lookahead``) takes that reset back: it ends the hold and does not
-    count as a reset of the loop. When the active candidate withdraws a gross
-    outlier's (:data:`~baselines.estimation.change_detection.GROSS_OUTLIER`), the
-    sensor throws outliers: the first candidate with an outlier gate takes the loop
-    for the rest of the episode.
+    count as a reset of the loop. When a candidate withdraws a gross outlier's
+    (:data:`~baselines.estimation.change_detection.GROSS_OUTLIER`), the sensor throws
+    outliers: the first candidate with an outlier gate takes the loop for the rest of
+    the episode.
 
     Parameters
     ----------
@@ -435,16 +435,16 @@ class _BatchedSwitching:
         steps = [c.step(obs) for c in self.candidates]
         proposals = np.stack([s[0] for s in steps])
         fired = np.stack([s[1] for s in steps])
-        for ci, c in enumerate(self.candidates):  # resets taken back (as the single)
+        g = self._gated
+        for c in self.candidates:  # resets taken back (as the single)
             for i, event in getattr(c, "withdrawn", {}).items():
                 if event in self.events:
                     self.events.remove(event)
                     self._held[i] = 0
-                g = self._gated
-                if c.saw_outlier[i] and self.active[i] == ci and g is not None:
+                if c.saw_outlier[i] and g is not None:
                     self._held[i] = 0  # the sensor throws outliers: hand over
                     self._locked[i] = True
-                    if g != ci:
+                    if g != self.active[i]:
                         self.active[i] = g
                         self.switches[i].append((int(k[i]), g))
         a = self.choose(k, y[0], fired[self.active, cols])
