@@ -270,7 +270,6 @@ class SelfTuningController(_Withdrawal, _RSTPolicy):
         self._screen: InnovationDetector | None = None
         if isinstance(det, InnovationDetector) and det.outlier_lookahead > 0:
             self._screen = det
-        self._screens = self._screen is not None
         self._tentative: dict[str, Any] | None = None
         #: The reset withdrawn at this sample, or None; and if it was an outlier's.
         self.withdrawn: ResetEvent | None = None
@@ -505,7 +504,7 @@ class SelfTuningController(_Withdrawal, _RSTPolicy):
         if self._k > 0 and any(phi):
             if self._buffer is not None:
                 self._buffer.append(self._k, phi, y[0] / ys, rls.theta_list())
-            if self._screens:
+            if self._screen is not None:
                 if self._tentative is not None:
                     self._confirm(phi, y[0] / ys)
                 before = rls.snapshot()

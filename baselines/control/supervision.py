@@ -437,7 +437,7 @@ class _BatchedSwitching:
         fired = np.stack([s[1] for s in steps])
         g = self._gated
         for c in self.candidates:  # resets taken back (as the single)
-            for i, event in getattr(c, "withdrawn", {}).items():
+            for i, event in c.withdrawn.items():
                 if event in self.events:
                     self.events.remove(event)
                     self._held[i] = 0
