@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.stats import norm
 
 from baselines import SelfTuningController, rollout
 from baselines.control.parts import Innovation
@@ -92,7 +93,8 @@ def test_lookahead_needs_the_a_coefficients() -> None:
         InnovationDetector(outlier_lookahead=-1)
 
 
-def test_batched_detector_decides_as_the_single() -> None:
+@pytest.mark.parametrize("relearn", [False, True])
+def test_batched_detector_decides_as_the_single(relearn: bool) -> None:
     rng = np.random.default_rng(3)
     n, N = 400, 6
     e = SIGMA * rng.standard_normal((n, N))
@@ -101,9 +103,11 @@ def test_batched_detector_decides_as_the_single() -> None:
             e[j : j + 4, i] += rng.choice([-1, 1]) * 60 * SIGMA * np.array([1.0, *A])
         e[int(rng.integers(30, n)), i] += 6 * SIGMA
         e[int(rng.integers(200, n)) :, i] += 8 * SIGMA
+    e[300:, :3] *= 4.0  # residuals that grow after a change (sigma relearned)
     a = np.repeat(np.array(A)[:, None], N, axis=1)
-    singles = [InnovationDetector(outlier_lookahead=2) for _ in range(N)]
-    batch = BatchedInnovationDetector(N, outlier_lookahead=2)
+    kw = {"outlier_lookahead": 2, "sigma_relearn": relearn}
+    singles = [InnovationDetector(**kw) for _ in range(N)]
+    batch = BatchedInnovationDetector(N, **kw)
     rows = np.ones(N, dtype=bool)
     codes = {"pending": 0, "kept": 1, "outliers": 2, "plant": 3}
     for k in range(n):
@@ -122,6 +126,36 @@ def test_batched_detector_decides_as_the_single() -> None:
     assert sorted((ev[0], ev[1]) for ev in batch.events) == want_ev
     assert len(want_ev) >= N  # every row kept its change
     np.testing.assert_array_equal(batch.outlier_size, [d.outlier_size for d in singles])
+
+
+def test_sigma_is_relearned_at_the_end_of_the_holdoff() -> None:
+    # A change at 200 after which the residuals are 5x larger: sigma then becomes
+    # 1.4826 median |e| of the hold-off's second half (samples k0 + 26 .. k0 + 50),
+    # then one EWMA step on sample k0 + 51: (1 - a) s2 + a min(e^2, 9 s2), a = 0.01.
+    e = _noise(400, seed=5)
+    e[200:] = 5.0 * e[200:] + 10 * SIGMA
+    det = InnovationDetector(sigma_relearn=True)
+    plain = InnovationDetector()
+    k0 = None
+    for k, ek in enumerate(e):
+        before = det.sigma
+        fired = det.update(k, float(ek), np.zeros(1), None)
+        plain.update(k, float(ek), np.zeros(1), None)
+        if fired and k0 is None:
+            k0 = k
+        if k0 is not None and k == k0 + 51:
+            assert before is not None
+            late = np.abs(e[k0 + 26 : k0 + 51])
+            mad = float(np.median(late)) / norm.ppf(0.75)  # (1.4826 median)
+            s2 = max(before**2, mad**2)
+            if not fired:
+                want = 0.99 * s2 + 0.01 * min(float(ek) ** 2, 9.0 * s2)
+                assert det.sigma == pytest.approx(np.sqrt(want), rel=1e-12)
+    assert k0 == 200
+    # Without relearning, the larger residuals alarm again at the hold-offs' ends.
+    assert len(det.events) < len(plain.events)
+    with pytest.raises(ValueError, match="sigma_relearn"):
+        InnovationDetector(sigma_relearn=1)  # type: ignore[arg-type]
 
 
 def _spike_episode(times: tuple[float, ...] = (8.0, 12.0)) -> object:

@@ -152,7 +152,7 @@ class Innovation(_DetectorPart):
     Parameters
     ----------
     threshold, sigma_floor, holdoff, warmup, window, window_count, window_level,
-    outlier_lookahead, sigma_smoothing, sigma_clip
+    outlier_lookahead, sigma_relearn, sigma_smoothing, sigma_clip
         As :class:`~baselines.estimation.change_detection.InnovationDetector`.
 
     Raises
@@ -169,6 +169,7 @@ class Innovation(_DetectorPart):
     window_count: int = 3
     window_level: float = 3.0
     outlier_lookahead: int = 0
+    sigma_relearn: bool = False
     sigma_smoothing: float = 0.01
     sigma_clip: float = 3.0
 

@@ -37,8 +37,8 @@ _TRIGGERED = RLS(
     covariance=1e-12, forgetting=1.0, reset_covariance=100.0, error_clip=1.0
 )
 # The innovation detector that withdraws a sensor outlier's alarm (two samples of
-# look-ahead).
-_SCREENED = Innovation(outlier_lookahead=2)
+# look-ahead) and relearns the noise level after each alarm.
+_SCREENED = Innovation(outlier_lookahead=2, sigma_relearn=True)
 
 #: name -> the parts of the loop (a part left out: the controller's default).
 PRESETS: dict[str, dict[str, Any]] = {
@@ -67,7 +67,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     # detector fires; then the covariance is reset to 100 and the new plant
     # identified without forgetting; multiple models keep the design in use until
     # the new estimate predicts better. The detector takes an alarm back when the
-    # next samples show a sensor outlier.
+    # next samples show a sensor outlier, and relearns the noise level after each
+    # alarm.
     "triggered": {"estimator": _TRIGGERED, "detector": _SCREENED, "guards": _MM},
     # triggered, re-identifying after a change from the last 30 samples, from a
     # reset to 1000.

@@ -68,6 +68,11 @@ class BatchedInnovationDetector:
         self._n_high = np.zeros(N, dtype=np.int64)
         self._last_alarm = np.full(N, -_NEVER, dtype=np.int64)
         self._sigma2 = np.full(N, np.nan)
+        # sigma_relearn: sigma^2 without the relearned levels, and the errors of the
+        # hold-off's second half so far.
+        self._noise2 = np.full(N, np.nan)
+        self._late = np.zeros((N, self.config.holdoff - self.config.holdoff // 2))
+        self._n_late = np.zeros(N, dtype=np.int64)
         #: (row, k, time, statistic, reason) of every alarm since the row's reset.
         self.events: list[tuple[int, int, float, float, str]] = []
         #: Each row's estimated change time at its last alarm (as the single's).
@@ -104,6 +109,8 @@ class BatchedInnovationDetector:
         self._n_warm[rows] = 0
         self._last_alarm[rows] = -_NEVER
         self._sigma2[rows] = np.nan
+        self._noise2[rows] = np.nan
+        self._n_late[rows] = 0
         self._clear_window(rows)
         self._o[rows] = 0.0
         self._tent[rows] = False
@@ -158,6 +165,7 @@ class BatchedInnovationDetector:
                 "A coefficients a, shape (3, N); got a=None"
             )
         self._n[rows] += 1
+        e_in = e
         warming = rows & np.isnan(self._sigma2)
         if warming.any():
             self._warm_up(np.flatnonzero(warming), e, a)
@@ -171,10 +179,13 @@ class BatchedInnovationDetector:
             o[known, 0] = 0.0
             e = np.where(known, c, e)
         live = rows & ~warming & (self._n > cfg.warmup)
-        live &= (k - self._last_alarm) > cfg.holdoff
+        since = k - self._last_alarm
+        if cfg._relearn:
+            self._relearn(live, since, e_in)
+        live &= since > cfg.holdoff
         if not live.any():
             return np.zeros(self.n_envs, dtype=bool)
-        s = np.maximum(np.sqrt(self._sigma2), cfg.sigma_floor)
+        s = self._scale()
         az = np.abs(e / s)
         thr = live & (az > cfg.threshold)
         rest = live & ~thr
@@ -182,13 +193,11 @@ class BatchedInnovationDetector:
         fire = thr | win
         learn = rest & ~win
         if learn.any():
-            self._sigma2[learn] = learn_sigma2(
-                self._sigma2[learn],
-                e[learn],
-                cfg.sigma_smoothing,
-                cfg.sigma_clip,
-                cfg.sigma_floor,
-            )
+            rates = (cfg.sigma_smoothing, cfg.sigma_clip, cfg.sigma_floor)
+            self._sigma2[learn] = learn_sigma2(self._sigma2[learn], e[learn], *rates)
+            if cfg._relearn:
+                n2 = self._noise2[learn]
+                self._noise2[learn] = learn_sigma2(n2, e[learn], *rates)
         if a is not None and L and thr.any():  # tentative: confirm() decides
             t = np.flatnonzero(thr)
             for saved, now in zip(self._t_saved, self._stats(), strict=True):
@@ -210,6 +219,7 @@ class BatchedInnovationDetector:
                 self.onset[i] = int(k[i]) - n + 1 + first
             n_high = self._n_high[f].tolist()
             self._last_alarm[f] = k[f]
+            self._n_late[f] = 0
             self._clear_window(f)
             for i, nh in zip(f.tolist(), n_high, strict=True):
                 ki = int(k[i])
@@ -220,6 +230,22 @@ class BatchedInnovationDetector:
                 )
                 self.events.append((i, ki, ki * cfg.dt, st, why))
         return fire
+
+    def _scale(self) -> NDArray[np.float64]:
+        """Each row's scale of z: sigma, floored."""
+        return np.maximum(np.sqrt(self._sigma2), self.config.sigma_floor)
+
+    def _relearn(self, live: Any, since: Any, e: NDArray[np.float64]) -> None:
+        """Collect the hold-off's second half; at its end, the relearned level."""
+        hold = self.config.holdoff
+        late = np.flatnonzero(live & (since <= hold) & (2 * since > hold))
+        self._late[late, self._n_late[late]] = e[late]
+        self._n_late[late] += 1
+        for i in np.flatnonzero(live & (since > hold) & (self._n_late > 0)).tolist():
+            late_e = self._late[i, : self._n_late[i]]
+            level = robust_sigma2(late_e, self.config.sigma_floor)
+            self._sigma2[i] = max(float(self._sigma2[i]), level)
+            self._n_late[i] = 0
 
     def _warm_up(self, w: NDArray[np.intp], e: NDArray[np.float64], a: Any) -> None:
         """Collect e of the warming rows ``w``; at `warmup` samples, sigma.
@@ -233,6 +259,7 @@ class BatchedInnovationDetector:
         if done.size:
             floor = self.config.sigma_floor
             self._sigma2[done] = robust_sigma2(self._warm[done], floor)
+            self._noise2[done] = self._sigma2[done]
             self._n_warm[done] = 0
             if self.config.outlier_lookahead:
                 bound = self.config.threshold * np.maximum(
@@ -261,7 +288,7 @@ class BatchedInnovationDetector:
         if not rows.any():
             return verdict
         cfg = self.config
-        bound = cfg.threshold * np.maximum(np.sqrt(self._sigma2), cfg.sigma_floor)
+        bound = cfg.threshold * self._scale()
         a, ha, hn = self._t_a, self._t_all, self._t_none
         c_all = e_old - a[0] * ha[:, 0]
         c_none = e_old - a[0] * hn[:, 0]
@@ -285,10 +312,12 @@ class BatchedInnovationDetector:
         self._t_run[more] += 1
         if out.any():  # withdrawn: the state of before the alarm, the event gone
             w = np.flatnonzero(out)
-            scale = bound[w] / cfg.threshold
-            self.outlier_size[w] = np.abs(ha[w]).max(axis=1) / scale
+            n2 = self._noise2[w] if cfg._relearn else self._sigma2[w]
+            noise = np.maximum(np.sqrt(n2), cfg.sigma_floor)
+            self.outlier_size[w] = np.abs(ha[w]).max(axis=1) / noise
             for saved, now in zip(self._t_saved, self._stats(), strict=True):
                 now[w] = saved[w]
+            self._n_late[w] = 0
             self._o[w] = ha[w]
             for i in w.tolist():
                 j = next(j for j in range(len(self.events) - 1, -1, -1)

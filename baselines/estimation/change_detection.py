@@ -226,6 +226,8 @@ class _NormalisedInnovation:
         self._sigma2: float | None = (
             None if self.sigma_fixed is None else self.sigma_fixed**2
         )
+        self._noise2 = self._sigma2  # sigma^2 without the relearned levels
+        self._late: list[float] = []  # the errors of the hold-off's second half
         self._reset_statistics()
 
     def _reset_statistics(self) -> None:  # pragma: no cover - overridden
@@ -235,6 +237,15 @@ class _NormalisedInnovation:
     def sigma(self) -> float | None:
         """Noise standard deviation in use (units of eps); None during warm-up."""
         return None if self._sigma2 is None else math.sqrt(self._sigma2)
+
+    #: Relearn the noise level at the end of each hold-off (InnovationDetector's
+    #: ``sigma_relearn``).
+    _relearn = False
+
+    def _scale(self) -> float:
+        """The scale of z: sigma, floored."""
+        assert self._sigma2 is not None
+        return max(math.sqrt(self._sigma2), self.sigma_floor)
 
     def _prepare(
         self, k: int, eps: float, phi: ArrayLike, P: ArrayLike | None
@@ -246,32 +257,37 @@ class _NormalisedInnovation:
             self._warm.append(e)
             if len(self._warm) >= self.warmup:
                 self._sigma2 = robust_sigma2(self._warm, self.sigma_floor)
+                self._noise2 = self._sigma2
                 self._warm = []
             return None
-        s = max(math.sqrt(self._sigma2), self.sigma_floor)
-        z = e / s
         if self._n <= self.warmup:
             return None
         if self._last_alarm is not None and k - self._last_alarm <= self.holdoff:
             # Hold-off: the estimator is re-converging; neither alarm nor learn sigma.
+            if self._relearn and 2 * (k - self._last_alarm) > self.holdoff:
+                self._late.append(e)
             return None
+        if self._late:  # the hold-off's end: the level the re-converged model left
+            level = robust_sigma2(self._late, self.sigma_floor)
+            self._sigma2 = max(self._sigma2, level)
+            self._late = []
         self._pending_e = e
-        return z
+        return e / self._scale()
 
     def _learn_sigma(self) -> None:
         """EWMA of the clipped squared normalised error (no alarm at this sample)."""
         if self.sigma_fixed is not None or self._sigma2 is None:
             return
-        self._sigma2 = learn_sigma2(
-            self._sigma2,
-            self._pending_e,
-            self.sigma_smoothing,
-            self.sigma_clip,
-            self.sigma_floor,
-        )
+        e, a, clip, floor = (self._pending_e, self.sigma_smoothing, self.sigma_clip,
+                             self.sigma_floor)  # fmt: skip
+        self._sigma2 = learn_sigma2(self._sigma2, e, a, clip, floor)
+        if self._relearn:
+            assert self._noise2 is not None
+            self._noise2 = learn_sigma2(self._noise2, e, a, clip, floor)
 
     def _alarm(self, k: int, statistic: float, reason: str) -> bool:
         self._last_alarm = int(k)
+        self._late = []
         self.events.append(ResetEvent(int(k), int(k) * self.dt, statistic, reason))
         self._reset_statistics()
         return True
@@ -328,6 +344,13 @@ class InnovationDetector(_NormalisedInnovation):
         L: samples of look-ahead to withdraw a threshold alarm that was a sensor
         outlier (0: off; see Notes). ``update`` then needs ``a``, and the caller
         passes the errors of the model before the alarm to :meth:`confirm`.
+    sigma_relearn : bool, default False
+        At the end of each hold-off, sigma becomes the larger of itself and the
+        level the re-converged model left (``1.4826 median |e|`` of the hold-off's
+        second half), and is learned on from there: a change that leaves larger
+        residuals (a model that no longer fits) does not alarm again at every
+        hold-off's end. Outlier sizes (:attr:`outlier_size`) stay in units of the
+        noise level learned without these steps.
     **common
         Keyword-only ``sigma_smoothing``, ``sigma_clip``, ``dt`` (shared with
         `CusumDetector`):
@@ -402,8 +425,14 @@ class InnovationDetector(_NormalisedInnovation):
         window_count: int = 3,
         window_level: float = 3.0,
         outlier_lookahead: int = 0,
+        sigma_relearn: bool = False,
         **common: float,
     ) -> None:
+        if not isinstance(sigma_relearn, bool):
+            raise ValueError(
+                f"sigma_relearn must be True or False, got {sigma_relearn!r}"
+            )
+        self._relearn = sigma_relearn
         self.threshold = _check_pos(threshold, "threshold")
         self.outlier_lookahead = _check_count(outlier_lookahead, "outlier_lookahead")
         self.window = _check_count(window, "window")
@@ -434,8 +463,7 @@ class InnovationDetector(_NormalisedInnovation):
 
     def _warm_outliers(self, errors: list[float], a: list[float]) -> list[float]:
         """The footprints after the warm-up ``errors`` (its exceedances: outliers)."""
-        assert self._sigma2 is not None
-        bound = self.threshold * max(math.sqrt(self._sigma2), self.sigma_floor)
+        bound = self.threshold * self._scale()
         o = [0.0] * len(a)
         for e in errors:
             c = e
@@ -461,7 +489,7 @@ class InnovationDetector(_NormalisedInnovation):
         if t is None:
             raise ValueError(f"no tentative alarm to confirm at sample {k}")
         assert self._sigma2 is not None  # (an alarm needs sigma)
-        bound = self.threshold * max(math.sqrt(self._sigma2), self.sigma_floor)
+        bound = self.threshold * self._scale()
         c_all, c_none = e_old, e_old
         for ai, oa, on in zip(t.a, t.h_all, t.h_none, strict=True):
             c_all -= ai * oa
@@ -477,8 +505,12 @@ class InnovationDetector(_NormalisedInnovation):
             t.h_none = [0.0, *t.h_none[:-1]]
             return "pending"
         if ok_all:  # outliers: the alarm is withdrawn
-            self.outlier_size = max(abs(v) for v in t.h_all) / (bound / self.threshold)
+            n2 = self._noise2 if self._relearn else self._sigma2
+            assert n2 is not None
+            noise = max(math.sqrt(n2), self.sigma_floor)
+            self.outlier_size = max(abs(v) for v in t.h_all) / noise
             self._recent, self._n_high, self._last_alarm, self.onset = t.saved
+            self._late = []
             self.events.pop()
             self._o = t.h_all  # sample k's footprints
             self._tent = None
@@ -547,8 +579,7 @@ class InnovationDetector(_NormalisedInnovation):
             self._o = [0.0, *o[:-1]]
             if z is None:
                 return False
-            assert self._sigma2 is not None
-            z = c / max(math.sqrt(self._sigma2), self.sigma_floor)
+            z = c / self._scale()
             self._pending_e = c
             if abs(z) > self.threshold:  # tentative: confirm() decides
                 saved = (deque(self._recent, self._recent.maxlen), self._n_high,
