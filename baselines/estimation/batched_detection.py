@@ -180,8 +180,8 @@ class BatchedInnovationDetector:
             e = np.where(known, c, e)
         live = rows & ~warming & (self._n > cfg.warmup)
         since = k - self._last_alarm
-        if cfg._relearn:
-            self._relearn(live, since, e_in)
+        if cfg.sigma_relearn:
+            self._relearn_sigma(live, since, e_in)
         live &= since > cfg.holdoff
         if not live.any():
             return np.zeros(self.n_envs, dtype=bool)
@@ -195,7 +195,7 @@ class BatchedInnovationDetector:
         if learn.any():
             rates = (cfg.sigma_smoothing, cfg.sigma_clip, cfg.sigma_floor)
             self._sigma2[learn] = learn_sigma2(self._sigma2[learn], e[learn], *rates)
-            if cfg._relearn:
+            if cfg.sigma_relearn:
                 n2 = self._noise2[learn]
                 self._noise2[learn] = learn_sigma2(n2, e[learn], *rates)
         if a is not None and L and thr.any():  # tentative: confirm() decides
@@ -235,7 +235,7 @@ class BatchedInnovationDetector:
         """Each row's scale of z: sigma, floored."""
         return np.maximum(np.sqrt(self._sigma2), self.config.sigma_floor)
 
-    def _relearn(self, live: Any, since: Any, e: NDArray[np.float64]) -> None:
+    def _relearn_sigma(self, live: Any, since: Any, e: NDArray[np.float64]) -> None:
         """Collect the hold-off's second half; at its end, the relearned level."""
         hold = self.config.holdoff
         late = np.flatnonzero(live & (since <= hold) & (2 * since > hold))
@@ -312,7 +312,7 @@ class BatchedInnovationDetector:
         self._t_run[more] += 1
         if out.any():  # withdrawn: the state of before the alarm, the event gone
             w = np.flatnonzero(out)
-            n2 = self._noise2[w] if cfg._relearn else self._sigma2[w]
+            n2 = self._noise2[w] if cfg.sigma_relearn else self._sigma2[w]
             noise = np.maximum(np.sqrt(n2), cfg.sigma_floor)
             self.outlier_size[w] = np.abs(ha[w]).max(axis=1) / noise
             for saved, now in zip(self._t_saved, self._stats(), strict=True):

@@ -239,8 +239,8 @@ class _NormalisedInnovation:
         return None if self._sigma2 is None else math.sqrt(self._sigma2)
 
     #: Relearn the noise level at the end of each hold-off (InnovationDetector's
-    #: ``sigma_relearn``).
-    _relearn = False
+    #: parameter).
+    sigma_relearn = False
 
     def _scale(self) -> float:
         """The scale of z: sigma, floored."""
@@ -264,7 +264,7 @@ class _NormalisedInnovation:
             return None
         if self._last_alarm is not None and k - self._last_alarm <= self.holdoff:
             # Hold-off: the estimator is re-converging; neither alarm nor learn sigma.
-            if self._relearn and 2 * (k - self._last_alarm) > self.holdoff:
+            if self.sigma_relearn and 2 * (k - self._last_alarm) > self.holdoff:
                 self._late.append(e)
             return None
         if self._late:  # the hold-off's end: the level the re-converged model left
@@ -281,7 +281,7 @@ class _NormalisedInnovation:
         e, a, clip, floor = (self._pending_e, self.sigma_smoothing, self.sigma_clip,
                              self.sigma_floor)  # fmt: skip
         self._sigma2 = learn_sigma2(self._sigma2, e, a, clip, floor)
-        if self._relearn:
+        if self.sigma_relearn:
             assert self._noise2 is not None
             self._noise2 = learn_sigma2(self._noise2, e, a, clip, floor)
 
@@ -432,7 +432,7 @@ class InnovationDetector(_NormalisedInnovation):
             raise ValueError(
                 f"sigma_relearn must be True or False, got {sigma_relearn!r}"
             )
-        self._relearn = sigma_relearn
+        self.sigma_relearn = sigma_relearn
         self.threshold = _check_pos(threshold, "threshold")
         self.outlier_lookahead = _check_count(outlier_lookahead, "outlier_lookahead")
         self.window = _check_count(window, "window")
@@ -505,7 +505,7 @@ class InnovationDetector(_NormalisedInnovation):
             t.h_none = [0.0, *t.h_none[:-1]]
             return "pending"
         if ok_all:  # outliers: the alarm is withdrawn
-            n2 = self._noise2 if self._relearn else self._sigma2
+            n2 = self._noise2 if self.sigma_relearn else self._sigma2
             assert n2 is not None
             noise = max(math.sqrt(n2), self.sigma_floor)
             self.outlier_size = max(abs(v) for v in t.h_all) / noise
