@@ -64,8 +64,8 @@ class Args:
     """self-tuning episodes of the long run on EHA-Random-v0"""
     spike_seeds: int = 100
     """seeds of the spikes measurement (e)"""
-    spike_first_seed: int = 0
-    """first seed of the spikes measurement (unseen seeds: e.g. 100)"""
+    spike_first_seed: int = 1000
+    """first seed of the spikes measurement (1000: report seeds; chosen on 0-99)"""
     spike_stationary_duration: float = 120.0
     """length of each no-change episode of the spikes measurement [s]"""
     parts: list[Part] = field(default_factory=lambda: list(PARTS))
