@@ -236,6 +236,7 @@ def test_supervisor_over_a_re_identifying_member_equals_single():
 def test_supervisor_with_a_gated_member_on_spiky_episodes_equals_single():
     """spikes (outlier gate, robust CUSUM) beside the triggered loops, with spikes."""
     from baselines.benchmark.reliability import _spiky_env
+    from baselines.estimation.outliers import OutlierGate
 
     envs = [_spiky_env(None) for _ in range(4)]
     sup = Supervisor(candidates=("triggered_reid", "triggered", "spikes"))
@@ -243,3 +244,5 @@ def test_supervisor_with_a_gated_member_on_spiky_episodes_equals_single():
     replaced = [c.candidates[2].replaced_samples for c in singles]
     assert sum(map(len, replaced)) >= 20, replaced  # the gate acted in every row
     assert all(replaced), replaced
+    # seed 3's first spike (sample 7) comes before the gate's scale is learned
+    assert replaced[0][0] < OutlierGate().min_samples, replaced

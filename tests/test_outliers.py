@@ -52,7 +52,7 @@ def _feed(filt: OutlierFilter, ys: list[float], u: list[float], readings: list[f
 def test_threshold_by_hand():
     """Errors 1, 2, ..., 5: median 3; threshold = 8 * 1.4826... * 3, floor 0.2."""
     filt = OutlierFilter(OutlierGate(threshold=8.0, floor=0.2, window=5, min_samples=5))
-    assert filt.threshold() == np.inf  # fewer than min_samples errors
+    assert filt.threshold() == 0.2  # fewer than min_samples errors: the floor
     filt._errors.extend([5.0, 1.0, 4.0, 2.0, 3.0])
     assert filt.threshold() == pytest.approx(8.0 * 1.482602218505602 * 3.0, rel=1e-15)
     filt._errors.clear()
@@ -75,6 +75,18 @@ def test_a_spike_is_replaced_by_the_prediction_and_kept_out_of_the_regressors():
         assert y_used == pytest.approx(ys[k], abs=1e-15), k
         assert replaced == (k == 40), k
     assert filt.replaced == [40 - 3] and filt.restored == []
+
+
+def test_a_spike_before_the_scale_is_learned_is_replaced():
+    """+10 mm at the gate's third sample: fewer than min_samples errors, the floor
+    (0.2, 2 mm) is the bound, and the noise-free prediction replaces the spike."""
+    ys, u = _outputs(30, np.random.default_rng(2))
+    readings = list(ys)
+    readings[5] += 0.01
+    filt = OutlierFilter(OutlierGate())
+    used = _feed(filt, ys, u, readings)
+    assert filt.replaced == [5 - 3]
+    assert all(y_used == pytest.approx(ys[k], abs=1e-15) for k, y_used, _ in used)
 
 
 def test_a_persistent_error_is_put_back_and_pauses_the_gate():

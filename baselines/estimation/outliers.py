@@ -18,8 +18,9 @@ that follow, skips the estimator's update and the detector, and the control law
 sees ``y_hat(k)`` too. At most `max_run` samples in a row are replaced: a real
 change of the plant keeps the error large, and the next sample passes (the
 detector then sees it); the gate is then off for `window` samples, while the
-scale learns the new errors. The gate starts once `min_samples` errors are in its
-window.
+scale learns the new errors. Until `min_samples` errors are in its window the bound
+is the floor alone, so a spike in an episode's first samples, where the estimator's
+covariance is largest, is replaced too.
 """
 
 from __future__ import annotations
@@ -52,7 +53,8 @@ class OutlierGate:
     max_run : int
         Samples in a row that may be replaced (>= 1); the next one passes.
     min_samples : int
-        Errors in the window before the gate acts (1 .. `window`).
+        Errors in the window before the robust scale enters the bound (1 ..
+        `window`); before them the bound is `floor`.
 
     Notes
     -----
@@ -106,10 +108,10 @@ class OutlierFilter:
         self.restored: list[int] = []
 
     def threshold(self) -> float:
-        """The error bound now (scaled units); ``inf`` before `min_samples` errors."""
+        """The error bound now (scaled units); the floor before `min_samples` errors."""
         g = self.gate
         if len(self._errors) < g.min_samples:
-            return math.inf
+            return g.floor
         ordered = sorted(self._errors)
         n = len(ordered)
         half = n // 2
@@ -215,7 +217,7 @@ class BatchedOutlierFilter:
             self.replaced[i] = []
 
     def threshold(self) -> np.ndarray:
-        """Each row's error bound now (scaled units; ``inf`` before `min_samples`)."""
+        """Each row's error bound now (scaled units; the floor before `min_samples`)."""
         g = self.gate
         ordered = np.sort(self._errors, axis=0)  # (the empty slots, NaN, last)
         n = np.maximum(self._count, 1)
@@ -224,7 +226,7 @@ class BatchedOutlierFilter:
         lower = ordered[np.maximum(n // 2 - 1, 0), cols]
         mid = np.where(n % 2 == 1, upper, 0.5 * (lower + upper))
         out = np.maximum(g.threshold * MAD_TO_SIGMA * mid, g.floor)
-        return np.where(self._count < g.min_samples, np.inf, out)
+        return np.where(self._count < g.min_samples, g.floor, out)
 
     def validate(
         self, k: Any, y: Any, u: Any, theta: Any, y_scale: float, u_scale: float
