@@ -83,6 +83,21 @@ def test_the_outliers_during_the_warm_up_leave_their_footprints() -> None:
     assert [k for k, ek in enumerate(e) if det.update(k, ek, np.zeros(1), None)]
 
 
+def test_a_large_noise_sample_in_the_warm_up_leaves_no_footprint() -> None:
+    # Warm-up errors of +-0.6745 SIGMA (sigma = SIGMA), one of 5 sigma at 15 that
+    # is no outlier (nothing follows it), then zeros. Taken as an outlier, its
+    # footprint -a_1 * 5 sigma = 7.5 sigma at 16 exceeds 4 sigma, and so on: the
+    # footprints never die out, and sample 21 alarms. The plant's hypothesis
+    # (|e| = 0 at 16) explains 16 better, so the footprints are dropped there.
+    e = np.zeros(60)
+    e[:20] = SIGMA * norm.ppf(0.75) * np.array([1.0, -1.0] * 10)
+    e[15] = 5 * SIGMA
+    _, _, det = _run(e[:20])
+    assert det.sigma == pytest.approx(SIGMA, rel=1e-12)
+    fired, _, _ = _run(e)
+    assert fired == []
+
+
 def test_lookahead_needs_the_a_coefficients() -> None:
     det = InnovationDetector(outlier_lookahead=2)
     with pytest.raises(ValueError, match="needs the model's A coefficients"):
@@ -104,6 +119,8 @@ def test_batched_detector_decides_as_the_single(relearn: bool) -> None:
         e[int(rng.integers(30, n)), i] += 6 * SIGMA
         e[int(rng.integers(200, n)) :, i] += 8 * SIGMA
     e[300:, :3] *= 4.0  # residuals that grow after a change (sigma relearned)
+    e[18, 1] = 6 * SIGMA  # a large warm-up sample that is no outlier
+    e[8:12, 2] += 60 * SIGMA * np.array([1.0, *A])  # a warm-up spike
     a = np.repeat(np.array(A)[:, None], N, axis=1)
     kw = {"outlier_lookahead": 2, "sigma_relearn": relearn}
     singles = [InnovationDetector(**kw) for _ in range(N)]

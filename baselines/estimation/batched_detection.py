@@ -268,9 +268,13 @@ class BatchedInnovationDetector:
                 o = np.zeros((done.size, 3))
                 ad = a[:, done]
                 for j in range(self.config.warmup):
-                    c = self._warm[done, j] - ad[0] * o[:, 0]
+                    e = self._warm[done, j]
+                    c = e - ad[0] * o[:, 0]
                     c -= ad[1] * o[:, 1]
                     c -= ad[2] * o[:, 2]
+                    plant = np.abs(e) <= np.abs(c)  # the footprints explain nothing
+                    c = np.where(plant, e, c)
+                    o[plant] = 0.0
                     o[:, 1:] = o[:, :-1]
                     o[:, 0] = np.where(np.abs(c) > bound, c, 0.0)
                 self._o[done] = o

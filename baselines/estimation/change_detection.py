@@ -462,13 +462,19 @@ class InnovationDetector(_NormalisedInnovation):
         self.outlier_size = 0.0
 
     def _warm_outliers(self, errors: list[float], a: list[float]) -> list[float]:
-        """The footprints after the warm-up ``errors`` (its exceedances: outliers)."""
+        """The footprints after the warm-up ``errors``.
+
+        Its exceedances are taken as outliers; their footprints are dropped at the
+        first error they explain worse than none (the plant's hypothesis).
+        """
         bound = self.threshold * self._scale()
         o = [0.0] * len(a)
         for e in errors:
             c = e
             for ai, oi in zip(a, o, strict=True):
                 c -= ai * oi
+            if abs(e) <= abs(c):  # the footprints explain nothing: the plant's
+                c, o = e, [0.0] * len(a)
             o = [c if abs(c) > bound else 0.0, *o[:-1]]
         return o
 
