@@ -37,8 +37,11 @@ _TRIGGERED = RLS(
     covariance=1e-12, forgetting=1.0, reset_covariance=100.0, error_clip=1.0
 )
 # The innovation detector that withdraws a sensor outlier's alarm (two samples of
-# look-ahead) and relearns the noise level after each alarm.
-_SCREENED = Innovation(outlier_lookahead=2, sigma_relearn=True)
+# look-ahead) and relearns the noise level after each alarm. Its first noise level
+# is the MAD of 40 samples: of 20 equation errors under white sensor noise (an
+# MA(3) through A(q)), it is below 0.57x the true level on 5 % of episodes, and
+# the next ordinary error alarms (0.67x at 40).
+_SCREENED = Innovation(warmup=40, outlier_lookahead=2, sigma_relearn=True)
 
 #: name -> the parts of the loop (a part left out: the controller's default).
 PRESETS: dict[str, dict[str, Any]] = {
