@@ -106,27 +106,6 @@ def test_a_persistent_error_is_put_back_and_pauses_the_gate():
         assert late[k] == readings[k], k
 
 
-def test_the_hold_ends_once_three_errors_are_back_within_the_bound():
-    """A +5 mm step at 40 (the plant's), then a +10 mm spike at 50 (window 25).
-
-    The step d = 0.5 (scaled) leaves errors d (1 + a_1 + ...): 0.5 at 40 (replaced,
-    then put back at 41), -0.25, 0.1, 0.05, 0.05 at 41-44 against the floor 0.2, so
-    three in a row are within it at 44 and the gate is on again: the spike at 50 is
-    replaced (it would pass during a hold of the full window, 41-65).
-    """
-    ys, u = _outputs(80, np.random.default_rng(1))
-    readings = [y + (0.005 if k >= 40 else 0.0) for k, y in enumerate(ys)]
-    readings[50] += 0.01
-    filt = OutlierFilter(OutlierGate(window=25))
-    _feed(filt, ys, u, readings)
-    d = 0.5
-    assert [d * (1 + sum(THETA[:i])) for i in range(1, 4)] == pytest.approx(
-        [-0.25, 0.1, 0.05]
-    )
-    assert filt.restored == [40 - 3]
-    assert filt.replaced == [50 - 3]
-
-
 @pytest.mark.parametrize(
     "kwargs, match",
     [

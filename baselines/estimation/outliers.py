@@ -17,11 +17,10 @@ outlier is replaced by ``y_hat(k)`` in the estimator's data and in the regressor
 that follow, skips the estimator's update and the detector, and the control law
 sees ``y_hat(k)`` too. At most `max_run` samples in a row are replaced: a real
 change of the plant keeps the error large, and the next sample passes (the
-detector then sees it); the gate is then off, while the scale learns the new errors,
-until three errors in a row are back within the bound (at most `window` samples), so
-that a spike soon after a change is gated again. Until `min_samples` errors are in its
-window the bound is the floor alone, so a spike in an episode's first samples, where
-the estimator's covariance is largest, is replaced too.
+detector then sees it); the gate is then off for `window` samples, while the
+scale learns the new errors. Until `min_samples` errors are in its window the bound
+is the floor alone, so a spike in an episode's first samples, where the estimator's
+covariance is largest, is replaced too.
 """
 
 from __future__ import annotations
@@ -37,9 +36,6 @@ from baselines.estimation.change_detection import MAD_TO_SIGMA, _check_count
 
 __all__ = ["BatchedOutlierFilter", "OutlierFilter", "OutlierGate"]
 
-#: Errors in a row back within the bound that end the gate's hold.
-CALM = 3
-
 
 @dataclass(frozen=True)
 class OutlierGate:
@@ -53,8 +49,7 @@ class OutlierGate:
         Smallest threshold, scaled units (``y / y_scale``: the default 0.2 is 2 mm
         at the default ``y_scale`` of 0.01 m), >= 0.
     window : int
-        Accepted errors the robust scale is the median of (>= 3), and the longest
-        hold of the gate after a persistent error.
+        Accepted errors the robust scale is the median of (>= 3).
     max_run : int
         Samples in a row that may be replaced (>= 1); the next one passes.
     min_samples : int
@@ -107,7 +102,6 @@ class OutlierFilter:
         self._errors: deque[float] = deque(maxlen=self.gate.window)
         self._run = 0
         self._hold = 0  # samples left with the gate off (after a persistent error)
-        self._calm = 0  # errors in a row within the bound during the hold
         #: Sample indices ``k`` of the replaced samples this episode.
         self.replaced: list[int] = []
         #: Samples replaced, then found to be the plant's and put back.
@@ -169,7 +163,6 @@ class OutlierFilter:
                 self.replaced.pop()
                 self.restored.append(k - 1)
                 self._hold = self.gate.window  # (so y(k) is not replaced below)
-                self._calm = 0
                 self._run = 0
                 err = err_raw
         large = not (err <= self.threshold())  # (NaN: large)
@@ -182,10 +175,8 @@ class OutlierFilter:
         else:
             if large and self._run:  # the error persists: no outlier, a change
                 self._hold = self.gate.window
-                self._calm = 0
             elif self._hold:
-                self._calm = 0 if large else self._calm + 1
-                self._hold = 0 if self._calm >= CALM else self._hold - 1
+                self._hold -= 1
             self._run = 0
             if math.isfinite(err):
                 self._errors.append(err)
@@ -212,7 +203,6 @@ class BatchedOutlierFilter:
         self._count = np.zeros(n, dtype=np.int64)
         self._run = np.zeros(n, dtype=np.int64)
         self._hold = np.zeros(n, dtype=np.int64)
-        self._calm = np.zeros(n, dtype=np.int64)
         self._started = np.zeros(n, dtype=bool)
         #: Per row, the sample indices ``k`` of the replaced samples this episode.
         self.replaced: list[list[int]] = [[] for _ in range(n)]
@@ -220,7 +210,7 @@ class BatchedOutlierFilter:
     def reset(self, rows: Any) -> None:
         """Start the episode of ``rows`` (a boolean mask)."""
         self._errors[:, rows] = np.nan
-        for name in ("_next", "_count", "_run", "_hold", "_calm"):
+        for name in ("_next", "_count", "_run", "_hold"):
             getattr(self, name)[rows] = 0
         self._started[rows] = False
         for i in np.flatnonzero(rows).tolist():
@@ -276,7 +266,6 @@ class BatchedOutlierFilter:
                 for i in np.flatnonzero(back).tolist():
                     self.replaced[i].pop()
                 self._hold[back] = g.window
-                self._calm[back] = 0
                 self._run[back] = 0
                 err = np.where(back, err_raw, err)
         large = ~(err <= self.threshold())  # (NaN: large)
@@ -290,13 +279,8 @@ class BatchedOutlierFilter:
         keep = live & ~replace
         persist = keep & large & (self._run > 0)
         self._hold[persist] = g.window
-        self._calm[persist] = 0
         count_down = keep & ~persist & (self._hold > 0)
-        calm = np.where(large, 0, self._calm + 1)
-        self._calm[count_down] = calm[count_down]
-        done = count_down & (self._calm >= CALM)
         self._hold[count_down] -= 1
-        self._hold[done] = 0
         self._run[keep] = 0
         add = keep & np.isfinite(err)
         if add.any():
