@@ -38,9 +38,9 @@ _TRIGGERED = RLS(
 )
 # The innovation detector that withdraws a sensor outlier's alarm (two samples of
 # look-ahead) and relearns the noise level after each alarm. Its first noise level
-# is the MAD of 40 samples: of 20 equation errors under white sensor noise (an
-# MA(3) through A(q)), it is below 0.57x the true level on 5 % of episodes, and
-# the next ordinary error alarms (0.67x at 40).
+# is the MAD of 40 samples: white sensor noise enters the equation errors through
+# A(q), so they are correlated, and 20 of them left the level low enough on some
+# episodes for ordinary noise to alarm.
 _SCREENED = Innovation(warmup=40, outlier_lookahead=2, sigma_relearn=True)
 
 #: name -> the parts of the loop (a part left out: the controller's default).
