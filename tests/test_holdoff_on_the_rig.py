@@ -1,0 +1,50 @@
+"""The held loops' hold-off outlasts the reference's step period (the rig's load mass).
+
+With a hold-off of 50 samples, the reference's period (a step every 2.5 s), the
+held loops of the default alarm at every step after the rig's load doubles: each
+alarm resets the estimate before it has learned from a step. The default's 60
+samples let it learn from one. The same episodes with the hold-off set back to 50
+are the second method.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from baselines import SelfTuningController, rollout
+from baselines.benchmark.stress import design_model, draw_episode, make_env
+from baselines.control.presets import preset
+from baselines.control.supervision import Supervisor
+
+
+def _run(seed: int, holdoff: int | None) -> tuple[float, int]:
+    """Post-change cost and the held loop's resets after the change."""
+    ep = draw_episode("rig_load_mass", seed)
+    cands: list = ["triggered_reid", "triggered", "spikes"]
+    if holdoff is not None:
+        cands[:2] = [
+            {**preset(n), "detector": replace(preset(n)["detector"], holdoff=holdoff)}
+            for n in cands[:2]
+        ]
+    ctrl = SelfTuningController(design_model(ep), supervisor=Supervisor(tuple(cands)))
+    traj = rollout(make_env(ep), ctrl, seed=seed)
+    tc = traj.change_times[0]
+    cost = np.asarray(traj.step_cost)
+    after = np.asarray(traj.time)[: len(cost)] >= tc - 1e-9
+    resets = [e for e in ctrl.candidates[0].reset_events if e.time >= tc]
+    return float(cost[after].sum()), len(resets)
+
+
+def test_the_default_holdoff_outlasts_the_reference_period():
+    assert preset("triggered")["detector"].holdoff == 60  # 3 s > the 2.5 s steps
+
+
+@pytest.mark.parametrize("seed", [3, 5])
+def test_fewer_resets_and_a_lower_cost_after_the_load_doubles(seed):
+    cost, resets = _run(seed, None)
+    cost_50, resets_50 = _run(seed, 50)
+    assert resets < resets_50
+    assert cost < cost_50
