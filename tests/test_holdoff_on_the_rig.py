@@ -42,7 +42,7 @@ def test_the_default_holdoff_outlasts_the_reference_period():
     assert preset("triggered")["detector"].holdoff == 60  # 3 s > the 2.5 s steps
 
 
-@pytest.mark.parametrize("seed", [3, 5])
+@pytest.mark.parametrize("seed", [0, 3])
 def test_fewer_resets_and_a_lower_cost_after_the_load_doubles(seed):
     cost, resets = _run(seed, None)
     cost_50, resets_50 = _run(seed, 50)

@@ -40,11 +40,16 @@ _TRIGGERED = RLS(
 # look-ahead) and relearns the noise level after each alarm. Its first noise level
 # is the MAD of 40 samples: white sensor noise enters the equation errors through
 # A(q), so they are correlated, and 20 of them left the level low enough on some
-# episodes for ordinary noise to alarm. Its hold-off (60 samples, 3 s) outlasts the
-# reference's 2.5 s steps: after a reset the estimate learns from one step before
-# the detector tests it at the next (with 50, the rig's load-mass episodes reset at
-# every step).
-_SCREENED = Innovation(warmup=40, holdoff=60, outlier_lookahead=2, sigma_relearn=True)
+# episodes for ordinary noise to alarm. For the same reason its threshold is 4.5,
+# not 4: a kept false alarm on ordinary noise costs these loops their exact initial
+# model, and the next sensor spike is then no longer explained by it (an
+# outlier's alarm is withdrawn only under that model). Its hold-off (60 samples, 3 s)
+# outlasts the reference's 2.5 s steps: after a reset the estimate learns from one
+# step before the detector tests it at the next (with 50, the rig's load-mass
+# episodes reset at every step).
+_SCREENED = Innovation(
+    threshold=4.5, warmup=40, holdoff=60, outlier_lookahead=2, sigma_relearn=True
+)
 
 #: name -> the parts of the loop (a part left out: the controller's default).
 PRESETS: dict[str, dict[str, Any]] = {
