@@ -9,27 +9,25 @@ are the second method.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
+from _supervisors import default_with_held_detector
 
 from baselines import SelfTuningController, rollout
 from baselines.benchmark.stress import design_model, draw_episode, make_env
 from baselines.control.presets import preset
-from baselines.control.supervision import Supervisor
+from baselines.control.supervision import DEFAULT_SUPERVISOR
 
 
 def _run(seed: int, holdoff: int | None) -> tuple[float, int]:
     """Post-change cost and the held loop's resets after the change."""
     ep = draw_episode("rig_load_mass", seed)
-    cands: list = ["triggered_reid", "triggered", "spikes"]
-    if holdoff is not None:
-        cands[:2] = [
-            {**preset(n), "detector": replace(preset(n)["detector"], holdoff=holdoff)}
-            for n in cands[:2]
-        ]
-    ctrl = SelfTuningController(design_model(ep), supervisor=Supervisor(tuple(cands)))
+    sup = (
+        DEFAULT_SUPERVISOR
+        if holdoff is None
+        else default_with_held_detector(holdoff=holdoff)
+    )
+    ctrl = SelfTuningController(design_model(ep), supervisor=sup)
     traj = rollout(make_env(ep), ctrl, seed=seed)
     tc = traj.change_times[0]
     cost = np.asarray(traj.step_cost)

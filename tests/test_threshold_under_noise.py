@@ -11,30 +11,25 @@ noise levels, an ordinary one, and the alarm is kept.
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import gymnasium as gym
+from _supervisors import default_with_held_detector
 
 import eha_gym  # noqa: F401  (registers the ids)
 from baselines import SelfTuningController, rollout
 from baselines.control.presets import preset
-from baselines.control.supervision import Supervisor
+from baselines.control.supervision import DEFAULT_SUPERVISOR
 from eha_gym.faults import SensorSpikes
 
 SEED = 2156  # a seed of the spikes measurement's choosing range (2000-2199)
 
 
 def _controller(env, threshold: float | None) -> SelfTuningController:
-    cands: list = ["triggered_reid", "triggered", "spikes"]
-    if threshold is not None:
-        cands[:2] = [
-            {
-                **preset(n),
-                "detector": replace(preset(n)["detector"], threshold=threshold),
-            }
-            for n in cands[:2]
-        ]
-    return SelfTuningController(env=env, supervisor=Supervisor(tuple(cands)))
+    sup = (
+        DEFAULT_SUPERVISOR
+        if threshold is None
+        else default_with_held_detector(threshold=threshold)
+    )
+    return SelfTuningController(env=env, supervisor=sup)
 
 
 def _episode(threshold: float | None):
