@@ -18,6 +18,7 @@ from baselines.control.self_tuning import (
     SelfTuningController,
 )
 from baselines.control.supervision import MonitoringSignal, _Supervisor
+from baselines.evaluation import rollout
 from eha_gym.core.models import paper_models
 
 
@@ -238,19 +239,26 @@ def test_held_model_is_the_one_of_the_design_in_use():
     assert ctrl.law == law, "the design in use must be kept at the reset"
 
 
-def test_stress_episode_where_the_held_design_saves_the_loop():
-    """at_step seed 19: the fresh estimate's B(1) passes 0 right after the reset.
+def test_stress_episode_where_the_fresh_estimate_reverses_the_gain():
+    """at_step seed 19: the fresh estimate's B(1) passes 0 at the sample after the reset.
 
-    robust() designs on it and costs 6.2x the oracle after the change (measured);
-    with the held design the ratio is 1.04 (measured). Bounds: 1.2x and 3x.
+    Two guards keep the loop: mm holds its design until the fresh model predicts
+    better; robust() refuses the re-design on the reversed static gain (logged at
+    sample 901). Without the latter robust() cost 6.2x the oracle after the change
+    (measured). Bound: 1.2x for both.
     """
     from baselines.benchmark import stress
 
-    cost = {
-        c: stress.run_stress_job(stress.StressJob(c, "at_step", 19))["post_change_cost"]
-        for c in ("oracle", "self_tuning_robust", "self_tuning_mm")
-    }
-    mm = cost["self_tuning_mm"] / cost["oracle"]
-    rb = cost["self_tuning_robust"] / cost["oracle"]
-    assert mm <= 1.2, f"self_tuning_mm at {mm:.3g}x the oracle, allowed <= 1.2"
-    assert rb >= 3.0, f"robust() at {rb:.3g}x: the case no longer exercises the hold"
+    ep = stress.draw_episode("at_step", 19)
+    cost, events = {}, {}
+    for c in ("oracle", "self_tuning_robust", "self_tuning_mm"):
+        env = stress.make_env(ep)
+        ctrl = stress._make(stress.StressJob(c, "at_step", 19), env, ep)
+        traj = rollout(env, ctrl, seed=19)
+        cost[c] = stress.post_change_cost(traj)
+        events[c] = [(e.k, e.reason) for e in getattr(ctrl, "design_events", [])]
+    for c in ("self_tuning_mm", "self_tuning_robust"):
+        ratio = cost[c] / cost["oracle"]
+        assert ratio <= 1.2, f"{c} at {ratio:.3g}x the oracle, allowed <= 1.2"
+    (k, reason), *_ = events["self_tuning_robust"]
+    assert k == 901 and "sign opposite to the initial model's" in reason

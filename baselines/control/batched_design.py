@@ -10,6 +10,7 @@ controller logs it and the row keeps its last good design.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from typing import Any
 
@@ -20,6 +21,23 @@ from baselines.design.pole_placement import design_pole_placement
 from baselines.design.sylvester import BoolArray, FloatArray, SylvesterDesigner
 
 __all__: list[str] = []
+
+
+def check_static_gain(th: Any, sign: float) -> None:
+    """ValueError unless the estimate's ``B(1)`` is away from 0 with the sign ``sign``.
+
+    ``th``: ``[a1, a2, a3, b1, b2, b3]`` (physical units); ``sign``: that of the
+    initial model's ``B(1)``. The valve's direction is known: a design on an
+    estimate of the opposite static gain drives the rod away from the reference
+    (its ``K_f`` has the wrong sign) while the data cannot falsify it.
+    """
+    B1 = 0.0 + th[3] + th[4] + th[5]
+    if abs(B1) < 1e-6:
+        raise ValueError(f"estimated B(1) = {B1:.3g} is too close to 0")
+    if B1 * sign < 0.0:
+        raise ValueError(
+            f"estimated B(1) = {B1:.3g} has the sign opposite to the initial model's"
+        )
 
 
 class _BatchedRedesign:
@@ -42,9 +60,13 @@ class _BatchedRedesign:
     _design_theta: FloatArray
     _set_rows: Callable[..., None]
 
-    def _init_redesign(self, cond_max: float) -> None:
-        """The designer and the rows' records: none re-designed yet."""
+    def _init_redesign(self, cond_max: float, b1_initial: float) -> None:
+        """The designer and the rows' records: none re-designed yet.
+
+        ``b1_initial``: the initial model's ``B(1)``, whose sign an estimate must keep.
+        """
         N = self.n_envs
+        self._b1_sign = math.copysign(1.0, b1_initial)
         self.designer = SylvesterDesigner(self.T, self.integral, cond_max, n_rows=N)
         self._last_theta = np.full((N, 6), np.nan)
         # Rows whose latest re-design failed, and why (consulted only where failed).
@@ -74,6 +96,7 @@ class _BatchedRedesign:
         self._last_theta[idx] = th
         B1 = ((0.0 + th[:, 3]) + th[:, 4]) + th[:, 5]
         usable = np.isfinite(th).all(axis=1) & (np.abs(B1) >= 1e-6)
+        usable &= B1 * self._b1_sign >= 0.0
         pre = np.flatnonzero(usable)
         ok = np.zeros(idx.size, dtype=bool)
         if self.designer.usable and pre.size:
@@ -106,9 +129,7 @@ class _BatchedRedesign:
         try:
             if not np.all(np.isfinite(th)):
                 raise ValueError(f"non-finite estimate {th.tolist()}")
-            B1 = 0.0 + th[3] + th[4] + th[5]
-            if abs(B1) < 1e-6:
-                raise ValueError(f"estimated B(1) = {B1:.3g} is too close to 0")
+            check_static_gain(th, self._b1_sign)
             d = design_pole_placement(
                 np.r_[1.0, th[:3]],
                 np.r_[0.0, th[3:]],

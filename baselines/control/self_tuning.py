@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.control.batched_design import _BatchedRedesign
+from baselines.control.batched_design import _BatchedRedesign, check_static_gain
 from baselines.control.estimators import (
     _NORMALISED_HERE,
     _BatchedControllerRLS,
@@ -244,6 +244,8 @@ class SelfTuningController(_Withdrawal, _RSTPolicy):
         self.design_events: list[DesignEvent] = []
         self.history = _History(self.b_factor)
         self.designer = SylvesterDesigner(self.T, self.integral, self.cond_max)
+        # The sign of the initial model's B(1), which a re-design's estimate must keep.
+        self._b1_sign = math.copysign(1.0, float(np.sum(self.model.B)))
         # The loose clip after a detected change, and the updates it has left.
         self.change_error_clip = est.change_error_clip
         self.change_clip_samples = est.change_clip_samples
@@ -436,9 +438,7 @@ class SelfTuningController(_Withdrawal, _RSTPolicy):
         try:
             if not math.isfinite(sum(th)):
                 raise ValueError(f"non-finite estimate {th}")
-            B1 = 0.0 + th[3] + th[4] + th[5]
-            if abs(B1) < 1e-6:
-                raise ValueError(f"estimated B(1) = {B1:.3g} is too close to 0")
+            check_static_gain(th, self._b1_sign)
             fast = self.designer.solve(th) if self.designer.usable else None
             if fast is not None:
                 F, G, Kf = fast
@@ -682,7 +682,7 @@ class BatchedSelfTuningController(
             self._design_theta = np.repeat(
                 self.initial_estimate_scaled[:, None], N, axis=1
             )
-        self._init_redesign(proto.cond_max)
+        self._init_redesign(proto.cond_max, float(np.sum(proto.model.B)))
         self._law0 = proto.law
         self._set_rows(slice(None), *self._law0)
 
