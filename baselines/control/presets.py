@@ -90,6 +90,8 @@ PRESETS: dict[str, dict[str, Any]] = {
     },
     # Rare large sensor outliers: the outlier gate, the robust-cusum detector, a
     # tight clip (3 x 50 um noise) loosened to 1.0 for 50 updates after a change.
+    # The detector's threshold 7 (not 10) alarms after three samples at its clip
+    # (3 - 0.5 per sample), not four: this loop has the spiky sensor's episodes.
     "spikes": {
         "estimator": RLS(
             reset_covariance=100.0,
@@ -97,7 +99,7 @@ PRESETS: dict[str, dict[str, Any]] = {
             change_error_clip=1.0,
             change_clip_samples=50,
         ),
-        "detector": RobustCusum(),
+        "detector": RobustCusum(h=7.0),
         "guards": Guards(outlier_gate=OutlierGate()),
     },
 }
