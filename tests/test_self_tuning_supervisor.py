@@ -138,3 +138,26 @@ def test_bad_inputs_name_the_value_and_the_allowed_ones():
         SelfTuningController(detector="innovation")
     with pytest.raises(ValueError, match=r"estimator must be one of RLS; got Guards"):
         SelfTuningController(estimator=Guards())
+
+
+def test_costs_restart_when_the_hold_ends():
+    """three_changes seed 13: after the transient the candidates compare afresh.
+
+    Without the restart the cost accrued during the transient handed the loop to a
+    third candidate at sample 789 and the settled cost was 1.33x the oracle's
+    (measured); with it the loop returns to the first candidate and stays within
+    1.2x.
+    """
+    from baselines.benchmark import stress
+
+    ep = stress.draw_episode("three_changes", 13)
+    cost, switches = {}, []
+    for c in ("oracle", "self_tuning"):
+        env = stress.make_env(ep)
+        ctrl = stress._make(stress.StressJob(c, "three_changes", 13), env, ep)
+        cost[c] = stress.settled_cost(rollout(env, ctrl, seed=13))
+        if c == "self_tuning":
+            switches = ctrl._switching.switches
+    ratio = cost["self_tuning"] / cost["oracle"]
+    assert ratio <= 1.2, f"settled cost {ratio:.3g}x the oracle's, allowed <= 1.2"
+    assert switches and switches[-1][1] == 0, f"ends on candidate {switches}"

@@ -126,7 +126,9 @@ class Supervisor:
 
     (scale-independent hysteresis [2]_, with a floor for noise-free data). For
     `hold` samples after the active candidate's detector fires, ``h`` is
-    `hold_hysteresis`.
+    `hold_hysteresis`; when the hold ends, every ``J_i`` restarts at 0, so the
+    candidates are compared on the data after the transient, with the laws they
+    re-designed during it.
 
     A candidate whose detector withdraws an alarm (a sensor outlier's, see
     :class:`~baselines.estimation.change_detection.InnovationDetector`'s
@@ -276,6 +278,8 @@ class _Switching:
         if self._held:
             self._held -= 1
             h = self.settings.hold_hysteresis
+            if not self._held:  # the hold ends: compare on the data after it
+                self.J = [0.0] * self.n
         J, a = self.J, self.active
         if self.locked:
             return a
@@ -501,6 +505,7 @@ class _BatchedSwitching:
         self._held[fired] = s.hold
         holding = self._held > 0
         self._held[holding] -= 1
+        self.J[:, holding & (self._held == 0)] = 0.0  # the hold ends
         h = np.where(holding, s.hold_hysteresis, s.hysteresis)
         J, act = self.J, self.active
         best = np.zeros(len(act), dtype=int)
